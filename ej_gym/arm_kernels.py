@@ -1,8 +1,9 @@
 """Compiled (numba) kernels for the elastic-arm dynamics and its exact feedback linearization.
 
 Pure functions of plain arrays; :mod:`ej_gym.dynamics` wraps them in the public ``ElasticArm``.
-A *model* is the tuple ``(D, d, G, grav, ke, fq, fth, jr)`` built by
-:func:`ej_gym.dynamics.model_constants`:
+A *model* is the flat array made by :func:`pack_model` from the constants
+``(D, d, G, grav, ke, fq, fth, jr)`` of :func:`ej_gym.dynamics.model_constants` (one array is
+much cheaper for numba to unbox than a tuple of eight):
 
 - ``D`` (N, N): constant symmetric matrix, ``sum over bodies of m * L L^T`` (lever arms ``L``);
 - ``d`` (N,): rotational inertias carried by each link (``I_k + Jm_{k+1}``);
@@ -22,7 +23,7 @@ etc.): exact up to floating-point rounding, no finite differences. Solves with `
 ``M^-1 b = S^-1 Mphi^-1 S^-T b`` and a Cholesky factorisation of ``Mphi = D * cos(Delta) + diag(d)``
 (``S^-T b`` is a backward difference and ``S^-1 z`` a forward difference).
 
-State layout: ``x = (q, theta, dq, dtheta)`` and ``xi = (q, dq, ddq, dddq)``, each flat of length 4N.
+State layout: ``x = (q, theta, dq, dtheta)`` and ``xi = (q, dq, ddq, dddq)``, each flat (4N,).
 """
 
 from __future__ import annotations
@@ -30,362 +31,371 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# Floating-point contraction and reassociation only: no "nnan"/"ninf", so non-finite values are
+# still detected (plant-mode blow-ups are reported, not optimised away).
+_FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
+
+_JIT = {"cache": True, "error_model": "numpy", "fastmath": _FASTMATH}
+
+# Rows of the per-state scratch matrix W (16, N). Hot-path functions index W[row, i] and x[k n + i]
+# instead of creating array views: on this machine each view costs ~15-20 ns of reference counting,
+# which at N = 5 was more than the arithmetic.
+PHI, W1, W2, CP, SP, H, HQ, RHS, Y, Z, W3, R, RQ, MW, T0, T1 = range(16)
+
+
+def pack_model(D, d, G, grav, ke, fq, fth, jr):
+    """Pack the model constants into one flat float64 array (unboxed fast by numba)."""
+    n = len(d)
+    return np.concatenate([[float(n), float(grav)], np.ravel(D), d, G, ke, fq, fth, jr]).astype(
+        np.float64
+    )
+
+
+@njit(**_JIT)
+def unpack_model(pk):
+    """Inverse of :func:`pack_model`: views ``(D, d, G, grav, ke, fq, fth, jr)``. Called once per
+    batched kernel, never inside the per-state loop."""
+    n = int(pk[0])
+    grav = pk[1]
+    o = 2
+    D = pk[o : o + n * n].reshape((n, n))
+    o += n * n
+    return (
+        D,
+        pk[o : o + n],
+        pk[o + n : o + 2 * n],
+        grav,
+        pk[o + 2 * n : o + 3 * n],
+        pk[o + 3 * n : o + 4 * n],
+        pk[o + 4 * n : o + 5 * n],
+        pk[o + 5 * n : o + 6 * n],
+    )
+
+
 # ---------------------------------------------------------------------------------------------
-# small linear-algebra helpers
+# helpers on rows of W
 
 
-@njit(cache=True)
-def _cumsum(a, out):
+@njit(**_JIT)
+def _cumsum_x(x, off, n, W, row):
+    """W[row] = cumsum(x[off : off + n]) (so W[row] = S a)."""
     s = 0.0
-    for i in range(a.shape[0]):
-        s += a[i]
-        out[i] = s
+    for i in range(n):
+        s += x[off + i]
+        W[row, i] = s
 
 
-@njit(cache=True)
-def _rev_cumsum(a, out):
-    """out = S^T a, i.e. out_k = sum_{j >= k} a_j."""
+@njit(**_JIT)
+def _rev_cumsum_row(W, src, dst, n):
+    """W[dst] = S^T W[src], i.e. W[dst, k] = sum_{j >= k} W[src, j]."""
     s = 0.0
-    for i in range(a.shape[0] - 1, -1, -1):
-        s += a[i]
-        out[i] = s
+    for i in range(n - 1, -1, -1):
+        s += W[src, i]
+        W[dst, i] = s
 
 
-@njit(cache=True)
-def _cholesky_solve(A, b, L, out):
-    """Solve A out = b for symmetric positive definite A; L is (N, N) scratch. Returns False if
-    A is not numerically positive definite."""
-    n = A.shape[0]
+@njit(**_JIT)
+def _cholesky(DC, d, L, n):
+    """Lower Cholesky factor of DC + diag(d) into L; False if not numerically positive definite."""
     for j in range(n):
-        s = A[j, j]
+        s = DC[j, j] + d[j]
         for k in range(j):
             s -= L[j, k] * L[j, k]
         if not s > 0.0:
             return False
         ljj = np.sqrt(s)
         L[j, j] = ljj
+        inv = 1.0 / ljj
         for i in range(j + 1, n):
-            s = A[i, j]
+            s = DC[i, j]
             for k in range(j):
                 s -= L[i, k] * L[j, k]
-            L[i, j] = s / ljj
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * out[k]
-        out[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * out[k]
-        out[i] = s / L[i, i]
+            L[i, j] = s * inv
     return True
 
 
-@njit(cache=True)
-def _solve_m(Mphi, b, L, y, z, out):
-    """Solve M(q) out = b with M = S^T Mphi S. y, z are (N,) scratch."""
-    n = b.shape[0]
+@njit(**_JIT)
+def _solve_m(L, W, src, out, off, n):
+    """out[off : off + n] = M^-1 W[src] with M = S^T Mphi S, L the Cholesky factor of Mphi."""
     for k in range(n - 1):
-        y[k] = b[k] - b[k + 1]
-    y[n - 1] = b[n - 1]
-    ok = _cholesky_solve(Mphi, y, L, z)
-    out[0] = z[0]
+        W[Y, k] = W[src, k] - W[src, k + 1]
+    W[Y, n - 1] = W[src, n - 1]
+    for i in range(n):
+        s = W[Y, i]
+        for k in range(i):
+            s -= L[i, k] * W[Z, k]
+        W[Z, i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = W[Z, i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * W[Z, k]
+        W[Z, i] = s / L[i, i]
+    out[off] = W[Z, 0]
     for k in range(1, n):
-        out[k] = z[k] - z[k - 1]
+        out[off + k] = W[Z, k] - W[Z, k - 1]
+
+
+@njit(**_JIT)
+def _m_times(DC, d, a, off, n, W, dst):
+    """W[dst] = M(q) a[off : off + n] = S^T (DC + diag(d)) S a."""
+    _cumsum_x(a, off, n, W, T0)
+    for i in range(n):
+        acc = d[i] * W[T0, i]
+        for j in range(n):
+            acc += DC[i, j] * W[T0, j]
+        W[T1, i] = acc
+    _rev_cumsum_row(W, T1, dst, n)
+
+
+# ---------------------------------------------------------------------------------------------
+# the three derivative passes (phi coordinates)
+
+
+@njit(**_JIT)
+def _pass0(D, G, grav, n, W, DC, DS):
+    """DC = D * cos(Delta), DS = D * sin(Delta), W[H] = DS w1^2 + grav G cos(phi)."""
+    for a in range(n):
+        W[CP, a] = np.cos(W[PHI, a])
+        W[SP, a] = np.sin(W[PHI, a])
+    for a in range(n):
+        DC[a, a] = D[a, a]
+        DS[a, a] = 0.0
+        ca = W[CP, a]
+        sa = W[SP, a]
+        for b in range(a + 1, n):
+            cb = W[CP, b]
+            sb = W[SP, b]
+            dc = D[a, b] * (ca * cb + sa * sb)  # D cos(phi_a - phi_b)
+            ds = D[a, b] * (sa * cb - ca * sb)  # D sin(phi_a - phi_b)
+            DC[a, b] = dc
+            DC[b, a] = dc
+            DS[a, b] = ds
+            DS[b, a] = -ds
+    for a in range(n):
+        acc = 0.0
+        for b in range(n):
+            acc += DS[a, b] * (W[W1, b] * W[W1, b])
+        W[H, a] = acc + grav * G[a] * W[CP, a]
+
+
+@njit(**_JIT)
+def _pass1(G, grav, n, W, DC, DS):
+    """W[H] = Mphi' w2 + d/dt[DS w1^2 + grav G cos phi], using d/dt(D cos Delta) = -DS Delta' and
+    d/dt(D sin Delta) = DC Delta'."""
+    for a in range(n):
+        acc = 0.0
+        w1a = W[W1, a]
+        for b in range(n):
+            w1b = W[W1, b]
+            w2b = W[W2, b]
+            d1 = w1a - w1b
+            acc += DS[a, b] * (2.0 * w1b * w2b - d1 * w2b) + DC[a, b] * (d1 * w1b * w1b)
+        W[H, a] = acc - grav * G[a] * W[SP, a] * w1a
+
+
+@njit(**_JIT)
+def _pass2(G, grav, n, W, DC, DS):
+    """W[R] = 2 Mphi' w3 + Mphi'' w2 + d^2/dt^2[DS w1^2 + grav G cos phi], with
+    (D cos Delta)'' = -DC Delta'^2 - DS Delta'' and (D sin Delta)'' = -DS Delta'^2 + DC Delta''."""
+    for a in range(n):
+        acc = 0.0
+        w1a = W[W1, a]
+        w2a = W[W2, a]
+        for b in range(n):
+            dc = DC[a, b]
+            ds = DS[a, b]
+            wb1 = W[W1, b]
+            wb2 = W[W2, b]
+            wb3 = W[W3, b]
+            d1 = w1a - wb1
+            d2 = w2a - wb2
+            acc += (
+                -2.0 * ds * d1 * wb3
+                - (dc * d1 * d1 + ds * d2) * wb2
+                + (dc * d2 - ds * d1 * d1) * wb1 * wb1
+                + 4.0 * dc * d1 * wb1 * wb2
+                + ds * (2.0 * wb2 * wb2 + 2.0 * wb1 * wb3)
+            )
+        W[R, a] = acc - grav * G[a] * (W[CP, a] * w1a * w1a + W[SP, a] * w2a)
+
+
+# ---------------------------------------------------------------------------------------------
+# one state
+
+
+@njit(**_JIT)
+def _scratch(n):
+    """W (16, N) and the three (N, N) matrices DC, DS, L."""
+    return np.empty((16, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+
+
+@njit(**_JIT)
+def _xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L):
+    """xi = (q, dq, ddq, dddq) from x = (q, theta, dq, dtheta). Returns False when the mass
+    matrix is not numerically positive definite. Leaves W[W1], W[W2], W[CP], W[SP], DC, DS and
+    the Cholesky factor L of Mphi for the torque."""
+    _cumsum_x(x, 0, n, W, PHI)
+    _cumsum_x(x, 2 * n, n, W, W1)
+    _pass0(D, G, grav, n, W, DC, DS)
+    ok = _cholesky(DC, d, L, n)
+    _rev_cumsum_row(W, H, HQ, n)  # eta = C q' + g
+    for i in range(n):
+        W[RHS, i] = ke[i] * (x[n + i] - x[i]) - W[HQ, i] - fq[i] * x[2 * n + i]
+        xi[i] = x[i]
+        xi[n + i] = x[2 * n + i]
+    _solve_m(L, W, RHS, xi, 2 * n, n)
+    _cumsum_x(xi, 2 * n, n, W, W2)
+    _pass1(G, grav, n, W, DC, DS)
+    _rev_cumsum_row(W, H, HQ, n)
+    for i in range(n):
+        W[RHS, i] = ke[i] * (x[3 * n + i] - x[2 * n + i]) - fq[i] * xi[2 * n + i] - W[HQ, i]
+    _solve_m(L, W, RHS, xi, 3 * n, n)
     return ok
 
 
-# ---------------------------------------------------------------------------------------------
-# the three derivative passes
-
-
-@njit(cache=True)
-def _pass0(D, d, G, grav, phi, w1, cphi, sphi, Mphi, h0):
-    """Mphi(phi) and h0 = (D*sin Delta) w1^2 + grav G cos(phi) (phi coordinates)."""
-    n = phi.shape[0]
-    for a in range(n):
-        cphi[a] = np.cos(phi[a])
-        sphi[a] = np.sin(phi[a])
-    for a in range(n):
-        acc = 0.0
-        for b in range(n):
-            c0 = cphi[a] * cphi[b] + sphi[a] * sphi[b]  # cos(phi_a - phi_b)
-            s0 = sphi[a] * cphi[b] - cphi[a] * sphi[b]  # sin(phi_a - phi_b)
-            Mphi[a, b] = D[a, b] * c0
-            acc += D[a, b] * s0 * w1[b] * w1[b]
-        Mphi[a, a] += d[a]
-        h0[a] = acc + grav * G[a] * cphi[a]
-
-
-@njit(cache=True)
-def _pass1(D, G, grav, cphi, sphi, w1, w2, h1):
-    """h1 = d/dt[Mphi] w2 + d/dt[(D*sin Delta) w1^2 + grav G cos phi] (phi coordinates)."""
-    n = w1.shape[0]
-    for a in range(n):
-        acc = 0.0
-        for b in range(n):
-            c0 = cphi[a] * cphi[b] + sphi[a] * sphi[b]
-            s0 = sphi[a] * cphi[b] - cphi[a] * sphi[b]
-            d1 = w1[a] - w1[b]
-            c1 = -s0 * d1
-            s1 = c0 * d1
-            acc += D[a, b] * (c1 * w2[b] + s1 * w1[b] * w1[b] + 2.0 * s0 * w1[b] * w2[b])
-        h1[a] = acc - grav * G[a] * sphi[a] * w1[a]
-
-
-@njit(cache=True)
-def _pass2(D, G, grav, cphi, sphi, w1, w2, w3, r):
-    """r = 2 Mphi' w3 + Mphi'' w2 + d^2/dt^2[(D*sin Delta) w1^2 + grav G cos phi]."""
-    n = w1.shape[0]
-    for a in range(n):
-        acc = 0.0
-        for b in range(n):
-            c0 = cphi[a] * cphi[b] + sphi[a] * sphi[b]
-            s0 = sphi[a] * cphi[b] - cphi[a] * sphi[b]
-            d1 = w1[a] - w1[b]
-            d2 = w2[a] - w2[b]
-            c1 = -s0 * d1
-            s1 = c0 * d1
-            c2 = -c0 * d1 * d1 - s0 * d2
-            s2 = -s0 * d1 * d1 + c0 * d2
-            wb1 = w1[b]
-            wb2 = w2[b]
-            acc += D[a, b] * (
-                2.0 * c1 * w3[b]
-                + c2 * wb2
-                + s2 * wb1 * wb1
-                + 4.0 * s1 * wb1 * wb2
-                + s0 * (2.0 * wb2 * wb2 + 2.0 * wb1 * w3[b])
-            )
-        r[a] = acc - grav * G[a] * (cphi[a] * w1[a] * w1[a] + sphi[a] * w2[a])
-
-
-# ---------------------------------------------------------------------------------------------
-# workspace: scratch arrays for one state
-
-
-@njit(cache=True)
-def _scratch(n):
-    return np.empty((14, n)), np.empty((2, n, n))
-
-
-@njit(cache=True)
-def _xi_core(model, x, xi, V, Mm):
-    """Compute xi = (q, dq, ddq, dddq) from x = (q, theta, dq, dtheta). Returns False when the
-    mass matrix is not numerically positive definite. Leaves in V: phi, w1, w2, cphi, sphi, and
-    in Mm[0] the matrix Mphi (used by the torque)."""
-    D, d, G, grav, ke, fq, fth, jr = model
-    n = ke.shape[0]
-    q = x[0:n]
-    th = x[n : 2 * n]
-    dq = x[2 * n : 3 * n]
-    dth = x[3 * n : 4 * n]
-    phi, w1, w2, cphi, sphi = V[0], V[1], V[2], V[3], V[4]
-    h, hq, rhs, y, z = V[5], V[6], V[7], V[8], V[9]
-    Mphi, L = Mm[0], Mm[1]
-    _cumsum(q, phi)
-    _cumsum(dq, w1)
-    _pass0(D, d, G, grav, phi, w1, cphi, sphi, Mphi, h)
-    _rev_cumsum(h, hq)  # eta = C q' + g
-    for i in range(n):
-        rhs[i] = ke[i] * (th[i] - q[i]) - hq[i] - fq[i] * dq[i]
-        xi[i] = q[i]
-        xi[n + i] = dq[i]
-    ddq = xi[2 * n : 3 * n]
-    ok = _solve_m(Mphi, rhs, L, y, z, ddq)
-    _cumsum(ddq, w2)
-    _pass1(D, G, grav, cphi, sphi, w1, w2, h)
-    _rev_cumsum(h, hq)
-    for i in range(n):
-        rhs[i] = ke[i] * (dth[i] - dq[i]) - fq[i] * ddq[i] - hq[i]
-    dddq = xi[3 * n : 4 * n]
-    ok2 = _solve_m(Mphi, rhs, L, y, z, dddq)
-    return ok and ok2
-
-
-@njit(cache=True)
-def _torque_core(model, x, xi, w, V, Mm, u):
+@njit(**_JIT)
+def _torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u):
     """u = J Ke^-1 (M w + sigma) + Ke (theta - q) + Ftheta theta', given xi from _xi_core (whose
-    scratch V, Mm must be untouched since)."""
-    D, d, G, grav, ke, fq, fth, jr = model
-    n = ke.shape[0]
-    q = x[0:n]
-    th = x[n : 2 * n]
-    dth = x[3 * n : 4 * n]
-    ddq = xi[2 * n : 3 * n]
-    dddq = xi[3 * n : 4 * n]
-    w1, w2, cphi, sphi = V[1], V[2], V[3], V[4]
-    w3, r, rq, sw, t = V[10], V[11], V[12], V[13], V[5]
-    Mphi = Mm[0]
-    _cumsum(dddq, w3)
-    _pass2(D, G, grav, cphi, sphi, w1, w2, w3, r)
-    _rev_cumsum(r, rq)
-    # M w = S^T Mphi S w
-    _cumsum(w, sw)
-    for a in range(n):
-        acc = 0.0
-        for b in range(n):
-            acc += Mphi[a, b] * sw[b]
-        t[a] = acc
-    _rev_cumsum(t, r)  # r now holds M w
+    scratch must be untouched since); sigma = S^T r + Fq dddq + Ke ddq."""
+    _cumsum_x(xi, 3 * n, n, W, W3)
+    _pass2(G, grav, n, W, DC, DS)
+    _rev_cumsum_row(W, R, RQ, n)
+    _m_times(DC, d, w, 0, n, W, MW)
     for i in range(n):
-        sigma = rq[i] + fq[i] * dddq[i] + ke[i] * ddq[i]
-        u[i] = jr[i] / ke[i] * (r[i] + sigma) + ke[i] * (th[i] - q[i]) + fth[i] * dth[i]
+        sigma = W[RQ, i] + fq[i] * xi[3 * n + i] + ke[i] * xi[2 * n + i]
+        u[i] = (
+            jr[i] / ke[i] * (W[MW, i] + sigma) + ke[i] * (x[n + i] - x[i]) + fth[i] * x[3 * n + i]
+        )
 
 
-@njit(cache=True)
-def _link_accel(model, x, u, V, Mm, dx):
+@njit(**_JIT)
+def _open_loop(D, d, G, grav, ke, fq, fth, jr, n, x, u, W, DC, DS, L, dx):
     """dx = f(x, u) for the open-loop plant. Returns False on a singular mass matrix."""
-    D, d, G, grav, ke, fq, fth, jr = model
-    n = ke.shape[0]
-    q = x[0:n]
-    th = x[n : 2 * n]
-    dq = x[2 * n : 3 * n]
-    dth = x[3 * n : 4 * n]
-    phi, w1, cphi, sphi = V[0], V[1], V[3], V[4]
-    h, hq, rhs, y, z = V[5], V[6], V[7], V[8], V[9]
-    Mphi, L = Mm[0], Mm[1]
-    _cumsum(q, phi)
-    _cumsum(dq, w1)
-    _pass0(D, d, G, grav, phi, w1, cphi, sphi, Mphi, h)
-    _rev_cumsum(h, hq)
+    _cumsum_x(x, 0, n, W, PHI)
+    _cumsum_x(x, 2 * n, n, W, W1)
+    _pass0(D, G, grav, n, W, DC, DS)
+    ok = _cholesky(DC, d, L, n)
+    _rev_cumsum_row(W, H, HQ, n)
     for i in range(n):
-        rhs[i] = ke[i] * (th[i] - q[i]) - hq[i] - fq[i] * dq[i]
-        dx[i] = dq[i]
-        dx[n + i] = dth[i]
-        dx[3 * n + i] = (u[i] - ke[i] * (th[i] - q[i]) - fth[i] * dth[i]) / jr[i]
-    return _solve_m(Mphi, rhs, L, y, z, dx[2 * n : 3 * n])
+        spring = ke[i] * (x[n + i] - x[i])
+        W[RHS, i] = spring - W[HQ, i] - fq[i] * x[2 * n + i]
+        dx[i] = x[2 * n + i]
+        dx[n + i] = x[3 * n + i]
+        dx[3 * n + i] = (u[i] - spring - fth[i] * x[3 * n + i]) / jr[i]
+    _solve_m(L, W, RHS, dx, 2 * n, n)
+    return ok
 
 
 # ---------------------------------------------------------------------------------------------
 # batched public kernels (leading batch axis)
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def mass_matrix_batch(model, q, out):
     """out[b] = M(q[b]); q (B, N), out (B, N, N)."""
-    D, d = model[0], model[1]
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb, n = q.shape
-    phi = np.empty(n)
-    mphi = np.empty((n, n))
-    tmp = np.empty((n, n))
+    W, DC, DS, L = _scratch(n)
     for bi in range(nb):
-        _cumsum(q[bi], phi)
-        for a in range(n):
-            for b in range(n):
-                mphi[a, b] = D[a, b] * np.cos(phi[a] - phi[b])
-            mphi[a, a] += d[a]
-        # tmp = Mphi S (column sums from the right), out = S^T tmp
+        _cumsum_x(q[bi], 0, n, W, PHI)
+        _pass0(D, G, grav, n, W, DC, DS)
+        # out = S^T (DC + diag d) S: first column sums from the right, then rows from below
         for a in range(n):
             s = 0.0
             for b in range(n - 1, -1, -1):
-                s += mphi[a, b]
-                tmp[a, b] = s
+                s += DC[a, b] + (d[a] if a == b else 0.0)
+                L[a, b] = s
         for b in range(n):
             s = 0.0
             for a in range(n - 1, -1, -1):
-                s += tmp[a, b]
+                s += L[a, b]
                 out[bi, a, b] = s
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def bias_forces_batch(model, q, dq, out):
     """out[b] = C(q, dq) dq + g(q)."""
-    D, d, G, grav = model[0], model[1], model[2], model[3]
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb, n = q.shape
-    V, Mm = _scratch(n)
+    W, DC, DS, L = _scratch(n)
     for bi in range(nb):
-        _cumsum(q[bi], V[0])
-        _cumsum(dq[bi], V[1])
-        _pass0(D, d, G, grav, V[0], V[1], V[3], V[4], Mm[0], V[5])
-        _rev_cumsum(V[5], out[bi])
+        _cumsum_x(q[bi], 0, n, W, PHI)
+        _cumsum_x(dq[bi], 0, n, W, W1)
+        _pass0(D, G, grav, n, W, DC, DS)
+        _rev_cumsum_row(W, H, HQ, n)
+        for i in range(n):
+            out[bi, i] = W[HQ, i]
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def state_derivative_batch(model, x, u, out):
     """out[b] = f(x[b], u[b]). Returns the number of states with a singular mass matrix."""
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb = x.shape[0]
     n = u.shape[1]
-    V, Mm = _scratch(n)
+    W, DC, DS, L = _scratch(n)
     bad = 0
     for bi in range(nb):
-        if not _link_accel(model, x[bi], u[bi], V, Mm, out[bi]):
+        if not _open_loop(D, d, G, grav, ke, fq, fth, jr, n, x[bi], u[bi], W, DC, DS, L, out[bi]):
             bad += 1
     return bad
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def xi_batch(model, x, out):
     """out[b] = xi(x[b])."""
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb = x.shape[0]
     n = x.shape[1] // 4
-    V, Mm = _scratch(n)
+    W, DC, DS, L = _scratch(n)
     bad = 0
     for bi in range(nb):
-        if not _xi_core(model, x[bi], out[bi], V, Mm):
+        if not _xi_core(D, d, G, grav, ke, fq, n, x[bi], out[bi], W, DC, DS, L):
             bad += 1
     return bad
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def state_from_xi_batch(model, xi, out):
-    """out[b] = x such that xi(x) = xi[b] (explicit inverse, DESIGN.md section 3)."""
-    D, d, G, grav, ke, fq, fth, jr = model
+    """out[b] = x such that xi(x) = xi[b] (explicit inverse, DESIGN.md section 3):
+    theta = q + Ke^-1 (M ddq + eta + Fq dq), theta' = dq + Ke^-1 (M dddq + S^T h1 + Fq ddq)."""
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb = xi.shape[0]
     n = ke.shape[0]
-    V, Mm = _scratch(n)
-    phi, w1, w2, cphi, sphi, h, hq, t, mq = V[0], V[1], V[2], V[3], V[4], V[5], V[6], V[7], V[8]
-    Mphi = Mm[0]
+    W, DC, DS, L = _scratch(n)
     for bi in range(nb):
         s = xi[bi]
-        q = s[0:n]
-        dq = s[n : 2 * n]
-        ddq = s[2 * n : 3 * n]
-        dddq = s[3 * n : 4 * n]
-        _cumsum(q, phi)
-        _cumsum(dq, w1)
-        _cumsum(ddq, w2)
-        _pass0(D, d, G, grav, phi, w1, cphi, sphi, Mphi, h)
-        _rev_cumsum(h, hq)
-        # M ddq
-        for a in range(n):
-            acc = 0.0
-            for b in range(n):
-                acc += Mphi[a, b] * w2[b]
-            t[a] = acc
-        _rev_cumsum(t, mq)
         o = out[bi]
+        _cumsum_x(s, 0, n, W, PHI)
+        _cumsum_x(s, n, n, W, W1)
+        _cumsum_x(s, 2 * n, n, W, W2)
+        _pass0(D, G, grav, n, W, DC, DS)
+        _rev_cumsum_row(W, H, HQ, n)
+        _m_times(DC, d, s, 2 * n, n, W, MW)
         for i in range(n):
-            o[i] = q[i]
-            o[n + i] = q[i] + (mq[i] + hq[i] + fq[i] * dq[i]) / ke[i]
-            o[2 * n + i] = dq[i]
-        # theta' = q' + Ke^-1 (M dddq + S^T h1 + Fq ddq)
-        _pass1(D, G, grav, cphi, sphi, w1, w2, h)
-        _rev_cumsum(h, hq)
-        _cumsum(dddq, w2)  # reuse as S dddq
-        for a in range(n):
-            acc = 0.0
-            for b in range(n):
-                acc += Mphi[a, b] * w2[b]
-            t[a] = acc
-        _rev_cumsum(t, mq)
+            o[i] = s[i]
+            o[n + i] = s[i] + (W[MW, i] + W[HQ, i] + fq[i] * s[n + i]) / ke[i]
+            o[2 * n + i] = s[n + i]
+        _pass1(G, grav, n, W, DC, DS)
+        _rev_cumsum_row(W, H, HQ, n)
+        _m_times(DC, d, s, 3 * n, n, W, MW)
         for i in range(n):
-            o[3 * n + i] = dq[i] + (mq[i] + hq[i] + fq[i] * ddq[i]) / ke[i]
+            o[3 * n + i] = s[n + i] + (W[MW, i] + W[HQ, i] + fq[i] * s[2 * n + i]) / ke[i]
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def linearizing_torque_batch(model, x, w, out):
     """out[b] = u with q'''' = w[b] exactly at x[b]. Returns the count of singular states."""
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb = x.shape[0]
     n = w.shape[1]
-    V, Mm = _scratch(n)
+    W, DC, DS, L = _scratch(n)
     xi = np.empty(4 * n)
     bad = 0
     for bi in range(nb):
-        if not _xi_core(model, x[bi], xi, V, Mm):
+        if not _xi_core(D, d, G, grav, ke, fq, n, x[bi], xi, W, DC, DS, L):
             bad += 1
-        _torque_core(model, x[bi], xi, w[bi], V, Mm, out[bi])
+        _torque_core(d, G, grav, ke, fq, fth, jr, n, x[bi], xi, w[bi], W, DC, DS, out[bi])
     return bad
 
 
@@ -393,17 +403,18 @@ def linearizing_torque_batch(model, x, w, out):
 # closed loop in plant mode
 
 
-@njit(cache=True)
-def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, V, Mm, xi, w, u, dx):
-    """dx = f_plant(x, clip(u_ctrl(x, K xi_ctrl(x) + v))). Returns (ok, |u| peak over links)."""
-    n = v.shape[0]
-    ok = _xi_core(ctrl, x, xi, V, Mm)
+@njit(**_JIT)
+def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, dx):
+    """dx = f_plant(x, clip(u_ctrl(x, K xi_ctrl(x) + v))). Returns (ok, max_i |u_i|)."""
+    D, d, G, grav, ke, fq, fth, jr = ctrl
+    n = ke.shape[0]
+    ok = _xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L)
     for i in range(n):
         acc = v[i]
         for k in range(4):
             acc += K[i, k] * xi[k * n + i]
         w[i] = acc
-    _torque_core(ctrl, x, xi, w, V, Mm, u)
+    _torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u)
     peak = 0.0
     for i in range(n):
         if u[i] > umax[i]:
@@ -413,20 +424,20 @@ def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, V, Mm, xi, w, u, dx):
         if abs(u[i]) > peak:
             peak = abs(u[i])
     if same:
-        # reuse ddq from xi: the plant is the controller's model
-        D, d, G, grav, ke, fq, fth, jr = plant
+        # the plant is the controller's model: reuse ddq from xi
         for i in range(n):
             dx[i] = x[2 * n + i]
             dx[n + i] = x[3 * n + i]
             dx[2 * n + i] = xi[2 * n + i]
             dx[3 * n + i] = (u[i] - ke[i] * (x[n + i] - x[i]) - fth[i] * x[3 * n + i]) / jr[i]
     else:
-        ok = _link_accel(plant, x, u, V, Mm, dx) and ok
+        pD, pd, pG, pgrav, pke, pfq, pfth, pjr = plant
+        ok = _open_loop(pD, pd, pG, pgrav, pke, pfq, pfth, pjr, n, x, u, W, DC, DS, L, dx) and ok
     return ok, peak
 
 
-@njit(cache=True)
-def rk4_closed_loop_batch(ctrl, plant, same, K, v, umax, x, h, nsub, out, peak):
+@njit(**_JIT)
+def rk4_closed_loop_batch(ctrl_model, plant_model, same, K, v, umax, x, h, nsub, out, peak):
     """Integrate the closed loop over nsub RK4 steps of size h with v held constant.
 
     Args:
@@ -434,9 +445,11 @@ def rk4_closed_loop_batch(ctrl, plant, same, K, v, umax, x, h, nsub, out, peak):
             (updated in place, evaluated at every RK4 stage). Returns the number of states that
             became non-finite or met a singular mass matrix (their rows are left as computed).
     """
+    ctrl = unpack_model(ctrl_model)
+    plant = unpack_model(plant_model)
     nb = x.shape[0]
     n = v.shape[1]
-    V, Mm = _scratch(n)
+    W, DC, DS, L = _scratch(n)
     xi = np.empty(4 * n)
     w = np.empty(n)
     u = np.empty(n)
@@ -445,25 +458,35 @@ def rk4_closed_loop_batch(ctrl, plant, same, K, v, umax, x, h, nsub, out, peak):
     k3 = np.empty(4 * n)
     k4 = np.empty(4 * n)
     xs = np.empty(4 * n)
+    m = 4 * n
     bad = 0
     for bi in range(nb):
         vb = v[bi]
         xc = out[bi]
-        xc[:] = x[bi]
+        for j in range(m):
+            xc[j] = x[bi, j]
         good = True
         for _ in range(nsub):
-            ok1, p1 = _closed_loop_rhs(ctrl, plant, same, K, vb, umax, xc, V, Mm, xi, w, u, k1)
-            for j in range(4 * n):
+            ok1, p1 = _closed_loop_rhs(
+                ctrl, plant, same, K, vb, umax, xc, W, DC, DS, L, xi, w, u, k1
+            )
+            for j in range(m):
                 xs[j] = xc[j] + 0.5 * h * k1[j]
-            ok2, p2 = _closed_loop_rhs(ctrl, plant, same, K, vb, umax, xs, V, Mm, xi, w, u, k2)
-            for j in range(4 * n):
+            ok2, p2 = _closed_loop_rhs(
+                ctrl, plant, same, K, vb, umax, xs, W, DC, DS, L, xi, w, u, k2
+            )
+            for j in range(m):
                 xs[j] = xc[j] + 0.5 * h * k2[j]
-            ok3, p3 = _closed_loop_rhs(ctrl, plant, same, K, vb, umax, xs, V, Mm, xi, w, u, k3)
-            for j in range(4 * n):
+            ok3, p3 = _closed_loop_rhs(
+                ctrl, plant, same, K, vb, umax, xs, W, DC, DS, L, xi, w, u, k3
+            )
+            for j in range(m):
                 xs[j] = xc[j] + h * k3[j]
-            ok4, p4 = _closed_loop_rhs(ctrl, plant, same, K, vb, umax, xs, V, Mm, xi, w, u, k4)
+            ok4, p4 = _closed_loop_rhs(
+                ctrl, plant, same, K, vb, umax, xs, W, DC, DS, L, xi, w, u, k4
+            )
             finite = True
-            for j in range(4 * n):
+            for j in range(m):
                 xc[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
                 if not np.isfinite(xc[j]):
                     finite = False
@@ -478,13 +501,15 @@ def rk4_closed_loop_batch(ctrl, plant, same, K, v, umax, x, h, nsub, out, peak):
     return bad
 
 
-@njit(cache=True)
-def closed_loop_rhs_single(ctrl, plant, same, K, v, umax, x, dx):
+@njit(**_JIT)
+def closed_loop_rhs_single(ctrl_model, plant_model, same, K, v, umax, x, dx):
     """dx for one state (used by the solve_ivp reference integrator). Returns ok."""
+    ctrl = unpack_model(ctrl_model)
+    plant = unpack_model(plant_model)
     n = v.shape[0]
-    V, Mm = _scratch(n)
+    W, DC, DS, L = _scratch(n)
     xi = np.empty(4 * n)
     w = np.empty(n)
     u = np.empty(n)
-    ok, _ = _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, V, Mm, xi, w, u, dx)
+    ok, _ = _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, dx)
     return ok

@@ -29,7 +29,9 @@ from ej_gym.params import ArmParameters
 
 __all__ = ["ElasticArm", "joint_positions", "model_constants"]
 
-Model = tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+Model = tuple[
+    np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]
 
 
 def model_constants(params: ArmParameters) -> Model:
@@ -97,7 +99,8 @@ class ElasticArm:
     Attributes:
         params: the parameters (immutable).
         n_links: N.
-        model: the constant arrays used by the compiled kernels (see :func:`model_constants`).
+        constants: the constant arrays of the closed form (see :func:`model_constants`).
+        model: the same packed into one flat array, the form the compiled kernels take.
 
     Shapes: ``q, dq, w, u`` are (N,) or (B, N); ``x, xi`` are (4N,) or (B, 4N) with layouts
     ``x = (q, theta, dq, dtheta)`` and ``xi = (q, dq, ddq, dddq)``. Units: rad, rad/s, rad/s^2,
@@ -114,7 +117,8 @@ class ElasticArm:
             raise TypeError(f"ElasticArm: params must be ArmParameters, got {type(params)!r}")
         self.params = params
         self.n_links = params.n_links
-        self.model = model_constants(params)
+        self.constants = model_constants(params)
+        self.model = _k.pack_model(*self.constants)
 
     def __repr__(self) -> str:
         return f"ElasticArm(n_links={self.n_links})"
@@ -134,8 +138,7 @@ class ElasticArm:
             arr = arr[None, :]
         if arr.ndim != 2 or arr.shape[1] != width:
             raise ValueError(
-                f"ElasticArm: {name} must have shape ({width},) or (B, {width}), got "
-                f"{np.shape(a)}"
+                f"ElasticArm: {name} must have shape ({width},) or (B, {width}), got {np.shape(a)}"
             )
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"ElasticArm: {name} has non-finite entries")
@@ -144,7 +147,9 @@ class ElasticArm:
     @staticmethod
     def _check(bad: int, what: str) -> None:
         if bad:
-            raise ValueError(f"ElasticArm.{what}: mass matrix not positive definite at {bad} state(s)")
+            raise ValueError(
+                f"ElasticArm.{what}: mass matrix not positive definite at {bad} state(s)"
+            )
 
     # -- rigid-body terms -------------------------------------------------------------------
 
@@ -212,7 +217,7 @@ class ElasticArm:
         """``lambda(x) = J Ke^-1 M(q)``, the input gain of the linearizing torque, N m s^4/rad."""
         xb = np.asarray(x, dtype=np.float64)
         n = self.n_links
-        scale = (self.model[7] / self.model[4])[:, None]
+        scale = (self.constants[7] / self.constants[4])[:, None]
         return scale * self.mass_matrix(xb[..., :n])
 
     def rest_state(self, q: np.ndarray) -> np.ndarray:

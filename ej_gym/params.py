@@ -1,12 +1,12 @@
 """Physical parameters of a planar N-link arm with elastic joints, and presets.
 
 Conventions (DESIGN.md section 2): link ``i`` starts at joint ``i``, has length ``l_i``, mass
-``m_i``, centre of mass at distance ``c_i`` along the link and rotational inertia ``I_i`` about its
-centre of mass. Motor ``i`` sits at joint ``i``: motor 1 on the fixed base, motor ``i > 1`` carried at
-the tip of link ``i - 1`` (mass ``mr_i``, rotor inertia ``Jm_i`` turning with link ``i - 1``). The
-reflected motor inertia is ``J_i = Jm_i r_i**2``. Joint ``i`` is a linear torsional spring of
-stiffness ``Ke_i`` between the link angle ``q_i`` and the reflected motor angle ``theta_i``.
-Viscous friction acts on the links (``Fq``) and on the motors (``Ftheta``).
+``m_i``, centre of mass at distance ``c_i`` along the link and rotational inertia ``I_i`` about
+its centre of mass. Motor ``i`` sits at joint ``i``: motor 1 on the fixed base, motor ``i > 1``
+carried at the tip of link ``i - 1`` (mass ``mr_i``, rotor inertia ``Jm_i`` turning with link
+``i - 1``). The reflected motor inertia is ``J_i = Jm_i r_i**2``. Joint ``i`` is a linear
+torsional spring of stiffness ``Ke_i`` between the link angle ``q_i`` and the reflected motor
+angle ``theta_i``. Viscous friction acts on the links (``Fq``) and on the motors (``Ftheta``).
 
 Every array is per link, shape ``(N,)``, in SI units. ``motor_masses[0]`` and ``motor_inertias[0]``
 belong to the motor on the base: they do not move with any link, so they enter only ``J_1``.
@@ -218,8 +218,8 @@ def _paper_5r() -> ArmParameters:
     - Links: tapering aluminium links of 0.40 ... 0.20 m (reach 1.5 m) and 2.0 ... 0.6 kg, centre of
       mass at mid length, thin-rod inertia ``m l^2 / 12`` (the modelling of Spong, "Modeling and
       control of elastic joint robots", ASME J. Dyn. Sys. Meas. Control 109, 1987).
-    - Motors: 1.0 ... 0.4 kg with rotor inertias 6e-5 ... 1e-5 kg m^2 and gear ratio 100, the range of
-      brushless servo motors with harmonic drives (De Luca and Book, "Robots with flexible
+    - Motors: 1.0 ... 0.4 kg with rotor inertias 6e-5 ... 1e-5 kg m^2 and gear ratio 100, the range
+      of brushless servo motors with harmonic drives (De Luca and Book, "Robots with flexible
       elements", Springer Handbook of Robotics, 2016, ch. 11); reflected inertias J = 0.6 ... 0.1
       kg m^2.
     - Joint stiffness 3000 ... 1000 N m/rad: harmonic-drive torsional stiffness is of order 1e3-1e4

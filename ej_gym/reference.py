@@ -52,9 +52,7 @@ def rest_to_rest(q0: np.ndarray, q1: np.ndarray, duration: float, t: np.ndarray)
     return np.moveaxis(out, 0, 1).reshape(t.shape[0], 5 * q0.shape[0])
 
 
-def tracking_signal(
-    reference: np.ndarray, K: np.ndarray, n_links: int
-) -> np.ndarray:
+def tracking_signal(reference: np.ndarray, K: np.ndarray, n_links: int) -> np.ndarray:
     """``v = q_des'''' - K xi_des`` (paper eq. 33) per row of a :func:`rest_to_rest` reference.
 
     Args:

@@ -1,0 +1,125 @@
+"""The ``ej-gym`` command line.
+
+Subcommands:
+
+- ``ej-gym demo``: simulates the default arm (``paper-5r``) tracking a rest-to-rest reference
+  through the exact feedback linearization, in the exact mode, the RK4 plant mode and a tight
+  reference integrator, and prints the tracking error, the linearization error (how far the
+  nonlinear plant's ``xi(x(t))`` is from the linear chain's solution) and timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _design(name: str, n: int, alpha: float):
+    from ej_gym.linear import LinearDesign
+
+    if name == "lqr":
+        return LinearDesign.lqr(n, alpha=alpha)
+    if name == "sdp":
+        return LinearDesign.sdp(n, alpha=alpha)
+    if name == "place":
+        return LinearDesign.place(n, [-2.0, -2.5, -3.0, -3.5], alpha=min(alpha, 1.9))
+    raise ValueError(f"unknown design {name!r}")
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from ej_gym.dynamics import ElasticArm
+    from ej_gym.params import arm_preset
+    from ej_gym.reference import rest_to_rest, tracking_signal
+    from ej_gym.simulate import ExactClosedLoop, PlantClosedLoop, simulate_reference
+
+    params = arm_preset(args.arm)
+    arm = ElasticArm(params)
+    n = arm.n_links
+    design = _design(args.design, n, args.alpha)
+    rng = np.random.default_rng(args.seed)
+    q0 = rng.uniform(-0.5, 0.5, n)
+    q1 = q0 + rng.uniform(-1.0, 1.0, n)
+    dt = args.dt
+    steps = round(args.horizon / dt)
+    t_mid = (np.arange(steps) + 0.5) * dt
+    v_seq = tracking_signal(rest_to_rest(q0, q1, args.duration, t_mid), design.K, n)
+    t_grid = np.arange(steps + 1) * dt
+    q_des = rest_to_rest(q0, q1, args.duration, t_grid)[:, :n]
+    x0 = arm.rest_state(q0)
+    xi0 = arm.xi(x0)
+
+    def timed(fn, repeat=1):
+        best = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            out = fn()
+            best = min(best, time.perf_counter() - t0)
+        return out, best
+
+    exact = ExactClosedLoop(design, dt)
+    plant = PlantClosedLoop(arm, design, dt, substeps=args.substeps)
+    exact.rollout(xi0, v_seq[:2])  # warm up (numba compiles on first call)
+    plant.rollout(x0, v_seq[:2])
+    xi_exact, t_exact = timed(lambda: exact.rollout(xi0, v_seq), 5)
+    (x_plant, peaks, ok), t_plant = timed(lambda: plant.rollout(x0, v_seq), 3)
+    x_ref, t_ref = timed(lambda: simulate_reference(arm, design, x0, v_seq, dt))
+
+    scale = np.max(np.abs(xi_exact), axis=0)
+    scale[scale == 0] = 1.0
+
+    def lin_err(xs):
+        return np.max(np.abs(arm.xi(xs) - xi_exact) / scale)
+
+    print(f"ej-gym demo: arm {args.arm} (N = {n}), design {args.design} (alpha = {design.alpha})")
+    print(f"  reference: rest-to-rest in {args.duration} s, horizon {args.horizon} s, dt = {dt} s")
+    print(f"  P_11 (overshoot factor) per link: {np.round(design.overshoot_factor, 3)}")
+    print()
+    track = np.max(np.abs(xi_exact[:, :n] - q_des))
+    print(f"  tracking error max |q - q_des|          : {track:.3e} rad")
+    print(f"  peak motor torque                       : {np.max(peaks):.2f} N m")
+    print("  linearization error max |xi(x) - xi_lin| / max|xi_lin| (per coordinate):")
+    print(f"    RK4 plant mode ({args.substeps} sub-steps/period)   : {lin_err(x_plant):.3e}")
+    print(f"    reference DOP853 (rtol 1e-12)         : {lin_err(x_ref):.3e}")
+    joint = np.max(np.abs(x_plant[:, :n] - xi_exact[:, :n]))
+    print(f"  joint error RK4 vs exact                : {joint:.3e} rad")
+    print()
+    print("  timings (per control period):")
+    print(f"    exact mode        : {t_exact / steps * 1e6:9.2f} us")
+    print(f"    RK4 plant mode    : {t_plant / steps * 1e6:9.2f} us")
+    print(f"    reference DOP853  : {t_ref / steps * 1e6:9.2f} us")
+    return 0 if ok else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ej-gym", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="simulate the default arm tracking a reference")
+    demo.add_argument("--arm", default="paper-5r", help="arm preset (default paper-5r)")
+    demo.add_argument("--design", default="lqr", choices=["lqr", "sdp", "place"])
+    demo.add_argument("--alpha", type=float, default=0.5, help="CAF decay rate, 1/s")
+    demo.add_argument("--dt", type=float, default=0.02, help="control period, s")
+    demo.add_argument("--duration", type=float, default=3.0, help="reference move time, s")
+    demo.add_argument("--horizon", type=float, default=5.0, help="simulated time, s")
+    demo.add_argument("--substeps", type=int, default=4, help="RK4 sub-steps per period")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"ej-gym: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,36 @@
+"""Every script and CLI entry point runs end to end (as a subprocess, like a user would)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=600
+    )
+
+
+def test_bench_smoke():
+    res = run("scripts/bench.py", "--test")
+    assert res.returncode == 0, res.stderr
+    assert "plant RK4 step" in res.stdout and "pin crba+rnea" in res.stdout
+
+
+def test_demo_prints_linearization_error():
+    res = run("-m", "ej_gym.cli", "demo", "--horizon", "1.0", "--duration", "0.8")
+    assert res.returncode == 0, res.stderr
+    assert "linearization error" in res.stdout
+    # the tight reference integrator follows the linear chain closely
+    line = next(ln for ln in res.stdout.splitlines() if "reference DOP853" in ln)
+    assert float(line.split(":")[1]) < 1e-6
+
+
+def test_demo_bad_argument_is_a_clean_error():
+    res = run("-m", "ej_gym.cli", "demo", "--arm", "no-such-arm")
+    assert res.returncode == 2
+    assert "unknown preset" in res.stderr
