@@ -59,6 +59,16 @@ def block_to_flat(Phi: np.ndarray, Gamma: np.ndarray) -> tuple[np.ndarray, np.nd
     return full.reshape(*lead, 4 * n, 4 * n), gfull.reshape(*lead, 4 * n, n)
 
 
+def _check_period(owner: str, dt: float, substeps: int) -> tuple[float, int]:
+    """Validated (dt, substeps): a positive finite period and a positive integer count."""
+    dt = float(dt)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"{owner}: dt must be a positive finite time, got {dt}")
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"{owner}: substeps must be a positive integer, got {substeps}")
+    return dt, int(substeps)
+
+
 class ExactClosedLoop:
     """Exact discretisation of the closed loop in ``xi`` coordinates (the fast path).
 
@@ -70,13 +80,7 @@ class ExactClosedLoop:
     """
 
     def __init__(self, design: LinearDesign, dt: float, substeps: int = 1) -> None:
-        dt = float(dt)
-        if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"ExactClosedLoop: dt must be a positive finite time, got {dt}")
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(
-                f"ExactClosedLoop: substeps must be a positive integer, got {substeps}"
-            )
+        dt, substeps = _check_period("ExactClosedLoop", dt, substeps)
         self.design = design
         self.dt = dt
         self.substeps = int(substeps)
@@ -182,13 +186,7 @@ class PlantClosedLoop:
         plant: ArmParameters | ElasticArm | None = None,
         torque_limits: float | np.ndarray | None = None,
     ) -> None:
-        dt = float(dt)
-        if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"PlantClosedLoop: dt must be a positive finite time, got {dt}")
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(
-                f"PlantClosedLoop: substeps must be a positive integer, got {substeps}"
-            )
+        dt, substeps = _check_period("PlantClosedLoop", dt, substeps)
         if design.n_links != arm.n_links:
             raise ValueError(
                 f"PlantClosedLoop: design has {design.n_links} links, arm has {arm.n_links}"

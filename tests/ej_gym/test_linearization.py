@@ -221,3 +221,16 @@ def test_bad_inputs_raise_naming_the_argument():
         arm.linearizing_torque(np.zeros(8), np.zeros(3))
     with pytest.raises(TypeError, match="ArmParameters"):
         ElasticArm({"link_lengths": [1.0]})  # type: ignore[arg-type]
+
+
+def test_simulator_bad_periods_and_limits_raise(design_cache):
+    design = get_design(design_cache, 2)
+    arm = ElasticArm(uniform_arm(2))
+    with pytest.raises(ValueError, match="ExactClosedLoop: dt must be a positive"):
+        ExactClosedLoop(design, -0.1)
+    with pytest.raises(ValueError, match="PlantClosedLoop: substeps must be a positive integer"):
+        PlantClosedLoop(arm, design, 0.1, substeps=0)
+    with pytest.raises(ValueError, match="torque_limits must be > 0"):
+        PlantClosedLoop(arm, design, 0.1, torque_limits=-1.0)
+    with pytest.raises(ValueError, match="design has 2 links, arm has 3"):
+        PlantClosedLoop(ElasticArm(uniform_arm(3)), design, 0.1)
