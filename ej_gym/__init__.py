@@ -8,20 +8,36 @@ the linear design of the control autobisimulation function (:mod:`ej_gym.linear`
 from ej_gym.dynamics import ElasticArm, joint_positions
 from ej_gym.linear import LinearDesign
 from ej_gym.params import ARM_PRESETS, ArmParameters, arm_preset, uniform_arm
+from ej_gym.scenario import (
+    SCENARIO_PRESETS,
+    DesignSpec,
+    InitSet,
+    JointBoxGoal,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+)
 from ej_gym.simulate import ExactClosedLoop, PlantClosedLoop, simulate_reference
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ARM_PRESETS",
+    "SCENARIO_PRESETS",
     "ArmParameters",
+    "DesignSpec",
     "ElasticArm",
     "ExactClosedLoop",
+    "InitSet",
+    "JointBoxGoal",
     "LinearDesign",
     "PlantClosedLoop",
+    "Scenario",
+    "ScenarioError",
     "__version__",
     "arm_preset",
     "joint_positions",
+    "load_scenario",
     "simulate_reference",
     "uniform_arm",
 ]

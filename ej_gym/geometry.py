@@ -396,17 +396,14 @@ class PolygonRegion(_ArrayEqMixin):
             Shape ``(...)``; positive inside, 0 on the boundary, negative outside.
         """
         p = _as_points(points, "PolygonRegion.margin")
-        inner = self._line_distances(p).min(axis=-1)
+        inner = np.asarray(self._line_distances(p).min(axis=-1))
         outside = inner < 0.0
         if not np.any(outside):
             return inner
         v = self.vertices
         w = np.roll(v, -1, axis=0)
-        q = p[outside]
-        dist = _np_point_segment(q[:, None, :], v, w).min(axis=-1)
-        out = inner.copy()
-        out[outside] = -dist
-        return out
+        dist = _np_point_segment(p[..., None, :], v, w).min(axis=-1)
+        return np.where(outside, -dist, inner)
 
     def contains(self, points: Any) -> np.ndarray:
         """Whether each point lies in the closed polygon, shape ``(...)``."""

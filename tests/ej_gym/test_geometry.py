@@ -550,3 +550,10 @@ def test_world_argument_errors() -> None:
         DiskRegion([0, 0], 1.0).margin([np.nan, 0])
     with pytest.raises(ValueError, match=r"points must have shape"):
         PolygonRegion([[0, 0], [1, 0], [0, 1]]).contains([1.0, 2.0, 3.0])
+
+
+def test_polygon_region_margin_single_point_outside_and_inside():
+    region = PolygonRegion(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+    assert float(region.margin(np.array([2.0, 0.5]))) == pytest.approx(-1.0)
+    assert float(region.margin(np.array([0.5, 0.25]))) == pytest.approx(0.25)
+    assert region.margin(np.array([2.0, 0.5])).shape == ()

@@ -1,0 +1,1480 @@
+"""Scenarios: the arm, its obstacles, ``Init``, ``Goal``, the horizon, the control period, the
+linear design and the action scaling, loaded from TOML presets or built in Python.
+
+A :class:`Scenario` is a frozen, validated bundle. Every error is a :class:`ScenarioError` (a
+``ValueError``) whose message reads ``"<file or 'Scenario'>: <dotted.field>: <reason>"``, e.g.
+``"paper-5r.toml: init.q_low: has 4 entries but the arm has 5 links"``. An unknown field anywhere
+(top level or nested) is an error, so a typo never falls back to a default silently.
+
+TOML layout (the keys are the dataclass fields; ``[design_spec]`` holds the method, ``alpha`` and
+the method's options; per-link arrays may be given as one number for every link)::
+
+    name = "paper-5r"
+    description = "..."
+    t_max = 8.0                      # s
+    control_period = 0.02            # s
+    link_half_widths = [0.04, ...]   # m, (N,)
+    action_scale = 4000.0            # rad/s^4 of v per unit action, (N,)
+    max_joint_speed = 1.5            # rad/s, (N,)
+    max_joint_acceleration = 3.0     # rad/s^2, (N,)
+    # torque_limits = [...]          # N m, (N,), optional
+
+    [arm]                            # a preset, optionally with fields replaced ...
+    preset = "paper-5r"              # ... or every ArmParameters field explicitly
+
+    [init]                           # rad; dq_low / dq_high (rad/s) optional
+    q_low = [...]
+    q_high = [...]
+
+    [goal]                           # "disk" | "polygon" (end-effector, m) | "joint_box" (rad)
+    type = "disk"
+    center = [-0.94, 0.342]
+    radius = 0.12
+
+    [design_spec]                    # LinearDesign.sdp / .lqr / .place and their options
+    method = "sdp"
+    alpha = 0.5
+    gain_bound = 10.0
+
+    [[obstacles]]                    # "circle" | "polygon" | "segment" (pymunk static shapes)
+    type = "circle"
+    center = [0.804, 0.675]
+    radius = 0.17
+
+Presets (``ej_gym/scenarios/<name>.toml``; :data:`SCENARIO_PRESETS`) share one workspace, sized to
+the 1.5 m reach of every preset arm (base at the origin, angles from +x):
+
+- five obstacles on a ring of radii about 0.9 ... 1.5 m: a circle at 40 deg, a polygon post at
+  82 deg, a capsule (segment of radius 0.05 m) at 122 deg, polygon posts at -65 deg and 205 deg.
+  A curled arm (every point within 0.9 m of the base) passes under them; an extended arm sweeping
+  round hits them.
+- Goal: an end-effector disk of radius 0.12 m centred 1.0 m from the base at 160 deg.
+- Init: a box of rest configurations around the constant-curvature arc leaving the base at
+  ``phi0 = -0.9`` rad with curvature ``kappa = 0.8`` rad/m (link k points along
+  ``phi0 + kappa s_k``, ``s_k`` the arc length of its midpoint), every configuration of the box
+  at least 5 cm clear of every obstacle (measured on 10^6 samples, corners included). The box is
+  widest at the distal joints, whose motion moves little of the arm.
+- Dynamics and control, the same for all: ``design_spec`` SDP with ``alpha = 0.5`` 1/s and pole
+  radius 10 rad/s (K = [-583.6, -1047.5, -116.3, -11.4], P_11 = 1.186), ``control_period = 0.02`` s,
+  ``t_max = 8`` s (400 periods), ``max_joint_speed = 1.5`` rad/s, ``max_joint_acceleration = 3``
+  rad/s^2, ``action_scale = 4000`` rad/s^4, no torque limits.
+
+Why these numbers:
+
+- Straight-line collision: interpolating every joint linearly from the Init centre to a goal
+  configuration collides, for each preset (tested on the arc configuration ``phi0 = 1.2``,
+  ``kappa = 2.1`` whose tip is in the goal, and for paper-5r on the 452 collision-free goal
+  configurations among 10^5 random ones, all colliding). A collision-free path exists: the
+  piecewise-linear path through the arcs ``(phi0, kappa)`` = (-0.9, 0.8), (-1.35, 2.6),
+  (-1.2, 2.65), (0.3, 2.55), (1.2, 2.1) (curl, turn, uncurl into the goal) is free for every
+  preset (tested).
+- ``t_max``: that path, run as rest-to-rest smootherstep segments within the speed and acceleration
+  limits, takes 5.2 ... 6.1 s (tested below 8 s).
+- ``action_scale``: at rest the feedback holds ``v = -K_0 q``, and a motion adds ``-K_1 q' - K_2 q''
+  - K_3 q''' + q''''``; ``|K_0| pi + |K_1| 1.5 + |K_2| 3 = 3754`` rad/s^4 covers every joint angle
+  in ``[-pi, pi]`` at the speed and acceleration limits, rounded up to 4000 for the jerk and snap
+  terms. The witness path's signal peaks at 1700 ... 2210 rad/s^4 (tested to stay below).
+- The Init box is large enough that one demonstration started at its centre certifies at most a
+  quarter of it. The certificate of DESIGN.md section 6 bounds the displacement of link k by
+  ``sum_{j<=k} rho_jk |dq_j|`` (``rho_jk = l_j + ... + l_k``) with ``|dq_j| <= g_j psi_j``; over a
+  ball ``psi <= delta`` the largest such bound is ``delta ||(rho_jk g_j)_j||_2`` (Cauchy-Schwarz),
+  and at t = 0 it must stay below link k's clearance. So no demonstration from the rest state at
+  ``q`` is certified beyond :meth:`Scenario.lever_radius_bound` ``= min_k c_k(q) / ||(rho_jk
+  g_j)_j||``, and such a ball meets the rest slice in the ellipsoid ``sum_i P_i11 dq_i^2 <=
+  delta^2``. :meth:`Scenario.ball_fraction_bound` is that ellipsoid's volume over the box's. At
+  the Init centre (tested <= 1/4): paper-5r 0.115, planar-2r 0.165, planar-3r 0.146, planar-10r
+  0.102, planar-20r 0.099. Two limits of this figure: it holds for demonstrations from the
+  centre (over the whole box the same bound reaches, at the configurations farthest from the
+  obstacles, about 0.47 for 2r, 0.63 for 3r, 1.1 for 5r, 4 for 10r and 60 for 20r, sampled), and
+  for the lever-arm certificate (one that used the true distance to the nearest colliding state
+  could do better: in a collision-free box that distance exceeds the inscribed ball's radius,
+  and for a cube that ball already fills 0.79 of it in 2 joints and 0.52 in 3).
+
+Preset specifics: ``paper-5r`` uses arm preset ``paper-5r`` (tapered links 0.40 ... 0.20 m) with
+half-widths 0.04 ... 0.02 m and Init half-widths 0.15, 0.2, 0.25, 0.3, 0.4 rad; ``planar-Nr``
+(N = 2, 3, 10, 20) use arm preset ``planar-Nr`` (N equal links) with half-widths 0.03 m and Init
+half-widths from the same profile scaled by 5/N, then to 85 % of the largest collision-free box.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import importlib.resources
+import json
+import math
+import numbers
+import os
+import re
+import tomllib
+import types
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ej_gym.dynamics import ElasticArm, joint_positions
+from ej_gym.geometry import (
+    Circle,
+    DiskRegion,
+    ObstacleWorld,
+    Polygon,
+    PolygonRegion,
+    Segment,
+)
+from ej_gym.linear import LinearDesign
+from ej_gym.params import ARM_PRESETS, ArmParameters, arm_preset, uniform_arm
+
+__all__ = [
+    "SCENARIO_PRESETS",
+    "DesignSpec",
+    "Goal",
+    "InitSample",
+    "InitSet",
+    "JointBoxGoal",
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "scenario_preset_path",
+]
+
+SCENARIO_PRESETS: tuple[str, ...] = (
+    "paper-5r",
+    "planar-2r",
+    "planar-3r",
+    "planar-10r",
+    "planar-20r",
+)
+"""Names of the shipped presets (files ``ej_gym/scenarios/<name>.toml``)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# errors and validation helpers
+# ---------------------------------------------------------------------------------------------
+
+
+class ScenarioError(ValueError):
+    """A validation error: ``"<source>: <field>: <reason>"``.
+
+    Attributes:
+        source: the file, or the class that was constructed (``"Scenario"``, ``"InitSet"``, ...).
+        field: the dotted field path (``"init.q_low"``, ``"obstacles[2].radius"``), or ``None``
+            for an error about the whole file (malformed TOML).
+        reason: what is wrong.
+    """
+
+    def __init__(self, source: str, field: str | None, reason: str) -> None:
+        self.source = str(source)
+        self.field = field
+        self.reason = str(reason)
+        where = f"{self.source}: {field}: " if field else f"{self.source}: "
+        super().__init__(where + self.reason)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (ScenarioError, (self.source, self.field, self.reason))
+
+    def with_source(self, source: str) -> ScenarioError:
+        """The same error reported against another source (a file name)."""
+        return ScenarioError(source, self.field, self.reason)
+
+    def nested(self, source: str, prefix: str) -> ScenarioError:
+        """The error of a nested object, reported as ``source: prefix.field: reason``."""
+        if not self.field:
+            field = prefix
+        elif self.field.startswith("["):
+            field = prefix + self.field
+        else:
+            field = f"{prefix}.{self.field}"
+        return ScenarioError(source, field, self.reason)
+
+
+# Messages of the geometry and parameter classes start with "Class.field: ".
+_FOREIGN_FIELD = re.compile(
+    r"^(?:ArmParameters|Circle|Polygon|Segment|DiskRegion|PolygonRegion)\.(\w+): (.*)$", re.S
+)
+
+
+def _foreign(source: str, prefix: str, exc: Exception) -> ScenarioError:
+    """Re-report a ValueError of ArmParameters or a geometry class under ``prefix``."""
+    match = _FOREIGN_FIELD.match(str(exc))
+    if match:
+        return ScenarioError(source, f"{prefix}.{match.group(1)}", match.group(2))
+    return ScenarioError(source, prefix, str(exc))
+
+
+def _check_keys(
+    data: Any, source: str, field: str, required: Sequence[str], optional: Sequence[str] = ()
+) -> None:
+    if not isinstance(data, Mapping):
+        raise ScenarioError(source, field, f"expected a table, got {type(data).__name__}")
+    known = {*required, *optional}
+    for key in data:
+        if key not in known:
+            raise ScenarioError(
+                source,
+                f"{field}.{key}" if field else str(key),
+                f"unknown field; known: {', '.join(sorted(known))}",
+            )
+    for key in required:
+        if key not in data:
+            raise ScenarioError(source, f"{field}.{key}" if field else key, "missing")
+
+
+def _number(value: Any, source: str, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ScenarioError(source, field, f"must be a real number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ScenarioError(source, field, f"must be finite, got {x}")
+    return x
+
+
+def _vector(
+    value: Any,
+    source: str,
+    field: str,
+    n: int | None = None,
+    *,
+    sign: str | None = None,
+    broadcast: bool = False,
+) -> np.ndarray:
+    """A read-only finite float vector; ``sign`` is ``"positive"``, ``"nonnegative"`` or None."""
+    try:
+        raw = np.asarray(value)
+        if raw.dtype.kind not in "iuf":
+            raise TypeError(f"entries of type {raw.dtype}")
+        arr = np.array(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(source, field, f"not a numeric array ({exc})") from None
+    if arr.ndim == 0 and broadcast and n is not None:
+        arr = np.full(n, float(arr))
+    if arr.ndim != 1:
+        raise ScenarioError(source, field, f"must be a 1-D array, got shape {arr.shape}")
+    if n is not None and arr.shape[0] != n:
+        raise ScenarioError(source, field, f"has {arr.shape[0]} entries but the arm has {n} links")
+    if arr.shape[0] == 0:
+        raise ScenarioError(source, field, "must not be empty")
+    if not np.all(np.isfinite(arr)):
+        raise ScenarioError(source, field, f"every entry must be finite, got {arr.tolist()}")
+    if sign == "positive" and np.any(arr <= 0):
+        raise ScenarioError(source, field, f"every entry must be > 0, got {arr.tolist()}")
+    if sign == "nonnegative" and np.any(arr < 0):
+        raise ScenarioError(source, field, f"every entry must be >= 0, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _points(q: Any, n: int, owner: str) -> np.ndarray:
+    arr = np.asarray(q, dtype=np.float64)
+    if arr.ndim < 1 or arr.shape[-1] != n:
+        raise ValueError(f"{owner}: q must have shape (..., {n}), got {arr.shape}")
+    return arr
+
+
+def _arrays_equal(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return (
+            isinstance(a, np.ndarray)
+            and isinstance(b, np.ndarray)
+            and a.shape == b.shape
+            and np.array_equal(a, b)
+        )
+    return a == b
+
+
+# ---------------------------------------------------------------------------------------------
+# Init
+# ---------------------------------------------------------------------------------------------
+
+
+class InitSample(NamedTuple):
+    """Initial joint angles ``q`` (rad) and velocities ``dq`` (rad/s), each ``(..., N)``."""
+
+    q: np.ndarray
+    dq: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class InitSet:
+    """``Init``: a box of rest configurations in joint space, optionally with a velocity box.
+
+    The initial state for joint angles ``q`` is the static balance (motor angles from
+    :meth:`ElasticArm.rest_state`); with a velocity box the joints may also start moving
+    (:meth:`Scenario.initial_state`).
+
+    Attributes:
+        q_low, q_high: (N,) joint-angle bounds, rad, finite, ``q_low <= q_high`` (equal bounds
+            fix a joint).
+        dq_low, dq_high: (N,) joint-velocity bounds, rad/s, or both ``None`` (start at rest).
+
+    Raises:
+        ScenarioError: naming the field and the reason.
+    """
+
+    q_low: np.ndarray
+    q_high: np.ndarray
+    dq_low: np.ndarray | None = None
+    dq_high: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        src = "InitSet"
+        lo = _vector(self.q_low, src, "q_low")
+        hi = _vector(self.q_high, src, "q_high")
+        if hi.shape != lo.shape:
+            raise ScenarioError(
+                src, "q_high", f"has {hi.shape[0]} entries but q_low has {lo.shape[0]}"
+            )
+        if np.any(lo > hi):
+            i = int(np.argmax(lo > hi))
+            raise ScenarioError(src, "q_low", f"exceeds q_high at joint {i} ({lo[i]} > {hi[i]})")
+        object.__setattr__(self, "q_low", lo)
+        object.__setattr__(self, "q_high", hi)
+        if (self.dq_low is None) != (self.dq_high is None):
+            missing = "dq_high" if self.dq_high is None else "dq_low"
+            raise ScenarioError(src, missing, "dq_low and dq_high must be given together")
+        if self.dq_low is not None:
+            dlo = _vector(self.dq_low, src, "dq_low", lo.shape[0])
+            dhi = _vector(self.dq_high, src, "dq_high", lo.shape[0])
+            if np.any(dlo > dhi):
+                i = int(np.argmax(dlo > dhi))
+                raise ScenarioError(
+                    src, "dq_low", f"exceeds dq_high at joint {i} ({dlo[i]} > {dhi[i]})"
+                )
+            object.__setattr__(self, "dq_low", dlo)
+            object.__setattr__(self, "dq_high", dhi)
+
+    @property
+    def n_joints(self) -> int:
+        """N."""
+        return int(self.q_low.shape[0])
+
+    @property
+    def has_velocity(self) -> bool:
+        """Whether the joints may start moving (a velocity box is given)."""
+        return self.dq_low is not None
+
+    @property
+    def center(self) -> np.ndarray:
+        """Centre of the joint box, (N,), rad."""
+        return 0.5 * (self.q_low + self.q_high)
+
+    @property
+    def half_widths(self) -> np.ndarray:
+        """Half the side lengths of the joint box, (N,), rad."""
+        return 0.5 * (self.q_high - self.q_low)
+
+    @property
+    def volume(self) -> float:
+        """Volume of the joint box, rad^N (the velocity box is not included)."""
+        return float(np.prod(self.q_high - self.q_low))
+
+    def contains(self, q: Any, dq: Any = None) -> np.ndarray:
+        """Whether ``(q, dq)`` lies in Init (closed box), shape ``(...)``.
+
+        Args:
+            q: (..., N) joint angles, rad.
+            dq: (..., N) joint velocities, rad/s; ``None`` means at rest (then, with a velocity
+                box, zero must lie in it).
+        """
+        q = _points(q, self.n_joints, "InitSet.contains")
+        inside = np.all((q >= self.q_low) & (q <= self.q_high), axis=-1)
+        dqa = np.zeros_like(q) if dq is None else _points(dq, self.n_joints, "InitSet.contains")
+        if self.has_velocity:
+            assert self.dq_low is not None and self.dq_high is not None
+            ok = np.all((dqa >= self.dq_low) & (dqa <= self.dq_high), axis=-1)
+        else:
+            ok = np.all(dqa == 0.0, axis=-1)
+        return inside & ok
+
+    def sample(self, rng: Any = None, size: int | tuple[int, ...] | None = None) -> InitSample:
+        """Uniform samples of Init.
+
+        Args:
+            rng: a ``numpy.random.Generator`` (or a seed for ``numpy.random.default_rng``).
+            size: number (or shape) of samples; ``None`` for one sample of shape (N,).
+
+        Returns:
+            :class:`InitSample` ``(q, dq)``, each ``(*size, N)``; ``dq`` is zero without a
+            velocity box.
+        """
+        gen = np.random.default_rng(rng)
+        shape = () if size is None else ((size,) if isinstance(size, int) else tuple(size))
+        q = gen.uniform(self.q_low, self.q_high, size=(*shape, self.n_joints))
+        if self.has_velocity:
+            dq = gen.uniform(self.dq_low, self.dq_high, size=(*shape, self.n_joints))
+        else:
+            dq = np.zeros_like(q)
+        return InitSample(q=q, dq=dq)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain lists; the velocity bounds only when given."""
+        out: dict[str, Any] = {"q_low": self.q_low.tolist(), "q_high": self.q_high.tolist()}
+        if self.has_velocity:
+            assert self.dq_low is not None and self.dq_high is not None
+            out["dq_low"] = self.dq_low.tolist()
+            out["dq_high"] = self.dq_high.tolist()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> InitSet:
+        """Inverse of :meth:`to_dict`; an unknown key is an error."""
+        _check_keys(data, "InitSet", "", ("q_low", "q_high"), ("dq_low", "dq_high"))
+        return cls(**data)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, InitSet):
+            return NotImplemented
+        return all(
+            _arrays_equal(getattr(self, f.name), getattr(other, f.name))
+            for f in dataclasses.fields(self)
+        )
+
+    def __hash__(self) -> int:
+        return hash(json.dumps(self.to_dict(), sort_keys=True))
+
+
+# ---------------------------------------------------------------------------------------------
+# Goal
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class JointBoxGoal:
+    """A goal given as a box in joint space (closed).
+
+    Attributes:
+        q_low, q_high: (N,) bounds, rad, finite, ``q_low < q_high`` (a goal needs an interior).
+    """
+
+    q_low: np.ndarray
+    q_high: np.ndarray
+
+    def __post_init__(self) -> None:
+        src = "JointBoxGoal"
+        lo = _vector(self.q_low, src, "q_low")
+        hi = _vector(self.q_high, src, "q_high")
+        if hi.shape != lo.shape:
+            raise ScenarioError(
+                src, "q_high", f"has {hi.shape[0]} entries but q_low has {lo.shape[0]}"
+            )
+        if np.any(lo >= hi):
+            i = int(np.argmax(lo >= hi))
+            raise ScenarioError(
+                src, "q_low", f"must be < q_high at every joint (joint {i}: {lo[i]} >= {hi[i]})"
+            )
+        object.__setattr__(self, "q_low", lo)
+        object.__setattr__(self, "q_high", hi)
+
+    @property
+    def n_joints(self) -> int:
+        """N."""
+        return int(self.q_low.shape[0])
+
+    @property
+    def center(self) -> np.ndarray:
+        """Centre of the box, (N,), rad."""
+        return 0.5 * (self.q_low + self.q_high)
+
+    def margin(self, q: Any) -> np.ndarray:
+        """``min_i min(q_i - q_low_i, q_high_i - q_i)``, rad, shape ``(...)``.
+
+        The exact signed max-norm distance to the box boundary: positive inside (distance to the
+        nearest face), 0 on the boundary, minus the max-norm distance to the box outside.
+        """
+        q = _points(q, self.n_joints, "JointBoxGoal.margin")
+        return np.minimum(q - self.q_low, self.q_high - q).min(axis=-1)
+
+    def contains(self, q: Any) -> np.ndarray:
+        """Whether each configuration lies in the closed box, shape ``(...)``."""
+        return self.margin(q) >= 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"type": "joint_box", "q_low": [...], "q_high": [...]}``."""
+        return {"type": "joint_box", "q_low": self.q_low.tolist(), "q_high": self.q_high.tolist()}
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, JointBoxGoal):
+            return NotImplemented
+        return np.array_equal(self.q_low, other.q_low) and np.array_equal(self.q_high, other.q_high)
+
+    def __hash__(self) -> int:
+        return hash((self.q_low.tobytes(), self.q_high.tobytes()))
+
+
+Goal = DiskRegion | PolygonRegion | JointBoxGoal
+"""A workspace region for the end-effector (m) or a joint-space box (rad)."""
+
+_GOAL_KEYS: dict[str, tuple[type, tuple[str, ...]]] = {
+    "disk": (DiskRegion, ("center", "radius")),
+    "polygon": (PolygonRegion, ("vertices",)),
+    "joint_box": (JointBoxGoal, ("q_low", "q_high")),
+}
+
+_OBSTACLE_KEYS: dict[str, tuple[type, tuple[str, ...], tuple[str, ...]]] = {
+    "circle": (Circle, ("center", "radius"), ()),
+    "polygon": (Polygon, ("vertices",), ()),
+    "segment": (Segment, ("a", "b"), ("radius",)),
+}
+
+
+def _typed_from_dict(
+    data: Any, source: str, field: str, table: Mapping[str, tuple], what: str
+) -> Any:
+    if not isinstance(data, Mapping):
+        raise ScenarioError(source, field, f"expected a table, got {type(data).__name__}")
+    if "type" not in data:
+        raise ScenarioError(source, f"{field}.type", f"missing (one of {', '.join(table)})")
+    kind = data["type"]
+    if kind not in table:
+        raise ScenarioError(
+            source, f"{field}.type", f"unknown {what} type {kind!r}; known: {', '.join(table)}"
+        )
+    cls, required, *rest = table[kind]
+    optional = rest[0] if rest else ()
+    _check_keys(data, source, field, ("type", *required), optional)
+    kwargs = {k: v for k, v in data.items() if k != "type"}
+    try:
+        return cls(**kwargs)
+    except ScenarioError as exc:
+        raise exc.nested(source, field) from None
+    except ValueError as exc:
+        raise _foreign(source, field, exc) from None
+
+
+def _goal_from_dict(data: Any, source: str = "Scenario", field: str = "goal") -> Goal:
+    return _typed_from_dict(data, source, field, _GOAL_KEYS, "goal")
+
+
+def _obstacle_from_dict(data: Any, source: str, field: str) -> Circle | Polygon | Segment:
+    return _typed_from_dict(data, source, field, _OBSTACLE_KEYS, "obstacle")
+
+
+# ---------------------------------------------------------------------------------------------
+# the linear design
+# ---------------------------------------------------------------------------------------------
+
+_DESIGN_OPTIONS: dict[str, tuple[str, ...]] = {
+    "sdp": ("gain_bound", "margin", "solver"),
+    "lqr": ("Q", "R", "lyap_Q"),
+    "place": ("lyap_Q", "poles"),
+}
+
+
+def _freeze(value: Any) -> Any:
+    """Lists to tuples, recursively (hashable options)."""
+    if isinstance(value, list | tuple):
+        return tuple(_freeze(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return _freeze(value.tolist())
+    return value
+
+
+def _thaw(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_thaw(v) for v in value]
+    return value
+
+
+def _weight_option(value: Any, source: str, field: str) -> None:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ScenarioError(
+            source, field, "must be 4 diagonal entries or a 4x4 array of numbers"
+        ) from None
+    if arr.shape not in ((4,), (4, 4)) or not np.all(np.isfinite(arr)):
+        raise ScenarioError(
+            source, field, f"must be 4 finite diagonal entries or a finite 4x4 array, got {value!r}"
+        )
+
+
+def _poles(value: Any, source: str, field: str) -> list[complex]:
+    if not isinstance(value, list | tuple) or len(value) != 4:
+        raise ScenarioError(source, field, f"must be 4 poles, got {value!r}")
+    out = []
+    for p in value:
+        if isinstance(p, list | tuple) and len(p) == 2:
+            re_, im = (_number(x, source, field) for x in p)
+            out.append(complex(re_, im))
+        else:
+            out.append(complex(_number(p, source, field), 0.0))
+    return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DesignSpec:
+    """How to build the :class:`~ej_gym.linear.LinearDesign` (identical for every link).
+
+    Attributes:
+        method: ``"sdp"`` (:meth:`LinearDesign.sdp`), ``"lqr"`` or ``"place"``.
+        alpha: decay rate of the CAF, 1/s, ``>= 0`` (``> 0`` for ``"sdp"``).
+        options: the method's keyword arguments: ``sdp``: ``gain_bound`` (rad/s), ``solver``,
+            ``margin``; ``lqr``: ``Q`` (4 diagonal entries or 4x4), ``R``, ``lyap_Q``; ``place``:
+            ``poles`` (required; 4 numbers or ``[re, im]`` pairs, 1/s), ``lyap_Q``. An unknown
+            option is an error.
+
+    Cheap checks (names, types, signs) run at construction; the design itself is built (and
+    verified by :class:`LinearDesign`) on :meth:`build`, cached per ``(spec, n_links)``.
+    """
+
+    method: str = "sdp"
+    alpha: float = 0.5
+    options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        src = "DesignSpec"
+        if self.method not in _DESIGN_OPTIONS:
+            raise ScenarioError(
+                src, "method", f"must be one of {', '.join(_DESIGN_OPTIONS)}, got {self.method!r}"
+            )
+        alpha = _number(self.alpha, src, "alpha")
+        if alpha < 0 or (self.method == "sdp" and alpha == 0):
+            need = "> 0 for method 'sdp'" if self.method == "sdp" else ">= 0"
+            raise ScenarioError(src, "alpha", f"must be {need} (1/s), got {alpha}")
+        if not isinstance(self.options, Mapping):
+            raise ScenarioError(src, "options", f"must be a mapping, got {self.options!r}")
+        known = _DESIGN_OPTIONS[self.method]
+        for key in self.options:
+            if key not in known:
+                raise ScenarioError(
+                    src,
+                    str(key),
+                    f"unknown option for method {self.method!r}; known: {', '.join(known)}",
+                )
+        opts = {k: _freeze(self.options[k]) for k in sorted(self.options)}
+        if "gain_bound" in opts:
+            gb = _number(opts["gain_bound"], src, "gain_bound")
+            if gb <= alpha:
+                raise ScenarioError(src, "gain_bound", f"must be > alpha = {alpha}, got {gb}")
+        if "margin" in opts and not 0 < _number(opts["margin"], src, "margin") <= 1e-3:
+            raise ScenarioError(src, "margin", f"must be in (0, 1e-3], got {opts['margin']}")
+        if "solver" in opts and not isinstance(opts["solver"], str):
+            raise ScenarioError(src, "solver", f"must be a solver name, got {opts['solver']!r}")
+        if "R" in opts and _number(opts["R"], src, "R") <= 0:
+            raise ScenarioError(src, "R", f"must be > 0, got {opts['R']}")
+        for key in ("Q", "lyap_Q"):
+            if key in opts:
+                _weight_option(opts[key], src, key)
+        if self.method == "place":
+            if "poles" not in opts:
+                raise ScenarioError(src, "poles", "required for method 'place'")
+            poles = _poles(opts["poles"], src, "poles")
+            if any(p.real >= -alpha for p in poles):
+                raise ScenarioError(
+                    src, "poles", f"every pole needs real part < -alpha = {-alpha}, got {poles}"
+                )
+        object.__setattr__(self, "alpha", alpha)
+        object.__setattr__(self, "options", types.MappingProxyType(opts))
+
+    def build(self, n_links: int) -> LinearDesign:
+        """The verified design for ``n_links`` links (cached; LinearDesign is immutable)."""
+        return _build_design(self, int(n_links))
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"method": ..., "alpha": ..., <options>}`` (the TOML ``[design_spec]`` table)."""
+        out: dict[str, Any] = {"method": self.method, "alpha": self.alpha}
+        out.update({k: _thaw(v) for k, v in self.options.items()})
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> DesignSpec:
+        """Inverse of :meth:`to_dict`; ``method`` defaults to ``"sdp"``, ``alpha`` to 0.5."""
+        if not isinstance(data, Mapping):
+            raise ScenarioError("DesignSpec", None, f"expected a table, got {data!r}")
+        options = {k: v for k, v in data.items() if k not in ("method", "alpha")}
+        return cls(method=data.get("method", "sdp"), alpha=data.get("alpha", 0.5), options=options)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, DesignSpec):
+            return NotImplemented
+        return (self.method, self.alpha, dict(self.options)) == (
+            other.method,
+            other.alpha,
+            dict(other.options),
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.method, self.alpha, tuple(self.options.items())))
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (DesignSpec, (self.method, self.alpha, dict(self.options)))
+
+
+@functools.lru_cache(maxsize=64)
+def _build_design(spec: DesignSpec, n_links: int) -> LinearDesign:
+    opts = dict(spec.options)
+    if spec.method == "sdp":
+        return LinearDesign.sdp(n_links, alpha=spec.alpha, **opts)
+    for key in ("Q", "lyap_Q"):
+        if key in opts:
+            opts[key] = np.array(opts[key], dtype=np.float64)
+    if spec.method == "lqr":
+        return LinearDesign.lqr(n_links, alpha=spec.alpha, **opts)
+    opts["poles"] = _poles(opts["poles"], "DesignSpec", "poles")
+    return LinearDesign.place(n_links, alpha=spec.alpha, **opts)
+
+
+# ---------------------------------------------------------------------------------------------
+# resampling for the n_links override
+# ---------------------------------------------------------------------------------------------
+
+
+def _link_midpoints(lengths: np.ndarray) -> np.ndarray:
+    """Arc length of each link's midpoint as a fraction of the reach, (N,)."""
+    return (np.cumsum(lengths) - 0.5 * lengths) / lengths.sum()
+
+
+def _resample_per_link(values: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Linear interpolation over the normalised link-midpoint position (constant at the ends)."""
+    return np.interp(_link_midpoints(new), _link_midpoints(old), values)
+
+
+def _resample_configuration(q: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Joint angles of the ``new`` arm that trace the ``old`` arm's shape.
+
+    The new joints are placed at the same fractions of the reach along the old arm's polyline,
+    and each new link takes the direction of the chord between its two joints (unwrapped to the
+    old link direction at the chord's midpoint).
+    """
+    phi_old = np.cumsum(q)
+    pts_old = joint_positions(q, old)
+    s_old = np.concatenate([[0.0], np.cumsum(old)]) / old.sum()
+    s_new = np.concatenate([[0.0], np.cumsum(new)]) / new.sum()
+    s_new[-1] = 1.0
+
+    def point(s: float) -> np.ndarray:
+        k = min(int(np.searchsorted(s_old, s, side="right")) - 1, old.shape[0] - 1)
+        t = (s - s_old[k]) * old.sum()
+        return pts_old[k] + t * np.array([math.cos(phi_old[k]), math.sin(phi_old[k])])
+
+    pts = np.array([point(s) for s in s_new])
+    chord = np.diff(pts, axis=0)
+    phi = np.arctan2(chord[:, 1], chord[:, 0])
+    mids = 0.5 * (s_new[:-1] + s_new[1:])
+    idx = np.minimum(np.searchsorted(s_old, mids, side="right") - 1, old.shape[0] - 1)
+    ref = phi_old[idx]
+    phi = ref + np.mod(phi - ref + math.pi, 2.0 * math.pi) - math.pi
+    return np.diff(np.concatenate([[0.0], phi]))
+
+
+# ---------------------------------------------------------------------------------------------
+# the scenario
+# ---------------------------------------------------------------------------------------------
+
+_PER_LINK = ("link_half_widths", "action_scale", "max_joint_speed", "max_joint_acceleration")
+_TOP_REQUIRED = (
+    "name",
+    "arm",
+    "init",
+    "goal",
+    "t_max",
+    "control_period",
+    *_PER_LINK,
+)
+_TOP_OPTIONAL = ("description", "obstacles", "design_spec", "torque_limits")
+_NESTED = ("arm", "init", "goal")  # built by from_dict from their tables
+_ARM_FIELDS = tuple(f.name for f in dataclasses.fields(ArmParameters))
+
+
+@dataclasses.dataclass(frozen=True, eq=False, kw_only=True)
+class Scenario:
+    """A reach-avoid task for a planar elastic-joint arm, validated at construction.
+
+    Attributes:
+        name: a non-empty label.
+        arm: the arm's physical parameters (N links).
+        obstacles: the static obstacles (:class:`~ej_gym.geometry.Circle`, ``Polygon``,
+            ``Segment``), a tuple; may be empty.
+        link_half_widths: (N,) half-width of each link's capsule, m, > 0.
+        init: ``Init`` (:class:`InitSet` with N joints).
+        goal: ``Goal``: a :class:`~ej_gym.geometry.DiskRegion` or ``PolygonRegion`` for the
+            end-effector (m), or a :class:`JointBoxGoal` (rad).
+        t_max: horizon ``T_max``, s; ``t_max > control_period``.
+        control_period: the period over which ``v`` is held constant, s, > 0.
+        design_spec: how to build the linear design (:class:`DesignSpec`).
+        action_scale: (N,) physical ``v`` per unit action, rad/s^4, > 0 (an action in ``[-1, 1]``
+            maps to ``v = action_scale * action``).
+        max_joint_speed: (N,) rad/s, > 0, for the planners' time parameterisation.
+        max_joint_acceleration: (N,) rad/s^2, > 0, likewise.
+        torque_limits: (N,) N m, > 0, or ``None`` (unlimited).
+        description: free text.
+
+    Cross-field checks: every per-link array has N entries; ``t_max > control_period > 0``;
+    the Init centre is collision-free and not in the goal; the goal is reachable (a workspace
+    goal meets the annulus ``r_min <= |p| <= reach`` the end-effector can reach).
+
+    Raises:
+        ScenarioError: ``"Scenario: <field>: <reason>"`` (from a file: the file's name instead).
+    """
+
+    name: str
+    arm: ArmParameters
+    obstacles: tuple[Circle | Polygon | Segment, ...] = ()
+    link_half_widths: np.ndarray
+    init: InitSet
+    goal: Goal
+    t_max: float
+    control_period: float
+    design_spec: DesignSpec = DesignSpec()
+    action_scale: np.ndarray
+    max_joint_speed: np.ndarray
+    max_joint_acceleration: np.ndarray
+    torque_limits: np.ndarray | None = None
+    description: str = ""
+
+    # -- validation ------------------------------------------------------------------------
+    def __post_init__(self) -> None:
+        src = "Scenario"
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ScenarioError(src, "name", f"must be a non-empty string, got {self.name!r}")
+        if not isinstance(self.description, str):
+            raise ScenarioError(src, "description", "must be a string")
+        if not isinstance(self.arm, ArmParameters):
+            raise ScenarioError(src, "arm", f"must be ArmParameters, got {type(self.arm).__name__}")
+        n = self.arm.n_links
+        if isinstance(self.obstacles, str | bytes) or not isinstance(
+            self.obstacles, Sequence | tuple
+        ):
+            raise ScenarioError(src, "obstacles", "must be a sequence of obstacles")
+        obstacles = tuple(self.obstacles)
+        for i, ob in enumerate(obstacles):
+            if not isinstance(ob, Circle | Polygon | Segment):
+                raise ScenarioError(
+                    src, f"obstacles[{i}]", f"must be a Circle, Polygon or Segment, got {ob!r}"
+                )
+        object.__setattr__(self, "obstacles", obstacles)
+        for name in _PER_LINK:
+            object.__setattr__(
+                self,
+                name,
+                _vector(getattr(self, name), src, name, n, sign="positive", broadcast=True),
+            )
+        if self.torque_limits is not None:
+            object.__setattr__(
+                self,
+                "torque_limits",
+                _vector(
+                    self.torque_limits, src, "torque_limits", n, sign="positive", broadcast=True
+                ),
+            )
+        if not isinstance(self.init, InitSet):
+            raise ScenarioError(src, "init", f"must be an InitSet, got {type(self.init).__name__}")
+        if self.init.n_joints != n:
+            raise ScenarioError(
+                src, "init.q_low", f"has {self.init.n_joints} entries but the arm has {n} links"
+            )
+        if not isinstance(self.goal, DiskRegion | PolygonRegion | JointBoxGoal):
+            raise ScenarioError(
+                src,
+                "goal",
+                f"must be a DiskRegion, PolygonRegion or JointBoxGoal, got "
+                f"{type(self.goal).__name__}",
+            )
+        if isinstance(self.goal, JointBoxGoal) and self.goal.n_joints != n:
+            raise ScenarioError(
+                src, "goal.q_low", f"has {self.goal.n_joints} entries but the arm has {n} links"
+            )
+        period = _number(self.control_period, src, "control_period")
+        if period <= 0:
+            raise ScenarioError(src, "control_period", f"must be > 0 (s), got {period}")
+        t_max = _number(self.t_max, src, "t_max")
+        if t_max <= period:
+            raise ScenarioError(
+                src, "t_max", f"must exceed control_period = {period} s, got {t_max}"
+            )
+        object.__setattr__(self, "control_period", period)
+        object.__setattr__(self, "t_max", t_max)
+        if not isinstance(self.design_spec, DesignSpec):
+            raise ScenarioError(
+                src, "design_spec", f"must be a DesignSpec, got {type(self.design_spec).__name__}"
+            )
+        self._check_goal_reachable(src)
+        self._check_init_center(src)
+
+    def _check_goal_reachable(self, src: str) -> None:
+        if isinstance(self.goal, JointBoxGoal):
+            return
+        lengths = self.arm.link_lengths
+        reach = float(lengths.sum())
+        r_min = max(0.0, 2.0 * float(lengths.max()) - reach)
+        if isinstance(self.goal, DiskRegion):
+            dist = float(np.hypot(*self.goal.center))
+            nearest, farthest = max(0.0, dist - self.goal.radius), dist + self.goal.radius
+        else:
+            nearest = max(0.0, -float(self.goal.margin(np.zeros((1, 2)))[0]))
+            farthest = float(np.hypot(self.goal.vertices[:, 0], self.goal.vertices[:, 1]).max())
+        if nearest >= reach:
+            raise ScenarioError(
+                src,
+                "goal",
+                f"unreachable: its nearest point is {nearest:.6g} m from the base, beyond the "
+                f"arm's reach of {reach:.6g} m",
+            )
+        if farthest <= r_min:
+            raise ScenarioError(
+                src,
+                "goal",
+                f"unreachable: its farthest point is {farthest:.6g} m from the base, inside the "
+                f"{r_min:.6g} m the end-effector cannot come closer than",
+            )
+
+    def _check_init_center(self, src: str) -> None:
+        center = self.init.center
+        clearance = self.link_clearances(center)
+        if np.any(clearance <= 0):
+            k = int(np.argmin(clearance))
+            nearest = self.world.nearest(self.joint_positions(center), self.link_half_widths)
+            ob = int(nearest.obstacle[k])
+            raise ScenarioError(
+                src,
+                "init",
+                f"the centre configuration {center.tolist()} collides: link {k} meets "
+                f"obstacles[{ob}] (clearance {clearance[k]:.4g} m)",
+            )
+        if bool(self.in_goal(center)):
+            raise ScenarioError(
+                src, "init", f"the centre configuration {center.tolist()} is already in the goal"
+            )
+
+    # -- derived quantities ----------------------------------------------------------------
+    @property
+    def n_links(self) -> int:
+        """N."""
+        return self.arm.n_links
+
+    @property
+    def reach(self) -> float:
+        """Sum of the link lengths, m."""
+        return self.arm.reach
+
+    @property
+    def max_steps(self) -> int:
+        """Whole control periods within ``t_max``: ``floor(t_max / control_period)``."""
+        return math.floor(self.t_max / self.control_period * (1 + 1e-12))
+
+    @functools.cached_property
+    def world(self) -> ObstacleWorld:
+        """The obstacles as an :class:`~ej_gym.geometry.ObstacleWorld` (pymunk static shapes)."""
+        return ObstacleWorld(self.obstacles)
+
+    @functools.cached_property
+    def dynamics(self) -> ElasticArm:
+        """The arm's dynamics and feedback linearization."""
+        return ElasticArm(self.arm)
+
+    @functools.cached_property
+    def design(self) -> LinearDesign:
+        """The linear design built from :attr:`design_spec` (once; shared between equal specs).
+
+        Raises:
+            ScenarioError: ``"Scenario: design_spec: <reason>"`` if it cannot be built.
+        """
+        try:
+            return self.design_spec.build(self.n_links)
+        except (ValueError, RuntimeError) as exc:
+            raise ScenarioError("Scenario", "design_spec", str(exc)) from None
+
+    # -- geometry and goal -----------------------------------------------------------------
+    def joint_positions(self, q: Any) -> np.ndarray:
+        """Forward kinematics, (..., N + 1, 2), m (row 0 the base, row N the end-effector)."""
+        return joint_positions(_points(q, self.n_links, "Scenario"), self.arm.link_lengths)
+
+    def end_effector(self, q: Any) -> np.ndarray:
+        """End-effector position, (..., 2), m."""
+        return self.joint_positions(q)[..., -1, :]
+
+    def link_clearances(self, q: Any) -> np.ndarray:
+        """Exact clearance of each link capsule from the obstacles, (..., N), m (<= 0: collision;
+        +inf without obstacles)."""
+        return self.world.link_clearances(self.joint_positions(q), self.link_half_widths)
+
+    def in_collision(self, q: Any) -> np.ndarray:
+        """Whether each configuration collides (some link clearance <= 0), shape ``(...)``."""
+        return self.world.in_collision(self.joint_positions(q), self.link_half_widths)
+
+    def goal_margin(self, q: Any) -> np.ndarray:
+        """Signed distance to the goal's boundary, positive inside, shape ``(...)``: of the
+        end-effector in m for a workspace goal, the max-norm joint distance in rad for a
+        :class:`JointBoxGoal`."""
+        if isinstance(self.goal, JointBoxGoal):
+            return self.goal.margin(_points(q, self.n_links, "Scenario"))
+        ee = self.end_effector(q)
+        # (M, 2) in, reshaped after: PolygonRegion.margin fails on a single point outside.
+        return self.goal.margin(ee.reshape(-1, 2)).reshape(ee.shape[:-1])
+
+    def in_goal(self, q: Any) -> np.ndarray:
+        """Whether each configuration is in the (closed) goal, shape ``(...)``."""
+        return self.goal_margin(q) >= 0.0
+
+    # -- states ------------------------------------------------------------------------------
+    def rest_state(self, q: Any) -> np.ndarray:
+        """The equilibrium ``x = (q, theta, 0, 0)`` at link angles ``q`` (static balance), (4N,)
+        or (B, 4N)."""
+        return self.dynamics.rest_state(q)
+
+    def initial_state(self, q: Any, dq: Any = None) -> np.ndarray:
+        """The state with link angles ``q``, velocities ``dq`` and zero link acceleration and jerk
+        (``xi = (q, dq, 0, 0)``); with ``dq = None`` the rest state."""
+        if dq is None:
+            return self.rest_state(q)
+        q = np.asarray(q, dtype=np.float64)
+        dq = np.broadcast_to(np.asarray(dq, dtype=np.float64), q.shape)
+        xi = np.concatenate([q, dq, np.zeros_like(q), np.zeros_like(q)], axis=-1)
+        return self.dynamics.state_from_xi(xi)
+
+    # -- certificate size bounds -------------------------------------------------------------
+    def _lever_norms(self) -> np.ndarray:
+        """``|| (rho_jk g_j)_{j <= k} ||_2`` per link k, rho_jk = l_j + ... + l_k, (N,), m."""
+        design = self.design
+        exact = np.sqrt(np.linalg.inv(design.P)[:, 0, 0])
+        g = np.minimum(design.joint_deviation_gain, exact)
+        s = np.concatenate([[0.0], np.cumsum(self.arm.link_lengths)])
+        rho = np.tril(s[1:, None] - s[None, :-1])  # rho[k, j] = s_{k+1} - s_j for j <= k
+        return np.sqrt(((rho * g[None, :]) ** 2).sum(axis=1))
+
+    def lever_radius_bound(self, q: Any) -> np.ndarray:
+        """Largest CAF radius the lever-arm certificate can grant a demonstration from rest at q.
+
+        DESIGN.md section 6 bounds the displacement of link k by ``sum_{j<=k} rho_jk |dq_j|``
+        (``rho_jk`` the sum of the link lengths from joint j to the end of link k) with
+        ``|dq_j| <= g_j psi_j`` (``g_j = sqrt((P_j^-1)_11)``). Over the ball ``psi <= delta`` (so
+        ``sum_j psi_j^2 <= delta^2``) the largest value of that bound is, by Cauchy-Schwarz and
+        attained, ``delta ||(rho_jk g_j)_j||_2``; at t = 0 it must stay below link k's
+        clearance ``c_k(q)``. Hence no such certificate exceeds
+
+            ``delta_bar(q) = max(0, min_k c_k(q) / ||(rho_jk g_j)_{j<=k}||_2)``,
+
+        whatever the demonstration does later. Returns shape ``(...)``, rad (``+inf`` with no
+        obstacles).
+        """
+        clearance = self.link_clearances(q)
+        with np.errstate(invalid="ignore"):
+            bound = (clearance / self._lever_norms()).min(axis=-1)
+        return np.maximum(bound, 0.0)
+
+    def ball_fraction_bound(self, q: Any = None) -> np.ndarray:
+        """Upper bound on the fraction of the Init box one demonstration from rest at q certifies.
+
+        A CAF ball of radius delta around the rest state at ``q`` meets the rest slice
+        ``xi = (q', 0, 0, 0)`` in the ellipsoid ``sum_i P_i11 (q'_i - q_i)^2 <= delta^2``, of
+        volume ``V_N delta^N / prod_i sqrt(P_i11)`` (``V_N`` the unit ball's). With ``delta =``
+        :meth:`lever_radius_bound` this returns that volume over the box's (an ellipsoid reaching
+        outside the box covers less, so the ratio is an upper bound; it can exceed 1).
+
+        Args:
+            q: (..., N) rest configurations, rad; default the Init centre.
+        """
+        q = self.init.center if q is None else q
+        delta = self.lever_radius_bound(q)
+        n = self.n_links
+        p11 = self.design.P[:, 0, 0]
+        log_vn = 0.5 * n * math.log(math.pi) - math.lgamma(0.5 * n + 1)
+        with np.errstate(divide="ignore"):
+            log_ratio = (
+                log_vn
+                + n * np.log(delta)
+                - 0.5 * float(np.log(p11).sum())
+                - float(np.log(self.init.q_high - self.init.q_low).sum())
+            )
+        return np.exp(log_ratio)
+
+    # -- copies --------------------------------------------------------------------------
+    def replace(self, **changes: Any) -> Scenario:
+        """A copy with some fields changed, validated like a new instance."""
+        return dataclasses.replace(self, **changes)
+
+    def with_overrides(
+        self,
+        *,
+        n_links: int | None = None,
+        obstacles: Any = None,
+        control_period: float | None = None,
+        t_max: float | None = None,
+        **changes: Any,
+    ) -> Scenario:
+        """A validated copy for environment ``make`` kwargs.
+
+        Args:
+            n_links: a different number of links. The arm becomes
+                ``uniform_arm(n_links, ...)`` with the same reach, the same total link mass and
+                the means of the per-link motor, gear, stiffness and damping values (and the
+                same gravity); unless given in ``changes``, the per-link arrays
+                (``link_half_widths``, ``action_scale``, the speed and acceleration limits,
+                ``torque_limits``) are interpolated over the normalised position of the link
+                midpoints along the arm; the Init centre becomes the configuration of the new
+                arm that traces the old centre's shape (new joints at the same fractions of the
+                reach along the old arm, links along the chords); the Init half-widths (and the
+                velocity bounds) are interpolated the same way and scaled by ``N_old / N_new``,
+                which about keeps their sum (the spread of the tip link's absolute angle); a
+                workspace goal is kept; a joint-space goal cannot be resampled and must then be
+                given as ``goal=``. The name gets the suffix ``[n_links=N]``.
+            obstacles: ``None`` keeps them, ``False`` removes them all (name suffix
+                ``[no obstacles]``), a sequence (obstacles or their dicts) replaces them.
+            control_period, t_max: s.
+            **changes: any other field, as in :meth:`replace`.
+
+        Only the Init centre is checked against the obstacles (as for every scenario): a
+        resampled box may reach into them (paper-5r with ``n_links=2``: 3 % of the box collides).
+        The ``planar-Nr`` presets have boxes sized and checked for their arms.
+
+        Raises:
+            ScenarioError: if the result is invalid (e.g. the resampled Init centre collides).
+        """
+        new: dict[str, Any] = {}
+        suffix = ""
+        if obstacles is False:
+            new["obstacles"] = ()
+            suffix += "[no obstacles]"
+        elif obstacles is not None:
+            if isinstance(obstacles, str | bytes | Mapping) or not isinstance(obstacles, Sequence):
+                raise ScenarioError("Scenario", "obstacles", "must be False, None or a sequence")
+            new["obstacles"] = tuple(
+                _obstacle_from_dict(ob, "Scenario", f"obstacles[{i}]")
+                if isinstance(ob, Mapping)
+                else ob
+                for i, ob in enumerate(obstacles)
+            )
+        if control_period is not None:
+            new["control_period"] = control_period
+        if t_max is not None:
+            new["t_max"] = t_max
+        if n_links is not None and n_links != self.n_links:
+            if (
+                isinstance(n_links, bool)
+                or not isinstance(n_links, numbers.Integral)
+                or n_links < 1
+            ):
+                raise ScenarioError(
+                    "Scenario", "n_links", f"must be a positive integer, got {n_links!r}"
+                )
+            new.update(self._resampled(int(n_links), changes))
+            suffix += f"[n_links={int(n_links)}]"
+        if suffix and "name" not in changes:
+            new["name"] = self.name + suffix
+        new.update(changes)
+        return self.replace(**new)
+
+    def _resampled(self, n: int, changes: Mapping[str, Any]) -> dict[str, Any]:
+        old_arm = self.arm
+        arm = changes.get("arm")
+        if arm is None:
+            arm = uniform_arm(
+                n,
+                total_length=old_arm.reach,
+                total_link_mass=float(old_arm.link_masses.sum()),
+                motor_mass=float(old_arm.motor_masses.mean()),
+                motor_inertia=float(old_arm.motor_inertias.mean()),
+                gear_ratio=float(old_arm.gear_ratios.mean()),
+                stiffness=float(old_arm.stiffness.mean()),
+                link_damping=float(old_arm.link_damping.mean()),
+                motor_damping=float(old_arm.motor_damping.mean()),
+                gravity=old_arm.gravity,
+            )
+        elif not isinstance(arm, ArmParameters) or arm.n_links != n:
+            raise ScenarioError(
+                "Scenario", "arm", f"must be ArmParameters with n_links = {n} links"
+            )
+        old_l, new_l = old_arm.link_lengths, arm.link_lengths
+        out: dict[str, Any] = {"arm": arm}
+        for name in (*_PER_LINK, "torque_limits"):
+            value = getattr(self, name)
+            if name not in changes and value is not None:
+                out[name] = _resample_per_link(value, old_l, new_l)
+        if "init" not in changes:
+            init = self.init
+            scale = self.n_links / n
+            center = _resample_configuration(init.center, old_l, new_l)
+            half = _resample_per_link(init.half_widths, old_l, new_l) * scale
+            kwargs: dict[str, Any] = {"q_low": center - half, "q_high": center + half}
+            if init.has_velocity:
+                kwargs["dq_low"] = _resample_per_link(init.dq_low, old_l, new_l) * scale
+                kwargs["dq_high"] = _resample_per_link(init.dq_high, old_l, new_l) * scale
+            out["init"] = InitSet(**kwargs)
+        if "goal" not in changes and isinstance(self.goal, JointBoxGoal):
+            raise ScenarioError(
+                "Scenario",
+                "goal",
+                f"a joint-space goal cannot follow n_links = {n}; pass goal= as well",
+            )
+        return out
+
+    # -- serialisation -------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python form (lists, floats, strings), the keys of the TOML file.
+
+        :meth:`from_dict` inverts it exactly; the arm is written out in full.
+        """
+        out: dict[str, Any] = {
+            "name": self.name,
+            "description": self.description,
+            "t_max": self.t_max,
+            "control_period": self.control_period,
+        }
+        for name in _PER_LINK:
+            out[name] = getattr(self, name).tolist()
+        if self.torque_limits is not None:
+            out["torque_limits"] = self.torque_limits.tolist()
+        out["arm"] = self.arm.to_dict()
+        out["init"] = self.init.to_dict()
+        out["goal"] = self.goal.to_dict()
+        out["design_spec"] = self.design_spec.to_dict()
+        out["obstacles"] = [ob.to_dict() for ob in self.obstacles]
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "Scenario") -> Scenario:
+        """Build from the TOML/dict form; every error names ``source``, the field and the reason.
+
+        ``arm`` is either every :class:`ArmParameters` field, or ``preset = "<name>"`` (one of
+        :data:`~ej_gym.params.ARM_PRESETS`) with any of those fields to replace. ``description``,
+        ``obstacles`` (default none), ``design_spec`` (default SDP, alpha 0.5) and
+        ``torque_limits`` (default none) may be left out; every other field is required.
+        """
+        src = str(source)
+        try:
+            _check_keys(data, src, "", _TOP_REQUIRED, _TOP_OPTIONAL)
+            kwargs: dict[str, Any] = {k: data[k] for k in _TOP_REQUIRED if k not in _NESTED}
+            kwargs["description"] = data.get("description", "")
+            kwargs["torque_limits"] = data.get("torque_limits")
+            kwargs["arm"] = _arm_from_dict(data["arm"], src)
+            try:
+                kwargs["init"] = InitSet.from_dict(data["init"])
+            except ScenarioError as exc:
+                raise exc.nested(src, "init") from None
+            kwargs["goal"] = _goal_from_dict(data["goal"], src, "goal")
+            try:
+                kwargs["design_spec"] = DesignSpec.from_dict(data.get("design_spec", {}))
+            except ScenarioError as exc:
+                raise exc.nested(src, "design_spec") from None
+            raw_obstacles = data.get("obstacles", [])
+            if not isinstance(raw_obstacles, list | tuple):
+                raise ScenarioError(src, "obstacles", "must be an array of tables")
+            kwargs["obstacles"] = tuple(
+                _obstacle_from_dict(ob, src, f"obstacles[{i}]")
+                for i, ob in enumerate(raw_obstacles)
+            )
+            return cls(**kwargs)
+        except ScenarioError as exc:
+            if exc.source == src:
+                raise
+            raise exc.with_source(src) from None
+
+    @classmethod
+    def from_toml(cls, text: str, source: str = "<string>") -> Scenario:
+        """Parse TOML text (see the module docstring for the layout).
+
+        Raises:
+            ScenarioError: ``"<source>: malformed TOML: ..."`` or a validation error.
+        """
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(source, None, f"malformed TOML: {exc}") from None
+        return cls.from_dict(data, source=source)
+
+    def to_toml(self) -> str:
+        """TOML text that :meth:`from_toml` reads back to an equal scenario (floats by repr)."""
+        header = f"# ej_gym scenario {self.name!r} (written by Scenario.to_toml)\n"
+        return header + _toml_dumps(self.to_dict())
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`to_toml` to ``path`` (UTF-8); returns the path."""
+        out = Path(path)
+        out.write_text(self.to_toml(), encoding="utf-8")
+        return out
+
+    def fingerprint(self) -> str:
+        """Short stable hex digest (16 hex digits, SHA-256) of :meth:`to_dict`."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(("ej_gym.Scenario.v1" + text).encode()).hexdigest()[:16]
+
+    # -- identity ------------------------------------------------------------------------
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return all(
+            _arrays_equal(getattr(self, f.name), getattr(other, f.name))
+            for f in dataclasses.fields(self)
+        )
+
+    def __hash__(self) -> int:
+        return hash(self.fingerprint())
+
+    def __repr__(self) -> str:
+        return (
+            f"Scenario(name={self.name!r}, n_links={self.n_links}, "
+            f"obstacles={len(self.obstacles)}, goal={type(self.goal).__name__}, "
+            f"t_max={self.t_max}, control_period={self.control_period})"
+        )
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+
+
+def _arm_from_dict(data: Any, source: str) -> ArmParameters:
+    if not isinstance(data, Mapping):
+        raise ScenarioError(source, "arm", f"expected a table, got {type(data).__name__}")
+    if "preset" in data:
+        _check_keys(data, source, "arm", ("preset",), _ARM_FIELDS)
+        name = data["preset"]
+        if name not in ARM_PRESETS:
+            raise ScenarioError(
+                source,
+                "arm.preset",
+                f"unknown arm preset {name!r}; known: {', '.join(sorted(ARM_PRESETS))}",
+            )
+        base = arm_preset(name)
+        changes = {k: v for k, v in data.items() if k != "preset"}
+        try:
+            return base.replace(**changes) if changes else base
+        except ValueError as exc:
+            raise _foreign(source, "arm", exc) from None
+    required = tuple(f for f in _ARM_FIELDS if f != "gravity")
+    _check_keys(data, source, "arm", required, ("gravity", "preset"))
+    try:
+        return ArmParameters.from_dict(dict(data))
+    except ValueError as exc:
+        raise _foreign(source, "arm", exc) from None
+
+
+# ---------------------------------------------------------------------------------------------
+# loading
+# ---------------------------------------------------------------------------------------------
+
+
+def scenario_preset_path(name: str) -> Path:
+    """Path of a shipped preset's TOML file.
+
+    Raises:
+        ValueError: for an unknown name, listing the known ones.
+    """
+    if name not in SCENARIO_PRESETS:
+        raise ValueError(
+            f"load_scenario: unknown preset {name!r}; known: {', '.join(SCENARIO_PRESETS)} "
+            "(or give the path of a .toml file)"
+        )
+    return Path(str(importlib.resources.files("ej_gym").joinpath("scenarios", f"{name}.toml")))
+
+
+def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
+    """Load a preset by name (:data:`SCENARIO_PRESETS`) or a scenario TOML file by path.
+
+    A string that is not a preset name is taken as a path if it ends in ``.toml``, contains a
+    path separator or names an existing file; otherwise it is an unknown preset.
+
+    Raises:
+        ValueError: unknown preset name (listing the known ones).
+        FileNotFoundError: a path that does not exist.
+        ScenarioError: malformed TOML or an invalid scenario, naming the file and the field.
+    """
+    if isinstance(name_or_path, str) and name_or_path in SCENARIO_PRESETS:
+        path = scenario_preset_path(name_or_path)
+    else:
+        text = os.fspath(name_or_path)
+        looks_like_path = (
+            not isinstance(name_or_path, str)
+            or text.endswith(".toml")
+            or os.sep in text
+            or "/" in text
+            or Path(text).is_file()
+        )
+        if not looks_like_path:
+            scenario_preset_path(text)  # raises the unknown-preset error
+        path = Path(text)
+    if not path.is_file():
+        raise FileNotFoundError(f"load_scenario: no such scenario file: {path}")
+    return Scenario.from_toml(path.read_text(encoding="utf-8"), source=str(path))
+
+
+# ---------------------------------------------------------------------------------------------
+# a small TOML writer (the subset to_dict produces)
+# ---------------------------------------------------------------------------------------------
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.match(key) else _toml_basic_string(key)
+
+
+def _toml_basic_string(s: str) -> str:
+    # JSON string escapes (\", \\, \n, \t, \uXXXX, ...) are all valid TOML basic-string escapes.
+    return json.dumps(s, ensure_ascii=False)
+
+
+def _toml_string(s: str) -> str:
+    multiline_safe = (
+        "\n" in s
+        and "'''" not in s
+        and not s.endswith("'")
+        and all(c in "\n\t" or (" " <= c and c != "\x7f") for c in s)
+    )
+    if multiline_safe:
+        return "'''\n" + s + "'''"
+    return _toml_basic_string(s)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool | np.bool_):
+        return "true" if value else "false"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        x = float(value)
+        if math.isnan(x):
+            return "nan"
+        return repr(x) if math.isfinite(x) else ("inf" if x > 0 else "-inf")
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, np.ndarray):
+        return _toml_value(value.tolist())
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        items = ", ".join(f"{_toml_key(str(k))} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + items + " }" if items else "{}"
+    raise TypeError(f"cannot write {type(value).__name__} {value!r} as TOML")
+
+
+def _is_table_array(value: Any) -> bool:
+    return (
+        isinstance(value, list | tuple)
+        and len(value) > 0
+        and all(isinstance(v, Mapping) for v in value)
+    )
+
+
+def _toml_dumps(data: Mapping[str, Any]) -> str:
+    """TOML text for nested mappings of numbers, strings, booleans and arrays.
+
+    ``None`` values are left out (TOML has no null). Mappings become ``[tables]``, non-empty
+    lists of mappings ``[[arrays of tables]]``; everything else is written inline. Floats use
+    ``repr`` (shortest round-trip form), so reading back gives the same floats.
+    """
+    lines: list[str] = []
+
+    def emit(table: Mapping[str, Any], path: tuple[str, ...]) -> None:
+        for key, value in table.items():
+            if value is None or isinstance(value, Mapping) or _is_table_array(value):
+                continue
+            lines.append(f"{_toml_key(str(key))} = {_toml_value(value)}")
+        for key, value in table.items():
+            if isinstance(value, Mapping):
+                header = ".".join(_toml_key(str(k)) for k in (*path, key))
+                lines.extend(["", f"[{header}]"])
+                emit(value, (*path, key))
+        for key, value in table.items():
+            if _is_table_array(value):
+                header = ".".join(_toml_key(str(k)) for k in (*path, key))
+                for item in value:
+                    lines.extend(["", f"[[{header}]]"])
+                    emit(item, (*path, key))
+
+    emit(data, ())
+    return "\n".join(lines).lstrip("\n") + "\n"
