@@ -6,6 +6,7 @@ the linear design of the control autobisimulation function (:mod:`ej_gym.linear`
 """
 
 from ej_gym.dynamics import ElasticArm, joint_positions
+from ej_gym.envs import ElasticArmEnv, ElasticArmVectorEnv, RewardWeights
 from ej_gym.linear import LinearDesign
 from ej_gym.params import ARM_PRESETS, ArmParameters, arm_preset, uniform_arm
 from ej_gym.scenario import (
@@ -27,11 +28,14 @@ __all__ = [
     "ArmParameters",
     "DesignSpec",
     "ElasticArm",
+    "ElasticArmEnv",
+    "ElasticArmVectorEnv",
     "ExactClosedLoop",
     "InitSet",
     "JointBoxGoal",
     "LinearDesign",
     "PlantClosedLoop",
+    "RewardWeights",
     "Scenario",
     "ScenarioError",
     "__version__",

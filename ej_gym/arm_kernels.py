@@ -356,31 +356,60 @@ def xi_batch(model, x, out):
 
 
 @njit(**_JIT)
+def _state_from_xi_one(D, d, G, grav, ke, fq, n, s, o, W, DC, DS):
+    """o = x with xi(x) = s. Leaves W[W1], W[W2], W[CP], W[SP], DC, DS as _xi_core does."""
+    _cumsum_x(s, 0, n, W, PHI)
+    _cumsum_x(s, n, n, W, W1)
+    _cumsum_x(s, 2 * n, n, W, W2)
+    _pass0(D, G, grav, n, W, DC, DS)
+    _rev_cumsum_row(W, H, HQ, n)
+    _m_times(DC, d, s, 2 * n, n, W, MW)
+    for i in range(n):
+        o[i] = s[i]
+        o[n + i] = s[i] + (W[MW, i] + W[HQ, i] + fq[i] * s[n + i]) / ke[i]
+        o[2 * n + i] = s[n + i]
+    _pass1(G, grav, n, W, DC, DS)
+    _rev_cumsum_row(W, H, HQ, n)
+    _m_times(DC, d, s, 3 * n, n, W, MW)
+    for i in range(n):
+        o[3 * n + i] = s[n + i] + (W[MW, i] + W[HQ, i] + fq[i] * s[2 * n + i]) / ke[i]
+
+
+@njit(**_JIT)
 def state_from_xi_batch(model, xi, out):
     """out[b] = x such that xi(x) = xi[b] (explicit inverse, DESIGN.md section 3):
     theta = q + Ke^-1 (M ddq + eta + Fq dq), theta' = dq + Ke^-1 (M dddq + S^T h1 + Fq ddq)."""
     D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
-    nb = xi.shape[0]
     n = ke.shape[0]
     W, DC, DS, L = _scratch(n)
-    for bi in range(nb):
-        s = xi[bi]
-        o = out[bi]
-        _cumsum_x(s, 0, n, W, PHI)
-        _cumsum_x(s, n, n, W, W1)
-        _cumsum_x(s, 2 * n, n, W, W2)
-        _pass0(D, G, grav, n, W, DC, DS)
-        _rev_cumsum_row(W, H, HQ, n)
-        _m_times(DC, d, s, 2 * n, n, W, MW)
-        for i in range(n):
-            o[i] = s[i]
-            o[n + i] = s[i] + (W[MW, i] + W[HQ, i] + fq[i] * s[n + i]) / ke[i]
-            o[2 * n + i] = s[n + i]
-        _pass1(G, grav, n, W, DC, DS)
-        _rev_cumsum_row(W, H, HQ, n)
-        _m_times(DC, d, s, 3 * n, n, W, MW)
-        for i in range(n):
-            o[3 * n + i] = s[n + i] + (W[MW, i] + W[HQ, i] + fq[i] * s[2 * n + i]) / ke[i]
+    for bi in range(xi.shape[0]):
+        _state_from_xi_one(D, d, G, grav, ke, fq, n, xi[bi], out[bi], W, DC, DS)
+
+
+@njit(**_JIT)
+def peak_torque_exact_batch(model, K, xi_a, xi_b, v, out):
+    """out[b] = max_i |u_i| over the two states xi_a[b], xi_b[b] (the ends of a control period)
+    under w = K xi + v[b]: the linearizing torque computed from xi without any linear solve."""
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
+    n = ke.shape[0]
+    W, DC, DS, L = _scratch(n)
+    x = np.empty(4 * n)
+    w = np.empty(n)
+    u = np.empty(n)
+    for bi in range(v.shape[0]):
+        peak = 0.0
+        for which in range(2):
+            s = xi_a[bi] if which == 0 else xi_b[bi]
+            _state_from_xi_one(D, d, G, grav, ke, fq, n, s, x, W, DC, DS)
+            for i in range(n):
+                acc = v[bi, i]
+                for k in range(4):
+                    acc += K[i, k] * s[k * n + i]
+                w[i] = acc
+            _torque_core(d, G, grav, ke, fq, fth, jr, n, x, s, w, W, DC, DS, u)
+            for i in range(n):
+                peak = max(peak, abs(u[i]))
+        out[bi] = peak
 
 
 @njit(**_JIT)
@@ -437,6 +466,36 @@ def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, d
 
 
 @njit(**_JIT)
+def _rk4_scratch(n):
+    """(xi, w, u, stages (5, 4N): k1..k4 and the stage state)."""
+    return np.empty(4 * n), np.empty(n), np.empty(n), np.empty((5, 4 * n))
+
+
+@njit(**_JIT)
+def rk4_step(ctrl, plant, same, K, v, umax, xc, h, W, DC, DS, L, xi, w, u, ks):
+    """One classical RK4 step of the closed loop, in place on ``xc``. Returns (ok, peak |u|)
+    where ok is False on a non-finite result or a singular mass matrix."""
+    m = xc.shape[0]
+    k1, k2, k3, k4, xs = ks[0], ks[1], ks[2], ks[3], ks[4]
+    ok1, p1 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xc, W, DC, DS, L, xi, w, u, k1)
+    for j in range(m):
+        xs[j] = xc[j] + 0.5 * h * k1[j]
+    ok2, p2 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, W, DC, DS, L, xi, w, u, k2)
+    for j in range(m):
+        xs[j] = xc[j] + 0.5 * h * k2[j]
+    ok3, p3 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, W, DC, DS, L, xi, w, u, k3)
+    for j in range(m):
+        xs[j] = xc[j] + h * k3[j]
+    ok4, p4 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, W, DC, DS, L, xi, w, u, k4)
+    finite = True
+    for j in range(m):
+        xc[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        if not np.isfinite(xc[j]):
+            finite = False
+    return (ok1 and ok2 and ok3 and ok4 and finite), max(max(p1, p2), max(p3, p4))
+
+
+@njit(**_JIT)
 def rk4_closed_loop_batch(ctrl_model, plant_model, same, K, v, umax, x, h, nsub, out, peak):
     """Integrate the closed loop over nsub RK4 steps of size h with v held constant.
 
@@ -450,54 +509,19 @@ def rk4_closed_loop_batch(ctrl_model, plant_model, same, K, v, umax, x, h, nsub,
     nb = x.shape[0]
     n = v.shape[1]
     W, DC, DS, L = _scratch(n)
-    xi = np.empty(4 * n)
-    w = np.empty(n)
-    u = np.empty(n)
-    k1 = np.empty(4 * n)
-    k2 = np.empty(4 * n)
-    k3 = np.empty(4 * n)
-    k4 = np.empty(4 * n)
-    xs = np.empty(4 * n)
-    m = 4 * n
+    xi, w, u, ks = _rk4_scratch(n)
     bad = 0
     for bi in range(nb):
-        vb = v[bi]
         xc = out[bi]
-        for j in range(m):
+        for j in range(4 * n):
             xc[j] = x[bi, j]
-        good = True
         for _ in range(nsub):
-            ok1, p1 = _closed_loop_rhs(
-                ctrl, plant, same, K, vb, umax, xc, W, DC, DS, L, xi, w, u, k1
-            )
-            for j in range(m):
-                xs[j] = xc[j] + 0.5 * h * k1[j]
-            ok2, p2 = _closed_loop_rhs(
-                ctrl, plant, same, K, vb, umax, xs, W, DC, DS, L, xi, w, u, k2
-            )
-            for j in range(m):
-                xs[j] = xc[j] + 0.5 * h * k2[j]
-            ok3, p3 = _closed_loop_rhs(
-                ctrl, plant, same, K, vb, umax, xs, W, DC, DS, L, xi, w, u, k3
-            )
-            for j in range(m):
-                xs[j] = xc[j] + h * k3[j]
-            ok4, p4 = _closed_loop_rhs(
-                ctrl, plant, same, K, vb, umax, xs, W, DC, DS, L, xi, w, u, k4
-            )
-            finite = True
-            for j in range(m):
-                xc[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-                if not np.isfinite(xc[j]):
-                    finite = False
-            pk = max(max(p1, p2), max(p3, p4))
+            ok, pk = rk4_step(ctrl, plant, same, K, v[bi], umax, xc, h, W, DC, DS, L, xi, w, u, ks)
             if pk > peak[bi]:
                 peak[bi] = pk
-            if not (ok1 and ok2 and ok3 and ok4 and finite):
-                good = False
+            if not ok:
+                bad += 1
                 break
-        if not good:
-            bad += 1
     return bad
 
 

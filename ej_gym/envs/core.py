@@ -1,0 +1,308 @@
+"""The batched reach-avoid task behind both environments: state, transition, observation, reward.
+
+:class:`ArmTask` holds B arms of one scenario and advances them together with one compiled call
+per control period (:mod:`ej_gym.envs.task_kernels`, :mod:`ej_gym.arm_kernels`). The single env
+is the B = 1 case, the vector env the general one, so their transitions agree by construction.
+No Gymnasium import here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ej_gym.envs import task_kernels as _tk
+from ej_gym.geometry import DiskRegion, PolygonRegion
+from ej_gym.params import ArmParameters
+from ej_gym.scenario import JointBoxGoal, Scenario
+
+__all__ = ["SIMULATION_MODES", "ArmTask", "RewardWeights", "observation_bounds", "observation_size"]
+
+SIMULATION_MODES = ("exact", "plant")
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward ``r = progress * (m_{k+1} - m_k) + success * [in goal]
+    - collision * [collision] - action * |a|^2 / N``, with ``m`` the goal margin (m for a
+    workspace goal, rad for a joint box) and ``a`` the normalised action in [-1, 1]^N.
+
+    Attributes:
+        progress: reward per unit of goal-margin gained (per m or per rad).
+        success: bonus on the step that reaches the goal.
+        collision: penalty on the step that collides.
+        action: weight of the mean squared normalised action.
+    """
+
+    progress: float = 10.0
+    success: float = 10.0
+    collision: float = 10.0
+    action: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
+                raise ValueError(
+                    f"RewardWeights.{f.name}: must be a finite number >= 0, got {value!r}"
+                )
+
+
+def observation_size(n_links: int) -> int:
+    """Length of the observation vector for N links: ``5 N + 6``."""
+    return 5 * n_links + 6
+
+
+def observation_bounds(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Finite (low, high) of the observation (layout in the env docstring), float32."""
+    n = scenario.n_links
+    reach = scenario.reach
+    cap = 2.0 * reach
+    high = np.empty(observation_size(n))
+    high[: 4 * n] = _tk.XI_BOUND
+    high[4 * n : 4 * n + 4] = 1.01 * reach + cap  # end-effector and goal reference point, m
+    high[4 * n + 4] = cap
+    high[4 * n + 5 : 5 * n + 5] = cap
+    high[5 * n + 5] = 1.0
+    low = -high
+    low[4 * n + 5 : 5 * n + 5] = -np.max(scenario.link_half_widths) * 1.01
+    low[5 * n + 5] = 0.0
+    return low.astype(np.float32), high.astype(np.float32)
+
+
+def _goal_encoding(scenario: Scenario) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """(kind, data, polygon vertices, reference point in the workspace) of the scenario's goal."""
+    goal = scenario.goal
+    empty = np.zeros((0, 2))
+    if isinstance(goal, DiskRegion):
+        data = np.array([goal.center[0], goal.center[1], goal.radius], dtype=np.float64)
+        return _tk.GOAL_DISK, data, empty, np.array(goal.center, dtype=np.float64)
+    if isinstance(goal, PolygonRegion):
+        verts = np.ascontiguousarray(goal.vertices, dtype=np.float64)
+        return _tk.GOAL_POLYGON, np.zeros(0), verts, verts.mean(axis=0)
+    if isinstance(goal, JointBoxGoal):
+        data = np.concatenate([goal.q_low, goal.q_high]).astype(np.float64)
+        ref = scenario.end_effector(goal.center)
+        return _tk.GOAL_BOX, data, empty, np.asarray(ref, dtype=np.float64)
+    raise TypeError(f"unsupported goal type {type(goal).__name__}")
+
+
+class ArmTask:
+    """B arms of one scenario stepping together.
+
+    Args:
+        scenario: the task.
+        num_arms: B.
+        simulation: ``"exact"`` (exact discretisation in xi, the default) or ``"plant"`` (RK4
+            integration of the nonlinear arm under the linearizing torque).
+        plant_substeps: RK4 steps per control period in plant mode.
+        collision_substeps: number of equally spaced sub-samples per period (the period end
+            included) at which collision and clearance are checked.
+        plant_params: parameters of the simulated plant in plant mode (model mismatch); default
+            the scenario's arm.
+        torque_limits: motor torque limits, N m, applied in plant mode; default the scenario's.
+        track_torque: compute ``peak_torque`` (in exact mode from the linearizing torque at both
+            ends of the period; in plant mode at every RK4 stage). When False it is NaN.
+        reward_weights: see :class:`RewardWeights`.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        num_arms: int = 1,
+        *,
+        simulation: str = "exact",
+        plant_substeps: int = 12,
+        collision_substeps: int = 2,
+        plant_params: ArmParameters | None = None,
+        torque_limits: Any = None,
+        track_torque: bool = True,
+        reward_weights: RewardWeights | None = None,
+    ) -> None:
+        if simulation not in SIMULATION_MODES:
+            raise ValueError(f"simulation: must be one of {SIMULATION_MODES}, got {simulation!r}")
+        counts = {
+            "plant_substeps": plant_substeps,
+            "collision_substeps": collision_substeps,
+            "num_arms": num_arms,
+        }
+        for name, value in counts.items():
+            if not (isinstance(value, int | np.integer) and value >= 1):
+                raise ValueError(f"{name}: must be a positive integer, got {value!r}")
+        if simulation == "plant" and plant_substeps % collision_substeps:
+            raise ValueError(
+                f"plant_substeps ({plant_substeps}) must be a multiple of collision_substeps "
+                f"({collision_substeps})"
+            )
+        if plant_params is not None and not isinstance(plant_params, ArmParameters):
+            raise ValueError(
+                f"plant_params: must be ArmParameters, got {type(plant_params).__name__}"
+            )
+        if plant_params is not None and plant_params.n_links != scenario.n_links:
+            raise ValueError(
+                f"plant_params: has {plant_params.n_links} links, the scenario {scenario.n_links}"
+            )
+        self.scenario = scenario
+        self.num_arms = int(num_arms)
+        self.simulation = simulation
+        self.plant_substeps = int(plant_substeps)
+        self.collision_substeps = int(collision_substeps)
+        self.track_torque = bool(track_torque)
+        self.reward_weights = reward_weights if reward_weights is not None else RewardWeights()
+        self.arm = scenario.dynamics
+        self.design = scenario.design
+        n = self.n_links = scenario.n_links
+        dt = self.dt = scenario.control_period
+        self.max_steps = scenario.max_steps
+        self.action_scale = np.broadcast_to(
+            np.asarray(scenario.action_scale, dtype=np.float64), (n,)
+        ).copy()
+        limits = scenario.torque_limits if torque_limits is None else torque_limits
+        umax = (
+            np.full(n, np.inf)
+            if limits is None
+            else np.broadcast_to(np.asarray(limits, float), (n,)).copy()
+        )
+        if np.any(np.isnan(umax)) or np.any(umax <= 0):
+            raise ValueError(f"torque_limits: must be > 0, got {umax}")
+        self.torque_limits = umax
+        self.plant_arm = self.arm if plant_params is None else type(self.arm)(plant_params)
+        self._same_plant = plant_params is None or plant_params == self.arm.params
+        self._K = np.ascontiguousarray(self.design.K, dtype=np.float64)
+        s = self.collision_substeps
+        taus = dt * np.arange(1, s + 1) / s
+        phi, gamma = self.design.discretize(taus)
+        self._sub_phi = np.ascontiguousarray(phi)
+        self._sub_gamma = np.ascontiguousarray(gamma)
+        self._check = np.ones(s, dtype=np.bool_)
+        self._lengths = np.ascontiguousarray(scenario.arm.link_lengths, dtype=np.float64)
+        self._hw = np.ascontiguousarray(scenario.link_half_widths, dtype=np.float64)
+        world = scenario.world
+        self._table = np.ascontiguousarray(world.table, dtype=np.float64)
+        self._verts = np.ascontiguousarray(world.vertices, dtype=np.float64)
+        self._gkind, self._gdata, self._gverts, self.goal_point = _goal_encoding(scenario)
+        self.clearance_cap = 2.0 * scenario.reach
+        b = self.num_arms
+        self.xi = np.zeros((b, 4 * n))
+        self.x = np.zeros((b, 4 * n))
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.joints = np.zeros((b, n + 1, 2))
+        self.clear = np.zeros((b, n))
+        self.margin = np.zeros(b)
+        self.collision = np.zeros(b, dtype=np.bool_)
+        self.obs = np.zeros((b, observation_size(n)), dtype=np.float32)
+        self._stats = np.zeros((b, _tk.N_STATS))
+        self._v = np.zeros((b, n))
+        self._no_failure = np.zeros(b, dtype=np.bool_)
+        self._failure = np.zeros(b, dtype=np.bool_)
+        w = self.reward_weights
+        self._weights = np.array([w.progress, w.success, w.collision, w.action], dtype=np.float64)
+        self._limits = np.array(
+            [self.max_steps, dt / scenario.t_max, self.clearance_cap], dtype=np.float64
+        )
+
+    # -- resets -----------------------------------------------------------------------------
+
+    def sample_initial(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
+        """Draw one initial ``(q, dq)`` from Init with ``rng`` (dq None for a rest Init)."""
+        init = self.scenario.init
+        q = rng.uniform(init.q_low, init.q_high)
+        dq = rng.uniform(init.dq_low, init.dq_high) if init.has_velocity else None
+        return q, dq
+
+    def reset_rows(self, rows: np.ndarray, x0: np.ndarray) -> None:
+        """Start arms ``rows`` from states ``x0`` (len(rows), 4N)."""
+        x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
+        if x0.shape != (len(rows), 4 * self.n_links):
+            raise ValueError(
+                f"x0: expected shape ({len(rows)}, {4 * self.n_links}), got {x0.shape}"
+            )
+        if not np.all(np.isfinite(x0)):
+            raise ValueError("x0: has non-finite entries")
+        xi0 = self.arm.xi(x0)
+        self.x[rows] = x0
+        self.xi[rows] = xi0
+        self.steps[rows] = 0
+        q = np.ascontiguousarray(xi0[:, : self.n_links])
+        joints = np.empty((len(rows), self.n_links + 1, 2))
+        clear = np.empty((len(rows), self.n_links))
+        coll = np.empty(len(rows), dtype=np.bool_)
+        margin = np.empty(len(rows))
+        self._evaluate(q, joints, clear, coll, margin)
+        self.joints[rows] = joints
+        self.clear[rows] = clear
+        self.collision[rows] = coll
+        self.margin[rows] = margin
+        for r in rows:
+            _tk.write_observation(
+                self.xi[r], self.joints[r], self.clear[r], self.margin[r], self.steps[r],
+                self.goal_point, self._limits[1], self._limits[2], self.obs[r],
+            )  # fmt: skip
+
+    def _evaluate(self, q, joints, clear, coll, margin) -> None:
+        _tk.evaluate_batch(
+            q, self._lengths, self._hw, self._table, self._verts, self._gkind, self._gdata,
+            self._gverts, joints, clear, coll, margin,
+        )  # fmt: skip
+
+    # -- transition -------------------------------------------------------------------------
+
+    def step(self, action: np.ndarray) -> dict[str, np.ndarray]:
+        """Advance every arm one control period under normalised actions (B, N) in [-1, 1].
+
+        Returns arrays (B,) ``reward, terminated, truncated, collision, in_goal, min_clearance,
+        peak_torque, numerical_failure`` and ``v`` (B, N) (the physical input applied, rad/s^4),
+        plus the reward terms ``reward_progress, reward_success, reward_collision,
+        reward_action``. The caller has validated ``action`` (finite, right shape).
+        """
+        stats, v, failure = self.step_raw(action)
+        return {
+            "reward": stats[:, _tk.S_REWARD].copy(),
+            "terminated": stats[:, _tk.S_TERMINATED] > 0.5,
+            "truncated": stats[:, _tk.S_TRUNCATED] > 0.5,
+            "collision": stats[:, _tk.S_COLLISION] > 0.5,
+            "in_goal": stats[:, _tk.S_IN_GOAL] > 0.5,
+            "min_clearance": stats[:, _tk.S_MIN_CLEARANCE].copy(),
+            "peak_torque": stats[:, _tk.S_PEAK_TORQUE].copy(),
+            "numerical_failure": failure.copy(),
+            "v": v.copy(),
+            "reward_progress": stats[:, _tk.S_PROGRESS].copy(),
+            "reward_success": stats[:, _tk.S_SUCCESS].copy(),
+            "reward_collision": stats[:, _tk.S_COLLISION_PENALTY].copy(),
+            "reward_action": stats[:, _tk.S_ACTION_PENALTY].copy(),
+        }
+
+    def step_raw(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`step` without packaging: ``(stats (B, N_STATS), v (B, N), failure (B,))``, the
+        columns of ``stats`` named by ``task_kernels.S_*``; the observation is left in
+        :attr:`obs`. The arrays are reused by the next call."""
+        if self.simulation == "exact":
+            _tk.exact_task_step(
+                self.xi, self.joints, self.clear, self.margin, self.steps,
+                np.ascontiguousarray(action, dtype=np.float64), self.action_scale, self._sub_phi,
+                self._sub_gamma, self._lengths, self._hw, self._table, self._verts, self._gkind,
+                self._gdata, self._gverts, self.arm.model, self._K, self.track_torque,
+                self._weights, self._limits, self.goal_point, self.obs, self._stats, self._v,
+            )  # fmt: skip
+            self.collision[:] = self._stats[:, _tk.S_COLLISION] > 0.5
+            return self._stats, self._v, self._no_failure
+        return self._plant_step_raw(action)
+
+    def _plant_step_raw(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        _tk.plant_task_step(
+            self.x, self.xi, self.joints, self.clear, self.margin, self.steps,
+            np.ascontiguousarray(action, dtype=np.float64), self.action_scale, self.arm.model,
+            self.plant_arm.model, self._same_plant, self._K, self.torque_limits,
+            self.dt / self.plant_substeps, self.plant_substeps // self.collision_substeps,
+            self.collision_substeps, self._lengths, self._hw, self._table, self._verts,
+            self._gkind, self._gdata, self._gverts, self.track_torque, self._weights,
+            self._limits, self.goal_point, self.obs, self._stats, self._v, self._failure,
+        )  # fmt: skip
+        self.collision[:] = self._stats[:, _tk.S_COLLISION] > 0.5
+        return self._stats, self._v, self._failure
+
+    def observe(self) -> np.ndarray:
+        """(B, 5N + 6) float32 observations (layout in the env docstring); a fresh copy."""
+        return self.obs.copy()

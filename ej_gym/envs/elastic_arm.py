@@ -1,0 +1,326 @@
+"""``ej_gym/ElasticArm-v0``: a planar elastic-joint arm behind its exact feedback linearization."""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ej_gym.envs import task_kernels as _tk
+from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
+from ej_gym.params import ArmParameters
+from ej_gym.scenario import Scenario, load_scenario
+
+__all__ = ["ElasticArmEnv", "resolve_scenario"]
+
+_RESET_OPTIONS = {"x0", "q0", "dq0"}
+
+
+def resolve_scenario(
+    scenario: str | Scenario,
+    *,
+    n_links: int | None = None,
+    obstacles: Any = None,
+    control_period: float | None = None,
+    t_max: float | None = None,
+) -> Scenario:
+    """A scenario from a preset name, a TOML path or a :class:`Scenario`, with ``make`` overrides
+    (``obstacles=False`` removes every obstacle)."""
+    if isinstance(scenario, str):
+        scenario = load_scenario(scenario)
+    elif not isinstance(scenario, Scenario):
+        raise ValueError(
+            f"scenario: must be a preset name, a TOML path or a Scenario, got {type(scenario)!r}"
+        )
+    if n_links is None and obstacles is None and control_period is None and t_max is None:
+        return scenario
+    return scenario.with_overrides(
+        n_links=n_links, obstacles=obstacles, control_period=control_period, t_max=t_max
+    )
+
+
+class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
+    """A planar N-link elastic-joint arm in a reach-avoid task, controlled through its exact
+    feedback linearization: the agent chooses the new input ``v`` of ``w = K xi + v``.
+
+    The arm (``x = (q, theta, dq, dtheta)``, 4N states) is feedback-linearized into N chains of
+    four integrators, ``q'''' = w``, and the linear feedback ``w = K xi + v`` of the scenario's
+    :class:`~ej_gym.linear.LinearDesign` makes the loop stable. The agent's action sets ``v``, held
+    constant over each control period. The end-effector must enter the Goal region before
+    ``t_max`` without any link touching an obstacle.
+
+    ## Action space
+    ``Box(-1, 1, (N,), float32)``: the normalised input; the physical input is
+    ``v = action_scale * clip(action, -1, 1)`` in rad/s^4 (``info["v"]``).
+
+    ## Observation space
+    ``Box(low, high, (5N + 6,), float32)`` with finite bounds
+    (:func:`~ej_gym.envs.core.observation_bounds`; the observation is clipped to them: ``xi`` at
+    +-1e6, goal margin and clearances at twice the reach, time fraction at 1):
+
+    - ``[0, 4N)``: the linear coordinates ``xi = (q, dq, ddq, dddq)``, N each (rad, rad/s,
+      rad/s^2, rad/s^3);
+    - ``[4N, 4N+2)``: end-effector position, m;
+    - ``[4N+2, 4N+4)``: goal reference point (disk centre, polygon centroid, or the
+      end-effector at a joint-box goal's centre), m;
+    - ``4N+4``: goal margin, the signed distance to the goal's boundary, positive inside (m; rad
+      for a joint-box goal);
+    - ``[4N+5, 5N+5)``: per-link clearance to the nearest obstacle (distance minus half-width),
+      capped at twice the reach, m;
+    - ``5N+5``: elapsed time over ``t_max``.
+
+    ## Rewards
+    ``r = progress * (m_{k+1} - m_k) + success * [in goal] - collision * [collision]
+    - action * mean(a^2)`` with ``m`` the goal margin (:class:`~ej_gym.envs.core.RewardWeights`,
+    defaults 10, 10, 10, 1e-3). The terms are in ``info`` as ``reward_progress``,
+    ``reward_success``, ``reward_collision``, ``reward_action``.
+
+    ## Starting state
+    A rest configuration drawn uniformly from the scenario's Init box (motor angles from the
+    static balance; with a velocity box, velocities drawn too and ``xi = (q, dq, 0, 0)``). Options
+    of ``reset``: ``{"x0": state}`` or ``{"q0": angles, "dq0": velocities}`` start elsewhere.
+
+    ## Episode end
+    Terminated when the end-effector is in the Goal (margin >= 0) or a link collides (clearance
+    <= 0 at any of the ``collision_substeps`` sub-samples of the period); truncated at ``t_max``.
+
+    ## Failure policy
+    A non-finite action, or one of the wrong shape, raises ``ValueError`` and leaves the state
+    unchanged. In plant mode a numerical blow-up (non-finite state, singular mass matrix) truncates
+    the episode with ``info["numerical_failure"] = True``; the observation is the last finite
+    state. The exact mode cannot blow up (it is a linear recursion).
+
+    ## Info
+    ``collision``, ``in_goal``, ``min_clearance`` (m, over the checked sub-samples),
+    ``peak_torque`` (N m; exact mode: at both ends of the period, plant mode: at every RK4
+    stage; NaN with ``track_torque=False``), ``v`` (rad/s^4), ``numerical_failure``, reward terms.
+
+    ## Arguments
+    ``gym.make("ej_gym/ElasticArm-v0", scenario="paper-5r", ...)`` forwards every keyword below.
+
+    Args:
+        scenario: preset name, TOML path or :class:`~ej_gym.scenario.Scenario`.
+        n_links: override the number of links (see ``Scenario.with_overrides``).
+        obstacles: override the obstacles (``False``: none).
+        control_period: override the control period, s.
+        t_max: override the horizon, s.
+        simulation: ``"exact"`` (default; exact discretisation, no integration error) or
+            ``"plant"`` (RK4 integration of the nonlinear arm under the linearizing torque).
+        plant_substeps: RK4 steps per control period in plant mode (default 12: under uniformly
+            random full-scale actions plant and exact mode then agree to 4e-7 rad over the
+            400-step paper-5r horizon; 8 gives 2e-6, 16 gives 1.3e-7; see scripts/bench.py).
+        collision_substeps: collision sub-samples per control period.
+        plant_params: parameters of the simulated plant in plant mode (model mismatch).
+        torque_limits: motor torque limits, N m, applied in plant mode.
+        track_torque: compute ``info["peak_torque"]``.
+        reward_weights: a :class:`~ej_gym.envs.core.RewardWeights` or a dict of its fields.
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
+        render_size: frame width and height, pixels.
+        trail_length: end-effector positions kept for the rendered trail.
+
+    Attributes:
+        arm: the :class:`~ej_gym.dynamics.ElasticArm`.
+        design: the :class:`~ej_gym.linear.LinearDesign`.
+        scenario: the :class:`~ej_gym.scenario.Scenario`.
+        render_tube: optional certified tube drawn by ``render`` (set by certification code).
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "paper-5r",
+        *,
+        n_links: int | None = None,
+        obstacles: Any = None,
+        control_period: float | None = None,
+        t_max: float | None = None,
+        simulation: str = "exact",
+        plant_substeps: int = 12,
+        collision_substeps: int = 2,
+        plant_params: ArmParameters | None = None,
+        torque_limits: Any = None,
+        track_torque: bool = True,
+        reward_weights: RewardWeights | dict[str, float] | None = None,
+        render_mode: str | None = None,
+        render_size: int = 600,
+        trail_length: int = 100,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        if isinstance(reward_weights, dict):
+            reward_weights = RewardWeights(**reward_weights)
+        self.scenario = resolve_scenario(
+            scenario, n_links=n_links, obstacles=obstacles, control_period=control_period,
+            t_max=t_max,
+        )  # fmt: skip
+        self._task = ArmTask(
+            self.scenario,
+            1,
+            simulation=simulation,
+            plant_substeps=plant_substeps,
+            collision_substeps=collision_substeps,
+            plant_params=plant_params,
+            torque_limits=torque_limits,
+            track_torque=track_torque,
+            reward_weights=reward_weights,
+        )
+        self.arm = self._task.arm
+        self.design = self._task.design
+        self.simulation = simulation
+        n = self.scenario.n_links
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
+        low, high = observation_bounds(self.scenario)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.scenario.control_period)}
+        self.render_mode = render_mode
+        self.render_size = int(render_size)
+        self.render_tube = None
+        self._trail: deque = deque(maxlen=int(trail_length))
+        self._renderer = None
+        self._has_reset = False
+
+    # -- Gymnasium API ----------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        x0 = self._initial_state(options)
+        self._task.reset_rows(np.array([0]), x0[None, :])
+        self._has_reset = True
+        self._trail.clear()
+        self._trail.append(self._task.joints[0, -1].copy())
+        if self.render_mode == "human":
+            self.render()
+        return self._task.obs[0].copy(), self._reset_info()
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._has_reset:
+            raise RuntimeError("ElasticArmEnv: call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        n = self.scenario.n_links
+        if a.shape != (n,):
+            raise ValueError(f"action: must have shape ({n},), got {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action: must be finite, got {a}")
+        stats, v, failure = self._task.step_raw(a[None, :])
+        row = stats[0].tolist()
+        self._trail.append(self._task.joints[0, -1].copy())
+        info = {
+            "collision": row[_tk.S_COLLISION] > 0.5,
+            "in_goal": row[_tk.S_IN_GOAL] > 0.5,
+            "min_clearance": row[_tk.S_MIN_CLEARANCE],
+            "peak_torque": row[_tk.S_PEAK_TORQUE],
+            "numerical_failure": bool(failure[0]),
+            "v": v[0].copy(),
+            "reward_progress": row[_tk.S_PROGRESS],
+            "reward_success": row[_tk.S_SUCCESS],
+            "reward_collision": row[_tk.S_COLLISION_PENALTY],
+            "reward_action": row[_tk.S_ACTION_PENALTY],
+        }
+        if self.render_mode == "human":
+            self.render()
+        return (
+            self._task.obs[0].copy(),
+            row[_tk.S_REWARD],
+            row[_tk.S_TERMINATED] > 0.5,
+            row[_tk.S_TRUNCATED] > 0.5,
+            info,
+        )
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                'e.g. gym.make("ej_gym/ElasticArm-v0", render_mode="rgb_array")'
+            )
+            return None
+        if self._renderer is None:
+            from ej_gym.rendering import ArmRenderer
+
+            self._renderer = ArmRenderer(
+                self.scenario,
+                width=self.render_size,
+                height=self.render_size,
+                render_mode=self.render_mode,
+                fps=self.metadata["render_fps"],
+            )
+        t = self._task.steps[0] * self._task.dt
+        return self._renderer.render(
+            self._task.xi[0, : self.scenario.n_links],
+            trail=np.array(self._trail),
+            tube=self.render_tube,
+            info_text=[f"t = {t:.2f} s", f"goal margin = {self._task.margin[0]:.3f}"],
+        )
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- helpers ----------------------------------------------------------------------------
+
+    @property
+    def state(self) -> np.ndarray:
+        """The current state ``x = (q, theta, dq, dtheta)`` (a copy)."""
+        if self.simulation == "plant":
+            return self._task.x[0].copy()
+        return self.arm.state_from_xi(self._task.xi[0])
+
+    @property
+    def xi(self) -> np.ndarray:
+        """The current linear coordinates ``xi = (q, dq, ddq, dddq)`` (a copy)."""
+        return self._task.xi[0].copy()
+
+    def _initial_state(self, options: dict[str, Any] | None) -> np.ndarray:
+        n = self.scenario.n_links
+        options = dict(options or {})
+        unknown = set(options) - _RESET_OPTIONS
+        if unknown:
+            raise ValueError(
+                f"reset options: unknown key(s) {sorted(unknown)}; known {sorted(_RESET_OPTIONS)}"
+            )
+        if "x0" in options:
+            if "q0" in options or "dq0" in options:
+                raise ValueError("reset options: give either x0 or q0 (and dq0), not both")
+            x0 = np.asarray(options["x0"], dtype=np.float64)
+            if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
+                raise ValueError(f"reset options: x0 must be a finite ({4 * n},) state")
+            return x0
+        if "q0" in options:
+            q0 = np.asarray(options["q0"], dtype=np.float64)
+            dq0 = options.get("dq0")
+            if q0.shape != (n,) or not np.all(np.isfinite(q0)):
+                raise ValueError(f"reset options: q0 must be finite joint angles of shape ({n},)")
+            if dq0 is not None:
+                dq0 = np.asarray(dq0, dtype=np.float64)
+                if dq0.shape != (n,) or not np.all(np.isfinite(dq0)):
+                    raise ValueError(f"reset options: dq0 must be finite, shape ({n},)")
+            return self.scenario.initial_state(q0, dq0)
+        if "dq0" in options:
+            raise ValueError("reset options: dq0 needs q0")
+        q, dq = self._task.sample_initial(self.np_random)
+        return self.scenario.initial_state(q, dq)
+
+    def _reset_info(self) -> dict[str, Any]:
+        task = self._task
+        return {
+            "collision": bool(task.collision[0]),
+            "in_goal": bool(task.margin[0] >= 0.0),
+            "min_clearance": float(task.clear[0].min()),
+        }
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state

@@ -1,0 +1,167 @@
+"""Natively batched ``ej_gym/ElasticArm-v0``: B arms advanced by one compiled call per step."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
+from ej_gym.envs.elastic_arm import resolve_scenario
+from ej_gym.params import ArmParameters
+from ej_gym.scenario import Scenario
+
+__all__ = ["ElasticArmVectorEnv"]
+
+
+class ElasticArmVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~ej_gym.envs.elastic_arm.ElasticArmEnv` in one array.
+
+    ``gym.make_vec("ej_gym/ElasticArm-v0", num_envs=B, vectorization_mode="vector_entry_point")``
+    builds it; every keyword of the single env (but rendering) is accepted. Transitions equal B
+    single envs': ``reset(seed=s)`` seeds arm i like a single env's ``reset(seed=s + i)``
+    (Gymnasium's convention), and both run the same batched kernels.
+
+    Autoreset follows Gymnasium's ``NEXT_STEP`` mode: the step after an arm's episode ends
+    resets that arm (its action is ignored, reward 0, not terminated or truncated) and returns its
+    first observation. ``info`` holds one array per key with a boolean mask ``info["_key"]``
+    (False for the arms that were being reset).
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: str | Scenario = "paper-5r",
+        *,
+        n_links: int | None = None,
+        obstacles: Any = None,
+        control_period: float | None = None,
+        t_max: float | None = None,
+        simulation: str = "exact",
+        plant_substeps: int = 12,
+        collision_substeps: int = 2,
+        plant_params: ArmParameters | None = None,
+        torque_limits: Any = None,
+        track_torque: bool = True,
+        reward_weights: RewardWeights | dict[str, float] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
+            raise ValueError(f"num_envs: must be a positive integer, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError("render_mode: the vector env does not render; use single envs")
+        if isinstance(reward_weights, dict):
+            reward_weights = RewardWeights(**reward_weights)
+        self.scenario = resolve_scenario(
+            scenario, n_links=n_links, obstacles=obstacles, control_period=control_period,
+            t_max=t_max,
+        )  # fmt: skip
+        self.num_envs = int(num_envs)
+        self._task = ArmTask(
+            self.scenario,
+            self.num_envs,
+            simulation=simulation,
+            plant_substeps=plant_substeps,
+            collision_substeps=collision_substeps,
+            plant_params=plant_params,
+            torque_limits=torque_limits,
+            track_torque=track_torque,
+            reward_weights=reward_weights,
+        )
+        self.arm = self._task.arm
+        self.design = self._task.design
+        n = self.scenario.n_links
+        self.single_action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
+        low, high = observation_bounds(self.scenario)
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = gym.vector.utils.batch_space(
+            self.single_observation_space, self.num_envs
+        )
+        self.render_mode = None
+        self._rngs: list[np.random.Generator] = [seeding.np_random()[0] for _ in range(num_envs)]
+        self._needs_reset = np.zeros(self.num_envs, dtype=np.bool_)
+        self._has_reset = False
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every arm; ``seed=s`` seeds arm i with ``s + i`` (or a list of seeds).
+        ``options={"x0": (B, 4N) states}`` starts the arms from given states."""
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else seed
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed: expected {self.num_envs} seeds, got {len(seeds)}")
+            for i, s in enumerate(seeds):
+                if s is not None:
+                    self._rngs[i] = seeding.np_random(s)[0]
+        self._np_random = self._rngs[0]
+        options = dict(options or {})
+        unknown = set(options) - {"x0"}
+        if unknown:
+            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; known ['x0']")
+        rows = np.arange(self.num_envs)
+        if "x0" in options:
+            x0 = np.asarray(options["x0"], dtype=np.float64)
+        else:
+            x0 = np.stack([self._sample(i) for i in rows])
+        self._task.reset_rows(rows, x0)
+        self._needs_reset[:] = False
+        self._has_reset = True
+        task = self._task
+        info = {
+            "collision": task.collision.copy(),
+            "in_goal": task.margin >= 0.0,
+            "min_clearance": task.clear.min(axis=1),
+        }
+        return task.observe(), self._with_masks(info, np.ones(self.num_envs, dtype=np.bool_))
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._has_reset:
+            raise RuntimeError("ElasticArmVectorEnv: call reset() before step()")
+        a = np.asarray(actions, dtype=np.float64)
+        shape = (self.num_envs, self.scenario.n_links)
+        if a.shape != shape:
+            raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions: must be finite")
+        resetting = self._needs_reset.copy()
+        if np.any(resetting):
+            a = a.copy()
+            a[resetting] = 0.0
+        out = self._task.step(a)
+        reward = out.pop("reward")
+        terminated = out.pop("terminated")
+        truncated = out.pop("truncated")
+        if np.any(resetting):
+            rows = np.flatnonzero(resetting)
+            self._task.reset_rows(rows, np.stack([self._sample(i) for i in rows]))
+            reward[rows] = 0.0
+            terminated[rows] = False
+            truncated[rows] = False
+        self._needs_reset = terminated | truncated
+        obs = self._task.observe()
+        return obs, reward, terminated, truncated, self._with_masks(out, ~resetting)
+
+    def _sample(self, i: int) -> np.ndarray:
+        q, dq = self._task.sample_initial(self._rngs[i])
+        return self.scenario.initial_state(q, dq)
+
+    @staticmethod
+    def _with_masks(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        for key, value in info.items():
+            out[key] = value
+            out[f"_{key}"] = mask.copy()
+        return out
