@@ -6,6 +6,9 @@ dynamics against pinocchio's CRBA + RNEA (DESIGN.md section 10 anchors: 0.6 + 0.
 
 Goals (issue 2): one plant-mode RK4 step for N = 5 within 3x of pinocchio's crba + rnea time;
 batched exact closed-loop steps at >= 5 million arm-steps per second for N = 5.
+Goals (issue 3): the single env (N = 5, random actions) at least 2x MuJoCo's Reacher-v5 in exact
+mode and 0.5x in plant mode (default sub-steps); the vector env >= 1 million env-steps/s at
+B = 1024. CartPole-v1 and Reacher-v5 (needs ``pip install mujoco``) run in the same process.
 """
 
 from __future__ import annotations
@@ -131,6 +134,85 @@ def print_dynamics(rows: list[tuple], batch: int) -> None:
             print(f"goal: batched exact steps N=5 >= 5e6 arm-steps/s: {rate:.3g}")
 
 
+def env_steps_per_second(env, steps: int, seed: int = 0) -> float:
+    """Single-env steps/s with random actions (resets on episode end counted in the time)."""
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    for a in actions[:50]:  # warm-up (compilation)
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def vector_steps_per_second(num_envs: int, steps: int, **kwargs) -> float:
+    import gymnasium as gym
+
+    venv = gym.make_vec(
+        "ej_gym/ElasticArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs
+    )
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (steps, *venv.action_space.shape)).astype(np.float32)
+    for a in actions[:5]:
+        venv.step(a)
+    t0 = time.perf_counter()
+    for a in actions:
+        venv.step(a)
+    rate = steps * num_envs / (time.perf_counter() - t0)
+    venv.close()
+    return rate
+
+
+def env_table(steps: int, vec_steps: int, batches: list[int]) -> None:
+    import gymnasium as gym
+
+    import ej_gym  # noqa: F401  (registers the env)
+
+    rates: dict[str, float | None] = {}
+    rates["CartPole-v1"] = env_steps_per_second(gym.make("CartPole-v1"), steps)
+    try:
+        rates["Reacher-v5"] = env_steps_per_second(gym.make("Reacher-v5"), steps)
+    except Exception as exc:  # MuJoCo missing: report, do not fail the benchmark
+        print(f"(Reacher-v5 unavailable: {type(exc).__name__}: {exc}; pip install mujoco)")
+        rates["Reacher-v5"] = None
+    rates["ElasticArm-v0 exact"] = env_steps_per_second(gym.make("ej_gym/ElasticArm-v0"), steps)
+    rates["ElasticArm-v0 plant"] = env_steps_per_second(
+        gym.make("ej_gym/ElasticArm-v0", simulation="plant"), steps
+    )
+    reacher = rates["Reacher-v5"]
+    print("\nSingle environment, paper-5r (N = 5), random actions")
+    header = f"{'env':<24} {'steps/s':>10} {'/ Reacher-v5':>13} {'/ CartPole-v1':>14}"
+    print(header)
+    print("-" * len(header))
+    for name, rate in rates.items():
+        if rate is None:
+            print(f"{name:<24} {'n/a':>10}")
+            continue
+        r_reacher = f"{rate / reacher:13.2f}" if reacher else f"{'n/a':>13}"
+        print(f"{name:<24} {rate:10.3g} {r_reacher} {rate / rates['CartPole-v1']:14.3f}")
+    print("\nVector environment (vector_entry_point), paper-5r, random actions")
+    header = f"{'B':>6} {'track_torque':>13} {'env-steps/s':>12}"
+    print(header)
+    print("-" * len(header))
+    for b in batches:
+        for track in (True, False):
+            rate = vector_steps_per_second(b, max(5, vec_steps // b), track_torque=track)
+            print(f"{b:>6} {track!s:>13} {rate:12.3g}")
+    if reacher:
+        print(
+            f"\ngoal: single env exact >= 2x Reacher-v5: "
+            f"{rates['ElasticArm-v0 exact'] / reacher:.2f}x; "
+            f"plant >= 0.5x: {rates['ElasticArm-v0 plant'] / reacher:.2f}x"
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
@@ -138,11 +220,15 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.test:
         ns, batch, repeat, number = [2], 64, 2, 20
+        env_steps, vec_steps, batches = 200, 2000, [64]
     elif args.quick:
         ns, batch, repeat, number = [2, 5, 10, 20], 1024, 5, 200
+        env_steps, vec_steps, batches = 5000, 200_000, [64, 1024]
     else:
         ns, batch, repeat, number = [2, 5, 10, 20], 1024, 15, 1000
+        env_steps, vec_steps, batches = 20000, 1_000_000, [64, 1024]
     print_dynamics(dynamics_table(ns, batch, repeat, number), batch)
+    env_table(env_steps, vec_steps, batches)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import numba
 import numpy as np
 
 from ej_gym.envs import task_kernels as _tk
@@ -21,6 +22,9 @@ from ej_gym.scenario import JointBoxGoal, Scenario
 __all__ = ["SIMULATION_MODES", "ArmTask", "RewardWeights", "observation_bounds", "observation_size"]
 
 SIMULATION_MODES = ("exact", "plant")
+
+PARALLEL_MIN_ARMS = 64
+"""From this many arms on the batched step runs on numba's threads (``NUMBA_NUM_THREADS``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -279,7 +283,9 @@ class ArmTask:
         columns of ``stats`` named by ``task_kernels.S_*``; the observation is left in
         :attr:`obs`. The arrays are reused by the next call."""
         if self.simulation == "exact":
-            _tk.exact_task_step(
+            kernel, lead = self._kernel(_tk.exact_task_step, _tk.exact_task_step_parallel)
+            kernel(
+                *lead,
                 self.xi, self.joints, self.clear, self.margin, self.steps,
                 np.ascontiguousarray(action, dtype=np.float64), self.action_scale, self._sub_phi,
                 self._sub_gamma, self._lengths, self._hw, self._table, self._verts, self._gkind,
@@ -290,8 +296,18 @@ class ArmTask:
             return self._stats, self._v, self._no_failure
         return self._plant_step_raw(action)
 
+    def _kernel(self, serial: Any, parallel: Any) -> tuple[Any, tuple[int, ...]]:
+        """The serial kernel for small batches, the chunked parallel one from
+        :data:`PARALLEL_MIN_ARMS` arms on (same arithmetic per arm, so the same transitions)."""
+        if self.num_arms >= PARALLEL_MIN_ARMS and numba.get_num_threads() > 1:
+            chunks = min(self.num_arms, 4 * numba.get_num_threads())
+            return parallel, (chunks,)
+        return serial, ()
+
     def _plant_step_raw(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        _tk.plant_task_step(
+        kernel, lead = self._kernel(_tk.plant_task_step, _tk.plant_task_step_parallel)
+        kernel(
+            *lead,
             self.x, self.xi, self.joints, self.clear, self.margin, self.steps,
             np.ascontiguousarray(action, dtype=np.float64), self.action_scale, self.arm.model,
             self.plant_arm.model, self._same_plant, self._K, self.torque_limits,

@@ -113,7 +113,7 @@ class ElasticArmVectorEnv(VectorEnv):
         if "x0" in options:
             x0 = np.asarray(options["x0"], dtype=np.float64)
         else:
-            x0 = np.stack([self._sample(i) for i in rows])
+            x0 = self._sample(rows)
         self._task.reset_rows(rows, x0)
         self._needs_reset[:] = False
         self._has_reset = True
@@ -146,7 +146,7 @@ class ElasticArmVectorEnv(VectorEnv):
         truncated = out.pop("truncated")
         if np.any(resetting):
             rows = np.flatnonzero(resetting)
-            self._task.reset_rows(rows, np.stack([self._sample(i) for i in rows]))
+            self._task.reset_rows(rows, self._sample(rows))
             reward[rows] = 0.0
             terminated[rows] = False
             truncated[rows] = False
@@ -154,8 +154,12 @@ class ElasticArmVectorEnv(VectorEnv):
         obs = self._task.observe()
         return obs, reward, terminated, truncated, self._with_masks(out, ~resetting)
 
-    def _sample(self, i: int) -> np.ndarray:
-        q, dq = self._task.sample_initial(self._rngs[i])
+    def _sample(self, rows: np.ndarray) -> np.ndarray:
+        """Initial states (len(rows), 4N), arm i drawing from its own generator exactly as a
+        single env's reset does; the states are then built in one batched call."""
+        draws = [self._task.sample_initial(self._rngs[i]) for i in rows]
+        q = np.array([d[0] for d in draws])
+        dq = None if draws[0][1] is None else np.array([d[1] for d in draws])
         return self.scenario.initial_state(q, dq)
 
     @staticmethod

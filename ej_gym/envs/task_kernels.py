@@ -18,7 +18,7 @@ Goal encoding (``goal_kind``, ``goal_data``, ``goal_verts``):
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ej_gym import arm_kernels as _ak
 from ej_gym.geometry import config_link_distances
@@ -148,7 +148,9 @@ N_STATS = 11
 
 
 @njit(**_JIT)
-def exact_task_step(
+def _exact_task_step_rows(
+    lo,
+    hi,
     xi,
     joints,
     clear,
@@ -175,18 +177,7 @@ def exact_task_step(
     stats,
     v_out,
 ):
-    """The whole exact-mode transition of B arms in one call (the env's hot path).
-
-    Updates in place the state ``xi`` (B, 4N), ``joints`` (B, N+1, 2), ``clear`` (B, N), ``margin``
-    (B,), ``steps`` (B,) int64; writes the observation ``obs`` (B, 5N+6) float32, ``stats``
-    (B, N_STATS) (columns ``S_*``) and the physical input ``v_out`` (B, N).
-
-    Args:
-        action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
-        weights: (4,) reward weights (progress, success, collision, action).
-        limits: (3,) ``(max_steps, dt / t_max, clearance cap)``.
-        track_torque: evaluate the linearizing torque at both ends of the period.
-    """
+    """Rows ``lo:hi`` of :func:`exact_task_step`."""
     nb, n = action.shape
     ns = sub_phi.shape[0]
     idx = np.empty(n, dtype=np.int64)
@@ -197,7 +188,7 @@ def exact_task_step(
     u = np.empty(n)
     D, d, G, grav, ke, fq, fth, jr = _ak.unpack_model(model)
     W, DC, DS, L = _ak._scratch(n)
-    for b in range(nb):
+    for b in range(lo, hi):
         asq = 0.0
         for i in range(n):
             a = min(1.0, max(-1.0, action[b, i]))
@@ -253,6 +244,141 @@ def exact_task_step(
 
 
 @njit(**_JIT)
+def exact_task_step(
+    xi,
+    joints,
+    clear,
+    margin,
+    steps,
+    action,
+    action_scale,
+    sub_phi,
+    sub_gamma,
+    lengths,
+    half_widths,
+    table,
+    verts,
+    kind,
+    gdata,
+    gverts,
+    model,
+    K,
+    track_torque,
+    weights,
+    limits,
+    goal_point,
+    obs,
+    stats,
+    v_out,
+):
+    """The whole exact-mode transition of B arms in one call (the env's hot path).
+
+    Updates in place the state ``xi`` (B, 4N), ``joints`` (B, N+1, 2), ``clear`` (B, N), ``margin``
+    (B,), ``steps`` (B,) int64; writes the observation ``obs`` (B, 5N+6) float32, ``stats``
+    (B, N_STATS) (columns ``S_*``) and the physical input ``v_out`` (B, N).
+
+    Args:
+        action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
+        weights: (4,) reward weights (progress, success, collision, action).
+        limits: (3,) ``(max_steps, dt / t_max, clearance cap)``.
+        track_torque: evaluate the linearizing torque at both ends of the period.
+    """
+    _exact_task_step_rows(
+        0,
+        action.shape[0],
+        xi,
+        joints,
+        clear,
+        margin,
+        steps,
+        action,
+        action_scale,
+        sub_phi,
+        sub_gamma,
+        lengths,
+        half_widths,
+        table,
+        verts,
+        kind,
+        gdata,
+        gverts,
+        model,
+        K,
+        track_torque,
+        weights,
+        limits,
+        goal_point,
+        obs,
+        stats,
+        v_out,
+    )
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def exact_task_step_parallel(
+    n_chunks,
+    xi,
+    joints,
+    clear,
+    margin,
+    steps,
+    action,
+    action_scale,
+    sub_phi,
+    sub_gamma,
+    lengths,
+    half_widths,
+    table,
+    verts,
+    kind,
+    gdata,
+    gverts,
+    model,
+    K,
+    track_torque,
+    weights,
+    limits,
+    goal_point,
+    obs,
+    stats,
+    v_out,
+):
+    """:func:`exact_task_step` with the arms split into ``n_chunks`` contiguous chunks run on
+    numba's threads (each arm's arithmetic is the same as in the serial kernel)."""
+    nb = action.shape[0]
+    for c in prange(n_chunks):
+        _exact_task_step_rows(
+            c * nb // n_chunks,
+            (c + 1) * nb // n_chunks,
+            xi,
+            joints,
+            clear,
+            margin,
+            steps,
+            action,
+            action_scale,
+            sub_phi,
+            sub_gamma,
+            lengths,
+            half_widths,
+            table,
+            verts,
+            kind,
+            gdata,
+            gverts,
+            model,
+            K,
+            track_torque,
+            weights,
+            limits,
+            goal_point,
+            obs,
+            stats,
+            v_out,
+        )
+
+
+@njit(**_JIT)
 def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margin, steps, weights,
             limits, goal_point, obs, stats):  # fmt: skip
     """Reward, termination, statistics and observation of arm b after its transition."""
@@ -283,7 +409,9 @@ def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margi
 
 
 @njit(**_JIT)
-def plant_task_step(
+def _plant_task_step_rows(
+    lo,
+    hi,
     x,
     xi,
     joints,
@@ -316,14 +444,7 @@ def plant_task_step(
     v_out,
     failure,
 ):
-    """The whole plant-mode transition of B arms in one call.
-
-    Each period is ``n_checks`` intervals of ``per_check`` RK4 steps of size ``h``; after each
-    interval the task is evaluated at ``q`` of the new state. A non-finite state or a singular
-    mass matrix marks the arm in ``failure`` (B,) bool: its state, xi and geometry stay those of
-    the period's start and the step is truncated. Other outputs as :func:`exact_task_step`; the
-    extra in-place state is ``x`` (B, 4N).
-    """
+    """Rows ``lo:hi`` of :func:`plant_task_step`."""
     nb, n = action.shape
     ctrl = _ak.unpack_model(ctrl_model)
     plant = _ak.unpack_model(plant_model)
@@ -335,7 +456,7 @@ def plant_task_step(
     jn = np.empty((n + 1, 2))
     cn = np.empty(n)
     idx = np.empty(n, dtype=np.int64)
-    for b in range(nb):
+    for b in range(lo, hi):
         asq = 0.0
         for i in range(n):
             a = min(1.0, max(-1.0, action[b, i]))
@@ -392,6 +513,161 @@ def plant_task_step(
             peak = np.nan
         _finish(b, mg, coll, mc, peak, asq, not ok, xi, joints, clear, margin, steps, weights,
                 limits, goal_point, obs, stats)  # fmt: skip
+
+
+@njit(**_JIT)
+def plant_task_step(
+    x,
+    xi,
+    joints,
+    clear,
+    margin,
+    steps,
+    action,
+    action_scale,
+    ctrl_model,
+    plant_model,
+    same,
+    K,
+    umax,
+    h,
+    per_check,
+    n_checks,
+    lengths,
+    half_widths,
+    table,
+    verts,
+    kind,
+    gdata,
+    gverts,
+    track_torque,
+    weights,
+    limits,
+    goal_point,
+    obs,
+    stats,
+    v_out,
+    failure,
+):
+    """The whole plant-mode transition of B arms in one call.
+
+    Each period is ``n_checks`` intervals of ``per_check`` RK4 steps of size ``h``; after each
+    interval the task is evaluated at ``q`` of the new state. A non-finite state or a singular
+    mass matrix marks the arm in ``failure`` (B,) bool: its state, xi and geometry stay those of
+    the period's start and the step is truncated. Other outputs as :func:`exact_task_step`; the
+    extra in-place state is ``x`` (B, 4N).
+    """
+    _plant_task_step_rows(
+        0,
+        action.shape[0],
+        x,
+        xi,
+        joints,
+        clear,
+        margin,
+        steps,
+        action,
+        action_scale,
+        ctrl_model,
+        plant_model,
+        same,
+        K,
+        umax,
+        h,
+        per_check,
+        n_checks,
+        lengths,
+        half_widths,
+        table,
+        verts,
+        kind,
+        gdata,
+        gverts,
+        track_torque,
+        weights,
+        limits,
+        goal_point,
+        obs,
+        stats,
+        v_out,
+        failure,
+    )
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def plant_task_step_parallel(
+    n_chunks,
+    x,
+    xi,
+    joints,
+    clear,
+    margin,
+    steps,
+    action,
+    action_scale,
+    ctrl_model,
+    plant_model,
+    same,
+    K,
+    umax,
+    h,
+    per_check,
+    n_checks,
+    lengths,
+    half_widths,
+    table,
+    verts,
+    kind,
+    gdata,
+    gverts,
+    track_torque,
+    weights,
+    limits,
+    goal_point,
+    obs,
+    stats,
+    v_out,
+    failure,
+):
+    """:func:`plant_task_step` with the arms split into ``n_chunks`` contiguous chunks run on
+    numba's threads (each arm's arithmetic is the same as in the serial kernel)."""
+    nb = action.shape[0]
+    for c in prange(n_chunks):
+        _plant_task_step_rows(
+            c * nb // n_chunks,
+            (c + 1) * nb // n_chunks,
+            x,
+            xi,
+            joints,
+            clear,
+            margin,
+            steps,
+            action,
+            action_scale,
+            ctrl_model,
+            plant_model,
+            same,
+            K,
+            umax,
+            h,
+            per_check,
+            n_checks,
+            lengths,
+            half_widths,
+            table,
+            verts,
+            kind,
+            gdata,
+            gverts,
+            track_torque,
+            weights,
+            limits,
+            goal_point,
+            obs,
+            stats,
+            v_out,
+            failure,
+        )
 
 
 XI_BOUND = 1.0e6
