@@ -10,7 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rest_to_rest", "tracking_signal"]
+__all__ = [
+    "rest_to_rest",
+    "segment_durations",
+    "tracking_signal",
+    "waypoint_reference",
+    "waypoint_signal",
+]
 
 _COEFFS = np.array([0, 0, 0, 0, 35.0, -84.0, 70.0, -20.0])
 
@@ -67,3 +73,73 @@ def tracking_signal(reference: np.ndarray, K: np.ndarray, n_links: int) -> np.nd
     ref = np.asarray(reference).reshape(-1, 5, n)
     xi_des = ref[:, :4, :]  # (M, 4, N)
     return ref[:, 4, :] - np.einsum("ik,mki->mi", np.asarray(K), xi_des)
+
+
+def _smootherstep_peaks() -> tuple[float, float]:
+    """Peak |s'| and |s''| of the degree-7 smootherstep on [0, 1] (dimensionless)."""
+    tau = np.linspace(0.0, 1.0, 20001)
+    d = _poly_derivs(tau, 2)
+    return float(np.abs(d[1]).max()), float(np.abs(d[2]).max())
+
+
+def segment_durations(
+    waypoints: np.ndarray, max_joint_speed: np.ndarray, max_joint_acceleration: np.ndarray
+) -> np.ndarray:
+    """Shortest rest-to-rest durations between consecutive waypoints within the limits.
+
+    A smootherstep segment over ``Delta`` in time ``T`` peaks at ``s'_max |Delta| / T`` (speed) and
+    ``s''_max |Delta| / T^2`` (acceleration), so ``T = max(s'_max |Delta| / v_max,
+    sqrt(s''_max |Delta| / a_max))`` over the joints.
+
+    Args:
+        waypoints: (W, N) joint configurations, rad.
+        max_joint_speed: (N,) or scalar, rad/s. max_joint_acceleration: (N,) or scalar, rad/s^2.
+
+    Returns:
+        (W - 1,) durations, s (a zero-length segment gets a duration of 0).
+    """
+    wp = np.asarray(waypoints, dtype=np.float64)
+    if wp.ndim != 2 or wp.shape[0] < 2:
+        raise ValueError("segment_durations: waypoints must be (W >= 2, N)")
+    sp, ap = _smootherstep_peaks()
+    delta = np.abs(np.diff(wp, axis=0))
+    by_speed = sp * delta / np.asarray(max_joint_speed, dtype=np.float64)
+    by_accel = np.sqrt(ap * delta / np.asarray(max_joint_acceleration, dtype=np.float64))
+    return np.max(np.maximum(by_speed, by_accel), axis=1)
+
+
+def waypoint_reference(waypoints: np.ndarray, durations: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Rest-to-rest segments through the waypoints, one after the other, then rest at the last.
+
+    Returns:
+        (M, 5N) ``(q, q', q'', q''', q'''')`` at times ``t`` (like :func:`rest_to_rest`).
+    """
+    wp = np.asarray(waypoints, dtype=np.float64)
+    durations = np.asarray(durations, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    n = wp.shape[1]
+    out = np.zeros((t.shape[0], 5 * n))
+    out[:, :n] = wp[0]
+    start = 0.0
+    for k, dur in enumerate(durations):
+        if dur <= 0:
+            continue
+        seg = rest_to_rest(wp[k], wp[k + 1], float(dur), t - start)
+        active = t >= start
+        out[active] = seg[active]
+        start += float(dur)
+    return out
+
+
+def waypoint_signal(
+    waypoints: np.ndarray, durations: np.ndarray, K: np.ndarray, dt: float, steps: int
+) -> np.ndarray:
+    """The tracking signal ``v = q_des'''' - K xi_des`` (paper eq. 33) of
+    :func:`waypoint_reference`, sampled at the middle of each control period.
+
+    Returns:
+        (steps, N) signal, rad/s^4.
+    """
+    t_mid = (np.arange(steps) + 0.5) * dt
+    ref = waypoint_reference(waypoints, durations, t_mid)
+    return tracking_signal(ref, K, np.asarray(waypoints).shape[1])
