@@ -72,6 +72,7 @@ __all__ = [
 ]
 
 _RADIUS_SHRINK = 1.0 - 1e-9
+_LOOPS: dict[tuple[str, float, int], ExactClosedLoop] = {}  # discretisations by design and period
 
 
 def lever_matrix(link_lengths: np.ndarray) -> np.ndarray:
@@ -227,7 +228,12 @@ def nominal_trajectory(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact nominal ``xi`` at ``t_m = m dt / S`` (``S = samples_per_period``), (T S + 1, 4N), and
     the times."""
-    loop = ExactClosedLoop(design, dt, samples_per_period)
+    key = (design.fingerprint(), float(dt), int(samples_per_period))
+    loop = _LOOPS.get(key)
+    if loop is None:
+        loop = _LOOPS[key] = ExactClosedLoop(design, dt, samples_per_period)
+        if len(_LOOPS) > 64:
+            _LOOPS.pop(next(iter(_LOOPS)))
     xi = loop.rollout(xi0, v)
     times = dt * np.arange(xi.shape[0]) / samples_per_period
     return xi, times
@@ -329,9 +335,8 @@ def certify_rollout(
     period = np.arange(m_int) // s
     w = design.feedback(xi[:-1], v[period])  # (M-1, N)
     y = np.concatenate([xi[:-1, n:], w], axis=1)
-    y_norm = np.sqrt(
-        np.einsum("mki,ikl,mli->mi", y.reshape(-1, 4, n), design.P, y.reshape(-1, 4, n))
-    )
+    yb = np.ascontiguousarray(y.reshape(-1, 4, n).transpose(2, 0, 1))  # (N, M-1, 4)
+    y_norm = np.sqrt(np.maximum(np.sum((yb @ design.P) * yb, axis=2), 0.0)).T  # ||y_j||_{P_j}
     motion = 0.5 * h * (y_norm * g[None, :]) @ R.T  # (M-1, N): sum_j R_jk g_j ||y_j||
     c_low = np.minimum(clear[:-1], clear[1:]) - motion - epsilon
     decay = np.exp(alpha * times)

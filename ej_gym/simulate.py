@@ -126,13 +126,28 @@ class ExactClosedLoop:
         v_seq = np.asarray(v_seq, dtype=np.float64)
         xi = np.asarray(xi0, dtype=np.float64)
         steps = v_seq.shape[0]
-        out = np.empty((steps * self.substeps + 1, *xi.shape))
-        out[0] = xi
+        lead = xi.shape[:-1]
+        if v_seq.ndim == 2 and lead:
+            v_seq = v_seq.reshape(steps, *(1,) * len(lead), v_seq.shape[-1])
+        v_seq = np.broadcast_to(v_seq, (steps, *lead, v_seq.shape[-1]))
+        # period boundaries by the recursion, then the sub-samples in batched products over
+        # chunks of periods (bounded memory)
+        starts = np.empty((steps, *xi.shape))
         for k in range(steps):
-            sub = self.step_substeps(xi, v_seq[k])
-            sub = np.moveaxis(sub, -2, 0)
-            out[1 + k * self.substeps : 1 + (k + 1) * self.substeps] = sub
-            xi = sub[-1]
+            starts[k] = xi
+            xi = xi @ self._phiT + v_seq[k] @ self._gammaT
+        out = np.empty((steps * self.substeps + 1, *xi.shape))
+        out[0] = np.asarray(xi0, dtype=np.float64)
+        per_period = self.substeps * xi.size
+        chunk = max(1, 2_000_000 // per_period)
+        for a in range(0, steps, chunk):
+            b = min(steps, a + chunk)
+            sub = (
+                starts[a:b, ..., None, None, :] @ self._sub_phiT
+                + v_seq[a:b, ..., None, None, :] @ self._sub_gammaT
+            )  # (c, ..., S, 1, 4N)
+            sub = np.moveaxis(sub[..., 0, :], -2, 1)  # (c, S, ..., 4N)
+            out[1 + a * self.substeps : 1 + b * self.substeps] = sub.reshape(-1, *xi.shape)
         return out
 
 
