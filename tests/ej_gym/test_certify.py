@@ -67,7 +67,7 @@ def exact_check(scenario, cert, xi0s):
 
 
 def plant_check(scenario, cert, xi0s, substeps=8):
-    """Plant mode: RK4 on the nonlinear arm with ``CHECK_SAMPLES`` x ``substeps`` steps per period."""
+    """Plant mode: RK4 on the nonlinear arm, ``CHECK_SAMPLES * substeps`` steps per period."""
     arm = scenario.dynamics
     loop = PlantClosedLoop(arm, cert.design, cert.dt / CHECK_SAMPLES, substeps=substeps)
     x = arm.state_from_xi(xi0s)
@@ -314,5 +314,5 @@ def test_certificate_input_errors(paper, witness):
         certify_rollout(paper, x0, v, trajectory=np.zeros((v.shape[0] + 1, 20)))
     with pytest.raises(ValueError, match="samples_per_period"):
         certify_rollout(paper, x0, v, samples_per_period=0)
-    with pytest.raises(ValueError, match="CertifiedBall.delta"):
+    with pytest.raises(ValueError, match=r"CertifiedBall\.delta"):
         CertifiedBall(x0, x0, -1.0, None, v, 0.02)
