@@ -1,4 +1,4 @@
-"""Figures of certified rollouts in the style of the paper's Figs. 4-6 (matplotlib, imported lazily).
+"""Figures of certified rollouts in the style of the paper's Figs. 4-6 (matplotlib imported lazily).
 
 - :func:`plot_nominal`: the nominal arm over time with the obstacles and the Goal, and the path of
   every link tip (Fig. 4).
@@ -114,9 +114,7 @@ def deviation_at(
     for s in signs:
         qd = q + s * g * direction * scale
         val = (
-            float(scenario.goal_margin(qd))
-            if link < 0
-            else float(scenario.link_clearances(qd)[k])
+            float(scenario.goal_margin(qd)) if link < 0 else float(scenario.link_clearances(qd)[k])
         )
         if val < best_val:
             best, best_val = qd, val
