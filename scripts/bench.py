@@ -213,6 +213,49 @@ def env_table(steps: int, vec_steps: int, batches: list[int]) -> None:
         )
 
 
+def certification_table(presets: list[str], repeat: int) -> None:
+    """Milliseconds to certify one full-horizon rollout (the witness demonstration), single ball
+    and per-link, and to add its ball to a Coverage of Init."""
+    from ej_gym.certify import certify_rollout
+    from ej_gym.demonstrations import witness_demonstration
+    from ej_gym.scenario import load_scenario
+
+    try:
+        from ej_gym.coverage import Coverage
+    except ImportError:  # pragma: no cover - coverage module missing
+        Coverage = None
+    print("\nCertification of one rollout (witness demonstration, full horizon)")
+    header = (
+        f"{'scenario':<12} {'N':>3} {'steps':>6} {'certify ms':>11} {'per-link ms':>12} "
+        f"{'coverage add ms':>16} {'delta':>8}"
+    )
+    print(header)
+    print("-" * len(header))
+    for name in presets:
+        sc = load_scenario(name)
+        x0, v = witness_demonstration(sc)
+        cert = certify_rollout(sc, x0, v)
+        t_cert = median_time(lambda sc=sc, x0=x0, v=v: certify_rollout(sc, x0, v), repeat, 1)
+        t_link = median_time(
+            lambda sc=sc, x0=x0, v=v: certify_rollout(sc, x0, v, per_link=True), repeat, 1
+        )
+        t_cov = float("nan")
+        if Coverage is not None and cert.valid:
+            ball = cert.ball()
+
+            def add(sc=sc, ball=ball):
+                cov = Coverage(sc)
+                cov.add(ball)
+                return cov.certified_fraction()
+
+            t_cov = median_time(add, repeat, 1)
+        print(
+            f"{name:<12} {sc.n_links:>3} {v.shape[0]:>6} {t_cert * 1e3:11.2f} {t_link * 1e3:12.2f} "
+            f"{t_cov * 1e3:16.2f} {cert.delta:8.4f}"
+        )
+    print("goal: certifying a 5-link rollout under 5 ms")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
@@ -229,6 +272,7 @@ def main(argv: list[str] | None = None) -> None:
         env_steps, vec_steps, batches = 20000, 1_000_000, [64, 1024]
     print_dynamics(dynamics_table(ns, batch, repeat, number), batch)
     env_table(env_steps, vec_steps, batches)
+    certification_table(["planar-2r"] if args.test else ["paper-5r", "planar-20r"], repeat)
 
 
 if __name__ == "__main__":

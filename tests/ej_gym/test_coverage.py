@@ -1,0 +1,462 @@
+"""Tests of ej_gym.coverage (certified and estimated coverage of Init) and its plot.
+
+The balls are synthetic (``CertifiedBall`` built directly, not from certificates): these tests are
+about the bookkeeping. The certified fraction is checked to be a true lower bound against the
+membership test (``CertifiedBall.contains_xi``, the definition of the set), against Monte Carlo and
+against an analytically known fraction; the closed-form corner test against the generic one.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from ej_gym.certify import CertifiedBall
+from ej_gym.coverage import (
+    CONTAINMENT_MARGIN,
+    Coverage,
+    CoverageEstimate,
+    clopper_pearson,
+    coverage_add_benchmark,
+)
+from ej_gym.scenario import InitSet, load_scenario
+
+MAX_CELLS = 20_000
+
+
+@pytest.fixture(scope="module")
+def planar():
+    return load_scenario("planar-2r")
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario("paper-5r")
+
+
+@pytest.fixture(scope="module")
+def planar_velocity(planar):
+    init = planar.init
+    return planar.replace(init=InitSet(init.q_low, init.q_high, [-0.3, -0.2], [0.3, 0.2]))
+
+
+def make_ball(scenario, q, delta, deltas=None, *, moving=None):
+    """A ball centred at rest at ``q`` (or at ``xi0 = (q, moving)`` when given)."""
+    n = scenario.n_links
+    q = np.asarray(q, dtype=float)
+    if moving is None:
+        xi0 = np.concatenate([q, np.zeros(3 * n)])
+        x0 = scenario.initial_state(q)
+    else:
+        xi0 = np.concatenate([q, np.asarray(moving, dtype=float)])
+        x0 = scenario.dynamics.state_from_xi(xi0)
+    return CertifiedBall(x0, xi0, delta, deltas, np.zeros((1, n)), scenario.control_period)
+
+
+def random_balls(scenario, k, rng, scale=0.35, per_link=True):
+    """``k`` rest balls at uniform points of Init, radii ~ scale x the Init half-widths."""
+    gen = np.random.default_rng(rng)
+    init = scenario.init
+    p00 = float(scenario.design.P[:, 0, 0].max())
+    out = []
+    for _ in range(k):
+        q = gen.uniform(init.q_low, init.q_high)
+        delta = np.sqrt(p00) * scale * float(init.half_widths.min()) * gen.uniform(0.5, 1.5)
+        deltas = delta * gen.uniform(0.4, 0.9, scenario.n_links) if per_link else None
+        out.append(make_ball(scenario, q, delta, deltas))
+    return out
+
+
+def points_in_cells(lo, hi, per_cell, rng):
+    gen = np.random.default_rng(rng)
+    u = gen.random((lo.shape[0], per_cell, lo.shape[1]))
+    pts = lo[:, None, :] + (hi - lo)[:, None, :] * u
+    corners = np.where(gen.random((lo.shape[0], 1, lo.shape[1])) < 0.5, lo[:, None], hi[:, None])
+    return np.concatenate([pts, corners], axis=1).reshape(-1, lo.shape[1])
+
+
+# --------------------------------------------------------------------------------------------
+# the certified fraction
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["planar", "paper"])
+def test_no_balls_and_one_huge_ball(name, request):
+    scenario = request.getfixturevalue(name)
+    cov = Coverage(scenario, max_cells=MAX_CELLS)
+    assert cov.certified_fraction() == 0.0
+    assert cov.n_cells == 1 and cov.balls == ()
+    assert cov.estimated_fraction(500).fraction == 0.0
+    lo, _ = cov.certified_cells()
+    assert lo.shape == (0, scenario.n_links)
+    huge = make_ball(scenario, scenario.init.center, 100.0)
+    cov.add(huge)
+    assert cov.certified_fraction() == 1.0
+    assert cov.n_cells == 1
+    assert cov.balls == (huge,)
+    est = cov.estimated_fraction(500)
+    assert est.fraction == 1.0 and est.high == 1.0
+
+
+@pytest.mark.parametrize("name", ["planar", "paper"])
+def test_lower_bound_monotone_membership_and_mc(name, request):
+    scenario = request.getfixturevalue(name)
+    scale = 0.35 if name == "planar" else 2.0  # 5D: large balls, or nothing gets certified
+    balls = random_balls(scenario, 6, rng=1, scale=scale)
+    cov = Coverage(scenario, max_cells=MAX_CELLS)
+    previous, prev_cells = 0.0, np.empty((0, cov.dims))
+    for k, ball in enumerate(balls):
+        cov.add(ball)
+        f = cov.certified_fraction()
+        assert f >= previous  # monotone
+        lo, hi = cov.certified_cells()
+        # certified cells stay certified (they are only ever kept, never split or dropped)
+        before = {tuple(r) for r in prev_cells}
+        assert before <= {tuple(r) for r in np.concatenate([lo, hi], axis=1)}
+        prev_cells = np.concatenate([lo, hi], axis=1)
+        previous = f
+        # every point sampled in every certified cell (and a corner of each) is in some ball
+        assert cov.contains(points_in_cells(lo, hi, 4, rng=k)).all()
+        assert cov.n_cells <= MAX_CELLS
+    assert previous > (0.2 if name == "planar" else 0.005)
+    # membership (with its bounding-box shortcut) is the definition: some ball's contains_xi
+    pts = np.concatenate([cov.sample(3000, rng=8), points_in_cells(lo, hi, 1, rng=9)])
+    xi = cov.to_xi(pts)
+    expected = np.any([ball.contains_xi(xi, cov.design) for ball in balls], axis=0)
+    assert np.array_equal(cov.contains(pts), expected)
+    assert 0 < expected.sum() < expected.size
+    est = cov.estimated_fraction(20_000, rng=7)
+    assert isinstance(est, CoverageEstimate)
+    assert est.low <= est.fraction <= est.high
+    assert previous <= est.high
+    # the volume of the certified cells, recomputed in floats, matches the exact dyadic sum
+    lo, hi = cov.certified_cells()
+    active = cov.high > cov.low
+    vol = np.prod((hi - lo)[:, active] / (cov.high - cov.low)[active], axis=1).sum()
+    assert vol == pytest.approx(previous, rel=1e-12)
+
+
+def test_known_fraction_circle_in_box(planar):
+    """One rest ball inside the 2D box: psi^2 = P11 |q - q0|^2 (identical links), a disk of radius
+    r; its fraction pi r^2 / area is known exactly."""
+    p = planar.design.P
+    assert np.allclose(p[0], p[1])
+    r = 0.25
+    cov = Coverage(planar)
+    cov.add(make_ball(planar, planar.init.center, r * np.sqrt(p[0, 0, 0])))
+    true = np.pi * r**2 / planar.init.volume
+    cert = cov.certified_fraction()
+    assert 0.98 * true < cert <= true
+    est = cov.estimated_fraction(20_000, rng=3)
+    assert est.low <= true <= est.high
+    assert est.n_samples == 20_000 and est.n_covered == round(est.fraction * 20_000)
+
+
+def test_per_link_piece(planar):
+    """A ball with only a per-link set (delta = 0): a box of half the Init half-widths around the
+    centre, a quarter of Init, approached from below."""
+    p11 = planar.design.P[:, 0, 0]
+    half = planar.init.half_widths
+    deltas = np.sqrt(p11) * half / 2
+    ball = make_ball(planar, planar.init.center, 0.0, deltas)
+    cov = Coverage(planar)
+    cov.add(ball)
+    cert = cov.certified_fraction()
+    assert 0.24 < cert <= 0.25
+    _, _, which = cov.cells()
+    assert set(np.unique(cov._piece[: cov.n_cells][which >= 0])) == {1}
+    clo, chi = cov.certified_cells()
+    centre = planar.init.center
+    assert np.all(np.abs(clo - centre) <= half / 2) and np.all(np.abs(chi - centre) <= half / 2)
+    assert cov.contains(points_in_cells(clo, chi, 3, rng=0)).all()
+    est = cov.estimated_fraction(20_000, rng=5)
+    assert est.low <= 0.25 <= est.high
+    # the single piece alone (same centre, radius of the inscribed disk) certifies less
+    both = Coverage(planar, balls=[make_ball(planar, centre, float(deltas.min()), deltas)])
+    assert both.certified_fraction() >= cert
+
+
+def test_balls_and_pieces_never_mixed(planar):
+    """A cell inside the union of two balls but in neither is not certified: the union of convex
+    sets is not convex, so corners split between balls prove nothing."""
+    p11 = float(planar.design.P[0, 0, 0])
+    c = planar.init.center
+    shift = np.array([0.1, 0.0])
+    left = make_ball(planar, c - shift, 0.15 * np.sqrt(p11))
+    right = make_ball(planar, c + shift, 0.15 * np.sqrt(p11))
+    cov = Coverage(planar, max_depth=0, balls=[left, right])
+    half = np.array([0.12, 0.03])
+    lo, hi = c - half, c + half
+    corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
+    grid = np.stack(np.meshgrid(*np.linspace(lo, hi, 21).T), axis=-1).reshape(-1, 2)
+    assert cov.contains(corners).all() and cov.contains(grid).all()  # in the union
+    for ball in (left, right):
+        assert cov.cell_in_ball(lo, hi, ball) == (False, False)
+        assert cov.cell_in_ball_reference(lo, hi, ball) == (False, False)
+    which, _, meets, _ = cov._classify(lo[None], hi[None], cov._forms)
+    assert which[0] == -1 and meets[0]
+    # pieces of one ball: a per-link box long in q0 and a disk; every certified cell lies in
+    # ONE piece by the generic corner test
+    ball = make_ball(planar, c, 0.1 * np.sqrt(p11), np.sqrt(p11) * np.array([0.2, 0.02]))
+    cov = Coverage(planar, max_depth=12, balls=[ball])
+    lo, hi = cov.certified_cells()
+    assert lo.shape[0] > 10
+    for a, b in zip(lo, hi, strict=True):
+        assert any(cov.cell_in_ball_reference(a, b, ball))
+
+
+# --------------------------------------------------------------------------------------------
+# closed form against the generic corner test
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["planar", "paper", "planar_velocity"])
+def test_closed_form_matches_corner_test(name, request):
+    scenario = request.getfixturevalue(name)
+    cov = Coverage(scenario)
+    design = cov.design
+    n = scenario.n_links
+    gen = np.random.default_rng(11)
+    agree = decided = 0
+    for t in range(60):
+        q0 = gen.uniform(scenario.init.q_low, scenario.init.q_high)
+        moving = gen.normal(0, [0.2, 0.5, 2.0], (n, 3)).T.ravel() if t % 2 else None
+        centre = cov.to_xi(cov.center)  # sizes from psi at the box centre
+        xi0 = np.concatenate([q0, np.zeros(3 * n) if moving is None else moving])
+        scale = (float(design.psi(centre, xi0)) + 0.05) * gen.uniform(0.7, 3.0)
+        ball = make_ball(scenario, q0, scale, scale * gen.uniform(0.3, 1.0, n), moving=moving)
+        a = gen.uniform(cov.low, cov.high)
+        b = gen.uniform(cov.low, cov.high)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        fast = cov.cell_in_ball(lo, hi, ball)
+        ref = cov.cell_in_ball_reference(lo, hi, ball)
+        # the exact corner maxima, from the reference side
+        corners = np.array(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij"))
+        xi = cov.to_xi(corners.reshape(cov.dims, -1).T)
+        r_single = (design.psi(xi, ball.xi0).max() / ball.delta) ** 2
+        r_links = ((design.psi_links(xi, ball.xi0) / ball.deltas) ** 2).max()
+        for f, r, ratio in zip(fast, ref, (r_single, r_links), strict=True):
+            assert not f or r  # the closed form never claims what the corner test refutes
+            if abs(ratio - 1.0) > 1e-6:
+                assert f == r
+                decided += 1
+                agree += f
+    assert decided >= 100 and 0.2 * decided < agree < 0.8 * decided
+
+
+def test_reference_refuses_too_many_corners():
+    scenario = load_scenario("planar-20r")
+    cov = Coverage(scenario, max_cells=2000)
+    ball = make_ball(scenario, scenario.init.center, 0.05)
+    with pytest.raises(ValueError, match="corners"):
+        cov.cell_in_ball_reference(cov.low, cov.high, ball)
+    # the closed form handles 2^20 corners in O(N), and the partition works (capped)
+    cov.add(ball)
+    assert cov.n_cells <= 2000
+    assert cov.certified_fraction() == 0.0
+    assert cov.contains(scenario.init.center)
+
+
+# --------------------------------------------------------------------------------------------
+# velocity Init
+# --------------------------------------------------------------------------------------------
+def test_velocity_init(planar_velocity):
+    scenario = planar_velocity
+    cov = Coverage(scenario, max_cells=MAX_CELLS)
+    assert cov.velocity and cov.dims == 4
+    p = scenario.design.P[0]
+    # a ball at rest at the centre reaching beyond the velocity box along dq
+    delta = 0.15 * np.sqrt(p[0, 0])
+    ball = make_ball(scenario, scenario.init.center, delta, np.full(2, 0.8 * delta))
+    cov.add(ball)
+    cov.add(make_ball(scenario, scenario.init.q_low + 0.1, delta))
+    est = cov.estimated_fraction(20_000, rng=2)
+    assert 0.0 < est.low <= est.fraction <= est.high < 1.0
+    cert = cov.certified_fraction()
+    assert cert <= est.high
+    lo, hi = cov.certified_cells()
+    assert cov.contains(points_in_cells(lo, hi, 2, rng=1)).all()
+    # membership: (q, dq) points, q-only points (at rest) and xi agree
+    z = cov.sample(200, rng=4)
+    xi = np.concatenate([z, np.zeros((200, 4))], axis=1)
+    assert np.array_equal(cov.contains(z), cov.contains(xi))
+    expected = np.any([bl.contains_xi(xi, cov.design) for bl in cov.balls], axis=0)
+    assert np.array_equal(cov.contains(z), expected) and expected.any()
+    moved = xi + np.r_[0, 0, 0, 0, 0.5, -0.5, 2.0, 1.0]  # off the Init slice: no shortcut
+    expected = np.any([bl.contains_xi(moved, cov.design) for bl in cov.balls], axis=0)
+    assert np.array_equal(cov.contains(moved), expected)
+    assert cov.contains(scenario.init.center) and cov.contains(np.r_[scenario.init.center, 0, 0])
+    point = cov.next_uncovered(np.random.default_rng(0))
+    assert point.shape == (4,)
+    assert scenario.init.contains(point[:2], point[2:])
+    assert not cov.contains(point)
+    x0 = cov.initial_state(point)
+    assert np.allclose(scenario.dynamics.xi(x0), cov.to_xi(point), atol=1e-9)
+    report = cov.report(2000)
+    assert report["init_dims"] == 4 and report["n_balls"] == 2
+
+
+# --------------------------------------------------------------------------------------------
+# next_uncovered, report, validation
+# --------------------------------------------------------------------------------------------
+def test_next_uncovered(planar):
+    cov = Coverage(planar)
+    assert np.array_equal(cov.next_uncovered(0), planar.init.center)  # no balls: the centre
+    for ball in random_balls(planar, 4, rng=3):
+        cov.add(ball)
+    a = cov.next_uncovered(np.random.default_rng(9))
+    b = cov.next_uncovered(np.random.default_rng(9))
+    assert np.array_equal(a, b)  # deterministic given the rng
+    assert a.shape == (2,) and planar.init.contains(a) and not cov.contains(a)
+    # far from the balls: at least as far as most uncovered uniform points
+    pts = cov.sample(2000, rng=1)
+    pts = pts[~cov.contains(pts)]
+    centres = np.stack([bl.xi0 for bl in cov.balls])
+    dist = cov.design.psi(cov.to_xi(pts)[:, None], centres[None]).min(axis=1)
+    mine = cov.design.psi(cov.to_xi(a)[None], centres).min()
+    assert mine >= np.quantile(dist, 0.9)
+    # the synthesis loop: keep adding balls where it points, coverage grows
+    gen = np.random.default_rng(4)
+    before = cov.estimated_fraction(4000).fraction
+    for _ in range(3):
+        q = cov.next_uncovered(gen)
+        cov.add(make_ball(planar, q, cov.balls[0].delta))
+    assert cov.estimated_fraction(4000).fraction > before
+    # fully covered: None
+    cov.add(make_ball(planar, planar.init.center, 100.0))
+    assert cov.next_uncovered(np.random.default_rng(0)) is None
+
+
+def test_report_names_never_mix(planar):
+    cov = Coverage(planar, balls=random_balls(planar, 2, rng=0))
+    rep = cov.report(n_samples=3000, rng=1)
+    assert set(rep) >= {
+        "certified_fraction",
+        "estimated_fraction",
+        "estimated_ci",
+        "n_balls",
+        "n_cells",
+    }
+    assert rep["certified_fraction"] == cov.certified_fraction()
+    assert rep["estimated_ci"][0] <= rep["estimated_fraction"] <= rep["estimated_ci"][1]
+    assert all(k.startswith(("certified", "estimated", "n_", "init")) for k in rep)
+    est = cov.estimated_fraction(3000, rng=1)
+    assert rep["estimated_fraction"] == est.fraction
+    assert cov.estimated_fraction(3000) == cov.estimated_fraction(3000)  # rng None: seed 0
+
+
+def test_limits_and_validation(planar, paper):
+    cov = Coverage(planar, max_depth=4, max_cells=50)
+    for ball in random_balls(planar, 3, rng=2):
+        cov.add(ball)
+    assert cov.n_cells <= 50
+    lo, hi, _ = cov.cells()
+    levels = np.round(np.log2((planar.init.q_high - planar.init.q_low) / (hi - lo))).sum(axis=1)
+    assert levels.max() <= 4
+    with pytest.raises(ValueError, match="links"):
+        cov.add(make_ball(paper, paper.init.center, 0.1))
+    with pytest.raises(TypeError):
+        cov.add("ball")
+    with pytest.raises(ValueError, match="last axis"):
+        cov.contains(np.zeros(3))
+    with pytest.raises(ValueError, match="velocity"):
+        cov.contains(np.zeros(4))
+    copy = cov.copy()
+    copy.add(make_ball(planar, planar.init.center, 100.0))
+    assert copy.certified_fraction() == 1.0 and cov.certified_fraction() < 1.0
+    assert len(cov.balls) == 3
+
+
+def test_full_partition_reclaims_uncertified_cells(planar):
+    """A full partition merges uncertified sibling pairs to refine for a new ball; certified cells
+    are never merged, and the cells still partition Init exactly."""
+    p11 = np.sqrt(float(planar.design.P[0, 0, 0]))
+    first = make_ball(planar, planar.init.center, 0.2 * p11)
+    other = make_ball(planar, planar.init.q_low + 0.06, 0.05 * p11)  # disjoint from the first
+    kw = {"max_depth": 12, "max_cells_per_ball": 10**6}
+    full = Coverage(planar, **kw, balls=[first]).n_cells
+    cov = Coverage(planar, **kw, max_cells=full, balls=[first])
+    before_lo, before_hi = cov.certified_cells()
+    f0 = cov.certified_fraction()
+    cov.add(other)
+    alone = Coverage(planar, **kw, max_cells=full, balls=[other]).certified_fraction()
+    assert alone > 0 and cov.certified_fraction() == f0 + alone
+    assert cov.n_cells <= full
+    lo, hi = cov.certified_cells()
+    kept = {tuple(r) for r in np.concatenate([lo, hi], axis=1)}
+    assert {tuple(r) for r in np.concatenate([before_lo, before_hi], axis=1)} <= kept
+    depth = cov._depth(slice(0, cov.n_cells))
+    assert sum(Fraction(1, 2 ** int(d)) for d in depth) == 1  # still a partition of Init
+    cached = cov._boxes(slice(0, cov.n_cells))
+    exact = cov._boxes_from_ints(slice(0, cov.n_cells))
+    assert np.array_equal(cached[0], exact[0]) and np.array_equal(cached[1], exact[1])
+    # the per-add budget: a tenth of max_cells by default
+    small = Coverage(planar, max_cells=500, balls=[first])
+    assert small.max_cells_per_ball == 50 and small.n_cells <= 51
+
+
+def test_fixed_joint_dimension(planar):
+    init = planar.init
+    fixed = planar.replace(init=InitSet(init.q_low, np.r_[init.q_high[0], init.q_low[1]]))
+    cov = Coverage(fixed)
+    c = fixed.init.center
+    p11 = float(planar.design.P[0, 0, 0])
+    cov.add(make_ball(fixed, c, 0.1 * np.sqrt(p11)))
+    # a segment of length 0.2 of the 0.58 long joint-0 interval (volume in the free dimension)
+    assert 0.98 * 0.2 / 0.58 < cov.certified_fraction() <= 0.2 / 0.58
+    assert cov.estimated_fraction(5000).high >= cov.certified_fraction()
+
+
+def test_clopper_pearson():
+    lo, hi = clopper_pearson(5, 10)
+    assert lo == pytest.approx(0.187086, abs=1e-5) and hi == pytest.approx(0.812914, abs=1e-5)
+    assert clopper_pearson(0, 20)[0] == 0.0 and clopper_pearson(20, 20)[1] == 1.0
+    with pytest.raises(ValueError):
+        clopper_pearson(3, 2)
+
+
+def test_benchmark_case(planar):
+    setup, ball = coverage_add_benchmark(planar, n_prior=3)
+    first, second = setup(), setup()
+    first.add(ball)
+    assert len(first.balls) == 4 and len(second.balls) == 3
+    assert first.certified_fraction() >= second.certified_fraction()
+    assert CONTAINMENT_MARGIN > 0
+
+
+# --------------------------------------------------------------------------------------------
+# the plot
+# --------------------------------------------------------------------------------------------
+def test_plot_coverage(planar, planar_velocity, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ej_gym.plotting.coverage_plot import plot_coverage
+
+    cov = Coverage(planar, balls=random_balls(planar, 4, rng=5))
+    fig = plot_coverage(cov)
+    out = tmp_path / "coverage.png"
+    fig.savefig(out, dpi=60)
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 2000
+    texts = " ".join(t.get_text() for t in fig.axes[0].texts)
+    assert "certified (lower bound)" in texts and "estimated (Monte Carlo)" in texts
+    # velocity slice (q0, dq0) in a given Axes: per-link sets as contours
+    vcov = Coverage(planar_velocity, max_cells=2000)
+    p11 = float(planar.design.P[0, 0, 0])
+    vcov.add(make_ball(planar_velocity, planar.init.center, 0.1 * p11**0.5, np.full(2, 0.03)))
+    fig2, ax = plt.subplots()
+    assert plot_coverage(vcov, dims=(0, 2), ax=ax, title="velocity") is fig2
+    fig2.savefig(tmp_path / "velocity.png", dpi=60)
+    plt.close(fig2)
+    assert (tmp_path / "velocity.png").stat().st_size > 2000
+    with pytest.raises(ValueError):
+        plot_coverage(cov, dims=(0, 0))
+
+
+def test_plotting_package_is_import_light():
+    code = "import sys, ej_gym.plotting; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
