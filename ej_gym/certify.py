@@ -205,6 +205,27 @@ class Certificate:
             raise ValueError("Certificate.ball: the certificate is not valid (delta = 0)")
         return CertifiedBall(self.x0, self.xi0, self.delta, self.deltas, self.v, self.dt)
 
+    def tube(self, scenario: Scenario, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """The certified workspace tube up to the arrival time, for rendering.
+
+        Returns:
+            ``(poses (M, N+1, 2), radii (M, N+1))``: nominal joint positions at every
+            ``stride``-th sub-sample and, per joint, the proven bound (I3-I4) on how far any
+            certified rollout's joint can be from it, ``Lambda_k exp(-alpha t) delta`` (0 at the
+            base). Empty arrays when the certificate is invalid.
+        """
+        n = scenario.n_links
+        if not self.valid:
+            return np.zeros((0, n + 1, 2)), np.zeros((0, n + 1))
+        upto = np.flatnonzero(self.times <= self.arrival_time + 1e-12)[:: max(1, int(stride))]
+        poses = scenario.joint_positions(self.nominal_xi[upto, :n])
+        g = np.asarray(self.design.joint_deviation_gain)
+        lam = np.sqrt(np.sum((lever_matrix(scenario.arm.link_lengths) * g[None, :]) ** 2, axis=1))
+        shrink = np.exp(-self.design.alpha * self.times[upto]) * self.delta
+        radii = np.zeros((upto.shape[0], n + 1))
+        radii[:, 1:] = shrink[:, None] * lam[None, :]
+        return poses, radii
+
     def summary(self) -> dict[str, Any]:
         """Plain-Python summary (what the CertifyRollouts wrapper puts in ``info``)."""
         return {

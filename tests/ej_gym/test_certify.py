@@ -316,3 +316,17 @@ def test_certificate_input_errors(paper, witness):
         certify_rollout(paper, x0, v, samples_per_period=0)
     with pytest.raises(ValueError, match=r"CertifiedBall\.delta"):
         CertifiedBall(x0, x0, -1.0, None, v, 0.02)
+
+
+def test_tube_renders_in_the_env(paper, witness):
+    from ej_gym.envs import ElasticArmEnv
+
+    _, _, cert = witness
+    poses, radii = cert.tube(paper, stride=40)
+    assert poses.shape[1:] == (6, 2) and radii.shape == poses.shape[:2]
+    assert np.all(radii[:, 0] == 0) and np.all(np.diff(radii[:, -1]) <= 0)  # shrinks (alpha > 0)
+    env = ElasticArmEnv(render_mode="rgb_array", render_size=96)
+    env.reset(seed=0)
+    plain = env.render()
+    env.render_tube = (poses, radii * 5)
+    assert not np.array_equal(env.render(), plain)
