@@ -93,7 +93,51 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"    exact mode        : {t_exact / steps * 1e6:9.2f} us")
     print(f"    RK4 plant mode    : {t_plant / steps * 1e6:9.2f} us")
     print(f"    reference DOP853  : {t_ref / steps * 1e6:9.2f} us")
+    if args.scenario:
+        _certify_witness(args)
     return 0 if ok else 1
+
+
+def _certify_witness(args: argparse.Namespace) -> None:
+    """Certify the witness demonstration of a scenario and report it (and optionally a figure)."""
+    from ej_gym.certify import certify_rollout
+    from ej_gym.coverage import Coverage
+    from ej_gym.demonstrations import witness_demonstration
+    from ej_gym.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    x0, v = witness_demonstration(sc)
+    t0 = time.perf_counter()
+    cert = certify_rollout(sc, x0, v, per_link=True)
+    elapsed = time.perf_counter() - t0
+    print()
+    print(f"  certificate of the witness demonstration on scenario {sc.name}:")
+    print(
+        f"    valid {cert.valid}, delta = {cert.delta:.4f} (goal term {cert.delta_goal:.4f}, "
+        f"obstacle term {cert.delta_unsafe:.4f}), certified in {elapsed * 1e3:.1f} ms"
+    )
+    if cert.valid:
+        link = f", link {cert.binding_link + 1}" if cert.binding == "unsafe" else ""
+        print(f"    enters Goal at {cert.goal_time:.2f} s, arrival time {cert.arrival_time:.2f} s,"
+              f" binding: {cert.binding} at {cert.binding_time:.2f} s{link}")  # fmt: skip
+        cov = Coverage(sc)
+        cov.add(cert.ball())
+        est = cov.estimated_fraction(n_samples=20000)
+        print(f"    Init covered by this one ball: certified (lower bound) "
+              f"{cov.certified_fraction():.4f}; estimated (Monte Carlo) {est.fraction:.4f} "
+              f"[{est.low:.4f}, {est.high:.4f}] 95 % CI")  # fmt: skip
+    if args.out:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from pathlib import Path
+
+        from ej_gym.plotting.rollout_figures import certificate_figure
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        certificate_figure(sc, cert).savefig(out / "certificate.png", dpi=100)
+        print(f"    figure written to {out / 'certificate.png'}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -108,6 +152,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--horizon", type=float, default=5.0, help="simulated time, s")
     demo.add_argument("--substeps", type=int, default=4, help="RK4 sub-steps per period")
     demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument(
+        "--scenario",
+        default="paper-5r",
+        help="also certify this scenario's witness demonstration ('' to skip)",
+    )
+    demo.add_argument("--out", default=None, help="folder for the certificate figure")
     demo.set_defaults(func=_demo)
     return parser
 
