@@ -97,7 +97,7 @@ class WaypointDemonstrator:
         n = self.scenario.n_links
         q0 = np.asarray(x0, dtype=np.float64)[:n]
         try:
-            start, v = waypoint_demonstration(self.scenario, np.vstack([q0, self.waypoints]))
+            _, v = waypoint_demonstration(self.scenario, np.vstack([q0, self.waypoints]))
         except ValueError as exc:
             self.last_failure = str(exc)
             return None
