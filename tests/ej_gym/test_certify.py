@@ -14,6 +14,7 @@ import pytest
 
 from ej_gym.certify import CertifiedBall, certify_rollout, lever_matrix
 from ej_gym.dynamics import joint_positions
+from ej_gym.falsify import adversarial_search, psi_sphere, tightness
 from ej_gym.geometry import Circle
 from ej_gym.scenario import load_scenario
 from ej_gym.simulate import ExactClosedLoop, PlantClosedLoop, simulate_reference
@@ -31,23 +32,6 @@ def paper():
 def witness(paper):
     x0, v = witness_demo(paper)
     return x0, v, certify_rollout(paper, x0, v, per_link=True)
-
-
-def psi_sphere(design, rng, k, radius, rest=False):
-    """k deviations e (k, 4N) with psi(e) = radius: random directions in the P metric (all four
-    derivatives), or on the rest slice (dq = ddq = dddq = 0)."""
-    n = design.n_links
-    if rest:
-        e = np.zeros((k, 4 * n))
-        e[:, :n] = rng.normal(size=(k, n)) / np.sqrt(design.P[:, 0, 0])
-    else:
-        z = rng.normal(size=(k, n, 4))
-        blocks = np.stack(
-            [np.linalg.solve(np.linalg.cholesky(design.P[i]).T, z[:, i].T).T for i in range(n)],
-            axis=1,
-        )  # (k, n, 4)
-        e = np.transpose(blocks, (0, 2, 1)).reshape(k, 4 * n)
-    return e * (radius / design.psi(e, np.zeros(4 * n)))[:, None]
 
 
 def check_rollouts(scenario, q_traj, times, arrival):
@@ -191,47 +175,12 @@ def test_per_link_sets_are_sound(paper, witness):
 # -- adversarial search and tightness ----------------------------------------------------------
 
 
-def adversarial_worst(scenario, cert, radius, rng, rounds=12, batch=96):
-    """Search deviations e with psi(e) = radius minimising min(clearance, goal margin) up to
-    the arrival time, by batched random local search on the P-sphere. Returns the worst value."""
-    design = cert.design
-    zeros = np.zeros((cert.v.shape[0], scenario.n_links))
-    loop = ExactClosedLoop(design, cert.dt, CHECK_SAMPLES)
-    nominal = loop.rollout(cert.xi0, cert.v)
-    times = cert.dt * np.arange(nominal.shape[0]) / CHECK_SAMPLES
-    upto = times <= cert.arrival_time + 1e-12
-    idx = int(np.argmin(np.abs(times - cert.arrival_time)))
-    n = scenario.n_links
-
-    def objective(e):
-        dev = loop.rollout(e, np.repeat(zeros[:, None, :], e.shape[0], axis=1))  # (M, B, 4N)
-        q = (nominal[:, None, :] + dev)[:, :, :n]
-        clear = scenario.link_clearances(q[upto]).min(axis=(0, 2))
-        return np.minimum(clear, scenario.goal_margin(q[idx]))
-
-    def project(e):
-        return e * (radius / design.psi(e, np.zeros(4 * n)))[:, None]
-
-    pool = np.concatenate(
-        [psi_sphere(design, rng, batch, radius), psi_sphere(design, rng, batch, radius, rest=True)]
-    )
-    values = objective(pool)
-    best_e, best_v = pool[np.argmin(values)], values.min()
-    step = 0.5
-    for _ in range(rounds):
-        cand = project(best_e + step * psi_sphere(design, rng, batch, radius))
-        vals = objective(cand)
-        if vals.min() < best_v:
-            best_e, best_v = cand[np.argmin(vals)], vals.min()
-        else:
-            step *= 0.6
-    return best_v
-
-
 def test_adversarial_search_finds_no_violation(paper, witness):
     _, _, cert = witness
-    worst = adversarial_worst(paper, cert, cert.delta, np.random.default_rng(6))
+    worst, _ = adversarial_search(paper, cert, cert.delta, np.random.default_rng(6))
     assert worst > 0.0, f"violation at psi = delta: {worst}"
+    # and the search is not toothless: far outside the ball it does find failures
+    assert adversarial_search(paper, cert, 10 * cert.delta, np.random.default_rng(6))[0] <= 0.0
 
 
 @pytest.mark.slow
@@ -239,27 +188,15 @@ def test_tightness_report(paper, witness):
     """Reported, not asserted: the smallest radius at which the search finds a failure is an
     upper bound on the true delta; certified delta over it says how little the bound wastes."""
     _, _, cert = witness
-    rng = np.random.default_rng(7)
-    lo, hi = cert.delta, None
-    radius = cert.delta
-    for _ in range(8):
-        radius *= 1.5
-        if adversarial_worst(paper, cert, radius, rng, rounds=8) <= 0:
-            hi = radius
-            break
-        lo = radius
-    if hi is not None:
-        for _ in range(5):
-            mid = 0.5 * (lo + hi)
-            if adversarial_worst(paper, cert, mid, rng, rounds=8) <= 0:
-                hi = mid
-            else:
-                lo = mid
-        print(f"\npaper-5r witness: certified delta {cert.delta:.4f}, failure found at "
-              f"{hi:.4f}: ratio {cert.delta / hi:.2f}")  # fmt: skip
+    upper = tightness(paper, cert, np.random.default_rng(7))
+    if upper is None:
+        print(f"\npaper-5r witness: no failure found above delta = {cert.delta:.4f}")
     else:
-        print(f"\npaper-5r witness: no failure found up to {radius:.4f}")
-    assert lo >= cert.delta
+        print(
+            f"\npaper-5r witness: certified delta {cert.delta:.4f}, failure found at "
+            f"{upper:.4f}: ratio {cert.delta / upper:.2f}"
+        )
+        assert upper >= cert.delta
 
 
 # -- invalid rollouts and continuous time -----------------------------------------------------

@@ -34,3 +34,9 @@ def test_demo_bad_argument_is_a_clean_error():
     res = run("-m", "ej_gym.cli", "demo", "--arm", "no-such-arm")
     assert res.returncode == 2
     assert "unknown preset" in res.stderr
+
+
+def test_tightness_smoke():
+    res = run("scripts/tightness.py", "--test")
+    assert res.returncode == 0, res.stderr
+    assert "ratio" in res.stdout and "yes" in res.stdout
