@@ -6,6 +6,21 @@ Subcommands:
   through the exact feedback linearization, in the exact mode, the RK4 plant mode and a tight
   reference integrator, and prints the tracking error, the linearization error (how far the
   nonlinear plant's ``xi(x(t))`` is from the linear chain's solution) and timings.
+- ``ej-gym synthesize``: the main job. Covers a scenario's Init with certified balls
+  (:func:`ej_gym.synthesis.synthesize`) from a demonstrator's demonstrations, with a progress bar,
+  and writes the controller (``controller.npz``), ``report.json``, ``summary.md`` and figures
+  (``nominal_trajectories.png``, ``coverage.png``, ``rollout.gif``). With no arguments it runs on
+  the default scenario (``paper-5r``) for a bounded time and exits 0 whatever coverage it reached
+  (it prints that coverage, certified and estimated, apart).
+- ``ej-gym verify CONTROLLER``: loads a saved controller, samples covered initial states,
+  simulates them in plant mode under the controller and prints how many succeeded (exit code 0
+  iff all did).
+
+Dependencies: ``ej_gym`` never imports ``planners`` (DESIGN.md section 9), with one exception
+made here on purpose: the ``synthesize`` command imports ``planners`` lazily, inside the command,
+when a planner demonstrator (``rrt``, ``rrtconnect``, ``rrtstar``, ``prm``, ``kinodynamic``) is
+asked for or the default demonstrator is being chosen. The command line, like ``scripts/``, is the
+layer that uses both; importing ``ej_gym.cli`` never imports ``planners``.
 """
 
 from __future__ import annotations
@@ -140,6 +155,293 @@ def _certify_witness(args: argparse.Namespace) -> None:
         print(f"    figure written to {out / 'certificate.png'}")
 
 
+# -- synthesize ---------------------------------------------------------------------------------
+
+_OMPL_PLANNERS = {"rrt": "RRT", "rrtconnect": "RRTConnect", "rrtstar": "RRTstar", "prm": "PRM"}
+DEMONSTRATORS: tuple[str, ...] = (*_OMPL_PLANNERS, "kinodynamic", "witness", "waypoints:FILE")
+"""The ``--demonstrator`` choices of ``ej-gym synthesize``."""
+
+
+def witness_waypoints(scenario) -> np.ndarray:
+    """The witness path's waypoints after the start (:data:`ej_gym.demonstrations.PRESET_ARCS`
+    without its first arc, the Init centre), for any number of links."""
+    from ej_gym.demonstrations import PRESET_ARCS, arc_config
+
+    return np.array([arc_config(scenario.arm.link_lengths, *arc) for arc in PRESET_ARCS[1:]])
+
+
+def _load_waypoints(path: str) -> np.ndarray:
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"--demonstrator waypoints:{path}: no such file")
+    try:
+        if p.suffix == ".npy":
+            return np.load(p, allow_pickle=False)
+        if p.suffix == ".json":
+            return np.asarray(json.loads(p.read_text()), dtype=np.float64)
+        return np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None, ndmin=2)
+    except (OSError, ValueError, TypeError) as exc:
+        raise ValueError(f"--demonstrator waypoints:{path}: cannot read waypoints: {exc}") from None
+
+
+def _planner_demonstrator(kind: str, scenario, plan_time: float | None):
+    """An OMPL demonstrator from ``planners`` (imported here, lazily: see the module docstring)."""
+    try:
+        if kind == "kinodynamic":
+            from planners.ompl_control import KinodynamicDemonstrator
+
+            kwargs = {} if plan_time is None else {"time_limit": plan_time}
+            return KinodynamicDemonstrator(scenario, **kwargs), "OMPL kinodynamic planner"
+        from planners.ompl_geometric import OMPLDemonstrator
+    except ImportError as exc:
+        raise ValueError(
+            f"--demonstrator {kind} needs the planners package with OMPL "
+            f"(pip install -e '.[planners]'): {type(exc).__name__}: {exc}; "
+            "--demonstrator witness needs neither"
+        ) from None
+    planner = _OMPL_PLANNERS[kind]
+    kwargs = {} if plan_time is None else {"time_limit": plan_time}
+    return OMPLDemonstrator(scenario, planner=planner, **kwargs), f"OMPL {planner} (geometric)"
+
+
+def make_demonstrator(spec: str | None, scenario, plan_time: float | None = None):
+    """``(demonstrator, description)`` for a ``--demonstrator`` value (None: ``rrt`` when
+    ``planners`` and OMPL import, else ``witness``).
+
+    Raises:
+        ValueError: an unknown value, a planner without ``planners``/OMPL, a bad waypoint file.
+    """
+    from ej_gym.demonstrator import WaypointDemonstrator
+
+    if spec is None:
+        try:
+            import planners.ompl_geometric  # noqa: F401
+        except ImportError as exc:
+            print(
+                f"  planners/OMPL not importable ({type(exc).__name__}: {exc}); using the witness "
+                "path demonstrator (no OMPL needed)"
+            )
+            spec = "witness"
+        else:
+            spec = "rrt"
+    if spec in _OMPL_PLANNERS or spec == "kinodynamic":
+        return _planner_demonstrator(spec, scenario, plan_time)
+    if spec == "witness":
+        return (
+            WaypointDemonstrator(scenario, witness_waypoints(scenario)),
+            "witness path (waypoints of ej_gym.demonstrations.PRESET_ARCS[1:])",
+        )
+    if spec.startswith("waypoints:"):
+        path = spec.split(":", 1)[1]
+        return WaypointDemonstrator(scenario, _load_waypoints(path)), f"waypoints from {path}"
+    raise ValueError(f"--demonstrator: unknown {spec!r}; choose from {', '.join(DEMONSTRATORS)}")
+
+
+def _picklable(obj) -> bool:
+    import pickle
+
+    try:
+        pickle.dumps(obj)
+    except Exception:
+        return False
+    return True
+
+
+def _synthesize(args: argparse.Namespace) -> int:
+    import os
+    from pathlib import Path
+
+    from ej_gym.coverage import Coverage
+    from ej_gym.scenario import load_scenario
+    from ej_gym.synthesis import synthesize
+
+    t_start = time.perf_counter()
+    sc = load_scenario(args.scenario)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    print(f"ej-gym synthesize: scenario {sc.name} (N = {sc.n_links}), target certified coverage "
+          f"{args.target}")  # fmt: skip
+    demonstrator, description = make_demonstrator(args.demonstrator, sc, args.plan_time)
+    print(f"  demonstrator: {description}")
+    executor = args.executor
+    if executor == "auto":
+        executor = "process" if workers > 1 and _picklable(demonstrator) else "local"
+    time_limit = args.time_limit if args.time_limit and args.time_limit > 0 else None
+    max_demos = args.max_demos if args.max_demos and args.max_demos > 0 else None
+    budget = []
+    if max_demos is not None:
+        budget.append(f"{max_demos} demonstrations")
+    if time_limit is not None:
+        budget.append(f"{time_limit:g} s")
+    print(f"  executor: {executor}, {workers} worker(s) per round; seed {args.seed}; budget: "
+          f"{' or '.join(budget) or 'none'}; certificate: "
+          f"{'per-link and single ball' if args.per_link else 'single ball'}")  # fmt: skip
+    out = Path(args.out) if args.out else Path("out") / f"synthesize-{sc.name}"
+    out.mkdir(parents=True, exist_ok=True)
+    cov = Coverage(sc)
+    ctrl, report = synthesize(
+        sc, demonstrator, target_coverage=args.target, max_demonstrations=max_demos,
+        time_limit=time_limit, seed=args.seed, executor=executor, workers=workers,
+        per_link=args.per_link, estimate_every=args.estimate_every, coverage=cov,
+        progress=not args.no_progress,
+    )  # fmt: skip
+    rep = report.to_dict()
+    est = report.estimated
+    reached = "reached" if report.target_reached else "NOT reached"
+    print(f"  stopped: {report.stop_message} after {report.n_demonstrations} demonstrations "
+          f"({report.n_successes} certified, {report.n_failures} failed) in "
+          f"{report.wall_time:.1f} s")  # fmt: skip
+    print(f"  certified coverage (lower bound): {report.certified_fraction:.4f}; target "
+          f"{args.target} {reached}")  # fmt: skip
+    print(f"  estimated coverage (Monte Carlo, {est['n_samples']} samples): {est['fraction']:.4f} "
+          f"[{est['low']:.4f}, {est['high']:.4f}] 95 % CI")  # fmt: skip
+    files = _write_outputs(out, sc, ctrl, report, cov, description)
+    rep["files"] = {k: str(v) for k, v in files.items()}
+    rep["demonstrator_description"] = description
+    rep["total_time"] = time.perf_counter() - t_start
+    import json
+
+    (out / "report.json").write_text(json.dumps(rep, indent=1) + "\n")
+    print(f"  wrote {', '.join(sorted(p.name for p in files.values()))} and report.json to {out}")
+    print(f"  check it: ej-gym verify {out / 'controller.npz'}")
+    return 0
+
+
+def _write_outputs(out, sc, ctrl, report, cov, description) -> dict:
+    """Controller, summary and figures (the report is written by the caller)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from ej_gym.certify import certify_rollout
+    from ej_gym.plotting.animation import plot_nominal_paths, rollout_gif
+    from ej_gym.plotting.coverage_plot import plot_coverage
+
+    files = {"controller": ctrl.save(out / "controller.npz")}
+    (out / "summary.md").write_text(_summary_markdown(sc, report, description))
+    files["summary"] = out / "summary.md"
+    arrivals = [r.arrival_time for r in report.records if r.success]
+    fig = plot_nominal_paths(sc, ctrl.balls, arrival_times=arrivals)
+    fig.savefig(out / "nominal_trajectories.png", dpi=100)
+    files["nominal_trajectories"] = out / "nominal_trajectories.png"
+    fig = plot_coverage(cov)
+    fig.savefig(out / "coverage.png", dpi=100)
+    files["coverage"] = out / "coverage.png"
+    if len(ctrl):
+        best = max(range(len(ctrl)), key=lambda j: ctrl.balls[j].delta)
+        ball = ctrl.balls[best]
+        cert = certify_rollout(sc, ball.x0, ball.v)
+        files["rollout"] = rollout_gif(sc, cert, out / "rollout.gif", n_frames=60, size=200)
+    else:
+        print("  no certified ball: rollout.gif not written")
+    return files
+
+
+def _summary_markdown(sc, report, description: str) -> str:
+    import re
+    from collections import Counter
+
+    s = report.settings
+    est = report.estimated
+    deltas = report.deltas
+    n = max(1, report.n_demonstrations)
+    failures = ", ".join(f"{k}: {v}" for k, v in report.failures_by_stage.items()) or "none"
+    budget = []
+    if s["max_demonstrations"] is not None:
+        budget.append(f"{s['max_demonstrations']} demonstrations")
+    if s["time_limit"] is not None:
+        budget.append(f"{s['time_limit']:g} s")
+    rows = [
+        ("scenario", f"{sc.name} (N = {sc.n_links}, fingerprint {s['scenario_fingerprint']})"),
+        ("demonstrator", description),
+        ("executor", f"{s['executor']}, {s['workers']} per round, seed {s['seed']}"),
+        ("certificate", "per-link and single ball" if s["per_link"] else "single ball"),
+        ("budget", " or ".join(budget) or "none"),
+        ("stopped because", report.stop_message),
+        ("demonstrations", str(report.n_demonstrations)),
+        ("successes (balls)", str(report.n_successes)),
+        ("failures", f"{report.n_failures} ({failures})"),
+        ("certified coverage (lower bound)", f"{report.certified_fraction:.4f}"),
+        (
+            "estimated coverage (Monte Carlo, 95 % CI)",
+            f"{est['fraction']:.4f} [{est['low']:.4f}, {est['high']:.4f}], "
+            f"{est['n_samples']} samples",
+        ),
+        (
+            "target (certified)",
+            f"{s['target_coverage']}: {'reached' if report.target_reached else 'not reached'}",
+        ),
+        ("wall time", f"{report.wall_time:.1f} s"),
+        ("largest delta", f"{max(deltas):.5g}" if deltas else "-"),
+        ("smallest delta", f"{min(deltas):.5g}" if deltas else "-"),
+    ]
+    lines = [f"# ej-gym synthesize: {sc.name}", "", "| quantity | value |", "| --- | --- |"]
+    lines += [f"| {k} | {v} |" for k, v in rows]
+    lines += ["", "## Time per stage", "", "| stage | total (s) | per demonstration (ms) |"]
+    lines += ["| --- | --- | --- |"]
+    for stage, total in report.stage_times.items():
+        lines.append(f"| {stage} | {total:.3f} | {1e3 * total / n:.2f} |")
+    lines += [
+        "",
+        "`demonstrate` and `certify` are summed over the workers; `executor` is the wall time the",
+        "main process waited for the rounds.",
+    ]
+    # failures grouped by stage and reason with the numbers masked; one example each
+    reasons: Counter = Counter()
+    example: dict = {}
+    for r in report.records:
+        if not r.success:
+            key = (r.failure_stage, re.sub(r"\d+(\.\d+)?(e-?\d+)?", "#", str(r.failure)))
+            reasons[key] += 1
+            example.setdefault(key, str(r.failure))
+    if reasons:
+        lines += ["", "## Failures", "", "| count | stage | reason (an example) |"]
+        lines += ["| --- | --- | --- |"]
+        for key, count in reasons.most_common(10):
+            text = example[key].replace("|", "/").replace("\n", " ")
+            lines.append(f"| {count} | {key[0]} | {text[:200]} |")
+    lines += [
+        "",
+        "The certified coverage is a proven lower bound (cells of Init proven inside one ball);",
+        "the estimated coverage is a Monte Carlo estimate, not a bound.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+# -- verify -------------------------------------------------------------------------------------
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from ej_gym.controller import CertifiedController
+    from ej_gym.synthesis import verify_controller
+
+    try:
+        ctrl = CertifiedController.load(args.controller)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"ej-gym verify: error: cannot load the controller: {exc}", file=sys.stderr)
+        return 2
+    print(f"ej-gym verify: {args.controller}: scenario {ctrl.scenario.name}, {len(ctrl)} balls")
+    if len(ctrl) == 0:
+        print("  the controller has no balls: it certifies nothing (0/0 succeeded)")
+        return 1
+    if args.samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {args.samples}")
+    res = verify_controller(ctrl, args.samples, args.seed, substeps=args.substeps)
+    print(f"  plant mode (RK4, {8 * args.substeps} steps per control period), {res.n_samples} "
+          f"covered initial states, in {res.wall_time:.1f} s")  # fmt: skip
+    print(f"{res.n_succeeded}/{res.n_samples} succeeded")
+    failed = [(i, r) for i, r in enumerate(res.reasons) if r is not None]
+    for i, reason in failed[:10]:
+        print(f"  sample {i}: {reason}")
+    if len(failed) > 10:
+        print(f"  ... and {len(failed) - 10} more failures")
+    return 0 if res.all_succeeded else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ej-gym", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -159,6 +461,70 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--out", default=None, help="folder for the certificate figure")
     demo.set_defaults(func=_demo)
+
+    syn = sub.add_parser(
+        "synthesize",
+        help="cover Init with certified balls from demonstrations (the main job)",
+        description="Synthesise a certified controller: repeatedly demonstrate from an uncovered "
+        "point of Init, certify the rollout and add its ball, until the certified coverage "
+        "reaches the target or the budget ends. Writes controller.npz, report.json, summary.md, "
+        "nominal_trajectories.png, coverage.png and rollout.gif.",
+    )
+    syn.add_argument(
+        "--scenario", default="paper-5r", help="preset or TOML file (default paper-5r)"
+    )
+    syn.add_argument(
+        "--demonstrator",
+        default=None,
+        metavar="{" + ",".join(DEMONSTRATORS) + "}",
+        help="who demonstrates (default: rrt when planners/OMPL import, else witness)",
+    )
+    syn.add_argument("--plan-time", type=float, default=None, help="planner time limit, s")
+    syn.add_argument("--target", type=float, default=0.99, help="certified coverage to reach")
+    syn.add_argument("--max-demos", type=int, default=None, help="demonstration budget (0: none)")
+    syn.add_argument(
+        "--time-limit",
+        type=float,
+        default=120.0,
+        help="time budget, s (default 120; 0: none), checked between rounds",
+    )
+    syn.add_argument("--out", default=None, help="output folder (default out/synthesize-<name>)")
+    syn.add_argument(
+        "--workers", type=int, default=None, help="start points per round (default: CPU count)"
+    )
+    syn.add_argument(
+        "--executor",
+        default="auto",
+        choices=["auto", "local", "process", "ray"],
+        help="where the demonstrations run (auto: process with >= 2 workers, else local)",
+    )
+    syn.add_argument("--seed", type=int, default=0)
+    cert = syn.add_mutually_exclusive_group()
+    cert.add_argument(
+        "--per-link", dest="per_link", action="store_true", default=True,
+        help="certify per-link radii too (default)",
+    )  # fmt: skip
+    cert.add_argument(
+        "--single-ball", dest="per_link", action="store_false", help="single balls only"
+    )
+    syn.add_argument(
+        "--estimate-every", type=int, default=1, help="Monte Carlo estimate every k demos"
+    )
+    syn.add_argument("--no-progress", action="store_true", help="no progress bar")
+    syn.set_defaults(func=_synthesize)
+
+    ver = sub.add_parser(
+        "verify",
+        help="simulate covered initial states of a saved controller in plant mode",
+        description="Load a controller, sample initial states inside its balls (in Init), "
+        "simulate each in plant mode (RK4 on the nonlinear arm) under the controller's signal "
+        "and print how many reached the Goal without a collision. Exit code 0 iff all did.",
+    )
+    ver.add_argument("controller", help="a controller.npz written by ej-gym synthesize")
+    ver.add_argument("--samples", type=int, default=200, help="initial states to simulate")
+    ver.add_argument("--seed", type=int, default=0)
+    ver.add_argument("--substeps", type=int, default=2, help="RK4 steps per sub-sample (8/period)")
+    ver.set_defaults(func=_verify)
     return parser
 
 
@@ -166,7 +532,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:
+    except (ValueError, ImportError) as exc:  # bad input, or an optional dependency missing
         print(f"ej-gym: error: {exc}", file=sys.stderr)
         return 2
 

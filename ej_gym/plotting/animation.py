@@ -1,0 +1,156 @@
+"""Animations and path overviews of certified rollouts.
+
+- :func:`rollout_frames`: rgb frames (:class:`~ej_gym.rendering.ArmRenderer`, off-screen pygame)
+  of a certificate's nominal rollout up to its arrival in the Goal, each with the end-effector's
+  trail and the certified workspace tube at that time (the proven bound on how far any rollout
+  from the ball can be from the nominal, :meth:`~ej_gym.certify.Certificate.tube`).
+- :func:`save_gif`: frames to an animated GIF with Pillow (installed with matplotlib).
+- :func:`rollout_gif`: both.
+- :func:`plot_nominal_paths`: the end-effector paths of many certified nominals over the scenario
+  (matplotlib, a bare :class:`~matplotlib.figure.Figure`).
+
+pygame, Pillow and matplotlib are imported inside the functions only.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ej_gym.certify import Certificate, CertifiedBall, nominal_trajectory
+from ej_gym.scenario import Scenario
+
+__all__ = ["plot_nominal_paths", "rollout_frames", "rollout_gif", "save_gif"]
+
+
+def rollout_frames(
+    scenario: Scenario,
+    certificate: Certificate,
+    *,
+    n_frames: int = 60,
+    size: int = 200,
+    tube: bool = True,
+    info: bool = True,
+) -> list[np.ndarray]:
+    """``n_frames`` rgb frames ``(size, size, 3)`` uint8 of the nominal from ``t = 0`` to the
+    arrival time (the signal's end when the certificate is invalid), evenly spaced in time.
+
+    Raises:
+        ValueError: ``n_frames < 2`` or ``size < 16``.
+    """
+    from ej_gym.rendering import ArmRenderer
+
+    if int(n_frames) < 2:
+        raise ValueError(f"rollout_frames: n_frames must be >= 2, got {n_frames}")
+    n = scenario.n_links
+    end = certificate.arrival_time if certificate.valid else float(certificate.times[-1])
+    upto = np.flatnonzero(certificate.times <= end + 1e-12)
+    picks = upto[np.round(np.linspace(0, upto.size - 1, int(n_frames))).astype(int)]
+    q = certificate.nominal_xi[:, :n]
+    ee = scenario.end_effector(q[upto])
+    poses, radii = certificate.tube(scenario) if (tube and certificate.valid) else (None, None)
+    renderer = ArmRenderer(scenario, width=int(size), height=int(size))
+    frames = []
+    try:
+        for m in picks:
+            pose = None if poses is None else (poses[m], radii[m])
+            text = f"t = {certificate.times[m]:.2f} s" if info else None
+            frames.append(
+                renderer.render(q[m], trail=ee[: m + 1], tube=pose, info_text=text)  # type: ignore[arg-type]
+            )
+    finally:
+        renderer.close()
+    return frames
+
+
+def save_gif(
+    frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, duration_ms: float = 100
+) -> Path:
+    """Write rgb frames (H, W, 3) uint8 as a looping GIF (adaptive palette); returns the path."""
+    from PIL import Image
+
+    if len(frames) == 0:
+        raise ValueError("save_gif: no frames")
+    images = [
+        Image.fromarray(np.ascontiguousarray(f, dtype=np.uint8)).convert(
+            "P", palette=Image.Palette.ADAPTIVE, colors=64
+        )
+        for f in frames
+    ]
+    out = Path(path)
+    images[0].save(
+        out,
+        save_all=True,
+        append_images=images[1:],
+        duration=max(20, round(duration_ms)),
+        loop=0,
+        optimize=True,
+    )
+    return out
+
+
+def rollout_gif(
+    scenario: Scenario,
+    certificate: Certificate,
+    path: str | os.PathLike[str],
+    *,
+    n_frames: int = 60,
+    size: int = 200,
+) -> Path:
+    """An animated GIF of :func:`rollout_frames`, played at real time (at most 5x slower or
+    faster than 10 frames per second)."""
+    frames = rollout_frames(scenario, certificate, n_frames=n_frames, size=size)
+    end = certificate.arrival_time if certificate.valid else float(certificate.times[-1])
+    per_frame = 1000.0 * end / max(1, len(frames) - 1)
+    return save_gif(frames, path, duration_ms=float(np.clip(per_frame, 20.0, 500.0)))
+
+
+def plot_nominal_paths(
+    scenario: Scenario,
+    balls: Sequence[CertifiedBall],
+    *,
+    arrival_times: Sequence[float | None] | None = None,
+    max_paths: int = 300,
+    ax: Any = None,
+    title: str | None = None,
+) -> Any:
+    """The end-effector paths of the balls' nominal rollouts over the obstacles and the Goal,
+    each up to its arrival time when given (else the whole signal), with the start and end
+    points and the arm at the Init centre. At most ``max_paths`` (evenly chosen) are drawn.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    from matplotlib.figure import Figure
+
+    from ej_gym.plotting.rollout_figures import _draw_arm, _draw_world
+
+    if ax is None:
+        fig = Figure(figsize=(6, 6))
+        ax = fig.add_subplot()
+    else:
+        fig = ax.figure
+    _draw_world(ax, scenario)
+    n = scenario.n_links
+    _draw_arm(ax, scenario.joint_positions(scenario.init.center), "0.6", alpha=0.6)
+    idx = np.arange(len(balls))
+    if idx.size > max_paths:
+        idx = idx[np.round(np.linspace(0, idx.size - 1, max_paths)).astype(int)]
+    design = scenario.design
+    for j in idx:
+        ball = balls[int(j)]
+        xi, times = nominal_trajectory(design, ball.xi0, ball.v, ball.dt, 2)
+        end = None if arrival_times is None else arrival_times[int(j)]
+        if end is not None:
+            xi = xi[times <= end + 1e-12]
+        ee = scenario.end_effector(xi[:, :n])
+        ax.plot(ee[:, 0], ee[:, 1], lw=0.7, alpha=0.6, color=f"C{int(j) % 10}", zorder=2)
+        ax.plot(*ee[0], "o", ms=2, color="k", zorder=3)
+        ax.plot(*ee[-1], "x", ms=3, color="#2ca02c", zorder=3)
+    shown = f"{idx.size} of {len(balls)}" if idx.size < len(balls) else f"{len(balls)}"
+    ax.set_title(title or f"{scenario.name}: end-effector paths of {shown} certified nominals")
+    return fig

@@ -1,0 +1,870 @@
+"""Controller synthesis: cover ``Init`` with certified balls, one demonstration at a time
+(DESIGN.md sections 7-9), and the verification of a synthesised controller by simulation.
+
+:func:`synthesize` repeats: take an uncovered point of Init (:meth:`Coverage.next_uncovered`), ask
+a :class:`~ej_gym.demonstrator.Demonstrator` for a signal ``v(t)`` from there, certify the rollout
+(:func:`~ej_gym.certify.certify_rollout`) and add its ball to the
+:class:`~ej_gym.controller.CertifiedController` and the :class:`~ej_gym.coverage.Coverage`, until
+the *certified* coverage (a lower bound) reaches the target or the budget (demonstrations, time)
+ends. It returns the controller and a :class:`SynthesisReport`.
+
+Rounds and determinism. The loop runs in rounds of ``batch = workers`` start points, proposed in
+the main process from the coverage at the round's start with the run's generator
+``np.random.default_rng(seed)`` (a proposal repeating an earlier one of the same round, as the
+Init centre does while no ball exists, is replaced by a uniform point of Init; a proposal that a
+ball of the same round ends up covering is still demonstrated). The demonstrate-and-certify jobs
+of a round run in an :class:`~ej_gym.executors.Executor`; each is a pure function of the scenario,
+the demonstrator, its start and ``np.random.default_rng([seed, index])``, ``index`` the
+demonstration's 0-based number. Balls are then added in index order. So the in-process, process
+pool and Ray executors give identical controllers for the same ``seed`` and ``workers`` (the batch
+size, not the executor, shapes the run), provided the demonstrator itself is deterministic given
+its generator (a planner stopped by a wall-clock limit before it finds a path is not); a
+``time_limit`` stops between rounds and is the only stopping rule that depends on the machine.
+
+Workers. For the process pool and Ray the scenario and the demonstrator travel with every job as
+one pickled payload, unpickled once per worker process and reused (keyed by a token of the run),
+so each worker builds the scenario's cached world, dynamics and design once. A script that uses
+the process executor must guard its entry point with ``if __name__ == "__main__":`` (``spawn``).
+
+What is certified. Each ball is certified for the scenario's design, in the model (see
+:mod:`ej_gym.certify` and :mod:`ej_gym.controller`). With ``per_link=True`` (the default) each ball
+also carries per-link radii: at rest the per-link set is an axis-aligned box in ``q``, which the
+coverage partition certifies far better than the single ellipsoid in 5 or more dimensions.
+
+:func:`verify_controller` samples covered initial states (inside the balls' sets, in Init) and
+simulates them in *plant mode* (RK4 on the nonlinear arm under the linearizing feedback, fine
+steps; no torque limits, the plant equal to the model: the certificate's setting) under the
+selected ball's signal, checking reach-the-Goal-without-collision at fine sub-samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pickle
+import time
+import uuid
+from collections import Counter
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ej_gym.certify import Certificate, CertifiedBall, certify_rollout
+from ej_gym.controller import CertifiedController
+from ej_gym.coverage import Coverage, _Forms
+from ej_gym.demonstrator import Demonstration, Demonstrator
+from ej_gym.executors import Executor, LocalExecutor, make_executor
+from ej_gym.scenario import Scenario
+
+__all__ = [
+    "STAGES",
+    "DemonstrationRecord",
+    "SynthesisReport",
+    "VerificationResult",
+    "describe_demonstrator",
+    "sample_covered_states",
+    "synthesize",
+    "verify_controller",
+]
+
+STAGES: tuple[str, ...] = ("propose", "demonstrate", "certify", "coverage", "estimate")
+"""The timed stages of one demonstration: proposing its start point, demonstrating, certifying,
+adding the ball (controller and coverage partition), estimating the coverage (Monte Carlo)."""
+
+STOP_REASONS: dict[str, str] = {
+    "target": "the certified coverage reached the target",
+    "max_demonstrations": "the demonstration budget is spent",
+    "time_limit": "the time limit was reached",
+    "no_uncovered": "no uncovered point of Init was found (every probe is covered)",
+}
+
+
+# -- plain values for JSON ---------------------------------------------------------------------
+
+
+def _plain(obj: Any) -> Any:
+    """``obj`` as JSON-ready Python values (numpy to lists and floats; unknown objects to str)."""
+    if obj is None or isinstance(obj, bool | str):
+        return obj
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        f = float(obj)
+        return f if math.isfinite(f) else str(f)
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return str(obj)
+
+
+def describe_demonstrator(demonstrator: Any) -> dict[str, Any]:
+    """``{"class": module.Class, "description": ...}`` of a demonstrator (its ``description`` or
+    ``name`` attribute when it has one)."""
+    cls = type(demonstrator)
+    text = getattr(demonstrator, "description", None) or getattr(demonstrator, "name", None)
+    return {
+        "class": f"{cls.__module__}.{cls.__qualname__}",
+        "description": None if text is None else str(text),
+    }
+
+
+# -- the job run by the executors --------------------------------------------------------------
+
+
+class _JobItem(NamedTuple):
+    index: int
+    point: np.ndarray  # the Init point (q, or (q, dq))
+    x0: np.ndarray  # (4N,) its initial state
+    seed: int
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _JobResult:
+    """What a job sends back (picklable): a ball or a failure, and the stage times."""
+
+    index: int
+    ball: CertifiedBall | None
+    failure_stage: str | None
+    failure: str | None
+    certificate: dict[str, Any] | None
+    stats: dict[str, Any]
+    times: dict[str, float]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _JobSpec:
+    scenario: Scenario
+    demonstrator: Any
+    per_link: bool
+    samples_per_period: int
+
+
+_WORKER_JOBS: dict[str, _Job] = {}  # jobs unpickled in this (worker) process, by token
+
+
+def _job_from_payload(token: str, payload: bytes) -> _Job:
+    """Unpickle a job, once per process: later tasks of the same run reuse it (so the scenario's
+    cached world, dynamics and design and the demonstrator's state are built once per worker)."""
+    job = _WORKER_JOBS.get(token)
+    if job is None:
+        job = _Job(pickle.loads(payload), token=token)
+        _WORKER_JOBS[token] = job
+        while len(_WORKER_JOBS) > 4:
+            _WORKER_JOBS.pop(next(iter(_WORKER_JOBS)))
+    return job
+
+
+class _Job:
+    """Demonstrate from one start point and certify: a pure function of (spec, item)."""
+
+    def __init__(self, spec: _JobSpec, token: str | None = None) -> None:
+        self.spec = spec
+        self.token = uuid.uuid4().hex if token is None else token
+        self._payload: bytes | None = None
+
+    def payload(self) -> bytes:
+        if self._payload is None:
+            self._payload = pickle.dumps(self.spec, protocol=pickle.HIGHEST_PROTOCOL)
+        return self._payload
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_job_from_payload, (self.token, self.payload()))
+
+    def __call__(self, item: _JobItem) -> _JobResult:
+        spec = self.spec
+        times = {"demonstrate": 0.0, "certify": 0.0}
+
+        def failed(stage: str, reason: str, stats: dict[str, Any] | None = None) -> _JobResult:
+            return _JobResult(item.index, None, stage, reason, None, stats or {}, times)
+
+        rng = np.random.default_rng([item.seed, item.index])
+        t0 = time.perf_counter()
+        try:
+            demo = spec.demonstrator.demonstrate(np.array(item.x0), rng)
+        except Exception as exc:  # a demonstrator's bug or crash is recorded, the run goes on
+            times["demonstrate"] = time.perf_counter() - t0
+            return failed("demonstrate", f"raised {type(exc).__name__}: {exc}")
+        times["demonstrate"] = time.perf_counter() - t0
+        if demo is None:
+            reason = getattr(spec.demonstrator, "last_failure", None)
+            return failed("demonstrate", str(reason) if reason else "the demonstrator gave none")
+        if not isinstance(demo, Demonstration):
+            return failed("demonstrate", f"returned a {type(demo).__name__}, not a Demonstration")
+        stats = _plain(dict(demo.stats))
+        t1 = time.perf_counter()
+        try:
+            cert = certify_rollout(
+                spec.scenario, demo.x0, demo.v, trajectory=demo.trajectory,
+                samples_per_period=spec.samples_per_period, per_link=spec.per_link,
+            )  # fmt: skip
+        except ValueError as exc:
+            times["certify"] = time.perf_counter() - t1
+            return failed("certify", f"rejected: {exc}", stats)
+        times["certify"] = time.perf_counter() - t1
+        if not cert.valid:
+            return failed("certify", _invalid_reason(spec.scenario, cert), stats)
+        summary = {
+            "delta": cert.delta,
+            "deltas": None if cert.deltas is None else cert.deltas.tolist(),
+            "binding": cert.binding,
+            "binding_time": cert.binding_time,
+            "binding_link": cert.binding_link,
+            "goal_time": cert.goal_time,
+            "arrival_time": cert.arrival_time,
+            "delta_goal": cert.delta_goal,
+            "delta_unsafe": cert.delta_unsafe,
+        }
+        return _JobResult(item.index, cert.ball(), None, None, summary, stats, times)
+
+
+def _invalid_reason(scenario: Scenario, cert: Certificate) -> str:
+    """Why a certificate has no positive radius, in words."""
+    clear = cert.clearance - cert.epsilon
+    end = cert.goal_time if cert.goal_time is not None else float(cert.times[-1])
+    upto = cert.times <= end + 1e-12
+    hit = np.argwhere(clear[upto] <= 0)
+    if hit.shape[0]:
+        m, k = (int(i) for i in hit[0])
+        return f"the nominal collides (link {k + 1} at t = {cert.times[m]:.2f} s)"
+    if cert.goal_time is None:
+        return f"the nominal never enters the Goal (signal of {cert.times[-1]:.2f} s)"
+    if cert.goal_time > scenario.t_max:
+        return f"the nominal enters the Goal at {cert.goal_time:.2f} s, after t_max"
+    return "no positive radius (the nominal grazes an obstacle or the Goal's boundary)"
+
+
+# -- the report ----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class DemonstrationRecord:
+    """One demonstration of a synthesis run.
+
+    Attributes:
+        index: 0-based demonstration number; ``round``: the round it ran in.
+        start: the Init point it started from (``q``, or ``(q, dq)``).
+        success: whether its ball was added.
+        failure_stage: ``"demonstrate"``, ``"certify"`` or ``"controller"`` (the controller
+            rejected the ball, e.g. a signal beyond the action scale), None on success.
+        failure: why, in words (None on success).
+        ball_index: index of its ball in the controller (None on failure).
+        delta, deltas: certified single-ball and per-link radii (None on failure).
+        binding: ``"goal"`` or ``"unsafe"``: what limits delta; ``arrival_time``: s.
+        certified_fraction: certified coverage (lower bound) after it.
+        estimated_fraction, estimated_ci: Monte Carlo coverage and its 95 % interval after it
+            (None where not computed: see ``estimate_every``).
+        elapsed: wall time since the run started when it was added, s.
+        times: seconds per stage (:data:`STAGES`).
+        stats: the demonstrator's statistics.
+    """
+
+    index: int
+    round: int
+    start: tuple[float, ...]
+    success: bool
+    failure_stage: str | None
+    failure: str | None
+    ball_index: int | None
+    delta: float | None
+    deltas: tuple[float, ...] | None
+    binding: str | None
+    arrival_time: float | None
+    certified_fraction: float
+    estimated_fraction: float | None
+    estimated_ci: tuple[float, float] | None
+    elapsed: float
+    times: dict[str, float]
+    stats: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(dataclasses.asdict(self))
+
+
+@dataclasses.dataclass(frozen=True)
+class SynthesisReport:
+    """What a :func:`synthesize` run did.
+
+    Attributes:
+        settings: the run's settings (scenario name and fingerprint, design fingerprint,
+            demonstrator, seed, executor, workers, target, budgets, certificate options).
+        records: one :class:`DemonstrationRecord` per demonstration, in index order.
+        stop_reason: ``"target"``, ``"max_demonstrations"``, ``"time_limit"`` or
+            ``"no_uncovered"``; ``stop_message``: the same in words.
+        wall_time: s, the whole run.
+        stage_times: total seconds per stage (:data:`STAGES`; ``demonstrate`` and ``certify``
+            summed over the workers) and ``executor``: the wall time spent waiting for the
+            executor's rounds.
+        certified_fraction: final certified coverage (a lower bound).
+        estimated: final Monte Carlo coverage ``{"fraction", "low", "high", "n_samples",
+            "confidence"}`` (NOT a bound).
+        coverage: :meth:`Coverage.report` at the end.
+    """
+
+    settings: dict[str, Any]
+    records: tuple[DemonstrationRecord, ...]
+    stop_reason: str
+    stop_message: str
+    wall_time: float
+    stage_times: dict[str, float]
+    certified_fraction: float
+    estimated: dict[str, Any]
+    coverage: dict[str, Any]
+
+    @property
+    def n_demonstrations(self) -> int:
+        return len(self.records)
+
+    @property
+    def n_successes(self) -> int:
+        return sum(r.success for r in self.records)
+
+    @property
+    def n_failures(self) -> int:
+        return self.n_demonstrations - self.n_successes
+
+    @property
+    def failures_by_stage(self) -> dict[str, int]:
+        return dict(Counter(r.failure_stage for r in self.records if not r.success))
+
+    @property
+    def target_reached(self) -> bool:
+        return self.certified_fraction >= self.settings["target_coverage"]
+
+    @property
+    def deltas(self) -> list[float]:
+        """The certified single-ball radii of the successful demonstrations."""
+        return [float(r.delta) for r in self.records if r.success and r.delta is not None]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict (records as a list of dicts, plus the derived counts)."""
+        deltas = self.deltas
+        return _plain(
+            {
+                "settings": self.settings,
+                "stop_reason": self.stop_reason,
+                "stop_message": self.stop_message,
+                "target_reached": self.target_reached,
+                "n_demonstrations": self.n_demonstrations,
+                "n_successes": self.n_successes,
+                "n_failures": self.n_failures,
+                "failures_by_stage": self.failures_by_stage,
+                "certified_fraction": self.certified_fraction,
+                "estimated": self.estimated,
+                "coverage": self.coverage,
+                "wall_time": self.wall_time,
+                "stage_times": self.stage_times,
+                "delta_max": max(deltas) if deltas else None,
+                "delta_min": min(deltas) if deltas else None,
+                "records": [r.to_dict() for r in self.records],
+            }
+        )
+
+
+# -- the progress bar --------------------------------------------------------------------------
+
+
+class _Progress:
+    """tqdm bar of the certified coverage (percent) toward the target: its rate and ETA are those
+    of the coverage; the postfix shows demonstrations, successes and demonstrations per second."""
+
+    def __init__(self, enabled: bool, target: float, label: str) -> None:
+        self._bar = None
+        self._shown = 0.0
+        if enabled:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(
+                total=round(100.0 * target, 6),
+                desc=label,
+                unit="%",
+                disable=None,  # off when not a TTY
+                dynamic_ncols=True,
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| cert {n:.3f}/{total:.3g}% "
+                "[{elapsed}<{remaining}{postfix}]",
+            )
+
+    def update(self, certified: float, done: int, ok: int, elapsed: float, est: Any) -> None:
+        if self._bar is None:
+            return
+        value = min(100.0 * certified, self._bar.total)
+        if value > self._shown:
+            self._bar.update(value - self._shown)
+            self._shown = value
+        post = {"demos": done, "ok": ok, "demos/s": f"{done / max(elapsed, 1e-9):.2f}"}
+        if est is not None:
+            post["est"] = f"{100.0 * est:.2f}%"
+        self._bar.set_postfix(post, refresh=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+# -- synthesis ---------------------------------------------------------------------------------
+
+
+def _check_picklable(demonstrator: Any, executor: Executor) -> None:
+    try:
+        pickle.dumps(demonstrator, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as exc:
+        raise ValueError(
+            f"synthesize: the demonstrator ({type(demonstrator).__name__}) cannot be sent to the "
+            f"{executor.name!r} executor's workers: it does not pickle ({type(exc).__name__}: "
+            f"{exc}); use executor='local'"
+        ) from None
+
+
+def synthesize(
+    scenario: Scenario,
+    demonstrator: Demonstrator,
+    *,
+    target_coverage: float = 0.99,
+    max_demonstrations: int | None = 100,
+    time_limit: float | None = None,
+    seed: int = 0,
+    executor: str | Executor = "local",
+    workers: int | None = None,
+    per_link: bool = True,
+    samples_per_period: int = 8,
+    estimate_samples: int = 2000,
+    estimate_every: int = 1,
+    final_estimate_samples: int = 20_000,
+    coverage: Coverage | None = None,
+    progress: bool = False,
+) -> tuple[CertifiedController, SynthesisReport]:
+    """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
+
+    Args:
+        scenario: the task.
+        demonstrator: any :class:`~ej_gym.demonstrator.Demonstrator`; for the ``"process"`` and
+            ``"ray"`` executors it must pickle, and ``demonstrate`` must depend only on its
+            arguments (the run's determinism rests on it).
+        target_coverage: stop once the certified fraction of Init is at least this, in (0, 1].
+        max_demonstrations: stop after this many demonstrations (None: no limit).
+        time_limit: stop after this many seconds (checked between rounds; None: no limit). At
+            least one of ``max_demonstrations`` and ``time_limit`` must be set.
+        seed: seeds the proposals (``default_rng(seed)``) and each demonstration
+            (``default_rng([seed, index])``); an integer >= 0.
+        executor: ``"local"``, ``"process"``, ``"ray"`` (made here with ``workers`` and closed at
+            the end) or an :class:`~ej_gym.executors.Executor` (left open).
+        workers: start points per round (default the executor's ``workers``: 1 for
+            ``"local"``, ``os.cpu_count()`` for the others). The same ``seed`` and ``workers``
+            give the same controller whatever the executor.
+        per_link: certify per-link radii too (default True; False: single balls only).
+        samples_per_period: the certificate's geometry sub-samples per control period.
+        estimate_samples: Monte Carlo samples of the estimated coverage recorded after the
+            demonstrations (the same points every time, so the estimate never decreases).
+        estimate_every: compute it after every k-th demonstration (and the last; unchanged
+            coverage copies the previous value; otherwise None).
+        final_estimate_samples: samples of the final estimate in the report.
+        coverage: an empty :class:`~ej_gym.coverage.Coverage` of ``scenario`` to fill (to keep
+            it, e.g. for a plot, or to choose its partition limits); default a new one.
+        progress: show a progress bar (tqdm; also off when stderr is not a terminal).
+
+    Returns:
+        ``(controller, report)``: the :class:`~ej_gym.controller.CertifiedController` of every
+        certified ball, in demonstration order, and the :class:`SynthesisReport`.
+
+    Raises:
+        ValueError: bad arguments, a non-empty ``coverage`` or one of another scenario, or a
+            demonstrator that does not pickle for a parallel executor.
+    """
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"synthesize: scenario must be a Scenario, got {type(scenario).__name__}")
+    if not callable(getattr(demonstrator, "demonstrate", None)):
+        raise ValueError(
+            f"synthesize: demonstrator must have a demonstrate(x0, rng) method, got "
+            f"{type(demonstrator).__name__}"
+        )
+    target = float(target_coverage)
+    if not 0.0 < target <= 1.0:
+        raise ValueError(f"synthesize: target_coverage must be in (0, 1], got {target_coverage}")
+    if max_demonstrations is not None and (
+        isinstance(max_demonstrations, bool)
+        or not isinstance(max_demonstrations, int | np.integer)
+        or max_demonstrations < 0
+    ):
+        raise ValueError(
+            f"synthesize: max_demonstrations must be an integer >= 0, got {max_demonstrations!r}"
+        )
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit >= 0):
+        raise ValueError(f"synthesize: time_limit must be a finite number >= 0, got {time_limit}")
+    if max_demonstrations is None and time_limit is None:
+        raise ValueError("synthesize: give max_demonstrations or time_limit (the run is unbounded)")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"synthesize: seed must be an integer >= 0, got {seed!r}")
+    for name, value in (("estimate_samples", estimate_samples), ("estimate_every", estimate_every),
+                        ("final_estimate_samples", final_estimate_samples),
+                        ("samples_per_period", samples_per_period)):  # fmt: skip
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            raise ValueError(f"synthesize: {name} must be an integer >= 1, got {value!r}")
+    if coverage is None:
+        coverage = Coverage(scenario)
+    elif not isinstance(coverage, Coverage) or coverage.balls:
+        raise ValueError("synthesize: coverage must be an empty Coverage")
+    elif coverage.scenario.fingerprint() != scenario.fingerprint():
+        raise ValueError("synthesize: coverage is for another scenario")
+    elif coverage.design.fingerprint() != scenario.design.fingerprint():
+        raise ValueError("synthesize: coverage is for another design than the scenario's")
+    owns = isinstance(executor, str)
+    ex: Executor = make_executor(executor, workers) if owns else executor  # type: ignore[arg-type]
+    if not hasattr(ex, "map"):
+        raise ValueError(f"synthesize: executor must be a name or an Executor, got {executor!r}")
+    try:
+        batch = int(ex.workers if workers is None else workers)
+        max_demos = None if max_demonstrations is None else int(max_demonstrations)
+        if batch < 1:
+            raise ValueError(f"synthesize: workers must be >= 1, got {workers}")
+        if not isinstance(ex, LocalExecutor):
+            _check_picklable(demonstrator, ex)
+        return _run(
+            scenario, demonstrator, coverage, ex, batch,
+            target=target, max_demos=max_demos,
+            time_limit=time_limit, seed=int(seed), per_link=bool(per_link),
+            samples_per_period=int(samples_per_period), estimate_samples=int(estimate_samples),
+            estimate_every=int(estimate_every), final_samples=int(final_estimate_samples),
+            progress=progress,
+        )  # fmt: skip
+    finally:
+        if owns:
+            ex.close()
+
+
+def _run(
+    scenario: Scenario,
+    demonstrator: Any,
+    cov: Coverage,
+    ex: Executor,
+    batch: int,
+    *,
+    target: float,
+    max_demos: int | None,
+    time_limit: float | None,
+    seed: int,
+    per_link: bool,
+    samples_per_period: int,
+    estimate_samples: int,
+    estimate_every: int,
+    final_samples: int,
+    progress: bool,
+) -> tuple[CertifiedController, SynthesisReport]:
+    start_time = time.perf_counter()
+    ctrl = CertifiedController(scenario)
+    job = _Job(_JobSpec(scenario, demonstrator, per_link, samples_per_period))
+    rng = np.random.default_rng(seed)
+    records: list[DemonstrationRecord] = []
+    totals = dict.fromkeys((*STAGES, "executor"), 0.0)
+    bar = _Progress(progress, target, f"synthesize {scenario.name}")
+    last_est: tuple[float, tuple[float, float]] | None = None
+    est_balls = -1  # number of balls when last_est was computed
+    stop = None
+    round_no = 0
+    try:
+        while True:
+            elapsed = time.perf_counter() - start_time
+            if cov.certified_fraction() >= target:
+                stop = "target"
+            elif max_demos is not None and len(records) >= max_demos:
+                stop = "max_demonstrations"
+            elif time_limit is not None and elapsed >= time_limit:
+                stop = "time_limit"
+            if stop is not None:
+                break
+            size = batch if max_demos is None else min(batch, max_demos - len(records))
+            points: list[np.ndarray] = []
+            propose_times: list[float] = []
+            for _ in range(size):
+                t0 = time.perf_counter()
+                p = cov.next_uncovered(rng)
+                if p is not None and any(np.array_equal(p, q) for q in points):
+                    p = cov.sample(1, rng)[0]  # e.g. the Init centre again while no ball exists
+                propose_times.append(time.perf_counter() - t0)
+                if p is None:
+                    break
+                points.append(p)
+            totals["propose"] += sum(propose_times)
+            if not points:
+                stop = "no_uncovered"
+                break
+            first = len(records)
+            items = [
+                _JobItem(first + j, p, cov.initial_state(p), seed) for j, p in enumerate(points)
+            ]
+            t0 = time.perf_counter()
+            results = ex.map(job, items)
+            totals["executor"] += time.perf_counter() - t0
+            if len(results) != len(items):
+                raise RuntimeError(
+                    f"synthesize: the executor returned {len(results)} results for {len(items)} "
+                    "jobs"
+                )
+            for j, (item, res) in enumerate(zip(items, results, strict=True)):
+                if res.index != item.index:
+                    raise RuntimeError("synthesize: the executor did not preserve the item order")
+                times = {"propose": propose_times[j], **res.times, "coverage": 0.0, "estimate": 0.0}
+                ball_index = None
+                stage, reason = res.failure_stage, res.failure
+                if res.ball is not None:
+                    t0 = time.perf_counter()
+                    try:
+                        ball_index = ctrl.add(res.ball)
+                    except ValueError as exc:
+                        stage, reason = "controller", str(exc)
+                    else:
+                        cov.add(res.ball)
+                    times["coverage"] = time.perf_counter() - t0
+                last_of_run = max_demos is not None and item.index + 1 >= max_demos
+                est = None
+                if len(ctrl) == est_balls:
+                    est = last_est
+                elif (item.index + 1) % estimate_every == 0 or last_of_run:
+                    t0 = time.perf_counter()
+                    e = cov.estimated_fraction(estimate_samples, rng=seed)
+                    times["estimate"] = time.perf_counter() - t0
+                    est, est_balls = (e.fraction, (e.low, e.high)), len(ctrl)
+                    last_est = est
+                for key in ("demonstrate", "certify", "coverage", "estimate"):
+                    totals[key] += times[key]
+                cert = res.certificate if ball_index is not None else None
+                records.append(
+                    DemonstrationRecord(
+                        index=item.index,
+                        round=round_no,
+                        start=tuple(float(z) for z in item.point),
+                        success=ball_index is not None,
+                        failure_stage=None if ball_index is not None else stage,
+                        failure=None if ball_index is not None else reason,
+                        ball_index=ball_index,
+                        delta=None if cert is None else float(cert["delta"]),
+                        deltas=None
+                        if cert is None or cert["deltas"] is None
+                        else tuple(float(d) for d in cert["deltas"]),
+                        binding=None if cert is None else cert["binding"],
+                        arrival_time=None if cert is None else cert["arrival_time"],
+                        certified_fraction=cov.certified_fraction(),
+                        estimated_fraction=None if est is None else est[0],
+                        estimated_ci=None if est is None else est[1],
+                        elapsed=time.perf_counter() - start_time,
+                        times=times,
+                        stats=res.stats,
+                    )
+                )
+            round_no += 1
+            bar.update(
+                cov.certified_fraction(), len(records), len(ctrl),
+                time.perf_counter() - start_time, None if last_est is None else last_est[0],
+            )  # fmt: skip
+    finally:
+        bar.close()
+    final = cov.report(final_samples, rng=seed)
+    wall = time.perf_counter() - start_time
+    settings = {
+        "scenario": scenario.name,
+        "scenario_fingerprint": scenario.fingerprint(),
+        "design_fingerprint": scenario.design.fingerprint(),
+        "n_links": scenario.n_links,
+        "init_dims": cov.dims,
+        "demonstrator": describe_demonstrator(demonstrator),
+        "seed": seed,
+        "executor": getattr(ex, "name", type(ex).__name__),
+        "workers": batch,
+        "target_coverage": target,
+        "max_demonstrations": max_demos,
+        "time_limit": time_limit,
+        "per_link": per_link,
+        "samples_per_period": samples_per_period,
+        "estimate_samples": estimate_samples,
+        "estimate_every": estimate_every,
+    }
+    report = SynthesisReport(
+        settings=settings,
+        records=tuple(records),
+        stop_reason=str(stop),
+        stop_message=STOP_REASONS[str(stop)],
+        wall_time=wall,
+        stage_times=totals,
+        certified_fraction=cov.certified_fraction(),
+        estimated={
+            "fraction": final["estimated_fraction"],
+            "low": final["estimated_ci"][0],
+            "high": final["estimated_ci"][1],
+            "n_samples": final["estimated_n_samples"],
+            "confidence": final["estimated_confidence"],
+        },
+        coverage=final,
+    )
+    return ctrl, report
+
+
+# -- verification by simulation ------------------------------------------------------------------
+
+
+class VerificationResult(NamedTuple):
+    """Outcome of :func:`verify_controller`.
+
+    Attributes:
+        n_samples: initial states simulated; ``n_succeeded``: how many reached the Goal without a
+            collision (checked at every sub-sample) by ``t_max``.
+        states: (M, 4N) the initial states; ``ball_indices``: (M,) the ball replayed for each.
+        succeeded: (M,) bool; ``reasons``: per state, None or why it failed.
+        wall_time: s.
+    """
+
+    n_samples: int
+    n_succeeded: int
+    states: np.ndarray
+    ball_indices: np.ndarray
+    succeeded: np.ndarray
+    reasons: tuple[str | None, ...]
+    wall_time: float
+
+    @property
+    def all_succeeded(self) -> bool:
+        return self.n_samples > 0 and self.n_succeeded == self.n_samples
+
+
+def sample_covered_states(
+    controller: CertifiedController, n: int, rng: Any = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` initial states of Init inside the controller's balls: the balls in turn (a random
+    order), each sampled uniformly in its set on the Init slice (rejection from the set's
+    bounding box clipped to the Init box).
+
+    Returns:
+        ``(states (n, 4N), points (n, D) in Init coordinates, ball (n,) the ball sampled)``.
+
+    Raises:
+        ValueError: no ball meets Init (nothing to sample).
+    """
+    gen = np.random.default_rng(rng)
+    scen, design = controller.scenario, controller.design
+    cov = Coverage(scen, design)
+    forms = _Forms(scen.n_links, 2 if cov.velocity else 1)
+    boxes: list[tuple[int, np.ndarray, np.ndarray]] = []
+    for j, ball in enumerate(controller.balls):
+        forms.append(ball, design)
+        bb = forms.bbox(j)
+        if bb is None:
+            continue
+        lo = np.maximum(bb[0].T.reshape(-1), cov.low)  # (N, m) -> Init order (q..., dq...)
+        hi = np.minimum(bb[1].T.reshape(-1), cov.high)
+        if np.all(lo <= hi):
+            boxes.append((j, lo, hi))
+    if not boxes:
+        raise ValueError("sample_covered_states: no ball of the controller meets Init")
+    order = gen.permutation(len(boxes))
+    points = np.empty((int(n), cov.dims))
+    which = np.empty(int(n), dtype=np.int64)
+    filled = 0
+    turn = 0
+    dead: set[int] = set()
+    while filled < n:
+        if len(dead) == len(boxes):
+            raise ValueError("sample_covered_states: could not sample inside any ball in Init")
+        k = int(order[turn % len(boxes)])
+        turn += 1
+        if k in dead:
+            continue
+        j, lo, hi = boxes[k]
+        for _ in range(50):
+            cand = lo + (hi - lo) * gen.random((64, cov.dims))
+            inside = controller.balls[j].contains_xi(cov.to_xi(cand), design)
+            if inside.any():
+                points[filled] = cand[int(np.argmax(inside))]
+                which[filled] = j
+                filled += 1
+                break
+        else:
+            dead.add(k)
+    states = (
+        np.stack([cov.initial_state(z) for z in points]) if n else np.zeros((0, 4 * scen.n_links))
+    )
+    return states, points, which
+
+
+def verify_controller(
+    controller: CertifiedController,
+    n_samples: int = 200,
+    seed: int = 0,
+    *,
+    samples_per_period: int = 8,
+    substeps: int = 2,
+) -> VerificationResult:
+    """Simulate covered initial states in plant mode under the controller's choice of ball.
+
+    States come from :func:`sample_covered_states`; each is replayed with the signal of the ball
+    :meth:`CertifiedController.select` picks (the sampled ball if rounding puts the state just
+    outside every ball). The plant is RK4 on the nonlinear arm under the linearizing feedback
+    (:class:`~ej_gym.simulate.PlantClosedLoop`, the plant equal to the model, no torque limits),
+    ``samples_per_period * substeps`` steps per control period. A state succeeds when at some
+    sub-sample ``t <= t_max`` the arm is in the Goal and no sub-sample up to ``t`` collides.
+
+    Raises:
+        ValueError: an empty controller, or no ball meets Init.
+    """
+    from ej_gym.simulate import PlantClosedLoop
+
+    t_start = time.perf_counter()
+    if len(controller) == 0:
+        raise ValueError("verify_controller: the controller has no balls")
+    scen, design = controller.scenario, controller.design
+    n = scen.n_links
+    s = int(samples_per_period)
+    states, _, sampled = sample_covered_states(controller, int(n_samples), seed)
+    chosen = np.asarray(controller.select(states), dtype=np.int64).reshape(-1)
+    chosen = np.where(chosen < 0, sampled, chosen)
+    dt = scen.control_period
+    loop = PlantClosedLoop(scen.dynamics, design, dt / s, substeps=int(substeps))
+    m = states.shape[0]
+    signals = [controller.balls[int(j)].v for j in chosen]
+    lengths = np.array([v.shape[0] for v in signals])
+    periods = min(int(lengths.max()), scen.max_steps)
+    vs = np.stack([np.concatenate([v, np.repeat(v[-1:], periods - v.shape[0], 0)])
+                   if v.shape[0] < periods else v[:periods] for v in signals])  # fmt: skip
+    succeeded = np.zeros(m, dtype=bool)
+    failed = np.zeros(m, dtype=bool)
+    reasons: list[str | None] = [None] * m
+
+    def check(q: np.ndarray, t: float) -> None:
+        """Decide the undecided states at one sub-sample: a collision fails, the Goal succeeds."""
+        open_ = ~(succeeded | failed)
+        hit = open_ & scen.in_collision(q)
+        for b in np.flatnonzero(hit):
+            reasons[b] = f"collision at t = {t:.3f} s (ball {int(chosen[b])})"
+        failed[hit] = True
+        succeeded[open_ & ~hit & scen.in_goal(q)] = True
+
+    x = states.copy()
+    check(x[:, :n], 0.0)
+    for k in range(periods):
+        if np.all(succeeded | failed):
+            break
+        ended = ~(succeeded | failed) & (lengths <= k)
+        for b in np.flatnonzero(ended):
+            reasons[b] = f"never in the Goal during its signal (ball {int(chosen[b])})"
+        failed[ended] = True
+        vk = np.ascontiguousarray(vs[:, k])
+        for sub in range(s):
+            res = loop.step(x, vk)
+            bad = ~np.asarray(res.ok) & ~(succeeded | failed)
+            for b in np.flatnonzero(bad):
+                reasons[b] = "the plant-mode integration failed (non-finite state)"
+            failed[bad] = True
+            x = np.where(np.asarray(res.ok)[:, None], res.x, x)
+            check(x[:, :n], dt * (k + (sub + 1) / s))
+    for b in np.flatnonzero(~(succeeded | failed)):
+        reasons[b] = f"never in the Goal by t_max = {scen.t_max} s (ball {int(chosen[b])})"
+    return VerificationResult(
+        n_samples=int(states.shape[0]),
+        n_succeeded=int(succeeded.sum()),
+        states=states,
+        ball_indices=chosen,
+        succeeded=succeeded,
+        reasons=tuple(reasons),
+        wall_time=time.perf_counter() - t_start,
+    )

@@ -1,0 +1,281 @@
+"""Synthesis loop, executors and verification by simulation (no planner needed: the witness path
+demonstrator of the presets)."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from ej_gym.cli import witness_waypoints
+from ej_gym.controller import CertifiedController
+from ej_gym.coverage import Coverage
+from ej_gym.demonstrator import Demonstration, WaypointDemonstrator
+from ej_gym.executors import (
+    Executor,
+    LocalExecutor,
+    ProcessExecutor,
+    RayExecutor,
+    make_executor,
+)
+from ej_gym.scenario import InitSet, load_scenario
+from ej_gym.synthesis import (
+    STAGES,
+    SynthesisReport,
+    sample_covered_states,
+    synthesize,
+    verify_controller,
+)
+
+
+@pytest.fixture(scope="module")
+def planar():
+    return load_scenario("planar-2r")
+
+
+@pytest.fixture(scope="module")
+def small(planar):
+    """planar-2r with a reduced Init box (half-widths 0.03 rad) that a few balls cover."""
+    c = planar.init.center
+    return planar.replace(init=InitSet(q_low=c - 0.03, q_high=c + 0.03))
+
+
+def witness(scenario):
+    return WaypointDemonstrator(scenario, witness_waypoints(scenario))
+
+
+class FlakyDemonstrator:
+    """Refuses (returns None) about half the starts, raises on index-seeded rare ones."""
+
+    def __init__(self, scenario):
+        self.inner = witness(scenario)
+        self.last_failure = None
+
+    def demonstrate(self, x0, rng):
+        u = rng.random()
+        if u < 0.4:
+            self.last_failure = "refused on purpose"
+            return None
+        if u < 0.5:
+            raise RuntimeError("boom on purpose")
+        demo = self.inner.demonstrate(x0, rng)
+        self.last_failure = self.inner.last_failure
+        return demo
+
+
+class NotADemonstration:
+    last_failure = None
+
+    def demonstrate(self, x0, rng):
+        return "nope"
+
+
+def square(x):
+    return x * x
+
+
+def assert_consistent(ctrl, report: SynthesisReport):
+    recs = report.records
+    assert [r.index for r in recs] == list(range(len(recs)))
+    assert report.n_successes + report.n_failures == report.n_demonstrations == len(recs)
+    assert report.n_successes == len(ctrl)
+    assert [r.ball_index for r in recs if r.success] == list(range(len(ctrl)))
+    assert sum(report.failures_by_stage.values()) == report.n_failures
+    cert = [r.certified_fraction for r in recs]
+    assert all(b >= a for a, b in itertools.pairwise(cert)), "certified decreased"
+    est = [r.estimated_fraction for r in recs if r.estimated_fraction is not None]
+    assert all(b >= a for a, b in itertools.pairwise(est)), "estimated decreased"
+    for r in recs:
+        lo, hi = r.estimated_ci
+        assert 0 <= lo <= r.estimated_fraction <= hi <= 1
+        assert set(r.times) == set(STAGES) and all(t >= 0 for t in r.times.values())
+        if r.success:
+            assert r.failure is None and r.failure_stage is None
+            assert r.delta > 0 and r.deltas is not None and r.arrival_time is not None
+        else:
+            assert r.failure and r.failure_stage in ("demonstrate", "certify", "controller")
+            assert r.delta is None and r.ball_index is None
+    if recs:
+        assert report.certified_fraction == recs[-1].certified_fraction
+    assert set(report.stage_times) == {*STAGES, "executor"}
+    d = report.to_dict()
+    json.dumps(d)  # JSON-ready
+    for key in ("settings", "records", "stop_reason", "certified_fraction", "estimated",
+                "wall_time", "stage_times", "n_successes", "failures_by_stage"):  # fmt: skip
+        assert key in d
+    assert d["settings"]["scenario_fingerprint"] == ctrl.scenario.fingerprint()
+    # the controller's balls are valid and cover their own centres
+    for ball in ctrl.balls:
+        assert ctrl.covers(ball.x0)
+        assert ball.deltas is not None and np.all(ball.deltas > 0)
+
+
+# -- synthesis ----------------------------------------------------------------------------
+
+
+def test_reaches_a_modest_target_on_a_reduced_init(small):
+    ctrl, report = synthesize(small, witness(small), target_coverage=0.5, max_demonstrations=30)
+    assert report.stop_reason == "target" and report.target_reached
+    assert report.certified_fraction >= 0.5
+    assert 1 <= report.n_demonstrations < 30
+    assert report.records[0].start == tuple(small.init.center)  # first proposal: the centre
+    assert_consistent(ctrl, report)
+    cov = Coverage(small, balls=ctrl.balls)
+    assert cov.certified_fraction() == pytest.approx(report.certified_fraction)
+
+
+def test_budget_ends_the_run_and_failures_are_recorded(planar):
+    ctrl, report = synthesize(planar, FlakyDemonstrator(planar), max_demonstrations=10, seed=3)
+    assert report.stop_reason == "max_demonstrations" and report.n_demonstrations == 10
+    assert_consistent(ctrl, report)
+    reasons = {r.failure for r in report.records if not r.success}
+    assert "refused on purpose" in reasons
+    assert "raised RuntimeError: boom on purpose" in reasons
+    assert report.failures_by_stage.get("demonstrate", 0) >= 2
+    assert 0 < report.n_successes < 10
+    # the same seed gives the same run
+    ctrl2, report2 = synthesize(planar, FlakyDemonstrator(planar), max_demonstrations=10, seed=3)
+    assert ctrl2 == ctrl
+    assert [r.failure for r in report2.records] == [r.failure for r in report.records]
+
+
+def test_single_ball_option_and_bad_demonstration(planar):
+    ctrl, report = synthesize(planar, witness(planar), max_demonstrations=2, per_link=False)
+    assert all(b.deltas is None for b in ctrl.balls) and report.settings["per_link"] is False
+    _, bad = synthesize(planar, NotADemonstration(), max_demonstrations=2)
+    assert bad.n_successes == 0
+    assert all("not a Demonstration" in r.failure for r in bad.records)
+
+
+def test_time_limit_and_no_uncovered_stops(planar):
+    _, report = synthesize(planar, witness(planar), max_demonstrations=None, time_limit=0.0)
+    assert report.stop_reason == "time_limit" and report.n_demonstrations == 0
+
+    class Exhausted(Coverage):
+        def next_uncovered(self, rng=None, n_candidates=256):
+            return None if self.balls else super().next_uncovered(rng, n_candidates)
+
+    ctrl, report = synthesize(
+        planar, witness(planar), max_demonstrations=5, coverage=Exhausted(planar)
+    )
+    assert report.stop_reason == "no_uncovered" and report.n_demonstrations == 1
+    assert len(ctrl) == 1
+
+
+def test_argument_checks(planar):
+    dem = witness(planar)
+    with pytest.raises(ValueError, match="unbounded"):
+        synthesize(planar, dem, max_demonstrations=None)
+    with pytest.raises(ValueError, match="target_coverage"):
+        synthesize(planar, dem, target_coverage=1.5)
+    with pytest.raises(ValueError, match="seed"):
+        synthesize(planar, dem, seed=-1)
+    with pytest.raises(ValueError, match="empty Coverage"):
+        ctrl, _ = synthesize(planar, dem, max_demonstrations=1)
+        synthesize(planar, dem, coverage=Coverage(planar, balls=ctrl.balls))
+    with pytest.raises(ValueError, match="demonstrate"):
+        synthesize(planar, object())
+
+    class Unpicklable(WaypointDemonstrator):
+        def __init__(self, sc):
+            super().__init__(sc, witness_waypoints(sc))
+            self.hook = lambda: None
+
+    with pytest.raises(ValueError, match="does not pickle"):
+        synthesize(planar, Unpicklable(planar), executor="process", workers=2)
+
+
+# -- executors ----------------------------------------------------------------------------
+
+
+def test_executors_preserve_order():
+    items = list(range(7))
+    with LocalExecutor() as ex:
+        assert isinstance(ex, Executor) and ex.workers == 1
+        assert ex.map(square, items) == [i * i for i in items]
+        assert ex.map(square, []) == []
+    with ProcessExecutor(2) as ex:
+        assert ex.map(square, items) == [i * i for i in items]
+        assert ex.map(square, []) == []
+    with pytest.raises(ValueError, match="unknown executor"):
+        make_executor("threads", 2)
+    with pytest.raises(ValueError, match="workers"):
+        ProcessExecutor(0)
+    assert isinstance(make_executor("local", 4), LocalExecutor)
+    assert make_executor("process", 3).workers == 3
+
+
+def test_ray_missing_gives_a_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(ImportError, match="pip install ray"):
+        RayExecutor(2)
+
+
+def test_local_process_and_ray_give_the_same_controller(planar):
+    """Same seed and workers: identical balls whatever the executor (Ray: a local Ray of 2 CPUs)."""
+    import ray
+
+    kwargs = dict(max_demonstrations=6, seed=7, workers=2)
+    runs = {}
+    for name in ("local", "process"):
+        runs[name] = synthesize(planar, witness(planar), executor=name, **kwargs)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        with RayExecutor(2) as ex:
+            runs["ray"] = synthesize(planar, witness(planar), executor=ex, **kwargs)
+            assert ex.map(abs, [-3, 1, -2]) == [3, 1, 2]  # builtins: Ray workers lack tests/
+    finally:
+        ray.shutdown()
+    ref_ctrl, ref_rep = runs["local"]
+    assert len(ref_ctrl) >= 3
+    for name, (ctrl, rep) in runs.items():
+        assert rep.settings["executor"] == name and rep.settings["workers"] == 2
+        assert ctrl == ref_ctrl, name
+        for a, b in zip(ctrl.balls, ref_ctrl.balls, strict=True):
+            np.testing.assert_array_equal(a.x0, b.x0)
+            np.testing.assert_array_equal(a.v, b.v)
+            np.testing.assert_array_equal(a.deltas, b.deltas)
+            assert a.delta == b.delta
+        assert [r.start for r in rep.records] == [r.start for r in ref_rep.records]
+        assert [r.certified_fraction for r in rep.records] == [
+            r.certified_fraction for r in ref_rep.records
+        ]
+        assert_consistent(ctrl, rep)
+
+
+# -- verification ---------------------------------------------------------------------------
+
+
+def test_sampled_states_are_covered_and_verified(small):
+    ctrl, _ = synthesize(small, witness(small), target_coverage=0.5, max_demonstrations=10)
+    states, points, which = sample_covered_states(ctrl, 40, rng=1)
+    assert states.shape == (40, 4 * small.n_links) and points.shape == (40, 2)
+    assert np.all(small.init.contains(points))
+    assert np.all(ctrl.covers(states))
+    assert set(which.tolist()) == set(range(len(ctrl)))  # every ball gets samples
+    res = verify_controller(ctrl, 40, seed=1)
+    assert res.all_succeeded and res.n_succeeded == 40, [r for r in res.reasons if r]
+    with pytest.raises(ValueError, match="no balls"):
+        verify_controller(CertifiedController(small))
+
+
+def test_verify_detects_a_wrong_signal(small):
+    """A ball whose signal is replaced by zeros (never reaching the Goal) fails verification."""
+    import dataclasses
+
+    ctrl, _ = synthesize(small, witness(small), max_demonstrations=1)
+    ball = ctrl.balls[0]
+    broken = CertifiedController(small, balls=[dataclasses.replace(ball, v=np.zeros_like(ball.v))])
+    res = verify_controller(broken, 5, seed=0)
+    assert res.n_succeeded == 0 and all("never in the Goal" in r for r in res.reasons)
+
+
+def test_demonstration_record_is_json_ready(planar):
+    demo = witness(planar).demonstrate(planar.rest_state(planar.init.center), None)
+    assert isinstance(demo, Demonstration)
+    _, report = synthesize(planar, witness(planar), max_demonstrations=1)
+    d = report.records[0].to_dict()
+    assert json.loads(json.dumps(d))["index"] == 0
