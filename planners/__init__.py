@@ -2,4 +2,41 @@
 
 This package depends on :mod:`ej_gym`, never the other way round (DESIGN.md section 9). Its
 modules (OMPL demonstrators, path smoothing, SB3 policies) arrive with their issues.
+
+- :class:`OMPLDemonstrator` (:mod:`planners.ompl_geometric`): any OMPL geometric planner in joint
+  space, the path shortcut and timed as a rest-to-rest spline (:mod:`planners.smoothing`).
+- :class:`KinodynamicDemonstrator` (:mod:`planners.ompl_control`): OMPL control planners in the
+  linear coordinates ``xi`` with the exact closed-loop propagation.
+
+Both implement :class:`ej_gym.demonstrator.Demonstrator`. The names are resolved lazily, so
+``import planners`` imports neither OMPL nor the compiled kernels.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = [
+    "KinodynamicDemonstrator",
+    "OMPLDemonstrator",
+    "control_planner_names",
+    "geometric_planner_names",
+]
+
+_LAZY = {
+    "OMPLDemonstrator": "planners.ompl_geometric",
+    "geometric_planner_names": "planners.ompl_geometric",
+    "KinodynamicDemonstrator": "planners.ompl_control",
+    "control_planner_names": "planners.ompl_control",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'planners' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])

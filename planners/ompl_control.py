@@ -1,0 +1,543 @@
+"""Demonstrations from OMPL's kinodynamic (control) planners in the linear coordinates.
+
+:class:`KinodynamicDemonstrator` plans in ``xi = (q, dq, ddq, dddq)`` (4N dims, each derivative
+order scaled so that its bound in ``derivative_bounds`` maps to ``derivative_weight``, which weights
+the planner's metric towards the joint angles), plus optionally the elapsed time. A sampled control
+is held for a whole number of control periods (``control_duration``); the propagation is the exact
+discretisation ``xi_{k+1} = Phi xi_k + Gamma v_k`` of the closed loop
+(:class:`~ej_gym.simulate.ExactClosedLoop`: the true nonlinear arm mapped through ``xi(x)``), with
+``v_k`` constant over period k. Two control parameterisations (``control``):
+
+- ``"v"``: the control is ``v`` itself, in the box ``[-action_scale, action_scale]``. Uniform
+  samples of that box ask for joint targets of up to ``action_scale / |K_0|`` (about 6.9 rad in the
+  presets) and excite the lightly damped closed loop (the presets' SDP design has poles
+  ``-0.5 +- 10i``): measured, no solution on planar-2r within 10 s (3 seeds).
+- ``"velocity"`` (default): the control is a joint-velocity command ``u`` in
+  ``[-max_joint_speed, max_joint_speed]``, and each period applies ``v_k = -K xi_k + w_k`` with
+  ``w_k = -a0 (dq_k - u) - a1 ddq_k - a2 dddq_k`` (a velocity servo with a triple pole at
+  ``-servo_bandwidth``) evaluated at the period's start, clipped to ``action_scale``. The recorded
+  ``v_k`` are an open-loop signal like any other (the certificate only sees ``v``).
+
+Validity: the links with half-widths increased by ``inflation`` are collision-free at
+``propagation_substeps`` sub-samples of every period (the propagator checks them and marks a
+colliding result invalid by filling it with NaN); the speeds, accelerations and jerks stay within
+``derivative_bounds`` (units of ``max_joint_speed``, ``max_joint_acceleration`` and
+``jerk_scale``); with the time dimension, the elapsed time stays within ``t_max``.
+
+Goal (:func:`planners._kernels.settle_distance`): a state with the end-effector ``goal_depth`` deep
+in Goal from which a hold ``v = -K_0 q_h`` (rest at ``q_h``: the state's own configuration, else
+one of the goal configurations found by inverse kinematics within ``basin`` rad) is proven safe:
+simulated exactly for ``settle_time`` with every sub-sample collision-free (inflated widths) and
+still that deep in Goal, after which the per-link CAF bounds how far the arm can still move, which
+must keep it so for ever. The goal is sampleable (rest states at the goal configurations) for the
+planner's goal bias.
+
+The demonstration is the planned ``v_k``, one row per period, then the hold up to ``max_steps``
+periods; it is simulated and checked like the geometric one (never assumed). Measured with the
+defaults: planar-2r (8 + 1 dims) 10 of 10 demonstrations within 20 s (median 2.3 s, at most
+12 s; certified, median delta 0.135); paper-5r (20 + 1 dims) none of 3 within 20 s.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from typing import Any
+
+import numpy as np
+
+from ej_gym.demonstrator import Demonstration
+from ej_gym.scenario import JointBoxGoal, Scenario
+from ej_gym.simulate import ExactClosedLoop, block_to_flat
+from planners import _kernels as _kn
+from planners.ompl_geometric import _Failure, check_nominal, sample_goal_configurations
+
+__all__ = ["KinodynamicDemonstrator", "control_planner_names"]
+
+_ONE_SI_ARG = re.compile(
+    r"^__init__\(self, (\w+: )?ompl\._ompl\.control\.SpaceInformation(, /)?\) -> None"
+)
+
+
+def control_planner_names() -> list[str]:
+    """Names of the planner classes in ``ompl.control`` that construct from a SpaceInformation
+    alone (``oc.SST`` has no constructor in the 2.0.1 bindings; the Syclop planners need a
+    decomposition)."""
+    from ompl import base as ob
+    from ompl import control as oc
+
+    names = []
+    for name in dir(oc):
+        obj = getattr(oc, name)
+        if not (isinstance(obj, type) and issubclass(obj, ob.Planner)):
+            continue
+        if _ONE_SI_ARG.match(obj.__init__.__doc__ or ""):
+            names.append(name)
+    return sorted(names)
+
+
+def _lever_matrix(lengths: np.ndarray) -> np.ndarray:
+    """``R[k, j] = l_j + ... + l_k`` for ``j <= k``, else 0, m."""
+    c = np.concatenate([[0.0], np.cumsum(lengths)])
+    n = lengths.shape[0]
+    k = np.arange(n)[:, None]
+    j = np.arange(n)[None, :]
+    return np.ascontiguousarray(np.where(j <= k, c[k + 1] - c[j], 0.0))
+
+
+class KinodynamicDemonstrator:
+    """Demonstrations from an OMPL control planner with ``v`` as the control (module docstring).
+
+    Args:
+        scenario: the task.
+        time_limit: planning time limit per demonstration, s.
+        control_duration: ``(min, max)`` control periods one sampled control is held.
+        planner: a planner class of ``ompl.control`` (:func:`control_planner_names`).
+        inflation: added to every link half-width for the planner's checks, m.
+        goal_depth: in (0, 1]: the goal margin the settled arm keeps, as a fraction of the
+            margin of the goal's centre.
+        goal_samples: goal configurations (hold targets) per demonstration.
+        basin: max-norm distance (rad) from a goal configuration within which the hold to it is
+            tried.
+        settle_time: simulated hold before the CAF bound takes over, s.
+        settle_tries: goal configurations tried per state (nearest first).
+        goal_bias: the planner's goal bias (fraction of samples drawn from the goal).
+        derivative_bounds: ``(speed, acceleration, jerk)`` bounds, in units of
+            ``max_joint_speed``, ``max_joint_acceleration`` and ``jerk_scale``.
+        jerk_scale: (N,) or scalar, rad/s^3; default ``10 * max_joint_acceleration`` (1/s).
+        derivative_weight: the scaled extent of each derivative bound (a joint angle counts
+            1 per rad), i.e. the metric's weight on velocities, accelerations and jerks.
+        control_fraction: the control box is ``control_fraction * action_scale`` (1: the whole
+            action range).
+        time_dimension: plan with the elapsed time as a state dimension (bounded by ``t_max``),
+            ``time_weight`` units per s.
+        propagation_substeps: collision sub-samples per period while planning.
+        check_substeps: sub-samples per period of the final nominal check.
+        seed_offset: added to the OMPL seed drawn from ``rng``.
+        control: ``"velocity"`` or ``"v"`` (module docstring).
+        servo_bandwidth: the velocity servo's triple pole, rad/s (``control="velocity"``).
+        settle_substeps: collision sub-samples per period of the simulated hold.
+        certify, certify_samples: also require a certificate with ``delta > 0``
+            (:func:`planners.ompl_geometric.check_nominal`).
+
+    Attributes:
+        last_failure: why the last call returned None (None after a success).
+        last_stats: statistics of the last call.
+
+    Raises:
+        ValueError: an unknown planner (listing the available ones) or bad settings.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        time_limit: float = 10.0,
+        control_duration: tuple[int, int] = (1, 10),
+        planner: str = "RRT",
+        inflation: float = 0.02,
+        goal_depth: float = 0.25,
+        goal_samples: int = 32,
+        basin: float = 0.6,
+        settle_time: float = 2.5,
+        settle_tries: int = 3,
+        goal_bias: float = 0.2,
+        derivative_bounds: tuple[float, float, float] = (2.0, 2.0, 2.0),
+        jerk_scale: float | np.ndarray | None = None,
+        derivative_weight: float = 0.2,
+        control_fraction: float = 1.0,
+        time_dimension: bool = True,
+        time_weight: float = 0.5,
+        propagation_substeps: int = 4,
+        check_substeps: int = 8,
+        seed_offset: int = 0,
+        control: str = "velocity",
+        servo_bandwidth: float = 8.0,
+        settle_substeps: int = 2,
+        certify: bool = True,
+        certify_samples: int = 8,
+    ) -> None:
+        names = control_planner_names()
+        if planner not in names:
+            raise ValueError(
+                f"KinodynamicDemonstrator: unknown planner {planner!r}; available: "
+                f"{', '.join(names)}"
+            )
+        lo_d, hi_d = (int(c) for c in control_duration)
+        if not 1 <= lo_d <= hi_d:
+            raise ValueError(
+                "KinodynamicDemonstrator: control_duration must be 1 <= min <= max periods, "
+                f"got {control_duration}"
+            )
+        if not (math.isfinite(time_limit) and time_limit > 0):
+            raise ValueError(f"KinodynamicDemonstrator: time_limit must be > 0, got {time_limit}")
+        if not 0 < goal_depth <= 1:
+            raise ValueError(
+                f"KinodynamicDemonstrator: goal_depth must be in (0, 1], got {goal_depth}"
+            )
+        if not 0 < control_fraction <= 1:
+            raise ValueError("KinodynamicDemonstrator: control_fraction must be in (0, 1]")
+        if control not in ("v", "velocity"):
+            raise ValueError(
+                f"KinodynamicDemonstrator: control must be 'v' or 'velocity', got {control!r}"
+            )
+        self.control = control
+        self.certify = bool(certify)
+        self.certify_samples = int(certify_samples)
+        self.scenario = scenario
+        self.time_limit = float(time_limit)
+        self.control_duration = (lo_d, hi_d)
+        self.planner = planner
+        self.inflation = float(inflation)
+        self.goal_depth = float(goal_depth)
+        self.goal_samples = int(goal_samples)
+        self.basin = float(basin)
+        self.settle_periods = max(1, round(float(settle_time) / scenario.control_period))
+        self.settle_tries = int(settle_tries)
+        self.goal_bias = float(goal_bias)
+        self.derivative_bounds = tuple(float(b) for b in derivative_bounds)
+        self.derivative_weight = float(derivative_weight)
+        self.control_fraction = float(control_fraction)
+        self.time_dimension = bool(time_dimension)
+        self.time_weight = float(time_weight)
+        self.propagation_substeps = int(propagation_substeps)
+        self.check_substeps = int(check_substeps)
+        self.seed_offset = int(seed_offset)
+        self.last_failure: str | None = None
+        self.last_stats: dict[str, Any] = {}
+
+        n = scenario.n_links
+        self._n = n
+        amax = np.asarray(scenario.max_joint_acceleration, dtype=np.float64)
+        jerk = 10.0 * amax if jerk_scale is None else np.broadcast_to(jerk_scale, (n,))
+        units = [np.asarray(scenario.max_joint_speed, dtype=np.float64), amax, jerk]
+        w = self.derivative_weight
+        scaled = [u * b / w for u, b in zip(units, self.derivative_bounds, strict=True)]
+        self._zscale = np.ascontiguousarray(np.concatenate([np.ones(n), *scaled]))
+        design = scenario.design
+        dt = scenario.control_period
+        taus = dt * np.arange(1, self.propagation_substeps + 1) / self.propagation_substeps
+        sub_phi, sub_gamma = block_to_flat(*design.discretize(taus))  # (S, 4N, 4N), (S, 4N, N)
+        taus = dt * np.arange(1, int(settle_substeps) + 1) / int(settle_substeps)
+        hold_phi, hold_gamma = block_to_flat(*design.discretize(taus))
+        self._xsub_phi = np.ascontiguousarray(hold_phi)
+        self._xsub_gamma = np.ascontiguousarray(hold_gamma)
+        inv = 1.0 / self._zscale
+        self._sub_phi = np.ascontiguousarray(
+            inv[None, :, None] * sub_phi * self._zscale[None, None]
+        )
+        self._sub_gamma = np.ascontiguousarray(inv[None, :, None] * sub_gamma)
+        self._hold_gain = np.ascontiguousarray(design.K[:, 0], dtype=np.float64)
+        # the input of a period from the control c and the period's start: v = F xi + G c
+        idx = np.arange(n)
+        self._F = np.zeros((n, 4 * n))
+        if control == "v":
+            self._G = np.eye(n)
+            self._cmax = self.control_fraction * np.asarray(scenario.action_scale, dtype=float)
+        else:
+            # v = -K xi + w with w = -a0 (dq - u) - a1 ddq - a2 dddq: a velocity servo with a
+            # triple pole at -servo_bandwidth, evaluated at the period's start
+            p = float(servo_bandwidth)
+            servo = np.array([0.0, -(p**3), -3.0 * p**2, -3.0 * p])
+            for k in range(4):
+                self._F[idx, k * n + idx] = -design.K[:, k] + servo[k]
+            self._G = np.eye(n) * p**3
+            self._cmax = self.control_fraction * np.asarray(scenario.max_joint_speed, dtype=float)
+        self._Fz = np.ascontiguousarray(self._F * self._zscale[None, :])
+        self._vclip = np.ascontiguousarray(
+            np.broadcast_to(np.asarray(scenario.action_scale, dtype=np.float64), (n,))
+        )
+        self._lengths = np.ascontiguousarray(scenario.arm.link_lengths, dtype=np.float64)
+        self._inflated = np.ascontiguousarray(scenario.link_half_widths + self.inflation)
+        self._table = np.ascontiguousarray(scenario.world.table, dtype=np.float64)
+        self._verts = np.ascontiguousarray(scenario.world.vertices, dtype=np.float64)
+        self._P = np.ascontiguousarray(design.P, dtype=np.float64)
+        self._gain = np.ascontiguousarray(design.joint_deviation_gain, dtype=np.float64)
+        self._lever = _lever_matrix(self._lengths)
+        goal = scenario.goal
+        if isinstance(goal, JointBoxGoal):
+            self._gkind = _kn.GOAL_BOX
+            self._gdata = np.concatenate([goal.q_low, goal.q_high]).astype(np.float64)
+            self._gverts = np.zeros((0, 2))
+            self._required = self.goal_depth * 0.5 * float(np.min(goal.q_high - goal.q_low))
+        elif hasattr(goal, "radius"):
+            self._gkind = _kn.GOAL_DISK
+            self._gdata = np.array([*goal.center, goal.radius], dtype=np.float64)
+            self._gverts = np.zeros((0, 2))
+            self._required = self.goal_depth * float(goal.radius)
+        else:
+            self._gkind = _kn.GOAL_POLYGON
+            self._gdata = np.zeros(0)
+            self._gverts = np.ascontiguousarray(goal.vertices, dtype=np.float64)
+            centre = goal.vertices.mean(axis=0).reshape(1, 2)
+            self._required = self.goal_depth * float(goal.margin(centre)[0])
+        self._goals = np.zeros((0, n))
+        self._loop: ExactClosedLoop | None = None
+
+    # -- public --------------------------------------------------------------------------
+    def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
+        """Plan controls from ``x0`` to a safely settling state; the checked demonstration, or
+        None with :attr:`last_failure` set."""
+        self.last_stats = {"planner": f"control.{self.planner}"}
+        try:
+            demo = self._demonstrate(x0, rng)
+        except _Failure as exc:
+            self.last_failure = str(exc)
+            return None
+        self.last_failure = None
+        return demo
+
+    def goal_distance(self, xi: np.ndarray, goals: np.ndarray | None = None) -> tuple[float, int]:
+        """``(shortfall, h)`` of the goal at ``xi`` (:func:`planners._kernels.settle_distance`):
+        ``(0, -2)`` when the hold at ``xi``'s own configuration is proven safe, ``(0, g)`` for the
+        hold at row g of ``goals`` (default: the last demonstration's goal configurations), else
+        a positive shortfall and -1."""
+        goals = self._goals if goals is None else np.ascontiguousarray(goals, dtype=np.float64)
+        short, g = _kn.settle_distance(
+            np.ascontiguousarray(xi, dtype=np.float64), goals, self.basin, self.settle_tries,
+            self._hold_gain, self._xsub_phi, self._xsub_gamma, self.settle_periods,
+            self._lengths, self._inflated, self._table, self._verts, self._gkind, self._gdata,
+            self._gverts, self._P, self._gain, self._lever, self._required,
+        )  # fmt: skip
+        return float(short), int(g)
+
+    # -- internals -----------------------------------------------------------------------
+    def _demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration:
+        sc = self.scenario
+        n = self._n
+        x0 = np.asarray(x0, dtype=np.float64)
+        if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"KinodynamicDemonstrator: x0 must be a finite ({4 * n},) state")
+        xi0 = sc.dynamics.xi(x0)
+        joints = np.empty((n + 1, 2))
+        if _kn.state_collides(
+            np.ascontiguousarray(xi0[:n]), self._lengths, self._inflated, self._table,
+            self._verts, joints,
+        ):  # fmt: skip
+            raise _Failure(
+                f"start configuration within inflation = {self.inflation} m of an obstacle"
+            )
+        seed = (int(rng.integers(1, 2**31 - 1)) + self.seed_offset) % (2**31 - 2) + 1
+        self.last_stats["seed"] = seed
+        goals = sample_goal_configurations(
+            sc, xi0[:n], rng, self._inflated, self.goal_samples, max(self.goal_depth, 0.5)
+        )
+        self._goals = np.ascontiguousarray(goals)
+        self.last_stats["goal_configurations"] = int(goals.shape[0])
+        if goals.shape[0] == 0:
+            raise _Failure("no collision-free goal configuration found by inverse kinematics")
+        controls, steps, target, info = self._plan(xi0, seed)
+        self.last_stats.update(info)
+        if controls is None:
+            raise _Failure(
+                f"control.{self.planner}: no exact solution within {self.time_limit} s "
+                f"(status {info['status']}, goal shortfall {info['goal_gap']:.3g})"
+            )
+        total = int(np.sum(steps))
+        if total > sc.max_steps:
+            raise _Failure(
+                f"the planned motion takes {total} periods, more than max_steps = {sc.max_steps}"
+            )
+        hold = -self._hold_gain * target
+        v = np.vstack(
+            [self._replay(xi0, controls, steps), np.tile(hold, (sc.max_steps - total, 1))]
+        )
+        self.last_stats["duration"] = total * sc.control_period
+        self.last_stats["n_controls"] = int(controls.shape[0])
+        self.last_stats["hold_target"] = target.tolist()
+        peak = float(np.max(np.abs(v) / sc.action_scale))
+        self.last_stats["peak_action"] = peak
+        if peak > 1.0:
+            raise _Failure(f"the hold needs |v| / action_scale = {peak:.3f} > 1")
+        return self._check(x0, xi0, v)
+
+    def _plan(
+        self, xi0: np.ndarray, seed: int
+    ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None, dict[str, Any]]:
+        """Run the control planner; every OMPL object lives and dies inside this call.
+
+        Returns ``(controls (M, N), periods (M,), hold target (N,), info)``, or ``(None, None,
+        None, info)`` when no exact solution was found."""
+        from ompl import base as ob
+        from ompl import control as oc
+        from ompl import util as ou
+
+        sc = self.scenario
+        n = self._n
+        nx = 4 * n
+        has_time = self.time_dimension
+        dim = nx + (1 if has_time else 0)
+        dt = sc.control_period
+        ou.setLogLevel(ou.LOG_NONE)
+        ou.RNG.setSeed(int(seed))
+        z0 = np.zeros(dim)
+        z0[:nx] = xi0 / self._zscale
+        lo = np.empty(dim)
+        hi = np.empty(dim)
+        lo[:n] = np.minimum(-math.pi, z0[:n])
+        hi[:n] = np.maximum(math.pi, z0[:n])
+        w = self.derivative_weight
+        lo[n:nx] = np.minimum(-w, z0[n:nx])
+        hi[n:nx] = np.maximum(w, z0[n:nx])
+        tw = self.time_weight
+        t_last = sc.max_steps * dt * tw
+        if has_time:
+            lo[nx], hi[nx] = 0.0, sc.max_steps * dt * tw
+        space = ob.RealVectorStateSpace(dim)
+        bounds = ob.RealVectorBounds(dim)
+        for i in range(dim):
+            bounds.setLow(i, float(lo[i]))
+            bounds.setHigh(i, float(hi[i]))
+        space.setBounds(bounds)
+        # the projection of the cell-based planners (KPIECE1, ...): the first joint angles
+        comps = list(range(min(n, 3)))
+        space.registerDefaultProjection(
+            ob.RealVectorOrthogonalProjectionEvaluator(space, [0.1] * len(comps), comps)
+        )
+        cspace = oc.RealVectorControlSpace(space, n)
+        cbounds = ob.RealVectorBounds(n)
+        for i in range(n):
+            cbounds.setLow(i, float(-self._cmax[i]))
+            cbounds.setHigh(i, float(self._cmax[i]))
+        cspace.setBounds(cbounds)
+        ss = oc.SimpleSetup(cspace)
+
+        zb = np.empty(dim)
+        zx = zb[:nx]
+        zq = zb[:n]
+        out = np.empty(dim)
+        ox = out[:nx]
+        cb = np.empty(n)
+        vb = np.empty(n)
+        Fz, G, vclip = self._Fz, self._G, self._vclip
+        idx_d = range(dim)
+        idx_n = range(n)
+        lengths, widths, table, verts = self._lengths, self._inflated, self._table, self._verts
+        sub_phi, sub_gamma = self._sub_phi, self._sub_gamma
+        kernel = _kn.propagate_checked
+        collides = _kn.state_collides
+        joints = np.empty((n + 1, 2))
+        counts = {"validity_checks": 0, "propagations": 0, "goal_checks": 0}
+        t_step = dt * tw
+
+        def propagate(start: Any, control: Any, duration: float, result: Any) -> None:
+            for i in idx_d:
+                zb[i] = start[i]
+            for i in idx_n:
+                cb[i] = control[i]
+            periods = max(1, round(duration / dt))
+            counts["propagations"] += periods
+            for _ in range(periods):
+                ok = kernel(
+                    zx, cb, Fz, G, vclip, vb, sub_phi, sub_gamma, lengths, widths, table, verts,
+                    ox,
+                )  # fmt: skip
+                if has_time:
+                    out[nx] = zb[nx] + t_step
+                zb[:] = out
+                if not ok:
+                    break
+            for i in idx_d:
+                result[i] = float(zb[i])
+
+        def is_valid(state: Any) -> bool:
+            counts["validity_checks"] += 1
+            for i in idx_d:
+                zb[i] = state[i]
+            if not np.all((zb >= lo) & (zb <= hi)):  # NaN fails too
+                return False
+            return not collides(zq, lengths, widths, table, verts, joints)
+
+        ss.setStateValidityChecker(is_valid)
+        ss.setStatePropagator(propagate)
+        si = ss.getSpaceInformation()
+        si.setPropagationStepSize(dt)
+        si.setMinMaxControlDuration(*self.control_duration)
+
+        demo = self
+        goals = self._goals
+        zscale = self._zscale
+        gbuf = np.empty(dim)
+        goal_rng = np.random.default_rng(seed)
+
+        def shortfall(state: Any) -> tuple[float, int]:
+            for i in idx_d:
+                gbuf[i] = state[i]
+            if not np.all(np.isfinite(gbuf)):
+                return math.inf, -1
+            return demo.goal_distance(gbuf[:nx] * zscale, goals)
+
+        class SettleGoal(ob.GoalSampleableRegion):
+            def distanceGoal(self, state: Any) -> float:
+                counts["goal_checks"] += 1
+                return shortfall(state)[0]
+
+            def sampleGoal(self, state: Any) -> None:
+                # a rest state at a goal configuration (a target for the goal bias)
+                q = goals[int(goal_rng.integers(goals.shape[0]))]
+                for i in idx_d:
+                    state[i] = float(q[i]) if i < n else 0.0
+                if has_time:
+                    state[nx] = float(goal_rng.uniform(0.0, t_last))
+
+            def maxSampleCount(self) -> int:
+                return int(goals.shape[0])
+
+        goal = SettleGoal(si)
+        goal.setThreshold(1e-9)  # distanceGoal is exactly 0 in the goal
+        start = space.allocState()
+        for i in idx_d:
+            start[i] = float(z0[i])
+        ss.setStartState(start)
+        ss.setGoal(goal)
+        planner = getattr(oc, self.planner)(si)
+        if hasattr(planner, "setGoalBias"):
+            planner.setGoalBias(self.goal_bias)
+        ss.setPlanner(planner)
+        ss.setup()
+        pdef = ss.getProblemDefinition()
+        ptc = ob.plannerOrTerminationCondition(
+            ob.timedPlannerTerminationCondition(self.time_limit),
+            ob.exactSolnPlannerTerminationCondition(pdef),
+        )
+        t0 = time.perf_counter()
+        status = ss.solve(ptc)
+        info: dict[str, Any] = {"planning_time": time.perf_counter() - t0, **counts}
+        info["status"] = status.asString()
+        info["goal_gap"] = float(pdef.getSolutionDifference())
+        if not pdef.hasExactSolution():
+            return None, None, None, info
+        path = ss.getSolutionPath()
+        m = path.getControlCount()
+        controls = np.array([[path.getControl(k)[i] for i in idx_n] for k in range(m)])
+        steps = np.array([max(1, round(path.getControlDuration(k) / dt)) for k in range(m)])
+        last = path.getState(path.getStateCount() - 1)
+        _, g = shortfall(last)
+        info["path_states"] = int(path.getStateCount())
+        if g == -1:
+            return None, None, None, info
+        target = np.array([last[i] for i in idx_n]) if g == -2 else goals[g].copy()
+        return controls.reshape(m, n), steps.astype(np.int64), target, info
+
+    def _replay(self, xi0: np.ndarray, controls: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """The input per period, ``v_k = clip(F xi_k + G c)``, along the exact rollout."""
+        sc = self.scenario
+        if self._loop is None:
+            self._loop = ExactClosedLoop(sc.design, sc.control_period, self.check_substeps)
+        xi = np.array(xi0, dtype=np.float64)
+        out = []
+        for c, k in zip(controls, steps, strict=True):
+            for _ in range(int(k)):
+                v = np.clip(self._F @ xi + self._G @ c, -self._vclip, self._vclip)
+                out.append(v)
+                xi = self._loop.step(xi, v)
+        return np.array(out).reshape(-1, self._n)
+
+    def _check(self, x0: np.ndarray, xi0: np.ndarray, v: np.ndarray) -> Demonstration:
+        """Simulate the nominal exactly and check it (:func:`check_nominal`)."""
+        sc = self.scenario
+        if self._loop is None:
+            self._loop = ExactClosedLoop(sc.design, sc.control_period, self.check_substeps)
+        return check_nominal(
+            sc, self._loop, x0, v, self.last_stats, self.certify, self.certify_samples
+        )

@@ -1,0 +1,658 @@
+"""Demonstrations from OMPL geometric planners in joint space (DESIGN.md section 8).
+
+:class:`OMPLDemonstrator` plans a collision-free joint-space path from the start configuration to
+one of a set of goal configurations, shortcuts it, times it as one rest-to-rest spline within the
+scenario's joint speed and acceleration limits (:mod:`planners.smoothing`), turns it into the
+tracking signal ``v = q_des'''' - K xi_des`` per control period, and then simulates the nominal
+from ``x0`` with the exact closed loop and checks it (collision-free at sub-samples with the real
+link half-widths, in Goal at the end): a demonstration is never assumed valid.
+
+Planning problem:
+
+- State space: ``RealVectorStateSpace(N)`` of the joint angles (rad) with bounds ``[-pi, pi]``
+  per joint, widened to contain the start and goal configurations (or ``joint_bounds``).
+  Angles are relative, so shifting one joint by ``2 pi`` leaves the arm's shape unchanged; the
+  bounds therefore cover every shape while keeping paths from winding.
+- Validity: the link capsules with every half-width increased by ``inflation`` (m) must be
+  collision-free (exact segment-to-obstacle distance, :func:`ej_gym.geometry.config_collides`),
+  so the path keeps clearance. One compiled numba function does FK and the test; the Python
+  callable OMPL calls copies the state into a buffer and calls it. Measured per call (from
+  Python): 0.15 / 0.29 us in the kernel, 0.9 / 1.2 us with the callable (planar-2r / paper-5r);
+  inside a planner the whole planning time per validity check is 0.9 / 1.2 us.
+- Motions: OMPL's discrete motion validator with resolution ``inflation / ||R||_2`` (rad, as a
+  fraction of the space's extent), ``R_j`` the distance bound from joint j to the tip: a joint
+  step of Euclidean length ``s`` moves no point of the arm more than ``||R||_2 s``
+  (:mod:`planners._kernels`), so between two checked states no point is more than
+  ``inflation / 2`` from a checked position and each straight edge keeps at least half the
+  inflation of real clearance. The shortcutting uses the same bound per segment.
+- Goal: a workspace goal (end-effector disk or polygon) is given to OMPL as ``GoalStates``: goal
+  configurations found by inverse kinematics (random configurations pulled by damped
+  Gauss-Newton steps to random points near the goal's centre, :func:`sample_goal_configurations`)
+  that are collision-free with the inflated widths and at least ``goal_depth`` of the way from
+  the boundary to the centre (goal margin ``>= goal_depth *`` the centre's); the
+  ``goal_samples`` nearest to the start are used (one for PRM-type planners, see
+  ``_ONE_GOAL_PLANNERS``). A :class:`~ej_gym.scenario.JointBoxGoal` is sampled in the box shrunk
+  about its centre by ``1 - goal_depth``.
+- Planner: any geometric planner of ``ompl.geometric`` by name, constructed with the
+  SpaceInformation; it stops at the first exact solution or after ``time_limit`` s. OMPL's RNG is
+  seeded from ``rng`` before every call, so a planner that finishes early gives the same path for
+  the same ``rng`` state (planners that sample in a second thread, such as PRM, may not).
+  Up to ``attempts`` plans (new seed, new goal configurations) are tried until one passes.
+
+After planning:
+
+- Shortcutting (rng-driven, :func:`planners.smoothing.shortcut_path`): two random points along
+  the path are joined by a straight segment when it is collision-free (inflated widths, the
+  segment sampled by the displacement bound), then a greedy vertex reduction.
+- Timing (``timing="spline"``, the default): one spline of degree 7 through the waypoints with
+  continuous derivatives up to order 6 (so C4 and more) and zero velocity, acceleration and jerk
+  at both ends, retimed per interval and stretched to the exact speed and acceleration limits
+  (:func:`planners.smoothing.fit_rest_spline`). Degree 7 rather than 5 because a rest state is
+  ``xi = (q, 0, 0, 0)``: with zero jerk at the ends the reference starts in ``xi(x0)`` for a rest
+  ``x0``, and the nominal then equals the reference. A spline does not follow the straight
+  segments, so it is checked (links inflated by ``inflation / 2``, sampled at displacement steps
+  of ``inflation / 2``); where it fails the waypoints are densified with segment midpoints
+  (``spline_refinements`` times), and in the end the timing falls back to rest-to-rest
+  smootherstep segments (:mod:`ej_gym.reference`), whose path is exactly the polyline but which
+  stop at every waypoint (slower: median 1.17 times as long on paper-5r, 1.43 on planar-2r,
+  20 random Init states each).
+- Signal: ``v = q_des'''' - K xi_des`` at the middle of each control period, holding the goal
+  configuration after the motion, ``max_steps`` rows; a motion longer than ``t_max`` fails, and
+  ``|v| > action_scale`` retries with the timing slowed by 1.3 (``max_slowdowns`` times).
+- Check (:func:`check_nominal`): the nominal from ``xi(x0)`` under ``v``
+  (:class:`~ej_gym.simulate.ExactClosedLoop`, ``check_substeps`` sub-samples per period) must
+  keep positive clearance with the real half-widths and end in Goal, and (``certify``) its
+  certificate must have ``delta > 0``; a failed check is retried with a slower timing.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from ej_gym.demonstrator import Demonstration
+from ej_gym.scenario import JointBoxGoal, Scenario
+from planners import _kernels as _kn
+from planners.smoothing import (
+    fit_rest_spline,
+    path_length,
+    remove_redundant,
+    rest_to_rest_signal,
+    shortcut_path,
+    spline_signal,
+)
+
+__all__ = [
+    "OMPLDemonstrator",
+    "check_nominal",
+    "geometric_planner_names",
+    "sample_goal_configurations",
+]
+
+
+def geometric_planner_names() -> list[str]:
+    """Names of the planner classes in ``ompl.geometric`` (sorted)."""
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    names = []
+    for name in dir(og):
+        obj = getattr(og, name)
+        if isinstance(obj, type) and issubclass(obj, ob.Planner) and obj is not ob.Planner:
+            names.append(name)
+    return sorted(names)
+
+
+class _Geometry:
+    """Plain arrays of the scenario geometry for the compiled kernels."""
+
+    def __init__(self, scenario: Scenario, inflation: float) -> None:
+        world = scenario.world
+        self.n = scenario.n_links
+        self.lengths = np.ascontiguousarray(scenario.arm.link_lengths, dtype=np.float64)
+        self.real = np.ascontiguousarray(scenario.link_half_widths, dtype=np.float64)
+        self.inflated = np.ascontiguousarray(self.real + inflation, dtype=np.float64)
+        self.table = np.ascontiguousarray(world.table, dtype=np.float64)
+        self.verts = np.ascontiguousarray(world.vertices, dtype=np.float64)
+        self.weights = _kn.lever_weights(self.lengths)
+
+    def collides(self, q: np.ndarray, widths: np.ndarray) -> bool:
+        joints = np.empty((self.n + 1, 2))
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        return bool(_kn.state_collides(q, self.lengths, widths, self.table, self.verts, joints))
+
+    def batch_collides(self, qs: np.ndarray, widths: np.ndarray) -> np.ndarray:
+        qs = np.ascontiguousarray(qs, dtype=np.float64)
+        return _kn.batch_collides(qs, self.lengths, widths, self.table, self.verts)
+
+    def segment_collides(self, qa: np.ndarray, qb: np.ndarray, step: float) -> bool:
+        return bool(
+            _kn.segment_collides(
+                np.ascontiguousarray(qa, dtype=np.float64),
+                np.ascontiguousarray(qb, dtype=np.float64),
+                step,
+                self.weights,
+                self.lengths,
+                self.inflated,
+                self.table,
+                self.verts,
+            )
+        )
+
+    def checker(self) -> tuple[Any, list[int]]:
+        """The OMPL validity callable (inflated widths) and its call counter ``[count]``."""
+        n = self.n
+        buf = np.empty(n)
+        joints = np.empty((n + 1, 2))
+        lengths, widths, table, verts = self.lengths, self.inflated, self.table, self.verts
+        kernel = _kn.state_collides
+        idx = range(n)
+        count = [0]
+
+        def is_valid(state: Any) -> bool:
+            for i in idx:
+                buf[i] = state[i]
+            count[0] += 1
+            return not kernel(buf, lengths, widths, table, verts, joints)
+
+        return is_valid, count
+
+
+def _ik_configurations(
+    scenario: Scenario, target: np.ndarray, q: np.ndarray, iterations: int = 30
+) -> np.ndarray:
+    """Damped Gauss-Newton pulling the end-effector of each row of ``q`` (B, N) to ``target``
+    ((2,) or one per row, (B, 2))."""
+    lengths = scenario.arm.link_lengths
+    q = np.array(q, dtype=np.float64)
+    lam = 1e-3 * float(lengths.sum()) ** 2
+    for _ in range(iterations):
+        phi = np.cumsum(q, axis=1)
+        seg = np.stack([np.cos(phi), np.sin(phi)], axis=-1) * lengths[:, None]  # (B, N, 2)
+        tip_from = np.cumsum(seg[:, ::-1], axis=1)[:, ::-1]  # (B, N, 2): tip - joint j
+        jac = np.stack([-tip_from[..., 1], tip_from[..., 0]], axis=1)  # (B, 2, N)
+        err = target - tip_from[:, 0]  # (B, 2)
+        jjt = jac @ np.swapaxes(jac, 1, 2) + lam * np.eye(2)
+        step = np.swapaxes(jac, 1, 2) @ np.linalg.solve(jjt, err[..., None])
+        step = step[..., 0]
+        norm = np.max(np.abs(step), axis=1, keepdims=True)
+        q += step * np.minimum(1.0, 0.5 / np.maximum(norm, 1e-300))
+    return q
+
+
+def sample_goal_configurations(
+    scenario: Scenario,
+    q0: np.ndarray,
+    rng: np.random.Generator,
+    half_widths: np.ndarray,
+    count: int,
+    depth: float,
+    candidates: int = 512,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Collision-free configurations deep in Goal, nearest to ``q0`` first, (K <= count, N).
+
+    A workspace goal: ``candidates`` random configurations (uniform in ``[-pi, pi]^N``) pulled by
+    damped Gauss-Newton steps to put the end-effector at random targets within ``(1 - depth)``
+    times the centre's margin of the goal's centre (a polygon's vertex mean), each joint shifted
+    by multiples of ``2 pi`` into ``bounds``; kept when the goal margin is at least ``depth``
+    times the centre's and the links of ``half_widths`` are collision-free.
+    A :class:`~ej_gym.scenario.JointBoxGoal`: its centre and uniform samples of the box shrunk
+    about the centre by ``1 - depth``.
+    """
+    sc = scenario
+    n = sc.n_links
+    lo, hi = bounds if bounds is not None else (np.full(n, -math.pi), np.full(n, math.pi))
+    if isinstance(sc.goal, JointBoxGoal):
+        c = sc.goal.center
+        half = 0.5 * (sc.goal.q_high - sc.goal.q_low) * (1.0 - depth)
+        cand = np.vstack([c, c + rng.uniform(-1.0, 1.0, size=(candidates, n)) * half])
+        depth_ok = np.ones(cand.shape[0], dtype=bool)
+        inside = np.ones(cand.shape[0], dtype=bool)
+    else:
+        target = np.asarray(
+            sc.goal.center if hasattr(sc.goal, "center") else sc.goal.vertices.mean(axis=0),
+            dtype=np.float64,
+        )
+        centre_margin = float(sc.goal.margin(target.reshape(1, 2))[0])
+        seeds = rng.uniform(-math.pi, math.pi, size=(candidates, n))
+        # targets spread over the disk of radius (1 - depth) * margin about the centre
+        radius = (1.0 - depth) * centre_margin * np.sqrt(rng.uniform(size=candidates))
+        angle = rng.uniform(0.0, 2.0 * math.pi, size=candidates)
+        targets = target + radius[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        cand = _wrap_into(_ik_configurations(sc, targets, seeds), lo, hi)
+        depth_ok = sc.goal_margin(cand) >= depth * centre_margin
+        inside = np.all((cand >= lo) & (cand <= hi), axis=1)
+    ok = depth_ok & inside
+    lengths = np.ascontiguousarray(sc.arm.link_lengths, dtype=np.float64)
+    table = np.ascontiguousarray(sc.world.table, dtype=np.float64)
+    verts = np.ascontiguousarray(sc.world.vertices, dtype=np.float64)
+    widths = np.ascontiguousarray(half_widths, dtype=np.float64)
+    ok[ok] = ~_kn.batch_collides(np.ascontiguousarray(cand[ok]), lengths, widths, table, verts)
+    good = cand[ok]
+    order = np.argsort(np.linalg.norm(good - np.asarray(q0)[None, :], axis=1), kind="stable")
+    return good[order[: int(count)]]
+
+
+class OMPLDemonstrator:
+    """Demonstrations from an OMPL geometric planner (see the module docstring).
+
+    Args:
+        scenario: the task.
+        planner: the name of a planner class in ``ompl.geometric`` (``RRT``, ``RRTConnect``,
+            ``RRTstar``, ``PRM``, ``BITstar``, ``KPIECE1``, ...: :func:`geometric_planner_names`).
+        time_limit: planning time limit per demonstration, s.
+        inflation: added to every link half-width for the planner's validity checks, m (> 0).
+        goal_samples: number of goal configurations given to the planner.
+        simplify: shortcut the planner's path (random shortcuts, ``shortcut_iterations``).
+        seed_offset: added to the OMPL seed drawn from ``rng`` (distinct streams for the same
+            rng).
+        shortcut_iterations: attempts of the shortcutting.
+        goal_depth: in (0, 1]: how deep in Goal the goal configurations are (fraction of the
+            centre's margin).
+        ik_candidates: random seeds of the inverse kinematics per demonstration.
+        timing: ``"spline"`` (one degree-7 C6 spline, rest at both ends; falls back to
+            rest-to-rest segments when it cannot be made collision-free) or ``"rest_to_rest"``
+            (smootherstep segments, stopping at every waypoint: exactly the planned polyline).
+        spline_refinements: how many times the spline's waypoints are densified (midpoints of the
+            segments where it came within ``inflation / 2`` of an obstacle) before the fallback.
+        max_slowdowns: retries with a slower timing (x1.3 each) when ``|v|`` exceeds
+            ``action_scale``.
+        joint_bounds: ``(low, high)`` (N,) arrays overriding the state-space bounds, rad.
+        planner_options: ``{"Range": 0.5, ...}``: each calls ``planner.set<Name>(value)``.
+        check_substeps: sub-samples per control period of the nominal's collision check.
+        attempts: planning attempts per demonstration (each with a new seed from ``rng``, new
+            goal configurations and a new time limit) until one gives a valid nominal.
+        optimize: let optimising planners (RRTstar, BITstar, ...) improve their path for the
+            whole time limit (not reproducible); by default every planner stops at its first
+            exact solution (a path-length objective with an infinite cost threshold).
+        certify: also require a certificate with ``delta > 0``
+            (:func:`ej_gym.certify.certify_rollout`, ``certify_samples`` geometry samples per
+            period); its radius is ``stats["delta"]``. A valid nominal that only a finer
+            certificate resolves (fast motion near an obstacle) is retried slower.
+
+    Attributes:
+        last_failure: why the last call returned None (None after a success).
+        last_stats: statistics of the last call (also on failure, as far as it got).
+
+    Raises:
+        ValueError: an unknown planner name (listing the available ones) or bad settings.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        planner: str = "RRTConnect",
+        time_limit: float = 1.0,
+        inflation: float = 0.02,
+        goal_samples: int = 16,
+        simplify: bool = True,
+        seed_offset: int = 0,
+        *,
+        shortcut_iterations: int = 200,
+        goal_depth: float = 0.5,
+        ik_candidates: int = 512,
+        timing: str = "spline",
+        spline_refinements: int = 4,
+        max_slowdowns: int = 3,
+        joint_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+        planner_options: dict[str, Any] | None = None,
+        check_substeps: int = 8,
+        attempts: int = 3,
+        optimize: bool = False,
+        certify: bool = True,
+        certify_samples: int = 8,
+    ) -> None:
+        names = geometric_planner_names()
+        if planner not in names:
+            raise ValueError(
+                f"OMPLDemonstrator: unknown planner {planner!r}; available: {', '.join(names)}"
+            )
+        if not (math.isfinite(time_limit) and time_limit > 0):
+            raise ValueError(f"OMPLDemonstrator: time_limit must be > 0, got {time_limit}")
+        if not (math.isfinite(inflation) and inflation > 0):
+            raise ValueError(f"OMPLDemonstrator: inflation must be > 0 (m), got {inflation}")
+        if int(goal_samples) < 1:
+            raise ValueError(f"OMPLDemonstrator: goal_samples must be >= 1, got {goal_samples}")
+        if not 0 < goal_depth <= 1:
+            raise ValueError(f"OMPLDemonstrator: goal_depth must be in (0, 1], got {goal_depth}")
+        if timing not in ("spline", "rest_to_rest"):
+            raise ValueError(
+                f"OMPLDemonstrator: timing must be 'spline' or 'rest_to_rest', got {timing!r}"
+            )
+        self.scenario = scenario
+        self.planner = planner
+        self.time_limit = float(time_limit)
+        self.inflation = float(inflation)
+        self.goal_samples = int(goal_samples)
+        self.simplify = bool(simplify)
+        self.seed_offset = int(seed_offset)
+        self.shortcut_iterations = int(shortcut_iterations)
+        self.goal_depth = float(goal_depth)
+        self.ik_candidates = int(ik_candidates)
+        self.timing = timing
+        self.spline_refinements = int(spline_refinements)
+        self.max_slowdowns = int(max_slowdowns)
+        self.planner_options = dict(planner_options or {})
+        self.check_substeps = int(check_substeps)
+        self.attempts = int(attempts)
+        self.optimize = bool(optimize)
+        self.certify = bool(certify)
+        self.certify_samples = int(certify_samples)
+        if self.attempts < 1:
+            raise ValueError(f"OMPLDemonstrator: attempts must be >= 1, got {attempts}")
+        self.last_failure: str | None = None
+        self.last_stats: dict[str, Any] = {}
+        n = scenario.n_links
+        self._geo = _Geometry(scenario, self.inflation)
+        # joint step (Euclidean, rad) whose displacement bound is the inflation
+        self.motion_resolution = self.inflation / float(np.linalg.norm(self._geo.weights))
+        if joint_bounds is None:
+            self._bounds = (np.full(n, -math.pi), np.full(n, math.pi))
+        else:
+            lo, hi = (np.broadcast_to(np.asarray(b, dtype=np.float64), (n,)) for b in joint_bounds)
+            if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
+                raise ValueError("OMPLDemonstrator: joint_bounds must be finite with low < high")
+            self._bounds = (lo.copy(), hi.copy())
+        self._loop = None
+
+    # -- public --------------------------------------------------------------------------
+    def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
+        """Plan from ``x0``'s configuration to Goal and return the checked demonstration, or None
+        with :attr:`last_failure` set."""
+        self.last_stats = {"planner": self.planner}
+        try:
+            demo = self._demonstrate(x0, rng)
+        except _Failure as exc:
+            self.last_failure = str(exc)
+            return None
+        self.last_failure = None
+        return demo
+
+    def goal_configurations(self, q0: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Goal configurations (K, N), nearest to ``q0`` first (see the module docstring)."""
+        return sample_goal_configurations(
+            self.scenario, q0, rng, self._geo.inflated, self.goal_samples, self.goal_depth,
+            self.ik_candidates, self._bounds,
+        )  # fmt: skip
+
+    # -- internals -----------------------------------------------------------------------
+    def _demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration:
+        sc = self.scenario
+        n = sc.n_links
+        stats = self.last_stats
+        x0 = np.asarray(x0, dtype=np.float64)
+        if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"OMPLDemonstrator.demonstrate: x0 must be a finite ({4 * n},) state")
+        q0 = x0[:n].copy()
+        if self._geo.collides(q0, self._geo.inflated):
+            raise _Failure(
+                f"start configuration within inflation = {self.inflation} m of an obstacle"
+            )
+        reasons: list[str] = []
+        total = 0.0
+        for attempt in range(self.attempts):
+            stats.clear()
+            stats.update(planner=self.planner, attempt=attempt, failed_attempts=list(reasons))
+            try:
+                demo = self._attempt(x0, q0, rng, stats)
+            except _Failure as exc:
+                reasons.append(str(exc))
+                total += float(stats.get("planning_time", 0.0))
+                stats["total_planning_time"] = total
+                continue
+            total += float(stats.get("planning_time", 0.0))
+            stats["total_planning_time"] = demo.stats["total_planning_time"] = total
+            return demo
+        raise _Failure(
+            "; ".join(f"attempt {k + 1}/{self.attempts}: {r}" for k, r in enumerate(reasons))
+        )
+
+    def _attempt(
+        self, x0: np.ndarray, q0: np.ndarray, rng: np.random.Generator, stats: dict[str, Any]
+    ) -> Demonstration:
+        seed = int(rng.integers(1, 2**31 - 1))
+        goals = self.goal_configurations(q0, rng)
+        stats["goal_configurations"] = int(goals.shape[0])
+        if goals.shape[0] == 0:
+            raise _Failure("no collision-free goal configuration found by inverse kinematics")
+        ompl_seed = (seed + self.seed_offset) % (2**31 - 2) + 1
+        stats["seed"] = ompl_seed
+        raw, plan = self._plan(q0, goals, ompl_seed)
+        stats.update(plan)
+        if raw is None:
+            raise _Failure(
+                f"{self.planner}: no exact solution within {self.time_limit} s "
+                f"(status {plan['status']})"
+            )
+        t0 = time.perf_counter()
+        step = self.inflation
+        path = remove_redundant(raw)
+        if self.simplify:
+            path, accepted = shortcut_path(
+                path,
+                lambda a, b: self._geo.segment_collides(a, b, step),
+                rng,
+                self.shortcut_iterations,
+            )
+            stats["shortcuts"] = accepted
+        stats["simplify_time"] = time.perf_counter() - t0
+        stats["raw_path_length"] = path_length(raw)
+        stats["path_length"] = path_length(path)
+        stats["waypoints"] = path.tolist()
+        return self._signal_and_check(x0, path, stats)
+
+    def _plan(
+        self, q0: np.ndarray, goals: np.ndarray, seed: int
+    ) -> tuple[np.ndarray | None, dict[str, Any]]:
+        """Run the OMPL planner; every OMPL object lives and dies inside this call."""
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+
+        n = self.scenario.n_links
+        ou.setLogLevel(ou.LOG_NONE)
+        ou.RNG.setSeed(int(seed))
+        lo = np.minimum(self._bounds[0], np.minimum(q0, goals.min(axis=0)))
+        hi = np.maximum(self._bounds[1], np.maximum(q0, goals.max(axis=0)))
+        space = ob.RealVectorStateSpace(n)
+        bounds = ob.RealVectorBounds(n)
+        for i in range(n):
+            bounds.setLow(i, float(lo[i]))
+            bounds.setHigh(i, float(hi[i]))
+        space.setBounds(bounds)
+        ss = og.SimpleSetup(space)
+        checker, count = self._geo.checker()
+        ss.setStateValidityChecker(checker)
+        si = ss.getSpaceInformation()
+        si.setStateValidityCheckingResolution(
+            min(0.5, self.motion_resolution / space.getMaximumExtent())
+        )
+        start = space.allocState()
+        for i in range(n):
+            start[i] = float(q0[i])
+        ss.setStartState(start)
+        goal = ob.GoalStates(si)
+        if self.planner in _ONE_GOAL_PLANNERS:
+            goals = goals[:1]
+        for g in goals:
+            st = space.allocState()
+            for i in range(n):
+                st[i] = float(g[i])
+            goal.addState(st)
+        ss.setGoal(goal)
+        planner = getattr(og, self.planner)(si)
+        for key, value in self.planner_options.items():
+            setter = getattr(planner, f"set{key}", None)
+            if setter is None:
+                raise ValueError(f"OMPLDemonstrator: {self.planner} has no option {key!r}")
+            setter(value)
+        if not self.optimize:
+            # an optimising planner stops once its path "satisfies" the objective: any path does
+            objective = ob.PathLengthOptimizationObjective(si)
+            objective.setCostThreshold(ob.Cost(math.inf))
+            ss.setOptimizationObjective(objective)
+        ss.setPlanner(planner)
+        ss.setup()
+        pdef = ss.getProblemDefinition()
+        ptc = ob.plannerOrTerminationCondition(
+            ob.timedPlannerTerminationCondition(self.time_limit),
+            ob.exactSolnPlannerTerminationCondition(pdef),
+        )
+        t0 = time.perf_counter()
+        status = ss.solve(ptc)
+        elapsed = time.perf_counter() - t0
+        info: dict[str, Any] = {
+            "planning_time": elapsed,
+            "status": status.asString(),
+            "validity_checks": int(count[0]),
+        }
+        if not ss.haveExactSolutionPath():
+            return None, info
+        states = ss.getSolutionPath().getStates()
+        path = np.array([[s[i] for i in range(n)] for s in states], dtype=np.float64)
+        info["raw_waypoints"] = int(path.shape[0])
+        return path, info
+
+    def _signal_and_check(
+        self, x0: np.ndarray, path: np.ndarray, stats: dict[str, Any]
+    ) -> Demonstration:
+        """Time the path, build ``v`` and check the nominal; on a failed check or ``|v|`` above
+        ``action_scale`` slow the timing down (x1.3, ``max_slowdowns`` times) while it fits in
+        ``t_max``."""
+        sc = self.scenario
+        K, dt, steps = sc.design.K, sc.control_period, sc.max_steps
+        vmax, amax = sc.max_joint_speed, sc.max_joint_acceleration
+        wp = path
+        spline = None
+        if self.timing == "spline":
+            for _ in range(self.spline_refinements + 1):
+                spline = fit_rest_spline(wp, vmax, amax)
+                bad = self._spline_violations(spline)
+                if bad.size == 0:
+                    break
+                segs = np.unique(np.clip(np.searchsorted(spline.knots, bad) - 1, 0, len(wp) - 2))
+                mids = 0.5 * (wp[segs] + wp[segs + 1])
+                wp = np.insert(wp, segs + 1, mids, axis=0)
+                spline = None
+        timing = "spline" if spline is not None else "rest_to_rest"
+        stats["timing"] = timing
+        stats["n_waypoints"] = int((wp if spline is not None else path).shape[0])
+        reasons = []
+        for slow_k in range(self.max_slowdowns + 1):
+            slowdown = 1.3**slow_k
+            if spline is not None:
+                ref = fit_rest_spline(wp, vmax, amax, slowdown) if slow_k else spline
+                duration = ref.duration
+            else:
+                _, duration, _ = rest_to_rest_signal(path, vmax, amax, K, dt, 1, slowdown)
+            stats.update(duration=float(duration), slowdown=slowdown)
+            if duration > sc.t_max:
+                reasons.append(
+                    f"the {timing} motion takes {duration:.2f} s, more than t_max = {sc.t_max} s"
+                )
+                break
+            if spline is not None:
+                v = spline_signal(ref, K, dt, steps)
+            else:
+                v = rest_to_rest_signal(path, vmax, amax, K, dt, steps, slowdown)[0]
+            peak = float(np.max(np.abs(v) / sc.action_scale))
+            stats["peak_action"] = peak
+            if peak > 1.0:
+                reasons.append(f"|v| / action_scale = {peak:.3f} > 1 (slowdown {slowdown:.2f})")
+                continue
+            try:
+                return self._check(x0, v, stats)
+            except _Failure as exc:
+                reasons.append(f"{exc} (slowdown {slowdown:.2f})")
+        raise _Failure("; ".join(reasons))
+
+    def _spline_violations(self, spline: Any) -> np.ndarray:
+        """Times where the spline comes within ``inflation / 2`` of an obstacle, sampled so that
+        the displacement bound between samples is ``inflation / 2`` (so the spline keeps
+        ``inflation / 4`` of real clearance where none is reported)."""
+        rate = float(np.sum(self._geo.weights * spline.peak_speed))  # m/s bound on point speed
+        step = 0.5 * self.inflation
+        m = max(2, math.ceil(spline.duration * rate / step) + 1)
+        t = np.linspace(0.0, spline.duration, m)
+        widths = np.ascontiguousarray(self._geo.real + 0.5 * self.inflation)
+        hit = self._geo.batch_collides(spline.positions(t), widths)
+        return t[hit]
+
+    def _check(self, x0: np.ndarray, v: np.ndarray, stats: dict[str, Any]) -> Demonstration:
+        from ej_gym.simulate import ExactClosedLoop
+
+        if self._loop is None:
+            sc = self.scenario
+            self._loop = ExactClosedLoop(sc.design, sc.control_period, self.check_substeps)
+        return check_nominal(
+            self.scenario, self._loop, x0, v, stats, self.certify, self.certify_samples
+        )
+
+
+def check_nominal(
+    scenario: Scenario,
+    loop: Any,
+    x0: np.ndarray,
+    v: np.ndarray,
+    stats: dict[str, Any],
+    certify: bool = True,
+    certify_samples: int = 8,
+) -> Demonstration:
+    """Simulate the nominal from ``xi(x0)`` under ``v`` exactly (``loop``: an
+    :class:`~ej_gym.simulate.ExactClosedLoop` with sub-samples) and check it: positive clearance
+    with the real half-widths at every sub-sample, in Goal at the end, and (``certify``) a
+    certificate with ``delta > 0`` (:func:`ej_gym.certify.certify_rollout` with
+    ``certify_samples`` per period; ``stats["delta"]``). The Demonstration, or ``_Failure``."""
+    sc = scenario
+    n = sc.n_links
+    xi = loop.rollout(sc.dynamics.xi(x0), v)
+    q = xi[:, :n]
+    clear = sc.world.link_clearances(sc.joint_positions(q), sc.link_half_widths)
+    min_clear = float(np.min(clear))
+    margin = float(sc.goal_margin(q[-1]))
+    stats.update(min_clearance=min_clear, final_goal_margin=margin)
+    if not min_clear > 0.0:
+        k = int(np.argmin(np.min(clear, axis=1)))
+        raise _Failure(
+            f"nominal collides at t = {k * sc.control_period / loop.substeps:.3f} s "
+            f"(clearance {min_clear:.4g} m)"
+        )
+    if not margin > 0.0:
+        raise _Failure(f"nominal ends outside Goal (goal margin {margin:.4g})")
+    trajectory = xi[:: loop.substeps]
+    if certify:
+        from ej_gym.certify import certify_rollout
+
+        cert = certify_rollout(
+            sc, x0, v, trajectory=trajectory, samples_per_period=int(certify_samples)
+        )
+        stats["delta"] = float(cert.delta)
+        if not cert.valid:
+            raise _Failure(
+                f"nominal valid but not certified (delta = 0 with {certify_samples} samples per "
+                "period: the bound on the motion between samples exceeds the clearance)"
+            )
+    out = {k: (float(val) if isinstance(val, np.floating) else val) for k, val in stats.items()}
+    return Demonstration(x0, v, trajectory, out)
+
+
+_ONE_GOAL_PLANNERS = frozenset({"PRM", "PRMstar", "LazyPRM", "LazyPRMstar", "SPARS", "SPARStwo"})
+"""Planners that check for solutions in a second thread, which takes further goal states from
+the goal (a validity check, a call into Python): while the planning thread holds the GIL that
+deadlocks, so these get one goal state (then the second thread never calls Python)."""
+
+
+class _Failure(Exception):
+    """A demonstration that did not succeed (the message is the reason)."""
+
+
+def _wrap_into(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Shift each joint by multiples of 2 pi into ``[lo, hi]`` where the interval allows it (the
+    arm's shape is unchanged: angles are relative)."""
+    two_pi = 2.0 * math.pi
+    out = lo + np.mod(q - lo, two_pi)
+    return np.where((hi - lo) >= two_pi - 1e-12, out, q)
