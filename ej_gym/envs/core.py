@@ -283,7 +283,7 @@ class ArmTask:
         columns of ``stats`` named by ``task_kernels.S_*``; the observation is left in
         :attr:`obs`. The arrays are reused by the next call."""
         if self.simulation == "exact":
-            kernel, lead = self._kernel(_tk.exact_task_step, _tk.exact_task_step_parallel)
+            kernel, lead = self._kernel(_tk.exact_task_step_rows, _tk.exact_task_step_parallel)
             kernel(
                 *lead,
                 self.xi, self.joints, self.clear, self.margin, self.steps,
@@ -302,10 +302,10 @@ class ArmTask:
         if self.num_arms >= PARALLEL_MIN_ARMS and numba.get_num_threads() > 1:
             chunks = min(self.num_arms, 4 * numba.get_num_threads())
             return parallel, (chunks,)
-        return serial, ()
+        return serial, (0, self.num_arms)
 
     def _plant_step_raw(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        kernel, lead = self._kernel(_tk.plant_task_step, _tk.plant_task_step_parallel)
+        kernel, lead = self._kernel(_tk.plant_task_step_rows, _tk.plant_task_step_parallel)
         kernel(
             *lead,
             self.x, self.xi, self.joints, self.clear, self.margin, self.steps,

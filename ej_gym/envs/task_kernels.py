@@ -28,8 +28,10 @@ __all__ = [
     "GOAL_DISK",
     "GOAL_POLYGON",
     "evaluate_batch",
-    "exact_task_step",
-    "plant_task_step",
+    "exact_task_step_parallel",
+    "exact_task_step_rows",
+    "plant_task_step_parallel",
+    "plant_task_step_rows",
 ]
 
 GOAL_DISK, GOAL_POLYGON, GOAL_BOX = 0, 1, 2
@@ -130,7 +132,7 @@ def evaluate_batch(
         margin[b] = m
 
 
-# columns of the per-arm statistics written by exact_task_step
+# columns of the per-arm statistics written by the task-step kernels
 (
     S_REWARD,
     S_PROGRESS,
@@ -148,7 +150,7 @@ N_STATS = 11
 
 
 @njit(**_JIT)
-def _exact_task_step_rows(
+def exact_task_step_rows(
     lo,
     hi,
     xi,
@@ -177,7 +179,20 @@ def _exact_task_step_rows(
     stats,
     v_out,
 ):
-    """Rows ``lo:hi`` of :func:`exact_task_step`."""
+    """The whole exact-mode transition of B arms in one call (the env's hot path).
+
+    Updates in place the state ``xi`` (B, 4N), ``joints`` (B, N+1, 2), ``clear`` (B, N), ``margin``
+    (B,), ``steps`` (B,) int64; writes the observation ``obs`` (B, 5N+6) float32, ``stats``
+    (B, N_STATS) (columns ``S_*``) and the physical input ``v_out`` (B, N).
+
+    Args:
+        action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
+        weights: (4,) reward weights (progress, success, collision, action).
+        limits: (3,) ``(max_steps, dt / t_max, clearance cap)``.
+        track_torque: evaluate the linearizing torque at both ends of the period.
+
+    Only the arms ``lo:hi`` are advanced (the parallel kernel splits the batch).
+    """
     nb, n = action.shape
     ns = sub_phi.shape[0]
     idx = np.empty(n, dtype=np.int64)
@@ -243,77 +258,6 @@ def _exact_task_step_rows(
                 weights, limits, goal_point, obs, stats)  # fmt: skip
 
 
-@njit(**_JIT)
-def exact_task_step(
-    xi,
-    joints,
-    clear,
-    margin,
-    steps,
-    action,
-    action_scale,
-    sub_phi,
-    sub_gamma,
-    lengths,
-    half_widths,
-    table,
-    verts,
-    kind,
-    gdata,
-    gverts,
-    model,
-    K,
-    track_torque,
-    weights,
-    limits,
-    goal_point,
-    obs,
-    stats,
-    v_out,
-):
-    """The whole exact-mode transition of B arms in one call (the env's hot path).
-
-    Updates in place the state ``xi`` (B, 4N), ``joints`` (B, N+1, 2), ``clear`` (B, N), ``margin``
-    (B,), ``steps`` (B,) int64; writes the observation ``obs`` (B, 5N+6) float32, ``stats``
-    (B, N_STATS) (columns ``S_*``) and the physical input ``v_out`` (B, N).
-
-    Args:
-        action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
-        weights: (4,) reward weights (progress, success, collision, action).
-        limits: (3,) ``(max_steps, dt / t_max, clearance cap)``.
-        track_torque: evaluate the linearizing torque at both ends of the period.
-    """
-    _exact_task_step_rows(
-        0,
-        action.shape[0],
-        xi,
-        joints,
-        clear,
-        margin,
-        steps,
-        action,
-        action_scale,
-        sub_phi,
-        sub_gamma,
-        lengths,
-        half_widths,
-        table,
-        verts,
-        kind,
-        gdata,
-        gverts,
-        model,
-        K,
-        track_torque,
-        weights,
-        limits,
-        goal_point,
-        obs,
-        stats,
-        v_out,
-    )
-
-
 @njit(cache=True, error_model="numpy", parallel=True)
 def exact_task_step_parallel(
     n_chunks,
@@ -343,11 +287,11 @@ def exact_task_step_parallel(
     stats,
     v_out,
 ):
-    """:func:`exact_task_step` with the arms split into ``n_chunks`` contiguous chunks run on
+    """:func:`exact_task_step_rows` with the arms split into ``n_chunks`` contiguous chunks run on
     numba's threads (each arm's arithmetic is the same as in the serial kernel)."""
     nb = action.shape[0]
     for c in prange(n_chunks):
-        _exact_task_step_rows(
+        exact_task_step_rows(
             c * nb // n_chunks,
             (c + 1) * nb // n_chunks,
             xi,
@@ -409,7 +353,7 @@ def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margi
 
 
 @njit(**_JIT)
-def _plant_task_step_rows(
+def plant_task_step_rows(
     lo,
     hi,
     x,
@@ -444,7 +388,16 @@ def _plant_task_step_rows(
     v_out,
     failure,
 ):
-    """Rows ``lo:hi`` of :func:`plant_task_step`."""
+    """The whole plant-mode transition of B arms in one call.
+
+    Each period is ``n_checks`` intervals of ``per_check`` RK4 steps of size ``h``; after each
+    interval the task is evaluated at ``q`` of the new state. A non-finite state or a singular
+    mass matrix marks the arm in ``failure`` (B,) bool: its state, xi and geometry stay those of
+    the period's start and the step is truncated. Other outputs as :func:`exact_task_step_rows`; the
+    extra in-place state is ``x`` (B, 4N).
+
+    Only the arms ``lo:hi`` are advanced (the parallel kernel splits the batch).
+    """
     nb, n = action.shape
     ctrl = _ak.unpack_model(ctrl_model)
     plant = _ak.unpack_model(plant_model)
@@ -515,85 +468,6 @@ def _plant_task_step_rows(
                 limits, goal_point, obs, stats)  # fmt: skip
 
 
-@njit(**_JIT)
-def plant_task_step(
-    x,
-    xi,
-    joints,
-    clear,
-    margin,
-    steps,
-    action,
-    action_scale,
-    ctrl_model,
-    plant_model,
-    same,
-    K,
-    umax,
-    h,
-    per_check,
-    n_checks,
-    lengths,
-    half_widths,
-    table,
-    verts,
-    kind,
-    gdata,
-    gverts,
-    track_torque,
-    weights,
-    limits,
-    goal_point,
-    obs,
-    stats,
-    v_out,
-    failure,
-):
-    """The whole plant-mode transition of B arms in one call.
-
-    Each period is ``n_checks`` intervals of ``per_check`` RK4 steps of size ``h``; after each
-    interval the task is evaluated at ``q`` of the new state. A non-finite state or a singular
-    mass matrix marks the arm in ``failure`` (B,) bool: its state, xi and geometry stay those of
-    the period's start and the step is truncated. Other outputs as :func:`exact_task_step`; the
-    extra in-place state is ``x`` (B, 4N).
-    """
-    _plant_task_step_rows(
-        0,
-        action.shape[0],
-        x,
-        xi,
-        joints,
-        clear,
-        margin,
-        steps,
-        action,
-        action_scale,
-        ctrl_model,
-        plant_model,
-        same,
-        K,
-        umax,
-        h,
-        per_check,
-        n_checks,
-        lengths,
-        half_widths,
-        table,
-        verts,
-        kind,
-        gdata,
-        gverts,
-        track_torque,
-        weights,
-        limits,
-        goal_point,
-        obs,
-        stats,
-        v_out,
-        failure,
-    )
-
-
 @njit(cache=True, error_model="numpy", parallel=True)
 def plant_task_step_parallel(
     n_chunks,
@@ -629,11 +503,11 @@ def plant_task_step_parallel(
     v_out,
     failure,
 ):
-    """:func:`plant_task_step` with the arms split into ``n_chunks`` contiguous chunks run on
+    """:func:`plant_task_step_rows` with the arms split into ``n_chunks`` contiguous chunks run on
     numba's threads (each arm's arithmetic is the same as in the serial kernel)."""
     nb = action.shape[0]
     for c in prange(n_chunks):
-        _plant_task_step_rows(
+        plant_task_step_rows(
             c * nb // n_chunks,
             (c + 1) * nb // n_chunks,
             x,
