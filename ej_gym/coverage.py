@@ -318,6 +318,9 @@ class Coverage:
         self._balls: list[CertifiedBall] = []
         # per ball: bounding box (Init coordinates) of its pieces' slices, or None when empty
         self._bboxes: list[tuple[np.ndarray, np.ndarray] | None] = []
+        # the same stacked (rows 0 .. len(balls)); an empty ball has low +inf, high -inf
+        self._bb_lo = np.full((16, self.dims), np.inf)
+        self._bb_hi = np.full((16, self.dims), -np.inf)
         cap = 1024
         self._lvl = np.zeros((cap, self.dims), dtype=np.int16)
         self._idx = np.zeros((cap, self.dims), dtype=np.int64)
@@ -354,6 +357,7 @@ class Coverage:
         out._forms = self._forms.select(slice(None))
         out._balls = list(self._balls)
         out._bboxes = list(self._bboxes)
+        out._bb_lo, out._bb_hi = self._bb_lo.copy(), self._bb_hi.copy()
         for name in _CELL_ARRAYS:
             setattr(out, name, getattr(self, name).copy())
         return out
@@ -490,9 +494,11 @@ class Coverage:
             setattr(self, name, out)
 
     def _split_dim(self, rows: np.ndarray) -> np.ndarray:
-        """The longest normalised side (fewest halvings, lowest index on ties): the split order
-        cycles through the non-fixed dimensions, so it is a function of the depth."""
-        return self._order[self._depth(rows) % self._order.size]
+        """The longest normalised side (fewest halvings, lowest index on ties) among the non-fixed
+        dimensions. For cells made by :meth:`add` alone the split order therefore cycles through
+        the dimensions and is a function of the depth."""
+        lvl = self._lvl[rows][:, self._order].astype(np.int64)
+        return self._order[np.argmin(lvl, axis=1)]
 
     def _splittable(self, rows: np.ndarray) -> np.ndarray:
         return self._depth(rows) < self.max_depth
@@ -512,7 +518,13 @@ class Coverage:
             if rows.size < 2:
                 break
             d = depth[rows]
-            k = self._order[(d - 1) % self._order.size]  # the split that made each cell
+            # the split that made each cell if it was made by add() alone (the last of the
+            # longest-side cycle: the highest dimension among those halved most); any other
+            # pair found below is a pair of dyadic siblings too (same levels, indices differing
+            # in the last bit of dimension k), so merging it is always exact
+            lv = self._lvl[rows][:, self._order].astype(np.int64)
+            top = lv == lv.max(axis=1, keepdims=True)
+            k = self._order[lv.shape[1] - 1 - np.argmax(top[:, ::-1], axis=1)]
             at = np.arange(rows.size)
             parent = self._idx[rows].copy()
             bit = parent[at, k] & 1
@@ -522,6 +534,7 @@ class Coverage:
             a, b = order[:-1], order[1:]
             pair = (key[a] == key[b]) & (bit[a] == 0) & (bit[b] == 1) & (d[a] == d[b])
             pair &= np.all(parent[a] == parent[b], axis=1)  # hash collisions
+            pair &= np.all(self._lvl[rows[a]] == self._lvl[rows[b]], axis=1)  # true siblings
             a, b = a[pair], b[pair]
             if a.size == 0:
                 break
@@ -544,8 +557,14 @@ class Coverage:
         newpos = np.cumsum(~gone) - 1
         return newpos[protect]
 
-    def add(self, ball: CertifiedBall) -> None:
+    def add(self, ball: CertifiedBall, refine: bool = True) -> None:
         """Add a ball: certify the uncovered cells it contains and refine those it meets.
+
+        Args:
+            ball: the certified ball.
+            refine: split the cells the ball meets (breadth first, see the module docstring);
+                False: only certify the existing cells it contains (``O(M_u D)``; what the
+                cell-driven synthesis uses, which splits cells itself with :meth:`split_cell`).
 
         Raises:
             ValueError: a ball for another number of links.
@@ -570,6 +589,8 @@ class Coverage:
         bhi = np.empty(self.dims)
         blo[self._block], bhi[self._block] = box
         self._bboxes.append((blo, bhi))
+        self._grow_bboxes(b + 1)
+        self._bb_lo[b], self._bb_hi[b] = blo, bhi
         lo, hi = self._boxes(rows)
         near = np.all((lo <= bhi) & (hi >= blo), axis=1)
         rows, lo, hi = rows[near], lo[near], hi[near]
@@ -577,6 +598,8 @@ class Coverage:
         hit = cov >= 0
         self._cov[rows[hit]] = b
         self._piece[rows[hit]] = piece[hit]
+        if not refine:
+            return
         keep = ~hit & meets
         front, score = rows[keep], ratio[keep]
         # 2. refine breadth first; children are tested against every ball
@@ -628,6 +651,120 @@ class Coverage:
             more = (cov < 0) & meets
             front = np.concatenate([later, kids[more]])
             score = np.concatenate([later_score, ratio[more]])
+
+    def _grow_bboxes(self, need: int) -> None:
+        cap = self._bb_lo.shape[0]
+        if need <= cap:
+            return
+        new = max(need, 2 * cap)
+        lo = np.full((new, self.dims), np.inf)
+        hi = np.full((new, self.dims), -np.inf)
+        lo[:cap], hi[:cap] = self._bb_lo, self._bb_hi
+        self._bb_lo, self._bb_hi = lo, hi
+
+    # -- cells, for a caller that drives the partition (cell-driven synthesis) --------------------
+    def uncovered_cells(self, k: int | None = None, exclude: Any = ()) -> np.ndarray:
+        """Rows of the uncertified cells, largest first (smallest depth, then lowest row), at most
+        ``k``, skipping the rows in ``exclude``. Rows are stable under :meth:`split_cell` and
+        ``add(ball, refine=False)``; an ``add`` that refines may renumber them."""
+        rows = np.flatnonzero(self._cov[: self._n] < 0)
+        if len(exclude):
+            rows = rows[~np.isin(rows, np.fromiter(exclude, dtype=np.int64))]
+        order = np.argsort(self._depth(rows), kind="stable")
+        rows = rows[order]
+        return rows if k is None else rows[: int(k)]
+
+    def cell_bounds(self, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` (D,) of cell ``row``, in Init coordinates."""
+        self._check_row(row)
+        return self._lo[row].copy(), self._hi[row].copy()
+
+    def cell_ball(self, row: int) -> int:
+        """Index of the ball that certifies cell ``row`` (-1: uncertified)."""
+        self._check_row(row)
+        return int(self._cov[row])
+
+    def cell_levels(self, row: int) -> np.ndarray:
+        """Halvings (D,) of cell ``row`` per dimension: its volume is ``2^-sum`` of Init's."""
+        self._check_row(row)
+        return self._lvl[row].astype(np.int64)
+
+    def _check_row(self, row: int) -> None:
+        if not 0 <= int(row) < self._n:
+            raise IndexError(f"Coverage: no cell {row} (the partition has {self._n})")
+
+    def split_cell(self, row: int, halvings: Any) -> np.ndarray:
+        """Split the uncertified cell ``row`` into ``2^sum(halvings)`` dyadic children, halving
+        dimension ``d`` ``halvings[d]`` times, and test the children against every ball whose
+        bounding box meets the cell (so neighbouring balls certify what they contain).
+
+        The children are dyadic cells like every other (exact volumes, the same corner test),
+        so the certified fraction stays an exact lower bound. Halvings of fixed dimensions, or
+        beyond :data:`max_depth` per cell or 40 per dimension, are dropped.
+
+        Args:
+            row: the cell (from :meth:`uncovered_cells`).
+            halvings: (D,) non-negative integers.
+
+        Returns:
+            The children's rows (the first is ``row`` itself); ``[row]`` when nothing is split.
+
+        Raises:
+            ValueError: a certified cell, bad ``halvings``, or no room (``max_cells``).
+        """
+        self._check_row(row)
+        row = int(row)
+        if self._cov[row] >= 0:
+            raise ValueError(f"Coverage.split_cell: cell {row} is certified")
+        h = np.asarray(halvings)
+        if h.shape != (self.dims,) or not np.issubdtype(h.dtype, np.integer) or np.any(h < 0):
+            raise ValueError(
+                f"Coverage.split_cell: halvings must be ({self.dims},) non-negative integers"
+            )
+        h = np.where(self._active, h.astype(np.int64), 0)
+        h = np.minimum(h, _MAX_LEVEL - self._lvl[row].astype(np.int64))
+        room = self.max_depth - int(self._depth(np.array([row]))[0])
+        while h.sum() > max(room, 0):
+            h[int(np.argmax(h))] -= 1
+        total = int(h.sum())
+        if total == 0:
+            return np.array([row])
+        k = 1 << total
+        if self._n + k - 1 > self.max_cells:
+            raise ValueError(
+                f"Coverage.split_cell: {k} children do not fit in max_cells = {self.max_cells}"
+            )
+        self._grow(self._n + k - 1)
+        # child j's offset in dimension d: bits of j, dimension by dimension
+        offs = np.zeros((k, self.dims), dtype=np.int64)
+        j = np.arange(k)
+        shift = 0
+        for d in np.flatnonzero(h):
+            offs[:, d] = (j >> shift) & ((1 << int(h[d])) - 1)
+            shift += int(h[d])
+        rows = np.concatenate([[row], np.arange(self._n, self._n + k - 1)])
+        lvl = self._lvl[row].astype(np.int64) + h
+        idx = (self._idx[row] << h) + offs
+        self._lvl[rows] = lvl.astype(self._lvl.dtype)
+        self._idx[rows] = idx
+        self._n += k - 1
+        self._lo[rows], self._hi[rows] = self._boxes_from_ints(rows)
+        lo, hi = self._boxes(rows)
+        nb = len(self._balls)
+        near = np.flatnonzero(
+            np.all(
+                (self._bb_lo[:nb] <= hi.max(axis=0)) & (self._bb_hi[:nb] >= lo.min(axis=0)),
+                axis=1,
+            )
+        )
+        self._cov[rows] = -1
+        self._piece[rows] = 0
+        if near.size:
+            cov, piece, _, _ = self._classify(lo, hi, self._forms.select(near))
+            self._cov[rows] = np.where(cov >= 0, near[np.maximum(cov, 0)], -1)
+            self._piece[rows] = piece
+        self._fraction = None
+        return rows
 
     # -- the two fractions ------------------------------------------------------------------------
     def certified_fraction(self) -> float:

@@ -51,7 +51,7 @@ import numpy as np
 
 from ej_gym.certify import Certificate, CertifiedBall, certify_rollout
 from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage, _Forms
+from ej_gym.coverage import Coverage, CoverageEstimate, _Forms, clopper_pearson
 from ej_gym.demonstrator import Demonstration, Demonstrator
 from ej_gym.executors import Executor, LocalExecutor, make_executor
 from ej_gym.scenario import Scenario
@@ -76,6 +76,7 @@ STOP_REASONS: dict[str, str] = {
     "max_demonstrations": "the demonstration budget is spent",
     "time_limit": "the time limit was reached",
     "no_uncovered": "no uncovered point of Init was found (every probe is covered)",
+    "cells_exhausted": "every uncertified cell left was given up (its demonstrations failed)",
 }
 
 
@@ -407,6 +408,106 @@ class _Progress:
 
 # -- synthesis ---------------------------------------------------------------------------------
 
+STRATEGIES: tuple[str, ...] = ("cells", "balls")
+"""The start-point strategies of :func:`synthesize`."""
+
+
+class _IncrementalEstimate:
+    """The Monte Carlo estimate on a fixed sample of Init, updated with the new balls only (the
+    points already inside stay inside), so it costs ``O(new balls)`` per update."""
+
+    def __init__(self, cov: Coverage, n: int, seed: int) -> None:
+        self.cov = cov
+        self.points = cov.sample(n, seed)
+        self.xi = cov.to_xi(self.points)
+        self.inside = np.zeros(n, dtype=bool)
+        self.seen = 0
+
+    def update(self) -> Any:
+        balls = self.cov.balls
+        design = self.cov.design
+        for ball in balls[self.seen :]:
+            rows = np.flatnonzero(~self.inside)
+            if rows.size:
+                self.inside[rows] = ball.contains_xi(self.xi[rows], design)
+        self.seen = len(balls)
+        n = self.inside.shape[0]
+        k = int(self.inside.sum())
+        low, high = clopper_pearson(k, n)
+        return CoverageEstimate(k / n, low, high, n, k, 0.95)
+
+
+def inscribed_halfwidths(cov: Coverage, ball: CertifiedBall) -> np.ndarray:
+    """Half-widths (D,) of a box about the ball's centre that (nearly) fits in it, in Init
+    coordinates: the per-link piece's ``deltas_i / sqrt(m H_ii)`` (``m`` the Init components per
+    link, ``H`` the leading block of ``P_i``) or the single ball's ``delta / sqrt(D H_ii)``,
+    whichever is larger in volume. A sizing heuristic for splitting cells only: containment is
+    always decided by the exact corner test."""
+    m = 2 if cov.velocity else 1
+    p = cov.design.P
+    diag = np.concatenate([p[:, c, c] for c in range(m)])  # (D,), link-block layout j * N + i
+    single = ball.delta / np.sqrt(cov.dims * diag) if ball.delta > 0 else np.zeros(cov.dims)
+    if ball.deltas is None:
+        return single
+    links = np.tile(np.asarray(ball.deltas, dtype=np.float64), m) / np.sqrt(m * diag)
+    if np.sum(np.log(np.maximum(links, 1e-300))) >= np.sum(np.log(np.maximum(single, 1e-300))):
+        return links
+    return single
+
+
+def _refine_cell(
+    cov: Coverage,
+    row: int,
+    ball: CertifiedBall | None,
+    max_splits: int,
+    max_failed: int,
+    failed: dict[int, int],
+    given_up: set[int],
+) -> None:
+    """After the demonstration from cell ``row``'s centre: nothing when the cell is certified;
+    else split it, to the size of its ball (``ceil(log2(half-width / inscribed half-width))``
+    halvings per dimension, at most ``max_splits`` in all, the largest counts reduced first), or
+    halve its longest normalised side when the demonstration failed (given up after
+    ``max_failed`` failed generations in a row, or when it cannot be split any more)."""
+    if cov.cell_ball(row) >= 0:
+        failed.pop(row, None)
+        return
+    lo, hi = cov.cell_bounds(row)
+    half = 0.5 * (hi - lo)
+    active = half > 0
+    generation = failed.pop(row, 0)
+    h = np.zeros(cov.dims, dtype=np.int64)
+    if ball is None:
+        generation += 1
+        if generation >= max_failed:
+            given_up.add(row)
+            return
+        norm = np.where(active, half / np.maximum(cov.high - cov.low, 1e-300), -np.inf)
+        h[int(np.argmax(norm))] = 1
+    else:
+        generation = 0
+        fit = inscribed_halfwidths(cov, ball)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(active, half / np.maximum(fit, 1e-300), 0.0)
+        h = np.where(ratio > 1.0, np.ceil(np.log2(np.maximum(ratio, 1.0))), 0).astype(np.int64)
+        h = np.minimum(h, 40)
+        while h.sum() > max_splits:
+            h[int(np.argmax(h))] -= 1
+        if h.sum() == 0:  # the box fits by the heuristic but not by the exact test
+            h[int(np.argmax(ratio))] = 1
+    try:
+        rows = cov.split_cell(row, h)
+    except ValueError:  # no room left in the partition
+        given_up.add(row)
+        return
+    if rows.size == 1:  # at the depth limit
+        given_up.add(row)
+        return
+    if generation:
+        for r in rows:
+            if cov.cell_ball(int(r)) < 0:
+                failed[int(r)] = generation
+
 
 def _check_picklable(demonstrator: Any, executor: Executor) -> None:
     try:
@@ -436,6 +537,9 @@ def synthesize(
     final_estimate_samples: int = 20_000,
     coverage: Coverage | None = None,
     progress: bool = False,
+    strategy: str = "cells",
+    max_splits: int = 6,
+    max_failed_splits: int = 3,
 ) -> tuple[CertifiedController, SynthesisReport]:
     """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
 
@@ -465,6 +569,14 @@ def synthesize(
         coverage: an empty :class:`~ej_gym.coverage.Coverage` of ``scenario`` to fill (to keep
             it, e.g. for a plot, or to choose its partition limits); default a new one.
         progress: show a progress bar (tqdm; also off when stderr is not a terminal).
+        strategy: how start points are chosen (see the module docstring): ``"cells"`` (default:
+            demonstrate from the centre of the largest uncertified cell of the partition; a cell
+            its own ball does not contain is split to the ball's size) or ``"balls"`` (the
+            uncovered point farthest from every ball, :meth:`Coverage.next_uncovered`, with the
+            coverage's own adaptive refinement).
+        max_splits: ``"cells"``: most halvings of one split (at most ``2^max_splits`` children).
+        max_failed_splits: ``"cells"``: a cell whose demonstration fails is halved; after this
+            many failed generations in a row its region is given up (left uncovered).
 
     Returns:
         ``(controller, report)``: the :class:`~ej_gym.controller.CertifiedController` of every
@@ -503,6 +615,11 @@ def synthesize(
                         ("samples_per_period", samples_per_period)):  # fmt: skip
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
             raise ValueError(f"synthesize: {name} must be an integer >= 1, got {value!r}")
+    if strategy not in STRATEGIES:
+        raise ValueError(f"synthesize: strategy must be one of {STRATEGIES}, got {strategy!r}")
+    for name, value in (("max_splits", max_splits), ("max_failed_splits", max_failed_splits)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            raise ValueError(f"synthesize: {name} must be an integer >= 1, got {value!r}")
     if coverage is None:
         coverage = Coverage(scenario)
     elif not isinstance(coverage, Coverage) or coverage.balls:
@@ -528,7 +645,8 @@ def synthesize(
             time_limit=time_limit, seed=int(seed), per_link=bool(per_link),
             samples_per_period=int(samples_per_period), estimate_samples=int(estimate_samples),
             estimate_every=int(estimate_every), final_samples=int(final_estimate_samples),
-            progress=progress,
+            progress=progress, strategy=strategy, max_splits=int(max_splits),
+            max_failed_splits=int(max_failed_splits),
         )  # fmt: skip
     finally:
         if owns:
@@ -552,8 +670,15 @@ def _run(
     estimate_every: int,
     final_samples: int,
     progress: bool,
+    strategy: str,
+    max_splits: int,
+    max_failed_splits: int,
 ) -> tuple[CertifiedController, SynthesisReport]:
     start_time = time.perf_counter()
+    cells = strategy == "cells"
+    given_up: set[int] = set()  # cells: rows left uncovered after failed splits
+    failed_generations: dict[int, int] = {}  # cells: row -> failed demonstrations in a row
+    estimate = _IncrementalEstimate(cov, estimate_samples, seed)
     ctrl = CertifiedController(scenario)
     job = _Job(_JobSpec(scenario, demonstrator, per_link, samples_per_period))
     rng = np.random.default_rng(seed)
@@ -578,6 +703,16 @@ def _run(
             size = batch if max_demos is None else min(batch, max_demos - len(records))
             points: list[np.ndarray] = []
             propose_times: list[float] = []
+            cell_rows: list[int] = []
+            if cells:
+                t0 = time.perf_counter()
+                cell_rows = [int(r) for r in cov.uncovered_cells(size, exclude=given_up)]
+                for r in cell_rows:
+                    lo, hi = cov.cell_bounds(r)
+                    points.append(0.5 * (lo + hi))
+                share = (time.perf_counter() - t0) / max(1, len(cell_rows))
+                propose_times = [share] * len(cell_rows)
+                size = 0
             for _ in range(size):
                 t0 = time.perf_counter()
                 p = cov.next_uncovered(rng)
@@ -589,7 +724,7 @@ def _run(
                 points.append(p)
             totals["propose"] += sum(propose_times)
             if not points:
-                stop = "no_uncovered"
+                stop = "cells_exhausted" if cells else "no_uncovered"
                 break
             first = len(records)
             items = [
@@ -616,15 +751,22 @@ def _run(
                     except ValueError as exc:
                         stage, reason = "controller", str(exc)
                     else:
-                        cov.add(res.ball)
+                        cov.add(res.ball, refine=not cells)
                     times["coverage"] = time.perf_counter() - t0
+                if cells:
+                    t0 = time.perf_counter()
+                    _refine_cell(
+                        cov, cell_rows[j], None if ball_index is None else res.ball,
+                        max_splits, max_failed_splits, failed_generations, given_up,
+                    )  # fmt: skip
+                    times["coverage"] += time.perf_counter() - t0
                 last_of_run = max_demos is not None and item.index + 1 >= max_demos
                 est = None
                 if len(ctrl) == est_balls:
                     est = last_est
                 elif (item.index + 1) % estimate_every == 0 or last_of_run:
                     t0 = time.perf_counter()
-                    e = cov.estimated_fraction(estimate_samples, rng=seed)
+                    e = estimate.update()
                     times["estimate"] = time.perf_counter() - t0
                     est, est_balls = (e.fraction, (e.low, e.high)), len(ctrl)
                     last_est = est
@@ -680,6 +822,10 @@ def _run(
         "samples_per_period": samples_per_period,
         "estimate_samples": estimate_samples,
         "estimate_every": estimate_every,
+        "strategy": strategy,
+        "max_splits": max_splits if cells else None,
+        "max_failed_splits": max_failed_splits if cells else None,
+        "cells_given_up": len(given_up) if cells else None,
     }
     report = SynthesisReport(
         settings=settings,

@@ -67,8 +67,10 @@ After planning:
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -86,11 +88,31 @@ from planners.smoothing import (
 )
 
 __all__ = [
+    "DEFAULT_INFLATIONS",
     "OMPLDemonstrator",
     "check_nominal",
     "geometric_planner_names",
     "sample_goal_configurations",
 ]
+
+
+DEFAULT_INFLATIONS: tuple[float, ...] = (0.2, 0.12, 0.06, 0.02)
+"""The default inflation schedule of :class:`OMPLDemonstrator`, m (largest first)."""
+
+
+def _inflation_levels(inflation: Any) -> tuple[float, ...]:
+    """The inflation schedule as a decreasing tuple of positive floats (ValueError otherwise)."""
+    raw = [inflation] if np.ndim(inflation) == 0 else list(inflation)
+    try:
+        levels = tuple(float(v) for v in raw)
+    except (TypeError, ValueError):
+        msg = f"OMPLDemonstrator: inflation must be numbers, got {inflation!r}"
+        raise ValueError(msg) from None
+    if not levels or not all(math.isfinite(v) and v > 0 for v in levels):
+        raise ValueError(f"OMPLDemonstrator: inflation must be > 0 (m), got {inflation}")
+    if any(b >= a for a, b in itertools.pairwise(levels)):
+        raise ValueError(f"OMPLDemonstrator: inflation levels must decrease, got {inflation}")
+    return levels
 
 
 def geometric_planner_names() -> list[str]:
@@ -245,7 +267,12 @@ class OMPLDemonstrator:
         planner: the name of a planner class in ``ompl.geometric`` (``RRT``, ``RRTConnect``,
             ``RRTstar``, ``PRM``, ``BITstar``, ``KPIECE1``, ...: :func:`geometric_planner_names`).
         time_limit: planning time limit per demonstration, s.
-        inflation: added to every link half-width for the planner's validity checks, m (> 0).
+        inflation: added to every link half-width for the planner's validity checks, m (> 0);
+            or a sequence of such values, tried largest first: a demonstration uses the largest
+            one whose inflated links are collision-free at the start, and falls back to the next
+            when all its planning attempts fail. Clearance is what the certificate's radius is
+            made of (on paper-5r the per-link box of a demonstration grows about 30-fold from
+            0.06 m to 0.2 m), so the default starts large.
         goal_samples: number of goal configurations given to the planner.
         simplify: shortcut the planner's path (random shortcuts, ``shortcut_iterations``).
         seed_offset: added to the OMPL seed drawn from ``rng`` (distinct streams for the same
@@ -253,7 +280,11 @@ class OMPLDemonstrator:
         shortcut_iterations: attempts of the shortcutting.
         goal_depth: in (0, 1]: how deep in Goal the goal configurations are (fraction of the
             centre's margin).
-        ik_candidates: random seeds of the inverse kinematics per demonstration.
+        ik_candidates: random seeds of the inverse kinematics per demonstration (with
+            ``goal_pool = 0``).
+        goal_pool: inverse-kinematics candidates computed once per inflation level and reused
+            by every demonstration (0: new candidates every demonstration, ~9 ms each on
+            paper-5r); see :meth:`goal_configurations`.
         timing: ``"spline"`` (one degree-7 C6 spline, rest at both ends; falls back to
             rest-to-rest segments when it cannot be made collision-free) or ``"rest_to_rest"``
             (smootherstep segments, stopping at every waypoint: exactly the planned polyline).
@@ -287,7 +318,7 @@ class OMPLDemonstrator:
         scenario: Scenario,
         planner: str = "RRTConnect",
         time_limit: float = 1.0,
-        inflation: float = 0.02,
+        inflation: float | Sequence[float] = DEFAULT_INFLATIONS,
         goal_samples: int = 16,
         simplify: bool = True,
         seed_offset: int = 0,
@@ -295,6 +326,7 @@ class OMPLDemonstrator:
         shortcut_iterations: int = 200,
         goal_depth: float = 0.5,
         ik_candidates: int = 512,
+        goal_pool: int = 4096,
         timing: str = "spline",
         spline_refinements: int = 4,
         max_slowdowns: int = 3,
@@ -313,8 +345,7 @@ class OMPLDemonstrator:
             )
         if not (math.isfinite(time_limit) and time_limit > 0):
             raise ValueError(f"OMPLDemonstrator: time_limit must be > 0, got {time_limit}")
-        if not (math.isfinite(inflation) and inflation > 0):
-            raise ValueError(f"OMPLDemonstrator: inflation must be > 0 (m), got {inflation}")
+        levels = _inflation_levels(inflation)
         if int(goal_samples) < 1:
             raise ValueError(f"OMPLDemonstrator: goal_samples must be >= 1, got {goal_samples}")
         if not 0 < goal_depth <= 1:
@@ -326,13 +357,17 @@ class OMPLDemonstrator:
         self.scenario = scenario
         self.planner = planner
         self.time_limit = float(time_limit)
-        self.inflation = float(inflation)
+        self.inflations = levels
         self.goal_samples = int(goal_samples)
         self.simplify = bool(simplify)
         self.seed_offset = int(seed_offset)
         self.shortcut_iterations = int(shortcut_iterations)
         self.goal_depth = float(goal_depth)
         self.ik_candidates = int(ik_candidates)
+        if isinstance(goal_pool, bool) or int(goal_pool) < 0:
+            raise ValueError(f"OMPLDemonstrator: goal_pool must be an integer >= 0: {goal_pool}")
+        self.goal_pool = int(goal_pool)
+        self._goal_pools: dict[float, np.ndarray] = {}
         self.timing = timing
         self.spline_refinements = int(spline_refinements)
         self.max_slowdowns = int(max_slowdowns)
@@ -347,9 +382,8 @@ class OMPLDemonstrator:
         self.last_failure: str | None = None
         self.last_stats: dict[str, Any] = {}
         n = scenario.n_links
-        self._geo = _Geometry(scenario, self.inflation)
-        # joint step (Euclidean, rad) whose displacement bound is the inflation
-        self.motion_resolution = self.inflation / float(np.linalg.norm(self._geo.weights))
+        self._geos = [_Geometry(scenario, level) for level in levels]
+        self._use_level(0)
         if joint_bounds is None:
             self._bounds = (np.full(n, -math.pi), np.full(n, math.pi))
         else:
@@ -358,6 +392,13 @@ class OMPLDemonstrator:
                 raise ValueError("OMPLDemonstrator: joint_bounds must be finite with low < high")
             self._bounds = (lo.copy(), hi.copy())
         self._loop = None
+
+    def _use_level(self, k: int) -> None:
+        """Plan with the ``k``-th inflation: the geometry, ``inflation`` and the motion
+        resolution (the joint step, Euclidean rad, whose displacement bound is the inflation)."""
+        self._geo = self._geos[k]
+        self.inflation = self.inflations[k]
+        self.motion_resolution = self.inflation / float(np.linalg.norm(self._geo.weights))
 
     # -- public --------------------------------------------------------------------------
     def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
@@ -373,11 +414,37 @@ class OMPLDemonstrator:
         return demo
 
     def goal_configurations(self, q0: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Goal configurations (K, N), nearest to ``q0`` first (see the module docstring)."""
-        return sample_goal_configurations(
-            self.scenario, q0, rng, self._geo.inflated, self.goal_samples, self.goal_depth,
-            self.ik_candidates, self._bounds,
-        )  # fmt: skip
+        """Goal configurations (K, N), nearest to ``q0`` first (see the module docstring).
+
+        With ``goal_pool > 0`` they are drawn from a pool of ``goal_pool`` inverse-kinematics
+        candidates made once per inflation level (seeded by the level, so the same for every
+        copy of the demonstrator): half of them the nearest to ``q0``, half uniform from the
+        rest of the pool with ``rng``. With ``goal_pool = 0`` each call samples
+        ``ik_candidates`` new ones with ``rng``.
+        """
+        if self.goal_pool == 0:
+            return sample_goal_configurations(
+                self.scenario, q0, rng, self._geo.inflated, self.goal_samples, self.goal_depth,
+                self.ik_candidates, self._bounds,
+            )  # fmt: skip
+        key = self.inflation
+        pool = self._goal_pools.get(key)
+        if pool is None:
+            gen = np.random.default_rng([0x60A1, round(key * 1e9)])
+            pool = sample_goal_configurations(
+                self.scenario, np.zeros(self.scenario.n_links), gen, self._geo.inflated,
+                self.goal_pool, self.goal_depth, self.goal_pool, self._bounds,
+            )  # fmt: skip
+            self._goal_pools[key] = pool
+        if pool.shape[0] <= self.goal_samples:
+            order = np.argsort(np.linalg.norm(pool - q0[None], axis=1), kind="stable")
+            return pool[order]
+        order = np.argsort(np.linalg.norm(pool - q0[None], axis=1), kind="stable")
+        near = self.goal_samples - self.goal_samples // 2
+        rest = order[near:]
+        pick = rng.choice(rest.size, size=self.goal_samples - near, replace=False)
+        chosen = np.concatenate([order[:near], np.sort(rest[pick])])
+        return pool[chosen]
 
     # -- internals -----------------------------------------------------------------------
     def _demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration:
@@ -388,28 +455,38 @@ class OMPLDemonstrator:
         if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"OMPLDemonstrator.demonstrate: x0 must be a finite ({4 * n},) state")
         q0 = x0[:n].copy()
-        if self._geo.collides(q0, self._geo.inflated):
+        usable = [k for k, g in enumerate(self._geos) if not g.collides(q0, g.inflated)]
+        if not usable:
+            self._use_level(len(self._geos) - 1)
             raise _Failure(
-                f"start configuration within inflation = {self.inflation} m of an obstacle"
+                f"start configuration within inflation = {self.inflations[-1]} m of an obstacle"
             )
         reasons: list[str] = []
         total = 0.0
-        for attempt in range(self.attempts):
-            stats.clear()
-            stats.update(planner=self.planner, attempt=attempt, failed_attempts=list(reasons))
-            try:
-                demo = self._attempt(x0, q0, rng, stats)
-            except _Failure as exc:
-                reasons.append(str(exc))
+        for k in usable:
+            self._use_level(k)
+            for attempt in range(self.attempts):
+                stats.clear()
+                stats.update(
+                    planner=self.planner, attempt=attempt, failed_attempts=list(reasons),
+                    inflation=self.inflation,
+                )  # fmt: skip
+                try:
+                    demo = self._attempt(x0, q0, rng, stats)
+                except _Failure as exc:
+                    reasons.append(
+                        f"inflation {self.inflation} m, attempt {attempt + 1}/{self.attempts}: "
+                        f"{exc}"
+                    )
+                    total += float(stats.get("planning_time", 0.0))
+                    stats["total_planning_time"] = total
+                    if self.goal_pool and stats.get("goal_configurations") == 0:
+                        break  # the pool is fixed: the next attempt would find none either
+                    continue
                 total += float(stats.get("planning_time", 0.0))
-                stats["total_planning_time"] = total
-                continue
-            total += float(stats.get("planning_time", 0.0))
-            stats["total_planning_time"] = demo.stats["total_planning_time"] = total
-            return demo
-        raise _Failure(
-            "; ".join(f"attempt {k + 1}/{self.attempts}: {r}" for k, r in enumerate(reasons))
-        )
+                stats["total_planning_time"] = demo.stats["total_planning_time"] = total
+                return demo
+        raise _Failure("; ".join(reasons))
 
     def _attempt(
         self, x0: np.ndarray, q0: np.ndarray, rng: np.random.Generator, stats: dict[str, Any]

@@ -102,9 +102,10 @@ def shortcut_path(
         pb = path[j] + (s2 - cum[j]) / max(seg[j], 1e-300) * (path[j + 1] - path[j])
         if segment_collides(pa, pb):
             continue
-        path = remove_redundant(np.vstack([path[: i + 1], pa, pb, path[j + 1 :]]))
+        # collinear and repeated points change no arc length: they are removed once at the end
+        path = np.vstack([path[: i + 1], pa, pb, path[j + 1 :]])
         accepted += 1
-    return reduce_vertices(path, segment_collides), accepted
+    return reduce_vertices(remove_redundant(path), segment_collides), accepted
 
 
 def reduce_vertices(

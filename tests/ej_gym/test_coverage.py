@@ -460,3 +460,89 @@ def test_plotting_package_is_import_light():
     code = "import sys, ej_gym.plotting; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# --------------------------------------------------------------------------------------------
+# cells driven by the caller (the cell-driven synthesis)
+# --------------------------------------------------------------------------------------------
+def _is_partition(cov):
+    lo, hi, _ = cov.cells()
+    vol = sum(Fraction(1, 2 ** int(d)) for d in cov._depth(slice(0, cov.n_cells)))
+    assert vol == 1  # the dyadic volumes add up to Init
+    # and no two cells overlap (interiors): checked pairwise
+    inter = np.all((lo[:, None] < hi[None]) & (lo[None] < hi[:, None]), axis=-1)
+    assert np.array_equal(inter, np.eye(lo.shape[0], dtype=bool))
+
+
+@pytest.mark.parametrize("name", ["planar", "paper", "planar_velocity"])
+def test_split_cell_partitions_and_certifies_soundly(name, request):
+    sc = request.getfixturevalue(name)
+    cov = Coverage(sc)
+    gen = np.random.default_rng(4)
+    balls = random_balls(sc, 6, gen, scale=1.0)
+    for ball in balls:
+        cov.add(ball, refine=False)  # no refinement: the root stays one uncovered cell
+    assert cov.n_cells == 1 and cov.certified_fraction() == 0.0
+    for _ in range(12):
+        rows = cov.uncovered_cells(3)
+        depth = [int(cov.cell_levels(r).sum()) for r in rows]
+        assert depth == sorted(depth)  # largest first
+        for r in rows:
+            h = gen.integers(0, 3, cov.dims)
+            kids = cov.split_cell(int(r), h)
+            assert kids[0] == r
+        _is_partition(cov)
+    lo, hi, which = cov.cells()
+    assert (which >= 0).any()
+    volume = Fraction(0)
+    for a, b, k in zip(lo, hi, which, strict=True):
+        if k >= 0:  # certified: inside ball k by the generic corner test and at sampled points
+            assert any(cov.cell_in_ball_reference(a, b, balls[k]))
+            pts = points_in_cells(a[None], b[None], 20, gen)
+            assert np.all(balls[k].contains_xi(cov.to_xi(pts), cov.design))
+            volume += Fraction(
+                1,
+                2
+                ** int(
+                    cov.cell_levels(
+                        int(np.flatnonzero(np.all(lo == a, axis=1) & np.all(hi == b, axis=1))[0])
+                    ).sum()
+                ),
+            )
+        else:  # uncertified cells are not contained in any ball (cells are tested on creation)
+            assert not any(any(cov.cell_in_ball(a, b, ball)) for ball in balls)
+    assert cov.certified_fraction() <= float(volume) <= cov.certified_fraction() * (1 + 1e-15)
+    # a refining add after custom splits keeps the partition exact (reclaim checks siblings)
+    full = Coverage(sc, max_cells=cov.n_cells + 40)
+    for ball in balls:
+        full.add(ball, refine=False)
+    for _ in range(3):
+        for r in full.uncovered_cells(4):
+            full.split_cell(int(r), np.ones(full.dims, dtype=int))
+    full.add(random_balls(sc, 1, 9, scale=0.5)[0])
+    _is_partition(full)
+
+
+def test_split_cell_validation_and_limits(planar):
+    cov = Coverage(planar, max_depth=4, max_cells=20)
+    with pytest.raises(ValueError, match="halvings"):
+        cov.split_cell(0, [1])
+    with pytest.raises(ValueError, match="halvings"):
+        cov.split_cell(0, [-1, 0])
+    with pytest.raises(ValueError, match="halvings"):
+        cov.split_cell(0, [0.5, 0.0])
+    with pytest.raises(IndexError, match="no cell"):
+        cov.split_cell(3, [1, 1])
+    assert cov.split_cell(0, [0, 0]).tolist() == [0]
+    tight = Coverage(planar, max_depth=4, max_cells=10)
+    with pytest.raises(ValueError, match="max_cells"):
+        tight.split_cell(0, [3, 2])  # 16 children (depth capped at 4), 10 cells at most
+    assert tight.n_cells == 1 and tight.cell_levels(0).tolist() == [0, 0]  # nothing half-done
+    kids = cov.split_cell(0, [3, 3])  # capped at max_depth = 4 halvings, largest first
+    assert kids.size == 16 and sorted(cov.cell_levels(0).tolist()) == [2, 2]
+    assert cov.split_cell(1, [1, 1]).tolist() == [1]  # at the depth limit: nothing to split
+    big = make_ball(planar, planar.init.center, 100.0)
+    cov.add(big, refine=False)
+    assert cov.certified_fraction() == 1.0
+    with pytest.raises(ValueError, match="certified"):
+        cov.split_cell(0, [1, 0])

@@ -116,15 +116,71 @@ def assert_consistent(ctrl, report: SynthesisReport):
 # -- synthesis ----------------------------------------------------------------------------
 
 
-def test_reaches_a_modest_target_on_a_reduced_init(small):
-    ctrl, report = synthesize(small, witness(small), target_coverage=0.5, max_demonstrations=30)
+@pytest.mark.parametrize("strategy", ["cells", "balls"])
+def test_reaches_a_modest_target_on_a_reduced_init(small, strategy):
+    cov = Coverage(small)
+    ctrl, report = synthesize(
+        small, witness(small), target_coverage=0.5, max_demonstrations=30, strategy=strategy,
+        coverage=cov,
+    )  # fmt: skip
     assert report.stop_reason == "target" and report.target_reached
     assert report.certified_fraction >= 0.5
     assert 1 <= report.n_demonstrations < 30
     assert report.records[0].start == tuple(small.init.center)  # first proposal: the centre
+    assert report.settings["strategy"] == strategy
     assert_consistent(ctrl, report)
-    cov = Coverage(small, balls=ctrl.balls)
-    assert cov.certified_fraction() == pytest.approx(report.certified_fraction)
+    assert cov.certified_fraction() == report.certified_fraction
+    if strategy == "balls":  # the partition is a function of the balls alone
+        again = Coverage(small, balls=ctrl.balls)
+        assert again.certified_fraction() == pytest.approx(report.certified_fraction)
+    # every certified cell lies in its ball: the generic corner test and sampled points
+    lo, hi, which = cov.cells()
+    volume = 0.0
+    gen = np.random.default_rng(0)
+    for a, b, k in zip(lo, hi, which, strict=True):
+        if k < 0:
+            continue
+        ball = ctrl.balls[k]
+        assert any(cov.cell_in_ball_reference(a, b, ball))
+        pts = a + (b - a) * gen.random((50, a.size))
+        assert np.all(ball.contains_xi(cov.to_xi(pts), cov.design))
+        volume += float(np.prod((b - a) / (cov.high - cov.low)))
+    assert volume == pytest.approx(report.certified_fraction, rel=1e-9)
+
+
+def test_cell_strategy_reaches_full_coverage_and_splits_to_the_ball_size(small):
+    """Cells are demonstrated from their centres and split to their ball's size: Init is tiled
+    by certified cells, each demonstrated once, with few demonstrations wasted."""
+    cov = Coverage(small)
+    _, report = synthesize(small, witness(small), target_coverage=1.0, max_demonstrations=200,
+                              coverage=cov)  # fmt: skip
+    assert report.stop_reason == "target" and report.certified_fraction == 1.0
+    lo, hi, which = cov.cells()
+    assert np.all(which >= 0)
+    starts = np.array([r.start for r in report.records])
+    centres = 0.5 * (lo + hi)
+    # every final cell's own demonstration (from its centre) or a neighbour's ball certifies it
+    own = sum(bool(np.any(np.all(np.isclose(starts, c), axis=1))) for c in centres)
+    assert own >= 0.5 * len(centres)
+    assert report.n_demonstrations <= 2 * len(centres) + 1
+
+
+def test_cell_strategy_gives_up_regions_that_always_fail(planar):
+    class Never:
+        last_failure = "never"
+
+        def demonstrate(self, x0, rng):
+            return None
+
+    _, report = synthesize(planar, Never(), max_demonstrations=100, max_failed_splits=3)
+    # the root fails, its 2 halves fail, their 4 halves fail: 1 + 2 + 4 demonstrations
+    assert report.stop_reason == "cells_exhausted"
+    assert report.n_demonstrations == 7 and report.n_successes == 0
+    assert report.settings["cells_given_up"] == 4
+    with pytest.raises(ValueError, match="strategy"):
+        synthesize(planar, Never(), max_demonstrations=1, strategy="grid")
+    with pytest.raises(ValueError, match="max_splits"):
+        synthesize(planar, Never(), max_demonstrations=1, max_splits=0)
 
 
 def test_budget_ends_the_run_and_failures_are_recorded(planar):
@@ -159,7 +215,11 @@ def test_time_limit_and_no_uncovered_stops(planar):
             return None if self.balls else super().next_uncovered(rng, n_candidates)
 
     ctrl, report = synthesize(
-        planar, witness(planar), max_demonstrations=5, coverage=Exhausted(planar)
+        planar,
+        witness(planar),
+        max_demonstrations=5,
+        coverage=Exhausted(planar),
+        strategy="balls",
     )
     assert report.stop_reason == "no_uncovered" and report.n_demonstrations == 1
     assert len(ctrl) == 1

@@ -147,6 +147,50 @@ def test_same_seed_same_signal(paper5r):
     assert e is not None and e.stats["seed"] != a.stats["seed"]
 
 
+def test_inflation_schedule_uses_the_largest_clear_level(paper5r):
+    """A start close to an obstacle plans with a smaller inflation; larger inflation keeps more
+    clearance, which is what the certified radius is made of."""
+    sc = paper5r
+    gen = np.random.default_rng(3)
+    starts = gen.uniform(sc.init.q_low, sc.init.q_high, size=(200, sc.n_links))
+    start_clearance = sc.link_clearances(starts).min(axis=1)
+    close = starts[int(np.argmin(np.where(start_clearance > 0.07, start_clearance, np.inf)))]
+    wide = starts[int(np.argmax(start_clearance))]
+    d = OMPLDemonstrator(sc, inflation=(0.2, 0.06))
+    assert d.inflations == (0.2, 0.06)
+    demo_close = d.demonstrate(sc.rest_state(close), np.random.default_rng(0))
+    assert demo_close is not None and demo_close.stats["inflation"] == 0.06
+    demo_wide = d.demonstrate(sc.rest_state(wide), np.random.default_rng(0))
+    assert demo_wide is not None and demo_wide.stats["inflation"] == 0.2
+    small = OMPLDemonstrator(sc, inflation=0.06).demonstrate(
+        sc.rest_state(wide), np.random.default_rng(0)
+    )
+    assert small is not None
+    assert _check_demo(sc, demo_wide).delta > _check_demo(sc, small).delta
+    for bad in (0.0, -0.1, (0.1, 0.2), (), ("a",), float("nan")):
+        with pytest.raises(ValueError, match="inflation"):
+            OMPLDemonstrator(sc, inflation=bad)
+    with pytest.raises(ValueError, match="goal_pool"):
+        OMPLDemonstrator(sc, goal_pool=-1)
+
+
+def test_goal_pool_is_shared_by_copies(paper5r):
+    import pickle
+
+    x0 = paper5r.rest_state(paper5r.init.center)
+    d = OMPLDemonstrator(paper5r)
+    a = d.goal_configurations(x0[:5], np.random.default_rng(1))
+    clone = pickle.loads(pickle.dumps(OMPLDemonstrator(paper5r)))
+    b = clone.goal_configurations(x0[:5], np.random.default_rng(1))
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (d.goal_samples, 5)
+    assert np.all(paper5r.goal_margin(a) > 0)
+    # the nearest half first, nearest to q0 first
+    dist = np.linalg.norm(a - x0[:5], axis=1)
+    near = d.goal_samples - d.goal_samples // 2
+    assert np.all(np.diff(dist[:near]) >= 0) and dist[:near].max() <= dist[near:].min() + 1e-12
+
+
 def test_unknown_planner_lists_available(planar2r):
     with pytest.raises(ValueError, match="unknown planner 'NoSuchPlanner'") as info:
         OMPLDemonstrator(planar2r, "NoSuchPlanner")
@@ -159,10 +203,18 @@ def test_unknown_planner_lists_available(planar2r):
 def test_goal_inside_an_obstacle_returns_none(planar2r):
     goal = planar2r.goal
     blocked = planar2r.replace(obstacles=(*planar2r.obstacles, Circle(goal.center, 0.2)))
-    d = OMPLDemonstrator(blocked, time_limit=0.2, attempts=2)
-    assert d.demonstrate(blocked.rest_state(blocked.init.center), np.random.default_rng(0)) is None
+    x0 = blocked.rest_state(blocked.init.center)
+    # fresh inverse kinematics each attempt: every attempt at every inflation level is made
+    d = OMPLDemonstrator(blocked, time_limit=0.2, attempts=2, goal_pool=0, inflation=(0.1, 0.02))
+    assert d.demonstrate(x0, np.random.default_rng(0)) is None
     assert "no collision-free goal configuration" in d.last_failure
-    assert "attempt 2/2" in d.last_failure
+    for level in ("0.1", "0.02"):
+        assert f"inflation {level} m, attempt 2/2" in d.last_failure
+    # a fixed goal pool: one attempt per level (another would find the same empty pool)
+    d = OMPLDemonstrator(blocked, time_limit=0.2, attempts=2)
+    assert d.demonstrate(x0, np.random.default_rng(0)) is None
+    assert "inflation 0.02 m, attempt 1/2" in d.last_failure
+    assert "attempt 2/2" not in d.last_failure
 
 
 def _walled_off(scenario):
