@@ -21,9 +21,12 @@ of Init is recomputed (a few ms per 10 000 samples).
 
 End-effector dragging is damped least squares on the planar chain: with ``J`` the (2, N) Jacobian
 of the end-effector position, ``J[:, j] = rot90(p_ee - p_j)`` (``p_j`` the position of joint
-``j``), each iteration moves ``dq = J^T (J J^T + lambda^2 I)^-1 (target - p_ee)``, its norm capped,
-``lambda`` a fraction of the arm's reach (m). Near singular poses the damping trades accuracy for
-small, smooth steps; an unreachable target is approached as far as the chain allows.
+``j``), each iteration moves ``dq = J^T (J J^T + lambda^2 I)^-1 (target - p_ee)``, its norm
+capped, ``lambda`` a fraction of the arm's reach (m); a joint at its limit that the step would
+push further is locked for that iteration (its column dropped). Near singular poses the damping
+trades accuracy for small, smooth steps; an unreachable target is approached as far as the chain
+allows. It is a local method: a target on the far side of a joint limit may not be reached in
+one drag (the sliders reach every configuration).
 """
 
 from __future__ import annotations
@@ -105,7 +108,14 @@ def dls_ik(
         if float(np.hypot(*err)) <= tol:
             break
         jac = end_effector_jacobian(q, lengths)
-        dq = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(2), err)
+        free = np.ones(q.shape[0], dtype=bool)
+        for _ in range(q.shape[0]):  # lock the joints a step would push past their limit
+            j = jac * free[None, :]
+            dq = j.T @ np.linalg.solve(j @ j.T + lam2 * np.eye(2), err)
+            stuck = free & (np.abs(q + dq) > limit) & (np.abs(q) >= limit - 1e-9)
+            if not stuck.any():
+                break
+            free &= ~stuck
         norm = float(np.linalg.norm(dq))
         if norm > max_step:
             dq *= max_step / norm
