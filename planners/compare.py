@@ -99,8 +99,10 @@ THRESHOLDS: tuple[float, float] = (0.90, 0.99)
 """Certified coverage levels whose demonstrations and wall time are reported; the synthesis runs
 stop at the last."""
 
-MOTION_SPEED_THRESHOLD = 1e-3
-"""rad/s: the trajectory duration ends at the last sub-sample with a joint speed above this."""
+SETTLING_FRACTION = 0.02
+"""The trajectory duration is the settling time: the last sub-sample at which the largest joint
+speed exceeds this fraction of its peak (the nominal of a sampled signal keeps a small, slowly
+decaying residual motion after the reference stops, so an absolute threshold would measure that)."""
 
 
 # -- demonstrators -------------------------------------------------------------------------------
@@ -240,8 +242,11 @@ class RunResult:
             the certificate's sub-samples, rad (None without a demonstration).
         planner_path_length: the demonstrator's reported path length (the shortcut planner
             path for the geometric planners), rad, or None.
-        duration: the last sub-sample time with a joint speed above
-            :data:`MOTION_SPEED_THRESHOLD`, s (the motion's duration).
+        duration: the nominal's settling time: the last sub-sample time at which
+            ``max_i |dq_i|`` exceeds :data:`SETTLING_FRACTION` of its peak, s (the same measure
+            for every demonstrator).
+        planner_duration: the motion's duration as the demonstrator reports it (the timed
+            spline's for the geometric planners), s, or None.
         goal_time: when the nominal first enters Goal, s; ``arrival_time``: the certificate's
             chosen arrival time, s.
         peak_torque: ``max |u_i(t)|`` of the linearizing motor torque
@@ -272,6 +277,7 @@ class RunResult:
     path_length: float | None
     planner_path_length: float | None
     duration: float | None
+    planner_duration: float | None
     goal_time: float | None
     arrival_time: float | None
     peak_torque: float | None
@@ -387,6 +393,7 @@ def measure_demonstration(
         return RunResult(**base)
     base["demonstrated"] = True
     base["planner_path_length"] = _stat(stats, "path_length")
+    base["planner_duration"] = _stat(stats, "duration")
     t1 = time.perf_counter()
     try:
         cert = certify_rollout(
@@ -400,7 +407,8 @@ def measure_demonstration(
     base["certify_time"] = time.perf_counter() - t1
     q = cert.nominal_xi[:, :n]
     dq = cert.nominal_xi[:, n : 2 * n]
-    moving = np.flatnonzero(np.max(np.abs(dq), axis=1) > MOTION_SPEED_THRESHOLD)
+    speed = np.max(np.abs(dq), axis=1)
+    moving = np.flatnonzero(speed > SETTLING_FRACTION * np.max(speed))
     base["path_length"] = float(np.sum(np.linalg.norm(np.diff(q, axis=0), axis=1)))
     base["duration"] = float(cert.times[moving[-1]]) if moving.size else 0.0
     base["goal_time"] = cert.goal_time
@@ -1046,9 +1054,10 @@ def summary_markdown(
         "",
         "Median [25 %, 75 %] over the runs: planning time over all runs, the other columns over "
         "the certified demonstrations. Path length: joint space (rad) of the nominal; duration: "
-        "the motion's; peak torque: the linearizing motor torque along the nominal; delta: the "
-        "single-ball radius; per-link delta: the smallest per-link radius; box share: the "
-        "per-link set's share of Init's volume.",
+        "the nominal's settling time (2 % of its peak joint speed); peak torque: the "
+        "linearizing motor torque along the nominal; delta: the single-ball radius; per-link "
+        "delta: the smallest per-link radius; box share: the per-link set's share of Init's "
+        "volume.",
         "",
         "| demonstrator | runs | certified | planning time (s) | path length (rad) | "
         "duration (s) | peak torque (N m) | delta | per-link delta (min) | box share of Init |",
@@ -1262,7 +1271,8 @@ def _demonstration_planners(
         ("time", "REAL"), ("solved", "BOOLEAN"), ("outcome", "ENUM"), ("demonstrated", "BOOLEAN"),
         ("solution length", "REAL"), ("planner path length", "REAL"),
         ("demonstration time", "REAL"), ("certification time", "REAL"),
-        ("trajectory duration", "REAL"), ("goal time", "REAL"), ("peak torque", "REAL"),
+        ("trajectory duration", "REAL"), ("planner duration", "REAL"), ("goal time", "REAL"),
+        ("peak torque", "REAL"),
         ("peak action", "REAL"), ("delta", "REAL"), ("delta per link min", "REAL"),
         *[(f"delta link {k + 1}", "REAL") for k in range(n_links)],
         ("per link box fraction", "REAL"), ("ball certified fraction", "REAL"),
@@ -1279,7 +1289,7 @@ def _demonstration_planners(
             rows.append([
                 r.planning_time, r.certified, outcome, r.demonstrated, r.path_length,
                 r.planner_path_length, r.demonstrate_time, r.certify_time, r.duration,
-                r.goal_time, r.peak_torque, r.peak_action, r.delta,
+                r.planner_duration, r.goal_time, r.peak_torque, r.peak_action, r.delta,
                 min(r.deltas) if r.deltas else None, *deltas, r.box_fraction,
                 r.ball_certified_fraction, r.seed, r.sample,
             ])  # fmt: skip
@@ -1521,7 +1531,7 @@ def write_report(
 
 _TEST_DEFAULTS = {
     "scenario": "planar-2r", "demonstrators": "RRT,RRTConnect", "samples": 2, "seeds": "0",
-    "plan_time": 1.0, "kinodynamic_time": 2.0, "synthesis_time": 20.0, "synthesis_demos": 3,
+    "plan_time": 1.0, "kinodynamic_time": 2.0, "synthesis_time": 20.0, "synthesis_demos": 60,
     "executor": "local", "workers": 1,
 }  # fmt: skip
 _FULL_DEFAULTS = {
@@ -1560,7 +1570,8 @@ def build_parser(prog: str = "compare_planners.py") -> argparse.ArgumentParser:
     add("--single-ball", action="store_true", help="no per-link radii")
     add("--out", help="output folder, also the resume state (default out/compare-<scenario>)")
     add("--test", action="store_true", help="smoke mode: planar-2r, RRT and RRTConnect, "
-        "2 samples, a 3-demonstration synthesis, in-process (explicit options win)")  # fmt: skip
+        "2 samples, synthesis of at most 60 demonstrations or 20 s, in-process (explicit "
+        "options win)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bars")
     return p
 

@@ -236,17 +236,34 @@ def test_test_mode_outputs_and_resume(tmp_path, capsys):
     assert sorted(keys) == sorted((d, "0", str(k)) for d in ("RRT", "RRTConnect") for k in range(2))
     runs = [cmp.RunResult.from_row(r) for r in cmp.load_table(out / "runs.csv", cmp.RUN_FIELDS)[0]]
     assert all(r.certified and r.delta > 0 and r.peak_torque > 0 for r in runs)
-    syn = cmp.load_table(out / "synthesis.csv", cmp.SYNTHESIS_FIELDS)[0]
-    assert [s["demonstrator"] for s in syn] == ["RRT", "RRTConnect"]
-    assert all(s["n_demonstrations"] == "3" and s["stop_reason"] for s in syn)
+    syn = [
+        cmp.SynthesisResult.from_row(r)
+        for r in cmp.load_table(out / "synthesis.csv", cmp.SYNTHESIS_FIELDS)[0]
+    ]
+    assert [s.demonstrator for s in syn] == ["RRT", "RRTConnect"]
     curves = cmp.load_table(out / "synthesis_curves.csv", cmp.CURVE_FIELDS)[0]
-    assert len(curves) == 6
+    assert len(curves) == sum(s.n_demonstrations for s in syn)
+    for s in syn:
+        assert 1 <= s.n_demonstrations <= 60 and s.stop_reason in ("target", "max_demonstrations",
+                                                                   "time_limit")  # fmt: skip
+        cov = [
+            float(c["certified_fraction"]) for c in curves if c["demonstrator"] == s.demonstrator
+        ]
+        assert len(cov) == s.n_demonstrations and cov[-1] == pytest.approx(s.certified_fraction)
+        for level, demos, wall in ((0.9, s.demos_to_90, s.time_to_90),
+                                   (0.99, s.demos_to_99, s.time_to_99)):  # fmt: skip
+            first = next((k + 1 for k, c in enumerate(cov) if c >= level), None)
+            assert demos == first and (wall is None) == (first is None)
+        assert (s.demos_to_99 is not None) == (s.stop_reason == "target")
     summary = (out / "summary.md").read_text()
     assert "python scripts/compare_planners.py --test" in summary
     for label in ("RRT", "RRTConnect"):
         row = next(ln for ln in summary.splitlines() if ln.startswith(f"| {label} | 2 |"))
         assert "2 (100%)" in row and " [" in row  # medians with interquartile ranges
-        assert any(ln.startswith(f"| {label} | 0 | 3 |") for ln in summary.splitlines())
+        syn_row = next(ln for ln in summary.splitlines() if ln.startswith(f"| {label} | 0 | "))
+        s = next(s for s in syn if s.demonstrator == label)
+        assert f"| {s.n_demonstrations} | {s.n_successes} |" in syn_row
+        assert ("not reached" in syn_row) == (s.demos_to_99 is None)
     for name in ("coverage_vs_demonstrations", "coverage_vs_time", "delta_distributions"):
         assert (out / f"{name}.png").read_bytes()[:8] == PNG
     con = sqlite3.connect(out / "benchmark.db")
@@ -261,7 +278,7 @@ def test_test_mode_outputs_and_resume(tmp_path, capsys):
     deltas = sorted(d for (d,) in con.execute("SELECT delta FROM runs WHERE delta IS NOT NULL"))
     assert deltas == pytest.approx(sorted(r.delta for r in runs))
     (n_progress,) = con.execute("SELECT COUNT(*) FROM progress").fetchone()
-    assert n_progress == 6
+    assert n_progress == len(curves)
     con.close()
 
     # rerun through `ej-gym compare` (in-process): nothing new, no duplicates
