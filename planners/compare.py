@@ -46,7 +46,9 @@ synthesis, its coverage curve as ``progress`` rows: time, demonstrations, certif
 coverage).
 
 Timings are wall-clock on whatever machine runs the comparison; with a process pool the
-workers share the CPUs, so planning times are those of a loaded machine.
+workers share the CPUs, so planning times are those of a loaded machine. Every worker process
+makes one untimed warm-up demonstration with each demonstrator first (:data:`WARMUP_SEED`), so
+compilation is not in the times; a synthesis run has no warm-up (its times are end to end).
 """
 
 from __future__ import annotations
@@ -78,6 +80,7 @@ __all__ = [
     "RUN_FIELDS",
     "SYNTHESIS_FIELDS",
     "THRESHOLDS",
+    "WARMUP_SEED",
     "ComparisonConfig",
     "ComparisonResult",
     "DemonstratorSpec",
@@ -434,10 +437,16 @@ def measure_demonstration(
     return RunResult(**base)
 
 
+WARMUP_SEED = 2**32 - 1
+"""Seed of the untimed warm-up demonstration (sample 0) each worker process makes with each
+demonstrator before its first run, so that numba compilation and first-call caches (the
+geometric planners' goal pools, ...) stay out of the measured times."""
+
+
 class _RunJob:
     """Picklable job of the executors: ``(label, seed, sample) -> RunResult``. Unpickled once
     per worker process (cached by token, as :mod:`ej_gym.synthesis` does), demonstrators built
-    on first use there."""
+    (and warmed up: :data:`WARMUP_SEED`) on first use there."""
 
     def __init__(self, scenario: Any, settings: dict[str, Any], token: str | None = None) -> None:
         self.scenario = scenario
@@ -460,6 +469,10 @@ class _RunJob:
                 parse_demonstrator(label), self.scenario, s["plan_time"], s["kinodynamic_time"]
             )
             self._demonstrators[label] = demonstrator
+            # compile and fill caches outside the timed runs
+            measure_demonstration(
+                self.scenario, demonstrator, label, WARMUP_SEED, 0, per_link=s["per_link"]
+            )
         return measure_demonstration(
             self.scenario, demonstrator, label, seed, sample, per_link=self.settings["per_link"]
         )

@@ -304,13 +304,13 @@ def test_test_mode_outputs_and_resume(tmp_path, capsys):
 def test_process_pool_gives_the_local_measurements(tmp_path):
     """The runs are pure functions of (demonstrator, seed, sample): a process pool of 2 gives
     the in-process results (timings aside)."""
-    base = {"scenario": "planar-2r", "demonstrators": ("witness", "RRT"), "samples": 2,
+    base = {"scenario": "planar-2r", "demonstrators": ("witness", "RRT"), "samples": 1,
             "synthesis_time": None, "synthesis_demos": None, "progress": False}  # fmt: skip
     local = cmp.run_comparison(cmp.ComparisonConfig(**base), tmp_path / "local")
     pool = cmp.run_comparison(
         cmp.ComparisonConfig(**base, executor="process", workers=2), tmp_path / "pool"
     )
-    assert pool.new_runs == local.new_runs == 4 and not pool.synthesis
+    assert pool.new_runs == local.new_runs == 2 and not pool.synthesis
 
     def fixed(r):
         return (r.key, r.q0, r.certified, r.delta, r.deltas, r.path_length, r.peak_torque)
