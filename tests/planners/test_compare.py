@@ -316,3 +316,16 @@ def test_process_pool_gives_the_local_measurements(tmp_path):
         return (r.key, r.q0, r.certified, r.delta, r.deltas, r.path_length, r.peak_torque)
 
     assert sorted(map(fixed, pool.runs)) == sorted(map(fixed, local.runs))
+
+
+def test_cli_forwards_to_the_comparison(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["compare", "--help"])
+    assert exc.value.code == 0
+    assert "usage: ej-gym compare" in capsys.readouterr().out
+    out = tmp_path / "never"
+    assert cli_main(["compare", "--test", "--demonstrators", "rrt,nosuch", "--out", str(out)]) == 2
+    assert "unknown 'nosuch'" in capsys.readouterr().err
+    assert cli_main(["compare", "--test", "--seeds", "0,x", "--out", str(out)]) == 2
+    assert "--seeds" in capsys.readouterr().err
+    assert not out.exists()  # bad input writes nothing
