@@ -63,6 +63,15 @@ no certified cell is ever merged or dropped, so the certified fraction never dec
 room; when no such pair is left the new ball only marks existing cells (still a lower bound, just
 coarser).
 
+Cells driven by the caller. :meth:`split_cell` splits one uncertified cell into ``2^k`` dyadic
+children (any number of halvings per dimension) and tests them against the balls near it;
+``add(ball, refine=False)`` only certifies existing cells. With :meth:`uncovered_cells` (largest
+first) this is what the cell-driven synthesis (:mod:`ej_gym.synthesis`) uses: it demonstrates
+from a cell's centre and splits the cell to the size of the ball it got. The cells stay dyadic
+(levels and indices per dimension), so volumes, the corner test and the bound are unchanged. The
+reclaiming of a full partition merges only true dyadic siblings (same levels, indices differing in
+the last bit of one dimension), whatever the order of the splits that made them.
+
 Cost of :meth:`Coverage.add`. Marking is ``O(M_u D)`` for the ``M_u`` uncovered cells (a bounding
 box test, then ``O(N c)`` per cell near the ball, ``c = 2`` at rest, ``4`` with velocities, the
 exact minimum a few times that); refinement ``O(S B N c)`` for ``S <= max_cells_per_ball`` new

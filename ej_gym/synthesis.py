@@ -1,17 +1,36 @@
 """Controller synthesis: cover ``Init`` with certified balls, one demonstration at a time
 (DESIGN.md sections 7-9), and the verification of a synthesised controller by simulation.
 
-:func:`synthesize` repeats: take an uncovered point of Init (:meth:`Coverage.next_uncovered`), ask
-a :class:`~ej_gym.demonstrator.Demonstrator` for a signal ``v(t)`` from there, certify the rollout
+:func:`synthesize` repeats: choose a start point of Init, ask a
+:class:`~ej_gym.demonstrator.Demonstrator` for a signal ``v(t)`` from there, certify the rollout
 (:func:`~ej_gym.certify.certify_rollout`) and add its ball to the
 :class:`~ej_gym.controller.CertifiedController` and the :class:`~ej_gym.coverage.Coverage`, until
 the *certified* coverage (a lower bound) reaches the target or the budget (demonstrations, time)
 ends. It returns the controller and a :class:`SynthesisReport`.
 
+Strategies. ``"cells"`` (the default) drives the coverage's dyadic partition itself: the start
+points are the centres of the largest uncertified cells (the whole Init box first). A ball is
+added without refining the partition (it certifies every existing cell it contains); when it
+does not contain its own cell, the cell is split to the ball's size: ``ceil(log2(h_d / r_d))``
+halvings of dimension ``d`` (``h`` the cell's half-widths, ``r`` those of the box inscribed in the
+ball's per-link set, :func:`inscribed_halfwidths`; at most ``max_splits`` halvings per split,
+the largest counts reduced first), and the children are tested against every ball near them.
+A failed demonstration halves its cell's longest normalised side; after ``max_failed_splits``
+failed generations in a row the region is given up (left uncovered, counted in the report's
+``settings["cells_given_up"]``). Every demonstration thus starts where its ball is most useful
+(its centre at a cell's centre), the partition never spends cells on the boundary layers of
+balls, and the certified fraction stays the exact dyadic sum of cells each proven inside one
+piece of one ball (the corner test of :mod:`ej_gym.coverage`): the same lower bound as before,
+at a cost of ``O(cells near the ball)`` per ball. ``"balls"`` is the earlier loop: the uncovered
+point farthest from every ball centre (:meth:`Coverage.next_uncovered`) and the coverage's own
+breadth-first refinement (:meth:`Coverage.add`), which certifies little of Init from about 5
+dimensions on.
+
 Rounds and determinism. The loop runs in rounds of ``batch = workers`` start points, proposed in
-the main process from the coverage at the round's start with the run's generator
-``np.random.default_rng(seed)`` (a proposal repeating an earlier one of the same round, as the
-Init centre does while no ball exists, is replaced by a uniform point of Init; a proposal that a
+the main process from the coverage at the round's start (``"cells"``: the ``batch`` largest
+uncertified cells, ties by row; ``"balls"``: with the run's generator
+``np.random.default_rng(seed)``, a proposal repeating an earlier one of the same round, as the
+Init centre does while no ball exists, replaced by a uniform point of Init; a proposal that a
 ball of the same round ends up covering is still demonstrated). The demonstrate-and-certify jobs
 of a round run in an :class:`~ej_gym.executors.Executor`; each is a pure function of the scenario,
 the demonstrator, its start and ``np.random.default_rng([seed, index])``, ``index`` the
@@ -58,10 +77,12 @@ from ej_gym.scenario import Scenario
 
 __all__ = [
     "STAGES",
+    "STRATEGIES",
     "DemonstrationRecord",
     "SynthesisReport",
     "VerificationResult",
     "describe_demonstrator",
+    "inscribed_halfwidths",
     "sample_covered_states",
     "synthesize",
     "verify_controller",

@@ -40,3 +40,19 @@ def test_tightness_smoke():
     res = run("scripts/tightness.py", "--test")
     assert res.returncode == 0, res.stderr
     assert "ratio" in res.stdout and "yes" in res.stdout
+
+
+def test_synthesis_table_smoke(tmp_path):
+    res = run("scripts/synthesis_table.py", "--test", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| planar-2r")]
+    assert len(rows) == 2
+    import json
+
+    runs = json.loads((tmp_path / "synthesis_runs.json").read_text())
+    assert {r["certificate"] for r in runs} == {"per-link", "single ball"}
+    assert {r["design"] for r in runs} == {"SDP", "LQR"}
+    for r in runs:
+        assert 0.0 <= r["certified"] <= r["estimated"] + 0.05  # a lower bound, roughly below
+        assert r["demonstrations"] >= r["certified_balls"] >= 1
+    assert (tmp_path / "synthesis_coverage.png").stat().st_size > 10_000
