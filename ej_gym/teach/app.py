@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from ej_gym.rendering import BACKGROUND as ARM_BACKGROUND
 from ej_gym.rendering import ArmRenderer, _import_pygame, _no_display_configured
 from ej_gym.teach.session import JOINT_LIMIT, TeachResult, TeachSession
 
@@ -709,7 +710,11 @@ class TeachApp:
             img = font.render(line, True, TEXT)
             canvas.blit(img, (6, y))
             y += img.get_height() + 2
-        surf.blit(canvas, self.layout.arm[:2])
+        ax, ay, aw, ah = self.layout.arm
+        if ay > 0:  # a window taller than the arm view (many joints): white bands around it
+            surf.fill(ARM_BACKGROUND, (ax, 0, aw, ay))
+            surf.fill(ARM_BACKGROUND, (ax, ay + ah, aw, self.layout.panel[3] - ay - ah))
+        surf.blit(canvas, (ax, ay))
 
     def _panel_state(self) -> tuple:
         return (

@@ -38,9 +38,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ej_gym.certify import Certificate, certify_rollout
+from ej_gym.certify import Certificate, CertifiedBall, certify_rollout
 from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage, CoverageEstimate
+from ej_gym.coverage import Coverage, CoverageEstimate, clopper_pearson
 from ej_gym.dynamics import joint_positions
 from ej_gym.scenario import Scenario
 from ej_gym.teach.record import (
@@ -246,9 +246,15 @@ class TeachSession:
         seed: seed of the random starts (:meth:`resample_start`).
         per_link: certify per-link radii too (default True).
         coverage_samples: Monte Carlo samples of the coverage estimate.
+        refine_limit: a taught ball refines the coverage's partition (which is what raises the
+            certified fraction) while the coverage holds at most this many balls; beyond, it only
+            certifies existing cells. A refining add tests the new cells against every ball
+            (about 3 ms per ball at N = 5: 1.7 s with 560 balls), too slow for a button press.
+            Loaded and merged balls never refine (they are added in bulk). The Monte Carlo
+            estimate is exact membership and always counts every ball.
 
     Attributes:
-        scenario, controller, coverage, per_link, coverage_samples.
+        scenario, controller, coverage, per_link, coverage_samples, refine_limit.
         demonstrations: every demonstration :meth:`certify` ran, in order (with its summary).
         last_result: the last :class:`TeachResult`, or None.
         coverage_estimate: the current estimate of the covered fraction (Monte Carlo).
@@ -271,6 +277,7 @@ class TeachSession:
         seed: int = 0,
         per_link: bool = True,
         coverage_samples: int = 20_000,
+        refine_limit: int = 64,
     ) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"TeachSession: scenario must be a Scenario, got {type(scenario)}")
@@ -290,8 +297,15 @@ class TeachSession:
         self.controller = controller
         self.per_link = bool(per_link)
         self.coverage_samples = int(coverage_samples)
-        self.coverage = Coverage(scenario, controller.design, balls=controller.balls)
-        self.coverage_estimate = self.coverage.estimated_fraction(self.coverage_samples)
+        self.refine_limit = int(refine_limit)
+        self.coverage = Coverage(scenario, controller.design)
+        for ball in controller.balls:
+            self.coverage.add(ball, refine=False)
+        # the estimate's samples (those of Coverage.estimated_fraction(n): seed 0) and which are
+        # covered, updated per new ball (O(samples) instead of O(samples * balls))
+        self._samples = self.coverage.sample(self.coverage_samples, 0)
+        self._covered = np.asarray(self.coverage.contains(self._samples), dtype=bool)
+        self.coverage_estimate = self._estimate()
         self.n_loaded = len(controller)
         self._n = scenario.n_links
         self._lengths = np.asarray(scenario.arm.link_lengths, dtype=np.float64)
@@ -527,10 +541,9 @@ class TeachSession:
                         failure = f"certified, but the controller refuses the ball: {exc}"
                     else:
                         added = True
-                        self.coverage.add(cert.ball())
-                        self.coverage_estimate = self.coverage.estimated_fraction(
-                            self.coverage_samples
-                        )
+                        refine = len(self.coverage.balls) < self.refine_limit
+                        self.coverage.add(cert.ball(), refine=refine)
+                        self._count_ball(cert.ball())
             else:
                 failure, collision = _describe_failure(sc, cert)
         result = TeachResult(
@@ -563,6 +576,21 @@ class TeachSession:
                 return i
         return None
 
+    def _estimate(self) -> CoverageEstimate:
+        n, k = self._samples.shape[0], int(self._covered.sum())
+        low, high = clopper_pearson(k, n)
+        return CoverageEstimate(k / n, low, high, n, k, 0.95)
+
+    def _count_ball(self, ball: CertifiedBall) -> None:
+        """Mark the estimate's samples inside ``ball`` and update :attr:`coverage_estimate`
+        (equal to ``coverage.estimated_fraction(coverage_samples)``, without retesting every
+        ball)."""
+        rows = np.flatnonzero(~self._covered)
+        if rows.size:
+            xi = self.coverage.to_xi(self._samples[rows])
+            self._covered[rows] = ball.contains_xi(xi, self.coverage.design)
+        self.coverage_estimate = self._estimate()
+
     # -- controller ------------------------------------------------------------------------------
     def merge(self, other: CertifiedController) -> int:
         """Append another controller's balls (e.g. planner-made) to the controller and coverage;
@@ -574,8 +602,8 @@ class TeachSession:
         before = len(self.controller)
         self.controller.merge(other)
         for ball in self.controller.balls[before:]:
-            self.coverage.add(ball)
-        self.coverage_estimate = self.coverage.estimated_fraction(self.coverage_samples)
+            self.coverage.add(ball, refine=False)
+            self._count_ball(ball)
         added = len(self.controller) - before
         self.unsaved = self.unsaved or added > 0
         self._changed(f"merged {added} ball(s)")

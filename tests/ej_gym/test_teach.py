@@ -545,6 +545,8 @@ def test_extend_a_loaded_controller_and_merge(taught, paper, tmp_path):
     assert s.certify().ball_index == 1 and len(s.controller) == 2  # the same again: not re-added
     other = CertifiedController.load(taught["out"] / "controller.npz", paper)
     assert s.merge(other) == 1 and len(s.controller) == 3
+    # the incrementally kept estimate is the coverage's own Monte Carlo estimate
+    assert s.coverage_estimate == s.coverage.estimated_fraction(s.coverage_samples)
     files = s.save(tmp_path)
     again = CertifiedController.load(files.controller, paper)
     assert again == s.controller and bool(again.covers(s.x0))
