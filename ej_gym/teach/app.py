@@ -29,7 +29,8 @@ Headless: with ``SDL_VIDEODRIVER=dummy`` the same code runs without a display; t
 
 Speed: the static layers (obstacles, Goal, waypoints, the certified nominal) are drawn once per
 change and the panel once per state change, so a frame is a few blits and the arm: about
-2-4 ms on the 2-core development machine (:attr:`TeachApp.draw_times`), far above 30 fps.
+1-2 ms at N = 5 and 3-9 ms at N = 20 on the 2-core development machine
+(:attr:`TeachApp.draw_times`, shown in the arm view), far above 30 fps.
 """
 
 from __future__ import annotations
