@@ -1,0 +1,191 @@
+"""PolicyDemonstrator: loading and checking policies, the shipped paper-5r policy's certified
+demonstration and its soundness (states in the ball under the same recorded v), pickling, and
+the ``sb3`` demonstrator of ``ej-gym synthesize``."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import zipfile
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3", reason="the rl extra (SB3, torch) is not installed")
+
+import torch
+
+from ej_gym.coverage import Coverage
+from ej_gym.falsify import psi_sphere
+from ej_gym.scenario import load_scenario
+from ej_gym.simulate import ExactClosedLoop
+from planners.policy import (
+    PolicyDemonstrator,
+    algorithm_of,
+    load_policy,
+    policy_rollouts,
+    shipped_policy_path,
+)
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+torch.set_num_threads(1)
+CHECK_SAMPLES = 8
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario("paper-5r")
+
+
+@pytest.fixture(scope="module")
+def shipped(paper):
+    return PolicyDemonstrator(shipped_policy_path(paper), paper)
+
+
+@pytest.fixture(scope="module")
+def centre_demo(paper, shipped):
+    x0 = Coverage(paper).initial_state(paper.init.center)
+    demo = shipped.demonstrate(x0, np.random.default_rng(0))
+    assert demo is not None, shipped.last_failure
+    return demo
+
+
+def test_shipped_policy_loads_and_is_ppo(paper):
+    path = shipped_policy_path("paper-5r")
+    assert path.is_file() and path.stat().st_size < 2_000_000
+    assert algorithm_of(path) == "ppo"
+    model = load_policy(path, paper)
+    assert model.observation_space.shape == (5 * 5 + 6,)
+
+
+def test_shipped_policy_demonstrates_from_the_init_centre(paper, centre_demo):
+    from ej_gym.certify import certify_rollout
+
+    demo = centre_demo
+    assert demo.v.shape == (paper.max_steps, paper.n_links)  # the full horizon, no padding
+    assert np.max(np.abs(demo.v)) <= np.max(paper.action_scale) * (1 + 1e-12)
+    assert demo.stats["episode_success"] and demo.stats["delta"] > 0
+    assert demo.stats["planner"] == "sb3-ppo"
+    cert = certify_rollout(paper, demo.x0, demo.v, trajectory=demo.trajectory)
+    assert cert.valid and cert.delta == pytest.approx(demo.stats["delta"])
+    # the env's trajectory is the exact closed loop under the recorded v
+    xi = ExactClosedLoop(paper.design, paper.control_period).rollout(demo.trajectory[0], demo.v)
+    np.testing.assert_allclose(xi, demo.trajectory, atol=1e-9)
+
+
+@pytest.mark.parametrize("rest", [False, True], ids=["full-xi", "rest-slice"])
+def test_states_in_the_policy_ball_are_valid_under_the_same_v(paper, centre_demo, rest):
+    """Soundness sampled as in tests/ej_gym/test_certify.py: 400 states in the certified ball
+    (half on its boundary) under the recorded signal, open loop, in the exact closed loop."""
+    from ej_gym.certify import certify_rollout
+
+    cert = certify_rollout(paper, centre_demo.x0, centre_demo.v)
+    design = cert.design
+    rng = np.random.default_rng(3 if rest else 4)
+    boundary = psi_sphere(design, rng, 200, cert.delta, rest=rest)
+    inner = psi_sphere(design, rng, 200, cert.delta, rest=rest) * rng.uniform(0, 1, (200, 1))
+    xi0s = cert.xi0 + np.concatenate([boundary, inner])
+    assert np.all(design.psi(xi0s, cert.xi0) <= cert.delta * (1 + 1e-12))
+    traj = ExactClosedLoop(design, cert.dt, CHECK_SAMPLES).rollout(xi0s, cert.v)
+    times = cert.dt * np.arange(traj.shape[0]) / CHECK_SAMPLES
+    q = traj[..., : paper.n_links]
+    upto = times <= cert.arrival_time + 1e-12
+    clear = paper.link_clearances(q[upto]).min(axis=(0, 2))
+    margin = paper.goal_margin(q[int(np.argmin(np.abs(times - cert.arrival_time)))])
+    assert np.all(clear > 0), f"min clearance {clear.min():.3e}"
+    assert np.all(margin >= 0), f"min goal margin {margin.min():.3e}"
+
+
+def test_demonstrator_pickles_by_path_and_by_model(paper, shipped, centre_demo):
+    clone = pickle.loads(pickle.dumps(shipped))
+    assert clone._model is None and clone.path == shipped.path  # loads lazily
+    again = clone.demonstrate(centre_demo.x0, np.random.default_rng(1))
+    np.testing.assert_array_equal(again.v, centre_demo.v)  # deterministic
+    in_memory = PolicyDemonstrator(shipped.model, paper)
+    blob = pickle.dumps(in_memory)
+    assert len(blob) < 3_000_000
+    other = pickle.loads(blob)
+    assert other.path is None
+    np.testing.assert_array_equal(
+        other.demonstrate(centre_demo.x0, np.random.default_rng(2)).v, centre_demo.v
+    )
+
+
+def test_policy_rollouts_match_single_env_episodes(paper, shipped):
+    """The lockstep batch gives the episodes a plain env loop gives (same seeds, same ends)."""
+    import gymnasium as gym
+
+    ro = policy_rollouts(shipped.model, paper, n_episodes=3, seed=7)
+    for i in range(3):
+        env = gym.make("ej_gym/ElasticArm-v0", scenario=paper)
+        obs, _ = env.reset(seed=7 + i)
+        np.testing.assert_allclose(env.unwrapped.state, ro.x0[i])
+        for k in range(paper.max_steps):
+            action, _ = shipped.model.predict(obs, deterministic=True)
+            obs, _, term, trunc, info = env.step(action)
+            # float32 network: a batch of 3 and a batch of 1 round differently (~1e-6 relative)
+            np.testing.assert_allclose(info["v"], ro.v[i, k], rtol=1e-5, atol=1e-2)
+            if term or trunc:
+                break
+        assert k + 1 == ro.episode_length[i]
+        assert bool(term and info["in_goal"]) == bool(ro.success[i])
+
+
+def test_untrained_policy_fails_with_a_reason(paper):
+    import gymnasium as gym
+    from stable_baselines3 import TD3
+
+    env = gym.make("ej_gym/ElasticArm-v0", scenario=paper)
+    model = TD3("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, seed=0, buffer_size=10)
+    with torch.no_grad():  # a policy that pushes every joint to +1: collides or misses the Goal
+        model.policy.actor.mu[-2].bias.fill_(5.0)
+    demo = PolicyDemonstrator(model, paper)
+    x0 = paper.rest_state(paper.init.center)
+    assert demo.demonstrate(x0, np.random.default_rng(0)) is None
+    assert "collides" in demo.last_failure or "misses the Goal" in demo.last_failure
+
+
+def test_errors_name_the_file_and_the_shape(paper, tmp_path):
+    with pytest.raises(ValueError, match="no such file"):
+        PolicyDemonstrator(tmp_path / "missing.zip", paper)
+    bad = tmp_path / "corrupt.zip"
+    bad.write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="corrupt"):
+        PolicyDemonstrator(bad, paper)
+    other = tmp_path / "other.zip"
+    with zipfile.ZipFile(other, "w") as zf:
+        zf.writestr("data", '{"policy_class": {"__module__": "sb3_contrib.qrdqn.policies"}}')
+    with pytest.raises(ValueError, match="supported"):
+        algorithm_of(other)
+    with pytest.raises(ValueError, match="another scenario"):
+        PolicyDemonstrator(shipped_policy_path(paper), load_scenario("planar-2r"))
+    with pytest.raises(ValueError, match="no shipped policy"):
+        shipped_policy_path("planar-3r")
+    with pytest.raises(ValueError, match="x0"):
+        PolicyDemonstrator(shipped_policy_path(paper), paper).demonstrate(
+            np.zeros(3), np.random.default_rng(0)
+        )
+
+
+def test_cli_sb3_demonstrator(paper):
+    from ej_gym.cli import DEMONSTRATORS, make_demonstrator
+
+    assert "sb3[:PATH]" in DEMONSTRATORS
+    demo, description = make_demonstrator("sb3", paper)
+    assert isinstance(demo, PolicyDemonstrator) and "PPO" in description
+    demo, _ = make_demonstrator(f"sb3:{shipped_policy_path(paper)}", paper)
+    assert demo.path == str(shipped_policy_path(paper))
+    with pytest.raises(ValueError, match="no such file"):
+        make_demonstrator("sb3:/nonexistent/policy.zip", paper)
+
+
+@pytest.mark.slow
+def test_synthesis_with_the_policy_demonstrator(paper, shipped):
+    """Two rounds of the synthesis loop with policy demonstrations certify balls."""
+    from ej_gym.synthesis import synthesize
+
+    ctrl, report = synthesize(
+        paper, shipped, max_demonstrations=4, seed=0, executor="local", workers=2,
+        progress=False,
+    )  # fmt: skip
+    assert report.n_successes >= 3 and len(ctrl) == report.n_successes

@@ -1,0 +1,152 @@
+"""Training runs: tiny PPO, SAC and TD3 runs with the certified evaluation, save/load, the
+hyperparameter files, the DAgger imitation stage and the ``--test`` smoke mode (as CI runs it)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3", reason="the rl extra (SB3, torch) is not installed")
+
+import torch
+
+from ej_gym.scenario import load_scenario
+from planners.policy import algorithm_of, load_policy
+from planners.training import (
+    ImitationConfig,
+    TrainingConfig,
+    evaluate_certified,
+    imitate,
+    load_config,
+    make_model,
+    make_train_env,
+    tracking_gain,
+    train,
+)
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[2]
+PAPER_TOML = ROOT / "planners" / "hyperparams" / "paper-5r.toml"
+
+TINY = {
+    "ppo": {"n_steps": 128, "batch_size": 128, "n_epochs": 2},
+    "sac": {"learning_starts": 200, "buffer_size": 2_000, "batch_size": 64, "train_freq": 8},
+    "td3": {"learning_starts": 200, "buffer_size": 2_000, "batch_size": 64, "train_freq": 8},
+}
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac", "td3"])
+def test_tiny_training_run_saves_logs_and_reloads(algorithm, tmp_path):
+    config = TrainingConfig(
+        algorithm=algorithm, scenario="planar-2r", seed=1, total_timesteps=1_024, n_envs=2,
+        net_arch=(32, 32), algo_kwargs=TINY[algorithm], eval_freq=512, eval_episodes=3,
+        final_eval_episodes=3, checkpoint_freq=512,
+    )  # fmt: skip
+    res = train(config, tmp_path, progress=False, tensorboard=False, log=lambda _: None)
+    assert res.total_timesteps >= 1_024
+    assert [e.stage for e in res.evaluations] == ["rl", "rl", "final"]
+    assert 0.0 <= res.final.success_rate <= 1.0 and res.final.n_episodes == 3
+    for name in ("model.zip", "config.json", "evaluations.json", "summary.json",
+                 "training_curve.png", "logs/progress.csv"):  # fmt: skip
+        assert (tmp_path / name).is_file(), name
+    assert len(list((tmp_path / "checkpoints").glob("*.zip"))) == 2
+    csv = (tmp_path / "logs" / "progress.csv").read_text()
+    assert "eval/success_rate" in csv and "eval/coverage_estimated" in csv
+    evs = json.loads((tmp_path / "evaluations.json").read_text())
+    assert evs[-1]["stage"] == "final"
+    # save/load: the reloaded policy acts exactly as the trained one
+    assert algorithm_of(res.model_path) == algorithm
+    sc = load_scenario("planar-2r")
+    model = load_policy(res.model_path, sc)
+    obs = np.random.default_rng(0).uniform(-1, 1, (16, 5 * 2 + 6)).astype(np.float32)
+    trained = make_model(config, make_train_env(config))
+    trained.set_parameters(str(res.model_path))
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0]
+    )
+    with pytest.raises(ValueError, match="another scenario"):
+        load_policy(res.model_path, load_scenario("paper-5r"))
+
+
+@pytest.mark.slow
+def test_imitation_learns_a_certifiable_paper_5r_policy():
+    """Three small DAgger rounds on paper-5r: the untrained policy fails every episode, the
+    imitated one reaches the Goal in most, and their recorded signals certify balls (so the
+    evaluation's coverage of Init is positive)."""
+    sc = load_scenario("paper-5r")
+    config = TrainingConfig(scenario="paper-5r", net_arch=(128, 128), n_envs=1)
+    model = make_model(config, make_train_env(config))
+    before = evaluate_certified(model, sc, 10, seed=5)
+    imitation = ImitationConfig(rounds=3, starts_per_round=150, epochs=3, batch_size=256)
+    summary = imitate(model, sc, imitation, seed=0, progress=False, log=lambda _: None)
+    assert summary["demonstrations"] == 450 and summary["samples"] > 150 * sc.max_steps
+    after = evaluate_certified(model, sc, 10, seed=5)
+    assert before.success_rate == 0.0
+    assert after.success_rate >= 0.8
+    assert after.n_certified >= 6 and after.mean_delta > 0 and after.coverage_estimated > 0
+
+
+def test_tracking_gain_places_the_error_poles():
+    K = load_scenario("paper-5r").design.K
+    G = tracking_gain(K, (-5.0, -6.0, -7.0, -8.0))
+    k_err = K - G  # e'''' = k_err . (e, e', e'', e''')
+    for row in k_err:
+        companion = np.zeros((4, 4))
+        companion[:3, 1:] = np.eye(3)
+        companion[3] = row
+        np.testing.assert_allclose(np.sort(np.linalg.eigvals(companion).real), [-8, -7, -6, -5])
+
+
+def test_shipped_hyperparameters_load_and_name_the_command():
+    config = load_config(PAPER_TOML)
+    assert config.scenario == "paper-5r" and config.algorithm == "ppo"
+    assert config.imitation is not None and config.imitation.expert == "witness"
+    assert "ej-gym train --config planners/hyperparams/paper-5r.toml" in config.reproduce
+    assert load_config(PAPER_TOML, seed=3, algorithm=None).seed == 3
+
+
+def test_config_errors_name_the_field(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('algorithm = "ppo"\nlearning_rat = 0.1\n')
+    with pytest.raises(ValueError, match="learning_rat"):
+        load_config(bad)
+    bad.write_text("[imitation]\nrouns = 2\n")
+    with pytest.raises(ValueError, match="rouns"):
+        load_config(bad)
+    bad.write_text("algorithm = \n")
+    with pytest.raises(ValueError, match="not valid TOML"):
+        load_config(bad)
+    with pytest.raises(ValueError, match="no such file"):
+        load_config(tmp_path / "missing.toml")
+    with pytest.raises(ValueError, match="algorithm"):
+        TrainingConfig(algorithm="dqn")
+    with pytest.raises(ValueError, match="simulation"):
+        TrainingConfig(env_kwargs={"simulation": "plant"})
+    with pytest.raises(ValueError, match="tracking_poles"):
+        ImitationConfig(tracking_poles=(-1.0, 2.0, -3.0, -4.0))
+    with pytest.raises(ValueError, match="expert"):
+        ImitationConfig(expert="human")
+
+
+@pytest.mark.slow
+def test_train_agent_script_smoke_mode(tmp_path):
+    """``scripts/train_agent.py --test`` (what CI runs): imitation and RL in seconds."""
+    out = tmp_path / "smoke"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "train_agent.py"), "--test", "--config",
+         str(PAPER_TOML), "--out", str(out), "--no-progress"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+        env={**os.environ, "NUMBA_NUM_THREADS": "1"},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "final evaluation" in proc.stdout
+    assert (out / "model.zip").is_file() and (out / "training_curve.png").is_file()
+    stages = [e["stage"] for e in json.loads((out / "evaluations.json").read_text())]
+    assert stages[0] == "imitation" and stages[-1] == "final" and "rl" in stages
