@@ -12,6 +12,12 @@ Subcommands:
   (``nominal_trajectories.png``, ``coverage.png``, ``rollout.gif``). With no arguments it runs on
   the default scenario (``paper-5r``) for a bounded time and exits 0 whatever coverage it reached
   (it prints that coverage, certified and estimated, apart).
+- ``ej-gym teach``: a pygame window to demonstrate by hand (one slider per joint, or drag the
+  end-effector), certifying each demonstration as it is made and collecting the balls into a
+  controller (:mod:`ej_gym.teach`).
+- ``ej-gym compare``: compares demonstrators on a scenario (:mod:`planners.compare`, imported
+  lazily like the planners): per-demonstration metrics, synthesis runs, ``summary.md``, CSV files,
+  plots and an OMPL benchmark database; the same as ``scripts/compare_planners.py``.
 - ``ej-gym verify CONTROLLER``: loads a saved controller, samples covered initial states,
   simulates them in plant mode under the controller and prints how many succeeded (exit code 0
   iff all did).
@@ -158,7 +164,14 @@ def _certify_witness(args: argparse.Namespace) -> None:
 # -- synthesize ---------------------------------------------------------------------------------
 
 _OMPL_PLANNERS = {"rrt": "RRT", "rrtconnect": "RRTConnect", "rrtstar": "RRTstar", "prm": "PRM"}
-DEMONSTRATORS: tuple[str, ...] = (*_OMPL_PLANNERS, "kinodynamic", "witness", "waypoints:FILE")
+DEMONSTRATORS: tuple[str, ...] = (
+    *_OMPL_PLANNERS,
+    "kinodynamic",
+    "witness",
+    "waypoints:FILE",
+    "teach:FILE",
+    "sb3[:PATH]",
+)
 """The ``--demonstrator`` choices of ``ej-gym synthesize``."""
 
 
@@ -237,6 +250,18 @@ def make_demonstrator(spec: str | None, scenario, plan_time: float | None = None
     if spec.startswith("waypoints:"):
         path = spec.split(":", 1)[1]
         return WaypointDemonstrator(scenario, _load_waypoints(path)), f"waypoints from {path}"
+    if spec.startswith("teach:"):
+        from ej_gym.teach.record import TeachDemonstrator
+
+        path = spec.split(":", 1)[1]
+        try:
+            demonstrator = TeachDemonstrator(scenario, path)
+        except FileNotFoundError as exc:
+            raise ValueError(f"--demonstrator teach:{path}: {exc}") from None
+        n_demos = len(demonstrator.recording.demonstrations)
+        return demonstrator, f"hand demonstrations from {path} ({n_demos}, ej-gym teach)"
+    if spec == "sb3" or spec.startswith("sb3:"):
+        return _policy_demonstrator(spec, scenario)
     raise ValueError(f"--demonstrator: unknown {spec!r}; choose from {', '.join(DEMONSTRATORS)}")
 
 
@@ -260,6 +285,11 @@ def _synthesize(args: argparse.Namespace) -> int:
 
     t_start = time.perf_counter()
     sc = load_scenario(args.scenario)
+    if args.design != "scenario":
+        from ej_gym.scenario import DesignSpec
+
+        alpha = sc.design_spec.alpha if sc.design_spec.alpha > 0 else 0.5
+        sc = sc.replace(design_spec=DesignSpec(method=args.design, alpha=alpha))
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
@@ -279,7 +309,9 @@ def _synthesize(args: argparse.Namespace) -> int:
         budget.append(f"{time_limit:g} s")
     print(f"  executor: {executor}, {workers} worker(s) per round; seed {args.seed}; budget: "
           f"{' or '.join(budget) or 'none'}; certificate: "
-          f"{'per-link and single ball' if args.per_link else 'single ball'}")  # fmt: skip
+          f"{'per-link and single ball' if args.per_link else 'single ball'}; strategy "
+          f"{args.strategy}; design {sc.design.method} (alpha {sc.design.alpha:g}, P_11 "
+          f"{float(sc.design.P[0, 0, 0]):.3f})")  # fmt: skip
     out = Path(args.out) if args.out else Path("out") / f"synthesize-{sc.name}"
     out.mkdir(parents=True, exist_ok=True)
     cov = Coverage(sc)
@@ -287,7 +319,7 @@ def _synthesize(args: argparse.Namespace) -> int:
         sc, demonstrator, target_coverage=args.target, max_demonstrations=max_demos,
         time_limit=time_limit, seed=args.seed, executor=executor, workers=workers,
         per_link=args.per_link, estimate_every=args.estimate_every, coverage=cov,
-        progress=not args.no_progress,
+        progress=not args.no_progress, strategy=args.strategy,
     )  # fmt: skip
     rep = report.to_dict()
     est = report.estimated
@@ -412,6 +444,96 @@ def _summary_markdown(sc, report, description: str) -> str:
     return "\n".join(lines)
 
 
+def _policy_demonstrator(spec: str, scenario):
+    """``sb3[:PATH]``: a trained SB3 policy's demonstrations (``planners.policy``, imported here
+    lazily; default PATH: the policy shipped for the scenario)."""
+    try:
+        from planners.policy import PolicyDemonstrator, shipped_policy_path
+    except ImportError as exc:
+        raise ValueError(
+            f"--demonstrator {spec} needs the planners package with Stable-Baselines3 "
+            f"(pip install -e '.[rl]'): {type(exc).__name__}: {exc}"
+        ) from None
+    path = spec.split(":", 1)[1] if ":" in spec else str(shipped_policy_path(scenario))
+    demonstrator = PolicyDemonstrator(path, scenario)
+    return demonstrator, demonstrator.description
+
+
+# -- train --------------------------------------------------------------------------------------
+
+
+def _train(args: argparse.Namespace) -> int:
+    """``ej-gym train``: :func:`planners.training.train` (imported lazily)."""
+    import os
+    import tempfile
+
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    try:
+        import torch
+
+        from planners import training as tr
+    except ImportError as exc:
+        raise ValueError(
+            f"ej-gym train needs Stable-Baselines3 and torch (pip install -e '.[rl]'): {exc}"
+        ) from None
+    torch.set_num_threads(args.threads)
+    overrides = {
+        "algorithm": args.algorithm, "scenario": args.scenario, "seed": args.seed,
+        "total_timesteps": args.timesteps, "n_envs": args.n_envs, "eval_freq": args.eval_freq,
+        "eval_episodes": args.eval_episodes, "final_eval_episodes": args.final_eval_episodes,
+        "checkpoint_freq": args.checkpoint_freq, "init_model": args.init_model,
+    }  # fmt: skip
+    if args.config:
+        config = tr.load_config(args.config, **overrides)
+    else:
+        config = tr.TrainingConfig(**{k: v for k, v in overrides.items() if v is not None})
+    if args.imitation == "off":
+        config = config.replace(imitation=None)
+    elif args.imitation == "on" and config.imitation is None:
+        config = config.replace(imitation=tr.ImitationConfig())
+    if args.test:
+        config = tr.smoke_config(config)
+    out = args.out or (tempfile.mkdtemp(prefix="ej-gym-train-") if args.test else None)
+    out = out or os.path.join("out", f"train-{config.scenario}-{config.algorithm}")
+    stages = (["imitation"] if config.imitation else []) + (
+        [f"{config.total_timesteps} RL steps"] if config.total_timesteps else []
+    )
+    print(f"ej-gym train: {config.algorithm.upper()} on {config.scenario}, seed {config.seed}, "
+          f"{config.n_envs} envs; stages: {', '.join(stages) or 'none'}; out {out}")  # fmt: skip
+    tensorboard = {"auto": None, "on": True, "off": False}[args.tensorboard]
+    res = tr.train(config, out, progress=not args.no_progress, tensorboard=tensorboard)
+    f = res.final
+    print(f"  final evaluation ({f.n_episodes} episodes from Init, exact mode): success "
+          f"{f.success_rate:.3f}, collisions {f.collision_rate:.3f}, certified "
+          f"{f.n_certified}, mean delta {f.mean_delta:.4g}, Init coverage estimated "
+          f"{f.coverage_estimated:.4f} [{f.coverage_low:.4f}, {f.coverage_high:.4f}]")  # fmt: skip
+    print(f"  training {res.train_time:.1f} s, total {res.wall_time:.1f} s; model {res.model_path}")
+    return 0
+
+
+# -- teach --------------------------------------------------------------------------------------
+
+
+def _teach(args: argparse.Namespace) -> int:
+    from ej_gym.teach.app import run_teach
+
+    return run_teach(
+        args.scenario, out=args.out, controller=args.controller, replay=args.replay,
+        random_start=args.random_start, seed=args.seed, fps=args.fps,
+        max_frames=args.max_frames, screenshot=args.screenshot,
+    )  # fmt: skip
+
+
+# -- compare ------------------------------------------------------------------------------------
+
+
+def _compare(args: argparse.Namespace) -> int:
+    """``ej-gym compare ...``: :func:`planners.compare.main` (imported here, lazily)."""
+    from planners.compare import main as compare_main
+
+    return compare_main(args.args, prog="ej-gym compare")
+
+
 # -- verify -------------------------------------------------------------------------------------
 
 
@@ -510,6 +632,19 @@ def build_parser() -> argparse.ArgumentParser:
     syn.add_argument(
         "--estimate-every", type=int, default=1, help="Monte Carlo estimate every k demos"
     )
+    syn.add_argument(
+        "--strategy",
+        default="cells",
+        choices=["cells", "balls"],
+        help="start points: centres of the largest uncertified cells, split to each ball's "
+        "size (default), or the uncovered point farthest from every ball",
+    )
+    syn.add_argument(
+        "--design",
+        default="scenario",
+        choices=["scenario", "sdp", "lqr"],
+        help="the linear design: the scenario's (default), or SDP / LQR with its alpha",
+    )
     syn.add_argument("--no-progress", action="store_true", help="no progress bar")
     syn.set_defaults(func=_synthesize)
 
@@ -525,6 +660,69 @@ def build_parser() -> argparse.ArgumentParser:
     ver.add_argument("--seed", type=int, default=0)
     ver.add_argument("--substeps", type=int, default=2, help="RK4 steps per sub-sample (8/period)")
     ver.set_defaults(func=_verify)
+
+    tea = sub.add_parser(
+        "teach",
+        help="demonstrate by hand in a window, certified as you go (ej_gym.teach)",
+        description="Open a window with the arm and one slider per joint (or drag the tip); "
+        "record waypoints, certify the rest-to-rest motion through them and collect the "
+        "certified balls into a controller. Writes controller.npz and waypoints.json to --out.",
+    )
+    tea.add_argument(
+        "--scenario", default="paper-5r", help="preset or TOML file (default paper-5r)"
+    )
+    tea.add_argument("--out", default=None, help="output folder (default out/teach-<name>)")
+    tea.add_argument("--controller", default=None, help="a controller.npz to extend")
+    tea.add_argument(
+        "--replay", default=None, help="a waypoints.json: load and certify its last demonstration"
+    )
+    tea.add_argument("--random-start", action="store_true", help="start at a random Init point")
+    tea.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    tea.add_argument("--fps", type=float, default=60.0, help="frame rate cap")
+    tea.add_argument("--max-frames", type=int, default=None, help="quit after this many frames")
+    tea.add_argument("--screenshot", default=None, help="save the last frame (PNG)")
+    tea.set_defaults(func=_teach)
+
+    # the options live in planners.compare (imported only when the command runs): '+' as the
+    # prefix makes every argument, '--out' included, part of the forwarded remainder
+    cmp = sub.add_parser(
+        "compare",
+        help="compare demonstrators: metrics, synthesis runs, tables, plots, benchmark DB",
+        add_help=False,
+        prefix_chars="+",
+    )
+    cmp.add_argument("args", nargs=argparse.REMAINDER, help="see ej-gym compare --help")
+    cmp.set_defaults(func=_compare)
+
+    trn = sub.add_parser(
+        "train",
+        help="train an SB3 agent (PPO, SAC, TD3) with a certified evaluation",
+        description="Train a Stable-Baselines3 agent on ej_gym/ElasticArm-v0 (optionally "
+        "imitating a tracking expert first, planners.training) and evaluate it from Init, "
+        "certifying every successful rollout. Writes model.zip, evaluations.json, "
+        "training_curve.png, logs/ (CSV; TensorBoard when installed) and checkpoints/.",
+    )
+    trn.add_argument("--config", default=None, help="hyperparameter TOML (planners/hyperparams)")
+    trn.add_argument("--algorithm", default=None, choices=["ppo", "sac", "td3"])
+    trn.add_argument("--scenario", default=None, help="preset or TOML file (default paper-5r)")
+    trn.add_argument("--timesteps", type=int, default=None, help="RL steps after imitation")
+    trn.add_argument("--n-envs", type=int, default=None, help="vectorised training envs")
+    trn.add_argument("--seed", type=int, default=None)
+    trn.add_argument("--eval-freq", type=int, default=None, help="RL steps between evaluations")
+    trn.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation")
+    trn.add_argument("--final-eval-episodes", type=int, default=None)
+    trn.add_argument("--checkpoint-freq", type=int, default=None, help="RL steps (0: none)")
+    trn.add_argument("--init-model", default=None, help="start from this saved model (fine-tune)")
+    trn.add_argument(
+        "--imitation", default="config", choices=["config", "on", "off"],
+        help="imitation stage: as the config says (default), on (defaults), off",
+    )  # fmt: skip
+    trn.add_argument("--tensorboard", default="auto", choices=["auto", "on", "off"])
+    trn.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    trn.add_argument("--out", default=None, help="output folder")
+    trn.add_argument("--no-progress", action="store_true", help="no progress bars")
+    trn.add_argument("--test", action="store_true", help="smoke run in seconds (CI)")
+    trn.set_defaults(func=_train)
     return parser
 
 
