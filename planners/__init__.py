@@ -20,6 +20,7 @@ from typing import Any
 __all__ = [
     "KinodynamicDemonstrator",
     "OMPLDemonstrator",
+    "PolicyDemonstrator",
     "control_planner_names",
     "geometric_planner_names",
 ]
@@ -29,6 +30,7 @@ _LAZY = {
     "geometric_planner_names": "planners.ompl_geometric",
     "KinodynamicDemonstrator": "planners.ompl_control",
     "control_planner_names": "planners.ompl_control",
+    "PolicyDemonstrator": "planners.policy",
 }
 
 

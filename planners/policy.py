@@ -367,8 +367,17 @@ class PolicyDemonstrator:
 
     @property
     def model(self) -> Any:
-        """The SB3 model (loaded on first use in this process)."""
+        """The SB3 model (loaded on first use in this process).
+
+        Loaded lazily after unpickling (in an executor's worker process), it also sets that
+        process's torch to one thread: a policy acts on one observation at a time, and several
+        threads per worker only oversubscribe the cores (measured on 2 cores with 2 workers:
+        3.5 s per demonstration instead of 0.13 s).
+        """
         if self._model is None:
+            import torch
+
+            torch.set_num_threads(1)
             if self.path is not None:
                 self._model = load_policy(self.path, self.scenario)
             else:

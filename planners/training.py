@@ -148,6 +148,9 @@ class TrainingConfig:
         final_eval_episodes: episodes of the final evaluation.
         checkpoint_freq: RL steps between checkpoints (0: none).
         imitation: the imitation stage, or None.
+        init_model: start from this saved model (same algorithm; e.g. the shipped policy, to
+            fine-tune it with RL) instead of a fresh one; ``net_arch`` and ``log_std_init`` are
+            then the file's.
         reproduce: the command that reproduces this run (documentation only).
     """
 
@@ -166,6 +169,7 @@ class TrainingConfig:
     final_eval_episodes: int = 200
     checkpoint_freq: int = 0
     imitation: ImitationConfig | None = None
+    init_model: str | None = None
     reproduce: str = ""
 
     def __post_init__(self) -> None:
@@ -767,7 +771,22 @@ def train(
     sc = _scenario(config)
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1) + "\n")
     env = make_train_env(config, sc)
-    model = make_model(config, env)
+    if config.init_model is not None:
+        from planners.policy import _algorithm_class, algorithm_of
+
+        algo = algorithm_of(config.init_model)
+        if algo != config.algorithm:
+            raise ValueError(
+                f"init_model: {config.init_model!r} is a {algo.upper()} model, the config's "
+                f"algorithm is {config.algorithm!r}"
+            )
+        model = _algorithm_class(algo).load(
+            config.init_model, env=env, device="cpu", **config.algo_kwargs
+        )
+        check_spaces(model, sc)
+        model.set_random_seed(config.seed)
+    else:
+        model = make_model(config, env)
     formats = ["csv"] + (["tensorboard"] if tensorboard else [])
     logger = configure(str(out / "logs"), formats)
     model.set_logger(logger)
@@ -890,12 +909,12 @@ def plot_training_curve(
     ax1.plot(x, [e.success_rate for e in evs], "o-", label="success rate")
     ax1.plot(x, [e.coverage_estimated for e in evs], "s-", label="Init coverage (estimated)")
     ax1.set_ylim(-0.02, 1.02)
-    ax1.set_xlabel("training step (imitation: samples trained on; RL: env steps)")
+    ax1.set_xlabel("samples trained on (imitation) / env steps (RL)")
     ax1.legend(loc="lower right", fontsize=8)
     ax1.grid(alpha=0.3)
     ax2.plot(x, [e.mean_delta for e in evs], "o-", color="C2")
     ax2.set_ylabel("mean delta of certified rollouts (psi)")
-    ax2.set_xlabel("training step")
+    ax2.set_xlabel("samples trained on (imitation) / env steps (RL)")
     ax2.grid(alpha=0.3)
     fig.suptitle(f"{title}: certified evaluation during training".strip(": "))
     fig.tight_layout()
