@@ -54,6 +54,7 @@ compilation is not in the times; a synthesis run has no warm-up (its times are e
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import io
@@ -469,6 +470,8 @@ class _RunJob:
                 parse_demonstrator(label), self.scenario, s["plan_time"], s["kinodynamic_time"]
             )
             self._demonstrators[label] = demonstrator
+            if s.get("one_thread"):
+                _one_thread()
             # compile and fill caches outside the timed runs
             measure_demonstration(
                 self.scenario, demonstrator, label, WARMUP_SEED, 0, per_link=s["per_link"]
@@ -479,6 +482,18 @@ class _RunJob:
 
 
 _WORKER_JOBS: dict[str, _RunJob] = {}
+
+
+def _one_thread() -> None:
+    """One compute thread in this (worker) process for torch and numba's parallel kernels, where
+    they are loaded: each worker runs one demonstration at a time, and more threads per worker
+    only oversubscribe the cores the workers share (an SB3 policy's rollout: about 1 s instead
+    of 0.1 s on 2 cores with 2 workers)."""
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+    if "numba" in sys.modules:
+        with contextlib.suppress(Exception):  # numba without a threading layer
+            sys.modules["numba"].set_num_threads(1)
 
 
 def _job_from_payload(token: str, payload: bytes) -> _RunJob:
@@ -975,7 +990,7 @@ def _run_items(
     job = _RunJob(
         scenario,
         {"plan_time": config.plan_time, "kinodynamic_time": config.kinodynamic_time,
-         "per_link": config.per_link},
+         "per_link": config.per_link, "one_thread": not isinstance(ex, LocalExecutor)},
     )  # fmt: skip
     chunk = 1 if isinstance(ex, LocalExecutor) else 2 * int(ex.workers)
     bar = None
