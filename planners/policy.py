@@ -213,7 +213,9 @@ def policy_rollouts(
     """Run ``model`` deterministically in B exact-mode envs, in lockstep (one batched policy
     call per control period), for the scenario's full horizon.
 
-    Each env is a ``gym.make(ENV_ID, scenario=scenario, **env_kwargs)``. The episode is judged
+    Each env is ``gym.make(ENV_ID, scenario=scenario, **env_kwargs).unwrapped`` (the
+    registered wrappers only check call order, and stepping past termination, below, is
+    deliberate; the env itself allows it). The episode is judged
     as the env ends it (first termination or truncation), and then the policy keeps acting for
     the rest of the horizon (the exact-mode env keeps integrating its linear recursion past
     termination): that continuation, inside the Goal, is what lets the certificate choose an
