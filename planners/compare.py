@@ -1080,16 +1080,19 @@ def summary_markdown(
         "",
         "## Demonstrations",
         "",
-        "Median [25 %, 75 %] over the runs: planning time over all runs, the other columns over "
-        "the certified demonstrations. Path length: joint space (rad) of the nominal; duration: "
+        "Median [25 %, 75 %] over the runs: planning time (the planner's own) and demonstration "
+        "time (the whole demonstrate call: planning, smoothing, timing, the demonstrator's own "
+        "checks) over all runs, the other columns over the certified demonstrations. Path "
+        "length: joint space (rad) of the nominal; duration: "
         "the nominal's settling time (2 % of its peak joint speed); peak torque: the "
         "linearizing motor torque along the nominal; delta: the single-ball radius; per-link "
         "delta: the smallest per-link radius; box share: the per-link set's share of Init's "
         "volume.",
         "",
-        "| demonstrator | runs | certified | planning time (s) | path length (rad) | "
-        "duration (s) | peak torque (N m) | delta | per-link delta (min) | box share of Init |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| demonstrator | runs | certified | planning time (s) | demonstration time (s) "
+        "| path length (rad) | duration (s) | peak torque (N m) | delta | per-link delta (min) "
+        "| box share of Init |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for label in labels:
         rs = [r for r in runs if r.demonstrator == label]
@@ -1099,6 +1102,7 @@ def summary_markdown(
         lines.append(
             f"| {label} | {len(rs)} | {len(okr)} ({len(okr) / len(rs):.0%}) "
             f"| {median_iqr(r.planning_time for r in rs)} "
+            f"| {median_iqr(r.demonstrate_time for r in rs)} "
             f"| {median_iqr(r.path_length for r in okr)} "
             f"| {median_iqr(r.duration for r in okr)} "
             f"| {median_iqr(r.peak_torque for r in okr)} "
@@ -1455,9 +1459,12 @@ def _plots(
         ("coverage_vs_demonstrations", "demonstrations", "index"),
         ("coverage_vs_time", "wall time (s)", "elapsed"),
     ):
-        fig, ax = plt.subplots(figsize=(7, 4.5))
+        fig, ax = plt.subplots(figsize=(9.5, 4.8))
         top = 0.0
-        for (label, seed), rows in sorted(by_key.items()):
+        order = {label: k for k, label in enumerate(labels)}
+        for (label, seed), rows in sorted(
+            by_key.items(), key=lambda kv: (order.get(kv[0][0], len(order)), kv[0][1])
+        ):
             x = np.array([float(r[xkey]) + (1 if xkey == "index" else 0) for r in rows])
             cert = np.array([float(r["certified_fraction"]) for r in rows])
             est = np.array([_finite(r["estimated_fraction"] or None) or np.nan for r in rows])
@@ -1474,9 +1481,11 @@ def _plots(
         ax.set_ylim(0.0, ymax)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("coverage of Init (fraction)")
-        ax.set_title("Synthesis: certified (solid, lower bound) and estimated (dashed) coverage")
+        ax.set_title(
+            "Synthesis: certified (solid, lower bound) and estimated (dashed) coverage", fontsize=10
+        )
         if by_key:
-            ax.legend(fontsize=7, loc="best")
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         else:
             ax.text(0.5, 0.5, "no synthesis runs", ha="center", transform=ax.transAxes)
         fig.tight_layout()
