@@ -128,12 +128,14 @@ def plot(rows, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.8))
-    for r in rows:
+    colours = plt.cm.tab20(np.linspace(0, 1, 20))
+    for k, r in enumerate(rows):
         if not r["curve"]:
             continue
         t, f = np.array(r["curve"]).T
         label = f"{r['scenario']} {r['planner']} {r['certificate']} {r['design']}"
-        ax.step(t, 100 * f, where="post", label=label)
+        style = "-" if r["design"] == "SDP" else "--"
+        ax.step(t, 100 * f, where="post", label=label, color=colours[k % 20], ls=style)
     ax.axhline(99, color="0.5", lw=0.8, ls="--")
     ax.set_xlabel("wall time, s")
     ax.set_ylabel("certified coverage of Init, % (lower bound)")
