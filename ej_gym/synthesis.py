@@ -484,12 +484,14 @@ def _refine_cell(
     max_failed: int,
     failed: dict[int, int],
     given_up: set[int],
+    fitted: set[int],
 ) -> None:
     """After the demonstration from cell ``row``'s centre: nothing when the cell is certified;
     else split it, to the size of its ball (``ceil(log2(half-width / inscribed half-width))``
     halvings per dimension, at most ``max_splits`` in all, the largest counts reduced first), or
     halve its longest normalised side when the demonstration failed (given up after
     ``max_failed`` failed generations in a row, or when it cannot be split any more)."""
+    fitted.discard(row)
     if cov.cell_ball(row) >= 0:
         failed.pop(row, None)
         return
@@ -512,6 +514,7 @@ def _refine_cell(
             ratio = np.where(active, half / np.maximum(fit, 1e-300), 0.0)
         h = np.where(ratio > 1.0, np.ceil(np.log2(np.maximum(ratio, 1.0))), 0).astype(np.int64)
         h = np.minimum(h, 40)
+        fits = h.sum() <= max_splits  # the children are the ball's size: expected to fit
         while h.sum() > max_splits:
             h[int(np.argmax(h))] -= 1
         if h.sum() == 0:  # the box fits by the heuristic but not by the exact test
@@ -528,6 +531,20 @@ def _refine_cell(
         for r in rows:
             if cov.cell_ball(int(r)) < 0:
                 failed[int(r)] = generation
+    elif ball is not None and fits:
+        fitted.update(int(r) for r in rows if cov.cell_ball(int(r)) < 0)
+
+
+def _next_cells(cov: Coverage, k: int, given_up: set[int], fitted: set[int]) -> list[int]:
+    """The next ``k`` cells to demonstrate from: first the cells split to their parent ball's
+    size (expected to be certified by their own ball: finishing them turns estimated coverage
+    into certified coverage), then the largest uncertified cells; ties by depth, then row."""
+    rows = cov.uncovered_cells(None, exclude=given_up)
+    if not fitted:
+        return [int(r) for r in rows[:k]]
+    first = np.fromiter((int(r) in fitted for r in rows), dtype=bool, count=rows.size)
+    order = np.argsort(~first, kind="stable")  # stable: largest first within each group
+    return [int(r) for r in rows[order[:k]]]
 
 
 def _check_picklable(demonstrator: Any, executor: Executor) -> None:
@@ -698,6 +715,7 @@ def _run(
     start_time = time.perf_counter()
     cells = strategy == "cells"
     given_up: set[int] = set()  # cells: rows left uncovered after failed splits
+    fitted: set[int] = set()  # cells: rows split to their parent ball's size (expected to fit)
     failed_generations: dict[int, int] = {}  # cells: row -> failed demonstrations in a row
     estimate = _IncrementalEstimate(cov, estimate_samples, seed)
     ctrl = CertifiedController(scenario)
@@ -727,7 +745,7 @@ def _run(
             cell_rows: list[int] = []
             if cells:
                 t0 = time.perf_counter()
-                cell_rows = [int(r) for r in cov.uncovered_cells(size, exclude=given_up)]
+                cell_rows = _next_cells(cov, size, given_up, fitted)
                 for r in cell_rows:
                     lo, hi = cov.cell_bounds(r)
                     points.append(0.5 * (lo + hi))
@@ -778,7 +796,7 @@ def _run(
                     t0 = time.perf_counter()
                     _refine_cell(
                         cov, cell_rows[j], None if ball_index is None else res.ball,
-                        max_splits, max_failed_splits, failed_generations, given_up,
+                        max_splits, max_failed_splits, failed_generations, given_up, fitted,
                     )  # fmt: skip
                     times["coverage"] += time.perf_counter() - t0
                 last_of_run = max_demos is not None and item.index + 1 >= max_demos
