@@ -319,7 +319,7 @@ def _synthesize(args: argparse.Namespace) -> int:
         sc, demonstrator, target_coverage=args.target, max_demonstrations=max_demos,
         time_limit=time_limit, seed=args.seed, executor=executor, workers=workers,
         per_link=args.per_link, estimate_every=args.estimate_every, coverage=cov,
-        progress=not args.no_progress, strategy=args.strategy,
+        progress=not args.no_progress, strategy=args.strategy, cell_order=args.cell_order,
     )  # fmt: skip
     rep = report.to_dict()
     est = report.estimated
@@ -638,6 +638,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["cells", "balls"],
         help="start points: centres of the largest uncertified cells, split to each ball's "
         "size (default), or the uncovered point farthest from every ball",
+    )
+    syn.add_argument(
+        "--cell-order",
+        default="largest",
+        choices=["largest", "fitted"],
+        help="cells strategy: largest uncertified cells first (default, fewest demonstrations "
+        "to the target) or cells split to their ball's size first (certified progress early)",
     )
     syn.add_argument(
         "--design",

@@ -15,6 +15,8 @@ does not contain its own cell, the cell is split to the ball's size: ``ceil(log2
 halvings of dimension ``d`` (``h`` the cell's half-widths, ``r`` those of the box inscribed in the
 ball's per-link set, :func:`inscribed_halfwidths`; at most ``max_splits`` halvings per split,
 the largest counts reduced first), and the children are tested against every ball near them.
+``cell_order="fitted"`` demonstrates first from the cells already split to their parent ball's
+size (certified progress from the start when balls are small, more demonstrations in all).
 A failed demonstration halves its cell's longest normalised side; after ``max_failed_splits``
 failed generations in a row the region is given up (left uncovered, counted in the report's
 ``settings["cells_given_up"]``). Every demonstration thus starts where its ball is most useful
@@ -76,6 +78,7 @@ from ej_gym.executors import Executor, LocalExecutor, make_executor
 from ej_gym.scenario import Scenario
 
 __all__ = [
+    "CELL_ORDERS",
     "STAGES",
     "STRATEGIES",
     "DemonstrationRecord",
@@ -432,6 +435,9 @@ class _Progress:
 STRATEGIES: tuple[str, ...] = ("cells", "balls")
 """The start-point strategies of :func:`synthesize`."""
 
+CELL_ORDERS: tuple[str, ...] = ("largest", "fitted")
+"""The cell orders of the ``"cells"`` strategy of :func:`synthesize`."""
+
 
 class _IncrementalEstimate:
     """The Monte Carlo estimate on a fixed sample of Init, updated with the new balls only (the
@@ -576,6 +582,7 @@ def synthesize(
     coverage: Coverage | None = None,
     progress: bool = False,
     strategy: str = "cells",
+    cell_order: str = "largest",
     max_splits: int = 6,
     max_failed_splits: int = 3,
 ) -> tuple[CertifiedController, SynthesisReport]:
@@ -612,6 +619,12 @@ def synthesize(
             its own ball does not contain is split to the ball's size) or ``"balls"`` (the
             uncovered point farthest from every ball, :meth:`Coverage.next_uncovered`, with the
             coverage's own adaptive refinement).
+        cell_order: ``"cells"``: which uncertified cells go first: ``"largest"`` (default,
+            breadth first: later cells are often certified by earlier balls without a
+            demonstration of their own, the fewest demonstrations to a high target) or
+            ``"fitted"`` (first the cells already split to their parent ball's size: certified
+            coverage grows from the start even when balls are small, at the price of more
+            demonstrations in all; for budgets that will not reach the target).
         max_splits: ``"cells"``: most halvings of one split (at most ``2^max_splits`` children).
         max_failed_splits: ``"cells"``: a cell whose demonstration fails is halved; after this
             many failed generations in a row its region is given up (left uncovered).
@@ -655,6 +668,8 @@ def synthesize(
             raise ValueError(f"synthesize: {name} must be an integer >= 1, got {value!r}")
     if strategy not in STRATEGIES:
         raise ValueError(f"synthesize: strategy must be one of {STRATEGIES}, got {strategy!r}")
+    if cell_order not in CELL_ORDERS:
+        raise ValueError(f"synthesize: cell_order must be one of {CELL_ORDERS}, got {cell_order!r}")
     for name, value in (("max_splits", max_splits), ("max_failed_splits", max_failed_splits)):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
             raise ValueError(f"synthesize: {name} must be an integer >= 1, got {value!r}")
@@ -683,7 +698,8 @@ def synthesize(
             time_limit=time_limit, seed=int(seed), per_link=bool(per_link),
             samples_per_period=int(samples_per_period), estimate_samples=int(estimate_samples),
             estimate_every=int(estimate_every), final_samples=int(final_estimate_samples),
-            progress=progress, strategy=strategy, max_splits=int(max_splits),
+            progress=progress, strategy=strategy, cell_order=cell_order,
+            max_splits=int(max_splits),
             max_failed_splits=int(max_failed_splits),
         )  # fmt: skip
     finally:
@@ -709,6 +725,7 @@ def _run(
     final_samples: int,
     progress: bool,
     strategy: str,
+    cell_order: str,
     max_splits: int,
     max_failed_splits: int,
 ) -> tuple[CertifiedController, SynthesisReport]:
@@ -745,7 +762,9 @@ def _run(
             cell_rows: list[int] = []
             if cells:
                 t0 = time.perf_counter()
-                cell_rows = _next_cells(cov, size, given_up, fitted)
+                cell_rows = _next_cells(
+                    cov, size, given_up, fitted if cell_order == "fitted" else set()
+                )
                 for r in cell_rows:
                     lo, hi = cov.cell_bounds(r)
                     points.append(0.5 * (lo + hi))
@@ -862,6 +881,7 @@ def _run(
         "estimate_samples": estimate_samples,
         "estimate_every": estimate_every,
         "strategy": strategy,
+        "cell_order": cell_order if cells else None,
         "max_splits": max_splits if cells else None,
         "max_failed_splits": max_failed_splits if cells else None,
         "cells_given_up": len(given_up) if cells else None,

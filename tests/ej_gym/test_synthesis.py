@@ -165,6 +165,30 @@ def test_cell_strategy_reaches_full_coverage_and_splits_to_the_ball_size(small):
     assert report.n_demonstrations <= 2 * len(centres) + 1
 
 
+def test_fitted_cell_order_certifies_early_with_small_balls(planar):
+    """The witness balls are small against planar-2r's full Init: breadth first certifies
+    nothing in 80 demonstrations, "fitted" (cells split to their ball's size first) does, and
+    every certified cell still lies in its ball."""
+    dem = witness(planar)
+    runs = {}
+    for order in ("largest", "fitted"):
+        cov = Coverage(planar)
+        ctrl, report = synthesize(planar, dem, max_demonstrations=80, cell_order=order,
+                                  max_splits=4, coverage=cov)  # fmt: skip
+        assert report.settings["cell_order"] == order
+        assert_consistent(ctrl, report)
+        lo, hi, which = cov.cells()
+        for a, b, k in zip(lo, hi, which, strict=True):
+            if k >= 0:
+                assert any(cov.cell_in_ball_reference(a, b, ctrl.balls[k]))
+        runs[order] = report
+    assert runs["largest"].certified_fraction == 0.0
+    first = next(r.index for r in runs["fitted"].records if r.certified_fraction > 0)
+    assert first < 40 and runs["fitted"].certified_fraction > 0.02
+    with pytest.raises(ValueError, match="cell_order"):
+        synthesize(planar, dem, max_demonstrations=1, cell_order="random")
+
+
 def test_cell_strategy_gives_up_regions_that_always_fail(planar):
     class Never:
         last_failure = "never"
