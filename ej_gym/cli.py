@@ -587,10 +587,11 @@ def build_parser() -> argparse.ArgumentParser:
     syn = sub.add_parser(
         "synthesize",
         help="cover Init with certified balls from demonstrations (the main job)",
-        description="Synthesise a certified controller: repeatedly demonstrate from an uncovered "
-        "point of Init, certify the rollout and add its ball, until the certified coverage "
-        "reaches the target or the budget ends. Writes controller.npz, report.json, summary.md, "
-        "nominal_trajectories.png, coverage.png and rollout.gif.",
+        description="Synthesise a certified controller: repeatedly demonstrate from the centre of "
+        "the largest uncertified cell of Init, certify the rollout, add its ball and split the "
+        "cell to the ball's size, until the certified coverage reaches the target or the budget "
+        "ends. Writes controller.npz, report.json, summary.md, nominal_trajectories.png, "
+        "coverage.png and rollout.gif.",
     )
     syn.add_argument(
         "--scenario", default="paper-5r", help="preset or TOML file (default paper-5r)"

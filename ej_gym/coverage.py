@@ -102,6 +102,7 @@ from ej_gym.scenario import Scenario
 __all__ = [
     "Coverage",
     "CoverageEstimate",
+    "IncrementalEstimate",
     "clopper_pearson",
     "coverage_add_benchmark",
 ]
@@ -891,6 +892,45 @@ class Coverage:
             "n_certified_cells": int((self._cov[: self._n] >= 0).sum()),
             "init_dims": self.dims,
         }
+
+
+class IncrementalEstimate:
+    """:meth:`Coverage.estimated_fraction` kept up to date as balls are added: the same uniform
+    samples (``rng``: a Generator or seed; None: seed 0, as ``estimated_fraction``), each marked
+    covered once some ball contains it, and :meth:`update` tests only the balls added to the
+    coverage since the last call (the points already covered stay covered), so an update costs
+    ``O(new balls x uncovered samples)`` instead of ``O(all balls x samples)``. After
+    :meth:`update` the estimate equals ``coverage.estimated_fraction(n_samples, rng)``.
+
+    Attributes:
+        coverage: the :class:`Coverage` followed.
+        points: (n, D) the samples; ``covered``: (n,) which lie in some ball.
+        estimate: the :class:`CoverageEstimate` as of the last :meth:`update`.
+    """
+
+    def __init__(self, coverage: Coverage, n_samples: int = 10_000, rng: Any = None) -> None:
+        n = int(n_samples)
+        if n < 1:
+            raise ValueError("IncrementalEstimate: n_samples must be >= 1")
+        self.coverage = coverage
+        self.points = coverage.sample(n, 0 if rng is None else rng)
+        self._xi = coverage.to_xi(self.points)
+        self.covered = np.zeros(n, dtype=bool)
+        self._seen = 0
+        self.estimate = self.update()
+
+    def update(self) -> CoverageEstimate:
+        """Test the balls added since the last call; returns (and keeps) the estimate."""
+        balls = self.coverage.balls
+        for ball in balls[self._seen :]:
+            rows = np.flatnonzero(~self.covered)
+            if rows.size:
+                self.covered[rows] = ball.contains_xi(self._xi[rows], self.coverage.design)
+        self._seen = len(balls)
+        n, k = self.covered.shape[0], int(self.covered.sum())
+        low, high = clopper_pearson(k, n)
+        self.estimate = CoverageEstimate(k / n, low, high, n, k, 0.95)
+        return self.estimate
 
 
 def _synthetic_ball(

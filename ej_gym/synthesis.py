@@ -72,7 +72,7 @@ import numpy as np
 
 from ej_gym.certify import Certificate, CertifiedBall, certify_rollout
 from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage, CoverageEstimate, _Forms, clopper_pearson
+from ej_gym.coverage import Coverage, IncrementalEstimate, _Forms
 from ej_gym.demonstrator import Demonstration, Demonstrator
 from ej_gym.executors import Executor, LocalExecutor, make_executor
 from ej_gym.scenario import Scenario
@@ -439,31 +439,6 @@ CELL_ORDERS: tuple[str, ...] = ("largest", "fitted")
 """The cell orders of the ``"cells"`` strategy of :func:`synthesize`."""
 
 
-class _IncrementalEstimate:
-    """The Monte Carlo estimate on a fixed sample of Init, updated with the new balls only (the
-    points already inside stay inside), so it costs ``O(new balls)`` per update."""
-
-    def __init__(self, cov: Coverage, n: int, seed: int) -> None:
-        self.cov = cov
-        self.points = cov.sample(n, seed)
-        self.xi = cov.to_xi(self.points)
-        self.inside = np.zeros(n, dtype=bool)
-        self.seen = 0
-
-    def update(self) -> Any:
-        balls = self.cov.balls
-        design = self.cov.design
-        for ball in balls[self.seen :]:
-            rows = np.flatnonzero(~self.inside)
-            if rows.size:
-                self.inside[rows] = ball.contains_xi(self.xi[rows], design)
-        self.seen = len(balls)
-        n = self.inside.shape[0]
-        k = int(self.inside.sum())
-        low, high = clopper_pearson(k, n)
-        return CoverageEstimate(k / n, low, high, n, k, 0.95)
-
-
 def inscribed_halfwidths(cov: Coverage, ball: CertifiedBall) -> np.ndarray:
     """Half-widths (D,) of a box about the ball's centre that (nearly) fits in it, in Init
     coordinates: the per-link piece's ``deltas_i / sqrt(m H_ii)`` (``m`` the Init components per
@@ -734,7 +709,7 @@ def _run(
     given_up: set[int] = set()  # cells: rows left uncovered after failed splits
     fitted: set[int] = set()  # cells: rows split to their parent ball's size (expected to fit)
     failed_generations: dict[int, int] = {}  # cells: row -> failed demonstrations in a row
-    estimate = _IncrementalEstimate(cov, estimate_samples, seed)
+    estimate = IncrementalEstimate(cov, estimate_samples, seed)
     ctrl = CertifiedController(scenario)
     job = _Job(_JobSpec(scenario, demonstrator, per_link, samples_per_period))
     rng = np.random.default_rng(seed)

@@ -40,7 +40,7 @@ import numpy as np
 
 from ej_gym.certify import Certificate, CertifiedBall, certify_rollout
 from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage, CoverageEstimate, clopper_pearson
+from ej_gym.coverage import Coverage, CoverageEstimate, IncrementalEstimate
 from ej_gym.dynamics import joint_positions
 from ej_gym.scenario import Scenario
 from ej_gym.teach.record import (
@@ -301,11 +301,9 @@ class TeachSession:
         self.coverage = Coverage(scenario, controller.design)
         for ball in controller.balls:
             self.coverage.add(ball, refine=False)
-        # the estimate's samples (those of Coverage.estimated_fraction(n): seed 0) and which are
-        # covered, updated per new ball (O(samples) instead of O(samples * balls))
-        self._samples = self.coverage.sample(self.coverage_samples, 0)
-        self._covered = np.asarray(self.coverage.contains(self._samples), dtype=bool)
-        self.coverage_estimate = self._estimate()
+        # the estimate of Coverage.estimated_fraction(n) (seed 0), updated per new ball
+        self._estimator = IncrementalEstimate(self.coverage, self.coverage_samples, 0)
+        self.coverage_estimate = self._estimator.estimate
         self.n_loaded = len(controller)
         self._n = scenario.n_links
         self._lengths = np.asarray(scenario.arm.link_lengths, dtype=np.float64)
@@ -576,20 +574,11 @@ class TeachSession:
                 return i
         return None
 
-    def _estimate(self) -> CoverageEstimate:
-        n, k = self._samples.shape[0], int(self._covered.sum())
-        low, high = clopper_pearson(k, n)
-        return CoverageEstimate(k / n, low, high, n, k, 0.95)
-
     def _count_ball(self, ball: CertifiedBall) -> None:
-        """Mark the estimate's samples inside ``ball`` and update :attr:`coverage_estimate`
-        (equal to ``coverage.estimated_fraction(coverage_samples)``, without retesting every
-        ball)."""
-        rows = np.flatnonzero(~self._covered)
-        if rows.size:
-            xi = self.coverage.to_xi(self._samples[rows])
-            self._covered[rows] = ball.contains_xi(xi, self.coverage.design)
-        self.coverage_estimate = self._estimate()
+        """Update :attr:`coverage_estimate` for ``ball``, already added to the coverage (equal to
+        ``coverage.estimated_fraction(coverage_samples)``, without retesting every ball)."""
+        del ball  # the estimator follows the coverage's balls
+        self.coverage_estimate = self._estimator.update()
 
     # -- controller ------------------------------------------------------------------------------
     def merge(self, other: CertifiedController) -> int:

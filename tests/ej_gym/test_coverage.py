@@ -20,6 +20,7 @@ from ej_gym.coverage import (
     CONTAINMENT_MARGIN,
     Coverage,
     CoverageEstimate,
+    IncrementalEstimate,
     clopper_pearson,
     coverage_add_benchmark,
 )
@@ -546,3 +547,16 @@ def test_split_cell_validation_and_limits(planar):
     assert cov.certified_fraction() == 1.0
     with pytest.raises(ValueError, match="certified"):
         cov.split_cell(0, [1, 0])
+
+
+def test_incremental_estimate_equals_the_full_estimate(planar):
+    cov = Coverage(planar)
+    est = IncrementalEstimate(cov, 3000, rng=5)
+    assert est.estimate.n_covered == 0
+    for ball in random_balls(planar, 6, 1, scale=0.6):
+        cov.add(ball, refine=False)
+        assert est.update() == cov.estimated_fraction(3000, rng=5)
+    assert 0 < est.estimate.fraction < 1
+    assert np.array_equal(est.covered, cov.contains(est.points))
+    with pytest.raises(ValueError, match="n_samples"):
+        IncrementalEstimate(cov, 0)
