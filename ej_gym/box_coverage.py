@@ -91,21 +91,37 @@ reported fraction never exceeds the exact volume fraction of the certified piece
 exceeds the covered fraction. The loss is below ``1e-9`` relative to the uncovered volume for
 ``M <= 10^6``.
 
-Memory. At most ``max_boxes`` uncovered boxes (default ``10^6``). When subtracting ``C`` from
-all the boxes it overlaps would exceed it, the boxes that ``C`` contains whole or cuts into one
-piece (no growth) are always subtracted, and of the others those with the largest intersection
-volume, as many as fit; the rest stay whole. This is sound: a box left uncovered only
-under-claims (the certified fraction is a lower bound either way); it is counted in
-``report()["n_capped_subtractions"]``. In many dimensions a certified box that overlaps an
-uncovered box only a little cuts it into up to ``2 D`` slabs for almost no volume; with
-``min_gain > 0`` (the default beyond 6 non-fixed dimensions: 0.05) such a subtraction (more boxes
-for less than ``min_gain`` of the box's volume) is skipped, equally soundly (counted in
-``report()["n_skipped_subtractions"]``); the box stays whole until a demonstration from its own
-centre covers a real part of it. The certified pieces are kept for tests and plots up to
-``max_pieces`` (default ``2 x 10^5``); beyond it they are no longer recorded (the uncovered
-boxes and the fraction are unaffected; ``report()["pieces_complete"]`` says so). Memory is about
-``(16 D + 20)`` bytes per uncovered box and ``(16 D + 5)`` per recorded piece: at most ~340 MB
-and ~65 MB at 20 links with the defaults.
+Skipped subtractions and credits. At most ``max_boxes`` uncovered boxes (default ``10^6``).
+When subtracting ``C`` from all the boxes it overlaps would exceed it, the boxes that ``C``
+contains whole or cuts into one piece (no growth) are always subtracted, and of the others those
+with the largest intersection volume, as many as fit; the rest stay whole (counted in
+``report()["n_capped_subtractions"]``). In many dimensions a certified box that overlaps an
+uncovered box only partly cuts it into up to ``2 D`` slabs; with ``min_gain > 0`` (the default
+beyond 6 non-fixed dimensions: 0.5) a subtraction that would make more boxes for less than
+``min_gain`` of the box's volume is skipped too (``report()["n_skipped_subtractions"]``), so the
+uncovered boxes stay few and large. A box ``U`` left whole keeps a *credit*: the intersection
+``K = U ∩ C``, whose coordinates are copied from ``U`` and ``C`` (so ``K`` lies exactly inside
+both), replacing ``U``'s earlier credit when its volume bound is larger. ``K`` lies in a
+certified set, and in ``U``; the uncovered boxes are pairwise disjoint and disjoint from the
+certified pieces, so the credits are too, and the pieces together with the credits are proven
+covered. When ``U`` is later cut (by a subtraction or :meth:`BoxCoverage.split_box`), each new
+box ``P`` inherits ``K ∩ P`` (copied coordinates again); what ``K`` had inside the subtracted
+box is then part of a certified piece, so nothing is counted twice. The uncovered boxes are
+ranked by their volume less their credit, and a demonstration from ``U`` starts outside its
+credit (:meth:`BoxCoverage.start_point`).
+
+The credited volume is bounded below by the mirror of the argument above: per box and
+dimension ``r_d = down(down(hi_d - lo_d) / up(W_d))`` is at most the exact normalised width; the
+float product ``p`` of the ``D'`` factors satisfies ``exact >= (p - D' 2^-1074)(1 + u)^-D' >=
+(p - D' 2^-1074)(1 - 2 D' u)`` (each of the ``D' - 1`` products is ``x (1 + e) + n``,
+``|e| <= u``, ``|n| <= 2^-1075``, and every factor is at most 1); the stored credit is that,
+computed and rounded down, and 0 for an empty intersection. The float sum ``c`` of the ``M`` credits satisfies ``exact >= c / (1 +
+gamma_{M-1}) >= c (1 - 2 M u)``, rounded down. The fraction is ``1 - unc + cred``, checked against
+the exact rational value and stepped down until it does not exceed it. Memory is about
+``(32 D + 30)`` bytes per uncovered box (its bounds and its credit's) and ``(16 D + 5)`` per
+recorded piece. The certified pieces are kept for tests and plots up to ``max_pieces`` (default
+``2 x 10^5``); beyond it they are no longer recorded (the uncovered boxes, the credits and the
+fraction are unaffected; ``report()["pieces_complete"]`` says so).
 
 Cost. One :meth:`BoxCoverage.add` makes one ``O(M)`` filtering pass, for the hull of the
 ball's boxes; each box is then tested against those candidates only (renumbered through the
@@ -139,7 +155,10 @@ _TINY = 2.0**-1074
 _SHRINK = 4e-9  # relative shrink of the inscribed half-widths' squares (so the proof passes)
 _RETRIES = 4
 _CROSS_MAX_DIMS = 6  # the single ball's elongated boxes by default up to this many Init dims
-_MIN_GAIN = 0.05  # default min_gain beyond _CROSS_MAX_DIMS non-fixed dimensions
+_MIN_GAIN = 0.5  # default min_gain beyond _CROSS_MAX_DIMS non-fixed dimensions
+# the per-row arrays of the uncovered boxes: by dimension (D, cap), and one value per box (cap,)
+_ROWS_2D = ("_ulo", "_uhi", "_klo", "_khi")
+_ROWS_1D = ("_uvol", "_uid", "_utag", "_kvol", "_kball", "_kkind")
 
 
 def _up(x: np.ndarray | float) -> Any:
@@ -275,11 +294,11 @@ class BoxCoverage(Coverage):
         max_pieces: most certified pieces recorded (default ``2 x 10^5``; >= 0).
         single_cross: also subtract the single ball's elongated inscribed boxes (see the module
             docstring); default (None): when Init has at most 6 non-fixed dimensions.
-        min_gain: leave an uncovered box whole when a subtraction would cut it into more boxes
-            for less than this fraction of its volume (default (None): 0 up to 6 non-fixed Init
-            dimensions, else 0.05). Sound (a box left whole only under-claims); it keeps the
-            boxes from splintering into slabs in many dimensions, where a cut costs up to
-            ``2 D - 1`` new boxes.
+        min_gain: leave an uncovered box whole, with the intersection as its credit, when a
+            subtraction would cut it into more boxes for less than this fraction of its volume
+            (default (None): 0 up to 6 non-fixed Init dimensions, else 0.5). Sound either way
+            (see the module docstring); it keeps the boxes from splintering into slabs in many
+            dimensions, where a cut costs up to ``2 D - 1`` new boxes.
         balls: balls to add at once.
 
     Attributes:
@@ -319,12 +338,20 @@ class BoxCoverage(Coverage):
         self._nact = int(self._active.sum())
         # lower bounds of Init's widths (distinct floats differ by at least 2^-1074)
         self._wlow = np.where(self._active, np.maximum(_down(self._width), _TINY), 1.0)
+        self._whigh = np.where(self._active, _up(self._width), 1.0)  # and upper bounds
         cap = 1024
         self._ulo = np.zeros((self.dims, cap))  # uncovered boxes by dimension (D, cap)
         self._uhi = np.zeros((self.dims, cap))
         self._uvol = np.zeros(cap)  # upper bound of each one's volume fraction
         self._uid = np.zeros(cap, dtype=np.int64)  # stable ids
         self._utag = np.zeros(cap, dtype=np.int32)  # the caller's tag, inherited by pieces
+        # each uncovered box's credit: one certified box inside it (a skipped subtraction's
+        # intersection), with a lower bound of its volume fraction (0: none)
+        self._klo = np.zeros((self.dims, cap))
+        self._khi = np.zeros((self.dims, cap))
+        self._kvol = np.zeros(cap)
+        self._kball = np.full(cap, -1, dtype=np.int32)
+        self._kkind = np.full(cap, -1, dtype=np.int8)
         self._ulo[:, 0], self._uhi[:, 0] = self.low, self.high
         self._uvol[0] = self._volumes(self.low[:, None], self.high[:, None])[0]
         self._nu = 1
@@ -351,11 +378,26 @@ class BoxCoverage(Coverage):
         grow = _up(1.0 + 2.0 * self._nact * _U)
         return _up((p + self._nact * _TINY) * grow)
 
+    def _volumes_low(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Lower bounds (k,) of the volume fractions of boxes ``lo``, ``hi`` (D, k), 0 for an
+        empty one (``hi <= lo`` in a non-fixed dimension): see the module docstring."""
+        act = self._active
+        if self._nact == 0:
+            return np.zeros(lo.shape[1])  # a point Init is subtracted whole, never credited
+        w = hi[act] - lo[act]
+        empty = np.any(w <= 0.0, axis=0)
+        r = _down(np.maximum(_down(w), 0.0) / self._whigh[act][:, None])
+        p = np.prod(np.maximum(r, 0.0), axis=0)
+        shrink = _down(1.0 - 2.0 * self._nact * _U)
+        v = _down(_down(p - self._nact * _TINY) * shrink)
+        return np.where(empty, 0.0, np.maximum(v, 0.0))
+
     def certified_fraction(self) -> float:
         """Volume fraction of Init proven covered: ``1 -`` an upper bound of the uncovered boxes'
-        volume fraction, rounded down (module docstring), or the largest such bound computed
-        before, whichever is larger (the certified pieces only grow, so each earlier bound still
-        holds; this keeps the fraction from decreasing by a rounding step when a box is split);
+        volume fraction plus a lower bound of their credits', rounded down (module docstring), or
+        the largest such bound computed before, whichever is larger (the union of the certified
+        sets only grows, so each earlier bound still holds; this keeps the fraction from
+        decreasing by a rounding step when a box is split or a credit replaced);
         exactly 1.0 when nothing is left uncovered, 0.0 before any subtraction."""
         if self._fraction is None:
             m = self._nu
@@ -364,11 +406,14 @@ class BoxCoverage(Coverage):
             else:
                 s = float(np.sum(self._uvol[:m]))
                 unc = float(_up(s * float(_up(1.0 + 2.0 * m * _U))))
-                f = 1.0 - unc
-                if Fraction(f) > 1 - Fraction(unc):
+                c = float(np.sum(self._kvol[:m]))
+                cred = max(0.0, float(_down(c * float(_down(1.0 - 2.0 * m * _U)))))
+                f = (1.0 - unc) + cred
+                exact = 1 - Fraction(unc) + Fraction(cred)
+                while Fraction(f) > exact:
                     f = math.nextafter(f, -math.inf)
-                # the certified pieces only grow: an earlier bound stays a bound (a split or a
-                # cut changes the rounding, and the fraction must never decrease)
+                # the covered set only grows: an earlier bound stays a bound (a split, a cut or
+                # a new credit changes the rounding, and the fraction must never decrease)
                 self._fraction = max(0.0, f, self._best)
             self._best = self._fraction
         return self._fraction
@@ -484,22 +529,26 @@ class BoxCoverage(Coverage):
             keep = (growth <= 0) | (self._gains(ulo, uhi, clo, chi) >= self.min_gain)
             if not keep.all():
                 self._n_skipped += int((~keep).sum())
+                self._credit(rows[~keep], ulo[:, ~keep], uhi[:, ~keep], clo, chi, ball, kind)
                 rows, ulo, uhi = rows[keep], ulo[:, keep], uhi[:, keep]
                 below, above, growth = below[:, keep], above[:, keep], growth[keep]
                 if rows.size == 0:
                     return 0, cand
         room = self.max_boxes - self._nu
         if int(growth.sum()) > room:
-            rows, ulo, uhi = self._capped(rows, ulo, uhi, growth, clo, chi, room)
+            taken = self._capped(rows, ulo, uhi, growth, clo, chi, room)
+            left = np.ones(rows.size, dtype=bool)
+            left[taken] = False
+            self._credit(rows[left], ulo[:, left], uhi[:, left], clo, chi, ball, kind)
+            rows, ulo, uhi = rows[taken], ulo[:, taken], uhi[:, taken]
             if rows.size == 0:
                 return 0, cand
         self._fraction = None
         k = rows.size
         cur_lo, cur_hi = ulo.copy(), uhi.copy()
-        tags = self._utag[rows]
         plo: list[np.ndarray] = []
         phi: list[np.ndarray] = []
-        ptag: list[np.ndarray] = []
+        parent: list[np.ndarray] = []  # the row (index into rows) each piece was cut from
         for d in order:
             lo_d, hi_d = clo[d], chi[d]
             cut = cur_lo[d] < lo_d
@@ -508,7 +557,7 @@ class BoxCoverage(Coverage):
                 b[d] = lo_d
                 plo.append(a)
                 phi.append(b)
-                ptag.append(tags[cut])
+                parent.append(np.flatnonzero(cut))
                 cur_lo[d, cut] = lo_d
             cut = cur_hi[d] > hi_d
             if cut.any():
@@ -516,19 +565,53 @@ class BoxCoverage(Coverage):
                 a[d] = hi_d
                 plo.append(a)
                 phi.append(b)
-                ptag.append(tags[cut])
+                parent.append(np.flatnonzero(cut))
                 cur_hi[d, cut] = hi_d
         self._record_pieces(cur_lo, cur_hi, ball, kind)
         if plo:
             new_lo, new_hi = np.concatenate(plo, axis=1), np.concatenate(phi, axis=1)
-            new_tag = np.concatenate(ptag)
+            src = rows[np.concatenate(parent)]
         else:
             new_lo = new_hi = np.zeros((self.dims, 0))
-            new_tag = np.zeros(0, dtype=np.int32)
-        moves = self._replace(rows, new_lo, new_hi, new_tag)[1]
+            src = np.zeros(0, dtype=np.int64)
+        moves = self._replace(rows, new_lo, new_hi, self._utag[src], self._inherited(src, new_lo, new_hi))[1]
         if cand is not None:
             cand = _renumber(cand, moves)
         return k, cand
+
+    def _credit(
+        self,
+        rows: np.ndarray,
+        ulo: np.ndarray,
+        uhi: np.ndarray,
+        clo: np.ndarray,
+        chi: np.ndarray,
+        ball: int,
+        kind: int,
+    ) -> None:
+        """Credit the uncovered boxes ``rows`` (not cut by the certified box ``[clo, chi]``) with
+        their intersection with it, where that is larger than their present credit."""
+        if rows.size == 0:
+            return
+        ilo = np.maximum(ulo, clo[:, None])  # copied coordinates: the exact intersection
+        ihi = np.minimum(uhi, chi[:, None])
+        vol = self._volumes_low(ilo, ihi)
+        better = vol > self._kvol[rows]
+        if not better.any():
+            return
+        r = rows[better]
+        self._klo[:, r], self._khi[:, r] = ilo[:, better], ihi[:, better]
+        self._kvol[r], self._kball[r], self._kkind[r] = vol[better], ball, kind
+        self._fraction = None
+
+    def _inherited(
+        self, src: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, ...]:
+        """The credits of new boxes ``lo``, ``hi`` (D, P) cut from the rows ``src`` (P,): each
+        the intersection of the box with its source's credit."""
+        klo = np.maximum(self._klo[:, src], lo)
+        khi = np.minimum(self._khi[:, src], hi)
+        return klo, khi, self._kball[src], self._kkind[src], self._kvol[src] > 0
 
     def _gains(
         self, ulo: np.ndarray, uhi: np.ndarray, clo: np.ndarray, chi: np.ndarray
@@ -551,9 +634,10 @@ class BoxCoverage(Coverage):
         clo: np.ndarray,
         chi: np.ndarray,
         room: int,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The overlapped boxes to subtract from under the cap: those that do not grow the count,
-        then the largest intersections while the growth fits in ``room``."""
+    ) -> np.ndarray:
+        """The overlapped boxes to subtract from under the cap (indices into ``rows``, sorted):
+        those that do not grow the count, then the largest intersections while the growth fits in
+        ``room``."""
         free = growth <= 0
         room = room - int(growth[free].sum())  # the contained boxes make room
         ilo = np.maximum(ulo, clo[:, None])
@@ -571,7 +655,7 @@ class BoxCoverage(Coverage):
         )
         take.sort()
         self._n_capped += rows.size - take.size
-        return rows[take], ulo[:, take], uhi[:, take]
+        return take
 
     def _record_pieces(self, lo: np.ndarray, hi: np.ndarray, ball: int, kind: int) -> None:
         k = lo.shape[1]
@@ -590,28 +674,42 @@ class BoxCoverage(Coverage):
         if need <= cap:
             return
         new = max(need, 2 * cap)
-        for name in ("_ulo", "_uhi"):
+        for name in _ROWS_2D:
             arr = getattr(self, name)
             out = np.zeros((self.dims, new))
             out[:, :cap] = arr
             setattr(self, name, out)
-        for name in ("_uvol", "_uid", "_utag"):
+        for name in _ROWS_1D:
             arr = getattr(self, name)
             out = np.zeros(new, dtype=arr.dtype)
             out[:cap] = arr
             setattr(self, name, out)
 
     def _replace(
-        self, rows: np.ndarray, new_lo: np.ndarray, new_hi: np.ndarray, new_tag: np.ndarray
+        self,
+        rows: np.ndarray,
+        new_lo: np.ndarray,
+        new_hi: np.ndarray,
+        new_tag: np.ndarray,
+        credit: tuple[np.ndarray, ...] | None = None,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-        """Replace the uncovered boxes ``rows`` by the new boxes (D, P); returns their ids and the
-        row moves ``(rows, dst, src, holes, new_count)``: the new boxes went to ``dst``, the box
-        at ``src[i]`` moved to ``holes[i]``, the rows from ``new_count`` on are gone."""
+        """Replace the uncovered boxes ``rows`` by the new boxes (D, P) with their tags and
+        credits (``(lo, hi, ball, kind, has)``: lo, hi (D, P) inside each new box, ``has`` (P,)
+        False for none; None: none); returns their ids and the row moves ``(rows, dst, src, holes, new_count)``:
+        the new boxes went to ``dst``, the box at ``src[i]`` moved to ``holes[i]``, the rows from
+        ``new_count`` on are gone."""
         rows = np.sort(rows)  # the p lowest rows stay below the new count
         p, k = new_lo.shape[1], rows.size
         ids = np.arange(self._next_id, self._next_id + p, dtype=np.int64)
         self._next_id += p
         vol = self._volumes(new_lo, new_hi)
+        if credit is None:
+            klo, khi = new_lo, new_hi
+            kball, kkind = np.full(p, -1, dtype=np.int32), np.full(p, -1, dtype=np.int8)
+            kvol = np.zeros(p)
+        else:
+            klo, khi, kball, kkind, has = credit
+            kvol = np.where(has, self._volumes_low(klo, khi), 0.0)
         holes = src = np.empty(0, dtype=np.int64)
         if p > k:
             self._grow(self._nu + p - k)
@@ -627,15 +725,17 @@ class BoxCoverage(Coverage):
                 moving = np.ones(tail.size, dtype=bool)
                 moving[gone[gone >= new_n] - new_n] = False
                 src = tail[moving]
-                for name in ("_ulo", "_uhi"):
+                for name in _ROWS_2D:
                     arr = getattr(self, name)
                     arr[:, holes] = arr[:, src]
-                for name in ("_uvol", "_uid", "_utag"):
+                for name in _ROWS_1D:
                     arr = getattr(self, name)
                     arr[holes] = arr[src]
                 self._nu = new_n
         self._ulo[:, dst], self._uhi[:, dst] = new_lo, new_hi
         self._uvol[dst], self._uid[dst], self._utag[dst] = vol, ids, new_tag
+        self._klo[:, dst], self._khi[:, dst] = klo, khi
+        self._kvol[dst], self._kball[dst], self._kkind[dst] = kvol, kball, kkind
         return ids, (rows, dst, src, holes, self._nu)
 
     # -- the boxes, for tests, plots and a caller that drives synthesis ----------------------------
@@ -656,7 +756,7 @@ class BoxCoverage(Coverage):
 
     def _largest(self, k: int | None, skip_negative: bool) -> np.ndarray:
         m = self._nu
-        vol = self._uvol[:m]
+        vol = self._uvol[:m] - self._kvol[:m]  # what is not credited (a policy number)
         if skip_negative:
             vol = np.where(self._utag[:m] >= 0, vol, -np.inf)  # given up: last, then dropped
         rows = np.arange(m)
@@ -673,15 +773,32 @@ class BoxCoverage(Coverage):
         return rows if k is None else rows[: int(k)]
 
     def uncovered_boxes(self, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Lows and highs (M, D) of the uncovered boxes, largest volume first (ties: oldest first),
-        at most ``k``."""
+        """Lows and highs (M, D) of the uncovered boxes, largest uncredited volume first (ties:
+        oldest first), at most ``k``."""
         rows = self._largest(k, False)
         return self._ulo[:, rows].T.copy(), self._uhi[:, rows].T.copy()
+
+    def uncovered_credits(
+        self, k: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The credits of the uncovered boxes, in the order of :meth:`uncovered_boxes`: lows and
+        highs (M, D) of the certified box counted as covered inside each, whether the box has a
+        credit (M,) (where not, the bounds mean nothing), and the ball (M,) and which of its
+        boxes (M,) (:data:`BOX_KINDS`) it is part of (-1: subtracted without a ball)."""
+        rows = self._largest(k, False)
+        return (
+            self._klo[:, rows].T.copy(),
+            self._khi[:, rows].T.copy(),
+            self._kvol[rows] > 0.0,
+            self._kball[rows].copy(),
+            self._kkind[rows].copy(),
+        )
 
     def uncovered_ids(
         self, k: int | None = None, *, skip_negative_tags: bool = False
     ) -> np.ndarray:
-        """Ids of the uncovered boxes, largest volume first (ties: oldest first), at most ``k``;
+        """Ids of the uncovered boxes, largest uncredited volume first (ties: oldest first), at
+        most ``k``;
         ``skip_negative_tags``: leave out the boxes whose tag is < 0. An id stays valid until its
         box is cut (by :meth:`subtract` or :meth:`split_box`); its pieces get new ids."""
         return self._uid[self._largest(k, skip_negative_tags)].copy()
@@ -704,6 +821,43 @@ class BoxCoverage(Coverage):
         """``(low, high)`` (D,) of the uncovered box ``box_id``."""
         r = self._row(box_id)
         return self._ulo[:, r].copy(), self._uhi[:, r].copy()
+
+    def box_credit(self, box_id: int) -> tuple[np.ndarray, np.ndarray, int, int] | None:
+        """The credit of uncovered box ``box_id``: ``(low, high, ball, kind)`` of the certified
+        box inside it that is counted as covered (the intersection of a certified box whose
+        subtraction was skipped or capped), or None."""
+        r = self._row(box_id)
+        if self._kvol[r] <= 0.0:
+            return None
+        return self._klo[:, r].copy(), self._khi[:, r].copy(), int(self._kball[r]), int(
+            self._kkind[r]
+        )
+
+    def start_point(self, box_id: int) -> np.ndarray:
+        """Where to demonstrate from for uncovered box ``box_id``: its centre, or, when its
+        credit contains the centre, the centre of the largest slab of the box outside the credit
+        (the box cut at one face of the credit: below its low or above its high in one
+        dimension)."""
+        r = self._row(box_id)
+        lo, hi = self._ulo[:, r].copy(), self._uhi[:, r].copy()
+        centre = 0.5 * (lo + hi)
+        if self._kvol[r] <= 0.0:
+            return centre
+        klo, khi = self._klo[:, r], self._khi[:, r]
+        act = self._active
+        if not np.all(~act | (klo <= centre) & (centre <= khi)):
+            return centre
+        width = np.where(act, hi - lo, 1.0)
+        below = np.where(act, (klo - lo) / width, -1.0)
+        above = np.where(act, (hi - khi) / width, -1.0)
+        d_b, d_a = int(np.argmax(below)), int(np.argmax(above))
+        if max(below[d_b], above[d_a]) <= 0.0:
+            return centre  # the credit is the whole box (it is then removed at its next cut)
+        if below[d_b] >= above[d_a]:
+            centre[d_b] = 0.5 * (lo[d_b] + klo[d_b])
+        else:
+            centre[d_a] = 0.5 * (khi[d_a] + hi[d_a])
+        return centre
 
     def box_tag(self, box_id: int) -> int:
         """The integer tag of uncovered box ``box_id`` (0 unless set; pieces inherit it)."""
@@ -732,11 +886,13 @@ class BoxCoverage(Coverage):
                 a_hi[d], b_lo[d] = mid, mid
                 self._fraction = None
                 tag = self._utag[r]
+                new_lo, new_hi = np.stack([lo, b_lo], axis=1), np.stack([a_hi, hi], axis=1)
                 ids, _ = self._replace(
                     np.array([r]),
-                    np.stack([lo, b_lo], axis=1),
-                    np.stack([a_hi, hi], axis=1),
+                    new_lo,
+                    new_hi,
                     np.array([tag, tag], dtype=np.int32),
+                    self._inherited(np.array([r, r]), new_lo, new_hi),
                 )
                 return tuple(int(i) for i in ids)
         return ()
@@ -772,7 +928,7 @@ class BoxCoverage(Coverage):
         out._forms = self._forms.select(slice(None))
         out._balls = list(self._balls)
         out._bboxes = list(self._bboxes)
-        for name in ("_ulo", "_uhi", "_uvol", "_uid", "_utag"):
+        for name in _ROWS_2D + _ROWS_1D:
             setattr(out, name, getattr(self, name).copy())
         out._pieces = list(self._pieces)
         return out
@@ -791,6 +947,7 @@ class BoxCoverage(Coverage):
             "min_gain": self.min_gain,
             "max_boxes": self.max_boxes,
             "n_given_up_boxes": int((self._utag[: self._nu] < 0).sum()),
+            "n_credited_boxes": int((self._kvol[: self._nu] > 0).sum()),
         }
 
 

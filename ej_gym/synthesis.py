@@ -969,8 +969,7 @@ def _run(
                 t0 = time.perf_counter()
                 box_ids = [int(i) for i in cov.uncovered_ids(size, skip_negative_tags=True)]
                 for bid in box_ids:
-                    lo, hi = cov.box(bid)
-                    points.append(0.5 * (lo + hi))
+                    points.append(cov.start_point(bid))
                 share = (time.perf_counter() - t0) / max(1, len(box_ids))
                 propose_times = [share] * len(box_ids)
                 size = 0

@@ -675,6 +675,23 @@ def assert_pieces_certified(cov, samples_per_piece=2, rng=0):
             if cov.dims <= 10 and a is lo[0]:
                 ref_single, ref_links = dyadic.cell_in_ball_reference(a, b, bl)
                 assert ref_links if BOX_KINDS[k] == "links" else ref_single
+    if cov.method == "boxes":  # the credits: each inside its uncovered box and a certified set
+        ulo, uhi = cov.uncovered_boxes()
+        klo, khi, has, kball, kkind = cov.uncovered_credits()
+        active = cov.high > cov.low
+        assert np.all(klo[has] >= ulo[has]) and np.all(khi[has] <= uhi[has])
+        assert np.all((khi[has] > klo[has])[:, active])
+        for a, b, j, k in zip(klo[has], khi[has], kball[has], kkind[has], strict=True):
+            bl = cov.balls[j]
+            if BOX_KINDS[k] == "box":
+                blo, bhi = bl.box_bounds()
+                d = min(len(blo), cov.dims)
+                assert np.all(a[:d] >= blo[:d]) and np.all(b[:d] <= bhi[:d])
+            else:
+                single, links = dyadic.cell_in_ball(a, b, bl)
+                assert links if BOX_KINDS[k] == "links" else single
+        lo, hi = np.concatenate([lo, klo[has]]), np.concatenate([hi, khi[has]])
+        ball = np.concatenate([ball, kball[has]])
     pts = points_in_cells(lo, hi, samples_per_piece, rng)
     owner = np.repeat(ball, samples_per_piece + 1)
     xi = cov.to_xi(pts)
@@ -694,7 +711,10 @@ def assert_partition(cov, pairs=None):
     init_vol = exact_volume(cov.low[None], cov.high[None], active)
     assert exact_volume(lo, hi, active) == init_vol  # exact, in rationals
     assert_disjoint(lo, hi, active, pairs)
-    exact = 1 - exact_volume(ulo, uhi, active) / init_vol
+    # the credits, each inside its uncovered box (checked by assert_pieces_certified), count too
+    klo, khi, has, _, _ = cov.uncovered_credits()
+    credit = exact_volume(klo[has], khi[has], active) if has.any() else 0
+    exact = 1 - (exact_volume(ulo, uhi, active) - credit) / init_vol
     f = cov.certified_fraction()
     assert Fraction(f) <= exact
     assert float(exact) - f <= 1e-9 * max(float(1 - exact), 1e-300) + 1e-15
@@ -831,6 +851,47 @@ def test_split_box_tags_and_ids(planar):
     c = planar.init.center
     tiny = Coverage(planar.replace(init=InitSet(c, np.nextafter(c, 9.0))))
     assert tiny.split_box(int(tiny.uncovered_ids()[0])) == ()
+
+
+def test_credits_count_skipped_subtractions_exactly(planar):
+    """A skipped subtraction's intersection is credited, exactly; a later cut or split passes
+    each piece its part of the credit; the start point avoids the credit."""
+    cov = Coverage(planar, min_gain=0.9)
+    low, high = cov.low, cov.high
+    w = high - low
+    active = high > low
+    init_vol = exact_volume(low[None], high[None], active)
+    clo, chi = low - 0.1 * w, low + np.array([0.6, 0.7]) * w  # 42 % of Init: skipped
+    cov.subtract(clo, chi)
+    assert cov.n_uncovered == 1 and cov.report(10)["n_skipped_subtractions"] == 1
+    (root,) = cov.uncovered_ids()
+    klo, khi, _, _ = cov.box_credit(root)
+    assert np.array_equal(klo, low) and np.array_equal(khi, np.minimum(chi, high))
+    exact = exact_volume(klo[None], khi[None], active) / init_vol
+    f = cov.certified_fraction()
+    assert Fraction(f) <= exact and float(exact) - f < 1e-12
+    p = cov.start_point(root)
+    assert np.all((p >= low) & (p <= high)) and not np.all((p >= klo) & (p <= khi))
+    # a larger intersection replaces it, a smaller one does not
+    cov.subtract(low + 0.5 * w, high + w)
+    assert np.array_equal(cov.box_credit(root)[1], khi)
+    # split: the halves' credits partition the credit
+    a, b = cov.split_box(root)
+    parts = [cov.box_credit(i) for i in (a, b)]
+    plo = np.array([c[0] for c in parts if c is not None])
+    phi = np.array([c[1] for c in parts if c is not None])
+    assert exact_volume(plo, phi, active) / init_vol == exact
+    # a cut: every piece keeps its part, what fell inside the cut is a certified piece
+    cov.min_gain = 0.0
+    cov.subtract(low + np.array([0.2, 0.3]) * w, low + np.array([0.4, 0.5]) * w)
+    assert_partition(cov)
+    ulo, uhi = cov.uncovered_boxes()
+    klo, khi, has, _, _ = cov.uncovered_credits()
+    assert has.sum() >= 3 and np.all(klo[has] >= ulo[has]) and np.all(khi[has] <= uhi[has])
+    plo, phi, _, _ = cov.certified_pieces()
+    covered = exact_volume(np.concatenate([plo, klo[has]]), np.concatenate([phi, khi[has]]), active)
+    assert covered / init_vol == exact  # the cut lay inside the credit: nothing gained or lost
+    assert Fraction(cov.certified_fraction()) <= exact
 
 
 def test_boxes_fixed_dimension_copy_and_validation(planar):
@@ -1008,13 +1069,14 @@ def test_min_gain_skips_splintering_cuts_and_stays_exact(presets, velocity):
     sc = with_velocity(presets[10]) if velocity else presets[10]
     fine = Coverage(sc, min_gain=0.0)
     coarse = Coverage(sc)
-    assert coarse.min_gain == 0.05 and Coverage(presets[5]).min_gain == 0.0
+    assert coarse.min_gain == 0.5 and Coverage(presets[5]).min_gain == 0.0
     for ball in boxed_balls(sc, 40, rng=7, scale=0.5):
         fine.add(ball)
         coarse.add(ball)
-    assert coarse.report(100)["n_skipped_subtractions"] > 0
+    rep = coarse.report(100)
+    assert rep["n_skipped_subtractions"] > 0 and rep["n_credited_boxes"] > 0
     assert coarse.n_uncovered < fine.n_uncovered
-    assert 0.0 <= coarse.certified_fraction() <= fine.certified_fraction()
+    assert 0.0 < coarse.certified_fraction() < 1.0
     assert_partition(coarse, pairs=None if coarse.n_cells <= 1500 else 200_000)
     assert_pieces_certified(coarse)
     assert_monte_carlo(coarse)
