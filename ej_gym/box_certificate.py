@@ -65,8 +65,10 @@ The proof, inequality by inequality (``e = xi' - xi`` for a rollout from a box s
      ``A_i = sum_{j<=i} a_j``); a joint box ``a_j <= margin_j - epsilon``.
 
 Every row is convex and increasing in ``(h, k) >= 0`` (nonnegative linear terms plus a
-nonnegative combination of squares of nonnegative affine forms). The caps: a box wider than twice
-Init's half-widths is of no use, so the box program adds ``(h, k) <= cap``; rows that hold at the
+nonnegative combination of squares of nonnegative affine forms). The caps: a box reaching beyond
+Init's far face covers no more of Init, so the box program adds ``(h, k) <= cap``, ``cap`` the
+distance from the start to Init's farther face in each dimension (between Init's half-width, for
+a start at the centre, and its width); rows that hold at the
 caps hold below them and are dropped. It maximises ``sum log h + sum log k`` over the rows of
 every sub-sample up to ``T'`` (no minimum over time first) and the goal rows at ``T'``, by a
 log-barrier Newton method on the rows nearest to binding; ``T'`` is the candidate where Init's own
@@ -730,7 +732,16 @@ def certify_box(
         )  # fmt: skip
         return rows, bad
 
-    cap = 2.0 * half
+    # the caps: beyond Init's far face a box covers no more of Init
+    if velocity:
+        start = np.concatenate([blocks[0, :, 0], blocks[0, :, 1]])
+        lo_i, hi_i = (
+            np.concatenate([init.q_low, init.dq_low]),
+            np.concatenate([init.q_high, init.dq_high]),
+        )
+    else:
+        start, lo_i, hi_i = blocks[0, :, 0], init.q_low, init.q_high
+    cap = np.where(half > 0, np.maximum(start - lo_i, hi_i - start), 0.0)
     active = cap > 0
     ref = np.where(active, half, 0.0)
     # a coarse pass (every _COARSE-th sub-sample) chooses the arrival time and the box's shape;

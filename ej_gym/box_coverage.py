@@ -115,9 +115,10 @@ dimension ``r_d = down(down(hi_d - lo_d) / up(W_d))`` is at most the exact norma
 float product ``p`` of the ``D'`` factors satisfies ``exact >= (p - D' 2^-1074)(1 + u)^-D' >=
 (p - D' 2^-1074)(1 - 2 D' u)`` (each of the ``D' - 1`` products is ``x (1 + e) + n``,
 ``|e| <= u``, ``|n| <= 2^-1075``, and every factor is at most 1); the stored credit is that,
-computed and rounded down, and 0 for an empty intersection. The float sum ``c`` of the ``M`` credits satisfies ``exact >= c / (1 +
-gamma_{M-1}) >= c (1 - 2 M u)``, rounded down. The fraction is ``1 - unc + cred``, checked against
-the exact rational value and stepped down until it does not exceed it. Memory is about
+computed and rounded down, and 0 for an empty intersection. The float sum ``c`` of the ``M``
+credits satisfies ``exact >= c / (1 + gamma_{M-1}) >= c (1 - 2 M u)``, rounded down. The
+fraction is ``1 - unc + cred``, checked against the exact rational value and stepped down until
+it does not exceed it. Memory is about
 ``(32 D + 30)`` bytes per uncovered box (its bounds and its credit's) and ``(16 D + 5)`` per
 recorded piece. The certified pieces are kept for tests and plots up to ``max_pieces`` (default
 ``2 x 10^5``); beyond it they are no longer recorded (the uncovered boxes, the credits and the
@@ -574,7 +575,9 @@ class BoxCoverage(Coverage):
         else:
             new_lo = new_hi = np.zeros((self.dims, 0))
             src = np.zeros(0, dtype=np.int64)
-        moves = self._replace(rows, new_lo, new_hi, self._utag[src], self._inherited(src, new_lo, new_hi))[1]
+        moves = self._replace(
+            rows, new_lo, new_hi, self._utag[src], self._inherited(src, new_lo, new_hi)
+        )[1]
         if cand is not None:
             cand = _renumber(cand, moves)
         return k, cand
@@ -604,9 +607,7 @@ class BoxCoverage(Coverage):
         self._kvol[r], self._kball[r], self._kkind[r] = vol[better], ball, kind
         self._fraction = None
 
-    def _inherited(
-        self, src: np.ndarray, lo: np.ndarray, hi: np.ndarray
-    ) -> tuple[np.ndarray, ...]:
+    def _inherited(self, src: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
         """The credits of new boxes ``lo``, ``hi`` (D, P) cut from the rows ``src`` (P,): each
         the intersection of the box with its source's credit."""
         klo = np.maximum(self._klo[:, src], lo)
@@ -695,9 +696,9 @@ class BoxCoverage(Coverage):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
         """Replace the uncovered boxes ``rows`` by the new boxes (D, P) with their tags and
         credits (``(lo, hi, ball, kind, has)``: lo, hi (D, P) inside each new box, ``has`` (P,)
-        False for none; None: none); returns their ids and the row moves ``(rows, dst, src, holes, new_count)``:
-        the new boxes went to ``dst``, the box at ``src[i]`` moved to ``holes[i]``, the rows from
-        ``new_count`` on are gone."""
+        False for none; None: none); returns their ids and the row moves
+        ``(rows, dst, src, holes, new_count)``: the new boxes went to ``dst``, the box at
+        ``src[i]`` moved to ``holes[i]``, the rows from ``new_count`` on are gone."""
         rows = np.sort(rows)  # the p lowest rows stay below the new count
         p, k = new_lo.shape[1], rows.size
         ids = np.arange(self._next_id, self._next_id + p, dtype=np.int64)
@@ -829,8 +830,11 @@ class BoxCoverage(Coverage):
         r = self._row(box_id)
         if self._kvol[r] <= 0.0:
             return None
-        return self._klo[:, r].copy(), self._khi[:, r].copy(), int(self._kball[r]), int(
-            self._kkind[r]
+        return (
+            self._klo[:, r].copy(),
+            self._khi[:, r].copy(),
+            int(self._kball[r]),
+            int(self._kkind[r]),
         )
 
     def start_point(self, box_id: int) -> np.ndarray:

@@ -249,7 +249,7 @@ class Certificate:
         box: (D,) half-widths of the certified Init-slice box about the start (rad, and rad/s
             for speed entries; :mod:`ej_gym.box_certificate`), or None.
         box_arrival_time: the box's arrival time ``T'``, s; ``box_binding``: ``"goal"``,
-            ``"unsafe"`` or ``"cap"`` (the box reached twice Init's half-widths);
+            ``"unsafe"`` or ``"cap"`` (the box reached Init's far faces);
             ``box_binding_time``, ``box_binding_link``: where it binds.
     """
 
