@@ -11,7 +11,8 @@ Two tables:
 
 - paper-5r: RRT and RRTConnect demonstrations x per-link and single-ball certificates x the SDP
   and LQR designs (alpha 0.5 for both; LQR with Q = I, R = 1);
-- scaling: RRTConnect, per-link, SDP on the 2, 3, 5, 10 and 20 link presets.
+- scaling: RRTConnect, the box and single-ball certificates (the library's default), SDP on the
+  2, 3, 5, 10 and 20 link presets.
 
 Usage::
 
@@ -180,7 +181,7 @@ def main(argv=None) -> int:
                         configs.append(("paper-5r", planner, per_link, design))
         if args.only in (None, "scaling"):
             for name in ("planar-2r", "planar-3r", "paper-5r", "planar-10r", "planar-20r"):
-                configs.append((name, "RRTConnect", True, "SDP"))
+                configs.append((name, "RRTConnect", False, "SDP"))
     print(
         f"synthesis table: budget {args.budget:g} s per run, target {args.target}, "
         f"{args.workers} worker(s), {os.cpu_count()} CPUs"
