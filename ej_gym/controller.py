@@ -61,7 +61,7 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -529,25 +529,36 @@ class CertifiedController:
         return ReplayResult(in_goal and not collided, collided, steps, total)
 
     # -- proof check ------------------------------------------------------------------------
-    def recertify(self, workers: int = 1) -> list[tuple[int, str]]:
+    def recertify(
+        self, workers: int = 1, progress: Callable[[int], None] | None = None
+    ) -> list[tuple[int, str]]:
         """Recompute every ball's certificate from its ``x0`` and ``v`` under :attr:`design` and
         compare: a stored ``delta``, per-link radius or box half-width larger than the recomputed
         one is not proven.
 
         Args:
             workers: processes (1: in this process; more: a process pool, one ball per task).
+            progress: called with 1 after each ball is checked (a progress bar's ``update``).
 
         Returns:
             ``[(ball index, why), ...]`` for the balls that do not recertify (empty: all do).
         """
         jobs = [(self._scenario, self._design, b) for b in self._balls]
+        found: list[str | None] = []
         if workers > 1 and len(jobs) > 1:
             from concurrent.futures import ProcessPoolExecutor
 
             with ProcessPoolExecutor(max_workers=int(workers)) as pool:
-                found = list(pool.map(_recertify_ball, jobs, chunksize=max(1, len(jobs) // 16)))
+                chunk = max(1, len(jobs) // 16)
+                for why in pool.map(_recertify_ball, jobs, chunksize=chunk):
+                    found.append(why)
+                    if progress is not None:
+                        progress(1)
         else:
-            found = [_recertify_ball(j) for j in jobs]
+            for job in jobs:
+                found.append(_recertify_ball(job))
+                if progress is not None:
+                    progress(1)
         return [(i, why) for i, why in enumerate(found) if why is not None]
 
     # -- files ------------------------------------------------------------------------------

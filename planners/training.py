@@ -39,8 +39,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import logging
 import math
 import os
+import sys
 import time
 import tomllib
 from collections.abc import Callable
@@ -51,6 +53,8 @@ import numpy as np
 
 from ej_gym.scenario import Scenario, load_scenario
 from planners.policy import ALGORITHMS, ENV_ID, check_spaces, policy_rollouts
+
+_LOG = logging.getLogger(__name__)
 
 __all__ = [
     "CertifiedEvalCallback",
@@ -536,7 +540,8 @@ class _TqdmCallback(_callback_base()):  # type: ignore[misc]
     def _on_training_start(self) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=self.total, desc="rl", unit="step", dynamic_ncols=True)
+        self.bar = tqdm(total=self.total, desc="rl", unit="step", dynamic_ncols=True,
+                        disable=not sys.stderr.isatty())  # fmt: skip
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
@@ -654,7 +659,7 @@ def imitate(
     seed: int = 0,
     evaluate: Callable[[int, int], Any] | None = None,
     progress: bool = True,
-    log: Callable[[str], None] = print,
+    log: Callable[[str], None] = _LOG.info,
 ) -> dict[str, Any]:
     """DAgger imitation of the tracking expert into ``model``'s policy (module docstring).
 
@@ -669,8 +674,8 @@ def imitate(
             a score (a tuple, larger is better) the policy of the best-scoring round is kept at
             the end (model selection on the evaluation episodes, like SB3's ``EvalCallback``
             best model; the final evaluation uses other episodes).
-        progress: show a tqdm bar over the rounds.
-        log: where one line per round goes.
+        progress: show a tqdm bar over the rounds (only when stderr is a terminal).
+        log: where one line per round goes (default: this module's logger, level INFO).
 
     Returns:
         ``{"samples", "env_steps", "demonstrations", "final_loss", "wall_time", "rounds",
@@ -696,7 +701,8 @@ def imitate(
     demos = 0
     loss_value = math.nan
     best: tuple[tuple[float, ...], int, dict[str, Any]] | None = None
-    bar = tqdm(range(config.rounds), desc="imitation", unit="round", disable=not progress)
+    bar = tqdm(range(config.rounds), desc="imitation", unit="round",
+               disable=not (progress and sys.stderr.isatty()))  # fmt: skip
     for r in bar:
         obs, act, b, simulated = _collect(policy, expert, gain, rng, r > 0, config.action_noise)
         demos += b
@@ -792,7 +798,7 @@ def train(
     *,
     progress: bool = True,
     tensorboard: bool | None = None,
-    log: Callable[[str], None] = print,
+    log: Callable[[str], None] = _LOG.info,
 ) -> TrainingResult:
     """Run ``config`` (imitation, then RL) and write ``out_dir``: ``model.zip``,
     ``config.json``, ``evaluations.json``, ``training_curve.png``, ``logs/`` (CSV, and
@@ -801,10 +807,10 @@ def train(
     Args:
         config: the run.
         out_dir: the output folder (created).
-        progress: tqdm progress bars.
+        progress: tqdm progress bars (only when stderr is a terminal).
         tensorboard: log to TensorBoard (None: when ``tensorboard`` is importable; True without
             it raises).
-        log: where progress lines go.
+        log: where progress lines go (default: this module's logger, level INFO).
 
     Raises:
         ValueError: a bad config, or ``tensorboard=True`` without the package.

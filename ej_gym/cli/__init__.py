@@ -31,7 +31,12 @@ from collections.abc import Sequence
 from typing import Any
 
 from ej_gym.cli import demo, synthesize, teach, verify
-from ej_gym.cli.common import DEMONSTRATORS, make_demonstrator
+from ej_gym.cli.common import (
+    DEMONSTRATORS,
+    add_output_options,
+    configure_output,
+    make_demonstrator,
+)
 from ej_gym.demonstrations import witness_waypoints
 
 __all__ = [
@@ -73,7 +78,9 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 def build_parser() -> argparse.ArgumentParser:
     """The ``ej-gym`` argument parser: the built-in commands, then those of the
     :data:`COMMAND_GROUP` entry points (in name order; one that does not import is left out).
-    Every subcommand's help shows the defaults."""
+    Every subcommand's help shows the defaults, and every one takes the output options
+    ``-q/--quiet``, ``-v/--verbose`` and ``--json`` (:func:`ej_gym.cli.common.add_output_options`).
+    """
     from ej_gym import __version__
 
     parser = argparse.ArgumentParser(prog="ej-gym", description=__doc__.split("\n\n")[0])
@@ -84,7 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     def add_parser(name: str, **kwargs: Any) -> argparse.ArgumentParser:
         kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
-        return plain_add(name, **kwargs)
+        command = plain_add(name, **kwargs)
+        if command.prefix_chars == "-":  # a command that forwards its arguments adds its own
+            add_output_options(command)
+        return command
 
     sub.add_parser = add_parser  # type: ignore[method-assign]
     for module in _BUILT_IN:
@@ -105,10 +115,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     recertifies and every sample succeeds); 1 the command ran but its check failed; 2 a usage
     error (bad option, missing or unreadable file, bad scenario, missing optional dependency),
     printed as one line naming it (``--debug`` shows the traceback); 3 ``synthesize`` stopped
-    without reaching its target; 130 interrupted (Ctrl-C).
+    without reaching its target; 130 interrupted (Ctrl-C). With ``--json`` stdout holds one
+    JSON object, the run's summary (``docs/cli.md``).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    configure_output(args)
     try:
         return int(args.func(args))
     except KeyboardInterrupt:

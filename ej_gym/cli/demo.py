@@ -14,10 +14,12 @@ import numpy as np
 
 from ej_gym.cli.common import (
     design_by_name,
+    emit_json,
     nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
+    say,
 )
 
 __all__ = ["add_parser", "run"]
@@ -51,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         name = "sdp" if args.design == "scenario" else args.design
         design = design_by_name(name, n, args.alpha)
         design_name = f"{name}, alpha {args.alpha}"
-    print(f"ej-gym demo: arm {arm_name} ({n} links), design {design_name}, alpha {design.alpha}")
+    say(f"ej-gym demo: arm {arm_name} ({n} links), design {design_name}, alpha {design.alpha}")
     rng = np.random.default_rng(args.seed)
     q0 = rng.uniform(-0.5, 0.5, n)
     q1 = q0 + rng.uniform(-1.0, 1.0, n)
@@ -86,29 +88,41 @@ def run(args: argparse.Namespace) -> int:
     def lin_err(xs):
         return np.max(np.abs(arm.xi(xs) - xi_exact) / scale)
 
-    print(f"  reference: rest-to-rest in {args.duration} s, horizon {args.horizon} s, dt = {dt} s")
-    print(f"  P_11 (overshoot factor) per link: {np.round(design.overshoot_factor, 3)}")
-    print()
+    say(f"  reference: rest-to-rest in {args.duration} s, horizon {args.horizon} s, dt = {dt} s")
+    say(f"  P_11 (overshoot factor) per link: {np.round(design.overshoot_factor, 3)}")
+    say("")
     track = np.max(np.abs(xi_exact[:, :n] - q_des))
-    print(f"  tracking error max |q - q_des|          : {track:.3e} rad")
-    print(f"  peak motor torque                       : {np.max(peaks):.2f} N m")
-    print("  linearization error max |xi(x) - xi_lin| / max|xi_lin| (per coordinate):")
-    print(f"    RK4 plant mode ({args.substeps} sub-steps/period)   : {lin_err(x_plant):.3e}")
-    print(f"    reference DOP853 (rtol 1e-12)         : {lin_err(x_ref):.3e}")
+    say(f"  tracking error max |q - q_des|          : {track:.3e} rad")
+    say(f"  peak motor torque                       : {np.max(peaks):.2f} N m")
+    say("  linearization error max |xi(x) - xi_lin| / max|xi_lin| (per coordinate):")
+    say(f"    RK4 plant mode ({args.substeps} sub-steps/period)   : {lin_err(x_plant):.3e}")
+    say(f"    reference DOP853 (rtol 1e-12)         : {lin_err(x_ref):.3e}")
     joint = np.max(np.abs(x_plant[:, :n] - xi_exact[:, :n]))
-    print(f"  joint error RK4 vs exact                : {joint:.3e} rad")
-    print()
-    print("  timings (per control period):")
-    print(f"    exact mode        : {t_exact / steps * 1e6:9.2f} us")
-    print(f"    RK4 plant mode    : {t_plant / steps * 1e6:9.2f} us")
-    print(f"    reference DOP853  : {t_ref / steps * 1e6:9.2f} us")
-    if args.scenario:
-        _certify_witness(args)
-    return 0 if ok else 1
+    say(f"  joint error RK4 vs exact                : {joint:.3e} rad")
+    say("")
+    say("  timings (per control period):")
+    say(f"    exact mode        : {t_exact / steps * 1e6:9.2f} us")
+    say(f"    RK4 plant mode    : {t_plant / steps * 1e6:9.2f} us")
+    say(f"    reference DOP853  : {t_ref / steps * 1e6:9.2f} us")
+    witness = _certify_witness(args) if args.scenario else None
+    status = 0 if ok else 1
+    if args.json:
+        emit_json("demo", status, {
+            "arm": arm_name, "n_links": n, "design": design_name, "alpha": design.alpha,
+            "plant_within_limits": bool(ok), "tracking_error": track,
+            "peak_motor_torque": float(np.max(peaks)),
+            "linearization_error": {"plant": lin_err(x_plant), "reference": lin_err(x_ref)},
+            "joint_error": joint,
+            "timings_us": {"exact": t_exact / steps * 1e6, "plant": t_plant / steps * 1e6,
+                           "reference": t_ref / steps * 1e6},
+            "witness": witness,
+        })  # fmt: skip
+    return status
 
 
-def _certify_witness(args: argparse.Namespace) -> None:
-    """Certify the witness demonstration of a scenario and report it (and optionally a figure)."""
+def _certify_witness(args: argparse.Namespace) -> dict[str, Any]:
+    """Certify the witness demonstration of a scenario and report it (and optionally a figure);
+    the ``witness`` part of the ``--json`` summary."""
     from ej_gym.certify import certify_rollout
     from ej_gym.coverage import Coverage
     from ej_gym.demonstrations import witness_demonstration
@@ -119,20 +133,28 @@ def _certify_witness(args: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     cert = certify_rollout(sc, x0, v, per_link=True)
     elapsed = time.perf_counter() - t0
-    print()
-    print(f"  certificate of the witness demonstration on scenario {sc.name}:")
-    print(
+    summary: dict[str, Any] = {
+        "scenario": sc.name, "valid": bool(cert.valid), "delta": float(cert.delta),
+        "binding": cert.binding if cert.valid else None, "certify_time": elapsed,
+        "certified_fraction": None, "estimated": None, "figure": None,
+    }  # fmt: skip
+    say("")
+    say(f"  certificate of the witness demonstration on scenario {sc.name}:")
+    say(
         f"    valid {cert.valid}, delta = {cert.delta:.4f} (goal term {cert.delta_goal:.4f}, "
         f"obstacle term {cert.delta_unsafe:.4f}), certified in {elapsed * 1e3:.1f} ms"
     )
     if cert.valid:
         link = f", link {cert.binding_link + 1}" if cert.binding == "unsafe" else ""
-        print(f"    enters Goal at {cert.goal_time:.2f} s, arrival time {cert.arrival_time:.2f} s,"
+        say(f"    enters Goal at {cert.goal_time:.2f} s, arrival time {cert.arrival_time:.2f} s,"
               f" binding: {cert.binding} at {cert.binding_time:.2f} s{link}")  # fmt: skip
         cov = Coverage(sc)
         cov.add(cert.ball())
         est = cov.estimated_fraction(n_samples=20000)
-        print(f"    Init covered by this one ball: certified (lower bound) "
+        summary["certified_fraction"] = cov.certified_fraction()
+        summary["estimated"] = {"fraction": est.fraction, "low": est.low, "high": est.high,
+                                "n_samples": est.n_samples}  # fmt: skip
+        say(f"    Init covered by this one ball: certified (lower bound) "
               f"{cov.certified_fraction():.4f}; estimated (Monte Carlo) {est.fraction:.4f} "
               f"[{est.low:.4f}, {est.high:.4f}] 95 % CI")  # fmt: skip
     if args.out:
@@ -146,7 +168,9 @@ def _certify_witness(args: argparse.Namespace) -> None:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         certificate_figure(sc, cert).savefig(out / "certificate.png", dpi=100)
-        print(f"    figure written to {out / 'certificate.png'}")
+        say(f"    figure written to {out / 'certificate.png'}")
+        summary["figure"] = str(out / "certificate.png")
+    return summary
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:

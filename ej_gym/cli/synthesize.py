@@ -29,6 +29,7 @@ from typing import Any
 from ej_gym import demonstrators
 from ej_gym.cli.common import (
     check_output_dir,
+    emit_json,
     fraction,
     make_demonstrator,
     nonnegative_float,
@@ -36,6 +37,8 @@ from ej_gym.cli.common import (
     picklable,
     positive_float,
     positive_int,
+    progress_enabled,
+    say,
 )
 from ej_gym.cli.summary import synthesis_summary_markdown
 
@@ -185,10 +188,10 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
-    print(f"ej-gym synthesize: scenario {sc.name} (N = {sc.n_links}), target certified coverage "
+    say(f"ej-gym synthesize: scenario {sc.name} (N = {sc.n_links}), target certified coverage "
           f"{args.target}")  # fmt: skip
     demonstrator, description = make_demonstrator(args.demonstrator, sc, args.plan_time)
-    print(f"  demonstrator: {description}")
+    say(f"  demonstrator: {description}")
     executor = args.executor
     if executor == "auto":
         executor = "process" if workers > 1 and picklable(demonstrator) else "local"
@@ -200,13 +203,15 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
     if time_limit is not None:
         budget.append(f"{time_limit:g} s")
     pieces = "box, per-link and single ball" if args.per_link else "box and single ball"
-    print(f"  executor: {executor}, {workers} worker(s) per round; seed {args.seed}; budget: "
+    say(f"  executor: {executor}, {workers} worker(s) per round; seed {args.seed}; budget: "
           f"{' or '.join(budget) or 'none'}; certificate: {pieces}; strategy "
           f"{args.strategy}; design {sc.design.method} (alpha {sc.design.alpha:g}, P_11 "
           f"{float(sc.design.P[0, 0, 0]):.3f})")  # fmt: skip
-    cli_args = {k: v for k, v in vars(args).items() if k != "func"}
+    cli_args = {
+        k: v for k, v in vars(args).items() if k not in ("func", "quiet", "verbose", "json")
+    }
     if resume is not None:
-        print(f"  resuming the run in {out} ({len(resume[1].get('records', []))} demonstrations "
+        say(f"  resuming the run in {out} ({len(resume[1].get('records', []))} demonstrations "
               "recorded)")  # fmt: skip
         if resume[0].scenario.fingerprint() != sc.fingerprint():
             raise ValueError(f"--resume: {out} holds a run of another scenario")
@@ -222,7 +227,7 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         sc, demonstrator, target_coverage=args.target, max_demonstrations=max_demos,
         time_limit=time_limit, seed=args.seed, executor=executor, workers=workers,
         per_link=args.per_link, estimate_every=args.estimate_every, coverage=cov,
-        progress=not args.no_progress, strategy=args.strategy, cell_order=args.cell_order,
+        progress=progress_enabled(args), strategy=args.strategy, cell_order=args.cell_order,
         checkpoint=checkpoint, resume=resume,
     )  # fmt: skip
     checkpoint(ctrl, report)  # the result is safe before the figures are drawn
@@ -230,25 +235,38 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
     rep["cli_args"] = cli_args
     est = report.estimated
     reached = "reached" if report.target_reached else "NOT reached"
-    print(f"  stopped: {report.stop_message} after {report.n_demonstrations} demonstrations "
+    say(f"  stopped: {report.stop_message} after {report.n_demonstrations} demonstrations "
           f"({report.n_successes} certified, {report.n_failures} failed) in "
           f"{report.wall_time:.1f} s")  # fmt: skip
-    print(f"  certified coverage (lower bound): {report.certified_fraction:.4f}; target "
+    say(f"  certified coverage (lower bound): {report.certified_fraction:.4f}; target "
           f"{args.target} {reached}")  # fmt: skip
-    print(f"  estimated coverage (Monte Carlo, {est['n_samples']} samples): {est['fraction']:.4f} "
+    say(f"  estimated coverage (Monte Carlo, {est['n_samples']} samples): {est['fraction']:.4f} "
           f"[{est['low']:.4f}, {est['high']:.4f}] 95 % CI")  # fmt: skip
     files = write_outputs(out, sc, ctrl, report, cov, description)
     rep["files"] = {k: str(v) for k, v in files.items()}
     rep["demonstrator_description"] = description
     rep["total_time"] = time.perf_counter() - t_start
     _atomic_write_text(out / "report.json", json.dumps(rep, indent=1) + "\n")
-    print(f"  wrote {', '.join(sorted(p.name for p in files.values()))} and report.json to {out}")
-    print(f"  check it: ej-gym verify {out / 'controller.npz'}")
-    print(f"  total wall time {rep['total_time']:.1f} s (start-up, synthesis, files and figures)")
+    say(f"  wrote {', '.join(sorted(p.name for p in files.values()))} and report.json to {out}")
+    say(f"  check it: ej-gym verify {out / 'controller.npz'}")
+    say(f"  total wall time {rep['total_time']:.1f} s (start-up, synthesis, files and figures)")
+    status = 0 if report.target_reached else _EXIT_NOT_REACHED
     if report.stop_reason == "interrupted":
-        print(f"  interrupted: continue with ej-gym synthesize --resume {out}")
-        return _EXIT_INTERRUPTED
-    return 0 if report.target_reached else _EXIT_NOT_REACHED
+        say(f"  interrupted: continue with ej-gym synthesize --resume {out}")
+        status = _EXIT_INTERRUPTED
+    if args.json:
+        emit_json("synthesize", status, {
+            "scenario": sc.name, "demonstrator": description, "out": str(out),
+            "target": args.target, "target_reached": report.target_reached,
+            "stop_reason": report.stop_reason, "stop_message": report.stop_message,
+            "n_demonstrations": report.n_demonstrations, "n_successes": report.n_successes,
+            "n_failures": report.n_failures, "n_balls": len(ctrl),
+            "certified_fraction": report.certified_fraction,
+            "estimated": {k: est[k] for k in ("fraction", "low", "high", "n_samples")},
+            "wall_time": report.wall_time, "total_time": rep["total_time"],
+            "files": [*sorted(p.name for p in files.values()), "report.json"],
+        })  # fmt: skip
+    return status
 
 
 def write_outputs(
@@ -278,7 +296,7 @@ def write_outputs(
         cert = certify_rollout(sc, ball.x0, ball.v)
         files["rollout"] = rollout_gif(sc, cert, out / "rollout.gif", n_frames=60, size=200)
     else:
-        print("  no certified ball: rollout.gif not written")
+        say("  no certified ball: rollout.gif not written")
     return files
 
 

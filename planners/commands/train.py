@@ -14,6 +14,8 @@ def run(args: argparse.Namespace) -> int:
     import os
     import tempfile
 
+    from ej_gym.cli.common import emit_json, progress_enabled, say
+
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     try:
         import torch
@@ -23,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(
             f"ej-gym train needs Stable-Baselines3 and torch (pip install -e '.[rl]'): {exc}"
         ) from None
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.workers)
     overrides = {
         "algorithm": args.algorithm, "scenario": args.scenario, "seed": args.seed,
         "total_timesteps": args.timesteps, "n_envs": args.n_envs, "eval_freq": args.eval_freq,
@@ -45,16 +47,30 @@ def run(args: argparse.Namespace) -> int:
     stages = (["imitation"] if config.imitation else []) + (
         [f"{config.total_timesteps} RL steps"] if config.total_timesteps else []
     )
-    print(f"ej-gym train: {config.algorithm.upper()} on {config.scenario}, seed {config.seed}, "
-          f"{config.n_envs} envs; stages: {', '.join(stages) or 'none'}; out {out}")  # fmt: skip
+    say(f"ej-gym train: {config.algorithm.upper()} on {config.scenario}, seed {config.seed}, "
+        f"{config.n_envs} envs, {args.workers} torch thread(s); stages: "
+        f"{', '.join(stages) or 'none'}; out {out}")  # fmt: skip
     tensorboard = {"auto": None, "on": True, "off": False}[args.tensorboard]
-    res = tr.train(config, out, progress=not args.no_progress, tensorboard=tensorboard)
+    res = tr.train(config, out, progress=progress_enabled(args), tensorboard=tensorboard, log=say)
     f = res.final
-    print(f"  final evaluation ({f.n_episodes} episodes from Init, exact mode): success "
-          f"{f.success_rate:.3f}, collisions {f.collision_rate:.3f}, certified "
-          f"{f.n_certified}, mean delta {tr.format_delta(f.mean_delta)}, Init coverage estimated "
-          f"{f.coverage_estimated:.4f} [{f.coverage_low:.4f}, {f.coverage_high:.4f}]")  # fmt: skip
-    print(f"  training {res.train_time:.1f} s, total {res.wall_time:.1f} s; model {res.model_path}")
+    say(f"  final evaluation ({f.n_episodes} episodes from Init, exact mode): success "
+        f"{f.success_rate:.3f}, collisions {f.collision_rate:.3f}, certified "
+        f"{f.n_certified}, mean delta {tr.format_delta(f.mean_delta)}, Init coverage estimated "
+        f"{f.coverage_estimated:.4f} [{f.coverage_low:.4f}, {f.coverage_high:.4f}]")  # fmt: skip
+    say(f"  training {res.train_time:.1f} s, total {res.wall_time:.1f} s; model {res.model_path}")
+    if args.json:
+        emit_json("train", 0, {
+            "algorithm": config.algorithm, "scenario": config.scenario, "seed": config.seed,
+            "n_envs": config.n_envs, "total_timesteps": config.total_timesteps, "out": str(out),
+            "model": str(res.model_path), "train_time": res.train_time,
+            "wall_time": res.wall_time,
+            "final": {
+                "n_episodes": f.n_episodes, "success_rate": f.success_rate,
+                "collision_rate": f.collision_rate, "n_certified": f.n_certified,
+                "mean_delta": f.mean_delta, "coverage_estimated": f.coverage_estimated,
+                "coverage_low": f.coverage_low, "coverage_high": f.coverage_high,
+            },
+        })  # fmt: skip
     return 0
 
 
@@ -78,7 +94,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     trn.add_argument(
         "--timesteps", type=nonnegative_int, default=None, help="RL steps after imitation"
     )
-    trn.add_argument("--n-envs", type=positive_int, default=None, help="vectorised training envs")
+    trn.add_argument(
+        "--n-envs",
+        type=positive_int,
+        default=None,
+        help="envs of the vectorised training env (a hyperparameter: the rollout batch; not "
+        "parallelism, see --workers)",
+    )
     trn.add_argument("--seed", type=nonnegative_int, default=None, help="random seed")
     trn.add_argument(
         "--eval-freq", type=positive_int, default=None, help="RL steps between evaluations"
@@ -101,7 +123,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="imitation stage: as the config says, on (its defaults), off",
     )  # fmt: skip
     trn.add_argument("--tensorboard", default="auto", choices=["auto", "on", "off"])
-    trn.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    trn.add_argument(
+        "--workers", "--threads", dest="workers", type=positive_int, default=1,
+        help="CPU workers: torch threads",
+    )  # fmt: skip
     trn.add_argument("--out", default=None, help="output folder")
     trn.add_argument("--no-progress", action="store_true", help="no progress bars")
     trn.add_argument("--test", action="store_true", help="smoke run in seconds (CI)")

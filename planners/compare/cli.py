@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shlex
 import sys
@@ -10,6 +11,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ej_gym.cli.common import (
+    add_output_options,
+    configure_output,
+    emit_json,
+    progress_enabled,
+    say,
+)
 from planners.compare.config import ComparisonConfig
 from planners.compare.runner import run_comparison
 
@@ -49,11 +57,12 @@ def build_parser(prog: str = "compare_planners.py") -> argparse.ArgumentParser:
         "(case-insensitive), kinodynamic, witness, sb3[:PATH] (default "
         f"{_FULL_DEFAULTS['demonstrators']})")  # fmt: skip
     add("--samples", type=int, help="Init samples per seed (default 30)")
-    add("--seeds", help="comma-separated seeds (default 0)")
+    add("--seed", "--seeds", dest="seeds", metavar="SEED[,SEED...]",
+        help="random seed, or comma-separated seeds (default 0)")  # fmt: skip
     add("--plan-time", type=float, help="geometric planner time limit per attempt, s (default 5)")
     add("--kinodynamic-time", type=float, help="kinodynamic planner time limit, s (default 10)")
-    add("--synthesis-time", type=float, help="synthesis time budget per run, s (0: none; "
-        "default 60)")  # fmt: skip
+    add("--time-limit", "--synthesis-time", dest="synthesis_time", type=float, metavar="SECONDS",
+        help="synthesis time budget per run, s (0: none; default 60)")  # fmt: skip
     add("--synthesis-demos", type=int, help="synthesis demonstration budget (0: none; default 0)")
     add("--synthesis-seeds", type=int, default=1, help="synthesis runs per demonstrator (the "
         "first seeds; 0: no synthesis; default 1)")  # fmt: skip
@@ -66,6 +75,7 @@ def build_parser(prog: str = "compare_planners.py") -> argparse.ArgumentParser:
         "2 samples, synthesis of at most 60 demonstrations or 20 s, in-process (explicit "
         "options win)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bars")
+    add_output_options(p)
     return p
 
 
@@ -80,7 +90,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[ComparisonConfig, Path]:
     try:
         seeds = tuple(int(s) for s in str(get("seeds")).split(",") if s.strip())
     except ValueError:
-        raise ValueError(f"--seeds: comma-separated integers, got {args.seeds!r}") from None
+        raise ValueError(f"--seed: comma-separated integers, got {args.seeds!r}") from None
     workers = get("workers")
     workers = int(workers) if workers is not None else (os.cpu_count() or 1)
     executor = get("executor")
@@ -88,7 +98,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[ComparisonConfig, Path]:
         executor = "process" if workers > 1 else "local"
     syn_time = get("synthesis_time")
     syn_demos = get("synthesis_demos")
-    for name, value in (("--synthesis-time", syn_time), ("--synthesis-demos", syn_demos),
+    for name, value in (("--time-limit", syn_time), ("--synthesis-demos", syn_demos),
                         ("--synthesis-seeds", args.synthesis_seeds)):  # fmt: skip
         if value < 0:
             raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -101,7 +111,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[ComparisonConfig, Path]:
         synthesis_demos=int(syn_demos) if syn_demos > 0 else None,
         synthesis_seeds=min(int(args.synthesis_seeds), len(seeds)),
         executor=executor, workers=workers, per_link=not args.single_ball,
-        progress=not args.no_progress,
+        progress=progress_enabled(args),
     )  # fmt: skip
     name = Path(config.scenario).stem
     out = Path(args.out) if args.out else Path("out") / f"compare-{name}"
@@ -109,9 +119,11 @@ def config_from_args(args: argparse.Namespace) -> tuple[ComparisonConfig, Path]:
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "compare_planners.py") -> int:
-    """Run the comparison command line; 0 on success, 2 on bad input (printed)."""
+    """Run the comparison command line; 0 on success, 2 on bad input (printed). With
+    ``--json`` stdout holds one JSON object, the comparison's summary (``docs/cli.md``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser(prog).parse_args(argv)
+    configure_output(args)
     try:
         config, out = config_from_args(args)
         head = prog.split()
@@ -120,10 +132,35 @@ def main(argv: Sequence[str] | None = None, prog: str = "compare_planners.py") -
     except (ValueError, ImportError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    print(f"compare: {result.new_runs} new run(s), {result.skipped_runs} resumed from "
-          f"runs.csv{' (a partial trailing line was cut off)' if result.cut_partial else ''}; "
-          f"{result.new_synthesis} new synthesis run(s); {result.wall_time:.1f} s")  # fmt: skip
+    say(f"compare: {result.new_runs} new run(s), {result.skipped_runs} resumed from "
+        f"runs.csv{' (a partial trailing line was cut off)' if result.cut_partial else ''}; "
+        f"{result.new_synthesis} new synthesis run(s); {result.wall_time:.1f} s")  # fmt: skip
     summary = result.files["summary"].read_text()
-    print(summary.split("## Files")[0].rstrip())
-    print(f"\ncompare: wrote {', '.join(sorted(p.name for p in result.files.values()))} to {out}")
+    say(summary.split("## Files")[0].rstrip())
+    names = sorted(p.name for p in result.files.values())
+    say(f"\ncompare: wrote {', '.join(names)} to {out}")
+    if args.json:
+        emit_json("compare", 0, {
+            "scenario": config.scenario, "demonstrators": list(config.demonstrators),
+            "samples": config.samples, "seeds": list(config.seeds), "out": str(out),
+            "new_runs": result.new_runs, "resumed_runs": result.skipped_runs,
+            "new_synthesis": result.new_synthesis, "wall_time": result.wall_time,
+            "demonstrations": _per_demonstrator(result),
+            "synthesis": [dataclasses.asdict(r) for r in result.synthesis], "files": names,
+        })  # fmt: skip
     return 0
+
+
+def _per_demonstrator(result: Any) -> dict[str, dict[str, Any]]:
+    """Per demonstrator label: runs, certified runs, mean delta of the certified ones."""
+    table: dict[str, dict[str, Any]] = {}
+    for r in result.runs:
+        row = table.setdefault(r.demonstrator, {"runs": 0, "certified": 0, "deltas": []})
+        row["runs"] += 1
+        if r.certified:
+            row["certified"] += 1
+            row["deltas"].append(r.delta)
+    for row in table.values():
+        deltas = [d for d in row.pop("deltas") if d is not None]
+        row["mean_delta"] = sum(deltas) / len(deltas) if deltas else None
+    return table

@@ -34,7 +34,7 @@ class ComparisonConfig:
         synthesis_seeds: synthesis runs per demonstrator, for the first this many seeds.
         executor: ``"local"``, ``"process"`` or ``"ray"``; ``workers``: its processes / CPUs.
         per_link: certify per-link radii too.
-        progress: show progress bars.
+        progress: show progress bars (only when stderr is a terminal).
     """
 
     scenario: str = "paper-5r"

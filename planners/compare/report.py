@@ -274,7 +274,7 @@ def write_report(
     out = Path(out)
     labels = list(dict.fromkeys([*config.demonstrators, *(r.demonstrator for r in runs),
                                  *(s.demonstrator for s in synthesis)]))  # fmt: skip
-    files = {"runs": out / "runs.csv"}
+    files = {"comparison": out / "comparison.json", "runs": out / "runs.csv"}
     if synthesis:
         files["synthesis"] = out / "synthesis.csv"
         files["synthesis_curves"] = out / "synthesis_curves.csv"
@@ -282,7 +282,8 @@ def write_report(
     files.update(bench_files)
     text = summary_markdown(scenario, config, runs, synthesis, command)
     text += (
-        "\n## Files\n\n`runs.csv` (every run), `synthesis.csv`, `synthesis_curves.csv`, the plots, "
+        "\n## Files\n\n`comparison.json` (the settings a resumed comparison must share), "
+        "`runs.csv` (every run), `synthesis.csv`, `synthesis_curves.csv`, the plots, "
         "and the OMPL benchmark logs `demonstrations.log`, `synthesis.log` (the log format of "
         "`ompl::tools::Benchmark`, written from these runs) turned by OMPL's "
         "`ompl_benchmark_statistics` into `benchmark.db` (SQLite; Planner Arena reads it).\n"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import pickle
 import sys
 import time
@@ -29,6 +30,8 @@ from planners.compare.metrics import (
 from planners.compare.report import write_report
 from planners.compare.specs import DemonstratorSpec, build_demonstrator, parse_demonstrator
 from planners.compare.tables import append_table, load_table, rewrite_table
+
+_LOG = logging.getLogger(__name__)
 
 __all__ = [
     "WARMUP_SEED",
@@ -114,8 +117,8 @@ def _synthesis_run(
         try:
             pickle.dumps(demonstrator, protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as exc:
-            print(f"  {spec.label}: the demonstrator does not pickle ({type(exc).__name__}); its "
-                  "synthesis runs in-process", file=sys.stderr)  # fmt: skip
+            _LOG.warning(f"  {spec.label}: the demonstrator does not pickle "
+                         f"({type(exc).__name__}); its synthesis runs in-process")  # fmt: skip
             ex = LocalExecutor()
     _, report = synthesize(
         scenario, demonstrator, target_coverage=THRESHOLDS[-1],
@@ -236,17 +239,17 @@ def run_comparison(
         for spec in specs
         if (spec.label, seed) not in syn_done
     ]
-    print(f"compare: scenario {scenario.name} (N = {scenario.n_links}), "
-          f"{len(specs)} demonstrator(s): {', '.join(config.demonstrators)}; "
-          f"{config.samples} Init samples x {len(config.seeds)} seed(s); {len(items)} runs to do, "
-          f"{skipped} already in {runs_path.name}; {len(syn_items)} synthesis run(s) to do; "
-          f"executor {config.executor} ({config.workers} worker(s))")  # fmt: skip
+    _LOG.info(f"compare: scenario {scenario.name} (N = {scenario.n_links}), "
+              f"{len(specs)} demonstrator(s): {', '.join(config.demonstrators)}; "
+              f"{config.samples} Init samples x {len(config.seeds)} seed(s); {len(items)} runs "
+              f"to do, {skipped} already in {runs_path.name}; {len(syn_items)} synthesis run(s) "
+              f"to do; executor {config.executor} ({config.workers} worker(s))")  # fmt: skip
     new_runs = new_syn = 0
     if items or syn_items:
         with make_executor(config.executor, config.workers) as ex:
             new_runs = _run_items(scenario, config, ex, items, runs_path)
             for spec, seed in syn_items:
-                print(f"compare: synthesis with {spec.label}, seed {seed}")
+                _LOG.info(f"compare: synthesis with {spec.label}, seed {seed}")
                 result, curve = _synthesis_run(scenario, spec, config, ex, seed)
                 append_table(curve_path, CURVE_FIELDS, curve)
                 append_table(syn_path, SYNTHESIS_FIELDS, [dataclasses.asdict(result)])
@@ -283,7 +286,7 @@ def _run_items(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(items), desc="compare", unit="run", dynamic_ncols=True,
-                   mininterval=1.0)  # fmt: skip
+                   mininterval=1.0, disable=not sys.stderr.isatty())  # fmt: skip
     made = ok = 0
     try:
         for start in range(0, len(items), chunk):
