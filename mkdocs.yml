@@ -63,6 +63,7 @@ markdown_extensions:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - The command line: cli.md
   - The environment: environment.md
   - Certificates and coverage: certificates.md
   - Theory: theory.md

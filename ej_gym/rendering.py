@@ -422,9 +422,15 @@ class ArmRenderer:
         font = self._get_font(pygame)
         if font is None or not lines:
             return
+        images = [font.render(line, True, TEXT) for line in lines]
+        # a translucent white backing keeps the text readable over obstacles and the arm
+        width = max(img.get_width() for img in images) + 8
+        height = sum(img.get_height() + 1 for img in images) + 6
+        backing = pygame.Surface((width, height), pygame.SRCALPHA)
+        backing.fill((255, 255, 255, 200))
+        surf.blit(backing, (2, 2))
         y = 4
-        for line in lines:
-            img = font.render(line, True, TEXT)
+        for img in images:
             surf.blit(img, (6, y))
             y += img.get_height() + 1
 

@@ -287,14 +287,15 @@ def write_outputs(
     fig = plot_nominal_paths(sc, ctrl.balls, arrival_times=arrivals)
     fig.savefig(out / "nominal_trajectories.png", dpi=100)
     files["nominal_trajectories"] = out / "nominal_trajectories.png"
-    fig = plot_coverage(cov)
+    fig = plot_coverage(cov, estimate=report.estimated, history=report.records,
+                        target=report.settings["target_coverage"])  # fmt: skip
     fig.savefig(out / "coverage.png", dpi=100)
     files["coverage"] = out / "coverage.png"
     if len(ctrl):
         best = max(range(len(ctrl)), key=lambda j: ctrl.balls[j].delta)
         ball = ctrl.balls[best]
         cert = certify_rollout(sc, ball.x0, ball.v)
-        files["rollout"] = rollout_gif(sc, cert, out / "rollout.gif", n_frames=60, size=200)
+        files["rollout"] = rollout_gif(sc, cert, out / "rollout.gif", n_frames=60)
     else:
         say("  no certified ball: rollout.gif not written")
     return files

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import numbers
 import os
+from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
@@ -24,7 +26,7 @@ class ElasticArmVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~ej_gym.envs.elastic_arm.ElasticArmEnv` in one array.
 
     ``gym.make_vec("ej_gym/ElasticArm-v0", num_envs=B, vectorization_mode="vector_entry_point")``
-    builds it; every keyword of the single env (but rendering) is accepted. Transitions equal B
+    builds it; every keyword of the single env is accepted. Transitions equal B
     single envs': ``reset(seed=s)`` seeds arm i like a single env's ``reset(seed=s + i)``
     (Gymnasium's convention), and both run the same batched kernels.
 
@@ -38,12 +40,17 @@ class ElasticArmVectorEnv(VectorEnv):
     (either mode) stays at its last finite state and is truncated with
     ``info["numerical_failure"]``, then autoreset.
 
+    Rendering (``render_mode="rgb_array"``), as Gymnasium's ``SyncVectorEnv``: :meth:`render`
+    returns a tuple of B frames ``(render_size, render_size, 3)`` uint8, arm i's frame as the
+    single env i would draw it (its end-effector trail of ``trail_length`` points, its time and
+    goal margin), so Gymnasium's vector rendering wrappers tile them.
+
     ## Version History
     - v0: initial version.
     - v0, later: the ``goal_dwell`` option, as the single env's.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"]}
 
     def __init__(
         self,
@@ -63,13 +70,24 @@ class ElasticArmVectorEnv(VectorEnv):
         reward_weights: RewardWeights | dict[str, float] | None = None,
         goal_dwell: float = 0.0,
         render_mode: str | None = None,
+        render_size: int = 600,
+        trail_length: int = 100,
     ) -> None:
         if isinstance(num_envs, bool) or not (
             isinstance(num_envs, int | np.integer) and num_envs >= 1
         ):
             raise ValueError(f"num_envs: must be a positive integer, got {num_envs!r}")
-        if render_mode is not None:
-            raise ValueError("render_mode: the vector env does not render; use single envs")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: must be None or one of {self.metadata['render_modes']} (the "
+                f"vector env returns one frame per arm), got {render_mode!r}"
+            )
+        for name, value, least in (
+            ("render_size", render_size, 1),
+            ("trail_length", trail_length, 0),
+        ):
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+                raise ValueError(f"{name}: must be an integer >= {least}, got {value!r}")
         self.scenario = resolve_scenario(
             scenario, n_links=n_links, obstacles=obstacles, control_period=control_period,
             t_max=t_max,
@@ -105,7 +123,11 @@ class ElasticArmVectorEnv(VectorEnv):
         self.observation_space = gym.vector.utils.batch_space(
             self.single_observation_space, self.num_envs
         )
-        self.render_mode = None
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.scenario.control_period)}
+        self.render_mode = render_mode
+        self.render_size = int(render_size)
+        self._trails: list[deque] = [deque(maxlen=int(trail_length)) for _ in range(num_envs)]
+        self._renderer: Any = None
         self._rngs: list[np.random.Generator] = [seeding.np_random()[0] for _ in range(num_envs)]
         self._needs_reset = np.zeros(self.num_envs, dtype=np.bool_)
         self._has_reset = False
@@ -152,6 +174,7 @@ class ElasticArmVectorEnv(VectorEnv):
         self._task.reset_rows(rows, self._sample(rows) if x0 is None else x0)
         self._needs_reset[:] = False
         self._has_reset = True
+        self._update_trails(rows)
         task = self._task
         info = {
             "collision": task.collision.copy(),
@@ -185,9 +208,52 @@ class ElasticArmVectorEnv(VectorEnv):
             reward[rows] = 0.0
             terminated[rows] = False
             truncated[rows] = False
+            self._update_trails(rows)
+        self._update_trails(np.flatnonzero(~resetting), clear=False)
         self._needs_reset = terminated | truncated
         obs = self._task.observe()
         return obs, reward, terminated, truncated, self._with_masks(out, ~resetting)
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One rgb frame per arm (see the class docstring); None without a render mode."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. e.g. "
+                'gym.make_vec("ej_gym/ElasticArm-v0", vectorization_mode="vector_entry_point", '
+                'render_mode="rgb_array")'
+            )
+            return None
+        if not self._has_reset:
+            raise RuntimeError("ElasticArmVectorEnv: call reset() before render()")
+        if self._renderer is None:
+            from ej_gym.rendering import ArmRenderer
+
+            self._renderer = ArmRenderer(
+                self.scenario, width=self.render_size, height=self.render_size,
+                render_mode="rgb_array",
+            )  # fmt: skip
+        task, n = self._task, self.scenario.n_links
+        frames = []
+        for i in range(self.num_envs):
+            text = [f"t = {task.steps[i] * task.dt:.2f} s", f"goal margin = {task.margin[i]:.3f}"]
+            trail = np.array(self._trails[i])
+            frames.append(self._renderer.render(task.xi[i, :n], trail=trail, info_text=text))
+        return tuple(frames)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def _update_trails(self, rows: np.ndarray, clear: bool = True) -> None:
+        """Append the arms' end-effector positions to their trails (cleared first on a reset)."""
+        if self.render_mode is None:
+            return
+        tips = self._task.joints[:, -1]
+        for i in rows:
+            if clear:
+                self._trails[i].clear()
+            self._trails[i].append(tips[i].copy())
 
     @property
     def task(self) -> ArmTask:

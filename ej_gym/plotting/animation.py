@@ -1,9 +1,11 @@
 """Animations and path overviews of certified rollouts.
 
 - :func:`rollout_frames`: rgb frames (:class:`~ej_gym.rendering.ArmRenderer`, off-screen pygame)
-  of a certificate's nominal rollout up to its arrival in the Goal, each with the end-effector's
-  trail and the certified workspace tube at that time (the proven bound on how far any rollout
-  from the ball can be from the nominal, :meth:`~ej_gym.certify.Certificate.tube`).
+  of a certificate's nominal rollout up to its arrival in the Goal over the obstacles and the
+  Goal, each with the end-effector's trail, the certified workspace tube at that time (the proven
+  bound on how far any rollout from the ball can be from the nominal,
+  :meth:`~ej_gym.certify.Certificate.tube`) and the certificate's numbers
+  (:func:`certificate_lines`: delta, the box half-widths, what binds).
 - :func:`save_gif`: frames to an animated GIF with Pillow (installed with matplotlib).
 - :func:`rollout_gif`: both.
 - :func:`plot_nominal_paths`: the end-effector paths of many certified nominals over the scenario
@@ -24,7 +26,37 @@ import numpy as np
 from ej_gym.certify import Certificate, CertifiedBall, nominal_trajectory
 from ej_gym.scenario import Scenario
 
-__all__ = ["plot_nominal_paths", "rollout_frames", "rollout_gif", "save_gif"]
+__all__ = ["certificate_lines", "plot_nominal_paths", "rollout_frames", "rollout_gif", "save_gif"]
+
+DEFAULT_SIZE = 480
+"""The side of :func:`rollout_frames`' frames, px."""
+
+
+def certificate_lines(certificate: Certificate) -> list[str]:
+    """Short text lines of a certificate's numbers: validity and ``delta`` (psi units), the
+    per-link radii's range, the certified box's half-widths (min / median / max over its
+    coordinates, in the Init units: rad and rad/s) and what binds (goal or an obstacle, at which
+    time, which link)."""
+    c = certificate
+    if not c.valid:
+        return ["certificate: not valid"]
+    lines = [f"certified: delta = {c.delta:.4g}"]
+    if c.deltas is not None and len(c.deltas):
+        d = np.asarray(c.deltas, dtype=np.float64)
+        lines.append(f"per-link radii {d.min():.3g} .. {d.max():.3g}")
+    if c.box is not None and np.size(c.box):
+        b = np.asarray(c.box, dtype=np.float64)
+        lines.append(
+            f"box half-widths ({b.size} coords): min {b.min():.3g}, median "
+            f"{float(np.median(b)):.3g}, max {b.max():.3g}"
+        )
+    if c.binding is not None:
+        where = f", link {c.binding_link + 1}" if c.binding == "unsafe" else ""
+        at = f" at {c.binding_time:.2f} s" if c.binding_time is not None else ""
+        lines.append(f"binding: {c.binding}{at}{where}")
+    if c.arrival_time is not None:
+        lines.append(f"arrival {c.arrival_time:.2f} s")
+    return lines
 
 
 def rollout_frames(
@@ -32,12 +64,13 @@ def rollout_frames(
     certificate: Certificate,
     *,
     n_frames: int = 60,
-    size: int = 200,
+    size: int = DEFAULT_SIZE,
     tube: bool = True,
     info: bool = True,
 ) -> list[np.ndarray]:
     """``n_frames`` rgb frames ``(size, size, 3)`` uint8 of the nominal from ``t = 0`` to the
-    arrival time (the signal's end when the certificate is invalid), evenly spaced in time.
+    arrival time (the signal's end when the certificate is invalid), evenly spaced in time. With
+    ``info`` each frame is labelled with its time and :func:`certificate_lines`.
 
     Raises:
         ValueError: ``n_frames < 2`` or ``size < 16``.
@@ -55,10 +88,13 @@ def rollout_frames(
     poses, radii = certificate.tube(scenario) if (tube and certificate.valid) else (None, None)
     renderer = ArmRenderer(scenario, width=int(size), height=int(size))
     frames = []
+    numbers = certificate_lines(certificate) if info else []
+    if info and tube and certificate.valid:
+        numbers.append("orange band: certified tube")
     try:
         for m in picks:
             pose = None if poses is None else (poses[m], radii[m])
-            text = f"t = {certificate.times[m]:.2f} s" if info else None
+            text = [f"t = {certificate.times[m]:.2f} s", *numbers] if info else None
             frames.append(
                 renderer.render(q[m], trail=ee[: m + 1], tube=pose, info_text=text)  # type: ignore[arg-type]
             )
@@ -99,7 +135,7 @@ def rollout_gif(
     path: str | os.PathLike[str],
     *,
     n_frames: int = 60,
-    size: int = 200,
+    size: int = DEFAULT_SIZE,
 ) -> Path:
     """An animated GIF of :func:`rollout_frames`, played at real time (at most 5x slower or
     faster than 10 frames per second)."""

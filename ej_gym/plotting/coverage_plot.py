@@ -17,11 +17,12 @@ the figure is a bare :class:`matplotlib.figure.Figure` (no pyplot state, any bac
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from ej_gym.coverage import Coverage, _Forms
+from ej_gym.coverage import Coverage
 
 __all__ = ["plot_coverage"]
 
@@ -61,24 +62,6 @@ def _label(coverage: Coverage, dim: int) -> str:
     return f"dq[{dim - n}] (rad/s)"
 
 
-def _interval(
-    form: tuple[np.ndarray, ...], link: int, comp: int, point: np.ndarray, bound2: float
-) -> tuple[float, float] | None:
-    """Where ``f_link`` restricted to its component ``comp`` (others at ``point``'s values) is
-    ``<= bound2``: an interval, or None."""
-    mu, h, kappa = form[0][link], form[1][link], form[2][link]
-    w = point - mu  # (m,)
-    a = h[comp, comp]
-    others = [k for k in range(mu.shape[0]) if k != comp]
-    b = sum(2.0 * h[comp, k] * w[k] for k in others)
-    c = sum(h[k, l] * w[k] * w[l] for k in others for l in others) + kappa - bound2
-    disc = b * b - 4.0 * a * c
-    if disc < 0:
-        return None
-    r = np.sqrt(disc)
-    return mu[comp] + (-b - r) / (2 * a), mu[comp] + (-b + r) / (2 * a)
-
-
 def plot_coverage(
     coverage: Coverage,
     *,
@@ -87,25 +70,40 @@ def plot_coverage(
     ax: Any = None,
     title: str | None = None,
     estimate_samples: int = 4000,
+    estimate: Mapping[str, Any] | None = None,
+    history: Sequence[Any] | None = None,
+    target: float | None = None,
 ) -> Any:
-    """A 2D slice of Init through ``fixed`` in the Init coordinates ``dims``.
+    """A 2D slice of Init through ``fixed`` in the Init coordinates ``dims`` (all of Init when it
+    is 2-D), and optionally the coverage against time.
 
-    Drawn: the Init box outline, each ball's single-ball slice (contour ``psi = delta`` on a grid),
-    its per-link set (an exact rectangle when the two dims belong to different links, else the
-    contour ``max_i psi_i / delta_i = 1``), its certified box when it has one, the ball centres,
-    and what meets the slice: the certified pieces and uncovered boxes of the box coverage, or the
-    certified cells of the dyadic partition (shaded; each lies inside one ball, so its slice does
-    too; at most 20 000 of each; the pieces the coverage recorded, see ``max_pieces``). The text
-    box states the certified fraction (lower bound) and the estimated fraction (Monte Carlo, 95 %
-    interval, seed 0) separately.
+    Drawn: the Init box outline; what meets the slice: the certified pieces and uncovered boxes of
+    the box coverage, or the certified cells of the dyadic partition (shaded; each lies inside one
+    ball, so its slice does too; at most 20 000 of each; the pieces the coverage recorded, see
+    ``max_pieces``); the union of the balls' certified sets on the slice (each ball's single
+    ball, per-link set and box, :meth:`~ej_gym.certify.CertifiedBall.margin_xi`, on a grid: one
+    outline however many balls there are) and the ball centres. The text box, outside the axes
+    under the legend, states the certified fraction (lower bound) and the estimated fraction
+    (Monte Carlo, 95 % interval) separately. The work is linear in the number of balls (each
+    ball's margin on the grid part its set can meet; one contour).
 
     Args:
         coverage: the :class:`~ej_gym.coverage.Coverage`.
         dims: two distinct Init coordinates (``0 .. N-1`` joints; ``N .. 2N-1`` velocities).
         fixed: (D,) the slice's point for the other coordinates (default the Init centre).
-        ax: a matplotlib Axes to draw in (default a new Figure).
-        title: the axes title (default the scenario name and the slice).
-        estimate_samples: Monte Carlo samples for the estimated fraction.
+        ax: a matplotlib Axes to draw the slice in (default a new Figure).
+        title: the slice's title (default the scenario name and the slice).
+        estimate_samples: Monte Carlo samples for the estimated fraction (seed 0), when no
+            ``estimate`` is given.
+        estimate: an estimate to show instead of sampling anew: ``{"fraction", "low", "high",
+            "n_samples"}`` and optionally ``"confidence"`` (the report's
+            :attr:`~ej_gym.synthesis.SynthesisReport.estimated`, so the figure and ``summary.md``
+            agree).
+        history: records with ``elapsed`` (s), ``certified_fraction`` and optionally
+            ``estimated_fraction`` and ``estimated_ci`` (``(low, high)`` or None), such as
+            :attr:`~ej_gym.synthesis.SynthesisReport.records`: adds a panel of the certified and
+            estimated fraction against time (only in a new Figure, ``ax=None``).
+        target: the target certified fraction, drawn in the time panel.
 
     Returns:
         The matplotlib Figure.
@@ -116,7 +114,6 @@ def plot_coverage(
     from matplotlib.patches import Patch, Rectangle
 
     d = coverage.dims
-    n = coverage.scenario.n_links
     i, j = (int(k) for k in dims)
     if i == j or not (0 <= i < d and 0 <= j < d):
         raise ValueError(
@@ -125,10 +122,22 @@ def plot_coverage(
     point = coverage.center if fixed is None else np.asarray(fixed, dtype=np.float64)
     if point.shape != (d,) or not np.all(np.isfinite(point)):
         raise ValueError(f"plot_coverage: fixed must be a finite ({d},) Init point")
+    if estimate is not None:
+        missing = [k for k in ("fraction", "low", "high", "n_samples") if k not in estimate]
+        if missing:
+            raise ValueError(f"plot_coverage: estimate lacks {', '.join(missing)}")
+    time_ax = None
     if ax is None:
-        fig = Figure(figsize=(8.6, 5.6))
-        ax = fig.add_subplot()
-        fig.subplots_adjust(left=0.09, right=0.68, bottom=0.1, top=0.93)
+        if history is not None:
+            fig = Figure(figsize=(8.6, 8.4))
+            grid = fig.add_gridspec(2, 1, height_ratios=(2.2, 1.0), hspace=0.32)
+            ax = fig.add_subplot(grid[0])
+            time_ax = fig.add_subplot(grid[1])
+            fig.subplots_adjust(left=0.09, right=0.68, bottom=0.07, top=0.95)
+        else:
+            fig = Figure(figsize=(8.6, 5.6))
+            ax = fig.add_subplot()
+            fig.subplots_adjust(left=0.09, right=0.68, bottom=0.1, top=0.93)
     else:
         fig = ax.figure
     lo, hi = coverage.low, coverage.high
@@ -181,7 +190,7 @@ def plot_coverage(
         Rectangle((lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], fill=False, color="k", lw=1.5)
     )
 
-    # the balls
+    # the union of the balls' certified sets: the largest margin over the balls, one contour
     gx = np.linspace(*xr, _GRID)
     gy = np.linspace(*yr, _GRID)
     mx, my = np.meshgrid(gx, gy)
@@ -189,77 +198,50 @@ def plot_coverage(
     z[..., i], z[..., j] = mx, my
     xi = coverage.to_xi(z)
     design = coverage.design
-    link_i, link_j = i % n, j % n
-    m = 2 if coverage.velocity else 1
-    block = np.arange(m)[None, :] * n + np.arange(n)[:, None]
+    margin = np.full(mx.shape, -np.inf)
     for ball, hull in zip(coverage.balls, coverage._bboxes, strict=True):
         # the grid part the ball's set can meet (its Init-slice hull, one grid step wider)
-        sub: tuple[slice, slice] | None = None
-        if hull is not None and all(hull[0][k] <= point[k] <= hull[1][k] for k in others):
-            x0, x1 = np.searchsorted(gx, [hull[0][i], hull[1][i]])
-            y0, y1 = np.searchsorted(gy, [hull[0][j], hull[1][j]])
-            sub = (slice(max(y0 - 1, 0), y1 + 1), slice(max(x0 - 1, 0), x1 + 1))
-            if min(y1 + 1, _GRID) - max(y0 - 1, 0) < 2 or min(x1 + 1, _GRID) - max(x0 - 1, 0) < 2:
-                sub = None
-        if ball.delta > 0 and sub is not None:
-            psi = design.psi(xi[sub], ball.xi0)
-            if psi.min() < ball.delta < psi.max():
-                ax.contour(mx[sub], my[sub], psi, levels=[ball.delta], colors="C0", linewidths=1.2)
-        if ball.deltas is not None:
-            if link_i != link_j:
-                form = _Forms.of_ball(ball, design, m)
-                bound2 = np.asarray(ball.deltas) ** 2
-                rest_ok = all(
-                    _contains_1d(form, k, point[block[k]], bound2[k])
-                    for k in range(n)
-                    if k not in (link_i, link_j)
-                )
-                iv = _interval(form, link_i, i // n, point[block[link_i]], bound2[link_i])
-                jv = _interval(form, link_j, j // n, point[block[link_j]], bound2[link_j])
-                if rest_ok and iv is not None and jv is not None:
-                    ax.add_patch(
-                        Rectangle(
-                            (iv[0], jv[0]), iv[1] - iv[0], jv[1] - jv[0], fill=False,
-                            color="C1", lw=1.2, ls="--",
-                        )
-                    )  # fmt: skip
-            elif sub is not None:
-                links = design.psi_links(xi[sub], ball.xi0)
-                ratio = (links / np.asarray(ball.deltas)).max(axis=-1)
-                if ratio.min() < 1.0 < ratio.max():
-                    ax.contour(mx[sub], my[sub], ratio, levels=[1.0], colors="C1", linewidths=1.2)
-        bb = ball.box_bounds()
-        if bb is not None and max(i, j) < bb[0].shape[0]:
-            blo, bhi = bb
-            inside = all(blo[k] <= point[k] <= bhi[k] for k in others if k < blo.shape[0])
-            inside &= all(point[k] == 0.0 for k in others if k >= blo.shape[0])
-            if inside:
-                ax.add_patch(
-                    Rectangle((blo[i], blo[j]), bhi[i] - blo[i], bhi[j] - blo[j], fill=False,
-                              color="C2", lw=1.0, ls=":")
-                )  # fmt: skip
-        ax.plot(ball.xi0[i], ball.xi0[j], "k+", ms=6)  # Init coordinates lead xi
+        if hull is None or not all(hull[0][k] <= point[k] <= hull[1][k] for k in others):
+            continue
+        x0, x1 = np.searchsorted(gx, [hull[0][i], hull[1][i]])
+        y0, y1 = np.searchsorted(gy, [hull[0][j], hull[1][j]])
+        sub = (slice(max(y0 - 1, 0), y1 + 1), slice(max(x0 - 1, 0), x1 + 1))
+        if min(y1 + 1, _GRID) - max(y0 - 1, 0) < 1 or min(x1 + 1, _GRID) - max(x0 - 1, 0) < 1:
+            continue
+        np.maximum(margin[sub], ball.margin_xi(xi[sub], design), out=margin[sub])
+    if len(coverage.balls) and np.nanmax(margin) > 0.0 > np.nanmin(margin):
+        shown = np.clip(np.nan_to_num(margin, nan=-1.0, neginf=-1.0), -1.0, 1.0)
+        ax.contourf(mx, my, shown, levels=[0.0, 1.0], colors=["C0"], alpha=0.12, zorder=1)
+        ax.contour(mx, my, shown, levels=[0.0], colors="C0", linewidths=1.0, zorder=4)
+    if len(coverage.balls):
+        centres = np.array([ball.xi0[[i, j]] for ball in coverage.balls])  # Init coords lead xi
+        size = 6.0 if centres.shape[0] <= 100 else 3.0
+        ax.plot(centres[:, 0], centres[:, 1], "k+", ms=size, mew=0.6, zorder=5)
 
     if boxes:
-        counts = f"{coverage.n_uncovered} uncovered boxes, {coverage.n_pieces} certified pieces"
+        counts = f"{coverage.n_uncovered} uncovered boxes,\n{coverage.n_pieces} certified pieces"
     else:
         counts = f"{coverage.n_cells} cells"
     cert = coverage.certified_fraction()
-    est = coverage.estimated_fraction(estimate_samples, rng=0)
+    if estimate is None:
+        est = coverage.estimated_fraction(estimate_samples, rng=0)
+        e_frac, e_low, e_high, e_n, conf = (est.fraction, est.low, est.high, est.n_samples,
+                                            est.confidence)  # fmt: skip
+    else:
+        e_frac, e_low, e_high = (float(estimate[k]) for k in ("fraction", "low", "high"))
+        e_n, conf = int(estimate["n_samples"]), float(estimate.get("confidence", 0.95))
     text = (
         f"certified (lower bound): {cert:.4f}\n"
-        f"estimated (Monte Carlo): {est.fraction:.4f}, "
-        f"{100 * est.confidence:g} % CI [{est.low:.4f}, {est.high:.4f}], n = {est.n_samples}\n"
-        f"fractions of all of Init; {len(coverage.balls)} balls, {counts}"
+        f"estimated (Monte Carlo): {e_frac:.4f}\n"
+        f"  {100 * conf:g} % CI [{e_low:.4f}, {e_high:.4f}], n = {e_n}\n"
+        f"fractions of all of Init;\n{len(coverage.balls)} balls, {counts}"
     )
     ax.text(
-        0.01, 0.01, text, transform=ax.transAxes, fontsize=7.5, va="bottom", ha="left",
+        1.02, 0.0, text, transform=ax.transAxes, fontsize=7.5, va="bottom", ha="left",
         bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"},
     )  # fmt: skip
     handles += [
-        Line2D([], [], color="C0", label="ball: psi = delta"),
-        Line2D([], [], color="C1", ls="--", label="per-link set"),
-        Line2D([], [], color="C2", ls=":", label="certified box"),
+        Patch(facecolor=(0.12, 0.47, 0.71, 0.12), edgecolor="C0", label="union of certified sets"),
         Line2D([], [], color="k", lw=1.5, label="Init box"),
         Line2D([], [], color="k", marker="+", ls="", label="ball centre (projected)"),
     ]
@@ -272,13 +254,46 @@ def plot_coverage(
     ax.set_xlabel(_label(coverage, i))
     ax.set_ylabel(_label(coverage, j))
     if title is None:
-        fixed_note = "centre" if fixed is None else "given point"
-        title = f"{coverage.scenario.name}: Init slice through the {fixed_note}"
+        if d == 2:
+            title = f"{coverage.scenario.name}: Init"
+        else:
+            fixed_note = "centre" if fixed is None else "given point"
+            title = f"{coverage.scenario.name}: Init slice through the {fixed_note}"
     ax.set_title(title, fontsize=10)
+    if time_ax is not None:
+        _plot_history(time_ax, history or (), target)
     return fig
 
 
-def _contains_1d(form: tuple[np.ndarray, ...], link: int, u: np.ndarray, bound2: float) -> bool:
-    """Whether link ``link``'s block value ``u`` (m,) satisfies ``f_link(u) <= bound2``."""
-    w = u - form[0][link]
-    return bool(w @ form[1][link] @ w + form[2][link] <= bound2)
+def _plot_history(ax: Any, records: Sequence[Any], target: float | None) -> None:
+    """The certified and estimated fraction of Init against the elapsed time."""
+    t = np.array([float(r.elapsed) for r in records])
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("fraction of Init")
+    ax.set_title("coverage against time", fontsize=10)
+    if t.size == 0:
+        ax.text(0.5, 0.5, "no data yet", transform=ax.transAxes, ha="center", va="center",
+                color="0.4")  # fmt: skip
+        return
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    cert = np.array([float(records[k].certified_fraction) for k in order])
+    ax.step(np.r_[0.0, t], np.r_[0.0, cert], where="post", color="C0",
+            label="certified (lower bound)")  # fmt: skip
+    est = [(t[m], records[k].estimated_fraction, getattr(records[k], "estimated_ci", None))
+           for m, k in enumerate(order) if getattr(records[k], "estimated_fraction", None)
+           is not None]  # fmt: skip
+    if est:
+        te = np.array([e[0] for e in est])
+        fe = np.array([float(e[1]) for e in est])
+        ax.plot(te, fe, ".-", color="C1", ms=3, lw=0.8, label="estimated (Monte Carlo)")
+        ci = [e for e in est if e[2] is not None]
+        if ci:
+            ax.fill_between([e[0] for e in ci], [float(e[2][0]) for e in ci],
+                            [float(e[2][1]) for e in ci], color="C1", alpha=0.2, lw=0,
+                            label="estimate's 95 % CI")  # fmt: skip
+    if target is not None:
+        ax.axhline(float(target), color="0.4", ls="--", lw=0.8, label=f"target {target:g}")
+    ax.set_ylim(0.0, 1.02)
+    ax.set_xlim(0.0, max(float(t[-1]), 1e-9) * 1.02)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=7.5)
