@@ -90,7 +90,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[ComparisonConfig, Path]:
     try:
         seeds = tuple(int(s) for s in str(get("seeds")).split(",") if s.strip())
     except ValueError:
-        raise ValueError(f"--seed: comma-separated integers, got {args.seeds!r}") from None
+        raise ValueError(f"--seed/--seeds: comma-separated integers, got {args.seeds!r}") from None
     workers = get("workers")
     workers = int(workers) if workers is not None else (os.cpu_count() or 1)
     executor = get("executor")

@@ -62,7 +62,7 @@ def test_synthesize_writes_every_file(synthesized):
     from PIL import Image
 
     with Image.open(out / "rollout.gif") as im:
-        assert im.size == (200, 200) and im.n_frames == 60
+        assert min(im.size) >= 480 and im.n_frames == 60
     rep = json.loads((out / "report.json").read_text())
     keys = ("settings", "records", "stop_reason", "certified_fraction", "estimated", "wall_time",
             "stage_times", "n_demonstrations", "n_successes", "files")  # fmt: skip

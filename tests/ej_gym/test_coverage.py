@@ -1020,3 +1020,67 @@ def test_min_gain_skips_splintering_cuts_and_stays_exact(presets, velocity):
     assert_monte_carlo(coarse)
     with pytest.raises(ValueError, match="min_gain"):
         Coverage(sc, min_gain=1.5)
+
+
+class _Record:
+    """A synthesis record's fields the coverage-against-time panel reads."""
+
+    def __init__(self, elapsed, certified, estimated=None, ci=None):
+        self.elapsed, self.certified_fraction = elapsed, certified
+        self.estimated_fraction, self.estimated_ci = estimated, ci
+
+
+def test_plot_coverage_shows_the_given_estimate_and_the_coverage_against_time(planar):
+    """The figure states the report's estimate (not a fresh sample), titles a 2-D Init as Init
+    (no "slice through the centre"), and draws the certified and estimated fraction against
+    time from the records."""
+    from ej_gym.plotting.coverage_plot import plot_coverage
+
+    cov = Coverage(planar, balls=boxed_balls(planar, 5, rng=2))
+    estimate = {"fraction": 0.4321, "low": 0.42, "high": 0.44, "n_samples": 20000,
+                "confidence": 0.95}  # fmt: skip
+    records = [_Record(0.5, 0.1, 0.12, (0.1, 0.14)), _Record(1.5, 0.3), _Record(2.5, 0.5, 0.52,
+               (0.5, 0.54))]  # fmt: skip
+    fig = plot_coverage(cov, estimate=estimate, history=records, target=0.99)
+    slice_ax, time_ax = fig.axes
+    text = " ".join(t.get_text() for t in slice_ax.texts)
+    assert "0.4321" in text and "n = 20000" in text
+    assert f"{cov.certified_fraction():.4f}" in text
+    assert slice_ax.get_title() == "planar-2r: Init" and "slice" not in slice_ax.get_title()
+    lines = {line.get_label(): line for line in time_ax.get_lines()}
+    step = lines["certified (lower bound)"]
+    np.testing.assert_allclose(step.get_xdata(), [0.0, 0.5, 1.5, 2.5])
+    np.testing.assert_allclose(step.get_ydata(), [0.0, 0.1, 0.3, 0.5])
+    np.testing.assert_allclose(lines["estimated (Monte Carlo)"].get_ydata(), [0.12, 0.52])
+    assert time_ax.get_xlabel() == "time (s)"
+    with pytest.raises(ValueError, match="estimate lacks"):
+        plot_coverage(cov, estimate={"fraction": 0.5})
+    empty = plot_coverage(cov, estimate=estimate, history=[])
+    assert "no data yet" in [t.get_text() for t in empty.axes[1].texts]
+
+
+def test_plot_coverage_draws_one_union_outline_however_many_balls(planar, monkeypatch):
+    """The balls' certified sets are drawn as one union (one contour call), so the figure's work
+    grows linearly with the balls and hundreds of them stay readable; the union contour lies
+    inside the axes."""
+    from matplotlib.axes import Axes
+
+    from ej_gym.plotting.coverage_plot import plot_coverage
+
+    calls = []
+    original = Axes.contour
+
+    def counting(self, *args, **kwargs):
+        calls.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Axes, "contour", counting)
+    for k in (3, 300):
+        calls.clear()
+        cov = Coverage(planar, balls=boxed_balls(planar, k, rng=3, scale=0.1))
+        fig = plot_coverage(cov, estimate={"fraction": 0.5, "low": 0.4, "high": 0.6,
+                                           "n_samples": 10})  # fmt: skip
+        assert len(calls) <= 1, k
+        ax = fig.axes[0]
+        legend = ax.get_legend()
+        assert "union of certified sets" in [t.get_text() for t in legend.get_texts()]

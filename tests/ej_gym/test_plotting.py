@@ -50,3 +50,34 @@ def test_invalid_certificate_figure(certified):
     assert not bad.valid
     fig = certificate_figure(sc, bad)
     assert len(fig.axes) == 3
+
+
+def test_rollout_frames_are_large_and_state_the_certificate(certified):
+    """The rollout animation's frames: at least 480 px, labelled with the certificate's own
+    numbers (delta, the box half-widths, what binds)."""
+    from ej_gym.plotting.animation import certificate_lines, rollout_frames
+
+    sc, cert = certified
+    lines = certificate_lines(cert)
+    assert lines[0] == f"certified: delta = {cert.delta:.4g}"
+    text = "\n".join(lines)
+    assert f"binding: {cert.binding}" in text
+    if cert.box is not None:
+        assert f"max {float(np.max(cert.box)):.3g}" in text
+        assert f"min {float(np.min(cert.box)):.3g}" in text
+    frames = rollout_frames(sc, cert, n_frames=2)
+    assert len(frames) == 2 and frames[0].shape == (480, 480, 3)
+    plain = rollout_frames(sc, cert, n_frames=2, info=False)
+    # the text panel changes the top-left corner only
+    diff = np.any(frames[0] != plain[0], axis=-1)
+    rows, cols = np.nonzero(diff)
+    assert rows.size and rows.max() < 480 // 2 and cols.min() < 20
+
+
+def test_certificate_lines_of_an_invalid_certificate(certified):
+    import dataclasses
+
+    from ej_gym.plotting.animation import certificate_lines
+
+    _, cert = certified
+    assert certificate_lines(dataclasses.replace(cert, valid=False)) == ["certificate: not valid"]

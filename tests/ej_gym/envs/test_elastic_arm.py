@@ -382,3 +382,34 @@ def test_vector_env_bad_inputs():
         ElasticArmVectorEnv(num_envs=0)
     with pytest.raises(ValueError, match="seed: expected 2 seeds"):
         venv.reset(seed=[1, 2, 3])
+
+
+def test_vector_env_renders_one_frame_per_arm_as_the_single_envs_do():
+    """``make_vec(..., vectorization_mode="vector_entry_point", render_mode="rgb_array")``
+    renders as Gymnasium's SyncVectorEnv: a tuple of frames, arm i's equal to single env i's."""
+    b, size = 3, 96
+    venv = gym.make_vec(
+        ENV_ID, num_envs=b, vectorization_mode="vector_entry_point", render_mode="rgb_array",
+        render_size=size, scenario="planar-2r",
+    )  # fmt: skip
+    singles = [ElasticArmEnv("planar-2r", render_mode="rgb_array", render_size=size)
+               for _ in range(b)]  # fmt: skip
+    venv.reset(seed=4)
+    for i, e in enumerate(singles):
+        e.reset(seed=4 + i)
+    acts = np.random.default_rng(0).uniform(-1, 1, (5, b, 2)).astype(np.float32)
+    for a in acts:
+        venv.step(a)
+        for i, e in enumerate(singles):
+            e.step(a[i])
+    frames = venv.render()
+    assert isinstance(frames, tuple) and len(frames) == b
+    for i, e in enumerate(singles):
+        assert frames[i].shape == (size, size, 3) and frames[i].dtype == np.uint8
+        np.testing.assert_array_equal(frames[i], e.render())
+    assert not np.array_equal(frames[0], frames[1])
+    venv.close()
+    with pytest.raises(ValueError, match="render_mode"):
+        ElasticArmVectorEnv(2, render_mode="human")
+    with pytest.warns(UserWarning, match="without specifying any render mode"):
+        assert ElasticArmVectorEnv(2).render() is None
