@@ -4,7 +4,7 @@ an OMPL benchmark database for Planner Arena (:mod:`planners.compare`; also ``ej
 
     python scripts/compare_planners.py --test --out out/compare-test
     python scripts/compare_planners.py --scenario paper-5r --demonstrators rrt,rrtconnect,prm \
-        --samples 30 --synthesis-time 60 --out docs/comparison
+        --samples 30 --time-limit 60 --out docs/comparison
 
 Rerunning with the same ``--out`` resumes an interrupted comparison.
 """
