@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import logging
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -121,6 +122,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     configure_output(args)
+    options = {k: v for k, v in vars(args).items() if k != "func"}
+    logging.getLogger(__name__).debug("ej-gym %s: options %s", args.command, options)
     try:
         return int(args.func(args))
     except KeyboardInterrupt:

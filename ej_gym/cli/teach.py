@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ej_gym.cli.common import nonnegative_int, positive_float, positive_int
+from ej_gym.cli.common import emit_json, nonnegative_int, positive_float, positive_int
 
 __all__ = ["add_parser", "run"]
 
@@ -20,6 +20,7 @@ def run(args: argparse.Namespace) -> int:
         args.scenario, out=args.out, controller=args.controller, replay=args.replay,
         random_start=args.random_start, seed=args.seed, fps=args.fps,
         max_frames=args.max_frames, screenshot=args.screenshot,
+        summary=(lambda data: emit_json("teach", 0, data)) if args.json else None,
     )  # fmt: skip
 
 

@@ -37,9 +37,11 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import logging
 import math
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +50,8 @@ import numpy as np
 from ej_gym.rendering import BACKGROUND as ARM_BACKGROUND
 from ej_gym.rendering import ArmRenderer, import_pygame, no_display_configured
 from ej_gym.teach.session import JOINT_LIMIT, TeachResult, TeachSession
+
+_LOG = logging.getLogger(__name__)
 
 __all__ = [
     "ARM_SIZE",
@@ -825,8 +829,10 @@ def run_teach(
     fps: float = 60.0,
     max_frames: int | None = None,
     screenshot: str | Path | None = None,
+    summary: Callable[[dict[str, Any]], None] | None = None,
 ) -> int:
-    """``ej-gym teach``: open the window on a scenario and run it until the user quits.
+    """``ej-gym teach``: open the window on a scenario and run it until the user quits. Its
+    report lines go to this module's logger (level INFO).
 
     Args:
         scenario: a preset name or TOML file.
@@ -839,6 +845,9 @@ def run_teach(
         fps: frame rate cap.
         max_frames: stop after this many frames (headless runs, screenshots).
         screenshot: save the last frame there (PNG).
+        summary: called at the end with the session's summary (``scenario``, ``out``,
+            ``frames``, ``n_demonstrations``, ``balls_added``, ``n_balls``, ``saved``,
+            ``screenshot``), as ``ej-gym teach --json`` prints it.
 
     Returns:
         0. On quitting, unsaved demonstrations are saved to ``out``.
@@ -876,27 +885,36 @@ def run_teach(
         session.load_demonstration(rec.demonstrations[-1])
     out_dir = Path(out) if out is not None else Path("out") / f"teach-{sc.name}"
     app = TeachApp(session, out_dir=out_dir, fps=fps)
-    print(f"ej-gym teach: scenario {sc.name} (N = {sc.n_links}); {len(session.controller)} "
-          f"ball(s) loaded; saving to {out_dir}")  # fmt: skip
+    _LOG.info(f"ej-gym teach: scenario {sc.name} (N = {sc.n_links}); "
+              f"{len(session.controller)} ball(s) loaded; saving to {out_dir}")  # fmt: skip
     try:
         app.open()
         if replay is not None:
             app.action("certify")
-            print(f"  replayed {replay}: {session.message}")
+            _LOG.info(f"  replayed {replay}: {session.message}")
         frames = app.run(max_frames=max_frames, screenshot=screenshot)
     finally:
         app.close()
     if screenshot is not None:
-        print(f"  screenshot written to {screenshot}")
+        _LOG.info(f"  screenshot written to {screenshot}")
     taught = len(session.controller) - session.n_loaded
     n_demos = len(session.demonstrations)
-    print(f"  {frames} frames; {n_demos} demonstration(s) certified (valid or not), {taught} "
-          f"ball(s) added; the controller has {len(session.controller)}")  # fmt: skip
+    _LOG.info(f"  {frames} frames; {n_demos} demonstration(s) certified (valid or not), "
+              f"{taught} ball(s) added; the controller has {len(session.controller)}")  # fmt: skip
+    saved: list[str] = []
     if session.unsaved:
         files = session.save(out_dir)
-        print(
+        saved = [str(p) for p in (files.controller, files.waypoints) if p]
+        _LOG.info(
             f"  saved {files.controller}" + (f" and {files.waypoints}" if files.waypoints else "")
         )
     if len(session.controller):
-        print(f"  check it: ej-gym verify {out_dir / 'controller.npz'}")
+        _LOG.info(f"  check it: ej-gym verify {out_dir / 'controller.npz'}")
+    if summary is not None:
+        summary({
+            "scenario": sc.name, "out": str(out_dir), "frames": int(frames),
+            "n_demonstrations": n_demos, "balls_added": taught,
+            "n_balls": len(session.controller), "saved": saved,
+            "screenshot": None if screenshot is None else str(screenshot),
+        })  # fmt: skip
     return 0

@@ -262,3 +262,32 @@ def test_tube_renders_in_the_env(paper, witness):
     plain = env.render()
     env.render_tube = (poses, radii * 5)
     assert not np.array_equal(env.render(), plain)
+
+
+def test_solver_chatter_never_reaches_the_user(paper, witness, monkeypatch):
+    """cvxpy's "Solution may be inaccurate" warning from the per-link radii's solve is silenced
+    (the solver's point is verified and shrunk to exact feasibility afterwards), and the radii
+    are still found."""
+    import warnings
+
+    import cvxpy as cp
+
+    solve = cp.Problem.solve
+    calls = []
+
+    def chatty(self, *args, **kwargs):
+        calls.append(1)
+        warnings.warn(
+            "Solution may be inaccurate. Try another solver, adjusting the solver settings, or "
+            "solve with verbose=True for more information.",
+            UserWarning,
+            stacklevel=2,
+        )
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(cp.Problem, "solve", chatty)
+    x0, v, _ = witness
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cert = certify_rollout(paper, x0, v, per_link=True)
+    assert calls and cert.valid and cert.deltas is not None and np.all(cert.deltas > 0)

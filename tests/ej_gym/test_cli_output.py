@@ -137,6 +137,14 @@ def test_demo_json_and_quiet(capsys):
     assert capsys.readouterr().out == ""  # --quiet: no report lines
 
 
+def test_verbose_shows_debug_messages(capsys):
+    assert main(["demo", "--scenario", "", "--horizon", "1", "--duration", "0.5", "-v"]) == 0
+    out = capsys.readouterr().out
+    assert "ej-gym demo: options" in out and "ej-gym demo: arm paper-5r" in out
+    assert main(["demo", "--scenario", "", "--horizon", "1", "--duration", "0.5"]) == 0
+    assert "options" not in capsys.readouterr().out
+
+
 def test_verbose_and_quiet_set_the_library_log_level():
     for flags, level in (({}, logging.INFO), ({"quiet": True}, logging.WARNING),
                          ({"verbose": True}, logging.DEBUG)):  # fmt: skip

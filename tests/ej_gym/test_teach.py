@@ -564,8 +564,14 @@ def test_cli_teach_headless_replays_extends_and_saves(taught, tmp_path, paper, c
     assert "already in the controller as ball 0" in capsys.readouterr().out
     assert not (out / "controller.npz").exists()
     rc = main(["teach", "--replay", str(taught["out"] / "waypoints.json"), "--out", str(out),
-               "--max-frames", "2"])  # fmt: skip
+               "--max-frames", "2", "--json"])  # fmt: skip
     assert rc == 0
+    from tests.ej_gym.test_cli_output import check_against_docs
+
+    summary = json.loads(capsys.readouterr().out)  # --json: stdout holds the summary alone
+    check_against_docs("teach", summary)
+    assert summary["frames"] == 2 and summary["balls_added"] == 1 == summary["n_balls"]
+    assert str(out / "controller.npz") in summary["saved"]
     ctrl = CertifiedController.load(out / "controller.npz", paper)
     assert ctrl == CertifiedController.load(taught["out"] / "controller.npz", paper)
     assert main(["teach", "--scenario", "paper-5r", "--controller", str(tmp_path / "no.npz"),
