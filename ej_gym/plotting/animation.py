@@ -89,12 +89,14 @@ def rollout_frames(
     renderer = ArmRenderer(scenario, width=int(size), height=int(size))
     frames = []
     numbers = certificate_lines(certificate) if info else []
-    if info and tube and certificate.valid:
-        numbers.append("orange band: certified tube")
     try:
         for m in picks:
             pose = None if poses is None else (poses[m], radii[m])
-            text = [f"t = {certificate.times[m]:.2f} s", *numbers] if info else None
+            text = None
+            if info:
+                text = [f"t = {certificate.times[m]:.2f} s", *numbers]
+                if pose is not None:  # the orange band's width: the proven deviation bound
+                    text.append(f"certified tube (orange): tip within {radii[m][-1]:.3g} m")
             frames.append(
                 renderer.render(q[m], trail=ee[: m + 1], tube=pose, info_text=text)  # type: ignore[arg-type]
             )
