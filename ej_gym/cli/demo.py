@@ -147,7 +147,7 @@ def _certify_witness(args: argparse.Namespace) -> dict[str, Any]:
     if cert.valid:
         link = f", link {cert.binding_link + 1}" if cert.binding == "unsafe" else ""
         say(f"    enters Goal at {cert.goal_time:.2f} s, arrival time {cert.arrival_time:.2f} s,"
-              f" binding: {cert.binding} at {cert.binding_time:.2f} s{link}")  # fmt: skip
+            f" binding: {cert.binding} at {cert.binding_time:.2f} s{link}")  # fmt: skip
         cov = Coverage(sc)
         cov.add(cert.ball())
         est = cov.estimated_fraction(n_samples=20000)
@@ -155,8 +155,8 @@ def _certify_witness(args: argparse.Namespace) -> dict[str, Any]:
         summary["estimated"] = {"fraction": est.fraction, "low": est.low, "high": est.high,
                                 "n_samples": est.n_samples}  # fmt: skip
         say(f"    Init covered by this one ball: certified (lower bound) "
-              f"{cov.certified_fraction():.4f}; estimated (Monte Carlo) {est.fraction:.4f} "
-              f"[{est.low:.4f}, {est.high:.4f}] 95 % CI")  # fmt: skip
+            f"{cov.certified_fraction():.4f}; estimated (Monte Carlo) {est.fraction:.4f} "
+            f"[{est.low:.4f}, {est.high:.4f}] 95 % CI")  # fmt: skip
     if args.out:
         import matplotlib
 

@@ -189,7 +189,7 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     say(f"ej-gym synthesize: scenario {sc.name} (N = {sc.n_links}), target certified coverage "
-          f"{args.target}")  # fmt: skip
+        f"{args.target}")  # fmt: skip
     demonstrator, description = make_demonstrator(args.demonstrator, sc, args.plan_time)
     say(f"  demonstrator: {description}")
     executor = args.executor
@@ -204,15 +204,15 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         budget.append(f"{time_limit:g} s")
     pieces = "box, per-link and single ball" if args.per_link else "box and single ball"
     say(f"  executor: {executor}, {workers} worker(s) per round; seed {args.seed}; budget: "
-          f"{' or '.join(budget) or 'none'}; certificate: {pieces}; strategy "
-          f"{args.strategy}; design {sc.design.method} (alpha {sc.design.alpha:g}, P_11 "
-          f"{float(sc.design.P[0, 0, 0]):.3f})")  # fmt: skip
+        f"{' or '.join(budget) or 'none'}; certificate: {pieces}; strategy "
+        f"{args.strategy}; design {sc.design.method} (alpha {sc.design.alpha:g}, P_11 "
+        f"{float(sc.design.P[0, 0, 0]):.3f})")  # fmt: skip
     cli_args = {
         k: v for k, v in vars(args).items() if k not in ("func", "quiet", "verbose", "json")
     }
     if resume is not None:
         say(f"  resuming the run in {out} ({len(resume[1].get('records', []))} demonstrations "
-              "recorded)")  # fmt: skip
+            "recorded)")  # fmt: skip
         if resume[0].scenario.fingerprint() != sc.fingerprint():
             raise ValueError(f"--resume: {out} holds a run of another scenario")
 
@@ -236,12 +236,12 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
     est = report.estimated
     reached = "reached" if report.target_reached else "NOT reached"
     say(f"  stopped: {report.stop_message} after {report.n_demonstrations} demonstrations "
-          f"({report.n_successes} certified, {report.n_failures} failed) in "
-          f"{report.wall_time:.1f} s")  # fmt: skip
+        f"({report.n_successes} certified, {report.n_failures} failed) in "
+        f"{report.wall_time:.1f} s")  # fmt: skip
     say(f"  certified coverage (lower bound): {report.certified_fraction:.4f}; target "
-          f"{args.target} {reached}")  # fmt: skip
+        f"{args.target} {reached}")  # fmt: skip
     say(f"  estimated coverage (Monte Carlo, {est['n_samples']} samples): {est['fraction']:.4f} "
-          f"[{est['low']:.4f}, {est['high']:.4f}] 95 % CI")  # fmt: skip
+        f"[{est['low']:.4f}, {est['high']:.4f}] 95 % CI")  # fmt: skip
     files = write_outputs(out, sc, ctrl, report, cov, description)
     rep["files"] = {k: str(v) for k, v in files.items()}
     rep["demonstrator_description"] = description
