@@ -11,13 +11,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ej_gym.cli.common import (
-    add_output_options,
-    configure_output,
-    emit_json,
-    progress_enabled,
-    say,
-)
 from planners.compare.config import ComparisonConfig
 from planners.compare.runner import run_comparison
 
@@ -44,6 +37,8 @@ _FULL_DEFAULTS = {
 
 def build_parser(prog: str = "compare_planners.py") -> argparse.ArgumentParser:
     """The command line of ``scripts/compare_planners.py`` and ``ej-gym compare``."""
+    from ej_gym.cli.common import add_output_options  # here: importing planners.compare stays light
+
     p = argparse.ArgumentParser(
         prog=prog,
         description="Compare demonstrators on a scenario: per-demonstration metrics over Init "
@@ -81,6 +76,8 @@ def build_parser(prog: str = "compare_planners.py") -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> tuple[ComparisonConfig, Path]:
     """The :class:`ComparisonConfig` and output folder of parsed arguments."""
+    from ej_gym.cli.common import progress_enabled
+
     defaults = _TEST_DEFAULTS if args.test else _FULL_DEFAULTS
 
     def get(name: str) -> Any:
@@ -121,6 +118,8 @@ def config_from_args(args: argparse.Namespace) -> tuple[ComparisonConfig, Path]:
 def main(argv: Sequence[str] | None = None, prog: str = "compare_planners.py") -> int:
     """Run the comparison command line; 0 on success, 2 on bad input (printed). With
     ``--json`` stdout holds one JSON object, the comparison's summary (``docs/cli.md``)."""
+    from ej_gym.cli.common import configure_output, emit_json, say
+
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser(prog).parse_args(argv)
     configure_output(args)

@@ -80,9 +80,12 @@ def test_synthesize_writes_every_file(synthesized):
 
 def test_verify_succeeds_on_the_synthesized_controller(synthesized):
     out, _ = synthesized
-    proc = ej_gym("verify", str(out / "controller.npz"), "--samples", "30")
+    proc = ej_gym("verify", str(out / "controller.npz"), "--samples", "30", "--json")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "30/30 succeeded" in proc.stdout
+    # --json: the report lines on stderr, stdout (the whole process's) one JSON object
+    assert "30/30 succeeded" in proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["command"] == "verify" and summary["n_succeeded"] == 30 == summary["n_samples"]
 
 
 def test_verify_rejects_a_corrupted_controller(synthesized, tmp_path):
