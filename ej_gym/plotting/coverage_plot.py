@@ -215,7 +215,7 @@ def plot_coverage(
         ax.contour(mx, my, shown, levels=[0.0], colors="C0", linewidths=1.0, zorder=4)
     if len(coverage.balls):
         centres = np.array([ball.xi0[[i, j]] for ball in coverage.balls])  # Init coords lead xi
-        size = 6.0 if centres.shape[0] <= 100 else 3.0
+        size = 6.0 if centres.shape[0] <= 100 else (3.0 if centres.shape[0] <= 500 else 1.5)
         ax.plot(centres[:, 0], centres[:, 1], "k+", ms=size, mew=0.6, zorder=5)
 
     if boxes:
