@@ -168,6 +168,59 @@ class BoxCertificate(NamedTuple):
     n_rows: int
 
 
+@numba.njit(cache=True)
+def _tube(phi, ehalf, blocks, z, w_right, w_left, h, off, tol):
+    """The tube terms of (B1)-(B3) per sub-sample and joint, each (M, N): the exact tube
+    ``|Phi11|``, ``|Phi12|``, ``|(Phi z)_1| + tol sum_{c >= off} |Phi_1c|`` and its window bound
+    ``b11, b12`` (``sup |Phi_1c|`` on the window, (B2)) with the fixed part ``d0`` (the window's
+    ``|(Phi z)_1|`` bound, the off-slice term and the nominal's motion (B3))."""
+    m_all = phi.shape[0]
+    n = phi.shape[1]
+    b11e = np.empty((m_all, n))
+    b12e = np.empty((m_all, n))
+    fe = np.empty((m_all, n))
+    b11 = np.empty((m_all, n))
+    b12 = np.empty((m_all, n))
+    d0 = np.empty((m_all, n))
+    pz = np.empty(4)
+    win = np.empty(4)
+    for m in range(m_all):
+        for j in range(n):
+            for a in range(4):
+                acc = 0.0
+                for b in range(4):
+                    acc += phi[m, j, a, b] * z[j, b]
+                pz[a] = acc
+            for c in range(4):
+                acc = abs(phi[m, j, 0, c])
+                for i in range(4):
+                    acc += ehalf[j, 0, i] * abs(phi[m, j, i, c])
+                win[c] = acc
+            b11e[m, j] = abs(phi[m, j, 0, 0])
+            b12e[m, j] = abs(phi[m, j, 0, 1])
+            exact_off = 0.0
+            window_off = 0.0
+            for c in range(off, 4):
+                exact_off += abs(phi[m, j, 0, c])
+                window_off += win[c]
+            fe[m, j] = abs(pz[0]) + tol * exact_off
+            b11[m, j] = win[0]
+            b12[m, j] = win[1]
+            grow = 0.0
+            for a in range(4):
+                grow += ehalf[j, 0, a] * abs(pz[a])
+            fbar = abs(pz[0]) + grow + tol * window_off
+            # (B3): |ddq_j| on each half window, y = xi' = (dq, ddq, dddq, w)
+            right = ehalf[j, 1, 3] * abs(w_right[m, j])
+            left = ehalf[j, 1, 3] * abs(w_left[m, j])
+            for a in range(3):
+                right += ehalf[j, 1, a] * abs(blocks[m, j, a + 1])
+                left += ehalf[j, 1, a] * abs(blocks[m, j, a + 1])
+            accel = abs(blocks[m, j, 2]) + max(right, left)
+            d0[m, j] = 0.5 * h * abs(blocks[m, j, 1]) + 0.125 * h * h * accel + fbar
+    return b11e, b12e, fe, b11, b12, d0
+
+
 # -- geometry rows (B4-B5) -------------------------------------------------------------------------
 
 
@@ -269,6 +322,27 @@ def _closest_pair(ax, ay, bx, by, verts, start, stop):
 
 
 @numba.njit(cache=True)
+def _grow_int(a, size):
+    out = np.empty(size, np.int64)
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
+def _grow_float(a, size):
+    out = np.empty(size)
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
+def _grow_rows(a, size):
+    out = np.zeros((size, a.shape[1]))
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
 def _obstacle_rows(
     q, dq, half_h, lengths, half_widths, table, verts, d0, b11, b12, cap_h, cap_k, epsilon, m_stop,
     stride,
@@ -278,7 +352,7 @@ def _obstacle_rows(
     ``(count, first_infeasible, sample, link, s, G, c)`` (the first ``count`` entries are valid)."""
     n = lengths.shape[0]
     n_obst = table.shape[0]
-    size = max(1, m_stop * n * n_obst * 2)
+    size = 256
     out_m = np.empty(size, np.int64)
     out_k = np.empty(size, np.int64)
     out_s = np.empty(size)
@@ -354,6 +428,14 @@ def _obstacle_rows(
                         signed += cj * dq[m, j]
                         unsigned += abs(cj * dq[m, j])
                     g += half_h * (unsigned - abs(signed))
+                    if count == size:  # grow the output (rows that hold at the caps are few)
+                        size *= 2
+                        out_m = _grow_int(out_m, size)
+                        out_k = _grow_int(out_k, size)
+                        out_s = _grow_float(out_s, size)
+                        out_g = _grow_float(out_g, size)
+                        out_c = _grow_rows(out_c, size)
+                        out_w = _grow_rows(out_w, size)
                     lin0 = 0.0
                     lincap = 0.0
                     quad0 = 0.0
@@ -491,42 +573,174 @@ def _split(x: np.ndarray, n: int, velocity: bool) -> tuple[np.ndarray, np.ndarra
     return x[:n], (x[n:] if velocity else np.zeros(n))
 
 
+@numba.njit(cache=True)
+def _row_scales(g, c, w, d0, b11, b12, h, k):
+    """Per row, the largest ``t >= 0`` with the row holding at ``t (h, k)`` (inf when unbounded):
+    the row is ``alpha + beta t + gamma t^2 <= g`` with ``alpha, beta, gamma >= 0``, so ``t`` is
+    the positive root ``2 slack / (beta + sqrt(beta^2 + 4 gamma slack))``, ``slack = g - alpha``
+    (0 when ``slack <= 0``)."""
+    rows, n = c.shape
+    out = np.empty(rows)
+    for r in range(rows):
+        cum0 = 0.0
+        cum1 = 0.0
+        alpha = 0.0
+        beta = 0.0
+        gamma = 0.0
+        for j in range(n):
+            e0 = d0[r, j]
+            e1 = b11[r, j] * h[j] + b12[r, j] * k[j]
+            cum0 += e0
+            cum1 += e1
+            alpha += c[r, j] * e0 + w[r, j] * cum0 * cum0
+            beta += c[r, j] * e1 + 2.0 * w[r, j] * cum0 * cum1
+            gamma += w[r, j] * cum1 * cum1
+        slack = g[r] - alpha
+        if slack <= 0.0:
+            out[r] = 0.0
+            continue
+        den = beta + math.sqrt(beta * beta + 4.0 * gamma * slack)
+        out[r] = 2.0 * slack / den if den > 0.0 else np.inf
+    return out
+
+
 def _scales(rows: _Rows, x: np.ndarray, n: int, velocity: bool) -> np.ndarray:
     """Largest ``t >= 0`` with every row holding at ``t x`` (per row; inf when unbounded)."""
     h, k = _split(x, n, velocity)
-    d1 = rows.b11 * h + rows.b12 * k
-    big0 = np.cumsum(rows.d0, axis=1)
-    big1 = np.cumsum(d1, axis=1)
-    alpha = np.sum(rows.c * rows.d0, axis=1) + np.sum(rows.w * big0 * big0, axis=1)
-    beta = np.sum(rows.c * d1, axis=1) + 2.0 * np.sum(rows.w * big0 * big1, axis=1)
-    gamma = np.sum(rows.w * big1 * big1, axis=1)
-    slack = rows.g - alpha
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = 2.0 * slack / (beta + np.sqrt(beta * beta + 4.0 * gamma * np.maximum(slack, 0.0)))
-    t = np.where(slack <= 0.0, 0.0, t)
-    return np.where(np.isnan(t), np.inf, t)
+    return _row_scales(
+        rows.g, rows.c, rows.w, rows.d0, rows.b11, rows.b12, np.ascontiguousarray(h),
+        np.ascontiguousarray(k),
+    )  # fmt: skip
 
 
-def _values(rows: _Rows, x: np.ndarray, n: int, velocity: bool, second: bool):
-    """Row values ``g_r(x)``, gradients (K, dim) and (with ``second``) Hessians (K, dim, dim)."""
-    h, k = _split(x, n, velocity)
-    d = rows.d0 + rows.b11 * h + rows.b12 * k
-    big = np.cumsum(d, axis=1)
-    val = np.sum(rows.c * d, axis=1) + np.sum(rows.w * big * big, axis=1)
-    u = rows.c + 2.0 * np.cumsum((rows.w * big)[:, ::-1], axis=1)[:, ::-1]
-    grad = u * rows.b11
-    if velocity:
-        grad = np.concatenate([grad, u * rows.b12], axis=1)
-    if not second:
-        return val, grad, None
-    tail = 2.0 * np.cumsum(rows.w[:, ::-1], axis=1)[:, ::-1]  # 2 sum_{i >= j} W_i
-    idx = np.maximum(np.arange(n)[:, None], np.arange(n)[None, :])
-    omega = tail[:, idx]  # (K, N, N)
-    jac = rows.b11 if not velocity else np.concatenate([rows.b11, rows.b12], axis=1)
-    if velocity:
-        omega = np.tile(omega, (1, 2, 2))
-    hess = jac[:, :, None] * omega * jac[:, None, :]
-    return val, grad, hess
+@numba.njit(cache=True)
+def _merit(g, c, w, d0, b11, b12, x, cap, idx, n, vel, mu):
+    """The barrier objective ``-sum log x - mu (sum log slack + sum log (cap - x))`` over the
+    active dims ``idx`` (inf outside the strictly feasible set)."""
+    total = 0.0
+    for a in idx:
+        if x[a] <= 0.0 or x[a] >= cap[a]:
+            return np.inf
+        total -= math.log(x[a]) + mu * math.log(cap[a] - x[a])
+    for r in range(g.shape[0]):
+        cum = 0.0
+        val = 0.0
+        for j in range(n):
+            d = d0[r, j] + b11[r, j] * x[j] + (b12[r, j] * x[n + j] if vel else 0.0)
+            cum += d
+            val += c[r, j] * d + w[r, j] * cum * cum
+        slack = g[r] - val
+        if slack <= 0.0:
+            return np.inf
+        total -= mu * math.log(slack)
+    return total
+
+
+@numba.njit(cache=True)
+def _barrier_newton(g, c, w, d0, b11, b12, x0, cap, idx, n, vel, mus):
+    """Approximately maximise ``sum log x`` (dims ``idx``) s.t. the rows and ``x <= cap`` from the
+    strictly feasible ``x0``, by a damped log-barrier Newton method (Cholesky steps, Armijo
+    backtracking), 12 steps at most per barrier weight. Returns a point (not trusted)."""
+    rows = g.shape[0]
+    dims = idx.shape[0]
+    x = x0.copy()
+    pos = np.full(2 * n, -1)  # active position of each dim (-1: fixed at 0)
+    for a in range(dims):
+        pos[idx[a]] = a
+    d = np.empty(n)
+    cum = np.empty(n)
+    u = np.empty(n)
+    tail = np.empty(n)
+    jac = np.empty(dims)
+    slot = np.empty(dims, np.int64)  # joint of each active dim
+    for a in range(dims):
+        slot[a] = idx[a] % n
+    for mu in mus:
+        for _ in range(12):
+            grad = np.zeros(dims)
+            hmat = np.zeros((dims, dims))
+            for r in range(rows):
+                acc = 0.0
+                val = 0.0
+                for j in range(n):
+                    d[j] = d0[r, j] + b11[r, j] * x[j] + (b12[r, j] * x[n + j] if vel else 0.0)
+                    acc += d[j]
+                    cum[j] = acc
+                    val += c[r, j] * d[j] + w[r, j] * acc * acc
+                slack = g[r] - val
+                # u_j = d val / d d_j = c_j + 2 sum_{i >= j} W_i Phi_i; tail_j = 2 sum_{i >= j} W_i
+                run_u = 0.0
+                run_t = 0.0
+                for j in range(n - 1, -1, -1):
+                    run_u += 2.0 * w[r, j] * cum[j]
+                    run_t += 2.0 * w[r, j]
+                    u[j] = c[r, j] + run_u
+                    tail[j] = run_t
+                for a in range(dims):
+                    j = slot[a]
+                    jac[a] = b11[r, j] if idx[a] < n else b12[r, j]
+                inv = 1.0 / slack
+                for a in range(dims):
+                    ga = u[slot[a]] * jac[a]
+                    grad[a] += mu * ga * inv
+                    for b in range(a + 1):
+                        gb = u[slot[b]] * jac[b]
+                        hab = jac[a] * tail[max(slot[a], slot[b])] * jac[b]
+                        hmat[a, b] += mu * (ga * gb * inv * inv + hab * inv)
+            for a in range(dims):
+                xa = x[idx[a]]
+                room = cap[idx[a]] - xa
+                grad[a] += -1.0 / xa + mu / room
+                hmat[a, a] += 1.0 / (xa * xa) + mu / (room * room)
+            # Cholesky of the (symmetric positive definite) lower triangle, then the step
+            ok = True
+            for a in range(dims):
+                for b in range(a + 1):
+                    acc = hmat[a, b]
+                    for e in range(b):
+                        acc -= hmat[a, e] * hmat[b, e]
+                    if a == b:
+                        if not acc > 0.0:
+                            ok = False
+                            break
+                        hmat[a, a] = math.sqrt(acc)
+                    else:
+                        hmat[a, b] = acc / hmat[b, b]
+                if not ok:
+                    break
+            if not ok:
+                break
+            step = -grad.copy()
+            for a in range(dims):
+                acc = step[a]
+                for e in range(a):
+                    acc -= hmat[a, e] * step[e]
+                step[a] = acc / hmat[a, a]
+            for a in range(dims - 1, -1, -1):
+                acc = step[a]
+                for e in range(a + 1, dims):
+                    acc -= hmat[e, a] * step[e]
+                step[a] = acc / hmat[a, a]
+            dec = 0.0
+            for a in range(dims):
+                dec -= grad[a] * step[a]
+            if dec < 1e-7:
+                break
+            f0 = _merit(g, c, w, d0, b11, b12, x, cap, idx, n, vel, mu)
+            t = 1.0
+            moved = False
+            while t > 1e-8:
+                z = x.copy()
+                for a in range(dims):
+                    z[idx[a]] = x[idx[a]] + t * step[a]
+                if _merit(g, c, w, d0, b11, b12, z, cap, idx, n, vel, mu) <= f0 - 0.25 * t * dec:
+                    x = z
+                    moved = True
+                    break
+                t *= 0.5
+            if not moved:
+                break
+    return x
 
 
 def _solve(
@@ -540,53 +754,15 @@ def _solve(
 ):
     """Approximately maximise ``sum log x`` (active dims) s.t. the rows and ``x <= cap`` from the
     strictly feasible ``x0``, by a log-barrier Newton method. Returns a point (not trusted)."""
-    x = x0.copy()
-    idx = np.flatnonzero(active)
-
-    def merit(z: np.ndarray, mu: float) -> float:
-        val = _values(rows, z, n, vel, False)[0]
-        slack = rows.g - val
-        if np.any(slack <= 0) or np.any(z[idx] <= 0) or np.any(z[idx] >= cap[idx]):
-            return np.inf
-        return float(
-            -np.sum(np.log(z[idx]))
-            - mu * (np.sum(np.log(slack)) + np.sum(np.log(cap[idx] - z[idx])))
-        )
-
-    for mu in mus:
-        for _ in range(12):
-            val, grad, hess = _values(rows, x, n, vel, True)
-            slack = rows.g - val
-            gi = grad[:, idx]
-            hi = hess[:, idx][:, :, idx]
-            xa = x[idx]
-            room = cap[idx] - xa
-            g = -1.0 / xa + mu * (gi.T @ (1.0 / slack)) + mu / room
-            hmat = (
-                np.diag(1.0 / xa**2 + mu / room**2)
-                + mu * ((gi / slack[:, None] ** 2).T @ gi)
-                + mu * np.tensordot(1.0 / slack, hi, axes=1)
-            )
-            try:
-                step = -np.linalg.solve(hmat, g)
-            except np.linalg.LinAlgError:
-                break
-            dec = float(-g @ step)
-            if dec < 1e-7:
-                break
-            f0 = merit(x, mu)
-            t = 1.0
-            while t > 1e-8:
-                z = x.copy()
-                z[idx] = xa + t * step
-                fz = merit(z, mu)
-                if fz <= f0 - 0.25 * t * dec:
-                    x = z
-                    break
-                t *= 0.5
-            else:
-                break
-    return x
+    full = np.zeros(2 * n)
+    full[: x0.shape[0]] = x0
+    cap_full = np.zeros(2 * n)
+    cap_full[: cap.shape[0]] = cap
+    out = _barrier_newton(
+        rows.g, rows.c, rows.w, rows.d0, rows.b11, rows.b12, full, cap_full,
+        np.flatnonzero(active).astype(np.int64), n, vel, np.asarray(mus, dtype=np.float64),
+    )  # fmt: skip
+    return out[: x0.shape[0]]
 
 
 def _optimise(
@@ -670,33 +846,19 @@ def certify_box(
     z[:, 0] = 0.0
     if velocity:
         z[:, 1] = 0.0
-    aphi = np.abs(phi)
-    pz = np.einsum("mjab,jb->mja", phi, z)  # (M, N, 4)
-    # (B1) exact tube, and (B2) its bound on the window of each sub-sample
-    e0 = ehalf[None, :, 0, :]  # (1, N, 4)
-    window = aphi[:, :, 0, :] + np.einsum("xji,mjic->mjc", e0, aphi)  # (M, N, 4): sup |Phi_1c|
-    off = 2 if velocity else 1  # the first coordinate Init fixes
-    b11_exact, b12_exact = aphi[:, :, 0, 0], aphi[:, :, 0, 1]
-    f_exact = np.abs(pz[:, :, 0]) + OFF_SLICE_TOLERANCE * np.sum(aphi[:, :, 0, off:], axis=2)
-    b11, b12 = window[:, :, 0], window[:, :, 1]
-    fbar = (
-        np.abs(pz[:, :, 0])
-        + np.sum(e0 * np.abs(pz), axis=2)
-        + OFF_SLICE_TOLERANCE * np.sum(window[:, :, off:], axis=2)
-    )
-    # (B3) the nominal's own motion on each window: q_j(t) - q_j(t_m) = tau dq_j(t_m) + rho_j,
-    # |rho_j| <= (h^2 / 8) sup |ddq_j| (ddq is continuous; y = xi' obeys y' = Acl y per interval)
+    # (B1) exact tube, (B2) its bound on the window of each sub-sample, (B3) the nominal's own
+    # motion on each window: q_j(t) - q_j(t_m) = tau dq_j(t_m) + rho_j, |rho_j| <= (h^2 / 8)
+    # sup |ddq_j| (ddq is continuous; y = xi' obeys y' = Acl y per interval, with w = K xi + v
+    # of the interval on either side)
     idx = np.arange(m_all)
     w_right = design.feedback(xi, v[np.minimum(idx // s, v.shape[0] - 1)])
     w_left = design.feedback(xi, v[np.maximum((idx - 1) // s, 0)])
-    yr = np.concatenate([blocks[:, :, 1:], w_right[:, :, None]], axis=2)  # y = xi' per joint
-    yl = np.concatenate([blocks[:, :, 1:], w_left[:, :, None]], axis=2)
-    e1 = ehalf[None, :, 1, :]
-    accel = np.abs(blocks[:, :, 2]) + np.maximum(
-        np.sum(e1 * np.abs(yr), axis=2), np.sum(e1 * np.abs(yl), axis=2)
-    )
+    off = 2 if velocity else 1  # the first coordinate Init fixes
+    b11_exact, b12_exact, f_exact, b11, b12, d0 = _tube(
+        phi, ehalf, np.ascontiguousarray(blocks), np.ascontiguousarray(z), w_right, w_left, h, off,
+        OFF_SLICE_TOLERANCE,
+    )  # fmt: skip
     dq_nom = np.ascontiguousarray(blocks[:, :, 1])
-    d0 = 0.5 * h * np.abs(dq_nom) + 0.125 * h * h * accel + fbar
     init = scenario.init
     half = (
         init.half_widths
