@@ -497,6 +497,82 @@ class _Rows(NamedTuple):
         return _Rows(*(a[idx] for a in self))
 
 
+def _goal_edges(goal) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals ``nu`` (F, 2) and offsets ``beta`` (F,) of a workspace Goal's edges:
+    a point is inside iff ``nu . x <= beta`` for every edge. A disk is replaced by its inscribed
+    regular polygon (shrunk by a relative 1e-12 against the rounding of its vertices), which lies
+    inside it."""
+    if isinstance(goal, DiskRegion):
+        ang = 2.0 * np.pi * np.arange(_DISK_EDGES) / _DISK_EDGES
+        verts = np.asarray(goal.center) + goal.radius * (1.0 - 1e-12) * np.stack(
+            [np.cos(ang), np.sin(ang)], axis=1
+        )
+    elif isinstance(goal, PolygonRegion):
+        verts = np.asarray(goal.vertices, dtype=np.float64)  # CCW
+    else:
+        raise TypeError(f"certify_box: unsupported goal type {type(goal).__name__}")
+    edge = np.roll(verts, -1, axis=0) - verts
+    nu = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
+    return np.ascontiguousarray(nu), np.sum(nu * verts, axis=1)
+
+
+@numba.njit(cache=True)
+def _goal_scales(q, samples, lengths, nu, beta, b11, b12, d0, h, k, cap_h, cap_k, epsilon):
+    """Per sub-sample in ``samples``, the smallest scale ``t`` over the goal rows (B6) of a
+    workspace Goal along the box ``(h, k)``: the same rows as :func:`goal_rows` with ``cap``
+    (edges that hold at the caps by the norm bound are left out; inf when none is left). It
+    ranks the arrival candidates and proves nothing."""
+    n = lengths.shape[0]
+    f = nu.shape[0]
+    out = np.full(samples.shape[0], np.inf)
+    joints = np.empty((n + 1, 2))
+    lever = np.empty((n, 2))
+    for ci in range(samples.shape[0]):
+        m = samples[ci]
+        phi = 0.0
+        joints[0, 0] = 0.0
+        joints[0, 1] = 0.0
+        for i in range(n):
+            phi += q[m, i]
+            joints[i + 1, 0] = joints[i, 0] + lengths[i] * math.cos(phi)
+            joints[i + 1, 1] = joints[i, 1] + lengths[i] * math.sin(phi)
+        norm = 0.0
+        cum = 0.0
+        for j in range(n):
+            lever[j, 0] = joints[n, 0] - joints[j, 0]
+            lever[j, 1] = joints[n, 1] - joints[j, 1]
+            acap = d0[m, j] + b11[m, j] * cap_h[j] + b12[m, j] * cap_k[j]
+            cum += acap
+            norm += math.hypot(lever[j, 0], lever[j, 1]) * acap + 0.5 * lengths[j] * cum * cum
+        for e in range(f):
+            g = beta[e] - nu[e, 0] * joints[n, 0] - nu[e, 1] * joints[n, 1] - epsilon
+            if not g < norm:
+                continue
+            cum0 = 0.0
+            cum1 = 0.0
+            alpha = 0.0
+            lin = 0.0
+            gamma = 0.0
+            for j in range(n):
+                c = abs(-nu[e, 0] * lever[j, 1] + nu[e, 1] * lever[j, 0])
+                w = 0.5 * lengths[j]
+                e0 = d0[m, j]
+                e1 = b11[m, j] * h[j] + b12[m, j] * k[j]
+                cum0 += e0
+                cum1 += e1
+                alpha += c * e0 + w * cum0 * cum0
+                lin += c * e1 + 2.0 * w * cum0 * cum1
+                gamma += w * cum1 * cum1
+            slack = g - alpha
+            if slack <= 0.0:
+                t = 0.0
+            else:
+                den = lin + math.sqrt(lin * lin + 4.0 * gamma * slack)
+                t = 2.0 * slack / den if den > 0.0 else np.inf
+            out[ci] = min(out[ci], t)
+    return out
+
+
 def goal_rows(
     scenario: Scenario,
     q: np.ndarray,
@@ -528,21 +604,8 @@ def goal_rows(
     tip = joints[:, n]  # (C, 2)
     lever = tip[:, None, :] - joints[:, :n]  # (C, N, 2): p - joint_j
     w_all = np.broadcast_to(0.5 * lengths, (ms.shape[0], n))  # |R| <= sum_i l_i Phi_i^2 / 2
-    if isinstance(goal, DiskRegion):
-        # a regular polygon inscribed in the disk (shrunk by a relative 1e-12 against the rounding
-        # of its vertices): inside it implies inside the disk; its edges are the rows
-        ang = 2.0 * np.pi * np.arange(_DISK_EDGES) / _DISK_EDGES
-        verts = np.asarray(goal.center) + goal.radius * (1.0 - 1e-12) * np.stack(
-            [np.cos(ang), np.sin(ang)], axis=1
-        )
-    elif isinstance(goal, PolygonRegion):
-        verts = np.asarray(goal.vertices, dtype=np.float64)  # CCW
-    else:
-        raise TypeError(f"certify_box: unsupported goal type {type(goal).__name__}")
-    edge = np.roll(verts, -1, axis=0) - verts
-    nu = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
-    beta = np.sum(nu * verts, axis=1)  # outward normals: inside iff nu . x <= beta
-    f = verts.shape[0]
+    nu, beta = _goal_edges(goal)
+    f = nu.shape[0]
     g = (beta[None, :] - tip @ nu.T - epsilon).reshape(-1)  # (C * F,)
     # |nu . rot90(p - joint_j)| with rot90(x, y) = (-y, x)
     dots = (
@@ -908,15 +971,29 @@ def certify_box(
     if coarse.g.shape[0]:
         np.minimum.at(per_m, coarse.sample, _scales(coarse, ref, n, velocity))
     prefix = np.minimum.accumulate(per_m)
-    goal_all = goal_rows(scenario, q, pool, b11_exact, b12_exact, f_exact, epsilon, cap=cap)
-    t_goal = np.full(m_stop, np.inf)
-    np.minimum.at(t_goal, goal_all.sample, _scales(goal_all, ref, n, velocity))
-    score = np.minimum(prefix[pool], t_goal[pool])
+    if isinstance(scenario.goal, JointBoxGoal):
+        goal_all = goal_rows(scenario, q, pool, b11_exact, b12_exact, f_exact, epsilon, cap=cap)
+        t_goal = np.full(m_stop, np.inf)
+        np.minimum.at(t_goal, goal_all.sample, _scales(goal_all, ref, n, velocity))
+        t_goal = t_goal[pool]
+    else:
+        nu, beta = _goal_edges(scenario.goal)
+        ref_h, ref_k = _split(ref, n, velocity)
+        cap_h, cap_k = _split(cap, n, velocity)
+        t_goal = _goal_scales(
+            q, pool.astype(np.int64), lengths, nu, beta, b11_exact, b12_exact, f_exact,
+            np.ascontiguousarray(ref_h), np.ascontiguousarray(ref_k),
+            np.ascontiguousarray(cap_h), np.ascontiguousarray(cap_k), float(epsilon),
+        )  # fmt: skip
+    score = np.minimum(prefix[pool], t_goal)
     pick = int(np.argmax(score))
     best_m, best_t = int(pool[pick]), float(score[pick])
     if best_t <= 0.0:
         return none
-    goal_at = goal_all.take(np.flatnonzero(goal_all.sample == best_m))
+    # the goal rows (B6) at the arrival sub-sample, which the proof uses
+    goal_at = goal_rows(
+        scenario, q, np.array([best_m]), b11_exact, b12_exact, f_exact, epsilon, cap=cap
+    )
     rows = _concat(coarse.take(np.flatnonzero(coarse.sample <= best_m)), goal_at)
     t_cap = float(np.min(np.where(active, cap / np.maximum(ref, 1e-300), np.inf)))
     x = _optimise(
