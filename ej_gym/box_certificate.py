@@ -106,6 +106,7 @@ OFF_SLICE_TOLERANCE: float = 1e-9
 (``|dq|`` at rest, ``|ddq|``, ``|dddq|``; rad/s, rad/s^2, rad/s^3): states built from Init points
 by the nonlinear maps land on the slice only up to rounding (~1e-16)."""
 _COARSE = 4  # sub-sample stride of the pass that chooses the arrival time and the box's shape
+_CHUNK = 64 * _COARSE  # sub-samples per chunk of that pass
 _DISK_EDGES = 64  # edges of the polygon inscribed in a disk Goal (loses radius * 1.2e-3)
 _E_INFLATE = 1e-6
 _TRANSITIONS: dict[tuple[str, float], np.ndarray] = {}
@@ -344,12 +345,13 @@ def _grow_rows(a, size):
 
 @numba.njit(cache=True)
 def _obstacle_rows(
-    q, dq, half_h, lengths, half_widths, table, verts, d0, b11, b12, cap_h, cap_k, epsilon, m_stop,
-    stride,
+    q, dq, half_h, lengths, half_widths, table, verts, d0, b11, b12, cap_h, cap_k, epsilon,
+    m_start, m_stop, stride,
 ):  # fmt: skip
-    """Rows (B5) of sub-samples ``0 .. m_stop - 1`` that do not hold at the caps, and the first
-    sub-sample whose rows fail at a zero box (``m_stop`` when none). Returns
-    ``(count, first_infeasible, sample, link, s, G, c)`` (the first ``count`` entries are valid)."""
+    """Rows (B5) of the sub-samples ``m_start, m_start + stride, ...`` before ``m_stop`` that do
+    not hold at the caps, and the first of those sub-samples whose rows fail at a zero box
+    (``m_stop`` when none). Returns ``(count, first_infeasible, sample, link, s, G, c, W)`` (the
+    first ``count`` entries are valid)."""
     n = lengths.shape[0]
     n_obst = table.shape[0]
     size = 256
@@ -364,7 +366,7 @@ def _obstacle_rows(
     dcap = np.empty(n)
     count = 0
     bad = m_stop
-    for m in range(0, m_stop, stride):
+    for m in range(m_start, m_stop, stride):
         phi = 0.0
         joints[0, 0] = 0.0
         joints[0, 1] = 0.0
@@ -377,30 +379,46 @@ def _obstacle_rows(
             dcap[j] = d0[m, j] + b11[m, j] * cap_h[j] + b12[m, j] * cap_k[j]
             acc += dcap[j]
             capcum[j] = acc
+        reach = 0.0  # sum_{i < k} l_i, the path length from the base to joint k
+        lever_sum = 0.0  # sum_{j < k} reach_j dcap_j
+        quad_sum = 0.0  # sum_{j < k} l_j capcum_j^2
         for k in range(n):
             ax = joints[k, 0]
             ay = joints[k, 1]
             bx = joints[k + 1, 0]
             by = joints[k + 1, 1]
-            # an obstacle-free bound of the rows at the caps: |n . J_j| <= |p - joint_j|
-            worst = 0.0
-            for e in range(2):
-                px = ax if e == 0 else bx
-                py = ay if e == 0 else by
-                s = 0.0 if e == 0 else lengths[k]
-                lin = 0.0
-                quad = 0.0
-                cum = 0.0
-                for j in range(k + 1):
-                    lin += math.hypot(px - joints[j, 0], py - joints[j, 1]) * dcap[j]
-                    cum += dcap[j]
-                    quad += (lengths[j] if j < k else s) * cum * cum
-                worst = max(worst, lin + 0.5 * quad)
+            # obstacle-free bounds of the rows at the caps (an obstacle farther than them gives
+            # no row): the norm bound sum_j |p - joint_j| dcap_j + sum_i L_i capcum_i^2 / 2 over
+            # both endpoints, and above it the same with |p - joint_j| <= the path length from
+            # joint j (largest at the far endpoint), computed in O(1) per link from prefix sums
+            lever_sum += reach * dcap[k]
+            reach += lengths[k]
+            loose = (
+                reach * capcum[k] - lever_sum + 0.5 * (quad_sum + lengths[k] * capcum[k] ** 2)
+            )
+            quad_sum += lengths[k] * capcum[k] ** 2
+            worst = -1.0  # the norm bound, computed when the loose bound does not suffice
             for o in range(n_obst):
                 start = int(table[o, 0])
                 stop = int(table[o, 1])
                 # the bounding circle's distance bounds the obstacle's from below
                 lower = _seg_point_distance(ax, ay, bx, by, table[o, 3], table[o, 4]) - table[o, 5]
+                if lower - half_widths[k] - epsilon > loose:
+                    continue  # every row of this obstacle holds at the caps
+                if worst < 0.0:
+                    worst = 0.0
+                    for e in range(2):
+                        px = ax if e == 0 else bx
+                        py = ay if e == 0 else by
+                        s = 0.0 if e == 0 else lengths[k]
+                        lin = 0.0
+                        quad = 0.0
+                        cum = 0.0
+                        for j in range(k + 1):
+                            lin += math.hypot(px - joints[j, 0], py - joints[j, 1]) * dcap[j]
+                            cum += dcap[j]
+                            quad += (lengths[j] if j < k else s) * cum * cum
+                        worst = max(worst, lin + 0.5 * quad)
                 if lower - half_widths[k] - epsilon > worst:
                     continue  # every row of this obstacle holds at the caps
                 dist, sx, sy, ox, oy = _closest_pair(ax, ay, bx, by, verts, start, stop)
@@ -630,6 +648,10 @@ def goal_rows(
 
 def _concat(a: _Rows, b: _Rows) -> _Rows:
     return _Rows(*(np.concatenate([x, y]) for x, y in zip(a, b, strict=True)))
+
+
+def _concat_all(parts: list[_Rows]) -> _Rows:
+    return _Rows(*(np.concatenate(cols) for cols in zip(*parts, strict=True)))
 
 
 def _split(x: np.ndarray, n: int, velocity: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -940,13 +962,15 @@ def certify_box(
         np.ascontiguousarray(b11), np.ascontiguousarray(b12),
     )  # fmt: skip
 
-    def rows_within(cap: np.ndarray, stop: int, stride: int) -> tuple[_Rows, int]:
-        """The rows (B5) of every ``stride``-th sub-sample before ``stop`` that can bind for
+    def rows_within(
+        cap: np.ndarray, stop: int, stride: int, start: int = 0
+    ) -> tuple[_Rows, int]:
+        """The rows (B5) of every ``stride``-th sub-sample in ``[start, stop)`` that can bind for
         boxes within ``cap``, and the first of those sub-samples that fails even for a zero box."""
         cap_h = np.ascontiguousarray(cap[:n])
         cap_k = np.ascontiguousarray(cap[n:] if velocity else np.zeros(n))
         count, bad, r_m, r_k, _, r_g, r_c, r_w = _obstacle_rows(
-            *fixed, cap_h, cap_k, float(epsilon), stop, stride
+            *fixed, cap_h, cap_k, float(epsilon), start, stop, stride
         )
         r_m, r_k = r_m[:count], r_k[:count]
         rows = _Rows(
@@ -958,33 +982,57 @@ def certify_box(
     cap = 2.0 * half
     active = cap > 0
     ref = np.where(active, half, 0.0)
+    # the goal's scale of Init's own shape at every candidate arrival (it ranks them)
+    if isinstance(scenario.goal, JointBoxGoal):
+        goal_all = goal_rows(scenario, q, cand, b11_exact, b12_exact, f_exact, epsilon, cap=cap)
+        t_goal_m = np.full(m_stop, np.inf)
+        np.minimum.at(t_goal_m, goal_all.sample, _scales(goal_all, ref, n, velocity))
+    else:
+        nu, beta = _goal_edges(scenario.goal)
+        ref_h, ref_k = _split(ref, n, velocity)
+        cap_h, cap_k = _split(cap, n, velocity)
+        t_goal_m = np.full(m_stop, np.inf)
+        t_goal_m[cand] = _goal_scales(
+            q, cand.astype(np.int64), lengths, nu, beta, b11_exact, b12_exact, f_exact,
+            np.ascontiguousarray(ref_h), np.ascontiguousarray(ref_k),
+            np.ascontiguousarray(cap_h), np.ascontiguousarray(cap_k), float(epsilon),
+        )  # fmt: skip
     # a coarse pass (every _COARSE-th sub-sample) chooses the arrival time and the box's shape;
-    # it proves nothing by itself
-    coarse, bad = rows_within(cap, m_stop, _COARSE)
-    pool = cand[cand < bad]
+    # it proves nothing by itself. It runs in chunks of time and stops once no later candidate
+    # can score higher: a later arrival's score is at most the obstacle scale reached so far
+    # (the prefix minimum only falls) and at most its goal scale.
+    grid = cand[cand % _COARSE == 0]
+    per_m = np.full(m_stop, np.inf)
+    parts: list[_Rows] = []
+    bad = m_stop
+    done = 0
+    best_so_far = -np.inf
+    while done < m_stop:
+        stop = min(done + _CHUNK, m_stop)
+        part, bad_part = rows_within(cap, stop, _COARSE, done)
+        parts.append(part)
+        if part.g.shape[0]:
+            np.minimum.at(per_m, part.sample, _scales(part, ref, n, velocity))
+        done = stop
+        if bad_part < stop:
+            bad = bad_part
+            break
+        prefix = np.minimum.accumulate(per_m[:done])
+        seen = grid[grid < done]
+        if seen.size:
+            best_so_far = float(np.max(np.minimum(prefix[seen], t_goal_m[seen])))
+        later = grid[grid >= done]
+        if later.size == 0 or min(prefix[-1], float(np.max(t_goal_m[later]))) <= best_so_far:
+            break
+    coarse = parts[0] if len(parts) == 1 else _concat_all(parts)
+    pool = cand[(cand < bad) & (cand < done)]
     on_grid = pool[pool % _COARSE == 0]
     pool = on_grid if on_grid.size else pool
     if pool.size == 0:
         return none
     # the arrival sub-sample: the best scale of Init's own shape over the candidates
-    per_m = np.full(m_stop, np.inf)
-    if coarse.g.shape[0]:
-        np.minimum.at(per_m, coarse.sample, _scales(coarse, ref, n, velocity))
     prefix = np.minimum.accumulate(per_m)
-    if isinstance(scenario.goal, JointBoxGoal):
-        goal_all = goal_rows(scenario, q, pool, b11_exact, b12_exact, f_exact, epsilon, cap=cap)
-        t_goal = np.full(m_stop, np.inf)
-        np.minimum.at(t_goal, goal_all.sample, _scales(goal_all, ref, n, velocity))
-        t_goal = t_goal[pool]
-    else:
-        nu, beta = _goal_edges(scenario.goal)
-        ref_h, ref_k = _split(ref, n, velocity)
-        cap_h, cap_k = _split(cap, n, velocity)
-        t_goal = _goal_scales(
-            q, pool.astype(np.int64), lengths, nu, beta, b11_exact, b12_exact, f_exact,
-            np.ascontiguousarray(ref_h), np.ascontiguousarray(ref_k),
-            np.ascontiguousarray(cap_h), np.ascontiguousarray(cap_k), float(epsilon),
-        )  # fmt: skip
+    t_goal = t_goal_m[pool]
     score = np.minimum(prefix[pool], t_goal)
     pick = int(np.argmax(score))
     best_m, best_t = int(pool[pick]), float(score[pick])
