@@ -393,9 +393,7 @@ def _obstacle_rows(
             # joint j (largest at the far endpoint), computed in O(1) per link from prefix sums
             lever_sum += reach * dcap[k]
             reach += lengths[k]
-            loose = (
-                reach * capcum[k] - lever_sum + 0.5 * (quad_sum + lengths[k] * capcum[k] ** 2)
-            )
+            loose = reach * capcum[k] - lever_sum + 0.5 * (quad_sum + lengths[k] * capcum[k] ** 2)
             quad_sum += lengths[k] * capcum[k] ** 2
             worst = -1.0  # the norm bound, computed when the loose bound does not suffice
             for o in range(n_obst):
@@ -962,9 +960,7 @@ def certify_box(
         np.ascontiguousarray(b11), np.ascontiguousarray(b12),
     )  # fmt: skip
 
-    def rows_within(
-        cap: np.ndarray, stop: int, stride: int, start: int = 0
-    ) -> tuple[_Rows, int]:
+    def rows_within(cap: np.ndarray, stop: int, stride: int, start: int = 0) -> tuple[_Rows, int]:
         """The rows (B5) of every ``stride``-th sub-sample in ``[start, stop)`` that can bind for
         boxes within ``cap``, and the first of those sub-samples that fails even for a zero box."""
         cap_h = np.ascontiguousarray(cap[:n])
@@ -1024,7 +1020,6 @@ def certify_box(
         later = grid[grid >= done]
         if later.size == 0 or min(prefix[-1], float(np.max(t_goal_m[later]))) <= best_so_far:
             break
-    coarse = parts[0] if len(parts) == 1 else _concat_all(parts)
     pool = cand[(cand < bad) & (cand < done)]
     on_grid = pool[pool % _COARSE == 0]
     pool = on_grid if on_grid.size else pool
@@ -1042,7 +1037,9 @@ def certify_box(
     goal_at = goal_rows(
         scenario, q, np.array([best_m]), b11_exact, b12_exact, f_exact, epsilon, cap=cap
     )
-    rows = _concat(coarse.take(np.flatnonzero(coarse.sample <= best_m)), goal_at)
+    kept = [p if p.sample.shape[0] == 0 or p.sample[-1] <= best_m else
+            p.take(np.flatnonzero(p.sample <= best_m)) for p in parts]  # fmt: skip
+    rows = _concat_all([*kept, goal_at])
     t_cap = float(np.min(np.where(active, cap / np.maximum(ref, 1e-300), np.inf)))
     x = _optimise(
         rows, np.where(active, 0.5 * min(best_t, t_cap) * ref, 0.0), cap, n, velocity,
