@@ -20,6 +20,8 @@ import scipy.linalg
 
 from ej_gym.box_certificate import (
     OFF_SLICE_TOLERANCE,
+    _row_scales,
+    _tube,
     certify_box,
     transition_at_samples,
     window_growth,
@@ -108,6 +110,76 @@ def test_second_order_remainder_of_a_rotation():
     across = np.sum(r * perp(phi), axis=1)
     assert np.all(along <= 1e-15) and np.all(along >= -(d**2) / 2 - 1e-15)
     assert np.all(np.abs(across) <= np.minimum(np.abs(d) / 6, 0.5) * d**2 + 1e-15)
+
+
+def test_tube_terms_match_the_formulas(paper):
+    """The compiled tube terms of (B1)-(B3) equal the formulas written out with numpy."""
+    x0, v = witness_demo(paper)
+    n, s = paper.n_links, 8
+    h = paper.control_period / s
+    design = paper.design
+    xi, _ = nominal_trajectory(design, paper.dynamics.xi(x0), v, paper.control_period, s)
+    xi = xi[:900]
+    m_all = xi.shape[0]
+    for off in (1, 2):
+        phi = transition_at_samples(design, h, m_all)
+        ehalf = window_growth(design, 0.5 * h)
+        blocks = xi.reshape(m_all, 4, n).transpose(0, 2, 1)
+        z = -blocks[0].copy()
+        z[:, :off] = 0.0
+        idx = np.arange(m_all)
+        w_r = design.feedback(xi, v[np.minimum(idx // s, v.shape[0] - 1)])
+        w_l = design.feedback(xi, v[np.maximum((idx - 1) // s, 0)])
+        got = _tube(
+            phi, ehalf, np.ascontiguousarray(blocks), z, w_r, w_l, h, off, OFF_SLICE_TOLERANCE
+        )
+        aphi = np.abs(phi)
+        pz = np.einsum("mjab,jb->mja", phi, z)
+        e0 = ehalf[None, :, 0, :]
+        window = aphi[:, :, 0, :] + np.einsum("xji,mjic->mjc", e0, aphi)
+        tol = OFF_SLICE_TOLERANCE
+        f_exact = np.abs(pz[:, :, 0]) + tol * np.sum(aphi[:, :, 0, off:], axis=2)
+        fbar = (
+            np.abs(pz[:, :, 0])
+            + np.sum(e0 * np.abs(pz), axis=2)
+            + tol * np.sum(window[:, :, off:], axis=2)
+        )
+        yr = np.concatenate([blocks[:, :, 1:], w_r[:, :, None]], axis=2)
+        yl = np.concatenate([blocks[:, :, 1:], w_l[:, :, None]], axis=2)
+        e1 = ehalf[None, :, 1, :]
+        accel = np.abs(blocks[:, :, 2]) + np.maximum(
+            np.sum(e1 * np.abs(yr), axis=2), np.sum(e1 * np.abs(yl), axis=2)
+        )
+        d0 = 0.5 * h * np.abs(blocks[:, :, 1]) + 0.125 * h * h * accel + fbar
+        want = (aphi[:, :, 0, 0], aphi[:, :, 0, 1], f_exact, window[:, :, 0], window[:, :, 1], d0)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-300)
+
+
+def test_row_scales_are_the_largest_feasible_scales():
+    """Each row's scale ``t`` (the exact check of the box program) satisfies the row at ``t x``
+    and violates it just above, against the row evaluated directly."""
+    rng = np.random.default_rng(8)
+    k, n = 400, 6
+    c, w = rng.uniform(0, 2, (k, n)), rng.uniform(0, 1, (k, n))
+    d0, b11, b12 = (
+        rng.uniform(0, 0.01, (k, n)),
+        rng.uniform(0, 1, (k, n)),
+        rng.uniform(0, 1, (k, n)),
+    )
+    g = rng.uniform(-0.01, 1.0, k)
+    h, kk = rng.uniform(0, 0.2, n), rng.uniform(0, 0.2, n)
+
+    def value(t):
+        d = d0 + t[:, None] * (b11 * h + b12 * kk)
+        return np.sum(c * d, axis=1) + np.sum(w * np.cumsum(d, axis=1) ** 2, axis=1)
+
+    t = _row_scales(g, c, w, d0, b11, b12, h, kk)
+    infeasible = value(np.zeros(k)) >= g
+    assert np.all(t[infeasible] == 0.0) and np.any(infeasible)
+    ok = ~infeasible
+    assert np.all(value(t)[ok] <= g[ok] * (1 + 1e-12) + 1e-15)
+    assert np.all(value(t * (1 + 1e-9))[ok] > g[ok])
 
 
 # -- the certificate's fields ---------------------------------------------------------------------
