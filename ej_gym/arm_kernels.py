@@ -537,3 +537,24 @@ def closed_loop_rhs_single(ctrl_model, plant_model, same, K, v, umax, x, dx):
     u = np.empty(n)
     ok, _ = _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, dx)
     return ok
+
+
+@njit(**_JIT)
+def closed_loop_rhs_batch(ctrl_model, plant_model, same, K, v, umax, x, dx):
+    """dx (B, 4N) for the states x (B, 4N) under their inputs v (B, N) (the stacked reference
+    integrator). Returns the number of states that met a singular mass matrix."""
+    ctrl = unpack_model(ctrl_model)
+    plant = unpack_model(plant_model)
+    n = v.shape[1]
+    W, DC, DS, L = _scratch(n)
+    xi = np.empty(4 * n)
+    w = np.empty(n)
+    u = np.empty(n)
+    bad = 0
+    for b in range(x.shape[0]):
+        ok, _ = _closed_loop_rhs(
+            ctrl, plant, same, K, v[b], umax, x[b], W, DC, DS, L, xi, w, u, dx[b]
+        )
+        if not ok:
+            bad += 1
+    return bad

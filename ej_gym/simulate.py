@@ -33,6 +33,7 @@ __all__ = [
     "PlantStep",
     "block_to_flat",
     "simulate_reference",
+    "simulate_reference_batch",
 ]
 
 
@@ -259,6 +260,76 @@ class PlantClosedLoop:
             xs[k + 1] = res.x
             peaks[k] = res.peak_torque
         return xs, peaks, True
+
+
+def simulate_reference_batch(
+    arm: ElasticArm,
+    design: LinearDesign,
+    x0: np.ndarray,
+    v_seq: np.ndarray,
+    dt: float,
+    *,
+    samples_per_period: int = 1,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+    group: int = 64,
+) -> np.ndarray:
+    """:func:`simulate_reference` for many start states at once: groups of ``group`` states are
+    stacked into one system and integrated by one ``solve_ivp`` (DOP853) call per control period.
+
+    The closed loop is the controller's model under its linearizing torque with the plant's own
+    forward dynamics (the mass matrix solve of the arm model, not the accelerations the
+    linearization computes). The step size control of ``solve_ivp`` uses the RMS norm over the
+    stacked system, so the error of one state is controlled to ``sqrt(group)`` times the
+    tolerances at worst.
+
+    Args:
+        arm: the arm model (also the plant).
+        design: the linear design.
+        x0: (B, 4N) start states.
+        v_seq: (T, N) input per period, rad/s^4 (the same for every state).
+        dt: control period, s.
+        samples_per_period: states returned per period.
+        rtol, atol: ``solve_ivp`` tolerances.
+        group: states per stacked system.
+
+    Returns:
+        (T * samples_per_period + 1, B, 4N) states at ``t = j dt / samples_per_period``.
+    """
+    loop = PlantClosedLoop(arm, design, dt, 1)
+    n = arm.n_links
+    x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
+    v_seq = np.asarray(v_seq, dtype=np.float64)
+    if x0.shape[1] != 4 * n:
+        raise ValueError(f"simulate_reference_batch: x0 must be (B, {4 * n}), got {x0.shape}")
+    if int(group) < 1:
+        raise ValueError("simulate_reference_batch: group must be >= 1")
+    m = int(samples_per_period)
+    out = np.empty((v_seq.shape[0] * m + 1, x0.shape[0], 4 * n))
+    out[0] = x0
+    t_eval = dt * np.arange(1, m + 1) / m
+    for g0 in range(0, x0.shape[0], int(group)):
+        x = x0[g0 : g0 + int(group)].reshape(-1)
+        b = x.shape[0] // (4 * n)
+        dx = np.empty((b, 4 * n))
+        for k in range(v_seq.shape[0]):
+            vk = np.ascontiguousarray(np.broadcast_to(v_seq[k], (b, n)))
+
+            def rhs(_t, y, vk=vk, dx=dx, b=b):
+                _k.closed_loop_rhs_batch(
+                    loop.arm.model, loop.plant.model, loop._same, loop._K, vk, loop.torque_limits,
+                    np.ascontiguousarray(y.reshape(b, 4 * n)), dx,
+                )  # fmt: skip
+                return dx.reshape(-1).copy()
+
+            sol = solve_ivp(rhs, (0.0, dt), x, method="DOP853", rtol=rtol, atol=atol, t_eval=t_eval)
+            if not sol.success:
+                raise RuntimeError(
+                    f"simulate_reference_batch: solve_ivp failed in period {k}: {sol.message}"
+                )
+            out[1 + k * m : 1 + (k + 1) * m, g0 : g0 + b] = sol.y.T.reshape(m, b, 4 * n)
+            x = sol.y[:, -1]
+    return out
 
 
 def simulate_reference(
