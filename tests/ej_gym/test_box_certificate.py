@@ -2,12 +2,13 @@
 
 Every box proven here is checked by simulation: states in the certified box (all corners, points
 on every face, interior points) are rolled out under the same ``v(t)`` in the exact mode at twice
-the certificate's sub-sampling, in plant mode (RK4 on the nonlinear arm, fine steps) and, for a
-few corners, with the DOP853 reference integrator, and every one must avoid collision up to the
-box's arrival time and be in the Goal at it. An adversarial search over the box's faces must find
-no violation, while the same search over three times the box must (so the check can fail). The
-pieces of the proof (the transition matrices, the window bound, the second-order remainder) are
-tested against independent references first.
+the certificate's sub-sampling and in plant mode (RK4 on the nonlinear arm, fine steps), and
+every one must avoid collision up to the box's arrival time and be in the Goal at it (1000 states
+per preset by exact mode and DOP853: ``test_box_certificate_reference.py``). An adversarial
+search over the box's faces must find no violation, while the same search over three times the
+box must (so the check can fail). The pieces of the proof (the transition matrices, the window
+bound, the second-order remainder, the compiled tube terms and row scales) are tested against
+independent references first.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from ej_gym.box_certificate import (
 from ej_gym.certify import certify_rollout, nominal_trajectory
 from ej_gym.falsify import box_adversarial_search, box_margins, box_tightness
 from ej_gym.scenario import InitSet, load_scenario
-from ej_gym.simulate import PlantClosedLoop, simulate_reference
+from ej_gym.simulate import PlantClosedLoop
 from tests.ej_gym.demos import witness_demo
 
 CHECK_SAMPLES = 16  # sub-samples per period of the checking rollouts (the certificate uses 8)
@@ -245,18 +246,6 @@ def _certified(scenario, start=None):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["planar-2r", "planar-3r", "paper-5r", "planar-10r", "planar-20r"])
-def test_box_sound_in_exact_mode(name):
-    """>= 1000 box states per preset (all corners up to 9 dims, every face, interior) reach the
-    Goal at the box's arrival time without a collision, checked at 16 sub-samples per period."""
-    sc = load_scenario(name)
-    cert = _certified(sc)
-    off = box_points(cert.box, np.random.default_rng(1), 1000)
-    vals = box_margins(sc, cert, off, samples_per_period=CHECK_SAMPLES)
-    assert off.shape[0] == 1000 and np.all(vals > 0), f"worst {vals.min()}"
-
-
-@pytest.mark.slow
 def test_box_sound_from_random_starts(paper):
     rng = np.random.default_rng(3)
     for _ in range(2):
@@ -266,22 +255,9 @@ def test_box_sound_from_random_starts(paper):
 
 
 @pytest.mark.slow
-def test_box_sound_with_a_velocity_init():
-    sc = velocity_scenario()
-    cert = _certified(sc)
-    n = sc.n_links
-    assert cert.box.shape == (2 * n,) and np.all(cert.box[n:] > 0)
-    off = box_points(cert.box, np.random.default_rng(2), 1000)
-    vals = box_margins(sc, cert, off, samples_per_period=CHECK_SAMPLES)
-    assert np.all(vals > 0), f"worst {vals.min()}"
-    # the speed half-widths are used: moving starts at the box's speed corners succeed too
-    assert np.any(np.abs(off[:, n:]) >= cert.box[n:] * (1 - 1e-12))
-
-
-@pytest.mark.slow
 def test_box_sound_in_plant_mode(paper, paper_box):
     """Plant mode: RK4 on the nonlinear arm under the linearizing torque (8 steps per checking
-    sub-sample) from 200 box states, and DOP853 (rtol 1e-10) from 4 corners."""
+    sub-sample) from 200 box states (DOP853 from 1000: ``test_box_certificate_reference.py``)."""
     cert = paper_box
     n = paper.n_links
     rng = np.random.default_rng(4)
@@ -309,17 +285,6 @@ def test_box_sound_in_plant_mode(paper, paper_box):
             break
     assert at_arrival is not None
     assert np.all(worst > 0) and np.all(paper.goal_margin(at_arrival[:, :n]) > 0)
-    # DOP853 from four corners
-    steps = int(np.ceil(cert.box_arrival_time / cert.dt))
-    for sign in ([1, 1, 1, 1, 1], [-1, -1, -1, -1, -1], [1, -1, 1, -1, 1], [-1, 1, -1, 1, -1]):
-        x0 = paper.rest_state(cert.xi0[:n] + np.array(sign) * cert.box)
-        traj = simulate_reference(
-            arm, cert.design, x0, cert.v[:steps], cert.dt, samples_per_period=4, rtol=1e-10,
-            atol=1e-10,
-        )  # fmt: skip
-        end = round(cert.box_arrival_time / cert.dt * 4)
-        assert paper.link_clearances(traj[: end + 1, :n]).min() > 0
-        assert paper.goal_margin(traj[end, :n]) > 0
 
 
 @pytest.mark.slow

@@ -52,6 +52,16 @@ def _states(scenario, cert, offsets: np.ndarray) -> np.ndarray:
     return scenario.dynamics.state_from_xi(xi)
 
 
+def _exact_margins(scenario, cert, offsets: np.ndarray, samples: int) -> np.ndarray:
+    """:func:`box_margins` (exact mode) in chunks of 50 states (its rollout is held in memory)."""
+    return np.concatenate(
+        [
+            box_margins(scenario, cert, offsets[i : i + 50], samples_per_period=samples)
+            for i in range(0, offsets.shape[0], 50)
+        ]
+    )
+
+
 def _reference_margins(scenario, cert, states: np.ndarray, group: int = 64) -> np.ndarray:
     """DOP853 rollouts from ``states``: per state the worst of the link clearances up to the
     box's arrival time and the goal margin at it (m; > 0 passes)."""
@@ -84,8 +94,13 @@ def test_box_sound_by_exact_mode_and_dop853(name, count):
     # apart from the interior quarter
     on_face = np.any(np.abs(off) >= cert.box * (1 - 1e-12), axis=1)
     assert on_face.sum() >= 0.75 * STATES
-    exact = box_margins(sc, cert, off, samples_per_period=16)
+    exact = _exact_margins(sc, cert, off, 16)
     assert np.all(exact > 0), f"exact mode: worst {exact.min()}"
+    n = sc.n_links
+    if cert.box.shape[0] == 2 * n:
+        # the speed half-widths are used: moving starts at the box's speed corners succeed too
+        assert np.all(cert.box[n:] > 0)
+        assert np.any(np.abs(off[:, n:]) >= cert.box[n:] * (1 - 1e-12))
     pick = np.unique(np.linspace(0, STATES - 1, count).round().astype(int))
     assert pick.size == count
     states = _states(sc, cert, off[pick])
@@ -93,7 +108,7 @@ def test_box_sound_by_exact_mode_and_dop853(name, count):
     assert np.all(ref > 0), f"DOP853: worst {ref.min()} at state {pick[np.argmin(ref)]}"
     # the two integrators describe the same motion: checked at the same sub-samples, the margins
     # agree to integration accuracy
-    same_grid = box_margins(sc, cert, off[pick], samples_per_period=DOP_SAMPLES)
+    same_grid = _exact_margins(sc, cert, off[pick], DOP_SAMPLES)
     np.testing.assert_allclose(ref, same_grid, rtol=0, atol=1e-6)
 
 
