@@ -57,7 +57,9 @@ The proof, inequality by inequality (``e = xi' - xi`` for a rollout from a box s
      ``G`` is raised by the difference (exact: the linear term's motion part is
      ``tau sum_j (n.J_j) dq_j`` with ``|tau| <= h/2``). An obstacle whose bounding circle is
      farther than the norm bound ``sum_j |p - joint_j| dcap_j + sum_i L_i Phicap_i^2 / 2`` (both
-     endpoints) is proven clear by that bound alone and gives no row.
+     endpoints) is proven clear by that bound alone and gives no row; the bound is first tried
+     with the path length from joint ``j`` along the links in place of ``|p - joint_j|`` (larger
+     by the triangle inequality, and O(1) per link from prefix sums).
 (B6) Goal at the arrival sub-sample ``T'`` (exact tube, no window): a disk is replaced by its
      inscribed regular 64-gon (radius shrunk by a relative 1e-12), inside which lies inside the
      disk; a convex polygon gives one row per edge ``nu.x <= beta``:
@@ -70,7 +72,9 @@ Init's half-widths is of no use, so the box program adds ``(h, k) <= cap``; rows
 caps hold below them and are dropped. It maximises ``sum log h + sum log k`` over the rows of
 every sub-sample up to ``T'`` (no minimum over time first) and the goal rows at ``T'``, by a
 log-barrier Newton method on the rows nearest to binding; ``T'`` is the candidate where Init's own
-shape scales furthest. A second pass sets the caps to 1.25 times the first box (sharper ``Phicap``)
+shape scales furthest (a coarse pass on every fourth sub-sample ranks them, forward in chunks of
+time, and stops once no later candidate can score higher: the obstacle scale only falls with
+time). A second pass sets the caps to 1.25 times the first box (sharper ``Phicap``)
 and keeps the better box. The point is then checked against every kept row exactly and
 scaled down until all hold (each row's largest scale along a direction is the root of a
 quadratic), and multiplied by ``1 - 1e-9``. Soundness never depends on the solver. Floating

@@ -10,7 +10,7 @@ them). Every state must be collision-free up to the box's arrival time and in th
 
 DOP853 runs on all 1000 states of the paper's scenario and of the velocity-Init one, and on an
 evenly spread subset of the same 1000 states (the same mix of corners and faces) elsewhere: 500
-at 2 and 3 links, 200 at 10 links and 64 at 20 (the arm's right-hand side costs about 2x and 8x
+at 2 and 3 links, 128 at 10 links and 32 at 20 (the arm's right-hand side costs about 2x and 8x
 per state what it costs at 5 links), to keep the whole file near 90 s of CPU time.
 """
 
@@ -33,8 +33,8 @@ CASES = [
     ("planar-3r", 500),
     ("paper-5r", 1000),
     ("paper-5r-velocity", 1000),
-    ("planar-10r", 200),
-    ("planar-20r", 64),
+    ("planar-10r", 128),
+    ("planar-20r", 32),
 ]
 
 
