@@ -10,16 +10,20 @@ box's faces and along its corner directions (:func:`box_adversarial_search`, :fu
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-from ej_gym.certify import Certificate
+from ej_gym.certify import Certificate, CertifiedBall
 from ej_gym.linear import LinearDesign
 from ej_gym.scenario import Scenario
 from ej_gym.simulate import ExactClosedLoop
 
 __all__ = [
+    "BoxBoundaryCheck",
     "adversarial_search",
     "box_adversarial_search",
+    "box_boundary_check",
     "box_margins",
     "box_tightness",
     "psi_sphere",
@@ -287,3 +291,113 @@ def box_tightness(
         hi = np.where(f, mid, hi)
         lo = np.where(f, lo, mid)
     return float(1.0 / hi.min())
+
+
+class BoxBoundaryCheck(NamedTuple):
+    """What :func:`box_boundary_check` found.
+
+    Attributes:
+        n_states: states simulated; ``n_boxes``: boxes they were drawn from.
+        failures: ``(ball index, reason)`` per failed state.
+    """
+
+    n_states: int
+    n_boxes: int
+    failures: list[tuple[int, str]]
+
+
+def box_boundary_check(
+    scenario: Scenario,
+    design: LinearDesign,
+    balls: list[CertifiedBall],
+    n_states: int,
+    rng: np.random.Generator,
+    *,
+    samples_per_period: int = 8,
+    substeps: int = 2,
+) -> BoxBoundaryCheck:
+    """Plant-mode rollouts from the corners and faces of the balls' boxes, where a box is most
+    likely to fail. The boxes take turns (a random order); each turn draws a random corner or a
+    random point on a random face (alternately), at ``1 - 1e-12`` of the half-widths against
+    rounding. Each state is the Init-slice state with those linear coordinates, simulated by RK4
+    on the nonlinear arm under the linearizing torque (:class:`~ej_gym.simulate.PlantClosedLoop`,
+    ``samples_per_period * substeps`` steps per period) with its ball's signal; it succeeds when
+    at some sub-sample up to ``t_max`` and the signal's end it is in the Goal with no collision
+    at any sub-sample before.
+
+    Args:
+        scenario: the task.
+        design: the linear design of the balls.
+        balls: the balls; those without a box are skipped.
+        n_states: states to simulate in all (0 when no ball has a box).
+        rng: random generator.
+        samples_per_period: checking sub-samples per control period.
+        substeps: RK4 steps per sub-sample.
+    """
+    from ej_gym.simulate import PlantClosedLoop
+
+    if int(n_states) < 0:
+        raise ValueError(f"box_boundary_check: n_states must be >= 0, got {n_states}")
+    n = scenario.n_links
+    boxed = [j for j, b in enumerate(balls) if b.box is not None and np.any(b.box > 0)]
+    if not boxed or int(n_states) == 0:
+        return BoxBoundaryCheck(0, len(boxed), [])
+    order = rng.permutation(len(boxed))
+    count = int(n_states)
+    which = np.array([boxed[order[i % len(boxed)]] for i in range(count)], dtype=np.int64)
+    xi = np.zeros((count, 4 * n))
+    for i, j in enumerate(which):
+        box = balls[j].box
+        d = box.shape[0]
+        u = rng.choice([-1.0, 1.0], size=d)
+        if (i // len(boxed)) % 2 == 1:  # a face: one coordinate on the boundary
+            u = rng.uniform(-1.0, 1.0, size=d)
+            face = rng.integers(d)
+            u[face] = rng.choice([-1.0, 1.0])
+        xi[i, :d] = balls[j].xi0[:d] + u * box * (1.0 - 1e-12)
+    states = scenario.dynamics.state_from_xi(xi)
+    s = int(samples_per_period)
+    loop = PlantClosedLoop(scenario.dynamics, design, scenario.control_period / s, substeps)
+    lengths = np.array([balls[j].v.shape[0] for j in which])
+    periods = min(int(lengths.max()), scenario.max_steps)
+    vs = np.stack(
+        [np.concatenate([balls[j].v, np.repeat(balls[j].v[-1:], periods, 0)])[:periods]
+         for j in which]
+    )  # fmt: skip
+    succeeded = np.zeros(count, dtype=bool)
+    failed = np.zeros(count, dtype=bool)
+    reasons: list[str | None] = [None] * count
+
+    def check(q: np.ndarray, t: float) -> None:
+        open_ = ~(succeeded | failed)
+        hit = open_ & scenario.in_collision(q)
+        for b in np.flatnonzero(hit):
+            reasons[b] = f"box state collides at t = {t:.3f} s"
+        failed[hit] = True
+        succeeded[open_ & ~hit & scenario.in_goal(q)] = True
+
+    x = states.copy()
+    check(x[:, :n], 0.0)
+    for k in range(periods):
+        ended = ~(succeeded | failed) & (lengths <= k)
+        for b in np.flatnonzero(ended):
+            reasons[b] = "box state never in the Goal during its signal"
+        failed[ended] = True
+        if np.all(succeeded | failed):
+            break
+        vk = np.ascontiguousarray(vs[:, k])
+        for sub in range(s):
+            res = loop.step(x, vk)
+            bad = ~res.ok & ~(succeeded | failed)
+            for b in np.flatnonzero(bad):
+                reasons[b] = "box state's rollout became non-finite"
+            failed[bad] = True
+            x = np.where(res.ok[:, None], res.x, x)
+            t = (k + (sub + 1) / s) * scenario.control_period
+            if t <= scenario.t_max + 1e-12:
+                check(x[:, :n], t)
+    for b in np.flatnonzero(~(succeeded | failed)):
+        reasons[b] = "box state never in the Goal up to t_max"
+    return BoxBoundaryCheck(
+        count, len(boxed), [(int(which[b]), r) for b, r in enumerate(reasons) if r is not None]
+    )

@@ -1,8 +1,10 @@
 """``ej-gym verify CONTROLLER``: loads a saved controller, recomputes every ball's certificate
 from its stored start and signal (the file proves itself: a ball whose stored radii or box exceed
-the recomputed ones is rejected), reports the certified fraction of Init those balls prove, then
-samples covered initial states, simulates them in plant mode under the controller and prints how
-many succeeded (exit code 0 iff every ball recertifies and every sample succeeds)."""
+the recomputed ones is rejected), reports the certified fraction of Init those balls prove,
+simulates states on the corners and faces of the balls' boxes in plant mode under their balls'
+signals, then samples covered initial states, simulates them in plant mode under the controller
+and prints how many succeeded (exit code 0 iff every ball recertifies and every state
+succeeds)."""
 
 from __future__ import annotations
 
@@ -52,6 +54,23 @@ def run(args: argparse.Namespace) -> int:
         cov = Coverage(ctrl.scenario, ctrl.design, balls=ctrl.balls)
         print(f"  certified fraction of Init (recomputed from the balls): "
               f"{cov.certified_fraction():.6f}")  # fmt: skip
+    status = 0
+    if args.box_samples > 0:
+        import numpy as np
+
+        from ej_gym.falsify import box_boundary_check
+
+        box = box_boundary_check(
+            ctrl.scenario, ctrl.design, list(ctrl.balls), args.box_samples,
+            np.random.default_rng(args.seed), substeps=args.substeps,
+        )  # fmt: skip
+        if box.n_states:
+            print(f"  box corners and faces (plant mode): {box.n_states - len(box.failures)}/"
+                  f"{box.n_states} states of {box.n_boxes} boxes succeeded")  # fmt: skip
+            for i, why in box.failures[:10]:
+                print(f"  ball {i}: {why}")
+            if box.failures:
+                status = 1
     res = verify_controller(ctrl, args.samples, args.seed, substeps=args.substeps)
     print(f"  plant mode (RK4, {8 * args.substeps} steps per control period), {res.n_samples} "
           f"covered initial states, in {res.wall_time:.1f} s")  # fmt: skip
@@ -61,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  sample {i}: {reason}")
     if len(failed) > 10:
         print(f"  ... and {len(failed) - 10} more failures")
-    return 0 if res.all_succeeded else 1
+    return status if res.all_succeeded else 1
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -75,6 +94,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     ver.add_argument("controller", help="a controller.npz written by ej-gym synthesize")
     ver.add_argument("--samples", type=positive_int, default=200, help="initial states to simulate")
+    ver.add_argument(
+        "--box-samples",
+        type=nonnegative_int,
+        default=100,
+        help="states on the corners and faces of the balls' boxes to simulate as well (0: none)",
+    )
     ver.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
     ver.add_argument(
         "--substeps", type=positive_int, default=2, help="RK4 steps per sub-sample (8/period)"

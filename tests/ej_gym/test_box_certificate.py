@@ -28,7 +28,12 @@ from ej_gym.box_certificate import (
     window_growth,
 )
 from ej_gym.certify import certify_rollout, nominal_trajectory
-from ej_gym.falsify import box_adversarial_search, box_margins, box_tightness
+from ej_gym.falsify import (
+    box_adversarial_search,
+    box_boundary_check,
+    box_margins,
+    box_tightness,
+)
 from ej_gym.scenario import InitSet, load_scenario
 from ej_gym.simulate import PlantClosedLoop
 from tests.ej_gym.demos import witness_demo
@@ -285,6 +290,22 @@ def test_box_sound_in_plant_mode(paper, paper_box):
             break
     assert at_arrival is not None
     assert np.all(worst > 0) and np.all(paper.goal_margin(at_arrival[:, :n]) > 0)
+
+
+@pytest.mark.slow
+def test_box_boundary_check_passes_the_box_and_fails_three_times_it(paper, paper_box):
+    """The check ``ej-gym verify`` runs on saved boxes: plant-mode rollouts from corners and
+    faces succeed for the certified box and not all do for three times it (it can fail)."""
+    import dataclasses
+
+    ball = paper_box.ball()
+    good = box_boundary_check(paper, paper_box.design, [ball], 40, np.random.default_rng(9))
+    assert good.n_states == 40 and good.n_boxes == 1 and good.failures == []
+    big = dataclasses.replace(ball, box=3.0 * ball.box)
+    bad = box_boundary_check(paper, paper_box.design, [big], 40, np.random.default_rng(9))
+    assert bad.failures and all(i == 0 for i, _ in bad.failures)
+    with pytest.raises(ValueError, match="n_states"):
+        box_boundary_check(paper, paper_box.design, [ball], -1, np.random.default_rng(0))
 
 
 @pytest.mark.slow

@@ -80,9 +80,10 @@ def test_synthesize_writes_every_file(synthesized):
 
 def test_verify_succeeds_on_the_synthesized_controller(synthesized):
     out, _ = synthesized
-    proc = ej_gym("verify", str(out / "controller.npz"), "--samples", "30")
+    proc = ej_gym("verify", str(out / "controller.npz"), "--samples", "30", "--box-samples", "20")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "30/30 succeeded" in proc.stdout
+    assert "box corners and faces (plant mode): 20/20 states of" in proc.stdout
 
 
 def test_verify_rejects_a_corrupted_controller(synthesized, tmp_path):
