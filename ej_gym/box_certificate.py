@@ -110,7 +110,7 @@ OFF_SLICE_TOLERANCE: float = 1e-9
 (``|dq|`` at rest, ``|ddq|``, ``|dddq|``; rad/s, rad/s^2, rad/s^3): states built from Init points
 by the nonlinear maps land on the slice only up to rounding (~1e-16)."""
 _COARSE = 4  # sub-sample stride of the pass that chooses the arrival time and the box's shape
-_CHUNK = 64 * _COARSE  # sub-samples per chunk of that pass
+_CHUNK = 32 * _COARSE  # sub-samples per chunk of that pass
 _DISK_EDGES = 64  # edges of the polygon inscribed in a disk Goal (loses radius * 1.2e-3)
 _E_INFLATE = 1e-6
 _TRANSITIONS: dict[tuple[str, float], np.ndarray] = {}
