@@ -174,11 +174,12 @@ class BoxCertificate(NamedTuple):
 
 
 @numba.njit(cache=True)
-def _tube(phi, ehalf, blocks, z, w_right, w_left, h, off, tol):
+def _tube(phi, ehalf, blocks, z, gain, v_right, v_left, h, off, tol):
     """The tube terms of (B1)-(B3) per sub-sample and joint, each (M, N): the exact tube
     ``|Phi11|``, ``|Phi12|``, ``|(Phi z)_1| + tol sum_{c >= off} |Phi_1c|`` and its window bound
     ``b11, b12`` (``sup |Phi_1c|`` on the window, (B2)) with the fixed part ``d0`` (the window's
-    ``|(Phi z)_1|`` bound, the off-slice term and the nominal's motion (B3))."""
+    ``|(Phi z)_1|`` bound, the off-slice term and the nominal's motion (B3), with
+    ``w = K_j xi_j + v`` of the interval on either side, ``gain`` the (N, 4) ``K``)."""
     m_all = phi.shape[0]
     n = phi.shape[1]
     b11e = np.empty((m_all, n))
@@ -216,8 +217,11 @@ def _tube(phi, ehalf, blocks, z, w_right, w_left, h, off, tol):
                 grow += ehalf[j, 0, a] * abs(pz[a])
             fbar = abs(pz[0]) + grow + tol * window_off
             # (B3): |ddq_j| on each half window, y = xi' = (dq, ddq, dddq, w)
-            right = ehalf[j, 1, 3] * abs(w_right[m, j])
-            left = ehalf[j, 1, 3] * abs(w_left[m, j])
+            kxi = 0.0
+            for a in range(4):
+                kxi += gain[j, a] * blocks[m, j, a]
+            right = ehalf[j, 1, 3] * abs(kxi + v_right[m, j])
+            left = ehalf[j, 1, 3] * abs(kxi + v_left[m, j])
             for a in range(3):
                 right += ehalf[j, 1, a] * abs(blocks[m, j, a + 1])
                 left += ehalf[j, 1, a] * abs(blocks[m, j, a + 1])
@@ -938,11 +942,12 @@ def certify_box(
     # sup |ddq_j| (ddq is continuous; y = xi' obeys y' = Acl y per interval, with w = K xi + v
     # of the interval on either side)
     idx = np.arange(m_all)
-    w_right = design.feedback(xi, v[np.minimum(idx // s, v.shape[0] - 1)])
-    w_left = design.feedback(xi, v[np.maximum((idx - 1) // s, 0)])
+    v_right = np.ascontiguousarray(v[np.minimum(idx // s, v.shape[0] - 1)], dtype=np.float64)
+    v_left = np.ascontiguousarray(v[np.maximum((idx - 1) // s, 0)], dtype=np.float64)
     off = 2 if velocity else 1  # the first coordinate Init fixes
     b11_exact, b12_exact, f_exact, b11, b12, d0 = _tube(
-        phi, ehalf, np.ascontiguousarray(blocks), np.ascontiguousarray(z), w_right, w_left, h, off,
+        phi, ehalf, np.ascontiguousarray(blocks), np.ascontiguousarray(z),
+        np.ascontiguousarray(design.K, dtype=np.float64), v_right, v_left, h, off,
         OFF_SLICE_TOLERANCE,
     )  # fmt: skip
     dq_nom = np.ascontiguousarray(blocks[:, :, 1])

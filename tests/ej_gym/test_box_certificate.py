@@ -134,11 +134,13 @@ def test_tube_terms_match_the_formulas(paper):
         z = -blocks[0].copy()
         z[:, :off] = 0.0
         idx = np.arange(m_all)
-        w_r = design.feedback(xi, v[np.minimum(idx // s, v.shape[0] - 1)])
-        w_l = design.feedback(xi, v[np.maximum((idx - 1) // s, 0)])
+        v_r = np.ascontiguousarray(v[np.minimum(idx // s, v.shape[0] - 1)])
+        v_l = np.ascontiguousarray(v[np.maximum((idx - 1) // s, 0)])
+        w_r, w_l = design.feedback(xi, v_r), design.feedback(xi, v_l)
         got = _tube(
-            phi, ehalf, np.ascontiguousarray(blocks), z, w_r, w_l, h, off, OFF_SLICE_TOLERANCE
-        )
+            phi, ehalf, np.ascontiguousarray(blocks), z, np.asarray(design.K), v_r, v_l, h, off,
+            OFF_SLICE_TOLERANCE,
+        )  # fmt: skip
         aphi = np.abs(phi)
         pz = np.einsum("mjab,jb->mja", phi, z)
         e0 = ehalf[None, :, 0, :]
