@@ -57,7 +57,9 @@ The proof, inequality by inequality (``e = xi' - xi`` for a rollout from a box s
      ``G`` is raised by the difference (exact: the linear term's motion part is
      ``tau sum_j (n.J_j) dq_j`` with ``|tau| <= h/2``). An obstacle whose bounding circle is
      farther than the norm bound ``sum_j |p - joint_j| dcap_j + sum_i L_i Phicap_i^2 / 2`` (both
-     endpoints) is proven clear by that bound alone and gives no row.
+     endpoints) is proven clear by that bound alone and gives no row; the bound is first tried
+     with the path length from joint ``j`` along the links in place of ``|p - joint_j|`` (larger
+     by the triangle inequality, and O(1) per link from prefix sums).
 (B6) Goal at the arrival sub-sample ``T'`` (exact tube, no window): a disk is replaced by its
      inscribed regular 64-gon (radius shrunk by a relative 1e-12), inside which lies inside the
      disk; a convex polygon gives one row per edge ``nu.x <= beta``:
@@ -72,7 +74,9 @@ a start at the centre, and its width); rows that hold at the
 caps hold below them and are dropped. It maximises ``sum log h + sum log k`` over the rows of
 every sub-sample up to ``T'`` (no minimum over time first) and the goal rows at ``T'``, by a
 log-barrier Newton method on the rows nearest to binding; ``T'`` is the candidate where Init's own
-shape scales furthest. A second pass sets the caps to 1.25 times the first box (sharper ``Phicap``)
+shape scales furthest (a coarse pass on every fourth sub-sample ranks them, forward in chunks of
+time, and stops once no later candidate can score higher: the obstacle scale only falls with
+time). A second pass sets the caps to 1.25 times the first box (sharper ``Phicap``)
 and keeps the better box. The point is then checked against every kept row exactly and
 scaled down until all hold (each row's largest scale along a direction is the root of a
 quadratic), and multiplied by ``1 - 1e-9``. Soundness never depends on the solver. Floating
@@ -108,6 +112,7 @@ OFF_SLICE_TOLERANCE: float = 1e-9
 (``|dq|`` at rest, ``|ddq|``, ``|dddq|``; rad/s, rad/s^2, rad/s^3): states built from Init points
 by the nonlinear maps land on the slice only up to rounding (~1e-16)."""
 _COARSE = 4  # sub-sample stride of the pass that chooses the arrival time and the box's shape
+_CHUNK = 32 * _COARSE  # sub-samples per chunk of that pass
 _DISK_EDGES = 64  # edges of the polygon inscribed in a disk Goal (loses radius * 1.2e-3)
 _E_INFLATE = 1e-6
 _TRANSITIONS: dict[tuple[str, float], np.ndarray] = {}
@@ -168,6 +173,63 @@ class BoxCertificate(NamedTuple):
     binding_time: float | None
     binding_link: int
     n_rows: int
+
+
+@numba.njit(cache=True)
+def _tube(phi, ehalf, blocks, z, gain, v_right, v_left, h, off, tol):
+    """The tube terms of (B1)-(B3) per sub-sample and joint, each (M, N): the exact tube
+    ``|Phi11|``, ``|Phi12|``, ``|(Phi z)_1| + tol sum_{c >= off} |Phi_1c|`` and its window bound
+    ``b11, b12`` (``sup |Phi_1c|`` on the window, (B2)) with the fixed part ``d0`` (the window's
+    ``|(Phi z)_1|`` bound, the off-slice term and the nominal's motion (B3), with
+    ``w = K_j xi_j + v`` of the interval on either side, ``gain`` the (N, 4) ``K``)."""
+    m_all = phi.shape[0]
+    n = phi.shape[1]
+    b11e = np.empty((m_all, n))
+    b12e = np.empty((m_all, n))
+    fe = np.empty((m_all, n))
+    b11 = np.empty((m_all, n))
+    b12 = np.empty((m_all, n))
+    d0 = np.empty((m_all, n))
+    pz = np.empty(4)
+    win = np.empty(4)
+    for m in range(m_all):
+        for j in range(n):
+            for a in range(4):
+                acc = 0.0
+                for b in range(4):
+                    acc += phi[m, j, a, b] * z[j, b]
+                pz[a] = acc
+            for c in range(4):
+                acc = abs(phi[m, j, 0, c])
+                for i in range(4):
+                    acc += ehalf[j, 0, i] * abs(phi[m, j, i, c])
+                win[c] = acc
+            b11e[m, j] = abs(phi[m, j, 0, 0])
+            b12e[m, j] = abs(phi[m, j, 0, 1])
+            exact_off = 0.0
+            window_off = 0.0
+            for c in range(off, 4):
+                exact_off += abs(phi[m, j, 0, c])
+                window_off += win[c]
+            fe[m, j] = abs(pz[0]) + tol * exact_off
+            b11[m, j] = win[0]
+            b12[m, j] = win[1]
+            grow = 0.0
+            for a in range(4):
+                grow += ehalf[j, 0, a] * abs(pz[a])
+            fbar = abs(pz[0]) + grow + tol * window_off
+            # (B3): |ddq_j| on each half window, y = xi' = (dq, ddq, dddq, w)
+            kxi = 0.0
+            for a in range(4):
+                kxi += gain[j, a] * blocks[m, j, a]
+            right = ehalf[j, 1, 3] * abs(kxi + v_right[m, j])
+            left = ehalf[j, 1, 3] * abs(kxi + v_left[m, j])
+            for a in range(3):
+                right += ehalf[j, 1, a] * abs(blocks[m, j, a + 1])
+                left += ehalf[j, 1, a] * abs(blocks[m, j, a + 1])
+            accel = abs(blocks[m, j, 2]) + max(right, left)
+            d0[m, j] = 0.5 * h * abs(blocks[m, j, 1]) + 0.125 * h * h * accel + fbar
+    return b11e, b12e, fe, b11, b12, d0
 
 
 # -- geometry rows (B4-B5) -------------------------------------------------------------------------
@@ -271,16 +333,38 @@ def _closest_pair(ax, ay, bx, by, verts, start, stop):
 
 
 @numba.njit(cache=True)
+def _grow_int(a, size):
+    out = np.empty(size, np.int64)
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
+def _grow_float(a, size):
+    out = np.empty(size)
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
+def _grow_rows(a, size):
+    out = np.zeros((size, a.shape[1]))
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
 def _obstacle_rows(
-    q, dq, half_h, lengths, half_widths, table, verts, d0, b11, b12, cap_h, cap_k, epsilon, m_stop,
-    stride,
+    q, dq, half_h, lengths, half_widths, table, verts, d0, b11, b12, cap_h, cap_k, epsilon,
+    m_start, m_stop, stride,
 ):  # fmt: skip
-    """Rows (B5) of sub-samples ``0 .. m_stop - 1`` that do not hold at the caps, and the first
-    sub-sample whose rows fail at a zero box (``m_stop`` when none). Returns
-    ``(count, first_infeasible, sample, link, s, G, c)`` (the first ``count`` entries are valid)."""
+    """Rows (B5) of the sub-samples ``m_start, m_start + stride, ...`` before ``m_stop`` that do
+    not hold at the caps, and the first of those sub-samples whose rows fail at a zero box
+    (``m_stop`` when none). Returns ``(count, first_infeasible, sample, link, s, G, c, W)`` (the
+    first ``count`` entries are valid)."""
     n = lengths.shape[0]
     n_obst = table.shape[0]
-    size = max(1, m_stop * n * n_obst * 2)
+    size = 256
     out_m = np.empty(size, np.int64)
     out_k = np.empty(size, np.int64)
     out_s = np.empty(size)
@@ -292,7 +376,7 @@ def _obstacle_rows(
     dcap = np.empty(n)
     count = 0
     bad = m_stop
-    for m in range(0, m_stop, stride):
+    for m in range(m_start, m_stop, stride):
         phi = 0.0
         joints[0, 0] = 0.0
         joints[0, 1] = 0.0
@@ -305,30 +389,44 @@ def _obstacle_rows(
             dcap[j] = d0[m, j] + b11[m, j] * cap_h[j] + b12[m, j] * cap_k[j]
             acc += dcap[j]
             capcum[j] = acc
+        reach = 0.0  # sum_{i < k} l_i, the path length from the base to joint k
+        lever_sum = 0.0  # sum_{j < k} reach_j dcap_j
+        quad_sum = 0.0  # sum_{j < k} l_j capcum_j^2
         for k in range(n):
             ax = joints[k, 0]
             ay = joints[k, 1]
             bx = joints[k + 1, 0]
             by = joints[k + 1, 1]
-            # an obstacle-free bound of the rows at the caps: |n . J_j| <= |p - joint_j|
-            worst = 0.0
-            for e in range(2):
-                px = ax if e == 0 else bx
-                py = ay if e == 0 else by
-                s = 0.0 if e == 0 else lengths[k]
-                lin = 0.0
-                quad = 0.0
-                cum = 0.0
-                for j in range(k + 1):
-                    lin += math.hypot(px - joints[j, 0], py - joints[j, 1]) * dcap[j]
-                    cum += dcap[j]
-                    quad += (lengths[j] if j < k else s) * cum * cum
-                worst = max(worst, lin + 0.5 * quad)
+            # obstacle-free bounds of the rows at the caps (an obstacle farther than them gives
+            # no row): the norm bound sum_j |p - joint_j| dcap_j + sum_i L_i capcum_i^2 / 2 over
+            # both endpoints, and above it the same with |p - joint_j| <= the path length from
+            # joint j (largest at the far endpoint), computed in O(1) per link from prefix sums
+            lever_sum += reach * dcap[k]
+            reach += lengths[k]
+            loose = reach * capcum[k] - lever_sum + 0.5 * (quad_sum + lengths[k] * capcum[k] ** 2)
+            quad_sum += lengths[k] * capcum[k] ** 2
+            worst = -1.0  # the norm bound, computed when the loose bound does not suffice
             for o in range(n_obst):
                 start = int(table[o, 0])
                 stop = int(table[o, 1])
                 # the bounding circle's distance bounds the obstacle's from below
                 lower = _seg_point_distance(ax, ay, bx, by, table[o, 3], table[o, 4]) - table[o, 5]
+                if lower - half_widths[k] - epsilon > loose:
+                    continue  # every row of this obstacle holds at the caps
+                if worst < 0.0:
+                    worst = 0.0
+                    for e in range(2):
+                        px = ax if e == 0 else bx
+                        py = ay if e == 0 else by
+                        s = 0.0 if e == 0 else lengths[k]
+                        lin = 0.0
+                        quad = 0.0
+                        cum = 0.0
+                        for j in range(k + 1):
+                            lin += math.hypot(px - joints[j, 0], py - joints[j, 1]) * dcap[j]
+                            cum += dcap[j]
+                            quad += (lengths[j] if j < k else s) * cum * cum
+                        worst = max(worst, lin + 0.5 * quad)
                 if lower - half_widths[k] - epsilon > worst:
                     continue  # every row of this obstacle holds at the caps
                 dist, sx, sy, ox, oy = _closest_pair(ax, ay, bx, by, verts, start, stop)
@@ -356,6 +454,14 @@ def _obstacle_rows(
                         signed += cj * dq[m, j]
                         unsigned += abs(cj * dq[m, j])
                     g += half_h * (unsigned - abs(signed))
+                    if count == size:  # grow the output (rows that hold at the caps are few)
+                        size *= 2
+                        out_m = _grow_int(out_m, size)
+                        out_k = _grow_int(out_k, size)
+                        out_s = _grow_float(out_s, size)
+                        out_g = _grow_float(out_g, size)
+                        out_c = _grow_rows(out_c, size)
+                        out_w = _grow_rows(out_w, size)
                     lin0 = 0.0
                     lincap = 0.0
                     quad0 = 0.0
@@ -417,6 +523,82 @@ class _Rows(NamedTuple):
         return _Rows(*(a[idx] for a in self))
 
 
+def _goal_edges(goal) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals ``nu`` (F, 2) and offsets ``beta`` (F,) of a workspace Goal's edges:
+    a point is inside iff ``nu . x <= beta`` for every edge. A disk is replaced by its inscribed
+    regular polygon (shrunk by a relative 1e-12 against the rounding of its vertices), which lies
+    inside it."""
+    if isinstance(goal, DiskRegion):
+        ang = 2.0 * np.pi * np.arange(_DISK_EDGES) / _DISK_EDGES
+        verts = np.asarray(goal.center) + goal.radius * (1.0 - 1e-12) * np.stack(
+            [np.cos(ang), np.sin(ang)], axis=1
+        )
+    elif isinstance(goal, PolygonRegion):
+        verts = np.asarray(goal.vertices, dtype=np.float64)  # CCW
+    else:
+        raise TypeError(f"certify_box: unsupported goal type {type(goal).__name__}")
+    edge = np.roll(verts, -1, axis=0) - verts
+    nu = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
+    return np.ascontiguousarray(nu), np.sum(nu * verts, axis=1)
+
+
+@numba.njit(cache=True)
+def _goal_scales(q, samples, lengths, nu, beta, b11, b12, d0, h, k, cap_h, cap_k, epsilon):
+    """Per sub-sample in ``samples``, the smallest scale ``t`` over the goal rows (B6) of a
+    workspace Goal along the box ``(h, k)``: the same rows as :func:`goal_rows` with ``cap``
+    (edges that hold at the caps by the norm bound are left out; inf when none is left). It
+    ranks the arrival candidates and proves nothing."""
+    n = lengths.shape[0]
+    f = nu.shape[0]
+    out = np.full(samples.shape[0], np.inf)
+    joints = np.empty((n + 1, 2))
+    lever = np.empty((n, 2))
+    for ci in range(samples.shape[0]):
+        m = samples[ci]
+        phi = 0.0
+        joints[0, 0] = 0.0
+        joints[0, 1] = 0.0
+        for i in range(n):
+            phi += q[m, i]
+            joints[i + 1, 0] = joints[i, 0] + lengths[i] * math.cos(phi)
+            joints[i + 1, 1] = joints[i, 1] + lengths[i] * math.sin(phi)
+        norm = 0.0
+        cum = 0.0
+        for j in range(n):
+            lever[j, 0] = joints[n, 0] - joints[j, 0]
+            lever[j, 1] = joints[n, 1] - joints[j, 1]
+            acap = d0[m, j] + b11[m, j] * cap_h[j] + b12[m, j] * cap_k[j]
+            cum += acap
+            norm += math.hypot(lever[j, 0], lever[j, 1]) * acap + 0.5 * lengths[j] * cum * cum
+        for e in range(f):
+            g = beta[e] - nu[e, 0] * joints[n, 0] - nu[e, 1] * joints[n, 1] - epsilon
+            if not g < norm:
+                continue
+            cum0 = 0.0
+            cum1 = 0.0
+            alpha = 0.0
+            lin = 0.0
+            gamma = 0.0
+            for j in range(n):
+                c = abs(-nu[e, 0] * lever[j, 1] + nu[e, 1] * lever[j, 0])
+                w = 0.5 * lengths[j]
+                e0 = d0[m, j]
+                e1 = b11[m, j] * h[j] + b12[m, j] * k[j]
+                cum0 += e0
+                cum1 += e1
+                alpha += c * e0 + w * cum0 * cum0
+                lin += c * e1 + 2.0 * w * cum0 * cum1
+                gamma += w * cum1 * cum1
+            slack = g - alpha
+            if slack <= 0.0:
+                t = 0.0
+            else:
+                den = lin + math.sqrt(lin * lin + 4.0 * gamma * slack)
+                t = 2.0 * slack / den if den > 0.0 else np.inf
+            out[ci] = min(out[ci], t)
+    return out
+
+
 def goal_rows(
     scenario: Scenario,
     q: np.ndarray,
@@ -448,21 +630,8 @@ def goal_rows(
     tip = joints[:, n]  # (C, 2)
     lever = tip[:, None, :] - joints[:, :n]  # (C, N, 2): p - joint_j
     w_all = np.broadcast_to(0.5 * lengths, (ms.shape[0], n))  # |R| <= sum_i l_i Phi_i^2 / 2
-    if isinstance(goal, DiskRegion):
-        # a regular polygon inscribed in the disk (shrunk by a relative 1e-12 against the rounding
-        # of its vertices): inside it implies inside the disk; its edges are the rows
-        ang = 2.0 * np.pi * np.arange(_DISK_EDGES) / _DISK_EDGES
-        verts = np.asarray(goal.center) + goal.radius * (1.0 - 1e-12) * np.stack(
-            [np.cos(ang), np.sin(ang)], axis=1
-        )
-    elif isinstance(goal, PolygonRegion):
-        verts = np.asarray(goal.vertices, dtype=np.float64)  # CCW
-    else:
-        raise TypeError(f"certify_box: unsupported goal type {type(goal).__name__}")
-    edge = np.roll(verts, -1, axis=0) - verts
-    nu = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
-    beta = np.sum(nu * verts, axis=1)  # outward normals: inside iff nu . x <= beta
-    f = verts.shape[0]
+    nu, beta = _goal_edges(goal)
+    f = nu.shape[0]
     g = (beta[None, :] - tip @ nu.T - epsilon).reshape(-1)  # (C * F,)
     # |nu . rot90(p - joint_j)| with rot90(x, y) = (-y, x)
     dots = (
@@ -489,46 +658,182 @@ def _concat(a: _Rows, b: _Rows) -> _Rows:
     return _Rows(*(np.concatenate([x, y]) for x, y in zip(a, b, strict=True)))
 
 
+def _concat_all(parts: list[_Rows]) -> _Rows:
+    return _Rows(*(np.concatenate(cols) for cols in zip(*parts, strict=True)))
+
+
 def _split(x: np.ndarray, n: int, velocity: bool) -> tuple[np.ndarray, np.ndarray]:
     return x[:n], (x[n:] if velocity else np.zeros(n))
+
+
+@numba.njit(cache=True)
+def _row_scales(g, c, w, d0, b11, b12, h, k):
+    """Per row, the largest ``t >= 0`` with the row holding at ``t (h, k)`` (inf when unbounded):
+    the row is ``alpha + beta t + gamma t^2 <= g`` with ``alpha, beta, gamma >= 0``, so ``t`` is
+    the positive root ``2 slack / (beta + sqrt(beta^2 + 4 gamma slack))``, ``slack = g - alpha``
+    (0 when ``slack <= 0``)."""
+    rows, n = c.shape
+    out = np.empty(rows)
+    for r in range(rows):
+        cum0 = 0.0
+        cum1 = 0.0
+        alpha = 0.0
+        beta = 0.0
+        gamma = 0.0
+        for j in range(n):
+            e0 = d0[r, j]
+            e1 = b11[r, j] * h[j] + b12[r, j] * k[j]
+            cum0 += e0
+            cum1 += e1
+            alpha += c[r, j] * e0 + w[r, j] * cum0 * cum0
+            beta += c[r, j] * e1 + 2.0 * w[r, j] * cum0 * cum1
+            gamma += w[r, j] * cum1 * cum1
+        slack = g[r] - alpha
+        if slack <= 0.0:
+            out[r] = 0.0
+            continue
+        den = beta + math.sqrt(beta * beta + 4.0 * gamma * slack)
+        out[r] = 2.0 * slack / den if den > 0.0 else np.inf
+    return out
 
 
 def _scales(rows: _Rows, x: np.ndarray, n: int, velocity: bool) -> np.ndarray:
     """Largest ``t >= 0`` with every row holding at ``t x`` (per row; inf when unbounded)."""
     h, k = _split(x, n, velocity)
-    d1 = rows.b11 * h + rows.b12 * k
-    big0 = np.cumsum(rows.d0, axis=1)
-    big1 = np.cumsum(d1, axis=1)
-    alpha = np.sum(rows.c * rows.d0, axis=1) + np.sum(rows.w * big0 * big0, axis=1)
-    beta = np.sum(rows.c * d1, axis=1) + 2.0 * np.sum(rows.w * big0 * big1, axis=1)
-    gamma = np.sum(rows.w * big1 * big1, axis=1)
-    slack = rows.g - alpha
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = 2.0 * slack / (beta + np.sqrt(beta * beta + 4.0 * gamma * np.maximum(slack, 0.0)))
-    t = np.where(slack <= 0.0, 0.0, t)
-    return np.where(np.isnan(t), np.inf, t)
+    return _row_scales(
+        rows.g, rows.c, rows.w, rows.d0, rows.b11, rows.b12, np.ascontiguousarray(h),
+        np.ascontiguousarray(k),
+    )  # fmt: skip
 
 
-def _values(rows: _Rows, x: np.ndarray, n: int, velocity: bool, second: bool):
-    """Row values ``g_r(x)``, gradients (K, dim) and (with ``second``) Hessians (K, dim, dim)."""
-    h, k = _split(x, n, velocity)
-    d = rows.d0 + rows.b11 * h + rows.b12 * k
-    big = np.cumsum(d, axis=1)
-    val = np.sum(rows.c * d, axis=1) + np.sum(rows.w * big * big, axis=1)
-    u = rows.c + 2.0 * np.cumsum((rows.w * big)[:, ::-1], axis=1)[:, ::-1]
-    grad = u * rows.b11
-    if velocity:
-        grad = np.concatenate([grad, u * rows.b12], axis=1)
-    if not second:
-        return val, grad, None
-    tail = 2.0 * np.cumsum(rows.w[:, ::-1], axis=1)[:, ::-1]  # 2 sum_{i >= j} W_i
-    idx = np.maximum(np.arange(n)[:, None], np.arange(n)[None, :])
-    omega = tail[:, idx]  # (K, N, N)
-    jac = rows.b11 if not velocity else np.concatenate([rows.b11, rows.b12], axis=1)
-    if velocity:
-        omega = np.tile(omega, (1, 2, 2))
-    hess = jac[:, :, None] * omega * jac[:, None, :]
-    return val, grad, hess
+@numba.njit(cache=True)
+def _merit(g, c, w, d0, b11, b12, x, cap, idx, n, vel, mu):
+    """The barrier objective ``-sum log x - mu (sum log slack + sum log (cap - x))`` over the
+    active dims ``idx`` (inf outside the strictly feasible set)."""
+    total = 0.0
+    for a in idx:
+        if x[a] <= 0.0 or x[a] >= cap[a]:
+            return np.inf
+        total -= math.log(x[a]) + mu * math.log(cap[a] - x[a])
+    for r in range(g.shape[0]):
+        cum = 0.0
+        val = 0.0
+        for j in range(n):
+            d = d0[r, j] + b11[r, j] * x[j] + (b12[r, j] * x[n + j] if vel else 0.0)
+            cum += d
+            val += c[r, j] * d + w[r, j] * cum * cum
+        slack = g[r] - val
+        if slack <= 0.0:
+            return np.inf
+        total -= mu * math.log(slack)
+    return total
+
+
+@numba.njit(cache=True)
+def _barrier_newton(g, c, w, d0, b11, b12, x0, cap, idx, n, vel, mus):
+    """Approximately maximise ``sum log x`` (dims ``idx``) s.t. the rows and ``x <= cap`` from the
+    strictly feasible ``x0``, by a damped log-barrier Newton method (Cholesky steps, Armijo
+    backtracking), 12 steps at most per barrier weight. Returns a point (not trusted)."""
+    rows = g.shape[0]
+    dims = idx.shape[0]
+    x = x0.copy()
+    pos = np.full(2 * n, -1)  # active position of each dim (-1: fixed at 0)
+    for a in range(dims):
+        pos[idx[a]] = a
+    d = np.empty(n)
+    cum = np.empty(n)
+    u = np.empty(n)
+    tail = np.empty(n)
+    jac = np.empty(dims)
+    slot = np.empty(dims, np.int64)  # joint of each active dim
+    for a in range(dims):
+        slot[a] = idx[a] % n
+    for mu in mus:
+        for _ in range(12):
+            grad = np.zeros(dims)
+            hmat = np.zeros((dims, dims))
+            for r in range(rows):
+                acc = 0.0
+                val = 0.0
+                for j in range(n):
+                    d[j] = d0[r, j] + b11[r, j] * x[j] + (b12[r, j] * x[n + j] if vel else 0.0)
+                    acc += d[j]
+                    cum[j] = acc
+                    val += c[r, j] * d[j] + w[r, j] * acc * acc
+                slack = g[r] - val
+                # u_j = d val / d d_j = c_j + 2 sum_{i >= j} W_i Phi_i; tail_j = 2 sum_{i >= j} W_i
+                run_u = 0.0
+                run_t = 0.0
+                for j in range(n - 1, -1, -1):
+                    run_u += 2.0 * w[r, j] * cum[j]
+                    run_t += 2.0 * w[r, j]
+                    u[j] = c[r, j] + run_u
+                    tail[j] = run_t
+                for a in range(dims):
+                    j = slot[a]
+                    jac[a] = b11[r, j] if idx[a] < n else b12[r, j]
+                inv = 1.0 / slack
+                for a in range(dims):
+                    ga = u[slot[a]] * jac[a]
+                    grad[a] += mu * ga * inv
+                    for b in range(a + 1):
+                        gb = u[slot[b]] * jac[b]
+                        hab = jac[a] * tail[max(slot[a], slot[b])] * jac[b]
+                        hmat[a, b] += mu * (ga * gb * inv * inv + hab * inv)
+            for a in range(dims):
+                xa = x[idx[a]]
+                room = cap[idx[a]] - xa
+                grad[a] += -1.0 / xa + mu / room
+                hmat[a, a] += 1.0 / (xa * xa) + mu / (room * room)
+            # Cholesky of the (symmetric positive definite) lower triangle, then the step
+            ok = True
+            for a in range(dims):
+                for b in range(a + 1):
+                    acc = hmat[a, b]
+                    for e in range(b):
+                        acc -= hmat[a, e] * hmat[b, e]
+                    if a == b:
+                        if not acc > 0.0:
+                            ok = False
+                            break
+                        hmat[a, a] = math.sqrt(acc)
+                    else:
+                        hmat[a, b] = acc / hmat[b, b]
+                if not ok:
+                    break
+            if not ok:
+                break
+            step = -grad.copy()
+            for a in range(dims):
+                acc = step[a]
+                for e in range(a):
+                    acc -= hmat[a, e] * step[e]
+                step[a] = acc / hmat[a, a]
+            for a in range(dims - 1, -1, -1):
+                acc = step[a]
+                for e in range(a + 1, dims):
+                    acc -= hmat[e, a] * step[e]
+                step[a] = acc / hmat[a, a]
+            dec = 0.0
+            for a in range(dims):
+                dec -= grad[a] * step[a]
+            if dec < 1e-7:
+                break
+            f0 = _merit(g, c, w, d0, b11, b12, x, cap, idx, n, vel, mu)
+            t = 1.0
+            moved = False
+            while t > 1e-8:
+                z = x.copy()
+                for a in range(dims):
+                    z[idx[a]] = x[idx[a]] + t * step[a]
+                if _merit(g, c, w, d0, b11, b12, z, cap, idx, n, vel, mu) <= f0 - 0.25 * t * dec:
+                    x = z
+                    moved = True
+                    break
+                t *= 0.5
+            if not moved:
+                break
+    return x
 
 
 def _solve(
@@ -542,53 +847,15 @@ def _solve(
 ):
     """Approximately maximise ``sum log x`` (active dims) s.t. the rows and ``x <= cap`` from the
     strictly feasible ``x0``, by a log-barrier Newton method. Returns a point (not trusted)."""
-    x = x0.copy()
-    idx = np.flatnonzero(active)
-
-    def merit(z: np.ndarray, mu: float) -> float:
-        val = _values(rows, z, n, vel, False)[0]
-        slack = rows.g - val
-        if np.any(slack <= 0) or np.any(z[idx] <= 0) or np.any(z[idx] >= cap[idx]):
-            return np.inf
-        return float(
-            -np.sum(np.log(z[idx]))
-            - mu * (np.sum(np.log(slack)) + np.sum(np.log(cap[idx] - z[idx])))
-        )
-
-    for mu in mus:
-        for _ in range(12):
-            val, grad, hess = _values(rows, x, n, vel, True)
-            slack = rows.g - val
-            gi = grad[:, idx]
-            hi = hess[:, idx][:, :, idx]
-            xa = x[idx]
-            room = cap[idx] - xa
-            g = -1.0 / xa + mu * (gi.T @ (1.0 / slack)) + mu / room
-            hmat = (
-                np.diag(1.0 / xa**2 + mu / room**2)
-                + mu * ((gi / slack[:, None] ** 2).T @ gi)
-                + mu * np.tensordot(1.0 / slack, hi, axes=1)
-            )
-            try:
-                step = -np.linalg.solve(hmat, g)
-            except np.linalg.LinAlgError:
-                break
-            dec = float(-g @ step)
-            if dec < 1e-7:
-                break
-            f0 = merit(x, mu)
-            t = 1.0
-            while t > 1e-8:
-                z = x.copy()
-                z[idx] = xa + t * step
-                fz = merit(z, mu)
-                if fz <= f0 - 0.25 * t * dec:
-                    x = z
-                    break
-                t *= 0.5
-            else:
-                break
-    return x
+    full = np.zeros(2 * n)
+    full[: x0.shape[0]] = x0
+    cap_full = np.zeros(2 * n)
+    cap_full[: cap.shape[0]] = cap
+    out = _barrier_newton(
+        rows.g, rows.c, rows.w, rows.d0, rows.b11, rows.b12, full, cap_full,
+        np.flatnonzero(active).astype(np.int64), n, vel, np.asarray(mus, dtype=np.float64),
+    )  # fmt: skip
+    return out[: x0.shape[0]]
 
 
 def _optimise(
@@ -672,33 +939,20 @@ def certify_box(
     z[:, 0] = 0.0
     if velocity:
         z[:, 1] = 0.0
-    aphi = np.abs(phi)
-    pz = np.einsum("mjab,jb->mja", phi, z)  # (M, N, 4)
-    # (B1) exact tube, and (B2) its bound on the window of each sub-sample
-    e0 = ehalf[None, :, 0, :]  # (1, N, 4)
-    window = aphi[:, :, 0, :] + np.einsum("xji,mjic->mjc", e0, aphi)  # (M, N, 4): sup |Phi_1c|
-    off = 2 if velocity else 1  # the first coordinate Init fixes
-    b11_exact, b12_exact = aphi[:, :, 0, 0], aphi[:, :, 0, 1]
-    f_exact = np.abs(pz[:, :, 0]) + OFF_SLICE_TOLERANCE * np.sum(aphi[:, :, 0, off:], axis=2)
-    b11, b12 = window[:, :, 0], window[:, :, 1]
-    fbar = (
-        np.abs(pz[:, :, 0])
-        + np.sum(e0 * np.abs(pz), axis=2)
-        + OFF_SLICE_TOLERANCE * np.sum(window[:, :, off:], axis=2)
-    )
-    # (B3) the nominal's own motion on each window: q_j(t) - q_j(t_m) = tau dq_j(t_m) + rho_j,
-    # |rho_j| <= (h^2 / 8) sup |ddq_j| (ddq is continuous; y = xi' obeys y' = Acl y per interval)
+    # (B1) exact tube, (B2) its bound on the window of each sub-sample, (B3) the nominal's own
+    # motion on each window: q_j(t) - q_j(t_m) = tau dq_j(t_m) + rho_j, |rho_j| <= (h^2 / 8)
+    # sup |ddq_j| (ddq is continuous; y = xi' obeys y' = Acl y per interval, with w = K xi + v
+    # of the interval on either side)
     idx = np.arange(m_all)
-    w_right = design.feedback(xi, v[np.minimum(idx // s, v.shape[0] - 1)])
-    w_left = design.feedback(xi, v[np.maximum((idx - 1) // s, 0)])
-    yr = np.concatenate([blocks[:, :, 1:], w_right[:, :, None]], axis=2)  # y = xi' per joint
-    yl = np.concatenate([blocks[:, :, 1:], w_left[:, :, None]], axis=2)
-    e1 = ehalf[None, :, 1, :]
-    accel = np.abs(blocks[:, :, 2]) + np.maximum(
-        np.sum(e1 * np.abs(yr), axis=2), np.sum(e1 * np.abs(yl), axis=2)
-    )
+    v_right = np.ascontiguousarray(v[np.minimum(idx // s, v.shape[0] - 1)], dtype=np.float64)
+    v_left = np.ascontiguousarray(v[np.maximum((idx - 1) // s, 0)], dtype=np.float64)
+    off = 2 if velocity else 1  # the first coordinate Init fixes
+    b11_exact, b12_exact, f_exact, b11, b12, d0 = _tube(
+        phi, ehalf, np.ascontiguousarray(blocks), np.ascontiguousarray(z),
+        np.ascontiguousarray(design.K, dtype=np.float64), v_right, v_left, h, off,
+        OFF_SLICE_TOLERANCE,
+    )  # fmt: skip
     dq_nom = np.ascontiguousarray(blocks[:, :, 1])
-    d0 = 0.5 * h * np.abs(dq_nom) + 0.125 * h * h * accel + fbar
     init = scenario.init
     half = (
         init.half_widths
@@ -717,13 +971,13 @@ def certify_box(
         np.ascontiguousarray(b11), np.ascontiguousarray(b12),
     )  # fmt: skip
 
-    def rows_within(cap: np.ndarray, stop: int, stride: int) -> tuple[_Rows, int]:
-        """The rows (B5) of every ``stride``-th sub-sample before ``stop`` that can bind for
+    def rows_within(cap: np.ndarray, stop: int, stride: int, start: int = 0) -> tuple[_Rows, int]:
+        """The rows (B5) of every ``stride``-th sub-sample in ``[start, stop)`` that can bind for
         boxes within ``cap``, and the first of those sub-samples that fails even for a zero box."""
         cap_h = np.ascontiguousarray(cap[:n])
         cap_k = np.ascontiguousarray(cap[n:] if velocity else np.zeros(n))
         count, bad, r_m, r_k, _, r_g, r_c, r_w = _obstacle_rows(
-            *fixed, cap_h, cap_k, float(epsilon), stop, stride
+            *fixed, cap_h, cap_k, float(epsilon), start, stop, stride
         )
         r_m, r_k = r_m[:count], r_k[:count]
         rows = _Rows(
@@ -744,29 +998,68 @@ def certify_box(
     cap = np.where(half > 0, np.maximum(start - lo_i, hi_i - start), 0.0)
     active = cap > 0
     ref = np.where(active, half, 0.0)
+    # the goal's scale of Init's own shape at every candidate arrival (it ranks them)
+    if isinstance(scenario.goal, JointBoxGoal):
+        goal_all = goal_rows(scenario, q, cand, b11_exact, b12_exact, f_exact, epsilon, cap=cap)
+        t_goal_m = np.full(m_stop, np.inf)
+        np.minimum.at(t_goal_m, goal_all.sample, _scales(goal_all, ref, n, velocity))
+    else:
+        nu, beta = _goal_edges(scenario.goal)
+        ref_h, ref_k = _split(ref, n, velocity)
+        cap_h, cap_k = _split(cap, n, velocity)
+        t_goal_m = np.full(m_stop, np.inf)
+        t_goal_m[cand] = _goal_scales(
+            q, cand.astype(np.int64), lengths, nu, beta, b11_exact, b12_exact, f_exact,
+            np.ascontiguousarray(ref_h), np.ascontiguousarray(ref_k),
+            np.ascontiguousarray(cap_h), np.ascontiguousarray(cap_k), float(epsilon),
+        )  # fmt: skip
     # a coarse pass (every _COARSE-th sub-sample) chooses the arrival time and the box's shape;
-    # it proves nothing by itself
-    coarse, bad = rows_within(cap, m_stop, _COARSE)
-    pool = cand[cand < bad]
+    # it proves nothing by itself. It runs in chunks of time and stops once no later candidate
+    # can score higher: a later arrival's score is at most the obstacle scale reached so far
+    # (the prefix minimum only falls) and at most its goal scale.
+    grid = cand[cand % _COARSE == 0]
+    per_m = np.full(m_stop, np.inf)
+    parts: list[_Rows] = []
+    bad = m_stop
+    done = 0
+    best_so_far = -np.inf
+    while done < m_stop:
+        stop = min(done + _CHUNK, m_stop)
+        part, bad_part = rows_within(cap, stop, _COARSE, done)
+        parts.append(part)
+        if part.g.shape[0]:
+            np.minimum.at(per_m, part.sample, _scales(part, ref, n, velocity))
+        done = stop
+        if bad_part < stop:
+            bad = bad_part
+            break
+        prefix = np.minimum.accumulate(per_m[:done])
+        seen = grid[grid < done]
+        if seen.size:
+            best_so_far = float(np.max(np.minimum(prefix[seen], t_goal_m[seen])))
+        later = grid[grid >= done]
+        if later.size == 0 or min(prefix[-1], float(np.max(t_goal_m[later]))) <= best_so_far:
+            break
+    pool = cand[(cand < bad) & (cand < done)]
     on_grid = pool[pool % _COARSE == 0]
     pool = on_grid if on_grid.size else pool
     if pool.size == 0:
         return none
     # the arrival sub-sample: the best scale of Init's own shape over the candidates
-    per_m = np.full(m_stop, np.inf)
-    if coarse.g.shape[0]:
-        np.minimum.at(per_m, coarse.sample, _scales(coarse, ref, n, velocity))
     prefix = np.minimum.accumulate(per_m)
-    goal_all = goal_rows(scenario, q, pool, b11_exact, b12_exact, f_exact, epsilon, cap=cap)
-    t_goal = np.full(m_stop, np.inf)
-    np.minimum.at(t_goal, goal_all.sample, _scales(goal_all, ref, n, velocity))
-    score = np.minimum(prefix[pool], t_goal[pool])
+    t_goal = t_goal_m[pool]
+    score = np.minimum(prefix[pool], t_goal)
     pick = int(np.argmax(score))
     best_m, best_t = int(pool[pick]), float(score[pick])
     if best_t <= 0.0:
         return none
-    goal_at = goal_all.take(np.flatnonzero(goal_all.sample == best_m))
-    rows = _concat(coarse.take(np.flatnonzero(coarse.sample <= best_m)), goal_at)
+    # the goal rows (B6) at the arrival sub-sample, which the proof uses
+    goal_at = goal_rows(
+        scenario, q, np.array([best_m]), b11_exact, b12_exact, f_exact, epsilon, cap=cap
+    )
+    kept = [p if p.sample.shape[0] == 0 or p.sample[-1] <= best_m else
+            p.take(np.flatnonzero(p.sample <= best_m)) for p in parts]  # fmt: skip
+    rows = _concat_all([*kept, goal_at])
     t_cap = float(np.min(np.where(active, cap / np.maximum(ref, 1e-300), np.inf)))
     x = _optimise(
         rows, np.where(active, 0.5 * min(best_t, t_cap) * ref, 0.0), cap, n, velocity,

@@ -1,8 +1,9 @@
 """``ej-gym verify CONTROLLER``: loads a saved controller, recomputes every ball's certificate
 from its stored start and signal (the file proves itself: a ball whose stored radii or box exceed
-the recomputed ones is rejected), reports the certified fraction of Init those balls prove, then
-samples covered initial states, simulates them in plant mode under the controller and prints how
-many succeeded (exit code 0 iff every ball recertifies and every sample succeeds).
+the recomputed ones is rejected), reports the certified fraction of Init those balls prove,
+simulates states on the corners and faces of the balls' boxes in plant mode under their balls'
+signals, then samples covered initial states, simulates them in plant mode under the controller
+and prints how many succeeded (exit code 0 iff every ball recertifies and every state succeeds).
 
 The plant is RK4 on the nonlinear arm: each control period is split into 8 sub-samples (where
 collisions and the Goal are checked), each integrated with ``--substeps`` RK4 steps, so
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         "samples_per_period": SAMPLES_PER_PERIOD, "substeps": args.substeps,
         "rk4_steps_per_period": SAMPLES_PER_PERIOD * args.substeps, "seed": args.seed,
         "n_samples": 0, "n_succeeded": 0, "all_succeeded": False, "failures": [],
-        "simulation_time": None,
+        "simulation_time": None, "box_states": 0, "box_failures": [],
     }  # fmt: skip
 
     def finish(status: int) -> int:
@@ -105,6 +106,24 @@ def run(args: argparse.Namespace) -> int:
         report["certified_fraction"] = cov.certified_fraction()
         say(f"  certified fraction of Init (recomputed from the balls): "
             f"{report['certified_fraction']:.6f}")  # fmt: skip
+    box_ok = True
+    if args.box_samples > 0:
+        import numpy as np
+
+        from ej_gym.falsify import box_boundary_check
+
+        box = box_boundary_check(
+            ctrl.scenario, ctrl.design, list(ctrl.balls), args.box_samples,
+            np.random.default_rng(args.seed), substeps=args.substeps,
+        )  # fmt: skip
+        report["box_states"] = box.n_states
+        report["box_failures"] = [{"ball": i, "why": why} for i, why in box.failures]
+        if box.n_states:
+            say(f"  box corners and faces (plant mode): {box.n_states - len(box.failures)}/"
+                f"{box.n_states} states of {box.n_boxes} boxes succeeded")  # fmt: skip
+            for i, why in box.failures[:10]:
+                say(f"  ball {i}: {why}")
+            box_ok = not box.failures
     res = verify_controller(
         ctrl, args.samples, args.seed, samples_per_period=SAMPLES_PER_PERIOD,
         substeps=args.substeps,
@@ -122,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         n_samples=res.n_samples, n_succeeded=res.n_succeeded, all_succeeded=res.all_succeeded,
         failures=[{"sample": i, "reason": r} for i, r in failed], simulation_time=res.wall_time,
     )  # fmt: skip
-    return finish(0 if res.all_succeeded else 1)
+    return finish(0 if res.all_succeeded and box_ok else 1)
 
 
 def _write_reports(outs: list[Path], report: dict[str, Any], status: int) -> None:
@@ -156,6 +175,8 @@ def report_markdown(report: dict[str, Any], status: int) -> str:
         ("recertified", recertified),
         ("certified fraction of Init (lower bound)", num(report["certified_fraction"], ".6f")),
         ("plant mode", plant),
+        ("box corners and faces succeeded",
+         f"{report['box_states'] - len(report['box_failures'])}/{report['box_states']}"),
         ("succeeded", f"{report['n_succeeded']}/{report['n_samples']} (seed {report['seed']})"),
         ("exit status", str(status)),
         ("wall time", f"{num(report.get('wall_time'), '.1f')} s"),
@@ -165,6 +186,9 @@ def report_markdown(report: dict[str, Any], status: int) -> str:
     if report["not_recertified"]:
         lines += ["", "## Balls that do not recertify", "", "| ball | why |", "| --- | --- |"]
         lines += [f"| {b['ball']} | {b['why']} |" for b in report["not_recertified"]]
+    if report["box_failures"]:
+        lines += ["", "## Failed box states", "", "| ball | why |", "| --- | --- |"]
+        lines += [f"| {b['ball']} | {b['why']} |" for b in report["box_failures"]]
     if report["failures"]:
         lines += ["", "## Failed samples", "", "| sample | reason |", "| --- | --- |"]
         lines += [f"| {f['sample']} | {f['reason']} |" for f in report["failures"]]
@@ -185,6 +209,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     ver.add_argument("controller", help="a controller.npz written by ej-gym synthesize")
     ver.add_argument("--samples", type=positive_int, default=200, help="initial states to simulate")
+    ver.add_argument(
+        "--box-samples",
+        type=nonnegative_int,
+        default=100,
+        help="states on the corners and faces of the balls' boxes to simulate as well (0: none)",
+    )
     ver.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
     ver.add_argument(
         "--substeps",

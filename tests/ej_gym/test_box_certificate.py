@@ -2,12 +2,13 @@
 
 Every box proven here is checked by simulation: states in the certified box (all corners, points
 on every face, interior points) are rolled out under the same ``v(t)`` in the exact mode at twice
-the certificate's sub-sampling, in plant mode (RK4 on the nonlinear arm, fine steps) and, for a
-few corners, with the DOP853 reference integrator, and every one must avoid collision up to the
-box's arrival time and be in the Goal at it. An adversarial search over the box's faces must find
-no violation, while the same search over three times the box must (so the check can fail). The
-pieces of the proof (the transition matrices, the window bound, the second-order remainder) are
-tested against independent references first.
+the certificate's sub-sampling and in plant mode (RK4 on the nonlinear arm, fine steps), and
+every one must avoid collision up to the box's arrival time and be in the Goal at it (1000 states
+per preset by exact mode and DOP853: ``test_box_certificate_reference.py``). An adversarial
+search over the box's faces must find no violation, while the same search over three times the
+box must (so the check can fail). The pieces of the proof (the transition matrices, the window
+bound, the second-order remainder, the compiled tube terms and row scales) are tested against
+independent references first.
 """
 
 from __future__ import annotations
@@ -20,14 +21,21 @@ import scipy.linalg
 
 from ej_gym.box_certificate import (
     OFF_SLICE_TOLERANCE,
+    _row_scales,
+    _tube,
     certify_box,
     transition_at_samples,
     window_growth,
 )
 from ej_gym.certify import certify_rollout, nominal_trajectory
-from ej_gym.falsify import box_adversarial_search, box_margins, box_tightness
+from ej_gym.falsify import (
+    box_adversarial_search,
+    box_boundary_check,
+    box_margins,
+    box_tightness,
+)
 from ej_gym.scenario import InitSet, load_scenario
-from ej_gym.simulate import PlantClosedLoop, simulate_reference
+from ej_gym.simulate import PlantClosedLoop
 from tests.ej_gym.demos import witness_demo
 
 CHECK_SAMPLES = 16  # sub-samples per period of the checking rollouts (the certificate uses 8)
@@ -110,6 +118,78 @@ def test_second_order_remainder_of_a_rotation():
     assert np.all(np.abs(across) <= np.minimum(np.abs(d) / 6, 0.5) * d**2 + 1e-15)
 
 
+def test_tube_terms_match_the_formulas(paper):
+    """The compiled tube terms of (B1)-(B3) equal the formulas written out with numpy."""
+    x0, v = witness_demo(paper)
+    n, s = paper.n_links, 8
+    h = paper.control_period / s
+    design = paper.design
+    xi, _ = nominal_trajectory(design, paper.dynamics.xi(x0), v, paper.control_period, s)
+    xi = xi[:900]
+    m_all = xi.shape[0]
+    for off in (1, 2):
+        phi = transition_at_samples(design, h, m_all)
+        ehalf = window_growth(design, 0.5 * h)
+        blocks = xi.reshape(m_all, 4, n).transpose(0, 2, 1)
+        z = -blocks[0].copy()
+        z[:, :off] = 0.0
+        idx = np.arange(m_all)
+        v_r = np.ascontiguousarray(v[np.minimum(idx // s, v.shape[0] - 1)])
+        v_l = np.ascontiguousarray(v[np.maximum((idx - 1) // s, 0)])
+        w_r, w_l = design.feedback(xi, v_r), design.feedback(xi, v_l)
+        got = _tube(
+            phi, ehalf, np.ascontiguousarray(blocks), z, np.asarray(design.K), v_r, v_l, h, off,
+            OFF_SLICE_TOLERANCE,
+        )  # fmt: skip
+        aphi = np.abs(phi)
+        pz = np.einsum("mjab,jb->mja", phi, z)
+        e0 = ehalf[None, :, 0, :]
+        window = aphi[:, :, 0, :] + np.einsum("xji,mjic->mjc", e0, aphi)
+        tol = OFF_SLICE_TOLERANCE
+        f_exact = np.abs(pz[:, :, 0]) + tol * np.sum(aphi[:, :, 0, off:], axis=2)
+        fbar = (
+            np.abs(pz[:, :, 0])
+            + np.sum(e0 * np.abs(pz), axis=2)
+            + tol * np.sum(window[:, :, off:], axis=2)
+        )
+        yr = np.concatenate([blocks[:, :, 1:], w_r[:, :, None]], axis=2)
+        yl = np.concatenate([blocks[:, :, 1:], w_l[:, :, None]], axis=2)
+        e1 = ehalf[None, :, 1, :]
+        accel = np.abs(blocks[:, :, 2]) + np.maximum(
+            np.sum(e1 * np.abs(yr), axis=2), np.sum(e1 * np.abs(yl), axis=2)
+        )
+        d0 = 0.5 * h * np.abs(blocks[:, :, 1]) + 0.125 * h * h * accel + fbar
+        want = (aphi[:, :, 0, 0], aphi[:, :, 0, 1], f_exact, window[:, :, 0], window[:, :, 1], d0)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-300)
+
+
+def test_row_scales_are_the_largest_feasible_scales():
+    """Each row's scale ``t`` (the exact check of the box program) satisfies the row at ``t x``
+    and violates it just above, against the row evaluated directly."""
+    rng = np.random.default_rng(8)
+    k, n = 400, 6
+    c, w = rng.uniform(0, 2, (k, n)), rng.uniform(0, 1, (k, n))
+    d0, b11, b12 = (
+        rng.uniform(0, 0.01, (k, n)),
+        rng.uniform(0, 1, (k, n)),
+        rng.uniform(0, 1, (k, n)),
+    )
+    g = rng.uniform(-0.01, 1.0, k)
+    h, kk = rng.uniform(0, 0.2, n), rng.uniform(0, 0.2, n)
+
+    def value(t):
+        d = d0 + t[:, None] * (b11 * h + b12 * kk)
+        return np.sum(c * d, axis=1) + np.sum(w * np.cumsum(d, axis=1) ** 2, axis=1)
+
+    t = _row_scales(g, c, w, d0, b11, b12, h, kk)
+    infeasible = value(np.zeros(k)) >= g
+    assert np.all(t[infeasible] == 0.0) and np.any(infeasible)
+    ok = ~infeasible
+    assert np.all(value(t)[ok] <= g[ok] * (1 + 1e-12) + 1e-15)
+    assert np.all(value(t * (1 + 1e-9))[ok] > g[ok])
+
+
 # -- the certificate's fields ---------------------------------------------------------------------
 
 
@@ -173,18 +253,6 @@ def _certified(scenario, start=None):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["planar-2r", "planar-3r", "paper-5r", "planar-10r", "planar-20r"])
-def test_box_sound_in_exact_mode(name):
-    """>= 1000 box states per preset (all corners up to 9 dims, every face, interior) reach the
-    Goal at the box's arrival time without a collision, checked at 16 sub-samples per period."""
-    sc = load_scenario(name)
-    cert = _certified(sc)
-    off = box_points(cert.box, np.random.default_rng(1), 1000)
-    vals = box_margins(sc, cert, off, samples_per_period=CHECK_SAMPLES)
-    assert off.shape[0] == 1000 and np.all(vals > 0), f"worst {vals.min()}"
-
-
-@pytest.mark.slow
 def test_box_sound_from_random_starts(paper):
     rng = np.random.default_rng(3)
     for _ in range(2):
@@ -194,22 +262,9 @@ def test_box_sound_from_random_starts(paper):
 
 
 @pytest.mark.slow
-def test_box_sound_with_a_velocity_init():
-    sc = velocity_scenario()
-    cert = _certified(sc)
-    n = sc.n_links
-    assert cert.box.shape == (2 * n,) and np.all(cert.box[n:] > 0)
-    off = box_points(cert.box, np.random.default_rng(2), 1000)
-    vals = box_margins(sc, cert, off, samples_per_period=CHECK_SAMPLES)
-    assert np.all(vals > 0), f"worst {vals.min()}"
-    # the speed half-widths are used: moving starts at the box's speed corners succeed too
-    assert np.any(np.abs(off[:, n:]) >= cert.box[n:] * (1 - 1e-12))
-
-
-@pytest.mark.slow
 def test_box_sound_in_plant_mode(paper, paper_box):
     """Plant mode: RK4 on the nonlinear arm under the linearizing torque (8 steps per checking
-    sub-sample) from 200 box states, and DOP853 (rtol 1e-10) from 4 corners."""
+    sub-sample) from 200 box states (DOP853 from 1000: ``test_box_certificate_reference.py``)."""
     cert = paper_box
     n = paper.n_links
     rng = np.random.default_rng(4)
@@ -237,17 +292,22 @@ def test_box_sound_in_plant_mode(paper, paper_box):
             break
     assert at_arrival is not None
     assert np.all(worst > 0) and np.all(paper.goal_margin(at_arrival[:, :n]) > 0)
-    # DOP853 from four corners
-    steps = int(np.ceil(cert.box_arrival_time / cert.dt))
-    for sign in ([1, 1, 1, 1, 1], [-1, -1, -1, -1, -1], [1, -1, 1, -1, 1], [-1, 1, -1, 1, -1]):
-        x0 = paper.rest_state(cert.xi0[:n] + np.array(sign) * cert.box)
-        traj = simulate_reference(
-            arm, cert.design, x0, cert.v[:steps], cert.dt, samples_per_period=4, rtol=1e-10,
-            atol=1e-10,
-        )  # fmt: skip
-        end = round(cert.box_arrival_time / cert.dt * 4)
-        assert paper.link_clearances(traj[: end + 1, :n]).min() > 0
-        assert paper.goal_margin(traj[end, :n]) > 0
+
+
+@pytest.mark.slow
+def test_box_boundary_check_passes_the_box_and_fails_three_times_it(paper, paper_box):
+    """The check ``ej-gym verify`` runs on saved boxes: plant-mode rollouts from corners and
+    faces succeed for the certified box and not all do for three times it (it can fail)."""
+    import dataclasses
+
+    ball = paper_box.ball()
+    good = box_boundary_check(paper, paper_box.design, [ball], 40, np.random.default_rng(9))
+    assert good.n_states == 40 and good.n_boxes == 1 and good.failures == []
+    big = dataclasses.replace(ball, box=3.0 * ball.box)
+    bad = box_boundary_check(paper, paper_box.design, [big], 40, np.random.default_rng(9))
+    assert bad.failures and all(i == 0 for i, _ in bad.failures)
+    with pytest.raises(ValueError, match="n_states"):
+        box_boundary_check(paper, paper_box.design, [ball], -1, np.random.default_rng(0))
 
 
 @pytest.mark.slow

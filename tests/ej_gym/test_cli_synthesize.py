@@ -80,12 +80,16 @@ def test_synthesize_writes_every_file(synthesized):
 
 def test_verify_succeeds_on_the_synthesized_controller(synthesized):
     out, _ = synthesized
-    proc = ej_gym("verify", str(out / "controller.npz"), "--samples", "30", "--json")
+    proc = ej_gym(
+        "verify", str(out / "controller.npz"), "--samples", "30", "--box-samples", "20", "--json"
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     # --json: the report lines on stderr, stdout (the whole process's) one JSON object
     assert "30/30 succeeded" in proc.stderr
+    assert "box corners and faces (plant mode): 20/20 states of" in proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["command"] == "verify" and summary["n_succeeded"] == 30 == summary["n_samples"]
+    assert summary["box_states"] == 20 and summary["box_failures"] == []
 
 
 def test_verify_rejects_a_corrupted_controller(synthesized, tmp_path):
