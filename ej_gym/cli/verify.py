@@ -175,8 +175,10 @@ def report_markdown(report: dict[str, Any], status: int) -> str:
         ("recertified", recertified),
         ("certified fraction of Init (lower bound)", num(report["certified_fraction"], ".6f")),
         ("plant mode", plant),
-        ("box corners and faces succeeded",
-         f"{report['box_states'] - len(report['box_failures'])}/{report['box_states']}"),
+        (
+            "box corners and faces succeeded",
+            f"{report['box_states'] - len(report['box_failures'])}/{report['box_states']}",
+        ),
         ("succeeded", f"{report['n_succeeded']}/{report['n_samples']} (seed {report['seed']})"),
         ("exit status", str(status)),
         ("wall time", f"{num(report.get('wall_time'), '.1f')} s"),
