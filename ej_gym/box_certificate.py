@@ -988,14 +988,14 @@ def certify_box(
 
     # the caps: beyond Init's far face a box covers no more of Init
     if velocity:
-        start = np.concatenate([blocks[0, :, 0], blocks[0, :, 1]])
+        origin = np.concatenate([blocks[0, :, 0], blocks[0, :, 1]])
         lo_i, hi_i = (
             np.concatenate([init.q_low, init.dq_low]),
             np.concatenate([init.q_high, init.dq_high]),
         )
     else:
-        start, lo_i, hi_i = blocks[0, :, 0], init.q_low, init.q_high
-    cap = np.where(half > 0, np.maximum(start - lo_i, hi_i - start), 0.0)
+        origin, lo_i, hi_i = blocks[0, :, 0], init.q_low, init.q_high
+    cap = np.where(half > 0, np.maximum(origin - lo_i, hi_i - origin), 0.0)
     active = cap > 0
     ref = np.where(active, half, 0.0)
     # the goal's scale of Init's own shape at every candidate arrival (it ranks them)
