@@ -61,3 +61,13 @@ def test_synthesis_table_smoke(tmp_path):
         assert 0.0 <= r["certified"] <= r["estimated"] + 0.05  # a lower bound, roughly below
         assert r["demonstrations"] >= r["certified_balls"] >= 1
     assert (tmp_path / "synthesis_coverage.png").stat().st_size > 10_000
+
+
+def test_long_runs_smoke(tmp_path):
+    """The long-run table script runs the CLI and tabulates its records (4 demonstrations)."""
+    res = run("scripts/long_runs.py", "--test", "--only", "planar-10r", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    text = (tmp_path / "long_runs.md").read_text()
+    assert text.startswith("| scenario | 25 % |") and "| planar-10r (300 s) |" in text
+    assert "(4 demonstrations)" in text
+    assert (tmp_path / "planar-10r-summary.md").read_text().startswith("# ej-gym synthesize")

@@ -1,0 +1,124 @@
+"""Long synthesis runs at 10 and 20 links (and the shipped SB3 policy on paper-5r), as a table.
+
+Runs ``ej-gym synthesize`` with its defaults (RRTConnect through OMPL, the box-driven strategy,
+box and single-ball certificates, 2 process workers, seed 0) for each case, then reads each
+run's ``report.json`` and prints one markdown row per run: the demonstrations and seconds of
+synthesis at which the certified coverage (a proven lower bound) first reached 25 %, 50 %, 75 %,
+90 %, 95 %, 98 % and 99 %, the certified and estimated coverage at the end, and the command's
+whole wall time (start-up, files and figures included).
+
+Usage::
+
+    python scripts/long_runs.py --out docs/synthesis/long-runs      # all three, ~18 minutes
+    python scripts/long_runs.py --only planar-10r --out DIR
+    python scripts/long_runs.py --test                               # a seconds-long smoke run
+
+With ``--out`` the table goes to ``DIR/long_runs.md``, and each run's ``summary.md`` and
+``coverage.png`` are copied there as ``NAME-summary.md`` and ``NAME-coverage.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+LEVELS = (0.25, 0.5, 0.75, 0.9, 0.95, 0.98, 0.99)
+
+# name, ej-gym synthesize arguments, time limit (s)
+CASES = (
+    ("planar-10r", ["--scenario", "planar-10r"], 300),
+    ("planar-20r", ["--scenario", "planar-20r"], 600),
+    ("paper-5r-sb3", ["--scenario", "paper-5r", "--demonstrator", "sb3"], 180),
+)
+
+
+def level_cells(records: list[dict], levels=LEVELS) -> list[str]:
+    """``"demos, seconds"`` at which the certified fraction first reached each level, else
+    ``"not reached"`` (and ``"-"`` after the first level not reached)."""
+    cells = []
+    missed = False
+    for level in levels:
+        hit = next((r for r in records if r["certified_fraction"] >= level), None)
+        if hit is None:
+            cells.append("-" if missed else "not reached")
+            missed = True
+        else:
+            cells.append(f"{hit['index'] + 1}, {hit['elapsed']:.1f} s")
+    return cells
+
+
+def run_case(name: str, args: list[str], limit: float, out: Path, test: bool) -> dict:
+    """Run one case into ``out / name``; returns its row's fields."""
+    run_dir = out / name
+    cmd = [
+        sys.executable, "-m", "ej_gym.cli", "synthesize", *args, "--time-limit", str(limit),
+        "--out", str(run_dir), "--overwrite", "--no-progress", "--json",
+    ]  # fmt: skip
+    if test:
+        cmd += ["--max-demos", "4"]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    took = time.perf_counter() - t0
+    if proc.returncode not in (0, 3):
+        raise RuntimeError(f"{name}: exit status {proc.returncode}\n{proc.stderr[-2000:]}")
+    summary = json.loads(proc.stdout)
+    report = json.loads((run_dir / "report.json").read_text())
+    records = report["records"]
+    last = records[-1] if records else {"certified_fraction": 0.0}
+    return {
+        "name": name,
+        "command": "ej-gym synthesize " + " ".join(args) + f" --time-limit {limit:g}",
+        "limit": limit,
+        "cells": level_cells(records),
+        "certified": last["certified_fraction"],
+        "estimated": summary["estimated"]["fraction"],
+        "demos": len(records),
+        "total_time": summary.get("total_time", took),
+        "run_dir": run_dir,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    """The markdown table of the runs."""
+    head = ["scenario", *(f"{round(100 * lv)} %" for lv in LEVELS)]
+    head += ["at the time limit: certified / estimated", "whole command"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in rows:
+        est = "-" if r["estimated"] is None else f"{r['estimated']:.4f}"
+        end = f"{r['certified']:.4f} / {est} ({r['demos']} demonstrations)"
+        cells = [f"{r['name']} ({r['limit']:g} s)", *r["cells"], end, f"{r['total_time']:.0f} s"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--only", action="append", choices=[c[0] for c in CASES], default=None)
+    ap.add_argument("--out", type=Path, default=None, help="write the table and the runs' files")
+    ap.add_argument("--test", action="store_true", help="4 demonstrations per case (smoke run)")
+    args = ap.parse_args(argv)
+    cases = [c for c in CASES if args.only is None or c[0] in args.only]
+    with tempfile.TemporaryDirectory(prefix="ej-gym-long-runs-") as tmp:
+        rows = [run_case(n, a, lim, Path(tmp), args.test) for n, a, lim in cases]
+        text = table(rows)
+        print(text, end="")
+        for r in rows:
+            print(f"{r['name']}: {r['command']}")
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "long_runs.md").write_text(text)
+            for r in rows:
+                for src, dst in (("summary.md", "summary.md"), ("coverage.png", "coverage.png")):
+                    if (r["run_dir"] / src).exists():
+                        shutil.copyfile(r["run_dir"] / src, args.out / f"{r['name']}-{dst}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
