@@ -88,6 +88,7 @@ from ej_gym.controller import CertifiedController
 from ej_gym.coverage import Coverage, IncrementalEstimate, _Forms
 from ej_gym.demonstrator import Demonstration, Demonstrator
 from ej_gym.executors import Executor, LocalExecutor, make_executor
+from ej_gym.refine import refine_demonstration
 from ej_gym.scenario import Scenario
 
 __all__ = [
@@ -104,9 +105,10 @@ __all__ = [
     "verify_controller",
 ]
 
-STAGES: tuple[str, ...] = ("propose", "demonstrate", "certify", "coverage", "estimate")
+STAGES: tuple[str, ...] = ("propose", "demonstrate", "certify", "refine", "coverage", "estimate")
 """The timed stages of one demonstration: proposing its start point, demonstrating, certifying,
-adding the ball (controller and coverage partition), estimating the coverage (Monte Carlo)."""
+refining it for a larger box (:mod:`ej_gym.refine`; 0 when off), adding the ball (controller and
+coverage partition), estimating the coverage (Monte Carlo)."""
 
 STOP_REASONS: dict[str, str] = {
     "target": "the certified coverage reached the target",
@@ -132,6 +134,7 @@ RESUME_KEYS: tuple[str, ...] = (
     "cell_order",
     "max_splits",
     "max_failed_splits",
+    "refine",
 )
 """The settings a resumed run must share with the run it continues (the budgets and the target
 may differ: they only decide when it stops)."""
@@ -200,6 +203,7 @@ class _JobSpec:
     demonstrator: Any
     per_link: bool
     samples_per_period: int
+    refine_candidates: int = 0  # 0: demonstrations are not refined
 
 
 _WORKER_JOBS: dict[str, _Job] = {}  # jobs unpickled in this (worker) process, by token
@@ -235,7 +239,7 @@ class _Job:
 
     def __call__(self, item: _JobItem) -> _JobResult:
         spec = self.spec
-        times = {"demonstrate": 0.0, "certify": 0.0}
+        times = {"demonstrate": 0.0, "certify": 0.0, "refine": 0.0}
 
         def failed(stage: str, reason: str, stats: dict[str, Any] | None = None) -> _JobResult:
             return _JobResult(item.index, None, stage, reason, None, stats or {}, times)
@@ -266,6 +270,16 @@ class _Job:
         times["certify"] = time.perf_counter() - t1
         if not cert.valid:
             return failed("certify", _invalid_reason(spec.scenario, cert), stats)
+        gain = None
+        if spec.refine_candidates > 0:
+            t2 = time.perf_counter()
+            refined = refine_demonstration(
+                spec.scenario, demo.x0, demo.v, certificate=cert,
+                samples_per_period=spec.samples_per_period, per_link=spec.per_link,
+                budget=math.inf, max_candidates=spec.refine_candidates,
+            )  # fmt: skip
+            times["refine"] = time.perf_counter() - t2
+            cert, gain = refined.certificate, refined.gain  # certified from scratch
         summary = {
             "delta": cert.delta,
             "deltas": None if cert.deltas is None else cert.deltas.tolist(),
@@ -276,6 +290,7 @@ class _Job:
             "arrival_time": cert.arrival_time,
             "delta_goal": cert.delta_goal,
             "delta_unsafe": cert.delta_unsafe,
+            "refine_gain": gain,
         }
         return _JobResult(item.index, cert.ball(), None, None, summary, stats, times)
 
@@ -319,6 +334,9 @@ class DemonstrationRecord:
         elapsed: wall time since the run started when it was added, s.
         times: seconds per stage (:data:`STAGES`).
         stats: the demonstrator's statistics.
+        refine_gain: with ``refine``: the gain in the log-volume of the certified box from
+            refining the demonstration (:attr:`ej_gym.refine.RefinedDemonstration.gain`, >= 0);
+            None without refining or on failure.
     """
 
     index: int
@@ -338,6 +356,7 @@ class DemonstrationRecord:
     elapsed: float
     times: dict[str, float]
     stats: dict[str, Any]
+    refine_gain: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(dataclasses.asdict(self))
@@ -656,14 +675,14 @@ class _Replay:
                 f"synthesize: resume: demonstration {item.index} started at {rec['start']}, the "
                 "replay proposes another point (the recorded run used other settings or code)"
             )
-        times = {k: float(rec["times"].get(k, 0.0)) for k in ("demonstrate", "certify")}
+        times = {k: float(rec["times"].get(k, 0.0)) for k in ("demonstrate", "certify", "refine")}
         if rec["success"]:
             b = rec["ball_index"]
             if b is None or not 0 <= int(b) < len(self.balls):
                 raise ValueError(f"synthesize: resume: record {item.index} names no ball")
             cert = {
                 "delta": rec["delta"], "deltas": rec["deltas"], "binding": rec["binding"],
-                "arrival_time": rec["arrival_time"],
+                "arrival_time": rec["arrival_time"], "refine_gain": rec.get("refine_gain"),
             }  # fmt: skip
             return _JobResult(item.index, self.balls[int(b)], None, None, cert, rec["stats"], times)
         return _JobResult(
@@ -704,6 +723,8 @@ def synthesize(
     checkpoint_every: float = 10.0,
     resume: tuple[CertifiedController, Any] | None = None,
     handle_signals: bool = True,
+    refine: bool = False,
+    refine_candidates: int = 8,
 ) -> tuple[CertifiedController, SynthesisReport]:
     """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
 
@@ -766,6 +787,12 @@ def synthesize(
         max_failed_splits: ``"boxes"`` and ``"cells"``: a box (cell) whose demonstration fails
             is halved; after this many failed generations in a row its region is given up (left
             uncovered, counted in ``settings["boxes_given_up"]`` / ``["cells_given_up"]``).
+        refine: refine every certified demonstration for a larger box
+            (:func:`ej_gym.refine.refine_demonstration`: local deformations of its signal, each
+            certified from scratch, the largest valid box kept); the gain is recorded per
+            demonstration (``refine_gain``) and the time as the ``"refine"`` stage.
+        refine_candidates: with ``refine``: most deformed signals certified per demonstration
+            (a count, not a time, so the run stays deterministic), an integer >= 1.
 
     Returns:
         ``(controller, report)``: the :class:`~ej_gym.controller.CertifiedController` of every
@@ -811,6 +838,16 @@ def synthesize(
     for name, value in (("max_splits", max_splits), ("max_failed_splits", max_failed_splits)):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
             raise ValueError(f"synthesize: {name} must be an integer >= 1, got {value!r}")
+    if not isinstance(refine, bool | np.bool_):
+        raise ValueError(f"synthesize: refine must be a bool, got {refine!r}")
+    if (
+        isinstance(refine_candidates, bool)
+        or not isinstance(refine_candidates, int | np.integer)
+        or refine_candidates < 1
+    ):
+        raise ValueError(
+            f"synthesize: refine_candidates must be an integer >= 1, got {refine_candidates!r}"
+        )
     if coverage is None:
         coverage = Coverage(scenario, method=COVERAGE_METHODS[strategy])
     elif not isinstance(coverage, Coverage) or coverage.balls:
@@ -846,6 +883,7 @@ def synthesize(
             max_failed_splits=int(max_failed_splits),
             checkpoint=checkpoint, checkpoint_every=float(checkpoint_every), resume=resume,
             handle_signals=bool(handle_signals),
+            refine_candidates=int(refine_candidates) if refine else 0,
         )  # fmt: skip
     finally:
         if owns:
@@ -877,6 +915,7 @@ def _run(
     checkpoint_every: float = 10.0,
     resume: tuple[CertifiedController, Any] | None = None,
     handle_signals: bool = True,
+    refine_candidates: int = 0,
 ) -> tuple[CertifiedController, SynthesisReport]:
     start_time = time.perf_counter()
     interrupt = _Interrupt(handle_signals)
@@ -887,7 +926,7 @@ def _run(
     failed_generations: dict[int, int] = {}  # cells: row -> failed demonstrations in a row
     estimate = IncrementalEstimate(cov, estimate_samples, seed)
     ctrl = CertifiedController(scenario)
-    job = _Job(_JobSpec(scenario, demonstrator, per_link, samples_per_period))
+    job = _Job(_JobSpec(scenario, demonstrator, per_link, samples_per_period, refine_candidates))
     settings = {
         "scenario": scenario.name,
         "scenario_fingerprint": scenario.fingerprint(),
@@ -909,6 +948,7 @@ def _run(
         "cell_order": cell_order if cells else None,
         "max_splits": max_splits if cells else None,
         "max_failed_splits": max_failed_splits if cells or boxes else None,
+        "refine": {"max_candidates": refine_candidates} if refine_candidates else None,
     }
     replay = _Replay(resume, settings) if resume is not None else None
     rng = np.random.default_rng(seed)
@@ -1050,7 +1090,7 @@ def _run(
                     times["estimate"] = time.perf_counter() - t0
                     est, est_balls = (e.fraction, (e.low, e.high)), len(ctrl)
                     last_est = est
-                for key in ("demonstrate", "certify", "coverage", "estimate"):
+                for key in ("demonstrate", "certify", "refine", "coverage", "estimate"):
                     totals[key] += times[key]
                 cert = res.certificate if ball_index is not None else None
                 records.append(
@@ -1074,6 +1114,7 @@ def _run(
                         elapsed=time.perf_counter() - start_time,
                         times=times,
                         stats=res.stats,
+                        refine_gain=None if cert is None else cert.get("refine_gain"),
                     )
                 )
             round_no += 1

@@ -9,6 +9,24 @@ from typing import Any
 __all__ = ["synthesis_summary_markdown"]
 
 
+def _refine_row(report: Any) -> str:
+    """The refinement's median gain in box log-volume and its time, or "off"."""
+    if not report.settings.get("refine"):
+        return "off"
+    gains = [r.refine_gain for r in report.records if r.success and r.refine_gain is not None]
+    if not gains:
+        return "on (none certified)"
+    ordered = sorted(gains)
+    mid = len(ordered) // 2
+    median = ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
+    improved = sum(g > 0 for g in gains)
+    spent = float(report.stage_times.get("refine", 0.0))
+    return (
+        f"{improved} of {len(gains)} improved; median gain {median:.3g} in box log-volume "
+        f"(mean {sum(gains) / len(gains):.3g}); {spent:.1f} s refining"
+    )
+
+
 def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
     """The markdown summary of a synthesis run: settings, outcome, time per stage and the
     failures grouped by stage and reason.
@@ -53,6 +71,7 @@ def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
         ),
         ("wall time", f"{report.wall_time:.1f} s"),
         ("largest delta", f"{max(deltas):.5g}" if deltas else "-"),
+        ("refined demonstrations", _refine_row(report)),
         ("smallest delta", f"{min(deltas):.5g}" if deltas else "-"),
     ]
     lines = [f"# ej-gym synthesize: {sc.name}", "", "| quantity | value |", "| --- | --- |"]

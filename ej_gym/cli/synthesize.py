@@ -49,7 +49,7 @@ OUTPUTS = (
 """The files a run writes into its output folder."""
 _RESUMED_OPTIONS = (
     "scenario", "demonstrator", "plan_time", "workers", "executor", "seed", "per_link",
-    "estimate_every", "strategy", "cell_order", "design",
+    "estimate_every", "strategy", "cell_order", "design", "refine",
 )  # fmt: skip
 _EXIT_NOT_REACHED = 3
 _EXIT_INTERRUPTED = 130
@@ -202,7 +202,8 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
     pieces = "box, per-link and single ball" if args.per_link else "box and single ball"
     print(f"  executor: {executor}, {workers} worker(s) per round; seed {args.seed}; budget: "
           f"{' or '.join(budget) or 'none'}; certificate: {pieces}; strategy "
-          f"{args.strategy}; design {sc.design.method} (alpha {sc.design.alpha:g}, P_11 "
+          f"{args.strategy}; refine {'on' if args.refine else 'off'}; design "
+          f"{sc.design.method} (alpha {sc.design.alpha:g}, P_11 "
           f"{float(sc.design.P[0, 0, 0]):.3f})")  # fmt: skip
     cli_args = {k: v for k, v in vars(args).items() if k != "func"}
     if resume is not None:
@@ -223,7 +224,7 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         time_limit=time_limit, seed=args.seed, executor=executor, workers=workers,
         per_link=args.per_link, estimate_every=args.estimate_every, coverage=cov,
         progress=not args.no_progress, strategy=args.strategy, cell_order=args.cell_order,
-        checkpoint=checkpoint, resume=resume,
+        checkpoint=checkpoint, resume=resume, refine=args.refine,
     )  # fmt: skip
     checkpoint(ctrl, report)  # the result is safe before the figures are drawn
     rep = report.to_dict()
@@ -353,6 +354,17 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         choices=["largest", "fitted"],
         help="cells strategy: largest uncertified cells first (fewest demonstrations "
         "to the target) or cells split to their ball's size first (certified progress early)",
+    )
+    default_refine = inspect.signature(synthesize).parameters["refine"].default
+    ref = syn.add_mutually_exclusive_group()
+    ref.add_argument(
+        "--refine", dest="refine", action="store_true", default=default_refine,
+        help="refine every certified demonstration for a larger certified box (local "
+        "deformations of its signal, each certified from scratch; default: "
+        f"{'on' if default_refine else 'off'})",
+    )  # fmt: skip
+    ref.add_argument(
+        "--no-refine", dest="refine", action="store_false", help="take demonstrations as they are"
     )
     syn.add_argument(
         "--design",
