@@ -177,7 +177,7 @@ def _proposals(
         m = round(t / dt * s)
         return cert.nominal_xi[min(m, cert.nominal_xi.shape[0] - 1), :n]
 
-    scale = float(np.mean(cert.box)) if cert.box is not None else 0.05
+    scale = 0.25 * float(np.mean(cert.box)) if cert.box is not None else 0.01
     # the Goal: push the arrival pose deeper into it (a shift from the arrival period on)
     t_arr = cert.box_arrival_time if cert.box_arrival_time is not None else cert.arrival_time
     if t_arr is not None:
@@ -217,6 +217,8 @@ def refine_demonstration(
     budget: float = 1.0,
     max_candidates: int = 12,
     window: float = 0.5,
+    screen_samples: int | None = 2,
+    min_gain: float = 0.02,
 ) -> RefinedDemonstration:
     """Improve a demonstration locally for the size of its certified box (see the module docstring).
 
@@ -232,6 +234,12 @@ def refine_demonstration(
             a finite budget makes the result depend on the machine's speed).
         max_candidates: most candidates certified, >= 0.
         window: half-width of a deformation's window (bump) or length of its ramp (shift), s.
+        screen_samples: the search certifies candidates with this many sub-samples per period
+            (fewer: cheaper, smaller but sound boxes that only rank the candidates); the signal
+            it keeps is then certified with ``samples_per_period`` and returned only when that
+            box is larger than the original's. None: the search uses ``samples_per_period``.
+        min_gain: a step of the search is kept when it adds at least this to the box
+            log-volume (>= 0).
 
     Returns:
         The :class:`RefinedDemonstration`; its ``certificate`` is valid whenever the original is.
@@ -252,23 +260,36 @@ def refine_demonstration(
         )
     if not (isinstance(window, int | float) and math.isfinite(window) and window > 0):
         raise ValueError(f"refine_demonstration: window must be a number > 0, got {window!r}")
+    if screen_samples is not None and (
+        isinstance(screen_samples, bool)
+        or not isinstance(screen_samples, int | np.integer)
+        or screen_samples < 1
+    ):
+        raise ValueError(
+            f"refine_demonstration: screen_samples must be None or an integer >= 1, got "
+            f"{screen_samples!r}"
+        )
+    if isinstance(min_gain, bool) or not isinstance(min_gain, int | float) or not min_gain >= 0:
+        raise ValueError(f"refine_demonstration: min_gain must be a number >= 0, got {min_gain!r}")
     t0 = time.perf_counter()
     x0 = np.asarray(x0, dtype=np.float64)
     v = np.array(v, dtype=np.float64)
 
-    def certify(signal: np.ndarray) -> Certificate:
-        return certify_rollout(
-            scenario, x0, signal, samples_per_period=samples_per_period, per_link=per_link
-        )
+    def certify(signal: np.ndarray, samples: int = samples_per_period) -> Certificate:
+        return certify_rollout(scenario, x0, signal, samples_per_period=samples, per_link=per_link)
 
-    best = certify(v) if certificate is None else certificate
-    original = box_log_volume(scenario, best)
-    best_lv = original
+    full = certify(v) if certificate is None else certificate
+    original = box_log_volume(scenario, full)
     tried = kept = 0
-    early = best.box_binding == "unsafe" and (best.box_binding_time or 0.0) < _MIN_BUMP_TIME
-    if not math.isfinite(original) or best.box_binding == "cap" or early:
+    early = full.box_binding == "unsafe" and (full.box_binding_time or 0.0) < _MIN_BUMP_TIME
+    if not math.isfinite(original) or full.box_binding == "cap" or early:
         # nothing to move: the box is at its cap, or bound by the fixed start pose
-        return RefinedDemonstration(v, best, original, best_lv, 0, 0, time.perf_counter() - t0)
+        return RefinedDemonstration(v, full, original, original, 0, 0, time.perf_counter() - t0)
+    search_samples = samples_per_period if screen_samples is None else int(screen_samples)
+    best = full if search_samples == samples_per_period else certify(v, search_samples)
+    best_lv = box_log_volume(scenario, best)
+    if not math.isfinite(best_lv):
+        return RefinedDemonstration(v, full, original, original, 0, 0, time.perf_counter() - t0)
     scale = np.asarray(scenario.action_scale, dtype=np.float64)
     resp = _Responses(scenario, v.shape[0])
     width = max(4, round(window / scenario.control_period))
@@ -277,29 +298,46 @@ def refine_demonstration(
     def out_of_time() -> bool:
         return tried >= max_candidates or time.perf_counter() - t0 >= budget
 
+    def attempt(cand: np.ndarray) -> bool:
+        """Certify ``cand`` from scratch; keep it when valid, in scale and larger by min_gain."""
+        nonlocal best, best_v, best_lv, tried, kept
+        if np.any(np.abs(cand) > scale):
+            return False
+        tried += 1
+        cert = certify(cand, search_samples)
+        lv = box_log_volume(scenario, cert)
+        if lv > best_lv + min_gain:
+            best, best_v, best_lv = cert, cand, lv
+            kept += 1
+            return True
+        return False
+
     while not out_of_time():
         improved = False
         for _kind, direction, a0 in _proposals(scenario, best, resp, width):
+            base = best_v
             amp = a0
-            for _ in range(3):  # backtracking: a0, a0 / 2, a0 / 4
-                if out_of_time():
-                    break
-                cand = best_v + amp * direction
-                amp *= 0.5
-                if np.any(np.abs(cand) > scale):
-                    continue
-                tried += 1
-                cert = certify(cand)
-                lv = box_log_volume(scenario, cert)
-                if lv > best_lv:
-                    best, best_v, best_lv = cert, cand, lv
-                    kept += 1
-                    improved = True
-                    break
-            if improved:
+            if attempt(base + amp * direction):
+                improved = True
+                while not out_of_time():  # grow the step while it pays
+                    amp *= 2.0
+                    if not attempt(base + amp * direction):
+                        break
+            elif not out_of_time():
+                improved = attempt(base + 0.25 * amp * direction)
+            if improved or out_of_time():
                 break  # new bindings: propose again from the kept certificate
         if not improved:
             break
+    if kept and search_samples != samples_per_period:
+        # the search's certificates only ranked the candidates: the kept signal is certified
+        # afresh with the caller's options, and kept only when that box is larger too
+        best = certify(best_v)
+        best_lv = box_log_volume(scenario, best)
+        if not best_lv > original:
+            best, best_v, best_lv, kept = full, v, original, 0
+    if not kept:
+        best, best_v, best_lv = full, v, original
     best_v = np.array(best_v)
     best_v.setflags(write=False)
     return RefinedDemonstration(

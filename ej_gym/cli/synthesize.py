@@ -50,6 +50,7 @@ OUTPUTS = (
 _RESUMED_OPTIONS = (
     "scenario", "demonstrator", "plan_time", "workers", "executor", "seed", "per_link",
     "estimate_every", "strategy", "cell_order", "design", "refine",
+    "refine_candidates",
 )  # fmt: skip
 _EXIT_NOT_REACHED = 3
 _EXIT_INTERRUPTED = 130
@@ -225,6 +226,7 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         per_link=args.per_link, estimate_every=args.estimate_every, coverage=cov,
         progress=not args.no_progress, strategy=args.strategy, cell_order=args.cell_order,
         checkpoint=checkpoint, resume=resume, refine=args.refine,
+        refine_candidates=args.refine_candidates,
     )  # fmt: skip
     checkpoint(ctrl, report)  # the result is safe before the figures are drawn
     rep = report.to_dict()
@@ -365,6 +367,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )  # fmt: skip
     ref.add_argument(
         "--no-refine", dest="refine", action="store_false", help="take demonstrations as they are"
+    )
+    syn.add_argument(
+        "--refine-candidates",
+        type=positive_int,
+        default=inspect.signature(synthesize).parameters["refine_candidates"].default,
+        help="with --refine: most deformed signals certified per demonstration "
+        "(default: %(default)s)",
     )
     syn.add_argument(
         "--design",
