@@ -18,11 +18,14 @@ joint path is built in closed form:
 Either way the start state is untouched (``Delta xi(0) = 0``). The direction ``d`` is the gradient,
 in joint space, of what binds the current box (by central differences of the exact geometry): the
 clearance of the binding link at the binding time, or the Goal margin at the arrival time. Its
-length is found by a backtracking line search. A candidate is kept only when its certificate,
-computed from scratch by :func:`~ej_gym.certify.certify_rollout` (the same call as any other
-demonstration, nothing of the previous certificate reused), is valid, its signal stays within the
-action scale, and its box has a larger log-volume. The search is a heuristic; soundness rests
-wholly on the fresh certificate.
+length is found by a backtracking line search (the step doubled while it pays). The search ranks
+candidates by certificates with fewer sub-samples per period (``screen_samples``: cheaper, smaller
+but sound boxes); a candidate must be valid, keep its signal within the action scale and add at
+least ``min_gain`` to the box log-volume. The signal the search keeps is then certified from
+scratch by :func:`~ej_gym.certify.certify_rollout` with the caller's options (the same call as any
+other demonstration; nothing of the original certificate reused) and returned only when that box
+is larger than the original's. The search is a heuristic; soundness rests wholly on the fresh
+certificate (docs/theory.md#refined-demonstrations).
 """
 
 from __future__ import annotations

@@ -59,6 +59,13 @@ one pickled payload, unpickled once per worker process and reused (keyed by a to
 so each worker builds the scenario's cached world, dynamics and design once. A script that uses
 the process executor must guard its entry point with ``if __name__ == "__main__":`` (``spawn``).
 
+Refining. With ``refine=True`` each certified demonstration is deformed locally for a larger
+box (:func:`ej_gym.refine.refine_demonstration`, at most ``refine_candidates`` candidates, so the
+run stays deterministic) before its ball is made; the ball is the fresh certificate of the signal
+kept, the gain in box log-volume goes into the record (``refine_gain``) and the time into the
+``"refine"`` stage. Off by default: it halves the demonstrations a target needs with a cheap
+demonstrator, but each candidate costs a certificate, and on a 2-core machine the run took longer.
+
 What is certified. Each ball is certified for the scenario's design, in the model (see
 :mod:`ej_gym.certify` and :mod:`ej_gym.controller`): its single-ball radius and its Init-slice box
 (:mod:`ej_gym.box_certificate`), which is what the coverage counts in practice (hundreds of times
