@@ -206,6 +206,8 @@ def _proposals(
             dv = _bump(resp, steps, kb, width, g / norm)
             if dv is not None:
                 out.append(("unsafe", dv, scale))
+    if cert.box_binding == "unsafe":
+        out.reverse()  # what binds the box first
     return out
 
 

@@ -63,8 +63,9 @@ Refining. With ``refine=True`` each certified demonstration is deformed locally 
 box (:func:`ej_gym.refine.refine_demonstration`, at most ``refine_candidates`` candidates, so the
 run stays deterministic) before its ball is made; the ball is the fresh certificate of the signal
 kept, the gain in box log-volume goes into the record (``refine_gain``) and the time into the
-``"refine"`` stage. Off by default: it halves the demonstrations a target needs with a cheap
-demonstrator, but each candidate costs a certificate, and on a 2-core machine the run took longer.
+``"refine"`` stage. Off by default: it cuts the demonstrations a target needs (most with a
+demonstrator whose paths keep little clearance), but a refined demonstration costs about two to
+three certificates more, which so far outweighs the demonstrations saved in wall time.
 
 What is certified. Each ball is certified for the scenario's design, in the model (see
 :mod:`ej_gym.certify` and :mod:`ej_gym.controller`): its single-ball radius and its Init-slice box
@@ -731,7 +732,7 @@ def synthesize(
     resume: tuple[CertifiedController, Any] | None = None,
     handle_signals: bool = True,
     refine: bool = False,
-    refine_candidates: int = 8,
+    refine_candidates: int = 4,
 ) -> tuple[CertifiedController, SynthesisReport]:
     """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
 
