@@ -219,6 +219,13 @@ def test_synthesis_with_refine_records_gains(small):
         assert fresh.delta == ball.delta
     data = json.loads(json.dumps(rep.to_dict()))
     assert "refine_gain" in data["records"][0]
+    # resuming a refined run replays its gains and continues as one run would
+    kw = dict(refine=True, refine_candidates=4, estimate_samples=200, seed=0)
+    ctrl4, rep4 = synthesize(small, dem, max_demonstrations=4, **kw)
+    ctrl_r, rep_r = synthesize(small, dem, max_demonstrations=4, resume=(ctrl, data), **kw)
+    assert [r.refine_gain for r in rep_r.records] == [r.refine_gain for r in rep4.records]
+    for a, b in zip(ctrl_r.balls, ctrl4.balls, strict=True):
+        np.testing.assert_array_equal(a.v, b.v)
     # a run without refining records none and cannot be resumed with refining
     ctrl0, rep0 = synthesize(small, dem, max_demonstrations=2, estimate_samples=200, seed=0)
     assert rep0.settings["refine"] is None
