@@ -60,11 +60,10 @@ from typing import Any
 import numpy as np
 
 from ej_gym.box_certificate import OFF_SLICE_TOLERANCE, certify_box
-from ej_gym.envs import task_kernels as _tk
-from ej_gym.envs.core import _goal_encoding
 from ej_gym.linear import LinearDesign
 from ej_gym.scenario import JointBoxGoal, Scenario
-from ej_gym.simulate import ExactClosedLoop
+from ej_gym.simulate import closed_loop
+from ej_gym.task import evaluate_batch, lever_matrix
 
 __all__ = [
     "Certificate",
@@ -75,18 +74,6 @@ __all__ = [
 ]
 
 _RADIUS_SHRINK = 1.0 - 1e-9
-_LOOPS: dict[tuple[str, float, int], ExactClosedLoop] = {}  # discretisations by design and period
-
-
-def lever_matrix(link_lengths: np.ndarray) -> np.ndarray:
-    """``R[k, j] = l_j + ... + l_k`` for ``j <= k`` (0 above the diagonal), m: the largest
-    distance from joint ``j`` to any point of link ``k`` in any configuration (I3)."""
-    lengths = np.asarray(link_lengths, dtype=np.float64)
-    n = lengths.shape[0]
-    c = np.concatenate([[0.0], np.cumsum(lengths)])
-    k = np.arange(n)[:, None]
-    j = np.arange(n)[None, :]
-    return np.where(j <= k, c[k + 1] - c[j], 0.0)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -319,7 +306,7 @@ class Certificate:
         upto = np.flatnonzero(self.times <= self.arrival_time + 1e-12)[:: max(1, int(stride))]
         poses = scenario.joint_positions(self.nominal_xi[upto, :n])
         g = np.asarray(self.design.joint_deviation_gain)
-        lam = np.sqrt(np.sum((lever_matrix(scenario.arm.link_lengths) * g[None, :]) ** 2, axis=1))
+        lam = np.sqrt(np.sum((scenario.task_arrays.lever * g[None, :]) ** 2, axis=1))
         shrink = np.exp(-self.design.alpha * self.times[upto]) * self.delta
         radii = np.zeros((upto.shape[0], n + 1))
         radii[:, 1:] = shrink[:, None] * lam[None, :]
@@ -351,32 +338,22 @@ def nominal_trajectory(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact nominal ``xi`` at ``t_m = m dt / S`` (``S = samples_per_period``), (T S + 1, 4N), and
     the times."""
-    key = (design.fingerprint(), float(dt), int(samples_per_period))
-    loop = _LOOPS.get(key)
-    if loop is None:
-        loop = _LOOPS[key] = ExactClosedLoop(design, dt, samples_per_period)
-        if len(_LOOPS) > 64:
-            _LOOPS.pop(next(iter(_LOOPS)))
-    xi = loop.rollout(xi0, v)
+    xi = closed_loop(design, dt, samples_per_period).rollout(xi0, v)
     times = dt * np.arange(xi.shape[0]) / samples_per_period
     return xi, times
 
 
 def _evaluate(scenario: Scenario, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact clearances (M, N) and goal margins (M,) of the nominal at joint angles q (M, N)."""
-    kind, gdata, gverts, _ = _goal_encoding(scenario)
-    world = scenario.world
+    t = scenario.task_arrays
     m, n = q.shape
     joints = np.empty((m, n + 1, 2))
     clear = np.empty((m, n))
     coll = np.empty(m, dtype=np.bool_)
     margin = np.empty(m)
-    _tk.evaluate_batch(
-        np.ascontiguousarray(q), np.ascontiguousarray(scenario.arm.link_lengths, dtype=float),
-        np.ascontiguousarray(scenario.link_half_widths, dtype=float),
-        np.ascontiguousarray(world.table, dtype=float),
-        np.ascontiguousarray(world.vertices, dtype=float), kind, gdata, gverts, joints, clear,
-        coll, margin,
+    evaluate_batch(
+        np.ascontiguousarray(q, dtype=np.float64), t.lengths, t.half_widths, t.table, t.verts,
+        t.goal_kind, t.goal_data, t.goal_verts, joints, clear, coll, margin,
     )  # fmt: skip
     return clear, margin
 
@@ -451,7 +428,7 @@ def certify_rollout(
     clear, margin = _evaluate(scenario, q)
     alpha = float(design.alpha)
     g = np.asarray(design.joint_deviation_gain, dtype=np.float64)
-    R = lever_matrix(scenario.arm.link_lengths)
+    R = scenario.task_arrays.lever
     A = R * g[None, :]  # A[k, j] = R_jk g_j
     lam = np.sqrt(np.sum(A**2, axis=1))  # Lambda_k
     h = dt / s

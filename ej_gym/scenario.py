@@ -124,7 +124,7 @@ import warnings
 from collections.abc import Mapping, Sequence
 from contextvars import ContextVar
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -139,6 +139,9 @@ from ej_gym.geometry import (
 )
 from ej_gym.linear import LinearDesign
 from ej_gym.params import ARM_PRESETS, ArmParameters, arm_preset, uniform_arm
+
+if TYPE_CHECKING:
+    from ej_gym.task import TaskArrays
 
 __all__ = [
     "SCENARIO_PRESETS",
@@ -1143,6 +1146,14 @@ class Scenario:
     def world(self) -> ObstacleWorld:
         """The obstacles as an :class:`~ej_gym.geometry.ObstacleWorld` (pymunk static shapes)."""
         return ObstacleWorld(self.obstacles)
+
+    @functools.cached_property
+    def task_arrays(self) -> TaskArrays:
+        """The task packed for the compiled kernels (:class:`~ej_gym.task.TaskArrays`; built once,
+        read-only, shared by the env, the certificate and the planners)."""
+        from ej_gym.task import task_arrays
+
+        return task_arrays(self)
 
     @functools.cached_property
     def dynamics(self) -> ElasticArm:

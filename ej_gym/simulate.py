@@ -32,6 +32,7 @@ __all__ = [
     "PlantClosedLoop",
     "PlantStep",
     "block_to_flat",
+    "closed_loop",
     "simulate_reference",
 ]
 
@@ -149,6 +150,36 @@ class ExactClosedLoop:
             sub = np.moveaxis(sub[..., 0, :], -2, 1)  # (c, S, ..., 4N)
             out[1 + a * self.substeps : 1 + b * self.substeps] = sub.reshape(-1, *xi.shape)
         return out
+
+
+_LOOPS: dict[tuple[str, float, int], ExactClosedLoop] = {}
+_LOOPS_KEPT = 64
+
+
+def closed_loop(design: LinearDesign, dt: float, substeps: int = 1) -> ExactClosedLoop:
+    """The shared :class:`ExactClosedLoop` of ``(design, dt, substeps)``.
+
+    Built on first use and kept (the 64 most recently built), so every consumer of one design and
+    control period reuses one discretisation. Designs are told apart by
+    :meth:`~ej_gym.linear.LinearDesign.fingerprint`. The loop is immutable; do not modify its
+    arrays.
+
+    Args:
+        design: the linear design.
+        dt: control period, s.
+        substeps: sub-samples per period (see :class:`ExactClosedLoop`).
+
+    Raises:
+        ValueError: ``dt`` not a positive finite time or ``substeps`` not a positive integer.
+    """
+    dt, substeps = _check_period("closed_loop", dt, substeps)
+    key = (design.fingerprint(), dt, substeps)
+    loop = _LOOPS.get(key)
+    if loop is None:
+        loop = _LOOPS[key] = ExactClosedLoop(design, dt, substeps)
+        if len(_LOOPS) > _LOOPS_KEPT:
+            _LOOPS.pop(next(iter(_LOOPS)))
+    return loop
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,8 @@ import numba
 import numpy as np
 
 from ej_gym.envs import task_kernels as _tk
-from ej_gym.geometry import DiskRegion, PolygonRegion
 from ej_gym.params import ArmParameters
-from ej_gym.scenario import JointBoxGoal, Scenario
+from ej_gym.scenario import Scenario
 
 __all__ = [
     "CERTIFICATE_DELTA_FLOOR",
@@ -113,23 +112,6 @@ def observation_bounds(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     low[4 * n + 5 : 5 * n + 5] = -np.max(scenario.link_half_widths) * 1.01
     low[5 * n + 5] = 0.0
     return low.astype(np.float32), high.astype(np.float32)
-
-
-def _goal_encoding(scenario: Scenario) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """(kind, data, polygon vertices, reference point in the workspace) of the scenario's goal."""
-    goal = scenario.goal
-    empty = np.zeros((0, 2))
-    if isinstance(goal, DiskRegion):
-        data = np.array([goal.center[0], goal.center[1], goal.radius], dtype=np.float64)
-        return _tk.GOAL_DISK, data, empty, np.array(goal.center, dtype=np.float64)
-    if isinstance(goal, PolygonRegion):
-        verts = np.ascontiguousarray(goal.vertices, dtype=np.float64)
-        return _tk.GOAL_POLYGON, np.zeros(0), verts, verts.mean(axis=0)
-    if isinstance(goal, JointBoxGoal):
-        data = np.concatenate([goal.q_low, goal.q_high]).astype(np.float64)
-        ref = scenario.end_effector(goal.center)
-        return _tk.GOAL_BOX, data, empty, np.asarray(ref, dtype=np.float64)
-    raise TypeError(f"unsupported goal type {type(goal).__name__}")
 
 
 class ArmTask:
@@ -236,12 +218,10 @@ class ArmTask:
         self._sub_phi = np.ascontiguousarray(phi)
         self._sub_gamma = np.ascontiguousarray(gamma)
         self._check = np.ones(s, dtype=np.bool_)
-        self._lengths = np.ascontiguousarray(scenario.arm.link_lengths, dtype=np.float64)
-        self._hw = np.ascontiguousarray(scenario.link_half_widths, dtype=np.float64)
-        world = scenario.world
-        self._table = np.ascontiguousarray(world.table, dtype=np.float64)
-        self._verts = np.ascontiguousarray(world.vertices, dtype=np.float64)
-        self._gkind, self._gdata, self._gverts, self.goal_point = _goal_encoding(scenario)
+        self.task = task = scenario.task_arrays
+        self._lengths, self._hw, self._table, self._verts = task[:4]
+        self._gkind, self._gdata, self._gverts = task.goal_kind, task.goal_data, task.goal_verts
+        self.goal_point = task.goal_point
         self.clearance_cap = 2.0 * scenario.reach
         b = self.num_arms
         self.xi = np.zeros((b, 4 * n))
