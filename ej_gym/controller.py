@@ -70,7 +70,7 @@ import numpy as np
 from ej_gym.certify import Certificate, CertifiedBall
 from ej_gym.linear import LinearDesign
 from ej_gym.scenario import Scenario
-from ej_gym.simulate import ExactClosedLoop
+from ej_gym.simulate import closed_loop
 
 __all__ = [
     "FORMAT",
@@ -446,7 +446,7 @@ class CertifiedController:
         hold = self._hold[index]
         if hold is None:
             ball = self._balls[index]
-            loop = ExactClosedLoop(self._design, ball.dt, 1)
+            loop = closed_loop(self._design, ball.dt, 1)
             xi = ball.xi0
             for k in range(ball.v.shape[0]):
                 xi = loop.step(xi, ball.v[k])

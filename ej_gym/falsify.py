@@ -15,7 +15,7 @@ import numpy as np
 from ej_gym.certify import Certificate
 from ej_gym.linear import LinearDesign
 from ej_gym.scenario import Scenario
-from ej_gym.simulate import ExactClosedLoop
+from ej_gym.simulate import closed_loop
 
 __all__ = [
     "adversarial_search",
@@ -68,7 +68,7 @@ def adversarial_search(
         raise ValueError("adversarial_search: the certificate is not valid")
     design = cert.design
     n = scenario.n_links
-    loop = ExactClosedLoop(design, cert.dt, samples_per_period)
+    loop = closed_loop(design, cert.dt, samples_per_period)
     nominal = loop.rollout(cert.xi0, cert.v)
     times = cert.dt * np.arange(nominal.shape[0]) / samples_per_period
     upto = times <= cert.arrival_time + 1e-12
@@ -163,7 +163,7 @@ def box_margins(
     xi = np.zeros((off.shape[0], 4 * n))
     xi[:, :d] = cert.xi0[:d] + off
     s = int(samples_per_period)
-    traj = ExactClosedLoop(cert.design, cert.dt, s).rollout(xi, cert.v)  # (M, B, 4N)
+    traj = closed_loop(cert.design, cert.dt, s).rollout(xi, cert.v)  # (M, B, 4N)
     times = cert.dt * np.arange(traj.shape[0]) / s
     q = traj[..., :n]
     if criterion == "claim":

@@ -1,6 +1,7 @@
-"""Compiled (numba) geometry kernels of the OMPL demonstrators: forward kinematics plus the exact
-collision test of :func:`ej_gym.geometry.config_collides`, for one configuration, a straight
-joint-space segment, or a batch.
+"""Compiled (numba) geometry kernels of the OMPL demonstrators: forward kinematics
+(:func:`ej_gym.task.forward_kinematics`) plus the exact collision test of
+:func:`ej_gym.geometry.config_collides`, for one configuration, a straight joint-space segment, or
+a batch; and the proof that a hold settles in the goal.
 
 Resolution of the segment checks. A joint change ``dq`` moves every point of the arm by at most
 ``sum_j R_j |dq_j|``, ``R_j`` the sum of the link lengths from joint ``j`` to the tip (the partial
@@ -19,6 +20,7 @@ import numba
 import numpy as np
 
 from ej_gym.geometry import config_collides, config_link_distances
+from ej_gym.task import GOAL_BOX, forward_kinematics, goal_margin, lever_weights
 
 __all__ = [
     "batch_collides",
@@ -30,28 +32,6 @@ __all__ = [
     "settle_goal_distance",
     "state_collides",
 ]
-
-
-def lever_weights(link_lengths: np.ndarray) -> np.ndarray:
-    """``R_j = l_j + ... + l_N``: the largest distance from joint j to any arm point, (N,), m."""
-    lengths = np.asarray(link_lengths, dtype=np.float64)
-    return np.ascontiguousarray(np.cumsum(lengths[::-1])[::-1])
-
-
-@numba.njit(cache=True)
-def forward_kinematics(q: np.ndarray, lengths: np.ndarray, joints: np.ndarray) -> None:
-    """Joint positions ``(N + 1, 2)`` of configuration ``q`` written into ``joints``."""
-    phi = 0.0
-    x = 0.0
-    y = 0.0
-    joints[0, 0] = 0.0
-    joints[0, 1] = 0.0
-    for k in range(q.shape[0]):
-        phi += q[k]
-        x += lengths[k] * math.cos(phi)
-        y += lengths[k] * math.sin(phi)
-        joints[k + 1, 0] = x
-        joints[k + 1, 1] = y
 
 
 @numba.njit(cache=True)
@@ -116,26 +96,6 @@ def batch_collides(
     return out
 
 
-GOAL_DISK, GOAL_POLYGON, GOAL_BOX = 0, 1, 2
-
-
-@numba.njit(cache=True)
-def _region_margin(kind: int, gdata: np.ndarray, gverts: np.ndarray, px: float, py: float) -> float:
-    """Signed margin of a workspace point in a disk (exact) or a convex polygon (exact inside;
-    outside an upper bound on the (negative) margin: enough to test ``margin >= m > 0``)."""
-    if kind == GOAL_DISK:
-        return gdata[2] - math.hypot(px - gdata[0], py - gdata[1])
-    m = gverts.shape[0]
-    inner = np.inf
-    for e in range(m):
-        ax = gverts[e, 0]
-        ay = gverts[e, 1]
-        ex = gverts[(e + 1) % m, 0] - ax
-        ey = gverts[(e + 1) % m, 1] - ay
-        inner = min(inner, (ex * (py - ay) - ey * (px - ax)) / math.hypot(ex, ey))
-    return inner
-
-
 @numba.njit(cache=True)
 def settle_goal_distance(
     xi: np.ndarray,
@@ -195,7 +155,7 @@ def settle_goal_distance(
             if m < required:
                 short += required - m
     else:
-        m = _region_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1]) - tip_disp
+        m = goal_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1], q_eq) - tip_disp
         if m < required:
             short += required - m
     return short
@@ -288,12 +248,7 @@ def _hold_ok(
                 y[r] = acc
             if state_collides(y[:n], lengths, half_widths, table, verts, joints):
                 return 1.0 - p / periods
-            if kind == GOAL_BOX:
-                m = np.inf
-                for i in range(n):
-                    m = min(m, min(y[i] - gdata[i], gdata[n + i] - y[i]))
-            else:
-                m = _region_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1])
+            m = goal_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1], y[:n])
             if m < required:
                 return 1.0 - p / periods
         x[:] = y
@@ -341,12 +296,7 @@ def settle_distance(
     n = lengths.shape[0]
     joints = np.empty((n + 1, 2))
     forward_kinematics(xi[:n], lengths, joints)
-    if kind == GOAL_BOX:
-        m0 = np.inf
-        for i in range(n):
-            m0 = min(m0, min(xi[i] - gdata[i], gdata[n + i] - xi[i]))
-    else:
-        m0 = _region_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1])
+    m0 = goal_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1], xi[:n])
     if m0 < required:
         return 1.0 + (required - m0), -1
     best = _hold_ok(

@@ -49,7 +49,7 @@ import numpy as np
 
 from ej_gym.demonstrator import Demonstration
 from ej_gym.scenario import JointBoxGoal, Scenario
-from ej_gym.simulate import ExactClosedLoop, block_to_flat
+from ej_gym.simulate import ExactClosedLoop, block_to_flat, closed_loop
 from planners import _kernels as _kn
 from planners.ompl_geometric import DemonstrationFailure, check_nominal, sample_goal_configurations
 
@@ -75,15 +75,6 @@ def control_planner_names() -> list[str]:
         if _ONE_SI_ARG.match(obj.__init__.__doc__ or ""):
             names.append(name)
     return sorted(names)
-
-
-def _lever_matrix(lengths: np.ndarray) -> np.ndarray:
-    """``R[k, j] = l_j + ... + l_k`` for ``j <= k``, else 0, m."""
-    c = np.concatenate([[0.0], np.cumsum(lengths)])
-    n = lengths.shape[0]
-    k = np.arange(n)[:, None]
-    j = np.arange(n)[None, :]
-    return np.ascontiguousarray(np.where(j <= k, c[k + 1] - c[j], 0.0))
 
 
 class KinodynamicDemonstrator:
@@ -247,28 +238,18 @@ class KinodynamicDemonstrator:
         self._vclip = np.ascontiguousarray(
             np.broadcast_to(np.asarray(scenario.action_scale, dtype=np.float64), (n,))
         )
-        self._lengths = np.ascontiguousarray(scenario.arm.link_lengths, dtype=np.float64)
-        self._inflated = np.ascontiguousarray(scenario.link_half_widths + self.inflation)
-        self._table = np.ascontiguousarray(scenario.world.table, dtype=np.float64)
-        self._verts = np.ascontiguousarray(scenario.world.vertices, dtype=np.float64)
+        task = scenario.task_arrays.inflated(self.inflation)
+        self._lengths, self._inflated, self._table, self._verts = task[:4]
+        self._gkind, self._gdata, self._gverts = task.goal_kind, task.goal_data, task.goal_verts
+        self._lever = task.lever
         self._P = np.ascontiguousarray(design.P, dtype=np.float64)
         self._gain = np.ascontiguousarray(design.joint_deviation_gain, dtype=np.float64)
-        self._lever = _lever_matrix(self._lengths)
         goal = scenario.goal
         if isinstance(goal, JointBoxGoal):
-            self._gkind = _kn.GOAL_BOX
-            self._gdata = np.concatenate([goal.q_low, goal.q_high]).astype(np.float64)
-            self._gverts = np.zeros((0, 2))
             self._required = self.goal_depth * 0.5 * float(np.min(goal.q_high - goal.q_low))
         elif hasattr(goal, "radius"):
-            self._gkind = _kn.GOAL_DISK
-            self._gdata = np.array([*goal.center, goal.radius], dtype=np.float64)
-            self._gverts = np.zeros((0, 2))
             self._required = self.goal_depth * float(goal.radius)
         else:
-            self._gkind = _kn.GOAL_POLYGON
-            self._gdata = np.zeros(0)
-            self._gverts = np.ascontiguousarray(goal.vertices, dtype=np.float64)
             centre = goal.vertices.mean(axis=0).reshape(1, 2)
             self._required = self.goal_depth * float(goal.margin(centre)[0])
         self._goals = np.zeros((0, n))
@@ -525,7 +506,7 @@ class KinodynamicDemonstrator:
         """The input per period, ``v_k = clip(F xi_k + G c)``, along the exact rollout."""
         sc = self.scenario
         if self._loop is None:
-            self._loop = ExactClosedLoop(sc.design, sc.control_period, self.check_substeps)
+            self._loop = closed_loop(sc.design, sc.control_period, self.check_substeps)
         xi = np.array(xi0, dtype=np.float64)
         out = []
         for c, k in zip(controls, steps, strict=True):
@@ -539,7 +520,7 @@ class KinodynamicDemonstrator:
         """Simulate the nominal exactly and check it (:func:`check_nominal`)."""
         sc = self.scenario
         if self._loop is None:
-            self._loop = ExactClosedLoop(sc.design, sc.control_period, self.check_substeps)
+            self._loop = closed_loop(sc.design, sc.control_period, self.check_substeps)
         return check_nominal(
             sc, self._loop, x0, v, self.last_stats, self.certify, self.certify_samples
         )

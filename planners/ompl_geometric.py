@@ -78,6 +78,7 @@ import numpy as np
 from ej_gym.demonstrator import Demonstration
 from ej_gym.inverse_kinematics import damped_least_squares_ik
 from ej_gym.scenario import JointBoxGoal, Scenario
+from ej_gym.task import lever_weights
 from planners import _kernels as _kn
 from planners.smoothing import (
     fit_rest_spline,
@@ -134,14 +135,11 @@ class _Geometry:
     """Plain arrays of the scenario geometry for the compiled kernels."""
 
     def __init__(self, scenario: Scenario, inflation: float) -> None:
-        world = scenario.world
-        self.n = scenario.n_links
-        self.lengths = np.ascontiguousarray(scenario.arm.link_lengths, dtype=np.float64)
-        self.real = np.ascontiguousarray(scenario.link_half_widths, dtype=np.float64)
-        self.inflated = np.ascontiguousarray(self.real + inflation, dtype=np.float64)
-        self.table = np.ascontiguousarray(world.table, dtype=np.float64)
-        self.verts = np.ascontiguousarray(world.vertices, dtype=np.float64)
-        self.weights = _kn.lever_weights(self.lengths)
+        task = scenario.task_arrays
+        self.n = task.n_links
+        self.lengths, self.real, self.table, self.verts = task[:4]
+        self.inflated = task.inflated(inflation).half_widths
+        self.weights = lever_weights(self.lengths)
 
     def collides(self, q: np.ndarray, widths: np.ndarray) -> bool:
         joints = np.empty((self.n + 1, 2))
@@ -244,11 +242,11 @@ def sample_goal_configurations(
         depth_ok = sc.goal_margin(cand) >= depth * centre_margin
         inside = np.all((cand >= lo) & (cand <= hi), axis=1)
     ok = depth_ok & inside
-    lengths = np.ascontiguousarray(sc.arm.link_lengths, dtype=np.float64)
-    table = np.ascontiguousarray(sc.world.table, dtype=np.float64)
-    verts = np.ascontiguousarray(sc.world.vertices, dtype=np.float64)
+    task = sc.task_arrays
     widths = np.ascontiguousarray(half_widths, dtype=np.float64)
-    ok[ok] = ~_kn.batch_collides(np.ascontiguousarray(cand[ok]), lengths, widths, table, verts)
+    ok[ok] = ~_kn.batch_collides(
+        np.ascontiguousarray(cand[ok]), task.lengths, widths, task.table, task.verts
+    )
     good = cand[ok]
     order = np.argsort(np.linalg.norm(good - np.asarray(q0)[None, :], axis=1), kind="stable")
     return good[order[: int(count)]]
@@ -657,11 +655,11 @@ class OMPLDemonstrator:
         return t[hit]
 
     def _check(self, x0: np.ndarray, v: np.ndarray, stats: dict[str, Any]) -> Demonstration:
-        from ej_gym.simulate import ExactClosedLoop
+        from ej_gym.simulate import closed_loop
 
         if self._loop is None:
             sc = self.scenario
-            self._loop = ExactClosedLoop(sc.design, sc.control_period, self.check_substeps)
+            self._loop = closed_loop(sc.design, sc.control_period, self.check_substeps)
         return check_nominal(
             self.scenario, self._loop, x0, v, stats, self.certify, self.certify_samples
         )

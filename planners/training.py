@@ -561,11 +561,11 @@ class _Expert:
     """Expert demonstrations from Init starts: the reference ``xi_des`` and signal ``v_des``."""
 
     def __init__(self, scenario: Scenario, config: ImitationConfig) -> None:
-        from ej_gym.simulate import ExactClosedLoop
+        from ej_gym.simulate import closed_loop
 
         self.scenario = scenario
         self.config = config
-        self.loop = ExactClosedLoop(scenario.design, scenario.control_period)
+        self.loop = closed_loop(scenario.design, scenario.control_period)
         if config.expert == "witness":
             from ej_gym.demonstrations import witness_waypoints
             from ej_gym.demonstrator import WaypointDemonstrator

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from ej_gym.dynamics import ElasticArm
     from ej_gym.params import arm_preset
     from ej_gym.reference import rest_to_rest, tracking_signal
-    from ej_gym.simulate import ExactClosedLoop, PlantClosedLoop, simulate_reference
+    from ej_gym.simulate import PlantClosedLoop, closed_loop, simulate_reference
 
     scenario = None
     if args.scenario:
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
             best = min(best, time.perf_counter() - t0)
         return out, best
 
-    exact = ExactClosedLoop(design, dt)
+    exact = closed_loop(design, dt)
     plant = PlantClosedLoop(arm, design, dt, substeps=args.substeps)
     exact.rollout(xi0, v_seq[:2])  # warm up (numba compiles on first call)
     plant.rollout(x0, v_seq[:2])
