@@ -24,7 +24,7 @@ colliding result invalid by filling it with NaN); the speeds, accelerations and 
 ``derivative_bounds`` (units of ``max_joint_speed``, ``max_joint_acceleration`` and
 ``jerk_scale``); with the time dimension, the elapsed time stays within ``t_max``.
 
-Goal (:func:`planners._kernels.settle_distance`): a state with the end-effector ``goal_depth`` deep
+Goal (:func:`planners.kernels.settle_distance`): a state with the end-effector ``goal_depth`` deep
 in Goal from which a hold ``v = -K_0 q_h`` (rest at ``q_h``: the state's own configuration, else
 one of the goal configurations found by inverse kinematics within ``basin`` rad) is proven safe:
 simulated exactly for ``settle_time`` with every sub-sample collision-free (inflated widths) and
@@ -50,7 +50,7 @@ import numpy as np
 from ej_gym.demonstrator import Demonstration
 from ej_gym.scenario import JointBoxGoal, Scenario
 from ej_gym.simulate import ExactClosedLoop, block_to_flat, closed_loop
-from planners import _kernels as _kn
+from planners import kernels as _kn
 from planners.ompl_geometric import DemonstrationFailure, check_nominal, sample_goal_configurations
 
 __all__ = ["KinodynamicDemonstrator", "control_planner_names"]
@@ -269,7 +269,7 @@ class KinodynamicDemonstrator:
         return demo
 
     def goal_distance(self, xi: np.ndarray, goals: np.ndarray | None = None) -> tuple[float, int]:
-        """``(shortfall, h)`` of the goal at ``xi`` (:func:`planners._kernels.settle_distance`):
+        """``(shortfall, h)`` of the goal at ``xi`` (:func:`planners.kernels.settle_distance`):
         ``(0, -2)`` when the hold at ``xi``'s own configuration is proven safe, ``(0, g)`` for the
         hold at row g of ``goals`` (default: the last demonstration's goal configurations), else
         a positive shortfall and -1."""

@@ -22,7 +22,7 @@ Planning problem:
 - Motions: OMPL's discrete motion validator with resolution ``inflation / ||R||_2`` (rad, as a
   fraction of the space's extent), ``R_j`` the distance bound from joint j to the tip: a joint
   step of Euclidean length ``s`` moves no point of the arm more than ``||R||_2 s``
-  (:mod:`planners._kernels`), so between two checked states no point is more than
+  (:mod:`planners.kernels`), so between two checked states no point is more than
   ``inflation / 2`` from a checked position and each straight edge keeps at least half the
   inflation of real clearance. The shortcutting uses the same bound per segment.
 - Goal: a workspace goal (end-effector disk or polygon) is given to OMPL as ``GoalStates``: goal
@@ -79,7 +79,7 @@ from ej_gym.demonstrator import Demonstration
 from ej_gym.inverse_kinematics import damped_least_squares_ik
 from ej_gym.scenario import JointBoxGoal, Scenario
 from ej_gym.task import lever_weights
-from planners import _kernels as _kn
+from planners import kernels as _kn
 from planners.smoothing import (
     fit_rest_spline,
     path_length,

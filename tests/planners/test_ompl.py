@@ -22,7 +22,7 @@ from ej_gym.demonstrator import Demonstration, Demonstrator
 from ej_gym.geometry import Circle, Segment
 from ej_gym.reference import rest_to_rest
 from ej_gym.scenario import JointBoxGoal, ScenarioWarning, load_scenario
-from planners import _kernels as kn
+from planners import kernels as kn
 from planners.ompl_control import KinodynamicDemonstrator, control_planner_names
 from planners.ompl_geometric import (
     OMPLDemonstrator,
