@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import numbers
 import os
 from collections import deque
@@ -14,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ej_gym.envs import task_kernels as _tk
+from ej_gym.envs.arguments import check_task_arguments, real_array
 from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
 from ej_gym.params import ArmParameters
 from ej_gym.scenario import Scenario, load_scenario
@@ -21,71 +21,6 @@ from ej_gym.scenario import Scenario, load_scenario
 __all__ = ["ElasticArmEnv", "resolve_scenario"]
 
 _RESET_OPTIONS = {"x0", "q0", "dq0"}
-_REWARD_FIELDS = tuple(f.name for f in dataclasses.fields(RewardWeights))
-
-
-def _real_array(value: Any, field: str) -> np.ndarray:
-    """``value`` as a float64 array; ``ValueError`` naming ``field`` unless it holds real numbers
-    (booleans, complex numbers, strings and objects are refused, not coerced)."""
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "iuf":
-        raise ValueError(f"{field}: must hold real numbers, got {arr.dtype} {value!r}")
-    return arr.astype(np.float64, copy=False)
-
-
-def _check_task_arguments(
-    n_links: int,
-    *,
-    plant_substeps: Any,
-    collision_substeps: Any,
-    torque_limits: Any,
-    track_torque: Any,
-    reward_weights: Any,
-) -> tuple[np.ndarray | None, RewardWeights | None]:
-    """Validate the env arguments that :class:`~ej_gym.envs.core.ArmTask` takes, naming the field.
-
-    Returns:
-        ``(torque_limits, reward_weights)``: the limits as an (N,) float array (or None) and the
-        weights as :class:`RewardWeights` (or None).
-
-    Raises:
-        ValueError: ``"<field>: <reason>"``.
-    """
-    for name, value in (
-        ("plant_substeps", plant_substeps),
-        ("collision_substeps", collision_substeps),
-    ):
-        if isinstance(value, bool | np.bool_):
-            raise ValueError(f"{name}: must be a positive integer, got {value!r}")
-    if not isinstance(track_torque, bool | np.bool_):
-        raise ValueError(f"track_torque: must be True or False, got {track_torque!r}")
-    limits = None
-    if torque_limits is not None:
-        limits = _real_array(torque_limits, "torque_limits")
-        if limits.ndim == 0:
-            limits = np.full(n_links, float(limits))
-        if limits.shape != (n_links,):
-            raise ValueError(
-                f"torque_limits: must be one number or {n_links} (one per link), got shape "
-                f"{limits.shape}"
-            )
-        if np.any(np.isnan(limits)) or np.any(limits <= 0):
-            raise ValueError(f"torque_limits: every entry must be > 0 (N m), got {limits.tolist()}")
-    if reward_weights is None or isinstance(reward_weights, RewardWeights):
-        return limits, reward_weights
-    if not isinstance(reward_weights, Mapping):
-        raise ValueError(
-            "reward_weights: must be a RewardWeights, a dict of its fields "
-            f"({', '.join(_REWARD_FIELDS)}) or None, got {type(reward_weights).__name__}"
-        )
-    for key, value in reward_weights.items():
-        if key not in _REWARD_FIELDS:
-            raise ValueError(
-                f"reward_weights.{key}: unknown field; known: {', '.join(_REWARD_FIELDS)}"
-            )
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise ValueError(f"reward_weights.{key}: must be a real number, got {value!r}")
-    return limits, RewardWeights(**{k: float(v) for k, v in reward_weights.items()})
 
 
 def resolve_scenario(
@@ -258,7 +193,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
             scenario, n_links=n_links, obstacles=obstacles, control_period=control_period,
             t_max=t_max,
         )  # fmt: skip
-        torque_limits, reward_weights = _check_task_arguments(
+        torque_limits, reward_weights = check_task_arguments(
             self.scenario.n_links,
             plant_substeps=plant_substeps,
             collision_substeps=collision_substeps,
@@ -315,7 +250,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._has_reset:
             raise RuntimeError("ElasticArmEnv: call reset() before step()")
-        a = _real_array(action, "action")
+        a = real_array(action, "action")
         n = self.scenario.n_links
         if a.shape != (n,):
             raise ValueError(f"action: must have shape ({n},), got {np.shape(action)}")
@@ -408,18 +343,18 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         if "x0" in options:
             if "q0" in options or "dq0" in options:
                 raise ValueError("reset options: give either x0 or q0 (and dq0), not both")
-            x0 = _real_array(options["x0"], "reset options: x0")
+            x0 = real_array(options["x0"], "reset options: x0")
             if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
                 raise ValueError(f"reset options: x0 must be a finite ({4 * n},) state")
             self.arm.xi(x0)  # raises here, before the reset, where the state is unusable
             return x0
         if "q0" in options:
-            q0 = _real_array(options["q0"], "reset options: q0")
+            q0 = real_array(options["q0"], "reset options: q0")
             dq0 = options.get("dq0")
             if q0.shape != (n,) or not np.all(np.isfinite(q0)):
                 raise ValueError(f"reset options: q0 must be finite joint angles of shape ({n},)")
             if dq0 is not None:
-                dq0 = _real_array(dq0, "reset options: dq0")
+                dq0 = real_array(dq0, "reset options: dq0")
                 if dq0.shape != (n,) or not np.all(np.isfinite(dq0)):
                     raise ValueError(f"reset options: dq0 must be finite, shape ({n},)")
             return self.scenario.initial_state(q0, dq0)

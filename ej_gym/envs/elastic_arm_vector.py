@@ -12,8 +12,9 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from ej_gym.envs.arguments import check_task_arguments, real_array
 from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
-from ej_gym.envs.elastic_arm import _check_task_arguments, _real_array, resolve_scenario
+from ej_gym.envs.elastic_arm import resolve_scenario
 from ej_gym.params import ArmParameters
 from ej_gym.scenario import Scenario
 
@@ -74,7 +75,7 @@ class ElasticArmVectorEnv(VectorEnv):
             scenario, n_links=n_links, obstacles=obstacles, control_period=control_period,
             t_max=t_max,
         )  # fmt: skip
-        torque_limits, reward_weights = _check_task_arguments(
+        torque_limits, reward_weights = check_task_arguments(
             self.scenario.n_links,
             plant_substeps=plant_substeps,
             collision_substeps=collision_substeps,
@@ -127,7 +128,7 @@ class ElasticArmVectorEnv(VectorEnv):
             if unknown:
                 raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; known ['x0']")
             if "x0" in options:
-                x0 = _real_array(options["x0"], "reset options: x0")
+                x0 = real_array(options["x0"], "reset options: x0")
                 shape = (self.num_envs, 4 * self.scenario.n_links)
                 if x0.shape != shape or not np.all(np.isfinite(x0)):
                     raise ValueError(f"reset options: x0 must be finite states of shape {shape}")
@@ -165,7 +166,7 @@ class ElasticArmVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._has_reset:
             raise RuntimeError("ElasticArmVectorEnv: call reset() before step()")
-        a = _real_array(actions, "actions")
+        a = real_array(actions, "actions")
         shape = (self.num_envs, self.scenario.n_links)
         if a.shape != shape:
             raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
