@@ -110,11 +110,15 @@ from ej_gym.linear import LinearDesign
 from ej_gym.scenario import Scenario
 
 __all__ = [
+    "CONTAINMENT_MARGIN",
     "Coverage",
     "CoverageEstimate",
     "IncrementalEstimate",
+    "QuadraticForms",
+    "box_on_slice",
     "clopper_pearson",
     "coverage_add_benchmark",
+    "synthetic_ball",
 ]
 
 CONTAINMENT_MARGIN: float = 1e-9
@@ -159,7 +163,7 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     return low, high
 
 
-def _box_on_slice(ball: CertifiedBall, dims: int) -> tuple[np.ndarray, np.ndarray] | None:
+def box_on_slice(ball: CertifiedBall, dims: int) -> tuple[np.ndarray, np.ndarray] | None:
     """The ball's certified box as a box of Init points ``(D,)`` (bounds rounded inward, from
     :meth:`CertifiedBall.box_bounds`): a box of ``D_b < D`` dimensions certifies the points whose
     coordinates beyond ``D_b`` are 0 (bounds ``[0, 0]`` there); one of ``D_b > D`` its slice at
@@ -177,12 +181,12 @@ def _box_on_slice(ball: CertifiedBall, dims: int) -> tuple[np.ndarray, np.ndarra
     return lo, hi
 
 
-class _Forms:
+class QuadraticForms:
     """The balls in completed-square form, stacked: ``f_i(u) = (u - mu)^T H (u - mu) + kappa``.
 
     Shapes: ``mu`` (B, N, m), ``h`` (B, N, m, m), ``kappa`` (B, N), ``d2`` (B,) single radius
     squared (0: no single piece), ``dl2`` (B, N) per-link radii squared (``has_links`` (B,) False:
-    none); ``blo``, ``bhi`` (B, D) the certified box on the Init slice (:func:`_box_on_slice`;
+    none); ``blo``, ``bhi`` (B, D) the certified box on the Init slice (:func:`box_on_slice`;
     ``+inf``, ``-inf`` when none).
     """
 
@@ -225,7 +229,7 @@ class _Forms:
         self.d2 = np.append(self.d2, d2)
         self.dl2 = np.concatenate([self.dl2, dl2[None]])
         self.has_links = np.append(self.has_links, has)
-        box = _box_on_slice(ball, self.n * self.m)
+        box = box_on_slice(ball, self.n * self.m)
         blo, bhi = (np.full(self.n * self.m, np.inf), np.full(self.n * self.m, -np.inf))
         if box is not None:
             blo, bhi = box
@@ -259,8 +263,8 @@ class _Forms:
             lo, hi = np.minimum(lo, self.blo[j][block]), np.maximum(hi, self.bhi[j][block])
         return lo, hi
 
-    def select(self, idx: np.ndarray | slice) -> _Forms:
-        out = _Forms(self.n, self.m)
+    def select(self, idx: np.ndarray | slice) -> QuadraticForms:
+        out = QuadraticForms(self.n, self.m)
         for name in ("mu", "h", "kappa", "d2", "dl2", "has_links", "blo", "bhi"):
             setattr(out, name, getattr(self, name)[idx])
         return out
@@ -389,7 +393,7 @@ class Coverage:
         self._pad = _PAD_REL * (np.abs(self.low) + np.abs(self.high)) + 1e-300
         # link block layout: Init coordinate of (link i, component j) is j * N + i
         self._block = np.arange(self._m)[None, :] * n + np.arange(n)[:, None]  # (N, m)
-        self._forms = _Forms(n, self._m)
+        self._forms = QuadraticForms(n, self._m)
         self._balls: list[CertifiedBall] = []
         # per ball: a box (Init coordinates) holding its set's Init slice (the pieces' exact
         # projections widened, and its certified box), or None when the slice is empty
@@ -453,6 +457,12 @@ class Coverage:
     def balls(self) -> tuple[CertifiedBall, ...]:
         """The balls added so far, in order."""
         return tuple(self._balls)
+
+    @property
+    def bounding_boxes(self) -> tuple[tuple[np.ndarray, np.ndarray] | None, ...]:
+        """Per ball, in order, ``(lo, hi)`` (D,) of a box holding the Init slice of its set
+        (widened outward), or None when that slice is empty."""
+        return tuple(self._bboxes)
 
     @property
     def center(self) -> np.ndarray:
@@ -679,7 +689,7 @@ class DyadicCoverage(Coverage):
 
     # -- the tests --------------------------------------------------------------------------------
     def _classify(
-        self, lo: np.ndarray, hi: np.ndarray, forms: _Forms
+        self, lo: np.ndarray, hi: np.ndarray, forms: QuadraticForms
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For cells (C, D) against balls ``forms``: the first ball whose one piece contains the
         cell (-1: none), that piece (0 single, 1 per-link), whether some piece meets the cell, and
@@ -734,7 +744,7 @@ class DyadicCoverage(Coverage):
         whether the box ``[low, high]`` (D,) lies in the single ball and in the per-link set."""
         lo = np.asarray(low, dtype=np.float64)[None]
         hi = np.asarray(high, dtype=np.float64)[None]
-        forms = _Forms(self.scenario.n_links, self._m)
+        forms = QuadraticForms(self.scenario.n_links, self._m)
         forms.append(ball, self.design)
         blo = lo[:, self._block] - self._pad[self._block]
         bhi = hi[:, self._block] + self._pad[self._block]
@@ -1124,7 +1134,7 @@ class IncrementalEstimate:
         return self.estimate
 
 
-def _synthetic_ball(
+def synthetic_ball(
     scenario: Scenario,
     q: np.ndarray,
     delta: float,
@@ -1161,10 +1171,16 @@ def coverage_add_benchmark(
 
     def make() -> CertifiedBall:
         q = gen.uniform(init.q_low, init.q_high)
-        return _synthetic_ball(scenario, q, delta, np.full(n, 0.6 * delta))
+        return synthetic_ball(scenario, q, delta, np.full(n, 0.6 * delta))
 
     base = Coverage(scenario, **coverage_kwargs)
     for _ in range(n_prior):
         base.add(make())
     ball = make()
     return base.copy, ball
+
+
+# the names before they were public (still imported by modules being edited elsewhere)
+_Forms = QuadraticForms
+_box_on_slice = box_on_slice
+_synthetic_ball = synthetic_ball

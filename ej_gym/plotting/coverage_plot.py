@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.coverage import Coverage, _Forms
+from ej_gym.coverage import Coverage, QuadraticForms
 
 __all__ = ["plot_coverage"]
 
@@ -192,7 +192,7 @@ def plot_coverage(
     link_i, link_j = i % n, j % n
     m = 2 if coverage.velocity else 1
     block = np.arange(m)[None, :] * n + np.arange(n)[:, None]
-    for ball, hull in zip(coverage.balls, coverage._bboxes, strict=True):
+    for ball, hull in zip(coverage.balls, coverage.bounding_boxes, strict=True):
         # the grid part the ball's set can meet (its Init-slice hull, one grid step wider)
         sub: tuple[slice, slice] | None = None
         if hull is not None and all(hull[0][k] <= point[k] <= hull[1][k] for k in others):
@@ -207,7 +207,7 @@ def plot_coverage(
                 ax.contour(mx[sub], my[sub], psi, levels=[ball.delta], colors="C0", linewidths=1.2)
         if ball.deltas is not None:
             if link_i != link_j:
-                form = _Forms.of_ball(ball, design, m)
+                form = QuadraticForms.of_ball(ball, design, m)
                 bound2 = np.asarray(ball.deltas) ** 2
                 rest_ok = all(
                     _contains_1d(form, k, point[block[k]], bound2[k])

@@ -21,9 +21,9 @@ from ej_gym.coverage import (
     Coverage,
     CoverageEstimate,
     IncrementalEstimate,
-    _synthetic_ball,
     clopper_pearson,
     coverage_add_benchmark,
+    synthetic_ball,
 )
 from ej_gym.scenario import InitSet, ScenarioWarning, load_scenario
 
@@ -609,9 +609,9 @@ def boxed_balls(scenario, k, rng, scale=0.5):
             dq = gen.uniform(init.dq_low, init.dq_high)
             dhalf = (init.dq_high - init.dq_low) / 2 * scale * gen.uniform(0.3, 1.0, n)
             box = np.concatenate([half, dhalf])
-            out.append(_synthetic_ball(scenario, q, delta, deltas, box=box, dq=dq))
+            out.append(synthetic_ball(scenario, q, delta, deltas, box=box, dq=dq))
         else:
-            out.append(_synthetic_ball(scenario, q, delta, deltas, box=half))
+            out.append(synthetic_ball(scenario, q, delta, deltas, box=half))
     return out
 
 
@@ -743,7 +743,7 @@ def test_boxes_beat_the_dyadic_partition_with_certified_boxes(presets):
     assert boxes.certified_fraction() > 2 * dyadic.certified_fraction()
     # a ball holding Init whole certifies it exactly: fraction 1.0, nothing uncovered
     centre = sc.init.center
-    whole = _synthetic_ball(sc, centre, 0.0, None, box=sc.init.half_widths * 1.01)
+    whole = synthetic_ball(sc, centre, 0.0, None, box=sc.init.half_widths * 1.01)
     full = Coverage(sc, balls=[whole])
     assert full.certified_fraction() == 1.0 and full.n_uncovered == 0
 
@@ -760,7 +760,7 @@ def test_inscribed_boxes_are_proven_and_maximal(planar, velocity):
     for _ in range(5):
         q = gen.uniform(sc.init.q_low, sc.init.q_high)
         dq = gen.uniform(-0.1, 0.1, 2) if velocity else None
-        ball = _synthetic_ball(sc, q, 0.05, np.array([0.03, 0.02]), dq=dq)
+        ball = synthetic_ball(sc, q, 0.05, np.array([0.03, 0.02]), dq=dq)
         boxes = certified_boxes(ball, sc.design, cov.low, cov.high)
         assert sorted(k for k, _, _ in boxes) == [1, 2, 2, 2]  # per-link, single, 2 elongated
         for kind, lo, hi in boxes:
@@ -820,7 +820,7 @@ def test_split_box_tags_and_ids(planar):
     assert list(cov.uncovered_ids(skip_negative_tags=True)) == [b]
     assert cov.report()["n_given_up_boxes"] == 1
     assert cov.certified_fraction() == 0.0
-    ball = _synthetic_ball(planar, 0.5 * (blo + bhi), 0.0, None, box=0.25 * (bhi - blo))
+    ball = synthetic_ball(planar, 0.5 * (blo + bhi), 0.0, None, box=0.25 * (bhi - blo))
     cov.add(ball)
     assert not cov.has_box(b) and cov.has_box(a)
     assert all(cov.box_tag(i) == 2 for i in cov.uncovered_ids() if i != a)  # pieces inherit
@@ -839,11 +839,11 @@ def test_boxes_fixed_dimension_copy_and_validation(planar):
         fixed = planar.replace(init=InitSet(init.q_low, np.r_[init.q_high[0], init.q_low[1]]))
     cov = Coverage(fixed)
     c = fixed.init.center
-    miss = _synthetic_ball(fixed, c + np.array([0.0, 0.05]), 0.0, None, box=[0.2, 0.01])
+    miss = synthetic_ball(fixed, c + np.array([0.0, 0.05]), 0.0, None, box=[0.2, 0.01])
     cov.add(miss)  # misses the fixed value: certifies nothing
     assert cov.certified_fraction() == 0.0
     other = cov.copy()
-    hit = _synthetic_ball(fixed, c, 0.0, None, box=[0.25 * (init.q_high[0] - init.q_low[0]), 0.01])
+    hit = synthetic_ball(fixed, c, 0.0, None, box=[0.25 * (init.q_high[0] - init.q_low[0]), 0.01])
     cov.add(hit)
     assert 0.49 < cov.certified_fraction() <= 0.5
     assert other.certified_fraction() == 0.0 and len(other.balls) == 1  # the copy is independent
@@ -920,7 +920,7 @@ def test_single_ball_cross_boxes_add_proven_volume(presets):
     gen = np.random.default_rng(7)
     p00 = float(sc.design.P[:, 0, 0].max())
     balls = [
-        _synthetic_ball(sc, gen.uniform(sc.init.q_low, sc.init.q_high),
+        synthetic_ball(sc, gen.uniform(sc.init.q_low, sc.init.q_high),
                         np.sqrt(p00) * 0.4 * float(sc.init.half_widths.min()), None)
         for _ in range(6)
     ]  # fmt: skip
@@ -937,7 +937,7 @@ def test_dyadic_partition_certifies_cells_in_the_certified_box(planar):
     """The dyadic partition counts the certified box as a third piece: cells inside its bounds."""
     init = planar.init
     half = 0.3 * init.half_widths
-    ball = _synthetic_ball(planar, init.center, 0.0, None, box=half)
+    ball = synthetic_ball(planar, init.center, 0.0, None, box=half)
     cov = Coverage(planar, method="dyadic", max_depth=16, balls=[ball])
     frac = cov.certified_fraction()
     assert 0.5 * 0.09 < frac <= 0.09  # the box is 0.3 x 0.3 of Init
