@@ -144,6 +144,7 @@ if TYPE_CHECKING:
     from ej_gym.task import TaskArrays
 
 __all__ = [
+    "DESIGN_OPTIONS",
     "SCENARIO_PRESETS",
     "DesignSpec",
     "Goal",
@@ -619,11 +620,12 @@ def _obstacle_from_dict(data: Any, source: str, field: str) -> Circle | Polygon 
 # the linear design
 # ---------------------------------------------------------------------------------------------
 
-_DESIGN_OPTIONS: dict[str, tuple[str, ...]] = {
+DESIGN_OPTIONS: dict[str, tuple[str, ...]] = {
     "sdp": ("gain_bound", "margin", "solver"),
     "lqr": ("Q", "R", "lyap_Q"),
     "place": ("lyap_Q", "poles"),
 }
+"""The design methods of :class:`DesignSpec` and the options each takes."""
 
 
 def _freeze(value: Any) -> Any:
@@ -689,9 +691,9 @@ class DesignSpec:
 
     def __post_init__(self) -> None:
         src = "DesignSpec"
-        if self.method not in _DESIGN_OPTIONS:
+        if self.method not in DESIGN_OPTIONS:
             raise ScenarioError(
-                src, "method", f"must be one of {', '.join(_DESIGN_OPTIONS)}, got {self.method!r}"
+                src, "method", f"must be one of {', '.join(DESIGN_OPTIONS)}, got {self.method!r}"
             )
         alpha = _number(self.alpha, src, "alpha")
         if alpha < 0 or (self.method == "sdp" and alpha == 0):
@@ -699,7 +701,7 @@ class DesignSpec:
             raise ScenarioError(src, "alpha", f"must be {need} (1/s), got {alpha}")
         if not isinstance(self.options, Mapping):
             raise ScenarioError(src, "options", f"must be a mapping, got {self.options!r}")
-        known = _DESIGN_OPTIONS[self.method]
+        known = DESIGN_OPTIONS[self.method]
         for key in self.options:
             if key not in known:
                 raise ScenarioError(

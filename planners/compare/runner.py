@@ -33,6 +33,7 @@ from planners.compare.tables import append_table, load_table, rewrite_table
 __all__ = [
     "WARMUP_SEED",
     "ComparisonResult",
+    "RunJob",
     "run_comparison",
 ]
 
@@ -43,7 +44,7 @@ demonstrator before its first run, so that numba compilation and first-call cach
 geometric planners' goal pools, ...) stay out of the measured times."""
 
 
-class _RunJob:
+class RunJob:
     """Picklable job of the executors: ``(label, seed, sample) -> RunResult``. Unpickled once
     per worker process (:func:`ej_gym.executors.cached_job`), demonstrators built
     (and warmed up: :data:`WARMUP_SEED`) on first use there."""
@@ -80,9 +81,9 @@ class _RunJob:
         )
 
 
-def _run_job_from_state(state: tuple[Any, dict[str, Any]], token: str) -> _RunJob:
+def _run_job_from_state(state: tuple[Any, dict[str, Any]], token: str) -> RunJob:
     scenario, settings = state
-    return _RunJob(scenario, settings, token)
+    return RunJob(scenario, settings, token)
 
 
 def _one_thread() -> None:
@@ -272,7 +273,7 @@ def _run_items(
         return 0
     from ej_gym.executors import LocalExecutor
 
-    job = _RunJob(
+    job = RunJob(
         scenario,
         {"plan_time": config.plan_time, "kinodynamic_time": config.kinodynamic_time,
          "per_link": config.per_link, "one_thread": not isinstance(ex, LocalExecutor)},

@@ -44,10 +44,10 @@ def test_cached_job_builds_once_per_token_and_evicts_the_oldest(monkeypatch):
 
 
 def test_the_comparison_job_uses_the_cache(monkeypatch, planar2r):
-    from planners.compare.runner import _RunJob
+    from planners.compare.runner import RunJob
 
     monkeypatch.setattr(executors, "_WORKER_JOBS", {})
-    job = _RunJob(planar2r, {"plan_time": 1.0, "kinodynamic_time": 1.0, "per_link": True})
+    job = RunJob(planar2r, {"plan_time": 1.0, "kinodynamic_time": 1.0, "per_link": True})
     a, b = (pickle.loads(pickle.dumps(job)) for _ in range(2))
     assert a is b and a.token == job.token and a.settings == job.settings
     assert list(executors._WORKER_JOBS) == [job.token]

@@ -19,8 +19,8 @@ from ej_gym.dynamics import joint_positions
 from ej_gym.geometry import Circle, DiskRegion, Polygon, PolygonRegion, Segment
 from ej_gym.linear import LinearDesign
 from ej_gym.params import ArmParameters, arm_preset, uniform_arm
-from ej_gym.scenario import _DESIGN_OPTIONS as DESIGN_OPTIONS
 from ej_gym.scenario import (
+    DESIGN_OPTIONS,
     SCENARIO_PRESETS,
     DesignSpec,
     InitSet,
