@@ -149,11 +149,11 @@ class SB3VecEnv(VecEnv):
         task = self._task
         stats, v, failure = task.step_raw(a)
         rewards = stats[:, _tk.S_REWARD].astype(np.float32)
-        terminated = stats[:, _tk.S_TERMINATED] > 0.5
-        truncated = stats[:, _tk.S_TRUNCATED] > 0.5
+        terminated = task.flags[:, _tk.F_TERMINATED].copy()
+        truncated = task.flags[:, _tk.F_TRUNCATED].copy()
         dones = terminated | truncated
         obs = task.observe()
-        infos = self._step_infos(stats, v, failure, terminated, truncated)
+        infos = self._step_infos(stats, task.flags, v, failure, terminated, truncated)
         if dones.any():
             rows = np.flatnonzero(dones)
             for i in rows:
@@ -307,13 +307,14 @@ class SB3VecEnv(VecEnv):
     @staticmethod
     def _step_infos(
         stats: np.ndarray,
+        task_flags: np.ndarray,
         v: np.ndarray,
         failure: np.ndarray,
         terminated: np.ndarray,
         truncated: np.ndarray,
     ) -> list[dict[str, Any]]:
         """One info dict per arm with the single env's keys and Python types."""
-        flags = (stats[:, [_tk.S_COLLISION, _tk.S_IN_GOAL]] > 0.5).tolist()
+        flags = task_flags[:, [_tk.F_COLLISION, _tk.F_IN_GOAL]].tolist()
         cols = stats[:, [_tk.S_MIN_CLEARANCE, _tk.S_PEAK_TORQUE, _tk.S_PROGRESS, _tk.S_SUCCESS,
                          _tk.S_COLLISION_PENALTY, _tk.S_ACTION_PENALTY]].tolist()  # fmt: skip
         fail = failure.tolist()

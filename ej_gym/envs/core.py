@@ -233,6 +233,9 @@ class ArmTask:
         self.collision = np.zeros(b, dtype=np.bool_)
         self.obs = np.zeros((b, observation_size(n)), dtype=np.float32)
         self._stats = np.zeros((b, _tk.N_STATS))
+        self.flags = np.zeros((b, _tk.N_FLAGS), dtype=np.bool_)
+        """Boolean results of the last step, (B, N_FLAGS), columns ``task_kernels.F_*``
+        (terminated, truncated, collision, in goal); reused by the next step."""
         self._v = np.zeros((b, n))
         # the exact kernel's cache of the torque terms at the current state (see the kernel)
         self._torque_x = np.zeros((b, 4 * n))
@@ -310,10 +313,10 @@ class ArmTask:
         stats, v, failure = self.step_raw(action)
         return {
             "reward": stats[:, _tk.S_REWARD].copy(),
-            "terminated": stats[:, _tk.S_TERMINATED] > 0.5,
-            "truncated": stats[:, _tk.S_TRUNCATED] > 0.5,
-            "collision": stats[:, _tk.S_COLLISION] > 0.5,
-            "in_goal": stats[:, _tk.S_IN_GOAL] > 0.5,
+            "terminated": self.flags[:, _tk.F_TERMINATED].copy(),
+            "truncated": self.flags[:, _tk.F_TRUNCATED].copy(),
+            "collision": self.flags[:, _tk.F_COLLISION].copy(),
+            "in_goal": self.flags[:, _tk.F_IN_GOAL].copy(),
             "min_clearance": stats[:, _tk.S_MIN_CLEARANCE].copy(),
             "peak_torque": stats[:, _tk.S_PEAK_TORQUE].copy(),
             "numerical_failure": failure.copy(),
@@ -326,8 +329,8 @@ class ArmTask:
 
     def step_raw(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`step` without packaging: ``(stats (B, N_STATS), v (B, N), failure (B,))``, the
-        columns of ``stats`` named by ``task_kernels.S_*``; the observation is left in
-        :attr:`obs`. The arrays are reused by the next call."""
+        columns of ``stats`` named by ``task_kernels.S_*``; the boolean results are in
+        :attr:`flags`, the observation in :attr:`obs`. The arrays are reused by the next call."""
         if self.simulation == "exact":
             kernel, lead = self._kernel(_tk.exact_task_step_rows, _tk.exact_task_step_parallel)
             np.copyto(self._xi_start, self.xi)
@@ -337,11 +340,12 @@ class ArmTask:
                 np.ascontiguousarray(action, dtype=np.float64), self.action_scale, self._sub_phi,
                 self._sub_gamma, self._lengths, self._hw, self._table, self._verts, self._gkind,
                 self._gdata, self._gverts, self.arm.model, self._K, self.track_torque,
-                self._weights, self._limits, self.goal_point, self.obs, self._stats, self._v,
+                self._weights, self._limits, self.goal_point, self.obs, self._stats, self.flags,
+                self._v,
                 self._torque_x, self._torque_rq, self._torque_dc, self._torque_valid,
                 self._goal_steps,
             )  # fmt: skip
-            self.collision[:] = self._stats[:, _tk.S_COLLISION] > 0.5
+            self.collision[:] = self.flags[:, _tk.F_COLLISION]
             if not _all_within(self.xi, _tk.XI_BOUND):  # one pass: NaN, inf or |xi| >= 1e6
                 return self._stats, self._v, self._exact_failures()
             return self._stats, self._v, self._no_failure
@@ -394,6 +398,10 @@ class ArmTask:
         st[:, _tk.S_IN_GOAL] = in_goal
         st[:, _tk.S_MIN_CLEARANCE] = clear.min(axis=1)
         self._stats[rows] = st
+        self.flags[rows, _tk.F_TERMINATED] = False
+        self.flags[rows, _tk.F_TRUNCATED] = True
+        self.flags[rows, _tk.F_COLLISION] = False
+        self.flags[rows, _tk.F_IN_GOAL] = in_goal
         for r in rows:
             _tk.write_observation(
                 self.xi[r], self.joints[r], self.clear[r], self.margin[r], self.steps[r],
@@ -419,10 +427,11 @@ class ArmTask:
             self.dt / self.plant_substeps, self.plant_substeps // self.collision_substeps,
             self.collision_substeps, self._lengths, self._hw, self._table, self._verts,
             self._gkind, self._gdata, self._gverts, self.track_torque, self._weights,
-            self._limits, self.goal_point, self.obs, self._stats, self._v, self._failure,
+            self._limits, self.goal_point, self.obs, self._stats, self.flags, self._v,
+            self._failure,
             self._goal_steps,
         )  # fmt: skip
-        self.collision[:] = self._stats[:, _tk.S_COLLISION] > 0.5
+        self.collision[:] = self.flags[:, _tk.F_COLLISION]
         return self._stats, self._v, self._failure
 
     def observe(self) -> np.ndarray:

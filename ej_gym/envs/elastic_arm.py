@@ -258,10 +258,11 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"action: must be finite, got {a}")
         stats, v, failure = self._task.step_raw(a[None, :])
         row = stats[0].tolist()
+        terminated, truncated, collision, in_goal = self._task.flags[0].tolist()
         self._trail.append(self._task.joints[0, -1].copy())
         info = {
-            "collision": row[_tk.S_COLLISION] > 0.5,
-            "in_goal": row[_tk.S_IN_GOAL] > 0.5,
+            "collision": collision,
+            "in_goal": in_goal,
             "min_clearance": row[_tk.S_MIN_CLEARANCE],
             "peak_torque": row[_tk.S_PEAK_TORQUE],
             "numerical_failure": bool(failure[0]),
@@ -276,8 +277,8 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         return (
             self._task.obs[0].copy(),
             row[_tk.S_REWARD],
-            row[_tk.S_TERMINATED] > 0.5,
-            row[_tk.S_TRUNCATED] > 0.5,
+            terminated,
+            truncated,
             info,
         )
 

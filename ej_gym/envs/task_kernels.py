@@ -27,9 +27,14 @@ from ej_gym.task import (
 )
 
 __all__ = [
+    "F_COLLISION",
+    "F_IN_GOAL",
+    "F_TERMINATED",
+    "F_TRUNCATED",
     "GOAL_BOX",
     "GOAL_DISK",
     "GOAL_POLYGON",
+    "N_FLAGS",
     "N_STATS",
     "XI_BOUND",
     "evaluate_batch",
@@ -61,6 +66,10 @@ _JIT = {"cache": True, "error_model": "numpy"}
     S_PEAK_TORQUE,
 ) = range(11)
 N_STATS = 11
+
+# columns of the per-arm boolean results written by the task-step kernels
+F_TERMINATED, F_TRUNCATED, F_COLLISION, F_IN_GOAL = range(4)
+N_FLAGS = 4
 
 
 _TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak._FASTMATH}
@@ -105,6 +114,7 @@ def exact_task_step_rows(
     goal_point,
     obs,
     stats,
+    flags,
     v_out,
     torque_x,
     torque_rq,
@@ -116,7 +126,8 @@ def exact_task_step_rows(
 
     Updates in place the state ``xi`` (B, 4N), ``joints`` (B, N+1, 2), ``clear`` (B, N), ``margin``
     (B,), ``steps`` (B,) int64; writes the observation ``obs`` (B, 5N+6) float32, ``stats``
-    (B, N_STATS) (columns ``S_*``) and the physical input ``v_out`` (B, N).
+    (B, N_STATS) (columns ``S_*``), the boolean results ``flags`` (B, N_FLAGS) (columns ``F_*``:
+    terminated, truncated, collision, in goal) and the physical input ``v_out`` (B, N).
 
     Args:
         action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
@@ -202,7 +213,7 @@ def exact_task_step_rows(
         for j in range(4 * n):
             xi[b, j] = xn[j]
         _finish(b, new_margin, coll, mc, peak, asq, False, xi, joints, clear, margin, steps,
-                weights, limits, goal_point, obs, stats, goal_steps)  # fmt: skip
+                weights, limits, goal_point, obs, stats, flags, goal_steps)  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -232,6 +243,7 @@ def exact_task_step_parallel(
     goal_point,
     obs,
     stats,
+    flags,
     v_out,
     torque_x,
     torque_rq,
@@ -270,6 +282,7 @@ def exact_task_step_parallel(
             goal_point,
             obs,
             stats,
+            flags,
             v_out,
             torque_x,
             torque_rq,
@@ -281,7 +294,7 @@ def exact_task_step_parallel(
 
 @njit(**_JIT)
 def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margin, steps, weights,
-            limits, goal_point, obs, stats, goal_steps):  # fmt: skip
+            limits, goal_point, obs, stats, flags, goal_steps):  # fmt: skip
     """Reward, termination, statistics and observation of arm b after its transition.
 
     ``goal_steps[b]`` counts the consecutive periods ending in the Goal; the episode terminates
@@ -300,13 +313,18 @@ def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margi
     act = -weights[3] * asq / n
     margin[b] = new_margin
     terminated = (settled or coll) and not failed
+    truncated = failed or (steps[b] >= limits[0] and not terminated)
+    flags[b, F_TERMINATED] = terminated
+    flags[b, F_TRUNCATED] = truncated
+    flags[b, F_COLLISION] = coll
+    flags[b, F_IN_GOAL] = in_goal
     stats[b, S_REWARD] = progress + success + crash + act
     stats[b, S_PROGRESS] = progress
     stats[b, S_SUCCESS] = success
     stats[b, S_COLLISION_PENALTY] = crash
     stats[b, S_ACTION_PENALTY] = act
     stats[b, S_TERMINATED] = 1.0 if terminated else 0.0
-    stats[b, S_TRUNCATED] = 1.0 if (failed or (steps[b] >= limits[0] and not terminated)) else 0.0
+    stats[b, S_TRUNCATED] = 1.0 if truncated else 0.0
     stats[b, S_COLLISION] = 1.0 if coll else 0.0
     stats[b, S_IN_GOAL] = 1.0 if in_goal else 0.0
     stats[b, S_MIN_CLEARANCE] = mc
@@ -358,6 +376,7 @@ def plant_task_step_rows(
     goal_point,
     obs,
     stats,
+    flags,
     v_out,
     failure,
     goal_steps,
@@ -439,7 +458,7 @@ def plant_task_step_rows(
         if not track_torque:
             peak = np.nan
         _finish(b, mg, coll, mc, peak, asq, not ok, xi, joints, clear, margin, steps, weights,
-                limits, goal_point, obs, stats, goal_steps)  # fmt: skip
+                limits, goal_point, obs, stats, flags, goal_steps)  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -474,6 +493,7 @@ def plant_task_step_parallel(
     goal_point,
     obs,
     stats,
+    flags,
     v_out,
     failure,
     goal_steps,
@@ -514,6 +534,7 @@ def plant_task_step_parallel(
             goal_point,
             obs,
             stats,
+            flags,
             v_out,
             failure,
             goal_steps,
