@@ -28,10 +28,10 @@ from ej_gym.scenario import (
     Scenario,
     ScenarioError,
     ScenarioWarning,
-    _toml_dumps,
     load_scenario,
     scenario_preset_path,
 )
+from ej_gym.scenario_toml import toml_dumps
 
 # The documented figures (module docstring and preset files): ball fraction at the Init centre.
 CENTRE_FRACTION = {
@@ -357,16 +357,16 @@ def test_fingerprint_changes_with_content(paper: Scenario) -> None:
 )
 def test_toml_writer_round_trip(value: object) -> None:
     data = {"v": value, "weird key": 1, "table": {"x": value, "sub": {"y": 1}}, "arr": [{"a": 1}]}
-    back = tomllib.loads(_toml_dumps(data))
+    back = tomllib.loads(toml_dumps(data))
     assert back == data
     if isinstance(value, float):
         assert math.copysign(1.0, back["v"]) == math.copysign(1.0, value)
 
 
 def test_toml_writer_skips_none_and_refuses_unknown_types() -> None:
-    assert tomllib.loads(_toml_dumps({"a": None, "b": 1})) == {"b": 1}
+    assert tomllib.loads(toml_dumps({"a": None, "b": 1})) == {"b": 1}
     with pytest.raises(TypeError, match="cannot write"):
-        _toml_dumps({"a": object()})
+        toml_dumps({"a": object()})
 
 
 # ---------------------------------------------------------------------------------------------
