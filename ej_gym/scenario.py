@@ -139,6 +139,7 @@ from ej_gym.geometry import (
 )
 from ej_gym.linear import LinearDesign
 from ej_gym.params import ARM_PRESETS, ArmParameters, arm_preset, uniform_arm
+from ej_gym.scenario_resample import resample_configuration, resample_per_link
 from ej_gym.scenario_toml import toml_dumps
 
 _toml_dumps = toml_dumps  # the name before the writer had its own module
@@ -786,49 +787,6 @@ def _build_design(spec: DesignSpec, n_links: int) -> LinearDesign:
 
 
 # ---------------------------------------------------------------------------------------------
-# resampling for the n_links override
-# ---------------------------------------------------------------------------------------------
-
-
-def _link_midpoints(lengths: np.ndarray) -> np.ndarray:
-    """Arc length of each link's midpoint as a fraction of the reach, (N,)."""
-    return (np.cumsum(lengths) - 0.5 * lengths) / lengths.sum()
-
-
-def _resample_per_link(values: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
-    """Linear interpolation over the normalised link-midpoint position (constant at the ends)."""
-    return np.interp(_link_midpoints(new), _link_midpoints(old), values)
-
-
-def _resample_configuration(q: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
-    """Joint angles of the ``new`` arm that trace the ``old`` arm's shape.
-
-    The new joints are placed at the same fractions of the reach along the old arm's polyline,
-    and each new link takes the direction of the chord between its two joints (unwrapped to the
-    old link direction at the chord's midpoint).
-    """
-    phi_old = np.cumsum(q)
-    pts_old = joint_positions(q, old)
-    s_old = np.concatenate([[0.0], np.cumsum(old)]) / old.sum()
-    s_new = np.concatenate([[0.0], np.cumsum(new)]) / new.sum()
-    s_new[-1] = 1.0
-
-    def point(s: float) -> np.ndarray:
-        k = min(int(np.searchsorted(s_old, s, side="right")) - 1, old.shape[0] - 1)
-        t = (s - s_old[k]) * old.sum()
-        return pts_old[k] + t * np.array([math.cos(phi_old[k]), math.sin(phi_old[k])])
-
-    pts = np.array([point(s) for s in s_new])
-    chord = np.diff(pts, axis=0)
-    phi = np.arctan2(chord[:, 1], chord[:, 0])
-    mids = 0.5 * (s_new[:-1] + s_new[1:])
-    idx = np.minimum(np.searchsorted(s_old, mids, side="right") - 1, old.shape[0] - 1)
-    ref = phi_old[idx]
-    phi = ref + np.mod(phi - ref + math.pi, 2.0 * math.pi) - math.pi
-    return np.diff(np.concatenate([[0.0], phi]))
-
-
-# ---------------------------------------------------------------------------------------------
 # the scenario
 # ---------------------------------------------------------------------------------------------
 
@@ -1384,16 +1342,16 @@ class Scenario:
         for name in (*_PER_LINK, "torque_limits"):
             value = getattr(self, name)
             if name not in changes and value is not None:
-                out[name] = _resample_per_link(value, old_l, new_l)
+                out[name] = resample_per_link(value, old_l, new_l)
         if "init" not in changes:
             init = self.init
             scale = self.n_links / n
-            center = _resample_configuration(init.center, old_l, new_l)
-            half = _resample_per_link(init.half_widths, old_l, new_l) * scale
+            center = resample_configuration(init.center, old_l, new_l)
+            half = resample_per_link(init.half_widths, old_l, new_l) * scale
             kwargs: dict[str, Any] = {"q_low": center - half, "q_high": center + half}
             if init.has_velocity:
-                kwargs["dq_low"] = _resample_per_link(init.dq_low, old_l, new_l) * scale
-                kwargs["dq_high"] = _resample_per_link(init.dq_high, old_l, new_l) * scale
+                kwargs["dq_low"] = resample_per_link(init.dq_low, old_l, new_l) * scale
+                kwargs["dq_high"] = resample_per_link(init.dq_high, old_l, new_l) * scale
             out["init"] = InitSet(**kwargs)
         if "goal" not in changes and isinstance(self.goal, JointBoxGoal):
             raise ScenarioError(
