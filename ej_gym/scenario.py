@@ -128,6 +128,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from ej_gym import scenario_bounds
 from ej_gym.dynamics import ElasticArm, joint_positions
 from ej_gym.geometry import (
     Circle,
@@ -1184,61 +1185,22 @@ class Scenario:
         return self.dynamics.state_from_xi(xi)
 
     # -- certificate size bounds -------------------------------------------------------------
-    def _lever_norms(self) -> np.ndarray:
-        """``|| (rho_jk g_j)_{j <= k} ||_2`` per link k, rho_jk = l_j + ... + l_k, (N,), m."""
-        design = self.design
-        exact = np.sqrt(np.linalg.inv(design.P)[:, 0, 0])
-        g = np.minimum(design.joint_deviation_gain, exact)
-        s = np.concatenate([[0.0], np.cumsum(self.arm.link_lengths)])
-        rho = np.tril(s[1:, None] - s[None, :-1])  # rho[k, j] = s_{k+1} - s_j for j <= k
-        return np.sqrt(((rho * g[None, :]) ** 2).sum(axis=1))
-
     def lever_radius_bound(self, q: Any) -> np.ndarray:
         """Largest CAF radius the lever-arm certificate can grant a demonstration from rest at q.
 
-        docs/theory.md#rollout-certificate bounds the displacement of link k by
-        ``sum_{j<=k} rho_jk |dq_j|``
-        (``rho_jk`` the sum of the link lengths from joint j to the end of link k) with
-        ``|dq_j| <= g_j psi_j`` (``g_j = sqrt((P_j^-1)_11)``). Over the ball ``psi <= delta`` (so
-        ``sum_j psi_j^2 <= delta^2``) the largest value of that bound is, by Cauchy-Schwarz and
-        attained, ``delta ||(rho_jk g_j)_j||_2``; at t = 0 it must stay below link k's
-        clearance ``c_k(q)``. Hence no such certificate exceeds
-
-            ``delta_bar(q) = max(0, min_k c_k(q) / ||(rho_jk g_j)_{j<=k}||_2)``,
-
-        whatever the demonstration does later. Returns shape ``(...)``, rad (``+inf`` with no
-        obstacles).
+        Shape ``(...)`` (``+inf`` with no obstacles); the bound is proven at
+        :func:`ej_gym.scenario_bounds.lever_radius_bound`.
         """
-        clearance = self.link_clearances(q)
-        with np.errstate(invalid="ignore"):
-            bound = (clearance / self._lever_norms()).min(axis=-1)
-        return np.maximum(bound, 0.0)
+        return scenario_bounds.lever_radius_bound(self, q)
 
     def ball_fraction_bound(self, q: Any = None) -> np.ndarray:
-        """Upper bound on the fraction of the Init box one demonstration from rest at q certifies.
-
-        A CAF ball of radius delta around the rest state at ``q`` meets the rest slice
-        ``xi = (q', 0, 0, 0)`` in the ellipsoid ``sum_i P_i11 (q'_i - q_i)^2 <= delta^2``, of
-        volume ``V_N delta^N / prod_i sqrt(P_i11)`` (``V_N`` the unit ball's). With ``delta =``
-        :meth:`lever_radius_bound` this returns that volume over the box's (an ellipsoid reaching
-        outside the box covers less, so the ratio is an upper bound; it can exceed 1).
+        """Upper bound on the fraction of the Init box one demonstration from rest at q
+        certifies: :func:`ej_gym.scenario_bounds.ball_fraction_bound`, where it is proven.
 
         Args:
             q: (..., N) rest configurations, rad; default the Init centre.
         """
-        q = self.init.center if q is None else q
-        delta = self.lever_radius_bound(q)
-        n = self.n_links
-        p11 = self.design.P[:, 0, 0]
-        log_vn = 0.5 * n * math.log(math.pi) - math.lgamma(0.5 * n + 1)
-        with np.errstate(divide="ignore"):
-            log_ratio = (
-                log_vn
-                + n * np.log(delta)
-                - 0.5 * float(np.log(p11).sum())
-                - float(np.log(self.init.q_high - self.init.q_low).sum())
-            )
-        return np.exp(log_ratio)
+        return scenario_bounds.ball_fraction_bound(self, q)
 
     # -- copies --------------------------------------------------------------------------
     def replace(self, **changes: Any) -> Scenario:
