@@ -81,6 +81,7 @@ nav:
       - ej_gym.demonstrators: api/demonstrators.md
       - ej_gym.controller: api/controller.md
       - ej_gym.scenario: api/scenario.md
+      - ej_gym.task: api/task.md
       - ej_gym.linear: api/linear.md
       - ej_gym.dynamics: api/dynamics.md
       - ej_gym.simulate: api/simulate.md
