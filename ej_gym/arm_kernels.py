@@ -33,9 +33,9 @@ from numba import njit
 
 # Floating-point contraction and reassociation only: no "nnan"/"ninf", so non-finite values are
 # still detected (plant-mode blow-ups are reported, not optimised away).
-_FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
+FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 
-_JIT = {"cache": True, "error_model": "numpy", "fastmath": _FASTMATH}
+_JIT = {"cache": True, "error_model": "numpy", "fastmath": FASTMATH}
 
 # Rows of the per-state scratch matrix W (16, N). Hot-path functions index W[row, i] and x[k n + i]
 # instead of creating array views: on this machine each view costs ~15-20 ns of reference counting,
@@ -136,7 +136,7 @@ def _solve_m(L, W, src, out, off, n):
 
 
 @njit(**_JIT)
-def _m_times(DC, d, a, off, n, W, dst):
+def m_times(DC, d, a, off, n, W, dst):
     """W[dst] = M(q) a[off : off + n] = S^T (DC + diag(d)) S a."""
     _cumsum_x(a, off, n, W, T0)
     for i in range(n):
@@ -224,13 +224,13 @@ def _pass2(G, grav, n, W, DC, DS):
 
 
 @njit(**_JIT)
-def _scratch(n):
+def scratch(n):
     """W (16, N) and the three (N, N) matrices DC, DS, L."""
     return np.empty((16, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
 
 
 @njit(**_JIT)
-def _xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L):
+def xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L):
     """xi = (q, dq, ddq, dddq) from x = (q, theta, dq, dtheta). Returns False when the mass
     matrix is not numerically positive definite. Leaves W[W1], W[W2], W[CP], W[SP], DC, DS and
     the Cholesky factor L of Mphi for the torque."""
@@ -254,13 +254,13 @@ def _xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L):
 
 
 @njit(**_JIT)
-def _torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u):
-    """u = J Ke^-1 (M w + sigma) + Ke (theta - q) + Ftheta theta', given xi from _xi_core (whose
+def torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u):
+    """u = J Ke^-1 (M w + sigma) + Ke (theta - q) + Ftheta theta', given xi from xi_core (whose
     scratch must be untouched since); sigma = S^T r + Fq dddq + Ke ddq."""
     _cumsum_x(xi, 3 * n, n, W, W3)
     _pass2(G, grav, n, W, DC, DS)
     _rev_cumsum_row(W, R, RQ, n)
-    _m_times(DC, d, w, 0, n, W, MW)
+    m_times(DC, d, w, 0, n, W, MW)
     for i in range(n):
         sigma = W[RQ, i] + fq[i] * xi[3 * n + i] + ke[i] * xi[2 * n + i]
         u[i] = (
@@ -295,7 +295,7 @@ def mass_matrix_batch(model, q, out):
     """out[b] = M(q[b]); q (B, N), out (B, N, N)."""
     D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb, n = q.shape
-    W, DC, DS, L = _scratch(n)
+    W, DC, DS, L = scratch(n)
     for bi in range(nb):
         _cumsum_x(q[bi], 0, n, W, PHI)
         _pass0(D, G, grav, n, W, DC, DS)
@@ -317,7 +317,7 @@ def bias_forces_batch(model, q, dq, out):
     """out[b] = C(q, dq) dq + g(q)."""
     D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb, n = q.shape
-    W, DC, DS, L = _scratch(n)
+    W, DC, DS, L = scratch(n)
     for bi in range(nb):
         _cumsum_x(q[bi], 0, n, W, PHI)
         _cumsum_x(dq[bi], 0, n, W, W1)
@@ -333,7 +333,7 @@ def state_derivative_batch(model, x, u, out):
     D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb = x.shape[0]
     n = u.shape[1]
-    W, DC, DS, L = _scratch(n)
+    W, DC, DS, L = scratch(n)
     bad = 0
     for bi in range(nb):
         if not _open_loop(D, d, G, grav, ke, fq, fth, jr, n, x[bi], u[bi], W, DC, DS, L, out[bi]):
@@ -347,30 +347,30 @@ def xi_batch(model, x, out):
     D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb = x.shape[0]
     n = x.shape[1] // 4
-    W, DC, DS, L = _scratch(n)
+    W, DC, DS, L = scratch(n)
     bad = 0
     for bi in range(nb):
-        if not _xi_core(D, d, G, grav, ke, fq, n, x[bi], out[bi], W, DC, DS, L):
+        if not xi_core(D, d, G, grav, ke, fq, n, x[bi], out[bi], W, DC, DS, L):
             bad += 1
     return bad
 
 
 @njit(**_JIT)
-def _state_from_xi_one(D, d, G, grav, ke, fq, n, s, o, W, DC, DS):
-    """o = x with xi(x) = s. Leaves W[W1], W[W2], W[CP], W[SP], DC, DS as _xi_core does."""
+def state_from_xi_one(D, d, G, grav, ke, fq, n, s, o, W, DC, DS):
+    """o = x with xi(x) = s. Leaves W[W1], W[W2], W[CP], W[SP], DC, DS as xi_core does."""
     _cumsum_x(s, 0, n, W, PHI)
     _cumsum_x(s, n, n, W, W1)
     _cumsum_x(s, 2 * n, n, W, W2)
     _pass0(D, G, grav, n, W, DC, DS)
     _rev_cumsum_row(W, H, HQ, n)
-    _m_times(DC, d, s, 2 * n, n, W, MW)
+    m_times(DC, d, s, 2 * n, n, W, MW)
     for i in range(n):
         o[i] = s[i]
         o[n + i] = s[i] + (W[MW, i] + W[HQ, i] + fq[i] * s[n + i]) / ke[i]
         o[2 * n + i] = s[n + i]
     _pass1(G, grav, n, W, DC, DS)
     _rev_cumsum_row(W, H, HQ, n)
-    _m_times(DC, d, s, 3 * n, n, W, MW)
+    m_times(DC, d, s, 3 * n, n, W, MW)
     for i in range(n):
         o[3 * n + i] = s[n + i] + (W[MW, i] + W[HQ, i] + fq[i] * s[2 * n + i]) / ke[i]
 
@@ -381,9 +381,9 @@ def state_from_xi_batch(model, xi, out):
     theta = q + Ke^-1 (M ddq + eta + Fq dq), theta' = dq + Ke^-1 (M dddq + S^T h1 + Fq ddq)."""
     D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     n = ke.shape[0]
-    W, DC, DS, L = _scratch(n)
+    W, DC, DS, L = scratch(n)
     for bi in range(xi.shape[0]):
-        _state_from_xi_one(D, d, G, grav, ke, fq, n, xi[bi], out[bi], W, DC, DS)
+        state_from_xi_one(D, d, G, grav, ke, fq, n, xi[bi], out[bi], W, DC, DS)
 
 
 @njit(**_JIT)
@@ -392,7 +392,7 @@ def peak_torque_exact_batch(model, K, xi_a, xi_b, v, out):
     under w = K xi + v[b]: the linearizing torque computed from xi without any linear solve."""
     D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     n = ke.shape[0]
-    W, DC, DS, L = _scratch(n)
+    W, DC, DS, L = scratch(n)
     x = np.empty(4 * n)
     w = np.empty(n)
     u = np.empty(n)
@@ -400,13 +400,13 @@ def peak_torque_exact_batch(model, K, xi_a, xi_b, v, out):
         peak = 0.0
         for which in range(2):
             s = xi_a[bi] if which == 0 else xi_b[bi]
-            _state_from_xi_one(D, d, G, grav, ke, fq, n, s, x, W, DC, DS)
+            state_from_xi_one(D, d, G, grav, ke, fq, n, s, x, W, DC, DS)
             for i in range(n):
                 acc = v[bi, i]
                 for k in range(4):
                     acc += K[i, k] * s[k * n + i]
                 w[i] = acc
-            _torque_core(d, G, grav, ke, fq, fth, jr, n, x, s, w, W, DC, DS, u)
+            torque_core(d, G, grav, ke, fq, fth, jr, n, x, s, w, W, DC, DS, u)
             for i in range(n):
                 peak = max(peak, abs(u[i]))
         out[bi] = peak
@@ -418,13 +418,13 @@ def linearizing_torque_batch(model, x, w, out):
     D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
     nb = x.shape[0]
     n = w.shape[1]
-    W, DC, DS, L = _scratch(n)
+    W, DC, DS, L = scratch(n)
     xi = np.empty(4 * n)
     bad = 0
     for bi in range(nb):
-        if not _xi_core(D, d, G, grav, ke, fq, n, x[bi], xi, W, DC, DS, L):
+        if not xi_core(D, d, G, grav, ke, fq, n, x[bi], xi, W, DC, DS, L):
             bad += 1
-        _torque_core(d, G, grav, ke, fq, fth, jr, n, x[bi], xi, w[bi], W, DC, DS, out[bi])
+        torque_core(d, G, grav, ke, fq, fth, jr, n, x[bi], xi, w[bi], W, DC, DS, out[bi])
     return bad
 
 
@@ -437,13 +437,13 @@ def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, d
     """dx = f_plant(x, clip(u_ctrl(x, K xi_ctrl(x) + v))). Returns (ok, max_i |u_i|)."""
     D, d, G, grav, ke, fq, fth, jr = ctrl
     n = ke.shape[0]
-    ok = _xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L)
+    ok = xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L)
     for i in range(n):
         acc = v[i]
         for k in range(4):
             acc += K[i, k] * xi[k * n + i]
         w[i] = acc
-    _torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u)
+    torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u)
     peak = 0.0
     for i in range(n):
         if u[i] > umax[i]:
@@ -466,7 +466,7 @@ def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, d
 
 
 @njit(**_JIT)
-def _rk4_scratch(n):
+def rk4_scratch(n):
     """(xi, w, u, stages (5, 4N): k1..k4 and the stage state)."""
     return np.empty(4 * n), np.empty(n), np.empty(n), np.empty((5, 4 * n))
 
@@ -508,8 +508,8 @@ def rk4_closed_loop_batch(ctrl_model, plant_model, same, K, v, umax, x, h, nsub,
     plant = unpack_model(plant_model)
     nb = x.shape[0]
     n = v.shape[1]
-    W, DC, DS, L = _scratch(n)
-    xi, w, u, ks = _rk4_scratch(n)
+    W, DC, DS, L = scratch(n)
+    xi, w, u, ks = rk4_scratch(n)
     bad = 0
     for bi in range(nb):
         xc = out[bi]
@@ -531,7 +531,7 @@ def closed_loop_rhs_single(ctrl_model, plant_model, same, K, v, umax, x, dx):
     ctrl = unpack_model(ctrl_model)
     plant = unpack_model(plant_model)
     n = v.shape[0]
-    W, DC, DS, L = _scratch(n)
+    W, DC, DS, L = scratch(n)
     xi = np.empty(4 * n)
     w = np.empty(n)
     u = np.empty(n)

@@ -72,14 +72,14 @@ F_TERMINATED, F_TRUNCATED, F_COLLISION, F_IN_GOAL = range(4)
 N_FLAGS = 4
 
 
-_TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak._FASTMATH}
+_TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak.FASTMATH}
 
 
 @njit(**_TORQUE_JIT)
 def _torque_from_cache(d, ke, fq, fth, jr, n, x, xi, w, W, DC, u):
-    """The last step of ``arm_kernels._torque_core`` (same arithmetic, same compiler flags) from
+    """The last step of ``arm_kernels.torque_core`` (same arithmetic, same compiler flags) from
     its cached inputs: ``x``, ``W[RQ]`` and ``DC`` of the state ``xi``; only ``M w`` is new."""
-    _ak._m_times(DC, d, w, 0, n, W, _ak.MW)
+    _ak.m_times(DC, d, w, 0, n, W, _ak.MW)
     for i in range(n):
         sigma = W[_ak.RQ, i] + fq[i] * xi[3 * n + i] + ke[i] * xi[2 * n + i]
         mw = W[_ak.MW, i]
@@ -152,7 +152,7 @@ def exact_task_step_rows(
     w = np.empty(n)
     u = np.empty(n)
     D, d, G, grav, ke, fq, fth, jr = _ak.unpack_model(model)
-    W, DC, DS, L = _ak._scratch(n)
+    W, DC, DS, L = _ak.scratch(n)
     lower = np.empty(table.shape[0])
     for b in range(lo, hi):
         asq = 0.0
@@ -199,8 +199,8 @@ def exact_task_step_rows(
                             DC[i, k] = torque_dc[b, i, k]
                     _torque_from_cache(d, ke, fq, fth, jr, n, x, st, w, W, DC, u)
                 else:
-                    _ak._state_from_xi_one(D, d, G, grav, ke, fq, n, st, x, W, DC, DS)
-                    _ak._torque_core(d, G, grav, ke, fq, fth, jr, n, x, st, w, W, DC, DS, u)
+                    _ak.state_from_xi_one(D, d, G, grav, ke, fq, n, st, x, W, DC, DS)
+                    _ak.torque_core(d, G, grav, ke, fq, fth, jr, n, x, st, w, W, DC, DS, u)
                 for i in range(n):
                     peak = max(peak, abs(u[i]))
             for j in range(4 * n):
@@ -395,8 +395,8 @@ def plant_task_step_rows(
     ctrl = _ak.unpack_model(ctrl_model)
     plant = _ak.unpack_model(plant_model)
     D, d, G, grav, ke, fq, fth, jr = ctrl
-    W, DC, DS, L = _ak._scratch(n)
-    xi_s, w, u, ks = _ak._rk4_scratch(n)
+    W, DC, DS, L = _ak.scratch(n)
+    xi_s, w, u, ks = _ak.rk4_scratch(n)
     xc = np.empty(4 * n)
     xin = np.empty(4 * n)
     jn = np.empty((n + 1, 2))
@@ -426,7 +426,7 @@ def plant_task_step_rows(
                     break
             if not ok:
                 break
-            if not _ak._xi_core(D, d, G, grav, ke, fq, n, xc, xin, W, DC, DS, L):
+            if not _ak.xi_core(D, d, G, grav, ke, fq, n, xc, xin, W, DC, DS, L):
                 ok = False
                 break
             for j in range(4 * n):
