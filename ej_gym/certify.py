@@ -141,6 +141,7 @@ class CertifiedBall:
 
     @property
     def n_links(self) -> int:
+        """Number of links N."""
         return int(self.v.shape[1])
 
     def __repr__(self) -> str:

@@ -177,6 +177,8 @@ class ReplayPolicy:
         return self.hold_action.copy()
 
     def __call__(self, obs: Any = None, step: int | None = None) -> np.ndarray:
+        """The input ``v`` (N,) for this control period, rad/s^4 (``step`` defaults to the call
+        count)."""
         if step is None:
             step = self._step
             self._step += 1
@@ -244,18 +246,22 @@ class CertifiedController:
     # -- basic properties -------------------------------------------------------------------
     @property
     def scenario(self) -> Scenario:
+        """The scenario the controller was built for."""
         return self._scenario
 
     @property
     def design(self) -> LinearDesign:
+        """The linear design every ball was certified with."""
         return self._design
 
     @property
     def balls(self) -> tuple[CertifiedBall, ...]:
+        """The certified balls, in the order they were added."""
         return tuple(self._balls)
 
     @property
     def n_links(self) -> int:
+        """Number of links N."""
         return self._scenario.n_links
 
     def __len__(self) -> int:

@@ -203,6 +203,8 @@ class QuadraticForms:
 
     @staticmethod
     def of_ball(ball: CertifiedBall, design: LinearDesign, m: int) -> tuple[np.ndarray, ...]:
+        """The completed-square form ``(mu, h, kappa, d2, dl2, has_links)`` of one ball (class
+        docstring)."""
         n = design.n_links
         e0 = ball.xi0.reshape(4, n).T  # (N, 4): link i's (q, dq, ddq, dddq) of the centre
         p = design.P
@@ -222,6 +224,7 @@ class QuadraticForms:
         return mu, h, kappa, np.float64(d2), dl2, np.bool_(has)
 
     def append(self, ball: CertifiedBall, design: LinearDesign) -> None:
+        """Add the form of ``ball`` (and its certified box on the Init slice) as the last row."""
         mu, h, kappa, d2, dl2, has = self.of_ball(ball, design, self.m)
         self.mu = np.concatenate([self.mu, mu[None]])
         self.h = np.concatenate([self.h, h[None]])
@@ -264,6 +267,7 @@ class QuadraticForms:
         return lo, hi
 
     def select(self, idx: np.ndarray | slice) -> QuadraticForms:
+        """The rows ``idx`` as a new stack."""
         out = QuadraticForms(self.n, self.m)
         for name in ("mu", "h", "kappa", "d2", "dl2", "has_links", "blo", "bhi"):
             setattr(out, name, getattr(self, name)[idx])
@@ -271,6 +275,7 @@ class QuadraticForms:
 
     @property
     def n_balls(self) -> int:
+        """Number of balls B in the stack."""
         return int(self.d2.shape[0])
 
     # -- per-link extrema over boxes ------------------------------------------------------------
@@ -355,6 +360,7 @@ class Coverage:
     method: str = ""
 
     def __new__(cls, *args: Any, method: str | None = None, **options: Any) -> Coverage:
+        """Pick the implementation from ``method`` (see the class docstring)."""
         if cls is Coverage:
             if method is None:
                 method = "dyadic" if any(k in options for k in _DYADIC_OPTIONS) else "boxes"
@@ -437,12 +443,15 @@ class Coverage:
         )
 
     def add(self, ball: CertifiedBall, refine: bool = True) -> None:
+        """Add a certified ball to the union (see the class docstring)."""
         raise NotImplementedError
 
     def certified_fraction(self) -> float:
+        """Certified fraction of the Init set's volume, in [0, 1]."""
         raise NotImplementedError
 
     def copy(self) -> Coverage:
+        """An independent copy."""
         raise NotImplementedError
 
     def _uncovered_weighted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

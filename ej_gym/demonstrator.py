@@ -78,7 +78,8 @@ class Demonstrator(Protocol):
 
     last_failure: str | None
 
-    def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None: ...
+    def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
+        """A checked demonstration from ``x0`` (4N,), or None with :attr:`last_failure` set."""
 
 
 class WaypointDemonstrator:
@@ -102,6 +103,7 @@ class WaypointDemonstrator:
         self.last_failure: str | None = None
 
     def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
+        """A checked demonstration from ``x0`` (4N,), or None with :attr:`last_failure` set."""
         from ej_gym.demonstrations import waypoint_demonstration
 
         n = self.scenario.n_links

@@ -59,9 +59,11 @@ class Executor(Protocol):
     name: str
     workers: int
 
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]: ...
+    def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+        """``[fn(item) for item in items]``, in order."""
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release the workers."""
 
 
 class _Base:
@@ -96,6 +98,7 @@ class LocalExecutor(_Base):
         self.workers = 1
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+        """``[fn(item) for item in items]``, in order, in this process."""
         return [fn(item) for item in items]
 
 
@@ -159,6 +162,7 @@ class ProcessExecutor(_Base):
         return self._pool
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+        """``[fn(item) for item in items]``, in order, on the worker processes."""
         from concurrent.futures.process import BrokenProcessPool
 
         items = list(items)
@@ -179,6 +183,7 @@ class ProcessExecutor(_Base):
         raise AssertionError("unreachable")  # pragma: no cover
 
     def close(self) -> None:
+        """Terminate the worker processes."""
         if self._pool is not None:
             pool, self._pool = self._pool, None
             processes = list(getattr(pool, "_processes", {}).values())
@@ -242,6 +247,7 @@ class RayExecutor(_Base):
         self._remote = ray.remote(num_cpus=1)(_ray_call)
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+        """``[fn(item) for item in items]``, in order, as Ray tasks."""
         items = list(items)
         if not items:
             return []

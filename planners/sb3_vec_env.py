@@ -132,9 +132,11 @@ class SB3VecEnv(VecEnv):
         return self._task.observe()
 
     def step_async(self, actions: np.ndarray) -> None:
+        """Store the actions (num_envs, N) for :meth:`step_wait`."""
         self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
+        """Step every arm with the stored actions; finished arms are reset (SB3's convention)."""
         if not self._has_reset:
             raise RuntimeError("SB3VecEnv: call reset() before step()")
         if self._actions is None:
@@ -166,6 +168,7 @@ class SB3VecEnv(VecEnv):
         return obs, rewards, dones, infos
 
     def close(self) -> None:
+        """Nothing to release (no subprocesses)."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

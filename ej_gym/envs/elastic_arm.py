@@ -234,6 +234,8 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode from a state drawn from Init, or from ``options`` (``x0``, ``q0``,
+        ``dq0``)."""
         x0 = self._requested_state(options)  # validated before anything changes
         super().reset(seed=seed)
         if x0 is None:
@@ -248,6 +250,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._task.obs[0].copy(), self._reset_info()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply one normalised action (N,) in [-1, 1] for one control period."""
         if not self._has_reset:
             raise RuntimeError("ElasticArmEnv: call reset() before step()")
         a = real_array(action, "action")
@@ -283,6 +286,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         )
 
     def render(self) -> np.ndarray | None:
+        """The frame of the current state (``rgb_array``) or draw it (``human``)."""
         if self.render_mode is None:
             gym.logger.warn(
                 "You are calling render method without specifying any render mode. "
@@ -308,6 +312,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         )
 
     def close(self) -> None:
+        """Close the render window, if any."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -164,6 +164,7 @@ class ElasticArmVectorEnv(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Apply one normalised action per arm, (B, N) in [-1, 1], for one control period."""
         if not self._has_reset:
             raise RuntimeError("ElasticArmVectorEnv: call reset() before step()")
         a = real_array(actions, "actions")

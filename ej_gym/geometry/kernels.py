@@ -248,6 +248,8 @@ def config_collides(
 def batch_link_distances(
     joints: np.ndarray, table: np.ndarray, verts: np.ndarray, out_d: np.ndarray, out_i: np.ndarray
 ) -> None:
+    """:func:`config_link_distances` of each row of ``joints`` (B, N + 1, 2) into ``out_d``,
+    ``out_i`` (B, N)."""
     for b in range(joints.shape[0]):
         config_link_distances(joints[b], table, verts, out_d[b], out_i[b])
 
@@ -256,6 +258,7 @@ def batch_link_distances(
 def batch_collides(
     joints: np.ndarray, half_widths: np.ndarray, table: np.ndarray, verts: np.ndarray
 ) -> np.ndarray:
+    """:func:`config_collides` of each row of ``joints`` (B, N + 1, 2), (B,) bool."""
     out = np.empty(joints.shape[0], dtype=np.bool_)
     for b in range(joints.shape[0]):
         out[b] = config_collides(joints[b], half_widths, table, verts)
@@ -266,6 +269,8 @@ def batch_collides(
 def batch_point_distances(
     points: np.ndarray, table: np.ndarray, verts: np.ndarray, out_d: np.ndarray, out_i: np.ndarray
 ) -> None:
+    """Distance of each point (B, 2) to the nearest obstacle (m) and its index into ``out_d``,
+    ``out_i``."""
     for b in range(points.shape[0]):
         px = points[b, 0]
         py = points[b, 1]

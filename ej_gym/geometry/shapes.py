@@ -106,6 +106,8 @@ def _convex_ccw(value: Any, owner: str, field: str = "vertices") -> np.ndarray:
 
 
 def check_keys(data: Any, owner: str, required: set[str], optional: set[str]) -> None:
+    """Raise ``ValueError`` naming ``owner`` unless ``data`` is a mapping with the required keys
+    and no others."""
     if not isinstance(data, Mapping):
         raise ValueError(f"{owner}: expected a mapping, got {type(data).__name__}")
     unknown = sorted(set(data) - required - optional - {"type"})
@@ -275,6 +277,7 @@ def obstacle_from_dict(data: Mapping[str, Any]) -> Obstacle:
 
 
 def as_points(points: Any, owner: str) -> np.ndarray:
+    """``points`` as a finite float64 array (..., 2); ``ValueError`` naming ``owner`` otherwise."""
     p = np.asarray(points, dtype=np.float64)
     if p.ndim < 1 or p.shape[-1] != 2:
         raise ValueError(f"{owner}: points must have shape (..., 2), got {p.shape}")

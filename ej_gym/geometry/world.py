@@ -57,6 +57,8 @@ class PointNearest(NamedTuple):
 
 
 def pack_obstacles(obstacles: Sequence[Obstacle]) -> tuple[np.ndarray, np.ndarray]:
+    """The packed ``(table (K, 6), vertices (V, 2))`` of the obstacles (layout in
+    :mod:`ej_gym.geometry.kernels`)."""
     rows: list[list[float]] = []
     chunks: list[np.ndarray] = []
     start = 0

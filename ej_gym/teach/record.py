@@ -103,6 +103,7 @@ class TaughtDemonstration:
         return bool(self.certificate is not None and self.certificate.get("valid") is True)
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain-Python form (lists, floats, strings)."""
         return {
             "start": self.start.tolist(),
             "waypoints": self.waypoints.tolist(),
@@ -145,6 +146,7 @@ class WaypointRecording:
         return cls(scenario.name, scenario.fingerprint(), scenario.n_links, tuple(demonstrations))
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain-Python form (lists, floats, strings)."""
         return {
             "format": WAYPOINT_FORMAT,
             "version": WAYPOINT_VERSION,

@@ -301,6 +301,7 @@ class TeachSession:
     # -- state --------------------------------------------------------------------------------
     @property
     def n_links(self) -> int:
+        """Number of links N."""
         return self._n
 
     @property
@@ -337,6 +338,8 @@ class TeachSession:
         return np.asarray(self.scenario.link_clearances(self._q), dtype=np.float64)
 
     def pose_in_goal(self) -> bool:
+        """Whether the current pose's end-effector (or joints, for a joint-box goal) is in the
+        goal."""
         return bool(self.scenario.in_goal(self._q))
 
     def motion_duration(self) -> float:

@@ -98,6 +98,7 @@ class ComparisonConfig:
 
     @property
     def specs(self) -> tuple[DemonstratorSpec, ...]:
+        """The demonstrator specifications, parsed."""
         return tuple(parse_demonstrator(d) for d in self.demonstrators)
 
     @property

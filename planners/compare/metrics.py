@@ -110,10 +110,12 @@ class RunResult:
         return (self.demonstrator, self.seed, self.sample)
 
     def to_row(self) -> dict[str, str]:
+        """The CSV row of this result."""
         return row_of(self)
 
     @classmethod
     def from_row(cls, row: dict[str, str]) -> RunResult:
+        """The result of a CSV row (inverse of :meth:`to_row`)."""
         return record_from_row(cls, row)
 
 
@@ -287,13 +289,16 @@ class SynthesisResult:
 
     @property
     def key(self) -> tuple[str, int]:
+        """``(demonstrator, seed)``: the run this result belongs to."""
         return (self.demonstrator, self.seed)
 
     def to_row(self) -> dict[str, str]:
+        """The CSV row of this result."""
         return row_of(self)
 
     @classmethod
     def from_row(cls, row: dict[str, str]) -> SynthesisResult:
+        """The result of a CSV row (inverse of :meth:`to_row`)."""
         return record_from_row(cls, row)
 
 

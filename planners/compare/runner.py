@@ -62,6 +62,7 @@ class RunJob:
         return (cached_job, (self.token, self._payload, _run_job_from_state))
 
     def __call__(self, item: tuple[str, int, int]) -> RunResult:
+        """Run one ``(label, seed, sample)`` demonstration and measure it."""
         label, seed, sample = item
         demonstrator = self._demonstrators.get(label)
         if demonstrator is None:
