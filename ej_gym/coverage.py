@@ -1,4 +1,4 @@
-"""Coverage of ``Init`` by certified balls, reported two ways never mixed:
+"""Coverage of ``Init`` by certified balls, reported two ways, never mixed.
 
 - **certified fraction** (:meth:`Coverage.certified_fraction`): the volume fraction of Init
   *proven* covered. A true lower bound on the covered volume fraction.

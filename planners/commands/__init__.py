@@ -1,5 +1,5 @@
 """The ``ej-gym`` subcommands that live in ``planners``, registered through the ``ej_gym.commands``
-entry-point group of this project's pyproject (so ``ej_gym`` never imports ``planners``):
+entry-point group of this project's pyproject (so ``ej_gym`` never imports ``planners``).
 
 - ``ej-gym compare`` (:mod:`planners.commands.compare`): :func:`planners.compare.main`.
 - ``ej-gym train`` (:mod:`planners.commands.train`): :func:`planners.training.train`.
