@@ -28,6 +28,8 @@ State layout: ``x = (q, theta, dq, dtheta)`` and ``xi = (q, dq, ddq, dddq)``, ea
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -35,7 +37,7 @@ from numba import njit
 # still detected (plant-mode blow-ups are reported, not optimised away).
 FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 
-_JIT = {"cache": True, "error_model": "numpy", "fastmath": FASTMATH}
+_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "fastmath": FASTMATH}
 
 # Rows of the per-state scratch matrix W (16, N). Hot-path functions index W[row, i] and x[k n + i]
 # instead of creating array views: on this machine each view costs ~15-20 ns of reference counting,

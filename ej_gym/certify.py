@@ -479,7 +479,7 @@ def certify_rollout(
             box_binding_link=proof.binding_link,
         )
     valid = delta > 0.0 or bool(box_fields)
-    common = dict(
+    common: dict[str, Any] = dict(
         design=design,
         design_fingerprint=design.fingerprint(),
         x0=x0,

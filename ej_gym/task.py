@@ -16,7 +16,7 @@ Goal encoding (``goal_kind``, ``goal_data``, ``goal_verts``):
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -46,7 +46,7 @@ __all__ = [
 GOAL_DISK, GOAL_POLYGON, GOAL_BOX = 0, 1, 2
 """Values of :attr:`TaskArrays.goal_kind`: a workspace disk, a convex polygon, a joint box."""
 
-_JIT = {"cache": True, "error_model": "numpy"}
+_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 
 
 def lever_matrix(link_lengths: np.ndarray) -> np.ndarray:

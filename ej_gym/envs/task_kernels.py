@@ -11,6 +11,8 @@ The goal encoding, forward kinematics, clearances and the goal margin are :mod:`
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit, prange
 
@@ -48,7 +50,7 @@ __all__ = [
     "write_observations",
 ]
 
-_JIT = {"cache": True, "error_model": "numpy"}
+_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 
 
 # columns of the per-arm statistics written by the task-step kernels
@@ -72,7 +74,7 @@ F_TERMINATED, F_TRUNCATED, F_COLLISION, F_IN_GOAL = range(4)
 N_FLAGS = 4
 
 
-_TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak.FASTMATH}
+_TORQUE_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "fastmath": _ak.FASTMATH}
 
 
 @njit(**_TORQUE_JIT)
