@@ -20,9 +20,9 @@ first:
   with ``[0, 0]`` in the speed dimensions (zero volume unless those are fixed at 0); with
   ``D_b > D`` (a velocity box, rest Init) its rest slice, when ``0`` lies in its speed bounds.
 - ``"links"``: the largest axis-aligned box inscribed in the per-link set
-  ``{psi_i <= deltas_i for all i}`` on the Init slice. In completed-square form (the ``_Forms`` of
-  :mod:`ej_gym.coverage`) link ``i``'s condition is ``(u_i - mu_i)^T H_i (u_i - mu_i) <= s_i``,
-  ``s_i = deltas_i^2 - kappa_i``, with ``u_i`` the link's Init coordinates. At rest (``u_i``
+  ``{psi_i <= deltas_i for all i}`` on the Init slice. In completed-square form
+  (:class:`~ej_gym.coverage.QuadraticForms`) link ``i``'s condition is
+  ``(u_i - mu_i)^T H_i (u_i - mu_i) <= s_i``, ``s_i = deltas_i^2 - kappa_i``, with ``u_i`` the link's Init coordinates. At rest (``u_i``
   scalar) that is exactly the interval ``|u_i - mu_i| <= sqrt(s_i / H_i)``: the set *is* a box.
   With velocities it is an ellipse per link; the rectangle ``|w_0| <= a_0, |w_1| <= a_1`` lies in
   it iff its worst corner does, ``H_00 a_0^2 + 2 |H_01| a_0 a_1 + H_11 a_1^2 <= s``, and with
@@ -61,7 +61,7 @@ the fixed value in every fixed one). The test is vectorised and filtered dimensi
 the narrowest dimension of ``C`` (relative to Init) first: each pass keeps only the candidates
 left, so the cost is one pass over the uncovered boxes plus passes over ever fewer of them (the
 uncovered boxes are stored by dimension, (D, M), so each pass reads one contiguous row).
-Each overlapped ``U`` is replaced by ``U \\ C`` cut by guillotine at ``C``'s own faces, dimension
+Each overlapped ``U`` is replaced by ``U minus C`` cut by guillotine at ``C``'s own faces, dimension
 after dimension in the same order: the slab of the current remainder below ``C.lo_d`` (when
 ``U.lo_d < C.lo_d``) and the one above ``C.hi_d``, then the remainder is clamped to
 ``[C.lo_d, C.hi_d]``: at most 2 pieces per dimension, at most ``2 D`` in all, and the final
@@ -141,7 +141,7 @@ from typing import Any
 import numpy as np
 
 from ej_gym.certify import CertifiedBall
-from ej_gym.coverage import CONTAINMENT_MARGIN, Coverage, _box_on_slice, _Forms
+from ej_gym.coverage import CONTAINMENT_MARGIN, Coverage, QuadraticForms, box_on_slice
 from ej_gym.linear import LinearDesign
 from ej_gym.scenario import Scenario
 
@@ -208,13 +208,13 @@ def certified_boxes(
     m = d // n
     fixed = low == high
     out: list[tuple[int, np.ndarray, np.ndarray]] = []
-    own = _box_on_slice(ball, d)
+    own = box_on_slice(ball, d)
     if own is not None:
         out.append((0, *own))
-    mu, h, kappa, d2, dl2, has = _Forms.of_ball(ball, design, m)
+    mu, h, kappa, d2, dl2, has = QuadraticForms.of_ball(ball, design, m)
     block = np.arange(m)[None, :] * n + np.arange(n)[:, None]  # (N, m)
     pad = 1e-15 * (np.abs(low) + np.abs(high)) + 1e-300
-    forms = _Forms(n, m)
+    forms = QuadraticForms(n, m)
     forms.append(ball, design)
     lim = 1.0 - CONTAINMENT_MARGIN
 
@@ -965,7 +965,7 @@ def box_add_benchmark(
     ``setup().add(ball)`` without the setup. ``ball`` is synthetic (NOT certified): a certified
     box of a tenth of Init's widths per dimension at a uniform point of Init, and per-link and
     single radii."""
-    from ej_gym.coverage import _synthetic_ball
+    from ej_gym.coverage import synthetic_ball
 
     gen = np.random.default_rng(seed)
     base = BoxCoverage(scenario, max_boxes=max(1_000_000, 2 * int(n_boxes)), min_gain=0.0)
@@ -982,5 +982,5 @@ def box_add_benchmark(
     delta = float(np.sqrt(p00) * 0.05 * max(float(scenario.init.half_widths.min()), 1e-3))
     q = gen.uniform(scenario.init.q_low, scenario.init.q_high)
     dq = gen.uniform(scenario.init.dq_low, scenario.init.dq_high) if base.velocity else None
-    ball = _synthetic_ball(scenario, q, delta, np.full(n, 0.6 * delta), box=0.05 * (hi - lo), dq=dq)
+    ball = synthetic_ball(scenario, q, delta, np.full(n, 0.6 * delta), box=0.05 * (hi - lo), dq=dq)
     return base.copy, ball

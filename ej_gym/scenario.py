@@ -124,10 +124,11 @@ import warnings
 from collections.abc import Mapping, Sequence
 from contextvars import ContextVar
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from ej_gym import scenario_bounds
 from ej_gym.dynamics import ElasticArm, joint_positions
 from ej_gym.geometry import (
     Circle,
@@ -139,8 +140,16 @@ from ej_gym.geometry import (
 )
 from ej_gym.linear import LinearDesign
 from ej_gym.params import ARM_PRESETS, ArmParameters, arm_preset, uniform_arm
+from ej_gym.scenario_resample import resample_configuration, resample_per_link
+from ej_gym.scenario_toml import toml_dumps
+
+_toml_dumps = toml_dumps  # the name before the writer had its own module
+
+if TYPE_CHECKING:
+    from ej_gym.task import TaskArrays
 
 __all__ = [
+    "DESIGN_OPTIONS",
     "SCENARIO_PRESETS",
     "DesignSpec",
     "Goal",
@@ -616,11 +625,12 @@ def _obstacle_from_dict(data: Any, source: str, field: str) -> Circle | Polygon 
 # the linear design
 # ---------------------------------------------------------------------------------------------
 
-_DESIGN_OPTIONS: dict[str, tuple[str, ...]] = {
+DESIGN_OPTIONS: dict[str, tuple[str, ...]] = {
     "sdp": ("gain_bound", "margin", "solver"),
     "lqr": ("Q", "R", "lyap_Q"),
     "place": ("lyap_Q", "poles"),
 }
+"""The design methods of :class:`DesignSpec` and the options each takes."""
 
 
 def _freeze(value: Any) -> Any:
@@ -686,9 +696,9 @@ class DesignSpec:
 
     def __post_init__(self) -> None:
         src = "DesignSpec"
-        if self.method not in _DESIGN_OPTIONS:
+        if self.method not in DESIGN_OPTIONS:
             raise ScenarioError(
-                src, "method", f"must be one of {', '.join(_DESIGN_OPTIONS)}, got {self.method!r}"
+                src, "method", f"must be one of {', '.join(DESIGN_OPTIONS)}, got {self.method!r}"
             )
         alpha = _number(self.alpha, src, "alpha")
         if alpha < 0 or (self.method == "sdp" and alpha == 0):
@@ -696,7 +706,7 @@ class DesignSpec:
             raise ScenarioError(src, "alpha", f"must be {need} (1/s), got {alpha}")
         if not isinstance(self.options, Mapping):
             raise ScenarioError(src, "options", f"must be a mapping, got {self.options!r}")
-        known = _DESIGN_OPTIONS[self.method]
+        known = DESIGN_OPTIONS[self.method]
         for key in self.options:
             if key not in known:
                 raise ScenarioError(
@@ -775,49 +785,6 @@ def _build_design(spec: DesignSpec, n_links: int) -> LinearDesign:
         return LinearDesign.lqr(n_links, alpha=spec.alpha, **opts)
     opts["poles"] = _poles(opts["poles"], "DesignSpec", "poles")
     return LinearDesign.place(n_links, alpha=spec.alpha, **opts)
-
-
-# ---------------------------------------------------------------------------------------------
-# resampling for the n_links override
-# ---------------------------------------------------------------------------------------------
-
-
-def _link_midpoints(lengths: np.ndarray) -> np.ndarray:
-    """Arc length of each link's midpoint as a fraction of the reach, (N,)."""
-    return (np.cumsum(lengths) - 0.5 * lengths) / lengths.sum()
-
-
-def _resample_per_link(values: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
-    """Linear interpolation over the normalised link-midpoint position (constant at the ends)."""
-    return np.interp(_link_midpoints(new), _link_midpoints(old), values)
-
-
-def _resample_configuration(q: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
-    """Joint angles of the ``new`` arm that trace the ``old`` arm's shape.
-
-    The new joints are placed at the same fractions of the reach along the old arm's polyline,
-    and each new link takes the direction of the chord between its two joints (unwrapped to the
-    old link direction at the chord's midpoint).
-    """
-    phi_old = np.cumsum(q)
-    pts_old = joint_positions(q, old)
-    s_old = np.concatenate([[0.0], np.cumsum(old)]) / old.sum()
-    s_new = np.concatenate([[0.0], np.cumsum(new)]) / new.sum()
-    s_new[-1] = 1.0
-
-    def point(s: float) -> np.ndarray:
-        k = min(int(np.searchsorted(s_old, s, side="right")) - 1, old.shape[0] - 1)
-        t = (s - s_old[k]) * old.sum()
-        return pts_old[k] + t * np.array([math.cos(phi_old[k]), math.sin(phi_old[k])])
-
-    pts = np.array([point(s) for s in s_new])
-    chord = np.diff(pts, axis=0)
-    phi = np.arctan2(chord[:, 1], chord[:, 0])
-    mids = 0.5 * (s_new[:-1] + s_new[1:])
-    idx = np.minimum(np.searchsorted(s_old, mids, side="right") - 1, old.shape[0] - 1)
-    ref = phi_old[idx]
-    phi = ref + np.mod(phi - ref + math.pi, 2.0 * math.pi) - math.pi
-    return np.diff(np.concatenate([[0.0], phi]))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1145,6 +1112,14 @@ class Scenario:
         return ObstacleWorld(self.obstacles)
 
     @functools.cached_property
+    def task_arrays(self) -> TaskArrays:
+        """The task packed for the compiled kernels (:class:`~ej_gym.task.TaskArrays`; built once,
+        read-only, shared by the env, the certificate and the planners)."""
+        from ej_gym.task import task_arrays
+
+        return task_arrays(self)
+
+    @functools.cached_property
     def dynamics(self) -> ElasticArm:
         """The arm's dynamics and feedback linearization."""
         return ElasticArm(self.arm)
@@ -1210,61 +1185,22 @@ class Scenario:
         return self.dynamics.state_from_xi(xi)
 
     # -- certificate size bounds -------------------------------------------------------------
-    def _lever_norms(self) -> np.ndarray:
-        """``|| (rho_jk g_j)_{j <= k} ||_2`` per link k, rho_jk = l_j + ... + l_k, (N,), m."""
-        design = self.design
-        exact = np.sqrt(np.linalg.inv(design.P)[:, 0, 0])
-        g = np.minimum(design.joint_deviation_gain, exact)
-        s = np.concatenate([[0.0], np.cumsum(self.arm.link_lengths)])
-        rho = np.tril(s[1:, None] - s[None, :-1])  # rho[k, j] = s_{k+1} - s_j for j <= k
-        return np.sqrt(((rho * g[None, :]) ** 2).sum(axis=1))
-
     def lever_radius_bound(self, q: Any) -> np.ndarray:
         """Largest CAF radius the lever-arm certificate can grant a demonstration from rest at q.
 
-        docs/theory.md#rollout-certificate bounds the displacement of link k by
-        ``sum_{j<=k} rho_jk |dq_j|``
-        (``rho_jk`` the sum of the link lengths from joint j to the end of link k) with
-        ``|dq_j| <= g_j psi_j`` (``g_j = sqrt((P_j^-1)_11)``). Over the ball ``psi <= delta`` (so
-        ``sum_j psi_j^2 <= delta^2``) the largest value of that bound is, by Cauchy-Schwarz and
-        attained, ``delta ||(rho_jk g_j)_j||_2``; at t = 0 it must stay below link k's
-        clearance ``c_k(q)``. Hence no such certificate exceeds
-
-            ``delta_bar(q) = max(0, min_k c_k(q) / ||(rho_jk g_j)_{j<=k}||_2)``,
-
-        whatever the demonstration does later. Returns shape ``(...)``, rad (``+inf`` with no
-        obstacles).
+        Shape ``(...)`` (``+inf`` with no obstacles); the bound is proven at
+        :func:`ej_gym.scenario_bounds.lever_radius_bound`.
         """
-        clearance = self.link_clearances(q)
-        with np.errstate(invalid="ignore"):
-            bound = (clearance / self._lever_norms()).min(axis=-1)
-        return np.maximum(bound, 0.0)
+        return scenario_bounds.lever_radius_bound(self, q)
 
     def ball_fraction_bound(self, q: Any = None) -> np.ndarray:
-        """Upper bound on the fraction of the Init box one demonstration from rest at q certifies.
-
-        A CAF ball of radius delta around the rest state at ``q`` meets the rest slice
-        ``xi = (q', 0, 0, 0)`` in the ellipsoid ``sum_i P_i11 (q'_i - q_i)^2 <= delta^2``, of
-        volume ``V_N delta^N / prod_i sqrt(P_i11)`` (``V_N`` the unit ball's). With ``delta =``
-        :meth:`lever_radius_bound` this returns that volume over the box's (an ellipsoid reaching
-        outside the box covers less, so the ratio is an upper bound; it can exceed 1).
+        """Upper bound on the fraction of the Init box one demonstration from rest at q
+        certifies: :func:`ej_gym.scenario_bounds.ball_fraction_bound`, where it is proven.
 
         Args:
             q: (..., N) rest configurations, rad; default the Init centre.
         """
-        q = self.init.center if q is None else q
-        delta = self.lever_radius_bound(q)
-        n = self.n_links
-        p11 = self.design.P[:, 0, 0]
-        log_vn = 0.5 * n * math.log(math.pi) - math.lgamma(0.5 * n + 1)
-        with np.errstate(divide="ignore"):
-            log_ratio = (
-                log_vn
-                + n * np.log(delta)
-                - 0.5 * float(np.log(p11).sum())
-                - float(np.log(self.init.q_high - self.init.q_low).sum())
-            )
-        return np.exp(log_ratio)
+        return scenario_bounds.ball_fraction_bound(self, q)
 
     # -- copies --------------------------------------------------------------------------
     def replace(self, **changes: Any) -> Scenario:
@@ -1368,16 +1304,16 @@ class Scenario:
         for name in (*_PER_LINK, "torque_limits"):
             value = getattr(self, name)
             if name not in changes and value is not None:
-                out[name] = _resample_per_link(value, old_l, new_l)
+                out[name] = resample_per_link(value, old_l, new_l)
         if "init" not in changes:
             init = self.init
             scale = self.n_links / n
-            center = _resample_configuration(init.center, old_l, new_l)
-            half = _resample_per_link(init.half_widths, old_l, new_l) * scale
+            center = resample_configuration(init.center, old_l, new_l)
+            half = resample_per_link(init.half_widths, old_l, new_l) * scale
             kwargs: dict[str, Any] = {"q_low": center - half, "q_high": center + half}
             if init.has_velocity:
-                kwargs["dq_low"] = _resample_per_link(init.dq_low, old_l, new_l) * scale
-                kwargs["dq_high"] = _resample_per_link(init.dq_high, old_l, new_l) * scale
+                kwargs["dq_low"] = resample_per_link(init.dq_low, old_l, new_l) * scale
+                kwargs["dq_high"] = resample_per_link(init.dq_high, old_l, new_l) * scale
             out["init"] = InitSet(**kwargs)
         if "goal" not in changes and isinstance(self.goal, JointBoxGoal):
             raise ScenarioError(
@@ -1474,7 +1410,7 @@ class Scenario:
     def to_toml(self) -> str:
         """TOML text that :meth:`from_toml` reads back to an equal scenario (floats by repr)."""
         header = f"# ej_gym scenario {self.name!r} (written by Scenario.to_toml)\n"
-        return header + _toml_dumps(self.to_dict())
+        return header + toml_dumps(self.to_dict())
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write :meth:`to_toml` to ``path`` (UTF-8); returns the path."""
@@ -1675,91 +1611,3 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
             str(path), None, f"not a text (UTF-8 TOML) file: byte {exc.start} is not UTF-8"
         ) from None
     return Scenario.from_toml(text, source=str(path))
-
-
-# ---------------------------------------------------------------------------------------------
-# a small TOML writer (the subset to_dict produces)
-# ---------------------------------------------------------------------------------------------
-
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _toml_key(key: str) -> str:
-    return key if _BARE_KEY.match(key) else _toml_basic_string(key)
-
-
-def _toml_basic_string(s: str) -> str:
-    # JSON string escapes (\", \\, \n, \t, \uXXXX, ...) are all valid TOML basic-string escapes.
-    return json.dumps(s, ensure_ascii=False)
-
-
-def _toml_string(s: str) -> str:
-    multiline_safe = (
-        "\n" in s
-        and "'''" not in s
-        and not s.endswith("'")
-        and all(c in "\n\t" or (" " <= c and c != "\x7f") for c in s)
-    )
-    if multiline_safe:
-        return "'''\n" + s + "'''"
-    return _toml_basic_string(s)
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool | np.bool_):
-        return "true" if value else "false"
-    if isinstance(value, numbers.Integral):
-        return str(int(value))
-    if isinstance(value, numbers.Real):
-        x = float(value)
-        if math.isnan(x):
-            return "nan"
-        return repr(x) if math.isfinite(x) else ("inf" if x > 0 else "-inf")
-    if isinstance(value, str):
-        return _toml_string(value)
-    if isinstance(value, np.ndarray):
-        return _toml_value(value.tolist())
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, Mapping):
-        items = ", ".join(f"{_toml_key(str(k))} = {_toml_value(v)}" for k, v in value.items())
-        return "{ " + items + " }" if items else "{}"
-    raise TypeError(f"cannot write {type(value).__name__} {value!r} as TOML")
-
-
-def _is_table_array(value: Any) -> bool:
-    return (
-        isinstance(value, list | tuple)
-        and len(value) > 0
-        and all(isinstance(v, Mapping) for v in value)
-    )
-
-
-def _toml_dumps(data: Mapping[str, Any]) -> str:
-    """TOML text for nested mappings of numbers, strings, booleans and arrays.
-
-    ``None`` values are left out (TOML has no null). Mappings become ``[tables]``, non-empty
-    lists of mappings ``[[arrays of tables]]``; everything else is written inline. Floats use
-    ``repr`` (shortest round-trip form), so reading back gives the same floats.
-    """
-    lines: list[str] = []
-
-    def emit(table: Mapping[str, Any], path: tuple[str, ...]) -> None:
-        for key, value in table.items():
-            if value is None or isinstance(value, Mapping) or _is_table_array(value):
-                continue
-            lines.append(f"{_toml_key(str(key))} = {_toml_value(value)}")
-        for key, value in table.items():
-            if isinstance(value, Mapping):
-                header = ".".join(_toml_key(str(k)) for k in (*path, key))
-                lines.extend(["", f"[{header}]"])
-                emit(value, (*path, key))
-        for key, value in table.items():
-            if _is_table_array(value):
-                header = ".".join(_toml_key(str(k)) for k in (*path, key))
-                for item in value:
-                    lines.extend(["", f"[[{header}]]"])
-                    emit(item, (*path, key))
-
-    emit(data, ())
-    return "\n".join(lines).lstrip("\n") + "\n"

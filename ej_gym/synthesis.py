@@ -93,7 +93,7 @@ import numpy as np
 
 from ej_gym.certify import Certificate, CertifiedBall, certify_rollout
 from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage, IncrementalEstimate, _Forms
+from ej_gym.coverage import Coverage, IncrementalEstimate, QuadraticForms
 from ej_gym.demonstrator import Demonstration, Demonstrator
 from ej_gym.executors import Executor, LocalExecutor, make_executor
 from ej_gym.refine import refine_demonstration
@@ -367,6 +367,7 @@ class DemonstrationRecord:
     refine_gain: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict of the record."""
         return _plain(dataclasses.asdict(self))
 
 
@@ -403,22 +404,27 @@ class SynthesisReport:
 
     @property
     def n_demonstrations(self) -> int:
+        """Number of demonstrations run."""
         return len(self.records)
 
     @property
     def n_successes(self) -> int:
+        """Number of demonstrations that became balls."""
         return sum(r.success for r in self.records)
 
     @property
     def n_failures(self) -> int:
+        """Number of demonstrations that did not."""
         return self.n_demonstrations - self.n_successes
 
     @property
     def failures_by_stage(self) -> dict[str, int]:
+        """Failures counted by the stage that failed."""
         return dict(Counter(r.failure_stage for r in self.records if not r.success))
 
     @property
     def target_reached(self) -> bool:
+        """Whether the certified fraction reached the target."""
         return self.certified_fraction >= self.settings["target_coverage"]
 
     @property
@@ -1170,6 +1176,7 @@ class VerificationResult(NamedTuple):
 
     @property
     def all_succeeded(self) -> bool:
+        """Whether every sampled state succeeded."""
         return self.n_samples > 0 and self.n_succeeded == self.n_samples
 
 
@@ -1189,7 +1196,7 @@ def sample_covered_states(
     gen = np.random.default_rng(rng)
     scen, design = controller.scenario, controller.design
     cov = Coverage(scen, design)
-    forms = _Forms(scen.n_links, 2 if cov.velocity else 1)
+    forms = QuadraticForms(scen.n_links, 2 if cov.velocity else 1)
     boxes: list[tuple[int, np.ndarray, np.ndarray]] = []
     for j, ball in enumerate(controller.balls):
         forms.append(ball, design)

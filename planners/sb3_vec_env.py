@@ -132,9 +132,11 @@ class SB3VecEnv(VecEnv):
         return self._task.observe()
 
     def step_async(self, actions: np.ndarray) -> None:
+        """Store the actions (num_envs, N) for :meth:`step_wait`."""
         self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
+        """Step every arm with the stored actions; finished arms are reset (SB3's convention)."""
         if not self._has_reset:
             raise RuntimeError("SB3VecEnv: call reset() before step()")
         if self._actions is None:
@@ -149,11 +151,11 @@ class SB3VecEnv(VecEnv):
         task = self._task
         stats, v, failure = task.step_raw(a)
         rewards = stats[:, _tk.S_REWARD].astype(np.float32)
-        terminated = stats[:, _tk.S_TERMINATED] > 0.5
-        truncated = stats[:, _tk.S_TRUNCATED] > 0.5
+        terminated = task.flags[:, _tk.F_TERMINATED].copy()
+        truncated = task.flags[:, _tk.F_TRUNCATED].copy()
         dones = terminated | truncated
         obs = task.observe()
-        infos = self._step_infos(stats, v, failure, terminated, truncated)
+        infos = self._step_infos(stats, task.flags, v, failure, terminated, truncated)
         if dones.any():
             rows = np.flatnonzero(dones)
             for i in rows:
@@ -166,6 +168,7 @@ class SB3VecEnv(VecEnv):
         return obs, rewards, dones, infos
 
     def close(self) -> None:
+        """Nothing to release (no subprocesses)."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
@@ -307,13 +310,14 @@ class SB3VecEnv(VecEnv):
     @staticmethod
     def _step_infos(
         stats: np.ndarray,
+        task_flags: np.ndarray,
         v: np.ndarray,
         failure: np.ndarray,
         terminated: np.ndarray,
         truncated: np.ndarray,
     ) -> list[dict[str, Any]]:
         """One info dict per arm with the single env's keys and Python types."""
-        flags = (stats[:, [_tk.S_COLLISION, _tk.S_IN_GOAL]] > 0.5).tolist()
+        flags = task_flags[:, [_tk.F_COLLISION, _tk.F_IN_GOAL]].tolist()
         cols = stats[:, [_tk.S_MIN_CLEARANCE, _tk.S_PEAK_TORQUE, _tk.S_PROGRESS, _tk.S_SUCCESS,
                          _tk.S_COLLISION_PENALTY, _tk.S_ACTION_PENALTY]].tolist()  # fmt: skip
         fail = failure.tolist()

@@ -14,8 +14,9 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from ej_gym.envs.arguments import check_task_arguments, real_array
 from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
-from ej_gym.envs.elastic_arm import _check_task_arguments, _real_array, resolve_scenario
+from ej_gym.envs.elastic_arm import resolve_scenario
 from ej_gym.params import ArmParameters
 from ej_gym.scenario import Scenario
 
@@ -92,7 +93,7 @@ class ElasticArmVectorEnv(VectorEnv):
             scenario, n_links=n_links, obstacles=obstacles, control_period=control_period,
             t_max=t_max,
         )  # fmt: skip
-        torque_limits, reward_weights = _check_task_arguments(
+        torque_limits, reward_weights = check_task_arguments(
             self.scenario.n_links,
             plant_substeps=plant_substeps,
             collision_substeps=collision_substeps,
@@ -149,7 +150,7 @@ class ElasticArmVectorEnv(VectorEnv):
             if unknown:
                 raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; known ['x0']")
             if "x0" in options:
-                x0 = _real_array(options["x0"], "reset options: x0")
+                x0 = real_array(options["x0"], "reset options: x0")
                 shape = (self.num_envs, 4 * self.scenario.n_links)
                 if x0.shape != shape or not np.all(np.isfinite(x0)):
                     raise ValueError(f"reset options: x0 must be finite states of shape {shape}")
@@ -186,9 +187,10 @@ class ElasticArmVectorEnv(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Apply one normalised action per arm, (B, N) in [-1, 1], for one control period."""
         if not self._has_reset:
             raise RuntimeError("ElasticArmVectorEnv: call reset() before step()")
-        a = _real_array(actions, "actions")
+        a = real_array(actions, "actions")
         shape = (self.num_envs, self.scenario.n_links)
         if a.shape != shape:
             raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
@@ -241,6 +243,7 @@ class ElasticArmVectorEnv(VectorEnv):
         return tuple(frames)
 
     def close_extras(self, **kwargs: Any) -> None:
+        """Close the renderer, if one was opened."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -6,294 +6,51 @@ and evaluates the task at chosen sub-samples: forward kinematics, exact link cle
 single and the vector environment both go through these kernels, so their transitions agree by
 construction (and a test checks it).
 
-Goal encoding (``goal_kind``, ``goal_data``, ``goal_verts``):
-
-- 0, disk: ``goal_data = (cx, cy, r)``; margin ``r - |p - c|``.
-- 1, convex polygon: ``goal_verts`` (M, 2) counter-clockwise; margin ``min_e dist(p, line_e)``
-  inside and ``-min_e dist(p, edge_e)`` outside (exact signed distance to the boundary).
-- 2, joint box: ``goal_data = (low_1..low_N, high_1..high_N)``; margin
-  ``min_i min(q_i - low_i, high_i - q_i)`` (signed max-norm distance to the box's boundary).
+The goal encoding, forward kinematics, clearances and the goal margin are :mod:`ej_gym.task`'s.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
 
 from ej_gym import arm_kernels as _ak
-from ej_gym.geometry import config_link_distances
+from ej_gym.task import (
+    GOAL_BOX,
+    GOAL_DISK,
+    GOAL_POLYGON,
+    evaluate_batch,
+    evaluate_one,
+    evaluate_row,
+    goal_margin,
+    link_distance,
+)
 
 __all__ = [
+    "F_COLLISION",
+    "F_IN_GOAL",
+    "F_TERMINATED",
+    "F_TRUNCATED",
     "GOAL_BOX",
     "GOAL_DISK",
     "GOAL_POLYGON",
+    "N_FLAGS",
+    "N_STATS",
+    "XI_BOUND",
     "evaluate_batch",
     "exact_task_step_parallel",
     "exact_task_step_rows",
+    "goal_margin",
+    "link_distance",
     "plant_task_step_parallel",
     "plant_task_step_rows",
+    "write_observation",
+    "write_observations",
 ]
 
-GOAL_DISK, GOAL_POLYGON, GOAL_BOX = 0, 1, 2
-
-_JIT = {"cache": True, "error_model": "numpy"}
-
-
-@njit(**_JIT)
-def _point_segment(px, py, ax, ay, bx, by):
-    dx = bx - ax
-    dy = by - ay
-    den = dx * dx + dy * dy
-    t = 0.0
-    if den > 0.0:
-        t = ((px - ax) * dx + (py - ay) * dy) / den
-        t = min(1.0, max(0.0, t))
-    ex = px - (ax + t * dx)
-    ey = py - (ay + t * dy)
-    return np.sqrt(ex * ex + ey * ey)
-
-
-@njit(**_JIT)
-def goal_margin(kind, gdata, gverts, px, py, q):
-    """Signed goal margin (m for workspace goals, rad for a joint box), positive inside."""
-    if kind == GOAL_DISK:
-        dx = px - gdata[0]
-        dy = py - gdata[1]
-        return gdata[2] - np.sqrt(dx * dx + dy * dy)
-    if kind == GOAL_POLYGON:
-        m = gverts.shape[0]
-        inner = np.inf
-        for e in range(m):
-            ax = gverts[e, 0]
-            ay = gverts[e, 1]
-            bx = gverts[(e + 1) % m, 0]
-            by = gverts[(e + 1) % m, 1]
-            ex = bx - ax
-            ey = by - ay
-            d = (ex * (py - ay) - ey * (px - ax)) / np.sqrt(ex * ex + ey * ey)
-            inner = min(inner, d)
-        if inner >= 0.0:
-            return inner
-        best = np.inf
-        for e in range(m):
-            d = _point_segment(
-                px, py, gverts[e, 0], gverts[e, 1], gverts[(e + 1) % m, 0], gverts[(e + 1) % m, 1]
-            )
-            best = min(best, d)
-        return -best
-    n = q.shape[0]
-    best = np.inf
-    for i in range(n):
-        best = min(best, min(q[i] - gdata[i], gdata[n + i] - q[i]))
-    return best
-
-
-@njit(**_JIT)
-def _evaluate_one(q, lengths, half_widths, table, verts, kind, gdata, gverts, joints, dist, idx):
-    """FK into ``joints``, clearances into ``dist``; returns (collision, min clearance, margin)."""
-    n = q.shape[0]
-    phi = 0.0
-    joints[0, 0] = 0.0
-    joints[0, 1] = 0.0
-    for k in range(n):
-        phi += q[k]
-        joints[k + 1, 0] = joints[k, 0] + lengths[k] * np.cos(phi)
-        joints[k + 1, 1] = joints[k, 1] + lengths[k] * np.sin(phi)
-    config_link_distances(joints, table, verts, dist, idx)
-    collision = False
-    min_clear = np.inf
-    for k in range(n):
-        c = dist[k] - half_widths[k]
-        dist[k] = c
-        if c <= 0.0:
-            collision = True
-        if c < min_clear:
-            min_clear = c
-    margin = goal_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1], q)
-    return collision, min_clear, margin
-
-
-@njit(**_JIT)
-def evaluate_batch(
-    q, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, collision, margin
-):
-    """Evaluate the task at link angles ``q`` (B, N).
-
-    Writes ``joints`` (B, N+1, 2), per-link ``clear`` (B, N) (distance minus half-width, m),
-    ``collision`` (B,) bool (some clearance <= 0) and goal ``margin`` (B,).
-    """
-    nb, n = q.shape
-    idx = np.empty(n, dtype=np.int64)
-    for b in range(nb):
-        c, _, m = _evaluate_one(
-            q[b], lengths, half_widths, table, verts, kind, gdata, gverts, joints[b], clear[b], idx
-        )
-        collision[b] = c
-        margin[b] = m
-
-
-# -- link clearances without per-edge square roots ----------------------------------------------
-#
-# The same distances as :func:`ej_gym.geometry.config_link_distances`, bit for bit: every
-# candidate distance there is ``sqrt(s)`` of a squared distance ``s`` computed as here, and since
-# the square root is correctly rounded and monotone, ``min_j sqrt(s_j) = sqrt(min_j s_j)`` exactly;
-# one square root per obstacle instead of up to twelve (a test compares the two on random
-# configurations).
-
-
-@njit(**_JIT)
-def _pt_seg2(px, py, ax, ay, bx, by):
-    """Squared distance from point p to segment ab (``geometry._pt_seg`` before its root)."""
-    ex = bx - ax
-    ey = by - ay
-    dx = px - ax
-    dy = py - ay
-    dot = dx * ex + dy * ey
-    if dot <= 0.0:
-        return dx * dx + dy * dy
-    l2 = ex * ex + ey * ey
-    if dot >= l2:
-        fx = px - bx
-        fy = py - by
-        return fx * fx + fy * fy
-    t = dot / l2
-    rx = dx - t * ex
-    ry = dy - t * ey
-    return rx * rx + ry * ry
-
-
-@njit(**_JIT)
-def _opposite(u, v):
-    return (u > 0.0 and v < 0.0) or (u < 0.0 and v > 0.0)
-
-
-@njit(**_JIT)
-def _seg_obstacle(ax, ay, bx, by, table, verts, k):
-    """Distance from segment ab to obstacle k (``geometry._seg_obstacle``)."""
-    start = int(table[k, 0])
-    stop = int(table[k, 1])
-    m = stop - start
-    if m == 1:
-        d = np.sqrt(_pt_seg2(verts[start, 0], verts[start, 1], ax, ay, bx, by))
-    elif m == 2:
-        cx = verts[start, 0]
-        cy = verts[start, 1]
-        ex = verts[start + 1, 0]
-        ey = verts[start + 1, 1]
-        ux = bx - ax
-        uy = by - ay
-        o1 = ux * (cy - ay) - uy * (cx - ax)
-        o2 = ux * (ey - ay) - uy * (ex - ax)
-        crossing = False
-        if _opposite(o1, o2):
-            vx = ex - cx
-            vy = ey - cy
-            o3 = vx * (ay - cy) - vy * (ax - cx)
-            o4 = vx * (by - cy) - vy * (bx - cx)
-            crossing = _opposite(o3, o4)
-        if crossing:
-            d = 0.0
-        else:
-            s = _pt_seg2(ax, ay, cx, cy, ex, ey)
-            s = min(s, _pt_seg2(bx, by, cx, cy, ex, ey))
-            s = min(s, _pt_seg2(cx, cy, ax, ay, bx, by))
-            s = min(s, _pt_seg2(ex, ey, ax, ay, bx, by))
-            d = np.sqrt(s)
-    else:
-        a_in = True
-        b_in = True
-        crossing = False
-        best = np.inf
-        ux = bx - ax
-        uy = by - ay
-        for i in range(start, stop):
-            j = i + 1 if i + 1 < stop else start
-            vx = verts[i, 0]
-            vy = verts[i, 1]
-            wx = verts[j, 0]
-            wy = verts[j, 1]
-            ex = wx - vx
-            ey = wy - vy
-            ca = ex * (ay - vy) - ey * (ax - vx)
-            cb = ex * (by - vy) - ey * (bx - vx)
-            if ca < 0.0:
-                a_in = False
-            if cb < 0.0:
-                b_in = False
-            if _opposite(ca, cb):
-                cv = ux * (vy - ay) - uy * (vx - ax)
-                cw = ux * (wy - ay) - uy * (wx - ax)
-                if _opposite(cv, cw):
-                    crossing = True
-                    break
-            best = min(best, _pt_seg2(ax, ay, vx, vy, wx, wy))
-            best = min(best, _pt_seg2(bx, by, vx, vy, wx, wy))
-            best = min(best, _pt_seg2(vx, vy, ax, ay, bx, by))
-        d = 0.0 if (crossing or a_in or b_in) else np.sqrt(best)
-    d -= table[k, 2]
-    return d if d > 0.0 else 0.0
-
-
-@njit(**_JIT)
-def link_distance(ax, ay, bx, by, table, verts, lower):
-    """Exact distance from the link segment ab to the nearest obstacle, m (+inf with none): the
-    per-link value of :func:`ej_gym.geometry.config_link_distances`, bit for bit.
-
-    Every obstacle's bounding circle bounds its distance from below (the same bound as
-    geometry's); the obstacle with the smallest bound is evaluated first, so that the bound
-    prunes most of the others (the minimum does not depend on the order; on paper-5r 12 % faster
-    than the table's order). ``lower``: scratch (K,).
-    """
-    n_obst = table.shape[0]
-    if n_obst == 0:
-        return np.inf
-    first = 0
-    low = np.inf
-    for k in range(n_obst):
-        lb = np.sqrt(_pt_seg2(table[k, 3], table[k, 4], ax, ay, bx, by)) - table[k, 5]
-        lower[k] = lb
-        if lb < low:
-            first = k
-            low = lb
-    best = _seg_obstacle(ax, ay, bx, by, table, verts, first)
-    for k in range(n_obst):
-        if best <= 0.0:
-            break
-        if k == first or lower[k] > best:
-            continue
-        d = _seg_obstacle(ax, ay, bx, by, table, verts, k)
-        if d < best:
-            best = d
-    return best
-
-
-@njit(**_JIT)
-def _evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
-                  lower):  # fmt: skip
-    """:func:`_evaluate_one` of arm ``b`` at link angles ``q`` (N,), writing ``joints[b]`` and
-    ``clear[b]`` in place; returns (collision, min clearance, margin). ``lower``: scratch (K,)."""
-    n = q.shape[0]
-    phi = 0.0
-    joints[b, 0, 0] = 0.0
-    joints[b, 0, 1] = 0.0
-    for k in range(n):
-        phi += q[k]
-        joints[b, k + 1, 0] = joints[b, k, 0] + lengths[k] * np.cos(phi)
-        joints[b, k + 1, 1] = joints[b, k, 1] + lengths[k] * np.sin(phi)
-    collision = False
-    min_clear = np.inf
-    for k in range(n):
-        ax = joints[b, k, 0]
-        ay = joints[b, k, 1]
-        dist = link_distance(ax, ay, joints[b, k + 1, 0], joints[b, k + 1, 1], table, verts, lower)
-        c = dist - half_widths[k]
-        clear[b, k] = c
-        if c <= 0.0:
-            collision = True
-        if c < min_clear:
-            min_clear = c
-    margin = goal_margin(kind, gdata, gverts, joints[b, n, 0], joints[b, n, 1], q)
-    return collision, min_clear, margin
+_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 
 
 # columns of the per-arm statistics written by the task-step kernels
@@ -312,15 +69,19 @@ def _evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, jo
 ) = range(11)
 N_STATS = 11
 
+# columns of the per-arm boolean results written by the task-step kernels
+F_TERMINATED, F_TRUNCATED, F_COLLISION, F_IN_GOAL = range(4)
+N_FLAGS = 4
 
-_TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak._FASTMATH}
+
+_TORQUE_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "fastmath": _ak.FASTMATH}
 
 
 @njit(**_TORQUE_JIT)
 def _torque_from_cache(d, ke, fq, fth, jr, n, x, xi, w, W, DC, u):
-    """The last step of ``arm_kernels._torque_core`` (same arithmetic, same compiler flags) from
+    """The last step of ``arm_kernels.torque_core`` (same arithmetic, same compiler flags) from
     its cached inputs: ``x``, ``W[RQ]`` and ``DC`` of the state ``xi``; only ``M w`` is new."""
-    _ak._m_times(DC, d, w, 0, n, W, _ak.MW)
+    _ak.m_times(DC, d, w, 0, n, W, _ak.MW)
     for i in range(n):
         sigma = W[_ak.RQ, i] + fq[i] * xi[3 * n + i] + ke[i] * xi[2 * n + i]
         mw = W[_ak.MW, i]
@@ -355,6 +116,7 @@ def exact_task_step_rows(
     goal_point,
     obs,
     stats,
+    flags,
     v_out,
     torque_x,
     torque_rq,
@@ -366,7 +128,8 @@ def exact_task_step_rows(
 
     Updates in place the state ``xi`` (B, 4N), ``joints`` (B, N+1, 2), ``clear`` (B, N), ``margin``
     (B,), ``steps`` (B,) int64; writes the observation ``obs`` (B, 5N+6) float32, ``stats``
-    (B, N_STATS) (columns ``S_*``) and the physical input ``v_out`` (B, N).
+    (B, N_STATS) (columns ``S_*``), the boolean results ``flags`` (B, N_FLAGS) (columns ``F_*``:
+    terminated, truncated, collision, in goal) and the physical input ``v_out`` (B, N).
 
     Args:
         action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
@@ -391,7 +154,7 @@ def exact_task_step_rows(
     w = np.empty(n)
     u = np.empty(n)
     D, d, G, grav, ke, fq, fth, jr = _ak.unpack_model(model)
-    W, DC, DS, L = _ak._scratch(n)
+    W, DC, DS, L = _ak.scratch(n)
     lower = np.empty(table.shape[0])
     for b in range(lo, hi):
         asq = 0.0
@@ -413,7 +176,7 @@ def exact_task_step_rows(
                         acc += sub_phi[s, i, k, m] * xs[m * n + i]
                     xn[k * n + i] = acc
                 qs[i] = xn[i]
-            c, mcs, mg = _evaluate_row(
+            c, mcs, mg = evaluate_row(
                 qs, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b, lower
             )
             coll = coll or c
@@ -438,8 +201,8 @@ def exact_task_step_rows(
                             DC[i, k] = torque_dc[b, i, k]
                     _torque_from_cache(d, ke, fq, fth, jr, n, x, st, w, W, DC, u)
                 else:
-                    _ak._state_from_xi_one(D, d, G, grav, ke, fq, n, st, x, W, DC, DS)
-                    _ak._torque_core(d, G, grav, ke, fq, fth, jr, n, x, st, w, W, DC, DS, u)
+                    _ak.state_from_xi_one(D, d, G, grav, ke, fq, n, st, x, W, DC, DS)
+                    _ak.torque_core(d, G, grav, ke, fq, fth, jr, n, x, st, w, W, DC, DS, u)
                 for i in range(n):
                     peak = max(peak, abs(u[i]))
             for j in range(4 * n):
@@ -452,7 +215,7 @@ def exact_task_step_rows(
         for j in range(4 * n):
             xi[b, j] = xn[j]
         _finish(b, new_margin, coll, mc, peak, asq, False, xi, joints, clear, margin, steps,
-                weights, limits, goal_point, obs, stats, goal_steps)  # fmt: skip
+                weights, limits, goal_point, obs, stats, flags, goal_steps)  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -482,6 +245,7 @@ def exact_task_step_parallel(
     goal_point,
     obs,
     stats,
+    flags,
     v_out,
     torque_x,
     torque_rq,
@@ -520,6 +284,7 @@ def exact_task_step_parallel(
             goal_point,
             obs,
             stats,
+            flags,
             v_out,
             torque_x,
             torque_rq,
@@ -531,7 +296,7 @@ def exact_task_step_parallel(
 
 @njit(**_JIT)
 def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margin, steps, weights,
-            limits, goal_point, obs, stats, goal_steps):  # fmt: skip
+            limits, goal_point, obs, stats, flags, goal_steps):  # fmt: skip
     """Reward, termination, statistics and observation of arm b after its transition.
 
     ``goal_steps[b]`` counts the consecutive periods ending in the Goal; the episode terminates
@@ -550,13 +315,18 @@ def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margi
     act = -weights[3] * asq / n
     margin[b] = new_margin
     terminated = (settled or coll) and not failed
+    truncated = failed or (steps[b] >= limits[0] and not terminated)
+    flags[b, F_TERMINATED] = terminated
+    flags[b, F_TRUNCATED] = truncated
+    flags[b, F_COLLISION] = coll
+    flags[b, F_IN_GOAL] = in_goal
     stats[b, S_REWARD] = progress + success + crash + act
     stats[b, S_PROGRESS] = progress
     stats[b, S_SUCCESS] = success
     stats[b, S_COLLISION_PENALTY] = crash
     stats[b, S_ACTION_PENALTY] = act
     stats[b, S_TERMINATED] = 1.0 if terminated else 0.0
-    stats[b, S_TRUNCATED] = 1.0 if (failed or (steps[b] >= limits[0] and not terminated)) else 0.0
+    stats[b, S_TRUNCATED] = 1.0 if truncated else 0.0
     stats[b, S_COLLISION] = 1.0 if coll else 0.0
     stats[b, S_IN_GOAL] = 1.0 if in_goal else 0.0
     stats[b, S_MIN_CLEARANCE] = mc
@@ -608,6 +378,7 @@ def plant_task_step_rows(
     goal_point,
     obs,
     stats,
+    flags,
     v_out,
     failure,
     goal_steps,
@@ -626,8 +397,8 @@ def plant_task_step_rows(
     ctrl = _ak.unpack_model(ctrl_model)
     plant = _ak.unpack_model(plant_model)
     D, d, G, grav, ke, fq, fth, jr = ctrl
-    W, DC, DS, L = _ak._scratch(n)
-    xi_s, w, u, ks = _ak._rk4_scratch(n)
+    W, DC, DS, L = _ak.scratch(n)
+    xi_s, w, u, ks = _ak.rk4_scratch(n)
     xc = np.empty(4 * n)
     xin = np.empty(4 * n)
     jn = np.empty((n + 1, 2))
@@ -657,7 +428,7 @@ def plant_task_step_rows(
                     break
             if not ok:
                 break
-            if not _ak._xi_core(D, d, G, grav, ke, fq, n, xc, xin, W, DC, DS, L):
+            if not _ak.xi_core(D, d, G, grav, ke, fq, n, xc, xin, W, DC, DS, L):
                 ok = False
                 break
             for j in range(4 * n):
@@ -665,7 +436,7 @@ def plant_task_step_rows(
                     ok = False
             if not ok:
                 break
-            c, m_c, mg = _evaluate_one(
+            c, m_c, mg = evaluate_one(
                 xin[:n], lengths, half_widths, table, verts, kind, gdata, gverts, jn, cn, idx
             )
             coll = coll or c
@@ -689,7 +460,7 @@ def plant_task_step_rows(
         if not track_torque:
             peak = np.nan
         _finish(b, mg, coll, mc, peak, asq, not ok, xi, joints, clear, margin, steps, weights,
-                limits, goal_point, obs, stats, goal_steps)  # fmt: skip
+                limits, goal_point, obs, stats, flags, goal_steps)  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -724,6 +495,7 @@ def plant_task_step_parallel(
     goal_point,
     obs,
     stats,
+    flags,
     v_out,
     failure,
     goal_steps,
@@ -764,6 +536,7 @@ def plant_task_step_parallel(
             goal_point,
             obs,
             stats,
+            flags,
             v_out,
             failure,
             goal_steps,

@@ -199,7 +199,7 @@ def plot_coverage(
     xi = coverage.to_xi(z)
     design = coverage.design
     margin = np.full(mx.shape, -np.inf)
-    for ball, hull in zip(coverage.balls, coverage._bboxes, strict=True):
+    for ball, hull in zip(coverage.balls, coverage.bounding_boxes, strict=True):
         # the grid part the ball's set can meet (its Init-slice hull, one grid step wider)
         if hull is None or not all(hull[0][k] <= point[k] <= hull[1][k] for k in others):
             continue

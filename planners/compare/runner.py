@@ -36,6 +36,7 @@ _LOG = logging.getLogger(__name__)
 __all__ = [
     "WARMUP_SEED",
     "ComparisonResult",
+    "RunJob",
     "run_comparison",
 ]
 
@@ -46,7 +47,7 @@ demonstrator before its first run, so that numba compilation and first-call cach
 geometric planners' goal pools, ...) stay out of the measured times."""
 
 
-class _RunJob:
+class RunJob:
     """Picklable job of the executors: ``(label, seed, sample) -> RunResult``. Unpickled once
     per worker process (:func:`ej_gym.executors.cached_job`), demonstrators built
     (and warmed up: :data:`WARMUP_SEED`) on first use there."""
@@ -64,6 +65,7 @@ class _RunJob:
         return (cached_job, (self.token, self._payload, _run_job_from_state))
 
     def __call__(self, item: tuple[str, int, int]) -> RunResult:
+        """Run one ``(label, seed, sample)`` demonstration and measure it."""
         label, seed, sample = item
         demonstrator = self._demonstrators.get(label)
         if demonstrator is None:
@@ -83,9 +85,9 @@ class _RunJob:
         )
 
 
-def _run_job_from_state(state: tuple[Any, dict[str, Any]], token: str) -> _RunJob:
+def _run_job_from_state(state: tuple[Any, dict[str, Any]], token: str) -> RunJob:
     scenario, settings = state
-    return _RunJob(scenario, settings, token)
+    return RunJob(scenario, settings, token)
 
 
 def _one_thread() -> None:
@@ -275,7 +277,7 @@ def _run_items(
         return 0
     from ej_gym.executors import LocalExecutor
 
-    job = _RunJob(
+    job = RunJob(
         scenario,
         {"plan_time": config.plan_time, "kinodynamic_time": config.kinodynamic_time,
          "per_link": config.per_link, "one_thread": not isinstance(ex, LocalExecutor)},
