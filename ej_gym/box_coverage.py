@@ -22,7 +22,8 @@ first:
 - ``"links"``: the largest axis-aligned box inscribed in the per-link set
   ``{psi_i <= deltas_i for all i}`` on the Init slice. In completed-square form
   (:class:`~ej_gym.coverage.QuadraticForms`) link ``i``'s condition is
-  ``(u_i - mu_i)^T H_i (u_i - mu_i) <= s_i``, ``s_i = deltas_i^2 - kappa_i``, with ``u_i`` the link's Init coordinates. At rest (``u_i``
+  ``(u_i - mu_i)^T H_i (u_i - mu_i) <= s_i``, ``s_i = deltas_i^2 - kappa_i``, with ``u_i`` the
+  link's Init coordinates. At rest (``u_i``
   scalar) that is exactly the interval ``|u_i - mu_i| <= sqrt(s_i / H_i)``: the set *is* a box.
   With velocities it is an ellipse per link; the rectangle ``|w_0| <= a_0, |w_1| <= a_1`` lies in
   it iff its worst corner does, ``H_00 a_0^2 + 2 |H_01| a_0 a_1 + H_11 a_1^2 <= s``, and with
