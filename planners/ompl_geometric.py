@@ -677,8 +677,8 @@ def check_nominal(
     """Simulate the nominal from ``xi(x0)`` under ``v`` exactly (``loop``: an
     :class:`~ej_gym.simulate.ExactClosedLoop` with sub-samples) and check it: positive clearance
     with the real half-widths at every sub-sample, in Goal at the end, and (``certify``) a
-    certificate with ``delta > 0`` (:func:`ej_gym.certify.certify_rollout` with
-    ``certify_samples`` per period; ``stats["delta"]``). The Demonstration, or
+    valid certificate (:func:`ej_gym.certify.certify_rollout` with ``certify_samples`` per
+    period: ``delta > 0`` or a box; ``stats["delta"]``). The Demonstration, or
     :class:`DemonstrationFailure`."""
     sc = scenario
     n = sc.n_links
@@ -700,9 +700,15 @@ def check_nominal(
     if certify:
         from ej_gym.certify import certify_rollout
 
+        # the single ball first (it costs a fraction of the box); the box only when the ball
+        # proves nothing: the same nominals pass as with the full certificate
         cert = certify_rollout(
-            sc, x0, v, trajectory=trajectory, samples_per_period=int(certify_samples)
+            sc, x0, v, trajectory=trajectory, samples_per_period=int(certify_samples), box=False
         )
+        if not cert.valid:
+            cert = certify_rollout(
+                sc, x0, v, trajectory=trajectory, samples_per_period=int(certify_samples)
+            )
         stats["delta"] = float(cert.delta)
         if not cert.valid:
             raise DemonstrationFailure(
