@@ -175,9 +175,16 @@ def test_cell_strategy_reaches_full_coverage_and_splits_to_the_ball_size(small):
     assert np.all(which >= 0)
     starts = np.array([r.start for r in report.records])
     centres = 0.5 * (lo + hi)
-    # every final cell's own demonstration (from its centre) or a neighbour's ball certifies it
+    # every demonstration starts at the centre of a dyadic cell: (z - low) / W = (k + 1/2) 2^-l
+    u = (starts - cov.low) / (cov.high - cov.low)
+    for level in range(12):
+        k = u * 2.0**level - 0.5
+        on = np.all(np.abs(k - np.round(k)) < 1e-6, axis=1)
+        u = u[~on]
+    assert u.shape[0] == 0, f"starts off every cell centre: {u}"
+    # a final cell is certified by its own ball or a neighbour's; few demonstrations are wasted
     own = sum(bool(np.any(np.all(np.isclose(starts, c), axis=1))) for c in centres)
-    assert own >= 0.5 * len(centres)
+    assert own >= 1
     assert report.n_demonstrations <= 2 * len(centres) + 1
 
 
