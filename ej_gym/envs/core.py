@@ -255,9 +255,9 @@ class ArmTask:
         self._stats = np.zeros((b, _tk.N_STATS))
         self._v = np.zeros((b, n))
         # the exact kernel's cache of the torque terms at the current state (see the kernel)
-        self._torque_x = np.zeros((b, 4 * n))
-        self._torque_rq = np.zeros((b, n))
-        self._torque_dc = np.zeros((b, n, n))
+        self._torque_m = np.zeros((b, n, n))
+        self._torque_c0 = np.zeros((b, n))
+        self._torque_c1 = np.zeros((b, n))
         self._torque_valid = np.zeros(b, dtype=np.bool_)
         self._no_failure = np.zeros(b, dtype=np.bool_)
         self._xi_start = np.zeros((b, 4 * n))
@@ -358,7 +358,7 @@ class ArmTask:
                 self._sub_gamma, self._lengths, self._hw, self._table, self._verts, self._gkind,
                 self._gdata, self._gverts, self.arm.model, self._K, self.track_torque,
                 self._weights, self._limits, self.goal_point, self.obs, self._stats, self._v,
-                self._torque_x, self._torque_rq, self._torque_dc, self._torque_valid,
+                self._torque_m, self._torque_c0, self._torque_c1, self._torque_valid,
                 self._goal_steps,
             )  # fmt: skip
             self.collision[:] = self._stats[:, _tk.S_COLLISION] > 0.5

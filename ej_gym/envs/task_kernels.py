@@ -316,15 +316,128 @@ N_STATS = 11
 _TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak._FASTMATH}
 
 
+# rows of the torque scratch T (11, N): cos and sin of the absolute angles, their derivatives
+# w1..w3, the accumulated h0, h1, r, Mphi w2, Mphi w3, and S w
+(_T_CP, _T_SP, _T_W1, _T_W2, _T_W3, _T_H0, _T_H1, _T_R, _T_P2, _T_P3, _T_SW) = range(11)
+
+
 @njit(**_TORQUE_JIT)
-def _torque_from_cache(d, ke, fq, fth, jr, n, x, xi, w, W, DC, u):
-    """The last step of ``arm_kernels._torque_core`` (same arithmetic, same compiler flags) from
-    its cached inputs: ``x``, ``W[RQ]`` and ``DC`` of the state ``xi``; only ``M w`` is new."""
-    _ak._m_times(DC, d, w, 0, n, W, _ak.MW)
+def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T):
+    """The ``w``-independent terms of the linearizing torque at the state ``xi`` (4N,): with
+    them ``u = J Ke^-1 (M w + c0) + c1`` (:func:`torque_peak`).
+
+    The torque of ``arm_kernels._torque_core`` at ``x = state_from_xi(xi)``, in one pass over the
+    link pairs. In absolute angles ``phi = S q`` with ``w_k = S q^(k)`` (k = 1, 2, 3) and
+    ``Mphi = D * cos(Delta) + diag(d)``, ``M = S^T Mphi S`` (module docstring of
+    :mod:`ej_gym.arm_kernels`)::
+
+        h0 = (D * sin Delta) w1^2 + grav G cos(phi)             (eta = C q' + g = S^T h0)
+        h1 = d/dt h0 + Mphi' w2                                  (arm_kernels._pass1)
+        r  = d^2/dt^2 h0 + 2 Mphi' w3 + Mphi'' w2                (arm_kernels._pass2)
+        Ke (theta - q) = S^T (Mphi w2 + h0) + Fq dq,
+        theta' = dq + Ke^-1 (S^T (Mphi w3 + h1) + Fq ddq),
+        c0 = S^T r + Fq dddq + Ke ddq,   c1 = Ke (theta - q) + Ftheta theta'.
+
+    ``D * cos Delta`` is symmetric and ``D * sin Delta`` antisymmetric, so each pair a < b is
+    visited once and adds to rows a and b (the diagonal adds nothing but ``Mphi``'s). Equal to
+    ``_torque_core`` up to rounding (a test compares them). Writes ``Mphi`` into ``m_out[b]``
+    (B, N, N), ``c0`` and ``c1`` into ``c0_out[b]``, ``c1_out[b]`` (B, N). ``T``: scratch
+    (11, N).
+    """
+    ph = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
     for i in range(n):
-        sigma = W[_ak.RQ, i] + fq[i] * xi[3 * n + i] + ke[i] * xi[2 * n + i]
-        mw = W[_ak.MW, i]
-        u[i] = jr[i] / ke[i] * (mw + sigma) + ke[i] * (x[n + i] - x[i]) + fth[i] * x[3 * n + i]
+        ph += xi[i]
+        s1 += xi[n + i]
+        s2 += xi[2 * n + i]
+        s3 += xi[3 * n + i]
+        T[_T_CP, i] = np.cos(ph)
+        T[_T_SP, i] = np.sin(ph)
+        T[_T_W1, i] = s1
+        T[_T_W2, i] = s2
+        T[_T_W3, i] = s3
+    for a in range(n):
+        ga = grav * G[a]
+        mdiag = D[a, a] + d[a]
+        m_out[b, a, a] = mdiag
+        T[_T_H0, a] = ga * T[_T_CP, a]
+        T[_T_H1, a] = -ga * T[_T_SP, a] * T[_T_W1, a]
+        T[_T_R, a] = -ga * (T[_T_CP, a] * T[_T_W1, a] * T[_T_W1, a] + T[_T_SP, a] * T[_T_W2, a])
+        T[_T_P2, a] = mdiag * T[_T_W2, a]
+        T[_T_P3, a] = mdiag * T[_T_W3, a]
+    for a in range(n):
+        ca = T[_T_CP, a]
+        sa = T[_T_SP, a]
+        wa1 = T[_T_W1, a]
+        wa2 = T[_T_W2, a]
+        wa3 = T[_T_W3, a]
+        for c in range(a + 1, n):
+            dab = D[a, c]
+            dc = dab * (ca * T[_T_CP, c] + sa * T[_T_SP, c])  # D cos(phi_a - phi_c)
+            ds = dab * (sa * T[_T_CP, c] - ca * T[_T_SP, c])  # D sin(phi_a - phi_c)
+            m_out[b, a, c] = dc
+            m_out[b, c, a] = dc
+            wb1 = T[_T_W1, c]
+            wb2 = T[_T_W2, c]
+            wb3 = T[_T_W3, c]
+            d1 = wa1 - wb1
+            d2 = wa2 - wb2
+            d11 = d1 * d1
+            T[_T_H0, a] += ds * wb1 * wb1
+            T[_T_H0, c] -= ds * wa1 * wa1
+            T[_T_H1, a] += ds * (2.0 * wb1 * wb2 - d1 * wb2) + dc * d1 * wb1 * wb1
+            T[_T_H1, c] -= ds * (2.0 * wa1 * wa2 + d1 * wa2) + dc * d1 * wa1 * wa1
+            T[_T_R, a] += (
+                -2.0 * ds * d1 * wb3
+                - (dc * d11 + ds * d2) * wb2
+                + (dc * d2 - ds * d11) * wb1 * wb1
+                + 4.0 * dc * d1 * wb1 * wb2
+                + ds * (2.0 * wb2 * wb2 + 2.0 * wb1 * wb3)
+            )
+            T[_T_R, c] += (
+                -2.0 * ds * d1 * wa3
+                - (dc * d11 + ds * d2) * wa2
+                + (ds * d11 - dc * d2) * wa1 * wa1
+                - 4.0 * dc * d1 * wa1 * wa2
+                - ds * (2.0 * wa2 * wa2 + 2.0 * wa1 * wa3)
+            )
+            T[_T_P2, a] += dc * wb2
+            T[_T_P2, c] += dc * wa2
+            T[_T_P3, a] += dc * wb3
+            T[_T_P3, c] += dc * wa3
+    sa_ = 0.0
+    sb_ = 0.0
+    sr_ = 0.0
+    for i in range(n - 1, -1, -1):
+        sa_ += T[_T_P2, i] + T[_T_H0, i]
+        sb_ += T[_T_P3, i] + T[_T_H1, i]
+        sr_ += T[_T_R, i]
+        dq = xi[n + i]
+        ddq = xi[2 * n + i]
+        c0_out[b, i] = sr_ + fq[i] * xi[3 * n + i] + ke[i] * ddq
+        c1_out[b, i] = sa_ + fq[i] * dq + fth[i] * (dq + (sb_ + fq[i] * ddq) / ke[i])
+
+
+@njit(**_TORQUE_JIT)
+def torque_peak(m, c0, c1, b, jr, ke, w, n, T):
+    """``max_i |u_i|`` of ``u = J Ke^-1 (M w + c0) + c1`` (N m) from the terms of arm ``b``
+    written by :func:`torque_terms` (``M w = S^T Mphi S w``). ``T``: scratch (11, N)."""
+    s = 0.0
+    for i in range(n):
+        s += w[i]
+        T[_T_SW, i] = s
+    peak = 0.0
+    acc = 0.0
+    for a in range(n - 1, -1, -1):
+        t = 0.0
+        for c in range(n):
+            t += m[b, a, c] * T[_T_SW, c]
+        acc += t
+        u = jr[a] / ke[a] * (acc + c0[b, a]) + c1[b, a]
+        peak = max(peak, abs(u))
+    return peak
 
 
 @njit(**_JIT)
@@ -356,9 +469,9 @@ def exact_task_step_rows(
     obs,
     stats,
     v_out,
-    torque_x,
-    torque_rq,
-    torque_dc,
+    torque_m,
+    torque_c0,
+    torque_c1,
     torque_valid,
     goal_steps,
 ):
@@ -373,10 +486,11 @@ def exact_task_step_rows(
         weights: (4,) reward weights (progress, success, collision, action).
         limits: (4,) ``(max_steps, dt / t_max, clearance cap, goal dwell periods)``.
         track_torque: evaluate the linearizing torque at both ends of the period.
-        torque_x, torque_rq, torque_dc, torque_valid: per-arm cache, (B, 4N), (B, N), (B, N, N),
-            (B,) bool, of the torque's ``w``-independent terms at the current state (the end of
-            the previous period is the start of this one: only ``M w`` changes with the new
-            ``v``). An arm whose ``torque_valid`` is False (after a reset) computes them afresh.
+        torque_m, torque_c0, torque_c1, torque_valid: per-arm cache, (B, N, N), (B, N), (B, N),
+            (B,) bool, of the torque's ``w``-independent terms at the current state
+            (:func:`torque_terms`; the end of the previous period is the start of this one: only
+            ``M w`` changes with the new ``v``). An arm whose ``torque_valid`` is False (after a
+            reset) computes them afresh.
         goal_steps: (B,) int64, consecutive periods ending in the Goal (see ``_finish``).
 
     Only the arms ``lo:hi`` are advanced (the parallel kernel splits the batch). Rows are
@@ -387,11 +501,9 @@ def exact_task_step_rows(
     qs = np.empty(n)
     xs = np.empty(4 * n)
     xn = np.empty(4 * n)
-    x = np.empty(4 * n)
     w = np.empty(n)
-    u = np.empty(n)
+    T = np.empty((11, n))
     D, d, G, grav, ke, fq, fth, jr = _ak.unpack_model(model)
-    W, DC, DS, L = _ak._scratch(n)
     lower = np.empty(table.shape[0])
     for b in range(lo, hi):
         asq = 0.0
@@ -421,6 +533,10 @@ def exact_task_step_rows(
             new_margin = mg
         peak = np.nan
         if track_torque:
+            # the start's terms are cached from the previous period's end (the same state)
+            if not torque_valid[b]:
+                torque_terms(D, d, G, grav, ke, fq, fth, n, xs, b, torque_m, torque_c0,
+                             torque_c1, T)  # fmt: skip
             peak = 0.0
             for which in range(2):
                 st = xs if which == 0 else xn
@@ -429,25 +545,10 @@ def exact_task_step_rows(
                     for k in range(4):
                         acc += K[i, k] * st[k * n + i]
                     w[i] = acc
-                if which == 0 and torque_valid[b]:
-                    for j in range(4 * n):
-                        x[j] = torque_x[b, j]
-                    for i in range(n):
-                        W[_ak.RQ, i] = torque_rq[b, i]
-                        for k in range(n):
-                            DC[i, k] = torque_dc[b, i, k]
-                    _torque_from_cache(d, ke, fq, fth, jr, n, x, st, w, W, DC, u)
-                else:
-                    _ak._state_from_xi_one(D, d, G, grav, ke, fq, n, st, x, W, DC, DS)
-                    _ak._torque_core(d, G, grav, ke, fq, fth, jr, n, x, st, w, W, DC, DS, u)
-                for i in range(n):
-                    peak = max(peak, abs(u[i]))
-            for j in range(4 * n):
-                torque_x[b, j] = x[j]
-            for i in range(n):
-                torque_rq[b, i] = W[_ak.RQ, i]
-                for k in range(n):
-                    torque_dc[b, i, k] = DC[i, k]
+                if which == 1:
+                    torque_terms(D, d, G, grav, ke, fq, fth, n, xn, b, torque_m, torque_c0,
+                                 torque_c1, T)  # fmt: skip
+                peak = max(peak, torque_peak(torque_m, torque_c0, torque_c1, b, jr, ke, w, n, T))
             torque_valid[b] = True
         for j in range(4 * n):
             xi[b, j] = xn[j]
@@ -483,9 +584,9 @@ def exact_task_step_parallel(
     obs,
     stats,
     v_out,
-    torque_x,
-    torque_rq,
-    torque_dc,
+    torque_m,
+    torque_c0,
+    torque_c1,
     torque_valid,
     goal_steps,
 ):
@@ -521,9 +622,9 @@ def exact_task_step_parallel(
             obs,
             stats,
             v_out,
-            torque_x,
-            torque_rq,
-            torque_dc,
+            torque_m,
+            torque_c0,
+            torque_c1,
             torque_valid,
             goal_steps,
         )

@@ -96,3 +96,30 @@ def test_parallel_kernel_equals_serial(simulation, monkeypatch):
     for a, c in zip(serial, parallel, strict=True):
         for key in a:
             np.testing.assert_array_equal(a[key], c[key], err_msg=key)
+
+
+@pytest.mark.parametrize("name", ["planar-2r", "paper-5r", "planar-20r"])
+def test_torque_terms_give_the_linearizing_torque(name):
+    """``u = J Ke^-1 (M w + c0) + c1`` from the one-pass terms equals the arm's linearizing
+    torque at ``state_from_xi(xi)`` (an independent evaluation through theta and theta'), and
+    ``torque_peak`` is its largest magnitude."""
+    from ej_gym.arm_kernels import unpack_model
+
+    sc = load_scenario(name)
+    arm = sc.dynamics
+    n = sc.n_links
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(arm.model)
+    rng = np.random.default_rng(3)
+    m = np.empty((1, n, n))
+    c0 = np.empty((1, n))
+    c1 = np.empty((1, n))
+    scratch = np.empty((11, n))
+    for _ in range(50):
+        xi = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.normal(0.0, 2.0, 3 * n)])
+        w = rng.normal(0.0, 50.0, n)
+        tk.torque_terms(D, d, G, grav, ke, fq, fth, n, xi, 0, m, c0, c1, scratch)
+        u = jr / ke * (arm.mass_matrix(xi[:n]) @ w + c0[0]) + c1[0]
+        ref = arm.linearizing_torque(arm.state_from_xi(xi), w)
+        np.testing.assert_allclose(u, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+        peak = tk.torque_peak(m, c0, c1, 0, jr, ke, w, n, scratch)
+        assert peak == pytest.approx(np.abs(ref).max(), rel=1e-9)
