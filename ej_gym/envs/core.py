@@ -93,6 +93,16 @@ def _all_within(a: np.ndarray, bound: float) -> bool:
     return True
 
 
+@numba.njit(cache=True)
+def _all_finite(a: np.ndarray) -> bool:
+    """Whether every entry of the 1-D or 2-D float64 array ``a`` is finite (one compiled pass,
+    without the temporaries of ``np.isfinite(a).all()``)."""
+    for v in a.flat:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
 def observation_size(n_links: int) -> int:
     """Length of the observation vector for N links: ``5 N + 6``."""
     return 5 * n_links + 6
@@ -280,6 +290,22 @@ class ArmTask:
         q = rng.uniform(init.q_low, init.q_high)
         dq = rng.uniform(init.dq_low, init.dq_high) if init.has_velocity else None
         return q, dq
+
+    def sample_initial_states(self, rngs: list[np.random.Generator]) -> np.ndarray:
+        """Initial states (len(rngs), 4N) drawn from Init, the i-th exactly as
+        :meth:`sample_initial` with ``rngs[i]`` draws it, then built in one batched call.
+
+        ``Generator.uniform(low, high)`` is ``low + (high - low) * u`` with ``u`` the generator's
+        next doubles in order (NumPy's definition), so one ``random`` call per generator gives
+        the same numbers as the two ``uniform`` calls of :meth:`sample_initial`.
+        """
+        init = self.scenario.init
+        n = self.n_links
+        k = 2 * n if init.has_velocity else n
+        u = np.array([rng.random(k) for rng in rngs]).reshape(len(rngs), k)
+        q = init.q_low + (init.q_high - init.q_low) * u[:, :n]
+        dq = init.dq_low + (init.dq_high - init.dq_low) * u[:, n:] if init.has_velocity else None
+        return self.scenario.initial_state(q, dq)
 
     def reset_rows(self, rows: np.ndarray, x0: np.ndarray) -> None:
         """Start arms ``rows`` from states ``x0`` (len(rows), 4N)."""

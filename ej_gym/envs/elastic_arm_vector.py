@@ -12,7 +12,8 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
+from ej_gym.envs import task_kernels as _tk
+from ej_gym.envs.core import ArmTask, RewardWeights, _all_finite, observation_bounds
 from ej_gym.envs.elastic_arm import _check_task_arguments, _real_array, resolve_scenario
 from ej_gym.params import ArmParameters
 from ej_gym.scenario import Scenario
@@ -169,25 +170,38 @@ class ElasticArmVectorEnv(VectorEnv):
         shape = (self.num_envs, self.scenario.n_links)
         if a.shape != shape:
             raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
-        if not np.all(np.isfinite(a)):
+        if not _all_finite(a):
             raise ValueError("actions: must be finite")
-        resetting = self._needs_reset.copy()
-        if np.any(resetting):
+        resetting = self._needs_reset
+        any_reset = bool(resetting.any())
+        if any_reset:
             a = a.copy()
             a[resetting] = 0.0
-        out = self._task.step(a)
-        reward = out.pop("reward")
-        terminated = out.pop("terminated")
-        truncated = out.pop("truncated")
-        if np.any(resetting):
+        task = self._task
+        stats, v, failure = task.step_raw(a)
+        reward = stats[:, _tk.S_REWARD].copy()
+        terminated = stats[:, _tk.S_TERMINATED] > 0.5
+        truncated = stats[:, _tk.S_TRUNCATED] > 0.5
+        info = {
+            "collision": stats[:, _tk.S_COLLISION] > 0.5,
+            "in_goal": stats[:, _tk.S_IN_GOAL] > 0.5,
+            "min_clearance": stats[:, _tk.S_MIN_CLEARANCE].copy(),
+            "peak_torque": stats[:, _tk.S_PEAK_TORQUE].copy(),
+            "numerical_failure": failure.copy(),
+            "v": v.copy(),
+            "reward_progress": stats[:, _tk.S_PROGRESS].copy(),
+            "reward_success": stats[:, _tk.S_SUCCESS].copy(),
+            "reward_collision": stats[:, _tk.S_COLLISION_PENALTY].copy(),
+            "reward_action": stats[:, _tk.S_ACTION_PENALTY].copy(),
+        }
+        if any_reset:
             rows = np.flatnonzero(resetting)
-            self._task.reset_rows(rows, self._sample(rows))
+            task.reset_rows(rows, self._sample(rows))
             reward[rows] = 0.0
             terminated[rows] = False
             truncated[rows] = False
         self._needs_reset = terminated | truncated
-        obs = self._task.observe()
-        return obs, reward, terminated, truncated, self._with_masks(out, ~resetting)
+        return task.observe(), reward, terminated, truncated, self._with_masks(info, ~resetting)
 
     @property
     def task(self) -> ArmTask:
@@ -197,10 +211,7 @@ class ElasticArmVectorEnv(VectorEnv):
     def _sample(self, rows: np.ndarray) -> np.ndarray:
         """Initial states (len(rows), 4N), arm i drawing from its own generator exactly as a
         single env's reset does; the states are then built in one batched call."""
-        draws = [self._task.sample_initial(self._rngs[i]) for i in rows]
-        q = np.array([d[0] for d in draws])
-        dq = None if draws[0][1] is None else np.array([d[1] for d in draws])
-        return self.scenario.initial_state(q, dq)
+        return self._task.sample_initial_states([self._rngs[i] for i in rows])
 
     @staticmethod
     def _with_masks(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:

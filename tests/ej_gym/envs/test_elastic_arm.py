@@ -3,6 +3,7 @@ equivalence, plant vs exact agreement, rendering and every bad-input path."""
 
 from __future__ import annotations
 
+import dataclasses
 import pickle
 import warnings
 
@@ -382,3 +383,24 @@ def test_vector_env_bad_inputs():
         ElasticArmVectorEnv(num_envs=0)
     with pytest.raises(ValueError, match="seed: expected 2 seeds"):
         venv.reset(seed=[1, 2, 3])
+
+
+def test_vector_env_autoreset_draws_the_single_envs_next_start():
+    """An arm's autoreset start is the one its single env draws on ``reset()`` (same generator,
+    continued), for a rest Init and for one with velocities."""
+    from ej_gym.scenario import load_scenario
+
+    base = load_scenario("paper-5r")
+    init = dataclasses.replace(base.init, dq_low=-0.1 * np.ones(5), dq_high=0.2 * np.ones(5))
+    for sc in (base, dataclasses.replace(base, init=init)):
+        venv = ElasticArmVectorEnv(num_envs=3, scenario=sc, t_max=0.06)
+        singles = [ElasticArmEnv(scenario=sc, t_max=0.06) for _ in range(3)]
+        venv.reset(seed=5)
+        for i, e in enumerate(singles):
+            e.reset(seed=5 + i)
+        for _ in range(2):  # two episodes of 3 steps, then the autoreset step
+            for _ in range(3):
+                venv.step(np.zeros((3, 5), dtype=np.float32))
+            obs = venv.step(np.zeros((3, 5), dtype=np.float32))[0]
+            expected = np.array([e.reset()[0] for e in singles])
+            np.testing.assert_array_equal(obs, expected)
