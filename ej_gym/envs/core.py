@@ -84,16 +84,6 @@ def certificate_reward(weights: RewardWeights, valid: bool, delta: float) -> flo
 
 
 @numba.njit(cache=True)
-def _all_within(a: np.ndarray, bound: float) -> bool:
-    """Whether every entry of the 2-D array ``a`` has ``|a| < bound`` (False at NaN or inf)."""
-    for i in range(a.shape[0]):
-        for j in range(a.shape[1]):
-            if not abs(a[i, j]) < bound:
-                return False
-    return True
-
-
-@numba.njit(cache=True)
 def _all_finite(a: np.ndarray) -> bool:
     """Whether every entry of the 1-D or 2-D float64 array ``a`` is finite (one compiled pass,
     without the temporaries of ``np.isfinite(a).all()``)."""
@@ -351,7 +341,8 @@ class ArmTask:
         Returns arrays (B,) ``reward, terminated, truncated, collision, in_goal, min_clearance,
         peak_torque, numerical_failure`` and ``v`` (B, N) (the physical input applied, rad/s^4),
         plus the reward terms ``reward_progress, reward_success, reward_collision,
-        reward_action``. The caller has validated ``action`` (finite, right shape).
+        reward_action``. The caller has checked the shape of ``action``; a non-finite action raises
+        ``ValueError`` (see :meth:`step_raw`).
         """
         stats, v, failure = self.step_raw(action)
         return {
@@ -370,27 +361,36 @@ class ArmTask:
             "reward_action": stats[:, _tk.S_ACTION_PENALTY].copy(),
         }
 
-    def step_raw(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step_raw(
+        self, action: np.ndarray, name: str = "action"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`step` without packaging: ``(stats (B, N_STATS), v (B, N), failure (B,))``, the
         columns of ``stats`` named by ``task_kernels.S_*``; the observation is left in
-        :attr:`obs`. The arrays are reused by the next call."""
+        :attr:`obs`. The arrays are reused by the next call.
+
+        Raises:
+            ValueError: ``"<name>: must be finite"`` when some action is NaN or infinite (the
+                compiled step checks them before it changes anything).
+        """
         if self.simulation == "exact":
             kernel, lead = self._kernel(_tk.exact_task_step_rows, _tk.exact_task_step_parallel)
-            np.copyto(self._xi_start, self.xi)
-            kernel(
+            a = np.ascontiguousarray(action, dtype=np.float64)
+            n_bad = kernel(
                 *lead,
-                self.xi, self.joints, self.clear, self.margin, self.steps,
-                np.ascontiguousarray(action, dtype=np.float64), self.action_scale, self._sub_phi,
-                self._sub_gamma, self._lengths, self._hw, self._table, self._verts, self._gkind,
-                self._gdata, self._gverts, self.arm.model, self._K, self.track_torque,
+                self.xi, self.joints, self.clear, self.margin, self.steps, a, self.action_scale,
+                self._sub_phi, self._sub_gamma, self._lengths, self._hw, self._table, self._verts,
+                self._gkind, self._gdata, self._gverts, self.arm.model, self._K, self.track_torque,
                 self._weights, self._limits, self.goal_point, self.obs, self._stats, self._v,
                 self._torque_m, self._torque_c0, self._torque_c1, self._torque_valid,
-                self._goal_steps,
+                self._goal_steps, self.collision, self._xi_start,
             )  # fmt: skip
-            self.collision[:] = self._stats[:, _tk.S_COLLISION] > 0.5
-            if not _all_within(self.xi, _tk.XI_BOUND):  # one pass: NaN, inf or |xi| >= 1e6
+            if n_bad < 0:
+                raise ValueError(f"{name}: must be finite, got {np.asarray(action)}")
+            if n_bad:  # some |xi| >= XI_BOUND, inf or NaN
                 return self._stats, self._v, self._exact_failures()
             return self._stats, self._v, self._no_failure
+        if not _all_finite(np.ascontiguousarray(action, dtype=np.float64)):
+            raise ValueError(f"{name}: must be finite, got {np.asarray(action)}")
         return self._plant_step_raw(action)
 
     def _exact_failures(self) -> np.ndarray:
@@ -450,7 +450,9 @@ class ArmTask:
     def _kernel(self, serial: Any, parallel: Any) -> tuple[Any, tuple[int, ...]]:
         """The serial kernel for small batches, the chunked parallel one from
         :data:`PARALLEL_MIN_ARMS` arms on (same arithmetic per arm, so the same transitions)."""
-        if self.num_arms >= PARALLEL_MIN_ARMS and numba.get_num_threads() > 1:
+        if self.num_arms < PARALLEL_MIN_ARMS:
+            return serial, (0, self.num_arms)
+        if numba.get_num_threads() > 1:
             chunks = min(self.num_arms, 4 * numba.get_num_threads())
             return parallel, (chunks,)
         return serial, (0, self.num_arms)

@@ -319,9 +319,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         n = self.scenario.n_links
         if a.shape != (n,):
             raise ValueError(f"action: must have shape ({n},), got {np.shape(action)}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action: must be finite, got {a}")
-        stats, v, failure = self._task.step_raw(a[None, :])
+        stats, v, failure = self._task.step_raw(a[None, :])  # raises on a non-finite action
         row = stats[0].tolist()
         self._trail.append(self._task.joints[0, -1].copy())
         info = {

@@ -170,15 +170,15 @@ class ElasticArmVectorEnv(VectorEnv):
         shape = (self.num_envs, self.scenario.n_links)
         if a.shape != shape:
             raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
-        if not _all_finite(a):
-            raise ValueError("actions: must be finite")
         resetting = self._needs_reset
         any_reset = bool(resetting.any())
         if any_reset:
             a = a.copy()
-            a[resetting] = 0.0
+            a[resetting] = 0.0  # (a non-finite action there still raises, as before)
+            if not _all_finite(np.ascontiguousarray(actions, dtype=np.float64)):
+                raise ValueError("actions: must be finite")
         task = self._task
-        stats, v, failure = task.step_raw(a)
+        stats, v, failure = task.step_raw(a, "actions")
         reward = stats[:, _tk.S_REWARD].copy()
         terminated = stats[:, _tk.S_TERMINATED] > 0.5
         truncated = stats[:, _tk.S_TRUNCATED] > 0.5

@@ -474,6 +474,8 @@ def exact_task_step_rows(
     torque_c1,
     torque_valid,
     goal_steps,
+    collision,
+    xi_start,
 ):
     """The whole exact-mode transition of B arms in one call (the env's hot path).
 
@@ -492,6 +494,13 @@ def exact_task_step_rows(
             ``M w`` changes with the new ``v``). An arm whose ``torque_valid`` is False (after a
             reset) computes them afresh.
         goal_steps: (B,) int64, consecutive periods ending in the Goal (see ``_finish``).
+        collision: (B,) bool, written: whether the period collided.
+        xi_start: (B, 4N), written: ``xi`` at the period's start.
+
+    Returns:
+        -1 when some action of the arms ``lo:hi`` is not finite (then nothing is changed),
+        else the number of arms with an entry of the new ``xi`` not below :data:`XI_BOUND` in
+        magnitude (NaN included; the caller checks those, ``ArmTask._exact_failures``).
 
     Only the arms ``lo:hi`` are advanced (the parallel kernel splits the batch). Rows are
     indexed in place (no per-arm array views: each costs reference counting at N = 5).
@@ -503,8 +512,13 @@ def exact_task_step_rows(
     xn = np.empty(4 * n)
     w = np.empty(n)
     T = np.empty((11, n))
+    for b in range(lo, hi):
+        for i in range(n):
+            if not np.isfinite(action[b, i]):
+                return -1
     D, d, G, grav, ke, fq, fth, jr = _ak.unpack_model(model)
     lower = np.empty(table.shape[0])
+    n_bad = 0
     for b in range(lo, hi):
         asq = 0.0
         for i in range(n):
@@ -513,6 +527,7 @@ def exact_task_step_rows(
             v_out[b, i] = a * action_scale[i]
         for j in range(4 * n):
             xs[j] = xi[b, j]
+            xi_start[b, j] = xs[j]
         coll = False
         mc = np.inf
         new_margin = 0.0
@@ -550,10 +565,17 @@ def exact_task_step_rows(
                                  torque_c1, T)  # fmt: skip
                 peak = max(peak, torque_peak(torque_m, torque_c0, torque_c1, b, jr, ke, w, n, T))
             torque_valid[b] = True
+        within = True
         for j in range(4 * n):
             xi[b, j] = xn[j]
+            if not abs(xn[j]) < XI_BOUND:
+                within = False
+        if not within:
+            n_bad += 1
+        collision[b] = coll
         _finish(b, new_margin, coll, mc, peak, asq, False, xi, joints, clear, margin, steps,
                 weights, limits, goal_point, obs, stats, goal_steps)  # fmt: skip
+    return n_bad
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -589,12 +611,20 @@ def exact_task_step_parallel(
     torque_c1,
     torque_valid,
     goal_steps,
+    collision,
+    xi_start,
 ):
     """:func:`exact_task_step_rows` with the arms split into ``n_chunks`` contiguous chunks run on
-    numba's threads (each arm's arithmetic is the same as in the serial kernel)."""
-    nb = action.shape[0]
+    numba's threads (each arm's arithmetic is the same as in the serial kernel); the same
+    return value."""
+    nb, n = action.shape
+    for b in range(nb):
+        for i in range(n):
+            if not np.isfinite(action[b, i]):
+                return -1
+    n_bad = 0
     for c in prange(n_chunks):
-        exact_task_step_rows(
+        n_bad += exact_task_step_rows(
             c * nb // n_chunks,
             (c + 1) * nb // n_chunks,
             xi,
@@ -627,7 +657,10 @@ def exact_task_step_parallel(
             torque_c1,
             torque_valid,
             goal_steps,
+            collision,
+            xi_start,
         )
+    return n_bad
 
 
 @njit(**_JIT)
