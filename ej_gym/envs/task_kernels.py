@@ -296,6 +296,54 @@ def _evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, jo
     return collision, min_clear, margin
 
 
+@njit(**_JIT)
+def min_clearance(q, lengths, half_widths, table, verts, joints, lower, link_lower):
+    """The smallest link clearance (distance minus half-width, m) at link angles ``q`` (N,):
+    ``min_k clear_k`` of :func:`_evaluate_row`, bit for bit, without every link's distance.
+
+    Each link's clearance is bounded below by its obstacles' bounding-circle bounds (those of
+    :func:`link_distance`) minus its half-width; the link with the smallest bound is evaluated
+    first, and a link whose bound exceeds the smallest clearance found is skipped (its
+    clearance cannot be smaller, and the minimum does not depend on the order). The collision
+    test ``some clear_k <= 0`` is ``min_clearance <= 0``. Scratch: ``joints`` (N+1, 2),
+    ``lower`` (K,), ``link_lower`` (N,).
+    """
+    n = q.shape[0]
+    n_obst = table.shape[0]
+    phi = 0.0
+    joints[0, 0] = 0.0
+    joints[0, 1] = 0.0
+    for k in range(n):
+        phi += q[k]
+        joints[k + 1, 0] = joints[k, 0] + lengths[k] * np.cos(phi)
+        joints[k + 1, 1] = joints[k, 1] + lengths[k] * np.sin(phi)
+    first = 0
+    low = np.inf
+    for k in range(n):
+        ax = joints[k, 0]
+        ay = joints[k, 1]
+        bx = joints[k + 1, 0]
+        by = joints[k + 1, 1]
+        lb = np.inf
+        for o in range(n_obst):
+            lb = min(lb, np.sqrt(_pt_seg2(table[o, 3], table[o, 4], ax, ay, bx, by)) - table[o, 5])
+        link_lower[k] = lb - half_widths[k]
+        if link_lower[k] < low:
+            first = k
+            low = link_lower[k]
+    best = np.inf
+    for j in range(n):
+        k = first if j == 0 else (j - 1 if j <= first else j)
+        if j > 0 and link_lower[k] > best:
+            continue
+        dist = link_distance(joints[k, 0], joints[k, 1], joints[k + 1, 0], joints[k + 1, 1],
+                             table, verts, lower)  # fmt: skip
+        c = dist - half_widths[k]
+        if c < best:
+            best = c
+    return best
+
+
 # columns of the per-arm statistics written by the task-step kernels
 (
     S_REWARD,
@@ -518,6 +566,8 @@ def exact_task_step_rows(
                 return -1
     D, d, G, grav, ke, fq, fth, jr = _ak.unpack_model(model)
     lower = np.empty(table.shape[0])
+    js = np.empty((n + 1, 2))
+    link_lower = np.empty(n)
     n_bad = 0
     for b in range(lo, hi):
         asq = 0.0
@@ -540,12 +590,17 @@ def exact_task_step_rows(
                         acc += sub_phi[s, i, k, m] * xs[m * n + i]
                     xn[k * n + i] = acc
                 qs[i] = xn[i]
-            c, mcs, mg = _evaluate_row(
-                qs, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b, lower
-            )
+            if s < ns - 1:  # a sub-sample inside the period: its smallest clearance only
+                mcs = min_clearance(qs, lengths, half_widths, table, verts, js, lower, link_lower)
+                c = mcs <= 0.0
+            else:
+                c, mcs, mg = _evaluate_row(
+                    qs, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
+                    lower,
+                )  # fmt: skip
+                new_margin = mg
             coll = coll or c
             mc = min(mc, mcs)
-            new_margin = mg
         peak = np.nan
         if track_torque:
             # the start's terms are cached from the previous period's end (the same state)

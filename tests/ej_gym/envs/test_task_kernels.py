@@ -123,3 +123,51 @@ def test_torque_terms_give_the_linearizing_torque(name):
         np.testing.assert_allclose(u, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
         peak = tk.torque_peak(m, c0, c1, 0, jr, ke, w, n, scratch)
         assert peak == pytest.approx(np.abs(ref).max(), rel=1e-9)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 3])
+def test_step_min_clearance_and_collision_equal_geometry_at_every_sub_sample(substeps):
+    """``min_clearance`` and ``collision`` of a step are, bit for bit, the minimum over the
+    period's sub-samples of ``config_link_distances`` minus the half-widths (the kernel prunes
+    links inside the period; the reference evaluates every link), and the observation's
+    clearances are the period end's."""
+    sc = load_scenario("paper-5r")
+    n = sc.n_links
+    b = 64
+    task = ArmTask(sc, b, collision_substeps=substeps)
+    rng = np.random.default_rng(4)
+    q = np.array([task.sample_initial(rng)[0] for _ in range(b)])
+    task.reset_rows(np.arange(b), sc.initial_state(q, None))
+    world = sc.world
+    table = np.ascontiguousarray(world.table, dtype=np.float64)
+    verts = np.ascontiguousarray(world.vertices, dtype=np.float64)
+    taus = sc.control_period * np.arange(1, substeps + 1) / substeps
+    phi, gamma = sc.design.discretize(taus)
+    dist = np.empty(n)
+    idx = np.empty(n, dtype=np.int64)
+    collisions = 0
+    for _ in range(15):
+        act = rng.uniform(-1.0, 1.0, (b, n))
+        xi0 = task.xi.copy()
+        out = task.step(act)
+        v = out["v"]
+        for i in range(b):
+            blocks = xi0[i].reshape(4, n)  # rows q, dq, ddq, dddq
+            clears = []
+            for s in range(substeps):
+                xs = np.empty((4, n))  # the exact step, summed in the kernel's order
+                for j in range(n):
+                    for k in range(4):
+                        acc = gamma[s, j, k] * v[i, j]
+                        for m in range(4):
+                            acc += phi[s, j, k, m] * blocks[m, j]
+                        xs[k, j] = acc
+                joints = np.ascontiguousarray(sc.joint_positions(xs[0]), dtype=np.float64)
+                config_link_distances(joints, table, verts, dist, idx)
+                clears.append(dist - sc.link_half_widths)
+            np.testing.assert_array_equal(task.xi[i], xs.reshape(-1))
+            assert out["min_clearance"][i] == min(c.min() for c in clears)
+            assert out["collision"][i] == any((c <= 0).any() for c in clears)
+            np.testing.assert_array_equal(task.clear[i], clears[-1])
+            collisions += int(out["collision"][i])
+    assert collisions > 0
