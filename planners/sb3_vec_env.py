@@ -144,10 +144,8 @@ class SB3VecEnv(VecEnv):
         shape = (self.num_envs, self.scenario.n_links)
         if a.shape != shape:
             raise ValueError(f"actions: must have shape {shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions: must be finite")
         task = self._task
-        stats, v, failure = task.step_raw(a)
+        stats, v, failure = task.step_raw(a, "actions")  # raises on a non-finite action
         rewards = stats[:, _tk.S_REWARD].astype(np.float32)
         terminated = stats[:, _tk.S_TERMINATED] > 0.5
         truncated = stats[:, _tk.S_TRUNCATED] > 0.5
@@ -158,8 +156,7 @@ class SB3VecEnv(VecEnv):
             rows = np.flatnonzero(dones)
             for i in rows:
                 infos[i]["terminal_observation"] = obs[i].copy()
-            x0 = np.array([self._initial_state(int(i), None, {}) for i in rows])
-            task.reset_rows(rows, x0)
+            task.reset_rows(rows, task.sample_initial_states([self._rngs[i] for i in rows]))
             obs[rows] = task.obs[rows]
             for i, info in zip(rows, self._reset_info(rows), strict=True):
                 self.reset_infos[i] = info
@@ -312,28 +309,37 @@ class SB3VecEnv(VecEnv):
         terminated: np.ndarray,
         truncated: np.ndarray,
     ) -> list[dict[str, Any]]:
-        """One info dict per arm with the single env's keys and Python types."""
-        flags = (stats[:, [_tk.S_COLLISION, _tk.S_IN_GOAL]] > 0.5).tolist()
-        cols = stats[:, [_tk.S_MIN_CLEARANCE, _tk.S_PEAK_TORQUE, _tk.S_PROGRESS, _tk.S_SUCCESS,
-                         _tk.S_COLLISION_PENALTY, _tk.S_ACTION_PENALTY]].tolist()  # fmt: skip
-        fail = failure.tolist()
-        limit = (truncated & ~terminated).tolist()
-        vs = v.copy()
+        """One info dict per arm with the single env's keys and Python types (built from one
+        list per column: no per-arm indexing)."""
+        flags = stats[:, [_tk.S_COLLISION, _tk.S_IN_GOAL]] > 0.5
         return [
             {
-                "collision": f[0],
-                "in_goal": f[1],
-                "min_clearance": c[0],
-                "peak_torque": c[1],
+                "collision": c,
+                "in_goal": g,
+                "min_clearance": m,
+                "peak_torque": p,
                 "numerical_failure": nf,
-                "v": vs[i],
-                "reward_progress": c[2],
-                "reward_success": c[3],
-                "reward_collision": c[4],
-                "reward_action": c[5],
+                "v": vi,
+                "reward_progress": rp,
+                "reward_success": rs,
+                "reward_collision": rc,
+                "reward_action": ra,
                 "TimeLimit.truncated": tl,
             }
-            for i, (f, c, nf, tl) in enumerate(zip(flags, cols, fail, limit, strict=True))
+            for c, g, m, p, nf, vi, rp, rs, rc, ra, tl in zip(
+                flags[:, 0].tolist(),
+                flags[:, 1].tolist(),
+                stats[:, _tk.S_MIN_CLEARANCE].tolist(),
+                stats[:, _tk.S_PEAK_TORQUE].tolist(),
+                failure.tolist(),
+                list(v.copy()),
+                stats[:, _tk.S_PROGRESS].tolist(),
+                stats[:, _tk.S_SUCCESS].tolist(),
+                stats[:, _tk.S_COLLISION_PENALTY].tolist(),
+                stats[:, _tk.S_ACTION_PENALTY].tolist(),
+                (truncated & ~terminated).tolist(),
+                strict=True,
+            )
         ]
 
     def _arm_attr(self, name: str, i: int) -> Any:
