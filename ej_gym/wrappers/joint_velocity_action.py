@@ -9,7 +9,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["JointVelocityAction", "velocity_servo_gains"]
+__all__ = [
+    "JointVelocityAction",
+    "JointVelocityActionVector",
+    "VelocityServo",
+    "velocity_servo_gains",
+]
 
 
 def velocity_servo_gains(
@@ -48,6 +53,69 @@ def velocity_servo_gains(
         y = np.linalg.solve(np.eye(3) - closed[1:, 1:], gamma[i, 1:] * p**3)
         g[i] = p**3 / y[0]
     return F, g
+
+
+class VelocityServo:
+    """The servo of :class:`JointVelocityAction` for B arms at once (the single and the vector
+    wrapper both use it, so they map actions alike).
+
+    Args:
+        scenario: the task (its ``max_joint_speed``, ``action_scale`` and ``control_period``).
+        design: the :class:`~ej_gym.linear.LinearDesign` of the env.
+        servo_bandwidth: the servo's triple pole, rad/s, > 0.
+        speed_fraction: the largest target as a fraction of ``max_joint_speed``, in (0, 1].
+
+    Raises:
+        ValueError: a bad ``servo_bandwidth`` or ``speed_fraction`` (named).
+    """
+
+    def __init__(
+        self, scenario: Any, design: Any, servo_bandwidth: float = 8.0, speed_fraction: float = 1.0
+    ) -> None:
+        if not (isinstance(servo_bandwidth, int | float) and np.isfinite(servo_bandwidth)
+                and servo_bandwidth > 0):  # fmt: skip
+            raise ValueError(
+                f"JointVelocityAction: servo_bandwidth must be a finite number > 0 (rad/s), got "
+                f"{servo_bandwidth!r}"
+            )
+        if not (isinstance(speed_fraction, int | float) and 0 < speed_fraction <= 1):
+            raise ValueError(
+                f"JointVelocityAction: speed_fraction must be in (0, 1], got {speed_fraction!r}"
+            )
+        n = scenario.n_links
+        self.n_links = n
+        self.servo_bandwidth = float(servo_bandwidth)
+        self.speed_fraction = float(speed_fraction)
+        self.max_speed = self.speed_fraction * np.broadcast_to(
+            np.asarray(scenario.max_joint_speed, dtype=np.float64), (n,)
+        )
+        self.action_scale = np.broadcast_to(
+            np.asarray(scenario.action_scale, dtype=np.float64), (n,)
+        ).copy()
+        self.F, self.g = velocity_servo_gains(design, scenario.control_period, self.servo_bandwidth)
+
+    def targets(self, action: np.ndarray, name: str = "action") -> np.ndarray:
+        """Joint-velocity targets ``u`` (B, N), rad/s, of normalised actions (B, N).
+
+        Raises:
+            ValueError: ``"<name>: ..."`` for a wrong shape or a non-finite entry.
+        """
+        a = np.asarray(action, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != self.n_links:
+            raise ValueError(f"{name}: must have shape (B, {self.n_links}), got {np.shape(action)}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"{name}: must be finite, got {a}")
+        return np.clip(a, -1.0, 1.0) * self.max_speed
+
+    def inputs(self, xi: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """The servo's ``v`` (B, N), rad/s^4, at states ``xi`` (B, 4N) for targets ``u`` (B, N),
+        before the env's clipping to ``action_scale``."""
+        blocks = np.asarray(xi, dtype=np.float64).reshape(-1, 4, self.n_links)
+        return np.einsum("nk,bkn->bn", self.F, blocks) + self.g * np.asarray(targets)
+
+    def env_actions(self, xi: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """The env's normalised actions (B, N): ``clip(v / action_scale, -1, 1)``."""
+        return np.clip(self.inputs(xi, targets) / self.action_scale, -1.0, 1.0)
 
 
 class JointVelocityAction(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray],
@@ -107,56 +175,36 @@ class JointVelocityAction(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray],
                 "JointVelocityAction: env must be an ElasticArmEnv (needs unwrapped.scenario, "
                 f".design and .xi), got {type(base).__name__}"
             )
-        if not (isinstance(servo_bandwidth, int | float) and np.isfinite(servo_bandwidth)
-                and servo_bandwidth > 0):  # fmt: skip
-            raise ValueError(
-                f"JointVelocityAction: servo_bandwidth must be a finite number > 0 (rad/s), got "
-                f"{servo_bandwidth!r}"
-            )
-        if not (isinstance(speed_fraction, int | float) and 0 < speed_fraction <= 1):
-            raise ValueError(
-                f"JointVelocityAction: speed_fraction must be in (0, 1], got {speed_fraction!r}"
-            )
+        servo = VelocityServo(scenario, design, servo_bandwidth, speed_fraction)
         n = scenario.n_links
         self.scenario = scenario
         self.design = design
-        self.servo_bandwidth = float(servo_bandwidth)
-        self.speed_fraction = float(speed_fraction)
-        self.max_speed = self.speed_fraction * np.broadcast_to(
-            np.asarray(scenario.max_joint_speed, dtype=np.float64), (n,)
-        )
-        self.action_scale = np.broadcast_to(
-            np.asarray(scenario.action_scale, dtype=np.float64), (n,)
-        ).copy()
-        self._F, self._g = velocity_servo_gains(
-            design, scenario.control_period, self.servo_bandwidth
-        )
+        self.servo = servo
+        self.servo_bandwidth = servo.servo_bandwidth
+        self.speed_fraction = servo.speed_fraction
+        self.max_speed = servo.max_speed
+        self.action_scale = servo.action_scale
+        self._F, self._g = servo.F, servo.g
         self._n = n
         self._target = np.zeros(n)
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
 
     def target(self, action: np.ndarray) -> np.ndarray:
         """The joint-velocity target ``u`` (N,), rad/s, of a normalised action."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (self._n,):
+        if np.shape(action) != (self._n,):
             raise ValueError(f"action: must have shape ({self._n},), got {np.shape(action)}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action: must be finite, got {a}")
-        return np.clip(a, -1.0, 1.0) * self.max_speed
+        return self.servo.targets(np.asarray(action)[None, :])[0]
 
     def servo_input(self, xi: np.ndarray, target: np.ndarray) -> np.ndarray:
         """The servo's ``v`` (N,), rad/s^4, at state ``xi`` (4N,) for target ``u`` (N,), before
         the env's clipping to ``action_scale``."""
-        n = self._n
-        blocks = np.asarray(xi, dtype=np.float64).reshape(4, n)  # rows q, dq, ddq, dddq
-        return np.einsum("nk,kn->n", self._F, blocks) + self._g * np.asarray(target)
+        return self.servo.inputs(np.asarray(xi)[None, :], np.asarray(target)[None, :])[0]
 
     def action(self, action: np.ndarray) -> np.ndarray:
         """The env's normalised action for a velocity-target action (see the class docstring)."""
         u = self.target(action)
         self._target = u
-        v = self.servo_input(self.env.unwrapped.xi, u)
-        return np.clip(v / self.action_scale, -1.0, 1.0)
+        return self.servo.env_actions(self.env.unwrapped.xi[None, :], u[None, :])[0]
 
     def step(
         self, action: np.ndarray
@@ -164,4 +212,57 @@ class JointVelocityAction(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray],
         """Step the env with the servo's input; ``info["joint_velocity_target"]`` is ``u``."""
         obs, reward, terminated, truncated, info = self.env.step(self.action(action))
         info["joint_velocity_target"] = self._target.copy()
+        return obs, reward, terminated, truncated, info
+
+
+class JointVelocityActionVector(gym.vector.VectorActionWrapper):
+    """:class:`JointVelocityAction` for the native vector env
+    (:class:`~ej_gym.envs.ElasticArmVectorEnv`): actions (B, N) are joint-velocity targets, and
+    the same servo (:class:`VelocityServo`), evaluated at every arm's period-start state
+    ``task.xi``, turns them into the env's actions. Arm i's transitions equal those of a single
+    env in :class:`JointVelocityAction` given arm i's actions. ``info["joint_velocity_target"]``
+    (B, N) holds the targets (with its mask ``info["_joint_velocity_target"]``, as the env's
+    other keys).
+
+    Args:
+        env: an :class:`~ej_gym.envs.ElasticArmVectorEnv`, possibly wrapped.
+        servo_bandwidth, speed_fraction: as :class:`JointVelocityAction`'s.
+
+    Raises:
+        ValueError: an env without ``scenario``, ``design`` and ``task``; bad servo arguments;
+            at ``step``, actions of the wrong shape or non-finite (the state unchanged).
+    """
+
+    def __init__(
+        self, env: gym.vector.VectorEnv, *, servo_bandwidth: float = 8.0,
+        speed_fraction: float = 1.0,
+    ) -> None:  # fmt: skip
+        super().__init__(env)
+        base = env.unwrapped
+        scenario = getattr(base, "scenario", None)
+        design = getattr(base, "design", None)
+        if scenario is None or design is None or not hasattr(base, "task"):
+            raise ValueError(
+                "JointVelocityActionVector: env must be an ElasticArmVectorEnv (needs "
+                f"unwrapped.scenario, .design and .task), got {type(base).__name__}"
+            )
+        self.servo = VelocityServo(scenario, design, servo_bandwidth, speed_fraction)
+        self._targets = np.zeros((base.num_envs, scenario.n_links))
+
+    def actions(self, actions: np.ndarray) -> np.ndarray:
+        """The env's actions (B, N) for velocity-target actions (B, N)."""
+        shape = (self.num_envs, self.servo.n_links)
+        if np.shape(actions) != shape:
+            raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
+        u = self.servo.targets(actions, "actions")
+        self._targets = u
+        return self.servo.env_actions(self.env.unwrapped.task.xi, u)
+
+    def step(self, actions: np.ndarray) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(self.actions(actions))
+        info["joint_velocity_target"] = self._targets.copy()
+        mask = info.get("_collision")
+        info["_joint_velocity_target"] = (
+            np.ones(self.num_envs, dtype=np.bool_) if mask is None else mask.copy()
+        )
         return obs, reward, terminated, truncated, info

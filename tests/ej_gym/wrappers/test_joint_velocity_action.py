@@ -151,3 +151,42 @@ def test_bad_arguments_and_actions(sc):
         env.step(np.full(sc.n_links, np.nan))
     np.testing.assert_array_equal(env.unwrapped.xi, before)
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (sc.n_links,), np.float32)
+
+
+def test_vector_wrapper_equals_single_wrapped_envs():
+    """Arm i of JointVelocityActionVector(ElasticArmVectorEnv) makes the transitions of a single
+    env in JointVelocityAction given arm i's actions (until its episode ends)."""
+    from ej_gym.envs import ElasticArmVectorEnv
+    from ej_gym.wrappers import JointVelocityActionVector
+
+    b = 4
+    venv = JointVelocityActionVector(ElasticArmVectorEnv(b), servo_bandwidth=6.0)
+    singles = [JointVelocityAction(ElasticArmEnv(), servo_bandwidth=6.0) for _ in range(b)]
+    vobs, _ = venv.reset(seed=3)
+    for i, e in enumerate(singles):
+        np.testing.assert_array_equal(e.reset(seed=3 + i)[0], vobs[i])
+    rng = np.random.default_rng(0)
+    done = np.zeros(b, dtype=bool)
+    for _ in range(40):
+        acts = rng.uniform(-1, 1, (b, 5)).astype(np.float32)
+        vobs, vr, vterm, vtrunc, vinfo = venv.step(acts)
+        for i, e in enumerate(singles):
+            if done[i]:
+                continue
+            o, r, term, trunc, info = e.step(acts[i])
+            np.testing.assert_array_equal(vobs[i], o)
+            assert vr[i] == r and vterm[i] == term and vtrunc[i] == trunc
+            np.testing.assert_array_equal(vinfo["v"][i], info["v"])
+            np.testing.assert_array_equal(
+                vinfo["joint_velocity_target"][i], info["joint_velocity_target"]
+            )
+            done[i] = term or trunc
+    assert vinfo["_joint_velocity_target"].shape == (b,)
+    before = venv.unwrapped.task.xi.copy()
+    with pytest.raises(ValueError, match="actions: must be finite"):
+        venv.step(np.full((b, 5), np.nan))
+    with pytest.raises(ValueError, match="actions: must have shape"):
+        venv.step(np.zeros((b + 1, 5)))
+    np.testing.assert_array_equal(venv.unwrapped.task.xi, before)
+    with pytest.raises(ValueError, match="ElasticArmVectorEnv"):
+        JointVelocityActionVector(gym.make_vec("CartPole-v1", num_envs=2))
