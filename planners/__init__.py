@@ -25,6 +25,7 @@ __all__ = [
     "KinodynamicDemonstrator",
     "OMPLDemonstrator",
     "PolicyDemonstrator",
+    "SB3JointVelocityAction",
     "SB3VecEnv",
     "control_planner_names",
     "geometric_planner_names",
@@ -37,6 +38,7 @@ _LAZY = {
     "control_planner_names": "planners.ompl_control",
     "PolicyDemonstrator": "planners.policy",
     "SB3VecEnv": "planners.sb3_vec_env",
+    "SB3JointVelocityAction": "planners.sb3_vec_env",
 }
 
 

@@ -27,11 +27,13 @@ from ej_gym.demonstrator import Demonstration
 from ej_gym.scenario import Scenario, load_scenario
 
 __all__ = [
+    "ACTION_WRAPPER_ATTRIBUTE",
     "ALGORITHMS",
     "ENV_ID",
     "SHIPPED_POLICIES",
     "PolicyDemonstrator",
     "Rollouts",
+    "action_wrapper_of",
     "algorithm_class",
     "algorithm_of",
     "load_policy",
@@ -50,6 +52,13 @@ _POLICY_DIR = Path(__file__).resolve().parent / "policies"
 
 SHIPPED_POLICIES: dict[str, str] = {"paper-5r": "paper-5r-ppo.zip"}
 """Scenario name -> file name (in ``planners/policies/``) of the policy shipped for it."""
+
+ACTION_WRAPPER_ATTRIBUTE = "ej_gym_action_wrapper"
+"""Name of the model attribute (saved with the model by SB3's ``save``) that records the action
+wrapper a policy was trained in: ``{"name": "JointVelocityAction", "servo_bandwidth": ...,
+"speed_fraction": ...}``, or absent / None for the env's own action (the input ``v``)."""
+
+_ACTION_WRAPPERS = ("JointVelocityAction",)
 
 # module of the saved policy class -> algorithm (SB3 writes it into the zip's "data" JSON)
 _POLICY_MODULES = {
@@ -115,6 +124,36 @@ def algorithm_class(name: str) -> Any:
     if name not in classes:
         raise ValueError(f"algorithm: must be one of {', '.join(ALGORITHMS)}, got {name!r}")
     return classes[name]
+
+
+def action_wrapper_of(model: Any) -> dict[str, Any] | None:
+    """The action wrapper ``model`` was trained in (its :data:`ACTION_WRAPPER_ATTRIBUTE`), as
+    ``{"name": ..., **keywords}``, or None (the env's own action).
+
+    Raises:
+        ValueError: an unknown wrapper name or malformed record.
+    """
+    record = getattr(model, ACTION_WRAPPER_ATTRIBUTE, None)
+    if record is None:
+        return None
+    if not isinstance(record, dict) or record.get("name") not in _ACTION_WRAPPERS:
+        raise ValueError(
+            f"policy: {ACTION_WRAPPER_ATTRIBUTE} must be None or a dict with name in "
+            f"{list(_ACTION_WRAPPERS)}, got {record!r}"
+        )
+    return dict(record)
+
+
+def _servo(model: Any, scenario: Scenario) -> Any:
+    """The :class:`~ej_gym.wrappers.VelocityServo` of a policy trained in
+    ``JointVelocityAction``, or None."""
+    record = action_wrapper_of(model)
+    if record is None:
+        return None
+    from ej_gym.wrappers import VelocityServo
+
+    kwargs = {k: v for k, v in record.items() if k != "name"}
+    return VelocityServo(scenario, scenario.design, **kwargs)
 
 
 def check_spaces(model: Any, scenario: Scenario) -> None:
@@ -233,6 +272,11 @@ def policy_rollouts(
         n_episodes: number of episodes when ``x0`` is None.
         seed: base seed of the Init draws.
         env_kwargs: further ``gym.make`` keywords (``simulation`` must stay ``"exact"``).
+
+    A policy trained in :class:`~ej_gym.wrappers.JointVelocityAction` (recorded in its
+    :data:`ACTION_WRAPPER_ATTRIBUTE`, see :func:`action_wrapper_of`) acts through the same servo:
+    its actions are joint-velocity targets, mapped to the env's actions at every period's start
+    state exactly as the wrapper does; ``v`` is still what the env applied.
     """
     import gymnasium as gym
 
@@ -268,9 +312,12 @@ def policy_rollouts(
     collided = np.zeros(b, dtype=bool)
     length = np.full(b, steps, dtype=np.int64)
     returns = np.zeros(b)
+    servo = _servo(model, scenario)
     for k in range(steps):
         actions, _ = model.predict(obs, deterministic=True)
         actions = np.asarray(actions, dtype=np.float64).reshape(b, n)
+        if servo is not None:  # velocity targets -> the env's actions, at each period's start
+            actions = servo.env_actions(xi[:, k], servo.targets(actions))
         for i, env in enumerate(envs):
             o, r, term, trunc, info = env.step(actions[i])
             obs[i] = o

@@ -16,13 +16,18 @@ from typing import Any
 
 import numpy as np
 from gymnasium.utils import seeding
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvStepReturn,
+    VecEnvWrapper,
+)
 
 from ej_gym.envs import task_kernels as _tk
 from ej_gym.envs.elastic_arm import ElasticArmEnv
 from ej_gym.envs.elastic_arm_vector import ElasticArmVectorEnv
 
-__all__ = ["SB3VecEnv"]
+__all__ = ["SB3JointVelocityAction", "SB3VecEnv"]
 
 _RENDER_MODES = (None, "rgb_array")
 _RESET_OPTIONS = ("x0", "q0", "dq0")
@@ -370,3 +375,52 @@ class SB3VecEnv(VecEnv):
             task.xi[i, : self.scenario.n_links],
             info_text=[f"arm {i}", f"t = {t:.2f} s", f"goal margin = {task.margin[i]:.3f}"],
         )
+
+
+class SB3JointVelocityAction(VecEnvWrapper):
+    """:class:`~ej_gym.wrappers.JointVelocityAction` for :class:`SB3VecEnv`: the actions (B, N)
+    are joint-velocity targets, turned into the arms' actions by the same servo
+    (:class:`~ej_gym.wrappers.VelocityServo`) at every arm's period-start state; each arm's
+    transitions equal a ``DummyVecEnv`` env's in ``JointVelocityAction``.
+    ``infos[i]["joint_velocity_target"]`` holds arm i's target, rad/s.
+
+    Args:
+        venv: an :class:`SB3VecEnv` (possibly in SB3 wrappers that keep its actions, such as
+            ``VecMonitor``; put ``VecNormalize`` outside this wrapper).
+        servo_bandwidth, speed_fraction: as ``JointVelocityAction``'s.
+
+    Raises:
+        ValueError: ``venv`` not over an :class:`SB3VecEnv`; bad servo arguments; at ``step``,
+            actions of the wrong shape or non-finite.
+    """
+
+    def __init__(
+        self, venv: VecEnv, *, servo_bandwidth: float = 8.0, speed_fraction: float = 1.0
+    ) -> None:
+        from ej_gym.wrappers import VelocityServo
+
+        base = venv.unwrapped
+        if not isinstance(base, SB3VecEnv):
+            raise ValueError(
+                f"SB3JointVelocityAction: venv must be over an SB3VecEnv, got {type(base).__name__}"
+            )
+        super().__init__(venv)
+        self._base = base
+        self.servo = VelocityServo(base.scenario, base.design, servo_bandwidth, speed_fraction)
+        self._targets = np.zeros((self.num_envs, base.scenario.n_links))
+
+    def reset(self) -> np.ndarray:
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        shape = (self.num_envs, self.servo.n_links)
+        if np.shape(actions) != shape:
+            raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
+        self._targets = self.servo.targets(actions, "actions")
+        self.venv.step_async(self.servo.env_actions(self._base.task.xi, self._targets))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info, u in zip(infos, self._targets.copy(), strict=True):
+            info["joint_velocity_target"] = u
+        return obs, rewards, dones, infos

@@ -50,7 +50,14 @@ from typing import Any
 import numpy as np
 
 from ej_gym.scenario import Scenario, load_scenario
-from planners.policy import ALGORITHMS, ENV_ID, check_spaces, policy_rollouts
+from planners.policy import (
+    ACTION_WRAPPER_ATTRIBUTE,
+    ALGORITHMS,
+    ENV_ID,
+    action_wrapper_of,
+    check_spaces,
+    policy_rollouts,
+)
 
 __all__ = [
     "CertifiedEvalCallback",
@@ -152,6 +159,12 @@ class TrainingConfig:
         final_eval_episodes: episodes of the final evaluation.
         checkpoint_freq: RL steps between checkpoints (0: none).
         imitation: the imitation stage, or None.
+        joint_velocity: train in :class:`~ej_gym.wrappers.JointVelocityAction` (the action a
+            joint-velocity target, a servo making ``v``) with these keywords
+            (``servo_bandwidth``, ``speed_fraction``; ``{}`` for the defaults), or None for the
+            env's own action. Recorded in the saved model
+            (:data:`~planners.policy.ACTION_WRAPPER_ATTRIBUTE`), so evaluations and
+            :class:`~planners.policy.PolicyDemonstrator` apply the policy through the same servo.
         init_model: start from this saved model (same algorithm; e.g. the shipped policy, to
             fine-tune it with RL) instead of a fresh one; ``net_arch`` and ``log_std_init`` are
             then the file's.
@@ -174,6 +187,7 @@ class TrainingConfig:
     final_eval_episodes: int = 200
     checkpoint_freq: int = 0
     imitation: ImitationConfig | None = None
+    joint_velocity: dict[str, float] | None = None
     init_model: str | None = None
     reproduce: str = ""
 
@@ -208,6 +222,23 @@ class TrainingConfig:
             raise ValueError("env_kwargs.scenario: give the scenario as the scenario field")
         if isinstance(self.imitation, dict):
             object.__setattr__(self, "imitation", ImitationConfig(**_tuples(self.imitation)))
+        if self.joint_velocity is not None:
+            if not isinstance(self.joint_velocity, dict):
+                raise ValueError(
+                    f"joint_velocity: must be a table of JointVelocityAction keywords or None, got "
+                    f"{self.joint_velocity!r}"
+                )
+            unknown = set(self.joint_velocity) - {"servo_bandwidth", "speed_fraction"}
+            if unknown:
+                raise ValueError(
+                    f"joint_velocity: unknown key(s) {sorted(unknown)}; known "
+                    "['servo_bandwidth', 'speed_fraction']"
+                )
+            if self.imitation is not None:
+                raise ValueError(
+                    "joint_velocity: the imitation stage teaches the env's own action; use one "
+                    "or the other"
+                )
 
     def replace(self, **changes: Any) -> TrainingConfig:
         """A copy with fields changed."""
@@ -290,24 +321,39 @@ def make_train_env(config: TrainingConfig, scenario: Scenario | None = None) -> 
     if isinstance(weights, dict):
         weights = RewardWeights(**weights)
     certify = weights is not None and weights.certificate > 0.0
+    jv = config.joint_velocity
     if config.vec_env == "native" and not certify:
         from stable_baselines3.common.vec_env import VecMonitor
 
-        from planners.sb3_vec_env import SB3VecEnv
+        from planners.sb3_vec_env import SB3JointVelocityAction, SB3VecEnv
 
-        env = VecMonitor(SB3VecEnv(config.n_envs, **env_kwargs))
-        env.seed(config.seed)
+        base = SB3VecEnv(config.n_envs, **env_kwargs)
+        base.seed(config.seed)
+        env = VecMonitor(base if jv is None else SB3JointVelocityAction(base, **jv))
         return env
     from stable_baselines3.common.env_util import make_vec_env
 
     wrapper: dict[str, Any] = {}
-    if certify:
-        from ej_gym.wrappers import CertifyRollouts
-
-        wrapper = {"wrapper_class": CertifyRollouts, "wrapper_kwargs": {"coverage": _Discard()}}
+    if certify or jv is not None:
+        wrapper = {
+            "wrapper_class": _wrap_single,
+            "wrapper_kwargs": {"joint_velocity": jv, "certify": certify},
+        }
     return make_vec_env(
         ENV_ID, n_envs=config.n_envs, seed=config.seed, env_kwargs=env_kwargs, **wrapper
     )
+
+
+def _wrap_single(env: Any, joint_velocity: dict[str, float] | None, certify: bool) -> Any:
+    """A training env in ``JointVelocityAction`` and/or ``CertifyRollouts`` (the certificate is
+    of the ``v`` the env applied, in either order)."""
+    from ej_gym.wrappers import CertifyRollouts, JointVelocityAction
+
+    if joint_velocity is not None:
+        env = JointVelocityAction(env, **joint_velocity)
+    if certify:
+        env = CertifyRollouts(env, coverage=_Discard())
+    return env
 
 
 class _Discard:
@@ -838,9 +884,18 @@ def train(
             config.init_model, env=env, device="cpu", **config.algo_kwargs
         )
         check_spaces(model, sc)
+        trained_in = action_wrapper_of(model)
+        if (trained_in is None) != (config.joint_velocity is None):
+            raise ValueError(
+                f"init_model: trained with action wrapper {trained_in!r}, the config's "
+                f"joint_velocity is {config.joint_velocity!r}"
+            )
         model.set_random_seed(config.seed)
     else:
         model = make_model(config, env)
+    if config.joint_velocity is not None:
+        setattr(model, ACTION_WRAPPER_ATTRIBUTE, {"name": "JointVelocityAction",
+                                                  **config.joint_velocity})  # fmt: skip
     formats = ["csv"] + (["tensorboard"] if tensorboard else [])
     logger = configure(str(out / "logs"), formats)
     model.set_logger(logger)

@@ -230,3 +230,55 @@ def test_format_delta_never_prints_nan():
 
     assert format_delta(float("nan")) == "n/a (none certified)"
     assert format_delta(0.012345) == "0.01235"
+
+
+def test_joint_velocity_training_is_applied_through_the_servo(tmp_path):
+    """A policy trained in JointVelocityAction records it in the saved model; its rollouts (the
+    demonstrator's and the evaluation's) map its actions through the same servo, so they equal a
+    single env in JointVelocityAction driven by the policy; the native and the dummy training
+    envs make the same transitions."""
+    import gymnasium as gym
+
+    from ej_gym.wrappers import JointVelocityAction
+    from planners.policy import ACTION_WRAPPER_ATTRIBUTE, action_wrapper_of, policy_rollouts
+
+    jv = {"servo_bandwidth": 6.0, "speed_fraction": 0.5}
+    config = TrainingConfig(
+        scenario="planar-2r", seed=2, total_timesteps=128, n_envs=2, net_arch=(16, 16),
+        algo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, eval_freq=0,
+        final_eval_episodes=2, joint_velocity=jv, env_kwargs={"t_max": 0.5},
+    )  # fmt: skip
+    native = make_train_env(config)
+    dummy = make_train_env(config.replace(vec_env="dummy"))
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        act = rng.uniform(-1, 1, (2, 2)).astype(np.float32)
+        oa, ra, da, ia = native.step(act)
+        ob, rb, db, ib = dummy.step(act)
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(da, db)
+        np.testing.assert_array_equal(
+            ia[0]["joint_velocity_target"], ib[0]["joint_velocity_target"]
+        )
+    res = train(config, tmp_path, progress=False, tensorboard=False, log=lambda _: None)
+    sc = load_scenario("planar-2r")
+    model = load_policy(res.model_path, sc)
+    assert action_wrapper_of(model) == {"name": "JointVelocityAction", **jv}
+    ro = policy_rollouts(model, sc, n_episodes=2, seed=7)
+    envs = [
+        JointVelocityAction(gym.make("ej_gym/ElasticArm-v0", scenario=sc).unwrapped, **jv)
+        for _ in range(2)
+    ]
+    obs = np.array([env.reset(seed=7 + i)[0] for i, env in enumerate(envs)])
+    for k in range(sc.max_steps):  # in lockstep, one batched policy call, as the rollouts
+        actions = model.predict(obs, deterministic=True)[0]
+        for i, env in enumerate(envs):
+            obs[i], _, _, _, info = env.step(actions[i])
+            np.testing.assert_array_equal(ro.v[i, k], info["v"])
+    setattr(model, ACTION_WRAPPER_ATTRIBUTE, {"name": "Other"})
+    with pytest.raises(ValueError, match=ACTION_WRAPPER_ATTRIBUTE):
+        action_wrapper_of(model)
+    with pytest.raises(ValueError, match="joint_velocity"):
+        TrainingConfig(joint_velocity={"bandwidth": 1.0})
