@@ -514,6 +514,30 @@ def _callback_base() -> type:
     return BaseCallback
 
 
+class RecordJointVelocityAction(_callback_base()):  # type: ignore[misc]
+    """SB3 callback that records, at the start of training, that the model acts through
+    :class:`~ej_gym.wrappers.JointVelocityAction` with these keywords
+    (:data:`~planners.policy.ACTION_WRAPPER_ATTRIBUTE`, saved with the model), so that
+    :func:`~planners.policy.policy_rollouts` and the demonstrator apply the same servo. For
+    training outside ``ej-gym train``, e.g. RL Zoo's ``callback`` hyperparameter
+    (``planners/hyperparams/ppo.yml``); give it the wrapper's keywords.
+    """
+
+    def __init__(self, servo_bandwidth: float = 8.0, speed_fraction: float = 1.0) -> None:
+        super().__init__()
+        self.record = {
+            "name": "JointVelocityAction",
+            "servo_bandwidth": float(servo_bandwidth),
+            "speed_fraction": float(speed_fraction),
+        }
+
+    def _on_training_start(self) -> None:
+        setattr(self.model, ACTION_WRAPPER_ATTRIBUTE, dict(self.record))
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class CertifiedEvalCallback(_callback_base()):  # type: ignore[misc]
     """SB3 callback: every ``eval_freq`` environment steps, :func:`evaluate_certified` the
     model and log success rate, mean delta and certified coverage (``eval/*`` keys).

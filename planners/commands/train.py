@@ -38,6 +38,10 @@ def run(args: argparse.Namespace) -> int:
         config = config.replace(imitation=None)
     elif args.imitation == "on" and config.imitation is None:
         config = config.replace(imitation=tr.ImitationConfig())
+    if args.action == "raw":
+        config = config.replace(joint_velocity=None)
+    elif args.action == "joint-velocity" and config.joint_velocity is None:
+        config = config.replace(joint_velocity={})
     if args.test:
         config = tr.smoke_config(config)
     out = args.out or (tempfile.mkdtemp(prefix="ej-gym-train-") if args.test else None)
@@ -45,8 +49,10 @@ def run(args: argparse.Namespace) -> int:
     stages = (["imitation"] if config.imitation else []) + (
         [f"{config.total_timesteps} RL steps"] if config.total_timesteps else []
     )
+    action = "raw v" if config.joint_velocity is None else "joint-velocity targets"
     print(f"ej-gym train: {config.algorithm.upper()} on {config.scenario}, seed {config.seed}, "
-          f"{config.n_envs} envs; stages: {', '.join(stages) or 'none'}; out {out}")  # fmt: skip
+          f"{config.n_envs} envs, actions {action}; stages: {', '.join(stages) or 'none'}; "
+          f"out {out}")  # fmt: skip
     tensorboard = {"auto": None, "on": True, "off": False}[args.tensorboard]
     res = tr.train(config, out, progress=not args.no_progress, tensorboard=tensorboard)
     f = res.final
@@ -99,6 +105,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     trn.add_argument(
         "--imitation", default="config", choices=["config", "on", "off"],
         help="imitation stage: as the config says, on (its defaults), off",
+    )  # fmt: skip
+    trn.add_argument(
+        "--action", default="config", choices=["config", "raw", "joint-velocity"],
+        help="the policy's action: as the config says, the env's input v (raw), or a "
+        "joint-velocity target through ej_gym.wrappers.JointVelocityAction (with --imitation off)",
     )  # fmt: skip
     trn.add_argument("--tensorboard", default="auto", choices=["auto", "on", "off"])
     trn.add_argument("--threads", type=positive_int, default=1, help="torch threads")

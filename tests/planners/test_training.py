@@ -282,3 +282,35 @@ def test_joint_velocity_training_is_applied_through_the_servo(tmp_path):
         action_wrapper_of(model)
     with pytest.raises(ValueError, match="joint_velocity"):
         TrainingConfig(joint_velocity={"bandwidth": 1.0})
+
+
+def test_rl_zoo_hyperparameter_file_builds_ppo_on_the_wrapped_env():
+    """planners/hyperparams/ppo.yml parses; its wrapper and callback name the same servo; its
+    keywords (as RL Zoo passes them) construct a PPO on the wrapped env, which learns a few
+    steps and records the wrapper for the demonstrator."""
+    import yaml
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from ej_gym.wrappers import JointVelocityAction
+    from planners.policy import action_wrapper_of
+    from planners.training import RecordJointVelocityAction
+
+    hp = yaml.safe_load((ROOT / "planners" / "hyperparams" / "ppo.yml").read_text())
+    h = dict(hp["ej_gym/ElasticArm-v0"])
+    ((wrapper_name, wrapper_kwargs),) = h.pop("env_wrapper")[0].items()
+    ((callback_name, callback_kwargs),) = h.pop("callback")[0].items()
+    assert wrapper_name == "ej_gym.wrappers.JointVelocityAction"
+    assert callback_name == "planners.training.RecordJointVelocityAction"
+    assert wrapper_kwargs == callback_kwargs
+    assert h.pop("n_envs") >= 1 and h.pop("n_timesteps") > 0
+    policy = h.pop("policy")
+    h["policy_kwargs"] = eval(h["policy_kwargs"], {"dict": dict})  # as the Zoo reads it
+    h.update(n_steps=32, batch_size=32, n_epochs=1)  # a few steps, not the file's budget
+    env = make_vec_env(
+        "ej_gym/ElasticArm-v0", n_envs=2, seed=0, wrapper_class=JointVelocityAction,
+        wrapper_kwargs=wrapper_kwargs,
+    )  # fmt: skip
+    model = PPO(policy, env, seed=0, device="cpu", **h)
+    model.learn(64, callback=RecordJointVelocityAction(**callback_kwargs))
+    assert action_wrapper_of(model) == {"name": "JointVelocityAction", **wrapper_kwargs}
