@@ -271,6 +271,11 @@ class ArmTask:
             dtype=np.float64,
         )
         self._goal_steps = np.zeros(b, dtype=np.int64)
+        self._exact_constants = _tk.pack_exact_constants(
+            self.action_scale, self._sub_phi, self._sub_gamma, self._lengths, self._hw,
+            self._table, self._verts, self._gkind, self._gdata, self._gverts, self.arm.model,
+            self._K, self.track_torque, self._weights, self._limits, self.goal_point,
+        )  # fmt: skip
 
     # -- resets -----------------------------------------------------------------------------
 
@@ -373,16 +378,13 @@ class ArmTask:
                 compiled step checks them before it changes anything).
         """
         if self.simulation == "exact":
-            kernel, lead = self._kernel(_tk.exact_task_step_rows, _tk.exact_task_step_parallel)
+            kernel, lead = self._kernel(_tk.exact_task_step, _tk.exact_task_step_chunked)
             a = np.ascontiguousarray(action, dtype=np.float64)
             n_bad = kernel(
-                *lead,
-                self.xi, self.joints, self.clear, self.margin, self.steps, a, self.action_scale,
-                self._sub_phi, self._sub_gamma, self._lengths, self._hw, self._table, self._verts,
-                self._gkind, self._gdata, self._gverts, self.arm.model, self._K, self.track_torque,
-                self._weights, self._limits, self.goal_point, self.obs, self._stats, self._v,
-                self._torque_m, self._torque_c0, self._torque_c1, self._torque_valid,
-                self._goal_steps, self.collision, self._xi_start,
+                *lead, self._exact_constants,
+                self.xi, self.joints, self.clear, self.margin, self.steps, a, self.obs,
+                self._stats, self._v, self._torque_m, self._torque_c0, self._torque_c1,
+                self._torque_valid, self._goal_steps, self.collision, self._xi_start,
             )  # fmt: skip
             if n_bad < 0:
                 raise ValueError(f"{name}: must be finite, got {np.asarray(action)}")

@@ -321,7 +321,8 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"action: must have shape ({n},), got {np.shape(action)}")
         stats, v, failure = self._task.step_raw(a[None, :])  # raises on a non-finite action
         row = stats[0].tolist()
-        self._trail.append(self._task.joints[0, -1].copy())
+        if self.render_mode is not None:  # the trail is drawn only by render()
+            self._trail.append(self._task.joints[0, -1].copy())
         info = {
             "collision": row[_tk.S_COLLISION] > 0.5,
             "in_goal": row[_tk.S_IN_GOAL] > 0.5,

@@ -718,6 +718,107 @@ def exact_task_step_parallel(
     return n_bad
 
 
+def pack_exact_constants(action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts,
+                         kind, gdata, gverts, model, K, track_torque, weights, limits,
+                         goal_point):  # fmt: skip
+    """The constant arguments of :func:`exact_task_step_rows` in one flat float64 array, for
+    :func:`exact_task_step` (one array to unbox per call instead of sixteen: numba's call
+    overhead is per argument, and at B = 1 it is a large part of a step)."""
+    n = lengths.shape[0]
+    ns = sub_phi.shape[0]
+    head = [n, ns, table.shape[0], verts.shape[0], gdata.shape[0], gverts.shape[0], kind,
+            1.0 if track_torque else 0.0]  # fmt: skip
+    arrays = (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, gdata,
+              gverts, model, K, weights, limits, goal_point)  # fmt: skip
+    parts = [np.asarray(head, dtype=np.float64)]
+    parts += [np.ascontiguousarray(a, dtype=np.float64).ravel() for a in arrays]
+    return np.concatenate(parts)
+
+
+@njit(**_JIT)
+def _unpack_exact_constants(c):
+    """Views of the arrays packed by :func:`pack_exact_constants`."""
+    n = int(c[0])
+    ns = int(c[1])
+    n_obst = int(c[2])
+    n_verts = int(c[3])
+    n_gdata = int(c[4])
+    n_gverts = int(c[5])
+    kind = int(c[6])
+    track = c[7] > 0.5
+    o = 8
+    action_scale = c[o : o + n]
+    o += n
+    sub_phi = c[o : o + ns * n * 16].reshape((ns, n, 4, 4))
+    o += ns * n * 16
+    sub_gamma = c[o : o + ns * n * 4].reshape((ns, n, 4))
+    o += ns * n * 4
+    lengths = c[o : o + n]
+    o += n
+    half_widths = c[o : o + n]
+    o += n
+    table = c[o : o + n_obst * 6].reshape((n_obst, 6))
+    o += n_obst * 6
+    verts = c[o : o + n_verts * 2].reshape((n_verts, 2))
+    o += n_verts * 2
+    gdata = c[o : o + n_gdata]
+    o += n_gdata
+    gverts = c[o : o + n_gverts * 2].reshape((n_gverts, 2))
+    o += n_gverts * 2
+    n_model = 2 + n * n + 6 * n
+    model = c[o : o + n_model]
+    o += n_model
+    K = c[o : o + 4 * n].reshape((n, 4))
+    o += 4 * n
+    weights = c[o : o + 4]
+    o += 4
+    limits = c[o : o + 4]
+    o += 4
+    goal_point = c[o : o + 2]
+    return (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata,
+            gverts, model, K, track, weights, limits, goal_point)  # fmt: skip
+
+
+@njit(**_JIT)
+def exact_task_step(lo, hi, consts, xi, joints, clear, margin, steps, action, obs, stats, v_out,
+                    torque_m, torque_c0, torque_c1, torque_valid, goal_steps, collision,
+                    xi_start):  # fmt: skip
+    """:func:`exact_task_step_rows` with its constants packed by :func:`pack_exact_constants`
+    (the same computation; the same return value)."""
+    (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata, gverts,
+     model, K, track, weights, limits, goal_point) = _unpack_exact_constants(consts)  # fmt: skip
+    return exact_task_step_rows(
+        lo, hi, xi, joints, clear, margin, steps, action, action_scale, sub_phi, sub_gamma,
+        lengths, half_widths, table, verts, kind, gdata, gverts, model, K, track, weights, limits,
+        goal_point, obs, stats, v_out, torque_m, torque_c0, torque_c1, torque_valid, goal_steps,
+        collision, xi_start,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def exact_task_step_chunked(n_chunks, consts, xi, joints, clear, margin, steps, action, obs,
+                            stats, v_out, torque_m, torque_c0, torque_c1, torque_valid,
+                            goal_steps, collision, xi_start):  # fmt: skip
+    """:func:`exact_task_step_parallel` with its constants packed by
+    :func:`pack_exact_constants`."""
+    (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata, gverts,
+     model, K, track, weights, limits, goal_point) = _unpack_exact_constants(consts)  # fmt: skip
+    nb, n = action.shape
+    for b in range(nb):
+        for i in range(n):
+            if not np.isfinite(action[b, i]):
+                return -1
+    n_bad = 0
+    for c in prange(n_chunks):
+        n_bad += exact_task_step_rows(
+            c * nb // n_chunks, (c + 1) * nb // n_chunks, xi, joints, clear, margin, steps,
+            action, action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind,
+            gdata, gverts, model, K, track, weights, limits, goal_point, obs, stats, v_out,
+            torque_m, torque_c0, torque_c1, torque_valid, goal_steps, collision, xi_start,
+        )  # fmt: skip
+    return n_bad
+
+
 @njit(**_JIT)
 def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margin, steps, weights,
             limits, goal_point, obs, stats, goal_steps):  # fmt: skip
