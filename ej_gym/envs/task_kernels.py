@@ -267,19 +267,33 @@ def link_distance(ax, ay, bx, by, table, verts, lower):
     return best
 
 
+# rows of the exact step's scratch T (13, N): cos and sin of the absolute angles, their
+# derivatives w1..w3, the accumulated h0, h1, r, Mphi w2, Mphi w3 and S w (torque_terms), and the
+# cosines and sines of the last sub-sample's absolute angles (_evaluate_row, reused by
+# torque_terms at the period's end)
+(_T_CP, _T_SP, _T_W1, _T_W2, _T_W3, _T_H0, _T_H1, _T_R, _T_P2, _T_P3, _T_SW, _T_ECP,
+ _T_ESP) = range(13)  # fmt: skip
+
+
 @njit(**_JIT)
 def _evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
-                  lower):  # fmt: skip
+                  lower, trig):  # fmt: skip
     """:func:`_evaluate_one` of arm ``b`` at link angles ``q`` (N,), writing ``joints[b]`` and
-    ``clear[b]`` in place; returns (collision, min clearance, margin). ``lower``: scratch (K,)."""
+    ``clear[b]`` in place; returns (collision, min clearance, margin). ``lower``: scratch (K,).
+    ``trig``: (13, N) scratch, whose rows ``_T_ECP`` and ``_T_ESP`` get the cosines and sines of
+    the absolute angles (:func:`torque_terms` reuses them)."""
     n = q.shape[0]
     phi = 0.0
     joints[b, 0, 0] = 0.0
     joints[b, 0, 1] = 0.0
     for k in range(n):
         phi += q[k]
-        joints[b, k + 1, 0] = joints[b, k, 0] + lengths[k] * np.cos(phi)
-        joints[b, k + 1, 1] = joints[b, k, 1] + lengths[k] * np.sin(phi)
+        c = np.cos(phi)
+        s = np.sin(phi)
+        trig[_T_ECP, k] = c
+        trig[_T_ESP, k] = s
+        joints[b, k + 1, 0] = joints[b, k, 0] + lengths[k] * c
+        joints[b, k + 1, 1] = joints[b, k, 1] + lengths[k] * s
     collision = False
     min_clear = np.inf
     for k in range(n):
@@ -364,13 +378,8 @@ N_STATS = 11
 _TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak._FASTMATH}
 
 
-# rows of the torque scratch T (11, N): cos and sin of the absolute angles, their derivatives
-# w1..w3, the accumulated h0, h1, r, Mphi w2, Mphi w3, and S w
-(_T_CP, _T_SP, _T_W1, _T_W2, _T_W3, _T_H0, _T_H1, _T_R, _T_P2, _T_P3, _T_SW) = range(11)
-
-
 @njit(**_TORQUE_JIT)
-def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T):
+def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T, trig=_T_CP):
     """The ``w``-independent terms of the linearizing torque at the state ``xi`` (4N,): with
     them ``u = J Ke^-1 (M w + c0) + c1`` (:func:`torque_peak`).
 
@@ -390,7 +399,9 @@ def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T)
     visited once and adds to rows a and b (the diagonal adds nothing but ``Mphi``'s). Equal to
     ``_torque_core`` up to rounding (a test compares them). Writes ``Mphi`` into ``m_out[b]``
     (B, N, N), ``c0`` and ``c1`` into ``c0_out[b]``, ``c1_out[b]`` (B, N). ``T``: scratch
-    (11, N).
+    (13, N). ``trig``: the row of ``T`` holding the cosines (the next one the sines) of the
+    absolute angles of ``xi``: ``_T_CP`` (the default) computes them there; ``_T_ECP`` uses
+    those :func:`_evaluate_row` left for the same angles.
     """
     ph = 0.0
     s1 = 0.0
@@ -401,8 +412,9 @@ def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T)
         s1 += xi[n + i]
         s2 += xi[2 * n + i]
         s3 += xi[3 * n + i]
-        T[_T_CP, i] = np.cos(ph)
-        T[_T_SP, i] = np.sin(ph)
+        if trig == _T_CP:
+            T[_T_CP, i] = np.cos(ph)
+            T[_T_SP, i] = np.sin(ph)
         T[_T_W1, i] = s1
         T[_T_W2, i] = s2
         T[_T_W3, i] = s3
@@ -410,21 +422,21 @@ def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T)
         ga = grav * G[a]
         mdiag = D[a, a] + d[a]
         m_out[b, a, a] = mdiag
-        T[_T_H0, a] = ga * T[_T_CP, a]
-        T[_T_H1, a] = -ga * T[_T_SP, a] * T[_T_W1, a]
-        T[_T_R, a] = -ga * (T[_T_CP, a] * T[_T_W1, a] * T[_T_W1, a] + T[_T_SP, a] * T[_T_W2, a])
+        T[_T_H0, a] = ga * T[trig, a]
+        T[_T_H1, a] = -ga * T[trig + 1, a] * T[_T_W1, a]
+        T[_T_R, a] = -ga * (T[trig, a] * T[_T_W1, a] * T[_T_W1, a] + T[trig + 1, a] * T[_T_W2, a])
         T[_T_P2, a] = mdiag * T[_T_W2, a]
         T[_T_P3, a] = mdiag * T[_T_W3, a]
     for a in range(n):
-        ca = T[_T_CP, a]
-        sa = T[_T_SP, a]
+        ca = T[trig, a]
+        sa = T[trig + 1, a]
         wa1 = T[_T_W1, a]
         wa2 = T[_T_W2, a]
         wa3 = T[_T_W3, a]
         for c in range(a + 1, n):
             dab = D[a, c]
-            dc = dab * (ca * T[_T_CP, c] + sa * T[_T_SP, c])  # D cos(phi_a - phi_c)
-            ds = dab * (sa * T[_T_CP, c] - ca * T[_T_SP, c])  # D sin(phi_a - phi_c)
+            dc = dab * (ca * T[trig, c] + sa * T[trig + 1, c])  # D cos(phi_a - phi_c)
+            ds = dab * (sa * T[trig, c] - ca * T[trig + 1, c])  # D sin(phi_a - phi_c)
             m_out[b, a, c] = dc
             m_out[b, c, a] = dc
             wb1 = T[_T_W1, c]
@@ -471,7 +483,7 @@ def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T)
 @njit(**_TORQUE_JIT)
 def torque_peak(m, c0, c1, b, jr, ke, w, n, T):
     """``max_i |u_i|`` of ``u = J Ke^-1 (M w + c0) + c1`` (N m) from the terms of arm ``b``
-    written by :func:`torque_terms` (``M w = S^T Mphi S w``). ``T``: scratch (11, N)."""
+    written by :func:`torque_terms` (``M w = S^T Mphi S w``). ``T``: scratch (13, N)."""
     s = 0.0
     for i in range(n):
         s += w[i]
@@ -559,7 +571,7 @@ def exact_task_step_rows(
     xs = np.empty(4 * n)
     xn = np.empty(4 * n)
     w = np.empty(n)
-    T = np.empty((11, n))
+    T = np.empty((13, n))
     for b in range(lo, hi):
         for i in range(n):
             if not np.isfinite(action[b, i]):
@@ -596,7 +608,7 @@ def exact_task_step_rows(
             else:
                 c, mcs, mg = _evaluate_row(
                     qs, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
-                    lower,
+                    lower, T,
                 )  # fmt: skip
                 new_margin = mg
             coll = coll or c
@@ -616,8 +628,10 @@ def exact_task_step_rows(
                         acc += K[i, k] * st[k * n + i]
                     w[i] = acc
                 if which == 1:
+                    # the period end's angles: their cosines and sines are the last
+                    # sub-sample's, left in T by _evaluate_row
                     torque_terms(D, d, G, grav, ke, fq, fth, n, xn, b, torque_m, torque_c0,
-                                 torque_c1, T)  # fmt: skip
+                                 torque_c1, T, _T_ECP)  # fmt: skip
                 peak = max(peak, torque_peak(torque_m, torque_c0, torque_c1, b, jr, ke, w, n, T))
             torque_valid[b] = True
         within = True

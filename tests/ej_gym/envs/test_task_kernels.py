@@ -113,7 +113,7 @@ def test_torque_terms_give_the_linearizing_torque(name):
     m = np.empty((1, n, n))
     c0 = np.empty((1, n))
     c1 = np.empty((1, n))
-    scratch = np.empty((11, n))
+    scratch = np.empty((13, n))
     for _ in range(50):
         xi = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.normal(0.0, 2.0, 3 * n)])
         w = rng.normal(0.0, 50.0, n)
