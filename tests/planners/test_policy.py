@@ -186,3 +186,23 @@ def test_synthesis_with_the_policy_demonstrator(paper, shipped):
         progress=False,
     )  # fmt: skip
     assert report.n_successes >= 3 and len(ctrl) == report.n_successes
+
+
+def test_scratch_policy_reaches_the_goal_through_its_servo(paper):
+    """The PPO policy trained from scratch in JointVelocityAction records its wrapper, and
+    applied through the servo (policy_rollouts) it reaches the Goal without a collision from
+    Init starts in exact mode; its demonstrations certify."""
+    from pathlib import Path
+
+    from planners.policy import action_wrapper_of
+
+    path = Path(shipped_policy_path(paper)).with_name("paper-5r-ppo-scratch.zip")
+    assert path.is_file() and path.stat().st_size < 2_000_000
+    model = load_policy(path, paper)
+    assert action_wrapper_of(model)["name"] == "JointVelocityAction"
+    ro = policy_rollouts(model, paper, n_episodes=6, seed=500)
+    assert ro.success.all() and not ro.collided.any()
+    demo = PolicyDemonstrator(path, paper).demonstrate(ro.x0[0], np.random.default_rng(0))
+    assert demo is not None and demo.stats["episode_success"] and demo.stats["delta"] > 0
+    # the servo's v, as the rollouts apply it (one episode: torch rounds a batch of one alike)
+    np.testing.assert_array_equal(demo.v, policy_rollouts(model, paper, ro.x0[:1]).v[0])

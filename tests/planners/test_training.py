@@ -115,6 +115,13 @@ def test_shipped_hyperparameters_load_and_name_the_command():
     assert load_config(PAPER_TOML, seed=3, algorithm=None).seed == 3
 
 
+def test_scratch_hyperparameters_load_and_name_the_command():
+    config = load_config(ROOT / "planners" / "hyperparams" / "paper-5r-scratch.toml")
+    assert config.imitation is None and config.joint_velocity == {}
+    assert config.algorithm == "ppo" and config.total_timesteps > 0
+    assert "ej-gym train --config planners/hyperparams/paper-5r-scratch.toml" in config.reproduce
+
+
 def test_config_errors_name_the_field(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('algorithm = "ppo"\nlearning_rat = 0.1\n')
