@@ -40,6 +40,7 @@ __all__ = [
     "lever_matrix",
     "lever_weights",
     "link_distance",
+    "point_segment_squared",
     "task_arrays",
 ]
 
@@ -297,6 +298,10 @@ def _pt_seg2(px, py, ax, ay, bx, by):
     rx = dx - t * ex
     ry = dy - t * ey
     return rx * rx + ry * ry
+
+
+point_segment_squared = _pt_seg2
+"""Squared distance from point ``p`` to segment ``ab`` (compiled; the kernels' primitive)."""
 
 
 @njit(**_JIT)

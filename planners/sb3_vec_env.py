@@ -16,13 +16,18 @@ from typing import Any
 
 import numpy as np
 from gymnasium.utils import seeding
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvStepReturn,
+    VecEnvWrapper,
+)
 
 from ej_gym.envs import task_kernels as _tk
 from ej_gym.envs.elastic_arm import ElasticArmEnv
 from ej_gym.envs.elastic_arm_vector import ElasticArmVectorEnv
 
-__all__ = ["SB3VecEnv"]
+__all__ = ["SB3JointVelocityAction", "SB3VecEnv"]
 
 _RENDER_MODES = (None, "rgb_array")
 _RESET_OPTIONS = ("x0", "q0", "dq0")
@@ -146,10 +151,8 @@ class SB3VecEnv(VecEnv):
         shape = (self.num_envs, self.scenario.n_links)
         if a.shape != shape:
             raise ValueError(f"actions: must have shape {shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions: must be finite")
         task = self._task
-        stats, v, failure = task.step_raw(a)
+        stats, v, failure = task.step_raw(a, "actions")  # raises on a non-finite action
         rewards = stats[:, _tk.S_REWARD].astype(np.float32)
         terminated = task.flags[:, _tk.F_TERMINATED].copy()
         truncated = task.flags[:, _tk.F_TRUNCATED].copy()
@@ -160,8 +163,7 @@ class SB3VecEnv(VecEnv):
             rows = np.flatnonzero(dones)
             for i in rows:
                 infos[i]["terminal_observation"] = obs[i].copy()
-            x0 = np.array([self._initial_state(int(i), None, {}) for i in rows])
-            task.reset_rows(rows, x0)
+            task.reset_rows(rows, task.sample_initial_states([self._rngs[i] for i in rows]))
             obs[rows] = task.obs[rows]
             for i, info in zip(rows, self._reset_info(rows), strict=True):
                 self.reset_infos[i] = info
@@ -316,28 +318,37 @@ class SB3VecEnv(VecEnv):
         terminated: np.ndarray,
         truncated: np.ndarray,
     ) -> list[dict[str, Any]]:
-        """One info dict per arm with the single env's keys and Python types."""
-        flags = task_flags[:, [_tk.F_COLLISION, _tk.F_IN_GOAL]].tolist()
-        cols = stats[:, [_tk.S_MIN_CLEARANCE, _tk.S_PEAK_TORQUE, _tk.S_PROGRESS, _tk.S_SUCCESS,
-                         _tk.S_COLLISION_PENALTY, _tk.S_ACTION_PENALTY]].tolist()  # fmt: skip
-        fail = failure.tolist()
-        limit = (truncated & ~terminated).tolist()
-        vs = v.copy()
+        """One info dict per arm with the single env's keys and Python types (built from one
+        list per column: no per-arm indexing)."""
+        flags = task_flags[:, [_tk.F_COLLISION, _tk.F_IN_GOAL]]
         return [
             {
-                "collision": f[0],
-                "in_goal": f[1],
-                "min_clearance": c[0],
-                "peak_torque": c[1],
+                "collision": c,
+                "in_goal": g,
+                "min_clearance": m,
+                "peak_torque": p,
                 "numerical_failure": nf,
-                "v": vs[i],
-                "reward_progress": c[2],
-                "reward_success": c[3],
-                "reward_collision": c[4],
-                "reward_action": c[5],
+                "v": vi,
+                "reward_progress": rp,
+                "reward_success": rs,
+                "reward_collision": rc,
+                "reward_action": ra,
                 "TimeLimit.truncated": tl,
             }
-            for i, (f, c, nf, tl) in enumerate(zip(flags, cols, fail, limit, strict=True))
+            for c, g, m, p, nf, vi, rp, rs, rc, ra, tl in zip(
+                flags[:, 0].tolist(),
+                flags[:, 1].tolist(),
+                stats[:, _tk.S_MIN_CLEARANCE].tolist(),
+                stats[:, _tk.S_PEAK_TORQUE].tolist(),
+                failure.tolist(),
+                list(v.copy()),
+                stats[:, _tk.S_PROGRESS].tolist(),
+                stats[:, _tk.S_SUCCESS].tolist(),
+                stats[:, _tk.S_COLLISION_PENALTY].tolist(),
+                stats[:, _tk.S_ACTION_PENALTY].tolist(),
+                (truncated & ~terminated).tolist(),
+                strict=True,
+            )
         ]
 
     def _arm_attr(self, name: str, i: int) -> Any:
@@ -368,3 +379,55 @@ class SB3VecEnv(VecEnv):
             task.xi[i, : self.scenario.n_links],
             info_text=[f"arm {i}", f"t = {t:.2f} s", f"goal margin = {task.margin[i]:.3f}"],
         )
+
+
+class SB3JointVelocityAction(VecEnvWrapper):
+    """:class:`~ej_gym.wrappers.JointVelocityAction` for :class:`SB3VecEnv`: the actions (B, N)
+    are joint-velocity targets, turned into the arms' actions by the same servo
+    (:class:`~ej_gym.wrappers.VelocityServo`) at every arm's period-start state; each arm's
+    transitions equal a ``DummyVecEnv`` env's in ``JointVelocityAction``.
+    ``infos[i]["joint_velocity_target"]`` holds arm i's target, rad/s.
+
+    Args:
+        venv: an :class:`SB3VecEnv` (possibly in SB3 wrappers that keep its actions, such as
+            ``VecMonitor``; put ``VecNormalize`` outside this wrapper).
+        servo_bandwidth, speed_fraction: as ``JointVelocityAction``'s.
+
+    Raises:
+        ValueError: ``venv`` not over an :class:`SB3VecEnv`; bad servo arguments; at ``step``,
+            actions of the wrong shape or non-finite.
+    """
+
+    def __init__(
+        self, venv: VecEnv, *, servo_bandwidth: float = 8.0, speed_fraction: float = 1.0
+    ) -> None:
+        from ej_gym.wrappers import VelocityServo
+
+        base = venv.unwrapped
+        if not isinstance(base, SB3VecEnv):
+            raise ValueError(
+                f"SB3JointVelocityAction: venv must be over an SB3VecEnv, got {type(base).__name__}"
+            )
+        super().__init__(venv)
+        self._base = base
+        self.servo = VelocityServo(base.scenario, base.design, servo_bandwidth, speed_fraction)
+        self._targets = np.zeros((self.num_envs, base.scenario.n_links))
+
+    def reset(self) -> np.ndarray:
+        """Reset every env (SB3's semantics)."""
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Send the servo's ``v`` for the joint-velocity targets ``actions``."""
+        shape = (self.num_envs, self.servo.n_links)
+        if np.shape(actions) != shape:
+            raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
+        self._targets = self.servo.targets(actions, "actions")
+        self.venv.step_async(self.servo.env_actions(self._base.task.xi, self._targets))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """The step's results, each info with its joint-velocity target."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info, u in zip(infos, self._targets.copy(), strict=True):
+            info["joint_velocity_target"] = u
+        return obs, rewards, dones, infos

@@ -39,6 +39,9 @@ Below it one thread: a step of 64 arms takes about 0.2 ms, and the threads' star
 cost more than they save as soon as another process competes for the cores (measured on 2
 cores: 64 arms on 2 OpenMP threads 10x slower than on one under load)."""
 
+# the statistics columns behind ArmTask.flags, in the order of the F_* columns
+_FLAG_COLUMNS = np.array([_tk.S_TERMINATED, _tk.S_TRUNCATED, _tk.S_COLLISION, _tk.S_IN_GOAL])
+
 
 @dataclasses.dataclass(frozen=True)
 class RewardWeights:
@@ -83,12 +86,12 @@ def certificate_reward(weights: RewardWeights, valid: bool, delta: float) -> flo
 
 
 @numba.njit(cache=True)
-def _all_within(a: np.ndarray, bound: float) -> bool:
-    """Whether every entry of the 2-D array ``a`` has ``|a| < bound`` (False at NaN or inf)."""
-    for i in range(a.shape[0]):
-        for j in range(a.shape[1]):
-            if not abs(a[i, j]) < bound:
-                return False
+def all_finite(a: np.ndarray) -> bool:
+    """Whether every entry of the 1-D or 2-D float64 array ``a`` is finite (one compiled pass,
+    without the temporaries of ``np.isfinite(a).all()``)."""
+    for v in a.flat:
+        if not np.isfinite(v):
+            return False
     return True
 
 
@@ -238,9 +241,9 @@ class ArmTask:
         (terminated, truncated, collision, in goal); reused by the next step."""
         self._v = np.zeros((b, n))
         # the exact kernel's cache of the torque terms at the current state (see the kernel)
-        self._torque_x = np.zeros((b, 4 * n))
-        self._torque_rq = np.zeros((b, n))
-        self._torque_dc = np.zeros((b, n, n))
+        self._torque_m = np.zeros((b, n, n))
+        self._torque_c0 = np.zeros((b, n))
+        self._torque_c1 = np.zeros((b, n))
         self._torque_valid = np.zeros(b, dtype=np.bool_)
         self._no_failure = np.zeros(b, dtype=np.bool_)
         self._xi_start = np.zeros((b, 4 * n))
@@ -254,6 +257,11 @@ class ArmTask:
             dtype=np.float64,
         )
         self._goal_steps = np.zeros(b, dtype=np.int64)
+        self._exact_constants = _tk.pack_exact_constants(
+            self.action_scale, self._sub_phi, self._sub_gamma, self._lengths, self._hw,
+            self._table, self._verts, self._gkind, self._gdata, self._gverts, self.arm.model,
+            self._K, self.track_torque, self._weights, self._limits, self.goal_point,
+        )  # fmt: skip
 
     # -- resets -----------------------------------------------------------------------------
 
@@ -263,6 +271,22 @@ class ArmTask:
         q = rng.uniform(init.q_low, init.q_high)
         dq = rng.uniform(init.dq_low, init.dq_high) if init.has_velocity else None
         return q, dq
+
+    def sample_initial_states(self, rngs: list[np.random.Generator]) -> np.ndarray:
+        """Initial states (len(rngs), 4N) drawn from Init, the i-th exactly as
+        :meth:`sample_initial` with ``rngs[i]`` draws it, then built in one batched call.
+
+        ``Generator.uniform(low, high)`` is ``low + (high - low) * u`` with ``u`` the generator's
+        next doubles in order (NumPy's definition), so one ``random`` call per generator gives
+        the same numbers as the two ``uniform`` calls of :meth:`sample_initial`.
+        """
+        init = self.scenario.init
+        n = self.n_links
+        k = 2 * n if init.has_velocity else n
+        u = np.array([rng.random(k) for rng in rngs]).reshape(len(rngs), k)
+        q = init.q_low + (init.q_high - init.q_low) * u[:, :n]
+        dq = init.dq_low + (init.dq_high - init.dq_low) * u[:, n:] if init.has_velocity else None
+        return self.scenario.initial_state(q, dq)
 
     def reset_rows(self, rows: np.ndarray, x0: np.ndarray) -> None:
         """Start arms ``rows`` from states ``x0`` (len(rows), 4N)."""
@@ -308,7 +332,8 @@ class ArmTask:
         Returns arrays (B,) ``reward, terminated, truncated, collision, in_goal, min_clearance,
         peak_torque, numerical_failure`` and ``v`` (B, N) (the physical input applied, rad/s^4),
         plus the reward terms ``reward_progress, reward_success, reward_collision,
-        reward_action``. The caller has validated ``action`` (finite, right shape).
+        reward_action``. The caller has checked the shape of ``action``; a non-finite action raises
+        ``ValueError`` (see :meth:`step_raw`).
         """
         stats, v, failure = self.step_raw(action)
         return {
@@ -327,28 +352,34 @@ class ArmTask:
             "reward_action": stats[:, _tk.S_ACTION_PENALTY].copy(),
         }
 
-    def step_raw(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step_raw(
+        self, action: np.ndarray, name: str = "action"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`step` without packaging: ``(stats (B, N_STATS), v (B, N), failure (B,))``, the
         columns of ``stats`` named by ``task_kernels.S_*``; the boolean results are in
-        :attr:`flags`, the observation in :attr:`obs`. The arrays are reused by the next call."""
+        :attr:`flags`, the observation in :attr:`obs`. The arrays are reused by the next call.
+
+        Raises:
+            ValueError: ``"<name>: must be finite"`` when some action is NaN or infinite (the
+                compiled step checks them before it changes anything).
+        """
         if self.simulation == "exact":
-            kernel, lead = self._kernel(_tk.exact_task_step_rows, _tk.exact_task_step_parallel)
-            np.copyto(self._xi_start, self.xi)
-            kernel(
-                *lead,
-                self.xi, self.joints, self.clear, self.margin, self.steps,
-                np.ascontiguousarray(action, dtype=np.float64), self.action_scale, self._sub_phi,
-                self._sub_gamma, self._lengths, self._hw, self._table, self._verts, self._gkind,
-                self._gdata, self._gverts, self.arm.model, self._K, self.track_torque,
-                self._weights, self._limits, self.goal_point, self.obs, self._stats, self.flags,
-                self._v,
-                self._torque_x, self._torque_rq, self._torque_dc, self._torque_valid,
-                self._goal_steps,
+            kernel, lead = self._kernel(_tk.exact_task_step, _tk.exact_task_step_chunked)
+            a = np.ascontiguousarray(action, dtype=np.float64)
+            n_bad = kernel(
+                *lead, self._exact_constants,
+                self.xi, self.joints, self.clear, self.margin, self.steps, a, self.obs,
+                self._stats, self._v, self._torque_m, self._torque_c0, self._torque_c1,
+                self._torque_valid, self._goal_steps, self.collision, self._xi_start,
             )  # fmt: skip
-            self.collision[:] = self.flags[:, _tk.F_COLLISION]
-            if not _all_within(self.xi, _tk.XI_BOUND):  # one pass: NaN, inf or |xi| >= 1e6
+            if n_bad < 0:
+                raise ValueError(f"{name}: must be finite, got {np.asarray(action)}")
+            self._set_flags()
+            if n_bad:  # some |xi| >= XI_BOUND, inf or NaN
                 return self._stats, self._v, self._exact_failures()
             return self._stats, self._v, self._no_failure
+        if not all_finite(np.ascontiguousarray(action, dtype=np.float64)):
+            raise ValueError(f"{name}: must be finite, got {np.asarray(action)}")
         return self._plant_step_raw(action)
 
     def _exact_failures(self) -> np.ndarray:
@@ -412,7 +443,9 @@ class ArmTask:
     def _kernel(self, serial: Any, parallel: Any) -> tuple[Any, tuple[int, ...]]:
         """The serial kernel for small batches, the chunked parallel one from
         :data:`PARALLEL_MIN_ARMS` arms on (same arithmetic per arm, so the same transitions)."""
-        if self.num_arms >= PARALLEL_MIN_ARMS and numba.get_num_threads() > 1:
+        if self.num_arms < PARALLEL_MIN_ARMS:
+            return serial, (0, self.num_arms)
+        if numba.get_num_threads() > 1:
             chunks = min(self.num_arms, 4 * numba.get_num_threads())
             return parallel, (chunks,)
         return serial, (0, self.num_arms)
@@ -427,12 +460,17 @@ class ArmTask:
             self.dt / self.plant_substeps, self.plant_substeps // self.collision_substeps,
             self.collision_substeps, self._lengths, self._hw, self._table, self._verts,
             self._gkind, self._gdata, self._gverts, self.track_torque, self._weights,
-            self._limits, self.goal_point, self.obs, self._stats, self.flags, self._v,
+            self._limits, self.goal_point, self.obs, self._stats, self._v,
             self._failure,
             self._goal_steps,
         )  # fmt: skip
+        self._set_flags()
         self.collision[:] = self.flags[:, _tk.F_COLLISION]
         return self._stats, self._v, self._failure
+
+    def _set_flags(self) -> None:
+        """:attr:`flags` from the step's statistics (the kernels write 0.0 or 1.0 there)."""
+        np.greater(self._stats[:, _FLAG_COLUMNS], 0.5, out=self.flags)
 
     def observe(self) -> np.ndarray:
         """(B, 5N + 6) float32 observations (layout in the env docstring); a fresh copy."""

@@ -14,8 +14,9 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from ej_gym.envs import task_kernels as _tk
 from ej_gym.envs.arguments import check_task_arguments, real_array
-from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
+from ej_gym.envs.core import ArmTask, RewardWeights, all_finite, observation_bounds
 from ej_gym.envs.elastic_arm import resolve_scenario
 from ej_gym.params import ArmParameters
 from ej_gym.scenario import Scenario
@@ -194,27 +195,40 @@ class ElasticArmVectorEnv(VectorEnv):
         shape = (self.num_envs, self.scenario.n_links)
         if a.shape != shape:
             raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions: must be finite")
-        resetting = self._needs_reset.copy()
-        if np.any(resetting):
+        resetting = self._needs_reset
+        any_reset = bool(resetting.any())
+        if any_reset:
             a = a.copy()
-            a[resetting] = 0.0
-        out = self._task.step(a)
-        reward = out.pop("reward")
-        terminated = out.pop("terminated")
-        truncated = out.pop("truncated")
-        if np.any(resetting):
+            a[resetting] = 0.0  # (a non-finite action there still raises, as before)
+            if not all_finite(np.ascontiguousarray(actions, dtype=np.float64)):
+                raise ValueError("actions: must be finite")
+        task = self._task
+        stats, v, failure = task.step_raw(a, "actions")
+        reward = stats[:, _tk.S_REWARD].copy()
+        terminated = task.flags[:, _tk.F_TERMINATED].copy()
+        truncated = task.flags[:, _tk.F_TRUNCATED].copy()
+        info = {
+            "collision": task.flags[:, _tk.F_COLLISION].copy(),
+            "in_goal": task.flags[:, _tk.F_IN_GOAL].copy(),
+            "min_clearance": stats[:, _tk.S_MIN_CLEARANCE].copy(),
+            "peak_torque": stats[:, _tk.S_PEAK_TORQUE].copy(),
+            "numerical_failure": failure.copy(),
+            "v": v.copy(),
+            "reward_progress": stats[:, _tk.S_PROGRESS].copy(),
+            "reward_success": stats[:, _tk.S_SUCCESS].copy(),
+            "reward_collision": stats[:, _tk.S_COLLISION_PENALTY].copy(),
+            "reward_action": stats[:, _tk.S_ACTION_PENALTY].copy(),
+        }
+        if any_reset:
             rows = np.flatnonzero(resetting)
-            self._task.reset_rows(rows, self._sample(rows))
+            task.reset_rows(rows, self._sample(rows))
             reward[rows] = 0.0
             terminated[rows] = False
             truncated[rows] = False
             self._update_trails(rows)
         self._update_trails(np.flatnonzero(~resetting), clear=False)
         self._needs_reset = terminated | truncated
-        obs = self._task.observe()
-        return obs, reward, terminated, truncated, self._with_masks(out, ~resetting)
+        return task.observe(), reward, terminated, truncated, self._with_masks(info, ~resetting)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One rgb frame per arm (see the class docstring); None without a render mode."""
@@ -266,10 +280,7 @@ class ElasticArmVectorEnv(VectorEnv):
     def _sample(self, rows: np.ndarray) -> np.ndarray:
         """Initial states (len(rows), 4N), arm i drawing from its own generator exactly as a
         single env's reset does; the states are then built in one batched call."""
-        draws = [self._task.sample_initial(self._rngs[i]) for i in rows]
-        q = np.array([d[0] for d in draws])
-        dq = None if draws[0][1] is None else np.array([d[1] for d in draws])
-        return self.scenario.initial_state(q, dq)
+        return self._task.sample_initial_states([self._rngs[i] for i in rows])
 
     @staticmethod
     def _with_masks(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:

@@ -23,9 +23,9 @@ from ej_gym.task import (
     GOAL_POLYGON,
     evaluate_batch,
     evaluate_one,
-    evaluate_row,
     goal_margin,
     link_distance,
+    point_segment_squared,
 )
 
 __all__ = [
@@ -53,6 +53,98 @@ __all__ = [
 _JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 
 
+# rows of the exact step's scratch T (13, N): cos and sin of the absolute angles, their
+# derivatives w1..w3, the accumulated h0, h1, r, Mphi w2, Mphi w3 and S w (torque_terms), and the
+# cosines and sines of the last sub-sample's absolute angles (_evaluate_row, reused by
+# torque_terms at the period's end)
+(_T_CP, _T_SP, _T_W1, _T_W2, _T_W3, _T_H0, _T_H1, _T_R, _T_P2, _T_P3, _T_SW, _T_ECP,
+ _T_ESP) = range(13)  # fmt: skip
+
+
+@njit(**_JIT)
+def _evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
+                  lower, trig):  # fmt: skip
+    """:func:`ej_gym.task.evaluate_row` that also keeps the absolute angles' cosines and sines: arm
+    ``b`` at link angles ``q`` (N,), writing ``joints[b]`` and ``clear[b]`` in place; returns (collision, min clearance, margin). ``lower``: scratch (K,).
+    ``trig``: (13, N) scratch, whose rows ``_T_ECP`` and ``_T_ESP`` get the cosines and sines of
+    the absolute angles (:func:`torque_terms` reuses them)."""
+    n = q.shape[0]
+    phi = 0.0
+    joints[b, 0, 0] = 0.0
+    joints[b, 0, 1] = 0.0
+    for k in range(n):
+        phi += q[k]
+        c = np.cos(phi)
+        s = np.sin(phi)
+        trig[_T_ECP, k] = c
+        trig[_T_ESP, k] = s
+        joints[b, k + 1, 0] = joints[b, k, 0] + lengths[k] * c
+        joints[b, k + 1, 1] = joints[b, k, 1] + lengths[k] * s
+    collision = False
+    min_clear = np.inf
+    for k in range(n):
+        ax = joints[b, k, 0]
+        ay = joints[b, k, 1]
+        dist = link_distance(ax, ay, joints[b, k + 1, 0], joints[b, k + 1, 1], table, verts, lower)
+        c = dist - half_widths[k]
+        clear[b, k] = c
+        if c <= 0.0:
+            collision = True
+        if c < min_clear:
+            min_clear = c
+    margin = goal_margin(kind, gdata, gverts, joints[b, n, 0], joints[b, n, 1], q)
+    return collision, min_clear, margin
+
+
+@njit(**_JIT)
+def min_clearance(q, lengths, half_widths, table, verts, joints, lower, link_lower):
+    """The smallest link clearance (distance minus half-width, m) at link angles ``q`` (N,):
+    ``min_k clear_k`` of :func:`_evaluate_row`, bit for bit, without every link's distance.
+
+    Each link's clearance is bounded below by its obstacles' bounding-circle bounds (those of
+    :func:`link_distance`) minus its half-width; the link with the smallest bound is evaluated
+    first, and a link whose bound exceeds the smallest clearance found is skipped (its
+    clearance cannot be smaller, and the minimum does not depend on the order). The collision
+    test ``some clear_k <= 0`` is ``min_clearance <= 0``. Scratch: ``joints`` (N+1, 2),
+    ``lower`` (K,), ``link_lower`` (N,).
+    """
+    n = q.shape[0]
+    n_obst = table.shape[0]
+    phi = 0.0
+    joints[0, 0] = 0.0
+    joints[0, 1] = 0.0
+    for k in range(n):
+        phi += q[k]
+        joints[k + 1, 0] = joints[k, 0] + lengths[k] * np.cos(phi)
+        joints[k + 1, 1] = joints[k, 1] + lengths[k] * np.sin(phi)
+    first = 0
+    low = np.inf
+    for k in range(n):
+        ax = joints[k, 0]
+        ay = joints[k, 1]
+        bx = joints[k + 1, 0]
+        by = joints[k + 1, 1]
+        lb = np.inf
+        for o in range(n_obst):
+            d2 = point_segment_squared(table[o, 3], table[o, 4], ax, ay, bx, by)
+            lb = min(lb, np.sqrt(d2) - table[o, 5])
+        link_lower[k] = lb - half_widths[k]
+        if link_lower[k] < low:
+            first = k
+            low = link_lower[k]
+    best = np.inf
+    for j in range(n):
+        k = first if j == 0 else (j - 1 if j <= first else j)
+        if j > 0 and link_lower[k] > best:
+            continue
+        dist = link_distance(joints[k, 0], joints[k, 1], joints[k + 1, 0], joints[k + 1, 1],
+                             table, verts, lower)  # fmt: skip
+        c = dist - half_widths[k]
+        if c < best:
+            best = c
+    return best
+
+
 # columns of the per-arm statistics written by the task-step kernels
 (
     S_REWARD,
@@ -74,18 +166,129 @@ F_TERMINATED, F_TRUNCATED, F_COLLISION, F_IN_GOAL = range(4)
 N_FLAGS = 4
 
 
-_TORQUE_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "fastmath": _ak.FASTMATH}
+_TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak.FASTMATH}
 
 
 @njit(**_TORQUE_JIT)
-def _torque_from_cache(d, ke, fq, fth, jr, n, x, xi, w, W, DC, u):
-    """The last step of ``arm_kernels.torque_core`` (same arithmetic, same compiler flags) from
-    its cached inputs: ``x``, ``W[RQ]`` and ``DC`` of the state ``xi``; only ``M w`` is new."""
-    _ak.m_times(DC, d, w, 0, n, W, _ak.MW)
+def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T, trig=_T_CP):
+    """The ``w``-independent terms of the linearizing torque at the state ``xi`` (4N,): with
+    them ``u = J Ke^-1 (M w + c0) + c1`` (:func:`torque_peak`).
+
+    The torque of ``arm_kernels._torque_core`` at ``x = state_from_xi(xi)``, in one pass over the
+    link pairs. In absolute angles ``phi = S q`` with ``w_k = S q^(k)`` (k = 1, 2, 3) and
+    ``Mphi = D * cos(Delta) + diag(d)``, ``M = S^T Mphi S`` (module docstring of
+    :mod:`ej_gym.arm_kernels`)::
+
+        h0 = (D * sin Delta) w1^2 + grav G cos(phi)             (eta = C q' + g = S^T h0)
+        h1 = d/dt h0 + Mphi' w2                                  (arm_kernels._pass1)
+        r  = d^2/dt^2 h0 + 2 Mphi' w3 + Mphi'' w2                (arm_kernels._pass2)
+        Ke (theta - q) = S^T (Mphi w2 + h0) + Fq dq,
+        theta' = dq + Ke^-1 (S^T (Mphi w3 + h1) + Fq ddq),
+        c0 = S^T r + Fq dddq + Ke ddq,   c1 = Ke (theta - q) + Ftheta theta'.
+
+    ``D * cos Delta`` is symmetric and ``D * sin Delta`` antisymmetric, so each pair a < b is
+    visited once and adds to rows a and b (the diagonal adds nothing but ``Mphi``'s). Equal to
+    ``_torque_core`` up to rounding (a test compares them). Writes ``Mphi`` into ``m_out[b]``
+    (B, N, N), ``c0`` and ``c1`` into ``c0_out[b]``, ``c1_out[b]`` (B, N). ``T``: scratch
+    (13, N). ``trig``: the row of ``T`` holding the cosines (the next one the sines) of the
+    absolute angles of ``xi``: ``_T_CP`` (the default) computes them there; ``_T_ECP`` uses
+    those :func:`_evaluate_row` left for the same angles.
+    """
+    ph = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
     for i in range(n):
-        sigma = W[_ak.RQ, i] + fq[i] * xi[3 * n + i] + ke[i] * xi[2 * n + i]
-        mw = W[_ak.MW, i]
-        u[i] = jr[i] / ke[i] * (mw + sigma) + ke[i] * (x[n + i] - x[i]) + fth[i] * x[3 * n + i]
+        ph += xi[i]
+        s1 += xi[n + i]
+        s2 += xi[2 * n + i]
+        s3 += xi[3 * n + i]
+        if trig == _T_CP:
+            T[_T_CP, i] = np.cos(ph)
+            T[_T_SP, i] = np.sin(ph)
+        T[_T_W1, i] = s1
+        T[_T_W2, i] = s2
+        T[_T_W3, i] = s3
+    for a in range(n):
+        ga = grav * G[a]
+        mdiag = D[a, a] + d[a]
+        m_out[b, a, a] = mdiag
+        T[_T_H0, a] = ga * T[trig, a]
+        T[_T_H1, a] = -ga * T[trig + 1, a] * T[_T_W1, a]
+        T[_T_R, a] = -ga * (T[trig, a] * T[_T_W1, a] * T[_T_W1, a] + T[trig + 1, a] * T[_T_W2, a])
+        T[_T_P2, a] = mdiag * T[_T_W2, a]
+        T[_T_P3, a] = mdiag * T[_T_W3, a]
+    for a in range(n):
+        ca = T[trig, a]
+        sa = T[trig + 1, a]
+        wa1 = T[_T_W1, a]
+        wa2 = T[_T_W2, a]
+        wa3 = T[_T_W3, a]
+        for c in range(a + 1, n):
+            dab = D[a, c]
+            dc = dab * (ca * T[trig, c] + sa * T[trig + 1, c])  # D cos(phi_a - phi_c)
+            ds = dab * (sa * T[trig, c] - ca * T[trig + 1, c])  # D sin(phi_a - phi_c)
+            m_out[b, a, c] = dc
+            m_out[b, c, a] = dc
+            wb1 = T[_T_W1, c]
+            wb2 = T[_T_W2, c]
+            wb3 = T[_T_W3, c]
+            d1 = wa1 - wb1
+            d2 = wa2 - wb2
+            d11 = d1 * d1
+            T[_T_H0, a] += ds * wb1 * wb1
+            T[_T_H0, c] -= ds * wa1 * wa1
+            T[_T_H1, a] += ds * (2.0 * wb1 * wb2 - d1 * wb2) + dc * d1 * wb1 * wb1
+            T[_T_H1, c] -= ds * (2.0 * wa1 * wa2 + d1 * wa2) + dc * d1 * wa1 * wa1
+            T[_T_R, a] += (
+                -2.0 * ds * d1 * wb3
+                - (dc * d11 + ds * d2) * wb2
+                + (dc * d2 - ds * d11) * wb1 * wb1
+                + 4.0 * dc * d1 * wb1 * wb2
+                + ds * (2.0 * wb2 * wb2 + 2.0 * wb1 * wb3)
+            )
+            T[_T_R, c] += (
+                -2.0 * ds * d1 * wa3
+                - (dc * d11 + ds * d2) * wa2
+                + (ds * d11 - dc * d2) * wa1 * wa1
+                - 4.0 * dc * d1 * wa1 * wa2
+                - ds * (2.0 * wa2 * wa2 + 2.0 * wa1 * wa3)
+            )
+            T[_T_P2, a] += dc * wb2
+            T[_T_P2, c] += dc * wa2
+            T[_T_P3, a] += dc * wb3
+            T[_T_P3, c] += dc * wa3
+    sa_ = 0.0
+    sb_ = 0.0
+    sr_ = 0.0
+    for i in range(n - 1, -1, -1):
+        sa_ += T[_T_P2, i] + T[_T_H0, i]
+        sb_ += T[_T_P3, i] + T[_T_H1, i]
+        sr_ += T[_T_R, i]
+        dq = xi[n + i]
+        ddq = xi[2 * n + i]
+        c0_out[b, i] = sr_ + fq[i] * xi[3 * n + i] + ke[i] * ddq
+        c1_out[b, i] = sa_ + fq[i] * dq + fth[i] * (dq + (sb_ + fq[i] * ddq) / ke[i])
+
+
+@njit(**_TORQUE_JIT)
+def torque_peak(m, c0, c1, b, jr, ke, w, n, T):
+    """``max_i |u_i|`` of ``u = J Ke^-1 (M w + c0) + c1`` (N m) from the terms of arm ``b``
+    written by :func:`torque_terms` (``M w = S^T Mphi S w``). ``T``: scratch (13, N)."""
+    s = 0.0
+    for i in range(n):
+        s += w[i]
+        T[_T_SW, i] = s
+    peak = 0.0
+    acc = 0.0
+    for a in range(n - 1, -1, -1):
+        t = 0.0
+        for c in range(n):
+            t += m[b, a, c] * T[_T_SW, c]
+        acc += t
+        u = jr[a] / ke[a] * (acc + c0[b, a]) + c1[b, a]
+        peak = max(peak, abs(u))
+    return peak
 
 
 @njit(**_JIT)
@@ -116,31 +319,39 @@ def exact_task_step_rows(
     goal_point,
     obs,
     stats,
-    flags,
     v_out,
-    torque_x,
-    torque_rq,
-    torque_dc,
+    torque_m,
+    torque_c0,
+    torque_c1,
     torque_valid,
     goal_steps,
+    collision,
+    xi_start,
 ):
     """The whole exact-mode transition of B arms in one call (the env's hot path).
 
     Updates in place the state ``xi`` (B, 4N), ``joints`` (B, N+1, 2), ``clear`` (B, N), ``margin``
     (B,), ``steps`` (B,) int64; writes the observation ``obs`` (B, 5N+6) float32, ``stats``
-    (B, N_STATS) (columns ``S_*``), the boolean results ``flags`` (B, N_FLAGS) (columns ``F_*``:
-    terminated, truncated, collision, in goal) and the physical input ``v_out`` (B, N).
+    (B, N_STATS) (columns ``S_*``) and the physical input ``v_out`` (B, N).
 
     Args:
         action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
         weights: (4,) reward weights (progress, success, collision, action).
         limits: (4,) ``(max_steps, dt / t_max, clearance cap, goal dwell periods)``.
         track_torque: evaluate the linearizing torque at both ends of the period.
-        torque_x, torque_rq, torque_dc, torque_valid: per-arm cache, (B, 4N), (B, N), (B, N, N),
-            (B,) bool, of the torque's ``w``-independent terms at the current state (the end of
-            the previous period is the start of this one: only ``M w`` changes with the new
-            ``v``). An arm whose ``torque_valid`` is False (after a reset) computes them afresh.
+        torque_m, torque_c0, torque_c1, torque_valid: per-arm cache, (B, N, N), (B, N), (B, N),
+            (B,) bool, of the torque's ``w``-independent terms at the current state
+            (:func:`torque_terms`; the end of the previous period is the start of this one: only
+            ``M w`` changes with the new ``v``). An arm whose ``torque_valid`` is False (after a
+            reset) computes them afresh.
         goal_steps: (B,) int64, consecutive periods ending in the Goal (see ``_finish``).
+        collision: (B,) bool, written: whether the period collided.
+        xi_start: (B, 4N), written: ``xi`` at the period's start.
+
+    Returns:
+        -1 when some action of the arms ``lo:hi`` is not finite (then nothing is changed),
+        else the number of arms with an entry of the new ``xi`` not below :data:`XI_BOUND` in
+        magnitude (NaN included; the caller checks those, ``ArmTask._exact_failures``).
 
     Only the arms ``lo:hi`` are advanced (the parallel kernel splits the batch). Rows are
     indexed in place (no per-arm array views: each costs reference counting at N = 5).
@@ -150,12 +361,17 @@ def exact_task_step_rows(
     qs = np.empty(n)
     xs = np.empty(4 * n)
     xn = np.empty(4 * n)
-    x = np.empty(4 * n)
     w = np.empty(n)
-    u = np.empty(n)
+    T = np.empty((13, n))
+    for b in range(lo, hi):
+        for i in range(n):
+            if not np.isfinite(action[b, i]):
+                return -1
     D, d, G, grav, ke, fq, fth, jr = _ak.unpack_model(model)
-    W, DC, DS, L = _ak.scratch(n)
     lower = np.empty(table.shape[0])
+    js = np.empty((n + 1, 2))
+    link_lower = np.empty(n)
+    n_bad = 0
     for b in range(lo, hi):
         asq = 0.0
         for i in range(n):
@@ -164,6 +380,7 @@ def exact_task_step_rows(
             v_out[b, i] = a * action_scale[i]
         for j in range(4 * n):
             xs[j] = xi[b, j]
+            xi_start[b, j] = xs[j]
         coll = False
         mc = np.inf
         new_margin = 0.0
@@ -176,14 +393,23 @@ def exact_task_step_rows(
                         acc += sub_phi[s, i, k, m] * xs[m * n + i]
                     xn[k * n + i] = acc
                 qs[i] = xn[i]
-            c, mcs, mg = evaluate_row(
-                qs, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b, lower
-            )
+            if s < ns - 1:  # a sub-sample inside the period: its smallest clearance only
+                mcs = min_clearance(qs, lengths, half_widths, table, verts, js, lower, link_lower)
+                c = mcs <= 0.0
+            else:
+                c, mcs, mg = _evaluate_row(
+                    qs, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
+                    lower, T,
+                )  # fmt: skip
+                new_margin = mg
             coll = coll or c
             mc = min(mc, mcs)
-            new_margin = mg
         peak = np.nan
         if track_torque:
+            # the start's terms are cached from the previous period's end (the same state)
+            if not torque_valid[b]:
+                torque_terms(D, d, G, grav, ke, fq, fth, n, xs, b, torque_m, torque_c0,
+                             torque_c1, T)  # fmt: skip
             peak = 0.0
             for which in range(2):
                 st = xs if which == 0 else xn
@@ -192,30 +418,24 @@ def exact_task_step_rows(
                     for k in range(4):
                         acc += K[i, k] * st[k * n + i]
                     w[i] = acc
-                if which == 0 and torque_valid[b]:
-                    for j in range(4 * n):
-                        x[j] = torque_x[b, j]
-                    for i in range(n):
-                        W[_ak.RQ, i] = torque_rq[b, i]
-                        for k in range(n):
-                            DC[i, k] = torque_dc[b, i, k]
-                    _torque_from_cache(d, ke, fq, fth, jr, n, x, st, w, W, DC, u)
-                else:
-                    _ak.state_from_xi_one(D, d, G, grav, ke, fq, n, st, x, W, DC, DS)
-                    _ak.torque_core(d, G, grav, ke, fq, fth, jr, n, x, st, w, W, DC, DS, u)
-                for i in range(n):
-                    peak = max(peak, abs(u[i]))
-            for j in range(4 * n):
-                torque_x[b, j] = x[j]
-            for i in range(n):
-                torque_rq[b, i] = W[_ak.RQ, i]
-                for k in range(n):
-                    torque_dc[b, i, k] = DC[i, k]
+                if which == 1:
+                    # the period end's angles: their cosines and sines are the last
+                    # sub-sample's, left in T by _evaluate_row
+                    torque_terms(D, d, G, grav, ke, fq, fth, n, xn, b, torque_m, torque_c0,
+                                 torque_c1, T, _T_ECP)  # fmt: skip
+                peak = max(peak, torque_peak(torque_m, torque_c0, torque_c1, b, jr, ke, w, n, T))
             torque_valid[b] = True
+        within = True
         for j in range(4 * n):
             xi[b, j] = xn[j]
+            if not abs(xn[j]) < XI_BOUND:
+                within = False
+        if not within:
+            n_bad += 1
+        collision[b] = coll
         _finish(b, new_margin, coll, mc, peak, asq, False, xi, joints, clear, margin, steps,
-                weights, limits, goal_point, obs, stats, flags, goal_steps)  # fmt: skip
+                weights, limits, goal_point, obs, stats, goal_steps)  # fmt: skip
+    return n_bad
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -245,19 +465,26 @@ def exact_task_step_parallel(
     goal_point,
     obs,
     stats,
-    flags,
     v_out,
-    torque_x,
-    torque_rq,
-    torque_dc,
+    torque_m,
+    torque_c0,
+    torque_c1,
     torque_valid,
     goal_steps,
+    collision,
+    xi_start,
 ):
     """:func:`exact_task_step_rows` with the arms split into ``n_chunks`` contiguous chunks run on
-    numba's threads (each arm's arithmetic is the same as in the serial kernel)."""
-    nb = action.shape[0]
+    numba's threads (each arm's arithmetic is the same as in the serial kernel); the same
+    return value."""
+    nb, n = action.shape
+    for b in range(nb):
+        for i in range(n):
+            if not np.isfinite(action[b, i]):
+                return -1
+    n_bad = 0
     for c in prange(n_chunks):
-        exact_task_step_rows(
+        n_bad += exact_task_step_rows(
             c * nb // n_chunks,
             (c + 1) * nb // n_chunks,
             xi,
@@ -284,19 +511,122 @@ def exact_task_step_parallel(
             goal_point,
             obs,
             stats,
-            flags,
             v_out,
-            torque_x,
-            torque_rq,
-            torque_dc,
+            torque_m,
+            torque_c0,
+            torque_c1,
             torque_valid,
             goal_steps,
+            collision,
+            xi_start,
         )
+    return n_bad
+
+
+def pack_exact_constants(action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts,
+                         kind, gdata, gverts, model, K, track_torque, weights, limits,
+                         goal_point):  # fmt: skip
+    """The constant arguments of :func:`exact_task_step_rows` in one flat float64 array, for
+    :func:`exact_task_step` (one array to unbox per call instead of sixteen: numba's call
+    overhead is per argument, and at B = 1 it is a large part of a step)."""
+    n = lengths.shape[0]
+    ns = sub_phi.shape[0]
+    head = [n, ns, table.shape[0], verts.shape[0], gdata.shape[0], gverts.shape[0], kind,
+            1.0 if track_torque else 0.0]  # fmt: skip
+    arrays = (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, gdata,
+              gverts, model, K, weights, limits, goal_point)  # fmt: skip
+    parts = [np.asarray(head, dtype=np.float64)]
+    parts += [np.ascontiguousarray(a, dtype=np.float64).ravel() for a in arrays]
+    return np.concatenate(parts)
+
+
+@njit(**_JIT)
+def _unpack_exact_constants(c):
+    """Views of the arrays packed by :func:`pack_exact_constants`."""
+    n = int(c[0])
+    ns = int(c[1])
+    n_obst = int(c[2])
+    n_verts = int(c[3])
+    n_gdata = int(c[4])
+    n_gverts = int(c[5])
+    kind = int(c[6])
+    track = c[7] > 0.5
+    o = 8
+    action_scale = c[o : o + n]
+    o += n
+    sub_phi = c[o : o + ns * n * 16].reshape((ns, n, 4, 4))
+    o += ns * n * 16
+    sub_gamma = c[o : o + ns * n * 4].reshape((ns, n, 4))
+    o += ns * n * 4
+    lengths = c[o : o + n]
+    o += n
+    half_widths = c[o : o + n]
+    o += n
+    table = c[o : o + n_obst * 6].reshape((n_obst, 6))
+    o += n_obst * 6
+    verts = c[o : o + n_verts * 2].reshape((n_verts, 2))
+    o += n_verts * 2
+    gdata = c[o : o + n_gdata]
+    o += n_gdata
+    gverts = c[o : o + n_gverts * 2].reshape((n_gverts, 2))
+    o += n_gverts * 2
+    n_model = 2 + n * n + 6 * n
+    model = c[o : o + n_model]
+    o += n_model
+    K = c[o : o + 4 * n].reshape((n, 4))
+    o += 4 * n
+    weights = c[o : o + 4]
+    o += 4
+    limits = c[o : o + 4]
+    o += 4
+    goal_point = c[o : o + 2]
+    return (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata,
+            gverts, model, K, track, weights, limits, goal_point)  # fmt: skip
+
+
+@njit(**_JIT)
+def exact_task_step(lo, hi, consts, xi, joints, clear, margin, steps, action, obs, stats, v_out,
+                    torque_m, torque_c0, torque_c1, torque_valid, goal_steps, collision,
+                    xi_start):  # fmt: skip
+    """:func:`exact_task_step_rows` with its constants packed by :func:`pack_exact_constants`
+    (the same computation; the same return value)."""
+    (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata, gverts,
+     model, K, track, weights, limits, goal_point) = _unpack_exact_constants(consts)  # fmt: skip
+    return exact_task_step_rows(
+        lo, hi, xi, joints, clear, margin, steps, action, action_scale, sub_phi, sub_gamma,
+        lengths, half_widths, table, verts, kind, gdata, gverts, model, K, track, weights, limits,
+        goal_point, obs, stats, v_out, torque_m, torque_c0, torque_c1, torque_valid, goal_steps,
+        collision, xi_start,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def exact_task_step_chunked(n_chunks, consts, xi, joints, clear, margin, steps, action, obs,
+                            stats, v_out, torque_m, torque_c0, torque_c1, torque_valid,
+                            goal_steps, collision, xi_start):  # fmt: skip
+    """:func:`exact_task_step_parallel` with its constants packed by
+    :func:`pack_exact_constants`."""
+    (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata, gverts,
+     model, K, track, weights, limits, goal_point) = _unpack_exact_constants(consts)  # fmt: skip
+    nb, n = action.shape
+    for b in range(nb):
+        for i in range(n):
+            if not np.isfinite(action[b, i]):
+                return -1
+    n_bad = 0
+    for c in prange(n_chunks):
+        n_bad += exact_task_step_rows(
+            c * nb // n_chunks, (c + 1) * nb // n_chunks, xi, joints, clear, margin, steps,
+            action, action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind,
+            gdata, gverts, model, K, track, weights, limits, goal_point, obs, stats, v_out,
+            torque_m, torque_c0, torque_c1, torque_valid, goal_steps, collision, xi_start,
+        )  # fmt: skip
+    return n_bad
 
 
 @njit(**_JIT)
 def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margin, steps, weights,
-            limits, goal_point, obs, stats, flags, goal_steps):  # fmt: skip
+            limits, goal_point, obs, stats, goal_steps):  # fmt: skip
     """Reward, termination, statistics and observation of arm b after its transition.
 
     ``goal_steps[b]`` counts the consecutive periods ending in the Goal; the episode terminates
@@ -315,18 +645,13 @@ def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margi
     act = -weights[3] * asq / n
     margin[b] = new_margin
     terminated = (settled or coll) and not failed
-    truncated = failed or (steps[b] >= limits[0] and not terminated)
-    flags[b, F_TERMINATED] = terminated
-    flags[b, F_TRUNCATED] = truncated
-    flags[b, F_COLLISION] = coll
-    flags[b, F_IN_GOAL] = in_goal
     stats[b, S_REWARD] = progress + success + crash + act
     stats[b, S_PROGRESS] = progress
     stats[b, S_SUCCESS] = success
     stats[b, S_COLLISION_PENALTY] = crash
     stats[b, S_ACTION_PENALTY] = act
     stats[b, S_TERMINATED] = 1.0 if terminated else 0.0
-    stats[b, S_TRUNCATED] = 1.0 if truncated else 0.0
+    stats[b, S_TRUNCATED] = 1.0 if (failed or (steps[b] >= limits[0] and not terminated)) else 0.0
     stats[b, S_COLLISION] = 1.0 if coll else 0.0
     stats[b, S_IN_GOAL] = 1.0 if in_goal else 0.0
     stats[b, S_MIN_CLEARANCE] = mc
@@ -378,7 +703,6 @@ def plant_task_step_rows(
     goal_point,
     obs,
     stats,
-    flags,
     v_out,
     failure,
     goal_steps,
@@ -460,7 +784,7 @@ def plant_task_step_rows(
         if not track_torque:
             peak = np.nan
         _finish(b, mg, coll, mc, peak, asq, not ok, xi, joints, clear, margin, steps, weights,
-                limits, goal_point, obs, stats, flags, goal_steps)  # fmt: skip
+                limits, goal_point, obs, stats, goal_steps)  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -495,7 +819,6 @@ def plant_task_step_parallel(
     goal_point,
     obs,
     stats,
-    flags,
     v_out,
     failure,
     goal_steps,
@@ -536,7 +859,6 @@ def plant_task_step_parallel(
             goal_point,
             obs,
             stats,
-            flags,
             v_out,
             failure,
             goal_steps,

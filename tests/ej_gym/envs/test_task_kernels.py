@@ -96,3 +96,78 @@ def test_parallel_kernel_equals_serial(simulation, monkeypatch):
     for a, c in zip(serial, parallel, strict=True):
         for key in a:
             np.testing.assert_array_equal(a[key], c[key], err_msg=key)
+
+
+@pytest.mark.parametrize("name", ["planar-2r", "paper-5r", "planar-20r"])
+def test_torque_terms_give_the_linearizing_torque(name):
+    """``u = J Ke^-1 (M w + c0) + c1`` from the one-pass terms equals the arm's linearizing
+    torque at ``state_from_xi(xi)`` (an independent evaluation through theta and theta'), and
+    ``torque_peak`` is its largest magnitude."""
+    from ej_gym.arm_kernels import unpack_model
+
+    sc = load_scenario(name)
+    arm = sc.dynamics
+    n = sc.n_links
+    D, d, G, grav, ke, fq, fth, jr = unpack_model(arm.model)
+    rng = np.random.default_rng(3)
+    m = np.empty((1, n, n))
+    c0 = np.empty((1, n))
+    c1 = np.empty((1, n))
+    scratch = np.empty((13, n))
+    for _ in range(50):
+        xi = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.normal(0.0, 2.0, 3 * n)])
+        w = rng.normal(0.0, 50.0, n)
+        tk.torque_terms(D, d, G, grav, ke, fq, fth, n, xi, 0, m, c0, c1, scratch)
+        u = jr / ke * (arm.mass_matrix(xi[:n]) @ w + c0[0]) + c1[0]
+        ref = arm.linearizing_torque(arm.state_from_xi(xi), w)
+        np.testing.assert_allclose(u, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+        peak = tk.torque_peak(m, c0, c1, 0, jr, ke, w, n, scratch)
+        assert peak == pytest.approx(np.abs(ref).max(), rel=1e-9)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 3])
+def test_step_min_clearance_and_collision_equal_geometry_at_every_sub_sample(substeps):
+    """``min_clearance`` and ``collision`` of a step are, bit for bit, the minimum over the
+    period's sub-samples of ``config_link_distances`` minus the half-widths (the kernel prunes
+    links inside the period; the reference evaluates every link), and the observation's
+    clearances are the period end's."""
+    sc = load_scenario("paper-5r")
+    n = sc.n_links
+    b = 64
+    task = ArmTask(sc, b, collision_substeps=substeps)
+    rng = np.random.default_rng(4)
+    q = np.array([task.sample_initial(rng)[0] for _ in range(b)])
+    task.reset_rows(np.arange(b), sc.initial_state(q, None))
+    world = sc.world
+    table = np.ascontiguousarray(world.table, dtype=np.float64)
+    verts = np.ascontiguousarray(world.vertices, dtype=np.float64)
+    taus = sc.control_period * np.arange(1, substeps + 1) / substeps
+    phi, gamma = sc.design.discretize(taus)
+    dist = np.empty(n)
+    idx = np.empty(n, dtype=np.int64)
+    collisions = 0
+    for _ in range(15):
+        act = rng.uniform(-1.0, 1.0, (b, n))
+        xi0 = task.xi.copy()
+        out = task.step(act)
+        v = out["v"]
+        for i in range(b):
+            blocks = xi0[i].reshape(4, n)  # rows q, dq, ddq, dddq
+            clears = []
+            for s in range(substeps):
+                xs = np.empty((4, n))  # the exact step, summed in the kernel's order
+                for j in range(n):
+                    for k in range(4):
+                        acc = gamma[s, j, k] * v[i, j]
+                        for m in range(4):
+                            acc += phi[s, j, k, m] * blocks[m, j]
+                        xs[k, j] = acc
+                joints = np.ascontiguousarray(sc.joint_positions(xs[0]), dtype=np.float64)
+                config_link_distances(joints, table, verts, dist, idx)
+                clears.append(dist - sc.link_half_widths)
+            np.testing.assert_array_equal(task.xi[i], xs.reshape(-1))
+            assert out["min_clearance"][i] == min(c.min() for c in clears)
+            assert out["collision"][i] == any((c <= 0).any() for c in clears)
+            np.testing.assert_array_equal(task.clear[i], clears[-1])
+            collisions += int(out["collision"][i])
+    assert collisions > 0
