@@ -65,9 +65,10 @@ _JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 def _evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
                   lower, trig):  # fmt: skip
     """:func:`ej_gym.task.evaluate_row` that also keeps the absolute angles' cosines and sines: arm
-    ``b`` at link angles ``q`` (N,), writing ``joints[b]`` and ``clear[b]`` in place; returns (collision, min clearance, margin). ``lower``: scratch (K,).
-    ``trig``: (13, N) scratch, whose rows ``_T_ECP`` and ``_T_ESP`` get the cosines and sines of
-    the absolute angles (:func:`torque_terms` reuses them)."""
+    ``b`` at link angles ``q`` (N,), writing ``joints[b]`` and ``clear[b]`` in place; returns
+    (collision, min clearance, margin). ``lower``: scratch (K,). ``trig``: (13, N) scratch, whose
+    rows ``_T_ECP`` and ``_T_ESP`` get the cosines and sines of the absolute angles
+    (:func:`torque_terms` reuses them)."""
     n = q.shape[0]
     phi = 0.0
     joints[b, 0, 0] = 0.0
