@@ -746,7 +746,9 @@ def synthesize(
     do not abort the run: the round in progress is finished, the run stops with
     ``stop_reason = "interrupted"``, and the controller and report of what was done are returned
     (the previous handlers are restored afterwards). ``checkpoint(controller, report)`` is called
-    after a round whenever ``checkpoint_every`` seconds have passed since the last call, with the
+    after a round whenever ``checkpoint_every`` seconds (or nine times the last call's duration,
+    if longer: a large controller's checkpoints take at most a tenth of the run) have passed since
+    the last call, with the
     report of the run so far (``stop_reason = "running"``). ``resume=(controller, report)`` (a
     :class:`SynthesisReport` or its :meth:`~SynthesisReport.to_dict`) continues a stopped run: its
     recorded demonstrations are replayed through the same loop without being demonstrated again
@@ -974,6 +976,7 @@ def _run(
     stop = None
     round_no = 0
     last_checkpoint = time.perf_counter()
+    wait = checkpoint_every
 
     def make_report(reason: str, samples: int) -> SynthesisReport:
         final = cov.report(samples, rng=seed)
@@ -1138,9 +1141,12 @@ def _run(
             if interrupt.requested and (replay is None or replay.done(len(records))):
                 stop = "interrupted"
                 break
-            if checkpoint is not None and time.perf_counter() - last_checkpoint >= checkpoint_every:
+            if checkpoint is not None and time.perf_counter() - last_checkpoint >= wait:
+                t0 = time.perf_counter()
                 checkpoint(ctrl, make_report("running", estimate_samples))
                 last_checkpoint = time.perf_counter()
+                # a checkpoint grows with the controller: keep it to a tenth of the run's time
+                wait = max(checkpoint_every, 9.0 * (last_checkpoint - t0))
     finally:
         bar.close()
         interrupt.restore()

@@ -8,10 +8,8 @@ closed loop, checked at 16 sub-samples per period) and by DOP853 (``solve_ivp``,
 applied to the arm), checked at 8 sub-samples per period (every box arrival time is one of
 them). Every state must be collision-free up to the box's arrival time and in the Goal at it.
 
-DOP853 runs on all 1000 states of the paper's scenario and of the velocity-Init one, and on an
-evenly spread subset of the same 1000 states (the same mix of corners and faces) elsewhere: 500
-at 2 and 3 links, 128 at 10 links and 32 at 20 (the arm's right-hand side costs about 2x and 8x
-per state what it costs at 5 links), to keep the whole file near 90 s of CPU time.
+DOP853 runs on all 1000 states of every scenario (the arm's right-hand side costs about 2x at
+10 links and 8x at 20 what it costs at 5, so the 20-link case takes the longest).
 """
 
 from __future__ import annotations
@@ -29,12 +27,12 @@ from tests.ej_gym.test_box_certificate import box_points, velocity_scenario
 STATES = 1000
 DOP_SAMPLES = 8  # checking sub-samples per period of the DOP853 rollouts (the certificate's)
 CASES = [
-    ("planar-2r", 500),
-    ("planar-3r", 500),
+    ("planar-2r", 1000),
+    ("planar-3r", 1000),
     ("paper-5r", 1000),
     ("paper-5r-velocity", 1000),
-    ("planar-10r", 128),
-    ("planar-20r", 32),
+    ("planar-10r", 1000),
+    ("planar-20r", 1000),
 ]
 
 
