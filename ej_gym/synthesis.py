@@ -9,15 +9,17 @@ the *certified* coverage (a lower bound) reaches the target or the budget (demon
 ends. It returns the controller and a :class:`SynthesisReport`.
 
 Strategies. ``"boxes"`` (the default) drives the exact box coverage
-(:class:`~ej_gym.box_coverage.BoxCoverage`): each round demonstrates from the centres of the
-``workers`` largest uncovered boxes (volume, ties oldest first; the whole Init box first), and
-each ball added subtracts its certified boxes from the uncovered ones (nothing of them is lost).
-When the box a demonstration started from is still uncovered whole afterwards (the demonstration
-failed, or its ball certified none of it), it is split in two at the midpoint of its longest
+(:class:`~ej_gym.box_coverage.BoxCoverage`): each round demonstrates from the ``workers``
+uncovered boxes with the most uncredited volume (ties oldest first; the whole Init box first),
+each from :meth:`~ej_gym.box_coverage.BoxCoverage.start_point` (its centre, or outside its
+credit), and each ball added subtracts its certified boxes from the uncovered ones, or credits
+them where a cut would gain too little. When the box a demonstration started from is still
+uncovered whole afterwards (the demonstration failed, or its ball was only credited or certified
+none of it), it is split in two at the midpoint of its longest
 normalised side, an exact split, one failed generation deeper; after ``max_failed_splits``
 generations in a row it is given up (left uncovered, never proposed again, counted in
 ``settings["boxes_given_up"]``); a success resets its generation. The certified fraction is the
-exact box coverage's (one minus the uncovered volume, rounded down).
+exact box coverage's (one minus the uncovered volume plus the credits, rounded down).
 
 ``"cells"`` drives the coverage's dyadic partition itself: the start
 points are the centres of the largest uncertified cells (the whole Init box first). A ball is
@@ -787,8 +789,8 @@ def synthesize(
             ``method="dyadic"``, ``"balls"`` takes either).
         progress: show a progress bar (tqdm; also off when stderr is not a terminal).
         strategy: how start points are chosen (see the module docstring; :data:`STRATEGIES`):
-            ``"boxes"`` (default: demonstrate from the centre of the largest uncovered box of the
-            exact box coverage; a box whose demonstration fails is split in two), ``"cells"``
+            ``"boxes"`` (default: demonstrate from the uncovered box of the exact box coverage
+            with the most uncredited volume; a box left whole is split in two), ``"cells"``
             (the centre of the largest uncertified cell of the dyadic partition; a cell its own
             ball does not contain is split to the ball's size) or ``"balls"`` (the uncovered
             point farthest from every ball, :meth:`Coverage.next_uncovered`, with the

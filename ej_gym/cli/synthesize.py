@@ -365,9 +365,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--strategy",
         default=default_strategy,
         choices=list(STRATEGIES),
-        help="start points (default: %(default)s): boxes: centres of the largest uncovered boxes "
-        "of the exact box coverage; cells: centres of the largest uncertified dyadic cells, "
-        "split to each ball's size; balls: the uncovered point farthest from every ball",
+        help="start points (default: %(default)s): boxes: in the uncovered boxes of the exact box "
+        "coverage with the most uncredited volume; cells: centres of the largest uncertified "
+        "dyadic cells, split to each ball's size; balls: the uncovered point farthest from every "
+        "ball",
     )
     syn.add_argument(
         "--cell-order",
