@@ -1,6 +1,6 @@
 """Long synthesis runs at 10 and 20 links (and the shipped SB3 policy on paper-5r), as a table.
 
-Runs ``ej-gym synthesize`` with its defaults (RRTConnect through OMPL, the box-driven strategy,
+Runs ``ej-gym synthesize`` with its defaults (RRT through OMPL, the box-driven strategy,
 box and single-ball certificates, 2 process workers, seed 0) for each case, then reads each
 run's ``report.json`` and prints one markdown row per run: the demonstrations and seconds of
 synthesis at which the certified coverage (a proven lower bound) first reached 25 %, 50 %, 75 %,
