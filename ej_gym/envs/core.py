@@ -326,8 +326,9 @@ class ArmTask:
 
     # -- transition -------------------------------------------------------------------------
 
-    def step(self, action: np.ndarray) -> dict[str, np.ndarray]:
-        """Advance every arm one control period under normalised actions (B, N) in [-1, 1].
+    def step(self, action: np.ndarray, name: str = "action") -> dict[str, np.ndarray]:
+        """Advance every arm one control period under normalised actions (B, N) in [-1, 1]
+        (``name``: the actions' name in error messages).
 
         Returns arrays (B,) ``reward, terminated, truncated, collision, in_goal, min_clearance,
         peak_torque, numerical_failure`` and ``v`` (B, N) (the physical input applied, rad/s^4),
@@ -335,7 +336,7 @@ class ArmTask:
         reward_action``. The caller has checked the shape of ``action``; a non-finite action raises
         ``ValueError`` (see :meth:`step_raw`).
         """
-        stats, v, failure = self.step_raw(action)
+        stats, v, failure = self.step_raw(action, name)
         return {
             "reward": stats[:, _tk.S_REWARD].copy(),
             "terminated": self.flags[:, _tk.F_TERMINATED].copy(),

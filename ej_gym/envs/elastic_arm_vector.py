@@ -14,7 +14,6 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from ej_gym.envs import task_kernels as _tk
 from ej_gym.envs.arguments import check_task_arguments, real_array
 from ej_gym.envs.core import ArmTask, RewardWeights, all_finite, observation_bounds
 from ej_gym.envs.elastic_arm import resolve_scenario
@@ -203,22 +202,10 @@ class ElasticArmVectorEnv(VectorEnv):
             if not all_finite(np.ascontiguousarray(actions, dtype=np.float64)):
                 raise ValueError("actions: must be finite")
         task = self._task
-        stats, v, failure = task.step_raw(a, "actions")
-        reward = stats[:, _tk.S_REWARD].copy()
-        terminated = task.flags[:, _tk.F_TERMINATED].copy()
-        truncated = task.flags[:, _tk.F_TRUNCATED].copy()
-        info = {
-            "collision": task.flags[:, _tk.F_COLLISION].copy(),
-            "in_goal": task.flags[:, _tk.F_IN_GOAL].copy(),
-            "min_clearance": stats[:, _tk.S_MIN_CLEARANCE].copy(),
-            "peak_torque": stats[:, _tk.S_PEAK_TORQUE].copy(),
-            "numerical_failure": failure.copy(),
-            "v": v.copy(),
-            "reward_progress": stats[:, _tk.S_PROGRESS].copy(),
-            "reward_success": stats[:, _tk.S_SUCCESS].copy(),
-            "reward_collision": stats[:, _tk.S_COLLISION_PENALTY].copy(),
-            "reward_action": stats[:, _tk.S_ACTION_PENALTY].copy(),
-        }
+        info = task.step(a, "actions")  # the per-arm arrays, each a fresh copy
+        reward = info.pop("reward")
+        terminated = info.pop("terminated")
+        truncated = info.pop("truncated")
         if any_reset:
             rows = np.flatnonzero(resetting)
             task.reset_rows(rows, self._sample(rows))
