@@ -954,11 +954,11 @@ def certify_box(
     )  # fmt: skip
     dq_nom = np.ascontiguousarray(blocks[:, :, 1])
     init = scenario.init
-    half = (
-        init.half_widths
-        if not velocity
-        else np.concatenate([init.half_widths, 0.5 * (init.dq_high - init.dq_low)])
-    )
+    if velocity:
+        assert init.dq_low is not None and init.dq_high is not None  # Init has a velocity box
+        half = np.concatenate([init.half_widths, 0.5 * (init.dq_high - init.dq_low)])
+    else:
+        half = init.half_widths
     half = np.asarray(half, dtype=np.float64)
     lengths = np.ascontiguousarray(scenario.arm.link_lengths, dtype=np.float64)
     world = scenario.world

@@ -304,6 +304,10 @@ class Certificate:
         n = scenario.n_links
         if not self.valid:
             return np.zeros((0, n + 1, 2)), np.zeros((0, n + 1))
+        if self.arrival_time is None:
+            raise ValueError(
+                "Certificate.tube: arrival_time is None (a box-only certificate has no ball tube)"
+            )
         upto = np.flatnonzero(self.times <= self.arrival_time + 1e-12)[:: max(1, int(stride))]
         poses = scenario.joint_positions(self.nominal_xi[upto, :n])
         g = np.asarray(self.design.joint_deviation_gain)
@@ -469,7 +473,7 @@ def certify_rollout(
         proof = certify_box(
             scenario, design, xi, v, samples_per_period=s, goal_ok=admissible, epsilon=epsilon
         )
-    box_fields = {}
+    box_fields: dict[str, Any] = {}
     if proof is not None and proof.box is not None:
         box_fields = dict(
             box=proof.box,

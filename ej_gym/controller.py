@@ -494,6 +494,7 @@ class CertifiedController:
                 "CertifiedController.policy: x0 is not covered by any of the "
                 f"{len(self._balls)} certified balls"
             )
+        assert isinstance(index, int)  # select returns an index for one state
         return self.policy_for_ball(index)
 
     def run(self, env: Any, x0: Any) -> ReplayResult:
@@ -611,7 +612,8 @@ class CertifiedController:
             arrays[f"ball_{i:05d}_v"] = _le(b.v)
         meta = self._metadata()
         meta["checksum"] = {"algorithm": "sha256", "hexdigest": _checksum(arrays, meta)}
-        np.savez_compressed(out, metadata=np.array(json.dumps(meta)), **arrays)
+        # numpy's stub lets a dict of arrays bind the bool allow_pickle; the keys are ball_*
+        np.savez_compressed(out, metadata=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
         return out
 
     @classmethod
@@ -781,12 +783,12 @@ def _recertify_ball(job: tuple[Scenario, LinearDesign, CertifiedBall]) -> str | 
 def _balls_equal(a: CertifiedBall, b: CertifiedBall) -> bool:
     if (a.deltas is None) != (b.deltas is None):
         return False
-    same_deltas = a.deltas is None or np.array_equal(a.deltas, b.deltas)
+    same_deltas = a.deltas is None or (b.deltas is not None and np.array_equal(a.deltas, b.deltas))
     return (
         a.delta == b.delta
         and a.dt == b.dt
         and (a.box is None) == (b.box is None)
-        and (a.box is None or np.array_equal(a.box, b.box))
+        and (a.box is None or (b.box is not None and np.array_equal(a.box, b.box)))
         and same_deltas
         and np.array_equal(a.x0, b.x0)
         and np.array_equal(a.xi0, b.xi0)

@@ -202,7 +202,9 @@ class QuadraticForms:
         self.bhi = np.empty((0, n * m))
 
     @staticmethod
-    def of_ball(ball: CertifiedBall, design: LinearDesign, m: int) -> tuple[np.ndarray, ...]:
+    def of_ball(
+        ball: CertifiedBall, design: LinearDesign, m: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.float64, np.ndarray, np.bool_]:
         """The completed-square form ``(mu, h, kappa, d2, dl2, has_links)`` of one ball (class
         docstring)."""
         n = design.n_links
@@ -418,7 +420,8 @@ class Coverage:
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """A box (D,) holding the Init slice of ``ball``'s set: the hull of the per-link blocks'
         bounding box ``forms_box`` ((N, m) each, or None) and the certified box (widened)."""
-        lo = hi = None
+        lo: np.ndarray | None = None
+        hi: np.ndarray | None = None
         if forms_box is not None:
             lo, hi = np.empty(self.dims), np.empty(self.dims)
             lo[self._block], hi[self._block] = forms_box
@@ -432,7 +435,7 @@ class Coverage:
             blo[:k], bhi[:k] = (c - rad)[:k], (c + rad)[:k]
             lo = blo if lo is None else np.minimum(lo, blo)
             hi = bhi if hi is None else np.maximum(hi, bhi)
-        return None if lo is None else (lo, hi)
+        return None if lo is None or hi is None else (lo, hi)
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         # reached only by a direct subclass of Coverage (Coverage(...) itself builds one of the

@@ -128,7 +128,7 @@ class ElasticArm:
         return {"params": self.params}
 
     def __setstate__(self, state: dict) -> None:
-        self.__init__(state["params"])
+        type(self).__init__(self, state["params"])
 
     # -- input handling ---------------------------------------------------------------------
 

@@ -70,6 +70,8 @@ def adversarial_search(
     """
     if not cert.valid:
         raise ValueError("adversarial_search: the certificate is not valid")
+    if cert.arrival_time is None:
+        raise ValueError("adversarial_search: arrival_time is None (a box-only certificate)")
     design = cert.design
     n = scenario.n_links
     loop = closed_loop(design, cert.dt, samples_per_period)
@@ -171,6 +173,7 @@ def box_margins(
     times = cert.dt * np.arange(traj.shape[0]) / s
     q = traj[..., :n]
     if criterion == "claim":
+        assert cert.box_arrival_time is not None  # a certificate with a box has its arrival time
         upto = times <= cert.box_arrival_time + 1e-12
         clear = scenario.link_clearances(q[upto]).min(axis=(0, 2))
         idx = int(np.argmin(np.abs(times - cert.box_arrival_time)))
@@ -388,11 +391,12 @@ def box_boundary_check(
         vk = np.ascontiguousarray(vs[:, k])
         for sub in range(s):
             res = loop.step(x, vk)
-            bad = ~res.ok & ~(succeeded | failed)
+            ok = np.asarray(res.ok)  # (B,): a batch step
+            bad = ~ok & ~(succeeded | failed)
             for b in np.flatnonzero(bad):
                 reasons[b] = "box state's rollout became non-finite"
             failed[bad] = True
-            x = np.where(res.ok[:, None], res.x, x)
+            x = np.where(ok[:, None], res.x, x)
             t = (k + (sub + 1) / s) * scenario.control_period
             if t <= scenario.t_max + 1e-12:
                 check(x[:, :n], t)

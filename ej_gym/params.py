@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -125,7 +126,7 @@ class ArmParameters:
         """Sum of the link lengths, m."""
         return float(self.link_lengths.sum())
 
-    def replace(self, **changes: object) -> ArmParameters:
+    def replace(self, **changes: Any) -> ArmParameters:
         """A copy with some fields changed (validated like a new instance)."""
         return dataclasses.replace(self, **changes)
 

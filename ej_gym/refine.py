@@ -56,6 +56,7 @@ def box_log_volume(scenario: Scenario, certificate: Certificate) -> float:
     init = scenario.init
     half = np.asarray(init.half_widths, dtype=np.float64)
     if certificate.box.shape[0] == 2 * scenario.n_links:
+        assert init.dq_low is not None and init.dq_high is not None  # a box with speed entries
         half = np.concatenate([half, 0.5 * (init.dq_high - init.dq_low)])
     free = half > 0
     box = np.asarray(certificate.box, dtype=np.float64)[free]
@@ -192,11 +193,12 @@ def _proposals(
             if dv is not None:
                 out.append(("goal", dv, scale))
     # an obstacle: push the binding link away from it at the binding time (a bump)
+    box_time, nominal_time = cert.box_binding_time or 0.0, cert.binding_time or 0.0
     where = None
-    if cert.box_binding == "unsafe" and (cert.box_binding_time or 0.0) >= _MIN_BUMP_TIME:
-        where = (cert.box_binding_time, cert.box_binding_link)
-    elif cert.binding == "unsafe" and (cert.binding_time or 0.0) >= _MIN_BUMP_TIME:
-        where = (cert.binding_time, cert.binding_link)
+    if cert.box_binding == "unsafe" and box_time >= _MIN_BUMP_TIME:
+        where = (box_time, cert.box_binding_link)
+    elif cert.binding == "unsafe" and nominal_time >= _MIN_BUMP_TIME:
+        where = (nominal_time, cert.binding_link)
     if where is not None and where[1] >= 0:
         t_b, link = where
         kb = round(t_b / dt)

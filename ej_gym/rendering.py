@@ -126,6 +126,14 @@ class ArmRenderer:
         origin: pixel position of the base (the world origin), ``(x, y)``.
     """
 
+    # the pygame objects (_PYGAME_ATTRS), made on first use; None until then and after close
+    _canvas: Any
+    _background: Any
+    _layer: Any
+    _window: Any
+    _clock: Any
+    _font: Any
+
     def __init__(
         self,
         scenario: Scenario,

@@ -196,7 +196,7 @@ class PlantStep:
 
     x: np.ndarray
     peak_torque: np.ndarray
-    ok: np.ndarray
+    ok: bool | np.ndarray
 
 
 class PlantClosedLoop:

@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 import re
 import time
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -72,7 +72,8 @@ def control_planner_names() -> list[str]:
         obj = getattr(oc, name)
         if not (isinstance(obj, type) and issubclass(obj, ob.Planner)):
             continue
-        if _ONE_SI_ARG.match(obj.__init__.__doc__ or ""):
+        init_doc = cast(Any, obj).__init__.__doc__  # the pybind11 overloads' signatures
+        if _ONE_SI_ARG.match(init_doc or ""):
             names.append(name)
     return sorted(names)
 
@@ -311,7 +312,7 @@ class KinodynamicDemonstrator:
             )
         controls, steps, target, info = self._plan(xi0, seed)
         self.last_stats.update(info)
-        if controls is None:
+        if controls is None or steps is None or target is None:  # None together: no solution
             raise DemonstrationFailure(
                 f"control.{self.planner}: no exact solution within {self.time_limit} s "
                 f"(status {info['status']}, goal shortfall {info['goal_gap']:.3g})"

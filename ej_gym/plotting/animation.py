@@ -59,6 +59,15 @@ def certificate_lines(certificate: Certificate) -> list[str]:
     return lines
 
 
+def _end_time(certificate: Certificate, caller: str) -> float:
+    """The arrival time of a valid certificate, else the signal's end, s."""
+    if not certificate.valid:
+        return float(certificate.times[-1])
+    if certificate.arrival_time is None:
+        raise ValueError(f"{caller}: arrival_time is None (a box-only certificate)")
+    return certificate.arrival_time
+
+
 def rollout_frames(
     scenario: Scenario,
     certificate: Certificate,
@@ -80,26 +89,26 @@ def rollout_frames(
     if int(n_frames) < 2:
         raise ValueError(f"rollout_frames: n_frames must be >= 2, got {n_frames}")
     n = scenario.n_links
-    end = certificate.arrival_time if certificate.valid else float(certificate.times[-1])
+    end = _end_time(certificate, "rollout_frames")
     upto = np.flatnonzero(certificate.times <= end + 1e-12)
     picks = upto[np.round(np.linspace(0, upto.size - 1, int(n_frames))).astype(int)]
     q = certificate.nominal_xi[:, :n]
     ee = scenario.end_effector(q[upto])
-    poses, radii = certificate.tube(scenario) if (tube and certificate.valid) else (None, None)
+    band = certificate.tube(scenario) if (tube and certificate.valid) else None
     renderer = ArmRenderer(scenario, width=int(size), height=int(size))
     frames = []
     numbers = certificate_lines(certificate) if info else []
     try:
         for m in picks:
-            pose = None if poses is None else (poses[m], radii[m])
+            pose = None if band is None else (band[0][m], band[1][m])
             text = None
             if info:
                 text = [f"t = {certificate.times[m]:.2f} s", *numbers]
                 if pose is not None:  # the orange band's width: the proven deviation bound
-                    text.append(f"certified tube (orange): tip within {radii[m][-1]:.3g} m")
-            frames.append(
-                renderer.render(q[m], trail=ee[: m + 1], tube=pose, info_text=text)  # type: ignore[arg-type]
-            )
+                    text.append(f"certified tube (orange): tip within {pose[1][-1]:.3g} m")
+            frame = renderer.render(q[m], trail=ee[: m + 1], tube=pose, info_text=text)
+            assert frame is not None  # an "rgb_array" renderer returns the frame
+            frames.append(frame)
     finally:
         renderer.close()
     return frames
@@ -142,7 +151,7 @@ def rollout_gif(
     """An animated GIF of :func:`rollout_frames`, played at real time (at most 5x slower or
     faster than 10 frames per second)."""
     frames = rollout_frames(scenario, certificate, n_frames=n_frames, size=size)
-    end = certificate.arrival_time if certificate.valid else float(certificate.times[-1])
+    end = _end_time(certificate, "rollout_gif")
     per_frame = 1000.0 * end / max(1, len(frames) - 1)
     return save_gif(frames, path, duration_ms=float(np.clip(per_frame, 20.0, 500.0)))
 

@@ -18,11 +18,15 @@ the figure is a bare :class:`matplotlib.figure.Figure` (no pyplot state, any bac
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from ej_gym.coverage import Coverage
+
+if TYPE_CHECKING:
+    from ej_gym.box_coverage import BoxCoverage
+    from ej_gym.coverage import DyadicCoverage
 
 __all__ = ["plot_coverage"]
 
@@ -40,18 +44,24 @@ def _on_slice(lo: np.ndarray, hi: np.ndarray, point: np.ndarray, others: list[in
     return np.all((lo[:, others] <= point[others]) & (hi[:, others] >= point[others]), axis=1)
 
 
-def _rects(lo: np.ndarray, hi: np.ndarray, i: int, j: int, xr: tuple, yr: tuple) -> np.ndarray:
+def _rects(
+    lo: np.ndarray, hi: np.ndarray, i: int, j: int, xr: tuple, yr: tuple
+) -> Sequence[np.ndarray]:
     """Vertices (K, 4, 2) of the boxes' (i, j) faces clipped to the axes ranges."""
     x0, x1 = np.clip(lo[:, i], *xr), np.clip(hi[:, i], *xr)
     y0, y1 = np.clip(lo[:, j], *yr), np.clip(hi[:, j], *yr)
-    return np.stack(
-        [
-            np.stack([x0, y0], 1),
-            np.stack([x1, y0], 1),
-            np.stack([x1, y1], 1),
-            np.stack([x0, y1], 1),
-        ],
-        axis=1,
+    # one array, typed as the sequence of (4, 2) polygons matplotlib's PolyCollection stub names
+    return cast(
+        "Sequence[np.ndarray]",
+        np.stack(
+            [
+                np.stack([x0, y0], 1),
+                np.stack([x1, y0], 1),
+                np.stack([x1, y1], 1),
+                np.stack([x0, y1], 1),
+            ],
+            axis=1,
+        ),
     )
 
 
@@ -148,8 +158,9 @@ def plot_coverage(
     others = [k for k in range(d) if k not in (i, j)]
     handles: list[Any] = []
     boxes = coverage.method == "boxes"
+    box_cov = cast("BoxCoverage", coverage)  # method "boxes" is BoxCoverage's
     if boxes:
-        plo, phi, _, kind = coverage.certified_pieces()
+        plo, phi, _, kind = box_cov.certified_pieces()
         on = _on_slice(plo, phi, point, others)
         for k in (0, 1, 2):
             sel = on & (kind == k)
@@ -162,9 +173,9 @@ def plot_coverage(
                                edgecolors=edge, linewidths=0.2)
             )  # fmt: skip
             handles.append(Patch(facecolor=face, edgecolor=edge, label=_PIECE_LABELS[k]))
-        ulo, uhi = coverage.uncovered_boxes()
+        ulo, uhi = box_cov.uncovered_boxes()
         on = _on_slice(ulo, uhi, point, others)
-        given_up = coverage.uncovered_tags() < 0
+        given_up = box_cov.uncovered_tags() < 0
         for sel, hatch, label in ((on & ~given_up, None, "uncovered box"),
                                   (on & given_up, "////", "uncovered box (given up)")):  # fmt: skip
             if not sel.any():
@@ -177,7 +188,7 @@ def plot_coverage(
             )  # fmt: skip
             handles.append(Patch(facecolor="none", edgecolor="#d06060", hatch=hatch, label=label))
     else:
-        clo, chi = coverage.certified_cells()
+        clo, chi = cast("DyadicCoverage", coverage).certified_cells()
         on = _on_slice(clo, chi, point, others)
         clo, chi = clo[on][:_MAX_DRAWN], chi[on][:_MAX_DRAWN]
         if clo.shape[0]:
@@ -219,9 +230,9 @@ def plot_coverage(
         ax.plot(centres[:, 0], centres[:, 1], "k+", ms=size, mew=0.6, zorder=5)
 
     if boxes:
-        counts = f"{coverage.n_uncovered} uncovered boxes,\n{coverage.n_pieces} certified pieces"
+        counts = f"{box_cov.n_uncovered} uncovered boxes,\n{box_cov.n_pieces} certified pieces"
     else:
-        counts = f"{coverage.n_cells} cells"
+        counts = f"{cast('DyadicCoverage', coverage).n_cells} cells"
     cert = coverage.certified_fraction()
     if estimate is None:
         est = coverage.estimated_fraction(estimate_samples, rng=0)
@@ -287,10 +298,10 @@ def _plot_history(ax: Any, records: Sequence[Any], target: float | None) -> None
         te = np.array([e[0] for e in est])
         fe = np.array([float(e[1]) for e in est])
         ax.plot(te, fe, ".-", color="C1", ms=3, lw=0.8, label="estimated (Monte Carlo)")
-        ci = [e for e in est if e[2] is not None]
+        ci = [(e[0], e[2]) for e in est if e[2] is not None]
         if ci:
-            ax.fill_between([e[0] for e in ci], [float(e[2][0]) for e in ci],
-                            [float(e[2][1]) for e in ci], color="C1", alpha=0.2, lw=0,
+            ax.fill_between([c[0] for c in ci], [float(c[1][0]) for c in ci],
+                            [float(c[1][1]) for c in ci], color="C1", alpha=0.2, lw=0,
                             label="estimate's 95 % CI")  # fmt: skip
     if target is not None:
         ax.axhline(float(target), color="0.4", ls="--", lw=0.8, label=f"target {target:g}")

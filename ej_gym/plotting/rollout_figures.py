@@ -36,7 +36,8 @@ def draw_world(ax: Any, scenario: Scenario) -> None:
 
     for ob in scenario.obstacles:
         if isinstance(ob, Circle):
-            ax.add_patch(MplCircle(ob.center, ob.radius, color="0.35", zorder=1))
+            # matplotlib's stub types xy as a tuple; any 2-sequence is accepted
+            ax.add_patch(MplCircle(ob.center, ob.radius, color="0.35", zorder=1))  # type: ignore[arg-type]
         elif isinstance(ob, Polygon):
             ax.add_patch(MplPolygon(ob.vertices, closed=True, color="0.35", zorder=1))
         elif isinstance(ob, Segment):
@@ -46,10 +47,10 @@ def draw_world(ax: Any, scenario: Scenario) -> None:
             quad = np.array([ob.a + nrm, ob.b + nrm, ob.b - nrm, ob.a - nrm])
             ax.add_patch(MplPolygon(quad, closed=True, color="0.35", zorder=1))
             for end in (ob.a, ob.b):
-                ax.add_patch(MplCircle(end, ob.radius, color="0.35", zorder=1))
+                ax.add_patch(MplCircle(end, ob.radius, color="0.35", zorder=1))  # type: ignore[arg-type]
     goal = scenario.goal
     if isinstance(goal, DiskRegion):
-        ax.add_patch(MplCircle(goal.center, goal.radius, color="#9be39b", alpha=0.8, zorder=0))
+        ax.add_patch(MplCircle(goal.center, goal.radius, color="#9be39b", alpha=0.8, zorder=0))  # type: ignore[arg-type]
     elif isinstance(goal, PolygonRegion):
         ax.add_patch(MplPolygon(goal.vertices, closed=True, color="#9be39b", alpha=0.8, zorder=0))
     elif isinstance(goal, JointBoxGoal):
@@ -163,6 +164,11 @@ def certificate_figure(scenario: Scenario, cert: Certificate) -> Any:
     fig, axes = plt.subplots(1, 3, figsize=(15, 5))
     plot_nominal(scenario, cert, axes[0])
     if cert.valid:
+        if cert.binding_time is None or cert.arrival_time is None:
+            raise ValueError(
+                "certificate_figure: binding_time and arrival_time are None (a box-only "
+                "certificate has no ball to draw)"
+            )
         if cert.binding == "unsafe":
             t_u, link = cert.binding_time, cert.binding_link
         else:  # the obstacle term does not bind: show its tightest point before arrival
