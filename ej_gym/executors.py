@@ -263,7 +263,9 @@ class RayExecutor(_Base):
             self._ray.shutdown()
 
 
-def make_executor(name: str, workers: int | None = None, **kwargs: Any) -> Executor:
+def make_executor(
+    name: str, workers: int | None = None, **kwargs: Any
+) -> LocalExecutor | ProcessExecutor | RayExecutor:
     """An executor by name: ``"local"``, ``"process"`` or ``"ray"``.
 
     Args:

@@ -473,6 +473,7 @@ class InitSet:
         shape = () if size is None else ((size,) if isinstance(size, int) else tuple(size))
         q = gen.uniform(self.q_low, self.q_high, size=(*shape, self.n_joints))
         if self.has_velocity:
+            assert self.dq_low is not None and self.dq_high is not None
             dq = gen.uniform(self.dq_low, self.dq_high, size=(*shape, self.n_joints))
         else:
             dq = np.zeros_like(q)
@@ -1312,6 +1313,7 @@ class Scenario:
             half = resample_per_link(init.half_widths, old_l, new_l) * scale
             kwargs: dict[str, Any] = {"q_low": center - half, "q_high": center + half}
             if init.has_velocity:
+                assert init.dq_low is not None and init.dq_high is not None
                 kwargs["dq_low"] = resample_per_link(init.dq_low, old_l, new_l) * scale
                 kwargs["dq_high"] = resample_per_link(init.dq_high, old_l, new_l) * scale
             out["init"] = InitSet(**kwargs)

@@ -71,7 +71,7 @@ import itertools
 import math
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -88,6 +88,9 @@ from planners.smoothing import (
     shortcut_path,
     spline_signal,
 )
+
+if TYPE_CHECKING:
+    from ej_gym.simulate import ExactClosedLoop
 
 __all__ = [
     "DEFAULT_INFLATIONS",
@@ -384,7 +387,7 @@ class OMPLDemonstrator:
             if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
                 raise ValueError("OMPLDemonstrator: joint_bounds must be finite with low < high")
             self._bounds = (lo.copy(), hi.copy())
-        self._loop = None
+        self._loop: ExactClosedLoop | None = None
 
     def _use_level(self, k: int) -> None:
         """Plan with the ``k``-th inflation: the geometry, ``inflation`` and the motion

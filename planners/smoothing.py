@@ -235,6 +235,7 @@ def fit_rest_spline(
             best_total, best_u = total, u
         if it < retime_iterations:
             dur = np.maximum(dur * np.sqrt(ratios / ratios.max()), 0.05 * dur0)
+    assert best_u is not None  # the first iteration's total is finite
     u = best_u / best_u[-1]
     spline = make_interp_spline(u, wp, k=7, bc_type=(ends, ends))
     speed = _peak_abs(spline.derivative(1))

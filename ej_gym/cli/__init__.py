@@ -59,8 +59,9 @@ _BUILT_IN = (demo, synthesize, verify, teach)
 
 def _plugin_commands() -> list[importlib.metadata.EntryPoint]:
     names = {"demo", "synthesize", "verify", "teach"}
-    found = importlib.metadata.entry_points(group=COMMAND_GROUP)
-    found = [ep for ep in found if ep.name not in names]
+    found = [
+        ep for ep in importlib.metadata.entry_points(group=COMMAND_GROUP) if ep.name not in names
+    ]
     unique = {ep.name: ep for ep in found}
     return sorted(unique.values(), key=lambda ep: ep.name)
 

@@ -204,7 +204,7 @@ class _StdHandler(logging.StreamHandler):
         super().__init__()
         self.to_stderr = to_stderr
 
-    @property  # type: ignore[override]
+    @property
     def stream(self) -> Any:
         return sys.stderr if self.to_stderr else sys.stdout
 

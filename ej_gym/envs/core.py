@@ -269,7 +269,10 @@ class ArmTask:
         """Draw one initial ``(q, dq)`` from Init with ``rng`` (dq None for a rest Init)."""
         init = self.scenario.init
         q = rng.uniform(init.q_low, init.q_high)
-        dq = rng.uniform(init.dq_low, init.dq_high) if init.has_velocity else None
+        dq = None
+        if init.has_velocity:
+            assert init.dq_low is not None and init.dq_high is not None
+            dq = rng.uniform(init.dq_low, init.dq_high)
         return q, dq
 
     def sample_initial_states(self, rngs: list[np.random.Generator]) -> np.ndarray:
@@ -285,7 +288,10 @@ class ArmTask:
         k = 2 * n if init.has_velocity else n
         u = np.array([rng.random(k) for rng in rngs]).reshape(len(rngs), k)
         q = init.q_low + (init.q_high - init.q_low) * u[:, :n]
-        dq = init.dq_low + (init.dq_high - init.dq_low) * u[:, n:] if init.has_velocity else None
+        dq = None
+        if init.has_velocity:
+            assert init.dq_low is not None and init.dq_high is not None
+            dq = init.dq_low + (init.dq_high - init.dq_low) * u[:, n:]
         return self.scenario.initial_state(q, dq)
 
     def reset_rows(self, rows: np.ndarray, x0: np.ndarray) -> None:
@@ -396,7 +402,7 @@ class ArmTask:
         xi = self.xi
         failure = np.zeros(self.num_arms, dtype=np.bool_)
         suspect = np.flatnonzero(~(np.abs(xi) < _tk.XI_BOUND).all(axis=1))
-        finite = np.isfinite(xi[suspect]).all(axis=1)
+        finite = np.all(np.isfinite(xi[suspect]), axis=1)
         bad = ~finite
         if finite.any():
             x = self.arm.state_from_xi(xi[suspect[finite]])

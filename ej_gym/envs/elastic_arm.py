@@ -6,7 +6,7 @@ import numbers
 import os
 from collections import deque
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -17,6 +17,9 @@ from ej_gym.envs.arguments import check_task_arguments, real_array
 from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
 from ej_gym.params import ArmParameters
 from ej_gym.scenario import Scenario, load_scenario
+
+if TYPE_CHECKING:
+    from ej_gym.rendering import ArmRenderer
 
 __all__ = ["ElasticArmEnv", "resolve_scenario"]
 
@@ -226,7 +229,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_size = int(render_size)
         self.render_tube = None
         self._trail: deque = deque(maxlen=int(trail_length))
-        self._renderer = None
+        self._renderer: ArmRenderer | None = None
         self._has_reset = False
 
     # -- Gymnasium API ----------------------------------------------------------------------

@@ -167,7 +167,7 @@ F_TERMINATED, F_TRUNCATED, F_COLLISION, F_IN_GOAL = range(4)
 N_FLAGS = 4
 
 
-_TORQUE_JIT = {"cache": True, "error_model": "numpy", "fastmath": _ak.FASTMATH}
+_TORQUE_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "fastmath": _ak.FASTMATH}
 
 
 @njit(**_TORQUE_JIT)

@@ -467,8 +467,8 @@ class TeachApp:
             self.selected = (self.selected + step) % n
             self.session.version += 1
         elif key in (pg.K_LEFT, pg.K_RIGHT):
-            step = (0.1 if shift else 0.01) * (1 if key == pg.K_RIGHT else -1)
-            self.session.nudge_joint(self.selected, step)
+            nudge = (0.1 if shift else 0.01) * (1 if key == pg.K_RIGHT else -1)
+            self.session.nudge_joint(self.selected, nudge)
         elif pg.K_1 <= key <= pg.K_9 and key - pg.K_1 < n:
             self.selected = key - pg.K_1
             self.session.version += 1
@@ -555,7 +555,10 @@ class TeachApp:
     @staticmethod
     def _anim_end(res: TeachResult) -> float:
         cert = res.certificate
+        assert cert is not None  # the callers check it
         if cert.valid:
+            if cert.arrival_time is None:
+                raise ValueError("TeachApp: arrival_time is None (a box-only certificate)")
             return float(cert.arrival_time) + 0.5
         if res.collision is not None:
             return float(res.collision[0]) + 0.5
@@ -639,12 +642,12 @@ class TeachApp:
                 tube = r.tube_poses((poses, radii))
                 r.draw_translucent(pg, surf, 70, lambda layer: r.draw_tube(pg, layer, tube))
             ghosts = q_nom[np.linspace(0, len(q_nom) - 1, min(14, len(q_nom))).astype(int)]
-            r.draw_translucent(
-                pg,
-                surf,
-                60,
-                lambda layer: [r.draw_ghost_arm(pg, layer, q, NOMINAL) for q in ghosts],
-            )
+
+            def draw_ghosts(layer: Any) -> None:
+                for q in ghosts:
+                    r.draw_ghost_arm(pg, layer, q, NOMINAL)
+
+            r.draw_translucent(pg, surf, 60, draw_ghosts)
             ee = sc.end_effector(q_nom)
             pts = [self.world_to_window(p) for p in ee]
             pts = [(x - self.layout.arm[0], y - self.layout.arm[1]) for x, y in pts]
@@ -666,13 +669,13 @@ class TeachApp:
                 self._mark_link(surf, q_hit, res.collision[1], BAD)
         # the path: waypoint ghosts and the numbered end-effector path
         path = s.path
+
+        def draw_waypoints(layer: Any) -> None:
+            for q in path[1:]:
+                r.draw_ghost_arm(pg, layer, q, WAYPOINT)
+
         if path.shape[0] > 1:
-            r.draw_translucent(
-                pg,
-                surf,
-                45,
-                lambda layer: [r.draw_ghost_arm(pg, layer, q, WAYPOINT) for q in path[1:]],
-            )
+            r.draw_translucent(pg, surf, 45, draw_waypoints)
         ee = r.world_to_pixel(sc.end_effector(path))
         if ee.shape[0] >= 2:
             pg.draw.lines(surf, WAYPOINT, False, [tuple(p) for p in ee.tolist()], 1)
@@ -704,10 +707,10 @@ class TeachApp:
             lines.append(f"nominal t = {cert.times[k]:.2f} s (P pauses)")
         q = s.q
         clear = s.pose_clearances()
-        for k in np.flatnonzero(clear <= 0):
+        for link in np.flatnonzero(clear <= 0):
             joints = s.scenario.joint_positions(q)
-            rad = r.length_to_pixels(r.half_widths[k]) + 3
-            r.draw_capsule(pg, canvas, BAD, joints[k], joints[k + 1], rad, rad)
+            rad = r.length_to_pixels(r.half_widths[link]) + 3
+            r.draw_capsule(pg, canvas, BAD, joints[link], joints[link + 1], rad, rad)
         r.draw_arm(pg, canvas, q, None)
         ex, ey = r.world_to_pixel(s.end_effector()).tolist()
         width = 3 if self._drag_ee else 2

@@ -505,7 +505,7 @@ class TeachSession:
                 x0, v = waypoint_demonstration(sc, path)
             except ValueError as exc:
                 failure = str(exc)
-        if v is not None:
+        if x0 is not None and v is not None:  # set together
             cert = certify_rollout(sc, x0, v, design=self.controller.design, per_link=self.per_link)
             if cert.valid:
                 ball_index = self._find_ball(x0, v)
@@ -535,7 +535,7 @@ class TeachSession:
             )
             self.unsaved = True
         self.last_result = result
-        if added:
+        if added and cert is not None:  # a ball is added from a certificate
             msg = f"certified: delta = {cert.delta:.4g}, ball {ball_index} added"
         elif ball_index is not None:
             msg = f"already in the controller as ball {ball_index}"

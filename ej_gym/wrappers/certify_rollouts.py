@@ -4,7 +4,7 @@ Gymnasium's ``RecordEpisodeStatistics``)."""
 from __future__ import annotations
 
 from collections import deque
-from typing import Any, SupportsFloat
+from typing import Any, SupportsFloat, cast
 
 import gymnasium as gym
 import numpy as np
@@ -122,7 +122,8 @@ class CertifyRollouts(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset the env and start recording from its state."""
         obs, info = super().reset(seed=seed, options=options)
-        self._x0 = np.array(self.env.unwrapped.state, dtype=np.float64)
+        base = cast(Any, self.env.unwrapped)  # has .state (checked at construction)
+        self._x0 = np.array(base.state, dtype=np.float64)
         self._v = []
         return obs, info
 

@@ -3,7 +3,7 @@ targets, turned into the env's input ``v`` by a stabilising velocity servo."""
 
 from __future__ import annotations
 
-from typing import Any, SupportsFloat
+from typing import Any, SupportsFloat, cast
 
 import gymnasium as gym
 import numpy as np
@@ -204,7 +204,8 @@ class JointVelocityAction(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray],
         """The env's normalised action for a velocity-target action (see the class docstring)."""
         u = self.target(action)
         self._target = u
-        return self.servo.env_actions(self.env.unwrapped.xi[None, :], u[None, :])[0]
+        base = cast(Any, self.env.unwrapped)  # has .xi (checked at construction)
+        return self.servo.env_actions(base.xi[None, :], u[None, :])[0]
 
     def step(
         self, action: np.ndarray
@@ -256,7 +257,8 @@ class JointVelocityActionVector(gym.vector.VectorActionWrapper):
             raise ValueError(f"actions: must have shape {shape}, got {np.shape(actions)}")
         u = self.servo.targets(actions, "actions")
         self._targets = u
-        return self.servo.env_actions(self.env.unwrapped.task.xi, u)
+        base = cast(Any, self.env.unwrapped)  # has .task (checked at construction)
+        return self.servo.env_actions(base.task.xi, u)
 
     def step(self, actions: np.ndarray) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Step the vector env with the servo's ``v`` for the joint-velocity targets ``actions``."""

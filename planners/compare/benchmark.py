@@ -276,8 +276,8 @@ def write_benchmark(
         "not produced by ompl::tools::Benchmark.",
         f"settings: {json.dumps(config.fixed_settings(scenario))}",
     ])  # fmt: skip
-    common = {"setup": setup, "enums": {"outcome": _OUTCOMES}, "version": ompl_version,
-              "seed": config.seeds[0]}  # fmt: skip
+    common: dict[str, Any] = {"setup": setup, "enums": {"outcome": _OUTCOMES},
+                              "version": ompl_version, "seed": config.seeds[0]}  # fmt: skip
     files: dict[str, Path] = {}
     demo_log = out / "demonstrations.log"
     total = sum(r.demonstrate_time + (r.certify_time or 0.0) for r in runs)

@@ -122,4 +122,4 @@ class ComparisonConfig:
 
 def bad_int(value: Any, low: int) -> bool:
     """Whether ``value`` is not an integer >= ``low`` (a bool is not an integer here)."""
-    return isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low
+    return isinstance(value, bool) or not isinstance(value, int | np.integer) or bool(value < low)
