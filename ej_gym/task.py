@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from ej_gym.geometry import DiskRegion, PolygonRegion, config_link_distances
+from ej_gym.geometry.kernels import point_segment_squared, segment_obstacle_distance
 
 if TYPE_CHECKING:
     from ej_gym.scenario import Scenario
@@ -270,110 +271,13 @@ def evaluate_batch(
         margin[b] = m
 
 
-# -- link clearances without per-edge square roots ----------------------------------------------
+# -- link clearances, nearest bound first -------------------------------------------------------
 #
-# The same distances as :func:`ej_gym.geometry.config_link_distances`, bit for bit: every
-# candidate distance there is ``sqrt(s)`` of a squared distance ``s`` computed as here, and since
-# the square root is correctly rounded and monotone, ``min_j sqrt(s_j) = sqrt(min_j s_j)`` exactly;
-# one square root per obstacle instead of up to twelve (a test compares the two on random
-# configurations).
-
-
-@njit(**_JIT)
-def _pt_seg2(px, py, ax, ay, bx, by):
-    """Squared distance from point p to segment ab (the geometry kernel's before its root)."""
-    ex = bx - ax
-    ey = by - ay
-    dx = px - ax
-    dy = py - ay
-    dot = dx * ex + dy * ey
-    if dot <= 0.0:
-        return dx * dx + dy * dy
-    l2 = ex * ex + ey * ey
-    if dot >= l2:
-        fx = px - bx
-        fy = py - by
-        return fx * fx + fy * fy
-    t = dot / l2
-    rx = dx - t * ex
-    ry = dy - t * ey
-    return rx * rx + ry * ry
-
-
-point_segment_squared = _pt_seg2
-"""Squared distance from point ``p`` to segment ``ab`` (compiled; the kernels' primitive)."""
-
-
-@njit(**_JIT)
-def _opposite(u, v):
-    return (u > 0.0 and v < 0.0) or (u < 0.0 and v > 0.0)
-
-
-@njit(**_JIT)
-def _seg_obstacle(ax, ay, bx, by, table, verts, k):
-    """Distance from segment ab to obstacle k, m (the geometry kernel's, with one root)."""
-    start = int(table[k, 0])
-    stop = int(table[k, 1])
-    m = stop - start
-    if m == 1:
-        d = np.sqrt(_pt_seg2(verts[start, 0], verts[start, 1], ax, ay, bx, by))
-    elif m == 2:
-        cx = verts[start, 0]
-        cy = verts[start, 1]
-        ex = verts[start + 1, 0]
-        ey = verts[start + 1, 1]
-        ux = bx - ax
-        uy = by - ay
-        o1 = ux * (cy - ay) - uy * (cx - ax)
-        o2 = ux * (ey - ay) - uy * (ex - ax)
-        crossing = False
-        if _opposite(o1, o2):
-            vx = ex - cx
-            vy = ey - cy
-            o3 = vx * (ay - cy) - vy * (ax - cx)
-            o4 = vx * (by - cy) - vy * (bx - cx)
-            crossing = _opposite(o3, o4)
-        if crossing:
-            d = 0.0
-        else:
-            s = _pt_seg2(ax, ay, cx, cy, ex, ey)
-            s = min(s, _pt_seg2(bx, by, cx, cy, ex, ey))
-            s = min(s, _pt_seg2(cx, cy, ax, ay, bx, by))
-            s = min(s, _pt_seg2(ex, ey, ax, ay, bx, by))
-            d = np.sqrt(s)
-    else:
-        a_in = True
-        b_in = True
-        crossing = False
-        best = np.inf
-        ux = bx - ax
-        uy = by - ay
-        for i in range(start, stop):
-            j = i + 1 if i + 1 < stop else start
-            vx = verts[i, 0]
-            vy = verts[i, 1]
-            wx = verts[j, 0]
-            wy = verts[j, 1]
-            ex = wx - vx
-            ey = wy - vy
-            ca = ex * (ay - vy) - ey * (ax - vx)
-            cb = ex * (by - vy) - ey * (bx - vx)
-            if ca < 0.0:
-                a_in = False
-            if cb < 0.0:
-                b_in = False
-            if _opposite(ca, cb):
-                cv = ux * (vy - ay) - uy * (vx - ax)
-                cw = ux * (wy - ay) - uy * (wx - ax)
-                if _opposite(cv, cw):
-                    crossing = True
-                    break
-            best = min(best, _pt_seg2(ax, ay, vx, vy, wx, wy))
-            best = min(best, _pt_seg2(bx, by, vx, vy, wx, wy))
-            best = min(best, _pt_seg2(vx, vy, ax, ay, bx, by))
-        d = 0.0 if (crossing or a_in or b_in) else np.sqrt(best)
-    d -= table[k, 2]
-    return d if d > 0.0 else 0.0
+# The same distances as :func:`ej_gym.geometry.config_link_distances`, bit for bit: both take
+# each obstacle's distance from ``ej_gym.geometry.kernels.segment_obstacle_distance`` (squared
+# distances compared, one square root per obstacle: the square root is correctly rounded and
+# monotone, so ``min_j sqrt(s_j) = sqrt(min_j s_j)`` exactly) and the minimum does not depend on
+# the order the obstacles are visited in (a test compares the two on random configurations).
 
 
 @njit(**_JIT)
@@ -392,18 +296,18 @@ def link_distance(ax, ay, bx, by, table, verts, lower):
     first = 0
     low = np.inf
     for k in range(n_obst):
-        lb = np.sqrt(_pt_seg2(table[k, 3], table[k, 4], ax, ay, bx, by)) - table[k, 5]
+        lb = np.sqrt(point_segment_squared(table[k, 3], table[k, 4], ax, ay, bx, by)) - table[k, 5]
         lower[k] = lb
         if lb < low:
             first = k
             low = lb
-    best = _seg_obstacle(ax, ay, bx, by, table, verts, first)
+    best = segment_obstacle_distance(ax, ay, bx, by, table, verts, first)
     for k in range(n_obst):
         if best <= 0.0:
             break
         if k == first or lower[k] > best:
             continue
-        d = _seg_obstacle(ax, ay, bx, by, table, verts, k)
+        d = segment_obstacle_distance(ax, ay, bx, by, table, verts, k)
         if d < best:
             best = d
     return best

@@ -33,30 +33,113 @@ __all__ = [
 #             circle (bcx, bcy, bound_radius) contains the obstacle (inflated: culling only).
 # ---------------------------------------------------------------------------------------------
 
+# the options of the squared-distance kernels, which ej_gym.task's link clearances call too
+_SQUARED_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
+
 
 @numba.njit(cache=True)
 def _pt_seg(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    return math.sqrt(point_segment_squared(px, py, ax, ay, bx, by))
+
+
+@numba.njit(cache=True)
+def _opposite(u: float, v: float) -> bool:
+    return (u > 0.0 and v < 0.0) or (u < 0.0 and v > 0.0)
+
+
+@numba.njit(**_SQUARED_JIT)
+def point_segment_squared(
+    px: float, py: float, ax: float, ay: float, bx: float, by: float
+) -> float:
+    """Squared distance from point ``p`` to segment ``ab``, m^2 (:func:`_pt_seg` is its root)."""
     ex = bx - ax
     ey = by - ay
     dx = px - ax
     dy = py - ay
     dot = dx * ex + dy * ey
     if dot <= 0.0:
-        return math.sqrt(dx * dx + dy * dy)
+        return dx * dx + dy * dy
     l2 = ex * ex + ey * ey
     if dot >= l2:
         fx = px - bx
         fy = py - by
-        return math.sqrt(fx * fx + fy * fy)
+        return fx * fx + fy * fy
     t = dot / l2
     rx = dx - t * ex
     ry = dy - t * ey
-    return math.sqrt(rx * rx + ry * ry)
+    return rx * rx + ry * ry
 
 
-@numba.njit(cache=True)
-def _opposite(u: float, v: float) -> bool:
-    return (u > 0.0 and v < 0.0) or (u < 0.0 and v > 0.0)
+@numba.njit(**_SQUARED_JIT)
+def segment_obstacle_distance(
+    ax: float, ay: float, bx: float, by: float, table: np.ndarray, verts: np.ndarray, k: int
+) -> float:
+    """Distance from segment ``ab`` to obstacle ``k`` of the packed arrays, m (0 when they meet;
+    the obstacle's radius subtracted). The squared distances of the primitives are compared
+    and one root is taken: the same value as the minimum of the roots, bit for bit (the root
+    is correctly rounded and monotone)."""
+    start = int(table[k, 0])
+    stop = int(table[k, 1])
+    m = stop - start
+    if m == 1:
+        d = np.sqrt(point_segment_squared(verts[start, 0], verts[start, 1], ax, ay, bx, by))
+    elif m == 2:
+        cx = verts[start, 0]
+        cy = verts[start, 1]
+        ex = verts[start + 1, 0]
+        ey = verts[start + 1, 1]
+        ux = bx - ax
+        uy = by - ay
+        o1 = ux * (cy - ay) - uy * (cx - ax)
+        o2 = ux * (ey - ay) - uy * (ex - ax)
+        crossing = False
+        if _opposite(o1, o2):
+            vx = ex - cx
+            vy = ey - cy
+            o3 = vx * (ay - cy) - vy * (ax - cx)
+            o4 = vx * (by - cy) - vy * (bx - cx)
+            crossing = _opposite(o3, o4)
+        if crossing:
+            d = 0.0
+        else:
+            s = point_segment_squared(ax, ay, cx, cy, ex, ey)
+            s = min(s, point_segment_squared(bx, by, cx, cy, ex, ey))
+            s = min(s, point_segment_squared(cx, cy, ax, ay, bx, by))
+            s = min(s, point_segment_squared(ex, ey, ax, ay, bx, by))
+            d = np.sqrt(s)
+    else:
+        a_in = True
+        b_in = True
+        crossing = False
+        best = np.inf
+        ux = bx - ax
+        uy = by - ay
+        for i in range(start, stop):
+            j = i + 1 if i + 1 < stop else start
+            vx = verts[i, 0]
+            vy = verts[i, 1]
+            wx = verts[j, 0]
+            wy = verts[j, 1]
+            ex = wx - vx
+            ey = wy - vy
+            ca = ex * (ay - vy) - ey * (ax - vx)
+            cb = ex * (by - vy) - ey * (bx - vx)
+            if ca < 0.0:
+                a_in = False
+            if cb < 0.0:
+                b_in = False
+            if _opposite(ca, cb):
+                cv = ux * (vy - ay) - uy * (vx - ax)
+                cw = ux * (wy - ay) - uy * (wx - ax)
+                if _opposite(cv, cw):
+                    crossing = True
+                    break
+            best = min(best, point_segment_squared(ax, ay, vx, vy, wx, wy))
+            best = min(best, point_segment_squared(bx, by, vx, vy, wx, wy))
+            best = min(best, point_segment_squared(vx, vy, ax, ay, bx, by))
+        d = 0.0 if (crossing or a_in or b_in) else np.sqrt(best)
+    d -= table[k, 2]
+    return d if d > 0.0 else 0.0
 
 
 @numba.njit(cache=True)
@@ -116,24 +199,6 @@ def _seg_poly(
     if a_in or b_in:
         return 0.0
     return best
-
-
-@numba.njit(cache=True)
-def _seg_obstacle(
-    ax: float, ay: float, bx: float, by: float, table: np.ndarray, verts: np.ndarray, k: int
-) -> float:
-    start = int(table[k, 0])
-    m = int(table[k, 1]) - start
-    if m == 1:
-        d = _pt_seg(verts[start, 0], verts[start, 1], ax, ay, bx, by)
-    elif m == 2:
-        cx = verts[start, 0]
-        cy = verts[start, 1]
-        d = _seg_seg(ax, ay, bx, by, cx, cy, verts[start + 1, 0], verts[start + 1, 1])
-    else:
-        d = _seg_poly(ax, ay, bx, by, verts, start, start + m)
-    d -= table[k, 2]
-    return d if d > 0.0 else 0.0
 
 
 @numba.njit(cache=True)
@@ -201,7 +266,7 @@ def config_link_distances(
             lower = _pt_seg(table[k, 3], table[k, 4], ax, ay, bx, by) - table[k, 5]
             if lower > best:
                 continue
-            d = _seg_obstacle(ax, ay, bx, by, table, verts, k)
+            d = segment_obstacle_distance(ax, ay, bx, by, table, verts, k)
             if d < best:
                 best = d
                 arg = k
@@ -239,7 +304,7 @@ def config_collides(
             lower = _pt_seg(table[k, 3], table[k, 4], ax, ay, bx, by) - table[k, 5]
             if lower > hw:
                 continue
-            if not (_seg_obstacle(ax, ay, bx, by, table, verts, k) > hw):
+            if not (segment_obstacle_distance(ax, ay, bx, by, table, verts, k) > hw):
                 return True
     return False
 
