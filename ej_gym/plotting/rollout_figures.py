@@ -161,14 +161,15 @@ def certificate_figure(scenario: Scenario, cert: Certificate) -> Any:
     the arrival in the Goal (Fig. 6). Returns the Figure."""
     import matplotlib.pyplot as plt
 
+    if cert.valid and (cert.binding_time is None or cert.arrival_time is None):
+        raise ValueError(
+            "certificate_figure: binding_time and arrival_time are None (a box-only "
+            "certificate has no ball to draw)"
+        )
     fig, axes = plt.subplots(1, 3, figsize=(15, 5))
     plot_nominal(scenario, cert, axes[0])
     if cert.valid:
-        if cert.binding_time is None or cert.arrival_time is None:
-            raise ValueError(
-                "certificate_figure: binding_time and arrival_time are None (a box-only "
-                "certificate has no ball to draw)"
-            )
+        assert cert.binding_time is not None and cert.arrival_time is not None  # checked above
         if cert.binding == "unsafe":
             t_u, link = cert.binding_time, cert.binding_link
         else:  # the obstacle term does not bind: show its tightest point before arrival

@@ -291,3 +291,28 @@ def test_solver_chatter_never_reaches_the_user(paper, witness, monkeypatch):
         warnings.simplefilter("error")
         cert = certify_rollout(paper, x0, v, per_link=True)
     assert calls and cert.valid and cert.deltas is not None and np.all(cert.deltas > 0)
+
+
+def test_box_only_certificate_has_no_ball_to_draw_or_search(paper, witness):
+    """A certificate valid by its box alone (``delta = 0``, as ``certify_rollout`` builds it when
+    only the box is proven) has no ball arrival time: what needs one says so by name."""
+    import dataclasses
+
+    from ej_gym.plotting.animation import rollout_frames
+    from ej_gym.plotting.rollout_figures import certificate_figure
+
+    _, _, cert = witness
+    assert cert.valid and cert.box is not None and cert.arrival_time is not None
+    box_only = dataclasses.replace(
+        cert, delta=0.0, arrival_time=None, binding=None, binding_time=None, binding_link=-1,
+        deltas=None,
+    )  # fmt: skip
+    assert box_only.valid
+    with pytest.raises(ValueError, match=r"Certificate\.tube: arrival_time is None"):
+        box_only.tube(paper)
+    with pytest.raises(ValueError, match="adversarial_search: arrival_time is None"):
+        adversarial_search(paper, box_only, 1e-3, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="rollout_frames: arrival_time is None"):
+        rollout_frames(paper, box_only, n_frames=2, size=32)
+    with pytest.raises(ValueError, match="certificate_figure: binding_time and arrival_time"):
+        certificate_figure(paper, box_only)
