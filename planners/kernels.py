@@ -27,6 +27,7 @@ __all__ = [
     "forward_kinematics",
     "lever_weights",
     "propagate_checked",
+    "segment_check",
     "segment_collides",
     "settle_distance",
     "settle_goal_distance",
@@ -63,6 +64,26 @@ def segment_collides(
     """Whether the straight joint-space segment ``qa -> qb`` collides at any of its samples, taken
     so that the displacement bound ``sum_j R_j |dq_j|`` between neighbours is at most ``step``
     (both ends included)."""
+    return segment_check(qa, qb, step, weights, lengths, half_widths, table, verts, 0)[0]
+
+
+@numba.njit(cache=True)
+def segment_check(
+    qa: np.ndarray,
+    qb: np.ndarray,
+    step: float,
+    weights: np.ndarray,
+    lengths: np.ndarray,
+    half_widths: np.ndarray,
+    table: np.ndarray,
+    verts: np.ndarray,
+    first: int,
+) -> tuple[bool, int]:
+    """The samples ``first, ..., m`` of the segment ``qa -> qb`` (sample ``i`` at ``i / m`` of
+    the way, ``m = max(1, ceil(sum_j R_j |qb_j - qa_j| / step))``, so the displacement bound
+    between neighbours is at most ``step``), checked in order up to the first collision: returns
+    whether one collides and how many were checked. ``first = 1`` skips ``qa`` (a motion
+    validator's start state is valid already)."""
     n = qa.shape[0]
     reach = 0.0
     for j in range(n):
@@ -70,13 +91,15 @@ def segment_collides(
     m = max(1, math.ceil(reach / step))
     joints = np.empty((n + 1, 2))
     q = np.empty(n)
-    for i in range(m + 1):
+    checked = 0
+    for i in range(first, m + 1):
         s = i / m
         for j in range(n):
             q[j] = qa[j] + s * (qb[j] - qa[j])
+        checked += 1
         if state_collides(q, lengths, half_widths, table, verts, joints):
-            return True
-    return False
+            return True, checked
+    return False, checked
 
 
 @numba.njit(cache=True)

@@ -19,12 +19,15 @@ Planning problem:
   callable OMPL calls copies the state into a buffer and calls it. Measured per call (from
   Python): 0.15 / 0.29 us in the kernel, 0.9 / 1.2 us with the callable (planar-2r / paper-5r);
   inside a planner the whole planning time per validity check is 0.9 / 1.2 us.
-- Motions: OMPL's discrete motion validator with resolution ``inflation / ||R||_2`` (rad, as a
-  fraction of the space's extent), ``R_j`` the distance bound from joint j to the tip: a joint
-  step of Euclidean length ``s`` moves no point of the arm more than ``||R||_2 s``
-  (:mod:`planners.kernels`), so between two checked states no point is more than
-  ``inflation / 2`` from a checked position and each straight edge keeps at least half the
-  inflation of real clearance. The shortcutting uses the same bound per segment.
+- Motions: ``R_j`` is the distance bound from joint j to the tip, so a joint step ``dq`` moves
+  no point of the arm more than ``sum_j R_j |dq_j| <= ||R||_2 ||dq||_2`` (:mod:`planners.kernels`).
+  RRT and RRTConnect check a motion by one compiled call (a motion validator calling
+  :func:`planners.kernels.segment_check`), at samples whose displacement bound between
+  neighbours is at most ``inflation``; the other planners use OMPL's discrete motion validator
+  with resolution ``inflation / ||R||_2`` (rad, as a fraction of the space's extent), which
+  bounds the same displacement by ``inflation``. Either way, between two checked states no
+  point is more than ``inflation / 2`` from a checked position and each straight edge keeps at
+  least half the inflation of real clearance. The shortcutting uses the same bound per segment.
 - Goal: a workspace goal (end-effector disk or polygon) is given to OMPL as ``GoalStates``: goal
   configurations found by inverse kinematics (random configurations pulled by damped
   Gauss-Newton steps to random points near the goal's centre, :func:`sample_goal_configurations`)
@@ -181,6 +184,29 @@ class _Geometry:
             return not kernel(buf, lengths, widths, table, verts, joints)
 
         return is_valid, count
+
+    def motion_checker(self, step: float) -> tuple[Any, list[int]]:
+        """A compiled straight-motion check for OMPL's motion validator: ``f(s1, s2) -> bool``,
+        True when the samples of ``s1 -> s2`` after ``s1`` (displacement bound at most ``step``
+        between neighbours, :func:`planners.kernels.segment_check`) are collision-free with the
+        inflated widths; and its counter of the states checked ``[count]``."""
+        n = self.n
+        qa, qb = np.empty(n), np.empty(n)
+        kernel = _kn.segment_check
+        weights, lengths, widths = self.weights, self.lengths, self.inflated
+        table, verts = self.table, self.verts
+        idx = range(n)
+        count = [0]
+
+        def check_motion(s1: Any, s2: Any) -> bool:
+            for i in idx:
+                qa[i] = s1[i]
+                qb[i] = s2[i]
+            hit, checked = kernel(qa, qb, step, weights, lengths, widths, table, verts, 1)
+            count[0] += checked
+            return not hit
+
+        return check_motion, count
 
 
 def _ik_configurations(
@@ -543,6 +569,19 @@ class OMPLDemonstrator:
         si.setStateValidityCheckingResolution(
             min(0.5, self.motion_resolution / space.getMaximumExtent())
         )
+        motions: list[int] = [0]
+        if self.planner in _EDGE_PLANNERS:
+            # one compiled call per motion instead of one Python call per state along it
+            check_motion, motions = self._geo.motion_checker(self.inflation)
+
+            class _Motions(ob.MotionValidator):
+                def checkMotion(self, s1: Any, s2: Any, *last_valid: Any) -> bool:
+                    if last_valid:
+                        raise RuntimeError("OMPLDemonstrator: checkMotion with lastValid")
+                    return check_motion(s1, s2)
+
+            validator = _Motions(si)
+            si.setMotionValidator(validator)
         start = space.allocState()
         for i in range(n):
             start[i] = float(q0[i])
@@ -580,7 +619,7 @@ class OMPLDemonstrator:
         info: dict[str, Any] = {
             "planning_time": elapsed,
             "status": status.asString(),
-            "validity_checks": int(count[0]),
+            "validity_checks": int(count[0] + motions[0]),
         }
         if not ss.haveExactSolutionPath():
             return None, info
@@ -718,6 +757,10 @@ def check_nominal(
     out = {k: (float(val) if isinstance(val, np.floating) else val) for k, val in stats.items()}
     return Demonstration(x0, v, trajectory, out)
 
+
+_EDGE_PLANNERS = frozenset({"RRT", "RRTConnect"})
+"""Planners whose motions are checked by one compiled call per motion
+(:meth:`_Geometry.motion_checker`): they call only the two-state ``checkMotion``."""
 
 _ONE_GOAL_PLANNERS = frozenset({"PRM", "PRMstar", "LazyPRM", "LazyPRMstar", "SPARS", "SPARStwo"})
 """Planners that check for solutions in a second thread, which takes further goal states from

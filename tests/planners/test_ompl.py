@@ -375,6 +375,60 @@ def test_segment_check_is_conservative(paper5r):
     assert free > 30
 
 
+def test_segment_check_counts_samples_and_can_skip_the_start(paper5r):
+    """``segment_check`` agrees with ``segment_collides``, checks ``m + 1 - first`` samples of a
+    free segment (``m`` from the displacement bound, computed here independently), and skipping
+    a free start changes nothing else."""
+    rng = np.random.default_rng(2)
+    lengths = np.ascontiguousarray(paper5r.arm.link_lengths)
+    w = np.ascontiguousarray(paper5r.link_half_widths)
+    weights = kn.lever_weights(lengths)
+    table, verts = paper5r.world.table, paper5r.world.vertices
+    step = 0.05
+    seen = {True: 0, False: 0}
+    for _ in range(200):
+        qa = rng.uniform(-1.5, 1.5, size=paper5r.n_links)
+        qb = qa + rng.normal(scale=0.3, size=paper5r.n_links)
+        hit0, k0 = kn.segment_check(qa, qb, step, weights, lengths, w, table, verts, 0)
+        assert hit0 == kn.segment_collides(qa, qb, step, weights, lengths, w, table, verts)
+        m = max(1, math.ceil(float(np.sum(weights * np.abs(qb - qa))) / step))
+        if not hit0:
+            assert k0 == m + 1
+        if paper5r.in_collision(qa[None])[0]:
+            continue
+        hit1, k1 = kn.segment_check(qa, qb, step, weights, lengths, w, table, verts, 1)
+        assert hit1 == hit0
+        assert k1 == k0 - 1
+        seen[bool(hit0)] += 1
+    assert seen[True] > 10 and seen[False] > 10
+
+
+@pytest.mark.parametrize("planner", ["RRT", "RRTConnect"])
+def test_compiled_motion_validator_keeps_half_the_inflation(paper5r, planner):
+    """The raw path of RRT and RRTConnect (motions checked by one compiled call each) is free
+    everywhere with the links inflated by half the inflation it was planned with."""
+    demo = OMPLDemonstrator(paper5r, planner=planner, simplify=False, certify=False)
+    lengths = np.ascontiguousarray(paper5r.arm.link_lengths)
+    table, verts = paper5r.world.table, paper5r.world.vertices
+    rng = np.random.default_rng(3)
+    checked = 0
+    for i in range(12):
+        if checked == 2:
+            break
+        x0 = paper5r.rest_state(rng.uniform(paper5r.init.q_low, paper5r.init.q_high))
+        d = demo.demonstrate(x0, np.random.default_rng(i))
+        if d is None:
+            continue
+        path = np.asarray(d.stats["waypoints"])
+        assert d.stats["validity_checks"] > 0
+        w = np.ascontiguousarray(paper5r.link_half_widths + d.stats["inflation"] / 2)
+        for qa, qb in itertools.pairwise(path):
+            dense = np.ascontiguousarray(qa + np.linspace(0, 1, 401)[:, None] * (qb - qa))
+            assert not kn.batch_collides(dense, lengths, w, table, verts).any()
+        checked += 1
+    assert checked == 2
+
+
 def test_fit_rest_spline_limits_rest_and_interpolation():
     rng = np.random.default_rng(0)
     wp = np.cumsum(rng.uniform(-1, 1, size=(6, 3)), axis=0)
