@@ -92,38 +92,54 @@ reported fraction never exceeds the exact volume fraction of the certified piece
 exceeds the covered fraction. The loss is below ``1e-9`` relative to the uncovered volume for
 ``M <= 10^6``.
 
-Skipped subtractions and credits. At most ``max_boxes`` uncovered boxes (default ``10^6``).
+Skipped subtractions and credits. At most ``max_boxes`` uncovered boxes (default ``10^6``, or
+fewer where their arrays would take more than 256 MiB: about ``1.5 x 10^5`` at 20 dimensions).
 When subtracting ``C`` from all the boxes it overlaps would exceed it, the boxes that ``C``
 contains whole or cuts into one piece (no growth) are always subtracted, and of the others those
 with the largest intersection volume, as many as fit; the rest stay whole (counted in
 ``report()["n_capped_subtractions"]``). In many dimensions a certified box that overlaps an
-uncovered box only partly cuts it into up to ``2 D`` slabs; with ``min_gain > 0`` (the default
-beyond 6 non-fixed dimensions: 0.5) a subtraction that would make more boxes for less than
+uncovered box only partly cuts it into up to ``2 D`` slabs; with ``min_gain > 0`` (the default:
+0 up to 6 non-fixed dimensions, 0.5 up to 12, 0.2 beyond) a subtraction that would make more
+boxes for less than
 ``min_gain`` of the box's volume is skipped too (``report()["n_skipped_subtractions"]``), so the
 uncovered boxes stay few and large. A box ``U`` left whole keeps a *credit*: the intersection
 ``K = U ∩ C``, whose coordinates are copied from ``U`` and ``C`` (so ``K`` lies exactly inside
-both), replacing ``U``'s earlier credit when its volume bound is larger. ``K`` lies in a
-certified set, and in ``U``; the uncovered boxes are pairwise disjoint and disjoint from the
-certified pieces, so the credits are too, and the pieces together with the credits are proven
-covered. When ``U`` is later cut (by a subtraction or :meth:`BoxCoverage.split_box`), each new
-box ``P`` inherits ``K ∩ P`` (copied coordinates again); what ``K`` had inside the subtracted
-box is then part of a certified piece, so nothing is counted twice. The uncovered boxes are
-ranked by their volume less their credit, and a demonstration from ``U`` starts outside its
-credit (:meth:`BoxCoverage.start_point`).
+both). Each uncovered box holds up to ``max_credits`` credits (default 4) ``K_1, ..., K_S``, and
+is counted covered by at least the degree-2 Bonferroni bound of their union,
+
+    ``vol(K_1 ∪ ... ∪ K_S) >= sum_s vol(K_s) - sum_{s < t} vol(K_s ∩ K_t)``
+
+(inclusion-exclusion truncated after the pairs: a point in exactly ``j >= 1`` of the ``K_s``
+counts ``j - j (j - 1) / 2 <= 1`` on the right and 1 on the left; for ``S = 2`` it is the union
+exactly). It holds for any set of boxes, so which credits a box keeps is a policy: a new ``K``
+takes a free slot when its volume exceeds its overlaps with the present credits, or, in a full
+box, replaces the credit whose own share (its volume less its overlaps with the others) is
+smallest when that raises the bound. Every ``K_s`` lies in a certified set and in ``U``; the
+uncovered boxes are pairwise disjoint and disjoint from the certified pieces, so the bounds of
+different boxes add, and the pieces together with the credited volume are proven covered. When
+``U`` is later cut (by a subtraction or :meth:`BoxCoverage.split_box`), each new box ``P``
+inherits ``K_s ∩ P`` of every credit (copied coordinates again; an empty one frees its slot);
+what the credits had inside the subtracted box is then part of a certified piece, so nothing is
+counted twice. The uncovered boxes are ranked by their volume less their credited bound, and a
+demonstration from ``U`` starts outside its credits (:meth:`BoxCoverage.start_point`).
 
 The credited volume is bounded below by the mirror of the argument above: per box and
 dimension ``r_d = down(down(hi_d - lo_d) / up(W_d))`` is at most the exact normalised width; the
 float product ``p`` of the ``D'`` factors satisfies ``exact >= (p - D' 2^-1074)(1 + u)^-D' >=
 (p - D' 2^-1074)(1 - 2 D' u)`` (each of the ``D' - 1`` products is ``x (1 + e) + n``,
 ``|e| <= u``, ``|n| <= 2^-1075``, and every factor is at most 1); the stored credit is that,
-computed and rounded down, and 0 for an empty intersection. The float sum ``c`` of the ``M``
-credits satisfies ``exact >= c / (1 + gamma_{M-1}) >= c (1 - 2 M u)``, rounded down. The
-fraction is ``1 - unc + cred``, checked against the exact rational value and stepped down until
-it does not exceed it. Memory is about
-``(32 D + 30)`` bytes per uncovered box (its bounds and its credit's) and ``(16 D + 5)`` per
-recorded piece. The certified pieces are kept for tests and plots up to ``max_pieces`` (default
-``2 x 10^5``); beyond it they are no longer recorded (the uncovered boxes, the credits and the
-fraction are unaffected; ``report()["pieces_complete"]`` says so).
+computed and rounded down, and 0 for an empty intersection (an empty slot). The float sum ``c``
+of the ``S M`` stored credits satisfies ``exact >= c / (1 + gamma_{S M - 1}) >= c (1 - 2 S M u)``,
+rounded down. Each pairwise intersection ``K_s ∩ K_t`` (copied coordinates: exact) is bounded
+above like an uncovered box, and exactly 0 when empty (``hi_d <= lo_d`` in some non-fixed
+dimension); per box the float sum of its ``S (S - 1) / 2`` pair bounds is multiplied by
+``1 + 2 S (S - 1) u / 2`` and rounded up, and the sum ``o`` of those over the ``M`` boxes by
+``1 + 2 M u``, rounded up. The fraction is ``1 - unc + cred - over``, checked against the exact
+rational value and stepped down until it does not exceed it. Memory is about
+``(16 D (S + 1) + 13 S + 28)`` bytes per uncovered box (its bounds and its credits') and
+``(16 D + 5)`` per recorded piece. The certified pieces are kept for tests and plots up to
+``max_pieces`` (default ``2 x 10^5``); beyond it they are no longer recorded (the uncovered boxes,
+the credits and the fraction are unaffected; ``report()["pieces_complete"]`` says so).
 
 Cost. One :meth:`BoxCoverage.add` makes one ``O(M)`` filtering pass, for the hull of the
 ball's boxes; each box is then tested against those candidates only (renumbered through the
@@ -157,10 +173,15 @@ _TINY = 2.0**-1074
 _SHRINK = 4e-9  # relative shrink of the inscribed half-widths' squares (so the proof passes)
 _RETRIES = 4
 _CROSS_MAX_DIMS = 6  # the single ball's elongated boxes by default up to this many Init dims
-_MIN_GAIN = 0.5  # default min_gain beyond _CROSS_MAX_DIMS non-fixed dimensions
-# the per-row arrays of the uncovered boxes: by dimension (D, cap), and one value per box (cap,)
-_ROWS_2D = ("_ulo", "_uhi", "_klo", "_khi")
-_ROWS_1D = ("_uvol", "_uid", "_utag", "_kvol", "_kball", "_kkind")
+# default min_gain by non-fixed Init dimensions: (up to this many, min_gain), the last beyond
+_MIN_GAINS = ((_CROSS_MAX_DIMS, 0.0), (12, 0.5), (None, 0.2))
+_BOX_MEMORY = 256 * 2**20  # default max_boxes: the uncovered boxes' arrays within this, bytes
+_MAX_CREDITS = 4  # default credits per uncovered box
+_CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of its box
+# the per-row arrays of the uncovered boxes, the row the last axis: bounds (D, cap), one value
+# per box (cap,), the credits' bounds (S, D, cap) and values (S, cap)
+_ROWS = ("_ulo", "_uhi", "_uvol", "_uid", "_utag", "_klo", "_khi", "_kvol", "_kball", "_kkind")
+_ROWS += ("_kover",)
 
 
 def _up(x: np.ndarray | float) -> Any:
@@ -292,20 +313,25 @@ class BoxCoverage(Coverage):
     Args:
         scenario: the task; its Init box defines the coordinates.
         design: the linear design the balls were certified under (default the scenario's).
-        max_boxes: most uncovered boxes (default ``10^6``; >= 1).
+        max_boxes: most uncovered boxes (>= 1; default ``10^6``, or as many as fit in 256 MiB:
+            see the module docstring).
         max_pieces: most certified pieces recorded (default ``2 x 10^5``; >= 0).
         single_cross: also subtract the single ball's elongated inscribed boxes (see the module
             docstring); default (None): when Init has at most 6 non-fixed dimensions.
         min_gain: leave an uncovered box whole, with the intersection as its credit, when a
             subtraction would cut it into more boxes for less than this fraction of its volume
-            (default (None): 0 up to 6 non-fixed Init dimensions, else 0.5). Sound either way
+            (default (None): 0 up to 6 non-fixed Init dimensions, 0.5 up to 12, else 0.2). Sound
+            either way
             (see the module docstring); it keeps the boxes from splintering into slabs in many
             dimensions, where a cut costs up to ``2 D - 1`` new boxes.
+        max_credits: most credits per uncovered box (default 4; >= 1), counted by the
+            Bonferroni bound of their union (module docstring).
         balls: balls to add at once.
 
     Attributes:
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.Coverage`.
-        max_boxes, max_pieces, single_cross, min_gain: as given (defaults resolved).
+        max_boxes, max_pieces, single_cross, min_gain, max_credits: as given (defaults
+            resolved).
     """
 
     method = "boxes"
@@ -316,27 +342,36 @@ class BoxCoverage(Coverage):
         design: LinearDesign | None = None,
         *,
         method: str | None = None,
-        max_boxes: int = 1_000_000,
+        max_boxes: int | None = None,
         max_pieces: int = 200_000,
         single_cross: bool | None = None,
         min_gain: float | None = None,
+        max_credits: int = _MAX_CREDITS,
         balls: Any = (),
     ) -> None:
         self._init_common(scenario, design, method)
         if single_cross is None:
             single_cross = int(self._active.sum()) <= _CROSS_MAX_DIMS
         self.single_cross = bool(single_cross)
+        n_active = int(self._active.sum())
         if min_gain is None:
-            min_gain = 0.0 if int(self._active.sum()) <= _CROSS_MAX_DIMS else _MIN_GAIN
+            min_gain = next(g for dims, g in _MIN_GAINS if dims is None or n_active <= dims)
         if not (isinstance(min_gain, float | int) and 0.0 <= float(min_gain) < 1.0):
             raise ValueError(f"Coverage: min_gain must be in [0, 1), got {min_gain!r}")
         self.min_gain = float(min_gain)
         self._n_skipped = 0
-        for name, value, least in (("max_boxes", max_boxes, 1), ("max_pieces", max_pieces, 0)):
+        checks = (("max_pieces", max_pieces, 0), ("max_credits", max_credits, 1))
+        if max_boxes is not None:
+            checks = (("max_boxes", max_boxes, 1), *checks)
+        for name, value, least in checks:
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
                 raise ValueError(f"Coverage: {name} must be an integer >= {least}, got {value!r}")
+        if max_boxes is None:
+            per_box = 16 * self.dims * (int(max_credits) + 1) + 13 * int(max_credits) + 28
+            max_boxes = min(1_000_000, _BOX_MEMORY // per_box)
         self.max_boxes = int(max_boxes)
         self.max_pieces = int(max_pieces)
+        self.max_credits = int(max_credits)
         self._nact = int(self._active.sum())
         # lower bounds of Init's widths (distinct floats differ by at least 2^-1074)
         self._wlow = np.where(self._active, np.maximum(_down(self._width), _TINY), 1.0)
@@ -347,13 +382,16 @@ class BoxCoverage(Coverage):
         self._uvol = np.zeros(cap)  # upper bound of each one's volume fraction
         self._uid = np.zeros(cap, dtype=np.int64)  # stable ids
         self._utag = np.zeros(cap, dtype=np.int32)  # the caller's tag, inherited by pieces
-        # each uncovered box's credit: one certified box inside it (a skipped subtraction's
-        # intersection), with a lower bound of its volume fraction (0: none)
-        self._klo = np.zeros((self.dims, cap))
-        self._khi = np.zeros((self.dims, cap))
-        self._kvol = np.zeros(cap)
-        self._kball = np.full(cap, -1, dtype=np.int32)
-        self._kkind = np.full(cap, -1, dtype=np.int8)
+        # each uncovered box's credits: up to S certified boxes inside it (skipped subtractions'
+        # intersections), each with a lower bound of its volume fraction (0: an empty slot),
+        # and an upper bound of the sum of their pairwise intersections' volume fractions
+        k = self.max_credits
+        self._klo = np.zeros((k, self.dims, cap))
+        self._khi = np.zeros((k, self.dims, cap))
+        self._kvol = np.zeros((k, cap))
+        self._kball = np.full((k, cap), -1, dtype=np.int32)
+        self._kkind = np.full((k, cap), -1, dtype=np.int8)
+        self._kover = np.zeros(cap)
         self._ulo[:, 0], self._uhi[:, 0] = self.low, self.high
         self._uvol[0] = self._volumes(self.low[:, None], self.high[:, None])[0]
         self._nu = 1
@@ -394,6 +432,32 @@ class BoxCoverage(Coverage):
         v = _down(_down(p - self._nact * _TINY) * shrink)
         return np.where(empty, 0.0, np.maximum(v, 0.0))
 
+    def _volumes_or_zero(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """:meth:`_volumes`, and exactly 0 for an empty box (``hi <= lo`` in a non-fixed
+        dimension: zero volume in real arithmetic, as the bounds are exact floats)."""
+        act = self._active
+        empty = np.any(hi[act] <= lo[act], axis=0)
+        return np.where(empty, 0.0, self._volumes(lo, hi))
+
+    def _overlaps(self, klo: np.ndarray, khi: np.ndarray, has: np.ndarray) -> np.ndarray:
+        """Upper bounds (P,) of the sums over the pairs of present credits (``has`` (S, P)) of
+        their intersections' volume fractions (``klo``, ``khi`` (S, D, P)): each intersection
+        bounded by :meth:`_volumes_or_zero`, their float sum ``s`` of ``n`` terms (any order)
+        by ``s (1 + 2 n u)``, rounded up (module docstring)."""
+        k, p = klo.shape[0], klo.shape[2]
+        total = np.zeros(p)
+        pairs = k * (k - 1) // 2
+        if pairs == 0 or p == 0:
+            return total
+        for a in range(k):
+            for b in range(a + 1, k):
+                both = has[a] & has[b]
+                if not both.any():
+                    continue
+                w = self._volumes_or_zero(np.maximum(klo[a], klo[b]), np.minimum(khi[a], khi[b]))
+                total = total + np.where(both, w, 0.0)
+        return np.asarray(_up(total * float(_up(1.0 + 2.0 * pairs * _U))))
+
     def certified_fraction(self) -> float:
         """Volume fraction of Init proven covered: ``1 -`` an upper bound of the uncovered boxes'
         volume fraction plus a lower bound of their credits', rounded down (module docstring), or
@@ -408,10 +472,13 @@ class BoxCoverage(Coverage):
             else:
                 s = float(np.sum(self._uvol[:m]))
                 unc = float(_up(s * float(_up(1.0 + 2.0 * m * _U))))
-                c = float(np.sum(self._kvol[:m]))
-                cred = max(0.0, float(_down(c * float(_down(1.0 - 2.0 * m * _U)))))
-                f = (1.0 - unc) + cred
-                exact = 1 - Fraction(unc) + Fraction(cred)
+                n_cred = self.max_credits * m
+                c = float(np.sum(self._kvol[:, :m]))
+                cred = max(0.0, float(_down(c * float(_down(1.0 - 2.0 * n_cred * _U)))))
+                o = float(np.sum(self._kover[:m]))
+                over = float(_up(o * float(_up(1.0 + 2.0 * m * _U)))) if o > 0.0 else 0.0
+                f = (1.0 - unc) + (cred - over)
+                exact = 1 - Fraction(unc) + Fraction(cred) - Fraction(over)
                 while Fraction(f) > exact:
                     f = math.nextafter(f, -math.inf)
                 # the covered set only grows: an earlier bound stays a bound (a split, a cut or
@@ -594,26 +661,71 @@ class BoxCoverage(Coverage):
         kind: int,
     ) -> None:
         """Credit the uncovered boxes ``rows`` (not cut by the certified box ``[clo, chi]``) with
-        their intersection with it, where that is larger than their present credit."""
+        their intersection ``K`` with it, where that raises their credited bound: into a free
+        slot when ``vol(K)`` exceeds its overlaps with the present credits, else in place of the
+        credit whose replacement by ``K`` raises the bound most (a policy: the bound is
+        recomputed rigorously either way)."""
         if rows.size == 0:
             return
         ilo = np.maximum(ulo, clo[:, None])  # copied coordinates: the exact intersection
         ihi = np.minimum(uhi, chi[:, None])
         vol = self._volumes_low(ilo, ihi)
-        better = vol > self._kvol[rows]
-        if not better.any():
+        # worth a slot: the box's first credit, or at least a hundredth of the box (a policy, as
+        # is every choice below)
+        first = self._kvol[:, rows].max(axis=0) <= 0.0
+        worth = (vol > 0.0) & (first | (vol > _CREDIT_WORTH * self._uvol[rows]))
+        if not worth.any():
             return
-        r = rows[better]
-        self._klo[:, r], self._khi[:, r] = ilo[:, better], ihi[:, better]
-        self._kvol[r], self._kball[r], self._kkind[r] = vol[better], ball, kind
+        rows, ilo, ihi, vol = rows[worth], ilo[:, worth], ihi[:, worth], vol[worth]
+        klo, khi = self._klo[:, :, rows], self._khi[:, :, rows]  # (S, D, R)
+        kvol = self._kvol[:, rows]
+        has = kvol > 0.0
+        k = self.max_credits
+        # overlaps of K with each present credit (policy numbers: float volumes)
+        w = np.zeros((k, rows.size))
+        for a in range(k):
+            if has[a].any():
+                lo_a, hi_a = np.maximum(klo[a], ilo), np.minimum(khi[a], ihi)
+                w[a] = np.where(has[a], self._volumes_or_zero(lo_a, hi_a), 0.0)
+        free = ~has
+        gain = np.full(rows.size, -np.inf)
+        slot = np.zeros(rows.size, dtype=np.int64)
+        open_ = free.any(axis=0)
+        if open_.any():
+            gain[open_] = vol[open_] - w[:, open_].sum(axis=0)
+            slot[open_] = np.argmax(free[:, open_], axis=0)
+        full = ~open_
+        if full.any():
+            # each credit's own share of the bound: its volume less its overlaps with the others
+            own = kvol[:, full].copy()
+            for a in range(k):
+                for b in range(a + 1, k):
+                    lo_ab = np.maximum(klo[a][:, full], klo[b][:, full])
+                    hi_ab = np.minimum(khi[a][:, full], khi[b][:, full])
+                    x = self._volumes_or_zero(lo_ab, hi_ab)
+                    own[a] -= x
+                    own[b] -= x
+            wf = w[:, full]
+            swap = vol[full][None, :] - (wf.sum(axis=0)[None, :] - wf) - own  # (S, R_full)
+            slot[full] = np.argmax(swap, axis=0)
+            gain[full] = np.max(swap, axis=0)
+        take = gain > 0.0
+        if not take.any():
+            return
+        r, sl = rows[take], slot[take]
+        self._klo[sl, :, r], self._khi[sl, :, r] = ilo[:, take].T, ihi[:, take].T
+        self._kvol[sl, r], self._kball[sl, r], self._kkind[sl, r] = vol[take], ball, kind
+        self._kover[r] = self._overlaps(
+            self._klo[:, :, r], self._khi[:, :, r], self._kvol[:, r] > 0.0
+        )
         self._fraction = None
 
     def _inherited(self, src: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The credits of new boxes ``lo``, ``hi`` (D, P) cut from the rows ``src`` (P,): each
-        the intersection of the box with its source's credit."""
-        klo = np.maximum(self._klo[:, src], lo)
-        khi = np.minimum(self._khi[:, src], hi)
-        return klo, khi, self._kball[src], self._kkind[src], self._kvol[src] > 0
+        """The credits of new boxes ``lo``, ``hi`` (D, P) cut from the rows ``src`` (P,): the
+        intersections (S, D, P) of each box with its source's credits."""
+        klo = np.maximum(self._klo[:, :, src], lo[None])
+        khi = np.minimum(self._khi[:, :, src], hi[None])
+        return klo, khi, self._kball[:, src], self._kkind[:, src], self._kvol[:, src] > 0
 
     def _gains(
         self, ulo: np.ndarray, uhi: np.ndarray, clo: np.ndarray, chi: np.ndarray
@@ -676,15 +788,10 @@ class BoxCoverage(Coverage):
         if need <= cap:
             return
         new = max(need, 2 * cap)
-        for name in _ROWS_2D:
+        for name in _ROWS:
             arr = getattr(self, name)
-            out = np.zeros((self.dims, new))
-            out[:, :cap] = arr
-            setattr(self, name, out)
-        for name in _ROWS_1D:
-            arr = getattr(self, name)
-            out = np.zeros(new, dtype=arr.dtype)
-            out[:cap] = arr
+            out = np.zeros((*arr.shape[:-1], new), dtype=arr.dtype)
+            out[..., :cap] = arr
             setattr(self, name, out)
 
     def _replace(
@@ -696,8 +803,9 @@ class BoxCoverage(Coverage):
         credit: tuple[np.ndarray, ...] | None = None,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
         """Replace the uncovered boxes ``rows`` by the new boxes (D, P) with their tags and
-        credits (``(lo, hi, ball, kind, has)``: lo, hi (D, P) inside each new box, ``has`` (P,)
-        False for none; None: none); returns their ids and the row moves
+        credits (``(lo, hi, ball, kind, has)``: lo, hi (S, D, P) inside each new box, ``ball``,
+        ``kind``, ``has`` (S, P), ``has`` False for an empty slot; None: none); returns their
+        ids and the row moves
         ``(rows, dst, src, holes, new_count)``: the new boxes went to ``dst``, the box at
         ``src[i]`` moved to ``holes[i]``, the rows from ``new_count`` on are gone."""
         rows = np.sort(rows)  # the p lowest rows stay below the new count
@@ -705,13 +813,19 @@ class BoxCoverage(Coverage):
         ids = np.arange(self._next_id, self._next_id + p, dtype=np.int64)
         self._next_id += p
         vol = self._volumes(new_lo, new_hi)
+        slots = self.max_credits
         if credit is None:
-            klo, khi = new_lo, new_hi
-            kball, kkind = np.full(p, -1, dtype=np.int32), np.full(p, -1, dtype=np.int8)
-            kvol = np.zeros(p)
+            klo = khi = np.broadcast_to(new_lo, (slots, *new_lo.shape))
+            kball = np.full((slots, p), -1, dtype=np.int32)
+            kkind = np.full((slots, p), -1, dtype=np.int8)
+            kvol, kover = np.zeros((slots, p)), np.zeros(p)
         else:
             klo, khi, kball, kkind, has = credit
-            kvol = np.where(has, self._volumes_low(klo, khi), 0.0)
+            kvol = np.zeros((slots, p))
+            for a in range(slots):
+                if has[a].any():
+                    kvol[a] = np.where(has[a], self._volumes_low(klo[a], khi[a]), 0.0)
+            kover = self._overlaps(klo, khi, kvol > 0.0)
         holes = src = np.empty(0, dtype=np.int64)
         if p > k:
             self._grow(self._nu + p - k)
@@ -727,17 +841,15 @@ class BoxCoverage(Coverage):
                 moving = np.ones(tail.size, dtype=bool)
                 moving[gone[gone >= new_n] - new_n] = False
                 src = tail[moving]
-                for name in _ROWS_2D:
+                for name in _ROWS:
                     arr = getattr(self, name)
-                    arr[:, holes] = arr[:, src]
-                for name in _ROWS_1D:
-                    arr = getattr(self, name)
-                    arr[holes] = arr[src]
+                    arr[..., holes] = arr[..., src]
                 self._nu = new_n
         self._ulo[:, dst], self._uhi[:, dst] = new_lo, new_hi
         self._uvol[dst], self._uid[dst], self._utag[dst] = vol, ids, new_tag
-        self._klo[:, dst], self._khi[:, dst] = klo, khi
-        self._kvol[dst], self._kball[dst], self._kkind[dst] = kvol, kball, kkind
+        self._klo[:, :, dst], self._khi[:, :, dst] = klo, khi
+        self._kvol[:, dst], self._kball[:, dst], self._kkind[:, dst] = kvol, kball, kkind
+        self._kover[dst] = kover
         return ids, (rows, dst, src, holes, self._nu)
 
     # -- the boxes, for tests, plots and a caller that drives synthesis ----------------------------
@@ -758,7 +870,8 @@ class BoxCoverage(Coverage):
 
     def _largest(self, k: int | None, skip_negative: bool) -> np.ndarray:
         m = self._nu
-        vol = self._uvol[:m] - self._kvol[:m]  # what is not credited (a policy number)
+        # what is not credited (a policy number)
+        vol = self._uvol[:m] - (self._kvol[:, :m].sum(axis=0) - self._kover[:m])
         if skip_negative:
             vol = np.where(self._utag[:m] >= 0, vol, -np.inf)  # given up: last, then dropped
         rows = np.arange(m)
@@ -783,17 +896,36 @@ class BoxCoverage(Coverage):
     def uncovered_credits(
         self, k: int | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The credits of the uncovered boxes, in the order of :meth:`uncovered_boxes`: lows and
-        highs (M, D) of the certified box counted as covered inside each, whether the box has a
-        credit (M,) (where not, the bounds mean nothing), and the ball (M,) and which of its
-        boxes (M,) (:data:`BOX_KINDS`) it is part of (-1: subtracted without a ball)."""
+        """The largest credit of each uncovered box, in the order of :meth:`uncovered_boxes`:
+        lows and highs (M, D) of a certified box counted as covered inside it, whether the box
+        has a credit (M,) (where not, the bounds mean nothing), and the ball (M,) and which of
+        its boxes (M,) (:data:`BOX_KINDS`) it is part of (-1: subtracted without a ball). All of
+        them: :meth:`uncovered_credit_slots`."""
+        rows = self._largest(k, False)
+        best = np.argmax(self._kvol[:, rows], axis=0)
+        return (
+            self._klo[best, :, rows].copy(),
+            self._khi[best, :, rows].copy(),
+            self._kvol[best, rows] > 0.0,
+            self._kball[best, rows].copy(),
+            self._kkind[best, rows].copy(),
+        )
+
+    def uncovered_credit_slots(
+        self, k: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every credit of the uncovered boxes, in the order of :meth:`uncovered_boxes`: lows and
+        highs (M, S, D) (``S = max_credits`` slots per box), whether each slot holds a credit
+        (M, S), its ball and kind (M, S). The credited volume of a box is bounded below by the
+        sum of its credits' volumes less the sum of their pairwise intersections' (module
+        docstring)."""
         rows = self._largest(k, False)
         return (
-            self._klo[:, rows].T.copy(),
-            self._khi[:, rows].T.copy(),
-            self._kvol[rows] > 0.0,
-            self._kball[rows].copy(),
-            self._kkind[rows].copy(),
+            np.transpose(self._klo[:, :, rows], (2, 0, 1)).copy(),
+            np.transpose(self._khi[:, :, rows], (2, 0, 1)).copy(),
+            (self._kvol[:, rows] > 0.0).T.copy(),
+            self._kball[:, rows].T.copy(),
+            self._kkind[:, rows].T.copy(),
         )
 
     def uncovered_ids(
@@ -825,43 +957,62 @@ class BoxCoverage(Coverage):
         return self._ulo[:, r].copy(), self._uhi[:, r].copy()
 
     def box_credit(self, box_id: int) -> tuple[np.ndarray, np.ndarray, int, int] | None:
-        """The credit of uncovered box ``box_id``: ``(low, high, ball, kind)`` of the certified
-        box inside it that is counted as covered (the intersection of a certified box whose
-        subtraction was skipped or capped), or None."""
+        """The largest credit of uncovered box ``box_id``: ``(low, high, ball, kind)`` of a
+        certified box inside it that is counted as covered (the intersection of a certified box
+        whose subtraction was skipped or capped), or None. All of them: :meth:`box_credits`."""
+        credits = self.box_credits(box_id)
+        return credits[0] if credits else None
+
+    def box_credits(self, box_id: int) -> list[tuple[np.ndarray, np.ndarray, int, int]]:
+        """The credits of uncovered box ``box_id``, largest volume first: ``(low, high, ball,
+        kind)`` each."""
         r = self._row(box_id)
-        if self._kvol[r] <= 0.0:
-            return None
-        return (
-            self._klo[:, r].copy(),
-            self._khi[:, r].copy(),
-            int(self._kball[r]),
-            int(self._kkind[r]),
-        )
+        vol = self._kvol[:, r]
+        return [
+            (
+                self._klo[a, :, r].copy(),
+                self._khi[a, :, r].copy(),
+                int(self._kball[a, r]),
+                int(self._kkind[a, r]),
+            )
+            for a in np.argsort(-vol, kind="stable")
+            if vol[a] > 0.0
+        ]
 
     def start_point(self, box_id: int) -> np.ndarray:
-        """Where to demonstrate from for uncovered box ``box_id``: its centre, or, when its
-        credit contains the centre, the centre of the largest slab of the box outside the credit
-        (the box cut at one face of the credit: below its low or above its high in one
-        dimension)."""
+        """Where to demonstrate from for uncovered box ``box_id``: its centre when no credit
+        contains it, else the first of these candidates that no credit contains: for each
+        credit (largest first), the centres of the slabs of the box outside it (the box cut at
+        one face of the credit: below its low or above its high in one dimension), widest slab
+        first; the centre when every candidate is credited (a policy, not part of a claim)."""
         r = self._row(box_id)
         lo, hi = self._ulo[:, r].copy(), self._uhi[:, r].copy()
         centre = 0.5 * (lo + hi)
-        if self._kvol[r] <= 0.0:
+        present = np.flatnonzero(self._kvol[:, r] > 0.0)
+        if present.size == 0:
             return centre
-        klo, khi = self._klo[:, r], self._khi[:, r]
+        present = present[np.argsort(-self._kvol[present, r], kind="stable")]
+        klo, khi = self._klo[present, :, r], self._khi[present, :, r]  # (C, D)
         act = self._active
-        if not np.all(~act | (klo <= centre) & (centre <= khi)):
+
+        def credited(x: np.ndarray) -> bool:
+            return bool(np.any(np.all(~act | ((klo <= x) & (x <= khi)), axis=1)))
+
+        if not credited(centre):
             return centre
         width = np.where(act, hi - lo, 1.0)
-        below = np.where(act, (klo - lo) / width, -1.0)
-        above = np.where(act, (hi - khi) / width, -1.0)
-        d_b, d_a = int(np.argmax(below)), int(np.argmax(above))
-        if max(below[d_b], above[d_a]) <= 0.0:
-            return centre  # the credit is the whole box (it is then removed at its next cut)
-        if below[d_b] >= above[d_a]:
-            centre[d_b] = 0.5 * (lo[d_b] + klo[d_b])
-        else:
-            centre[d_a] = 0.5 * (khi[d_a] + hi[d_a])
+        for c in range(present.size):
+            below = np.where(act, (klo[c] - lo) / width, -1.0)
+            above = np.where(act, (hi - khi[c]) / width, -1.0)
+            sides = np.concatenate([below, above])
+            for j in np.argsort(-sides, kind="stable")[:4]:
+                if sides[j] <= 0.0:
+                    break
+                d = int(j) % self.dims
+                x = centre.copy()
+                x[d] = 0.5 * (lo[d] + klo[c, d]) if j < self.dims else 0.5 * (khi[c, d] + hi[d])
+                if not credited(x):
+                    return x
         return centre
 
     def box_tag(self, box_id: int) -> int:
@@ -933,7 +1084,7 @@ class BoxCoverage(Coverage):
         out._forms = self._forms.select(slice(None))
         out._balls = list(self._balls)
         out._bboxes = list(self._bboxes)
-        for name in _ROWS_2D + _ROWS_1D:
+        for name in _ROWS:
             setattr(out, name, getattr(self, name).copy())
         out._pieces = list(self._pieces)
         return out
@@ -952,7 +1103,9 @@ class BoxCoverage(Coverage):
             "min_gain": self.min_gain,
             "max_boxes": self.max_boxes,
             "n_given_up_boxes": int((self._utag[: self._nu] < 0).sum()),
-            "n_credited_boxes": int((self._kvol[: self._nu] > 0).sum()),
+            "n_credited_boxes": int((self._kvol[:, : self._nu] > 0).any(axis=0).sum()),
+            "n_credits": int((self._kvol[:, : self._nu] > 0).sum()),
+            "max_credits": self.max_credits,
         }
 
 

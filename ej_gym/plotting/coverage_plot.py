@@ -81,8 +81,9 @@ def plot_coverage(
     the box coverage, or the certified cells of the dyadic partition (shaded; each lies inside one
     ball, so its slice does too; at most 20 000 of each; the pieces the coverage recorded, see
     ``max_pieces``); the union of the balls' certified sets on the slice (each ball's single
-    ball, per-link set and box, :meth:`~ej_gym.certify.CertifiedBall.margin_xi`, on a grid: one
-    outline however many balls there are) and the ball centres. The text box, outside the axes
+    ball, per-link set and box, :meth:`~ej_gym.certify.CertifiedBall.margin_xi` evaluated on the
+    plane by :func:`~ej_gym.plotting.plane_margin.margin_on_plane`, on a grid: one outline however
+    many balls there are) and the ball centres. The text box, outside the axes
     under the legend, states the certified fraction (lower bound) and the estimated fraction
     (Monte Carlo, 95 % interval) separately. The work is linear in the number of balls (each
     ball's margin on the grid part its set can meet; one contour).
@@ -112,6 +113,8 @@ def plot_coverage(
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch, Rectangle
+
+    from ej_gym.plotting.plane_margin import margin_on_plane
 
     d = coverage.dims
     i, j = (int(k) for k in dims)
@@ -194,9 +197,7 @@ def plot_coverage(
     gx = np.linspace(*xr, _GRID)
     gy = np.linspace(*yr, _GRID)
     mx, my = np.meshgrid(gx, gy)
-    z = np.broadcast_to(point, (*mx.shape, d)).copy()
-    z[..., i], z[..., j] = mx, my
-    xi = coverage.to_xi(z)
+    base = coverage.to_xi(point)  # Init coordinate k is linear coordinate k
     design = coverage.design
     margin = np.full(mx.shape, -np.inf)
     for ball, hull in zip(coverage.balls, coverage.bounding_boxes, strict=True):
@@ -208,7 +209,8 @@ def plot_coverage(
         sub = (slice(max(y0 - 1, 0), y1 + 1), slice(max(x0 - 1, 0), x1 + 1))
         if min(y1 + 1, _GRID) - max(y0 - 1, 0) < 1 or min(x1 + 1, _GRID) - max(x0 - 1, 0) < 1:
             continue
-        np.maximum(margin[sub], ball.margin_xi(xi[sub], design), out=margin[sub])
+        m = margin_on_plane(ball, design, base, i, j, gx[sub[1]], gy[sub[0]])
+        np.maximum(margin[sub], m, out=margin[sub])
     if len(coverage.balls) and np.nanmax(margin) > 0.0 > np.nanmin(margin):
         shown = np.clip(np.nan_to_num(margin, nan=-1.0, neginf=-1.0), -1.0, 1.0)
         ax.contourf(mx, my, shown, levels=[0.0, 1.0], colors=["C0"], alpha=0.12, zorder=1)

@@ -8,6 +8,7 @@ against an analytically known fraction; the closed-form corner test against the 
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from fractions import Fraction
@@ -636,6 +637,32 @@ def exact_volume(lo, hi, active):
     return Fraction(total, scale)
 
 
+def exact_intersection_volume(lo, hi, active):
+    """Exact volume of the intersection of boxes (K, D) over the active dimensions (0 if empty)."""
+    a, b = lo.max(axis=0), hi.min(axis=0)
+    if np.any(b[active] <= a[active]):
+        return Fraction(0)
+    return exact_volume(a[None], b[None], active)
+
+
+def exact_credit_bounds(cov):
+    """Exact rational sums over the uncovered boxes of (the volume of the union of each box's
+    credits, by inclusion-exclusion; the credits' volumes less their pairwise intersections')."""
+    active = cov.high > cov.low
+    klo, khi, has, _, _ = cov.uncovered_credit_slots()
+    union = bonferroni = Fraction(0)
+    for lo, hi, h in zip(klo, khi, has, strict=True):
+        lo, hi = lo[h], hi[h]
+        k = lo.shape[0]
+        for size in range(1, k + 1):
+            for subset in itertools.combinations(range(k), size):
+                v = exact_intersection_volume(lo[list(subset)], hi[list(subset)], active)
+                union += v if size % 2 else -v
+                if size <= 2:
+                    bonferroni += v if size == 1 else -v
+    return union, bonferroni
+
+
 def assert_disjoint(lo, hi, active, pairs=None, rng=0):
     """Interiors pairwise disjoint by exact interval tests: some active dimension separates each
     pair (all pairs, or ``pairs`` sampled ones)."""
@@ -677,7 +704,11 @@ def assert_pieces_certified(cov, samples_per_piece=2, rng=0):
                 assert ref_links if BOX_KINDS[k] == "links" else ref_single
     if cov.method == "boxes":  # the credits: each inside its uncovered box and a certified set
         ulo, uhi = cov.uncovered_boxes()
-        klo, khi, has, kball, kkind = cov.uncovered_credits()
+        klo, khi, has, kball, kkind = cov.uncovered_credit_slots()
+        slots = klo.shape[1]
+        ulo, uhi = np.repeat(ulo, slots, axis=0), np.repeat(uhi, slots, axis=0)
+        klo, khi = klo.reshape(-1, cov.dims), khi.reshape(-1, cov.dims)
+        has, kball, kkind = has.ravel(), kball.ravel(), kkind.ravel()
         active = cov.high > cov.low
         assert np.all(klo[has] >= ulo[has]) and np.all(khi[has] <= uhi[has])
         assert np.all((khi[has] > klo[has])[:, active])
@@ -711,13 +742,16 @@ def assert_partition(cov, pairs=None):
     init_vol = exact_volume(cov.low[None], cov.high[None], active)
     assert exact_volume(lo, hi, active) == init_vol  # exact, in rationals
     assert_disjoint(lo, hi, active, pairs)
-    # the credits, each inside its uncovered box (checked by assert_pieces_certified), count too
-    klo, khi, has, _, _ = cov.uncovered_credits()
-    credit = exact_volume(klo[has], khi[has], active) if has.any() else 0
-    exact = 1 - (exact_volume(ulo, uhi, active) - credit) / init_vol
+    # the credits, each inside its uncovered box (checked by assert_pieces_certified), count
+    # too: the fraction is at most the exact covered share (the union of each box's credits)
+    # and at least the exact bound it rounds (their volumes less their pairwise intersections)
+    union, bonferroni = exact_credit_bounds(cov)
+    uncovered = exact_volume(ulo, uhi, active)
+    exact = 1 - (uncovered - union) / init_vol
+    bound = 1 - (uncovered - bonferroni) / init_vol
     f = cov.certified_fraction()
     assert Fraction(f) <= exact
-    assert float(exact) - f <= 1e-9 * max(float(1 - exact), 1e-300) + 1e-15
+    assert float(bound) - f <= 1e-9 * max(float(1 - bound), 1e-300) + 1e-15
 
 
 def assert_monte_carlo(cov, n=4000, rng=3):
@@ -855,8 +889,8 @@ def test_split_box_tags_and_ids(planar):
 
 def test_credits_count_skipped_subtractions_exactly(planar):
     """A skipped subtraction's intersection is credited, exactly; a later cut or split passes
-    each piece its part of the credit; the start point avoids the credit."""
-    cov = Coverage(planar, min_gain=0.9)
+    each piece its part of the credit; the start point avoids the credit (one credit per box)."""
+    cov = Coverage(planar, min_gain=0.9, max_credits=1)
     low, high = cov.low, cov.high
     w = high - low
     active = high > low
@@ -892,6 +926,65 @@ def test_credits_count_skipped_subtractions_exactly(planar):
     covered = exact_volume(np.concatenate([plo, klo[has]]), np.concatenate([phi, khi[has]]), active)
     assert covered / init_vol == exact  # the cut lay inside the credit: nothing gained or lost
     assert Fraction(cov.certified_fraction()) <= exact
+
+
+def test_several_credits_per_box_count_their_union_soundly(planar):
+    """Up to ``max_credits`` credits per box: the fraction counts their volumes less their
+    pairwise overlaps (exactly the union for two), never more than the union; a credit that
+    adds nothing is not taken; a full box swaps in a credit that raises the bound."""
+    cov = Coverage(planar, min_gain=0.99, max_credits=3)
+    low, high = cov.low, cov.high
+    w = high - low
+    active = high > low
+    init_vol = exact_volume(low[None], high[None], active)
+
+    done = []
+
+    def sub(a, b):
+        done.append((low + np.asarray(a) * w, low + np.asarray(b) * w))
+        cov.subtract(*done[-1])
+
+    sub([0.0, 0.0], [0.5, 0.6])
+    sub([0.3, 0.2], [0.9, 0.8])  # overlaps the first: both credited, their union counted
+    (root,) = cov.uncovered_ids()
+    assert len(cov.box_credits(root)) == 2
+    union, bonferroni = exact_credit_bounds(cov)
+    assert union == bonferroni  # two boxes: inclusion-exclusion is exact
+    f = Fraction(cov.certified_fraction())
+    assert f <= union / init_vol and float(union / init_vol - f) < 1e-12
+    assert_partition(cov)
+    before = cov.certified_fraction()
+    sub([0.1, 0.1], [0.4, 0.5])  # inside the first credit: adds nothing, not taken
+    assert len(cov.box_credits(root)) == 2 and cov.certified_fraction() == before
+    sub([0.2, 0.1], [0.7, 0.95])  # a third, overlapping both
+    assert len(cov.box_credits(root)) == 3
+    union, bonferroni = exact_credit_bounds(cov)
+    assert bonferroni < union
+    f = Fraction(cov.certified_fraction())
+    assert f <= union / init_vol and float(bonferroni / init_vol - f) < 1e-12
+    assert cov.certified_fraction() >= before
+    assert_partition(cov)
+    assert_pieces_certified(cov) if cov.balls else None
+    p = cov.start_point(root)
+    assert not any(np.all((p >= c[0]) & (p <= c[1])) for c in cov.box_credits(root))
+    # full: a large credit swaps out the one whose own share is least, the bound rises
+    before = cov.certified_fraction()
+    sub([0.02, 0.3], [0.97, 0.99])
+    assert len(cov.box_credits(root)) == 3 and cov.certified_fraction() > before
+    assert_partition(cov)
+    # split and cut: every piece keeps its parts of the credits, the claim stays sound
+    cov.split_box(root)
+    assert_partition(cov)
+    cov.min_gain = 0.0
+    sub([0.45, 0.45], [0.55, 0.65])
+    assert_partition(cov)
+    pts = np.random.default_rng(4).uniform(low, high, size=(20000, 2))
+    inside = np.zeros(len(pts), dtype=bool)
+    for a, b in done:
+        inside |= np.all((pts >= a) & (pts <= b), axis=1)
+    assert inside.mean() >= cov.certified_fraction() - 4 * np.sqrt(0.25 / len(pts))
+    with pytest.raises(ValueError, match="max_credits"):
+        Coverage(planar, max_credits=0)
 
 
 def test_boxes_fixed_dimension_copy_and_validation(planar):
@@ -1069,7 +1162,8 @@ def test_min_gain_skips_splintering_cuts_and_stays_exact(presets, velocity):
     sc = with_velocity(presets[10]) if velocity else presets[10]
     fine = Coverage(sc, min_gain=0.0)
     coarse = Coverage(sc)
-    assert coarse.min_gain == 0.5 and Coverage(presets[5]).min_gain == 0.0
+    assert coarse.min_gain == (0.2 if velocity else 0.5)  # 20 or 10 Init dimensions
+    assert Coverage(presets[5]).min_gain == 0.0
     for ball in boxed_balls(sc, 40, rng=7, scale=0.5):
         fine.add(ball)
         coarse.add(ball)

@@ -81,3 +81,33 @@ def test_certificate_lines_of_an_invalid_certificate(certified):
 
     _, cert = certified
     assert certificate_lines(dataclasses.replace(cert, valid=False)) == ["certificate: not valid"]
+
+
+@pytest.mark.parametrize("name", ["paper-5r", "planar-10r"])
+def test_margin_on_plane_matches_margin_xi(name):
+    """The plane evaluation gives the ball's full margin on a grid, for synthetic balls with a
+    single ball, per-link radii and a box, planes of two joints of one link or of two links."""
+    from ej_gym.coverage import Coverage, synthetic_ball
+    from ej_gym.plotting.plane_margin import margin_on_plane
+
+    sc = load_scenario(name)
+    cov = Coverage(sc)
+    n = sc.n_links
+    rng = np.random.default_rng(5)
+    design = sc.design
+    for trial in range(6):
+        q = rng.uniform(sc.init.q_low, sc.init.q_high)
+        box = None if trial % 3 == 0 else rng.uniform(0.05, 0.3, size=n)
+        deltas = None if trial % 2 else rng.uniform(0.1, 0.4, size=n)
+        ball = synthetic_ball(sc, q, float(rng.uniform(0.1, 0.5)), deltas, box=box)
+        base = cov.to_xi(q + rng.normal(scale=0.01, size=n))  # near the ball: both sides show
+        i, j = rng.choice(n, size=2, replace=False) if trial < 4 else (trial % n, n + trial % n)
+        xs = np.linspace(base[i] - 0.5, base[i] + 0.5, 31)
+        ys = np.linspace(base[j] - 0.5, base[j] + 0.5, 29)
+        got = margin_on_plane(ball, design, base, int(i), int(j), xs, ys)
+        xi = np.broadcast_to(base, (ys.size, xs.size, 4 * n)).copy()
+        xi[..., i] = xs[None, :]
+        xi[..., j] = ys[:, None]
+        want = ball.margin_xi(xi, design)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+        assert (want > 0).any() and (want < 0).any()
