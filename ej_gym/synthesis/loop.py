@@ -1,0 +1,500 @@
+"""The synthesis loop: :func:`synthesize` checks its arguments and runs rounds of
+demonstrate-and-certify jobs until a stopping rule holds, with checkpoints, interrupts (SIGINT,
+SIGTERM) and resuming."""
+
+from __future__ import annotations
+
+import functools
+import signal
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, ParamSpec, TypeVar
+
+import numpy as np
+
+from ej_gym.controller import CertifiedController
+from ej_gym.coverage import Coverage, IncrementalEstimate
+from ej_gym.demonstrator import Demonstrator
+from ej_gym.executors import Executor, LocalExecutor, make_executor
+from ej_gym.scenario import Scenario
+from ej_gym.synthesis.config import CONFIG_FIELDS, SynthesisConfig, config_for
+from ej_gym.synthesis.jobs import Job, JobItem, JobResult, JobSpec, check_picklable
+from ej_gym.synthesis.progress import Progress
+from ej_gym.synthesis.report import (
+    STAGES,
+    STOP_REASONS,
+    DemonstrationRecord,
+    SynthesisReport,
+    run_settings,
+)
+from ej_gym.synthesis.resume import Replay
+from ej_gym.synthesis.strategy import COVERAGE_METHODS, Proposal, StartPoints
+
+__all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]
+
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+Checkpoint = Callable[[CertifiedController, SynthesisReport], object]
+"""``checkpoint(controller, report)``: called with the run so far (``stop_reason =
+"running"``)."""
+
+
+class Interrupt:
+    """SIGINT and SIGTERM set :attr:`requested` instead of raising (main thread only) until
+    :meth:`restore` puts the previous handlers back.
+
+    Args:
+        enabled: install the handlers (nothing is installed outside the main thread).
+    """
+
+    def __init__(self, enabled: bool) -> None:
+        self.requested = False
+        self._old: dict[int, Any] = {}
+        if not enabled or threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._set)
+            except (ValueError, OSError):  # pragma: no cover - not settable here
+                pass
+
+    def _set(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+
+
+class _Run:
+    """One synthesis run's state: the controller, the coverage, the records and the stage
+    totals, filled round by round (see the package docstring for the rounds)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        demonstrator: Any,
+        config: SynthesisConfig,
+        cov: Coverage,
+        ex: Executor,
+        batch: int,
+        resume: tuple[CertifiedController, Any] | None,
+    ) -> None:
+        self.start_time = time.perf_counter()
+        self.scenario = scenario
+        self.config = config
+        self.cov = cov
+        self.ex = ex
+        self.batch = batch
+        self.estimate = IncrementalEstimate(cov, config.estimate_samples, config.seed)
+        self.ctrl = CertifiedController(scenario)
+        refine_candidates = config.refine_candidates if config.refine else 0
+        self.job = Job(
+            JobSpec(scenario, demonstrator, config.per_link, config.samples_per_period,
+                    refine_candidates)
+        )  # fmt: skip
+        self.settings = run_settings(
+            scenario, demonstrator, config, init_dims=cov.dims,
+            executor=getattr(ex, "name", type(ex).__name__), workers=batch,
+        )  # fmt: skip
+        self.replay = Replay(resume, self.settings) if resume is not None else None
+        self.starts = StartPoints(
+            cov, config.strategy, config.cell_order, config.max_splits, config.max_failed_splits,
+            np.random.default_rng(config.seed),
+        )  # fmt: skip
+        self.records: list[DemonstrationRecord] = []
+        self.totals = dict.fromkeys((*STAGES, "executor"), 0.0)
+        self.last_est: tuple[float, tuple[float, float]] | None = None
+        self.est_balls = -1  # number of balls when last_est was computed
+        self.round_no = 0
+
+    def replayed(self) -> bool:
+        """Whether every recorded demonstration of a resumed run has been replayed."""
+        return self.replay is None or self.replay.done(len(self.records))
+
+    def report(self, reason: str, samples: int) -> SynthesisReport:
+        """The report of the run so far, its coverage estimated with ``samples`` samples."""
+        cov = self.cov
+        final = cov.report(samples, rng=self.config.seed)
+        done = dict(self.settings)
+        strategy = self.config.strategy
+        done["cells_given_up"] = len(self.starts.given_up) if strategy == "cells" else None
+        done["boxes_given_up"] = final.get("n_given_up_boxes") if strategy == "boxes" else None
+        done["executor_restarts"] = int(getattr(self.ex, "restarts", 0))
+        return SynthesisReport(
+            settings=done,
+            records=tuple(self.records),
+            stop_reason=reason,
+            stop_message=STOP_REASONS.get(reason, "the run is in progress"),
+            wall_time=time.perf_counter() - self.start_time,
+            stage_times=dict(self.totals),
+            certified_fraction=cov.certified_fraction(),
+            estimated={
+                "fraction": final["estimated_fraction"],
+                "low": final["estimated_ci"][0],
+                "high": final["estimated_ci"][1],
+                "n_samples": final["estimated_n_samples"],
+                "confidence": final["estimated_confidence"],
+            },
+            coverage=final,
+        )
+
+    def stop_reason(self) -> str | None:
+        """The stopping rule that holds before the next round, or None."""
+        cfg = self.config
+        elapsed = time.perf_counter() - self.start_time
+        if self.cov.certified_fraction() >= cfg.target_coverage:
+            return "target"
+        if cfg.max_demonstrations is not None and len(self.records) >= cfg.max_demonstrations:
+            return "max_demonstrations"
+        if cfg.time_limit is not None and elapsed >= cfg.time_limit and self.replayed():
+            return "time_limit"  # never while replaying a resumed run's records
+        return None
+
+    def round(self, proposal: Proposal) -> None:
+        """Demonstrate from the proposed points (in the executor) and add their balls in index
+        order, recording each demonstration."""
+        cfg, cov = self.config, self.cov
+        first = len(self.records)
+        items = [
+            JobItem(first + j, p, cov.initial_state(p), cfg.seed)
+            for j, p in enumerate(proposal.points)
+        ]
+        t0 = time.perf_counter()
+        if self.replay is not None:
+            results = self.replay.map(self.ex, self.job, items)
+        else:
+            results = self.ex.map(self.job, items)
+        self.totals["executor"] += time.perf_counter() - t0
+        if len(results) != len(items):
+            raise RuntimeError(
+                f"synthesize: the executor returned {len(results)} results for {len(items)} jobs"
+            )
+        for j, (item, res) in enumerate(zip(items, results, strict=True)):
+            if res.index != item.index:
+                raise RuntimeError("synthesize: the executor did not preserve the item order")
+            self.add(proposal, j, item, res)
+        self.round_no += 1
+
+    def add(self, proposal: Proposal, j: int, item: JobItem, res: JobResult) -> None:
+        """Add the ``j``-th result of the round: its ball (if the controller takes it), the
+        strategy's update of the coverage, the estimate, and its record."""
+        cfg, cov, ctrl = self.config, self.cov, self.ctrl
+        times = {"propose": proposal.times[j], **res.times, "coverage": 0.0, "estimate": 0.0}
+        ball_index = None
+        stage, reason = res.failure_stage, res.failure
+        if res.ball is not None:
+            t0 = time.perf_counter()
+            try:
+                ball_index = ctrl.add(res.ball)
+            except ValueError as exc:
+                stage, reason = "controller", str(exc)
+            else:
+                self.starts.credit(proposal, j)
+                cov.add(res.ball, refine=self.starts.refine_partition)
+            times["coverage"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.starts.settle(proposal, j, None if ball_index is None else res.ball)
+        times["coverage"] += time.perf_counter() - t0
+        max_demos = cfg.max_demonstrations
+        last_of_run = max_demos is not None and item.index + 1 >= max_demos
+        est = None
+        if len(ctrl) == self.est_balls:
+            est = self.last_est
+        elif (item.index + 1) % cfg.estimate_every == 0 or last_of_run:
+            t0 = time.perf_counter()
+            e = self.estimate.update()
+            times["estimate"] = time.perf_counter() - t0
+            est, self.est_balls = (e.fraction, (e.low, e.high)), len(ctrl)
+            self.last_est = est
+        for key in ("demonstrate", "certify", "refine", "coverage", "estimate"):
+            self.totals[key] += times[key]
+        cert = res.certificate if ball_index is not None else None
+        self.records.append(
+            DemonstrationRecord(
+                index=item.index,
+                round=self.round_no,
+                start=tuple(float(z) for z in item.point),
+                success=ball_index is not None,
+                failure_stage=None if ball_index is not None else stage,
+                failure=None if ball_index is not None else reason,
+                ball_index=ball_index,
+                delta=None if cert is None else float(cert["delta"]),
+                deltas=None
+                if cert is None or cert["deltas"] is None
+                else tuple(float(d) for d in cert["deltas"]),
+                binding=None if cert is None else cert["binding"],
+                arrival_time=None if cert is None else cert["arrival_time"],
+                certified_fraction=cov.certified_fraction(),
+                estimated_fraction=None if est is None else est[0],
+                estimated_ci=None if est is None else est[1],
+                elapsed=time.perf_counter() - self.start_time,
+                times=times,
+                stats=res.stats,
+                refine_gain=None if cert is None else cert.get("refine_gain"),
+            )
+        )
+
+    def run(self, checkpoint: Checkpoint | None) -> tuple[CertifiedController, SynthesisReport]:
+        """Rounds until a stopping rule holds; the controller and the final report.
+
+        Raises:
+            ValueError: a resumed run stopped before replaying its records.
+            RuntimeError: the executor lost or reordered results.
+        """
+        cfg = self.config
+        interrupt = Interrupt(cfg.handle_signals)
+        bar = Progress(cfg.progress, cfg.target_coverage, f"synthesize {self.scenario.name}")
+        stop: str | None = None
+        last_checkpoint = time.perf_counter()
+        wait = cfg.checkpoint_every
+        max_demos = cfg.max_demonstrations
+        try:
+            while True:
+                stop = self.stop_reason()
+                if stop is not None:
+                    break
+                size = self.batch if max_demos is None else min(
+                    self.batch, max_demos - len(self.records)
+                )  # fmt: skip
+                proposal = self.starts.propose(size)
+                self.totals["propose"] += sum(proposal.times)
+                if not proposal.points:
+                    stop = self.starts.exhausted
+                    break
+                self.round(proposal)
+                bar.update(
+                    self.cov.certified_fraction(), len(self.records), len(self.ctrl),
+                    time.perf_counter() - self.start_time,
+                    None if self.last_est is None else self.last_est[0],
+                )  # fmt: skip
+                if interrupt.requested and self.replayed():
+                    stop = "interrupted"
+                    break
+                if checkpoint is not None and time.perf_counter() - last_checkpoint >= wait:
+                    t0 = time.perf_counter()
+                    checkpoint(self.ctrl, self.report("running", cfg.estimate_samples))
+                    last_checkpoint = time.perf_counter()
+                    # a checkpoint grows with the controller: keep it to a tenth of the run's time
+                    wait = max(cfg.checkpoint_every, 9.0 * (last_checkpoint - t0))
+        finally:
+            bar.close()
+            interrupt.restore()
+        if self.replay is not None and not self.replayed():
+            raise ValueError(
+                f"synthesize: resume: the run stopped ({stop}) before replaying the "
+                f"{self.replay.n_records} recorded demonstrations: give it at least that budget"
+            )
+        return self.ctrl, self.report(str(stop), cfg.final_estimate_samples)
+
+
+def run_loop(
+    scenario: Scenario,
+    demonstrator: Any,
+    config: SynthesisConfig,
+    coverage: Coverage,
+    executor: Executor,
+    batch: int,
+    *,
+    checkpoint: Checkpoint | None = None,
+    resume: tuple[CertifiedController, Any] | None = None,
+) -> tuple[CertifiedController, SynthesisReport]:
+    """The synthesis loop on checked arguments (what :func:`synthesize` runs).
+
+    Args:
+        scenario: the task.
+        demonstrator: gives the signals (picklable for a parallel executor).
+        config: the run's settings.
+        coverage: an empty coverage of ``scenario`` of the strategy's method, filled here.
+        executor: runs each round's jobs (left open).
+        batch: start points per round, >= 1.
+        checkpoint: called with the run so far (see :func:`synthesize`).
+        resume: ``(controller, report)`` of a stopped run to continue.
+    """
+    run = _Run(scenario, demonstrator, config, coverage, executor, batch, resume)
+    return run.run(checkpoint)
+
+
+_SETTINGS = frozenset(CONFIG_FIELDS)
+
+
+def _settings_from_one_place(func: Callable[_P, _R]) -> Callable[_P, _R]:
+    """Refuse a call that gives ``config`` and a setting keyword together (the keyword names
+    are those of the :class:`SynthesisConfig` fields; passing one explicitly counts, even with
+    its default value)."""
+
+    @functools.wraps(func)
+    def checked(*args: _P.args, **kwargs: _P.kwargs) -> _R:
+        if kwargs.get("config") is not None:
+            given = sorted(k for k in kwargs if k in _SETTINGS)
+            if given:
+                raise ValueError(
+                    f"synthesize: {', '.join(given)} given together with config: give each "
+                    "setting once, in the SynthesisConfig (config.replace(...)) or as keywords "
+                    "without config"
+                )
+        return func(*args, **kwargs)
+
+    return checked
+
+
+@_settings_from_one_place
+def synthesize(
+    scenario: Scenario,
+    demonstrator: Demonstrator,
+    *,
+    config: SynthesisConfig | None = None,
+    target_coverage: float = 0.99,
+    max_demonstrations: int | None = 100,
+    time_limit: float | None = None,
+    seed: int = 0,
+    executor: str | Executor = "local",
+    workers: int | None = None,
+    per_link: bool = False,
+    samples_per_period: int = 8,
+    estimate_samples: int = 2000,
+    estimate_every: int = 1,
+    final_estimate_samples: int = 20_000,
+    coverage: Coverage | None = None,
+    progress: bool = False,
+    strategy: str = "boxes",
+    cell_order: str = "largest",
+    max_splits: int = 6,
+    max_failed_splits: int = 3,
+    checkpoint: Checkpoint | None = None,
+    checkpoint_every: float = 10.0,
+    resume: tuple[CertifiedController, Any] | None = None,
+    handle_signals: bool = True,
+    refine: bool = False,
+    refine_candidates: int = 4,
+) -> tuple[CertifiedController, SynthesisReport]:
+    """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
+
+    Settings. The run's settings are the fields of :class:`SynthesisConfig` (documented there),
+    given in one of two ways, never both: as keywords of the same names and defaults
+    (``synthesize(sc, dem, max_demonstrations=20, seed=1)``), or as one checked value
+    (``synthesize(sc, dem, config=SynthesisConfig(max_demonstrations=20, seed=1))``). With
+    ``config`` every setting comes from it: a setting keyword given as well, even at its default
+    value, raises ``ValueError`` naming it (change a config with :meth:`SynthesisConfig.replace`).
+    The two ways give the same run. ``executor``, ``coverage``, ``checkpoint`` and ``resume``
+    (what the run works with) are keywords in either way.
+
+    Interrupts and resuming. With ``handle_signals`` (and in the main thread) SIGINT and SIGTERM
+    do not abort the run: the round in progress is finished, the run stops with
+    ``stop_reason = "interrupted"``, and the controller and report of what was done are returned
+    (the previous handlers are restored afterwards). ``checkpoint(controller, report)`` is called
+    after a round whenever ``checkpoint_every`` seconds (or nine times the last call's duration,
+    if longer: a large controller's checkpoints take at most a tenth of the run) have passed since
+    the last call, with the
+    report of the run so far (``stop_reason = "running"``). ``resume=(controller, report)`` (a
+    :class:`SynthesisReport` or its :meth:`~SynthesisReport.to_dict`) continues a stopped run: its
+    recorded demonstrations are replayed through the same loop without being demonstrated again
+    (every start point must match the record, every ball the controller's), so the resumed run
+    gives the controller and records a single run with the same budget in demonstrations would
+    give. The settings in :data:`RESUME_KEYS` must equal the recorded ones (the error names the
+    one that differs).
+
+    Args:
+        scenario: the task.
+        demonstrator: any :class:`~ej_gym.demonstrator.Demonstrator`; for the ``"process"`` and
+            ``"ray"`` executors it must pickle, and ``demonstrate`` must depend only on its
+            arguments (the run's determinism rests on it).
+        config: the run's settings as one :class:`SynthesisConfig` (None: from the setting
+            keywords).
+        target_coverage: stop once the certified fraction of Init is at least this, in (0, 1].
+        max_demonstrations: stop after this many demonstrations (None: no limit).
+        time_limit: stop after this many seconds (checked between rounds; None: no limit). At
+            least one of ``max_demonstrations`` and ``time_limit`` must be set.
+        seed: seeds the proposals (``default_rng(seed)``) and each demonstration
+            (``default_rng([seed, index])``); an integer >= 0.
+        executor: ``"local"``, ``"process"``, ``"ray"`` (made here with ``workers`` and closed at
+            the end) or an :class:`~ej_gym.executors.Executor` (left open).
+        workers: start points per round (default the executor's ``workers``: 1 for
+            ``"local"``, ``os.cpu_count()`` for the others). The same ``seed`` and ``workers``
+            give the same controller whatever the executor.
+        per_link, samples_per_period, estimate_samples, estimate_every, final_estimate_samples:
+            the certificate's per-link radii and geometry sub-samples per control period, and
+            the Monte Carlo estimates (see :class:`SynthesisConfig`).
+        coverage: an empty :class:`~ej_gym.coverage.Coverage` of ``scenario`` to fill (to keep
+            it, e.g. for a plot, or to choose its limits); default a new one of the strategy's
+            method (:data:`COVERAGE_METHODS`: ``"boxes"`` needs ``method="boxes"``, ``"cells"``
+            ``method="dyadic"``, ``"balls"`` takes either).
+        progress: show a progress bar (tqdm; also off when stderr is not a terminal).
+        strategy, cell_order, max_splits, max_failed_splits: how start points are chosen
+            (:data:`STRATEGIES`, the package docstring and :class:`SynthesisConfig`).
+        checkpoint: ``checkpoint(controller, report)``, called with the run so far (see above).
+        checkpoint_every: s between checkpoints (at least).
+        resume: ``(controller, report)`` of a stopped run to continue (see above).
+        handle_signals: SIGINT and SIGTERM end the run after its round (see above).
+        refine, refine_candidates: refine every certified demonstration for a larger box
+            (:func:`ej_gym.refine.refine_demonstration`) with at most this many candidates.
+
+    Returns:
+        ``(controller, report)``: the :class:`~ej_gym.controller.CertifiedController` of every
+        certified ball, in demonstration order, and the :class:`SynthesisReport`.
+
+    Raises:
+        ValueError: bad arguments (the message names the setting), a setting given both in
+            ``config`` and as a keyword, a non-empty ``coverage`` or one of another scenario, or
+            a demonstrator that does not pickle for a parallel executor.
+    """
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"synthesize: scenario must be a Scenario, got {type(scenario).__name__}")
+    if not callable(getattr(demonstrator, "demonstrate", None)):
+        raise ValueError(
+            f"synthesize: demonstrator must have a demonstrate(x0, rng) method, got "
+            f"{type(demonstrator).__name__}"
+        )
+    if config is None:
+        config = config_for(
+            "synthesize", target_coverage=target_coverage, max_demonstrations=max_demonstrations,
+            time_limit=time_limit, seed=seed, workers=workers, per_link=per_link,
+            samples_per_period=samples_per_period, estimate_samples=estimate_samples,
+            estimate_every=estimate_every, final_estimate_samples=final_estimate_samples,
+            progress=progress, strategy=strategy, cell_order=cell_order, max_splits=max_splits,
+            max_failed_splits=max_failed_splits, checkpoint_every=checkpoint_every,
+            handle_signals=handle_signals, refine=refine, refine_candidates=refine_candidates,
+        )  # fmt: skip
+    elif not isinstance(config, SynthesisConfig):
+        raise ValueError(
+            f"synthesize: config must be a SynthesisConfig, got {type(config).__name__}"
+        )
+    method = COVERAGE_METHODS[config.strategy]
+    if coverage is None:
+        coverage = Coverage(scenario, method=method)
+    elif not isinstance(coverage, Coverage) or coverage.balls:
+        raise ValueError("synthesize: coverage must be an empty Coverage")
+    elif config.strategy != "balls" and coverage.method != method:
+        raise ValueError(
+            f"synthesize: strategy {config.strategy!r} needs a Coverage with method="
+            f"{method!r}, got method={coverage.method!r}"
+        )
+    elif coverage.scenario.fingerprint() != scenario.fingerprint():
+        raise ValueError("synthesize: coverage is for another scenario")
+    elif coverage.design.fingerprint() != scenario.design.fingerprint():
+        raise ValueError("synthesize: coverage is for another design than the scenario's")
+    owns = isinstance(executor, str)
+    ex: Executor
+    if isinstance(executor, str):
+        ex = make_executor(executor, config.workers)
+    else:
+        ex = executor
+    if not hasattr(ex, "map"):
+        raise ValueError(f"synthesize: executor must be a name or an Executor, got {executor!r}")
+    try:
+        batch = int(ex.workers if config.workers is None else config.workers)
+        if batch < 1:
+            raise ValueError(f"synthesize: workers must be >= 1, got {config.workers}")
+        if not isinstance(ex, LocalExecutor):
+            check_picklable(demonstrator, ex)
+        return run_loop(
+            scenario, demonstrator, config, coverage, ex, batch,
+            checkpoint=checkpoint, resume=resume,
+        )  # fmt: skip
+    finally:
+        if owns:
+            ex.close()

@@ -1,0 +1,184 @@
+"""Verification of a synthesised controller by simulation: covered initial states sampled inside
+its balls (:func:`sample_covered_states`) and simulated in *plant mode* (RK4 on the nonlinear arm
+under the linearizing feedback, fine steps; no torque limits, the plant equal to the model: the
+certificate's setting) under the selected ball's signal, checking reach-the-Goal-without-collision
+at fine sub-samples (:func:`verify_controller`)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ej_gym.controller import CertifiedController
+from ej_gym.coverage import Coverage, QuadraticForms
+
+__all__ = ["VerificationResult", "sample_covered_states", "verify_controller"]
+
+
+class VerificationResult(NamedTuple):
+    """Outcome of :func:`verify_controller`.
+
+    Attributes:
+        n_samples: initial states simulated; ``n_succeeded``: how many reached the Goal without a
+            collision (checked at every sub-sample) by ``t_max``.
+        states: (M, 4N) the initial states; ``ball_indices``: (M,) the ball replayed for each.
+        succeeded: (M,) bool; ``reasons``: per state, None or why it failed.
+        wall_time: s.
+    """
+
+    n_samples: int
+    n_succeeded: int
+    states: np.ndarray
+    ball_indices: np.ndarray
+    succeeded: np.ndarray
+    reasons: tuple[str | None, ...]
+    wall_time: float
+
+    @property
+    def all_succeeded(self) -> bool:
+        """Whether every sampled state succeeded."""
+        return self.n_samples > 0 and self.n_succeeded == self.n_samples
+
+
+def sample_covered_states(
+    controller: CertifiedController, n: int, rng: Any = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` initial states of Init inside the controller's balls: the balls in turn (a random
+    order), each sampled uniformly in its set on the Init slice (rejection from the set's
+    bounding box clipped to the Init box).
+
+    Returns:
+        ``(states (n, 4N), points (n, D) in Init coordinates, ball (n,) the ball sampled)``.
+
+    Raises:
+        ValueError: no ball meets Init (nothing to sample).
+    """
+    gen = np.random.default_rng(rng)
+    scen, design = controller.scenario, controller.design
+    cov = Coverage(scen, design)
+    forms = QuadraticForms(scen.n_links, 2 if cov.velocity else 1)
+    boxes: list[tuple[int, np.ndarray, np.ndarray]] = []
+    for j, ball in enumerate(controller.balls):
+        forms.append(ball, design)
+        bb = forms.bbox(j)
+        if bb is None:
+            continue
+        lo = np.maximum(bb[0].T.reshape(-1), cov.low)  # (N, m) -> Init order (q..., dq...)
+        hi = np.minimum(bb[1].T.reshape(-1), cov.high)
+        if np.all(lo <= hi):
+            boxes.append((j, lo, hi))
+    if not boxes:
+        raise ValueError("sample_covered_states: no ball of the controller meets Init")
+    order = gen.permutation(len(boxes))
+    points = np.empty((int(n), cov.dims))
+    which = np.empty(int(n), dtype=np.int64)
+    filled = 0
+    turn = 0
+    dead: set[int] = set()
+    while filled < n:
+        if len(dead) == len(boxes):
+            raise ValueError("sample_covered_states: could not sample inside any ball in Init")
+        k = int(order[turn % len(boxes)])
+        turn += 1
+        if k in dead:
+            continue
+        j, lo, hi = boxes[k]
+        for _ in range(50):
+            cand = lo + (hi - lo) * gen.random((64, cov.dims))
+            inside = controller.balls[j].contains_xi(cov.to_xi(cand), design)
+            if inside.any():
+                points[filled] = cand[int(np.argmax(inside))]
+                which[filled] = j
+                filled += 1
+                break
+        else:
+            dead.add(k)
+    states = (
+        np.stack([cov.initial_state(z) for z in points]) if n else np.zeros((0, 4 * scen.n_links))
+    )
+    return states, points, which
+
+
+def verify_controller(
+    controller: CertifiedController,
+    n_samples: int = 200,
+    seed: int = 0,
+    *,
+    samples_per_period: int = 8,
+    substeps: int = 2,
+) -> VerificationResult:
+    """Simulate covered initial states in plant mode under the controller's choice of ball.
+
+    States come from :func:`sample_covered_states`; each is replayed with the signal of the ball
+    :meth:`CertifiedController.select` picks (the sampled ball if rounding puts the state just
+    outside every ball). The plant is RK4 on the nonlinear arm under the linearizing feedback
+    (:class:`~ej_gym.simulate.PlantClosedLoop`, the plant equal to the model, no torque limits),
+    ``samples_per_period * substeps`` steps per control period. A state succeeds when at some
+    sub-sample ``t <= t_max`` the arm is in the Goal and no sub-sample up to ``t`` collides.
+
+    Raises:
+        ValueError: an empty controller, or no ball meets Init.
+    """
+    from ej_gym.simulate import PlantClosedLoop
+
+    t_start = time.perf_counter()
+    if len(controller) == 0:
+        raise ValueError("verify_controller: the controller has no balls")
+    scen, design = controller.scenario, controller.design
+    n = scen.n_links
+    s = int(samples_per_period)
+    states, _, sampled = sample_covered_states(controller, int(n_samples), seed)
+    chosen = np.asarray(controller.select(states), dtype=np.int64).reshape(-1)
+    chosen = np.where(chosen < 0, sampled, chosen)
+    dt = scen.control_period
+    loop = PlantClosedLoop(scen.dynamics, design, dt / s, substeps=int(substeps))
+    m = states.shape[0]
+    signals = [controller.balls[int(j)].v for j in chosen]
+    lengths = np.array([v.shape[0] for v in signals])
+    periods = min(int(lengths.max()), scen.max_steps)
+    vs = np.stack([np.concatenate([v, np.repeat(v[-1:], periods - v.shape[0], 0)])
+                   if v.shape[0] < periods else v[:periods] for v in signals])  # fmt: skip
+    succeeded = np.zeros(m, dtype=bool)
+    failed = np.zeros(m, dtype=bool)
+    reasons: list[str | None] = [None] * m
+
+    def check(q: np.ndarray, t: float) -> None:
+        """Decide the undecided states at one sub-sample: a collision fails, the Goal succeeds."""
+        open_ = ~(succeeded | failed)
+        hit = open_ & scen.in_collision(q)
+        for b in np.flatnonzero(hit):
+            reasons[b] = f"collision at t = {t:.3f} s (ball {int(chosen[b])})"
+        failed[hit] = True
+        succeeded[open_ & ~hit & scen.in_goal(q)] = True
+
+    x = states.copy()
+    check(x[:, :n], 0.0)
+    for k in range(periods):
+        if np.all(succeeded | failed):
+            break
+        ended = ~(succeeded | failed) & (lengths <= k)
+        for b in np.flatnonzero(ended):
+            reasons[b] = f"never in the Goal during its signal (ball {int(chosen[b])})"
+        failed[ended] = True
+        vk = np.ascontiguousarray(vs[:, k])
+        for sub in range(s):
+            res = loop.step(x, vk)
+            bad = ~np.asarray(res.ok) & ~(succeeded | failed)
+            for b in np.flatnonzero(bad):
+                reasons[b] = "the plant-mode integration failed (non-finite state)"
+            failed[bad] = True
+            x = np.where(np.asarray(res.ok)[:, None], res.x, x)
+            check(x[:, :n], dt * (k + (sub + 1) / s))
+    for b in np.flatnonzero(~(succeeded | failed)):
+        reasons[b] = f"never in the Goal by t_max = {scen.t_max} s (ball {int(chosen[b])})"
+    return VerificationResult(
+        n_samples=int(states.shape[0]),
+        n_succeeded=int(succeeded.sum()),
+        states=states,
+        ball_indices=chosen,
+        succeeded=succeeded,
+        reasons=tuple(reasons),
+        wall_time=time.perf_counter() - t_start,
+    )
