@@ -16,7 +16,7 @@ import numpy as np
 
 from ej_gym.synthesis.strategy import CELL_ORDERS, STRATEGIES
 
-__all__ = ["CONFIG_FIELDS", "SynthesisConfig"]
+__all__ = ["CONFIG_FIELDS", "SynthesisConfig", "config_for"]
 
 _OWNER = "SynthesisConfig"
 
