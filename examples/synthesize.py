@@ -20,7 +20,7 @@ import numpy as np
 import ej_gym
 from ej_gym.demonstrations import PRESET_ARCS, arc_config
 from ej_gym.demonstrator import WaypointDemonstrator
-from ej_gym.synthesis import synthesize
+from ej_gym.synthesis import SynthesisConfig, synthesize
 
 
 def witness_waypoints(scenario: ej_gym.Scenario) -> np.ndarray:
@@ -55,14 +55,18 @@ def main(argv: list[str] | None = None) -> int:
     scenario = ej_gym.load_scenario(args.scenario)
     demonstrator, what = make_demonstrator(scenario, args.demonstrator)
     print(f"synthesising on {scenario.name} ({scenario.n_links} links) with {what}")
-    controller, report = synthesize(
-        scenario,
-        demonstrator,
+    # the run's settings as one checked value (the same names work as keywords of synthesize)
+    config = SynthesisConfig(
         target_coverage=args.target,
         max_demonstrations=4 if args.test else args.max_demos,
         time_limit=args.time_limit,
-        executor="local",  # "process" runs the demonstrations on every core
         seed=0,
+    )
+    controller, report = synthesize(
+        scenario,
+        demonstrator,
+        config=config,
+        executor="local",  # "process" runs the demonstrations on every core
     )
     est = report.estimated
     print(
