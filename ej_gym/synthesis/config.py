@@ -76,7 +76,8 @@ class SynthesisConfig:
             is halved; after this many failed generations in a row its region is given up (left
             uncovered, counted in ``settings["boxes_given_up"]`` / ``["cells_given_up"]``), >= 1.
         checkpoint_every: s, the least time between two calls of the run's ``checkpoint``
-            (nine times the last call's duration, if longer), a finite number >= 0.
+            (nine times the last call's duration, if longer; 0: after every round), a finite
+            number >= 0.
         handle_signals: SIGINT and SIGTERM end the run after its round instead of raising (in
             the main thread only).
         refine: refine every certified demonstration for a larger box

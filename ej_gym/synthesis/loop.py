@@ -280,7 +280,9 @@ class _Run:
                     checkpoint(self.ctrl, self.report("running", cfg.estimate_samples))
                     last_checkpoint = time.perf_counter()
                     # a checkpoint grows with the controller: keep it to a tenth of the run's time
-                    wait = max(cfg.checkpoint_every, 9.0 * (last_checkpoint - t0))
+                    # (0 asks for one after every round)
+                    if cfg.checkpoint_every > 0.0:
+                        wait = max(cfg.checkpoint_every, 9.0 * (last_checkpoint - t0))
         finally:
             bar.close()
             interrupt.restore()
@@ -389,7 +391,7 @@ def synthesize(
     (the previous handlers are restored afterwards). ``checkpoint(controller, report)`` is called
     after a round whenever ``checkpoint_every`` seconds (or nine times the last call's duration,
     if longer: a large controller's checkpoints take at most a tenth of the run) have passed since
-    the last call, with the
+    the last call (after every round with ``checkpoint_every = 0``), with the
     report of the run so far (``stop_reason = "running"``). ``resume=(controller, report)`` (a
     :class:`SynthesisReport` or its :meth:`~SynthesisReport.to_dict`) continues a stopped run: its
     recorded demonstrations are replayed through the same loop without being demonstrated again
