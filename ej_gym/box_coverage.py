@@ -180,8 +180,8 @@ _MAX_CREDITS = 4  # default credits per uncovered box
 _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of its box
 # the per-row arrays of the uncovered boxes, the row the last axis: bounds (D, cap), one value
 # per box (cap,), the credits' bounds (S, D, cap) and values (S, cap)
-_ROWS = ("_ulo", "_uhi", "_uvol", "_uid", "_utag", "_klo", "_khi", "_kvol", "_kball", "_kkind")
-_ROWS += ("_kover",)
+_ROWS: tuple[str, ...] = ("_ulo", "_uhi", "_uvol", "_uid", "_utag")
+_ROWS += ("_klo", "_khi", "_kvol", "_kball", "_kkind", "_kover")
 
 
 def _up(x: np.ndarray | float) -> Any:
@@ -296,7 +296,7 @@ def _renumber(cand: np.ndarray, moves: tuple[np.ndarray, ...]) -> np.ndarray:
     boxes (``dst``) join, rows moved from the tail keep their candidacy at their new place, and
     rows beyond the new count drop out."""
     rows, dst, src, holes, count = moves
-    size = max(count, int(rows.max()) + 1, *(int(a.max()) + 1 for a in (cand, src) if a.size))
+    size = max(int(count), int(rows.max()) + 1, *(int(a.max()) + 1 for a in (cand, src) if a.size))
     mask = np.zeros(size, dtype=bool)
     mask[cand] = True
     moved = mask[src]
@@ -360,7 +360,10 @@ class BoxCoverage(Coverage):
             raise ValueError(f"Coverage: min_gain must be in [0, 1), got {min_gain!r}")
         self.min_gain = float(min_gain)
         self._n_skipped = 0
-        checks = (("max_pieces", max_pieces, 0), ("max_credits", max_credits, 1))
+        checks: tuple[tuple[str, Any, int], ...] = (
+            ("max_pieces", max_pieces, 0),
+            ("max_credits", max_credits, 1),
+        )
         if max_boxes is not None:
             checks = (("max_boxes", max_boxes, 1), *checks)
         for name, value, least in checks:
@@ -511,7 +514,7 @@ class BoxCoverage(Coverage):
         hull_lo = np.min([lo for _, lo, _ in boxes], axis=0)
         hull_hi = np.max([hi for _, _, hi in boxes], axis=0)
         act = self._active
-        cand = (
+        cand: np.ndarray | None = (
             np.empty(0, dtype=np.int64)
             if self._nu == 0 or np.any(hull_hi[act] <= hull_lo[act])
             else self._overlapping(hull_lo, hull_hi, self._order_for(hull_lo, hull_hi))
@@ -801,7 +804,7 @@ class BoxCoverage(Coverage):
         new_hi: np.ndarray,
         new_tag: np.ndarray,
         credit: tuple[np.ndarray, ...] | None = None,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    ) -> tuple[np.ndarray, tuple[Any, ...]]:
         """Replace the uncovered boxes ``rows`` by the new boxes (D, P) with their tags and
         credits (``(lo, hi, ball, kind, has)``: lo, hi (S, D, P) inside each new box, ``ball``,
         ``kind``, ``has`` (S, P), ``has`` False for an empty slot; None: none); returns their
@@ -1135,6 +1138,10 @@ def box_add_benchmark(
     p00 = float(scenario.design.P[:, 0, 0].max())
     delta = float(np.sqrt(p00) * 0.05 * max(float(scenario.init.half_widths.min()), 1e-3))
     q = gen.uniform(scenario.init.q_low, scenario.init.q_high)
-    dq = gen.uniform(scenario.init.dq_low, scenario.init.dq_high) if base.velocity else None
+    init = scenario.init
+    dq = None
+    if base.velocity:
+        assert init.dq_low is not None and init.dq_high is not None  # a velocity box
+        dq = gen.uniform(init.dq_low, init.dq_high)
     ball = synthetic_ball(scenario, q, delta, np.full(n, 0.6 * delta), box=0.05 * (hi - lo), dq=dq)
     return base.copy, ball
