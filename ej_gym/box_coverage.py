@@ -155,6 +155,7 @@ import math
 from fractions import Fraction
 from typing import Any
 
+import numba
 import numpy as np
 
 from ej_gym.certify import CertifiedBall
@@ -162,7 +163,7 @@ from ej_gym.coverage import CONTAINMENT_MARGIN, Coverage, QuadraticForms, box_on
 from ej_gym.linear import LinearDesign
 from ej_gym.scenario import Scenario
 
-__all__ = ["BOX_KINDS", "BoxCoverage", "box_add_benchmark", "certified_boxes"]
+__all__ = ["BOX_KINDS", "BoxCoverage", "box_add_benchmark", "certified_boxes", "overlapping_rows"]
 
 BOX_KINDS: tuple[str, ...] = ("box", "links", "single")
 """The certified boxes of a ball, by code: its own box, the box inscribed in its per-link set,
@@ -289,6 +290,34 @@ def certified_boxes(
         if np.all(~fixed | ((lo <= low) & (hi >= low))) and np.all(lo <= hi):
             keep.append((kind, lo, hi))
     return keep
+
+
+@numba.njit(cache=True)
+def overlapping_rows(
+    ulo: np.ndarray,
+    uhi: np.ndarray,
+    rows: np.ndarray,
+    clo: np.ndarray,
+    chi: np.ndarray,
+    order: np.ndarray,
+) -> np.ndarray:
+    """The entries of ``rows`` whose box ``[ulo[:, r], uhi[:, r]]`` (bounds by dimension,
+    (D, cap)) overlaps ``[clo, chi]`` with positive volume in the dimensions ``order``:
+    ``ulo[d, r] < chi[d]`` and ``uhi[d, r] > clo[d]`` for each, tested in that order up to the
+    first that fails."""
+    out = np.empty(rows.size, dtype=np.int64)
+    k = 0
+    for idx in range(rows.size):
+        r = rows[idx]
+        hit = True
+        for d in order:
+            if not (ulo[d, r] < chi[d] and uhi[d, r] > clo[d]):
+                hit = False
+                break
+        if hit:
+            out[k] = r
+            k += 1
+    return out[:k]
 
 
 def _renumber(cand: np.ndarray, moves: tuple[np.ndarray, ...]) -> np.ndarray:
@@ -544,16 +573,16 @@ class BoxCoverage(Coverage):
         fixed = ~self._active
         if np.any(fixed & ((clo > self.low) | (chi < self.low))):
             return np.empty(0, dtype=np.int64)
-        for d in order:
-            if rows is None:
-                keep = (self._ulo[d, :m] < chi[d]) & (self._uhi[d, :m] > clo[d])
-                rows = np.flatnonzero(keep)
-            else:
-                keep = (self._ulo[d, rows] < chi[d]) & (self._uhi[d, rows] > clo[d])
-                rows = rows[keep]
-            if rows.size == 0:
-                break
-        return np.arange(m) if rows is None else rows
+        if rows is None:
+            if order.size == 0:
+                return np.arange(m)
+            d = int(order[0])  # one vectorised pass over all boxes, then the compiled test
+            rows = np.flatnonzero((self._ulo[d, :m] < chi[d]) & (self._uhi[d, :m] > clo[d]))
+            order = order[1:]
+        return overlapping_rows(
+            self._ulo, self._uhi, np.asarray(rows, dtype=np.int64), clo, chi,
+            np.asarray(order, dtype=np.int64),
+        )  # fmt: skip
 
     def subtract(self, low: Any, high: Any, *, ball: int = -1, kind: int = -1) -> int:
         """Subtract the box ``[low, high]`` (D,), certified covered, from the uncovered boxes

@@ -1240,3 +1240,30 @@ def test_plot_coverage_draws_one_union_outline_however_many_balls(planar, monkey
         ax = fig.axes[0]
         legend = ax.get_legend()
         assert "union of certified sets" in [t.get_text() for t in legend.get_texts()]
+
+
+def test_overlapping_rows_matches_a_direct_test():
+    """The compiled overlap filter returns exactly the rows whose boxes overlap the query with
+    positive volume in the given dimensions (shared faces do not count), in row order."""
+    from ej_gym.box_coverage import overlapping_rows
+
+    rng = np.random.default_rng(8)
+    d, cap = 6, 500
+    ulo = rng.uniform(0, 1, size=(d, cap))
+    uhi = ulo + rng.uniform(0, 0.6, size=(d, cap))
+    clo, chi = np.full(d, 0.3), np.full(d, 0.7)
+    uhi[:, 0] = clo  # touches a face only
+    order = np.array([3, 0, 5, 1, 2, 4])
+    rows = np.arange(400)  # the boxes beyond 400 are not candidates
+    want = np.flatnonzero(np.all((ulo[:, :400] < chi[:, None]) & (uhi[:, :400] > clo[:, None]), 0))
+    got = overlapping_rows(ulo, uhi, rows, clo, chi, order)
+    np.testing.assert_array_equal(got, want)
+    assert 0 < got.size < 400 and 0 not in got
+    sub = rng.choice(400, size=100, replace=False)
+    sub.sort()
+    np.testing.assert_array_equal(
+        overlapping_rows(ulo, uhi, sub, clo, chi, order), np.intersect1d(sub, want)
+    )
+    np.testing.assert_array_equal(
+        overlapping_rows(ulo, uhi, rows, clo, chi, order[:0]), rows
+    )  # no dimension to test: every candidate
