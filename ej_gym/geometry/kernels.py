@@ -71,81 +71,10 @@ def point_segment_squared(
 
 
 @numba.njit(**_SQUARED_JIT)
-def segment_obstacle_distance(
-    ax: float, ay: float, bx: float, by: float, table: np.ndarray, verts: np.ndarray, k: int
-) -> float:
-    """Distance from segment ``ab`` to obstacle ``k`` of the packed arrays, m (0 when they meet;
-    the obstacle's radius subtracted). The squared distances of the primitives are compared
-    and one root is taken: the same value as the minimum of the roots, bit for bit (the root
-    is correctly rounded and monotone)."""
-    start = int(table[k, 0])
-    stop = int(table[k, 1])
-    m = stop - start
-    if m == 1:
-        d = np.sqrt(point_segment_squared(verts[start, 0], verts[start, 1], ax, ay, bx, by))
-    elif m == 2:
-        cx = verts[start, 0]
-        cy = verts[start, 1]
-        ex = verts[start + 1, 0]
-        ey = verts[start + 1, 1]
-        ux = bx - ax
-        uy = by - ay
-        o1 = ux * (cy - ay) - uy * (cx - ax)
-        o2 = ux * (ey - ay) - uy * (ex - ax)
-        crossing = False
-        if _opposite(o1, o2):
-            vx = ex - cx
-            vy = ey - cy
-            o3 = vx * (ay - cy) - vy * (ax - cx)
-            o4 = vx * (by - cy) - vy * (bx - cx)
-            crossing = _opposite(o3, o4)
-        if crossing:
-            d = 0.0
-        else:
-            s = point_segment_squared(ax, ay, cx, cy, ex, ey)
-            s = min(s, point_segment_squared(bx, by, cx, cy, ex, ey))
-            s = min(s, point_segment_squared(cx, cy, ax, ay, bx, by))
-            s = min(s, point_segment_squared(ex, ey, ax, ay, bx, by))
-            d = np.sqrt(s)
-    else:
-        a_in = True
-        b_in = True
-        crossing = False
-        best = np.inf
-        ux = bx - ax
-        uy = by - ay
-        for i in range(start, stop):
-            j = i + 1 if i + 1 < stop else start
-            vx = verts[i, 0]
-            vy = verts[i, 1]
-            wx = verts[j, 0]
-            wy = verts[j, 1]
-            ex = wx - vx
-            ey = wy - vy
-            ca = ex * (ay - vy) - ey * (ax - vx)
-            cb = ex * (by - vy) - ey * (bx - vx)
-            if ca < 0.0:
-                a_in = False
-            if cb < 0.0:
-                b_in = False
-            if _opposite(ca, cb):
-                cv = ux * (vy - ay) - uy * (vx - ax)
-                cw = ux * (wy - ay) - uy * (wx - ax)
-                if _opposite(cv, cw):
-                    crossing = True
-                    break
-            best = min(best, point_segment_squared(ax, ay, vx, vy, wx, wy))
-            best = min(best, point_segment_squared(bx, by, vx, vy, wx, wy))
-            best = min(best, point_segment_squared(vx, vy, ax, ay, bx, by))
-        d = 0.0 if (crossing or a_in or b_in) else np.sqrt(best)
-    d -= table[k, 2]
-    return d if d > 0.0 else 0.0
-
-
-@numba.njit(cache=True)
-def _seg_seg(
+def segment_segment_squared(
     ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
 ) -> float:
+    """Squared distance between segments ``ab`` and ``cd``, m^2 (0 when they cross)."""
     ux = bx - ax
     uy = by - ay
     o1 = ux * (cy - ay) - uy * (cx - ax)
@@ -158,17 +87,18 @@ def _seg_seg(
         if _opposite(o3, o4):
             return 0.0
     # Disjoint, touching or collinear: the distance is attained at an endpoint.
-    d = _pt_seg(ax, ay, cx, cy, dx, dy)
-    d = min(d, _pt_seg(bx, by, cx, cy, dx, dy))
-    d = min(d, _pt_seg(cx, cy, ax, ay, bx, by))
-    return min(d, _pt_seg(dx, dy, ax, ay, bx, by))
+    s = point_segment_squared(ax, ay, cx, cy, dx, dy)
+    s = min(s, point_segment_squared(bx, by, cx, cy, dx, dy))
+    s = min(s, point_segment_squared(cx, cy, ax, ay, bx, by))
+    return min(s, point_segment_squared(dx, dy, ax, ay, bx, by))
 
 
-@numba.njit(cache=True)
-def _seg_poly(
+@numba.njit(**_SQUARED_JIT)
+def segment_polygon_squared(
     ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
 ) -> float:
-    """Distance from segment ab to the solid convex CCW polygon verts[start:stop]."""
+    """Squared distance from segment ``ab`` to the solid convex CCW polygon
+    ``verts[start:stop]``, m^2 (0 when they meet)."""
     a_in = True
     b_in = True
     best = np.inf
@@ -193,12 +123,51 @@ def _seg_poly(
             cw = ux * (wy - ay) - uy * (wx - ax)
             if _opposite(cv, cw):
                 return 0.0
-        best = min(best, _pt_seg(ax, ay, vx, vy, wx, wy))
-        best = min(best, _pt_seg(bx, by, vx, vy, wx, wy))
-        best = min(best, _pt_seg(vx, vy, ax, ay, bx, by))
+        best = min(best, point_segment_squared(ax, ay, vx, vy, wx, wy))
+        best = min(best, point_segment_squared(bx, by, vx, vy, wx, wy))
+        best = min(best, point_segment_squared(vx, vy, ax, ay, bx, by))
     if a_in or b_in:
         return 0.0
     return best
+
+
+@numba.njit(**_SQUARED_JIT)
+def segment_obstacle_distance(
+    ax: float, ay: float, bx: float, by: float, table: np.ndarray, verts: np.ndarray, k: int
+) -> float:
+    """Distance from segment ``ab`` to obstacle ``k`` of the packed arrays, m (0 when they meet;
+    the obstacle's radius subtracted). The squared distances of the primitives are compared
+    and one root is taken: the same value as the minimum of the roots, bit for bit (the root
+    is correctly rounded and monotone)."""
+    start = int(table[k, 0])
+    stop = int(table[k, 1])
+    m = stop - start
+    if m == 1:
+        s = point_segment_squared(verts[start, 0], verts[start, 1], ax, ay, bx, by)
+    elif m == 2:
+        s = segment_segment_squared(
+            ax, ay, bx, by, verts[start, 0], verts[start, 1], verts[start + 1, 0],
+            verts[start + 1, 1],
+        )  # fmt: skip
+    else:
+        s = segment_polygon_squared(ax, ay, bx, by, verts, start, stop)
+    d = np.sqrt(s) - table[k, 2]
+    return d if d > 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def _seg_seg(
+    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
+) -> float:
+    return math.sqrt(segment_segment_squared(ax, ay, bx, by, cx, cy, dx, dy))
+
+
+@numba.njit(cache=True)
+def _seg_poly(
+    ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
+) -> float:
+    """Distance from segment ab to the solid convex CCW polygon verts[start:stop]."""
+    return math.sqrt(segment_polygon_squared(ax, ay, bx, by, verts, start, stop))
 
 
 @numba.njit(cache=True)
