@@ -42,6 +42,7 @@ __all__ = [
     "lever_weights",
     "link_distance",
     "point_segment_squared",
+    "row_clearances",
     "task_arrays",
 ]
 
@@ -318,8 +319,17 @@ def evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, joi
                   lower):  # fmt: skip
     """:func:`evaluate_one` of arm ``b`` at link angles ``q`` (N,), writing ``joints[b]`` and
     ``clear[b]`` in place; returns (collision, min clearance, margin). ``lower``: scratch (K,)."""
-    n = q.shape[0]
     forward_kinematics(q, lengths, joints[b])
+    return row_clearances(q, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
+                          lower)  # fmt: skip
+
+
+@njit(**_JIT)
+def row_clearances(q, half_widths, table, verts, kind, gdata, gverts, joints, clear, b, lower):
+    """The second half of :func:`evaluate_row`, for arm ``b`` whose joint positions
+    ``joints[b]`` are written already: the link clearances into ``clear[b]``; returns
+    (collision, min clearance, margin)."""
+    n = q.shape[0]
     collision = False
     min_clear = np.inf
     for k in range(n):

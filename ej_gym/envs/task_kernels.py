@@ -26,6 +26,7 @@ from ej_gym.task import (
     goal_margin,
     link_distance,
     point_segment_squared,
+    row_clearances,
 )
 
 __all__ = [
@@ -81,20 +82,8 @@ def _evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, jo
         trig[_T_ESP, k] = s
         joints[b, k + 1, 0] = joints[b, k, 0] + lengths[k] * c
         joints[b, k + 1, 1] = joints[b, k, 1] + lengths[k] * s
-    collision = False
-    min_clear = np.inf
-    for k in range(n):
-        ax = joints[b, k, 0]
-        ay = joints[b, k, 1]
-        dist = link_distance(ax, ay, joints[b, k + 1, 0], joints[b, k + 1, 1], table, verts, lower)
-        c = dist - half_widths[k]
-        clear[b, k] = c
-        if c <= 0.0:
-            collision = True
-        if c < min_clear:
-            min_clear = c
-    margin = goal_margin(kind, gdata, gverts, joints[b, n, 0], joints[b, n, 1], q)
-    return collision, min_clear, margin
+    return row_clearances(q, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
+                          lower)  # fmt: skip
 
 
 @njit(**_JIT)
