@@ -32,6 +32,7 @@ __all__ = [
     "settle_distance",
     "settle_goal_distance",
     "state_collides",
+    "sub_sample",
 ]
 
 
@@ -185,6 +186,27 @@ def settle_goal_distance(
 
 
 @numba.njit(cache=True)
+def sub_sample(
+    sub_phi: np.ndarray,
+    sub_gamma: np.ndarray,
+    s: int,
+    z: np.ndarray,
+    v: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """``out = sub_phi[s] z + sub_gamma[s] v``: the state at sub-sample ``s`` of a period from
+    ``z`` under the held ``v``."""
+    d = z.shape[0]
+    for r in range(d):
+        acc = 0.0
+        for k in range(d):
+            acc += sub_phi[s, r, k] * z[k]
+        for k in range(v.shape[0]):
+            acc += sub_gamma[s, r, k] * v[k]
+        out[r] = acc
+
+
+@numba.njit(cache=True)
 def propagate_checked(
     z: np.ndarray,
     c: np.ndarray,
@@ -216,13 +238,7 @@ def propagate_checked(
         v[i] = min(vmax[i], max(-vmax[i], acc))
     joints = np.empty((n + 1, 2))
     for s in range(sub_phi.shape[0]):
-        for r in range(d):
-            acc = 0.0
-            for k in range(d):
-                acc += sub_phi[s, r, k] * z[k]
-            for k in range(n):
-                acc += sub_gamma[s, r, k] * v[k]
-            out[r] = acc
+        sub_sample(sub_phi, sub_gamma, s, z, v, out)
         if state_collides(out[:n], lengths, half_widths, table, verts, joints):
             for r in range(d):
                 out[r] = np.nan
@@ -262,13 +278,7 @@ def _hold_ok(
     y = np.empty(d)
     for p in range(periods):
         for s in range(sub_phi.shape[0]):
-            for r in range(d):
-                acc = 0.0
-                for c in range(d):
-                    acc += sub_phi[s, r, c] * x[c]
-                for c in range(n):
-                    acc += sub_gamma[s, r, c] * v[c]
-                y[r] = acc
+            sub_sample(sub_phi, sub_gamma, s, x, v, y)
             if state_collides(y[:n], lengths, half_widths, table, verts, joints):
                 return 1.0 - p / periods
             m = goal_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1], y[:n])
