@@ -73,7 +73,8 @@ def run_one(
     spec = DESIGNS[design]
     if spec is not None:
         sc = sc.replace(design_spec=spec)
-    demonstrator = OMPLDemonstrator(sc, planner=planner)
+    # synthesis certifies every demonstration in full itself, as ej-gym synthesize does
+    demonstrator = OMPLDemonstrator(sc, planner=planner, certify=False)
     executor = "process" if workers > 1 else "local"
     t0 = time.perf_counter()
     _, report = synthesize(

@@ -17,6 +17,7 @@ Output options (:func:`add_output_options`, configured by :func:`configure_outpu
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import logging
 import math
@@ -75,7 +76,10 @@ def design_by_name(name: str, n: int, alpha: float) -> Any:
 
 
 def make_demonstrator(
-    spec: str | None, scenario: Any, plan_time: float | None = None
+    spec: str | None,
+    scenario: Any,
+    plan_time: float | None = None,
+    certify: bool | None = None,
 ) -> tuple[Any, str]:
     """``(demonstrator, description)`` for a ``--demonstrator`` value, resolved through
     :mod:`ej_gym.demonstrators` (None: ``RRT`` when its entry point imports, else ``witness``).
@@ -84,6 +88,9 @@ def make_demonstrator(
         spec: a registered name as typed (``rrt``, ``sb3:PATH``, ``teach:FILE``), or None.
         scenario: the task.
         plan_time: the planning time limit, s, for demonstrators that take one (None: theirs).
+        certify: for demonstrators that take a ``certify`` option (whether they certify a
+            demonstration before returning it), its value (None: theirs). ``ej-gym synthesize``
+            passes False: synthesis certifies every demonstration in full itself.
 
     Raises:
         ValueError: an unknown name, a demonstrator whose optional dependencies are missing, a bad
@@ -103,6 +110,10 @@ def make_demonstrator(
     kwargs = {}
     if plan_time is not None and demonstrators.entry(spec).time_limit:
         kwargs["time_limit"] = plan_time
+    if certify is not None:
+        factory = demonstrators.entry(spec).load()
+        if "certify" in inspect.signature(factory).parameters:
+            kwargs["certify"] = bool(certify)
     demonstrator = demonstrators.make(spec, scenario, **kwargs)
     return demonstrator, demonstrators.describe(spec, demonstrator)
 

@@ -191,7 +191,10 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         raise ValueError(f"--workers must be >= 1, got {workers}")
     say(f"ej-gym synthesize: scenario {sc.name} (N = {sc.n_links}), target certified coverage "
         f"{args.target}")  # fmt: skip
-    demonstrator, description = make_demonstrator(args.demonstrator, sc, args.plan_time)
+    # synthesis certifies every demonstration in full: a demonstrator's own check is repeated work
+    demonstrator, description = make_demonstrator(
+        args.demonstrator, sc, args.plan_time, certify=False
+    )
     say(f"  demonstrator: {description}")
     executor = args.executor
     if executor == "auto":

@@ -477,3 +477,15 @@ def test_shortcut_and_redundant_points():
         assert not free(a, b)
     again, _ = shortcut_path(path, free, np.random.default_rng(0), 100)
     np.testing.assert_array_equal(short, again)
+
+
+def test_make_demonstrator_passes_certify_where_it_is_an_option(paper5r):
+    """``ej-gym synthesize`` builds its demonstrator without the demonstrator's own certificate
+    (synthesis certifies each demonstration in full); a demonstrator without the option is
+    built as usual."""
+    from ej_gym.cli.common import make_demonstrator
+
+    assert make_demonstrator("rrt", paper5r, certify=False)[0].certify is False
+    assert make_demonstrator("rrt", paper5r)[0].certify is True
+    witness, _ = make_demonstrator("witness", paper5r, certify=False)
+    assert witness is not None
