@@ -69,6 +69,7 @@ __all__ = [
     "ImitationConfig",
     "TrainingConfig",
     "TrainingResult",
+    "ValueWarmup",
     "evaluate_certified",
     "format_delta",
     "imitate",
@@ -172,6 +173,14 @@ class TrainingConfig:
         init_model: start from this saved model (same algorithm; e.g. the shipped policy, to
             fine-tune it with RL) instead of a fresh one; ``net_arch`` and ``log_std_init`` are
             then the file's.
+        vf_warmup_steps: PPO only: the updates after the rollouts that end within the first
+            ``vf_warmup_steps`` RL steps train the value function alone, the policy's parameters
+            frozen (:class:`ValueWarmup`; 0: none). For fine-tuning a model whose value net
+            never saw its returns (an imitated policy), so that the first policy updates follow
+            advantages of a fitted value rather than of a random one. With it, a small
+            ``algo_kwargs.clip_range`` and ``algo_kwargs.target_kl`` (SB3's: an update's epochs
+            stop once the approximate KL divergence exceeds ``1.5 target_kl``) keep the policy
+            near the one it starts from.
         reproduce: the command that reproduces this run (documentation only).
     """
 
@@ -193,6 +202,7 @@ class TrainingConfig:
     imitation: ImitationConfig | None = None
     joint_velocity: dict[str, float] | None = None
     init_model: str | None = None
+    vf_warmup_steps: int = 0
     reproduce: str = ""
 
     def __post_init__(self) -> None:
@@ -200,7 +210,7 @@ class TrainingConfig:
             raise ValueError(
                 f"algorithm: must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}"
             )
-        for name in ("seed", "total_timesteps", "eval_freq", "checkpoint_freq"):
+        for name in ("seed", "total_timesteps", "eval_freq", "checkpoint_freq", "vf_warmup_steps"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):
                 raise ValueError(f"{name}: must be a non-negative integer, got {value!r}")
@@ -216,6 +226,23 @@ class TrainingConfig:
             if not layers or not all(isinstance(w, int) and w >= 1 for w in layers):
                 raise ValueError(f"{name}: must be positive layer widths, got {value!r}")
             object.__setattr__(self, name, layers)
+        if self.vf_warmup_steps > 0 and self.algorithm != "ppo":
+            raise ValueError(
+                f"vf_warmup_steps: PPO only (a value-function warm-up), the algorithm is "
+                f"{self.algorithm!r}"
+            )
+        for key in ("clip_range", "target_kl"):
+            value = self.algo_kwargs.get(key)
+            if value is None:
+                continue
+            if self.algorithm != "ppo":
+                raise ValueError(
+                    f"algo_kwargs.{key}: PPO only, the algorithm is {self.algorithm!r}"
+                )
+            if isinstance(value, bool) or not (
+                isinstance(value, int | float) and math.isfinite(value) and value > 0
+            ):
+                raise ValueError(f"algo_kwargs.{key}: must be a positive number, got {value!r}")
         if self.vec_env not in _VEC_ENVS:
             raise ValueError(f"vec_env: must be one of {_VEC_ENVS}, got {self.vec_env!r}")
         if not math.isfinite(self.log_std_init):
@@ -597,6 +624,48 @@ class CertifiedEvalCallback(_callback_base()):  # type: ignore[misc]
             if self.on_evaluation is not None:
                 self.on_evaluation(ev)
         return True
+
+
+class ValueWarmup(_callback_base()):  # type: ignore[misc]
+    """SB3 callback for PPO: the updates that follow the rollouts ending within the first
+    ``steps`` RL steps (``num_timesteps <= steps`` when the rollout ends) train the value
+    function alone. Before such an update the policy's parameters (everything but the value net:
+    the policy net, the action net and the log standard deviation) get ``requires_grad =
+    False``, so their gradients stay None and Adam leaves them exactly unchanged; after the
+    warm-up, and at the end of training, they are trainable again. The policy's action
+    distribution is unchanged during the warm-up, so its rollouts are the starting policy's.
+
+    Args:
+        steps: RL steps of the warm-up (>= 0; 0: none).
+
+    Attributes:
+        frozen_updates: updates so far that ran with the policy frozen.
+    """
+
+    def __init__(self, steps: int) -> None:
+        super().__init__(verbose=0)
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+            raise ValueError(f"vf_warmup_steps: must be a non-negative integer, got {steps!r}")
+        self.steps = int(steps)
+        self.frozen_updates = 0
+
+    def _set_trainable(self, trainable: bool) -> None:
+        for name, p in self.model.policy.named_parameters():
+            if _is_actor_parameter(self.model, name):
+                p.requires_grad_(trainable)
+
+    def _on_rollout_end(self) -> None:
+        frozen = self.num_timesteps <= self.steps
+        self._set_trainable(not frozen)
+        self.frozen_updates += int(frozen)
+        if self.logger is not None:
+            self.logger.record("train/policy_frozen", int(frozen))
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        self._set_trainable(True)
 
 
 class _TqdmCallback(_callback_base()):  # type: ignore[misc]
@@ -981,6 +1050,8 @@ def train(
                     name_prefix=f"{sc.name}-{config.algorithm}",
                 )
             )
+        if config.vf_warmup_steps > 0:
+            callbacks.append(ValueWarmup(config.vf_warmup_steps))
         if progress:
             callbacks.append(_TqdmCallback(config.total_timesteps))
         model.learn(config.total_timesteps, callback=CallbackList(callbacks))

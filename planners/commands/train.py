@@ -44,6 +44,12 @@ def run(args: argparse.Namespace) -> int:
         config = config.replace(joint_velocity=None)
     elif args.action == "joint-velocity" and config.joint_velocity is None:
         config = config.replace(joint_velocity={})
+    if args.vf_warmup is not None:
+        config = config.replace(vf_warmup_steps=args.vf_warmup)
+    tuned = {"clip_range": args.clip_range, "target_kl": args.target_kl}
+    tuned = {k: v for k, v in tuned.items() if v is not None}
+    if tuned:
+        config = config.replace(algo_kwargs={**config.algo_kwargs, **tuned})
     if args.test:
         config = tr.smoke_config(config)
     out = args.out or (tempfile.mkdtemp(prefix="ej-gym-train-") if args.test else None)
@@ -81,7 +87,11 @@ def run(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the command to ``ej-gym``'s subparsers."""
-    from ej_gym.cli.common import nonnegative_int, positive_int  # loaded by ej-gym itself
+    from ej_gym.cli.common import (  # loaded by ej-gym itself
+        nonnegative_int,
+        positive_float,
+        positive_int,
+    )
 
     trn = subparsers.add_parser(
         "train",
@@ -131,6 +141,23 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--action", default="config", choices=["config", "raw", "joint-velocity"],
         help="the policy's action: as the config says, the env's input v (raw), or a "
         "joint-velocity target through ej_gym.wrappers.JointVelocityAction (with --imitation off)",
+    )  # fmt: skip
+    trn.add_argument(
+        "--vf-warmup", type=nonnegative_int, default=None, metavar="STEPS",
+        help="PPO: train the value function alone for the updates of the first STEPS RL steps, "
+        "the policy frozen (for fine-tuning a model whose value net never saw its returns, "
+        "e.g. --init-model planners/policies/paper-5r-ppo.zip); the config's vf_warmup_steps",
+    )  # fmt: skip
+    trn.add_argument(
+        "--clip-range", type=positive_float, default=None,
+        help="PPO's clip range of the probability ratio (SB3's default 0.2; smaller keeps a "
+        "fine-tuned policy closer to its start); the config's algo_kwargs.clip_range",
+    )  # fmt: skip
+    trn.add_argument(
+        "--target-kl", type=positive_float, default=None,
+        help="PPO: stop an update's epochs once the approximate KL divergence from the rollout's "
+        "policy exceeds 1.5 x this (SB3's target_kl; default none); the config's "
+        "algo_kwargs.target_kl",
     )  # fmt: skip
     trn.add_argument("--tensorboard", default="auto", choices=["auto", "on", "off"])
     trn.add_argument(
