@@ -294,9 +294,10 @@ def policy_rollouts(
         x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
         b = x0.shape[0]
     n, steps = scenario.n_links, scenario.max_steps
-    envs = [gym.make(ENV_ID, scenario=scenario, **kwargs).unwrapped for _ in range(b)]
+    envs: list[Any] = [gym.make(ENV_ID, scenario=scenario, **kwargs).unwrapped for _ in range(b)]
     check_spaces(model, scenario)
-    obs = np.empty((b, envs[0].observation_space.shape[0]), dtype=np.float32)
+    obs_shape = envs[0].observation_space.shape
+    obs = np.empty((b, obs_shape[0]), dtype=np.float32)
     starts = np.empty((b, 4 * n))
     for i, env in enumerate(envs):
         if x0 is None:
@@ -434,6 +435,7 @@ class PolicyDemonstrator:
             if self.path is not None:
                 self._model = load_policy(self.path, self.scenario)
             else:
+                assert self._bytes is not None  # a model object's saved bytes
                 self._model = load_policy(io.BytesIO(self._bytes), self.scenario)
         return self._model
 

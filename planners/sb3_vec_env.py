@@ -116,10 +116,8 @@ class SB3VecEnv(VecEnv):
             self._venv.single_observation_space,
             self._venv.single_action_space,
         )
-        self.metadata = {
-            **ElasticArmEnv.metadata,
-            "render_fps": round(1.0 / self.scenario.control_period),
-        }
+        fps = round(1.0 / float(self.scenario.control_period))
+        self.metadata: dict[str, Any] = {**ElasticArmEnv.metadata, "render_fps": fps}
 
     # -- VecEnv API --------------------------------------------------------------------------
 
@@ -371,7 +369,7 @@ class SB3VecEnv(VecEnv):
                 width=self.render_size,
                 height=self.render_size,
                 render_mode=self._render_mode,
-                fps=self.metadata["render_fps"],
+                fps=float(self.metadata["render_fps"]),
             )
         task = self._task
         t = task.steps[i] * task.dt
@@ -415,7 +413,9 @@ class SB3JointVelocityAction(VecEnvWrapper):
 
     def reset(self) -> np.ndarray:
         """Reset every env (SB3's semantics)."""
-        return self.venv.reset()
+        obs = self.venv.reset()
+        assert isinstance(obs, np.ndarray)  # SB3VecEnv's observations are one array
+        return obs
 
     def step_async(self, actions: np.ndarray) -> None:
         """Send the servo's ``v`` for the joint-velocity targets ``actions``."""

@@ -400,6 +400,8 @@ def make_model(config: TrainingConfig, env: Any, tensorboard_log: str | None = N
 
     net = list(config.net_arch)
     kwargs = dict(config.algo_kwargs)
+    policy_kwargs: dict[str, Any]
+    cls: type[PPO] | type[SAC] | type[TD3]
     if config.algorithm == "ppo":
         vf = list(config.vf_arch) if config.vf_arch is not None else net
         policy_kwargs = {"net_arch": {"pi": net, "vf": vf}, "log_std_init": config.log_std_init}
@@ -732,7 +734,9 @@ class _Expert:
         x0s, vs, xis = [], [], []
         for _ in range(count):
             q = rng.uniform(init.q_low, init.q_high)
-            dq = rng.uniform(init.dq_low, init.dq_high) if init.has_velocity else None
+            dq = None
+            if init.dq_low is not None and init.dq_high is not None:  # a velocity box
+                dq = rng.uniform(init.dq_low, init.dq_high)
             x0 = sc.initial_state(q, dq)
             demo = self.demonstrator.demonstrate(x0, rng)
             if demo is None:
@@ -1094,7 +1098,9 @@ def save_model(model: Any, path: str | os.PathLike[str]) -> Path:
             setattr(policy, name, type(opt)(policy.parameters(), **opt.defaults))
     for sub in ("actor", "critic"):
         part = getattr(policy, sub, None)
-        opt = getattr(part, "optimizer", None) if part is not None else None
+        if part is None:
+            continue
+        opt = getattr(part, "optimizer", None)
         if opt is not None:
             part.optimizer = type(opt)(part.parameters(), **opt.defaults)
     p = Path(path)
