@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -211,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         summaries.append(summarise(label, rows))
         print(f"{label}: {summaries[-1]['certified']}/{starts} certified", file=sys.stderr)
     text = table(summaries)
-    command = "python scripts/agents_table.py " + " ".join(
+    command = "python scripts/agents_table.py " + shlex.join(
         argv if argv is not None else sys.argv[1:]
     )
     text += (f"\n{scenario.name}, {starts} random Init starts (seed {args.seed}); medians over the "
