@@ -188,15 +188,17 @@ def test_synthesis_with_the_policy_demonstrator(paper, shipped):
     assert report.n_successes >= 3 and len(ctrl) == report.n_successes
 
 
-def test_scratch_policy_reaches_the_goal_through_its_servo(paper):
-    """The PPO policy trained from scratch in JointVelocityAction records its wrapper, and
-    applied through the servo (policy_rollouts) it reaches the Goal without a collision from
-    Init starts in exact mode; its demonstrations certify."""
+@pytest.mark.parametrize("name", ["paper-5r-ppo-scratch.zip", "paper-5r-ppo-cert.zip"])
+def test_scratch_policy_reaches_the_goal_through_its_servo(paper, name):
+    """The PPO policies trained from scratch in JointVelocityAction (and the certificate-aware
+    continuation) record their wrapper, and applied through the servo (policy_rollouts) they
+    reach the Goal without a collision from Init starts in exact mode; their demonstrations
+    certify."""
     from pathlib import Path
 
     from planners.policy import action_wrapper_of
 
-    path = Path(shipped_policy_path(paper)).with_name("paper-5r-ppo-scratch.zip")
+    path = Path(shipped_policy_path(paper)).with_name(name)
     assert path.is_file() and path.stat().st_size < 2_000_000
     model = load_policy(path, paper)
     assert action_wrapper_of(model)["name"] == "JointVelocityAction"
