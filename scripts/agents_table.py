@@ -1,5 +1,6 @@
 """How large the certificates of each demonstrator's demonstrations are: OMPL's RRT against the
-shipped SB3 policies, from the same random Init starts, as a markdown table.
+shipped SB3 policies (imitation, from scratch, from scratch continued with a goal dwell), from
+the same random Init starts, as a markdown table.
 
 For each start (``planners.compare.specs.init_sample(scenario, seed, i)``, uniform in Init, the
 same for every demonstrator) each demonstrator demonstrates once (its generator
@@ -62,6 +63,8 @@ DEFAULT_DEMONSTRATORS = (
     ("SB3 PPO, imitation (paper-5r-ppo.zip)", "sb3:planners/policies/paper-5r-ppo.zip"),
     ("SB3 PPO, from scratch (paper-5r-ppo-scratch.zip)",
      "sb3:planners/policies/paper-5r-ppo-scratch.zip"),
+    ("SB3 PPO, from scratch + goal dwell (paper-5r-ppo-dwell.zip)",
+     "sb3:planners/policies/paper-5r-ppo-dwell.zip"),
 )  # fmt: skip
 SAMPLES_PER_PERIOD = 8  # ej-gym synthesize's
 
@@ -188,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
     ap.add_argument("--demonstrator", action="append", type=_parse_demonstrator, default=None,
                     help="LABEL=SPEC or SPEC (an ej-gym synthesize --demonstrator value), "
-                    "repeatable; the first is the ratio's reference (default: RRT and the two "
+                    "repeatable; the first is the ratio's reference (default: RRT and the three "
                     "shipped paper-5r policies)")  # fmt: skip
     ap.add_argument("--out", type=Path, default=None, help="write agents_table.md and .json here")
     ap.add_argument("--test", action="store_true", help="2 starts (a smoke run)")

@@ -1,5 +1,5 @@
-"""Long synthesis runs at 10 and 20 links (and the two shipped SB3 policies on paper-5r), as a
-table.
+"""Long synthesis runs at 10 and 20 links (and the three shipped SB3 policies on paper-5r), as
+a table.
 
 Runs ``ej-gym synthesize`` with its defaults (RRT through OMPL, the box-driven strategy,
 box and single-ball certificates, 2 process workers, seed 0) for each case, then reads each
@@ -10,7 +10,7 @@ whole wall time (start-up, files and figures included).
 
 Usage::
 
-    python scripts/long_runs.py --out docs/synthesis/long-runs      # all four, ~21 minutes
+    python scripts/long_runs.py --out docs/synthesis/long-runs      # all five, ~22 minutes
     python scripts/long_runs.py --only planar-10r --out DIR
     python scripts/long_runs.py --test                               # a seconds-long smoke run
 
@@ -31,24 +31,18 @@ from pathlib import Path
 
 LEVELS = (0.25, 0.5, 0.75, 0.9, 0.95, 0.98, 0.99)
 
-SCRATCH_POLICY = "planners/policies/paper-5r-ppo-scratch.zip"
+POLICIES = "planners/policies"
 
 # name, ej-gym synthesize arguments, time limit (s)
 CASES = (
     ("planar-10r", ["--scenario", "planar-10r"], 300),
     ("planar-20r", ["--scenario", "planar-20r"], 600),
     ("paper-5r-sb3", ["--scenario", "paper-5r", "--demonstrator", "sb3"], 180),
-    (
-        "paper-5r-sb3-scratch",
-        [
-            "--scenario",
-            "paper-5r",
-            "--demonstrator",
-            "sb3:planners/policies/paper-5r-ppo-scratch.zip",
-        ],
-        180,
-    ),
-)
+    ("paper-5r-sb3-scratch",
+     ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-ppo-scratch.zip"], 180),
+    ("paper-5r-sb3-dwell",
+     ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-ppo-dwell.zip"], 180),
+)  # fmt: skip
 
 
 def level_cells(records: list[dict], levels=LEVELS) -> list[str]:

@@ -127,8 +127,8 @@ def test_finetune_hyperparameters_load(tmp_path):
         twin = load_config(ROOT / "planners" / "hyperparams" / f"paper-5r-scratch-{name}.toml")
         assert twin.init_model == "planners/policies/paper-5r-ppo-scratch.zip"
     cert = load_config(ROOT / "planners" / "hyperparams" / "paper-5r-scratch-cert.toml")
-    assert "planners/policies/paper-5r-ppo-cert.zip" in cert.reproduce
     nocert = load_config(ROOT / "planners" / "hyperparams" / "paper-5r-scratch-nocert.toml")
+    assert "planners/policies/paper-5r-ppo-dwell.zip" in nocert.reproduce
     assert cert.env_kwargs["reward_weights"]["certificate"] > 0
     assert nocert.env_kwargs["reward_weights"]["certificate"] == 0
     # the twins differ in the certificate weight and the reproduce command only
