@@ -131,6 +131,8 @@ def test_finetune_hyperparameters_load(tmp_path):
     assert "planners/policies/paper-5r-ppo-dwell.zip" in nocert.reproduce
     assert cert.env_kwargs["reward_weights"]["certificate"] > 0
     assert nocert.env_kwargs["reward_weights"]["certificate"] == 0
+    sac = load_config(ROOT / "planners" / "hyperparams" / "paper-5r-sac-scratch.toml")
+    assert sac.algorithm == "sac" and sac.joint_velocity == {} and sac.imitation is None
     # the twins differ in the certificate weight and the reproduce command only
     same = dict(nocert.to_dict(), reproduce=None, env_kwargs=None)
     assert dict(cert.to_dict(), reproduce=None, env_kwargs=None) == same
