@@ -27,10 +27,12 @@ __all__ = [
     "forward_kinematics",
     "lever_weights",
     "propagate_checked",
+    "segment_check",
     "segment_collides",
     "settle_distance",
     "settle_goal_distance",
     "state_collides",
+    "sub_sample",
 ]
 
 
@@ -63,6 +65,26 @@ def segment_collides(
     """Whether the straight joint-space segment ``qa -> qb`` collides at any of its samples, taken
     so that the displacement bound ``sum_j R_j |dq_j|`` between neighbours is at most ``step``
     (both ends included)."""
+    return segment_check(qa, qb, step, weights, lengths, half_widths, table, verts, 0)[0]
+
+
+@numba.njit(cache=True)
+def segment_check(
+    qa: np.ndarray,
+    qb: np.ndarray,
+    step: float,
+    weights: np.ndarray,
+    lengths: np.ndarray,
+    half_widths: np.ndarray,
+    table: np.ndarray,
+    verts: np.ndarray,
+    first: int,
+) -> tuple[bool, int]:
+    """The samples ``first, ..., m`` of the segment ``qa -> qb`` (sample ``i`` at ``i / m`` of
+    the way, ``m = max(1, ceil(sum_j R_j |qb_j - qa_j| / step))``, so the displacement bound
+    between neighbours is at most ``step``), checked in order up to the first collision: returns
+    whether one collides and how many were checked. ``first = 1`` skips ``qa`` (a motion
+    validator's start state is valid already)."""
     n = qa.shape[0]
     reach = 0.0
     for j in range(n):
@@ -70,13 +92,15 @@ def segment_collides(
     m = max(1, math.ceil(reach / step))
     joints = np.empty((n + 1, 2))
     q = np.empty(n)
-    for i in range(m + 1):
+    checked = 0
+    for i in range(first, m + 1):
         s = i / m
         for j in range(n):
             q[j] = qa[j] + s * (qb[j] - qa[j])
+        checked += 1
         if state_collides(q, lengths, half_widths, table, verts, joints):
-            return True
-    return False
+            return True, checked
+    return False, checked
 
 
 @numba.njit(cache=True)
@@ -162,6 +186,27 @@ def settle_goal_distance(
 
 
 @numba.njit(cache=True)
+def sub_sample(
+    sub_phi: np.ndarray,
+    sub_gamma: np.ndarray,
+    s: int,
+    z: np.ndarray,
+    v: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """``out = sub_phi[s] z + sub_gamma[s] v``: the state at sub-sample ``s`` of a period from
+    ``z`` under the held ``v``."""
+    d = z.shape[0]
+    for r in range(d):
+        acc = 0.0
+        for k in range(d):
+            acc += sub_phi[s, r, k] * z[k]
+        for k in range(v.shape[0]):
+            acc += sub_gamma[s, r, k] * v[k]
+        out[r] = acc
+
+
+@numba.njit(cache=True)
 def propagate_checked(
     z: np.ndarray,
     c: np.ndarray,
@@ -193,13 +238,7 @@ def propagate_checked(
         v[i] = min(vmax[i], max(-vmax[i], acc))
     joints = np.empty((n + 1, 2))
     for s in range(sub_phi.shape[0]):
-        for r in range(d):
-            acc = 0.0
-            for k in range(d):
-                acc += sub_phi[s, r, k] * z[k]
-            for k in range(n):
-                acc += sub_gamma[s, r, k] * v[k]
-            out[r] = acc
+        sub_sample(sub_phi, sub_gamma, s, z, v, out)
         if state_collides(out[:n], lengths, half_widths, table, verts, joints):
             for r in range(d):
                 out[r] = np.nan
@@ -239,13 +278,7 @@ def _hold_ok(
     y = np.empty(d)
     for p in range(periods):
         for s in range(sub_phi.shape[0]):
-            for r in range(d):
-                acc = 0.0
-                for c in range(d):
-                    acc += sub_phi[s, r, c] * x[c]
-                for c in range(n):
-                    acc += sub_gamma[s, r, c] * v[c]
-                y[r] = acc
+            sub_sample(sub_phi, sub_gamma, s, x, v, y)
             if state_collides(y[:n], lengths, half_widths, table, verts, joints):
                 return 1.0 - p / periods
             m = goal_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1], y[:n])

@@ -33,25 +33,13 @@ __all__ = [
 #             circle (bcx, bcy, bound_radius) contains the obstacle (inflated: culling only).
 # ---------------------------------------------------------------------------------------------
 
+# the options of the squared-distance kernels, which ej_gym.task's link clearances call too
+_SQUARED_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
+
 
 @numba.njit(cache=True)
 def _pt_seg(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
-    ex = bx - ax
-    ey = by - ay
-    dx = px - ax
-    dy = py - ay
-    dot = dx * ex + dy * ey
-    if dot <= 0.0:
-        return math.sqrt(dx * dx + dy * dy)
-    l2 = ex * ex + ey * ey
-    if dot >= l2:
-        fx = px - bx
-        fy = py - by
-        return math.sqrt(fx * fx + fy * fy)
-    t = dot / l2
-    rx = dx - t * ex
-    ry = dy - t * ey
-    return math.sqrt(rx * rx + ry * ry)
+    return math.sqrt(point_segment_squared(px, py, ax, ay, bx, by))
 
 
 @numba.njit(cache=True)
@@ -59,10 +47,34 @@ def _opposite(u: float, v: float) -> bool:
     return (u > 0.0 and v < 0.0) or (u < 0.0 and v > 0.0)
 
 
-@numba.njit(cache=True)
-def _seg_seg(
+@numba.njit(**_SQUARED_JIT)
+def point_segment_squared(
+    px: float, py: float, ax: float, ay: float, bx: float, by: float
+) -> float:
+    """Squared distance from point ``p`` to segment ``ab``, m^2 (:func:`_pt_seg` is its root)."""
+    ex = bx - ax
+    ey = by - ay
+    dx = px - ax
+    dy = py - ay
+    dot = dx * ex + dy * ey
+    if dot <= 0.0:
+        return dx * dx + dy * dy
+    l2 = ex * ex + ey * ey
+    if dot >= l2:
+        fx = px - bx
+        fy = py - by
+        return fx * fx + fy * fy
+    t = dot / l2
+    rx = dx - t * ex
+    ry = dy - t * ey
+    return rx * rx + ry * ry
+
+
+@numba.njit(**_SQUARED_JIT)
+def segment_segment_squared(
     ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
 ) -> float:
+    """Squared distance between segments ``ab`` and ``cd``, m^2 (0 when they cross)."""
     ux = bx - ax
     uy = by - ay
     o1 = ux * (cy - ay) - uy * (cx - ax)
@@ -75,17 +87,18 @@ def _seg_seg(
         if _opposite(o3, o4):
             return 0.0
     # Disjoint, touching or collinear: the distance is attained at an endpoint.
-    d = _pt_seg(ax, ay, cx, cy, dx, dy)
-    d = min(d, _pt_seg(bx, by, cx, cy, dx, dy))
-    d = min(d, _pt_seg(cx, cy, ax, ay, bx, by))
-    return min(d, _pt_seg(dx, dy, ax, ay, bx, by))
+    s = point_segment_squared(ax, ay, cx, cy, dx, dy)
+    s = min(s, point_segment_squared(bx, by, cx, cy, dx, dy))
+    s = min(s, point_segment_squared(cx, cy, ax, ay, bx, by))
+    return min(s, point_segment_squared(dx, dy, ax, ay, bx, by))
 
 
-@numba.njit(cache=True)
-def _seg_poly(
+@numba.njit(**_SQUARED_JIT)
+def segment_polygon_squared(
     ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
 ) -> float:
-    """Distance from segment ab to the solid convex CCW polygon verts[start:stop]."""
+    """Squared distance from segment ``ab`` to the solid convex CCW polygon
+    ``verts[start:stop]``, m^2 (0 when they meet)."""
     a_in = True
     b_in = True
     best = np.inf
@@ -110,30 +123,51 @@ def _seg_poly(
             cw = ux * (wy - ay) - uy * (wx - ax)
             if _opposite(cv, cw):
                 return 0.0
-        best = min(best, _pt_seg(ax, ay, vx, vy, wx, wy))
-        best = min(best, _pt_seg(bx, by, vx, vy, wx, wy))
-        best = min(best, _pt_seg(vx, vy, ax, ay, bx, by))
+        best = min(best, point_segment_squared(ax, ay, vx, vy, wx, wy))
+        best = min(best, point_segment_squared(bx, by, vx, vy, wx, wy))
+        best = min(best, point_segment_squared(vx, vy, ax, ay, bx, by))
     if a_in or b_in:
         return 0.0
     return best
 
 
-@numba.njit(cache=True)
-def _seg_obstacle(
+@numba.njit(**_SQUARED_JIT)
+def segment_obstacle_distance(
     ax: float, ay: float, bx: float, by: float, table: np.ndarray, verts: np.ndarray, k: int
 ) -> float:
+    """Distance from segment ``ab`` to obstacle ``k`` of the packed arrays, m (0 when they meet;
+    the obstacle's radius subtracted). The squared distances of the primitives are compared
+    and one root is taken: the same value as the minimum of the roots, bit for bit (the root
+    is correctly rounded and monotone)."""
     start = int(table[k, 0])
-    m = int(table[k, 1]) - start
+    stop = int(table[k, 1])
+    m = stop - start
     if m == 1:
-        d = _pt_seg(verts[start, 0], verts[start, 1], ax, ay, bx, by)
+        s = point_segment_squared(verts[start, 0], verts[start, 1], ax, ay, bx, by)
     elif m == 2:
-        cx = verts[start, 0]
-        cy = verts[start, 1]
-        d = _seg_seg(ax, ay, bx, by, cx, cy, verts[start + 1, 0], verts[start + 1, 1])
+        s = segment_segment_squared(
+            ax, ay, bx, by, verts[start, 0], verts[start, 1], verts[start + 1, 0],
+            verts[start + 1, 1],
+        )  # fmt: skip
     else:
-        d = _seg_poly(ax, ay, bx, by, verts, start, start + m)
-    d -= table[k, 2]
+        s = segment_polygon_squared(ax, ay, bx, by, verts, start, stop)
+    d = np.sqrt(s) - table[k, 2]
     return d if d > 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def _seg_seg(
+    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
+) -> float:
+    return math.sqrt(segment_segment_squared(ax, ay, bx, by, cx, cy, dx, dy))
+
+
+@numba.njit(cache=True)
+def _seg_poly(
+    ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
+) -> float:
+    """Distance from segment ab to the solid convex CCW polygon verts[start:stop]."""
+    return math.sqrt(segment_polygon_squared(ax, ay, bx, by, verts, start, stop))
 
 
 @numba.njit(cache=True)
@@ -201,7 +235,7 @@ def config_link_distances(
             lower = _pt_seg(table[k, 3], table[k, 4], ax, ay, bx, by) - table[k, 5]
             if lower > best:
                 continue
-            d = _seg_obstacle(ax, ay, bx, by, table, verts, k)
+            d = segment_obstacle_distance(ax, ay, bx, by, table, verts, k)
             if d < best:
                 best = d
                 arg = k
@@ -239,7 +273,7 @@ def config_collides(
             lower = _pt_seg(table[k, 3], table[k, 4], ax, ay, bx, by) - table[k, 5]
             if lower > hw:
                 continue
-            if not (_seg_obstacle(ax, ay, bx, by, table, verts, k) > hw):
+            if not (segment_obstacle_distance(ax, ay, bx, by, table, verts, k) > hw):
                 return True
     return False
 
