@@ -14,9 +14,13 @@ def run(args: argparse.Namespace) -> int:
     import os
     import tempfile
 
+    import numba
+
     from ej_gym.cli.common import emit_json, progress_enabled, say
 
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    # one numba thread for the envs (the runtime setting: changing NUMBA_NUM_THREADS after numba
+    # has started its threads, as in a process that compiled parallel kernels, is an error)
+    numba.set_num_threads(1)
     try:
         import torch
 
