@@ -3,11 +3,9 @@ script end to end (the witness demonstrator, no OMPL or SB3 needed)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,18 +14,11 @@ from ej_gym.certify import certify_rollout
 from ej_gym.coverage import Coverage
 from ej_gym.demonstrators import make
 from ej_gym.scenario import load_scenario
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.scripts.scripts_helper import ROOT, load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "agents_table", ROOT / "scripts" / "agents_table.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("agents_table")
 
 
 def test_box_share_matches_a_monte_carlo_of_the_box():

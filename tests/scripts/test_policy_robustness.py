@@ -3,26 +3,18 @@ script end to end on one policy."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.scripts.scripts_helper import ROOT, load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "policy_robustness", ROOT / "scripts" / "policy_robustness.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("policy_robustness")
 
 
 @pytest.mark.requires("stable_baselines3", "torch")
