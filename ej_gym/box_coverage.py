@@ -99,7 +99,7 @@ contains whole or cuts into one piece (no growth) are always subtracted, and of 
 with the largest intersection volume, as many as fit; the rest stay whole (counted in
 ``report()["n_capped_subtractions"]``). In many dimensions a certified box that overlaps an
 uncovered box only partly cuts it into up to ``2 D`` slabs; with ``min_gain > 0`` (the default:
-0 up to 6 non-fixed dimensions, 0.5 up to 12, 0.2 beyond) a subtraction that would make more
+0 up to 6 non-fixed dimensions, 0.5 up to 12, 0.1 beyond) a subtraction that would make more
 boxes for less than
 ``min_gain`` of the box's volume is skipped too (``report()["n_skipped_subtractions"]``), so the
 uncovered boxes stay few and large. A box ``U`` left whole keeps a *credit*: the intersection
@@ -137,7 +137,20 @@ dimension); per box the float sum of its ``S (S - 1) / 2`` pair bounds is multip
 ``1 + 2 M u``, rounded up. The fraction is ``1 - unc + cred - over``, checked against the exact
 rational value and stepped down until it does not exceed it. Memory is about
 ``(16 D (S + 1) + 13 S + 28)`` bytes per uncovered box (its bounds and its credits') and
-``(16 D + 5)`` per recorded piece. The certified pieces are kept for tests and plots up to
+``(16 D + 5)`` per recorded piece.
+
+Dust. In many dimensions most pieces of a cut are thin slabs of negligible volume that fill the
+cap, so that the large boxes can no longer be cut. With ``dust > 0`` (default: 0 up to 12
+non-fixed Init dimensions, ``10^-7`` of Init's volume beyond) a new piece whose volume bound is
+below ``dust`` is left uncovered for good: it is not stored among the uncovered boxes, its credits
+are dropped, and its volume bound is added to the dust total (the float sum ``s`` of the ``k``
+bounds of one cut as ``s (1 + 2 k u)``, rounded up, then added to the total and rounded up:
+each step is at least the exact value). The fraction is then
+``1 - unc - dust + cred - over``, checked against the exact rational value and stepped down as
+above. The dust boxes, the uncovered boxes and the certified pieces partition Init exactly (the
+pieces of each cut are, and dust boxes are never cut again), and the dust is recorded for tests
+and plots up to ``max_pieces`` boxes (:meth:`BoxCoverage.dust_boxes`,
+``report()["dust_complete"]``). The certified pieces are kept for tests and plots up to
 ``max_pieces`` (default ``2 x 10^5``); beyond it they are no longer recorded (the uncovered boxes,
 the credits and the fraction are unaffected; ``report()["pieces_complete"]`` says so).
 
@@ -175,9 +188,11 @@ _SHRINK = 4e-9  # relative shrink of the inscribed half-widths' squares (so the 
 _RETRIES = 4
 _CROSS_MAX_DIMS = 6  # the single ball's elongated boxes by default up to this many Init dims
 # default min_gain by non-fixed Init dimensions: (up to this many, min_gain), the last beyond
-_MIN_GAINS = ((_CROSS_MAX_DIMS, 0.0), (12, 0.5), (None, 0.2))
+_MIN_GAINS = ((_CROSS_MAX_DIMS, 0.0), (12, 0.5), (None, 0.1))
 _BOX_MEMORY = 256 * 2**20  # default max_boxes: the uncovered boxes' arrays within this, bytes
 _MAX_CREDITS = 4  # default credits per uncovered box
+# default dust by non-fixed Init dimensions: (up to this many, dust), the last beyond
+_DUSTS = ((12, 0.0), (None, 1e-7))
 _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of its box
 # the per-row arrays of the uncovered boxes, the row the last axis: bounds (D, cap), one value
 # per box (cap,), the credits' bounds (S, D, cap) and values (S, cap)
@@ -349,17 +364,20 @@ class BoxCoverage(Coverage):
             docstring); default (None): when Init has at most 6 non-fixed dimensions.
         min_gain: leave an uncovered box whole, with the intersection as its credit, when a
             subtraction would cut it into more boxes for less than this fraction of its volume
-            (default (None): 0 up to 6 non-fixed Init dimensions, 0.5 up to 12, else 0.2). Sound
+            (default (None): 0 up to 6 non-fixed Init dimensions, 0.5 up to 12, else 0.1). Sound
             either way
             (see the module docstring); it keeps the boxes from splintering into slabs in many
             dimensions, where a cut costs up to ``2 D - 1`` new boxes.
         max_credits: most credits per uncovered box (default 4; >= 1), counted by the
             Bonferroni bound of their union (module docstring).
+        dust: a new piece of a cut whose volume fraction bound is below this is left uncovered
+            for good, counted in :attr:`dust_volume` (module docstring; in ``[0, 1)``, default
+            (None): 0 up to 12 non-fixed Init dimensions, else ``1e-7``).
         balls: balls to add at once.
 
     Attributes:
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.Coverage`.
-        max_boxes, max_pieces, single_cross, min_gain, max_credits: as given (defaults
+        max_boxes, max_pieces, single_cross, min_gain, max_credits, dust: as given (defaults
             resolved).
     """
 
@@ -376,6 +394,7 @@ class BoxCoverage(Coverage):
         single_cross: bool | None = None,
         min_gain: float | None = None,
         max_credits: int = _MAX_CREDITS,
+        dust: float | None = None,
         balls: Any = (),
     ) -> None:
         self._init_common(scenario, design, method)
@@ -388,6 +407,21 @@ class BoxCoverage(Coverage):
         if not (isinstance(min_gain, float | int) and 0.0 <= float(min_gain) < 1.0):
             raise ValueError(f"Coverage: min_gain must be in [0, 1), got {min_gain!r}")
         self.min_gain = float(min_gain)
+        if dust is None:
+            dust = next(g for dims, g in _DUSTS if dims is None or n_active <= dims)
+        if not (
+            isinstance(dust, float | int)
+            and not isinstance(dust, bool)
+            and math.isfinite(dust)
+            and 0.0 <= float(dust) < 1.0
+        ):
+            raise ValueError(f"Coverage: dust must be in [0, 1), got {dust!r}")
+        self.dust = float(dust)
+        self._dust_total = 0.0  # upper bound of the dust's volume fraction
+        self._n_dust = 0
+        self._dust_boxes: list[tuple[np.ndarray, np.ndarray]] = []  # (lo (k, D), hi (k, D))
+        self._n_dust_recorded = 0
+        self._dust_complete = True
         self._n_skipped = 0
         checks: tuple[tuple[str, Any, int], ...] = (
             ("max_pieces", max_pieces, 0),
@@ -499,7 +533,7 @@ class BoxCoverage(Coverage):
         exactly 1.0 when nothing is left uncovered, 0.0 before any subtraction."""
         if self._fraction is None:
             m = self._nu
-            if m == 0:
+            if m == 0 and self._dust_total == 0.0:
                 self._fraction = 1.0
             else:
                 s = float(np.sum(self._uvol[:m]))
@@ -509,8 +543,9 @@ class BoxCoverage(Coverage):
                 cred = max(0.0, float(_down(c * float(_down(1.0 - 2.0 * n_cred * _U)))))
                 o = float(np.sum(self._kover[:m]))
                 over = float(_up(o * float(_up(1.0 + 2.0 * m * _U)))) if o > 0.0 else 0.0
-                f = (1.0 - unc) + (cred - over)
-                exact = 1 - Fraction(unc) + Fraction(cred) - Fraction(over)
+                dust = self._dust_total
+                f = ((1.0 - unc) - dust) + (cred - over)
+                exact = 1 - Fraction(unc) - Fraction(dust) + Fraction(cred) - Fraction(over)
                 while Fraction(f) > exact:
                     f = math.nextafter(f, -math.inf)
                 # the covered set only grows: an earlier bound stays a bound (a split, a cut or
@@ -631,8 +666,7 @@ class BoxCoverage(Coverage):
             if not keep.all():
                 self._n_skipped += int((~keep).sum())
                 self._credit(rows[~keep], ulo[:, ~keep], uhi[:, ~keep], clo, chi, ball, kind)
-                rows, ulo, uhi = rows[keep], ulo[:, keep], uhi[:, keep]
-                below, above, growth = below[:, keep], above[:, keep], growth[keep]
+                rows, ulo, uhi, growth = rows[keep], ulo[:, keep], uhi[:, keep], growth[keep]
                 if rows.size == 0:
                     return 0, cand
         room = self.max_boxes - self._nu
@@ -672,6 +706,11 @@ class BoxCoverage(Coverage):
         if plo:
             new_lo, new_hi = np.concatenate(plo, axis=1), np.concatenate(phi, axis=1)
             src = rows[np.concatenate(parent)]
+            if self.dust > 0.0:
+                small = self._volumes(new_lo, new_hi) < self.dust
+                if small.any():
+                    self._add_dust(new_lo[:, small], new_hi[:, small])
+                    new_lo, new_hi, src = new_lo[:, ~small], new_hi[:, ~small], src[~small]
         else:
             new_lo = new_hi = np.zeros((self.dims, 0))
             src = np.zeros(0, dtype=np.int64)
@@ -681,6 +720,23 @@ class BoxCoverage(Coverage):
         if cand is not None:
             cand = _renumber(cand, moves)
         return k, cand
+
+    def _add_dust(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Leave the new boxes ``lo``, ``hi`` (D, k) uncovered for good: the bound of their volume
+        fraction is added to :attr:`dust_volume` (the float sum of the ``k`` bounds times
+        ``1 + 2 k u``, rounded up, then added to the total and rounded up: module docstring) and
+        their credits are dropped; they are recorded for tests and plots up to ``max_pieces``."""
+        k = lo.shape[1]
+        v = self._volumes(lo, hi)
+        s = float(_up(float(np.sum(v)) * float(_up(1.0 + 2.0 * k * _U))))
+        self._dust_total = float(_up(self._dust_total + s))
+        self._n_dust += k
+        if self._dust_complete:
+            if self._n_dust_recorded + k > self.max_pieces:
+                self._dust_complete = False
+            else:
+                self._dust_boxes.append((lo.T.copy(), hi.T.copy()))
+                self._n_dust_recorded += k
 
     def _credit(
         self,
@@ -1096,6 +1152,25 @@ class BoxCoverage(Coverage):
         lo, hi, ball, kind = self._pieces[0]
         return lo.copy(), hi.copy(), ball.copy(), kind.copy()
 
+    def dust_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lows and highs (K, D) of the dust: pieces left uncovered for good when they were cut,
+        their volume counted in :attr:`dust_volume`. Complete unless ``max_pieces`` was reached
+        (``report()["dust_complete"]``)."""
+        if not self._dust_boxes:
+            z = np.zeros((0, self.dims))
+            return z, z.copy()
+        if len(self._dust_boxes) > 1:
+            lo = np.concatenate([a for a, _ in self._dust_boxes])
+            hi = np.concatenate([b for _, b in self._dust_boxes])
+            self._dust_boxes = [(lo, hi)]
+        lo, hi = self._dust_boxes[0]
+        return lo.copy(), hi.copy()
+
+    @property
+    def dust_volume(self) -> float:
+        """Upper bound of the dust's volume fraction of Init (part of the uncovered volume)."""
+        return self._dust_total
+
     def certified_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """Lows and highs (K, D) of the certified pieces (the dyadic partition's name)."""
         lo, hi, _, _ = self.certified_pieces()
@@ -1105,6 +1180,8 @@ class BoxCoverage(Coverage):
         """Every box of the partition of Init: lows, highs (M, D) and the ball (M,) of each
         certified piece (-1: uncovered), the uncovered boxes first."""
         ulo, uhi = self.uncovered_boxes()
+        dlo, dhi = self.dust_boxes()
+        ulo, uhi = np.concatenate([ulo, dlo]), np.concatenate([uhi, dhi])
         plo, phi, ball, _ = self.certified_pieces()
         which = np.concatenate([np.full(ulo.shape[0], -1, dtype=np.int32), ball])
         return np.concatenate([ulo, plo]), np.concatenate([uhi, phi]), which
@@ -1119,6 +1196,7 @@ class BoxCoverage(Coverage):
         for name in _ROWS:
             setattr(out, name, getattr(self, name).copy())
         out._pieces = list(self._pieces)
+        out._dust_boxes = list(self._dust_boxes)
         return out
 
     def _uncovered_weighted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1138,6 +1216,10 @@ class BoxCoverage(Coverage):
             "n_credited_boxes": int((self._kvol[:, : self._nu] > 0).any(axis=0).sum()),
             "n_credits": int((self._kvol[:, : self._nu] > 0).sum()),
             "max_credits": self.max_credits,
+            "dust": self.dust,
+            "n_dust_boxes": self._n_dust,
+            "dust_volume": self._dust_total,
+            "dust_complete": self._dust_complete,
         }
 
 

@@ -345,7 +345,7 @@ def test_report_names_never_mix(planar, method):
     assert rep["method"] == method
     assert rep["certified_fraction"] == cov.certified_fraction()
     assert rep["estimated_ci"][0] <= rep["estimated_fraction"] <= rep["estimated_ci"][1]
-    names = ("certified", "estimated", "n_", "init", "method", "max_", "min_", "pieces")
+    names = ("certified", "estimated", "n_", "init", "method", "max_", "min_", "pieces", "dust")
     assert all(k.startswith(names) for k in rep)
     est = cov.estimated_fraction(3000, rng=1)
     assert rep["estimated_fraction"] == est.fraction
@@ -731,12 +731,15 @@ def assert_pieces_certified(cov, samples_per_piece=2, rng=0):
 
 
 def assert_partition(cov, pairs=None):
-    """Uncovered boxes and certified pieces partition Init exactly; the fraction is rounded
-    down from the exact one by no more than the stated bound."""
+    """Uncovered boxes, dust and certified pieces partition Init exactly; the dust's volume is
+    bounded above; the fraction is rounded down from the exact one by no more than the stated
+    bound."""
     active = cov.high > cov.low
     ulo, uhi = cov.uncovered_boxes()
     plo, phi, _, _ = cov.certified_pieces()
-    lo, hi = np.concatenate([ulo, plo]), np.concatenate([uhi, phi])
+    dlo, dhi = cov.dust_boxes() if hasattr(cov, "dust_boxes") else (ulo[:0], uhi[:0])
+    assert cov.report(1).get("dust_complete", True)
+    lo, hi = np.concatenate([ulo, dlo, plo]), np.concatenate([uhi, dhi, phi])
     assert np.all(lo >= cov.low) and np.all(hi <= cov.high) and np.all(lo <= hi)
     assert np.all(lo[:, ~active] == cov.low[~active])
     init_vol = exact_volume(cov.low[None], cov.high[None], active)
@@ -746,7 +749,11 @@ def assert_partition(cov, pairs=None):
     # too: the fraction is at most the exact covered share (the union of each box's credits)
     # and at least the exact bound it rounds (their volumes less their pairwise intersections)
     union, bonferroni = exact_credit_bounds(cov)
-    uncovered = exact_volume(ulo, uhi, active)
+    dust = exact_volume(dlo, dhi, active) if dlo.shape[0] else Fraction(0)
+    if dlo.shape[0]:
+        assert Fraction(cov.dust_volume) >= dust / init_vol
+        assert cov.dust_volume - float(dust / init_vol) <= 1e-9 * cov.dust_volume
+    uncovered = exact_volume(ulo, uhi, active) + dust
     exact = 1 - (uncovered - union) / init_vol
     bound = 1 - (uncovered - bonferroni) / init_vol
     f = cov.certified_fraction()
@@ -1162,7 +1169,7 @@ def test_min_gain_skips_splintering_cuts_and_stays_exact(presets, velocity):
     sc = with_velocity(presets[10]) if velocity else presets[10]
     fine = Coverage(sc, min_gain=0.0)
     coarse = Coverage(sc)
-    assert coarse.min_gain == (0.2 if velocity else 0.5)  # 20 or 10 Init dimensions
+    assert coarse.min_gain == (0.1 if velocity else 0.5)  # 20 or 10 Init dimensions
     assert Coverage(presets[5]).min_gain == 0.0
     for ball in boxed_balls(sc, 40, rng=7, scale=0.5):
         fine.add(ball)
@@ -1176,6 +1183,44 @@ def test_min_gain_skips_splintering_cuts_and_stays_exact(presets, velocity):
     assert_monte_carlo(coarse)
     with pytest.raises(ValueError, match="min_gain"):
         Coverage(sc, min_gain=1.5)
+
+
+@pytest.mark.parametrize("velocity", [False, True], ids=["rest", "velocity"])
+@pytest.mark.parametrize("n", [5, 10])
+def test_dust_is_left_uncovered_and_the_partition_stays_exact(presets, n, velocity):
+    """Pieces cut smaller than ``dust`` are dropped from the uncovered boxes and counted
+    uncovered for good: uncovered boxes, dust and certified pieces still partition Init exactly,
+    the dust's volume is bounded above, and a Monte Carlo finds no less covered than claimed."""
+    sc = with_velocity(presets[n]) if velocity else presets[n]
+    cov = Coverage(sc, min_gain=0.0, dust=1e-4)
+    balls = boxed_balls(sc, {5: 25, 10: 12}[n], rng=3 + n + 10 * velocity)
+    for ball in balls:
+        cov.add(ball)
+    rep = cov.report(10)
+    assert rep["n_dust_boxes"] > 0 and rep["dust_complete"] and rep["dust"] == 1e-4
+    assert 0.0 < cov.dust_volume < 1.0
+    dlo, dhi = cov.dust_boxes()
+    assert dlo.shape == (rep["n_dust_boxes"], cov.dims)
+    act = cov.high > cov.low
+    vol = np.prod((dhi - dlo)[:, act] / (cov.high - cov.low)[act], axis=1)
+    assert np.all(vol < 1e-4 * (1 + 1e-9))
+    assert_partition(cov, pairs=None if cov.n_cells <= 1500 else 200_000)
+    assert_pieces_certified(cov)
+    assert_monte_carlo(cov)
+    # the dust never takes part again: a box holding Init whole leaves exactly the dust
+    whole = synthetic_ball(sc, sc.init.center, 0.0, None, box=np.concatenate(
+        [sc.init.half_widths, (sc.init.dq_high - sc.init.dq_low) / 2] if velocity
+        else [sc.init.half_widths]) * 1.01)  # fmt: skip
+    cov.add(whole)
+    assert cov.n_uncovered == 0
+    assert cov.certified_fraction() <= 1.0 - float(exact_volume(dlo, dhi, act) / exact_volume(
+        cov.low[None], cov.high[None], act))  # fmt: skip
+    # the default: none up to 12 Init dimensions, beyond that a ten-millionth of Init
+    assert Coverage(presets[10]).dust == 0.0
+    assert Coverage(with_velocity(presets[10])).dust == 1e-7
+    for bad in (1.5, -1e-3, float("nan"), True):
+        with pytest.raises(ValueError, match="dust"):
+            Coverage(sc, dust=bad)
 
 
 class _Record:
