@@ -1068,17 +1068,23 @@ class BoxCoverage(Coverage):
         ]
 
     def start_point(self, box_id: int) -> np.ndarray:
-        """Where to demonstrate from for uncovered box ``box_id``: its centre when no credit
-        contains it, else the first of these candidates that no credit contains: for each
-        credit (largest first), the centres of the slabs of the box outside it (the box cut at
-        one face of the credit: below its low or above its high in one dimension), widest slab
-        first; the centre when every candidate is credited (a policy, not part of a claim)."""
+        """Where to demonstrate from for uncovered box ``box_id``: the centre of
+        :meth:`start_region` (a policy, not part of a claim)."""
+        lo, hi = self.start_region(box_id)
+        return 0.5 * (lo + hi)
+
+    def start_region(self, box_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """The part of uncovered box ``box_id`` to demonstrate for, ``(low, high)`` (D,): the box
+        when no credit contains its centre, else the first of these slabs whose centre no credit
+        contains: for each credit (largest first), the slabs of the box outside it (the box cut
+        at one face of the credit: below its low or above its high in one dimension), widest
+        first; the box when every candidate is credited (a policy, not part of a claim)."""
         r = self._row(box_id)
         lo, hi = self._ulo[:, r].copy(), self._uhi[:, r].copy()
         centre = 0.5 * (lo + hi)
         present = np.flatnonzero(self._kvol[:, r] > 0.0)
         if present.size == 0:
-            return centre
+            return lo, hi
         present = present[np.argsort(-self._kvol[present, r], kind="stable")]
         klo, khi = self._klo[present, :, r], self._khi[present, :, r]  # (C, D)
         act = self._active
@@ -1087,7 +1093,7 @@ class BoxCoverage(Coverage):
             return bool(np.any(np.all(~act | ((klo <= x) & (x <= khi)), axis=1)))
 
         if not credited(centre):
-            return centre
+            return lo, hi
         width = np.where(act, hi - lo, 1.0)
         for c in range(present.size):
             below = np.where(act, (klo[c] - lo) / width, -1.0)
@@ -1097,11 +1103,14 @@ class BoxCoverage(Coverage):
                 if sides[j] <= 0.0:
                     break
                 d = int(j) % self.dims
-                x = centre.copy()
-                x[d] = 0.5 * (lo[d] + klo[c, d]) if j < self.dims else 0.5 * (khi[c, d] + hi[d])
-                if not credited(x):
-                    return x
-        return centre
+                a, b = lo.copy(), hi.copy()
+                if j < self.dims:
+                    b[d] = klo[c, d]
+                else:
+                    a[d] = khi[c, d]
+                if not credited(0.5 * (a + b)):
+                    return a, b
+        return lo, hi
 
     def box_tag(self, box_id: int) -> int:
         """The integer tag of uncovered box ``box_id`` (0 unless set; pieces inherit it)."""

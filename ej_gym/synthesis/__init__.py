@@ -11,8 +11,12 @@ ends. It returns the controller and a :class:`SynthesisReport`.
 Strategies. ``"boxes"`` (the default) drives the exact box coverage
 (:class:`~ej_gym.box_coverage.BoxCoverage`): each round demonstrates from the ``workers``
 uncovered boxes with the most uncredited volume (ties oldest first; the whole Init box first),
-each from :meth:`~ej_gym.box_coverage.BoxCoverage.start_point` (its centre, or outside its
-credit), and each ball added subtracts its certified boxes from the uncovered ones, or credits
+each for its :meth:`~ej_gym.box_coverage.BoxCoverage.start_region` (the box, or a slab of it
+outside its credits), from the point nearest Init's centre whose box of 0.7 times the median
+half-widths of the latest 64 certified boxes still holds the region, dimension by dimension
+(:func:`~ej_gym.synthesis.strategy.flush_start`; the region's centre where it is too wide, and
+for the first round). A region at a face of Init is thus demonstrated from well inside it, and its
+certified box reaches into Init instead of half out of it. Each ball added subtracts its certified boxes from the uncovered ones, or credits
 them where a cut would gain too little. When the box a demonstration started from is still
 uncovered whole afterwards (the demonstration failed, or its ball was only credited or certified
 none of it), it is split in two at the midpoint of its longest

@@ -2,8 +2,9 @@
 its coverage after a demonstration.
 
 - ``"boxes"``: the uncovered boxes of the exact box coverage with the most uncredited volume
-  (:meth:`~ej_gym.box_coverage.BoxCoverage.uncovered_ids`), each from its
-  :meth:`~ej_gym.box_coverage.BoxCoverage.start_point`; a box still uncovered whole after its
+  (:meth:`~ej_gym.box_coverage.BoxCoverage.uncovered_ids`), each from a point for its
+  :meth:`~ej_gym.box_coverage.BoxCoverage.start_region` moved towards Init's centre as far as
+  the expected certified box still holds the region (:func:`flush_start`); a box still uncovered whole after its
   demonstration is split in two (:func:`after_box`).
 - ``"cells"``: the centres of the largest uncertified cells of the dyadic partition
   (:func:`next_cells`); a cell its ball does not contain is split to the ball's size, a failed
@@ -31,10 +32,13 @@ if TYPE_CHECKING:
 __all__ = [
     "CELL_ORDERS",
     "COVERAGE_METHODS",
+    "FLUSH",
+    "RECENT_BALLS",
     "STRATEGIES",
     "Proposal",
     "StartPoints",
     "after_box",
+    "flush_start",
     "inscribed_halfwidths",
     "next_cells",
     "refine_cell",
@@ -47,6 +51,13 @@ default."""
 COVERAGE_METHODS: dict[str, str] = {"boxes": "boxes", "cells": "dyadic", "balls": "boxes"}
 """The :class:`~ej_gym.coverage.Coverage` method each strategy works on (``"balls"`` works on
 either; this is the one it gets by default)."""
+
+FLUSH = 0.7
+"""The default share of the recent certified boxes' half-widths that a ``"boxes"`` start point
+is moved by (:func:`flush_start`)."""
+
+RECENT_BALLS = 64
+"""How many of the latest balls' boxes :func:`flush_start` takes the median of."""
 
 CELL_ORDERS: tuple[str, ...] = ("largest", "fitted")
 """The cell orders of the ``"cells"`` strategy of :func:`~ej_gym.synthesis.synthesize`."""
@@ -162,6 +173,29 @@ def after_box(cov: BoxCoverage, box_id: int, max_failed: int) -> None:
         cov.set_box_tag(h, generation)
 
 
+def flush_start(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    half: np.ndarray,
+    share: float,
+) -> np.ndarray:
+    """A start point for the region ``[lo, hi]`` of Init ``[low, high]`` (D,) whose certified
+    box is expected to have half-widths about ``half`` (D,, the same units): in each dimension
+    where the region fits in ``2 share half``, the point of ``[hi - share half, lo + share half]``
+    (every point whose box of half-widths ``share half`` holds the region's interval) nearest to
+    Init's centre, else the region's centre. A region at a face of Init is then demonstrated
+    from ``share half`` inside it rather than from the face, so its certified box reaches into
+    Init instead of half out of it (a policy, not part of a claim)."""
+    centre = 0.5 * (lo + hi)
+    reach = share * np.asarray(half, dtype=np.float64)
+    a, b = hi - reach, lo + reach
+    fits = (a <= b) & (high > low)
+    mid = 0.5 * (low + high)
+    return np.where(fits, np.clip(mid, a, b), centre)
+
+
 def next_cells(cov: DyadicCoverage, k: int, given_up: set[int], fitted: set[int]) -> list[int]:
     """The next ``k`` cells to demonstrate from: first the cells split to their parent ball's
     size (expected to be certified by their own ball: finishing them turns estimated coverage
@@ -202,6 +236,9 @@ class StartPoints:
         max_failed_splits: ``"boxes"`` and ``"cells"``: failed generations before a region is
             given up.
         rng: ``"balls"``: the run's generator of probes.
+        flush: ``"boxes"``: move each start point, dimension by dimension, towards Init's
+            centre as far as a certified box ``flush`` times as wide as the recent ones still
+            holds the proposed region (:func:`flush_start`); 0: the region's centre.
     """
 
     def __init__(
@@ -212,7 +249,12 @@ class StartPoints:
         max_splits: int,
         max_failed_splits: int,
         rng: np.random.Generator,
+        flush: float = FLUSH,
     ) -> None:
+        if not (isinstance(flush, float | int) and not isinstance(flush, bool) and 0 <= flush <= 1):
+            raise ValueError(f"StartPoints: flush must be in [0, 1], got {flush!r}")
+        self.flush = float(flush)
+        self.recent: list[np.ndarray] = []  # the latest balls' box half-widths over Init's widths
         self.cov = cov
         self.strategy = strategy
         self.cell_order = cell_order
@@ -246,8 +288,14 @@ class StartPoints:
             boxes = cast("BoxCoverage", cov)
             t0 = time.perf_counter()
             keys = [int(i) for i in boxes.uncovered_ids(size, skip_negative_tags=True)]
+            half = np.median(self.recent, axis=0) if self.recent and self.flush > 0 else None
             for bid in keys:
-                points.append(boxes.start_point(bid))
+                lo, hi = boxes.start_region(bid)
+                if half is None:
+                    points.append(0.5 * (lo + hi))
+                else:
+                    w = boxes.high - boxes.low
+                    points.append(flush_start(lo, hi, boxes.low, boxes.high, half * w, self.flush))
             share = (time.perf_counter() - t0) / max(1, len(keys))
             return Proposal(points, [share] * len(keys), keys)
         if self.strategy == "cells":
@@ -284,7 +332,12 @@ class StartPoints:
         give up its box (``"boxes"``, :func:`after_box`) or its cell (``"cells"``,
         :func:`refine_cell`)."""
         if self.strategy == "boxes":
-            after_box(cast("BoxCoverage", self.cov), proposal.keys[j], self.max_failed_splits)
+            boxes = cast("BoxCoverage", self.cov)
+            if ball is not None and ball.box is not None and ball.box.shape[0] == boxes.dims:
+                w = boxes.high - boxes.low
+                self.recent.append(np.where(w > 0, ball.box / np.where(w > 0, w, 1.0), 0.0))
+                del self.recent[:-RECENT_BALLS]
+            after_box(boxes, proposal.keys[j], self.max_failed_splits)
         elif self.strategy == "cells":
             refine_cell(
                 cast("DyadicCoverage", self.cov), proposal.keys[j], ball, self.max_splits,

@@ -913,6 +913,12 @@ def test_credits_count_skipped_subtractions_exactly(planar):
     assert Fraction(f) <= exact and float(exact) - f < 1e-12
     p = cov.start_point(root)
     assert np.all((p >= low) & (p <= high)) and not np.all((p >= klo) & (p <= khi))
+    # the start point is the centre of its region: a slab of the box outside the credit
+    rlo, rhi = cov.start_region(root)
+    assert np.array_equal(0.5 * (rlo + rhi), p)
+    assert np.all(rlo >= low) and np.all(rhi <= high) and np.all(rlo < rhi)
+    inter = np.maximum(rlo, klo), np.minimum(rhi, khi)
+    assert np.any(inter[1] <= inter[0])  # the region and the credit share no volume
     # a larger intersection replaces it, a smaller one does not
     cov.subtract(low + 0.5 * w, high + w)
     assert np.array_equal(cov.box_credit(root)[1], khi)

@@ -443,3 +443,68 @@ def test_box_strategy_with_failures_is_the_same_on_local_and_process(planar):
     assert [r.start for r in r1.records] == [r.start for r in r2.records]
     assert [r.certified_fraction for r in r1.records] == [r.certified_fraction for r in r2.records]
     assert_consistent(c2, r2)
+
+
+def test_flush_start_keeps_the_region_inside_the_expected_box_nearest_the_centre():
+    """Each dimension of a flushed start: a box of ``share`` times the expected half-widths
+    about it still holds the region's interval, and no such point is nearer Init's centre; a
+    region too wide for it keeps its centre, and so does a fixed dimension."""
+    from ej_gym.synthesis.strategy import flush_start
+
+    gen = np.random.default_rng(5)
+    low, high = np.zeros(6), np.array([1.0, 1.0, 1.0, 2.0, 0.5, 0.0])
+    for _ in range(200):
+        a = gen.uniform(low, high)
+        b = gen.uniform(low, high)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        lo[0], hi[0] = 0.0, gen.uniform(0.0, 0.2)  # at a face
+        half = gen.uniform(0.05, 0.6, 6) * (high - low)
+        share = gen.uniform(0.3, 1.0)
+        p = flush_start(lo, hi, low, high, half, share)
+        reach = share * half
+        fits = (hi - lo <= 2 * reach) & (high > low)
+        assert np.all(np.where(fits, (p - reach <= lo + 1e-12) & (hi <= p + reach + 1e-12), True))
+        assert np.array_equal(p[~fits], 0.5 * (lo + hi)[~fits])
+        mid = 0.5 * (low + high)
+        feasible_lo, feasible_hi = hi - reach, lo + reach
+        nearest = np.clip(mid, feasible_lo, feasible_hi)
+        assert np.allclose(p[fits], nearest[fits])
+        assert p[5] == 0.0
+    # a thin region at the low face is demonstrated from share * half inside it
+    p = flush_start(np.zeros(1), np.array([0.05]), np.zeros(1), np.ones(1), np.array([0.4]), 0.5)
+    assert p[0] == pytest.approx(0.2)
+
+
+def test_boxes_strategy_flushes_start_points_after_the_first_balls(planar):
+    """Start points of the boxes strategy are flushed once balls with boxes exist (the median
+    of the recent ones sets the expected size); with ``flush=0`` they are the regions' centres;
+    a bad ``flush`` is refused."""
+    from ej_gym.coverage import synthetic_ball
+    from ej_gym.synthesis.strategy import StartPoints
+
+    cov = Coverage(planar)
+    starts = StartPoints(cov, "boxes", "largest", 4, 3, np.random.default_rng(0))
+    first = starts.propose(1)
+    assert np.array_equal(first.points[0], cov.start_point(first.keys[0]))  # no ball yet
+    lo, hi = cov.low, cov.high
+    centre = 0.5 * (lo + hi)
+    ball = synthetic_ball(planar, lo + 0.3 * (hi - lo), 0.0, None, box=0.2 * (hi - lo))
+    starts.credit(first, 0)
+    cov.add(ball)
+    starts.settle(first, 0, ball)
+    assert len(starts.recent) == 1 and np.allclose(starts.recent[0], 0.2)
+    prop = starts.propose(2)
+    for bid, p in zip(prop.keys, prop.points, strict=True):
+        rlo, rhi = cov.start_region(bid)
+        reach = starts.flush * 0.2 * (hi - lo)
+        fits = rhi - rlo <= 2 * reach
+        assert np.all(np.where(fits, (p - reach <= rlo + 1e-12) & (rhi <= p + reach + 1e-12), True))
+        assert np.all(np.abs(p - centre) <= np.abs(0.5 * (rlo + rhi) - centre) + 1e-12)
+    plain = StartPoints(cov, "boxes", "largest", 4, 3, np.random.default_rng(0), flush=0.0)
+    plain.recent = list(starts.recent)
+    prop = plain.propose(2)
+    for bid, p in zip(prop.keys, prop.points, strict=True):
+        assert np.array_equal(p, cov.start_point(bid))
+    for bad in (-0.1, 1.5, True, "x"):
+        with pytest.raises(ValueError, match="flush"):
+            StartPoints(cov, "boxes", "largest", 4, 3, np.random.default_rng(0), flush=bad)
