@@ -12,7 +12,7 @@ Strategies. ``"boxes"`` (the default) drives the exact box coverage
 (:class:`~ej_gym.box_coverage.BoxCoverage`): each round demonstrates from the ``workers``
 uncovered boxes with the most uncredited volume (ties oldest first; the whole Init box first),
 each for its :meth:`~ej_gym.box_coverage.BoxCoverage.start_region` (the box, or a slab of it
-outside its credits), from the point nearest Init's centre whose box of 0.7 times the median
+outside its credits), from the point nearest Init's centre whose box of 0.85 times the median
 half-widths of the latest 64 certified boxes still holds the region, dimension by dimension
 (:func:`~ej_gym.synthesis.strategy.flush_start`; the region's centre where it is too wide, and
 for the first round). A region at a face of Init is thus demonstrated from well inside it, and its

@@ -52,7 +52,7 @@ COVERAGE_METHODS: dict[str, str] = {"boxes": "boxes", "cells": "dyadic", "balls"
 """The :class:`~ej_gym.coverage.Coverage` method each strategy works on (``"balls"`` works on
 either; this is the one it gets by default)."""
 
-FLUSH = 0.7
+FLUSH = 0.85
 """The default share of the recent certified boxes' half-widths that a ``"boxes"`` start point
 is moved by (:func:`flush_start`)."""
 
