@@ -177,6 +177,14 @@ def fraction(text: str) -> float:
     return value
 
 
+def unit_interval(text: str) -> float:
+    """An option's number in [0, 1]."""
+    value = _number(text, float)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
+    return value
+
+
 def check_output_dir(path: str | os.PathLike[str], option: str = "--out") -> Path:
     """``path`` as an output folder: it may not exist yet, but must not be a file, and it (or
     its nearest existing parent) must be writable.

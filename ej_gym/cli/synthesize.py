@@ -39,6 +39,7 @@ from ej_gym.cli.common import (
     positive_int,
     progress_enabled,
     say,
+    unit_interval,
 )
 from ej_gym.cli.summary import synthesis_summary_markdown
 
@@ -53,7 +54,7 @@ OUTPUTS = (
 _RESUMED_OPTIONS = (
     "scenario", "demonstrator", "plan_time", "workers", "executor", "seed", "per_link",
     "estimate_every", "strategy", "cell_order", "design", "refine",
-    "refine_candidates",
+    "refine_candidates", "flush",
 )  # fmt: skip
 _EXIT_NOT_REACHED = 3
 _EXIT_INTERRUPTED = 130
@@ -143,6 +144,8 @@ def _prepare_output(args: argparse.Namespace, out: Path) -> tuple[Any, Any] | No
         for key in _RESUMED_OPTIONS:
             if key in stored:
                 setattr(args, key, stored[key])
+        if "flush" not in stored and stored.get("strategy", "boxes") == "boxes":
+            args.flush = 0.0  # recorded before the option existed: start points at centres
     else:
         for key in _RESUMED_OPTIONS:
             if key in stored and stored[key] != getattr(args, key):
@@ -234,7 +237,7 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         per_link=args.per_link, estimate_every=args.estimate_every, coverage=cov,
         progress=progress_enabled(args), strategy=args.strategy, cell_order=args.cell_order,
         checkpoint=checkpoint, resume=resume, refine=args.refine,
-        refine_candidates=args.refine_candidates,
+        refine_candidates=args.refine_candidates, flush=args.flush,
     )  # fmt: skip
     checkpoint(ctrl, report)  # the result is safe before the figures are drawn
     rep = report.to_dict()
@@ -390,6 +393,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )  # fmt: skip
     ref.add_argument(
         "--no-refine", dest="refine", action="store_false", help="take demonstrations as they are"
+    )
+    syn.add_argument(
+        "--flush",
+        type=unit_interval,
+        default=inspect.signature(synthesize).parameters["flush"].default,
+        help="boxes strategy: move each start point from its region's centre towards Init's "
+        "centre while a box of this share of the recent certified half-widths still holds the "
+        "region (0: the region's centre) (default: %(default)s)",
     )
     syn.add_argument(
         "--refine-candidates",

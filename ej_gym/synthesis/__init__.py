@@ -15,9 +15,10 @@ each for its :meth:`~ej_gym.box_coverage.BoxCoverage.start_region` (the box, or 
 outside its credits), from the point nearest Init's centre whose box of 0.85 times the median
 half-widths of the latest 64 certified boxes still holds the region, dimension by dimension
 (:func:`~ej_gym.synthesis.strategy.flush_start`; the region's centre where it is too wide, and
-for the first round). A region at a face of Init is thus demonstrated from well inside it, and its
-certified box reaches into Init instead of half out of it. Each ball added subtracts its certified boxes from the uncovered ones, or credits
-them where a cut would gain too little. When the box a demonstration started from is still
+for the first round; ``flush`` sets the share, 0 for the centre). A region at a face of Init is
+thus demonstrated from well inside it, and its certified box reaches into Init instead of half
+out of it. Each ball added subtracts its certified boxes from the uncovered ones, or credits them
+where a cut would gain too little. When the box a demonstration started from is still
 uncovered whole afterwards (the demonstration failed, or its ball was only credited or certified
 none of it), it is split in two at the midpoint of its longest
 normalised side, an exact split, one failed generation deeper; after ``max_failed_splits``

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.synthesis.strategy import CELL_ORDERS, STRATEGIES
+from ej_gym.synthesis.strategy import CELL_ORDERS, FLUSH, STRATEGIES
 
 __all__ = ["CONFIG_FIELDS", "SynthesisConfig", "config_for"]
 
@@ -75,6 +75,11 @@ class SynthesisConfig:
         max_failed_splits: ``"boxes"`` and ``"cells"``: a box (cell) whose demonstration fails
             is halved; after this many failed generations in a row its region is given up (left
             uncovered, counted in ``settings["boxes_given_up"]`` / ``["cells_given_up"]``), >= 1.
+        flush: ``"boxes"``: how far each start point is moved from its proposed region's
+            centre towards Init's centre, as the share of the recent certified boxes'
+            half-widths that must still hold the region
+            (:func:`~ej_gym.synthesis.strategy.flush_start`), in ``[0, 1]``; 0: the region's
+            centre (the behaviour before this setting existed).
         checkpoint_every: s, the least time between two calls of the run's ``checkpoint``
             (nine times the last call's duration, if longer; 0: after every round), a finite
             number >= 0.
@@ -107,6 +112,7 @@ class SynthesisConfig:
     cell_order: str = "largest"
     max_splits: int = 6
     max_failed_splits: int = 3
+    flush: float = FLUSH
     checkpoint_every: float = 10.0
     handle_signals: bool = True
     refine: bool = False
@@ -158,6 +164,14 @@ class SynthesisConfig:
             raise fail(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
         if self.cell_order not in CELL_ORDERS:
             raise fail(f"cell_order must be one of {CELL_ORDERS}, got {self.cell_order!r}")
+        flush = self.flush
+        if isinstance(flush, bool | np.bool_) or not (
+            isinstance(flush, int | float | np.integer | np.floating)
+            and math.isfinite(flush)
+            and 0.0 <= flush <= 1.0
+        ):
+            raise fail(f"flush must be a number in [0, 1], got {flush!r}")
+        store("flush", float(flush))
         if not isinstance(self.refine, bool | np.bool_):
             raise fail(f"refine must be a bool, got {self.refine!r}")
         store("refine", bool(self.refine))

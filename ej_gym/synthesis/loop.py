@@ -29,7 +29,7 @@ from ej_gym.synthesis.report import (
     run_settings,
 )
 from ej_gym.synthesis.resume import Replay
-from ej_gym.synthesis.strategy import COVERAGE_METHODS, Proposal, StartPoints
+from ej_gym.synthesis.strategy import COVERAGE_METHODS, FLUSH, Proposal, StartPoints
 
 __all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]
 
@@ -104,7 +104,7 @@ class _Run:
         self.replay = Replay(resume, self.settings) if resume is not None else None
         self.starts = StartPoints(
             cov, config.strategy, config.cell_order, config.max_splits, config.max_failed_splits,
-            np.random.default_rng(config.seed),
+            np.random.default_rng(config.seed), flush=config.flush,
         )  # fmt: skip
         self.records: list[DemonstrationRecord] = []
         self.totals = dict.fromkeys((*STAGES, "executor"), 0.0)
@@ -367,6 +367,7 @@ def synthesize(
     cell_order: str = "largest",
     max_splits: int = 6,
     max_failed_splits: int = 3,
+    flush: float = FLUSH,
     checkpoint: Checkpoint | None = None,
     checkpoint_every: float = 10.0,
     resume: tuple[CertifiedController, Any] | None = None,
@@ -426,8 +427,8 @@ def synthesize(
             method (:data:`COVERAGE_METHODS`: ``"boxes"`` needs ``method="boxes"``, ``"cells"``
             ``method="dyadic"``, ``"balls"`` takes either).
         progress: show a progress bar (tqdm; also off when stderr is not a terminal).
-        strategy, cell_order, max_splits, max_failed_splits: how start points are chosen
-            (:data:`STRATEGIES`, the package docstring and :class:`SynthesisConfig`).
+        strategy, cell_order, max_splits, max_failed_splits, flush: how start points are
+            chosen (:data:`STRATEGIES`, the package docstring and :class:`SynthesisConfig`).
         checkpoint: ``checkpoint(controller, report)``, called with the run so far (see above).
         checkpoint_every: s between checkpoints (at least).
         resume: ``(controller, report)`` of a stopped run to continue (see above).
@@ -458,7 +459,7 @@ def synthesize(
             samples_per_period=samples_per_period, estimate_samples=estimate_samples,
             estimate_every=estimate_every, final_estimate_samples=final_estimate_samples,
             progress=progress, strategy=strategy, cell_order=cell_order, max_splits=max_splits,
-            max_failed_splits=max_failed_splits, checkpoint_every=checkpoint_every,
+            max_failed_splits=max_failed_splits, flush=flush, checkpoint_every=checkpoint_every,
             handle_signals=handle_signals, refine=refine, refine_candidates=refine_candidates,
         )  # fmt: skip
     elif not isinstance(config, SynthesisConfig):

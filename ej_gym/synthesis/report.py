@@ -122,6 +122,7 @@ def run_settings(
         "cell_order": config.cell_order if cells else None,
         "max_splits": config.max_splits if cells else None,
         "max_failed_splits": config.max_failed_splits if cells or boxes else None,
+        "flush": config.flush if boxes else None,
         "refine": {"max_candidates": config.refine_candidates} if config.refine else None,
     }
 

@@ -27,6 +27,7 @@ RESUME_KEYS: tuple[str, ...] = (
     "cell_order",
     "max_splits",
     "max_failed_splits",
+    "flush",
     "refine",
 )
 """The settings a resumed run must share with the run it continues (the budgets and the target
@@ -51,7 +52,9 @@ class Replay:
         data = report.to_dict() if isinstance(report, SynthesisReport) else report
         if not isinstance(ctrl, CertifiedController) or not isinstance(data, dict):
             raise ValueError("synthesize: resume must be (CertifiedController, report)")
-        old = data.get("settings", {})
+        old = dict(data.get("settings", {}))
+        if "flush" not in old and old.get("strategy") == "boxes":
+            old["flush"] = 0.0  # recorded before the setting existed: start points at centres
         for key in RESUME_KEYS:
             if to_plain(old.get(key)) != to_plain(settings.get(key)):
                 raise ValueError(

@@ -4,8 +4,8 @@ its coverage after a demonstration.
 - ``"boxes"``: the uncovered boxes of the exact box coverage with the most uncredited volume
   (:meth:`~ej_gym.box_coverage.BoxCoverage.uncovered_ids`), each from a point for its
   :meth:`~ej_gym.box_coverage.BoxCoverage.start_region` moved towards Init's centre as far as
-  the expected certified box still holds the region (:func:`flush_start`); a box still uncovered whole after its
-  demonstration is split in two (:func:`after_box`).
+  the expected certified box still holds the region (:func:`flush_start`); a box still
+  uncovered whole after its demonstration is split in two (:func:`after_box`).
 - ``"cells"``: the centres of the largest uncertified cells of the dyadic partition
   (:func:`next_cells`); a cell its ball does not contain is split to the ball's size, a failed
   one halved (:func:`refine_cell`).

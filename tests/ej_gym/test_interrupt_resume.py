@@ -45,6 +45,20 @@ def test_resume_gives_the_single_run_result(planar3r):
     # a budget smaller than what was recorded cannot replay it
     with pytest.raises(ValueError, match="before replaying"):
         synthesize(planar3r, demo, max_demonstrations=3, resume=(part, part_report), **kw)
+    # another flush is another run; a run recorded without the setting had start points at
+    # the regions' centres, so it resumes with flush 0 and only with that
+    with pytest.raises(ValueError, match="setting 'flush' differs"):
+        synthesize(planar3r, demo, max_demonstrations=12, flush=0.5, resume=(part, part_report),
+                   **kw)  # fmt: skip
+    centre, centre_report = synthesize(planar3r, demo, max_demonstrations=5, flush=0.0, **kw)
+    assert [r.start for r in centre_report.records] != [r.start for r in part_report.records]
+    legacy = centre_report.to_dict()
+    del legacy["settings"]["flush"]
+    resumed, _ = synthesize(planar3r, demo, max_demonstrations=8, flush=0.0,
+                            resume=(centre, legacy), **kw)  # fmt: skip
+    assert resumed == synthesize(planar3r, demo, max_demonstrations=8, flush=0.0, **kw)[0]
+    with pytest.raises(ValueError, match="setting 'flush' differs"):
+        synthesize(planar3r, demo, max_demonstrations=8, resume=(centre, legacy), **kw)
 
 
 def test_checkpoints_report_the_run_so_far(planar3r):
@@ -95,6 +109,25 @@ def test_output_folders_are_protected(capsys, tmp_path):
     # --out that is a file
     code, _, err = _cli(capsys, *base, "--out", str(junk / "notes.txt"))
     assert code == 2 and "is a file" in err
+
+
+def test_flush_is_an_option_and_a_run_recorded_without_it_resumes(capsys, tmp_path):
+    base = ("synthesize", "--scenario", "planar-2r", "--demonstrator", "witness",
+            "--executor", "local", "--no-progress")  # fmt: skip
+    out = tmp_path / "run"
+    code, _, _ = _cli(capsys, *base, "--max-demos", "3", "--flush", "0", "--out", str(out))
+    report = json.loads((out / "report.json").read_text())
+    assert code == 3 and report["cli_args"]["flush"] == 0.0 and report["settings"]["flush"] == 0.0
+    code, _, err = _cli(capsys, *base, "--max-demos", "4", "--out", str(out))
+    assert code == 2 and "flush: 0.0 there, 0.85 here" in err
+    # a run recorded before the option existed (start points at the centres) resumes with 0
+    del report["cli_args"]["flush"], report["settings"]["flush"]
+    (out / "report.json").write_text(json.dumps(report))
+    code, text, _ = _cli(capsys, *base, "--max-demos", "5", "--resume", str(out))
+    assert code == 3 and "resuming the run" in text
+    assert json.loads((out / "report.json").read_text())["n_demonstrations"] == 5
+    code, _, err = _cli(capsys, *base, "--flush", "1.5", "--out", str(tmp_path / "other"))
+    assert code == 2 and "--flush" in err and "[0, 1]" in err
 
 
 def test_the_lock_keeps_two_runs_out_of_one_folder(capsys, tmp_path):

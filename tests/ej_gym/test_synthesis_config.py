@@ -124,6 +124,10 @@ BAD = [
     ("checkpoint_every", float("nan")),
     ("refine", "yes"),
     ("refine_candidates", 0),
+    ("flush", -0.1),
+    ("flush", 1.5),
+    ("flush", float("nan")),
+    ("flush", True),
 ]
 
 
