@@ -141,7 +141,7 @@ rational value and stepped down until it does not exceed it. Memory is about
 
 Dust. In many dimensions most pieces of a cut are thin slabs of negligible volume that fill the
 cap, so that the large boxes can no longer be cut. With ``dust > 0`` (default: 0 up to 12
-non-fixed Init dimensions, ``10^-7`` of Init's volume beyond) a new piece whose volume bound is
+non-fixed Init dimensions, ``3 x 10^-8`` of Init's volume beyond) a new piece whose volume bound is
 below ``dust`` is left uncovered for good: it is not stored among the uncovered boxes, its credits
 are dropped, and its volume bound is added to the dust total (the float sum ``s`` of the ``k``
 bounds of one cut as ``s (1 + 2 k u)``, rounded up, then added to the total and rounded up:
@@ -192,7 +192,7 @@ _MIN_GAINS = ((_CROSS_MAX_DIMS, 0.0), (12, 0.5), (None, 0.1))
 _BOX_MEMORY = 256 * 2**20  # default max_boxes: the uncovered boxes' arrays within this, bytes
 _MAX_CREDITS = 4  # default credits per uncovered box
 # default dust by non-fixed Init dimensions: (up to this many, dust), the last beyond
-_DUSTS = ((12, 0.0), (None, 1e-7))
+_DUSTS = ((12, 0.0), (None, 3e-8))
 _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of its box
 # the per-row arrays of the uncovered boxes, the row the last axis: bounds (D, cap), one value
 # per box (cap,), the credits' bounds (S, D, cap) and values (S, cap)
@@ -372,7 +372,7 @@ class BoxCoverage(Coverage):
             Bonferroni bound of their union (module docstring).
         dust: a new piece of a cut whose volume fraction bound is below this is left uncovered
             for good, counted in :attr:`dust_volume` (module docstring; in ``[0, 1)``, default
-            (None): 0 up to 12 non-fixed Init dimensions, else ``1e-7``).
+            (None): 0 up to 12 non-fixed Init dimensions, else ``3e-8``).
         balls: balls to add at once.
 
     Attributes:

@@ -1221,9 +1221,9 @@ def test_dust_is_left_uncovered_and_the_partition_stays_exact(presets, n, veloci
     assert cov.n_uncovered == 0
     assert cov.certified_fraction() <= 1.0 - float(exact_volume(dlo, dhi, act) / exact_volume(
         cov.low[None], cov.high[None], act))  # fmt: skip
-    # the default: none up to 12 Init dimensions, beyond that a ten-millionth of Init
+    # the default: none up to 12 Init dimensions, beyond that 3e-8 of Init
     assert Coverage(presets[10]).dust == 0.0
-    assert Coverage(with_velocity(presets[10])).dust == 1e-7
+    assert Coverage(with_velocity(presets[10])).dust == 3e-8
     for bad in (1.5, -1e-3, float("nan"), True):
         with pytest.raises(ValueError, match="dust"):
             Coverage(sc, dust=bad)
