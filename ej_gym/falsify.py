@@ -10,6 +10,7 @@ box's faces and along its corner directions (:func:`box_adversarial_search`, :fu
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -26,6 +27,7 @@ __all__ = [
     "box_boundary_check",
     "box_margins",
     "box_tightness",
+    "plant_outcomes",
     "psi_sphere",
     "tightness",
 ]
@@ -309,6 +311,84 @@ class BoxBoundaryCheck(NamedTuple):
     failures: list[tuple[int, str]]
 
 
+def plant_outcomes(
+    scenario: Scenario,
+    design: LinearDesign,
+    states: np.ndarray,
+    signals: list[np.ndarray],
+    messages: dict[str, Callable[[int, float], str]],
+    *,
+    samples_per_period: int = 8,
+    substeps: int = 2,
+    within_t_max: bool = False,
+) -> tuple[np.ndarray, list[str | None]]:
+    """Plant-mode rollouts of many start states at once, each with its own signal: RK4 on the
+    nonlinear arm under the linearizing torque (:class:`~ej_gym.simulate.PlantClosedLoop`,
+    ``samples_per_period * substeps`` steps per control period), for at most ``min(longest
+    signal, max_steps)`` periods. A state succeeds at the first sub-sample where it is in the
+    Goal with no collision at any sub-sample before (the start included); it fails at a
+    collision, a non-finite step, the end of its own signal, or when the periods run out.
+
+    Args:
+        scenario: the task.
+        design: the linear design the signals were made for.
+        states: (B, 4N) start states.
+        signals: B signals (T_b, N), each held at its last value past its end.
+        messages: the failure reasons, ``messages[kind](b, t)`` for ``kind`` in
+            ``"collision"``, ``"signal"`` (its signal ended first), ``"nonfinite"`` and
+            ``"t_max"`` (undecided at the end).
+        samples_per_period: checking sub-samples per control period.
+        substeps: RK4 steps per sub-sample.
+        within_t_max: check only the sub-samples at ``t <= t_max``.
+
+    Returns:
+        ``(succeeded (B,), reasons)``: reasons None for the states that succeeded.
+    """
+    from ej_gym.simulate import PlantClosedLoop
+
+    n = scenario.n_links
+    s = int(samples_per_period)
+    dt = scenario.control_period
+    loop = PlantClosedLoop(scenario.dynamics, design, dt / s, substeps=int(substeps))
+    count = states.shape[0]
+    lengths = np.array([v.shape[0] for v in signals])
+    periods = min(int(lengths.max()), scenario.max_steps)
+    vs = np.stack([np.concatenate([v, np.repeat(v[-1:], periods, 0)])[:periods] for v in signals])
+    succeeded = np.zeros(count, dtype=bool)
+    failed = np.zeros(count, dtype=bool)
+    reasons: list[str | None] = [None] * count
+
+    def fail(mask: np.ndarray, kind: str, t: float) -> None:
+        for b in np.flatnonzero(mask):
+            reasons[b] = messages[kind](int(b), t)
+        failed[mask] = True
+
+    def check(q: np.ndarray, t: float) -> None:
+        """Decide the undecided states at one sub-sample: a collision fails, the Goal succeeds."""
+        open_ = ~(succeeded | failed)
+        hit = open_ & scenario.in_collision(q)
+        fail(hit, "collision", t)
+        succeeded[open_ & ~hit & scenario.in_goal(q)] = True
+
+    x = states.copy()
+    check(x[:, :n], 0.0)
+    for k in range(periods):
+        fail(~(succeeded | failed) & (lengths <= k), "signal", dt * k)
+        if np.all(succeeded | failed):
+            break
+        vk = np.ascontiguousarray(vs[:, k])
+        for sub in range(s):
+            res = loop.step(x, vk)
+            ok = np.asarray(res.ok)  # (B,): a batch step
+            t = dt * (k + (sub + 1) / s)
+            fail(~ok & ~(succeeded | failed), "nonfinite", t)
+            x = np.where(ok[:, None], res.x, x)
+            if not within_t_max or t <= scenario.t_max + 1e-12:
+                check(x[:, :n], t)
+    fail(~(succeeded | failed), "t_max", dt * periods)
+    return succeeded, reasons
+
+
 def box_boundary_check(
     scenario: Scenario,
     design: LinearDesign,
@@ -337,8 +417,6 @@ def box_boundary_check(
         samples_per_period: checking sub-samples per control period.
         substeps: RK4 steps per sub-sample.
     """
-    from ej_gym.simulate import PlantClosedLoop
-
     if int(n_states) < 0:
         raise ValueError(f"box_boundary_check: n_states must be >= 0, got {n_states}")
     n = scenario.n_links
@@ -359,49 +437,16 @@ def box_boundary_check(
             u[face] = rng.choice([-1.0, 1.0])
         xi[i, :d] = balls[j].xi0[:d] + u * box * (1.0 - 1e-12)
     states = scenario.dynamics.state_from_xi(xi)
-    s = int(samples_per_period)
-    loop = PlantClosedLoop(scenario.dynamics, design, scenario.control_period / s, substeps)
-    lengths = np.array([balls[j].v.shape[0] for j in which])
-    periods = min(int(lengths.max()), scenario.max_steps)
-    vs = np.stack(
-        [np.concatenate([balls[j].v, np.repeat(balls[j].v[-1:], periods, 0)])[:periods]
-         for j in which]
+    messages = {
+        "collision": lambda b, t: f"box state collides at t = {t:.3f} s",
+        "signal": lambda b, t: "box state never in the Goal during its signal",
+        "nonfinite": lambda b, t: "box state's rollout became non-finite",
+        "t_max": lambda b, t: "box state never in the Goal up to t_max",
+    }
+    _, reasons = plant_outcomes(
+        scenario, design, states, [balls[j].v for j in which], messages,
+        samples_per_period=samples_per_period, substeps=substeps, within_t_max=True,
     )  # fmt: skip
-    succeeded = np.zeros(count, dtype=bool)
-    failed = np.zeros(count, dtype=bool)
-    reasons: list[str | None] = [None] * count
-
-    def check(q: np.ndarray, t: float) -> None:
-        open_ = ~(succeeded | failed)
-        hit = open_ & scenario.in_collision(q)
-        for b in np.flatnonzero(hit):
-            reasons[b] = f"box state collides at t = {t:.3f} s"
-        failed[hit] = True
-        succeeded[open_ & ~hit & scenario.in_goal(q)] = True
-
-    x = states.copy()
-    check(x[:, :n], 0.0)
-    for k in range(periods):
-        ended = ~(succeeded | failed) & (lengths <= k)
-        for b in np.flatnonzero(ended):
-            reasons[b] = "box state never in the Goal during its signal"
-        failed[ended] = True
-        if np.all(succeeded | failed):
-            break
-        vk = np.ascontiguousarray(vs[:, k])
-        for sub in range(s):
-            res = loop.step(x, vk)
-            ok = np.asarray(res.ok)  # (B,): a batch step
-            bad = ~ok & ~(succeeded | failed)
-            for b in np.flatnonzero(bad):
-                reasons[b] = "box state's rollout became non-finite"
-            failed[bad] = True
-            x = np.where(ok[:, None], res.x, x)
-            t = (k + (sub + 1) / s) * scenario.control_period
-            if t <= scenario.t_max + 1e-12:
-                check(x[:, :n], t)
-    for b in np.flatnonzero(~(succeeded | failed)):
-        reasons[b] = "box state never in the Goal up to t_max"
     return BoxBoundaryCheck(
         count, len(boxed), [(int(which[b]), r) for b, r in enumerate(reasons) if r is not None]
     )

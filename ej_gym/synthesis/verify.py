@@ -13,6 +13,7 @@ import numpy as np
 
 from ej_gym.controller import CertifiedController
 from ej_gym.coverage import Coverage, QuadraticForms
+from ej_gym.falsify import plant_outcomes
 
 __all__ = ["VerificationResult", "sample_covered_states", "verify_controller"]
 
@@ -121,58 +122,25 @@ def verify_controller(
     Raises:
         ValueError: an empty controller, or no ball meets Init.
     """
-    from ej_gym.simulate import PlantClosedLoop
-
     t_start = time.perf_counter()
     if len(controller) == 0:
         raise ValueError("verify_controller: the controller has no balls")
     scen, design = controller.scenario, controller.design
-    n = scen.n_links
-    s = int(samples_per_period)
     states, _, sampled = sample_covered_states(controller, int(n_samples), seed)
     chosen = np.asarray(controller.select(states), dtype=np.int64).reshape(-1)
     chosen = np.where(chosen < 0, sampled, chosen)
-    dt = scen.control_period
-    loop = PlantClosedLoop(scen.dynamics, design, dt / s, substeps=int(substeps))
-    m = states.shape[0]
-    signals = [controller.balls[int(j)].v for j in chosen]
-    lengths = np.array([v.shape[0] for v in signals])
-    periods = min(int(lengths.max()), scen.max_steps)
-    vs = np.stack([np.concatenate([v, np.repeat(v[-1:], periods - v.shape[0], 0)])
-                   if v.shape[0] < periods else v[:periods] for v in signals])  # fmt: skip
-    succeeded = np.zeros(m, dtype=bool)
-    failed = np.zeros(m, dtype=bool)
-    reasons: list[str | None] = [None] * m
-
-    def check(q: np.ndarray, t: float) -> None:
-        """Decide the undecided states at one sub-sample: a collision fails, the Goal succeeds."""
-        open_ = ~(succeeded | failed)
-        hit = open_ & scen.in_collision(q)
-        for b in np.flatnonzero(hit):
-            reasons[b] = f"collision at t = {t:.3f} s (ball {int(chosen[b])})"
-        failed[hit] = True
-        succeeded[open_ & ~hit & scen.in_goal(q)] = True
-
-    x = states.copy()
-    check(x[:, :n], 0.0)
-    for k in range(periods):
-        if np.all(succeeded | failed):
-            break
-        ended = ~(succeeded | failed) & (lengths <= k)
-        for b in np.flatnonzero(ended):
-            reasons[b] = f"never in the Goal during its signal (ball {int(chosen[b])})"
-        failed[ended] = True
-        vk = np.ascontiguousarray(vs[:, k])
-        for sub in range(s):
-            res = loop.step(x, vk)
-            bad = ~np.asarray(res.ok) & ~(succeeded | failed)
-            for b in np.flatnonzero(bad):
-                reasons[b] = "the plant-mode integration failed (non-finite state)"
-            failed[bad] = True
-            x = np.where(np.asarray(res.ok)[:, None], res.x, x)
-            check(x[:, :n], dt * (k + (sub + 1) / s))
-    for b in np.flatnonzero(~(succeeded | failed)):
-        reasons[b] = f"never in the Goal by t_max = {scen.t_max} s (ball {int(chosen[b])})"
+    messages = {
+        "collision": lambda b, t: f"collision at t = {t:.3f} s (ball {int(chosen[b])})",
+        "signal": lambda b, t: f"never in the Goal during its signal (ball {int(chosen[b])})",
+        "nonfinite": lambda b, t: "the plant-mode integration failed (non-finite state)",
+        "t_max": lambda b, t: (
+            f"never in the Goal by t_max = {scen.t_max} s (ball {int(chosen[b])})"
+        ),
+    }
+    succeeded, reasons = plant_outcomes(
+        scen, design, states, [controller.balls[int(j)].v for j in chosen], messages,
+        samples_per_period=samples_per_period, substeps=substeps,
+    )  # fmt: skip
     return VerificationResult(
         n_samples=int(states.shape[0]),
         n_succeeded=int(succeeded.sum()),
