@@ -706,28 +706,32 @@ class BoxCoverage(Coverage):
         if plo:
             new_lo, new_hi = np.concatenate(plo, axis=1), np.concatenate(phi, axis=1)
             src = rows[np.concatenate(parent)]
+            new_vol = self._volumes(new_lo, new_hi)
             if self.dust > 0.0:
-                small = self._volumes(new_lo, new_hi) < self.dust
+                small = new_vol < self.dust
                 if small.any():
-                    self._add_dust(new_lo[:, small], new_hi[:, small])
-                    new_lo, new_hi, src = new_lo[:, ~small], new_hi[:, ~small], src[~small]
+                    self._add_dust(new_lo[:, small], new_hi[:, small], new_vol[small])
+                    big = ~small
+                    new_lo, new_hi, src = new_lo[:, big], new_hi[:, big], src[big]
+                    new_vol = new_vol[big]
         else:
             new_lo = new_hi = np.zeros((self.dims, 0))
             src = np.zeros(0, dtype=np.int64)
+            new_vol = np.zeros(0)
         moves = self._replace(
-            rows, new_lo, new_hi, self._utag[src], self._inherited(src, new_lo, new_hi)
+            rows, new_lo, new_hi, self._utag[src], self._inherited(src, new_lo, new_hi), new_vol
         )[1]
         if cand is not None:
             cand = _renumber(cand, moves)
         return k, cand
 
-    def _add_dust(self, lo: np.ndarray, hi: np.ndarray) -> None:
-        """Leave the new boxes ``lo``, ``hi`` (D, k) uncovered for good: the bound of their volume
+    def _add_dust(self, lo: np.ndarray, hi: np.ndarray, v: np.ndarray) -> None:
+        """Leave the new boxes ``lo``, ``hi`` (D, k), of volume fraction bounds ``v``
+        (:meth:`_volumes`), uncovered for good: the bound of their volume
         fraction is added to :attr:`dust_volume` (the float sum of the ``k`` bounds times
         ``1 + 2 k u``, rounded up, then added to the total and rounded up: module docstring) and
         their credits are dropped; they are recorded for tests and plots up to ``max_pieces``."""
         k = lo.shape[1]
-        v = self._volumes(lo, hi)
         s = float(_up(float(np.sum(v)) * float(_up(1.0 + 2.0 * k * _U))))
         self._dust_total = float(_up(self._dust_total + s))
         self._n_dust += k
@@ -889,18 +893,21 @@ class BoxCoverage(Coverage):
         new_hi: np.ndarray,
         new_tag: np.ndarray,
         credit: tuple[np.ndarray, ...] | None = None,
+        vol: np.ndarray | None = None,
     ) -> tuple[np.ndarray, tuple[Any, ...]]:
         """Replace the uncovered boxes ``rows`` by the new boxes (D, P) with their tags and
         credits (``(lo, hi, ball, kind, has)``: lo, hi (S, D, P) inside each new box, ``ball``,
-        ``kind``, ``has`` (S, P), ``has`` False for an empty slot; None: none); returns their
-        ids and the row moves
+        ``kind``, ``has`` (S, P), ``has`` False for an empty slot; None: none) and, when already
+        computed, their volume bounds ``vol`` (P,) (:meth:`_volumes`); returns their ids and the
+        row moves
         ``(rows, dst, src, holes, new_count)``: the new boxes went to ``dst``, the box at
         ``src[i]`` moved to ``holes[i]``, the rows from ``new_count`` on are gone."""
         rows = np.sort(rows)  # the p lowest rows stay below the new count
         p, k = new_lo.shape[1], rows.size
         ids = np.arange(self._next_id, self._next_id + p, dtype=np.int64)
         self._next_id += p
-        vol = self._volumes(new_lo, new_hi)
+        if vol is None:
+            vol = self._volumes(new_lo, new_hi)
         slots = self.max_credits
         if credit is None:
             klo = khi = np.broadcast_to(new_lo, (slots, *new_lo.shape))
