@@ -154,6 +154,27 @@ and plots up to ``max_pieces`` boxes (:meth:`BoxCoverage.dust_boxes`,
 ``max_pieces`` (default ``2 x 10^5``); beyond it they are no longer recorded (the uncovered boxes,
 the credits and the fraction are unaffected; ``report()["pieces_complete"]`` says so).
 
+Deep counts. Once the cap binds, the boxes left whole hold most of the volume not yet proven
+covered, though the union of the many certified boxes that meet each one covers far more of it
+than its few credits prove (at 20 links about 0.89 of their volume against 0.75 credited). With
+``deep_boxes > 0`` (default: 0 up to 12 non-fixed Init dimensions, 8192 beyond), after each ball,
+once the uncovered boxes fill 0.9 of the cap, up to ``deep_per_add`` (default 4) boxes are
+*deep-counted*: :func:`~ej_gym.box_union.covered_lower_bound` of the box against every certified
+box subtracted so far (best-first guillotine within the box, at most ``deep_nodes`` nodes cut,
+default 300: a rigorous lower bound of its covered volume fraction, proven in that module). The
+boxes counted are those with the most volume not yet proven covered: among the deep-counted
+boxes that a certified box met since their last count, and, while fewer than ``deep_boxes`` are
+deep-counted, the others. A box deep-counted the first time takes the larger of its count and its
+credits' bound (the float sum ``c`` of its credits times ``1 - 2 S u``, rounded down, less its
+stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger of
+the old and the new count (the union of the certified boxes only grows, so each holds). A
+deep-counted box is never cut, credited or split again: it stays one uncovered box of the
+partition, and the certified boxes that meet it are only taken into its next count. Its start
+region is the largest part of it the count found outside every certified box. The fraction is
+``1 - unc - dust + cred - over + deep``, with ``deep`` the float sum ``e`` of the ``M`` boxes'
+counts (0 for the others) times ``1 - 2 M u``, rounded down, checked against the exact rational
+value and stepped down as above.
+
 Cost. One :meth:`BoxCoverage.add` makes one ``O(M)`` filtering pass, for the hull of the
 ball's boxes; each box is then tested against those candidates only (renumbered through the
 cuts: the pieces of a cut box join them, a box moved to fill a hole keeps its candidacy), plus
@@ -171,6 +192,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from ej_gym.box_union import covered_lower_bound
 from ej_gym.certify import CertifiedBall
 from ej_gym.coverage import CONTAINMENT_MARGIN, Coverage, QuadraticForms, box_on_slice
 from ej_gym.linear import LinearDesign
@@ -193,11 +215,17 @@ _BOX_MEMORY = 256 * 2**20  # default max_boxes: the uncovered boxes' arrays with
 _MAX_CREDITS = 4  # default credits per uncovered box
 # default dust by non-fixed Init dimensions: (up to this many, dust), the last beyond
 _DUSTS = ((12, 0.0), (None, 3e-8))
+# default deep_boxes by non-fixed Init dimensions: (up to this many, deep_boxes), the last beyond
+_DEEP_BOXES = ((12, 0), (None, 8192))
+_DEEP_NODES = 300  # default deep_nodes: nodes cut per deep count
+_DEEP_PER_ADD = 4  # default deep_per_add: deep counts after each ball
+_DEEP_SHARE = 1e-4  # slabs below this share of the counted box are left uncounted
+_DEEP_FILL = 0.9  # new boxes are deep-counted once the uncovered boxes fill this share of the cap
 _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of its box
 # the per-row arrays of the uncovered boxes, the row the last axis: bounds (D, cap), one value
 # per box (cap,), the credits' bounds (S, D, cap) and values (S, cap)
 _ROWS: tuple[str, ...] = ("_ulo", "_uhi", "_uvol", "_uid", "_utag")
-_ROWS += ("_klo", "_khi", "_kvol", "_kball", "_kkind", "_kover")
+_ROWS += ("_klo", "_khi", "_kvol", "_kball", "_kkind", "_kover", "_udeep", "_ufrozen", "_udirty")
 
 
 def _up(x: np.ndarray | float) -> Any:
@@ -373,12 +401,16 @@ class BoxCoverage(Coverage):
         dust: a new piece of a cut whose volume fraction bound is below this is left uncovered
             for good, counted in :attr:`dust_volume` (module docstring; in ``[0, 1)``, default
             (None): 0 up to 12 non-fixed Init dimensions, else ``3e-8``).
+        deep_boxes: most deep-counted boxes (module docstring; >= 0, 0: none; default (None):
+            0 up to 12 non-fixed Init dimensions, else 8192).
+        deep_nodes: nodes cut per deep count (>= 1; default 300).
+        deep_per_add: deep counts after each ball (>= 0; default 4).
         balls: balls to add at once.
 
     Attributes:
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.Coverage`.
-        max_boxes, max_pieces, single_cross, min_gain, max_credits, dust: as given (defaults
-            resolved).
+        max_boxes, max_pieces, single_cross, min_gain, max_credits, dust, deep_boxes,
+            deep_nodes, deep_per_add: as given (defaults resolved).
     """
 
     method = "boxes"
@@ -395,6 +427,9 @@ class BoxCoverage(Coverage):
         min_gain: float | None = None,
         max_credits: int = _MAX_CREDITS,
         dust: float | None = None,
+        deep_boxes: int | None = None,
+        deep_nodes: int = _DEEP_NODES,
+        deep_per_add: int = _DEEP_PER_ADD,
         balls: Any = (),
     ) -> None:
         self._init_common(scenario, design, method)
@@ -423,9 +458,14 @@ class BoxCoverage(Coverage):
         self._n_dust_recorded = 0
         self._dust_complete = True
         self._n_skipped = 0
+        if deep_boxes is None:
+            deep_boxes = next(g for dims, g in _DEEP_BOXES if dims is None or n_active <= dims)
         checks: tuple[tuple[str, Any, int], ...] = (
             ("max_pieces", max_pieces, 0),
             ("max_credits", max_credits, 1),
+            ("deep_boxes", deep_boxes, 0),
+            ("deep_nodes", deep_nodes, 1),
+            ("deep_per_add", deep_per_add, 0),
         )
         if max_boxes is not None:
             checks = (("max_boxes", max_boxes, 1), *checks)
@@ -438,6 +478,9 @@ class BoxCoverage(Coverage):
         self.max_boxes = int(max_boxes)
         self.max_pieces = int(max_pieces)
         self.max_credits = int(max_credits)
+        self.deep_boxes = int(deep_boxes)
+        self.deep_nodes = int(deep_nodes)
+        self.deep_per_add = int(deep_per_add)
         self._nact = int(self._active.sum())
         # lower bounds of Init's widths (distinct floats differ by at least 2^-1074)
         self._wlow = np.where(self._active, np.maximum(_down(self._width), _TINY), 1.0)
@@ -458,6 +501,19 @@ class BoxCoverage(Coverage):
         self._kball = np.full((k, cap), -1, dtype=np.int32)
         self._kkind = np.full((k, cap), -1, dtype=np.int8)
         self._kover = np.zeros(cap)
+        # deep counts: a lower bound of each deep-counted box's covered volume fraction (0: not
+        # deep-counted; such a box is never cut or credited again), and whether a certified box
+        # met it since its last count
+        self._udeep = np.zeros(cap)
+        self._ufrozen = np.zeros(cap, dtype=bool)
+        self._udirty = np.zeros(cap, dtype=bool)
+        self._n_deep = 0  # deep-counted boxes
+        self._n_deep_counts = 0
+        self._deep_leaf: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id: uncovered part
+        # every certified box subtracted, by row (grown like the uncovered boxes)
+        self._clo = np.zeros((64, self.dims))
+        self._chi = np.zeros((64, self.dims))
+        self._nc = 0
         self._ulo[:, 0], self._uhi[:, 0] = self.low, self.high
         self._uvol[0] = self._volumes(self.low[:, None], self.high[:, None])[0]
         self._nu = 1
@@ -544,8 +600,17 @@ class BoxCoverage(Coverage):
                 o = float(np.sum(self._kover[:m]))
                 over = float(_up(o * float(_up(1.0 + 2.0 * m * _U)))) if o > 0.0 else 0.0
                 dust = self._dust_total
-                f = ((1.0 - unc) - dust) + (cred - over)
-                exact = 1 - Fraction(unc) - Fraction(dust) + Fraction(cred) - Fraction(over)
+                e = float(np.sum(self._udeep[:m]))
+                deep = max(0.0, float(_down(e * float(_down(1.0 - 2.0 * m * _U)))))
+                f = ((1.0 - unc) - dust) + (cred - over) + deep
+                exact = (
+                    1
+                    - Fraction(unc)
+                    - Fraction(dust)
+                    + Fraction(cred)
+                    - Fraction(over)
+                    + Fraction(deep)
+                )
                 while Fraction(f) > exact:
                     f = math.nextafter(f, -math.inf)
                 # the covered set only grows: an earlier bound stays a bound (a split, a cut or
@@ -588,6 +653,7 @@ class BoxCoverage(Coverage):
             if cand is not None and 4 * cand.size > self._nu:
                 cand = None  # most boxes are candidates: plain passes are cheaper
             _, cand = self._subtract(lo, hi, b, kind, cand)
+        self._deepen(self.deep_per_add)
 
     def _order_for(self, clo: np.ndarray, chi: np.ndarray) -> np.ndarray:
         """The non-fixed dimensions, the narrowest of ``[clo, chi]`` relative to Init first."""
@@ -653,10 +719,18 @@ class BoxCoverage(Coverage):
             return 0, cand  # zero volume
         if cand is not None and cand.size == 0:
             return 0, cand
+        self._record_certified(clo, chi)
         order = self._order_for(clo, chi)
         rows = self._overlapping(clo, chi, order, cand)
         if rows.size == 0:
             return 0, cand
+        if self._n_deep:
+            deep = self._ufrozen[rows]
+            if deep.any():  # counted again later, with this box among the certified ones
+                self._udirty[rows[deep]] = True
+                rows = rows[~deep]
+                if rows.size == 0:
+                    return 0, cand
         ulo, uhi = self._ulo[:, rows], self._uhi[:, rows]
         below = ulo[order] < clo[order, None]  # (D', K): a piece below C in that dimension
         above = uhi[order] > chi[order, None]
@@ -741,6 +815,98 @@ class BoxCoverage(Coverage):
             else:
                 self._dust_boxes.append((lo.T.copy(), hi.T.copy()))
                 self._n_dust_recorded += k
+
+    def _record_certified(self, clo: np.ndarray, chi: np.ndarray) -> None:
+        if self._nc == self._clo.shape[0]:
+            self._clo = np.concatenate([self._clo, np.zeros_like(self._clo)])
+            self._chi = np.concatenate([self._chi, np.zeros_like(self._chi)])
+        self._clo[self._nc], self._chi[self._nc] = clo, chi
+        self._nc += 1
+
+    def _credit_bounds(self, rows: np.ndarray) -> np.ndarray:
+        """Lower bounds (R,) of the volume fractions the credits of ``rows`` prove covered: per
+        box the float sum ``c`` of its ``S`` stored credits times ``1 - 2 S u``, rounded down,
+        less its stored pair bound, rounded down, and at least 0 (module docstring)."""
+        c = self._kvol[:, rows].sum(axis=0)
+        c = _down(c * float(_down(1.0 - 2.0 * self.max_credits * _U)))
+        return np.maximum(_down(c - self._kover[rows]), 0.0)
+
+    def _deep_count(self, row: int) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """:func:`~ej_gym.box_union.covered_lower_bound` of uncovered box ``row`` against every
+        certified box subtracted so far: ``(bound, leaf_lo, leaf_hi, leaf_vol)``."""
+        lo, hi = self._ulo[:, row], self._uhi[:, row]
+        clo, chi = self._clo[: self._nc], self._chi[: self._nc]
+        act = self._active
+        meets = np.all(np.where(act, (clo < hi) & (chi > lo), (clo <= lo) & (chi >= hi)), axis=1)
+        bound, leaf_lo, leaf_hi, leaf_vol, _, _, _, _ = covered_lower_bound(
+            lo.copy(), hi.copy(), clo[meets], chi[meets], act, self._width, self._whigh,
+            self.deep_nodes, _DEEP_SHARE, False,
+        )  # fmt: skip
+        self._n_deep_counts += 1
+        return float(bound), leaf_lo, leaf_hi, float(leaf_vol)
+
+    def _deepen(self, k: int) -> None:
+        """Deep-count up to ``k`` uncovered boxes, those with the most volume not yet proven
+        covered first among the deep-counted boxes a certified box met since their last count
+        and, while fewer than ``deep_boxes`` are deep-counted, the boxes not yet deep-counted
+        (a policy). A box deep-counted the first time keeps the larger of its deep count and its
+        credits' bound as its bound and drops its credits; a box counted again keeps the larger
+        of its old and new counts (the union of the certified boxes only grows, so both hold)."""
+        m = self._nu
+        if k <= 0 or self.deep_boxes == 0 or m == 0 or self._nact == 0:
+            return
+        deep = self._ufrozen[:m]
+        # new boxes only once the cap binds: before, subtractions count everything exactly
+        open_ = self._n_deep < self.deep_boxes and m >= _DEEP_FILL * self.max_boxes
+        left = self._uvol[:m] - np.where(
+            deep, self._udeep[:m], self._kvol[:, :m].sum(axis=0) - self._kover[:m]
+        )
+        left = np.where((deep & self._udirty[:m]) | (~deep & open_), left, -np.inf)
+        if k < m:
+            rows = np.argpartition(-left, k - 1)[:k]
+        else:
+            rows = np.arange(m)
+        rows = rows[np.argsort(-left[rows], kind="stable")]
+        rows = rows[left[rows] > 0.0]
+        for r in rows:
+            r = int(r)
+            bound, leaf_lo, leaf_hi, leaf_vol = self._deep_count(r)
+            box_id = int(self._uid[r])
+            if self._ufrozen[r]:
+                self._udeep[r] = max(self._udeep[r], bound)
+            else:
+                if self._n_deep >= self.deep_boxes:
+                    continue
+                self._udeep[r] = max(bound, float(self._credit_bounds(np.array([r]))[0]))
+                self._ufrozen[r] = True
+                self._kvol[:, r] = 0.0
+                self._kover[r] = 0.0
+                self._kball[:, r] = -1
+                self._kkind[:, r] = -1
+                self._n_deep += 1
+            self._udirty[r] = False
+            if leaf_vol > 0.0:
+                self._deep_leaf[box_id] = (leaf_lo, leaf_hi)
+            else:
+                self._deep_leaf.pop(box_id, None)
+            self._fraction = None
+
+    def deep_counts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The deep-counted uncovered boxes: lows and highs (K, D), the lower bound of each
+        one's covered volume fraction of Init (K,), and their ids (K,)."""
+        rows = np.flatnonzero(self._ufrozen[: self._nu])
+        return (
+            self._ulo[:, rows].T.copy(),
+            self._uhi[:, rows].T.copy(),
+            self._udeep[rows].copy(),
+            self._uid[rows].copy(),
+        )
+
+    def deepen(self, k: int | None = None) -> None:
+        """Deep-count up to ``k`` more uncovered boxes now (default ``deep_boxes``), as
+        :meth:`add` does with ``deep_per_add`` after each ball (see the module docstring); for
+        example once at the end of a synthesis."""
+        self._deepen(self.deep_boxes if k is None else int(k))
 
     def _credit(
         self,
@@ -966,7 +1132,7 @@ class BoxCoverage(Coverage):
     def _largest(self, k: int | None, skip_negative: bool) -> np.ndarray:
         m = self._nu
         # what is not credited (a policy number)
-        vol = self._uvol[:m] - (self._kvol[:, :m].sum(axis=0) - self._kover[:m])
+        vol = self._uvol[:m] - (self._kvol[:, :m].sum(axis=0) - self._kover[:m]) - self._udeep[:m]
         if skip_negative:
             vol = np.where(self._utag[:m] >= 0, vol, -np.inf)  # given up: last, then dropped
         rows = np.arange(m)
@@ -1088,6 +1254,9 @@ class BoxCoverage(Coverage):
         first; the box when every candidate is credited (a policy, not part of a claim)."""
         r = self._row(box_id)
         lo, hi = self._ulo[:, r].copy(), self._uhi[:, r].copy()
+        if self._ufrozen[r]:
+            leaf = self._deep_leaf.get(box_id)
+            return (leaf[0].copy(), leaf[1].copy()) if leaf is not None else (lo, hi)
         centre = 0.5 * (lo + hi)
         present = np.flatnonzero(self._kvol[:, r] > 0.0)
         if present.size == 0:
@@ -1133,7 +1302,7 @@ class BoxCoverage(Coverage):
         inherit its tag. Returns their ids, or ``()`` when no side can be split (too narrow) or
         the uncovered boxes are at ``max_boxes``."""
         r = self._row(box_id)
-        if self._nu >= self.max_boxes:
+        if self._nu >= self.max_boxes or self._ufrozen[r]:
             return ()
         lo, hi = self._ulo[:, r].copy(), self._uhi[:, r].copy()
         norm = np.where(self._active, (hi - lo) / np.where(self._active, self._width, 1.0), -1.0)
@@ -1213,6 +1382,8 @@ class BoxCoverage(Coverage):
             setattr(out, name, getattr(self, name).copy())
         out._pieces = list(self._pieces)
         out._dust_boxes = list(self._dust_boxes)
+        out._deep_leaf = dict(self._deep_leaf)
+        out._clo, out._chi = self._clo.copy(), self._chi.copy()
         return out
 
     def _uncovered_weighted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1236,6 +1407,10 @@ class BoxCoverage(Coverage):
             "n_dust_boxes": self._n_dust,
             "dust_volume": self._dust_total,
             "dust_complete": self._dust_complete,
+            "deep_boxes": self.deep_boxes,
+            "n_deep_boxes": self._n_deep,
+            "n_deep_counts": self._n_deep_counts,
+            "deep_volume": float(np.sum(self._udeep[: self._nu])),
         }
 
 

@@ -173,6 +173,11 @@ class TrainingConfig:
         init_model: start from this saved model (same algorithm; e.g. the shipped policy, to
             fine-tune it with RL) instead of a fresh one; ``net_arch`` and ``log_std_init`` are
             then the file's.
+        action_noise: SAC and TD3 only: standard deviation of the Gaussian exploration noise
+            added to the policy's action in the normalised action space (SB3's
+            ``NormalActionNoise``, the same for every env; 0: none). None (the default): 0.1 for
+            TD3, whose deterministic actor explores only through it, and none for SAC, which
+            explores through its own stochastic policy.
         vf_warmup_steps: PPO only: the updates after the rollouts that end within the first
             ``vf_warmup_steps`` RL steps train the value function alone, the policy's parameters
             frozen (:class:`ValueWarmup`; 0: none). For fine-tuning a model whose value net
@@ -203,6 +208,7 @@ class TrainingConfig:
     joint_velocity: dict[str, float] | None = None
     init_model: str | None = None
     vf_warmup_steps: int = 0
+    action_noise: float | None = None
     reproduce: str = ""
 
     def __post_init__(self) -> None:
@@ -243,6 +249,21 @@ class TrainingConfig:
                 isinstance(value, int | float) and math.isfinite(value) and value > 0
             ):
                 raise ValueError(f"algo_kwargs.{key}: must be a positive number, got {value!r}")
+        if self.action_noise is not None:
+            if self.algorithm == "ppo":
+                raise ValueError(
+                    "action_noise: SAC and TD3 only (PPO explores through log_std_init)"
+                )
+            value = self.action_noise
+            if isinstance(value, bool) or not (
+                isinstance(value, int | float) and math.isfinite(value) and value >= 0
+            ):
+                raise ValueError(f"action_noise: must be a number >= 0, got {value!r}")
+        if "action_noise" in self.algo_kwargs:
+            raise ValueError(
+                "algo_kwargs.action_noise: give the noise's standard deviation as the "
+                "action_noise field"
+            )
         if self.vec_env not in _VEC_ENVS:
             raise ValueError(f"vec_env: must be one of {_VEC_ENVS}, got {self.vec_env!r}")
         if not math.isfinite(self.log_std_init):
@@ -410,6 +431,14 @@ def make_model(config: TrainingConfig, env: Any, tensorboard_log: str | None = N
         policy_kwargs = {"net_arch": net}
         cls = SAC if config.algorithm == "sac" else TD3
         kwargs.setdefault("buffer_size", 100_000)  # SB3's 1e6 would hold ~300 MB of transitions
+        sigma = config.action_noise
+        if sigma is None:
+            sigma = 0.1 if config.algorithm == "td3" else 0.0
+        if sigma > 0.0:
+            from stable_baselines3.common.noise import NormalActionNoise
+
+            shape = env.action_space.shape
+            kwargs["action_noise"] = NormalActionNoise(np.zeros(shape), np.full(shape, sigma))
     policy_kwargs.update(kwargs.pop("policy_kwargs", {}))
     return cls(
         "MlpPolicy",

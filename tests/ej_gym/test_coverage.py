@@ -345,7 +345,18 @@ def test_report_names_never_mix(planar, method):
     assert rep["method"] == method
     assert rep["certified_fraction"] == cov.certified_fraction()
     assert rep["estimated_ci"][0] <= rep["estimated_fraction"] <= rep["estimated_ci"][1]
-    names = ("certified", "estimated", "n_", "init", "method", "max_", "min_", "pieces", "dust")
+    names = (
+        "certified",
+        "estimated",
+        "n_",
+        "init",
+        "method",
+        "max_",
+        "min_",
+        "pieces",
+        "dust",
+        "deep",
+    )
     assert all(k.startswith(names) for k in rep)
     est = cov.estimated_fraction(3000, rng=1)
     assert rep["estimated_fraction"] == est.fraction
@@ -756,6 +767,10 @@ def assert_partition(cov, pairs=None):
     uncovered = exact_volume(ulo, uhi, active) + dust
     exact = 1 - (uncovered - union) / init_vol
     bound = 1 - (uncovered - bonferroni) / init_vol
+    if hasattr(cov, "deep_counts"):  # a deep-counted box: at most all of it, at least its count
+        klo, khi, counts, _ = cov.deep_counts()
+        exact += exact_volume(klo, khi, active) / init_vol if len(klo) else 0
+        bound += sum((Fraction(c) for c in counts), Fraction(0))
     f = cov.certified_fraction()
     assert Fraction(f) <= exact
     assert float(bound) - f <= 1e-9 * max(float(1 - bound), 1e-300) + 1e-15
@@ -1227,6 +1242,55 @@ def test_dust_is_left_uncovered_and_the_partition_stays_exact(presets, n, veloci
     for bad in (1.5, -1e-3, float("nan"), True):
         with pytest.raises(ValueError, match="dust"):
             Coverage(sc, dust=bad)
+
+
+@pytest.mark.parametrize("velocity", [False, True], ids=["rest", "velocity"])
+def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, velocity):
+    """Once the cap binds, the boxes with the most volume not proven covered are deep-counted
+    (:func:`~ej_gym.box_union.covered_lower_bound` against every certified box): the partition
+    stays exact, a Monte Carlo of each deep-counted box finds no less covered than its count, the
+    count only grows, such a box is never cut again, and its start region meets no certified
+    box."""
+    sc = with_velocity(presets[5]) if velocity else presets[5]
+    cov = Coverage(sc, max_boxes=300, min_gain=0.0, deep_boxes=30, deep_per_add=3)
+    plain = Coverage(sc, max_boxes=300, min_gain=0.0, deep_boxes=0)
+    assert cov.deep_boxes == 30 and plain.deep_boxes == 0
+    balls = boxed_balls(sc, 40, rng=21 + velocity)
+    counts: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
+    for ball in balls:
+        cov.add(ball)
+        plain.add(ball)
+        klo, khi, count, ids = cov.deep_counts()
+        for lo, hi, c, i in zip(klo, khi, count, ids, strict=True):
+            if int(i) in counts:  # never cut, and its count never falls
+                lo0, hi0, c0 = counts[int(i)]
+                assert np.array_equal(lo, lo0) and np.array_equal(hi, hi0) and c >= c0
+            counts[int(i)] = (lo, hi, float(c))
+    rep = cov.report(10)
+    assert rep["n_deep_boxes"] == len(counts) > 0 and rep["n_deep_counts"] >= len(counts)
+    assert cov.certified_fraction() >= plain.certified_fraction()
+    assert_partition(cov)
+    assert_pieces_certified(cov)
+    assert_monte_carlo(cov)
+    act = cov.high > cov.low
+    gen = np.random.default_rng(5)
+    klo, khi, count, ids = cov.deep_counts()
+    for lo, hi, c, i in zip(klo, khi, count, ids, strict=True):
+        vol = float(np.prod((hi - lo)[act] / (cov.high - cov.low)[act]))
+        assert 0.0 <= c <= vol * (1 + 1e-12)
+        pts = lo + (hi - lo) * gen.random((400, cov.dims))
+        share = c / vol
+        hit = cov.contains(pts).mean()
+        assert hit >= share - 4 * np.sqrt(max(share * (1 - share), 1e-3) / 400)
+        a, b = cov.start_region(int(i))
+        assert np.all(a >= lo) and np.all(b <= hi)
+        assert cov.split_box(int(i)) == ()
+    # the defaults: none up to 12 Init dimensions, beyond that 8192; bad values refused
+    assert Coverage(presets[10]).deep_boxes == 0
+    assert Coverage(with_velocity(presets[10])).deep_boxes == 8192
+    for name, bad in (("deep_boxes", -1), ("deep_nodes", 0), ("deep_per_add", 1.5)):
+        with pytest.raises(ValueError, match=name):
+            Coverage(sc, **{name: bad})
 
 
 class _Record:

@@ -122,6 +122,36 @@ def test_scratch_hyperparameters_load_and_name_the_command():
     assert "ej-gym train --config planners/hyperparams/paper-5r-scratch.toml" in config.reproduce
 
 
+def test_td3_hyperparameters_and_exploration_noise():
+    """The TD3 file loads; TD3 explores with Gaussian noise of 0.1 by default, SAC with none
+    unless asked, and the noise is refused for PPO, negative, or given as an algorithm keyword."""
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    config = load_config(ROOT / "planners" / "hyperparams" / "paper-5r-td3-scratch.toml")
+    assert config.algorithm == "td3" and config.imitation is None and config.action_noise == 0.1
+    assert "ej-gym train --config planners/hyperparams/paper-5r-td3-scratch.toml" in (
+        config.reproduce
+    )
+    small = {"scenario": "planar-2r", "n_envs": 1, "net_arch": (8,)}
+    td3 = make_model(TrainingConfig(algorithm="td3", **small), make_train_env(
+        TrainingConfig(algorithm="td3", **small)))  # fmt: skip
+    assert isinstance(td3.action_noise, NormalActionNoise)
+    np.testing.assert_array_equal(td3.action_noise._sigma, np.full(2, 0.1))
+    sac_config = TrainingConfig(algorithm="sac", **small)
+    assert make_model(sac_config, make_train_env(sac_config)).action_noise is None
+    noisy = TrainingConfig(algorithm="sac", action_noise=0.3, **small)
+    sac = make_model(noisy, make_train_env(noisy))
+    np.testing.assert_array_equal(sac.action_noise._sigma, np.full(2, 0.3))
+    quiet = TrainingConfig(algorithm="td3", action_noise=0.0, **small)
+    assert make_model(quiet, make_train_env(quiet)).action_noise is None
+    for kwargs in ({"algorithm": "ppo", "action_noise": 0.1},
+                   {"algorithm": "td3", "action_noise": -0.1},
+                   {"algorithm": "td3", "action_noise": float("nan")},
+                   {"algorithm": "td3", "algo_kwargs": {"action_noise": 0.1}}):  # fmt: skip
+        with pytest.raises(ValueError, match="action_noise"):
+            TrainingConfig(**kwargs)
+
+
 def test_config_errors_name_the_field(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('algorithm = "ppo"\nlearning_rat = 0.1\n')
