@@ -157,14 +157,16 @@ the credits and the fraction are unaffected; ``report()["pieces_complete"]`` say
 Deep counts. Once the cap binds, the boxes left whole hold most of the volume not yet proven
 covered, though the union of the many certified boxes that meet each one covers far more of it
 than its few credits prove (at 20 links about 0.89 of their volume against 0.75 credited). With
-``deep_boxes > 0`` (default: 0 up to 12 non-fixed Init dimensions, 8192 beyond), after each ball,
+``deep_boxes > 0`` (default: 0 up to 12 non-fixed Init dimensions, 65536 beyond), after each ball,
 once the uncovered boxes fill 0.9 of the cap, up to ``deep_per_add`` (default 4) boxes are
 *deep-counted*: :func:`~ej_gym.box_union.covered_lower_bound` of the box against every certified
 box subtracted so far (best-first guillotine within the box, at most ``deep_nodes`` nodes cut,
 default 300: a rigorous lower bound of its covered volume fraction, proven in that module). The
 boxes counted are those with the most volume not yet proven covered: among the deep-counted
 boxes that a certified box met since their last count, and, while fewer than ``deep_boxes`` are
-deep-counted, the others. A box deep-counted the first time takes the larger of its count and its
+deep-counted, the others (half the counts for new boxes, half for recounts of boxes that at
+least 8 certified boxes met since their last count, either taking what the other leaves). A box
+deep-counted the first time takes the larger of its count and its
 credits' bound (the float sum ``c`` of its credits times ``1 - 2 S u``, rounded down, less its
 stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger of
 the old and the new count (the union of the certified boxes only grows, so each holds). A
@@ -173,7 +175,11 @@ partition, and the certified boxes that meet it are only taken into its next cou
 region is the largest part of it the count found outside every certified box. The fraction is
 ``1 - unc - dust + cred - over + deep``, with ``deep`` the float sum ``e`` of the ``M`` boxes'
 counts (0 for the others) times ``1 - 2 M u``, rounded down, checked against the exact rational
-value and stepped down as above.
+value and stepped down as above. With ``defer_deep`` (which synthesis sets) :meth:`add` only
+adds its counts to ``deep_pending``, and :meth:`deepen_pending` makes them: synthesis runs it
+in a thread while the workers demonstrate the next round (the count is compiled without the
+interpreter lock), so the counts cost little wall time; the work and its order are the same
+whatever the timing.
 
 Cost. One :meth:`BoxCoverage.add` makes one ``O(M)`` filtering pass, for the hull of the
 ball's boxes; each box is then tested against those candidates only (renumbered through the
@@ -216,10 +222,11 @@ _MAX_CREDITS = 4  # default credits per uncovered box
 # default dust by non-fixed Init dimensions: (up to this many, dust), the last beyond
 _DUSTS = ((12, 0.0), (None, 3e-8))
 # default deep_boxes by non-fixed Init dimensions: (up to this many, deep_boxes), the last beyond
-_DEEP_BOXES = ((12, 0), (None, 8192))
+_DEEP_BOXES = ((12, 0), (None, 65536))
 _DEEP_NODES = 300  # default deep_nodes: nodes cut per deep count
 _DEEP_PER_ADD = 4  # default deep_per_add: deep counts after each ball
 _DEEP_SHARE = 1e-4  # slabs below this share of the counted box are left uncounted
+_DEEP_AGAIN = 8  # a deep-counted box is counted again once this many certified boxes met it
 _DEEP_FILL = 0.9  # new boxes are deep-counted once the uncovered boxes fill this share of the cap
 _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of its box
 # the per-row arrays of the uncovered boxes, the row the last axis: bounds (D, cap), one value
@@ -402,7 +409,7 @@ class BoxCoverage(Coverage):
             for good, counted in :attr:`dust_volume` (module docstring; in ``[0, 1)``, default
             (None): 0 up to 12 non-fixed Init dimensions, else ``3e-8``).
         deep_boxes: most deep-counted boxes (module docstring; >= 0, 0: none; default (None):
-            0 up to 12 non-fixed Init dimensions, else 8192).
+            0 up to 12 non-fixed Init dimensions, else 65536).
         deep_nodes: nodes cut per deep count (>= 1; default 300).
         deep_per_add: deep counts after each ball (>= 0; default 4).
         balls: balls to add at once.
@@ -411,6 +418,8 @@ class BoxCoverage(Coverage):
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.Coverage`.
         max_boxes, max_pieces, single_cross, min_gain, max_credits, dust, deep_boxes,
             deep_nodes, deep_per_add: as given (defaults resolved).
+        defer_deep: when True, :meth:`add` adds its ``deep_per_add`` deep counts to
+            ``deep_pending`` instead of making them, for :meth:`deepen_pending` (default False).
     """
 
     method = "boxes"
@@ -506,9 +515,11 @@ class BoxCoverage(Coverage):
         # met it since its last count
         self._udeep = np.zeros(cap)
         self._ufrozen = np.zeros(cap, dtype=bool)
-        self._udirty = np.zeros(cap, dtype=bool)
+        self._udirty = np.zeros(cap, dtype=np.int32)
         self._n_deep = 0  # deep-counted boxes
         self._n_deep_counts = 0
+        self.defer_deep = False
+        self.deep_pending = 0
         self._deep_leaf: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id: uncovered part
         # every certified box subtracted, by row (grown like the uncovered boxes)
         self._clo = np.zeros((64, self.dims))
@@ -653,7 +664,10 @@ class BoxCoverage(Coverage):
             if cand is not None and 4 * cand.size > self._nu:
                 cand = None  # most boxes are candidates: plain passes are cheaper
             _, cand = self._subtract(lo, hi, b, kind, cand)
-        self._deepen(self.deep_per_add)
+        if self.defer_deep:
+            self.deep_pending += self.deep_per_add
+        else:
+            self._deepen(self.deep_per_add)
 
     def _order_for(self, clo: np.ndarray, chi: np.ndarray) -> np.ndarray:
         """The non-fixed dimensions, the narrowest of ``[clo, chi]`` relative to Init first."""
@@ -727,7 +741,7 @@ class BoxCoverage(Coverage):
         if self._n_deep:
             deep = self._ufrozen[rows]
             if deep.any():  # counted again later, with this box among the certified ones
-                self._udirty[rows[deep]] = True
+                self._udirty[rows[deep]] += 1
                 rows = rows[~deep]
                 if rows.size == 0:
                     return 0, cand
@@ -861,13 +875,12 @@ class BoxCoverage(Coverage):
         left = self._uvol[:m] - np.where(
             deep, self._udeep[:m], self._kvol[:, :m].sum(axis=0) - self._kover[:m]
         )
-        left = np.where((deep & self._udirty[:m]) | (~deep & open_), left, -np.inf)
-        if k < m:
-            rows = np.argpartition(-left, k - 1)[:k]
-        else:
-            rows = np.arange(m)
-        rows = rows[np.argsort(-left[rows], kind="stable")]
-        rows = rows[left[rows] > 0.0]
+        fresh = np.where(~deep & open_, left, -np.inf)
+        again = np.where(deep & (self._udirty[:m] >= _DEEP_AGAIN), left, -np.inf)
+        # half the counts for new boxes, half for recounts, either taking what the other leaves
+        picks = [self._top(fresh, k), self._top(again, k)]
+        n_new = min(picks[0].size, max(k - picks[1].size, (k + 1) // 2))
+        rows = np.concatenate([picks[0][:n_new], picks[1][: k - n_new]])
         for r in rows:
             r = int(r)
             bound, leaf_lo, leaf_hi, leaf_vol = self._deep_count(r)
@@ -884,12 +897,19 @@ class BoxCoverage(Coverage):
                 self._kball[:, r] = -1
                 self._kkind[:, r] = -1
                 self._n_deep += 1
-            self._udirty[r] = False
+            self._udirty[r] = 0
             if leaf_vol > 0.0:
                 self._deep_leaf[box_id] = (leaf_lo, leaf_hi)
             else:
                 self._deep_leaf.pop(box_id, None)
             self._fraction = None
+
+    @staticmethod
+    def _top(score: np.ndarray, k: int) -> np.ndarray:
+        """The rows of the ``k`` largest positive scores, largest first."""
+        rows = np.argpartition(-score, k - 1)[:k] if k < score.size else np.arange(score.size)
+        rows = rows[np.argsort(-score[rows], kind="stable")]
+        return rows[score[rows] > 0.0]
 
     def deep_counts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The deep-counted uncovered boxes: lows and highs (K, D), the lower bound of each
@@ -901,6 +921,13 @@ class BoxCoverage(Coverage):
             self._udeep[rows].copy(),
             self._uid[rows].copy(),
         )
+
+    def deepen_pending(self) -> None:
+        """Make the deep counts that :meth:`add` deferred (``defer_deep``): synthesis runs them
+        in a thread while the workers demonstrate the next round, so that they cost no wall
+        time of their own (the coverage is not touched meanwhile)."""
+        k, self.deep_pending = self.deep_pending, 0
+        self._deepen(k)
 
     def deepen(self, k: int | None = None) -> None:
         """Deep-count up to ``k`` more uncovered boxes now (default ``deep_boxes``), as

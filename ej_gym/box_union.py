@@ -115,7 +115,7 @@ def _heap_pop(key, val, size):  # pragma: no cover - compiled
     return top, size
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def covered_lower_bound(
     ulo, uhi, clo, chi, act, width, whigh, max_nodes, min_share, pieces
 ):  # pragma: no cover - compiled

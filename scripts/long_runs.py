@@ -10,7 +10,7 @@ whole wall time (start-up, files and figures included).
 
 Usage::
 
-    python scripts/long_runs.py --out docs/synthesis/long-runs      # all five, ~22 minutes
+    python scripts/long_runs.py --out docs/synthesis/long-runs      # all five, up to ~80 minutes
     python scripts/long_runs.py --only planar-10r --out DIR
     python scripts/long_runs.py --test                               # a seconds-long smoke run
 
@@ -36,7 +36,7 @@ POLICIES = "planners/policies"
 # name, ej-gym synthesize arguments, time limit (s)
 CASES = (
     ("planar-10r", ["--scenario", "planar-10r"], 300),
-    ("planar-20r", ["--scenario", "planar-20r"], 600),
+    ("planar-20r", ["--scenario", "planar-20r"], 3600),
     ("paper-5r-sb3", ["--scenario", "paper-5r", "--demonstrator", "sb3"], 180),
     ("paper-5r-sb3-scratch",
      ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-ppo-scratch.zip"], 180),

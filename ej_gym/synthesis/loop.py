@@ -165,10 +165,22 @@ class _Run:
             for j, p in enumerate(proposal.points)
         ]
         t0 = time.perf_counter()
-        if self.replay is not None:
-            results = self.replay.map(self.ex, self.job, items)
-        else:
-            results = self.ex.map(self.job, items)
+        # the coverage's deferred work (deep counts) runs beside the workers, and is done before
+        # the round's balls are added: the same work in the same order whatever the timing
+        beside = None
+        if getattr(cov, "deep_pending", 0) > 0:
+            beside = threading.Thread(target=cov.deepen_pending, name="coverage-deep-counts")
+            beside.start()
+        try:
+            if self.replay is not None:
+                results = self.replay.map(self.ex, self.job, items)
+            else:
+                results = self.ex.map(self.job, items)
+        finally:
+            if beside is not None:
+                t1 = time.perf_counter()
+                beside.join()
+                self.totals["coverage"] += time.perf_counter() - t1
         self.totals["executor"] += time.perf_counter() - t0
         if len(results) != len(items):
             raise RuntimeError(
@@ -250,6 +262,9 @@ class _Run:
         interrupt = Interrupt(cfg.handle_signals)
         bar = Progress(cfg.progress, cfg.target_coverage, f"synthesize {self.scenario.name}")
         stop: str | None = None
+        defer = getattr(self.cov, "defer_deep", None)
+        if defer is not None:
+            self.cov.defer_deep = True  # deep counts beside the workers (see round)
         last_checkpoint = time.perf_counter()
         wait = cfg.checkpoint_every
         max_demos = cfg.max_demonstrations
@@ -286,6 +301,9 @@ class _Run:
         finally:
             bar.close()
             interrupt.restore()
+            if defer is not None:
+                self.cov.deepen_pending()
+                self.cov.defer_deep = defer
         if self.replay is not None and not self.replayed():
             raise ValueError(
                 f"synthesize: resume: the run stopped ({stop}) before replaying the "

@@ -1285,9 +1285,9 @@ def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, veloci
         a, b = cov.start_region(int(i))
         assert np.all(a >= lo) and np.all(b <= hi)
         assert cov.split_box(int(i)) == ()
-    # the defaults: none up to 12 Init dimensions, beyond that 8192; bad values refused
+    # the defaults: none up to 12 Init dimensions, beyond that 65536; bad values refused
     assert Coverage(presets[10]).deep_boxes == 0
-    assert Coverage(with_velocity(presets[10])).deep_boxes == 8192
+    assert Coverage(with_velocity(presets[10])).deep_boxes == 65536
     for name, bad in (("deep_boxes", -1), ("deep_nodes", 0), ("deep_per_add", 1.5)):
         with pytest.raises(ValueError, match=name):
             Coverage(sc, **{name: bad})

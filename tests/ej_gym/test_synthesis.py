@@ -508,3 +508,25 @@ def test_boxes_strategy_flushes_start_points_after_the_first_balls(planar):
     for bad in (-0.1, 1.5, True, "x"):
         with pytest.raises(ValueError, match="flush"):
             StartPoints(cov, "boxes", "largest", 4, 3, np.random.default_rng(0), flush=bad)
+
+
+def test_deep_counts_run_beside_the_workers_and_keep_the_run_deterministic(planar):
+    """With the cap binding, synthesis defers the coverage's deep counts to run beside each
+    round's demonstrations: the same run twice gives the same records and fraction, the counts
+    are made (none left pending at the end), the setting is restored, and the fraction is sound
+    (a Monte Carlo of Init finds no less covered)."""
+    runs = []
+    for _ in range(2):
+        cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+        ctrl, report = synthesize(planar, witness(planar), max_demonstrations=24, coverage=cov,
+                                  executor="local")  # fmt: skip
+        assert cov.defer_deep is False and cov.deep_pending == 0
+        assert report.coverage["n_deep_counts"] > 0 and report.coverage["n_deep_boxes"] > 0
+        assert_consistent(ctrl, report)
+        runs.append((report, cov))
+    (a, cov), (b, _) = runs
+    assert [r.start for r in a.records] == [r.start for r in b.records]
+    assert a.certified_fraction == b.certified_fraction > 0.0
+    f = cov.certified_fraction()
+    hit = cov.contains(cov.sample(4000, 2)).mean()
+    assert hit >= f - 4 * np.sqrt(max(f * (1 - f), 1e-4) / 4000)
