@@ -664,7 +664,9 @@ class BoxCoverage(Coverage):
             if cand is not None and 4 * cand.size > self._nu:
                 cand = None  # most boxes are candidates: plain passes are cheaper
             _, cand = self._subtract(lo, hi, b, kind, cand)
-        if self.defer_deep:
+        if self.deep_boxes == 0:
+            pass
+        elif self.defer_deep:
             self.deep_pending += self.deep_per_add
         else:
             self._deepen(self.deep_per_add)
@@ -869,9 +871,11 @@ class BoxCoverage(Coverage):
         m = self._nu
         if k <= 0 or self.deep_boxes == 0 or m == 0 or self._nact == 0:
             return
-        deep = self._ufrozen[:m]
         # new boxes only once the cap binds: before, subtractions count everything exactly
         open_ = self._n_deep < self.deep_boxes and m >= _DEEP_FILL * self.max_boxes
+        if not open_ and self._n_deep == 0:
+            return
+        deep = self._ufrozen[:m]
         left = self._uvol[:m] - np.where(
             deep, self._udeep[:m], self._kvol[:, :m].sum(axis=0) - self._kover[:m]
         )

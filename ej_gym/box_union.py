@@ -50,6 +50,8 @@ _TINY = 2.0**-1074
 
 @numba.njit(cache=True, inline="always")
 def _vol_low(lo, hi, act, whigh, nact):  # pragma: no cover - compiled
+    """A lower bound of the volume of ``[lo, hi]`` over the product of ``whigh`` (module
+    docstring); with the reference widths themselves, the policy volume."""
     p = 1.0
     for d in range(lo.size):
         if act[d]:
@@ -66,15 +68,14 @@ def _vol_low(lo, hi, act, whigh, nact):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, inline="always")
-def _vol(lo, hi, act, width):  # pragma: no cover - compiled
-    p = 1.0
-    for d in range(lo.size):
-        if act[d]:
-            w = hi[d] - lo[d]
-            if w <= 0.0:
-                return 0.0
-            p *= w / width[d]
-    return p
+def _keep(plo, phi, pbox, k, lo, hi, j, pieces):  # pragma: no cover - compiled
+    """Record counted piece ``k`` (``lo``, ``hi``, inside box ``j``) when ``pieces``; the count."""
+    if not pieces:
+        return k
+    plo[k] = lo
+    phi[k] = hi
+    pbox[k] = j
+    return k + 1
 
 
 @numba.njit(cache=True)
@@ -158,7 +159,7 @@ def covered_lower_bound(
     leaf_vol = 0.0
     total = 0.0
     terms = 0
-    vol_u = _vol(ulo, uhi, act, width)
+    vol_u = _vol_low(ulo, uhi, act, width, nact)
     floor = min_share * vol_u
     for j in range(n):
         pool[j] = j
@@ -213,7 +214,7 @@ def covered_lower_bound(
                 best_v = v
                 best = j
         if best < 0:
-            v = _vol(lo, hi, act, width)
+            v = _vol_low(lo, hi, act, width, nact)
             if v > leaf_vol:
                 leaf_vol = v
                 leaf_lo[:] = lo
@@ -224,11 +225,7 @@ def covered_lower_bound(
         if inside:
             total += _vol_low(lo, hi, act, whigh, nact)
             terms += 1
-            if pieces:
-                plo[np_] = lo
-                phi[np_] = hi
-                pbox[np_] = best
-                np_ += 1
+            np_ = _keep(plo, phi, pbox, np_, lo, hi, best, pieces)
             used = start
             continue
         cur_lo = lo.copy()
@@ -251,7 +248,7 @@ def covered_lower_bound(
                 else:
                     ilo[d] = chi[best, d]
                     cur_hi[d] = chi[best, d]
-                v = _vol(ilo, ihi, act, width)
+                v = _vol_low(ilo, ihi, act, width, nact)
                 if v < floor or v <= 0.0:
                     continue
                 nlo[nn] = ilo
@@ -262,11 +259,7 @@ def covered_lower_bound(
                 nn += 1
         total += _vol_low(cur_lo, cur_hi, act, whigh, nact)
         terms += 1
-        if pieces:
-            plo[np_] = cur_lo
-            phi[np_] = cur_hi
-            pbox[np_] = best
-            np_ += 1
+        np_ = _keep(plo, phi, pbox, np_, cur_lo, cur_hi, best, pieces)
     # the largest nodes still waiting (at most max_nodes): their largest single intersection
     left = max_nodes
     while hsize > 0 and left > 0:
@@ -288,12 +281,10 @@ def covered_lower_bound(
         if best_v > 0.0:
             total += best_v
             terms += 1
-            if pieces:
-                for d in range(dims):
-                    plo[np_, d] = max(lo[d], clo[best, d])
-                    phi[np_, d] = min(hi[d], chi[best, d])
-                pbox[np_] = best
-                np_ += 1
+            for d in range(dims):
+                ilo[d] = max(lo[d], clo[best, d])
+                ihi[d] = min(hi[d], chi[best, d])
+            np_ = _keep(plo, phi, pbox, np_, ilo, ihi, best, pieces)
     bound = 0.0
     if terms > 0:
         shrink = np.nextafter(1.0 - 2.0 * terms * _U, -np.inf)

@@ -530,3 +530,21 @@ def test_deep_counts_run_beside_the_workers_and_keep_the_run_deterministic(plana
     f = cov.certified_fraction()
     hit = cov.contains(cov.sample(4000, 2)).mean()
     assert hit >= f - 4 * np.sqrt(max(f * (1 - f), 1e-4) / 4000)
+
+
+def test_a_run_with_deep_counts_resumes_to_the_single_run_result(planar):
+    """The deferred deep counts are part of the replay: a resumed run gives the records and the
+    fraction of the run made in one go."""
+
+    def cov():
+        return Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+
+    dem = witness(planar)
+    part, part_report = synthesize(planar, dem, max_demonstrations=10, coverage=cov())
+    whole, whole_report = synthesize(planar, dem, max_demonstrations=20, coverage=cov(),
+                                     resume=(part, part_report.to_dict()))  # fmt: skip
+    single, single_report = synthesize(planar, dem, max_demonstrations=20, coverage=cov())
+    assert single_report.coverage["n_deep_counts"] > 0
+    assert whole == single
+    assert [r.start for r in whole_report.records] == [r.start for r in single_report.records]
+    assert whole_report.certified_fraction == single_report.certified_fraction
