@@ -13,6 +13,7 @@ from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 
+from ej_gym.box_coverage import BoxCoverage
 from ej_gym.controller import CertifiedController
 from ej_gym.coverage import Coverage, IncrementalEstimate
 from ej_gym.demonstrator import Demonstrator
@@ -168,7 +169,7 @@ class _Run:
         # the coverage's deferred work (deep counts) runs beside the workers, and is done before
         # the round's balls are added: the same work in the same order whatever the timing
         beside = None
-        if getattr(cov, "deep_pending", 0) > 0:
+        if isinstance(cov, BoxCoverage) and cov.deep_pending > 0:
             beside = threading.Thread(target=cov.deepen_pending, name="coverage-deep-counts")
             beside.start()
         try:
@@ -262,9 +263,10 @@ class _Run:
         interrupt = Interrupt(cfg.handle_signals)
         bar = Progress(cfg.progress, cfg.target_coverage, f"synthesize {self.scenario.name}")
         stop: str | None = None
-        defer = getattr(self.cov, "defer_deep", None)
-        if defer is not None:
-            self.cov.defer_deep = True  # deep counts beside the workers (see round)
+        boxes = self.cov if isinstance(self.cov, BoxCoverage) else None
+        defer = False
+        if boxes is not None:
+            defer, boxes.defer_deep = boxes.defer_deep, True  # deep counts beside the workers
         last_checkpoint = time.perf_counter()
         wait = cfg.checkpoint_every
         max_demos = cfg.max_demonstrations
@@ -301,9 +303,9 @@ class _Run:
         finally:
             bar.close()
             interrupt.restore()
-            if defer is not None:
-                self.cov.deepen_pending()
-                self.cov.defer_deep = defer
+            if boxes is not None:
+                boxes.deepen_pending()
+                boxes.defer_deep = defer
         if self.replay is not None and not self.replayed():
             raise ValueError(
                 f"synthesize: resume: the run stopped ({stop}) before replaying the "
