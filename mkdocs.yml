@@ -78,6 +78,7 @@ nav:
       - ej_gym.certify: api/certify.md
       - ej_gym.box_certificate: api/box_certificate.md
       - ej_gym.coverage: api/coverage.md
+      - ej_gym.box_coverage: api/box_coverage.md
       - ej_gym.synthesis: api/synthesis.md
       - ej_gym.refine: api/refine.md
       - ej_gym.demonstrators: api/demonstrators.md
