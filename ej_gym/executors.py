@@ -112,6 +112,9 @@ def _worker_start(initializer: Callable[..., Any] | None, initargs: tuple[Any, .
         initializer(*initargs)
 
 
+_WATCH_S = 0.5  # seconds between checks that every worker process is alive
+
+
 class ProcessExecutor(_Base):
     """A pool of ``workers`` processes (``spawn`` start method by default).
 
@@ -171,7 +174,7 @@ class ProcessExecutor(_Base):
         for attempt in range(self.retries + 1):
             pool = self._get_pool()
             try:
-                return list(pool.map(fn, items))
+                return self._results(pool, fn, items)
             except BrokenProcessPool as exc:
                 self.close()
                 if attempt == self.retries:
@@ -181,6 +184,25 @@ class ProcessExecutor(_Base):
                     ) from exc
                 self.restarts += 1
         raise AssertionError("unreachable")  # pragma: no cover
+
+    @staticmethod
+    def _results(pool: Any, fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
+        """The items' results in order. Besides the pool's own detection of a dead worker, the
+        workers are watched while the jobs run: a worker killed while it wrote its result can
+        leave a partial message that the pool's result reader waits on for ever, so a worker
+        that exited is reported as a broken pool at once."""
+        from concurrent.futures import wait
+        from concurrent.futures.process import BrokenProcessPool
+
+        futures = [pool.submit(fn, item) for item in items]
+        while True:
+            _, pending = wait(futures, timeout=_WATCH_S)
+            if not pending:
+                return [f.result() for f in futures]
+            processes = list((getattr(pool, "_processes", None) or {}).values())
+            dead = [p.exitcode for p in processes if p.exitcode is not None]
+            if dead:
+                raise BrokenProcessPool(f"a worker process exited (exit code {dead[0]})")
 
     def close(self) -> None:
         """Terminate the worker processes."""
