@@ -168,9 +168,16 @@ class _Run:
         t0 = time.perf_counter()
         # the coverage's deferred work (deep counts) runs beside the workers, and is done before
         # the round's balls are added: the same work in the same order whatever the timing
-        beside = None
+        beside, failed = None, []
+
+        def deep_counts() -> None:
+            try:
+                cov.deepen_pending()
+            except BaseException as exc:  # re-raised in this thread after the join
+                failed.append(exc)
+
         if isinstance(cov, BoxCoverage) and cov.deep_pending > 0:
-            beside = threading.Thread(target=cov.deepen_pending, name="coverage-deep-counts")
+            beside = threading.Thread(target=deep_counts, name="coverage-deep-counts")
             beside.start()
         try:
             if self.replay is not None:
@@ -178,11 +185,13 @@ class _Run:
             else:
                 results = self.ex.map(self.job, items)
         finally:
+            t1 = time.perf_counter()
+            self.totals["executor"] += t1 - t0
             if beside is not None:
-                t1 = time.perf_counter()
-                beside.join()
+                beside.join()  # the wait beyond the executor is the coverage's own time
                 self.totals["coverage"] += time.perf_counter() - t1
-        self.totals["executor"] += time.perf_counter() - t0
+        if failed:
+            raise failed[0]
         if len(results) != len(items):
             raise RuntimeError(
                 f"synthesize: the executor returned {len(results)} results for {len(items)} jobs"
@@ -304,8 +313,9 @@ class _Run:
             bar.close()
             interrupt.restore()
             if boxes is not None:
-                boxes.deepen_pending()
                 boxes.defer_deep = defer
+        if boxes is not None:
+            boxes.deepen_pending()  # the last round's counts (not on an error: they stay pending)
         if self.replay is not None and not self.replayed():
             raise ValueError(
                 f"synthesize: resume: the run stopped ({stop}) before replaying the "

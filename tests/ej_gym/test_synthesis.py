@@ -532,6 +532,20 @@ def test_deep_counts_run_beside_the_workers_and_keep_the_run_deterministic(plana
     assert hit >= f - 4 * np.sqrt(max(f * (1 - f), 1e-4) / 4000)
 
 
+def test_an_error_in_the_deep_counts_beside_the_workers_stops_the_run(planar, monkeypatch):
+    """A deep count that raises in its thread is not lost: the run raises it after the round's
+    demonstrations, and restores the coverage's setting."""
+    cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+
+    def broken(k: int) -> None:
+        raise ArithmeticError("deep count failed")
+
+    monkeypatch.setattr(cov, "_deepen", broken)
+    with pytest.raises(ArithmeticError, match="deep count failed"):
+        synthesize(planar, witness(planar), max_demonstrations=24, coverage=cov, executor="local")
+    assert cov.defer_deep is False
+
+
 def test_a_run_with_deep_counts_resumes_to_the_single_run_result(planar):
     """The deferred deep counts are part of the replay: a resumed run gives the records and the
     fraction of the run made in one go."""
