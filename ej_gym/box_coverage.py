@@ -1142,6 +1142,8 @@ class BoxCoverage(Coverage):
         self._klo[:, :, dst], self._khi[:, :, dst] = klo, khi
         self._kvol[:, dst], self._kball[:, dst], self._kkind[:, dst] = kvol, kball, kkind
         self._kover[dst] = kover
+        # a new box is not deep-counted: rows past the count may still hold a moved box's values
+        self._udeep[dst], self._ufrozen[dst], self._udirty[dst] = 0.0, False, 0
         return ids, (rows, dst, src, holes, self._nu)
 
     # -- the boxes, for tests, plots and a caller that drives synthesis ----------------------------

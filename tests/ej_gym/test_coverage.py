@@ -1293,6 +1293,42 @@ def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, veloci
             Coverage(sc, **{name: bad})
 
 
+def test_a_box_cut_after_deep_counted_boxes_moved_is_not_deep_counted(planar):
+    """Removing whole boxes moves the last rows into the holes; the boxes cut later take the
+    rows left behind, and must not inherit a moved deep-counted box's count: the deep-counted
+    boxes stay exactly those that were counted, and a Monte Carlo of Init against the
+    subtracted boxes finds no less covered than the fraction."""
+    lo0, hi0 = planar.init.q_low, planar.init.q_high
+    w = hi0 - lo0
+    cov = Coverage(planar, max_boxes=200, min_gain=0.0, deep_boxes=50, deep_per_add=0)
+    gen = np.random.default_rng(0)
+    boxes = []
+
+    def subtract(lo, hi):
+        boxes.append((lo, hi))
+        cov.subtract(lo, hi)
+
+    for _ in range(60):
+        c = lo0 + w * gen.random(2)
+        subtract(c - 0.03 * w, c + 0.03 * w)
+    cov.deepen(20)
+    counted = set(int(i) for i in cov.deep_counts()[3])
+    assert len(counted) == 20
+    subtract(lo0 - 1.0, np.array([lo0[0] + 0.5 * w[0], hi0[1] + 1.0]))  # removes whole boxes
+    for _ in range(30):
+        c = lo0 + w * (0.5 + 0.5 * gen.random(2))
+        subtract(c - 0.05 * w, c + 0.05 * w)  # new boxes into the rows left behind
+    ids = set(int(i) for i in cov.deep_counts()[3])
+    assert ids <= counted and cov.report(5)["n_deep_boxes"] == len(ids)
+    assert_partition(cov)
+    pts = lo0 + w * gen.random((20000, 2))
+    hit = np.zeros(len(pts), dtype=bool)
+    for lo, hi in boxes:
+        hit |= np.all((pts >= lo) & (pts <= hi), axis=1)
+    f = cov.certified_fraction()
+    assert hit.mean() >= f - 4 * np.sqrt(f * (1 - f) / len(pts))
+
+
 class _Record:
     """A synthesis record's fields the coverage-against-time panel reads."""
 
