@@ -233,6 +233,7 @@ _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of i
 # per box (cap,), the credits' bounds (S, D, cap) and values (S, cap)
 _ROWS: tuple[str, ...] = ("_ulo", "_uhi", "_uvol", "_uid", "_utag")
 _ROWS += ("_klo", "_khi", "_kvol", "_kball", "_kkind", "_kover", "_udeep", "_ufrozen", "_udirty")
+_ROWS += ("_uwait",)
 
 
 def _up(x: np.ndarray | float) -> Any:
@@ -516,6 +517,7 @@ class BoxCoverage(Coverage):
         self._udeep = np.zeros(cap)
         self._ufrozen = np.zeros(cap, dtype=bool)
         self._udirty = np.zeros(cap, dtype=np.int32)
+        self._uwait = np.zeros(cap, dtype=bool)  # deep-counted, demonstrated from: count it next
         self._n_deep = 0  # deep-counted boxes
         self._n_deep_counts = 0
         self.defer_deep = False
@@ -880,11 +882,17 @@ class BoxCoverage(Coverage):
             deep, self._udeep[:m], self._kvol[:, :m].sum(axis=0) - self._kover[:m]
         )
         fresh = np.where(~deep & open_, left, -np.inf)
-        again = np.where(deep & (self._udirty[:m] >= _DEEP_AGAIN), left, -np.inf)
-        # half the counts for new boxes, half for recounts, either taking what the other leaves
-        picks = [self._top(fresh, k), self._top(again, k)]
+        # first the boxes demonstrated from (awaiting their recount), then half the counts for
+        # new boxes, half for recounts by volume left times the square root of the certified
+        # boxes that met them since their last count, either taking what the other leaves
+        dirty = self._udirty[:m]
+        wait = deep & self._uwait[:m]
+        first = self._top(np.where(wait, left, 0.0), k) if wait.any() else np.empty(0, np.int64)
+        k -= first.size
+        again = np.where(deep & ~wait & (dirty >= _DEEP_AGAIN), left * np.sqrt(dirty + 1.0), 0.0)
+        picks = [self._top(fresh, k), self._top(again, k)] if k > 0 else [first[:0], first[:0]]
         n_new = min(picks[0].size, max(k - picks[1].size, (k + 1) // 2))
-        rows = np.concatenate([picks[0][:n_new], picks[1][: k - n_new]])
+        rows = np.concatenate([first, picks[0][:n_new], picks[1][: k - n_new]])
         for r in rows:
             r = int(r)
             bound, leaf_lo, leaf_hi, leaf_vol = self._deep_count(r)
@@ -902,6 +910,7 @@ class BoxCoverage(Coverage):
                 self._kkind[:, r] = -1
                 self._n_deep += 1
             self._udirty[r] = 0
+            self._uwait[r] = False
             if leaf_vol > 0.0:
                 self._deep_leaf[box_id] = (leaf_lo, leaf_hi)
             else:
@@ -1144,6 +1153,7 @@ class BoxCoverage(Coverage):
         self._kover[dst] = kover
         # a new box is not deep-counted: rows past the count may still hold a moved box's values
         self._udeep[dst], self._ufrozen[dst], self._udirty[dst] = 0.0, False, 0
+        self._uwait[dst] = False
         return ids, (rows, dst, src, holes, self._nu)
 
     # -- the boxes, for tests, plots and a caller that drives synthesis ----------------------------
@@ -1166,8 +1176,8 @@ class BoxCoverage(Coverage):
         m = self._nu
         # what is not credited (a policy number)
         vol = self._uvol[:m] - (self._kvol[:, :m].sum(axis=0) - self._kover[:m]) - self._udeep[:m]
-        if skip_negative:
-            vol = np.where(self._utag[:m] >= 0, vol, -np.inf)  # given up: last, then dropped
+        if skip_negative:  # given up, or waiting for a recount: last, then dropped
+            vol = np.where((self._utag[:m] >= 0) & ~self._uwait[:m], vol, -np.inf)
         rows = np.arange(m)
         if k is not None and int(k) < m:
             k = max(int(k), 0)
@@ -1227,7 +1237,8 @@ class BoxCoverage(Coverage):
     ) -> np.ndarray:
         """Ids of the uncovered boxes, largest uncredited volume first (ties: oldest first), at
         most ``k``;
-        ``skip_negative_tags``: leave out the boxes whose tag is < 0. An id stays valid until its
+        ``skip_negative_tags``: leave out the boxes whose tag is < 0 and the deep-counted boxes
+        that wait for a recount (:meth:`await_recount`). An id stays valid until its
         box is cut (by :meth:`subtract` or :meth:`split_box`); its pieces get new ids."""
         return self._uid[self._largest(k, skip_negative_tags)].copy()
 
@@ -1240,6 +1251,37 @@ class BoxCoverage(Coverage):
         if hit.size == 0:
             raise KeyError(f"Coverage: no uncovered box with id {box_id}")
         return int(hit[0])
+
+    def is_deep_counted(self, box_id: int) -> bool:
+        """Whether uncovered box ``box_id`` is deep-counted (never cut or split again)."""
+        return bool(self._ufrozen[self._row(box_id)])
+
+    def unproven_volume(self, box_id: int) -> float:
+        """The volume fraction of uncovered box ``box_id`` not proven covered: its volume less
+        its credits or its deep count (a policy number, as in :meth:`uncovered_ids`)."""
+        r = self._row(box_id)
+        if self._ufrozen[r]:
+            return float(self._uvol[r] - self._udeep[r])
+        return float(self._uvol[r] - (self._kvol[:, r].sum() - self._kover[r]))
+
+    def await_recount(self, box_id: int) -> None:
+        """Deep-counted box ``box_id`` was demonstrated from: count it again before the other
+        recounts, and leave it out of ``uncovered_ids(skip_negative_tags=True)`` until then (its
+        start region is that count's largest uncovered part).
+
+        Raises:
+            KeyError: no uncovered box with that id.
+            ValueError: the box is not deep-counted.
+        """
+        r = self._row(box_id)
+        if not self._ufrozen[r]:
+            raise ValueError(f"Coverage.await_recount: box {box_id} is not deep-counted")
+        self._uwait[r] = True
+
+    def awaits_recount(self, box_id: int) -> bool:
+        """Whether deep-counted box ``box_id`` waits for the recount :meth:`await_recount`
+        asked for."""
+        return bool(self._uwait[self._row(box_id)])
 
     def has_box(self, box_id: int) -> bool:
         """Whether ``box_id`` is (still) an uncovered box."""

@@ -192,7 +192,8 @@ class SynthesisReport:
         stage_times: total seconds per stage (:data:`STAGES`; ``demonstrate`` and ``certify``
             summed over the workers) and ``executor``: the wall time spent waiting for the
             executor's rounds.
-        certified_fraction: final certified coverage (a lower bound).
+        certified_fraction: final certified coverage (a lower bound); with deep counts, at
+            least the last record's (the counts deferred by the last round are made at the end).
         estimated: final Monte Carlo coverage ``{"fraction", "low", "high", "n_samples",
             "confidence"}`` (NOT a bound).
         coverage: :meth:`Coverage.report` at the end.

@@ -5,7 +5,8 @@ its coverage after a demonstration.
   (:meth:`~ej_gym.box_coverage.BoxCoverage.uncovered_ids`), each from a point for its
   :meth:`~ej_gym.box_coverage.BoxCoverage.start_region` moved towards Init's centre as far as
   the expected certified box still holds the region (:func:`flush_start`); a box still
-  uncovered whole after its demonstration is split in two (:func:`after_box`).
+  uncovered whole after its demonstration is split in two, a deep-counted one proposed again
+  once it is counted again (:func:`after_box`).
 - ``"cells"``: the centres of the largest uncertified cells of the dyadic partition
   (:func:`next_cells`); a cell its ball does not contain is split to the ball's size, a failed
   one halved (:func:`refine_cell`).
@@ -32,6 +33,7 @@ if TYPE_CHECKING:
 __all__ = [
     "CELL_ORDERS",
     "COVERAGE_METHODS",
+    "DEEP_PROGRESS",
     "FLUSH",
     "RECENT_BALLS",
     "STRATEGIES",
@@ -57,6 +59,10 @@ FLUSH = 0.85
 is moved by (:func:`flush_start`)."""
 
 RECENT_BALLS = 64
+
+DEEP_PROGRESS = 0.01
+"""The share of a deep-counted box's unproven volume that a demonstration from it must prove
+covered (by the next count) for the box not to count a failed generation (:func:`after_box`)."""
 """How many of the latest balls' boxes :func:`flush_start` takes the median of."""
 
 CELL_ORDERS: tuple[str, ...] = ("largest", "fitted")
@@ -151,15 +157,41 @@ def refine_cell(
         fitted.update(int(r) for r in rows if cov.cell_ball(int(r)) < 0)
 
 
-def after_box(cov: BoxCoverage, box_id: int, max_failed: int) -> None:
+def after_box(
+    cov: BoxCoverage,
+    box_id: int,
+    max_failed: int,
+    deep_left: dict[int, float] | None = None,
+    succeeded: bool = False,
+) -> None:
     """After the demonstration from uncovered box ``box_id`` is added (in index order within the
     round): when that box is still uncovered whole (its demonstration failed, or its ball
     certified none of it), split it in two
     (:meth:`~ej_gym.box_coverage.BoxCoverage.split_box`, an exact split) with one more failed
     generation; after ``max_failed`` generations, or when it cannot be split, give it up (tag
     -1: left uncovered, never proposed again; the pieces a later ball cuts from it stay given
-    up). A box another ball of the round cut is left to its pieces."""
+    up). A box another ball of the round cut is left to its pieces.
+
+    A deep-counted box (never split) with ``deep_left`` given (box id: its volume not proven
+    covered when it was last demonstrated from) is instead proposed again once it is counted
+    again (:meth:`~ej_gym.box_coverage.BoxCoverage.await_recount`), from that count's largest
+    uncovered part; a failed demonstration (``succeeded`` False) or one after which its unproven
+    volume fell by less than :data:`DEEP_PROGRESS` of it since the previous one counts a failed
+    generation."""
     if not cov.has_box(box_id):
+        return
+    if deep_left is not None and cov.is_deep_counted(box_id):
+        left = cov.unproven_volume(box_id)
+        last = deep_left.get(box_id)
+        stalled = not succeeded or (last is not None and left > (1.0 - DEEP_PROGRESS) * last)
+        generation = max(cov.box_tag(box_id), 0) + int(stalled)
+        if generation >= max_failed or left <= 0.0:
+            cov.set_box_tag(box_id, -1)
+            deep_left.pop(box_id, None)
+            return
+        cov.set_box_tag(box_id, generation)
+        deep_left[box_id] = left
+        cov.await_recount(box_id)
         return
     generation = cov.box_tag(box_id) + 1
     if generation >= max_failed:
@@ -255,6 +287,7 @@ class StartPoints:
             raise ValueError(f"StartPoints: flush must be in [0, 1], got {flush!r}")
         self.flush = float(flush)
         self.recent: list[np.ndarray] = []  # the latest balls' box half-widths over Init's widths
+        self.deep_left: dict[int, float] = {}  # deep-counted box: unproven at its last demo
         self.cov = cov
         self.strategy = strategy
         self.cell_order = cell_order
@@ -324,8 +357,9 @@ class StartPoints:
         box's generation."""
         if self.strategy == "boxes":
             boxes = cast("BoxCoverage", self.cov)
-            if boxes.has_box(proposal.keys[j]):
-                boxes.set_box_tag(proposal.keys[j], 0)
+            key = proposal.keys[j]
+            if boxes.has_box(key) and not boxes.is_deep_counted(key):
+                boxes.set_box_tag(key, 0)  # a deep-counted box's generation: after_box
 
     def settle(self, proposal: Proposal, j: int, ball: CertifiedBall | None) -> None:
         """After point ``j``'s demonstration (its ball added, or None when it failed): split or
@@ -337,7 +371,9 @@ class StartPoints:
                 w = boxes.high - boxes.low
                 self.recent.append(np.where(w > 0, ball.box / np.where(w > 0, w, 1.0), 0.0))
                 del self.recent[:-RECENT_BALLS]
-            after_box(boxes, proposal.keys[j], self.max_failed_splits)
+            after_box(
+                boxes, proposal.keys[j], self.max_failed_splits, self.deep_left, ball is not None
+            )
         elif self.strategy == "cells":
             refine_cell(
                 cast("DyadicCoverage", self.cov), proposal.keys[j], ball, self.max_splits,

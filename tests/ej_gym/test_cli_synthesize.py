@@ -121,11 +121,12 @@ def test_unknown_demonstrator_and_bad_waypoints(tmp_path, capsys):
     np.testing.assert_allclose(dem.waypoints, witness_waypoints(sc))
 
 
-def test_default_demonstrator_falls_back_to_the_witness(monkeypatch, capsys):
+def test_default_demonstrator_falls_back_to_the_witness(monkeypatch, caplog):
     monkeypatch.setitem(sys.modules, "planners.ompl_geometric", None)  # as if OMPL were missing
-    dem, text = make_demonstrator(None, load_scenario("planar-2r"))
+    with caplog.at_level("INFO", logger="ej_gym.cli"):  # the CLI's report line, whatever the order
+        dem, text = make_demonstrator(None, load_scenario("planar-2r"))
     assert isinstance(dem, WaypointDemonstrator) and text.startswith("witness path")
-    assert "using the witness path demonstrator" in capsys.readouterr().out
+    assert "using the witness path demonstrator" in caplog.text
     with pytest.raises(ValueError, match="needs the planners package"):
         make_demonstrator("rrt", load_scenario("planar-2r"))
 

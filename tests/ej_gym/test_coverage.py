@@ -1329,6 +1329,51 @@ def test_a_box_cut_after_deep_counted_boxes_moved_is_not_deep_counted(planar):
     assert hit.mean() >= f - 4 * np.sqrt(f * (1 - f) / len(pts))
 
 
+def test_a_deep_counted_box_demonstrated_from_waits_for_its_recount_and_is_counted_first(planar):
+    """:meth:`await_recount` leaves a deep-counted box out of the proposals until its next count,
+    which comes before every other recount; the count then takes the certified boxes subtracted
+    since, and its start region is that count's uncovered part. A box that is not deep-counted
+    is refused."""
+    lo0, hi0 = planar.init.q_low, planar.init.q_high
+    w = hi0 - lo0
+    cov = Coverage(planar, max_boxes=200, min_gain=0.0, deep_boxes=50, deep_per_add=0)
+    gen = np.random.default_rng(3)
+    for _ in range(60):
+        c = lo0 + w * gen.random(2)
+        cov.subtract(c - 0.03 * w, c + 0.03 * w)
+    cov.deepen(10)
+    klo, khi, count, ids = cov.deep_counts()
+    k = int(np.argmax([cov.unproven_volume(int(i)) for i in ids]))
+    box = int(ids[k])
+    assert cov.is_deep_counted(box) and not cov.awaits_recount(box)
+    left = cov.unproven_volume(box)
+    assert left == pytest.approx(
+        float(np.prod((khi[k] - klo[k]) / w)) - count[k], rel=1e-9, abs=1e-15
+    )
+    plain = next(int(i) for i in cov.uncovered_ids() if not cov.is_deep_counted(int(i)))
+    with pytest.raises(ValueError, match="not deep-counted"):
+        cov.await_recount(plain)
+    with pytest.raises(KeyError):
+        cov.await_recount(-5)
+    assert box in cov.uncovered_ids(skip_negative_tags=True)
+    cov.await_recount(box)
+    assert cov.awaits_recount(box)
+    assert box not in cov.uncovered_ids(skip_negative_tags=True)
+    assert box in cov.uncovered_ids()
+    a, b = cov.start_region(box)
+    half = b.copy()
+    half[0] = 0.5 * (a[0] + b[0])
+    cov.subtract(a, half)  # half its uncovered part certified: the recount finds it covered
+    n = cov.report(5)["n_deep_counts"]
+    cov.deepen(1)  # one count: the waiting box's, whatever the others' claims
+    assert cov.report(5)["n_deep_counts"] == n + 1 and not cov.awaits_recount(box)
+    assert box in cov.uncovered_ids(skip_negative_tags=True)
+    assert cov.unproven_volume(box) < left
+    a2, b2 = cov.start_region(box)  # the part left: the other half
+    assert a2[0] >= half[0] and np.all(a2 >= a) and np.all(b2 <= b)
+    assert_partition(cov)
+
+
 class _Record:
     """A synthesis record's fields the coverage-against-time panel reads."""
 

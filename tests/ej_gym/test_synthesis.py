@@ -113,8 +113,10 @@ def assert_consistent(ctrl, report: SynthesisReport):
         else:
             assert r.failure and r.failure_stage in ("demonstrate", "certify", "controller")
             assert r.delta is None and r.ball_index is None
-    if recs:
+    if recs and report.coverage.get("n_deep_counts", 0) == 0:
         assert report.certified_fraction == recs[-1].certified_fraction
+    elif recs:  # the last round's deferred deep counts are made at the end
+        assert report.certified_fraction >= recs[-1].certified_fraction
     assert set(report.stage_times) == {*STAGES, "executor"}
     d = report.to_dict()
     json.dumps(d)  # JSON-ready
@@ -544,6 +546,52 @@ def test_an_error_in_the_deep_counts_beside_the_workers_stops_the_run(planar, mo
     with pytest.raises(ArithmeticError, match="deep count failed"):
         synthesize(planar, witness(planar), max_demonstrations=24, coverage=cov, executor="local")
     assert cov.defer_deep is False
+
+
+def test_a_deep_counted_box_is_proposed_again_while_its_demonstrations_prove_more(planar):
+    """:func:`after_box` keeps a deep-counted box (which cannot be split) while each
+    demonstration from it is followed by a count that proves more of it: it waits for that
+    count, is proposed again after it, and is given up after ``max_failed`` failed or fruitless
+    demonstrations; without ``deep_left`` it is given up at once."""
+    from ej_gym.synthesis.strategy import DEEP_PROGRESS, after_box
+
+    lo0, hi0 = planar.init.q_low, planar.init.q_high
+    w = hi0 - lo0
+
+    def coverage():
+        cov = Coverage(planar, max_boxes=200, min_gain=0.0, deep_boxes=50, deep_per_add=0)
+        gen = np.random.default_rng(3)
+        for _ in range(60):
+            c = lo0 + w * gen.random(2)
+            cov.subtract(c - 0.03 * w, c + 0.03 * w)
+        cov.deepen(10)
+        ids = cov.deep_counts()[3]
+        return cov, int(ids[np.argmax([cov.unproven_volume(int(i)) for i in ids])])
+
+    cov, box = coverage()
+    after_box(cov, box, 3)
+    assert cov.box_tag(box) == -1 and cov.has_box(box)
+    cov, box = coverage()
+    seen: dict[int, float] = {}
+    proposed = lambda: box in cov.uncovered_ids(skip_negative_tags=True)  # noqa: E731
+    for step in range(4):  # each demonstration certifies the lower half of what is left
+        a, b = cov.start_region(box)
+        b[0] = 0.5 * (a[0] + b[0])
+        cov.subtract(a, b)
+        after_box(cov, box, 3, seen, succeeded=True)
+        assert cov.box_tag(box) == 0 and cov.awaits_recount(box) and not proposed()
+        cov.deepen(1)
+        assert proposed(), step
+    left = cov.unproven_volume(box)
+    assert seen[box] > left / (1.0 - DEEP_PROGRESS)
+    after_box(cov, box, 3, seen, succeeded=False)  # a failure: one generation
+    assert cov.box_tag(box) == 1
+    cov.deepen(1)
+    after_box(cov, box, 3, seen, succeeded=True)  # nothing proven since: fruitless
+    assert cov.box_tag(box) == 2
+    cov.deepen(1)
+    after_box(cov, box, 3, seen, succeeded=True)
+    assert cov.box_tag(box) == -1 and box not in seen and not proposed()
 
 
 def test_a_run_with_deep_counts_resumes_to_the_single_run_result(planar):
