@@ -162,17 +162,20 @@ once the uncovered boxes fill 0.9 of the cap, up to ``deep_per_add`` (default 4)
 *deep-counted*: :func:`~ej_gym.box_union.covered_lower_bound` of the box against every certified
 box subtracted so far (best-first guillotine within the box, at most ``deep_nodes`` nodes cut,
 default 300: a rigorous lower bound of its covered volume fraction, proven in that module). The
-boxes counted are those with the most volume not yet proven covered: among the deep-counted
-boxes that a certified box met since their last count, and, while fewer than ``deep_boxes`` are
-deep-counted, the others (half the counts for new boxes, half for recounts of boxes that at
-least 8 certified boxes met since their last count, either taking what the other leaves). A box
+boxes counted (a policy) are first the deep-counted boxes demonstrated from
+(:meth:`BoxCoverage.await_recount`), then, half and half, either taking what the other leaves:
+while fewer than ``deep_boxes`` are deep-counted, the boxes not yet deep-counted with the most
+volume not yet proven covered; and the deep-counted boxes that at least 8 certified boxes met
+since their last count, by that volume times the square root of that number. A box
 deep-counted the first time takes the larger of its count and its
 credits' bound (the float sum ``c`` of its credits times ``1 - 2 S u``, rounded down, less its
 stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger of
 the old and the new count (the union of the certified boxes only grows, so each holds). A
 deep-counted box is never cut, credited or split again: it stays one uncovered box of the
 partition, and the certified boxes that meet it are only taken into its next count. Its start
-region is the largest part of it the count found outside every certified box. The fraction is
+region is the largest part of it the count found outside every certified box; once demonstrated
+from, it waits for its recount (left out of the proposals) and then offers the new count's
+largest uncovered part. The fraction is
 ``1 - unc - dust + cred - over + deep``, with ``deep`` the float sum ``e`` of the ``M`` boxes'
 counts (0 for the others) times ``1 - 2 M u``, rounded down, checked against the exact rational
 value and stepped down as above. With ``defer_deep`` (which synthesis sets) :meth:`add` only
@@ -864,12 +867,11 @@ class BoxCoverage(Coverage):
         return float(bound), leaf_lo, leaf_hi, float(leaf_vol)
 
     def _deepen(self, k: int) -> None:
-        """Deep-count up to ``k`` uncovered boxes, those with the most volume not yet proven
-        covered first among the deep-counted boxes a certified box met since their last count
-        and, while fewer than ``deep_boxes`` are deep-counted, the boxes not yet deep-counted
-        (a policy). A box deep-counted the first time keeps the larger of its deep count and its
-        credits' bound as its bound and drops its credits; a box counted again keeps the larger
-        of its old and new counts (the union of the certified boxes only grows, so both hold)."""
+        """Deep-count up to ``k`` uncovered boxes (a policy, module docstring): the boxes that
+        await a recount, then half for new boxes, half for recounts. A box deep-counted the
+        first time keeps the larger of its deep count and its credits' bound as its bound and
+        drops its credits; a box counted again keeps the larger of its old and new counts (the
+        union of the certified boxes only grows, so both hold)."""
         m = self._nu
         if k <= 0 or self.deep_boxes == 0 or m == 0 or self._nact == 0:
             return
