@@ -71,6 +71,7 @@ __all__ = [
     "TrainingResult",
     "ValueWarmup",
     "evaluate_certified",
+    "evaluation_score",
     "format_delta",
     "imitate",
     "load_config",
@@ -186,6 +187,12 @@ class TrainingConfig:
             ``algo_kwargs.clip_range`` and ``algo_kwargs.target_kl`` (SB3's: an update's epochs
             stop once the approximate KL divergence exceeds ``1.5 target_kl``) keep the policy
             near the one it starts from.
+        keep_best: keep the policy of the best evaluation during RL (the highest success rate,
+            then the lowest collision rate, then the largest mean delta; the latest on a tie),
+            as SB3's ``EvalCallback`` keeps its best model, instead of the last one. The final
+            evaluation runs on other episodes (seeds ``seed + 20000`` on, the periodic ones
+            ``seed + 10000`` on), so the success it reports is not the selection's own. Needs
+            ``eval_freq > 0``.
         reproduce: the command that reproduces this run (documentation only).
     """
 
@@ -209,6 +216,7 @@ class TrainingConfig:
     init_model: str | None = None
     vf_warmup_steps: int = 0
     action_noise: float | None = None
+    keep_best: bool = False
     reproduce: str = ""
 
     def __post_init__(self) -> None:
@@ -263,6 +271,12 @@ class TrainingConfig:
             raise ValueError(
                 "algo_kwargs.action_noise: give the noise's standard deviation as the "
                 "action_noise field"
+            )
+        if not isinstance(self.keep_best, bool):
+            raise ValueError(f"keep_best: must be true or false, got {self.keep_best!r}")
+        if self.keep_best and (self.eval_freq == 0 or self.total_timesteps == 0):
+            raise ValueError(
+                "keep_best: needs evaluations during RL (eval_freq > 0 and total_timesteps > 0)"
             )
         if self.vec_env not in _VEC_ENVS:
             raise ValueError(f"vec_env: must be one of {_VEC_ENVS}, got {self.vec_env!r}")
@@ -613,9 +627,13 @@ class CertifiedEvalCallback(_callback_base()):  # type: ignore[misc]
         on_evaluation: called with every :class:`Evaluation`.
         step_offset: environment steps taken before RL (the imitation stage's), added to the
             evaluations' ``step``.
+        keep_best: keep a copy of the policy's parameters at its best evaluation
+            (:func:`evaluation_score`).
 
     Attributes:
         evaluations: the evaluations so far.
+        best: ``(evaluation, parameters)`` of the best evaluation so far (``keep_best``), or
+            None.
     """
 
     def __init__(
@@ -628,6 +646,7 @@ class CertifiedEvalCallback(_callback_base()):  # type: ignore[misc]
         env_kwargs: dict[str, Any] | None = None,
         on_evaluation: Callable[[Evaluation], None] | None = None,
         step_offset: int = 0,
+        keep_best: bool = False,
     ) -> None:
         super().__init__(verbose=0)
         if int(eval_freq) < 1:
@@ -640,6 +659,8 @@ class CertifiedEvalCallback(_callback_base()):  # type: ignore[misc]
         self.on_evaluation = on_evaluation
         self.evaluations: list[Evaluation] = []
         self.step_offset = int(step_offset)
+        self.keep_best = bool(keep_best)
+        self.best: tuple[Evaluation, dict[str, Any]] | None = None
         self._next = self.eval_freq
 
     def _on_step(self) -> bool:
@@ -652,9 +673,20 @@ class CertifiedEvalCallback(_callback_base()):  # type: ignore[misc]
             )  # fmt: skip
             self.evaluations.append(ev)
             _record(self.logger, ev)
+            if self.keep_best and (
+                self.best is None or evaluation_score(ev) >= evaluation_score(self.best[0])
+            ):
+                self.best = (ev, copy.deepcopy(self.model.policy.state_dict()))
             if self.on_evaluation is not None:
                 self.on_evaluation(ev)
         return True
+
+
+def evaluation_score(ev: Evaluation) -> tuple[float, float, float]:
+    """How :class:`CertifiedEvalCallback` ranks evaluations (larger is better): the success
+    rate, then the negated collision rate, then the mean delta (NaN counts as 0)."""
+    delta = ev.mean_delta if ev.mean_delta == ev.mean_delta else 0.0
+    return (ev.success_rate, -ev.collision_rate, float(delta))
 
 
 class ValueWarmup(_callback_base()):  # type: ignore[misc]
@@ -952,6 +984,8 @@ class TrainingResult:
         train_time: seconds of training alone (imitation and RL, evaluations excluded).
         imitation: the imitation stage's summary (or None).
         total_timesteps: RL steps taken.
+        selected_step: with ``keep_best``, the step of the evaluation whose policy was kept
+            (None: the last policy).
     """
 
     model_path: Path
@@ -962,6 +996,7 @@ class TrainingResult:
     train_time: float
     imitation: dict[str, Any] | None
     total_timesteps: int
+    selected_step: int | None = None
 
 
 def train(
@@ -1061,20 +1096,22 @@ def train(
             log=log,
         )  # fmt: skip
     offset = int(imitation["env_steps"]) if imitation is not None else 0
+    selected = None
     if config.total_timesteps > 0:
         callbacks: list[Any] = []
+        evaluator = None
         if config.eval_freq > 0:
-            callbacks.append(
-                CertifiedEvalCallback(
-                    sc,
-                    config.eval_freq,
-                    config.eval_episodes,
-                    seed=config.seed + 10_000,
-                    env_kwargs=config.env_kwargs,
-                    on_evaluation=keep,
-                    step_offset=offset,
-                )
+            evaluator = CertifiedEvalCallback(
+                sc,
+                config.eval_freq,
+                config.eval_episodes,
+                seed=config.seed + 10_000,
+                env_kwargs=config.env_kwargs,
+                on_evaluation=keep,
+                step_offset=offset,
+                keep_best=config.keep_best,
             )
+            callbacks.append(evaluator)
         if config.checkpoint_freq > 0:
             callbacks.append(
                 CheckpointCallback(
@@ -1088,11 +1125,18 @@ def train(
         if progress:
             callbacks.append(_TqdmCallback(config.total_timesteps))
         model.learn(config.total_timesteps, callback=CallbackList(callbacks))
+        if evaluator is not None and evaluator.best is not None:
+            best, params = evaluator.best
+            model.policy.load_state_dict(params)
+            selected = best.step
+            log(f"  keep_best: the policy of step {best.step} (success {best.success_rate:.3f} "
+                f"of {best.n_episodes})")  # fmt: skip
     train_time = time.perf_counter() - t_start - eval_time[0]
     model_path = save_model(model, out / "model.zip")
+    final_step = selected if selected is not None else offset + int(model.num_timesteps)
     final = evaluate_certified(
         model, sc, config.final_eval_episodes, seed=config.seed + 20_000,
-        step=offset + int(model.num_timesteps), stage="final", env_kwargs=config.env_kwargs,
+        step=final_step, stage="final", env_kwargs=config.env_kwargs,
     )  # fmt: skip
     keep(final)
     env.close()
@@ -1107,13 +1151,14 @@ def train(
         "train_time": train_time,
         "imitation": imitation,
         "total_timesteps": int(model.num_timesteps),
+        "selected_step": selected,
         "final": final.to_dict(),
         "tensorboard": bool(tensorboard),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return TrainingResult(
         model_path, out, tuple(evaluations), final, wall, train_time, imitation,
-        int(model.num_timesteps),
+        int(model.num_timesteps), selected,
     )  # fmt: skip
 
 

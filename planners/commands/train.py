@@ -50,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
         config = config.replace(joint_velocity={})
     if args.vf_warmup is not None:
         config = config.replace(vf_warmup_steps=args.vf_warmup)
+    if args.keep_best:
+        config = config.replace(keep_best=True)
     tuned = {"clip_range": args.clip_range, "target_kl": args.target_kl}
     tuned = {k: v for k, v in tuned.items() if v is not None}
     if tuned:
@@ -78,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
             "algorithm": config.algorithm, "scenario": config.scenario, "seed": config.seed,
             "n_envs": config.n_envs, "total_timesteps": config.total_timesteps, "out": str(out),
             "model": str(res.model_path), "train_time": res.train_time,
-            "wall_time": res.wall_time,
+            "wall_time": res.wall_time, "selected_step": res.selected_step,
             "final": {
                 "n_episodes": f.n_episodes, "success_rate": f.success_rate,
                 "collision_rate": f.collision_rate, "n_certified": f.n_certified,
@@ -162,6 +164,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="PPO: stop an update's epochs once the approximate KL divergence from the rollout's "
         "policy exceeds 1.5 x this (SB3's target_kl; default none); the config's "
         "algo_kwargs.target_kl",
+    )  # fmt: skip
+    trn.add_argument(
+        "--keep-best", action="store_true",
+        help="keep the policy of the best evaluation during RL (success, then fewer "
+        "collisions, then mean delta) instead of the last one; the final evaluation runs on "
+        "other episodes; the config's keep_best",
     )  # fmt: skip
     trn.add_argument("--tensorboard", default="auto", choices=["auto", "on", "off"])
     trn.add_argument(

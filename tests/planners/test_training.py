@@ -175,6 +175,52 @@ def test_config_errors_name_the_field(tmp_path):
         ImitationConfig(expert="human")
 
 
+def test_keep_best_keeps_the_policy_of_the_best_evaluation(tmp_path, monkeypatch):
+    """With ``keep_best`` the saved model is the policy as it was at the evaluation with the
+    highest success rate (ties: fewer collisions, then the later one), the final evaluation is
+    on its own seeds and reports the selected step; without it, the last policy."""
+    import dataclasses as dc
+
+    import planners.training as training
+
+    real = training.evaluate_certified
+    scripted = iter([0.2, 0.8, 0.4, 0.8])  # the 2nd and the 4th tie on success
+    collisions = iter([0.1, 0.2, 0.0, 0.3])  # the 2nd has fewer collisions: it is kept
+    params: dict[int, dict] = {}
+    seeds: list[tuple[str, int]] = []
+
+    def fake(model, scenario, n_episodes=200, *, seed=10_000, step=0, stage="final", **kw):
+        ev = real(model, scenario, 2, seed=seed, step=step, stage=stage, **kw)
+        seeds.append((stage, seed))
+        if stage != "rl":
+            return ev
+        params[step] = {k: v.clone() for k, v in model.policy.state_dict().items()}
+        return dc.replace(ev, success_rate=next(scripted), collision_rate=next(collisions))
+
+    monkeypatch.setattr(training, "evaluate_certified", fake)
+    config = TrainingConfig(
+        algorithm="td3", scenario="planar-2r", seed=1, total_timesteps=2_048, n_envs=2,
+        net_arch=(16, 16), algo_kwargs=TINY["td3"], eval_freq=512, eval_episodes=2,
+        final_eval_episodes=2, keep_best=True,
+    )  # fmt: skip
+    res = train(config, tmp_path, progress=False, tensorboard=False, log=lambda _: None)
+    rl = [e for e in res.evaluations if e.stage == "rl"]
+    assert [e.success_rate for e in rl] == [0.2, 0.8, 0.4, 0.8]
+    assert res.selected_step == rl[1].step == res.final.step
+    assert json.loads((tmp_path / "summary.json").read_text())["selected_step"] == rl[1].step
+    assert {seed for stage, seed in seeds if stage == "final"} == {20_001}
+    assert {seed for stage, seed in seeds if stage == "rl"} == {10_001}
+    kept = load_policy(res.model_path).policy.state_dict()
+    best, last = params[rl[1].step], params[rl[-1].step]
+    assert any(not torch.equal(best[k], last[k]) for k in best)  # the policy moved after it
+    for k, v in best.items():
+        torch.testing.assert_close(kept[k], v)
+    with pytest.raises(ValueError, match="keep_best"):
+        TrainingConfig(keep_best=True, eval_freq=0, total_timesteps=10)
+    with pytest.raises(ValueError, match="keep_best"):
+        TrainingConfig(keep_best="yes", total_timesteps=10)
+
+
 @pytest.mark.slow
 def test_train_agent_script_smoke_mode(tmp_path):
     """``scripts/train_agent.py --test`` (what CI runs): imitation and RL in seconds."""
