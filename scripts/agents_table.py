@@ -65,6 +65,8 @@ DEFAULT_DEMONSTRATORS = (
      "sb3:planners/policies/paper-5r-ppo-scratch.zip"),
     ("SB3 PPO, from scratch + goal dwell (paper-5r-ppo-dwell.zip)",
      "sb3:planners/policies/paper-5r-ppo-dwell.zip"),
+    ("SB3 TD3, from scratch (paper-5r-td3-scratch.zip)",
+     "sb3:planners/policies/paper-5r-td3-scratch.zip"),
 )  # fmt: skip
 SAMPLES_PER_PERIOD = 8  # ej-gym synthesize's
 

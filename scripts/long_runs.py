@@ -42,6 +42,8 @@ CASES = (
      ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-ppo-scratch.zip"], 180),
     ("paper-5r-sb3-dwell",
      ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-ppo-dwell.zip"], 180),
+    ("paper-5r-sb3-td3",
+     ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-td3-scratch.zip"], 180),
 )  # fmt: skip
 
 

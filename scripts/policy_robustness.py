@@ -27,6 +27,7 @@ POLICIES = (
     ("imitation", "paper-5r-ppo.zip"),
     ("from scratch", "paper-5r-ppo-scratch.zip"),
     ("from scratch + goal dwell", "paper-5r-ppo-dwell.zip"),
+    ("TD3 from scratch", "paper-5r-td3-scratch.zip"),
 )
 SIMULATIONS = (
     ("exact", "exact", None),

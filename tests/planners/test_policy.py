@@ -188,7 +188,9 @@ def test_synthesis_with_the_policy_demonstrator(paper, shipped):
     assert report.n_successes >= 3 and len(ctrl) == report.n_successes
 
 
-@pytest.mark.parametrize("name", ["paper-5r-ppo-scratch.zip", "paper-5r-ppo-dwell.zip"])
+@pytest.mark.parametrize(
+    "name", ["paper-5r-ppo-scratch.zip", "paper-5r-ppo-dwell.zip", "paper-5r-td3-scratch.zip"]
+)
 def test_scratch_policy_reaches_the_goal_through_its_servo(paper, name):
     """The PPO policies trained from scratch in JointVelocityAction (and the certificate-aware
     continuation) record their wrapper, and applied through the servo (policy_rollouts) they
