@@ -27,6 +27,7 @@ from ej_gym.coverage import (
     synthetic_ball,
 )
 from ej_gym.scenario import InitSet, ScenarioWarning, load_scenario
+from tests.ej_gym.deep_boxes import carved_coverage
 
 
 def Dyadic(*args, **kwargs):
@@ -1300,18 +1301,14 @@ def test_a_box_cut_after_deep_counted_boxes_moved_is_not_deep_counted(planar):
     subtracted boxes finds no less covered than the fraction."""
     lo0, hi0 = planar.init.q_low, planar.init.q_high
     w = hi0 - lo0
-    cov = Coverage(planar, max_boxes=200, min_gain=0.0, deep_boxes=50, deep_per_add=0)
-    gen = np.random.default_rng(0)
-    boxes = []
+    boxes: list = []
+    cov = carved_coverage(planar, 0, deep=20, boxes=boxes)
+    gen = np.random.default_rng(1)
 
     def subtract(lo, hi):
         boxes.append((lo, hi))
         cov.subtract(lo, hi)
 
-    for _ in range(60):
-        c = lo0 + w * gen.random(2)
-        subtract(c - 0.03 * w, c + 0.03 * w)
-    cov.deepen(20)
     counted = set(int(i) for i in cov.deep_counts()[3])
     assert len(counted) == 20
     subtract(lo0 - 1.0, np.array([lo0[0] + 0.5 * w[0], hi0[1] + 1.0]))  # removes whole boxes
@@ -1334,14 +1331,8 @@ def test_a_deep_counted_box_demonstrated_from_waits_for_its_recount_and_is_count
     which comes before every other recount; the count then takes the certified boxes subtracted
     since, and its start region is that count's uncovered part. A box that is not deep-counted
     is refused."""
-    lo0, hi0 = planar.init.q_low, planar.init.q_high
-    w = hi0 - lo0
-    cov = Coverage(planar, max_boxes=200, min_gain=0.0, deep_boxes=50, deep_per_add=0)
-    gen = np.random.default_rng(3)
-    for _ in range(60):
-        c = lo0 + w * gen.random(2)
-        cov.subtract(c - 0.03 * w, c + 0.03 * w)
-    cov.deepen(10)
+    w = planar.init.q_high - planar.init.q_low
+    cov = carved_coverage(planar, 3)
     klo, khi, count, ids = cov.deep_counts()
     k = int(np.argmax([cov.unproven_volume(int(i)) for i in ids]))
     box = int(ids[k])

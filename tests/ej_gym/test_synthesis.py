@@ -32,6 +32,7 @@ from ej_gym.synthesis import (
     synthesize,
     verify_controller,
 )
+from tests.ej_gym.deep_boxes import carved_coverage
 
 
 @pytest.fixture(scope="module")
@@ -555,16 +556,8 @@ def test_a_deep_counted_box_is_proposed_again_while_its_demonstrations_prove_mor
     demonstrations; without ``deep_left`` it is given up at once."""
     from ej_gym.synthesis.strategy import DEEP_PROGRESS, after_box
 
-    lo0, hi0 = planar.init.q_low, planar.init.q_high
-    w = hi0 - lo0
-
     def coverage():
-        cov = Coverage(planar, max_boxes=200, min_gain=0.0, deep_boxes=50, deep_per_add=0)
-        gen = np.random.default_rng(3)
-        for _ in range(60):
-            c = lo0 + w * gen.random(2)
-            cov.subtract(c - 0.03 * w, c + 0.03 * w)
-        cov.deepen(10)
+        cov = carved_coverage(planar, 3)
         ids = cov.deep_counts()[3]
         return cov, int(ids[np.argmax([cov.unproven_volume(int(i)) for i in ids])])
 
