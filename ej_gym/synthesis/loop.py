@@ -168,16 +168,17 @@ class _Run:
         t0 = time.perf_counter()
         # the coverage's deferred work (deep counts) runs beside the workers, and is done before
         # the round's balls are added: the same work in the same order whatever the timing
-        beside, failed = None, []
+        beside = None
+        failed: list[BaseException] = []
 
-        def deep_counts() -> None:
+        def deep_counts(boxes: BoxCoverage) -> None:
             try:
-                cov.deepen_pending()
+                boxes.deepen_pending()
             except BaseException as exc:  # re-raised in this thread after the join
                 failed.append(exc)
 
         if isinstance(cov, BoxCoverage) and cov.deep_pending > 0:
-            beside = threading.Thread(target=deep_counts, name="coverage-deep-counts")
+            beside = threading.Thread(target=deep_counts, args=(cov,), name="coverage-deep-counts")
             beside.start()
         try:
             if self.replay is not None:
