@@ -1267,8 +1267,8 @@ class BoxCoverage(Coverage):
         return float(self._uvol[r] - (self._kvol[:, r].sum() - self._kover[r]))
 
     def await_recount(self, box_id: int) -> None:
-        """Deep-counted box ``box_id`` was demonstrated from: count it again before the other
-        recounts, and leave it out of ``uncovered_ids(skip_negative_tags=True)`` until then (its
+        """Deep-counted box ``box_id`` was demonstrated from: count it again before any other
+        count, and leave it out of ``uncovered_ids(skip_negative_tags=True)`` until then (its
         start region is that count's largest uncovered part).
 
         Raises:
