@@ -880,9 +880,7 @@ class BoxCoverage(Coverage):
         if not open_ and self._n_deep == 0:
             return
         deep = self._ufrozen[:m]
-        left = self._uvol[:m] - np.where(
-            deep, self._udeep[:m], self._kvol[:, :m].sum(axis=0) - self._kover[:m]
-        )
+        left = self._unproven(slice(0, m))
         fresh = np.where(~deep & open_, left, -np.inf)
         # first the boxes demonstrated from (awaiting their recount), then half the counts for
         # new boxes, half for recounts by volume left times the square root of the certified
@@ -1174,10 +1172,16 @@ class BoxCoverage(Coverage):
         """Uncovered boxes plus certified pieces (the analogue of the dyadic partition's cells)."""
         return self._nu + self._n_pieces
 
+    def _unproven(self, rows: slice) -> np.ndarray:
+        """The volume fractions of the uncovered boxes ``rows`` not proven covered: volume less
+        credits (a deep-counted box has none) less deep count (0 for the others): a policy
+        number, never part of a claim."""
+        credited = self._kvol[:, rows].sum(axis=0) - self._kover[rows]
+        return self._uvol[rows] - credited - self._udeep[rows]
+
     def _largest(self, k: int | None, skip_negative: bool) -> np.ndarray:
         m = self._nu
-        # what is not credited (a policy number)
-        vol = self._uvol[:m] - (self._kvol[:, :m].sum(axis=0) - self._kover[:m]) - self._udeep[:m]
+        vol = self._unproven(slice(0, m))
         if skip_negative:  # given up, or waiting for a recount: last, then dropped
             vol = np.where((self._utag[:m] >= 0) & ~self._uwait[:m], vol, -np.inf)
         rows = np.arange(m)
@@ -1262,9 +1266,7 @@ class BoxCoverage(Coverage):
         """The volume fraction of uncovered box ``box_id`` not proven covered: its volume less
         its credits or its deep count (a policy number, as in :meth:`uncovered_ids`)."""
         r = self._row(box_id)
-        if self._ufrozen[r]:
-            return float(self._uvol[r] - self._udeep[r])
-        return float(self._uvol[r] - (self._kvol[:, r].sum() - self._kover[r]))
+        return float(self._unproven(slice(r, r + 1))[0])
 
     def await_recount(self, box_id: int) -> None:
         """Deep-counted box ``box_id`` was demonstrated from: count it again before any other
