@@ -207,7 +207,14 @@ from ej_gym.coverage import CONTAINMENT_MARGIN, Coverage, QuadraticForms, box_on
 from ej_gym.linear import LinearDesign
 from ej_gym.scenario import Scenario
 
-__all__ = ["BOX_KINDS", "BoxCoverage", "box_add_benchmark", "certified_boxes", "overlapping_rows"]
+__all__ = [
+    "BOX_KINDS",
+    "BoxCoverage",
+    "box_add_benchmark",
+    "certified_boxes",
+    "meeting_boxes",
+    "overlapping_rows",
+]
 
 BOX_KINDS: tuple[str, ...] = ("box", "links", "single")
 """The certified boxes of a ball, by code: its own box, the box inscribed in its per-link set,
@@ -374,6 +381,171 @@ def overlapping_rows(
     return out[:k]
 
 
+@numba.njit(cache=True, nogil=True)
+def meeting_boxes(
+    clo: np.ndarray, chi: np.ndarray, n: int, lo: np.ndarray, hi: np.ndarray, act: np.ndarray
+) -> np.ndarray:
+    """The rows among the first ``n`` of the boxes ``clo``, ``chi`` (by row, (cap, D)) that
+    meet ``[lo, hi]`` for a count of it: overlap with positive volume in each non-fixed
+    dimension (``clo < hi`` and ``chi > lo``) and contain it in each fixed one (``clo <= lo``
+    and ``chi >= hi``), tested dimension by dimension up to the first that fails."""
+    out = np.empty(n, dtype=np.int64)
+    k = 0
+    dims = lo.size
+    for r in range(n):
+        hit = True
+        for d in range(dims):
+            if act[d]:
+                if not (clo[r, d] < hi[d] and chi[r, d] > lo[d]):
+                    hit = False
+                    break
+            elif not (clo[r, d] <= lo[d] and chi[r, d] >= hi[d]):
+                hit = False
+                break
+        if hit:
+            out[k] = r
+            k += 1
+    return out[:k]
+
+
+@numba.njit(cache=True, inline="always")
+def _vol_up_pair(alo, ahi, blo, bhi, act, wlow, nact, grow):  # pragma: no cover - compiled
+    """:meth:`BoxCoverage._volumes_or_zero` of the intersection of boxes ``[alo, ahi]`` and
+    ``[blo, bhi]`` (D,)."""
+    p = 1.0
+    for d in range(act.size):
+        if act[d]:
+            w = min(ahi[d], bhi[d]) - max(alo[d], blo[d])
+            if w <= 0.0:
+                return 0.0
+            p *= np.nextafter(np.nextafter(w, np.inf) / wlow[d], np.inf)
+    return np.nextafter((p + nact * _TINY) * grow, np.inf)
+
+
+@numba.njit(cache=True, inline="always")
+def _vol_pair_policy(alo, ahi, blo, bhi, act, inv_width):  # pragma: no cover - compiled
+    """The float volume fraction of the intersection of ``[alo, ahi]`` and ``[blo, bhi]`` (D,),
+    0 when empty: a policy number, never part of a claim."""
+    p = 1.0
+    for d in range(act.size):
+        if act[d]:
+            w = min(ahi[d], bhi[d]) - max(alo[d], blo[d])
+            if w <= 0.0:
+                return 0.0
+            p *= w * inv_width[d]
+    return p
+
+
+@numba.njit(cache=True)
+def _credit_rows(
+    klo,
+    khi,
+    kvol,
+    kball,
+    kkind,
+    kover,
+    uvol,
+    rows,
+    ilo,
+    ihi,
+    vol,
+    act,
+    wlow,
+    inv_width,
+    nact,
+    ball,
+    kind,
+    worth_share,
+):  # pragma: no cover - compiled
+    """:meth:`BoxCoverage._credit` row by row, in place; ``ilo``, ``ihi`` (D, R) the
+    intersections and ``vol`` (R,) their proven lower bounds. The choice of slot uses float
+    volumes (policy); each touched row's pair bound ``kover`` is then recomputed rigorously (as
+    :meth:`BoxCoverage._overlaps`). Returns whether any credit was taken."""
+    k = kvol.shape[0]
+    dims = act.size
+    grow = np.nextafter(1.0 + 2.0 * nact * _U, np.inf)
+    pairs = k * (k - 1) // 2
+    pair_grow = np.nextafter(1.0 + 2.0 * pairs * _U, np.inf)
+    w = np.empty(k)
+    own = np.empty(k)
+    alo = np.empty(dims)
+    ahi = np.empty(dims)
+    blo = np.empty(dims)
+    bhi = np.empty(dims)
+    taken = False
+    for i in range(rows.size):
+        r = rows[i]
+        v = vol[i]
+        if not v > 0.0:
+            continue
+        first = True
+        free = -1
+        for a in range(k):
+            if kvol[a, r] > 0.0:
+                first = False
+            elif free < 0:
+                free = a
+        if not (first or v > worth_share * uvol[r]):
+            continue
+        for d in range(dims):
+            blo[d] = ilo[d, i]
+            bhi[d] = ihi[d, i]
+        wsum = 0.0
+        for a in range(k):
+            w[a] = 0.0
+            if kvol[a, r] > 0.0:
+                for d in range(dims):
+                    alo[d] = klo[a, d, r]
+                    ahi[d] = khi[a, d, r]
+                w[a] = _vol_pair_policy(alo, ahi, blo, bhi, act, inv_width)
+        for a in range(k):
+            wsum += w[a]
+        if free >= 0:
+            gain = v - wsum
+            slot = free
+        else:
+            for a in range(k):
+                own[a] = kvol[a, r]
+            for a in range(k):
+                for b in range(a + 1, k):
+                    for d in range(dims):
+                        alo[d] = klo[a, d, r]
+                        ahi[d] = khi[a, d, r]
+                        blo[d] = klo[b, d, r]
+                        bhi[d] = khi[b, d, r]
+                    x = _vol_pair_policy(alo, ahi, blo, bhi, act, inv_width)
+                    own[a] -= x
+                    own[b] -= x
+            slot = 0
+            gain = -np.inf
+            for a in range(k):
+                sw = v - (wsum - w[a]) - own[a]
+                if sw > gain:
+                    gain = sw
+                    slot = a
+        if not gain > 0.0:
+            continue
+        for d in range(dims):
+            klo[slot, d, r] = ilo[d, i]
+            khi[slot, d, r] = ihi[d, i]
+        kvol[slot, r] = v
+        kball[slot, r] = ball
+        kkind[slot, r] = kind
+        total = 0.0
+        for a in range(k):
+            for b in range(a + 1, k):
+                if kvol[a, r] > 0.0 and kvol[b, r] > 0.0:
+                    for d in range(dims):
+                        alo[d] = klo[a, d, r]
+                        ahi[d] = khi[a, d, r]
+                        blo[d] = klo[b, d, r]
+                        bhi[d] = khi[b, d, r]
+                    total += _vol_up_pair(alo, ahi, blo, bhi, act, wlow, nact, grow)
+        kover[r] = np.nextafter(total * pair_grow, np.inf)
+        taken = True
+    return taken
+
+
 def _renumber(cand: np.ndarray, moves: tuple[np.ndarray, ...]) -> np.ndarray:
     """Candidate rows after :meth:`BoxCoverage._replace` moved rows: the replaced rows' new
     boxes (``dst``) join, rows moved from the tail keep their candidacy at their new place, and
@@ -498,6 +670,7 @@ class BoxCoverage(Coverage):
         # lower bounds of Init's widths (distinct floats differ by at least 2^-1074)
         self._wlow = np.where(self._active, np.maximum(_down(self._width), _TINY), 1.0)
         self._whigh = np.where(self._active, _up(self._width), 1.0)  # and upper bounds
+        self._inv_width = 1.0 / np.where(self._active, self._width, 1.0)  # policy volumes
         cap = 1024
         self._ulo = np.zeros((self.dims, cap))  # uncovered boxes by dimension (D, cap)
         self._uhi = np.zeros((self.dims, cap))
@@ -856,11 +1029,11 @@ class BoxCoverage(Coverage):
         """:func:`~ej_gym.box_union.covered_lower_bound` of uncovered box ``row`` against every
         certified box subtracted so far: ``(bound, leaf_lo, leaf_hi, leaf_vol)``."""
         lo, hi = self._ulo[:, row], self._uhi[:, row]
-        clo, chi = self._clo[: self._nc], self._chi[: self._nc]
         act = self._active
-        meets = np.all(np.where(act, (clo < hi) & (chi > lo), (clo <= lo) & (chi >= hi)), axis=1)
+        meets = meeting_boxes(self._clo, self._chi, self._nc, lo, hi, act)
         bound, leaf_lo, leaf_hi, leaf_vol, _, _, _, _ = covered_lower_bound(
-            lo.copy(), hi.copy(), clo[meets], chi[meets], act, self._width, self._whigh,
+            lo.copy(), hi.copy(), self._clo[meets], self._chi[meets], act, self._width,
+            self._whigh,
             self.deep_nodes, _DEEP_SHARE, False,
         )  # fmt: skip
         self._n_deep_counts += 1
@@ -975,48 +1148,12 @@ class BoxCoverage(Coverage):
         if not worth.any():
             return
         rows, ilo, ihi, vol = rows[worth], ilo[:, worth], ihi[:, worth], vol[worth]
-        klo, khi = self._klo[:, :, rows], self._khi[:, :, rows]  # (S, D, R)
-        kvol = self._kvol[:, rows]
-        has = kvol > 0.0
-        k = self.max_credits
-        # overlaps of K with each present credit (policy numbers: float volumes)
-        w = np.zeros((k, rows.size))
-        for a in range(k):
-            if has[a].any():
-                lo_a, hi_a = np.maximum(klo[a], ilo), np.minimum(khi[a], ihi)
-                w[a] = np.where(has[a], self._volumes_or_zero(lo_a, hi_a), 0.0)
-        free = ~has
-        gain = np.full(rows.size, -np.inf)
-        slot = np.zeros(rows.size, dtype=np.int64)
-        open_ = free.any(axis=0)
-        if open_.any():
-            gain[open_] = vol[open_] - w[:, open_].sum(axis=0)
-            slot[open_] = np.argmax(free[:, open_], axis=0)
-        full = ~open_
-        if full.any():
-            # each credit's own share of the bound: its volume less its overlaps with the others
-            own = kvol[:, full].copy()
-            for a in range(k):
-                for b in range(a + 1, k):
-                    lo_ab = np.maximum(klo[a][:, full], klo[b][:, full])
-                    hi_ab = np.minimum(khi[a][:, full], khi[b][:, full])
-                    x = self._volumes_or_zero(lo_ab, hi_ab)
-                    own[a] -= x
-                    own[b] -= x
-            wf = w[:, full]
-            swap = vol[full][None, :] - (wf.sum(axis=0)[None, :] - wf) - own  # (S, R_full)
-            slot[full] = np.argmax(swap, axis=0)
-            gain[full] = np.max(swap, axis=0)
-        take = gain > 0.0
-        if not take.any():
-            return
-        r, sl = rows[take], slot[take]
-        self._klo[sl, :, r], self._khi[sl, :, r] = ilo[:, take].T, ihi[:, take].T
-        self._kvol[sl, r], self._kball[sl, r], self._kkind[sl, r] = vol[take], ball, kind
-        self._kover[r] = self._overlaps(
-            self._klo[:, :, r], self._khi[:, :, r], self._kvol[:, r] > 0.0
-        )
-        self._fraction = None
+        if _credit_rows(
+            self._klo, self._khi, self._kvol, self._kball, self._kkind, self._kover, self._uvol,
+            rows, ilo, ihi, vol, self._active, self._wlow, self._inv_width, self._nact, ball, kind,
+            _CREDIT_WORTH,
+        ):  # fmt: skip
+            self._fraction = None
 
     def _inherited(self, src: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
         """The credits of new boxes ``lo``, ``hi`` (D, P) cut from the rows ``src`` (P,): the

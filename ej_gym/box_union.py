@@ -34,7 +34,9 @@ rounded down, and 0 for an empty box. The float sum ``s`` of the ``k`` nonnegati
 the inclusion of each counted piece in ``U`` and in its ``C`` enters the claim, and that is exact.
 
 The choices (the largest node first, the box of largest intersection, the dimension order of the
-cuts, ``min_share``, ``max_nodes``) are policy: any choice gives a lower bound.
+cuts, ``min_share``, ``max_nodes``) are policy: any choice gives a lower bound. They are made
+with plain float volumes (the product of ``(hi_d - lo_d) / W_d``); only the counted pieces'
+volumes are bounded as above.
 """
 
 from __future__ import annotations
@@ -65,6 +67,20 @@ def _vol_low(lo, hi, act, whigh, nact):  # pragma: no cover - compiled
     shrink = np.nextafter(1.0 - 2.0 * nact * _U, -np.inf)
     v = np.nextafter(np.nextafter(p - nact * _TINY, -np.inf) * shrink, -np.inf)
     return v if v > 0.0 else 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def _vol_policy(lo, hi, act, inv_width):  # pragma: no cover - compiled
+    """The policy volume of ``[lo, hi]``: the float product of ``(hi_d - lo_d) / W_d`` (0 for an
+    empty box); it only ranks nodes and boxes, and bounds nothing."""
+    p = 1.0
+    for d in range(lo.size):
+        if act[d]:
+            w = hi[d] - lo[d]
+            if w <= 0.0:
+                return 0.0
+            p *= w * inv_width[d]
+    return p
 
 
 @numba.njit(cache=True, inline="always")
@@ -159,7 +175,10 @@ def covered_lower_bound(
     leaf_vol = 0.0
     total = 0.0
     terms = 0
-    vol_u = _vol_low(ulo, uhi, act, width, nact)
+    inv_width = np.empty(dims)
+    for d in range(dims):
+        inv_width[d] = 1.0 / width[d] if act[d] else 1.0
+    vol_u = _vol_policy(ulo, uhi, act, inv_width)
     floor = min_share * vol_u
     for j in range(n):
         pool[j] = j
@@ -203,7 +222,7 @@ def covered_lower_bound(
                 if act[d]:
                     a = max(lo[d], clo[j, d])
                     b = min(hi[d], chi[j, d])
-                    v *= (b - a) / width[d]
+                    v *= (b - a) * inv_width[d]
                     if clo[j, d] > lo[d] or chi[j, d] < hi[d]:
                         contains = False
             if contains:
@@ -214,7 +233,7 @@ def covered_lower_bound(
                 best_v = v
                 best = j
         if best < 0:
-            v = _vol_low(lo, hi, act, width, nact)
+            v = _vol_policy(lo, hi, act, inv_width)
             if v > leaf_vol:
                 leaf_vol = v
                 leaf_lo[:] = lo
@@ -248,7 +267,7 @@ def covered_lower_bound(
                 else:
                     ilo[d] = chi[best, d]
                     cur_hi[d] = chi[best, d]
-                v = _vol_low(ilo, ihi, act, width, nact)
+                v = _vol_policy(ilo, ihi, act, inv_width)
                 if v < floor or v <= 0.0:
                     continue
                 nlo[nn] = ilo
@@ -271,20 +290,26 @@ def covered_lower_bound(
         best = -1
         for t in range(lstart[i], lstart[i] + llen[i]):
             j = pool[t]
+            v = 1.0
             for d in range(dims):
-                ilo[d] = max(lo[d], clo[j, d])
-                ihi[d] = min(hi[d], chi[j, d])
-            v = _vol_low(ilo, ihi, act, whigh, nact)
+                if act[d]:
+                    w = min(hi[d], chi[j, d]) - max(lo[d], clo[j, d])
+                    if w <= 0.0:
+                        v = 0.0
+                        break
+                    v *= w * inv_width[d]
             if v > best_v:
                 best_v = v
                 best = j
-        if best_v > 0.0:
-            total += best_v
-            terms += 1
+        if best >= 0:
             for d in range(dims):
                 ilo[d] = max(lo[d], clo[best, d])
                 ihi[d] = min(hi[d], chi[best, d])
-            np_ = _keep(plo, phi, pbox, np_, ilo, ihi, best, pieces)
+            v = _vol_low(ilo, ihi, act, whigh, nact)
+            if v > 0.0:
+                total += v
+                terms += 1
+                np_ = _keep(plo, phi, pbox, np_, ilo, ihi, best, pieces)
     bound = 0.0
     if terms > 0:
         shrink = np.nextafter(1.0 - 2.0 * terms * _U, -np.inf)

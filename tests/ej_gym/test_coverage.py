@@ -16,6 +16,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from ej_gym.box_coverage import meeting_boxes
 from ej_gym.certify import CertifiedBall
 from ej_gym.coverage import (
     CONTAINMENT_MARGIN,
@@ -1014,6 +1015,60 @@ def test_several_credits_per_box_count_their_union_soundly(planar):
     assert inside.mean() >= cov.certified_fraction() - 4 * np.sqrt(0.25 / len(pts))
     with pytest.raises(ValueError, match="max_credits"):
         Coverage(planar, max_credits=0)
+
+
+def assert_credit_bounds_rigorous(cov):
+    """Per uncovered box: each stored credit volume is at most its credit's exact volume
+    fraction, and the stored pair bound at least the exact sum of the present credits' pairwise
+    intersections (both in rationals)."""
+    active = cov.high > cov.low
+    init_vol = exact_volume(cov.low[None], cov.high[None], active)
+    rows = cov._largest(None, False)
+    klo, khi, has, _, _ = cov.uncovered_credit_slots()
+    kvol, kover = cov._kvol[:, rows].T, cov._kover[rows]
+    for lo, hi, h, vols, over in zip(klo, khi, has, kvol, kover, strict=True):
+        for a in np.flatnonzero(h):
+            exact = exact_volume(lo[a][None], hi[a][None], active)
+            assert Fraction(float(vols[a])) <= exact / init_vol
+        pairs = sum(
+            (
+                exact_intersection_volume(lo[[a, b]], hi[[a, b]], active)
+                for a, b in itertools.combinations(np.flatnonzero(h), 2)
+            ),
+            Fraction(0),
+        )
+        assert Fraction(float(over)) >= pairs / init_vol
+
+
+@pytest.mark.parametrize(("n", "cap", "scale"), [(2, 30, 0.35), (5, 60, 0.5)])
+def test_full_credit_slots_swap_soundly(presets, n, cap, scale):
+    """Under a tight cap most subtractions become credits: boxes fill their credit slots and
+    swap credits; every stored credit and pair bound stays rigorous and the partition and the
+    fraction stay exact and sound."""
+    cov = Coverage(presets[n], min_gain=0.0, max_credits=3, max_boxes=cap)
+    for ball in boxed_balls(presets[n], 60, rng=31 + n, scale=scale):
+        cov.add(ball)
+    _, _, has, _, _ = cov.uncovered_credit_slots()
+    assert has.all(axis=1).sum() >= 2  # full boxes: the swap path ran
+    assert_credit_bounds_rigorous(cov)
+    assert_partition(cov)
+    assert_monte_carlo(cov)
+
+
+def test_meeting_boxes_equals_the_array_test():
+    """The compiled filter of the boxes that meet a box (positive overlap in the non-fixed
+    dimensions, containment in the fixed ones) equals the array expression, edges included."""
+    gen = np.random.default_rng(8)
+    act = np.array([True, True, False, True])
+    grid = np.linspace(0.0, 1.0, 5)  # shared coordinates: touching faces are common
+    clo = gen.choice(grid[:3], size=(500, 4))
+    chi = clo + gen.choice(grid[1:3], size=(500, 4))
+    for _ in range(20):
+        lo = gen.choice(grid[:3], size=4)
+        hi = lo + gen.choice(grid[1:3], size=4)
+        want = np.all(np.where(act, (clo < hi) & (chi > lo), (clo <= lo) & (chi >= hi)), axis=1)
+        got = meeting_boxes(clo, chi, 400, lo, hi, act)
+        assert np.array_equal(got, np.flatnonzero(want[:400]))
 
 
 def test_boxes_fixed_dimension_copy_and_validation(planar):
