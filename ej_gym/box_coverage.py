@@ -158,15 +158,16 @@ Deep counts. Once the cap binds, the boxes left whole hold most of the volume no
 covered, though the union of the many certified boxes that meet each one covers far more of it
 than its few credits prove (at 20 links about 0.89 of their volume against 0.75 credited). With
 ``deep_boxes > 0`` (default: 0 up to 12 non-fixed Init dimensions, 65536 beyond), after each ball,
-once the uncovered boxes fill 0.9 of the cap, up to ``deep_per_add`` (default 4) boxes are
+once the uncovered boxes fill 0.9 of the cap, up to ``deep_per_add`` (default 32) boxes are
 *deep-counted*: :func:`~ej_gym.box_union.covered_lower_bound` of the box against every certified
 box subtracted so far (best-first guillotine within the box, at most ``deep_nodes`` nodes cut,
 default 300: a rigorous lower bound of its covered volume fraction, proven in that module). The
 boxes counted (a policy) are first the deep-counted boxes demonstrated from
-(:meth:`BoxCoverage.await_recount`), then, half and half, either taking what the other leaves:
-while fewer than ``deep_boxes`` are deep-counted, the boxes not yet deep-counted with the most
-volume not yet proven covered; and the deep-counted boxes that at least 8 certified boxes met
-since their last count, by that volume times the square root of that number. A box
+(:meth:`BoxCoverage.await_recount`), then, either taking what the other leaves, a share
+``deep_new_share`` (default 0.25) for the boxes not yet deep-counted with the most volume not
+yet proven covered (while fewer than ``deep_boxes`` are deep-counted), and the rest for the
+deep-counted boxes that at least 8 certified boxes met since their last count, by that volume
+times the square root of that number. A box
 deep-counted the first time takes the larger of its count and its
 credits' bound (the float sum ``c`` of its credits times ``1 - 2 S u``, rounded down, less its
 stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger of
@@ -234,9 +235,10 @@ _DUSTS = ((12, 0.0), (None, 3e-8))
 # default deep_boxes by non-fixed Init dimensions: (up to this many, deep_boxes), the last beyond
 _DEEP_BOXES = ((12, 0), (None, 65536))
 _DEEP_NODES = 300  # default deep_nodes: nodes cut per deep count
-_DEEP_PER_ADD = 4  # default deep_per_add: deep counts after each ball
+_DEEP_PER_ADD = 32  # default deep_per_add: deep counts after each ball
 _DEEP_SHARE = 1e-4  # slabs below this share of the counted box are left uncounted
 _DEEP_AGAIN = 8  # a deep-counted box is counted again once this many certified boxes met it
+_DEEP_NEW_SHARE = 0.25  # the share of the deep counts (after the waiting boxes) for new boxes
 _DEEP_FILL = 0.9  # new boxes are deep-counted once the uncovered boxes fill this share of the cap
 _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of its box
 # the per-row arrays of the uncovered boxes, the row the last axis: bounds (D, cap), one value
@@ -587,13 +589,16 @@ class BoxCoverage(Coverage):
         deep_boxes: most deep-counted boxes (module docstring; >= 0, 0: none; default (None):
             0 up to 12 non-fixed Init dimensions, else 65536).
         deep_nodes: nodes cut per deep count (>= 1; default 300).
-        deep_per_add: deep counts after each ball (>= 0; default 4).
+        deep_per_add: deep counts after each ball (>= 0; default 32).
+        deep_new_share: the share of each round of deep counts, after the boxes that await
+            a recount, that goes to boxes not yet deep-counted, the rest to recounts (in
+            ``[0, 1]``, default 0.25; either kind takes what the other leaves).
         balls: balls to add at once.
 
     Attributes:
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.Coverage`.
         max_boxes, max_pieces, single_cross, min_gain, max_credits, dust, deep_boxes,
-            deep_nodes, deep_per_add: as given (defaults resolved).
+            deep_nodes, deep_per_add, deep_new_share: as given (defaults resolved).
         defer_deep: when True, :meth:`add` adds its ``deep_per_add`` deep counts to
             ``deep_pending`` instead of making them, for :meth:`deepen_pending` (default False).
     """
@@ -615,6 +620,7 @@ class BoxCoverage(Coverage):
         deep_boxes: int | None = None,
         deep_nodes: int = _DEEP_NODES,
         deep_per_add: int = _DEEP_PER_ADD,
+        deep_new_share: float = _DEEP_NEW_SHARE,
         balls: Any = (),
     ) -> None:
         self._init_common(scenario, design, method)
@@ -666,6 +672,13 @@ class BoxCoverage(Coverage):
         self.deep_boxes = int(deep_boxes)
         self.deep_nodes = int(deep_nodes)
         self.deep_per_add = int(deep_per_add)
+        if not (
+            isinstance(deep_new_share, float | int)
+            and not isinstance(deep_new_share, bool)
+            and 0.0 <= float(deep_new_share) <= 1.0
+        ):
+            raise ValueError(f"Coverage: deep_new_share must be in [0, 1], got {deep_new_share!r}")
+        self.deep_new_share = float(deep_new_share)
         self._nact = int(self._active.sum())
         # lower bounds of Init's widths (distinct floats differ by at least 2^-1074)
         self._wlow = np.where(self._active, np.maximum(_down(self._width), _TINY), 1.0)
@@ -1041,7 +1054,8 @@ class BoxCoverage(Coverage):
 
     def _deepen(self, k: int) -> None:
         """Deep-count up to ``k`` uncovered boxes (a policy, module docstring): the boxes that
-        await a recount, then half for new boxes, half for recounts. A box deep-counted the
+        await a recount, then ``deep_new_share`` of the rest for new boxes and the others for
+        recounts. A box deep-counted the
         first time keeps the larger of its deep count and its credits' bound as its bound and
         drops its credits; a box counted again keeps the larger of its old and new counts (the
         union of the certified boxes only grows, so both hold)."""
@@ -1055,16 +1069,17 @@ class BoxCoverage(Coverage):
         deep = self._ufrozen[:m]
         left = self._unproven(slice(0, m))
         fresh = np.where(~deep & open_, left, -np.inf)
-        # first the boxes demonstrated from (awaiting their recount), then half the counts for
-        # new boxes, half for recounts by volume left times the square root of the certified
-        # boxes that met them since their last count, either taking what the other leaves
+        # first the boxes demonstrated from (awaiting their recount), then a share of the counts
+        # for new boxes and the rest for recounts by volume left times the square root of the
+        # certified boxes that met them since their last count, either taking what the other
+        # leaves
         dirty = self._udirty[:m]
         wait = deep & self._uwait[:m]
         first = self._top(np.where(wait, left, 0.0), k) if wait.any() else np.empty(0, np.int64)
         k -= first.size
         again = np.where(deep & ~wait & (dirty >= _DEEP_AGAIN), left * np.sqrt(dirty + 1.0), 0.0)
         picks = [self._top(fresh, k), self._top(again, k)] if k > 0 else [first[:0], first[:0]]
-        n_new = min(picks[0].size, max(k - picks[1].size, (k + 1) // 2))
+        n_new = min(picks[0].size, max(k - picks[1].size, math.ceil(k * self.deep_new_share)))
         rows = np.concatenate([first, picks[0][:n_new], picks[1][: k - n_new]])
         for r in rows:
             r = int(r)
@@ -1626,6 +1641,8 @@ class BoxCoverage(Coverage):
             "deep_boxes": self.deep_boxes,
             "n_deep_boxes": self._n_deep,
             "n_deep_counts": self._n_deep_counts,
+            "deep_per_add": self.deep_per_add,
+            "deep_new_share": self.deep_new_share,
             "deep_volume": float(np.sum(self._udeep[: self._nu])),
         }
 

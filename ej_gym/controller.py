@@ -596,11 +596,17 @@ class CertifiedController:
             ],
         }
 
-    def save(self, path: str | os.PathLike[str]) -> Path:
+    def save(self, path: str | os.PathLike[str], *, compress: bool = True) -> Path:
         """Write the controller to ``path`` (one ``.npz``; the format is in the module docstring).
 
         ``numpy`` appends ``.npz`` to a path without that suffix; the returned path is the file
         written.
+
+        Args:
+            path: the file.
+            compress: deflate the arrays (the default). Uncompressed, the file is about 1.5x
+                larger and written several times faster (for checkpoints of a long run); both
+                load alike.
         """
         out = Path(path)
         if out.suffix != ".npz":
@@ -613,7 +619,8 @@ class CertifiedController:
         meta = self._metadata()
         meta["checksum"] = {"algorithm": "sha256", "hexdigest": _checksum(arrays, meta)}
         # numpy's stub lets a dict of arrays bind the bool allow_pickle; the keys are ball_*
-        np.savez_compressed(out, metadata=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
+        write = np.savez_compressed if compress else np.savez
+        write(out, metadata=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
         return out
 
     @classmethod

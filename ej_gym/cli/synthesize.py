@@ -66,9 +66,9 @@ def _atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _atomic_save(ctrl: Any, path: Path) -> Path:
+def _atomic_save(ctrl: Any, path: Path, compress: bool = True) -> Path:
     tmp = path.with_name(f".{path.stem}.tmp.npz")
-    ctrl.save(tmp)
+    ctrl.save(tmp, compress=compress)
     os.replace(tmp, path)
     return path
 
@@ -225,9 +225,10 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
             raise ValueError(f"--resume: {out} holds a run of another scenario")
 
     def checkpoint(ctrl: Any, report: Any) -> None:
+        # uncompressed: several times faster to write; write_outputs saves the result compressed
         rep = report.to_dict()
         rep["cli_args"] = cli_args
-        _atomic_save(ctrl, out / "controller.npz")
+        _atomic_save(ctrl, out / "controller.npz", compress=False)
         _atomic_write_text(out / "report.json", json.dumps(rep, indent=1) + "\n")
 
     cov = Coverage(sc, method=COVERAGE_METHODS[args.strategy])

@@ -335,6 +335,30 @@ def test_save_load_round_trip(sc, saved, tmp_path):
     assert meta["checksum"]["algorithm"] == "sha256" and len(meta["checksum"]["hexdigest"]) == 64
 
 
+def test_uncompressed_file_loads_alike_and_is_checked_alike(sc, saved, tmp_path):
+    """``save(compress=False)`` (checkpoints) writes the same arrays undeflated: larger, the same
+    controller on load, and a file with an edited byte of an array is rejected cleanly, naming
+    the file."""
+    ctl, path = saved
+    raw = ctl.save(tmp_path / "raw.npz", compress=False)
+    assert raw.stat().st_size > path.stat().st_size
+    back = CertifiedController.load(raw, scenario=sc)
+    assert back == ctl
+    for a, b in zip(back.balls, ctl.balls, strict=True):
+        assert np.array_equal(a.v, b.v) and np.array_equal(a.x0, b.x0)
+    with np.load(raw, allow_pickle=False) as data:
+        v = data["ball_00000_v"]
+    needle = v.tobytes()[:16]
+    data = bytearray(raw.read_bytes())
+    at = data.find(needle)
+    assert at > 0  # stored as is: the array's bytes are in the file
+    data[at + 3] ^= 0x01
+    bad = tmp_path / "edited.npz"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(bad))}: "):
+        CertifiedController.load(bad)
+
+
 def test_load_rejects_flipped_bytes(saved, tmp_path):
     _, path = saved
     raw = bytearray(path.read_bytes())

@@ -1344,9 +1344,34 @@ def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, veloci
     # the defaults: none up to 12 Init dimensions, beyond that 65536; bad values refused
     assert Coverage(presets[10]).deep_boxes == 0
     assert Coverage(with_velocity(presets[10])).deep_boxes == 65536
-    for name, bad in (("deep_boxes", -1), ("deep_nodes", 0), ("deep_per_add", 1.5)):
+    bad_values = (
+        ("deep_boxes", -1),
+        ("deep_nodes", 0),
+        ("deep_per_add", 1.5),
+        ("deep_new_share", 1.5),
+        ("deep_new_share", True),
+    )
+    for name, bad in bad_values:
         with pytest.raises(ValueError, match=name):
             Coverage(sc, **{name: bad})
+
+
+@pytest.mark.parametrize(("share", "new"), [(0.0, 0), (0.25, 2), (0.5, 4), (1.0, 8)])
+def test_deep_new_share_splits_the_counts_between_new_boxes_and_recounts(planar, share, new):
+    """Of ``k`` deep counts, ``ceil(k x deep_new_share)`` go to boxes not yet deep-counted and the
+    rest to recounts of deep-counted boxes that certified boxes met since their last count."""
+    cov = carved_coverage(planar, 0, deep=20)
+    cov.deep_new_share = share
+    ids = cov.deep_counts()[3]
+    rows = [cov._row(int(i)) for i in ids]
+    cov._udirty[rows] = 10  # as if ten certified boxes had met each since its count
+    n_counts = cov.report(1)["n_deep_counts"]
+    cov.deepen(8)
+    rep = cov.report(1)
+    assert rep["n_deep_counts"] == n_counts + 8
+    assert rep["n_deep_boxes"] == 20 + new and rep["deep_new_share"] == share
+    assert int((cov._udirty[rows] == 0).sum()) == 8 - new  # the recounted ones
+    assert_partition(cov)
 
 
 def test_a_box_cut_after_deep_counted_boxes_moved_is_not_deep_counted(planar):

@@ -71,3 +71,28 @@ def test_long_runs_smoke(tmp_path):
     assert text.startswith("| scenario | 25 % |") and "| planar-10r (300 s) |" in text
     assert "(4 demonstrations)" in text
     assert (tmp_path / "planar-10r-summary.md").read_text().startswith("# ej-gym synthesize")
+
+
+def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
+    """Replaying a run's balls with the default settings gives the run's certified fraction,
+    exactly (the same balls in the same order); bad arguments are clean errors."""
+    out = tmp_path / "run"
+    res = run(
+        "-m", "ej_gym.cli", "synthesize", "--scenario", "planar-2r", "--demonstrator", "witness",
+        "--max-demos", "4", "--workers", "1", "--out", str(out), "--no-progress",
+    )  # fmt: skip
+    assert res.returncode == 3, res.stderr  # 3: the target was not reached
+    import json
+
+    report = json.loads((out / "report.json").read_text())
+    res = run(
+        "scripts/coverage_replay.py", str(out / "controller.npz"), "--every", "2", "--no-progress"
+    )
+    assert res.returncode == 0, res.stderr
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
+    assert [int(r.split("|")[1]) for r in rows] == [2, 4]
+    assert float(rows[-1].split("|")[2]) == round(report["certified_fraction"], 4)
+    res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--deep-new-share", "2")
+    assert res.returncode == 2 and "deep_new_share" in res.stderr
+    res = run("scripts/coverage_replay.py", str(tmp_path / "missing.npz"))
+    assert res.returncode == 2 and "controller" in res.stderr

@@ -1,0 +1,110 @@
+"""Replay a saved controller's balls into a box coverage with other settings, as a table.
+
+Loads a controller file (``controller.npz`` of ``ej-gym synthesize``), adds its balls in their
+order to a fresh :class:`ej_gym.box_coverage.BoxCoverage` of its scenario built with the
+settings given, and prints one markdown row per checkpoint: the balls added, the certified
+fraction (a proven lower bound), the dust, the deep-counted boxes and counts, and the seconds
+spent in the adds and in the deep counts (made after each round of ``--round`` balls, as
+synthesis does with two workers). The same balls in the same order give the same fractions
+whatever the machine, so settings can be compared ball for ball; the times are the machine's.
+
+Usage::
+
+    python scripts/coverage_replay.py out/synthesize-planar-20r/controller.npz
+    python scripts/coverage_replay.py CONTROLLER --deep-per-add 8 --deep-new-share 0.5
+    python scripts/coverage_replay.py CONTROLLER --balls 2000 --every 500
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("controller", help="controller file (controller.npz)")
+    parser.add_argument("--balls", type=int, default=0, help="balls to add (0: all)")
+    parser.add_argument("--every", type=int, default=1000, help="a row every this many balls")
+    parser.add_argument("--round", type=int, default=2, help="balls per round (deep counts)")
+    parser.add_argument("--deep-per-add", type=int, default=None, help="deep counts per ball")
+    parser.add_argument("--deep-new-share", type=float, default=None, help="share for new boxes")
+    parser.add_argument("--deep-boxes", type=int, default=None, help="most deep-counted boxes")
+    parser.add_argument("--deep-nodes", type=int, default=None, help="nodes per deep count")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    for name in ("balls", "every", "round"):
+        if getattr(args, name) < (0 if name == "balls" else 1):
+            parser.error(f"--{name} must be {'>= 0' if name == 'balls' else '>= 1'}")
+
+    from ej_gym.box_coverage import BoxCoverage
+    from ej_gym.controller import CertifiedController
+
+    try:
+        ctrl = CertifiedController.load(args.controller)
+    except (OSError, ValueError) as exc:
+        parser.error(f"controller: {exc}")
+    kwargs = {
+        key: value
+        for key, value in (
+            ("deep_per_add", args.deep_per_add),
+            ("deep_new_share", args.deep_new_share),
+            ("deep_boxes", args.deep_boxes),
+            ("deep_nodes", args.deep_nodes),
+        )
+        if value is not None
+    }
+    try:
+        cov = BoxCoverage(ctrl.scenario, **kwargs)
+    except ValueError as exc:
+        parser.error(str(exc))
+    cov.defer_deep = True
+    balls = ctrl.balls if args.balls == 0 else ctrl.balls[: args.balls]
+    bar = None
+    if not args.no_progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(balls), unit="ball", desc=f"replay {ctrl.scenario.name}")
+    print(f"{ctrl.scenario.name}: {len(balls)} balls of {args.controller}")
+    print(
+        f"deep_per_add {cov.deep_per_add}, deep_new_share {cov.deep_new_share}, "
+        f"deep_boxes {cov.deep_boxes}, deep_nodes {cov.deep_nodes}, max_boxes {cov.max_boxes}"
+    )
+    print()
+    print("| balls | certified | dust | deep-counted boxes | deep counts | add s | deep counts s |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    t_add = t_deep = 0.0
+    for i, ball in enumerate(balls):
+        t0 = time.perf_counter()
+        cov.add(ball)
+        t_add += time.perf_counter() - t0
+        last = i + 1 == len(balls)
+        if (i + 1) % args.round == 0 or last:
+            t0 = time.perf_counter()
+            cov.deepen_pending()
+            t_deep += time.perf_counter() - t0
+        if bar is not None:
+            bar.update(1)
+        if (i + 1) % args.every == 0 or last:
+            rep = cov.report(1)
+            row = (
+                f"| {i + 1} | {cov.certified_fraction():.4f} | {cov.dust_volume:.4f} | "
+                f"{rep['n_deep_boxes']} | {rep['n_deep_counts']} | {t_add:.1f} | {t_deep:.1f} |"
+            )
+            if bar is not None:
+                bar.write(row)
+            else:
+                print(row, flush=True)
+    if bar is not None:
+        bar.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
