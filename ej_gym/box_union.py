@@ -53,7 +53,7 @@ _TINY = 2.0**-1074
 @numba.njit(cache=True, inline="always")
 def _vol_low(lo, hi, act, whigh, nact):  # pragma: no cover - compiled
     """A lower bound of the volume of ``[lo, hi]`` over the product of ``whigh`` (module
-    docstring); with the reference widths themselves, the policy volume."""
+    docstring)."""
     p = 1.0
     for d in range(lo.size):
         if act[d]:
