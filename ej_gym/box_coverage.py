@@ -460,9 +460,10 @@ def _credit_rows(
     worth_share,
 ):  # pragma: no cover - compiled
     """:meth:`BoxCoverage._credit` row by row, in place; ``ilo``, ``ihi`` (D, R) the
-    intersections and ``vol`` (R,) their proven lower bounds. The choice of slot uses float
-    volumes (policy); each touched row's pair bound ``kover`` is then recomputed rigorously (as
-    :meth:`BoxCoverage._overlaps`). Returns whether any credit was taken."""
+    intersections and ``vol`` (R,) their proven lower bounds. A row takes a credit only when it
+    is worth a slot: its first credit, or more than ``worth_share`` of the box's volume. The
+    choice of slot uses float volumes (policy); each touched row's pair bound ``kover`` is then
+    recomputed rigorously (as :meth:`BoxCoverage._overlaps`). Returns whether any was taken."""
     k = kvol.shape[0]
     dims = act.size
     grow = np.nextafter(1.0 + 2.0 * nact * _U, np.inf)
@@ -1156,13 +1157,8 @@ class BoxCoverage(Coverage):
         ilo = np.maximum(ulo, clo[:, None])  # copied coordinates: the exact intersection
         ihi = np.minimum(uhi, chi[:, None])
         vol = self._volumes_low(ilo, ihi)
-        # worth a slot: the box's first credit, or at least a hundredth of the box (a policy, as
-        # is every choice below)
-        first = self._kvol[:, rows].max(axis=0) <= 0.0
-        worth = (vol > 0.0) & (first | (vol > _CREDIT_WORTH * self._uvol[rows]))
-        if not worth.any():
-            return
-        rows, ilo, ihi, vol = rows[worth], ilo[:, worth], ihi[:, worth], vol[worth]
+        # worth a slot (decided per row in _credit_rows): the box's first credit, or at least a
+        # hundredth of the box (a policy, as is every choice there)
         if _credit_rows(
             self._klo, self._khi, self._kvol, self._kball, self._kkind, self._kover, self._uvol,
             rows, ilo, ihi, vol, self._active, self._wlow, self._inv_width, self._nact, ball, kind,
