@@ -141,7 +141,7 @@ rational value and stepped down until it does not exceed it. Memory is about
 
 Dust. In many dimensions most pieces of a cut are thin slabs of negligible volume that fill the
 cap, so that the large boxes can no longer be cut. With ``dust > 0`` (default: 0 up to 12
-non-fixed Init dimensions, ``3 x 10^-8`` of Init's volume beyond) a new piece whose volume bound is
+non-fixed Init dimensions, ``10^-8`` of Init's volume beyond) a new piece whose volume bound is
 below ``dust`` is left uncovered for good: it is not stored among the uncovered boxes, its credits
 are dropped, and its volume bound is added to the dust total (the float sum ``s`` of the ``k``
 bounds of one cut as ``s (1 + 2 k u)``, rounded up, then added to the total and rounded up:
@@ -167,9 +167,15 @@ boxes counted (a policy) are first the deep-counted boxes demonstrated from
 ``deep_new_share`` (default 0.25) for the boxes not yet deep-counted with the most volume not
 yet proven covered (while fewer than ``deep_boxes`` are deep-counted), and the rest for the
 deep-counted boxes that at least 8 certified boxes met since their last count, by that volume
-times the square root of that number. A box
-deep-counted the first time takes the larger of its count and its
-credits' bound (the float sum ``c`` of its credits times ``1 - 2 S u``, rounded down, less its
+times the square root of that number. The counts after a ball also share a budget of
+``deep_work_per_add`` box tests (default ``1.5 x 10^6``; a count costs the certified boxes that
+meet its box times the nodes it cuts, each at least 1, a deterministic measure that tracks its
+time): they are made in that order, the new boxes and the recounts interleaved in proportion,
+until the budget is spent (the count that spends it is the last). Early in a run a count meets
+few certified boxes and all ``deep_per_add`` fit; later, as more certified boxes meet each box,
+fewer do, so that the counts keep pace with the workers' round instead of holding it up. A box
+deep-counted the first time takes the larger of its count and its credits' bound (the float sum
+``c`` of its credits times ``1 - 2 S u``, rounded down, less its
 stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger of
 the old and the new count (the union of the certified boxes only grows, so each holds). A
 deep-counted box is never cut, credited or split again: it stays one uncovered box of the
@@ -231,11 +237,12 @@ _MIN_GAINS = ((_CROSS_MAX_DIMS, 0.0), (12, 0.5), (None, 0.1))
 _BOX_MEMORY = 256 * 2**20  # default max_boxes: the uncovered boxes' arrays within this, bytes
 _MAX_CREDITS = 4  # default credits per uncovered box
 # default dust by non-fixed Init dimensions: (up to this many, dust), the last beyond
-_DUSTS = ((12, 0.0), (None, 3e-8))
+_DUSTS = ((12, 0.0), (None, 1e-8))
 # default deep_boxes by non-fixed Init dimensions: (up to this many, deep_boxes), the last beyond
 _DEEP_BOXES = ((12, 0), (None, 65536))
 _DEEP_NODES = 300  # default deep_nodes: nodes cut per deep count
 _DEEP_PER_ADD = 32  # default deep_per_add: deep counts after each ball
+_DEEP_WORK_PER_ADD = 1.5e6  # default deep_work_per_add: box tests budgeted per ball
 _DEEP_SHARE = 1e-4  # slabs below this share of the counted box are left uncounted
 _DEEP_AGAIN = 8  # a deep-counted box is counted again once this many certified boxes met it
 _DEEP_NEW_SHARE = 0.25  # the share of the deep counts (after the waiting boxes) for new boxes
@@ -586,7 +593,7 @@ class BoxCoverage(Coverage):
             Bonferroni bound of their union (module docstring).
         dust: a new piece of a cut whose volume fraction bound is below this is left uncovered
             for good, counted in :attr:`dust_volume` (module docstring; in ``[0, 1)``, default
-            (None): 0 up to 12 non-fixed Init dimensions, else ``3e-8``).
+            (None): 0 up to 12 non-fixed Init dimensions, else ``1e-8``).
         deep_boxes: most deep-counted boxes (module docstring; >= 0, 0: none; default (None):
             0 up to 12 non-fixed Init dimensions, else 65536).
         deep_nodes: nodes cut per deep count (>= 1; default 300).
@@ -594,14 +601,18 @@ class BoxCoverage(Coverage):
         deep_new_share: the share of each round of deep counts, after the boxes that await
             a recount, that goes to boxes not yet deep-counted, the rest to recounts (in
             ``[0, 1]``, default 0.25; either kind takes what the other leaves).
+        deep_work_per_add: the work the deep counts after each ball may spend, in box tests
+            (module docstring; > 0, ``math.inf``: no budget; default ``1.5e6``).
         balls: balls to add at once.
 
     Attributes:
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.Coverage`.
         max_boxes, max_pieces, single_cross, min_gain, max_credits, dust, deep_boxes,
-            deep_nodes, deep_per_add, deep_new_share: as given (defaults resolved).
+            deep_nodes, deep_per_add, deep_new_share, deep_work_per_add: as given (defaults
+            resolved).
         defer_deep: when True, :meth:`add` adds its ``deep_per_add`` deep counts to
-            ``deep_pending`` instead of making them, for :meth:`deepen_pending` (default False).
+            ``deep_pending`` and its budget to ``deep_work_pending`` instead of making them, for
+            :meth:`deepen_pending` (default False).
     """
 
     method = "boxes"
@@ -622,6 +633,7 @@ class BoxCoverage(Coverage):
         deep_nodes: int = _DEEP_NODES,
         deep_per_add: int = _DEEP_PER_ADD,
         deep_new_share: float = _DEEP_NEW_SHARE,
+        deep_work_per_add: float = _DEEP_WORK_PER_ADD,
         balls: Any = (),
     ) -> None:
         self._init_common(scenario, design, method)
@@ -680,6 +692,16 @@ class BoxCoverage(Coverage):
         ):
             raise ValueError(f"Coverage: deep_new_share must be in [0, 1], got {deep_new_share!r}")
         self.deep_new_share = float(deep_new_share)
+        if not (
+            isinstance(deep_work_per_add, float | int)
+            and not isinstance(deep_work_per_add, bool)
+            and float(deep_work_per_add) > 0.0  # NaN fails too; inf: no budget
+        ):
+            raise ValueError(
+                "Coverage: deep_work_per_add must be > 0 (inf: no budget), "
+                f"got {deep_work_per_add!r}"
+            )
+        self.deep_work_per_add = float(deep_work_per_add)
         self._nact = int(self._active.sum())
         # lower bounds of Init's widths (distinct floats differ by at least 2^-1074)
         self._wlow = np.where(self._active, np.maximum(_down(self._width), _TINY), 1.0)
@@ -710,8 +732,10 @@ class BoxCoverage(Coverage):
         self._uwait = np.zeros(cap, dtype=bool)  # deep-counted, demonstrated from: count it next
         self._n_deep = 0  # deep-counted boxes
         self._n_deep_counts = 0
+        self._deep_work = 0.0  # the work of every deep count made (box tests, see _deep_count)
         self.defer_deep = False
         self.deep_pending = 0
+        self.deep_work_pending = 0.0
         self._deep_leaf: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id: uncovered part
         # every certified box subtracted, by row (grown like the uncovered boxes)
         self._clo = np.zeros((64, self.dims))
@@ -860,8 +884,9 @@ class BoxCoverage(Coverage):
             pass
         elif self.defer_deep:
             self.deep_pending += self.deep_per_add
+            self.deep_work_pending += self.deep_work_per_add
         else:
-            self._deepen(self.deep_per_add)
+            self._deepen(self.deep_per_add, self.deep_work_per_add)
 
     def _order_for(self, clo: np.ndarray, chi: np.ndarray) -> np.ndarray:
         """The non-fixed dimensions, the narrowest of ``[clo, chi]`` relative to Init first."""
@@ -1039,24 +1064,30 @@ class BoxCoverage(Coverage):
         c = _down(c * float(_down(1.0 - 2.0 * self.max_credits * _U)))
         return np.maximum(_down(c - self._kover[rows]), 0.0)
 
-    def _deep_count(self, row: int) -> tuple[float, np.ndarray, np.ndarray, float]:
+    def _deep_count(self, row: int) -> tuple[float, np.ndarray, np.ndarray, float, float]:
         """:func:`~ej_gym.box_union.covered_lower_bound` of uncovered box ``row`` against every
-        certified box subtracted so far: ``(bound, leaf_lo, leaf_hi, leaf_vol)``."""
+        certified box subtracted so far: ``(bound, leaf_lo, leaf_hi, leaf_vol, work)``, with
+        ``work`` the count's cost in box tests: the certified boxes that meet the box times the
+        nodes cut (each at least 1), a deterministic measure that tracks its time."""
         lo, hi = self._ulo[:, row], self._uhi[:, row]
         act = self._active
         meets = meeting_boxes(self._clo, self._chi, self._nc, lo, hi, act)
-        bound, leaf_lo, leaf_hi, leaf_vol, _, _, _, _ = covered_lower_bound(
+        bound, leaf_lo, leaf_hi, leaf_vol, cut, _, _, _ = covered_lower_bound(
             lo.copy(), hi.copy(), self._clo[meets], self._chi[meets], act, self._width,
             self._whigh,
             self.deep_nodes, _DEEP_SHARE, False,
         )  # fmt: skip
+        work = float(max(meets.size, 1) * max(int(cut), 1))
         self._n_deep_counts += 1
-        return float(bound), leaf_lo, leaf_hi, float(leaf_vol)
+        self._deep_work += work
+        return float(bound), leaf_lo, leaf_hi, float(leaf_vol), work
 
-    def _deepen(self, k: int) -> None:
+    def _deepen(self, k: int, budget: float = math.inf) -> None:
         """Deep-count up to ``k`` uncovered boxes (a policy, module docstring): the boxes that
         await a recount, then ``deep_new_share`` of the rest for new boxes and the others for
-        recounts. A box deep-counted the
+        recounts (the two interleaved in proportion), in that order while the work of the counts
+        made is below ``budget`` (box tests, :meth:`_deep_count`; the count that reaches it is
+        the last). A box deep-counted the
         first time keeps the larger of its deep count and its credits' bound as its bound and
         drops its credits; a box counted again keeps the larger of its old and new counts (the
         union of the certified boxes only grows, so both hold)."""
@@ -1081,10 +1112,22 @@ class BoxCoverage(Coverage):
         again = np.where(deep & ~wait & (dirty >= _DEEP_AGAIN), left * np.sqrt(dirty + 1.0), 0.0)
         picks = [self._top(fresh, k), self._top(again, k)] if k > 0 else [first[:0], first[:0]]
         n_new = min(picks[0].size, max(k - picks[1].size, math.ceil(k * self.deep_new_share)))
-        rows = np.concatenate([first, picks[0][:n_new], picks[1][: k - n_new]])
+        new, again_rows = picks[0][:n_new], picks[1][: k - n_new]
+        # the two kinds interleaved in proportion, so that a budget that ends the counts early
+        # keeps the share
+        keys = np.concatenate([
+            (np.arange(new.size) + 0.5) / max(new.size, 1),
+            (np.arange(again_rows.size) + 0.5) / max(again_rows.size, 1),
+        ])  # fmt: skip
+        mixed = np.concatenate([new, again_rows])[np.argsort(keys, kind="stable")]
+        rows = np.concatenate([first, mixed])
+        spent = 0.0
         for r in rows:
+            if spent >= budget:
+                break
             r = int(r)
-            bound, leaf_lo, leaf_hi, leaf_vol = self._deep_count(r)
+            bound, leaf_lo, leaf_hi, leaf_vol, work = self._deep_count(r)
+            spent += work
             box_id = int(self._uid[r])
             if self._ufrozen[r]:
                 self._udeep[r] = max(self._udeep[r], bound)
@@ -1125,11 +1168,13 @@ class BoxCoverage(Coverage):
         )
 
     def deepen_pending(self) -> None:
-        """Make the deep counts that :meth:`add` deferred (``defer_deep``): synthesis runs them
-        in a thread while the workers demonstrate the next round, so that they cost no wall
-        time of their own (the coverage is not touched meanwhile)."""
+        """Make the deep counts that :meth:`add` deferred (``defer_deep``), within the work
+        budget the deferred adds brought (``deep_work_pending``; what it leaves is dropped):
+        synthesis runs them in a thread while the workers demonstrate the next round, so that
+        they cost no wall time of their own (the coverage is not touched meanwhile)."""
         k, self.deep_pending = self.deep_pending, 0
-        self._deepen(k)
+        budget, self.deep_work_pending = self.deep_work_pending, 0.0
+        self._deepen(k, budget)
 
     def deepen(self, k: int | None = None) -> None:
         """Deep-count up to ``k`` more uncovered boxes now (default ``deep_boxes``), as
@@ -1639,6 +1684,10 @@ class BoxCoverage(Coverage):
             "n_deep_counts": self._n_deep_counts,
             "deep_per_add": self.deep_per_add,
             "deep_new_share": self.deep_new_share,
+            "deep_work_per_add": (
+                None if math.isinf(self.deep_work_per_add) else self.deep_work_per_add
+            ),
+            "deep_work": self._deep_work,
             "deep_volume": float(np.sum(self._udeep[: self._nu])),
         }
 

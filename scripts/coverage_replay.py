@@ -12,6 +12,7 @@ Usage::
 
     python scripts/coverage_replay.py out/synthesize-planar-20r/controller.npz
     python scripts/coverage_replay.py CONTROLLER --deep-per-add 8 --deep-new-share 0.5
+    python scripts/coverage_replay.py CONTROLLER --deep-work-per-add 2e6 --dust 1e-9
     python scripts/coverage_replay.py CONTROLLER --balls 2000 --every 500
 """
 
@@ -37,6 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--deep-new-share", type=float, default=None, help="share for new boxes")
     parser.add_argument("--deep-boxes", type=int, default=None, help="most deep-counted boxes")
     parser.add_argument("--deep-nodes", type=int, default=None, help="nodes per deep count")
+    parser.add_argument(
+        "--deep-work-per-add", type=float, default=None, help="deep counts' box tests per ball"
+    )
+    parser.add_argument("--dust", type=float, default=None, help="dust threshold (of Init)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     for name in ("balls", "every", "round"):
@@ -57,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
             ("deep_new_share", args.deep_new_share),
             ("deep_boxes", args.deep_boxes),
             ("deep_nodes", args.deep_nodes),
+            ("deep_work_per_add", args.deep_work_per_add),
+            ("dust", args.dust),
         )
         if value is not None
     }
@@ -74,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{ctrl.scenario.name}: {len(balls)} balls of {args.controller}")
     print(
         f"deep_per_add {cov.deep_per_add}, deep_new_share {cov.deep_new_share}, "
-        f"deep_boxes {cov.deep_boxes}, deep_nodes {cov.deep_nodes}, max_boxes {cov.max_boxes}"
+        f"deep_boxes {cov.deep_boxes}, deep_nodes {cov.deep_nodes}, "
+        f"deep_work_per_add {cov.deep_work_per_add:g}, dust {cov.dust:g}, max_boxes {cov.max_boxes}"
     )
     print()
     print("| balls | certified | dust | deep-counted boxes | deep counts | add s | deep counts s |")

@@ -9,6 +9,7 @@ against an analytically known fraction; the closed-form corner test against the 
 from __future__ import annotations
 
 import itertools
+import math
 import subprocess
 import sys
 from fractions import Fraction
@@ -1292,9 +1293,9 @@ def test_dust_is_left_uncovered_and_the_partition_stays_exact(presets, n, veloci
     assert cov.n_uncovered == 0
     assert cov.certified_fraction() <= 1.0 - float(exact_volume(dlo, dhi, act) / exact_volume(
         cov.low[None], cov.high[None], act))  # fmt: skip
-    # the default: none up to 12 Init dimensions, beyond that 3e-8 of Init
+    # the default: none up to 12 Init dimensions, beyond that 1e-8 of Init
     assert Coverage(presets[10]).dust == 0.0
-    assert Coverage(with_velocity(presets[10])).dust == 3e-8
+    assert Coverage(with_velocity(presets[10])).dust == 1e-8
     for bad in (1.5, -1e-3, float("nan"), True):
         with pytest.raises(ValueError, match="dust"):
             Coverage(sc, dust=bad)
@@ -1350,6 +1351,10 @@ def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, veloci
         ("deep_per_add", 1.5),
         ("deep_new_share", 1.5),
         ("deep_new_share", True),
+        ("deep_work_per_add", 0.0),
+        ("deep_work_per_add", -1.0),
+        ("deep_work_per_add", float("nan")),
+        ("deep_work_per_add", True),
     )
     for name, bad in bad_values:
         with pytest.raises(ValueError, match=name):
@@ -1372,6 +1377,57 @@ def test_deep_new_share_splits_the_counts_between_new_boxes_and_recounts(planar,
     assert rep["n_deep_boxes"] == 20 + new and rep["deep_new_share"] == share
     assert int((cov._udirty[rows] == 0).sum()) == 8 - new  # the recounted ones
     assert_partition(cov)
+
+
+def test_deep_work_budget_stops_the_counts_at_the_count_that_spends_it(planar):
+    """The counts after a ball share ``deep_work_per_add`` box tests: they are made in the
+    unbudgeted order, and the count whose work reaches the budget is the last; deferred adds
+    bring their budgets to :meth:`deepen_pending`, which spends them and starts afresh."""
+    base = carved_coverage(planar, 0, deep=20)
+    klo, khi, _, ids = base.deep_counts()
+    for lo, hi in zip(klo[:6], khi[:6], strict=True):
+        base.subtract(lo, 0.5 * (lo + hi))  # certified boxes that the recounts meet
+    base._udirty[[base._row(int(i)) for i in ids]] = 10  # recounts are due
+    log: dict[str, list] = {}
+
+    def logged(cov, name):
+        inner = cov._deep_count
+
+        def count(row):
+            out = inner(row)
+            log.setdefault(name, []).append((int(cov._uid[row]), out[4]))
+            return out
+
+        cov._deep_count = count
+        return cov
+
+    free = logged(base.copy(), "free")
+    free._deepen(8)
+    works = [w for _, w in log["free"]]
+    assert len(works) == 8 and all(w >= 1.0 for w in works) and max(works) > 1.0
+    assert free.report(1)["deep_work"] == base.report(1)["deep_work"] + sum(works)
+    # a quarter for new boxes, interleaved, so that any prefix keeps about the share
+    new = [int(i) not in set(ids.tolist()) for i, _ in log["free"]]
+    assert sum(new) == 2 and sum(new[:4]) == 1
+    for budget, made in ((works[0] + works[1], 2), (works[0] + works[1] + 0.5, 3), (0.5, 1)):
+        cov = logged(base.copy(), str(budget))
+        cov._deepen(8, budget)
+        assert log[str(budget)] == log["free"][:made]  # the same counts, in the same order
+        assert cov.report(1)["n_deep_counts"] == base.report(1)["n_deep_counts"] + made
+    assert_partition(cov)
+    # deferred: each add brings deep_per_add counts and deep_work_per_add of budget
+    cov = logged(base.copy(), "deferred")
+    cov.deep_per_add, cov.deep_work_per_add, cov.defer_deep = 4, 0.5 * works[0], True
+    lo0, w = planar.init.q_low, planar.init.q_high - planar.init.q_low
+    for _ in range(2):
+        cov.add(synthetic_ball(planar, lo0 + 0.5 * w, 0.05, np.full(planar.n_links, 0.03)))
+    assert cov.deep_pending == 8 and cov.deep_work_pending == works[0]
+    cov.deepen_pending()
+    assert cov.deep_pending == 0 and cov.deep_work_pending == 0.0
+    spent = [w for _, w in log["deferred"]]
+    assert sum(spent[:-1]) < works[0] <= sum(spent)  # the budget, not the count, ended them
+    assert cov.report(1)["deep_work_per_add"] == 0.5 * works[0]
+    assert Coverage(planar, deep_work_per_add=math.inf).report(1)["deep_work_per_add"] is None
 
 
 def test_a_box_cut_after_deep_counted_boxes_moved_is_not_deep_counted(planar):

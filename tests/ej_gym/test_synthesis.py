@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import sys
 
 import numpy as np
@@ -540,7 +541,7 @@ def test_an_error_in_the_deep_counts_beside_the_workers_stops_the_run(planar, mo
     demonstrations, and restores the coverage's setting."""
     cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
 
-    def broken(k: int) -> None:
+    def broken(k: int, budget: float = math.inf) -> None:
         raise ArithmeticError("deep count failed")
 
     monkeypatch.setattr(cov, "_deepen", broken)

@@ -94,5 +94,7 @@ def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
     assert float(rows[-1].split("|")[2]) == round(report["certified_fraction"], 4)
     res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--deep-new-share", "2")
     assert res.returncode == 2 and "deep_new_share" in res.stderr
+    res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--deep-work-per-add", "0")
+    assert res.returncode == 2 and "deep_work_per_add" in res.stderr
     res = run("scripts/coverage_replay.py", str(tmp_path / "missing.npz"))
     assert res.returncode == 2 and "controller" in res.stderr
