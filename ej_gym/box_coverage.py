@@ -167,13 +167,12 @@ boxes counted (a policy) are first the deep-counted boxes demonstrated from
 ``deep_new_share`` (default 0.25) for the boxes not yet deep-counted with the most volume not
 yet proven covered (while fewer than ``deep_boxes`` are deep-counted), and the rest for the
 deep-counted boxes that at least 8 certified boxes met since their last count, by that volume
-times the square root of that number. The counts after a ball also share a budget of
-``deep_work_per_add`` box tests (default ``1.5 x 10^6``; a count costs the certified boxes that
-meet its box times the nodes it cuts, each at least 1, a deterministic measure that tracks its
-time): they are made in that order, the new boxes and the recounts interleaved in proportion,
-until the budget is spent (the count that spends it is the last). Early in a run a count meets
-few certified boxes and all ``deep_per_add`` fit; later, as more certified boxes meet each box,
-fewer do, so that the counts keep pace with the workers' round instead of holding it up. A box
+times the square root of that number. With ``deep_work_per_add`` (default ``inf``: none) the
+counts after a ball also share a budget of that many box tests (a count costs the certified
+boxes that meet its box times the nodes it cuts, each at least 1, a deterministic measure that
+tracks its time): they are made in that order, the new boxes and the recounts interleaved in
+proportion, until the budget is spent (the count that spends it is the last). Early in a run a
+count meets few certified boxes and all ``deep_per_add`` fit; later fewer do. A box
 deep-counted the first time takes the larger of its count and its credits' bound (the float sum
 ``c`` of its credits times ``1 - 2 S u``, rounded down, less its
 stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger of
@@ -242,7 +241,7 @@ _DUSTS = ((12, 0.0), (None, 1e-8))
 _DEEP_BOXES = ((12, 0), (None, 65536))
 _DEEP_NODES = 300  # default deep_nodes: nodes cut per deep count
 _DEEP_PER_ADD = 32  # default deep_per_add: deep counts after each ball
-_DEEP_WORK_PER_ADD = 1.5e6  # default deep_work_per_add: box tests budgeted per ball
+_DEEP_WORK_PER_ADD = math.inf  # default deep_work_per_add: no budget
 _DEEP_SHARE = 1e-4  # slabs below this share of the counted box are left uncounted
 _DEEP_AGAIN = 8  # a deep-counted box is counted again once this many certified boxes met it
 _DEEP_NEW_SHARE = 0.25  # the share of the deep counts (after the waiting boxes) for new boxes
@@ -602,7 +601,7 @@ class BoxCoverage(Coverage):
             a recount, that goes to boxes not yet deep-counted, the rest to recounts (in
             ``[0, 1]``, default 0.25; either kind takes what the other leaves).
         deep_work_per_add: the work the deep counts after each ball may spend, in box tests
-            (module docstring; > 0, ``math.inf``: no budget; default ``1.5e6``).
+            (module docstring; > 0; default ``math.inf``: no budget).
         balls: balls to add at once.
 
     Attributes:
