@@ -174,8 +174,8 @@ tracks its time): they are made in that order, the new boxes and the recounts in
 proportion, until the budget is spent (the count that spends it is the last). Early in a run a
 count meets few certified boxes and all ``deep_per_add`` fit; later fewer do. A box
 deep-counted the first time takes the larger of its count and its credits' bound (the float sum
-``c`` of its credits times ``1 - 2 S u``, rounded down, less its
-stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger of
+``c`` of its credits times ``1 - 2 S u``, rounded down, less its stored pair bound, rounded
+down) and drops its credits; counted again, it keeps the larger of
 the old and the new count (the union of the certified boxes only grows, so each holds). A
 deep-counted box is never cut, credited or split again: it stays one uncovered box of the
 partition, and the certified boxes that meet it are only taken into its next count. Its start
@@ -1086,10 +1086,9 @@ class BoxCoverage(Coverage):
         await a recount, then ``deep_new_share`` of the rest for new boxes and the others for
         recounts (the two interleaved in proportion), in that order while the work of the counts
         made is below ``budget`` (box tests, :meth:`_deep_count`; the count that reaches it is
-        the last). A box deep-counted the
-        first time keeps the larger of its deep count and its credits' bound as its bound and
-        drops its credits; a box counted again keeps the larger of its old and new counts (the
-        union of the certified boxes only grows, so both hold)."""
+        the last). A box deep-counted the first time keeps the larger of its deep count and its
+        credits' bound as its bound and drops its credits; a box counted again keeps the larger
+        of its old and new counts (the union of the certified boxes only grows, so both hold)."""
         m = self._nu
         if k <= 0 or self.deep_boxes == 0 or m == 0 or self._nact == 0:
             return
