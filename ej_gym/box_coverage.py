@@ -172,7 +172,13 @@ counts after a ball also share a budget of that many box tests (a count costs th
 boxes that meet its box times the nodes it cuts, each at least 1, a deterministic measure that
 tracks its time): they are made in that order, the new boxes and the recounts interleaved in
 proportion, until the budget is spent (the count that spends it is the last). Early in a run a
-count meets few certified boxes and all ``deep_per_add`` fit; later fewer do. A box
+count meets few certified boxes and all ``deep_per_add`` fit; later fewer do. The counts after
+a ball grow as the part of Init not proven covered shrinks: ``deep_per_add`` times
+``g = min(deep_growth, max(1, 0.1 / (1 - f)))``, rounded up (a budget grows by the same ``g``),
+with ``f`` the certified fraction once the ball's boxes are subtracted (default ``deep_growth``
+8: 32 counts per ball up to ``f = 0.9``, 64 at 0.95, 256 from 0.9875). Near the end a
+demonstration adds little that is new while the recounts prove volume that is covered already
+but not yet proven; ``f`` depends on the balls added alone, so the counts stay deterministic. A box
 deep-counted the first time takes the larger of its count and its credits' bound (the float sum
 ``c`` of its credits times ``1 - 2 S u``, rounded down, less its stored pair bound, rounded
 down) and drops its credits; counted again, it keeps the larger of
@@ -242,6 +248,8 @@ _DEEP_BOXES = ((12, 0), (None, 65536))
 _DEEP_NODES = 300  # default deep_nodes: nodes cut per deep count
 _DEEP_PER_ADD = 32  # default deep_per_add: deep counts after each ball
 _DEEP_WORK_PER_ADD = math.inf  # default deep_work_per_add: no budget
+_DEEP_GROWTH = 8.0  # default deep_growth: the counts after a ball grow up to this factor
+_DEEP_GROWTH_LEFT = 0.1  # they grow as this over the share of Init not proven covered
 _DEEP_SHARE = 1e-4  # slabs below this share of the counted box are left uncounted
 _DEEP_AGAIN = 8  # a deep-counted box is counted again once this many certified boxes met it
 _DEEP_NEW_SHARE = 0.25  # the share of the deep counts (after the waiting boxes) for new boxes
@@ -602,15 +610,19 @@ class BoxCoverage(Coverage):
             ``[0, 1]``, default 0.25; either kind takes what the other leaves).
         deep_work_per_add: the work the deep counts after each ball may spend, in box tests
             (module docstring; > 0; default ``math.inf``: no budget).
+        deep_growth: the most factor by which the deep counts after a ball (and their budget)
+            grow as the share of Init not proven covered shrinks (module docstring; finite,
+            >= 1, 1: always ``deep_per_add``; default 8).
         balls: balls to add at once.
 
     Attributes:
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.Coverage`.
         max_boxes, max_pieces, single_cross, min_gain, max_credits, dust, deep_boxes,
-            deep_nodes, deep_per_add, deep_new_share, deep_work_per_add: as given (defaults
-            resolved).
-        defer_deep: when True, :meth:`add` adds its ``deep_per_add`` deep counts to
-            ``deep_pending`` and its budget to ``deep_work_pending`` instead of making them, for
+            deep_nodes, deep_per_add, deep_new_share, deep_work_per_add, deep_growth: as given
+            (defaults resolved).
+        defer_deep: when True, :meth:`add` adds its deep counts
+            (:meth:`deep_counts_per_add`) to ``deep_pending`` and its budget to
+            ``deep_work_pending`` instead of making them, for
             :meth:`deepen_pending` (default False).
     """
 
@@ -633,6 +645,7 @@ class BoxCoverage(Coverage):
         deep_per_add: int = _DEEP_PER_ADD,
         deep_new_share: float = _DEEP_NEW_SHARE,
         deep_work_per_add: float = _DEEP_WORK_PER_ADD,
+        deep_growth: float = _DEEP_GROWTH,
         balls: Any = (),
     ) -> None:
         self._init_common(scenario, design, method)
@@ -701,6 +714,14 @@ class BoxCoverage(Coverage):
                 f"got {deep_work_per_add!r}"
             )
         self.deep_work_per_add = float(deep_work_per_add)
+        if not (
+            isinstance(deep_growth, float | int)
+            and not isinstance(deep_growth, bool)
+            and math.isfinite(deep_growth)
+            and float(deep_growth) >= 1.0
+        ):
+            raise ValueError(f"Coverage: deep_growth must be finite and >= 1, got {deep_growth!r}")
+        self.deep_growth = float(deep_growth)
         self._nact = int(self._active.sum())
         # lower bounds of Init's widths (distinct floats differ by at least 2^-1074)
         self._wlow = np.where(self._active, np.maximum(_down(self._width), _TINY), 1.0)
@@ -880,12 +901,30 @@ class BoxCoverage(Coverage):
                 cand = None  # most boxes are candidates: plain passes are cheaper
             _, cand = self._subtract(lo, hi, b, kind, cand)
         if self.deep_boxes == 0:
-            pass
-        elif self.defer_deep:
-            self.deep_pending += self.deep_per_add
-            self.deep_work_pending += self.deep_work_per_add
+            return
+        k, budget = self._deep_round()
+        if self.defer_deep:
+            self.deep_pending += k
+            self.deep_work_pending += budget
         else:
-            self._deepen(self.deep_per_add, self.deep_work_per_add)
+            self._deepen(k, budget)
+
+    def deep_counts_per_add(self) -> int:
+        """The deep counts that :meth:`add` would make after a ball now: ``deep_per_add``
+        times ``g = min(deep_growth, max(1, 0.1 / (1 - f)))``, rounded up, with ``f`` the
+        certified fraction (``g = deep_growth`` once ``f = 1``). A policy (module docstring)."""
+        return self._deep_round()[0]
+
+    def _deep_round(self) -> tuple[int, float]:
+        """The deep counts after a ball and their budget (:meth:`deep_counts_per_add`; the
+        budget grows by the same factor)."""
+        if self.deep_growth == 1.0 or self.deep_per_add == 0:
+            return self.deep_per_add, self.deep_work_per_add
+        left = 1.0 - self.certified_fraction()
+        g = self.deep_growth
+        if left > 0.0:
+            g = min(g, max(1.0, _DEEP_GROWTH_LEFT / left))
+        return math.ceil(self.deep_per_add * g), self.deep_work_per_add * g
 
     def _order_for(self, clo: np.ndarray, chi: np.ndarray) -> np.ndarray:
         """The non-fixed dimensions, the narrowest of ``[clo, chi]`` relative to Init first."""
@@ -1681,6 +1720,8 @@ class BoxCoverage(Coverage):
             "n_deep_boxes": self._n_deep,
             "n_deep_counts": self._n_deep_counts,
             "deep_per_add": self.deep_per_add,
+            "deep_growth": self.deep_growth,
+            "deep_counts_per_add": self.deep_counts_per_add() if self.deep_boxes else 0,
             "deep_new_share": self.deep_new_share,
             "deep_work_per_add": (
                 None if math.isinf(self.deep_work_per_add) else self.deep_work_per_add

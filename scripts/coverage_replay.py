@@ -13,6 +13,7 @@ Usage::
     python scripts/coverage_replay.py out/synthesize-planar-20r/controller.npz
     python scripts/coverage_replay.py CONTROLLER --deep-per-add 8 --deep-new-share 0.5
     python scripts/coverage_replay.py CONTROLLER --deep-work-per-add 2e6 --dust 1e-9
+    python scripts/coverage_replay.py CONTROLLER --deep-growth 1
     python scripts/coverage_replay.py CONTROLLER --balls 2000 --every 500
 """
 
@@ -41,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--deep-work-per-add", type=float, default=None, help="deep counts' box tests per ball"
     )
+    parser.add_argument(
+        "--deep-growth", type=float, default=None, help="most growth of the counts per ball"
+    )
     parser.add_argument("--dust", type=float, default=None, help="dust threshold (of Init)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
@@ -63,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
             ("deep_boxes", args.deep_boxes),
             ("deep_nodes", args.deep_nodes),
             ("deep_work_per_add", args.deep_work_per_add),
+            ("deep_growth", args.deep_growth),
             ("dust", args.dust),
         )
         if value is not None
@@ -82,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"deep_per_add {cov.deep_per_add}, deep_new_share {cov.deep_new_share}, "
         f"deep_boxes {cov.deep_boxes}, deep_nodes {cov.deep_nodes}, "
-        f"deep_work_per_add {cov.deep_work_per_add:g}, dust {cov.dust:g}, max_boxes {cov.max_boxes}"
+        f"deep_work_per_add {cov.deep_work_per_add:g}, deep_growth {cov.deep_growth:g}, "
+        f"dust {cov.dust:g}, max_boxes {cov.max_boxes}"
     )
     print()
     print("| balls | certified | dust | deep-counted boxes | deep counts | add s | deep counts s |")

@@ -1430,6 +1430,36 @@ def test_deep_work_budget_stops_the_counts_at_the_count_that_spends_it(planar):
     assert Coverage(planar, deep_work_per_add=math.inf).report(1)["deep_work_per_add"] is None
 
 
+def test_deep_counts_per_ball_grow_as_the_part_not_proven_covered_shrinks(planar):
+    """The counts after a ball are ``deep_per_add`` times ``min(deep_growth, max(1, 0.1 /
+    (1 - f)))``, rounded up, for the certified fraction ``f`` once the ball's boxes are
+    subtracted: a deferred add brings that many (and its budget grown by the same factor);
+    ``deep_growth = 1`` keeps ``deep_per_add``."""
+    lo0, w = planar.init.q_low, planar.init.q_high - planar.init.q_low
+    ball = synthetic_ball(planar, lo0 + 0.5 * w, 0.05, np.full(planar.n_links, 0.03))
+    for growth, factors in ((8.0, (1.0, 2.0, 8.0)), (3.0, (1.0, 2.0, 3.0)), (1.0, (1, 1, 1))):
+        cov = Coverage(planar, deep_boxes=50, deep_per_add=4, deep_work_per_add=10.0,
+                       deep_growth=growth)  # fmt: skip
+        cov.defer_deep = True
+        pending = 0
+        for share, factor in zip((0.0, 0.95, 0.995), factors, strict=True):
+            if share > 0.0:  # most of Init certified: 1 - f is about 1 - share
+                cov.subtract(lo0, lo0 + w * np.array([share, 1.0]))
+            cov.add(ball)
+            f = cov.certified_fraction()
+            g = min(growth, max(1.0, 0.1 / (1.0 - f)))
+            assert g == pytest.approx(factor, rel=0.05)
+            assert cov.deep_counts_per_add() == math.ceil(4 * g)
+            assert cov.deep_pending == pending + math.ceil(4 * g)
+            pending = cov.deep_pending
+        assert cov.deep_work_pending == pytest.approx(10.0 * sum(factors), rel=0.05)
+        assert cov.report(1)["deep_growth"] == growth
+        assert cov.report(1)["deep_counts_per_add"] == cov.deep_counts_per_add()
+    for bad in (0.5, float("nan"), float("inf"), True):
+        with pytest.raises(ValueError, match="deep_growth"):
+            Coverage(planar, deep_growth=bad)
+
+
 def test_a_box_cut_after_deep_counted_boxes_moved_is_not_deep_counted(planar):
     """Removing whole boxes moves the last rows into the holes; the boxes cut later take the
     rows left behind, and must not inherit a moved deep-counted box's count: the deep-counted
