@@ -172,17 +172,19 @@ counts after a ball also share a budget of that many box tests (a count costs th
 boxes that meet its box times the nodes it cuts, each at least 1, a deterministic measure that
 tracks its time): they are made in that order, the new boxes and the recounts interleaved in
 proportion, until the budget is spent (the count that spends it is the last). Early in a run a
-count meets few certified boxes and all ``deep_per_add`` fit; later fewer do. The counts after
-a ball grow as the part of Init not proven covered shrinks: ``deep_per_add`` times
-``g = min(deep_growth, max(1, 0.1 / (1 - f)))``, rounded up (a budget grows by the same ``g``),
-with ``f`` the certified fraction once the ball's boxes are subtracted (default ``deep_growth``
-8: 32 counts per ball up to ``f = 0.9``, 64 at 0.95, 256 from 0.9875). Near the end a
-demonstration adds little that is new while the recounts prove volume that is covered already
-but not yet proven; ``f`` depends on the balls added alone, so the counts stay deterministic. A box
-deep-counted the first time takes the larger of its count and its credits' bound (the float sum
-``c`` of its credits times ``1 - 2 S u``, rounded down, less its stored pair bound, rounded
-down) and drops its credits; counted again, it keeps the larger of
-the old and the new count (the union of the certified boxes only grows, so each holds). A
+count meets few certified boxes and all ``deep_per_add`` fit; later fewer do. With
+``deep_growth > 1`` the counts after a ball grow as the part of Init not proven covered shrinks:
+``deep_per_add`` times ``g = min(deep_growth, max(1, 0.1 / (1 - f)))``, rounded up (a budget
+grows by the same ``g``), with ``f`` the certified fraction once the ball's boxes are subtracted
+(``deep_growth`` 8: 32 counts per ball up to ``f = 0.9``, 64 at 0.95, 256 from 0.9875). Near the
+end a demonstration adds little that is new while the recounts prove volume that is covered
+already but not yet proven; ``f`` depends on the balls added alone, so the counts stay
+deterministic. The default is 1 (no growth): at 20 links, growth 8 proved more at the same balls
+but, over a run's first 25 minutes, no more per second than the fixed counts, whose
+demonstrations it slows. A box deep-counted the first time takes the larger of its count and
+its credits' bound (the float sum ``c`` of its credits times ``1 - 2 S u``, rounded down, less
+its stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger
+of the old and the new count (the union of the certified boxes only grows, so each holds). A
 deep-counted box is never cut, credited or split again: it stays one uncovered box of the
 partition, and the certified boxes that meet it are only taken into its next count. Its start
 region is the largest part of it the count found outside every certified box; once demonstrated
@@ -248,7 +250,7 @@ _DEEP_BOXES = ((12, 0), (None, 65536))
 _DEEP_NODES = 300  # default deep_nodes: nodes cut per deep count
 _DEEP_PER_ADD = 32  # default deep_per_add: deep counts after each ball
 _DEEP_WORK_PER_ADD = math.inf  # default deep_work_per_add: no budget
-_DEEP_GROWTH = 8.0  # default deep_growth: the counts after a ball grow up to this factor
+_DEEP_GROWTH = 1.0  # default deep_growth: the counts after a ball do not grow
 _DEEP_GROWTH_LEFT = 0.1  # they grow as this over the share of Init not proven covered
 _DEEP_SHARE = 1e-4  # slabs below this share of the counted box are left uncounted
 _DEEP_AGAIN = 8  # a deep-counted box is counted again once this many certified boxes met it
@@ -612,7 +614,7 @@ class BoxCoverage(Coverage):
             (module docstring; > 0; default ``math.inf``: no budget).
         deep_growth: the most factor by which the deep counts after a ball (and their budget)
             grow as the share of Init not proven covered shrinks (module docstring; finite,
-            >= 1, 1: always ``deep_per_add``; default 8).
+            >= 1; default 1: always ``deep_per_add``).
         balls: balls to add at once.
 
     Attributes:

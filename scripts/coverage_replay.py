@@ -13,7 +13,7 @@ Usage::
     python scripts/coverage_replay.py out/synthesize-planar-20r/controller.npz
     python scripts/coverage_replay.py CONTROLLER --deep-per-add 8 --deep-new-share 0.5
     python scripts/coverage_replay.py CONTROLLER --deep-work-per-add 2e6 --dust 1e-9
-    python scripts/coverage_replay.py CONTROLLER --deep-growth 1
+    python scripts/coverage_replay.py CONTROLLER --deep-growth 8
     python scripts/coverage_replay.py CONTROLLER --balls 2000 --every 500
 """
 
