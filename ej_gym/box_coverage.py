@@ -180,7 +180,7 @@ grows by the same ``g``), with ``f`` the certified fraction once the ball's boxe
 end a demonstration adds little that is new while the recounts prove volume that is covered
 already but not yet proven; ``f`` depends on the balls added alone, so the counts stay
 deterministic. The default is 1 (no growth): at 20 links, growth 8 proved more at the same balls
-but, over a run's first 25 minutes, no more per second than the fixed counts, whose
+but, in a synthesis run on one machine, no more per second than the fixed counts, whose
 demonstrations it slows. A box deep-counted the first time takes the larger of its count and
 its credits' bound (the float sum ``c`` of its credits times ``1 - 2 S u``, rounded down, less
 its stored pair bound, rounded down) and drops its credits; counted again, it keeps the larger
