@@ -178,4 +178,6 @@ def test_box_is_not_smaller_than_stored(case, start, arrival, box):
     cert = certify_rollout(sc, x0, v)
     assert cert.box is not None
     assert cert.box_arrival_time == pytest.approx(arrival, abs=1e-9)
-    assert np.all(cert.box >= np.array(box) * (1.0 - 1e-9)), cert.box / np.array(box)
+    # to 1e-4 relative: the barrier solver's optimum moves by up to about 1e-5 between CPUs (the
+    # compiled kernels use the host's instructions), while a regression costs far more
+    assert np.all(cert.box >= np.array(box) * (1.0 - 1e-4)), cert.box / np.array(box)

@@ -141,16 +141,41 @@ def test_shipped_waypoint_file_replays_to_a_valid_certificate():
     cert = certify_rollout(paper, out.x0, out.v, per_link=True)
     assert cert.valid
     # the recorded summary is informative only, but it must describe this very replay
-    assert abs(cert.delta - demo.certificate["delta"]) <= 1e-9 * max(1.0, cert.delta)
+    # (to 1e-6 relative: the last digits of a certificate differ between CPUs)
+    assert abs(cert.delta - demo.certificate["delta"]) <= 1e-6 * max(1.0, cert.delta)
+
+
+def assert_same_json(got, want, where="$"):
+    """The same JSON document: the same keys, lists and strings, and the same numbers to 1e-4
+    relative (the certificate summary's per-link radii come from an optimisation whose result
+    moves by about 1e-5 between CPUs), except the design's fingerprint: a hash of the design's
+    computed floats, whose last bits differ between CPUs."""
+    assert type(got) is type(want) or (
+        isinstance(got, int | float) and isinstance(want, int | float)
+    ), where
+    if isinstance(want, dict):
+        assert got.keys() == want.keys(), where
+        for key in want:
+            if key != "design_fingerprint":
+                assert_same_json(got[key], want[key], f"{where}.{key}")
+    elif isinstance(want, list):
+        assert len(got) == len(want), where
+        for i, (a, b) in enumerate(zip(got, want, strict=True)):
+            assert_same_json(a, b, f"{where}[{i}]")
+    elif isinstance(want, float) and not isinstance(want, bool):
+        assert got == pytest.approx(want, rel=1e-4, abs=1e-12), where
+    else:
+        assert got == want, where
 
 
 @pytest.mark.slow
 def test_teach_witness_example_writes_the_shipped_file(tmp_path):
-    """The shipped file is exactly what the example (the teach tool's own writer) produces; if the
-    scenario's fingerprint changes, regenerate it with ``python examples/teach_witness.py --ship``.
-    """
+    """The shipped file is what the example (the teach tool's own writer) produces, numbers to
+    1e-4 relative; if the scenario's fingerprint changes, regenerate it with
+    ``python examples/teach_witness.py --ship``."""
     example("teach_witness.py", "--out", str(tmp_path))
-    assert (tmp_path / "waypoints.json").read_text() == SHIPPED.read_text()
+    assert_same_json(json.loads((tmp_path / "waypoints.json").read_text()),
+                     json.loads(SHIPPED.read_text()))  # fmt: skip
     assert json.loads(SHIPPED.read_text())["format"] == "ej-gym-teach-waypoints"
 
 
