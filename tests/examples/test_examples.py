@@ -162,7 +162,7 @@ def assert_same_json(got, want, where="$"):
         assert len(got) == len(want), where
         for i, (a, b) in enumerate(zip(got, want, strict=True)):
             assert_same_json(a, b, f"{where}[{i}]")
-    elif isinstance(want, float) and not isinstance(want, bool):
+    elif isinstance(want, float):
         assert got == pytest.approx(want, rel=1e-4, abs=1e-12), where
     else:
         assert got == want, where
