@@ -330,10 +330,13 @@ class OMPLDemonstrator:
     Attributes:
         last_failure: why the last call returned None (None after a success).
         last_stats: statistics of the last call (also on failure, as far as it got).
+        takes_path_hint: True: :meth:`demonstrate` takes a ``path_hint``.
 
     Raises:
         ValueError: an unknown planner name (listing the available ones) or bad settings.
     """
+
+    takes_path_hint = True
 
     def __init__(
         self,
@@ -423,12 +426,42 @@ class OMPLDemonstrator:
         self.motion_resolution = self.inflation / float(np.linalg.norm(self._geo.weights))
 
     # -- public --------------------------------------------------------------------------
-    def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
+    def demonstrate(
+        self, x0: np.ndarray, rng: np.random.Generator, path_hint: np.ndarray | None = None
+    ) -> Demonstration | None:
         """Plan from ``x0``'s configuration to Goal and return the checked demonstration, or None
-        with :attr:`last_failure` set."""
+        with :attr:`last_failure` set.
+
+        Args:
+            x0: (4N,) the initial state.
+            rng: the demonstration's randomness (planner seeds, goal configurations).
+            path_hint: (K, N) waypoints of an earlier path to Goal, K >= 2, rad (None: plan).
+                Before any planning, the path with its first waypoint replaced by ``x0``'s
+                configuration is tried: when every segment of it is collision-free with the
+                first usable inflation (the check of the shortcutting) and its timed nominal
+                passes the same checks as a planned one, it is the demonstration
+                (``stats["reused_path"]`` True, ``planning_time`` 0, ``rng`` untouched);
+                otherwise the demonstrator plans as without a hint (``stats["reused_path"]``
+                False). A reused path is an ordinary nominal: synthesis certifies it from
+                scratch like any other.
+
+        Raises:
+            ValueError: ``x0`` or ``path_hint`` of the wrong shape or not finite.
+        """
         self.last_stats = {"planner": self.planner}
+        if path_hint is not None:
+            n = self.scenario.n_links
+            hint = np.asarray(path_hint, dtype=np.float64)
+            if hint.ndim != 2 or hint.shape[0] < 2 or hint.shape[1] != n:
+                raise ValueError(
+                    f"OMPLDemonstrator.demonstrate: path_hint must be (K, {n}) waypoints with "
+                    f"K >= 2, got shape {hint.shape}"
+                )
+            if not np.all(np.isfinite(hint)):
+                raise ValueError("OMPLDemonstrator.demonstrate: path_hint must be finite")
+            path_hint = hint
         try:
-            demo = self._demonstrate(x0, rng)
+            demo = self._demonstrate(x0, rng, path_hint)
         except DemonstrationFailure as exc:
             self.last_failure = str(exc)
             return None
@@ -469,7 +502,9 @@ class OMPLDemonstrator:
         return pool[chosen]
 
     # -- internals -----------------------------------------------------------------------
-    def _demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration:
+    def _demonstrate(
+        self, x0: np.ndarray, rng: np.random.Generator, path_hint: np.ndarray | None = None
+    ) -> Demonstration:
         sc = self.scenario
         n = sc.n_links
         stats = self.last_stats
@@ -485,6 +520,12 @@ class OMPLDemonstrator:
             )
         reasons: list[str] = []
         total = 0.0
+        if path_hint is not None:
+            self._use_level(usable[0])
+            try:
+                return self._reuse(x0, q0, path_hint, stats)
+            except DemonstrationFailure as exc:
+                reasons.append(f"inflation {self.inflation} m, reused path: {exc}")
         for k in usable:
             self._use_level(k)
             for attempt in range(self.attempts):
@@ -493,6 +534,8 @@ class OMPLDemonstrator:
                     planner=self.planner, attempt=attempt, failed_attempts=list(reasons),
                     inflation=self.inflation,
                 )  # fmt: skip
+                if path_hint is not None:
+                    stats["reused_path"] = False
                 try:
                     demo = self._attempt(x0, q0, rng, stats)
                 except DemonstrationFailure as exc:
@@ -543,6 +586,26 @@ class OMPLDemonstrator:
         stats["simplify_time"] = time.perf_counter() - t0
         stats["raw_path_length"] = path_length(raw)
         stats["path_length"] = path_length(path)
+        stats["waypoints"] = path.tolist()
+        return self._signal_and_check(x0, path, stats)
+
+    def _reuse(
+        self, x0: np.ndarray, q0: np.ndarray, hint: np.ndarray, stats: dict[str, Any]
+    ) -> Demonstration:
+        """The demonstration along ``hint`` from ``q0`` (:meth:`demonstrate`), at the current
+        inflation level; raises :class:`DemonstrationFailure` when the path collides or its
+        nominal fails a check."""
+        stats.clear()
+        stats.update(
+            planner=self.planner, attempt=0, failed_attempts=[], inflation=self.inflation,
+            reused_path=True, planning_time=0.0, total_planning_time=0.0,
+        )  # fmt: skip
+        path = remove_redundant(np.vstack([q0[None], hint[1:]]))
+        step = self.inflation
+        for a, b in itertools.pairwise(path):
+            if self._geo.segment_collides(a, b, step):
+                raise DemonstrationFailure("a segment collides")
+        stats["raw_path_length"] = stats["path_length"] = path_length(path)
         stats["waypoints"] = path.tolist()
         return self._signal_and_check(x0, path, stats)
 

@@ -10,7 +10,7 @@ whole wall time (start-up, files and figures included).
 
 Usage::
 
-    python scripts/long_runs.py --out docs/synthesis/long-runs      # all five, up to ~80 minutes
+    python scripts/long_runs.py --out docs/synthesis/long-runs      # all seven, up to ~2.5 hours
     python scripts/long_runs.py --only planar-10r --out DIR
     python scripts/long_runs.py --test                               # a seconds-long smoke run
 
@@ -37,6 +37,7 @@ POLICIES = "planners/policies"
 CASES = (
     ("planar-10r", ["--scenario", "planar-10r"], 300),
     ("planar-20r", ["--scenario", "planar-20r"], 3600),
+    ("planar-20r-no-reuse", ["--scenario", "planar-20r", "--no-reuse-paths"], 3600),
     ("paper-5r-sb3", ["--scenario", "paper-5r", "--demonstrator", "sb3"], 180),
     ("paper-5r-sb3-scratch",
      ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-ppo-scratch.zip"], 180),

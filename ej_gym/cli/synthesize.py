@@ -54,7 +54,7 @@ OUTPUTS = (
 _RESUMED_OPTIONS = (
     "scenario", "demonstrator", "plan_time", "workers", "executor", "seed", "per_link",
     "estimate_every", "strategy", "cell_order", "design", "refine",
-    "refine_candidates", "flush",
+    "refine_candidates", "flush", "reuse_paths",
 )  # fmt: skip
 _EXIT_NOT_REACHED = 3
 _EXIT_INTERRUPTED = 130
@@ -146,6 +146,8 @@ def _prepare_output(args: argparse.Namespace, out: Path) -> tuple[Any, Any] | No
                 setattr(args, key, stored[key])
         if "flush" not in stored and stored.get("strategy", "boxes") == "boxes":
             args.flush = 0.0  # recorded before the option existed: start points at centres
+        if "reuse_paths" not in stored:
+            args.reuse_paths = False  # recorded before the option existed: never reused
     else:
         for key in _RESUMED_OPTIONS:
             if key in stored and stored[key] != getattr(args, key):
@@ -212,7 +214,8 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
     pieces = "box, per-link and single ball" if args.per_link else "box and single ball"
     say(f"  executor: {executor}, {workers} worker(s) per round; seed {args.seed}; budget: "
         f"{' or '.join(budget) or 'none'}; certificate: {pieces}; strategy "
-        f"{args.strategy}; refine {'on' if args.refine else 'off'}; design "
+        f"{args.strategy}; refine {'on' if args.refine else 'off'}; reuse paths "
+        f"{'on' if args.reuse_paths else 'off'}; design "
         f"{sc.design.method} (alpha {sc.design.alpha:g}, P_11 "
         f"{float(sc.design.P[0, 0, 0]):.3f})")  # fmt: skip
     cli_args = {
@@ -239,6 +242,7 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         progress=progress_enabled(args), strategy=args.strategy, cell_order=args.cell_order,
         checkpoint=checkpoint, resume=resume, refine=args.refine,
         refine_candidates=args.refine_candidates, flush=args.flush,
+        reuse_paths=args.reuse_paths,
     )  # fmt: skip
     checkpoint(ctrl, report)  # the result is safe before the figures are drawn
     rep = report.to_dict()
@@ -394,6 +398,20 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )  # fmt: skip
     ref.add_argument(
         "--no-refine", dest="refine", action="store_false", help="take demonstrations as they are"
+    )
+    default_reuse = inspect.signature(synthesize).parameters["reuse_paths"].default
+    reuse = syn.add_mutually_exclusive_group()
+    reuse.add_argument(
+        "--reuse-paths", dest="reuse_paths", action="store_true", default=default_reuse,
+        help="try an earlier demonstration's path (of the latest certified planned ones, the "
+        "one with the largest radius) from every other new start before planning; OMPL "
+        f"geometric planners only (default: {'on' if default_reuse else 'off'})",
+    )  # fmt: skip
+    reuse.add_argument(
+        "--no-reuse-paths",
+        dest="reuse_paths",
+        action="store_false",
+        help="plan every demonstration",
     )
     syn.add_argument(
         "--flush",

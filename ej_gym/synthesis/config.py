@@ -16,9 +16,13 @@ import numpy as np
 
 from ej_gym.synthesis.strategy import CELL_ORDERS, FLUSH, STRATEGIES
 
-__all__ = ["CONFIG_FIELDS", "SynthesisConfig", "config_for"]
+__all__ = ["CONFIG_FIELDS", "REUSE_WINDOW", "SynthesisConfig", "config_for"]
 
 _OWNER = "SynthesisConfig"
+
+REUSE_WINDOW = 16
+"""With ``reuse_paths``: how many of the latest certified planned demonstrations the offered
+path is chosen from (the one with the largest radius)."""
 
 
 def _is_int(value: Any) -> bool:
@@ -33,7 +37,7 @@ class SynthesisConfig:
 
     Integers given as numpy integers are stored as ``int``, ``target_coverage`` and
     ``checkpoint_every`` as ``float`` and the flags ``per_link``, ``progress``,
-    ``handle_signals`` and ``refine`` as ``bool``.
+    ``handle_signals``, ``refine`` and ``reuse_paths`` as ``bool``.
 
     Attributes:
         target_coverage: stop once the certified fraction of Init is at least this, in (0, 1].
@@ -91,6 +95,14 @@ class SynthesisConfig:
             demonstration (``refine_gain``) and the time as the ``"refine"`` stage. A bool.
         refine_candidates: with ``refine``: most deformed signals certified per demonstration
             (a count, not a time, so the run stays deterministic), an integer >= 1.
+        reuse_paths: offer the demonstrations of odd index the path of an earlier one (of the
+            latest :data:`REUSE_WINDOW` certified demonstrations that were planned, the one with
+            the largest radius), for a demonstrator that takes a path hint (the OMPL geometric
+            planners: :meth:`planners.ompl_geometric.OMPLDemonstrator.demonstrate`): the path
+            from the new start is tried before planning, and planned only when it collides or
+            fails a check; the even ones always plan. Every demonstration is certified from
+            scratch all the same. The path offered depends on the records alone, so runs stay
+            deterministic and resumable. A bool; other demonstrators ignore it.
 
     Raises:
         ValueError: a field out of its range or of the wrong type (the message names it), or
@@ -117,6 +129,7 @@ class SynthesisConfig:
     handle_signals: bool = True
     refine: bool = False
     refine_candidates: int = 4
+    reuse_paths: bool = True
 
     def __post_init__(self) -> None:
         def fail(text: str) -> ValueError:
@@ -175,6 +188,9 @@ class SynthesisConfig:
         if not isinstance(self.refine, bool | np.bool_):
             raise fail(f"refine must be a bool, got {self.refine!r}")
         store("refine", bool(self.refine))
+        if not isinstance(self.reuse_paths, bool | np.bool_):
+            raise fail(f"reuse_paths must be a bool, got {self.reuse_paths!r}")
+        store("reuse_paths", bool(self.reuse_paths))
         try:
             every = float(self.checkpoint_every)
         except (TypeError, ValueError):

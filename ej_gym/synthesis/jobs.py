@@ -37,12 +37,16 @@ class JobItem:
         point: the Init point (``q``, or ``(q, dq)``).
         x0: (4N,) its initial state.
         seed: the run's seed.
+        path_hint: (K, N) waypoints of an earlier demonstration's path for a demonstrator that
+            takes one (``takes_path_hint``; see
+            :meth:`planners.ompl_geometric.OMPLDemonstrator.demonstrate`), or None.
     """
 
     index: int
     point: np.ndarray
     x0: np.ndarray
     seed: int
+    path_hint: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -137,7 +141,12 @@ class Job:
         rng = np.random.default_rng([item.seed, item.index])
         t0 = time.perf_counter()
         try:
-            demo = spec.demonstrator.demonstrate(np.array(item.x0), rng)
+            if item.path_hint is not None and getattr(spec.demonstrator, "takes_path_hint", False):
+                demo = spec.demonstrator.demonstrate(
+                    np.array(item.x0), rng, path_hint=np.array(item.path_hint)
+                )
+            else:
+                demo = spec.demonstrator.demonstrate(np.array(item.x0), rng)
         except Exception as exc:  # a demonstrator's bug or crash is recorded, the run goes on
             times["demonstrate"] = time.perf_counter() - t0
             return failed("demonstrate", f"raised {type(exc).__name__}: {exc}")

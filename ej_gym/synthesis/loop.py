@@ -4,6 +4,7 @@ SIGTERM) and resuming."""
 
 from __future__ import annotations
 
+import collections
 import functools
 import signal
 import threading
@@ -19,7 +20,7 @@ from ej_gym.coverage import Coverage, IncrementalEstimate
 from ej_gym.demonstrator import Demonstrator
 from ej_gym.executors import Executor, LocalExecutor, make_executor
 from ej_gym.scenario import Scenario
-from ej_gym.synthesis.config import CONFIG_FIELDS, SynthesisConfig, config_for
+from ej_gym.synthesis.config import CONFIG_FIELDS, REUSE_WINDOW, SynthesisConfig, config_for
 from ej_gym.synthesis.jobs import Job, JobItem, JobResult, JobSpec, check_picklable
 from ej_gym.synthesis.progress import Progress
 from ej_gym.synthesis.report import (
@@ -112,6 +113,21 @@ class _Run:
         self.last_est: tuple[float, tuple[float, float]] | None = None
         self.est_balls = -1  # number of balls when last_est was computed
         self.round_no = 0
+        # (delta, index, waypoints) of the latest certified planned demonstrations
+        self.reusable: collections.deque[tuple[float, int, np.ndarray]] = collections.deque(
+            maxlen=REUSE_WINDOW
+        )
+
+    def path_hint(self) -> np.ndarray | None:
+        """The path offered to the round's demonstrations of odd index with ``reuse_paths``: of
+        the latest :data:`REUSE_WINDOW` certified demonstrations that planned their path (not
+        reused) and recorded its waypoints, the one with the largest radius (the latest of
+        equals); None when there is none. It depends on the records alone, so a run and its
+        resume offer the same paths."""
+        if not self.reusable:
+            return None
+        best = max(self.reusable, key=lambda item: (item[0], item[1]))
+        return best[2]
 
     def replayed(self) -> bool:
         """Whether every recorded demonstration of a resumed run has been replayed."""
@@ -161,8 +177,10 @@ class _Run:
         order, recording each demonstration."""
         cfg, cov = self.config, self.cov
         first = len(self.records)
+        hint = self.path_hint() if cfg.reuse_paths else None
+        # only the odd ones are offered a path: the even ones plan, so new paths keep coming
         items = [
-            JobItem(first + j, p, cov.initial_state(p), cfg.seed)
+            JobItem(first + j, p, cov.initial_state(p), cfg.seed, hint if (first + j) % 2 else None)
             for j, p in enumerate(proposal.points)
         ]
         t0 = time.perf_counter()
@@ -237,6 +255,11 @@ class _Run:
         for key in ("demonstrate", "certify", "refine", "coverage", "estimate"):
             self.totals[key] += times[key]
         cert = res.certificate if ball_index is not None else None
+        waypoints = res.stats.get("waypoints") if cert is not None else None
+        if waypoints is not None and not res.stats.get("reused_path", False):
+            path = np.asarray(waypoints, dtype=np.float64)
+            if path.ndim == 2 and path.shape[0] >= 2 and np.all(np.isfinite(path)):
+                self.reusable.append((float(cert["delta"]), item.index, path))
         self.records.append(
             DemonstrationRecord(
                 index=item.index,
@@ -405,6 +428,7 @@ def synthesize(
     handle_signals: bool = True,
     refine: bool = False,
     refine_candidates: int = 4,
+    reuse_paths: bool = True,
 ) -> tuple[CertifiedController, SynthesisReport]:
     """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
 
@@ -466,6 +490,8 @@ def synthesize(
         handle_signals: SIGINT and SIGTERM end the run after its round (see above).
         refine, refine_candidates: refine every certified demonstration for a larger box
             (:func:`ej_gym.refine.refine_demonstration`) with at most this many candidates.
+        reuse_paths: offer the demonstrations an earlier demonstration's path, tried before
+            planning (see :class:`SynthesisConfig`).
 
     Returns:
         ``(controller, report)``: the :class:`~ej_gym.controller.CertifiedController` of every
@@ -492,6 +518,7 @@ def synthesize(
             progress=progress, strategy=strategy, cell_order=cell_order, max_splits=max_splits,
             max_failed_splits=max_failed_splits, flush=flush, checkpoint_every=checkpoint_every,
             handle_signals=handle_signals, refine=refine, refine_candidates=refine_candidates,
+            reuse_paths=reuse_paths,
         )  # fmt: skip
     elif not isinstance(config, SynthesisConfig):
         raise ValueError(

@@ -124,6 +124,7 @@ def run_settings(
         "max_failed_splits": config.max_failed_splits if cells or boxes else None,
         "flush": config.flush if boxes else None,
         "refine": {"max_candidates": config.refine_candidates} if config.refine else None,
+        "reuse_paths": config.reuse_paths,
     }
 
 

@@ -29,6 +29,7 @@ RESUME_KEYS: tuple[str, ...] = (
     "max_failed_splits",
     "flush",
     "refine",
+    "reuse_paths",
 )
 """The settings a resumed run must share with the run it continues (the budgets and the target
 may differ: they only decide when it stops)."""
@@ -55,6 +56,7 @@ class Replay:
         old = dict(data.get("settings", {}))
         if "flush" not in old and old.get("strategy") == "boxes":
             old["flush"] = 0.0  # recorded before the setting existed: start points at centres
+        old.setdefault("reuse_paths", False)  # recorded before the setting existed: never
         for key in RESUME_KEYS:
             if to_plain(old.get(key)) != to_plain(settings.get(key)):
                 raise ValueError(

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ej_gym.cli import main
@@ -18,6 +19,7 @@ from ej_gym.controller import CertifiedController
 from ej_gym.demonstrators import make
 from ej_gym.scenario import load_scenario
 from ej_gym.synthesis import synthesize
+from ej_gym.synthesis.config import REUSE_WINDOW
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -59,6 +61,63 @@ def test_resume_gives_the_single_run_result(planar3r):
     assert resumed == synthesize(planar3r, demo, max_demonstrations=8, flush=0.0, **kw)[0]
     with pytest.raises(ValueError, match="setting 'flush' differs"):
         synthesize(planar3r, demo, max_demonstrations=8, resume=(centre, legacy), **kw)
+
+
+def test_reused_paths_are_the_best_recent_planned_ones_and_a_run_with_them_resumes(planar3r):
+    pytest.importorskip("ompl", reason="the planners extra (OMPL) is not installed")
+    demo = make("rrt", planar3r, time_limit=2.0)
+    kw = {"target_coverage": 0.999, "seed": 1, "workers": 2, "reuse_paths": True}
+    single, report = synthesize(planar3r, demo, max_demonstrations=10, **kw)
+    records = report.records
+    assert report.settings["reuse_paths"] is True
+    # even indices always plan; odd ones from the second round on are offered the path of the
+    # planned certified demonstration with the largest radius among the latest REUSE_WINDOW
+    # before their round, and take it when it holds
+    reused = 0
+    for rec in records:
+        offered = rec.index % 2 == 1 and rec.round > 0
+        if not offered:
+            assert "reused_path" not in rec.stats
+            continue
+        earlier = [
+            r for r in records
+            if r.round < rec.round and r.success and not r.stats.get("reused_path", False)
+        ][-REUSE_WINDOW:]  # fmt: skip
+        if not earlier:
+            assert "reused_path" not in rec.stats
+            continue
+        best = max(earlier, key=lambda r: (r.delta, r.index))
+        if rec.stats.get("reused_path"):
+            reused += 1
+            assert rec.stats["planning_time"] == 0.0
+            np.testing.assert_array_equal(
+                np.array(rec.stats["waypoints"])[1:], np.array(best.stats["waypoints"])[1:]
+            )
+            np.testing.assert_array_equal(rec.stats["waypoints"][0], rec.start)
+    assert reused >= 1
+    # the offers depend on the records alone: a resumed run is the single run
+    part, part_report = synthesize(planar3r, demo, max_demonstrations=5, **kw)
+    whole, whole_report = synthesize(
+        planar3r, demo, max_demonstrations=10, resume=(part, part_report.to_dict()), **kw
+    )
+    assert whole == single
+    assert [r.stats.get("reused_path") for r in whole_report.records] == [
+        r.stats.get("reused_path") for r in records
+    ]
+    with pytest.raises(ValueError, match="setting 'reuse_paths' differs"):
+        synthesize(planar3r, demo, max_demonstrations=10, resume=(part, part_report),
+                   **{**kw, "reuse_paths": False})  # fmt: skip
+    # a run recorded before the setting existed never reused a path: it resumes without
+    off = {**kw, "reuse_paths": False}
+    legacy_ctrl, legacy_report = synthesize(planar3r, demo, max_demonstrations=3, **off)
+    assert not any("reused_path" in r.stats for r in legacy_report.records)
+    legacy = legacy_report.to_dict()
+    del legacy["settings"]["reuse_paths"]
+    with pytest.raises(ValueError, match="setting 'reuse_paths' differs"):
+        synthesize(planar3r, demo, max_demonstrations=4, resume=(legacy_ctrl, legacy), **kw)
+    resumed, _ = synthesize(planar3r, demo, max_demonstrations=4, resume=(legacy_ctrl, legacy),
+                            **off)  # fmt: skip
+    assert resumed == synthesize(planar3r, demo, max_demonstrations=4, **off)[0]
 
 
 def test_checkpoints_report_the_run_so_far(planar3r):

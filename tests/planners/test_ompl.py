@@ -144,6 +144,40 @@ def test_same_seed_same_signal(paper5r):
     assert e is not None and e.stats["seed"] != a.stats["seed"]
 
 
+def test_a_path_hint_is_reused_when_it_holds_and_planned_around_when_not(paper5r):
+    sc = paper5r
+    d = OMPLDemonstrator(sc)
+    first = d.demonstrate(sc.rest_state(sc.init.center), np.random.default_rng(4))
+    assert first is not None, d.last_failure
+    hint = np.array(first.stats["waypoints"])
+    q = sc.init.sample(np.random.default_rng(5), 1).q[0]
+    x0 = sc.rest_state(q)
+    rng = np.random.default_rng(6)
+    state = rng.bit_generator.state
+    demo = d.demonstrate(x0, rng, path_hint=hint)
+    assert demo is not None, d.last_failure
+    st = demo.stats
+    assert st["reused_path"] is True and st["planning_time"] == 0.0
+    assert rng.bit_generator.state == state  # nothing planned, nothing drawn
+    np.testing.assert_array_equal(demo.x0, x0)
+    # the path from the new start, the hint's later waypoints unchanged
+    np.testing.assert_array_equal(st["waypoints"][0], q)
+    np.testing.assert_array_equal(np.array(st["waypoints"][1:]), hint[1:])
+    _check_demo(sc, demo)  # certified from scratch like any other
+    # a hint through an obstacle: planned as without one, from the same draws
+    blocked = np.array([q, -q, hint[-1]])
+    d.demonstrate(x0, np.random.default_rng(6), path_hint=blocked)
+    planned = d.demonstrate(x0, np.random.default_rng(6))
+    again = d.demonstrate(x0, np.random.default_rng(6), path_hint=blocked)
+    assert planned is not None and again is not None
+    assert again.stats["reused_path"] is False and planned.stats.get("reused_path") is None
+    assert "reused path: a segment collides" in again.stats["failed_attempts"][0]
+    np.testing.assert_array_equal(again.v, planned.v)
+    for bad, what in ((hint[:1], "K >= 2"), (hint[:, :2], "K >= 2"), (hint * np.nan, "finite")):
+        with pytest.raises(ValueError, match=f"path_hint must be .*{what}"):
+            d.demonstrate(x0, np.random.default_rng(0), path_hint=bad)
+
+
 def test_inflation_schedule_uses_the_largest_clear_level(paper5r):
     """A start close to an obstacle plans with a smaller inflation; larger inflation keeps more
     clearance, which is what the certified radius is made of."""
