@@ -67,7 +67,9 @@ nav:
   - The environment: environment.md
   - Certificates and coverage: certificates.md
   - Theory: theory.md
-  - Synthesis: synthesis/README.md
+  - Synthesis:
+      - synthesis/README.md
+      - Reusing paths: synthesis/reuse-paths.md
   - Comparing demonstrators: comparison/README.md
   - Agents: agents.md
   - Teaching by hand: teach.md

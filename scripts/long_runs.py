@@ -37,7 +37,7 @@ POLICIES = "planners/policies"
 CASES = (
     ("planar-10r", ["--scenario", "planar-10r"], 300),
     ("planar-20r", ["--scenario", "planar-20r"], 3600),
-    ("planar-20r-no-reuse", ["--scenario", "planar-20r", "--no-reuse-paths"], 3600),
+    ("planar-20r-reuse", ["--scenario", "planar-20r", "--reuse-paths"], 3600),
     ("paper-5r-sb3", ["--scenario", "paper-5r", "--demonstrator", "sb3"], 180),
     ("paper-5r-sb3-scratch",
      ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-ppo-scratch.zip"], 180),

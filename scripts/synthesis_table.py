@@ -20,6 +20,7 @@ Usage::
     python scripts/synthesis_table.py --only paper    # the paper-5r table only
     python scripts/synthesis_table.py --test          # a seconds-long smoke run (CI)
     python scripts/synthesis_table.py --only paper --strategy boxes --strategy cells
+    python scripts/synthesis_table.py --reuse-paths     # demonstrations offered earlier paths
 
 ``--out DIR`` also writes ``synthesis_table.md``, ``synthesis_runs.json`` and a figure of the
 certified coverage against wall time (``synthesis_coverage.png``).
@@ -64,8 +65,9 @@ def _demos_to(records, level: float) -> int | None:
 
 
 def run_one(
-    scenario_name, planner, per_link, design, budget, target, workers, seed=0, strategy=None
-):
+    scenario_name, planner, per_link, design, budget, target, workers, seed=0, strategy=None,
+    reuse_paths=False,
+):  # fmt: skip
     """One synthesis run; a plain-dict row."""
     from planners.ompl_geometric import OMPLDemonstrator
 
@@ -81,6 +83,7 @@ def run_one(
         sc, demonstrator, target_coverage=target, max_demonstrations=None, time_limit=budget,
         seed=seed, executor=executor, workers=workers, per_link=per_link,
         final_estimate_samples=20_000, strategy=strategy or STRATEGIES[0],
+        reuse_paths=reuse_paths,
     )  # fmt: skip
     wall = time.perf_counter() - t0
     recs = report.records
@@ -91,6 +94,7 @@ def run_one(
         "certificate": "per-link" if per_link else "single ball",
         "design": design,
         "strategy": report.settings["strategy"],
+        "reuse_paths": report.settings["reuse_paths"],
         "P11": float(sc.design.P[0, 0, 0]),
         "demonstrations": report.n_demonstrations,
         "certified_balls": report.n_successes,
@@ -166,6 +170,10 @@ def main(argv=None) -> int:
         "--strategy", action="append", choices=list(STRATEGIES), default=None,
         help=f"start-point strategy, repeatable (default {STRATEGIES[0]})",
     )  # fmt: skip
+    ap.add_argument(
+        "--reuse-paths", action="store_true",
+        help="offer the demonstrations earlier paths (synthesize(reuse_paths=True))",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     if args.test:
         configs = [
@@ -185,7 +193,8 @@ def main(argv=None) -> int:
                 configs.append((name, "RRTConnect", False, "SDP"))
     print(
         f"synthesis table: budget {args.budget:g} s per run, target {args.target}, "
-        f"{args.workers} worker(s), {os.cpu_count()} CPUs"
+        f"{args.workers} worker(s), {os.cpu_count()} CPUs, "
+        f"reuse paths {'on' if args.reuse_paths else 'off'}"
     )
     print(HEADER)
     rows = []
@@ -193,7 +202,7 @@ def main(argv=None) -> int:
         for strategy in args.strategy or [STRATEGIES[0]]:
             r = run_one(
                 name, planner, per_link, design, args.budget, args.target, args.workers,
-                strategy=strategy,
+                strategy=strategy, reuse_paths=args.reuse_paths,
             )  # fmt: skip
             rows.append(r)
             print(row_markdown(r), flush=True)

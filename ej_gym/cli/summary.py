@@ -9,6 +9,12 @@ from typing import Any
 __all__ = ["synthesis_summary_markdown"]
 
 
+def _median(values: list[float]) -> float:
+    ordered = sorted(values)
+    mid = len(ordered) // 2
+    return ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
+
+
 def _refine_row(report: Any) -> str:
     """The refinement's median gain in box log-volume and its time, or "off"."""
     if not report.settings.get("refine"):
@@ -16,15 +22,37 @@ def _refine_row(report: Any) -> str:
     gains = [r.refine_gain for r in report.records if r.success and r.refine_gain is not None]
     if not gains:
         return "on (none certified)"
-    ordered = sorted(gains)
-    mid = len(ordered) // 2
-    median = ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
+    median = _median(gains)
     improved = sum(g > 0 for g in gains)
     spent = float(report.stage_times.get("refine", 0.0))
     return (
         f"{improved} of {len(gains)} improved; median gain {median:.3g} in box log-volume "
         f"(mean {sum(gains) / len(gains):.3g}); {spent:.1f} s refining"
     )
+
+
+def _reuse_row(report: Any) -> str:
+    """How many offered paths were taken, and the median radius of the certified reused and
+    planned demonstrations, or "off"."""
+    if not report.settings.get("reuse_paths"):
+        return "off"
+    offered = [r for r in report.records if "reused_path" in r.stats]
+    if not offered:
+        return "on (no path offered: the demonstrator takes none, or too few demonstrations)"
+    taken = [r for r in offered if r.stats["reused_path"]]
+    reused = [r.delta for r in taken if r.success and r.delta is not None]
+    planned = [
+        r.delta
+        for r in report.records
+        if r.success and r.delta is not None and not r.stats.get("reused_path", False)
+    ]
+    text = f"{len(taken)} of {len(offered)} offered taken"
+    if reused and planned:
+        text += (
+            f"; median delta {_median(reused):.4g} reused, {_median(planned):.4g} planned "
+            f"({len(reused)} and {len(planned)} certified)"
+        )
+    return text
 
 
 def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
@@ -72,6 +100,7 @@ def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
         ("wall time", f"{report.wall_time:.1f} s"),
         ("largest delta", f"{max(deltas):.5g}" if deltas else "-"),
         ("refined demonstrations", _refine_row(report)),
+        ("reused paths", _reuse_row(report)),
         ("smallest delta", f"{min(deltas):.5g}" if deltas else "-"),
     ]
     lines = [f"# ej-gym synthesize: {sc.name}", "", "| quantity | value |", "| --- | --- |"]

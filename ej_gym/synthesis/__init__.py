@@ -74,16 +74,20 @@ kept, the gain in box log-volume goes into the record (``refine_gain``) and the 
 demonstrator whose paths keep little clearance), but a refined demonstration costs about two to
 three certificates more, which so far outweighs the demonstrations saved in wall time.
 
-Reusing paths. With ``reuse_paths`` (on by default) the demonstrations of odd index are
+Reusing paths. With ``reuse_paths`` (off by default) the demonstrations of odd index are
 offered the path of an earlier one, for a demonstrator that takes a path hint (the OMPL geometric
 planners, :meth:`planners.ompl_geometric.OMPLDemonstrator.demonstrate`; others ignore it): of the
 latest :data:`~ej_gym.synthesis.config.REUSE_WINDOW` certified demonstrations that were planned
 (not reused), the one with the largest radius. The demonstrator tries that path from the new
 start before planning and plans only when it collides or its nominal fails a check; the others
 always plan, so new paths keep coming. A reused demonstration costs no planning and, being the
-best recent path, certifies a larger radius than a typical planned one. Every demonstration is
+best recent path, often certifies a larger radius than a planned one. Every demonstration is
 certified from scratch all the same; the offer depends on the records alone, so runs stay
-deterministic and resume exactly.
+deterministic and resume exactly. It is off by default because it does not pay everywhere: with
+RRT at 20 links it reached each level from 90 % to 97.5 % certified with 2-12 % fewer
+demonstrations and up to 11 % sooner, but with RRTConnect at 20 links it certified less in a
+minute (its bigger early boxes cost more coverage work per ball), and on paper-5r it is mixed
+(``docs/synthesis/reuse-paths.md`` has the tables).
 
 What is certified. Each ball is certified for the scenario's design, in the model (see
 :mod:`ej_gym.certify` and :mod:`ej_gym.controller`): its single-ball radius and its Init-slice box

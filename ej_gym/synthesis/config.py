@@ -129,7 +129,7 @@ class SynthesisConfig:
     handle_signals: bool = True
     refine: bool = False
     refine_candidates: int = 4
-    reuse_paths: bool = True
+    reuse_paths: bool = False
 
     def __post_init__(self) -> None:
         def fail(text: str) -> ValueError:

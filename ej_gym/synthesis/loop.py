@@ -256,7 +256,7 @@ class _Run:
             self.totals[key] += times[key]
         cert = res.certificate if ball_index is not None else None
         waypoints = res.stats.get("waypoints") if cert is not None else None
-        if waypoints is not None and not res.stats.get("reused_path", False):
+        if cert is not None and waypoints is not None and not res.stats.get("reused_path", False):
             path = np.asarray(waypoints, dtype=np.float64)
             if path.ndim == 2 and path.shape[0] >= 2 and np.all(np.isfinite(path)):
                 self.reusable.append((float(cert["delta"]), item.index, path))
@@ -428,7 +428,7 @@ def synthesize(
     handle_signals: bool = True,
     refine: bool = False,
     refine_candidates: int = 4,
-    reuse_paths: bool = True,
+    reuse_paths: bool = False,
 ) -> tuple[CertifiedController, SynthesisReport]:
     """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from ej_gym.cli import main
+from ej_gym.cli.summary import synthesis_summary_markdown
 from ej_gym.controller import CertifiedController
 from ej_gym.demonstrators import make
 from ej_gym.scenario import load_scenario
@@ -95,6 +96,16 @@ def test_reused_paths_are_the_best_recent_planned_ones_and_a_run_with_them_resum
             )
             np.testing.assert_array_equal(rec.stats["waypoints"][0], rec.start)
     assert reused >= 1
+    offered = sum("reused_path" in r.stats for r in records)
+    summary = synthesis_summary_markdown(planar3r, report, "RRT")
+    assert f"| reused paths | {reused} of {offered} offered taken; median delta " in summary
+    # a demonstrator that takes no path hint is never offered one
+    _, witness_report = synthesize(planar3r, make("witness", planar3r),
+                                   max_demonstrations=4, **kw)  # fmt: skip
+    assert not any("reused_path" in r.stats for r in witness_report.records)
+    assert "| reused paths | on (no path offered" in synthesis_summary_markdown(
+        planar3r, witness_report, "witness"
+    )
     # the offers depend on the records alone: a resumed run is the single run
     part, part_report = synthesize(planar3r, demo, max_demonstrations=5, **kw)
     whole, whole_report = synthesize(
