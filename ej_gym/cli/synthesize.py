@@ -315,6 +315,21 @@ def write_outputs(
     return files
 
 
+def _on_off(parser: Any, name: str, on_help: str, off_help: str) -> None:
+    """``--NAME`` and ``--no-NAME`` (dashes for underscores) setting ``name``, the default that
+    of :func:`~ej_gym.synthesis.synthesize`, said in the first one's help."""
+    from ej_gym.synthesis import synthesize
+
+    default = inspect.signature(synthesize).parameters[name].default
+    flag = name.replace("_", "-")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        f"--{flag}", dest=name, action="store_true", default=default,
+        help=f"{on_help} (default: {'on' if default else 'off'})",
+    )  # fmt: skip
+    group.add_argument(f"--no-{flag}", dest=name, action="store_false", help=off_help)
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the command to ``ej-gym``'s subparsers."""
     from ej_gym.synthesis import STRATEGIES, synthesize
@@ -388,31 +403,19 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="cells strategy: largest uncertified cells first (fewest demonstrations "
         "to the target) or cells split to their ball's size first (certified progress early)",
     )
-    default_refine = inspect.signature(synthesize).parameters["refine"].default
-    ref = syn.add_mutually_exclusive_group()
-    ref.add_argument(
-        "--refine", dest="refine", action="store_true", default=default_refine,
-        help="refine every certified demonstration for a larger certified box (local "
-        "deformations of its signal, each certified from scratch; default: "
-        f"{'on' if default_refine else 'off'})",
+    _on_off(
+        syn, "refine",
+        "refine every certified demonstration for a larger certified box (local deformations of "
+        "its signal, each certified from scratch)",
+        "take demonstrations as they are",
     )  # fmt: skip
-    ref.add_argument(
-        "--no-refine", dest="refine", action="store_false", help="take demonstrations as they are"
-    )
-    default_reuse = inspect.signature(synthesize).parameters["reuse_paths"].default
-    reuse = syn.add_mutually_exclusive_group()
-    reuse.add_argument(
-        "--reuse-paths", dest="reuse_paths", action="store_true", default=default_reuse,
-        help="try an earlier demonstration's path (of the latest certified planned ones, the "
-        "one with the largest radius) from every other new start before planning; OMPL "
-        f"geometric planners only (default: {'on' if default_reuse else 'off'})",
+    _on_off(
+        syn, "reuse_paths",
+        "try an earlier demonstration's path (of the latest certified planned ones, the one with "
+        "the largest radius) from every other new start before planning; OMPL geometric planners "
+        "only",
+        "plan every demonstration",
     )  # fmt: skip
-    reuse.add_argument(
-        "--no-reuse-paths",
-        dest="reuse_paths",
-        action="store_false",
-        help="plan every demonstration",
-    )
     syn.add_argument(
         "--flush",
         type=unit_interval,

@@ -56,7 +56,7 @@ class Replay:
         old = dict(data.get("settings", {}))
         if "flush" not in old and old.get("strategy") == "boxes":
             old["flush"] = 0.0  # recorded before the setting existed: start points at centres
-        old.setdefault("reuse_paths", False)  # recorded before the setting existed: never
+        old.setdefault("reuse_paths", False)  # recorded before the setting existed: none reused
         for key in RESUME_KEYS:
             if to_plain(old.get(key)) != to_plain(settings.get(key)):
                 raise ValueError(
