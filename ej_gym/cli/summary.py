@@ -10,6 +10,7 @@ __all__ = ["synthesis_summary_markdown"]
 
 
 def _median(values: list[float]) -> float:
+    """The median of a non-empty list."""
     ordered = sorted(values)
     mid = len(ordered) // 2
     return ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])

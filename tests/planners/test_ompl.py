@@ -166,7 +166,6 @@ def test_a_path_hint_is_reused_when_it_holds_and_planned_around_when_not(paper5r
     _check_demo(sc, demo)  # certified from scratch like any other
     # a hint through an obstacle: planned as without one, from the same draws
     blocked = np.array([q, -q, hint[-1]])
-    d.demonstrate(x0, np.random.default_rng(6), path_hint=blocked)
     planned = d.demonstrate(x0, np.random.default_rng(6))
     again = d.demonstrate(x0, np.random.default_rng(6), path_hint=blocked)
     assert planned is not None and again is not None
