@@ -166,8 +166,11 @@ boxes counted (a policy) are first the deep-counted boxes demonstrated from
 (:meth:`BoxCoverage.await_recount`), then, either taking what the other leaves, a share
 ``deep_new_share`` (default 0.25) for the boxes not yet deep-counted with the most volume not
 yet proven covered (while fewer than ``deep_boxes`` are deep-counted), and the rest for the
-deep-counted boxes that at least 8 certified boxes met since their last count, by that volume
-times the square root of that number. With ``deep_work_per_add`` (default ``inf``: none) the
+deep-counted boxes that at least 8 certified boxes met since their last count, by the gain
+expected per work: that volume times the share of the box that those certified boxes cover
+(the plain float volumes of their intersections with it summed, at most 1), over the number
+of certified boxes that meet it (those at its last count plus those since, each count's cost
+growing with them). With ``deep_work_per_add`` (default ``inf``: none) the
 counts after a ball also share a budget of that many box tests (a count costs the certified
 boxes that meet its box times the nodes it cuts, each at least 1, a deterministic measure that
 tracks its time): they are made in that order, the new boxes and the recounts interleaved in
@@ -194,9 +197,11 @@ largest uncovered part. The fraction is
 counts (0 for the others) times ``1 - 2 M u``, rounded down, checked against the exact rational
 value and stepped down as above. With ``defer_deep`` (which synthesis sets) :meth:`add` only
 adds its counts to ``deep_pending``, and :meth:`deepen_pending` makes them: synthesis runs it
-in a thread while the workers demonstrate the next round (the count is compiled without the
-interpreter lock), so the counts cost little wall time; the work and its order are the same
-whatever the timing.
+in a thread while the workers demonstrate the next round, so the counts cost little wall time;
+the work and its order are the same whatever the timing. A count (the filter of the certified
+boxes that meet the box, then the count) is compiled without the interpreter lock and reads the
+coverage without changing it, so ``deep_threads`` counts (default 2) run at once, and their
+results are applied in order: any number of threads gives the same coverage.
 
 Cost. One :meth:`BoxCoverage.add` makes one ``O(M)`` filtering pass, for the hull of the
 ball's boxes; each box is then tested against those candidates only (renumbered through the
@@ -209,6 +214,9 @@ cuts: the pieces of a cut box join them, a box moved to fill a hole keeps its ca
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from fractions import Fraction
 from typing import Any
 
@@ -236,6 +244,7 @@ the box inscribed in its single ball."""
 
 _U = 2.0**-53
 _TINY = 2.0**-1074
+_SMALLEST = 2.0**-1022  # the smallest normal float
 _SHRINK = 4e-9  # relative shrink of the inscribed half-widths' squares (so the proof passes)
 _RETRIES = 4
 _CROSS_MAX_DIMS = 6  # the single ball's elongated boxes by default up to this many Init dims
@@ -256,12 +265,13 @@ _DEEP_SHARE = 1e-4  # slabs below this share of the counted box are left uncount
 _DEEP_AGAIN = 8  # a deep-counted box is counted again once this many certified boxes met it
 _DEEP_NEW_SHARE = 0.25  # the share of the deep counts (after the waiting boxes) for new boxes
 _DEEP_FILL = 0.9  # new boxes are deep-counted once the uncovered boxes fill this share of the cap
+_DEEP_THREADS = 2  # default deep_threads (at most the CPUs): threads that make the deep counts
 _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of its box
 # the per-row arrays of the uncovered boxes, the row the last axis: bounds (D, cap), one value
 # per box (cap,), the credits' bounds (S, D, cap) and values (S, cap)
 _ROWS: tuple[str, ...] = ("_ulo", "_uhi", "_uvol", "_uid", "_utag")
 _ROWS += ("_klo", "_khi", "_kvol", "_kball", "_kkind", "_kover", "_udeep", "_ufrozen", "_udirty")
-_ROWS += ("_uwait",)
+_ROWS += ("_uwait", "_unew", "_umet")
 
 
 def _up(x: np.ndarray | float) -> Any:
@@ -424,6 +434,26 @@ def meeting_boxes(
             out[k] = r
             k += 1
     return out[:k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_box(
+    clo, chi, n, lo, hi, act, width, whigh, max_nodes, min_share
+):  # pragma: no cover - compiled
+    """:func:`~ej_gym.box_union.covered_lower_bound` of ``[lo, hi]`` against the boxes among the
+    first ``n`` of ``clo``, ``chi`` that meet it (:func:`meeting_boxes`), all without the
+    interpreter lock: ``(bound, leaf_lo, leaf_hi, leaf_vol, nodes cut, boxes that met it)``."""
+    meets = meeting_boxes(clo, chi, n, lo, hi, act)
+    k = meets.size
+    mlo = np.empty((k, lo.size))
+    mhi = np.empty((k, lo.size))
+    for t in range(k):
+        mlo[t] = clo[meets[t]]
+        mhi[t] = chi[meets[t]]
+    bound, leaf_lo, leaf_hi, leaf_vol, cut, _, _, _ = covered_lower_bound(
+        lo.copy(), hi.copy(), mlo, mhi, act, width, whigh, max_nodes, min_share, False
+    )
+    return bound, leaf_lo, leaf_hi, leaf_vol, cut, k
 
 
 @numba.njit(cache=True, inline="always")
@@ -615,13 +645,15 @@ class BoxCoverage(Coverage):
         deep_growth: the most factor by which the deep counts after a ball (and their budget)
             grow as the share of Init not proven covered shrinks (module docstring; finite,
             >= 1; default 1: always ``deep_per_add``).
+        deep_threads: threads that make the deep counts (>= 1; default (None): 2, or 1 on a
+            machine with one CPU). The counts and their results are the same for any number.
         balls: balls to add at once.
 
     Attributes:
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.Coverage`.
         max_boxes, max_pieces, single_cross, min_gain, max_credits, dust, deep_boxes,
-            deep_nodes, deep_per_add, deep_new_share, deep_work_per_add, deep_growth: as given
-            (defaults resolved).
+            deep_nodes, deep_per_add, deep_new_share, deep_work_per_add, deep_growth,
+            deep_threads: as given (defaults resolved).
         defer_deep: when True, :meth:`add` adds its deep counts
             (:meth:`deep_counts_per_add`) to ``deep_pending`` and its budget to
             ``deep_work_pending`` instead of making them, for
@@ -648,6 +680,7 @@ class BoxCoverage(Coverage):
         deep_new_share: float = _DEEP_NEW_SHARE,
         deep_work_per_add: float = _DEEP_WORK_PER_ADD,
         deep_growth: float = _DEEP_GROWTH,
+        deep_threads: int | None = None,
         balls: Any = (),
     ) -> None:
         self._init_common(scenario, design, method)
@@ -678,12 +711,15 @@ class BoxCoverage(Coverage):
         self._n_skipped = 0
         if deep_boxes is None:
             deep_boxes = next(g for dims, g in _DEEP_BOXES if dims is None or n_active <= dims)
+        if deep_threads is None:
+            deep_threads = min(_DEEP_THREADS, os.cpu_count() or 1)
         checks: tuple[tuple[str, Any, int], ...] = (
             ("max_pieces", max_pieces, 0),
             ("max_credits", max_credits, 1),
             ("deep_boxes", deep_boxes, 0),
             ("deep_nodes", deep_nodes, 1),
             ("deep_per_add", deep_per_add, 0),
+            ("deep_threads", deep_threads, 1),
         )
         if max_boxes is not None:
             checks = (("max_boxes", max_boxes, 1), *checks)
@@ -699,6 +735,7 @@ class BoxCoverage(Coverage):
         self.deep_boxes = int(deep_boxes)
         self.deep_nodes = int(deep_nodes)
         self.deep_per_add = int(deep_per_add)
+        self.deep_threads = int(deep_threads)
         if not (
             isinstance(deep_new_share, float | int)
             and not isinstance(deep_new_share, bool)
@@ -752,6 +789,11 @@ class BoxCoverage(Coverage):
         self._ufrozen = np.zeros(cap, dtype=bool)
         self._udirty = np.zeros(cap, dtype=np.int32)
         self._uwait = np.zeros(cap, dtype=bool)  # deep-counted, demonstrated from: count it next
+        # a deep-counted box's recount policy: the policy volume fractions of its intersections
+        # with the certified boxes that met it since its last count (summed), and the number of
+        # certified boxes that met it at that count
+        self._unew = np.zeros(cap)
+        self._umet = np.zeros(cap, dtype=np.int64)
         self._n_deep = 0  # deep-counted boxes
         self._n_deep_counts = 0
         self._deep_work = 0.0  # the work of every deep count made (box tests, see _deep_count)
@@ -802,6 +844,12 @@ class BoxCoverage(Coverage):
         shrink = _down(1.0 - 2.0 * self._nact * _U)
         v = _down(_down(p - self._nact * _TINY) * shrink)
         return np.where(empty, 0.0, np.maximum(v, 0.0))
+
+    def _policy_volumes(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Plain float volume fractions (P,) of the boxes ``lo``, ``hi`` (D, P), 0 for an empty
+        one: a policy number (it ranks boxes), never part of a claim."""
+        w = np.maximum(hi - lo, 0.0) * self._inv_width[:, None]
+        return np.prod(np.where(self._active[:, None], w, 1.0), axis=0)
 
     def _volumes_or_zero(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """:meth:`_volumes`, and exactly 0 for an empty box (``hi <= lo`` in a non-fixed
@@ -1000,7 +1048,12 @@ class BoxCoverage(Coverage):
         if self._n_deep:
             deep = self._ufrozen[rows]
             if deep.any():  # counted again later, with this box among the certified ones
-                self._udirty[rows[deep]] += 1
+                met = rows[deep]
+                self._udirty[met] += 1
+                self._unew[met] += self._policy_volumes(
+                    np.maximum(self._ulo[:, met], clo[:, None]),
+                    np.minimum(self._uhi[:, met], chi[:, None]),
+                )
                 rows = rows[~deep]
                 if rows.size == 0:
                     return 0, cand
@@ -1104,23 +1157,48 @@ class BoxCoverage(Coverage):
         c = _down(c * float(_down(1.0 - 2.0 * self.max_credits * _U)))
         return np.maximum(_down(c - self._kover[rows]), 0.0)
 
-    def _deep_count(self, row: int) -> tuple[float, np.ndarray, np.ndarray, float, float]:
+    def _deep_count(self, row: int) -> tuple[float, np.ndarray, np.ndarray, float, float, int]:
         """:func:`~ej_gym.box_union.covered_lower_bound` of uncovered box ``row`` against every
-        certified box subtracted so far: ``(bound, leaf_lo, leaf_hi, leaf_vol, work)``, with
-        ``work`` the count's cost in box tests: the certified boxes that meet the box times the
-        nodes cut (each at least 1), a deterministic measure that tracks its time."""
-        lo, hi = self._ulo[:, row], self._uhi[:, row]
-        act = self._active
-        meets = meeting_boxes(self._clo, self._chi, self._nc, lo, hi, act)
-        bound, leaf_lo, leaf_hi, leaf_vol, cut, _, _, _ = covered_lower_bound(
-            lo.copy(), hi.copy(), self._clo[meets], self._chi[meets], act, self._width,
-            self._whigh,
-            self.deep_nodes, _DEEP_SHARE, False,
+        certified box subtracted so far: ``(bound, leaf_lo, leaf_hi, leaf_vol, work, met)``,
+        with ``met`` the certified boxes that meet the box and ``work`` the count's cost in box
+        tests: ``met`` times the nodes cut (each at least 1), a deterministic measure that
+        tracks its time. It reads the
+        coverage and changes nothing, so counts of several boxes may run at once."""
+        bound, leaf_lo, leaf_hi, leaf_vol, cut, met = _count_box(
+            self._clo, self._chi, self._nc, self._ulo[:, row].copy(), self._uhi[:, row].copy(),
+            self._active, self._width, self._whigh, self.deep_nodes, _DEEP_SHARE,
         )  # fmt: skip
-        work = float(max(meets.size, 1) * max(int(cut), 1))
-        self._n_deep_counts += 1
-        self._deep_work += work
-        return float(bound), leaf_lo, leaf_hi, float(leaf_vol), work
+        work = float(max(int(met), 1) * max(int(cut), 1))
+        return float(bound), leaf_lo, leaf_hi, float(leaf_vol), work, int(met)
+
+    def _deep_counts(
+        self, rows: np.ndarray, budget: float
+    ) -> Iterator[tuple[int, tuple[float, np.ndarray, np.ndarray, float, float, int]]]:
+        """The deep counts of ``rows`` in order, ``(row, count)``, up to the one whose work
+        brings the sum to ``budget`` (:meth:`_deep_count`). With ``deep_threads`` above 1 they
+        are made that many at a time, in chunks (the whole list when there is no budget); the
+        counts a budget leaves out of a chunk are dropped, so what is returned does not depend
+        on the threads."""
+        order = [int(r) for r in rows]
+        threads = min(self.deep_threads, len(order))
+        spent = 0.0
+        if threads <= 1:
+            for r in order:
+                if spent >= budget:
+                    return
+                count = self._deep_count(r)
+                spent += count[4]
+                yield r, count
+            return
+        chunk = len(order) if math.isinf(budget) else 4 * threads
+        with ThreadPoolExecutor(threads, thread_name_prefix="coverage-deep-count") as pool:
+            for start in range(0, len(order), chunk):
+                part = order[start : start + chunk]
+                for r, count in zip(part, pool.map(self._deep_count, part), strict=True):
+                    if spent >= budget:
+                        return
+                    spent += count[4]
+                    yield r, count
 
     def _deepen(self, k: int, budget: float = math.inf) -> None:
         """Deep-count up to ``k`` uncovered boxes (a policy, module docstring): the boxes that
@@ -1141,14 +1219,14 @@ class BoxCoverage(Coverage):
         left = self._unproven(slice(0, m))
         fresh = np.where(~deep & open_, left, -np.inf)
         # first the boxes demonstrated from (awaiting their recount), then a share of the counts
-        # for new boxes and the rest for recounts by volume left times the square root of the
-        # certified boxes that met them since their last count, either taking what the other
-        # leaves
-        dirty = self._udirty[:m]
+        # for new boxes and the rest for recounts, either taking what the other leaves. The
+        # recounts go by the gain expected per work: the volume left times the share of the box
+        # that the certified boxes met since its last count cover (their intersections' volumes
+        # summed, at most 1), over the certified boxes that meet it now (a count's cost)
         wait = deep & self._uwait[:m]
         first = self._top(np.where(wait, left, 0.0), k) if wait.any() else np.empty(0, np.int64)
         k -= first.size
-        again = np.where(deep & ~wait & (dirty >= _DEEP_AGAIN), left * np.sqrt(dirty + 1.0), 0.0)
+        again = self._recount_scores(left, deep & ~wait, _DEEP_AGAIN)
         picks = [self._top(fresh, k), self._top(again, k)] if k > 0 else [first[:0], first[:0]]
         n_new = min(picks[0].size, max(k - picks[1].size, math.ceil(k * self.deep_new_share)))
         new, again_rows = picks[0][:n_new], picks[1][: k - n_new]
@@ -1159,14 +1237,14 @@ class BoxCoverage(Coverage):
             (np.arange(again_rows.size) + 0.5) / max(again_rows.size, 1),
         ])  # fmt: skip
         mixed = np.concatenate([new, again_rows])[np.argsort(keys, kind="stable")]
-        rows = np.concatenate([first, mixed])
-        spent = 0.0
-        for r in rows:
-            if spent >= budget:
-                break
-            r = int(r)
-            bound, leaf_lo, leaf_hi, leaf_vol, work = self._deep_count(r)
-            spent += work
+        self._count_rows(np.concatenate([first, mixed]), budget)
+
+    def _count_rows(self, rows: np.ndarray, budget: float) -> None:
+        """Deep-count the uncovered boxes ``rows`` (distinct) in order while the work of the
+        counts made is below ``budget`` (:meth:`_deepen`), and keep each one's bound."""
+        for r, (bound, leaf_lo, leaf_hi, leaf_vol, work, met) in self._deep_counts(rows, budget):
+            self._n_deep_counts += 1
+            self._deep_work += work
             box_id = int(self._uid[r])
             if self._ufrozen[r]:
                 self._udeep[r] = max(self._udeep[r], bound)
@@ -1181,12 +1259,46 @@ class BoxCoverage(Coverage):
                 self._kkind[:, r] = -1
                 self._n_deep += 1
             self._udirty[r] = 0
+            self._unew[r] = 0.0
+            self._umet[r] = met
             self._uwait[r] = False
             if leaf_vol > 0.0:
                 self._deep_leaf[box_id] = (leaf_lo, leaf_hi)
             else:
                 self._deep_leaf.pop(box_id, None)
             self._fraction = None
+
+    def _recount_scores(self, left: np.ndarray, eligible: np.ndarray, least: int) -> np.ndarray:
+        """The recount order (a policy, module docstring) of the first ``m = left.size`` rows:
+        for the ``eligible`` ones that at least ``least`` certified boxes met since their last
+        count and with volume ``left`` not proven covered, the gain expected per work (positive),
+        else 0."""
+        m = left.size
+        dirty = self._udirty[:m]
+        share = np.minimum(1.0, self._unew[:m] / np.maximum(self._uvol[:m], _TINY))
+        gain = left * share / (self._umet[:m] + dirty + 1.0)
+        due = eligible & (dirty >= least) & (left > 0.0)
+        return np.where(due, np.maximum(gain, _SMALLEST), 0.0)  # the due ones stay positive
+
+    def recount(self, k: int) -> int:
+        """Recount up to ``k`` deep-counted boxes that any certified box met since their last
+        count, in the recount order of :meth:`deepen` (the gain expected per work), without its
+        threshold of certified boxes met, and return how many were counted (0 once none is
+        due). Each keeps the larger of its old and new counts. For the end of a run: the boxes
+        that certified boxes met since their count often hold covered volume not yet proven.
+
+        Raises:
+            ValueError: ``k`` not an integer >= 0.
+        """
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 0:
+            raise ValueError(f"Coverage.recount: k must be an integer >= 0, got {k!r}")
+        m = self._nu
+        if k == 0 or self._n_deep == 0 or m == 0:
+            return 0
+        score = self._recount_scores(self._unproven(slice(0, m)), self._ufrozen[:m], 1)
+        rows = self._top(score, int(k))
+        self._count_rows(rows, math.inf)
+        return int(rows.size)
 
     @staticmethod
     def _top(score: np.ndarray, k: int) -> np.ndarray:
@@ -1385,7 +1497,7 @@ class BoxCoverage(Coverage):
         self._kover[dst] = kover
         # a new box is not deep-counted: rows past the count may still hold a moved box's values
         self._udeep[dst], self._ufrozen[dst], self._udirty[dst] = 0.0, False, 0
-        self._uwait[dst] = False
+        self._uwait[dst], self._unew[dst], self._umet[dst] = False, 0.0, 0
         return ids, (rows, dst, src, holes, self._nu)
 
     # -- the boxes, for tests, plots and a caller that drives synthesis ----------------------------
@@ -1723,6 +1835,7 @@ class BoxCoverage(Coverage):
             "n_deep_counts": self._n_deep_counts,
             "deep_per_add": self.deep_per_add,
             "deep_growth": self.deep_growth,
+            "deep_threads": self.deep_threads,
             "deep_counts_per_add": self.deep_counts_per_add() if self.deep_boxes else 0,
             "deep_new_share": self.deep_new_share,
             "deep_work_per_add": (

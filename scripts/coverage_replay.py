@@ -3,8 +3,9 @@
 Loads a controller file (``controller.npz`` of ``ej-gym synthesize``), adds its balls in their
 order to a fresh :class:`ej_gym.box_coverage.BoxCoverage` of its scenario built with the
 settings given, and prints one markdown row per checkpoint: the balls added, the certified
-fraction (a proven lower bound), the dust, the deep-counted boxes and counts, and the seconds
-spent in the adds and in the deep counts (made after each round of ``--round`` balls, as
+fraction (a proven lower bound), the dust, the deep-counted boxes and counts, the counts' work
+(box tests, a deterministic measure of their cost), and the seconds spent in the adds and in
+the deep counts (made after each round of ``--round`` balls, as
 synthesis does with two workers). The same balls in the same order give the same fractions
 whatever the machine, so settings can be compared ball for ball; the times are the machine's.
 
@@ -15,11 +16,21 @@ Usage::
     python scripts/coverage_replay.py CONTROLLER --deep-work-per-add 2e6 --dust 1e-9
     python scripts/coverage_replay.py CONTROLLER --deep-growth 8
     python scripts/coverage_replay.py CONTROLLER --balls 2000 --every 500
+    python scripts/coverage_replay.py CONTROLLER --report REPORT --until 3420 --recount 180
+
+With ``--report`` (the run's ``report.json``) the balls are grouped into the run's own rounds
+(the deep counts after each), and ``--until S`` keeps the rounds that started before ``S``
+seconds of the run (those after a round whose last demonstration came before ``S``): the state
+a run with ``recount_share`` would have reached when its demonstrations stopped. ``--recount
+S`` then makes the final recounts of ``recount_share``
+(:meth:`ej_gym.box_coverage.BoxCoverage.recount`, in chunks of
+:data:`ej_gym.synthesis.config.RECOUNT_CHUNK`) for up to ``S`` seconds, a row every chunk.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -46,11 +57,23 @@ def main(argv: list[str] | None = None) -> int:
         "--deep-growth", type=float, default=None, help="most growth of the counts per ball"
     )
     parser.add_argument("--dust", type=float, default=None, help="dust threshold (of Init)")
+    parser.add_argument(
+        "--deep-threads", type=int, default=None, help="threads for the deep counts"
+    )
+    parser.add_argument("--report", default=None, help="the run's report.json (its rounds)")
+    parser.add_argument(
+        "--until", type=float, default=None, help="with --report: rounds started before, s"
+    )
+    parser.add_argument("--recount", type=float, default=0.0, help="final recounts, s")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     for name in ("balls", "every", "round"):
         if getattr(args, name) < (0 if name == "balls" else 1):
             parser.error(f"--{name} must be {'>= 0' if name == 'balls' else '>= 1'}")
+    if not (args.recount >= 0.0):
+        parser.error("--recount must be >= 0")
+    if args.until is not None and args.report is None:
+        parser.error("--until needs --report")
 
     from ej_gym.box_coverage import BoxCoverage
     from ej_gym.controller import CertifiedController
@@ -69,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
             ("deep_work_per_add", args.deep_work_per_add),
             ("deep_growth", args.deep_growth),
             ("dust", args.dust),
+            ("deep_threads", args.deep_threads),
         )
         if value is not None
     }
@@ -77,7 +101,30 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     cov.defer_deep = True
-    balls = ctrl.balls if args.balls == 0 else ctrl.balls[: args.balls]
+    balls = ctrl.balls
+    ends: set[int] = set()  # the ball indices after which a round's deep counts are made
+    if args.report is not None:
+        try:
+            records = json.loads(Path(args.report).read_text())["records"]
+            rounds: dict[int, list[dict]] = {}
+            for rec in records:
+                rounds.setdefault(int(rec["round"]), []).append(rec)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            parser.error(f"--report: not a readable synthesis report ({exc})")
+        kept: list[int] = []
+        started: float | None = None  # the previous round's last demonstration, s
+        for _, recs in sorted(rounds.items()):
+            if args.until is not None and started is not None and started >= args.until:
+                break
+            kept += [int(r["ball_index"]) for r in recs if r["success"]]
+            if kept:
+                ends.add(len(kept) - 1)
+            started = max(float(r["elapsed"]) for r in recs)
+        if kept != list(range(len(kept))) or len(kept) > len(ctrl.balls):
+            parser.error("--report: its records do not match the controller's balls")
+        balls = ctrl.balls[: len(kept)]
+    if args.balls:
+        balls = balls[: args.balls]
     bar = None
     if not args.no_progress:
         from tqdm.auto import tqdm
@@ -88,18 +135,21 @@ def main(argv: list[str] | None = None) -> int:
         f"deep_per_add {cov.deep_per_add}, deep_new_share {cov.deep_new_share}, "
         f"deep_boxes {cov.deep_boxes}, deep_nodes {cov.deep_nodes}, "
         f"deep_work_per_add {cov.deep_work_per_add:g}, deep_growth {cov.deep_growth:g}, "
-        f"dust {cov.dust:g}, max_boxes {cov.max_boxes}"
+        f"dust {cov.dust:g}, max_boxes {cov.max_boxes}, deep_threads {cov.deep_threads}"
     )
     print()
-    print("| balls | certified | dust | deep-counted boxes | deep counts | add s | deep counts s |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print(
+        "| balls | certified | dust | deep-counted boxes | deep counts | deep work "
+        "| add s | deep counts s |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     t_add = t_deep = 0.0
     for i, ball in enumerate(balls):
         t0 = time.perf_counter()
         cov.add(ball)
         t_add += time.perf_counter() - t0
         last = i + 1 == len(balls)
-        if (i + 1) % args.round == 0 or last:
+        if (i in ends if ends else (i + 1) % args.round == 0) or last:
             t0 = time.perf_counter()
             cov.deepen_pending()
             t_deep += time.perf_counter() - t0
@@ -109,7 +159,8 @@ def main(argv: list[str] | None = None) -> int:
             rep = cov.report(1)
             row = (
                 f"| {i + 1} | {cov.certified_fraction():.4f} | {cov.dust_volume:.4f} | "
-                f"{rep['n_deep_boxes']} | {rep['n_deep_counts']} | {t_add:.1f} | {t_deep:.1f} |"
+                f"{rep['n_deep_boxes']} | {rep['n_deep_counts']} | {rep['deep_work']:.4g} | "
+                f"{t_add:.1f} | {t_deep:.1f} |"
             )
             if bar is not None:
                 bar.write(row)
@@ -117,6 +168,26 @@ def main(argv: list[str] | None = None) -> int:
                 print(row, flush=True)
     if bar is not None:
         bar.close()
+    if args.recount > 0.0:
+        from ej_gym.synthesis.config import RECOUNT_CHUNK
+
+        print()
+        print("| final recounts, s | certified | recounts |")
+        print("| --- | --- | --- |")
+        t0 = time.perf_counter()
+        made, k = 0, -1
+        print(f"| 0.0 | {cov.certified_fraction():.4f} | 0 |", flush=True)
+        while time.perf_counter() - t0 < args.recount:
+            k = cov.recount(RECOUNT_CHUNK)
+            if k == 0:
+                break
+            made += k
+            print(
+                f"| {time.perf_counter() - t0:.1f} | {cov.certified_fraction():.4f} | {made} |",
+                flush=True,
+            )
+        done = "every box due recounted" if k == 0 else "ended by the time"
+        print(f"\n{made} recounts in {time.perf_counter() - t0:.1f} s ({done})")
     return 0
 
 

@@ -47,6 +47,8 @@ __all__ = [
     "positive_int",
     "progress_enabled",
     "say",
+    "share",
+    "unit_interval",
 ]
 
 DEMONSTRATORS: tuple[str, ...] = demonstrators.usages()
@@ -182,6 +184,14 @@ def unit_interval(text: str) -> float:
     value = _number(text, float)
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
+    return value
+
+
+def share(text: str) -> float:
+    """An option's number in [0, 1)."""
+    value = _number(text, float)
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
     return value
 
 

@@ -56,6 +56,24 @@ def _reuse_row(report: Any) -> str:
     return text
 
 
+def _recount_row(report: Any) -> str:
+    """The final recounts: how many, how long, and the certified fraction before and after;
+    "off" without ``recount_share``, "none" when the run made none."""
+    share = report.settings.get("recount_share") or 0.0
+    if share <= 0.0:
+        return "off"
+    done = report.final_recounts
+    if done is None and not report.coverage.get("deep_boxes"):
+        return "none (no deep counts: the demonstrations took the whole time limit)"
+    if done is None:
+        return f"none (a share of {share:g} kept; the run stopped before its time limit)"
+    ended = "every box due recounted" if done["complete"] else "ended by the time limit"
+    return (
+        f"{done['counts']} in {done['seconds']:.1f} s ({ended}): certified "
+        f"{done['certified_before']:.4f} before, {done['certified_after']:.4f} after"
+    )
+
+
 def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
     """The markdown summary of a synthesis run: settings, outcome, time per stage and the
     failures grouped by stage and reason.
@@ -102,6 +120,7 @@ def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
         ("largest delta", f"{max(deltas):.5g}" if deltas else "-"),
         ("refined demonstrations", _refine_row(report)),
         ("reused paths", _reuse_row(report)),
+        ("final recounts", _recount_row(report)),
         ("smallest delta", f"{min(deltas):.5g}" if deltas else "-"),
     ]
     lines = [f"# ej-gym synthesize: {sc.name}", "", "| quantity | value |", "| --- | --- |"]

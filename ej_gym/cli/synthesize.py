@@ -39,6 +39,7 @@ from ej_gym.cli.common import (
     positive_int,
     progress_enabled,
     say,
+    share,
     unit_interval,
 )
 from ej_gym.cli.summary import synthesis_summary_markdown
@@ -242,7 +243,7 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         progress=progress_enabled(args), strategy=args.strategy, cell_order=args.cell_order,
         checkpoint=checkpoint, resume=resume, refine=args.refine,
         refine_candidates=args.refine_candidates, flush=args.flush,
-        reuse_paths=args.reuse_paths,
+        reuse_paths=args.reuse_paths, recount_share=args.recount_share,
     )  # fmt: skip
     checkpoint(ctrl, report)  # the result is safe before the figures are drawn
     rep = report.to_dict()
@@ -423,6 +424,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="boxes strategy: move each start point from its region's centre towards Init's "
         "centre while a box of this share of the recent certified half-widths still holds the "
         "region (0: the region's centre) (default: %(default)s)",
+    )
+    syn.add_argument(
+        "--recount-share",
+        type=share,
+        default=inspect.signature(synthesize).parameters["recount_share"].default,
+        help="with --time-limit: the share of it kept at the end for recounting the "
+        "deep-counted boxes that certified boxes met since their last count (boxes strategy, "
+        "beyond 12 Init dimensions); below 1 (default: %(default)s: none)",
     )
     syn.add_argument(
         "--refine-candidates",

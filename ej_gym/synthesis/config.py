@@ -16,13 +16,17 @@ import numpy as np
 
 from ej_gym.synthesis.strategy import CELL_ORDERS, FLUSH, STRATEGIES
 
-__all__ = ["CONFIG_FIELDS", "REUSE_WINDOW", "SynthesisConfig", "config_for"]
+__all__ = ["CONFIG_FIELDS", "RECOUNT_CHUNK", "REUSE_WINDOW", "SynthesisConfig", "config_for"]
 
 _OWNER = "SynthesisConfig"
 
 REUSE_WINDOW = 16
 """With ``reuse_paths``: how many of the latest certified planned demonstrations the offered
 path is chosen from (the one with the largest radius)."""
+
+RECOUNT_CHUNK = 256
+"""With ``recount_share``: the final recounts made between two looks at the clock (at 20 links
+about a second on two cores late in a run)."""
 
 
 def _is_int(value: Any) -> bool:
@@ -103,6 +107,15 @@ class SynthesisConfig:
             fails a check; the even ones always plan. Every demonstration is certified from
             scratch all the same. The path offered depends on the records alone, so runs stay
             deterministic and resumable. A bool; other demonstrators ignore it.
+        recount_share: with ``time_limit`` and a box coverage with deep counts: the share of
+            the time limit kept for recounting at the end, in ``[0, 1)``. Demonstrations stop
+            once ``(1 - recount_share) x time_limit`` has passed; then the deep-counted boxes
+            that certified boxes met since their last count are recounted, the most promising
+            first (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the time limit, a
+            signal, or none is left (``SynthesisReport.final_recounts``). 0: none (the
+            demonstrations use the whole limit). A run stopped by its target or another budget
+            makes no final recounts, and a coverage without deep counts (up to 12 Init
+            dimensions by default) keeps no share: its demonstrations use the whole limit.
 
     Raises:
         ValueError: a field out of its range or of the wrong type (the message names it), or
@@ -130,6 +143,7 @@ class SynthesisConfig:
     refine: bool = False
     refine_candidates: int = 4
     reuse_paths: bool = False
+    recount_share: float = 0.0
 
     def __post_init__(self) -> None:
         def fail(text: str) -> ValueError:
@@ -191,6 +205,14 @@ class SynthesisConfig:
         if not isinstance(self.reuse_paths, bool | np.bool_):
             raise fail(f"reuse_paths must be a bool, got {self.reuse_paths!r}")
         store("reuse_paths", bool(self.reuse_paths))
+        share = self.recount_share
+        if isinstance(share, bool | np.bool_) or not (
+            isinstance(share, int | float | np.integer | np.floating)
+            and math.isfinite(share)
+            and 0.0 <= share < 1.0
+        ):
+            raise fail(f"recount_share must be a number in [0, 1), got {share!r}")
+        store("recount_share", float(share))
         try:
             every = float(self.checkpoint_every)
         except (TypeError, ValueError):

@@ -20,7 +20,13 @@ from ej_gym.coverage import Coverage, IncrementalEstimate
 from ej_gym.demonstrator import Demonstrator
 from ej_gym.executors import Executor, LocalExecutor, make_executor
 from ej_gym.scenario import Scenario
-from ej_gym.synthesis.config import CONFIG_FIELDS, REUSE_WINDOW, SynthesisConfig, config_for
+from ej_gym.synthesis.config import (
+    CONFIG_FIELDS,
+    RECOUNT_CHUNK,
+    REUSE_WINDOW,
+    SynthesisConfig,
+    config_for,
+)
 from ej_gym.synthesis.jobs import Job, JobItem, JobResult, JobSpec, check_picklable
 from ej_gym.synthesis.progress import Progress
 from ej_gym.synthesis.report import (
@@ -117,6 +123,10 @@ class _Run:
         self.reusable: collections.deque[tuple[float, int, np.ndarray]] = collections.deque(
             maxlen=REUSE_WINDOW
         )
+        self.final_recounts: dict[str, Any] | None = None
+        # the share of the time limit kept for final recounts: only with deep counts to make
+        deep = isinstance(cov, BoxCoverage) and cov.deep_boxes > 0
+        self.recount_share = config.recount_share if deep else 0.0
 
     def path_hint(self) -> np.ndarray | None:
         """The path offered to the round's demonstrations of odd index with ``reuse_paths``: of
@@ -158,6 +168,7 @@ class _Run:
                 "confidence": final["estimated_confidence"],
             },
             coverage=final,
+            final_recounts=None if self.final_recounts is None else dict(self.final_recounts),
         )
 
     def stop_reason(self) -> str | None:
@@ -168,7 +179,11 @@ class _Run:
             return "target"
         if cfg.max_demonstrations is not None and len(self.records) >= cfg.max_demonstrations:
             return "max_demonstrations"
-        if cfg.time_limit is not None and elapsed >= cfg.time_limit and self.replayed():
+        if (
+            cfg.time_limit is not None
+            and elapsed >= cfg.time_limit * (1.0 - self.recount_share)
+            and self.replayed()
+        ):
             return "time_limit"  # never while replaying a resumed run's records
         return None
 
@@ -285,6 +300,37 @@ class _Run:
             )
         )
 
+    def recount(self, boxes: BoxCoverage, interrupt: Interrupt, bar: Progress) -> None:
+        """The final recounts of ``recount_share`` (:class:`SynthesisConfig`): the counts the
+        last round deferred, then chunks of :data:`RECOUNT_CHUNK` recounts
+        (:meth:`BoxCoverage.recount`) until the time limit, a signal, or none is due."""
+        cfg = self.config
+        assert cfg.time_limit is not None
+        end = self.start_time + cfg.time_limit
+        t0 = time.perf_counter()
+        before = boxes.certified_fraction()
+        counts = boxes.report(1)["n_deep_counts"]
+        boxes.deepen_pending()
+        complete = False
+        while time.perf_counter() < end and not interrupt.requested:
+            if boxes.recount(RECOUNT_CHUNK) == 0:
+                complete = True
+                break
+            bar.update(
+                boxes.certified_fraction(), len(self.records), len(self.ctrl),
+                time.perf_counter() - self.start_time,
+                None if self.last_est is None else self.last_est[0],
+            )  # fmt: skip
+        t1 = time.perf_counter()
+        self.final_recounts = {
+            "counts": int(boxes.report(1)["n_deep_counts"] - counts),
+            "seconds": t1 - t0,
+            "certified_before": before,
+            "certified_after": boxes.certified_fraction(),
+            "elapsed": t1 - self.start_time,
+            "complete": complete,
+        }
+
     def run(self, checkpoint: Checkpoint | None) -> tuple[CertifiedController, SynthesisReport]:
         """Rounds until a stopping rule holds; the controller and the final report.
 
@@ -333,6 +379,9 @@ class _Run:
                     # (0 asks for one after every round)
                     if cfg.checkpoint_every > 0.0:
                         wait = max(cfg.checkpoint_every, 9.0 * (last_checkpoint - t0))
+            if stop == "time_limit" and self.recount_share > 0.0 and boxes is not None:
+                boxes.defer_deep = defer
+                self.recount(boxes, interrupt, bar)
         finally:
             bar.close()
             interrupt.restore()
@@ -429,6 +478,7 @@ def synthesize(
     refine: bool = False,
     refine_candidates: int = 4,
     reuse_paths: bool = False,
+    recount_share: float = 0.0,
 ) -> tuple[CertifiedController, SynthesisReport]:
     """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
 
@@ -492,6 +542,8 @@ def synthesize(
             (:func:`ej_gym.refine.refine_demonstration`) with at most this many candidates.
         reuse_paths: offer the demonstrations an earlier demonstration's path, tried before
             planning (see :class:`SynthesisConfig`).
+        recount_share: the share of ``time_limit`` kept for recounting the deep-counted boxes
+            at the end (see :class:`SynthesisConfig`; 0: none).
 
     Returns:
         ``(controller, report)``: the :class:`~ej_gym.controller.CertifiedController` of every
@@ -518,7 +570,7 @@ def synthesize(
             progress=progress, strategy=strategy, cell_order=cell_order, max_splits=max_splits,
             max_failed_splits=max_failed_splits, flush=flush, checkpoint_every=checkpoint_every,
             handle_signals=handle_signals, refine=refine, refine_candidates=refine_candidates,
-            reuse_paths=reuse_paths,
+            reuse_paths=reuse_paths, recount_share=recount_share,
         )  # fmt: skip
     elif not isinstance(config, SynthesisConfig):
         raise ValueError(

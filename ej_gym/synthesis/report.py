@@ -125,6 +125,7 @@ def run_settings(
         "flush": config.flush if boxes else None,
         "refine": {"max_candidates": config.refine_candidates} if config.refine else None,
         "reuse_paths": config.reuse_paths,
+        "recount_share": config.recount_share,
     }
 
 
@@ -198,6 +199,12 @@ class SynthesisReport:
         estimated: final Monte Carlo coverage ``{"fraction", "low", "high", "n_samples",
             "confidence"}`` (NOT a bound).
         coverage: :meth:`Coverage.report` at the end.
+        final_recounts: with ``recount_share``, the recounts made after the demonstrations
+            ``{"counts", "seconds", "certified_before", "certified_after", "elapsed",
+            "complete"}``: the boxes recounted, their wall time (s), the certified fraction
+            before and after them, the wall time since the run started once they ended (s),
+            and whether every box due was recounted (False: the time limit or a signal ended
+            them); None when none were made.
     """
 
     settings: dict[str, Any]
@@ -209,6 +216,7 @@ class SynthesisReport:
     certified_fraction: float
     estimated: dict[str, Any]
     coverage: dict[str, Any]
+    final_recounts: dict[str, Any] | None = None
 
     @property
     def n_demonstrations(self) -> int:
@@ -258,6 +266,7 @@ class SynthesisReport:
                 "coverage": self.coverage,
                 "wall_time": self.wall_time,
                 "stage_times": self.stage_times,
+                "final_recounts": self.final_recounts,
                 "delta_max": max(deltas) if deltas else None,
                 "delta_min": min(deltas) if deltas else None,
                 "records": [r.to_dict() for r in self.records],

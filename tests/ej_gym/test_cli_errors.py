@@ -27,6 +27,7 @@ def run(capsys, *argv: str) -> tuple[int, str]:
         (("synthesize", "--max-demos", "-3"), "--max-demos: must be >= 0"),
         (("synthesize", "--target", "1.5"), "--target: must be in (0, 1]"),
         (("synthesize", "--workers", "0"), "--workers: must be > 0"),
+        (("synthesize", "--recount-share", "1"), "--recount-share: must be in [0, 1)"),
         (("verify", "x.npz", "--samples", "0"), "--samples: must be > 0"),
         (("teach", "--fps", "-5"), "--fps: must be > 0"),
     ],

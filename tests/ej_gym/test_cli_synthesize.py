@@ -76,7 +76,7 @@ def test_synthesize_writes_every_file(synthesized):
     summary = (out / "summary.md").read_text()
     assert "| certified coverage (lower bound) |" in summary
     assert "| demonstrations | 6 |" in summary and "## Time per stage" in summary
-    assert "| reused paths | off |" in summary
+    assert "| reused paths | off |" in summary and "| final recounts | off |" in summary
 
 
 def test_verify_succeeds_on_the_synthesized_controller(synthesized):

@@ -12,6 +12,7 @@ import itertools
 import math
 import subprocess
 import sys
+import threading
 from fractions import Fraction
 
 import numpy as np
@@ -1355,6 +1356,9 @@ def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, veloci
         ("deep_work_per_add", -1.0),
         ("deep_work_per_add", float("nan")),
         ("deep_work_per_add", True),
+        ("deep_threads", 0),
+        ("deep_threads", 1.5),
+        ("deep_threads", True),
     )
     for name, bad in bad_values:
         with pytest.raises(ValueError, match=name):
@@ -1370,6 +1374,7 @@ def test_deep_new_share_splits_the_counts_between_new_boxes_and_recounts(planar,
     ids = cov.deep_counts()[3]
     rows = [cov._row(int(i)) for i in ids]
     cov._udirty[rows] = 10  # as if ten certified boxes had met each since its count
+    cov._unew[rows] = 0.5 * cov._uvol[rows]  # over half of it
     n_counts = cov.report(1)["n_deep_counts"]
     cov.deepen(8)
     rep = cov.report(1)
@@ -1384,6 +1389,7 @@ def test_deep_work_budget_stops_the_counts_at_the_count_that_spends_it(planar):
     unbudgeted order, and the count whose work reaches the budget is the last; deferred adds
     bring their budgets to :meth:`deepen_pending`, which spends them and starts afresh."""
     base = carved_coverage(planar, 0, deep=20)
+    base.deep_threads = 1  # the log below is in the order of the calls
     klo, khi, _, ids = base.deep_counts()
     for lo, hi in zip(klo[:6], khi[:6], strict=True):
         base.subtract(lo, 0.5 * (lo + hi))  # certified boxes that the recounts meet
@@ -1428,6 +1434,111 @@ def test_deep_work_budget_stops_the_counts_at_the_count_that_spends_it(planar):
     assert sum(spent[:-1]) < works[0] <= sum(spent)  # the budget, not the count, ended them
     assert cov.report(1)["deep_work_per_add"] == 0.5 * works[0]
     assert Coverage(planar, deep_work_per_add=math.inf).report(1)["deep_work_per_add"] is None
+
+
+def test_deep_counts_made_by_several_threads_equal_those_made_by_one(planar):
+    """The deep counts are made ``deep_threads`` at a time: each reads the coverage and changes
+    nothing, and their results are applied in order, so two or three threads give the coverage
+    one thread gives (the same counts, bounds, uncovered parts and work), with no budget and
+    with one that ends the counts inside a chunk; and the counts do run in the pool."""
+    base = carved_coverage(planar, 1, deep=20)
+    klo, khi, _, ids = base.deep_counts()
+    for lo, hi in zip(klo[:8], khi[:8], strict=True):
+        base.subtract(lo, 0.5 * (lo + hi))
+    base._udirty[[base._row(int(i)) for i in ids]] = 10
+    for budget in (math.inf, 3.0):
+        ref = base.copy()
+        ref.deep_threads = 1
+        ref._deepen(12, budget)
+        made = ref.report(1)["n_deep_counts"] - base.report(1)["n_deep_counts"]
+        assert made == 12 if budget == math.inf else 1 <= made <= 3  # each count costs >= 1
+        for threads in (2, 3):
+            cov = base.copy()
+            cov.deep_threads = threads
+            names: set[str] = set()
+            inner = cov._deep_count
+
+            def count(row, inner=inner, names=names):
+                names.add(threading.current_thread().name)
+                return inner(row)
+
+            cov._deep_count = count
+            cov._deepen(12, budget)
+            assert names and all(n.startswith("coverage-deep-count") for n in names)
+            for a, b in zip(cov.deep_counts(), ref.deep_counts(), strict=True):
+                np.testing.assert_array_equal(a, b)
+            for key in ("n_deep_counts", "n_deep_boxes", "deep_work", "deep_volume"):
+                assert cov.report(1)[key] == ref.report(1)[key], key
+            assert cov.certified_fraction() == ref.certified_fraction()
+            assert cov._deep_leaf.keys() == ref._deep_leaf.keys()
+            for key, (lo, hi) in ref._deep_leaf.items():
+                np.testing.assert_array_equal(cov._deep_leaf[key][0], lo)
+                np.testing.assert_array_equal(cov._deep_leaf[key][1], hi)
+            assert cov.report(1)["deep_threads"] == threads
+    assert_partition(cov)
+
+
+def test_recount_counts_the_boxes_met_since_their_count_most_promising_first(planar):
+    """:meth:`BoxCoverage.recount` recounts the deep-counted boxes that any certified box met
+    since their last count (none of the others), the largest share of the box newly met per
+    certified box meeting it first; it returns how many it counted, then 0 once none is due.
+    Counts never drop, the fraction never falls, and the partition and its claim hold."""
+    boxes: list = []
+    cov = carved_coverage(planar, 2, deep=20, boxes=boxes)
+    klo, khi, counts0, ids = cov.deep_counts()
+    met = []
+    for j, (lo, hi) in enumerate(zip(klo[:6], khi[:6], strict=True)):
+        share = 0.2 + 0.12 * j  # growing shares of the box, each met by one certified box
+        boxes.append((lo, lo + share * (hi - lo)))
+        cov.subtract(*boxes[-1])
+        met.append(int(ids[j]))
+    dirty = {int(i) for i, r in zip(ids, [cov._row(int(i)) for i in ids], strict=True)
+             if cov._udirty[r] > 0}  # fmt: skip
+    assert set(met) <= dirty
+    before = cov.certified_fraction()
+    order: list[int] = []
+    inner = cov._deep_count
+
+    def count(row):
+        order.append(int(cov._uid[row]))
+        return inner(row)
+
+    cov.deep_threads = 1
+    cov._deep_count = count
+    assert cov.recount(2) == 2
+    first = order[:2]
+    assert set(first) <= dirty
+    rest = cov.recount(100)
+    assert rest == len(dirty) - 2 and cov.recount(100) == 0  # all recounted, then none due
+    assert set(order) == dirty
+    assert cov.certified_fraction() >= before
+    _, _, counts, ids_after = cov.deep_counts()
+    old = dict(zip(ids.tolist(), counts0.tolist(), strict=True))
+    assert all(c >= old[int(i)] for i, c in zip(ids_after, counts, strict=True))
+    assert_partition(cov)
+    lo0, w = planar.init.q_low, planar.init.q_high - planar.init.q_low
+    pts = lo0 + w * np.random.default_rng(4).random((20000, 2))
+    hit = np.zeros(len(pts), dtype=bool)
+    for lo, hi in boxes:
+        hit |= np.all((pts >= lo) & (pts <= hi), axis=1)
+    f = cov.certified_fraction()
+    assert hit.mean() >= f - 4 * np.sqrt(f * (1 - f) / len(pts))
+    # of two boxes that one certified box met each, with the same volume left and the same
+    # boxes meeting them, the one met over the larger share of it goes first
+    cov = carved_coverage(planar, 2, deep=20)
+    ids = cov.deep_counts()[3]
+    rows = [cov._row(int(i)) for i in ids]
+    a, b = max(rows[:10], key=cov._uvol.__getitem__), rows[10]
+    cov._udeep[b] = cov._udeep[a] + cov._uvol[b] - cov._uvol[a]  # the same volume left
+    cov._umet[[a, b]] = 5
+    cov._udirty[[a, b]] = 1
+    cov._unew[a], cov._unew[b] = 0.1 * cov._uvol[a], 0.9 * cov._uvol[b]
+    cov._deep_count = count
+    order.clear()
+    assert cov.recount(1) == 1 and order == [int(cov._uid[b])]
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="recount"):
+            cov.recount(bad)
 
 
 def test_deep_counts_per_ball_grow_as_the_part_not_proven_covered_shrinks(planar):

@@ -536,6 +536,77 @@ def test_deep_counts_run_beside_the_workers_and_keep_the_run_deterministic(plana
     assert hit >= f - 4 * np.sqrt(max(f * (1 - f), 1e-4) / 4000)
 
 
+class _Clock:
+    """A stand-in for the ``time`` module of the synthesis loop whose ``perf_counter`` moves
+    ``step`` seconds per call: time-limited runs become deterministic."""
+
+    def __init__(self, step: float) -> None:
+        self.now, self.step = 0.0, step
+
+    def perf_counter(self) -> float:
+        self.now += self.step
+        return self.now
+
+
+def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, monkeypatch):
+    """With ``recount_share`` no round starts once ``(1 - share) x time_limit`` has passed; then
+    the deep-counted boxes that certified boxes met since their count are recounted. The report
+    says how many, for how long and the fraction before and after (the report's own, never
+    below the last record's), and the fraction stays sound. A run stopped by its budget makes
+    none, and without the share none are made."""
+    import ej_gym.synthesis.loop as loop
+
+    monkeypatch.setattr(loop, "time", _Clock(0.01))
+    limit, share = 20.0, 0.5
+    cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+    ctrl, report = synthesize(
+        planar, witness(planar), target_coverage=1.0, max_demonstrations=None, time_limit=limit,
+        recount_share=share, coverage=cov, executor="local",
+    )  # fmt: skip
+    assert report.stop_reason == "time_limit" and report.settings["recount_share"] == share
+    assert_consistent(ctrl, report)
+    recs = report.records
+    ends = [max(r.elapsed for r in recs if r.round == k) for k in range(recs[-1].round + 1)]
+    assert all(t < (1.0 - share) * limit for t in ends[:-1])  # the loop went on after them
+    done = report.final_recounts
+    assert done is not None and done["counts"] > 0 and done["seconds"] > 0.0
+    assert done["certified_after"] == report.certified_fraction
+    assert done["certified_after"] >= done["certified_before"] >= recs[-1].certified_fraction
+    assert done["elapsed"] >= ends[-1] and (done["complete"] or done["elapsed"] >= limit)
+    assert json.loads(json.dumps(report.to_dict()))["final_recounts"] == done
+    f = cov.certified_fraction()
+    hit = cov.contains(cov.sample(4000, 3)).mean()
+    assert hit >= f - 4 * np.sqrt(max(f * (1 - f), 1e-4) / 4000)
+    from ej_gym.cli.summary import synthesis_summary_markdown
+
+    text = synthesis_summary_markdown(planar, report, "witness")
+    assert f"| final recounts | {done['counts']} in " in text
+    # stopped by its budget: no recounts; no share: none either
+    for settings in ({"max_demonstrations": 3, "recount_share": share}, {"recount_share": 0.0}):
+        cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+        _, other = synthesize(
+            planar, witness(planar), **{"max_demonstrations": None, **settings},
+            time_limit=5.0, coverage=cov, executor="local",
+        )  # fmt: skip
+        assert other.final_recounts is None
+        row = "off" if settings["recount_share"] == 0.0 else "none (a share of 0.5 kept"
+        assert f"| final recounts | {row}" in synthesis_summary_markdown(planar, other, "w")
+    # a coverage without deep counts keeps no share: the demonstrations take the whole limit
+    _, other = synthesize(
+        planar, witness(planar), target_coverage=1.0, max_demonstrations=None, time_limit=5.0,
+        recount_share=share, executor="local",
+    )  # fmt: skip
+    recs = other.records
+    ends = [max(r.elapsed for r in recs if r.round == k) for k in range(recs[-1].round + 1)]
+    assert other.final_recounts is None and ends[-2] >= (1.0 - share) * 5.0
+    assert "| final recounts | none (no deep counts" in synthesis_summary_markdown(
+        planar, other, "w"
+    )
+    for bad in (1.0, -0.1, float("nan"), True, "0.1"):
+        with pytest.raises(ValueError, match="recount_share"):
+            synthesize(planar, witness(planar), max_demonstrations=1, recount_share=bad)
+
+
 def test_an_error_in_the_deep_counts_beside_the_workers_stops_the_run(planar, monkeypatch):
     """A deep count that raises in its thread is not lost: the run raises it after the round's
     demonstrations, and restores the coverage's setting."""

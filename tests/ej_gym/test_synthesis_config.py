@@ -89,13 +89,14 @@ def test_values_are_normalised():
     cfg = SynthesisConfig(
         target_coverage=np.float32(0.5), max_demonstrations=np.int64(3), seed=np.int32(4),
         workers=np.int16(2), refine=np.bool_(True), checkpoint_every=1, per_link=1,
-        reuse_paths=np.bool_(True),
+        reuse_paths=np.bool_(True), recount_share=np.float32(0.25),
     )  # fmt: skip
     assert type(cfg.target_coverage) is float and cfg.target_coverage == 0.5
     assert type(cfg.max_demonstrations) is int and cfg.max_demonstrations == 3
     assert type(cfg.seed) is int and type(cfg.workers) is int
     assert cfg.refine is True and cfg.per_link is True and cfg.reuse_paths is True
     assert type(cfg.checkpoint_every) is float
+    assert type(cfg.recount_share) is float and cfg.recount_share == 0.25
 
 
 BAD = [
@@ -131,6 +132,11 @@ BAD = [
     ("flush", 1.5),
     ("flush", float("nan")),
     ("flush", True),
+    ("recount_share", 1.0),
+    ("recount_share", -0.1),
+    ("recount_share", float("nan")),
+    ("recount_share", True),
+    ("recount_share", "0.1"),
 ]
 
 

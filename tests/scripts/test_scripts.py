@@ -92,9 +92,32 @@ def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
     rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
     assert [int(r.split("|")[1]) for r in rows] == [2, 4]
     assert float(rows[-1].split("|")[2]) == round(report["certified_fraction"], 4)
+    # grouped by the run's rounds, all of them, then the final recounts (none due here)
+    res = run(
+        "scripts/coverage_replay.py", str(out / "controller.npz"), "--report",
+        str(out / "report.json"), "--recount", "5", "--no-progress",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
+    assert float(rows[0].split("|")[2]) == round(report["certified_fraction"], 4)
+    assert "| final recounts, s | certified | recounts |" in res.stdout
+    assert "0 recounts in" in res.stdout and "every box due recounted" in res.stdout
+    # --until 0: the first round alone (one worker: one ball)
+    res = run(
+        "scripts/coverage_replay.py", str(out / "controller.npz"), "--report",
+        str(out / "report.json"), "--until", "0", "--every", "1", "--no-progress",
+    )  # fmt: skip
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
+    assert res.returncode == 0 and [int(r.split("|")[1]) for r in rows] == [1]
+    res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--until", "3")
+    assert res.returncode == 2 and "--until needs --report" in res.stderr
+    res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--report", str(tmp_path))
+    assert res.returncode == 2 and "--report" in res.stderr
     res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--deep-new-share", "2")
     assert res.returncode == 2 and "deep_new_share" in res.stderr
     res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--deep-work-per-add", "0")
     assert res.returncode == 2 and "deep_work_per_add" in res.stderr
+    res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--deep-threads", "0")
+    assert res.returncode == 2 and "deep_threads" in res.stderr
     res = run("scripts/coverage_replay.py", str(tmp_path / "missing.npz"))
     assert res.returncode == 2 and "controller" in res.stderr
