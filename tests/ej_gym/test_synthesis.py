@@ -6,6 +6,8 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
+import signal
 import sys
 
 import numpy as np
@@ -591,6 +593,25 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
         assert other.final_recounts is None
         row = "off" if settings["recount_share"] == 0.0 else "none (a share of 0.5 kept"
         assert f"| final recounts | {row}" in synthesis_summary_markdown(planar, other, "w")
+    # a signal during the recounts ends them after the chunk in progress, keeping its work
+    cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+    calls = []
+    inner = cov.recount
+
+    def recount(k):
+        calls.append(k)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+        return inner(1)  # one box per call: boxes stay due after the first
+
+    cov.recount = recount
+    _, stopped = synthesize(
+        planar, witness(planar), target_coverage=1.0, max_demonstrations=None, time_limit=limit,
+        recount_share=share, coverage=cov, executor="local",
+    )  # fmt: skip
+    part = stopped.final_recounts
+    assert calls == [loop.RECOUNT_CHUNK] and part["complete"] is False
+    assert part["certified_after"] == stopped.certified_fraction >= part["certified_before"]
     # a coverage without deep counts keeps no share: the demonstrations take the whole limit
     _, other = synthesize(
         planar, witness(planar), target_coverage=1.0, max_demonstrations=None, time_limit=5.0,
