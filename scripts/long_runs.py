@@ -6,7 +6,8 @@ box and single-ball certificates, 2 process workers, seed 0) for each case, then
 run's ``report.json`` and prints one markdown row per run: the demonstrations and seconds of
 synthesis at which the certified coverage (a proven lower bound) first reached 25 %, 50 %, 75 %,
 90 %, 95 %, 98 % and 99 %, the certified and estimated coverage at the end, and the command's
-whole wall time (start-up, files and figures included).
+whole wall time (start-up, files and figures included). A level that only a run's final
+recounts (``--recount-share``) reached is given at their end, marked "(final recounts)".
 
 Usage::
 
@@ -38,6 +39,7 @@ CASES = (
     ("planar-10r", ["--scenario", "planar-10r"], 300),
     ("planar-20r", ["--scenario", "planar-20r"], 3600),
     ("planar-20r-reuse", ["--scenario", "planar-20r", "--reuse-paths"], 3600),
+    ("planar-20r-recount", ["--scenario", "planar-20r", "--recount-share", "0.05"], 3600),
     ("paper-5r-sb3", ["--scenario", "paper-5r", "--demonstrator", "sb3"], 180),
     ("paper-5r-sb3-scratch",
      ["--scenario", "paper-5r", "--demonstrator", f"sb3:{POLICIES}/paper-5r-ppo-scratch.zip"], 180),
@@ -48,14 +50,18 @@ CASES = (
 )  # fmt: skip
 
 
-def level_cells(records: list[dict], levels=LEVELS) -> list[str]:
-    """``"demos, seconds"`` at which the certified fraction first reached each level, else
-    ``"not reached"`` (and ``"-"`` after the first level not reached)."""
+def level_cells(records: list[dict], levels=LEVELS, recounts: dict | None = None) -> list[str]:
+    """``"demos, seconds"`` at which the certified fraction first reached each level; for a
+    level that only the final recounts (``recounts``: the report's ``final_recounts``) reached,
+    ``"demos, seconds (final recounts)"`` with the seconds at their end; else ``"not reached"``
+    (and ``"-"`` after the first level not reached)."""
     cells = []
     missed = False
     for level in levels:
         hit = next((r for r in records if r["certified_fraction"] >= level), None)
-        if hit is None:
+        if hit is None and recounts is not None and recounts["certified_after"] >= level:
+            cells.append(f"{len(records)}, {recounts['elapsed']:.1f} s (final recounts)")
+        elif hit is None:
             cells.append("-" if missed else "not reached")
             missed = True
         else:
@@ -80,13 +86,12 @@ def run_case(name: str, args: list[str], limit: float, out: Path, test: bool) ->
     summary = json.loads(proc.stdout)
     report = json.loads((run_dir / "report.json").read_text())
     records = report["records"]
-    last = records[-1] if records else {"certified_fraction": 0.0}
     return {
         "name": name,
         "command": "ej-gym synthesize " + " ".join(args) + f" --time-limit {limit:g}",
         "limit": limit,
-        "cells": level_cells(records),
-        "certified": last["certified_fraction"],
+        "cells": level_cells(records, recounts=report.get("final_recounts")),
+        "certified": report["certified_fraction"] if records else 0.0,
         "estimated": summary["estimated"]["fraction"],
         "demos": len(records),
         "total_time": summary.get("total_time", took),

@@ -73,6 +73,27 @@ def test_long_runs_smoke(tmp_path):
     assert (tmp_path / "planar-10r-summary.md").read_text().startswith("# ej-gym synthesize")
 
 
+def test_long_runs_level_cells_count_the_final_recounts():
+    """A level that only the final recounts reached is reported at their end, marked so; the
+    others as the records reached them."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("long_runs", ROOT / "scripts/long_runs.py")
+    assert spec is not None and spec.loader is not None
+    long_runs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(long_runs)
+    records = [
+        {"index": i, "certified_fraction": f, "elapsed": 10.0 * (i + 1)}
+        for i, f in enumerate((0.5, 0.9, 0.97))
+    ]
+    levels = (0.5, 0.95, 0.98, 0.99)
+    assert long_runs.level_cells(records, levels) == ["1, 10.0 s", "3, 30.0 s", "not reached", "-"]
+    recounts = {"certified_after": 0.985, "elapsed": 36.5}
+    assert long_runs.level_cells(records, levels, recounts) == [
+        "1, 10.0 s", "3, 30.0 s", "3, 36.5 s (final recounts)", "not reached",
+    ]  # fmt: skip
+
+
 def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
     """Replaying a run's balls with the default settings gives the run's certified fraction,
     exactly (the same balls in the same order); bad arguments are clean errors."""
