@@ -11,7 +11,7 @@ recounts (``--recount-share``) reached is given at their end, marked "(final rec
 
 Usage::
 
-    python scripts/long_runs.py --out docs/synthesis/long-runs      # all seven, up to ~2.5 hours
+    python scripts/long_runs.py --out docs/synthesis/long-runs      # all eight, about 3.5 hours
     python scripts/long_runs.py --only planar-10r --out DIR
     python scripts/long_runs.py --test                               # a seconds-long smoke run
 
