@@ -331,6 +331,18 @@ def _on_off(parser: Any, name: str, on_help: str, off_help: str) -> None:
     group.add_argument(f"--no-{flag}", dest=name, action="store_false", help=off_help)
 
 
+def _valued(parser: Any, name: str, kind: Any, text: str) -> None:
+    """``--NAME`` (dashes for underscores) of type ``kind`` setting ``name``, the default that of
+    :func:`~ej_gym.synthesis.synthesize`, said at the end of its help ``text``."""
+    from ej_gym.synthesis import synthesize
+
+    parser.add_argument(
+        f"--{name.replace('_', '-')}", type=kind,
+        default=inspect.signature(synthesize).parameters[name].default,
+        help=f"{text} (default: %(default)s)",
+    )  # fmt: skip
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the command to ``ej-gym``'s subparsers."""
     from ej_gym.synthesis import STRATEGIES, synthesize
@@ -417,29 +429,22 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "only",
         "plan every demonstration",
     )  # fmt: skip
-    syn.add_argument(
-        "--flush",
-        type=unit_interval,
-        default=inspect.signature(synthesize).parameters["flush"].default,
-        help="boxes strategy: move each start point from its region's centre towards Init's "
-        "centre while a box of this share of the recent certified half-widths still holds the "
-        "region (0: the region's centre) (default: %(default)s)",
-    )
-    syn.add_argument(
-        "--recount-share",
-        type=share,
-        default=inspect.signature(synthesize).parameters["recount_share"].default,
-        help="with --time-limit: the share of it kept at the end for recounting the "
-        "deep-counted boxes that certified boxes met since their last count (boxes strategy, "
-        "beyond 12 Init dimensions); below 1 (default: %(default)s: none)",
-    )
-    syn.add_argument(
-        "--refine-candidates",
-        type=positive_int,
-        default=inspect.signature(synthesize).parameters["refine_candidates"].default,
-        help="with --refine: most deformed signals certified per demonstration "
-        "(default: %(default)s)",
-    )
+    _valued(
+        syn, "flush", unit_interval,
+        "boxes strategy: move each start point from its region's centre towards Init's centre "
+        "while a box of this share of the recent certified half-widths still holds the region "
+        "(0: the region's centre)",
+    )  # fmt: skip
+    _valued(
+        syn, "recount_share", share,
+        "with --time-limit: the share of it kept at the end for recounting the deep-counted "
+        "boxes that certified boxes met since their last count (boxes strategy, beyond 12 Init "
+        "dimensions; 0: none), below 1",
+    )  # fmt: skip
+    _valued(
+        syn, "refine_candidates", positive_int,
+        "with --refine: most deformed signals certified per demonstration",
+    )  # fmt: skip
     syn.add_argument(
         "--design",
         default="scenario",
