@@ -89,15 +89,15 @@ demonstrations and up to 11 % sooner, but with RRTConnect at 20 links it certifi
 minute (its bigger early boxes cost more coverage work per ball), and on paper-5r it is mixed
 (``docs/synthesis/reuse-paths.md`` has the tables).
 
-Final recounts. With ``recount_share`` (and a ``time_limit``) the demonstrations stop once
-``(1 - recount_share) x time_limit`` has passed, and the rest of the time goes to recounting the
-deep-counted boxes of the box coverage that certified boxes met since their last count, the most
-promising first (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the time limit, a
-signal, or none is left. Late in a run at 20 links most of what the balls cover but the coverage
-has not proven sits in such boxes, and a recount proves it at a fraction of a demonstration's
-cost. Each recount is a proven lower bound like any deep count; the report records them
-(``SynthesisReport.final_recounts``). They are not part of the records, so a resumed run replays
-exactly what was demonstrated.
+Final recounts. With ``recount_share`` (and a ``time_limit``) no round starts once
+``(1 - recount_share) x time_limit`` has passed: the deep-counted boxes of the box coverage that
+certified boxes met since their last count are recounted, the most promising first
+(:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the time limit, a signal, or none is
+left, and the run ends. Late in a run at 20 links most of what
+the balls cover but the coverage has not proven sits in such boxes, and a recount proves it at a
+fraction of a demonstration's cost. Each recount is a proven lower bound like any deep count;
+the report records them (``SynthesisReport.final_recounts``). They are not part of the records,
+so a resumed run replays exactly what was demonstrated.
 
 What is certified. Each ball is certified for the scenario's design, in the model (see
 :mod:`ej_gym.certify` and :mod:`ej_gym.controller`): its single-ball radius and its Init-slice box

@@ -108,14 +108,16 @@ class SynthesisConfig:
             scratch all the same. The path offered depends on the records alone, so runs stay
             deterministic and resumable. A bool; other demonstrators ignore it.
         recount_share: with ``time_limit`` and a box coverage with deep counts: the share of
-            the time limit kept for recounting at the end, in ``[0, 1)``. Demonstrations stop
-            once ``(1 - recount_share) x time_limit`` has passed; then the deep-counted boxes
-            that certified boxes met since their last count are recounted, the most promising
-            first (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the time limit, a
-            signal, or none is left (``SynthesisReport.final_recounts``). 0: none (the
-            demonstrations use the whole limit). A run stopped by its target or another budget
-            makes no final recounts, and a coverage without deep counts (up to 12 Init
-            dimensions by default) keeps no share: its demonstrations use the whole limit.
+            the time limit kept for recounting at the end, in ``[0, 1)``. Once
+            ``(1 - recount_share) x time_limit`` has passed, no round starts: the deep-counted
+            boxes that certified boxes met since their last count are recounted,
+            the most promising first (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until
+            the time limit, a signal (the run then stops as interrupted), or none is left; then
+            the run ends (``SynthesisReport.final_recounts``; demonstrations after them would
+            start from a coverage that the replay of a resumed run cannot rebuild). 0: none.
+            A run stopped by its target or another budget before then makes no final recounts,
+            and a coverage without deep counts (up to 12 Init dimensions by default) keeps no
+            share.
 
     Raises:
         ValueError: a field out of its range or of the wrong type (the message names it), or

@@ -179,11 +179,7 @@ class _Run:
             return "target"
         if cfg.max_demonstrations is not None and len(self.records) >= cfg.max_demonstrations:
             return "max_demonstrations"
-        if (
-            cfg.time_limit is not None
-            and elapsed >= cfg.time_limit * (1.0 - self.recount_share)
-            and self.replayed()
-        ):
+        if cfg.time_limit is not None and elapsed >= cfg.time_limit and self.replayed():
             return "time_limit"  # never while replaying a resumed run's records
         return None
 
@@ -300,6 +296,18 @@ class _Run:
             )
         )
 
+    def recount_due(self) -> bool:
+        """Whether the final recounts of ``recount_share`` start now: not made yet, every
+        recorded demonstration replayed, and ``(1 - recount_share) x time_limit`` passed."""
+        limit = self.config.time_limit
+        return (
+            self.recount_share > 0.0
+            and limit is not None
+            and self.final_recounts is None
+            and self.replayed()
+            and time.perf_counter() - self.start_time >= limit * (1.0 - self.recount_share)
+        )
+
     def recount(self, boxes: BoxCoverage, interrupt: Interrupt, bar: Progress) -> None:
         """The final recounts of ``recount_share`` (:class:`SynthesisConfig`): the counts the
         last round deferred, then chunks of :data:`RECOUNT_CHUNK` recounts
@@ -354,6 +362,13 @@ class _Run:
                 stop = self.stop_reason()
                 if stop is not None:
                     break
+                if boxes is not None and self.recount_due():
+                    boxes.defer_deep = defer
+                    self.recount(boxes, interrupt, bar)
+                    # the run ends here: demonstrations after the recounts would start from a
+                    # coverage that a resumed run's replay could not rebuild
+                    stop = "interrupted" if interrupt.requested else "time_limit"
+                    break
                 size = self.batch if max_demos is None else min(
                     self.batch, max_demos - len(self.records)
                 )  # fmt: skip
@@ -379,9 +394,6 @@ class _Run:
                     # (0 asks for one after every round)
                     if cfg.checkpoint_every > 0.0:
                         wait = max(cfg.checkpoint_every, 9.0 * (last_checkpoint - t0))
-            if stop == "time_limit" and self.recount_share > 0.0 and boxes is not None:
-                boxes.defer_deep = defer
-                self.recount(boxes, interrupt, bar)
         finally:
             bar.close()
             interrupt.restore()

@@ -551,11 +551,12 @@ class _Clock:
 
 
 def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, monkeypatch):
-    """With ``recount_share`` no round starts once ``(1 - share) x time_limit`` has passed; then
-    the deep-counted boxes that certified boxes met since their count are recounted. The report
-    says how many, for how long and the fraction before and after (the report's own, never
-    below the last record's), and the fraction stays sound. A run stopped by its budget makes
-    none, and without the share none are made."""
+    """With ``recount_share``, once ``(1 - share) x time_limit`` has passed no round starts: the
+    deep-counted boxes that certified boxes met since their count are recounted and the run
+    ends. The report says how many, for how long and the fraction before (never below the last
+    record's) and after (the report's), and the fraction stays sound. A signal during them
+    stops the run as interrupted; a run stopped by its budget makes none, and without the share
+    none are made."""
     import ej_gym.synthesis.loop as loop
 
     monkeypatch.setattr(loop, "time", _Clock(0.01))
@@ -568,13 +569,15 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
     assert report.stop_reason == "time_limit" and report.settings["recount_share"] == share
     assert_consistent(ctrl, report)
     recs = report.records
-    ends = [max(r.elapsed for r in recs if r.round == k) for k in range(recs[-1].round + 1)]
-    assert all(t < (1.0 - share) * limit for t in ends[:-1])  # the loop went on after them
     done = report.final_recounts
     assert done is not None and done["counts"] > 0 and done["seconds"] > 0.0
-    assert done["certified_after"] == report.certified_fraction
-    assert done["certified_after"] >= done["certified_before"] >= recs[-1].certified_fraction
-    assert done["elapsed"] >= ends[-1] and (done["complete"] or done["elapsed"] >= limit)
+    began = done["elapsed"] - done["seconds"]
+    ends = [max(r.elapsed for r in recs if r.round == k) for k in range(recs[-1].round + 1)]
+    assert all(t < (1.0 - share) * limit for t in ends[:-1])  # the loop went on after them
+    assert ends[-1] < began and began >= (1.0 - share) * limit
+    assert done["complete"] and done["elapsed"] < limit  # none left: the run ended early
+    assert report.certified_fraction == done["certified_after"] >= done["certified_before"]
+    assert done["certified_before"] >= recs[-1].certified_fraction
     assert json.loads(json.dumps(report.to_dict()))["final_recounts"] == done
     f = cov.certified_fraction()
     hit = cov.contains(cov.sample(4000, 3)).mean()
@@ -611,6 +614,7 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
     )  # fmt: skip
     part = stopped.final_recounts
     assert calls == [loop.RECOUNT_CHUNK] and part["complete"] is False
+    assert stopped.stop_reason == "interrupted"
     assert part["certified_after"] == stopped.certified_fraction >= part["certified_before"]
     # a coverage without deep counts keeps no share: the demonstrations take the whole limit
     _, other = synthesize(
