@@ -93,7 +93,7 @@ Final recounts. With ``recount_share`` (and a ``time_limit``) no round starts on
 ``(1 - recount_share) x time_limit`` has passed: the deep-counted boxes of the box coverage that
 certified boxes met since their last count are recounted, the most promising first
 (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the time limit, a signal, or none is
-left, and the run ends. Late in a run at 20 links most of what
+left, and the run ends. Late in a run at 20 links much of what
 the balls cover but the coverage has not proven sits in such boxes, and a recount proves it at a
 fraction of a demonstration's cost. Each recount is a proven lower bound like any deep count;
 the report records them (``SynthesisReport.final_recounts``). They are not part of the records,
