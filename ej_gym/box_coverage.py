@@ -1162,8 +1162,8 @@ class BoxCoverage(Coverage):
         certified box subtracted so far: ``(bound, leaf_lo, leaf_hi, leaf_vol, work, met)``,
         with ``met`` the certified boxes that meet the box and ``work`` the count's cost in box
         tests: ``met`` times the nodes cut (each at least 1), a deterministic measure that
-        tracks its time. It reads the
-        coverage and changes nothing, so counts of several boxes may run at once."""
+        tracks its time. It reads the coverage and changes nothing, so counts of several boxes
+        may run at once."""
         bound, leaf_lo, leaf_hi, leaf_vol, cut, met = _count_box(
             self._clo, self._chi, self._nc, self._ulo[:, row].copy(), self._uhi[:, row].copy(),
             self._active, self._width, self._whigh, self.deep_nodes, _DEEP_SHARE,
