@@ -67,7 +67,7 @@ def _recount_row(report: Any) -> str:
         return "none (no deep counts: the demonstrations took the whole time limit)"
     if done is None:
         return f"none (a share of {share:g} kept; the run stopped before its time limit)"
-    ended = "every box due recounted" if done["complete"] else "ended by the time limit"
+    ended = "every box due recounted" if done["complete"] else "ended by the time limit or a signal"
     return (
         f"{done['counts']} in {done['seconds']:.1f} s ({ended}): certified "
         f"{done['certified_before']:.4f} before, {done['certified_after']:.4f} after"
