@@ -1318,6 +1318,31 @@ class BoxCoverage(Coverage):
             self._uid[rows].copy(),
         )
 
+    def uncovered_accounts(
+        self, k: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """How the uncovered boxes are counted, in the order of :meth:`uncovered_boxes`: each
+        one's volume fraction of Init (M,) (an upper bound), the fraction proven covered inside
+        it (M,) (its deep count, or its credits' plain float bound, at least 0: a policy
+        number, the certified fraction bounds the sum rigorously), whether it is deep-counted
+        (M,) and whether it holds a credit (M,)."""
+        rows = self._largest(k, False)
+        credited = self._kvol[:, rows] > 0.0
+        credits = np.maximum(self._kvol[:, rows].sum(axis=0) - self._kover[rows], 0.0)
+        proven = credits + self._udeep[rows]
+        return (
+            self._uvol[rows].copy(),
+            proven,
+            self._ufrozen[rows].copy(),
+            credited.any(axis=0),
+        )
+
+    def subtracted_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lows and highs (n, D) of every certified box subtracted so far, in order: each lies
+        in one ball's certified set, and the certified pieces, credits and deep counts are all
+        inside their union."""
+        return self._clo[: self._nc].copy(), self._chi[: self._nc].copy()
+
     def deepen_pending(self) -> None:
         """Make the deep counts that :meth:`add` deferred (``defer_deep``), within the work
         budget the deferred adds brought (``deep_work_pending``; what it leaves is dropped):

@@ -44,7 +44,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["covered_lower_bound"]
+__all__ = ["covered_lower_bound", "points_in_union"]
 
 _U = 2.0**-53
 _TINY = 2.0**-1074
@@ -317,3 +317,47 @@ def covered_lower_bound(
         if bound < 0.0:
             bound = 0.0
     return bound, leaf_lo, leaf_hi, leaf_vol, cut, plo[:np_], phi[:np_], pbox[:np_]
+
+
+@numba.njit(cache=True, nogil=True)
+def _points_in_union(points, lo, hi):  # pragma: no cover - compiled
+    n, dims = points.shape
+    out = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        for j in range(lo.shape[0]):
+            inside = True
+            for d in range(dims):
+                x = points[i, d]
+                if x < lo[j, d] or x > hi[j, d]:
+                    inside = False
+                    break
+            if inside:
+                out[i] = True
+                break
+    return out
+
+
+def points_in_union(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Whether each point lies in some closed box ``[lo_j, hi_j]``: a membership test for Monte
+    Carlo checks of :func:`covered_lower_bound` and of a box coverage (it proves nothing).
+
+    Args:
+        points: (K, D) the points.
+        lo, hi: (n, D) the boxes' lows and highs.
+
+    Returns:
+        (K,) bool: point ``i`` satisfies ``lo_j <= x_i <= hi_j`` in every dimension for some
+        ``j`` (exact float comparisons).
+
+    Raises:
+        ValueError: the shapes do not match.
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    blo = np.ascontiguousarray(lo, dtype=np.float64)
+    bhi = np.ascontiguousarray(hi, dtype=np.float64)
+    if pts.ndim != 2 or blo.ndim != 2 or blo.shape != bhi.shape or blo.shape[1] != pts.shape[1]:
+        raise ValueError(
+            "points_in_union: points must be (K, D) and lo, hi (n, D), got "
+            f"{pts.shape}, {blo.shape}, {bhi.shape}"
+        )
+    return _points_in_union(pts, blo, bhi)

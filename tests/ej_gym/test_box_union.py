@@ -12,7 +12,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from ej_gym.box_union import covered_lower_bound
+from ej_gym.box_union import covered_lower_bound, points_in_union
 
 
 def exact_volume(lo, hi, act, width):
@@ -130,3 +130,25 @@ def test_edge_cases():
     again = covered_lower_bound(ulo, uhi, clo, chi, act, width, whigh, 50, 0.0, False)
     with_pieces = covered_lower_bound(ulo, uhi, clo, chi, act, width, whigh, 50, 0.0, True)
     assert again[0] == with_pieces[0] and len(again[5]) == 0
+
+
+def test_points_in_union_equals_a_broadcast_test():
+    """Membership in a union of closed boxes equals the direct (K, n, D) comparison, faces and
+    corners included; no boxes hold nothing; mismatched shapes are refused."""
+    rng = np.random.default_rng(11)
+    for dims, n in ((1, 3), (3, 7), (6, 40)):
+        c = rng.uniform(-1.0, 1.0, (n, dims))
+        h = rng.uniform(0.05, 0.5, (n, dims))
+        lo, hi = c - h, c + h
+        pts = rng.uniform(-1.5, 1.5, (500, dims))
+        pts[:n] = lo  # corners: on the boundary, so inside
+        pts[n : 2 * n] = np.nextafter(hi, np.inf)  # just outside their own box
+        ref = np.any(np.all((lo[None] <= pts[:, None]) & (pts[:, None] <= hi[None]), axis=2), 1)
+        got = points_in_union(pts, lo, hi)
+        assert got.dtype == bool and np.array_equal(got, ref)
+        assert got[:n].all() and 0 < ref.sum() < len(pts)
+        assert not points_in_union(pts, lo[:0], hi[:0]).any()
+    with pytest.raises(ValueError, match="points_in_union"):
+        points_in_union(np.zeros((4, 2)), np.zeros((3, 3)), np.ones((3, 3)))
+    with pytest.raises(ValueError, match="points_in_union"):
+        points_in_union(np.zeros(4), np.zeros((3, 1)), np.ones((3, 1)))

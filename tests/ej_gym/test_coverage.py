@@ -1731,3 +1731,48 @@ def test_overlapping_rows_matches_a_direct_test():
     np.testing.assert_array_equal(
         overlapping_rows(ulo, uhi, rows, clo, chi, order[:0]), rows
     )  # no dimension to test: every candidate
+
+
+def test_uncovered_accounts_and_subtracted_boxes_add_up_to_the_certified_fraction(presets):
+    """The accounts of the uncovered boxes follow :meth:`uncovered_boxes`: their volumes are the
+    boxes' exact volumes (rounded up), what each proves lies between 0 and its volume and is its
+    deep count where it is deep-counted, and Init less their unproven parts and the dust is the
+    certified fraction. Every certified piece and credit lies in the union of the subtracted
+    boxes, and every point of that union is in a ball's certified set."""
+    from ej_gym.box_union import points_in_union
+
+    sc = presets[5]
+    cov = Coverage(sc, max_boxes=300, min_gain=0.0, deep_boxes=30, deep_per_add=3, dust=1e-6)
+    for ball in boxed_balls(sc, 40, rng=8):
+        cov.add(ball)
+    vol, proven, deep, credited = cov.uncovered_accounts()
+    ulo, uhi = cov.uncovered_boxes()
+    assert vol.shape == proven.shape == deep.shape == credited.shape == (cov.n_uncovered,)
+    assert deep.any() and credited.any() and not (deep & credited).any()
+    active = cov.high > cov.low
+    init_vol = exact_volume(cov.low[None], cov.high[None], active)
+    for v, a, b in zip(vol[:50], ulo[:50], uhi[:50], strict=True):
+        exact = exact_volume(a[None], b[None], active) / init_vol
+        assert Fraction(v) >= exact and v - float(exact) <= 1e-12 * v
+    assert np.all(proven >= 0.0) and np.all(proven <= vol * (1 + 1e-12))
+    assert np.all(proven[~deep & ~credited] == 0.0)
+    klo, khi, counts, _ = cov.deep_counts()
+    by_box = {(a.tobytes(), b.tobytes()): c for a, b, c in zip(klo, khi, counts, strict=True)}
+    for a, b, p in zip(ulo[deep], uhi[deep], proven[deep], strict=True):
+        assert p == by_box[(a.tobytes(), b.tobytes())]
+    left = float(np.sum(vol - proven)) + cov.dust_volume
+    assert abs((1.0 - left) - cov.certified_fraction()) <= 1e-9
+    assert cov.uncovered_accounts(7)[0].shape == (7,)
+    # the subtracted boxes: one per certified box cut away, holding the pieces and credits
+    slo, shi = cov.subtracted_boxes()
+    assert slo.shape == shi.shape and slo.shape[1] == cov.dims and len(slo) >= len(cov.balls)
+    plo, phi, _, _ = cov.certified_pieces()
+    gen = np.random.default_rng(2)
+    pts = plo + (phi - plo) * gen.random(plo.shape)
+    assert points_in_union(pts, slo, shi).all()
+    kl, kh, has, _, _ = cov.uncovered_credit_slots()
+    kl, kh = kl[has], kh[has]
+    assert points_in_union(kl + (kh - kl) * gen.random(kl.shape), slo, shi).all()
+    pts = cov.sample(3000, 4)
+    inside = points_in_union(pts, slo, shi)
+    assert inside.any() and cov.contains(pts[inside]).all()
