@@ -17,6 +17,7 @@ Usage::
     python scripts/coverage_replay.py CONTROLLER --deep-growth 8
     python scripts/coverage_replay.py CONTROLLER --balls 2000 --every 500
     python scripts/coverage_replay.py CONTROLLER --report REPORT --until 3420 --recount 180
+    python scripts/coverage_replay.py CONTROLLER --report REPORT --gap 20000
 
 With ``--report`` (the run's ``report.json``) the balls are grouped into the run's own rounds
 (the deep counts after each), and ``--until S`` keeps the rounds that started before ``S``
@@ -25,6 +26,9 @@ a run with ``recount_share`` would have reached when its demonstrations stopped.
 S`` then makes the final recounts of ``recount_share``
 (:meth:`ej_gym.box_coverage.BoxCoverage.recount`, in chunks of
 :data:`ej_gym.synthesis.config.RECOUNT_CHUNK`) for up to ``S`` seconds, a row every chunk.
+``--gap N`` ends with where the proof falls short of the estimate
+(:func:`ej_gym.coverage_gap.coverage_gap`, ``N`` points in each part of Init, seed
+``--gap-seed``).
 """
 
 from __future__ import annotations
@@ -65,11 +69,17 @@ def main(argv: list[str] | None = None) -> int:
         "--until", type=float, default=None, help="with --report: rounds started before, s"
     )
     parser.add_argument("--recount", type=float, default=0.0, help="final recounts, s")
+    parser.add_argument(
+        "--gap", type=int, default=0, help="points per part for the gap account (0: none)"
+    )
+    parser.add_argument("--gap-seed", type=int, default=0, help="seed of the gap account")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     for name in ("balls", "every", "round"):
         if getattr(args, name) < (0 if name == "balls" else 1):
             parser.error(f"--{name} must be {'>= 0' if name == 'balls' else '>= 1'}")
+    if args.gap < 0:
+        parser.error("--gap must be >= 0")
     if not (args.recount >= 0.0):
         parser.error("--recount must be >= 0")
     if args.until is not None and args.report is None:
@@ -188,6 +198,19 @@ def main(argv: list[str] | None = None) -> int:
             )
         done = "every box due recounted" if k == 0 else "ended by the time"
         print(f"\n{made} recounts in {time.perf_counter() - t0:.1f} s ({done})")
+    if args.gap:
+        from ej_gym.coverage_gap import coverage_gap, gap_table
+
+        t0 = time.perf_counter()
+        parts = coverage_gap(cov, n=args.gap, rng=args.gap_seed)
+        print()
+        print(
+            f"Where the proof falls short of the estimate ({args.gap} points per part, seed "
+            f"{args.gap_seed}, {time.perf_counter() - t0:.1f} s; shares are Monte Carlo "
+            "estimates with 95 % intervals, fractions of Init):"
+        )
+        print()
+        print(gap_table(parts))
     return 0
 
 

@@ -116,13 +116,17 @@ def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
     # grouped by the run's rounds, all of them, then the final recounts (none due here)
     res = run(
         "scripts/coverage_replay.py", str(out / "controller.npz"), "--report",
-        str(out / "report.json"), "--recount", "5", "--no-progress",
+        str(out / "report.json"), "--recount", "5", "--gap", "300", "--no-progress",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
     assert float(rows[0].split("|")[2]) == round(report["certified_fraction"], 4)
     assert "| final recounts, s | certified | recounts |" in res.stdout
     assert "0 recounts in" in res.stdout and "every box due recounted" in res.stdout
+    # the gap account: one row per part and the total, whose proven share is the fraction
+    gap = [ln for ln in res.stdout.splitlines() if ln.startswith("| Init |")]
+    assert "| part | boxes | volume | proven |" in res.stdout and len(gap) == 1
+    assert float(gap[0].split("|")[4]) == round(report["certified_fraction"], 4)
     # --until 0: the first round alone (one worker: one ball)
     res = run(
         "scripts/coverage_replay.py", str(out / "controller.npz"), "--report",
@@ -130,6 +134,8 @@ def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
     )  # fmt: skip
     rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
     assert res.returncode == 0 and [int(r.split("|")[1]) for r in rows] == [1]
+    res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--gap", "-1")
+    assert res.returncode == 2 and "--gap" in res.stderr
     res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--until", "3")
     assert res.returncode == 2 and "--until needs --report" in res.stderr
     res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--report", str(tmp_path))
