@@ -271,7 +271,7 @@ _CREDIT_WORTH = 0.01  # a credit joins others only when it holds this share of i
 # per box (cap,), the credits' bounds (S, D, cap) and values (S, cap)
 _ROWS: tuple[str, ...] = ("_ulo", "_uhi", "_uvol", "_uid", "_utag")
 _ROWS += ("_klo", "_khi", "_kvol", "_kball", "_kkind", "_kover", "_udeep", "_ufrozen", "_udirty")
-_ROWS += ("_uwait", "_unew", "_umet")
+_ROWS += ("_uwait", "_unew", "_umet", "_unodes")
 
 
 def _up(x: np.ndarray | float) -> Any:
@@ -794,6 +794,7 @@ class BoxCoverage(Coverage):
         # certified boxes that met it at that count
         self._unew = np.zeros(cap)
         self._umet = np.zeros(cap, dtype=np.int64)
+        self._unodes = np.zeros(cap, dtype=np.int64)  # the nodes of a box's last deep count
         self._n_deep = 0  # deep-counted boxes
         self._n_deep_counts = 0
         self._deep_work = 0.0  # the work of every deep count made (box tests, see _deep_count)
@@ -1157,28 +1158,32 @@ class BoxCoverage(Coverage):
         c = _down(c * float(_down(1.0 - 2.0 * self.max_credits * _U)))
         return np.maximum(_down(c - self._kover[rows]), 0.0)
 
-    def _deep_count(self, row: int) -> tuple[float, np.ndarray, np.ndarray, float, float, int]:
+    def _deep_count(
+        self, row: int, depth: tuple[int, float] | None = None
+    ) -> tuple[float, np.ndarray, np.ndarray, float, float, int]:
         """:func:`~ej_gym.box_union.covered_lower_bound` of uncovered box ``row`` against every
         certified box subtracted so far: ``(bound, leaf_lo, leaf_hi, leaf_vol, work, met)``,
         with ``met`` the certified boxes that meet the box and ``work`` the count's cost in box
         tests: ``met`` times the nodes cut (each at least 1), a deterministic measure that
-        tracks its time. It reads the coverage and changes nothing, so counts of several boxes
+        tracks its time. ``depth``: the nodes and the least slab share (default ``deep_nodes``
+        and ``1e-4``). It reads the coverage and changes nothing, so counts of several boxes
         may run at once."""
+        nodes, share = (self.deep_nodes, _DEEP_SHARE) if depth is None else depth
         bound, leaf_lo, leaf_hi, leaf_vol, cut, met = _count_box(
             self._clo, self._chi, self._nc, self._ulo[:, row].copy(), self._uhi[:, row].copy(),
-            self._active, self._width, self._whigh, self.deep_nodes, _DEEP_SHARE,
+            self._active, self._width, self._whigh, nodes, share,
         )  # fmt: skip
         work = float(max(int(met), 1) * max(int(cut), 1))
         return float(bound), leaf_lo, leaf_hi, float(leaf_vol), work, int(met)
 
     def _deep_counts(
-        self, rows: np.ndarray, budget: float
+        self, rows: np.ndarray, budget: float, depth: tuple[int, float] | None = None
     ) -> Iterator[tuple[int, tuple[float, np.ndarray, np.ndarray, float, float, int]]]:
-        """The deep counts of ``rows`` in order, ``(row, count)``, up to the one whose work
-        brings the sum to ``budget`` (:meth:`_deep_count`). With ``deep_threads`` above 1 they
-        are made that many at a time, in chunks (the whole list when there is no budget); the
-        counts a budget leaves out of a chunk are dropped, so what is returned does not depend
-        on the threads."""
+        """The deep counts of ``rows`` at ``depth`` in order, ``(row, count)``, up to the one
+        whose work brings the sum to ``budget`` (:meth:`_deep_count`). With ``deep_threads``
+        above 1 they are made that many at a time, in chunks (the whole list when there is no
+        budget); the counts a budget leaves out of a chunk are dropped, so what is returned does
+        not depend on the threads."""
         order = [int(r) for r in rows]
         threads = min(self.deep_threads, len(order))
         spent = 0.0
@@ -1186,7 +1191,7 @@ class BoxCoverage(Coverage):
             for r in order:
                 if spent >= budget:
                     return
-                count = self._deep_count(r)
+                count = self._deep_count(r, depth)
                 spent += count[4]
                 yield r, count
             return
@@ -1194,7 +1199,8 @@ class BoxCoverage(Coverage):
         with ThreadPoolExecutor(threads, thread_name_prefix="coverage-deep-count") as pool:
             for start in range(0, len(order), chunk):
                 part = order[start : start + chunk]
-                for r, count in zip(part, pool.map(self._deep_count, part), strict=True):
+                counts = pool.map(self._deep_count, part, [depth] * len(part))
+                for r, count in zip(part, counts, strict=True):
                     if spent >= budget:
                         return
                     spent += count[4]
@@ -1239,10 +1245,14 @@ class BoxCoverage(Coverage):
         mixed = np.concatenate([new, again_rows])[np.argsort(keys, kind="stable")]
         self._count_rows(np.concatenate([first, mixed]), budget)
 
-    def _count_rows(self, rows: np.ndarray, budget: float) -> None:
+    def _count_rows(
+        self, rows: np.ndarray, budget: float, depth: tuple[int, float] | None = None
+    ) -> None:
         """Deep-count the uncovered boxes ``rows`` (distinct) in order while the work of the
-        counts made is below ``budget`` (:meth:`_deepen`), and keep each one's bound."""
-        for r, (bound, leaf_lo, leaf_hi, leaf_vol, work, met) in self._deep_counts(rows, budget):
+        counts made is below ``budget`` (:meth:`_deepen`), at ``depth`` (:meth:`_deep_count`),
+        and keep each one's bound."""
+        counts = self._deep_counts(rows, budget, depth)
+        for r, (bound, leaf_lo, leaf_hi, leaf_vol, work, met) in counts:
             self._n_deep_counts += 1
             self._deep_work += work
             box_id = int(self._uid[r])
@@ -1261,6 +1271,7 @@ class BoxCoverage(Coverage):
             self._udirty[r] = 0
             self._unew[r] = 0.0
             self._umet[r] = met
+            self._unodes[r] = self.deep_nodes if depth is None else depth[0]
             self._uwait[r] = False
             if leaf_vol > 0.0:
                 self._deep_leaf[box_id] = (leaf_lo, leaf_hi)
@@ -1298,6 +1309,55 @@ class BoxCoverage(Coverage):
         score = self._recount_scores(self._unproven(slice(0, m)), self._ufrozen[:m], 1)
         rows = self._top(score, int(k))
         self._count_rows(rows, math.inf)
+        return int(rows.size)
+
+    def count_deeper(self, k: int, nodes: int, min_share: float = 0.0) -> int:
+        """Count again, each with up to ``nodes`` nodes and slabs down to ``min_share`` of the
+        box, up to ``k`` of the uncovered boxes with the most volume not proven covered: the
+        deep-counted ones, and while fewer than ``deep_boxes`` are, the credited ones (which
+        then become deep-counted), leaving out those whose last count had at least ``nodes``
+        nodes and that no certified box met since. Each keeps the larger of its old and new
+        bounds (both hold: the union of the certified boxes only grows), so the certified
+        fraction never falls. Returns how many were counted (0 once none is left).
+
+        For the end of a run: a count of :attr:`deep_nodes` nodes with slabs down to ``1e-4``
+        of the box proves only part of what the certified boxes cover in a box at 20 links
+        (many thin slabs are left uncounted), and a count of ten times the nodes with slabs
+        down to ``1e-6`` proves most of the rest at about seven times the cost. The order and
+        the depth are policy; every count is the proven lower bound of
+        :func:`~ej_gym.box_union.covered_lower_bound`.
+
+        Raises:
+            ValueError: ``k`` or ``nodes`` not an integer (``>= 0``, ``>= 1``), or ``min_share``
+                not in ``[0, 1)``.
+        """
+        for name, value, least in (("k", k, 0), ("nodes", nodes, 1)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
+                raise ValueError(
+                    f"Coverage.count_deeper: {name} must be an integer >= {least}, got {value!r}"
+                )
+        if not (
+            isinstance(min_share, float | int)
+            and not isinstance(min_share, bool)
+            and 0.0 <= float(min_share) < 1.0
+        ):
+            raise ValueError(
+                f"Coverage.count_deeper: min_share must be in [0, 1), got {min_share!r}"
+            )
+        m = self._nu
+        if k == 0 or m == 0 or self.deep_boxes == 0 or self._nact == 0:
+            return 0
+        left = self._unproven(slice(0, m))
+        deep = self._ufrozen[:m]
+        eligible = deep & ((self._unodes[:m] < nodes) | (self._udirty[:m] > 0))
+        if self._n_deep < self.deep_boxes:
+            eligible |= ~deep & (self._kvol[:, :m] > 0.0).any(axis=0)
+        rows = self._top(np.where(eligible, left, 0.0), int(k))
+        if self._n_deep + int((~deep[rows]).sum()) > self.deep_boxes:
+            free = self.deep_boxes - self._n_deep
+            new = np.flatnonzero(~deep[rows])
+            rows = np.delete(rows, new[free:])
+        self._count_rows(rows, math.inf, (int(nodes), float(min_share)))
         return int(rows.size)
 
     @staticmethod
@@ -1523,6 +1583,7 @@ class BoxCoverage(Coverage):
         # a new box is not deep-counted: rows past the count may still hold a moved box's values
         self._udeep[dst], self._ufrozen[dst], self._udirty[dst] = 0.0, False, 0
         self._uwait[dst], self._unew[dst], self._umet[dst] = False, 0.0, 0
+        self._unodes[dst] = 0
         return ids, (rows, dst, src, holes, self._nu)
 
     # -- the boxes, for tests, plots and a caller that drives synthesis ----------------------------

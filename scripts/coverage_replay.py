@@ -23,9 +23,13 @@ With ``--report`` (the run's ``report.json``) the balls are grouped into the run
 (the deep counts after each), and ``--until S`` keeps the rounds that started before ``S``
 seconds of the run (those after a round whose last demonstration came before ``S``): the state
 a run with ``recount_share`` would have reached when its demonstrations stopped. ``--recount
-S`` then makes the final recounts of ``recount_share``
+S`` then makes the final recounts of ``recount_share`` for up to ``S`` seconds, as synthesis
+does: deeper counts of the boxes with the most volume not proven covered
+(:meth:`ej_gym.box_coverage.BoxCoverage.count_deeper`, ``--final-nodes`` nodes, slabs down to
+``--final-share``, in chunks of :data:`ej_gym.synthesis.config.FINAL_CHUNK`; ``--final-nodes 0``:
+none), then recounts of the boxes met since their count
 (:meth:`ej_gym.box_coverage.BoxCoverage.recount`, in chunks of
-:data:`ej_gym.synthesis.config.RECOUNT_CHUNK`) for up to ``S`` seconds, a row every chunk.
+:data:`ej_gym.synthesis.config.RECOUNT_CHUNK`), a row every chunk.
 ``--gap N`` ends with where the proof falls short of the estimate
 (:func:`ej_gym.coverage_gap.coverage_gap`, ``N`` points in each part of Init, seed
 ``--gap-seed``).
@@ -70,6 +74,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--recount", type=float, default=0.0, help="final recounts, s")
     parser.add_argument(
+        "--final-nodes", type=int, default=None, help="nodes of the final deeper counts (0: none)"
+    )
+    parser.add_argument(
+        "--final-share", type=float, default=None, help="least slab share of the deeper counts"
+    )
+    parser.add_argument(
         "--gap", type=int, default=0, help="points per part for the gap account (0: none)"
     )
     parser.add_argument("--gap-seed", type=int, default=0, help="seed of the gap account")
@@ -78,6 +88,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("balls", "every", "round"):
         if getattr(args, name) < (0 if name == "balls" else 1):
             parser.error(f"--{name} must be {'>= 0' if name == 'balls' else '>= 1'}")
+    if args.final_nodes is not None and args.final_nodes < 0:
+        parser.error("--final-nodes must be >= 0")
+    if args.final_share is not None and not (0.0 <= args.final_share < 1.0):
+        parser.error("--final-share must be in [0, 1)")
     if args.gap < 0:
         parser.error("--gap must be >= 0")
     if not (args.recount >= 0.0):
@@ -179,25 +193,46 @@ def main(argv: list[str] | None = None) -> int:
     if bar is not None:
         bar.close()
     if args.recount > 0.0:
-        from ej_gym.synthesis.config import RECOUNT_CHUNK
+        from ej_gym.synthesis.config import FINAL_CHUNK, FINAL_NODES, FINAL_SHARE, RECOUNT_CHUNK
 
+        nodes = FINAL_NODES if args.final_nodes is None else args.final_nodes
+        share = FINAL_SHARE if args.final_share is None else args.final_share
         print()
-        print("| final recounts, s | certified | recounts |")
-        print("| --- | --- | --- |")
+        print("| final recounts, s | certified | deeper counts | recounts |")
+        print("| --- | --- | --- | --- |")
         t0 = time.perf_counter()
-        made, k = 0, -1
-        print(f"| 0.0 | {cov.certified_fraction():.4f} | 0 |", flush=True)
+        deeper = made = 0
+        k = -1
+        print(f"| 0.0 | {cov.certified_fraction():.4f} | 0 | 0 |", flush=True)
+
+        def row() -> None:
+            print(
+                f"| {time.perf_counter() - t0:.1f} | {cov.certified_fraction():.4f} | {deeper} "
+                f"| {made} |",
+                flush=True,
+            )
+
+        while nodes and time.perf_counter() - t0 < args.recount:
+            d = cov.count_deeper(FINAL_CHUNK, nodes, share)
+            if d == 0:
+                break
+            deeper += d
+            if deeper % (8 * FINAL_CHUNK) < FINAL_CHUNK:
+                row()
+        t_deeper = time.perf_counter() - t0
         while time.perf_counter() - t0 < args.recount:
             k = cov.recount(RECOUNT_CHUNK)
             if k == 0:
                 break
             made += k
-            print(
-                f"| {time.perf_counter() - t0:.1f} | {cov.certified_fraction():.4f} | {made} |",
-                flush=True,
-            )
+            row()
+        row()
         done = "every box due recounted" if k == 0 else "ended by the time"
-        print(f"\n{made} recounts in {time.perf_counter() - t0:.1f} s ({done})")
+        print(
+            f"\n{deeper} deeper counts ({nodes} nodes, slabs down to {share:g}) in "
+            f"{t_deeper:.1f} s, then {made} recounts; {time.perf_counter() - t0:.1f} s in all "
+            f"({done})"
+        )
     if args.gap:
         from ej_gym.coverage_gap import coverage_gap, gap_table
 

@@ -16,7 +16,9 @@ Usage::
     python scripts/long_runs.py --test                               # a seconds-long smoke run
 
 With ``--out`` the table goes to ``DIR/long_runs.md``, and each run's ``summary.md`` and
-``coverage.png`` are copied there as ``NAME-summary.md`` and ``NAME-coverage.png``.
+``coverage.png`` are copied there as ``NAME-summary.md`` and ``NAME-coverage.png``. With
+``--runs RUNS`` each run's whole output folder is kept as ``RUNS/NAME`` (its controller and report,
+for ``scripts/coverage_replay.py``), else it goes with a temporary folder.
 """
 
 from __future__ import annotations
@@ -116,11 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--only", action="append", choices=[c[0] for c in CASES], default=None)
     ap.add_argument("--out", type=Path, default=None, help="write the table and the runs' files")
+    ap.add_argument("--runs", type=Path, default=None, help="keep each run's folder here")
     ap.add_argument("--test", action="store_true", help="4 demonstrations per case (smoke run)")
     args = ap.parse_args(argv)
     cases = [c for c in CASES if args.only is None or c[0] in args.only]
     with tempfile.TemporaryDirectory(prefix="ej-gym-long-runs-") as tmp:
-        rows = [run_case(n, a, lim, Path(tmp), args.test) for n, a, lim in cases]
+        where = Path(tmp) if args.runs is None else args.runs
+        rows = [run_case(n, a, lim, where, args.test) for n, a, lim in cases]
         text = table(rows)
         print(text, end="")
         for r in rows:

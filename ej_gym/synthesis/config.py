@@ -28,6 +28,18 @@ RECOUNT_CHUNK = 256
 """With ``recount_share``: the final recounts made between two looks at the clock (at 20 links
 about a second on two cores late in a run)."""
 
+FINAL_NODES = 3000
+"""With ``recount_share``: the nodes of each deeper count made first
+(:meth:`ej_gym.box_coverage.BoxCoverage.count_deeper`), ten times the deep counts' default."""
+
+FINAL_SHARE = 1e-6
+"""With ``recount_share``: the least slab share of each deeper count (the deep counts' is
+``1e-4``)."""
+
+FINAL_CHUNK = 64
+"""With ``recount_share``: the deeper counts made between two looks at the clock (at 20 links
+about a second on two cores late in a run)."""
+
 
 def _is_int(value: Any) -> bool:
     """Whether ``value`` is an integer (numpy's too), not a bool."""

@@ -22,6 +22,9 @@ from ej_gym.executors import Executor, LocalExecutor, make_executor
 from ej_gym.scenario import Scenario
 from ej_gym.synthesis.config import (
     CONFIG_FIELDS,
+    FINAL_CHUNK,
+    FINAL_NODES,
+    FINAL_SHARE,
     RECOUNT_CHUNK,
     REUSE_WINDOW,
     SynthesisConfig,
@@ -310,8 +313,12 @@ class _Run:
 
     def recount(self, boxes: BoxCoverage, interrupt: Interrupt, bar: Progress) -> None:
         """The final recounts of ``recount_share`` (:class:`SynthesisConfig`): the counts the
-        last round deferred, then chunks of :data:`RECOUNT_CHUNK` recounts
-        (:meth:`BoxCoverage.recount`) until the time limit, a signal, or none is due."""
+        last round deferred; then chunks of :data:`FINAL_CHUNK` deeper counts of the boxes with
+        the most volume not proven covered (:meth:`BoxCoverage.count_deeper`, with
+        :data:`FINAL_NODES` nodes and slabs down to :data:`FINAL_SHARE`), and chunks of
+        :data:`RECOUNT_CHUNK` recounts of the boxes met since their last count
+        (:meth:`BoxCoverage.recount`), each until none is left, all until the time limit or a
+        signal."""
         cfg = self.config
         assert cfg.time_limit is not None
         end = self.start_time + cfg.time_limit
@@ -319,20 +326,32 @@ class _Run:
         before = boxes.certified_fraction()
         counts = boxes.report(1)["n_deep_counts"]
         boxes.deepen_pending()
-        complete = False
-        while time.perf_counter() < end and not interrupt.requested:
-            if boxes.recount(RECOUNT_CHUNK) == 0:
-                complete = True
-                break
+        deeper, complete = 0, False
+
+        def more() -> bool:
             bar.update(
                 boxes.certified_fraction(), len(self.records), len(self.ctrl),
                 time.perf_counter() - self.start_time,
                 None if self.last_est is None else self.last_est[0],
             )  # fmt: skip
+            return time.perf_counter() < end and not interrupt.requested
+
+        while more():
+            made = boxes.count_deeper(FINAL_CHUNK, FINAL_NODES, FINAL_SHARE)
+            deeper += made
+            if made == 0:
+                break
+        t_deeper = time.perf_counter() - t0
+        while more():
+            if boxes.recount(RECOUNT_CHUNK) == 0:
+                complete = True
+                break
         t1 = time.perf_counter()
         self.final_recounts = {
             "counts": int(boxes.report(1)["n_deep_counts"] - counts),
             "seconds": t1 - t0,
+            "deeper_counts": deeper,
+            "deeper_seconds": t_deeper,
             "certified_before": before,
             "certified_after": boxes.certified_fraction(),
             "elapsed": t1 - self.start_time,

@@ -200,11 +200,13 @@ class SynthesisReport:
             "confidence"}`` (NOT a bound).
         coverage: :meth:`Coverage.report` at the end.
         final_recounts: with ``recount_share``, the recounts made after the demonstrations
-            ``{"counts", "seconds", "certified_before", "certified_after", "elapsed",
-            "complete"}``: the boxes recounted, their wall time (s), the certified fraction
-            before and after them, the wall time since the run started once they ended (s),
-            and whether every box due was recounted (False: the time limit or a signal ended
-            them); None when none were made.
+            ``{"counts", "seconds", "deeper_counts", "deeper_seconds", "certified_before",
+            "certified_after", "elapsed", "complete"}``: the counts made, their wall time (s),
+            how many of them were the deeper counts made first and their wall time (s), the
+            certified fraction before and after them, the wall time since the run started once
+            they ended (s), and whether every box due was recounted (False: the time limit or
+            a signal ended them); None when none were made. Reports written before the deeper
+            counts have no ``deeper_*`` keys.
     """
 
     settings: dict[str, Any]

@@ -1776,3 +1776,62 @@ def test_uncovered_accounts_and_subtracted_boxes_add_up_to_the_certified_fractio
     pts = cov.sample(3000, 4)
     inside = points_in_union(pts, slo, shi)
     assert inside.any() and cov.contains(pts[inside]).all()
+
+
+def test_count_deeper_proves_more_soundly_largest_unproven_first(presets):
+    """:meth:`BoxCoverage.count_deeper` counts the boxes with the most volume not proven covered
+    first, with more nodes: on a 10-link coverage whose deep counts were cut short it proves
+    strictly more, never less in any box, and a Monte Carlo of each box finds at least its
+    count; once every box is counted at that depth none is left until a certified box meets
+    one; bad arguments are refused."""
+    sc = presets[10]
+    cov = Coverage(sc, max_boxes=400, min_gain=0.0, deep_boxes=40, deep_per_add=4, deep_nodes=8)
+    for ball in boxed_balls(sc, 30, rng=13):
+        cov.add(ball)
+    _, _, counts0, ids0 = cov.deep_counts()
+    assert len(ids0) > 0
+    before = cov.certified_fraction()
+    m = cov.n_uncovered
+    left = dict(zip(cov._uid[:m].tolist(), cov._unproven(slice(0, m)).tolist(), strict=True))
+    credited = (cov._kvol[:, :m] > 0.0).any(axis=0)
+    eligible = set(cov._uid[:m][cov._ufrozen[:m] | credited].tolist())
+    order: list[int] = []
+    inner = cov._deep_count
+
+    def count(row, depth=None):
+        assert depth == (2000, 0.0)
+        order.append(int(cov._uid[row]))
+        return inner(row, depth)
+
+    cov.deep_threads = 1
+    cov._deep_count = count
+    assert cov.count_deeper(5, 2000, 0.0) == len(order) == 5
+    assert set(order) <= eligible  # the largest volumes not proven covered first
+    assert min(left[i] for i in order) >= max(left[i] for i in eligible - set(order))
+    cov._deep_count = inner
+    while cov.count_deeper(64, 2000, 0.0):
+        pass
+    assert cov.count_deeper(64, 2000, 0.0) == 0  # every box counted at this depth
+    assert cov.count_deeper(64, 4000, 0.0) > 0  # but not at a greater one
+    after = cov.certified_fraction()
+    assert after > before
+    klo, khi, counts, ids = cov.deep_counts()
+    old = dict(zip(ids0.tolist(), counts0.tolist(), strict=True))
+    assert all(c >= old.get(int(i), 0.0) for i, c in zip(ids, counts, strict=True))
+    assert_partition(cov)
+    assert_monte_carlo(cov)
+    act = cov.high > cov.low
+    gen = np.random.default_rng(6)
+    for lo, hi, c in zip(klo, khi, counts, strict=True):
+        v = float(np.prod((hi - lo)[act] / (cov.high - cov.low)[act]))
+        pts = lo + (hi - lo) * gen.random((400, cov.dims))
+        share = c / v
+        assert cov.contains(pts).mean() >= share - 4 * np.sqrt(max(share * (1 - share), 1e-3) / 400)
+    # a new certified box meeting a counted box makes it due again
+    cov.subtract(klo[0], klo[0] + 0.5 * (khi[0] - klo[0]))
+    assert cov.count_deeper(64, 4000, 0.0) >= 1
+    assert Coverage(presets[5], deep_boxes=0).count_deeper(10, 100) == 0
+    for bad in ((-1, 10, 0.0), (1.5, 10, 0.0), (True, 10, 0.0), (1, 0, 0.0), (1, 10, 1.0),
+                (1, 10, -0.1), (1, 10, True)):  # fmt: skip
+        with pytest.raises(ValueError, match="count_deeper"):
+            cov.count_deeper(*bad)

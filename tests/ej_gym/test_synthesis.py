@@ -571,6 +571,9 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
     recs = report.records
     done = report.final_recounts
     assert done is not None and done["counts"] > 0 and done["seconds"] > 0.0
+    # the deeper counts first: every deep-counted box once (none is left), then the recounts
+    assert 0 < done["deeper_counts"] <= min(done["counts"], cov.report(1)["n_deep_boxes"])
+    assert 0.0 < done["deeper_seconds"] <= done["seconds"]
     began = done["elapsed"] - done["seconds"]
     ends = [max(r.elapsed for r in recs if r.round == k) for k in range(recs[-1].round + 1)]
     assert all(t < (1.0 - share) * limit for t in ends[:-1])  # the loop went on after them
@@ -586,6 +589,7 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
 
     text = synthesis_summary_markdown(planar, report, "witness")
     assert f"| final recounts | {done['counts']} in " in text
+    assert f", the first {done['deeper_counts']} deeper (" in text
     # stopped by its budget: no recounts; no share: none either
     for settings in ({"max_demonstrations": 3, "recount_share": share}, {"recount_share": 0.0}):
         cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
@@ -599,21 +603,22 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
     # a signal during the recounts ends them after the chunk in progress, keeping its work
     cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
     calls = []
-    inner = cov.recount
+    inner = cov.count_deeper
 
-    def recount(k):
-        calls.append(k)
+    def count_deeper(k, nodes, min_share):
+        calls.append((k, nodes, min_share))
         if len(calls) == 1:
             os.kill(os.getpid(), signal.SIGINT)
-        return inner(1)  # one box per call: boxes stay due after the first
+        return inner(1, nodes, min_share)  # one box per call: boxes stay due after the first
 
-    cov.recount = recount
+    cov.count_deeper = count_deeper
     _, stopped = synthesize(
         planar, witness(planar), target_coverage=1.0, max_demonstrations=None, time_limit=limit,
         recount_share=share, coverage=cov, executor="local",
     )  # fmt: skip
     part = stopped.final_recounts
-    assert calls == [loop.RECOUNT_CHUNK] and part["complete"] is False
+    assert calls == [(loop.FINAL_CHUNK, loop.FINAL_NODES, loop.FINAL_SHARE)]
+    assert part["complete"] is False and part["deeper_counts"] == 1
     assert stopped.stop_reason == "interrupted"
     assert part["certified_after"] == stopped.certified_fraction >= part["certified_before"]
     # a coverage without deep counts keeps no share: the demonstrations take the whole limit

@@ -65,8 +65,12 @@ def test_synthesis_table_smoke(tmp_path):
 
 def test_long_runs_smoke(tmp_path):
     """The long-run table script runs the CLI and tabulates its records (4 demonstrations)."""
-    res = run("scripts/long_runs.py", "--test", "--only", "planar-10r", "--out", str(tmp_path))
+    res = run(
+        "scripts/long_runs.py", "--test", "--only", "planar-10r", "--out", str(tmp_path),
+        "--runs", str(tmp_path / "runs"),
+    )  # fmt: skip
     assert res.returncode == 0, res.stderr
+    assert (tmp_path / "runs" / "planar-10r" / "controller.npz").is_file()  # kept with --runs
     text = (tmp_path / "long_runs.md").read_text()
     assert text.startswith("| scenario | 25 % |") and "| planar-10r (300 s) |" in text
     assert "(4 demonstrations)" in text
@@ -121,8 +125,9 @@ def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
     assert res.returncode == 0, res.stderr
     rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
     assert float(rows[0].split("|")[2]) == round(report["certified_fraction"], 4)
-    assert "| final recounts, s | certified | recounts |" in res.stdout
-    assert "0 recounts in" in res.stdout and "every box due recounted" in res.stdout
+    assert "| final recounts, s | certified | deeper counts | recounts |" in res.stdout
+    assert "0 deeper counts (3000 nodes" in res.stdout and "then 0 recounts" in res.stdout
+    assert "every box due recounted" in res.stdout
     # the gap account: one row per part and the total, whose proven share is the fraction
     gap = [ln for ln in res.stdout.splitlines() if ln.startswith("| Init |")]
     assert "| part | boxes | volume | proven |" in res.stdout and len(gap) == 1
@@ -136,6 +141,10 @@ def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
     assert res.returncode == 0 and [int(r.split("|")[1]) for r in rows] == [1]
     res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--gap", "-1")
     assert res.returncode == 2 and "--gap" in res.stderr
+    res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--final-nodes", "-1")
+    assert res.returncode == 2 and "--final-nodes" in res.stderr
+    res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--final-share", "1")
+    assert res.returncode == 2 and "--final-share" in res.stderr
     res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--until", "3")
     assert res.returncode == 2 and "--until needs --report" in res.stderr
     res = run("scripts/coverage_replay.py", str(out / "controller.npz"), "--report", str(tmp_path))
