@@ -68,12 +68,10 @@ def _recount_row(report: Any) -> str:
     if done is None:
         return f"none (a share of {share:g} kept; the run stopped before its time limit)"
     ended = "every box due recounted" if done["complete"] else "ended by the time limit or a signal"
+    if done.get("target"):
+        ended = "the target reached"
     deeper = done.get("deeper_counts")
-    first = (
-        ""
-        if not deeper
-        else f", the first {deeper} deeper ({done['deeper_seconds']:.1f} s)"
-    )
+    first = "" if not deeper else f", the first {deeper} deeper ({done['deeper_seconds']:.1f} s)"
     return (
         f"{done['counts']} in {done['seconds']:.1f} s{first} ({ended}): certified "
         f"{done['certified_before']:.4f} before, {done['certified_after']:.4f} after"

@@ -317,8 +317,8 @@ class _Run:
         the most volume not proven covered (:meth:`BoxCoverage.count_deeper`, with
         :data:`FINAL_NODES` nodes and slabs down to :data:`FINAL_SHARE`), and chunks of
         :data:`RECOUNT_CHUNK` recounts of the boxes met since their last count
-        (:meth:`BoxCoverage.recount`), each until none is left, all until the time limit or a
-        signal."""
+        (:meth:`BoxCoverage.recount`), each until none is left, all until the target, the time
+        limit or a signal."""
         cfg = self.config
         assert cfg.time_limit is not None
         end = self.start_time + cfg.time_limit
@@ -334,7 +334,11 @@ class _Run:
                 time.perf_counter() - self.start_time,
                 None if self.last_est is None else self.last_est[0],
             )  # fmt: skip
-            return time.perf_counter() < end and not interrupt.requested
+            return (
+                time.perf_counter() < end
+                and not interrupt.requested
+                and boxes.certified_fraction() < cfg.target_coverage
+            )
 
         while more():
             made = boxes.count_deeper(FINAL_CHUNK, FINAL_NODES, FINAL_SHARE)
@@ -356,6 +360,7 @@ class _Run:
             "certified_after": boxes.certified_fraction(),
             "elapsed": t1 - self.start_time,
             "complete": complete,
+            "target": boxes.certified_fraction() >= cfg.target_coverage,
         }
 
     def run(self, checkpoint: Checkpoint | None) -> tuple[CertifiedController, SynthesisReport]:
@@ -387,6 +392,8 @@ class _Run:
                     # the run ends here: demonstrations after the recounts would start from a
                     # coverage that a resumed run's replay could not rebuild
                     stop = "interrupted" if interrupt.requested else "time_limit"
+                    if self.final_recounts is not None and self.final_recounts["target"]:
+                        stop = "target"
                     break
                 size = self.batch if max_demos is None else min(
                     self.batch, max_demos - len(self.records)

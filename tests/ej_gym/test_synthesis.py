@@ -590,6 +590,21 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
     text = synthesis_summary_markdown(planar, report, "witness")
     assert f"| final recounts | {done['counts']} in " in text
     assert f", the first {done['deeper_counts']} deeper (" in text
+    assert done["target"] is False and report.stop_reason == "time_limit"
+    # a target between the fractions before and after: the recounts stop once they reach it
+    assert done["certified_after"] > done["certified_before"]
+    goal = 0.5 * (done["certified_before"] + done["certified_after"])
+    monkeypatch.setattr(loop, "time", _Clock(0.01))
+    cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+    _, reached = synthesize(
+        planar, witness(planar), target_coverage=goal, max_demonstrations=None, time_limit=limit,
+        recount_share=share, coverage=cov, executor="local",
+    )  # fmt: skip
+    hit = reached.final_recounts
+    assert reached.stop_reason == "target" and reached.target_reached
+    assert hit["target"] and not hit["complete"] and hit["certified_after"] >= goal
+    assert hit["counts"] <= done["counts"]
+    assert "(the target reached)" in synthesis_summary_markdown(planar, reached, "witness")
     # stopped by its budget: no recounts; no share: none either
     for settings in ({"max_demonstrations": 3, "recount_share": share}, {"recount_share": 0.0}):
         cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
