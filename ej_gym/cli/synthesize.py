@@ -437,8 +437,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )  # fmt: skip
     _valued(
         syn, "recount_share", share,
-        "with --time-limit: the share of it kept at the end for recounting the deep-counted "
-        "boxes that certified boxes met since their last count (boxes strategy, beyond 12 Init "
+        "with --time-limit: the share of it kept at the end for counting again, deeper, the "
+        "boxes with the most volume not proven covered, then recounting the deep-counted boxes "
+        "that certified boxes met since their last count (boxes strategy, beyond 12 Init "
         "dimensions; 0: none), below 1",
     )  # fmt: skip
     _valued(

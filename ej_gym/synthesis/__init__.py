@@ -90,10 +90,12 @@ minute (its bigger early boxes cost more coverage work per ball), and on paper-5
 (``docs/synthesis/reuse-paths.md`` has the tables).
 
 Final recounts. With ``recount_share`` (and a ``time_limit``) no round starts once
-``(1 - recount_share) x time_limit`` has passed: the deep-counted boxes of the box coverage that
+``(1 - recount_share) x time_limit`` has passed: the boxes of the box coverage with the most
+volume not proven covered are counted again with more nodes and thinner slabs
+(:meth:`ej_gym.box_coverage.BoxCoverage.count_deeper`), then the deep-counted boxes that
 certified boxes met since their last count are recounted, the most promising first
-(:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the time limit, a signal, or none is
-left, and the run ends. Late in a run at 20 links much of what
+(:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the target, the time limit, a signal,
+or none is left, and the run ends. Late in a run at 20 links much of what
 the balls cover but the coverage has not proven sits in such boxes, and a recount proves it at a
 fraction of a demonstration's cost. Each recount is a proven lower bound like any deep count;
 the report records them (``SynthesisReport.final_recounts``). They are not part of the records,

@@ -121,11 +121,14 @@ class SynthesisConfig:
             deterministic and resumable. A bool; other demonstrators ignore it.
         recount_share: with ``time_limit`` and a box coverage with deep counts: the share of
             the time limit kept for recounting at the end, in ``[0, 1)``. Once
-            ``(1 - recount_share) x time_limit`` has passed, no round starts: the deep-counted
-            boxes that certified boxes met since their last count are recounted,
-            the most promising first (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until
-            the time limit, a signal (the run then stops as interrupted), or none is left; then
-            the run ends (``SynthesisReport.final_recounts``; demonstrations after them would
+            ``(1 - recount_share) x time_limit`` has passed, no round starts: the boxes with the
+            most volume not proven covered are counted again deeper
+            (:meth:`ej_gym.box_coverage.BoxCoverage.count_deeper`, :data:`FINAL_NODES` nodes,
+            slabs down to :data:`FINAL_SHARE`), then the deep-counted boxes that certified boxes
+            met since their last count are recounted, the most promising first
+            (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the target (the run then
+            stops as having reached it), the time limit, a signal (the run then stops as
+            interrupted), or none is left; then the run ends (``SynthesisReport.final_recounts``; demonstrations after them would
             start from a coverage that the replay of a resumed run cannot rebuild). 0: none.
             A run stopped by its target or another budget before then makes no final recounts,
             and a coverage without deep counts (up to 12 Init dimensions by default) keeps no
