@@ -1387,15 +1387,10 @@ class BoxCoverage(Coverage):
         number, the certified fraction bounds the sum rigorously), whether it is deep-counted
         (M,) and whether it holds a credit (M,)."""
         rows = self._largest(k, False)
-        credited = self._kvol[:, rows] > 0.0
+        credited: np.ndarray = np.any(self._kvol[:, rows] > 0.0, axis=0)
         credits = np.maximum(self._kvol[:, rows].sum(axis=0) - self._kover[rows], 0.0)
-        proven = credits + self._udeep[rows]
-        return (
-            self._uvol[rows].copy(),
-            proven,
-            self._ufrozen[rows].copy(),
-            credited.any(axis=0),
-        )
+        proven: np.ndarray = credits + self._udeep[rows]
+        return self._uvol[rows].copy(), proven, self._ufrozen[rows].copy(), credited
 
     def subtracted_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """Lows and highs (n, D) of every certified box subtracted so far, in order: each lies

@@ -128,8 +128,9 @@ class SynthesisConfig:
             met since their last count are recounted, the most promising first
             (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the target (the run then
             stops as having reached it), the time limit, a signal (the run then stops as
-            interrupted), or none is left; then the run ends (``SynthesisReport.final_recounts``; demonstrations after them would
-            start from a coverage that the replay of a resumed run cannot rebuild). 0: none.
+            interrupted), or none is left; then the run ends
+            (``SynthesisReport.final_recounts``; demonstrations after them would start from a
+            coverage that the replay of a resumed run cannot rebuild). 0: none.
             A run stopped by its target or another budget before then makes no final recounts,
             and a coverage without deep counts (up to 12 Init dimensions by default) keeps no
             share.
