@@ -1827,9 +1827,23 @@ def test_count_deeper_proves_more_soundly_largest_unproven_first(presets):
         pts = lo + (hi - lo) * gen.random((400, cov.dims))
         share = c / v
         assert cov.contains(pts).mean() >= share - 4 * np.sqrt(max(share * (1 - share), 1e-3) / 400)
-    # a new certified box meeting a counted box makes it due again
-    cov.subtract(klo[0], klo[0] + 0.5 * (khi[0] - klo[0]))
-    assert cov.count_deeper(64, 4000, 0.0) >= 1
+    # once all are counted at a depth, a new certified box meeting one makes it due again
+    while cov.count_deeper(64, 4000, 0.0):
+        pass
+    assert cov.count_deeper(64, 4000, 0.0) == 0
+    klo, khi, counts, ids = cov.deep_counts()
+    vols = np.prod((khi - klo)[:, act] / (cov.high - cov.low)[act], axis=1)
+    j = int(np.argmax(vols - counts))
+    cov.subtract(klo[j], klo[j] + 0.5 * (khi[j] - klo[j]))
+    again: list[int] = []
+
+    def count_again(row, depth=None):
+        again.append(int(cov._uid[row]))
+        return inner(row, depth)
+
+    cov._deep_count = count_again
+    assert cov.count_deeper(64, 4000, 0.0) == len(again) >= 1 and int(ids[j]) in again
+    cov._deep_count = inner
     assert Coverage(presets[5], deep_boxes=0).count_deeper(10, 100) == 0
     for bad in ((-1, 10, 0.0), (1.5, 10, 0.0), (True, 10, 0.0), (1, 0, 0.0), (1, 10, 1.0),
                 (1, 10, -0.1), (1, 10, True)):  # fmt: skip
