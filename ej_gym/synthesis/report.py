@@ -202,12 +202,13 @@ class SynthesisReport:
         final_recounts: with ``recount_share``, the recounts made after the demonstrations
             ``{"counts", "seconds", "deeper_counts", "deeper_seconds", "certified_before",
             "certified_after", "elapsed", "complete", "target"}``: the counts made, their wall
-            time (s), how many of them were the deeper counts made first and their wall time
-            (s), the certified fraction before and after them, the wall time since the run
-            started once they ended (s), whether every box due was recounted (False: the
-            target, the time limit or a signal ended them) and whether they reached the
-            target; None when none were made. Reports written before the deeper counts have no
-            ``deeper_*`` or ``target`` keys.
+            time (s), how many of them were the deeper counts made first and the wall time
+            until these ended (s, the counts the last round deferred included), the certified
+            fraction before and after them, the wall time since the run started once they
+            ended (s), whether every box due was recounted (False: the target, the time limit
+            or a signal ended them) and whether they reached the target; None when none were
+            made. Reports written before the deeper counts have no ``deeper_*`` or ``target``
+            keys.
     """
 
     settings: dict[str, Any]
