@@ -1399,8 +1399,8 @@ def test_deep_work_budget_stops_the_counts_at_the_count_that_spends_it(planar):
     def logged(cov, name):
         inner = cov._deep_count
 
-        def count(row):
-            out = inner(row)
+        def count(row, depth=None):
+            out = inner(row, depth)
             log.setdefault(name, []).append((int(cov._uid[row]), out[4]))
             return out
 
@@ -1458,9 +1458,9 @@ def test_deep_counts_made_by_several_threads_equal_those_made_by_one(planar):
             names: set[str] = set()
             inner = cov._deep_count
 
-            def count(row, inner=inner, names=names):
+            def count(row, depth=None, inner=inner, names=names):
                 names.add(threading.current_thread().name)
-                return inner(row)
+                return inner(row, depth)
 
             cov._deep_count = count
             cov._deepen(12, budget)
@@ -1499,9 +1499,9 @@ def test_recount_counts_the_boxes_met_since_their_count_most_promising_first(pla
     order: list[int] = []
     inner = cov._deep_count
 
-    def count(row):
+    def count(row, depth=None):
         order.append(int(cov._uid[row]))
-        return inner(row)
+        return inner(row, depth)
 
     cov.deep_threads = 1
     cov._deep_count = count

@@ -146,10 +146,10 @@ def test_shipped_waypoint_file_replays_to_a_valid_certificate():
 
 
 def assert_same_json(got, want, where="$"):
-    """The same JSON document: the same keys, lists and strings, and the same numbers to 1e-4
+    """The same JSON document: the same keys, lists and strings, and the same numbers to 1e-3
     relative (the certificate summary's per-link radii come from an optimisation whose result
-    moves by about 1e-5 between CPUs), except the design's fingerprint: a hash of the design's
-    computed floats, whose last bits differ between CPUs."""
+    moves by up to about 1e-4 between CPUs), except the design's fingerprint: a hash of the
+    design's computed floats, whose last bits differ between CPUs."""
     assert type(got) is type(want) or (
         isinstance(got, int | float) and isinstance(want, int | float)
     ), where
@@ -163,7 +163,7 @@ def assert_same_json(got, want, where="$"):
         for i, (a, b) in enumerate(zip(got, want, strict=True)):
             assert_same_json(a, b, f"{where}[{i}]")
     elif isinstance(want, float):
-        assert got == pytest.approx(want, rel=1e-4, abs=1e-12), where
+        assert got == pytest.approx(want, rel=1e-3, abs=1e-12), where
     else:
         assert got == want, where
 
@@ -171,7 +171,7 @@ def assert_same_json(got, want, where="$"):
 @pytest.mark.slow
 def test_teach_witness_example_writes_the_shipped_file(tmp_path):
     """The shipped file is what the example (the teach tool's own writer) produces, numbers to
-    1e-4 relative; if the scenario's fingerprint changes, regenerate it with
+    1e-3 relative; if the scenario's fingerprint changes, regenerate it with
     ``python examples/teach_witness.py --ship``."""
     example("teach_witness.py", "--out", str(tmp_path))
     assert_same_json(json.loads((tmp_path / "waypoints.json").read_text()),
