@@ -1323,7 +1323,7 @@ class BoxCoverage(Coverage):
         For the end of a run: a count of :attr:`deep_nodes` nodes with slabs down to ``1e-4``
         of the box proves only part of what the certified boxes cover in a box at 20 links
         (many thin slabs are left uncounted), and a count of ten times the nodes with slabs
-        down to ``1e-6`` proves most of the rest at about seven times the cost. The order and
+        down to ``1e-6`` proves most of the rest, at several times the cost. The order and
         the depth are policy; every count is the proven lower bound of
         :func:`~ej_gym.box_union.covered_lower_bound`.
 
