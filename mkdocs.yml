@@ -77,19 +77,19 @@ nav:
   - API reference:
       - Overview: api/index.md
       - ej_gym: api/ej_gym.md
-      - ej_gym.certify: api/certify.md
-      - ej_gym.box_certificate: api/box_certificate.md
-      - ej_gym.coverage: api/coverage.md
-      - ej_gym.box_coverage: api/box_coverage.md
+      - ej_gym.certificates.rollout: api/certify.md
+      - ej_gym.certificates.box: api/box_certificate.md
+      - ej_gym.coverage.base: api/coverage.md
+      - ej_gym.coverage.boxes: api/box_coverage.md
       - ej_gym.synthesis: api/synthesis.md
-      - ej_gym.refine: api/refine.md
-      - ej_gym.demonstrators: api/demonstrators.md
-      - ej_gym.controller: api/controller.md
-      - ej_gym.scenario: api/scenario.md
-      - ej_gym.task: api/task.md
-      - ej_gym.linear: api/linear.md
-      - ej_gym.dynamics: api/dynamics.md
-      - ej_gym.simulate: api/simulate.md
+      - ej_gym.synthesis.refine: api/refine.md
+      - ej_gym.demonstrators.registry: api/demonstrators.md
+      - ej_gym.certificates.controller: api/controller.md
+      - ej_gym.task.scenario: api/scenario.md
+      - ej_gym.task.arrays: api/task.md
+      - ej_gym.model.linear: api/linear.md
+      - ej_gym.model.dynamics: api/dynamics.md
+      - ej_gym.model.simulate: api/simulate.md
       - ej_gym.envs: api/envs.md
       - ej_gym.wrappers: api/wrappers.md
       - planners: api/planners.md

@@ -1,15 +1,17 @@
 """ej-gym: provably correct motion control of elastic-joint robot arms.
 
-The model (:mod:`ej_gym.params`, :mod:`ej_gym.dynamics`), its exact feedback linearization and
-the linear design of the control autobisimulation function (:mod:`ej_gym.linear`), simulation
-(:mod:`ej_gym.simulate`) and the exact workspace geometry (:mod:`ej_gym.geometry`).
+The model (:mod:`ej_gym.model.params`, :mod:`ej_gym.model.dynamics`), its exact feedback
+linearization and the linear design of the control autobisimulation function
+(:mod:`ej_gym.model.linear`), simulation (:mod:`ej_gym.model.simulate`) and the exact workspace
+geometry (:mod:`ej_gym.task.geometry`).
 """
 
-from ej_gym.dynamics import ElasticArm, joint_positions
 from ej_gym.envs import ElasticArmEnv, ElasticArmVectorEnv, RewardWeights
-from ej_gym.linear import LinearDesign
-from ej_gym.params import ARM_PRESETS, ArmParameters, arm_preset, uniform_arm
-from ej_gym.scenario import (
+from ej_gym.model.dynamics import ElasticArm, joint_positions
+from ej_gym.model.linear import LinearDesign
+from ej_gym.model.params import ARM_PRESETS, ArmParameters, arm_preset, uniform_arm
+from ej_gym.model.simulate import ExactClosedLoop, PlantClosedLoop, simulate_reference
+from ej_gym.task.scenario import (
     SCENARIO_PRESETS,
     DesignSpec,
     InitSet,
@@ -19,7 +21,6 @@ from ej_gym.scenario import (
     ScenarioWarning,
     load_scenario,
 )
-from ej_gym.simulate import ExactClosedLoop, PlantClosedLoop, simulate_reference
 
 __version__ = "0.1.0"
 

@@ -19,10 +19,10 @@ import gymnasium as gym
 import numpy as np
 
 import ej_gym
-from ej_gym.certify import certify_rollout
-from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage
-from ej_gym.demonstrations import witness_demonstration
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.certificates.rollout import certify_rollout
+from ej_gym.coverage.base import Coverage
+from ej_gym.demonstrators.waypoints import witness_demonstration
 from ej_gym.synthesis import sample_covered_states
 
 

@@ -1,9 +1,9 @@
 """Replay a saved certified controller in the env, with rendering, and write the frames as PNG.
 
-A :class:`~ej_gym.controller.CertifiedController` covers an initial state with one of its balls
-and replays that ball's certified signal open loop. This script loads one (``controller.npz`` as
-``ej-gym synthesize`` or ``ej-gym teach`` writes it; without ``--controller`` it certifies the
-witness demonstration first), replays it from a covered initial state in
+A :class:`~ej_gym.certificates.controller.CertifiedController` covers an initial state with one of
+its balls and replays that ball's certified signal open loop. This script loads one
+(``controller.npz`` as ``ej-gym synthesize`` or ``ej-gym teach`` writes it; without ``--controller``
+it certifies the witness demonstration first), replays it from a covered initial state in
 ``ej_gym/ElasticArm-v0`` with ``render_mode="rgb_array"``, and writes the last frame and a strip
 of frames through the episode::
 
@@ -23,9 +23,9 @@ import gymnasium as gym
 import numpy as np
 
 import ej_gym
-from ej_gym.certify import certify_rollout
-from ej_gym.controller import CertifiedController
-from ej_gym.demonstrations import witness_demonstration
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.certificates.rollout import certify_rollout
+from ej_gym.demonstrators.waypoints import witness_demonstration
 from ej_gym.synthesis import sample_covered_states
 
 

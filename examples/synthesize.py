@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 import ej_gym
-from ej_gym.demonstrations import PRESET_ARCS, arc_config
-from ej_gym.demonstrator import WaypointDemonstrator
+from ej_gym.demonstrators.protocol import WaypointDemonstrator
+from ej_gym.demonstrators.waypoints import PRESET_ARCS, arc_config
 from ej_gym.synthesis import SynthesisConfig, synthesize
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import ej_gym
-from ej_gym.demonstrations import PRESET_ARCS, arc_config
+from ej_gym.demonstrators.waypoints import PRESET_ARCS, arc_config
 from ej_gym.teach import TeachSession
 
 

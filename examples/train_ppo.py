@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 import ej_gym
-from ej_gym.certify import certify_rollout
+from ej_gym.certificates.rollout import certify_rollout
 
 
 def main(argv: list[str] | None = None) -> int:

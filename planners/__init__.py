@@ -11,9 +11,10 @@ This package depends on :mod:`ej_gym`, never the other way round.
 - :mod:`planners.commands`: the ``ej-gym compare`` and ``ej-gym train`` subcommands, found by
   ``ej_gym`` through the ``ej_gym.commands`` entry points.
 
-The demonstrators implement :class:`ej_gym.demonstrator.Demonstrator` and are registered by name (as
-``"module:attr"`` strings) in :mod:`ej_gym.demonstrators`, so every command accepts them. The
-names are resolved lazily, so ``import planners`` imports neither OMPL nor the compiled kernels.
+The demonstrators implement :class:`ej_gym.demonstrators.protocol.Demonstrator` and are registered
+by name (as ``"module:attr"`` strings) in :mod:`ej_gym.demonstrators.registry`, so every command
+accepts them. The names are resolved lazily, so ``import planners`` imports neither OMPL nor the
+compiled kernels.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Compiled (numba) geometry kernels of the OMPL demonstrators: forward kinematics
-(:func:`ej_gym.task.forward_kinematics`) plus the exact collision test of
-:func:`ej_gym.geometry.config_collides`, for one configuration, a straight joint-space segment, or
-a batch; and the proof that a hold settles in the goal.
+(:func:`ej_gym.task.arrays.forward_kinematics`) plus the exact collision test of
+:func:`ej_gym.task.geometry.config_collides`, for one configuration, a straight joint-space segment,
+or a batch; and the proof that a hold settles in the goal.
 
 Resolution of the segment checks. A joint change ``dq`` moves every point of the arm by at most
 ``sum_j R_j |dq_j|``, ``R_j`` the sum of the link lengths from joint ``j`` to the tip (the partial
@@ -19,8 +19,8 @@ import math
 import numba
 import numpy as np
 
-from ej_gym.geometry import config_collides, config_link_distances
-from ej_gym.task import GOAL_BOX, forward_kinematics, goal_margin, lever_weights
+from ej_gym.task.arrays import GOAL_BOX, forward_kinematics, goal_margin, lever_weights
+from ej_gym.task.geometry import config_collides, config_link_distances
 
 __all__ = [
     "batch_collides",

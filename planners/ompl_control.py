@@ -5,7 +5,8 @@ order scaled so that its bound in ``derivative_bounds`` maps to ``derivative_wei
 the planner's metric towards the joint angles), plus optionally the elapsed time. A sampled control
 is held for a whole number of control periods (``control_duration``); the propagation is the exact
 discretisation ``xi_{k+1} = Phi xi_k + Gamma v_k`` of the closed loop
-(:class:`~ej_gym.simulate.ExactClosedLoop`: the true nonlinear arm mapped through ``xi(x)``), with
+(:class:`~ej_gym.model.simulate.ExactClosedLoop`: the true nonlinear arm mapped through ``xi(x)``),
+with
 ``v_k`` constant over period k. Two control parameterisations (``control``):
 
 - ``"v"``: the control is ``v`` itself, in the box ``[-action_scale, action_scale]``. Uniform
@@ -47,9 +48,9 @@ from typing import Any, cast
 
 import numpy as np
 
-from ej_gym.demonstrator import Demonstration
-from ej_gym.scenario import JointBoxGoal, Scenario
-from ej_gym.simulate import ExactClosedLoop, block_to_flat, closed_loop
+from ej_gym.demonstrators.protocol import Demonstration
+from ej_gym.model.simulate import ExactClosedLoop, block_to_flat, closed_loop
+from ej_gym.task.scenario import JointBoxGoal, Scenario
 from planners import kernels as _kn
 from planners.ompl_geometric import DemonstrationFailure, check_nominal, sample_goal_configurations
 

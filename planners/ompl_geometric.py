@@ -14,7 +14,7 @@ Planning problem:
   Angles are relative, so shifting one joint by ``2 pi`` leaves the arm's shape unchanged; the
   bounds therefore cover every shape while keeping paths from winding.
 - Validity: the link capsules with every half-width increased by ``inflation`` (m) must be
-  collision-free (exact segment-to-obstacle distance, :func:`ej_gym.geometry.config_collides`),
+  collision-free (exact segment-to-obstacle distance, :func:`ej_gym.task.geometry.config_collides`),
   so the path keeps clearance. One compiled numba function does FK and the test; the Python
   callable OMPL calls copies the state into a buffer and calls it. Measured per call (from
   Python): 0.15 / 0.29 us in the kernel, 0.9 / 1.2 us with the callable (planar-2r / paper-5r);
@@ -34,8 +34,8 @@ Planning problem:
   that are collision-free with the inflated widths and at least ``goal_depth`` of the way from
   the boundary to the centre (goal margin ``>= goal_depth *`` the centre's); the
   ``goal_samples`` nearest to the start are used (one for PRM-type planners, see
-  ``_ONE_GOAL_PLANNERS``). A :class:`~ej_gym.scenario.JointBoxGoal` is sampled in the box shrunk
-  about its centre by ``1 - goal_depth``.
+  ``_ONE_GOAL_PLANNERS``). A :class:`~ej_gym.task.scenario.JointBoxGoal` is sampled in the box
+  shrunk about its centre by ``1 - goal_depth``.
 - Planner: any geometric planner of ``ompl.geometric`` by name, constructed with the
   SpaceInformation; it stops at the first exact solution or after ``time_limit`` s. OMPL's RNG is
   seeded from ``rng`` before every call, so a planner that finishes early gives the same path for
@@ -56,14 +56,14 @@ After planning:
   segments, so it is checked (links inflated by ``inflation / 2``, sampled at displacement steps
   of ``inflation / 2``); where it fails the waypoints are densified with segment midpoints
   (``spline_refinements`` times), and in the end the timing falls back to rest-to-rest
-  smootherstep segments (:mod:`ej_gym.reference`), whose path is exactly the polyline but which
-  stop at every waypoint (slower: median 1.17 times as long on paper-5r, 1.43 on planar-2r,
+  smootherstep segments (:mod:`ej_gym.model.reference`), whose path is exactly the polyline but
+  which stop at every waypoint (slower: median 1.17 times as long on paper-5r, 1.43 on planar-2r,
   20 random Init states each).
 - Signal: ``v = q_des'''' - K xi_des`` at the middle of each control period, holding the goal
   configuration after the motion, ``max_steps`` rows; a motion longer than ``t_max`` fails, and
   ``|v| > action_scale`` retries with the timing slowed by 1.3 (``max_slowdowns`` times).
 - Check (:func:`check_nominal`): the nominal from ``xi(x0)`` under ``v``
-  (:class:`~ej_gym.simulate.ExactClosedLoop`, ``check_substeps`` sub-samples per period) must
+  (:class:`~ej_gym.model.simulate.ExactClosedLoop`, ``check_substeps`` sub-samples per period) must
   keep positive clearance with the real half-widths and end in Goal, and (``certify``) its
   certificate must have ``delta > 0``; a failed check is retried with a slower timing.
 """
@@ -78,10 +78,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ej_gym.demonstrator import Demonstration
-from ej_gym.inverse_kinematics import damped_least_squares_ik
-from ej_gym.scenario import JointBoxGoal, Scenario
-from ej_gym.task import lever_weights
+from ej_gym.demonstrators.protocol import Demonstration
+from ej_gym.model.inverse_kinematics import damped_least_squares_ik
+from ej_gym.task.arrays import lever_weights
+from ej_gym.task.scenario import JointBoxGoal, Scenario
 from planners import kernels as _kn
 from planners.smoothing import (
     fit_rest_spline,
@@ -93,7 +93,7 @@ from planners.smoothing import (
 )
 
 if TYPE_CHECKING:
-    from ej_gym.simulate import ExactClosedLoop
+    from ej_gym.model.simulate import ExactClosedLoop
 
 __all__ = [
     "DEFAULT_INFLATIONS",
@@ -216,7 +216,7 @@ def _ik_configurations(
     scenario: Scenario, target: np.ndarray, q: np.ndarray, iterations: int = 30
 ) -> np.ndarray:
     """Damped Gauss-Newton pulling the end-effector of each row of ``q`` (B, N) to ``target``
-    ((2,) or one per row, (B, 2)): :func:`ej_gym.inverse_kinematics.damped_least_squares_ik`
+    ((2,) or one per row, (B, 2)): :func:`ej_gym.model.inverse_kinematics.damped_least_squares_ik`
     with ``lambda^2 = 1e-3 (sum of link lengths)^2`` and steps of at most 0.5 rad per joint."""
     lengths = scenario.arm.link_lengths
     damping = math.sqrt(1e-3) * float(lengths.sum())
@@ -244,7 +244,7 @@ def sample_goal_configurations(
     times the centre's margin of the goal's centre (a polygon's vertex mean), each joint shifted
     by multiples of ``2 pi`` into ``bounds``; kept when the goal margin is at least ``depth``
     times the centre's and the links of ``half_widths`` are collision-free.
-    A :class:`~ej_gym.scenario.JointBoxGoal`: its centre and uniform samples of the box shrunk
+    A :class:`~ej_gym.task.scenario.JointBoxGoal`: its centre and uniform samples of the box shrunk
     about the centre by ``1 - depth``.
     """
     sc = scenario
@@ -323,8 +323,8 @@ class OMPLDemonstrator:
             whole time limit (not reproducible); by default every planner stops at its first
             exact solution (a path-length objective with an infinite cost threshold).
         certify: also require a certificate with ``delta > 0``
-            (:func:`ej_gym.certify.certify_rollout`, ``certify_samples`` geometry samples per
-            period); its radius is ``stats["delta"]``. A valid nominal that only a finer
+            (:func:`ej_gym.certificates.rollout.certify_rollout`, ``certify_samples`` geometry
+            samples per period); its radius is ``stats["delta"]``. A valid nominal that only a finer
             certificate resolves (fast motion near an obstacle) is retried slower.
 
     Attributes:
@@ -760,7 +760,7 @@ class OMPLDemonstrator:
         return t[hit]
 
     def _check(self, x0: np.ndarray, v: np.ndarray, stats: dict[str, Any]) -> Demonstration:
-        from ej_gym.simulate import closed_loop
+        from ej_gym.model.simulate import closed_loop
 
         if self._loop is None:
             sc = self.scenario
@@ -780,10 +780,10 @@ def check_nominal(
     certify_samples: int = 8,
 ) -> Demonstration:
     """Simulate the nominal from ``xi(x0)`` under ``v`` exactly (``loop``: an
-    :class:`~ej_gym.simulate.ExactClosedLoop` with sub-samples) and check it: positive clearance
-    with the real half-widths at every sub-sample, in Goal at the end, and (``certify``) a
-    valid certificate (:func:`ej_gym.certify.certify_rollout` with ``certify_samples`` per
-    period: ``delta > 0`` or a box; ``stats["delta"]``). The Demonstration, or
+    :class:`~ej_gym.model.simulate.ExactClosedLoop` with sub-samples) and check it: positive
+    clearance with the real half-widths at every sub-sample, in Goal at the end, and (``certify``) a
+    valid certificate (:func:`ej_gym.certificates.rollout.certify_rollout` with ``certify_samples``
+    per period: ``delta > 0`` or a box; ``stats["delta"]``). The Demonstration, or
     :class:`DemonstrationFailure`."""
     sc = scenario
     n = sc.n_links
@@ -803,7 +803,7 @@ def check_nominal(
         raise DemonstrationFailure(f"nominal ends outside Goal (goal margin {margin:.4g})")
     trajectory = xi[:: loop.substeps]
     if certify:
-        from ej_gym.certify import certify_rollout
+        from ej_gym.certificates.rollout import certify_rollout
 
         # the single ball first (it costs a fraction of the box); the box only when the ball
         # proves nothing: the same nominals pass as with the full certificate

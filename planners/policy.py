@@ -3,8 +3,8 @@
 :class:`PolicyDemonstrator` runs a policy deterministically from an initial state through
 ``ej_gym/ElasticArm-v0`` in the exact mode, records the physical input ``v`` the env applied at
 every control period, and certifies that record as an open-loop signal
-(:func:`ej_gym.certify.certify_rollout`). :func:`load_policy` loads and checks a saved policy;
-:func:`policy_rollouts` is the batched rollout that the demonstrator and the training's
+(:func:`ej_gym.certificates.rollout.certify_rollout`). :func:`load_policy` loads and checks a saved
+policy; :func:`policy_rollouts` is the batched rollout that the demonstrator and the training's
 evaluation (:mod:`planners.training`) share.
 
 Stable-Baselines3 and torch are imported inside the functions that need them (only here and in
@@ -23,8 +23,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ej_gym.demonstrator import Demonstration
-from ej_gym.scenario import Scenario, load_scenario
+from ej_gym.demonstrators.protocol import Demonstration
+from ej_gym.task.scenario import Scenario, load_scenario
 
 __all__ = [
     "ACTION_WRAPPER_ATTRIBUTE",
@@ -353,11 +353,11 @@ class PolicyDemonstrator:
     state in the ball ``psi(x0, x0') <= delta`` reaches the Goal safely under the *same* signal
     ``v(t)``; a policy fed back from another state would produce another signal, about which the
     certificate says nothing. So the record is replayed open loop, and the
-    :class:`~ej_gym.controller.CertifiedController` replays it the same way.
+    :class:`~ej_gym.certificates.controller.CertifiedController` replays it the same way.
 
     The demonstration is checked before it is returned: its certificate
-    (:func:`ej_gym.certify.certify_rollout`, ``certify_samples`` sub-samples per period) must
-    have ``delta > 0`` (``stats["delta"]``); otherwise ``demonstrate`` returns None and
+    (:func:`ej_gym.certificates.rollout.certify_rollout`, ``certify_samples`` sub-samples per
+    period) must have ``delta > 0`` (``stats["delta"]``); otherwise ``demonstrate`` returns None and
     :attr:`last_failure` says why (collision, never in the Goal, grazing).
 
     Picklable: it stores the policy file's path (or, for a model object, its saved bytes) and
@@ -366,7 +366,7 @@ class PolicyDemonstrator:
 
     Args:
         model_or_path: an SB3 model (PPO, SAC or TD3), or the path of one saved with ``save``.
-        scenario: the task (name, TOML path or :class:`~ej_gym.scenario.Scenario`); the
+        scenario: the task (name, TOML path or :class:`~ej_gym.task.scenario.Scenario`); the
             policy's spaces must match its env.
         certify_samples: geometry sub-samples per period of the check's certificate.
         env_kwargs: further ``gym.make`` keywords of the env (reward weights do not change the
@@ -450,9 +450,9 @@ class PolicyDemonstrator:
 
     def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
         """Roll the policy out from ``x0`` and certify the record (``rng`` is unused: the
-        rollout is deterministic). The :class:`~ej_gym.demonstrator.Demonstration`, or None
-        with :attr:`last_failure` set."""
-        from ej_gym.certify import certify_rollout
+        rollout is deterministic). The :class:`~ej_gym.demonstrators.protocol.Demonstration`, or
+        None with :attr:`last_failure` set."""
+        from ej_gym.certificates.rollout import certify_rollout
 
         sc = self.scenario
         x0 = np.asarray(x0, dtype=np.float64)

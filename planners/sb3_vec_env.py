@@ -362,7 +362,7 @@ class SB3VecEnv(VecEnv):
         if self._render_mode is None:
             return None
         if self._renderer is None:
-            from ej_gym.rendering import ArmRenderer
+            from ej_gym.envs.rendering import ArmRenderer
 
             self._renderer = ArmRenderer(
                 self.scenario,

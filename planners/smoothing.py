@@ -8,13 +8,13 @@ derivatives up to order 6 (so in particular C4: ``q''''`` and hence ``v`` are co
 state is ``xi = (q, 0, 0, 0)``, so for the nominal to equal the reference exactly from a rest
 ``x0`` (``xi(x0) = xi_des(0)``) the reference must also start and end with zero jerk: three
 conditions per end, which an interpolating spline of odd degree ``k`` provides for ``k - 1 = 6``.
-Between two waypoints it reduces to the smootherstep of :mod:`ej_gym.reference`. A spline through
-the waypoints does not follow the straight segments between them; :func:`fit_rest_spline` leaves
-that check to the caller (which densifies the waypoints or falls back to rest-to-rest segments,
-whose geometric path is exactly the polyline).
+Between two waypoints it reduces to the smootherstep of :mod:`ej_gym.model.reference`. A spline
+through the waypoints does not follow the straight segments between them; :func:`fit_rest_spline`
+leaves that check to the caller (which densifies the waypoints or falls back to rest-to-rest
+segments, whose geometric path is exactly the polyline).
 
 Timing: the knots start spaced by the per-segment rest-to-rest durations
-(:func:`ej_gym.reference.segment_durations`) and are retimed interval by interval
+(:func:`ej_gym.model.reference.segment_durations`) and are retimed interval by interval
 (:func:`fit_rest_spline`); then the whole spline is stretched uniformly in time (which keeps its
 geometric path) by the smallest factor that brings the exact peak speed and acceleration of every
 joint within the limits (peaks from the roots of the next derivative).
@@ -28,7 +28,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.interpolate import BSpline, PPoly, make_interp_spline
 
-from ej_gym.reference import segment_durations, tracking_signal, waypoint_reference
+from ej_gym.model.reference import segment_durations, tracking_signal, waypoint_reference
 
 __all__ = [
     "RestSpline",
@@ -268,7 +268,7 @@ def rest_to_rest_signal(
     steps: int,
     slowdown: float = 1.0,
 ) -> tuple[np.ndarray, float, Callable[[np.ndarray], np.ndarray]]:
-    """Rest-to-rest smootherstep segments (:mod:`ej_gym.reference`) through the waypoints.
+    """Rest-to-rest smootherstep segments (:mod:`ej_gym.model.reference`) through the waypoints.
 
     Returns:
         ``(v (steps, N), duration s, positions(t) -> (M, N))``.

@@ -27,7 +27,7 @@ The evaluation (:func:`evaluate_certified`) runs the deterministic policy from I
 mode, counts the episodes that reach the Goal without a collision, certifies every successful
 rollout's recorded signal as an open-loop demonstration (the policy continued to ``t_max`` as
 :class:`~planners.policy.PolicyDemonstrator` does) and reports the mean radius and the coverage
-of Init that the valid balls certify (:class:`~ej_gym.coverage.Coverage`: Monte Carlo estimate
+of Init that the valid balls certify (:class:`~ej_gym.coverage.base.Coverage`: Monte Carlo estimate
 and certified lower bound). Logged to CSV always, to TensorBoard when ``tensorboard`` is
 importable, and to ``evaluations.json``.
 
@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.scenario import Scenario, load_scenario
+from ej_gym.task.scenario import Scenario, load_scenario
 from planners.policy import (
     ACTION_WRAPPER_ATTRIBUTE,
     ALGORITHMS,
@@ -95,7 +95,7 @@ class ImitationConfig:
 
     Attributes:
         expert: ``"witness"`` (the scenario's witness path, waypoints of
-            :data:`ej_gym.demonstrations.PRESET_ARCS` after the start: one smooth family of
+            :data:`ej_gym.demonstrators.waypoints.PRESET_ARCS` after the start: one smooth family of
             motions, the easiest to imitate) or an OMPL geometric planner (``"RRTConnect"``, ...;
             random paths, so different motions from neighbouring starts).
         rounds: data-collection rounds (the first with the expert, the others with the policy).
@@ -531,11 +531,11 @@ def evaluate_certified(
 
     Each successful rollout's record, the policy continued to ``t_max`` as
     :class:`~planners.policy.PolicyDemonstrator` does (:func:`~planners.policy.policy_rollouts`),
-    is certified as an open-loop signal (:func:`ej_gym.certify.certify_rollout`); the valid
-    balls are added to a :class:`~ej_gym.coverage.Coverage` of Init.
+    is certified as an open-loop signal (:func:`ej_gym.certificates.rollout.certify_rollout`); the
+    valid balls are added to a :class:`~ej_gym.coverage.base.Coverage` of Init.
     """
-    from ej_gym.certify import certify_rollout
-    from ej_gym.coverage import Coverage
+    from ej_gym.certificates.rollout import certify_rollout
+    from ej_gym.coverage.base import Coverage
 
     t0 = time.perf_counter()
     ro = policy_rollouts(model, scenario, n_episodes=n_episodes, seed=seed, env_kwargs=env_kwargs)
@@ -768,14 +768,14 @@ class _Expert:
     """Expert demonstrations from Init starts: the reference ``xi_des`` and signal ``v_des``."""
 
     def __init__(self, scenario: Scenario, config: ImitationConfig) -> None:
-        from ej_gym.simulate import closed_loop
+        from ej_gym.model.simulate import closed_loop
 
         self.scenario = scenario
         self.config = config
         self.loop = closed_loop(scenario.design, scenario.control_period)
         if config.expert == "witness":
-            from ej_gym.demonstrations import witness_waypoints
-            from ej_gym.demonstrator import WaypointDemonstrator
+            from ej_gym.demonstrators.protocol import WaypointDemonstrator
+            from ej_gym.demonstrators.waypoints import witness_waypoints
 
             self.demonstrator: Any = WaypointDemonstrator(scenario, witness_waypoints(scenario))
         else:

@@ -5,11 +5,12 @@ the same random Init starts, as a markdown table.
 For each start (``planners.compare.specs.init_sample(scenario, seed, i)``, uniform in Init, the
 same for every demonstrator) each demonstrator demonstrates once (its generator
 ``default_rng([seed, i, 1])``) and the demonstration is certified as synthesis certifies it
-(:func:`ej_gym.certify.certify_rollout`, 8 sub-samples per period, the box and the single ball,
+(:func:`ej_gym.certificates.rollout.certify_rollout`, 8 sub-samples per period, the box and the
+single ball,
 no per-link radii: the ``ej-gym synthesize`` defaults). Per certified demonstration:
 
 - **box share**: the volume share of Init inside the ball's certified Init-slice box
-  (:mod:`ej_gym.box_certificate`; bounds as :func:`ej_gym.coverage.box_on_slice` rounds them,
+  (:mod:`ej_gym.certificates.box`; bounds as :func:`ej_gym.coverage.base.box_on_slice` rounds them,
   clipped to Init; a dimension Init fixes counts 1 when the box holds its value, else the share
   is 0);
 - **ball share**: the certified fraction of a coverage holding that ball alone
@@ -53,9 +54,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from ej_gym import demonstrators  # noqa: E402
-from ej_gym.certify import certify_rollout  # noqa: E402
-from ej_gym.coverage import Coverage, box_on_slice  # noqa: E402
-from ej_gym.scenario import load_scenario  # noqa: E402
+from ej_gym.certificates.rollout import certify_rollout  # noqa: E402
+from ej_gym.coverage.base import Coverage, box_on_slice  # noqa: E402
+from ej_gym.task.scenario import load_scenario  # noqa: E402
 from planners.compare.specs import init_sample  # noqa: E402
 
 DEFAULT_DEMONSTRATORS = (

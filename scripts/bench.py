@@ -22,10 +22,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ej_gym.dynamics import ElasticArm
-from ej_gym.linear import LinearDesign
-from ej_gym.params import arm_preset, uniform_arm
-from ej_gym.simulate import ExactClosedLoop, PlantClosedLoop
+from ej_gym.model.dynamics import ElasticArm
+from ej_gym.model.linear import LinearDesign
+from ej_gym.model.params import arm_preset, uniform_arm
+from ej_gym.model.simulate import ExactClosedLoop, PlantClosedLoop
 
 
 def median_time(fn: Callable[[], object], repeat: int, number: int) -> float:
@@ -283,10 +283,10 @@ def certification_table(presets: list[str], repeat: int) -> None:
     """Milliseconds to certify one full-horizon rollout (the witness demonstration): the single
     ball alone, with per-link radii, and with the Init-slice box (the default), and to add its
     ball to a Coverage of Init."""
-    from ej_gym.certify import certify_rollout
-    from ej_gym.coverage import Coverage
-    from ej_gym.demonstrations import witness_demonstration
-    from ej_gym.scenario import load_scenario
+    from ej_gym.certificates.rollout import certify_rollout
+    from ej_gym.coverage.base import Coverage
+    from ej_gym.demonstrators.waypoints import witness_demonstration
+    from ej_gym.task.scenario import load_scenario
 
     print("\nCertification of one rollout (witness demonstration, full horizon)")
     header = (
@@ -329,9 +329,9 @@ def coverage_table(cases: list[tuple[str, int]], repeat: int) -> None:
     """Milliseconds to add one ball to a coverage of Init: the exact box coverage (the default)
     holding many uncovered boxes, against the dyadic partition's add (8 balls already in, the
     anchor of the same run)."""
-    from ej_gym.box_coverage import box_add_benchmark
-    from ej_gym.coverage import coverage_add_benchmark
-    from ej_gym.scenario import load_scenario
+    from ej_gym.coverage.base import coverage_add_benchmark
+    from ej_gym.coverage.boxes import box_add_benchmark
+    from ej_gym.task.scenario import load_scenario
 
     print("\nCoverage: one add (synthetic balls)")
     header = (

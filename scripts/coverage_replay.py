@@ -1,7 +1,7 @@
 """Replay a saved controller's balls into a box coverage with other settings, as a table.
 
 Loads a controller file (``controller.npz`` of ``ej-gym synthesize``), adds its balls in their
-order to a fresh :class:`ej_gym.box_coverage.BoxCoverage` of its scenario built with the
+order to a fresh :class:`ej_gym.coverage.boxes.BoxCoverage` of its scenario built with the
 settings given, and prints one markdown row per checkpoint: the balls added, the certified
 fraction (a proven lower bound), the dust, the deep-counted boxes and counts, the counts' work
 (box tests, a deterministic measure of their cost), and the seconds spent in the adds and in
@@ -25,13 +25,13 @@ seconds of the run (those after a round whose last demonstration came before ``S
 a run with ``recount_share`` would have reached when its demonstrations stopped. ``--recount
 S`` then makes the final recounts of ``recount_share`` for up to ``S`` seconds, as synthesis
 does: deeper counts of the boxes with the most volume not proven covered
-(:meth:`ej_gym.box_coverage.BoxCoverage.count_deeper`, ``--final-nodes`` nodes, slabs down to
+(:meth:`ej_gym.coverage.boxes.BoxCoverage.count_deeper`, ``--final-nodes`` nodes, slabs down to
 ``--final-share``, in chunks of :data:`ej_gym.synthesis.config.FINAL_CHUNK`; ``--final-nodes 0``:
 none), then recounts of the boxes met since their count
-(:meth:`ej_gym.box_coverage.BoxCoverage.recount`, in chunks of
+(:meth:`ej_gym.coverage.boxes.BoxCoverage.recount`, in chunks of
 :data:`ej_gym.synthesis.config.RECOUNT_CHUNK`), a row every chunk.
 ``--gap N`` ends with where the proof falls short of the estimate
-(:func:`ej_gym.coverage_gap.coverage_gap`, ``N`` points in each part of Init, seed
+(:func:`ej_gym.coverage.gap.coverage_gap`, ``N`` points in each part of Init, seed
 ``--gap-seed``).
 """
 
@@ -99,8 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.until is not None and args.report is None:
         parser.error("--until needs --report")
 
-    from ej_gym.box_coverage import BoxCoverage
-    from ej_gym.controller import CertifiedController
+    from ej_gym.certificates.controller import CertifiedController
+    from ej_gym.coverage.boxes import BoxCoverage
 
     try:
         ctrl = CertifiedController.load(args.controller)
@@ -234,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
             f"({done})"
         )
     if args.gap:
-        from ej_gym.coverage_gap import coverage_gap, gap_table
+        from ej_gym.coverage.gap import coverage_gap, gap_table
 
         t0 = time.perf_counter()
         parts = coverage_gap(cov, n=args.gap, rng=args.gap_seed)

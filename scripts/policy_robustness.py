@@ -76,7 +76,7 @@ def run_episodes(env: Any, model: Any, episodes: int, seed: int) -> dict[str, in
 
 def measure(episodes: int, seed: int, policies: tuple[tuple[str, str], ...] = POLICIES) -> list:
     """One row per (policy, simulation): ``[label, simulation, counts]``."""
-    from ej_gym.scenario import load_scenario
+    from ej_gym.task.scenario import load_scenario
     from planners.policy import load_policy, shipped_policy_path
 
     scenario = load_scenario("paper-5r")

@@ -41,8 +41,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from ej_gym.scenario import DesignSpec, load_scenario  # noqa: E402
 from ej_gym.synthesis import STRATEGIES, synthesize  # noqa: E402
+from ej_gym.task.scenario import DesignSpec, load_scenario  # noqa: E402
 
 DESIGNS = {
     "SDP": None,  # the scenario's own (sdp, alpha 0.5, gain bound 10 rad/s)

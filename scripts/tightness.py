@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ej_gym.certify import certify_rollout
-from ej_gym.demonstrations import witness_demonstration
-from ej_gym.falsify import box_tightness, tightness
-from ej_gym.scenario import InitSet, Scenario, load_scenario
+from ej_gym.certificates.falsify import box_tightness, tightness
+from ej_gym.certificates.rollout import certify_rollout
+from ej_gym.demonstrators.waypoints import witness_demonstration
+from ej_gym.task.scenario import InitSet, Scenario, load_scenario
 
 
 def velocity_variant(name: str, speed: float = 0.05) -> Scenario:
@@ -48,7 +48,7 @@ def demonstrations(sc: Scenario, count: int, seed: int, demonstrator: str):
     rng = np.random.default_rng(seed)
     make = None
     if demonstrator != "witness":
-        from ej_gym.demonstrators import make as make_demonstrator
+        from ej_gym.demonstrators.registry import make as make_demonstrator
 
         make = make_demonstrator(demonstrator, sc)
     found, tries = [], 0

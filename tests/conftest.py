@@ -14,7 +14,7 @@ import importlib
 
 import pytest
 
-from ej_gym.scenario import Scenario, load_scenario
+from ej_gym.task.scenario import Scenario, load_scenario
 
 OPTIONAL_MODULES: dict[str, str] = {
     "ompl": "OMPL, the planners extra: pip install -e '.[planners]'",

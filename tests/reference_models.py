@@ -1,6 +1,7 @@
 """Independent references for the link dynamics of the planar elastic-joint arm (tests only).
 
-Two references, both built from :class:`ej_gym.params.ArmParameters` and the physical conventions
+Two references, both built from :class:`ej_gym.model.params.ArmParameters` and the physical
+conventions
 of docs/theory.md#model only (no formula is taken from ``ej_gym``):
 
 1. A rigid-body model in pinocchio (the main reference): a chain of N revolute joints about z,
@@ -29,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.params import ArmParameters
+from ej_gym.model.params import ArmParameters
 
 __all__ = [
     "el_bias_forces",

@@ -1,6 +1,6 @@
 """Griffe extension for the documentation build: Sphinx roles in docstrings read as code.
 
-The docstrings use reStructuredText roles (``:class:`~ej_gym.linear.LinearDesign```,
+The docstrings use reStructuredText roles (``:class:`~ej_gym.model.linear.LinearDesign```,
 ``:meth:`Coverage.add```); mkdocstrings renders docstrings as Markdown, where a role would show
 as literal text. This turns each role into inline code of the name it shows (the last component
 with ``~``), leaving everything else untouched. Loaded by ``mkdocs.yml``, never by ej-gym.

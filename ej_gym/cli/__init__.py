@@ -17,8 +17,8 @@ Subcommands, one module each:
   tables, plots and an OMPL benchmark database) and ``ej-gym train`` (trains an SB3 agent with a
   certified evaluation) come this way from this project's own pyproject.
 
-Every ``--demonstrator`` name is resolved by :mod:`ej_gym.demonstrators`. ``ej_gym`` never imports
-the packages that build on it: their commands and demonstrators are found by entry point and
+Every ``--demonstrator`` name is resolved by :mod:`ej_gym.demonstrators.registry`. ``ej_gym`` never
+imports the packages that build on it: their commands and demonstrators are found by entry point and
 imported only when used.
 """
 
@@ -38,7 +38,7 @@ from ej_gym.cli.common import (
     configure_output,
     make_demonstrator,
 )
-from ej_gym.demonstrations import witness_waypoints
+from ej_gym.demonstrators.waypoints import witness_waypoints
 
 __all__ = [
     "COMMAND_GROUP",

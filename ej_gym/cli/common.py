@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ej_gym import demonstrators
+from ej_gym.demonstrators import registry as demonstrators
 
 __all__ = [
     "DEMONSTRATORS",
@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 DEMONSTRATORS: tuple[str, ...] = demonstrators.usages()
-"""The ``--demonstrator`` forms (:func:`ej_gym.demonstrators.usages` of the built-in
+"""The ``--demonstrator`` forms (:func:`ej_gym.demonstrators.registry.usages` of the built-in
 registrations: ``RRT``, ``kinodynamic``, ``sb3[:PATH]``, ``teach:FILE``, ...)."""
 
 DEFAULT_DEMONSTRATOR = "RRT"
@@ -60,13 +60,13 @@ DEFAULT_DEMONSTRATOR = "RRT"
 
 
 def design_by_name(name: str, n: int, alpha: float) -> Any:
-    """The :class:`ej_gym.linear.LinearDesign` ``"lqr"``, ``"sdp"`` or ``"place"`` for ``n``
+    """The :class:`ej_gym.model.linear.LinearDesign` ``"lqr"``, ``"sdp"`` or ``"place"`` for ``n``
     links with decay rate ``alpha`` (1/s; ``place`` caps it at 1.9).
 
     Raises:
         ValueError: an unknown name.
     """
-    from ej_gym.linear import LinearDesign
+    from ej_gym.model.linear import LinearDesign
 
     if name == "lqr":
         return LinearDesign.lqr(n, alpha=alpha)
@@ -84,7 +84,8 @@ def make_demonstrator(
     certify: bool | None = None,
 ) -> tuple[Any, str]:
     """``(demonstrator, description)`` for a ``--demonstrator`` value, resolved through
-    :mod:`ej_gym.demonstrators` (None: ``RRT`` when its entry point imports, else ``witness``).
+    :mod:`ej_gym.demonstrators.registry` (None: ``RRT`` when its entry point imports, else
+    ``witness``).
 
     Args:
         spec: a registered name as typed (``rrt``, ``sb3:PATH``, ``teach:FILE``), or None.

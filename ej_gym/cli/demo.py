@@ -27,14 +27,14 @@ __all__ = ["add_parser", "run"]
 
 def run(args: argparse.Namespace) -> int:
     """Run ``ej-gym demo``; 0 iff the plant rollout stayed within its limits."""
-    from ej_gym.dynamics import ElasticArm
-    from ej_gym.params import arm_preset
-    from ej_gym.reference import rest_to_rest, tracking_signal
-    from ej_gym.simulate import PlantClosedLoop, closed_loop, simulate_reference
+    from ej_gym.model.dynamics import ElasticArm
+    from ej_gym.model.params import arm_preset
+    from ej_gym.model.reference import rest_to_rest, tracking_signal
+    from ej_gym.model.simulate import PlantClosedLoop, closed_loop, simulate_reference
 
     scenario = None
     if args.scenario:
-        from ej_gym.scenario import load_scenario
+        from ej_gym.task.scenario import load_scenario
 
         scenario = load_scenario(args.scenario)
     if args.arm is not None:
@@ -123,10 +123,10 @@ def run(args: argparse.Namespace) -> int:
 def _certify_witness(args: argparse.Namespace) -> dict[str, Any]:
     """Certify the witness demonstration of a scenario and report it (and optionally a figure);
     the ``witness`` part of the ``--json`` summary."""
-    from ej_gym.certify import certify_rollout
-    from ej_gym.coverage import Coverage
-    from ej_gym.demonstrations import witness_demonstration
-    from ej_gym.scenario import load_scenario
+    from ej_gym.certificates.rollout import certify_rollout
+    from ej_gym.coverage.base import Coverage
+    from ej_gym.demonstrators.waypoints import witness_demonstration
+    from ej_gym.task.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     x0, v = witness_demonstration(sc)

@@ -1,9 +1,9 @@
 """``ej-gym synthesize``: the main job. Covers a scenario's Init with certified balls
 (:func:`ej_gym.synthesis.synthesize`) from a demonstrator's demonstrations (any name of
-:mod:`ej_gym.demonstrators`), with a progress bar, and writes the controller (``controller.npz``),
-``report.json``, ``summary.md`` and figures (``nominal_trajectories.png``, ``coverage.png``,
-``rollout.gif``). With no arguments it runs on the default scenario (``paper-5r``) for a bounded
-time.
+:mod:`ej_gym.demonstrators.registry`), with a progress bar, and writes the controller
+(``controller.npz``), ``report.json``, ``summary.md`` and figures (``nominal_trajectories.png``,
+``coverage.png``, ``rollout.gif``). With no arguments it runs on the default scenario (``paper-5r``)
+for a bounded time.
 
 Long runs never lose work: the controller and report are checkpointed into the output folder as
 the run goes (every 10 s, atomically: written to a temporary file in the same folder, then
@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ej_gym import demonstrators
+from ej_gym.demonstrators import registry as demonstrators
 from ej_gym.cli.common import (
     check_output_dir,
     emit_json,
@@ -118,7 +118,7 @@ def _prepare_output(args: argparse.Namespace, out: Path) -> tuple[Any, Any] | No
     """Check the output folder; the ``(controller, report dict)`` to resume, or None."""
     import json
 
-    from ej_gym.controller import CertifiedController
+    from ej_gym.certificates.controller import CertifiedController
 
     check_output_dir(out)
     present = [p.name for p in out.iterdir() if p.name != ".lock"] if out.exists() else []
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume and args.out and Path(args.out) != Path(args.resume):
         raise ValueError("--resume DIR writes into DIR: give --out only with the same folder")
     if not args.resume and not args.out:
-        from ej_gym.scenario import load_scenario
+        from ej_gym.task.scenario import load_scenario
 
         out = Path("out") / f"synthesize-{load_scenario(args.scenario).name}"
     resume = _prepare_output(args, out)
@@ -181,14 +181,14 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) -> int:
     import json
 
-    from ej_gym.coverage import Coverage
-    from ej_gym.scenario import load_scenario
+    from ej_gym.coverage.base import Coverage
     from ej_gym.synthesis import COVERAGE_METHODS, synthesize
+    from ej_gym.task.scenario import load_scenario
 
     t_start = time.perf_counter()
     sc = load_scenario(args.scenario)
     if args.design != "scenario":
-        from ej_gym.scenario import DesignSpec
+        from ej_gym.task.scenario import DesignSpec
 
         alpha = sc.design_spec.alpha if sc.design_spec.alpha > 0 else 0.5
         sc = sc.replace(design_spec=DesignSpec(method=args.design, alpha=alpha))
@@ -291,7 +291,7 @@ def write_outputs(
     import matplotlib
 
     matplotlib.use("Agg")
-    from ej_gym.certify import certify_rollout
+    from ej_gym.certificates.rollout import certify_rollout
     from ej_gym.plotting.animation import plot_nominal_paths, rollout_gif
     from ej_gym.plotting.coverage_plot import plot_coverage
 

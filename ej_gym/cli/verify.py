@@ -49,7 +49,7 @@ def _check_out(paths: list[str] | None) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     """Run ``ej-gym verify``: 0 iff every ball recertifies and every sample succeeds; 1 when a
     check fails; 2 for a controller that does not load."""
-    from ej_gym.controller import CertifiedController
+    from ej_gym.certificates.controller import CertifiedController
     from ej_gym.synthesis import verify_controller
 
     t_start = time.perf_counter()
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     if args.recertify:
         from tqdm.auto import tqdm
 
-        from ej_gym.coverage import Coverage
+        from ej_gym.coverage.base import Coverage
 
         t0 = time.perf_counter()
         with tqdm(total=len(ctrl), desc="recertify", unit="ball", dynamic_ncols=True,
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     if args.box_samples > 0:
         import numpy as np
 
-        from ej_gym.falsify import box_boundary_check
+        from ej_gym.certificates.falsify import box_boundary_check
 
         box = box_boundary_check(
             ctrl.scenario, ctrl.design, list(ctrl.balls), args.box_samples,

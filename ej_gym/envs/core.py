@@ -1,8 +1,8 @@
 """The batched reach-avoid task behind both environments: state, transition, observation, reward.
 
 :class:`ArmTask` holds B arms of one scenario and advances them together with one compiled call
-per control period (:mod:`ej_gym.envs.task_kernels`, :mod:`ej_gym.arm_kernels`). The single env
-is the B = 1 case, the vector env the general one, so their transitions agree by construction.
+per control period (:mod:`ej_gym.envs.task_kernels`, :mod:`ej_gym.model.arm_kernels`). The single
+env is the B = 1 case, the vector env the general one, so their transitions agree by construction.
 No Gymnasium import here.
 """
 
@@ -15,8 +15,8 @@ import numba
 import numpy as np
 
 from ej_gym.envs import task_kernels as _tk
-from ej_gym.params import ArmParameters
-from ej_gym.scenario import Scenario
+from ej_gym.model.params import ArmParameters
+from ej_gym.task.scenario import Scenario
 
 __all__ = [
     "CERTIFICATE_DELTA_FLOOR",

@@ -15,11 +15,11 @@ from gymnasium import spaces
 from ej_gym.envs import task_kernels as _tk
 from ej_gym.envs.arguments import check_task_arguments, real_array
 from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
-from ej_gym.params import ArmParameters
-from ej_gym.scenario import Scenario, load_scenario
+from ej_gym.model.params import ArmParameters
+from ej_gym.task.scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
-    from ej_gym.rendering import ArmRenderer
+    from ej_gym.envs.rendering import ArmRenderer
 
 __all__ = ["ElasticArmEnv", "resolve_scenario"]
 
@@ -55,8 +55,8 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
 
     The arm (``x = (q, theta, dq, dtheta)``, 4N states) is feedback-linearized into N chains of
     four integrators, ``q'''' = w``, and the linear feedback ``w = K xi + v`` of the scenario's
-    :class:`~ej_gym.linear.LinearDesign` makes the loop stable. The agent's action sets ``v``, held
-    constant over each control period. The end-effector must enter the Goal region before
+    :class:`~ej_gym.model.linear.LinearDesign` makes the loop stable. The agent's action sets ``v``,
+    held constant over each control period. The end-effector must enter the Goal region before
     ``t_max`` without any link touching an obstacle.
 
     ## Action space
@@ -120,7 +120,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Args:
         scenario: preset name, TOML path (``str`` or ``pathlib.Path``) or
-            :class:`~ej_gym.scenario.Scenario`.
+            :class:`~ej_gym.task.scenario.Scenario`.
         n_links: override the number of links (see ``Scenario.with_overrides``).
         obstacles: override the obstacles (``False``: none).
         control_period: override the control period, s.
@@ -144,12 +144,12 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Raises:
         ValueError: an invalid argument, naming it (a scenario's errors are
-            :class:`~ej_gym.scenario.ScenarioError`).
+            :class:`~ej_gym.task.scenario.ScenarioError`).
 
     Attributes:
-        arm: the :class:`~ej_gym.dynamics.ElasticArm`.
-        design: the :class:`~ej_gym.linear.LinearDesign`.
-        scenario: the :class:`~ej_gym.scenario.Scenario`.
+        arm: the :class:`~ej_gym.model.dynamics.ElasticArm`.
+        design: the :class:`~ej_gym.model.linear.LinearDesign`.
+        scenario: the :class:`~ej_gym.task.scenario.Scenario`.
         reward_weights: the :class:`~ej_gym.envs.core.RewardWeights`.
         render_tube: optional certified tube drawn by ``render`` (set by certification code).
 
@@ -296,7 +296,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
             )
             return None
         if self._renderer is None:
-            from ej_gym.rendering import ArmRenderer
+            from ej_gym.envs.rendering import ArmRenderer
 
             self._renderer = ArmRenderer(
                 self.scenario,

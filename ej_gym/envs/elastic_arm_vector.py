@@ -17,8 +17,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from ej_gym.envs.arguments import check_task_arguments, real_array
 from ej_gym.envs.core import ArmTask, RewardWeights, all_finite, observation_bounds
 from ej_gym.envs.elastic_arm import resolve_scenario
-from ej_gym.params import ArmParameters
-from ej_gym.scenario import Scenario
+from ej_gym.model.params import ArmParameters
+from ej_gym.task.scenario import Scenario
 
 __all__ = ["ElasticArmVectorEnv"]
 
@@ -229,7 +229,7 @@ class ElasticArmVectorEnv(VectorEnv):
         if not self._has_reset:
             raise RuntimeError("ElasticArmVectorEnv: call reset() before render()")
         if self._renderer is None:
-            from ej_gym.rendering import ArmRenderer
+            from ej_gym.envs.rendering import ArmRenderer
 
             self._renderer = ArmRenderer(
                 self.scenario, width=self.render_size, height=self.render_size,

@@ -2,11 +2,12 @@
 
 One call advances B arms by one control period in the exact mode (per-link zero-order-hold blocks)
 and evaluates the task at chosen sub-samples: forward kinematics, exact link clearances
-(:func:`ej_gym.geometry.config_link_distances`), the end-effector's goal margin, collision. The
+(:func:`ej_gym.task.geometry.config_link_distances`), the end-effector's goal margin, collision. The
 single and the vector environment both go through these kernels, so their transitions agree by
 construction (and a test checks it).
 
-The goal encoding, forward kinematics, clearances and the goal margin are :mod:`ej_gym.task`'s.
+The goal encoding, forward kinematics, clearances and the goal margin are
+:mod:`ej_gym.task.arrays`'s.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from ej_gym import arm_kernels as _ak
-from ej_gym.task import (
+from ej_gym.model import arm_kernels as _ak
+from ej_gym.task.arrays import (
     GOAL_BOX,
     GOAL_DISK,
     GOAL_POLYGON,
@@ -65,10 +66,10 @@ _JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 @njit(**_JIT)
 def _evaluate_row(q, lengths, half_widths, table, verts, kind, gdata, gverts, joints, clear, b,
                   lower, trig):  # fmt: skip
-    """:func:`ej_gym.task.evaluate_row` that also keeps the absolute angles' cosines and sines: arm
-    ``b`` at link angles ``q`` (N,), writing ``joints[b]`` and ``clear[b]`` in place; returns
-    (collision, min clearance, margin). ``lower``: scratch (K,). ``trig``: (13, N) scratch, whose
-    rows ``_T_ECP`` and ``_T_ESP`` get the cosines and sines of the absolute angles
+    """:func:`ej_gym.task.arrays.evaluate_row` that also keeps the absolute angles' cosines and
+    sines: arm ``b`` at link angles ``q`` (N,), writing ``joints[b]`` and ``clear[b]`` in place;
+    returns (collision, min clearance, margin). ``lower``: scratch (K,). ``trig``: (13, N) scratch,
+    whose rows ``_T_ECP`` and ``_T_ESP`` get the cosines and sines of the absolute angles
     (:func:`torque_terms` reuses them)."""
     n = q.shape[0]
     phi = 0.0
@@ -167,7 +168,7 @@ def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T,
     The torque of ``arm_kernels._torque_core`` at ``x = state_from_xi(xi)``, in one pass over the
     link pairs. In absolute angles ``phi = S q`` with ``w_k = S q^(k)`` (k = 1, 2, 3) and
     ``Mphi = D * cos(Delta) + diag(d)``, ``M = S^T Mphi S`` (module docstring of
-    :mod:`ej_gym.arm_kernels`)::
+    :mod:`ej_gym.model.arm_kernels`)::
 
         h0 = (D * sin Delta) w1^2 + grav G cos(phi)             (eta = C q' + g = S^T h0)
         h1 = d/dt h0 + Mphi' w2                                  (arm_kernels._pass1)

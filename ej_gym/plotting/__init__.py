@@ -1,7 +1,7 @@
 """Figures (matplotlib, imported inside the functions only: importing this package is cheap).
 
 - :func:`ej_gym.plotting.coverage_plot.plot_coverage`: a 2D slice of Init with the balls and the
-  certified cells of a :class:`~ej_gym.coverage.Coverage`.
+  certified cells of a :class:`~ej_gym.coverage.base.Coverage`.
 """
 
 from __future__ import annotations

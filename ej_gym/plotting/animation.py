@@ -1,10 +1,11 @@
 """Animations and path overviews of certified rollouts.
 
-- :func:`rollout_frames`: rgb frames (:class:`~ej_gym.rendering.ArmRenderer`, off-screen pygame)
+- :func:`rollout_frames`: rgb frames (:class:`~ej_gym.envs.rendering.ArmRenderer`, off-screen
+pygame)
   of a certificate's nominal rollout up to its arrival in the Goal over the obstacles and the
   Goal, each with the end-effector's trail, the certified workspace tube at that time (the proven
   bound on how far any rollout from the ball can be from the nominal,
-  :meth:`~ej_gym.certify.Certificate.tube`) and the certificate's numbers
+  :meth:`~ej_gym.certificates.rollout.Certificate.tube`) and the certificate's numbers
   (:func:`certificate_lines`: delta, the box half-widths, what binds).
 - :func:`save_gif`: frames to an animated GIF with Pillow (installed with matplotlib).
 - :func:`rollout_gif`: both.
@@ -23,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.certify import Certificate, CertifiedBall, nominal_trajectory
-from ej_gym.scenario import Scenario
+from ej_gym.certificates.rollout import Certificate, CertifiedBall, nominal_trajectory
+from ej_gym.task.scenario import Scenario
 
 __all__ = ["certificate_lines", "plot_nominal_paths", "rollout_frames", "rollout_gif", "save_gif"]
 
@@ -84,7 +85,7 @@ def rollout_frames(
     Raises:
         ValueError: ``n_frames < 2`` or ``size < 16``.
     """
-    from ej_gym.rendering import ArmRenderer
+    from ej_gym.envs.rendering import ArmRenderer
 
     if int(n_frames) < 2:
         raise ValueError(f"rollout_frames: n_frames must be >= 2, got {n_frames}")

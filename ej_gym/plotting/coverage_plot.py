@@ -22,11 +22,11 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from ej_gym.coverage import Coverage
+from ej_gym.coverage.base import Coverage
 
 if TYPE_CHECKING:
-    from ej_gym.box_coverage import BoxCoverage
-    from ej_gym.coverage import DyadicCoverage
+    from ej_gym.coverage.base import DyadicCoverage
+    from ej_gym.coverage.boxes import BoxCoverage
 
 __all__ = ["plot_coverage"]
 
@@ -91,15 +91,15 @@ def plot_coverage(
     the box coverage, or the certified cells of the dyadic partition (shaded; each lies inside one
     ball, so its slice does too; at most 20 000 of each; the pieces the coverage recorded, see
     ``max_pieces``); the union of the balls' certified sets on the slice (each ball's single
-    ball, per-link set and box, :meth:`~ej_gym.certify.CertifiedBall.margin_xi` evaluated on the
-    plane by :func:`~ej_gym.plotting.plane_margin.margin_on_plane`, on a grid: one outline however
-    many balls there are) and the ball centres. The text box, outside the axes
+    ball, per-link set and box, :meth:`~ej_gym.certificates.rollout.CertifiedBall.margin_xi`
+    evaluated on the plane by :func:`~ej_gym.plotting.plane_margin.margin_on_plane`, on a grid: one
+    outline however many balls there are) and the ball centres. The text box, outside the axes
     under the legend, states the certified fraction (lower bound) and the estimated fraction
     (Monte Carlo, 95 % interval) separately. The work is linear in the number of balls (each
     ball's margin on the grid part its set can meet; one contour).
 
     Args:
-        coverage: the :class:`~ej_gym.coverage.Coverage`.
+        coverage: the :class:`~ej_gym.coverage.base.Coverage`.
         dims: two distinct Init coordinates (``0 .. N-1`` joints; ``N .. 2N-1`` velocities).
         fixed: (D,) the slice's point for the other coordinates (default the Init centre).
         ax: a matplotlib Axes to draw the slice in (default a new Figure).

@@ -1,8 +1,8 @@
 """A certified ball's margin on a plane of linear coordinates, for drawing its set on a slice.
 
-:meth:`ej_gym.certify.CertifiedBall.margin_xi` evaluates the CAF of every link at every point. On
-a plane through a point ``xi_base`` spanned by two coordinates ``i`` and ``j`` of ``xi`` only
-the links owning those two coordinates change (``xi``'s flat layout puts coordinate ``k N + l``
+:meth:`ej_gym.certificates.rollout.CertifiedBall.margin_xi` evaluates the CAF of every link at every
+point. On a plane through a point ``xi_base`` spanned by two coordinates ``i`` and ``j`` of ``xi``
+only the links owning those two coordinates change (``xi``'s flat layout puts coordinate ``k N + l``
 in link ``l``, derivative order ``k``), so the others' terms ``e_l^T P_l e_l`` are computed once
 and the grid costs the work of at most two 4x4 blocks per point instead of ``N``. The result is
 the same margin up to the rounding of the sums' order.
@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ej_gym.box_certificate import OFF_SLICE_TOLERANCE
-from ej_gym.certify import CertifiedBall
-from ej_gym.linear import LinearDesign
+from ej_gym.certificates.box import OFF_SLICE_TOLERANCE
+from ej_gym.certificates.rollout import CertifiedBall
+from ej_gym.model.linear import LinearDesign
 
 __all__ = ["margin_on_plane"]
 
@@ -40,7 +40,7 @@ def margin_on_plane(
 
     Returns:
         (H, G) margins: ``> 0`` inside the ball's certified set (single ball, per-link set or
-        box), as :meth:`~ej_gym.certify.CertifiedBall.margin_xi`.
+        box), as :meth:`~ej_gym.certificates.rollout.CertifiedBall.margin_xi`.
     """
     n = design.n_links
     base = np.asarray(xi_base, dtype=np.float64)

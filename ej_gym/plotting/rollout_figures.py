@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.certify import Certificate, lever_matrix
-from ej_gym.geometry import Circle, DiskRegion, Polygon, PolygonRegion, Segment
-from ej_gym.scenario import JointBoxGoal, Scenario
+from ej_gym.certificates.rollout import Certificate, lever_matrix
+from ej_gym.task.geometry import Circle, DiskRegion, Polygon, PolygonRegion, Segment
+from ej_gym.task.scenario import JointBoxGoal, Scenario
 
 __all__ = [
     "certificate_figure",

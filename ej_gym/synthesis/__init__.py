@@ -2,16 +2,17 @@
 and the verification of a synthesised controller by simulation.
 
 :func:`synthesize` repeats: choose a start point of Init, ask a
-:class:`~ej_gym.demonstrator.Demonstrator` for a signal ``v(t)`` from there, certify the rollout
-(:func:`~ej_gym.certify.certify_rollout`) and add its ball to the
-:class:`~ej_gym.controller.CertifiedController` and the :class:`~ej_gym.coverage.Coverage`, until
-the *certified* coverage (a lower bound) reaches the target or the budget (demonstrations, time)
-ends. It returns the controller and a :class:`SynthesisReport`.
+:class:`~ej_gym.demonstrators.protocol.Demonstrator` for a signal ``v(t)`` from there, certify the
+rollout (:func:`~ej_gym.certificates.rollout.certify_rollout`) and add its ball to the
+:class:`~ej_gym.certificates.controller.CertifiedController` and the
+:class:`~ej_gym.coverage.base.Coverage`, until the *certified* coverage (a lower bound) reaches the
+target or the budget (demonstrations, time) ends. It returns the controller and a
+:class:`SynthesisReport`.
 
 Strategies. ``"boxes"`` (the default) drives the exact box coverage
-(:class:`~ej_gym.box_coverage.BoxCoverage`): each round demonstrates from the ``workers``
+(:class:`~ej_gym.coverage.boxes.BoxCoverage`): each round demonstrates from the ``workers``
 uncovered boxes with the most uncredited volume (ties oldest first; the whole Init box first),
-each for its :meth:`~ej_gym.box_coverage.BoxCoverage.start_region` (the box, or a slab of it
+each for its :meth:`~ej_gym.coverage.boxes.BoxCoverage.start_region` (the box, or a slab of it
 outside its credits), from the point nearest Init's centre whose box of 0.85 times the median
 half-widths of the latest 64 certified boxes still holds the region, dimension by dimension
 (:func:`~ej_gym.synthesis.strategy.flush_start`; the region's centre where it is too wide, and
@@ -40,7 +41,7 @@ failed generations in a row the region is given up (left uncovered, counted in t
 ``settings["cells_given_up"]``). Every demonstration thus starts where its ball is most useful
 (its centre at a cell's centre), the partition never spends cells on the boundary layers of
 balls, and the certified fraction stays the exact dyadic sum of cells each proven inside one
-piece of one ball (the corner test of :mod:`ej_gym.coverage`): the same lower bound as before,
+piece of one ball (the corner test of :mod:`ej_gym.coverage.base`): the same lower bound as before,
 at a cost of ``O(cells near the ball)`` per ball. ``"balls"`` is the earlier loop: the uncovered
 point farthest from every ball centre (:meth:`Coverage.next_uncovered`) and the coverage's own
 breadth-first refinement (:meth:`Coverage.add`), which certifies little of Init from about 5
@@ -53,8 +54,8 @@ ties by row; ``"balls"``: with the run's generator
 ``np.random.default_rng(seed)``, a proposal repeating an earlier one of the same round, as the
 Init centre does while no ball exists, replaced by a uniform point of Init; a proposal that a
 ball of the same round ends up covering is still demonstrated). The demonstrate-and-certify jobs
-of a round run in an :class:`~ej_gym.executors.Executor`; each is a pure function of the scenario,
-the demonstrator, its start and ``np.random.default_rng([seed, index])``, ``index`` the
+of a round run in an :class:`~ej_gym.synthesis.executors.Executor`; each is a pure function of the
+scenario, the demonstrator, its start and ``np.random.default_rng([seed, index])``, ``index`` the
 demonstration's 0-based number. Balls are then added in index order. So the in-process, process
 pool and Ray executors give identical controllers for the same ``seed`` and ``workers`` (the batch
 size, not the executor, shapes the run), provided the demonstrator itself is deterministic given
@@ -67,9 +68,9 @@ so each worker builds the scenario's cached world, dynamics and design once. A s
 the process executor must guard its entry point with ``if __name__ == "__main__":`` (``spawn``).
 
 Refining. With ``refine=True`` each certified demonstration is deformed locally for a larger
-box (:func:`ej_gym.refine.refine_demonstration`, at most ``refine_candidates`` candidates, so the
-run stays deterministic) before its ball is made; the ball is the fresh certificate of the signal
-kept, the gain in box log-volume goes into the record (``refine_gain``) and the time into the
+box (:func:`ej_gym.synthesis.refine.refine_demonstration`, at most ``refine_candidates`` candidates,
+so the run stays deterministic) before its ball is made; the ball is the fresh certificate of the
+signal kept, the gain in box log-volume goes into the record (``refine_gain``) and the time into the
 ``"refine"`` stage. Off by default: it cuts the demonstrations a target needs (most with a
 demonstrator whose paths keep little clearance), but a refined demonstration costs about two to
 three certificates more, which so far outweighs the demonstrations saved in wall time.
@@ -92,9 +93,9 @@ minute (its bigger early boxes cost more coverage work per ball), and on paper-5
 Final recounts. With ``recount_share`` (and a ``time_limit``) no round starts once
 ``(1 - recount_share) x time_limit`` has passed: the boxes of the box coverage with the most
 volume not proven covered are counted again with more nodes and thinner slabs
-(:meth:`ej_gym.box_coverage.BoxCoverage.count_deeper`), then the deep-counted boxes that
+(:meth:`ej_gym.coverage.boxes.BoxCoverage.count_deeper`), then the deep-counted boxes that
 certified boxes met since their last count are recounted, the most promising first
-(:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the target, the time limit, a signal,
+(:meth:`ej_gym.coverage.boxes.BoxCoverage.recount`), until the target, the time limit, a signal,
 or none is left, and the run ends. Late in a run at 20 links much of what
 the balls cover but the coverage has not proven sits in such boxes, and a recount proves it at a
 fraction of a demonstration's cost. Each recount is a proven lower bound like any deep count;
@@ -102,10 +103,11 @@ the report records them (``SynthesisReport.final_recounts``). They are not part 
 so a resumed run replays exactly what was demonstrated.
 
 What is certified. Each ball is certified for the scenario's design, in the model (see
-:mod:`ej_gym.certify` and :mod:`ej_gym.controller`): its single-ball radius and its Init-slice box
-(:mod:`ej_gym.box_certificate`), which is what the coverage counts in practice (hundreds of times
-the per-link set's volume at 5 links). With ``per_link=True`` each ball also carries per-link
-radii, whose inscribed box the coverage subtracts too (rarely more than the box adds).
+:mod:`ej_gym.certificates.rollout` and :mod:`ej_gym.certificates.controller`): its single-ball
+radius and its Init-slice box (:mod:`ej_gym.certificates.box`), which is what the coverage counts in
+practice (hundreds of times the per-link set's volume at 5 links). With ``per_link=True`` each ball
+also carries per-link radii, whose inscribed box the coverage subtracts too (rarely more than the
+box adds).
 
 :func:`verify_controller` samples covered initial states (inside the balls' sets, in Init) and
 simulates them in *plant mode* (RK4 on the nonlinear arm under the linearizing feedback, fine

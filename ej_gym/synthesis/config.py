@@ -30,7 +30,7 @@ about a second on two cores late in a run)."""
 
 FINAL_NODES = 3000
 """With ``recount_share``: the nodes of each deeper count made first
-(:meth:`ej_gym.box_coverage.BoxCoverage.count_deeper`), ten times the deep counts' default."""
+(:meth:`ej_gym.coverage.boxes.BoxCoverage.count_deeper`), ten times the deep counts' default."""
 
 FINAL_SHARE = 1e-6
 """With ``recount_share``: the least slab share of each deeper count (the deep counts' is
@@ -106,8 +106,8 @@ class SynthesisConfig:
         handle_signals: SIGINT and SIGTERM end the run after its round instead of raising (in
             the main thread only).
         refine: refine every certified demonstration for a larger box
-            (:func:`ej_gym.refine.refine_demonstration`: local deformations of its signal, each
-            certified from scratch, the largest valid box kept); the gain is recorded per
+            (:func:`ej_gym.synthesis.refine.refine_demonstration`: local deformations of its signal,
+            each certified from scratch, the largest valid box kept); the gain is recorded per
             demonstration (``refine_gain``) and the time as the ``"refine"`` stage. A bool.
         refine_candidates: with ``refine``: most deformed signals certified per demonstration
             (a count, not a time, so the run stays deterministic), an integer >= 1.
@@ -123,10 +123,10 @@ class SynthesisConfig:
             the time limit kept for recounting at the end, in ``[0, 1)``. Once
             ``(1 - recount_share) x time_limit`` has passed, no round starts: the boxes with the
             most volume not proven covered are counted again deeper
-            (:meth:`ej_gym.box_coverage.BoxCoverage.count_deeper`, :data:`FINAL_NODES` nodes,
+            (:meth:`ej_gym.coverage.boxes.BoxCoverage.count_deeper`, :data:`FINAL_NODES` nodes,
             slabs down to :data:`FINAL_SHARE`), then the deep-counted boxes that certified boxes
             met since their last count are recounted, the most promising first
-            (:meth:`ej_gym.box_coverage.BoxCoverage.recount`), until the target (the run then
+            (:meth:`ej_gym.coverage.boxes.BoxCoverage.recount`), until the target (the run then
             stops as having reached it), the time limit, a signal (the run then stops as
             interrupted), or none is left; then the run ends
             (``SynthesisReport.final_recounts``; demonstrations after them would start from a

@@ -3,8 +3,8 @@ and certify, a pure function of the run's :class:`JobSpec` and the :class:`JobIt
 
 For the process pool and Ray the spec (the scenario and the demonstrator) travels with every
 task as one pickled payload, unpickled once per worker process and reused by every later task of
-the same run (:func:`ej_gym.executors.cached_job`, keyed by the job's token), so each worker
-builds the scenario's cached world, dynamics and design once.
+the same run (:func:`ej_gym.synthesis.executors.cached_job`, keyed by the job's token), so each
+worker builds the scenario's cached world, dynamics and design once.
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.certify import Certificate, CertifiedBall, certify_rollout
-from ej_gym.demonstrator import Demonstration
-from ej_gym.executors import Executor, cached_job
-from ej_gym.refine import refine_demonstration
-from ej_gym.scenario import Scenario
+from ej_gym.certificates.rollout import Certificate, CertifiedBall, certify_rollout
+from ej_gym.demonstrators.protocol import Demonstration
+from ej_gym.synthesis.executors import Executor, cached_job
+from ej_gym.synthesis.refine import refine_demonstration
 from ej_gym.synthesis.report import to_plain
+from ej_gym.task.scenario import Scenario
 
 __all__ = ["Job", "JobItem", "JobResult", "JobSpec", "check_picklable", "invalid_reason"]
 

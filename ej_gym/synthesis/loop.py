@@ -14,12 +14,10 @@ from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 
-from ej_gym.box_coverage import BoxCoverage
-from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage, IncrementalEstimate
-from ej_gym.demonstrator import Demonstrator
-from ej_gym.executors import Executor, LocalExecutor, make_executor
-from ej_gym.scenario import Scenario
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.coverage.base import Coverage, IncrementalEstimate
+from ej_gym.coverage.boxes import BoxCoverage
+from ej_gym.demonstrators.protocol import Demonstrator
 from ej_gym.synthesis.config import (
     CONFIG_FIELDS,
     FINAL_CHUNK,
@@ -30,6 +28,7 @@ from ej_gym.synthesis.config import (
     SynthesisConfig,
     config_for,
 )
+from ej_gym.synthesis.executors import Executor, LocalExecutor, make_executor
 from ej_gym.synthesis.jobs import Job, JobItem, JobResult, JobSpec, check_picklable
 from ej_gym.synthesis.progress import Progress
 from ej_gym.synthesis.report import (
@@ -41,6 +40,7 @@ from ej_gym.synthesis.report import (
 )
 from ej_gym.synthesis.resume import Replay
 from ej_gym.synthesis.strategy import COVERAGE_METHODS, FLUSH, Proposal, StartPoints
+from ej_gym.task.scenario import Scenario
 
 __all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]
 
@@ -546,8 +546,8 @@ def synthesize(
 
     Args:
         scenario: the task.
-        demonstrator: any :class:`~ej_gym.demonstrator.Demonstrator`; for the ``"process"`` and
-            ``"ray"`` executors it must pickle, and ``demonstrate`` must depend only on its
+        demonstrator: any :class:`~ej_gym.demonstrators.protocol.Demonstrator`; for the
+            ``"process"`` and ``"ray"`` executors it must pickle, and ``demonstrate`` must depend only on its
             arguments (the run's determinism rests on it).
         config: the run's settings as one :class:`SynthesisConfig` (None: from the setting
             keywords).
@@ -558,14 +558,14 @@ def synthesize(
         seed: seeds the proposals (``default_rng(seed)``) and each demonstration
             (``default_rng([seed, index])``); an integer >= 0.
         executor: ``"local"``, ``"process"``, ``"ray"`` (made here with ``workers`` and closed at
-            the end) or an :class:`~ej_gym.executors.Executor` (left open).
+            the end) or an :class:`~ej_gym.synthesis.executors.Executor` (left open).
         workers: start points per round (default the executor's ``workers``: 1 for
             ``"local"``, ``os.cpu_count()`` for the others). The same ``seed`` and ``workers``
             give the same controller whatever the executor.
         per_link, samples_per_period, estimate_samples, estimate_every, final_estimate_samples:
             the certificate's per-link radii and geometry sub-samples per control period, and
             the Monte Carlo estimates (see :class:`SynthesisConfig`).
-        coverage: an empty :class:`~ej_gym.coverage.Coverage` of ``scenario`` to fill (to keep
+        coverage: an empty :class:`~ej_gym.coverage.base.Coverage` of ``scenario`` to fill (to keep
             it, e.g. for a plot, or to choose its limits); default a new one of the strategy's
             method (:data:`COVERAGE_METHODS`: ``"boxes"`` needs ``method="boxes"``, ``"cells"``
             ``method="dyadic"``, ``"balls"`` takes either).
@@ -577,15 +577,16 @@ def synthesize(
         resume: ``(controller, report)`` of a stopped run to continue (see above).
         handle_signals: SIGINT and SIGTERM end the run after its round (see above).
         refine, refine_candidates: refine every certified demonstration for a larger box
-            (:func:`ej_gym.refine.refine_demonstration`) with at most this many candidates.
+            (:func:`ej_gym.synthesis.refine.refine_demonstration`) with at most this many
+            candidates.
         reuse_paths: offer the demonstrations an earlier demonstration's path, tried before
             planning (see :class:`SynthesisConfig`).
         recount_share: the share of ``time_limit`` kept for recounting the deep-counted boxes
             at the end (see :class:`SynthesisConfig`; 0: none).
 
     Returns:
-        ``(controller, report)``: the :class:`~ej_gym.controller.CertifiedController` of every
-        certified ball, in demonstration order, and the :class:`SynthesisReport`.
+        ``(controller, report)``: the :class:`~ej_gym.certificates.controller.CertifiedController`
+        of every certified ball, in demonstration order, and the :class:`SynthesisReport`.
 
     Raises:
         ValueError: bad arguments (the message names the setting), a setting given both in

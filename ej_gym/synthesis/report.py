@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.scenario import Scenario
 from ej_gym.synthesis.config import SynthesisConfig
+from ej_gym.task.scenario import Scenario
 
 __all__ = [
     "STAGES",
@@ -32,8 +32,8 @@ __all__ = [
 
 STAGES: tuple[str, ...] = ("propose", "demonstrate", "certify", "refine", "coverage", "estimate")
 """The timed stages of one demonstration: proposing its start point, demonstrating, certifying,
-refining it for a larger box (:mod:`ej_gym.refine`; 0 when off), adding the ball (controller and
-coverage partition), estimating the coverage (Monte Carlo)."""
+refining it for a larger box (:mod:`ej_gym.synthesis.refine`; 0 when off), adding the ball
+(controller and coverage partition), estimating the coverage (Monte Carlo)."""
 
 STOP_REASONS: dict[str, str] = {
     "target": "the certified coverage reached the target",
@@ -150,8 +150,8 @@ class DemonstrationRecord:
         times: seconds per stage (:data:`STAGES`).
         stats: the demonstrator's statistics.
         refine_gain: with ``refine``: the gain in the log-volume of the certified box from
-            refining the demonstration (:attr:`ej_gym.refine.RefinedDemonstration.gain`, >= 0);
-            None without refining or on failure.
+            refining the demonstration (:attr:`ej_gym.synthesis.refine.RefinedDemonstration.gain`,
+            >= 0); None without refining or on failure.
     """
 
     index: int

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from ej_gym.controller import CertifiedController
-from ej_gym.executors import Executor
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.synthesis.executors import Executor
 from ej_gym.synthesis.jobs import JobItem, JobResult
 from ej_gym.synthesis.report import SynthesisReport, to_plain
 

@@ -2,8 +2,8 @@
 its coverage after a demonstration.
 
 - ``"boxes"``: the uncovered boxes of the exact box coverage with the most uncredited volume
-  (:meth:`~ej_gym.box_coverage.BoxCoverage.uncovered_ids`), each from a point for its
-  :meth:`~ej_gym.box_coverage.BoxCoverage.start_region` moved towards Init's centre as far as
+  (:meth:`~ej_gym.coverage.boxes.BoxCoverage.uncovered_ids`), each from a point for its
+  :meth:`~ej_gym.coverage.boxes.BoxCoverage.start_region` moved towards Init's centre as far as
   the expected certified box still holds the region (:func:`flush_start`); a box still
   uncovered whole after its demonstration is split in two, a deep-counted one proposed again
   once it is counted again (:func:`after_box`).
@@ -11,7 +11,7 @@ its coverage after a demonstration.
   (:func:`next_cells`); a cell its ball does not contain is split to the ball's size, a failed
   one halved (:func:`refine_cell`).
 - ``"balls"``: the uncovered point farthest from every ball centre
-  (:meth:`~ej_gym.coverage.Coverage.next_uncovered`), with the coverage's own refinement.
+  (:meth:`~ej_gym.coverage.base.Coverage.next_uncovered`), with the coverage's own refinement.
 
 :class:`StartPoints` holds a run's strategy state and is what the loop calls.
 """
@@ -23,12 +23,12 @@ from typing import TYPE_CHECKING, NamedTuple, cast
 
 import numpy as np
 
-from ej_gym.certify import CertifiedBall
-from ej_gym.coverage import Coverage
+from ej_gym.certificates.rollout import CertifiedBall
+from ej_gym.coverage.base import Coverage
 
 if TYPE_CHECKING:
-    from ej_gym.box_coverage import BoxCoverage
-    from ej_gym.coverage import DyadicCoverage
+    from ej_gym.coverage.base import DyadicCoverage
+    from ej_gym.coverage.boxes import BoxCoverage
 
 __all__ = [
     "CELL_ORDERS",
@@ -51,7 +51,7 @@ STRATEGIES: tuple[str, ...] = ("boxes", "cells", "balls")
 default."""
 
 COVERAGE_METHODS: dict[str, str] = {"boxes": "boxes", "cells": "dyadic", "balls": "boxes"}
-"""The :class:`~ej_gym.coverage.Coverage` method each strategy works on (``"balls"`` works on
+"""The :class:`~ej_gym.coverage.base.Coverage` method each strategy works on (``"balls"`` works on
 either; this is the one it gets by default)."""
 
 FLUSH = 0.85
@@ -167,14 +167,14 @@ def after_box(
     """After the demonstration from uncovered box ``box_id`` is added (in index order within the
     round): when that box is still uncovered whole (its demonstration failed, or its ball
     certified none of it), split it in two
-    (:meth:`~ej_gym.box_coverage.BoxCoverage.split_box`, an exact split) with one more failed
+    (:meth:`~ej_gym.coverage.boxes.BoxCoverage.split_box`, an exact split) with one more failed
     generation; after ``max_failed`` generations, or when it cannot be split, give it up (tag
     -1: left uncovered, never proposed again; the pieces a later ball cuts from it stay given
     up). A box another ball of the round cut is left to its pieces.
 
     A deep-counted box (never split) with ``deep_left`` given (box id: its volume not proven
     covered when it was last demonstrated from) is instead proposed again once it is counted
-    again (:meth:`~ej_gym.box_coverage.BoxCoverage.await_recount`), from that count's largest
+    again (:meth:`~ej_gym.coverage.boxes.BoxCoverage.await_recount`), from that count's largest
     uncovered part; a failed demonstration (``succeeded`` False) or one after which its unproven
     volume fell by less than :data:`DEEP_PROGRESS` of it since the previous one counts a failed
     generation."""

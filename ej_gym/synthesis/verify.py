@@ -11,9 +11,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage, QuadraticForms
-from ej_gym.falsify import plant_outcomes
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.certificates.falsify import plant_outcomes
+from ej_gym.coverage.base import Coverage, QuadraticForms
 
 __all__ = ["VerificationResult", "sample_covered_states", "verify_controller"]
 
@@ -115,9 +115,9 @@ def verify_controller(
     States come from :func:`sample_covered_states`; each is replayed with the signal of the ball
     :meth:`CertifiedController.select` picks (the sampled ball if rounding puts the state just
     outside every ball). The plant is RK4 on the nonlinear arm under the linearizing feedback
-    (:class:`~ej_gym.simulate.PlantClosedLoop`, the plant equal to the model, no torque limits),
-    ``samples_per_period * substeps`` steps per control period. A state succeeds when at some
-    sub-sample ``t <= t_max`` the arm is in the Goal and no sub-sample up to ``t`` collides.
+    (:class:`~ej_gym.model.simulate.PlantClosedLoop`, the plant equal to the model, no torque
+    limits), ``samples_per_period * substeps`` steps per control period. A state succeeds when at
+    some sub-sample ``t <= t_max`` the arm is in the Goal and no sub-sample up to ``t`` collides.
 
     Raises:
         ValueError: an empty controller, or no ball meets Init.

@@ -1,13 +1,13 @@
 """Teaching by hand: the paper's human demonstrator, with the certificate computed as one goes.
 
 - :mod:`ej_gym.teach.session`: :class:`TeachSession`, the model (pose, start, waypoints,
-  certification, the growing :class:`~ej_gym.controller.CertifiedController` and Init coverage),
-  with no pygame in it.
+  certification, the growing :class:`~ej_gym.certificates.controller.CertifiedController` and Init
+  coverage), with no pygame in it.
 - :mod:`ej_gym.teach.app`: :class:`TeachApp`, the pygame window over a session (sliders,
   end-effector dragging, buttons and keys; headless with ``SDL_VIDEODRIVER=dummy``), and
   :func:`run_teach`, the ``ej-gym teach`` command.
 - :mod:`ej_gym.teach.record`: the waypoint file (JSON, versioned) and :class:`TeachDemonstrator`,
-  which replays it as a :class:`~ej_gym.demonstrator.Demonstrator`.
+  which replays it as a :class:`~ej_gym.demonstrators.protocol.Demonstrator`.
 
 Importing this package never imports pygame (the window imports it when it opens).
 """

@@ -4,7 +4,7 @@ Layout (pixels): the arm view, a square of side :data:`ARM_SIZE`, on the left; o
 panel of width :data:`PANEL_WIDTH` with one slider per joint, the action buttons and the status
 (start, waypoints and motion time, the pose's clearance, the last certificate: delta, the binding
 link and time, per-link radii; the controller and the Init coverage); one or two help lines of keys
-across the bottom. The arm view draws with :class:`ej_gym.rendering.ArmRenderer`'s primitives
+across the bottom. The arm view draws with :class:`ej_gym.envs.rendering.ArmRenderer`'s primitives
 (the same obstacles, Goal, Init ghost, arm and certified tube as the env's frames) plus the
 waypoints (faint grey poses, the end-effector path numbered from 0 at the start), and after
 "certify" the nominal motion: swept orange ghost poses, its end-effector trail, the certified tube
@@ -47,8 +47,8 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.rendering import BACKGROUND as ARM_BACKGROUND
-from ej_gym.rendering import ArmRenderer, import_pygame, no_display_configured
+from ej_gym.envs.rendering import BACKGROUND as ARM_BACKGROUND
+from ej_gym.envs.rendering import ArmRenderer, import_pygame, no_display_configured
 from ej_gym.teach.session import JOINT_LIMIT, TeachResult, TeachSession
 
 _LOG = logging.getLogger(__name__)
@@ -859,8 +859,8 @@ def run_teach(
         ValueError: no display (and no ``SDL_VIDEODRIVER`` set), a controller or waypoint file
             that does not load or is for another scenario.
     """
-    from ej_gym.controller import CertifiedController
-    from ej_gym.scenario import load_scenario
+    from ej_gym.certificates.controller import CertifiedController
+    from ej_gym.task.scenario import load_scenario
     from ej_gym.teach.record import load_waypoint_file
 
     if no_display_configured() and not os.environ.get("SDL_VIDEODRIVER"):

@@ -12,10 +12,10 @@ File format (``ej-gym teach`` writes it as ``waypoints.json``; version 1). One J
         ...]}
 
 Angles are the arm's relative link angles (as :meth:`Scenario.joint_positions` takes them). A
-demonstration is replayed exactly like :class:`~ej_gym.demonstrator.WaypointDemonstrator` does it:
-rest-to-rest through the waypoints at the scenario's joint speed and acceleration limits
-(:func:`ej_gym.demonstrations.waypoint_demonstration`), ``v = q_des'''' - K xi_des``. The stored
-certificate summary is never trusted: a replay is certified again by whoever uses it.
+demonstration is replayed exactly like :class:`~ej_gym.demonstrators.protocol.WaypointDemonstrator`
+does it: rest-to-rest through the waypoints at the scenario's joint speed and acceleration limits
+(:func:`ej_gym.demonstrators.waypoints.waypoint_demonstration`), ``v = q_des'''' - K xi_des``. The
+stored certificate summary is never trusted: a replay is certified again by whoever uses it.
 
 :func:`load_waypoint_file` rejects, with a ``ValueError("<source>: <field>: <reason>")``, a file
 that is not JSON, not an object, has another ``format`` or ``version``, lacks a field, has a
@@ -36,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.demonstrator import Demonstration
-from ej_gym.scenario import Scenario
+from ej_gym.demonstrators.protocol import Demonstration
+from ej_gym.task.scenario import Scenario
 
 __all__ = [
     "WAYPOINT_FORMAT",
@@ -326,12 +326,13 @@ def load_waypoint_file(
 
 
 class TeachDemonstrator:
-    """Replays recorded hand demonstrations (a :class:`~ej_gym.demonstrator.Demonstrator`).
+    """Replays recorded hand demonstrations (a
+    :class:`~ej_gym.demonstrators.protocol.Demonstrator`).
 
     From a rest state ``x0`` it moves rest-to-rest from ``x0``'s configuration through one
     recorded demonstration's waypoints at the scenario's limits (exactly as
-    :class:`~ej_gym.demonstrator.WaypointDemonstrator`; the recorded start is not visited).
-    Which demonstration: ``index`` when given, otherwise the one whose recorded start is
+    :class:`~ej_gym.demonstrators.protocol.WaypointDemonstrator`; the recorded start is not
+    visited). Which demonstration: ``index`` when given, otherwise the one whose recorded start is
     nearest to ``x0``'s configuration (Euclidean, rad) among those recorded valid (all of them
     when none was). Deterministic: ``rng`` is not used. Picklable (plain arrays and the
     scenario), so it runs in a process pool.
@@ -395,8 +396,8 @@ class TeachDemonstrator:
     def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
         """Replay the chosen demonstration from ``x0`` (4N,); None (see ``last_failure``) when
         its waypoints do not fit in ``t_max`` at the limits."""
-        from ej_gym.demonstrations import waypoint_demonstration
-        from ej_gym.reference import segment_durations
+        from ej_gym.demonstrators.waypoints import waypoint_demonstration
+        from ej_gym.model.reference import segment_durations
 
         sc = self.scenario
         x0 = np.asarray(x0, dtype=np.float64)

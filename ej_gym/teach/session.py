@@ -3,8 +3,8 @@
 :class:`TeachSession` holds everything ``ej-gym teach`` shows and does, with no pygame in it:
 the current pose (what the sliders show), the start (a rest state of Init, ``x0``), the waypoints
 recorded after it, the last :class:`TeachResult`, the
-:class:`~ej_gym.controller.CertifiedController` the certified demonstrations accumulate into and
-the :class:`~ej_gym.coverage.Coverage` of Init they reach. Its actions
+:class:`~ej_gym.certificates.controller.CertifiedController` the certified demonstrations accumulate
+into and the :class:`~ej_gym.coverage.base.Coverage` of Init they reach. Its actions
 (:meth:`~TeachSession.set_joint`, :meth:`~TeachSession.drag_end_effector`,
 :meth:`~TeachSession.add_waypoint`, :meth:`~TeachSession.certify`, :meth:`~TeachSession.save`, ...)
 are what the window's sliders, buttons and keys call (:mod:`ej_gym.teach.app`), so a script or a
@@ -13,12 +13,12 @@ test can drive a session without a window.
 Certification of a demonstration. The path ``start, waypoint_1, ..., waypoint_W`` becomes the
 rest-to-rest degree-7 spline through the waypoints at the scenario's joint speed and acceleration
 limits and its tracking signal ``v = q_des'''' - K xi_des``
-(:func:`ej_gym.demonstrations.waypoint_demonstration`, docs/theory.md#demonstrations); the nominal
-from
+(:func:`ej_gym.demonstrators.waypoints.waypoint_demonstration`, docs/theory.md#demonstrations); the
+nominal from
 ``x0 = rest_state(start)`` under ``v`` is simulated exactly and certified by
-:func:`ej_gym.certify.certify_rollout` (with per-link radii by default). A valid certificate's ball
-is added to the controller and to the coverage; the Monte Carlo estimate of the covered fraction
-of Init is recomputed (a few ms per 10 000 samples).
+:func:`ej_gym.certificates.rollout.certify_rollout` (with per-link radii by default). A valid
+certificate's ball is added to the controller and to the coverage; the Monte Carlo estimate of the
+covered fraction of Init is recomputed (a few ms per 10 000 samples).
 
 End-effector dragging is damped least squares on the planar chain: with ``J`` the (2, N) Jacobian
 of the end-effector position, ``J[:, j] = rot90(p_ee - p_j)`` (``p_j`` the position of joint
@@ -39,12 +39,12 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ej_gym.certify import Certificate, CertifiedBall, certify_rollout
-from ej_gym.controller import CertifiedController
-from ej_gym.coverage import Coverage, CoverageEstimate, IncrementalEstimate
-from ej_gym.dynamics import joint_positions
-from ej_gym.inverse_kinematics import damped_least_squares_ik, end_effector_jacobian
-from ej_gym.scenario import Scenario
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.certificates.rollout import Certificate, CertifiedBall, certify_rollout
+from ej_gym.coverage.base import Coverage, CoverageEstimate, IncrementalEstimate
+from ej_gym.model.dynamics import joint_positions
+from ej_gym.model.inverse_kinematics import damped_least_squares_ik, end_effector_jacobian
+from ej_gym.task.scenario import Scenario
 from ej_gym.teach.record import (
     TaughtDemonstration,
     WaypointRecording,
@@ -76,7 +76,7 @@ def dls_ik(
     limit: float = JOINT_LIMIT,
 ) -> tuple[np.ndarray, float]:
     """Damped-least-squares inverse kinematics of the end-effector position from ``q``
-    (:func:`ej_gym.inverse_kinematics.damped_least_squares_ik` with Euclidean steps).
+    (:func:`ej_gym.model.inverse_kinematics.damped_least_squares_ik` with Euclidean steps).
 
     Args:
         q: (N,) start configuration, rad.
@@ -108,7 +108,7 @@ class TeachResult:
         v: (steps, N) the tracking signal, rad/s^4, or None when no signal was made (no
             waypoints, or the motion does not fit in ``t_max``).
         duration: the motion's duration at the joint limits, s (0 without waypoints).
-        certificate: the :class:`~ej_gym.certify.Certificate` of the nominal, or None.
+        certificate: the :class:`~ej_gym.certificates.rollout.Certificate` of the nominal, or None.
         failure: why no ball was added (None when one was added or it already was).
         ball_index: index of the demonstration's ball in the controller (also when it was
             already there), or None.
@@ -344,7 +344,7 @@ class TeachSession:
 
     def motion_duration(self) -> float:
         """Duration of the motion through the waypoints at the joint limits, s (0 without)."""
-        from ej_gym.reference import segment_durations
+        from ej_gym.model.reference import segment_durations
 
         if not self._waypoints:
             return 0.0
@@ -487,7 +487,7 @@ class TeachSession:
 
         Never raises for a bad demonstration: the reason is in :attr:`TeachResult.failure`.
         """
-        from ej_gym.demonstrations import waypoint_demonstration
+        from ej_gym.demonstrators.waypoints import waypoint_demonstration
 
         t0 = time.perf_counter()
         sc = self.scenario

@@ -9,8 +9,8 @@ from typing import Any, SupportsFloat, cast
 import gymnasium as gym
 import numpy as np
 
-from ej_gym.certify import Certificate, certify_rollout
-from ej_gym.controller import CertifiedController
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.certificates.rollout import Certificate, certify_rollout
 
 __all__ = ["CertifyRollouts"]
 
@@ -18,7 +18,7 @@ __all__ = ["CertifyRollouts"]
 class CertifyRollouts(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
                       gym.utils.RecordConstructorArgs):  # fmt: skip
     """Record the initial state and the applied input of every episode and certify it when the
-    episode ends (:func:`~ej_gym.certify.certify_rollout`).
+    episode ends (:func:`~ej_gym.certificates.rollout.certify_rollout`).
 
     On ``reset`` the wrapper records ``x0 = env.unwrapped.state``; on every ``step`` it appends
     ``info["v"]``, the physical input the env actually applied (rad/s^4, already clipped to the
@@ -30,7 +30,7 @@ class CertifyRollouts(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray
         # {"valid", "delta", "delta_goal", "delta_unsafe", "goal_time", "arrival_time",
         #  "binding", "binding_time", "binding_link", "deltas", "design_fingerprint", "x0"}
 
-    A valid certificate's ball (:meth:`~ej_gym.certify.Certificate.ball`) is added to
+    A valid certificate's ball (:meth:`~ej_gym.certificates.rollout.Certificate.ball`) is added to
     :attr:`coverage` and to :attr:`controller`.
 
     Certificate reward: when the env's ``reward_weights.certificate`` is positive, the last
@@ -53,7 +53,7 @@ class CertifyRollouts(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     Args:
         env: an :class:`~ej_gym.envs.ElasticArmEnv`, possibly wrapped.
         coverage: the coverage object to add balls to (``add(ball)``); default a new
-            ``ej_gym.coverage.Coverage(scenario, design)``.
+            ``ej_gym.coverage.base.Coverage(scenario, design)``.
         per_link: also compute per-link radii (``certify_rollout(per_link=True)``).
         samples_per_period: geometry sub-samples per control period for the certificate.
         buffer_length: length of :attr:`certificate_queue`.
@@ -62,9 +62,11 @@ class CertifyRollouts(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray
         certificate_queue: the summaries of the last ``buffer_length`` episodes.
         certificates: number of episodes certified.
         valid_count: number of those with a valid certificate.
-        last_certificate: the last :class:`~ej_gym.certify.Certificate` (None before the first).
+        last_certificate: the last :class:`~ej_gym.certificates.rollout.Certificate` (None
+            before the first).
         coverage: the coverage object.
-        controller: a :class:`~ej_gym.controller.CertifiedController` of every valid ball.
+        controller: a :class:`~ej_gym.certificates.controller.CertifiedController` of every
+            valid ball.
     """
 
     def __init__(
@@ -103,7 +105,7 @@ class CertifyRollouts(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray
         self.per_link = bool(per_link)
         self.samples_per_period = int(samples_per_period)
         if coverage is None:
-            from ej_gym.coverage import Coverage
+            from ej_gym.coverage.base import Coverage
 
             coverage = Coverage(scenario, design)
         else:

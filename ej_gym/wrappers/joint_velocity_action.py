@@ -26,7 +26,7 @@ def velocity_servo_gains(
     input ``v = -K xi + w_s`` with ``w_s = -p^3 (dq - u) - 3 p^2 ddq - 3 p dddq`` would give the
     joint velocity a triple pole at ``-p`` if it were applied continuously. The env holds ``v``
     over each control period, so the loop is the sampled one ``xi_{k+1} = M xi_k + Gamma g u``
-    with ``M = Phi + Gamma F`` (:meth:`~ej_gym.linear.LinearDesign.discretize`). It does not
+    with ``M = Phi + Gamma F`` (:meth:`~ej_gym.model.linear.LinearDesign.discretize`). It does not
     depend on ``q`` (a constant shift of ``q`` shifts ``K xi`` and ``-K xi`` alike), so the
     velocity part ``y = (dq, ddq, dddq)`` has the fixed point ``y* = (I - M_yy)^-1 Gamma_y g u``
     for a constant ``u``; ``g = p^3 / kappa``, with ``kappa`` the first entry of
@@ -34,7 +34,7 @@ def velocity_servo_gains(
     about 1 % of the target unmet on the presets).
 
     Args:
-        design: the :class:`~ej_gym.linear.LinearDesign` (its ``K`` (N, 4) and
+        design: the :class:`~ej_gym.model.linear.LinearDesign` (its ``K`` (N, 4) and
             ``discretize``).
         control_period: the hold time of ``v``, s.
         bandwidth: ``p``, rad/s, > 0.
@@ -61,7 +61,7 @@ class VelocityServo:
 
     Args:
         scenario: the task (its ``max_joint_speed``, ``action_scale`` and ``control_period``).
-        design: the :class:`~ej_gym.linear.LinearDesign` of the env.
+        design: the :class:`~ej_gym.model.linear.LinearDesign` of the env.
         servo_bandwidth: the servo's triple pole, rad/s, > 0.
         speed_fraction: the largest target as a fraction of ``max_joint_speed``, in (0, 1].
 

@@ -10,8 +10,8 @@ plots and a benchmark database that Planner Arena and plain SQL can read.
    :class:`RunResult`): success, the failure reason, planning time, joint-space path length,
    trajectory duration, peak motor torque, and the certificate (single-ball ``delta``, per-link
    ``deltas``, the per-link box's share of Init, the single ball's certified share of Init).
-   The runs go through an executor (:func:`ej_gym.executors.make_executor`: in-process, process
-   pool or Ray) in chunks, with a tqdm bar (runs, rate, ETA), each chunk appended to
+   The runs go through an executor (:func:`ej_gym.synthesis.executors.make_executor`: in-process,
+   process pool or Ray) in chunks, with a tqdm bar (runs, rate, ETA), each chunk appended to
    ``runs.csv`` as it finishes.
 2. **Synthesis.** For the first ``synthesis_seeds`` seeds it runs
    :func:`ej_gym.synthesis.synthesize` with the demonstrator (target 99 % certified coverage,
@@ -51,8 +51,8 @@ makes one untimed warm-up demonstration with each demonstrator first (:data:`WAR
 compilation is not in the times; a synthesis run has no warm-up (its times are end to end).
 
 The package, one module per job: :mod:`~planners.compare.specs` (demonstrator names, through
-:mod:`ej_gym.demonstrators`, and the Init samples), :mod:`~planners.compare.metrics` (what is
-measured), :mod:`~planners.compare.config`, :mod:`~planners.compare.runner` (running and
+:mod:`ej_gym.demonstrators.registry`, and the Init samples), :mod:`~planners.compare.metrics` (what
+is measured), :mod:`~planners.compare.config`, :mod:`~planners.compare.runner` (running and
 resuming), :mod:`~planners.compare.tables` (the CSV state), :mod:`~planners.compare.report`
 (``summary.md`` and plots), :mod:`~planners.compare.benchmark` (the OMPL log and database) and
 :mod:`~planners.compare.cli` (the command line).

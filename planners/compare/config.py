@@ -52,7 +52,7 @@ class ComparisonConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        from ej_gym.executors import EXECUTORS
+        from ej_gym.synthesis.executors import EXECUTORS
 
         specs = [parse_demonstrator(d) for d in self.demonstrators]
         if not specs:

@@ -66,7 +66,7 @@ class RunResult:
         goal_time: when the nominal first enters Goal, s; ``arrival_time``: the certificate's
             chosen arrival time, s.
         peak_torque: ``max |u_i(t)|`` of the linearizing motor torque
-            (:meth:`ej_gym.dynamics.ElasticArm.linearizing_torque`) along the nominal, at the
+            (:meth:`ej_gym.model.dynamics.ElasticArm.linearizing_torque`) along the nominal, at the
             sub-samples (both one-sided limits at the control-period boundaries, where ``v``
             jumps), N m.
         peak_action: ``max |v| / action_scale``.
@@ -75,7 +75,7 @@ class RunResult:
         box_fraction: the share of Init's (rest-slice) volume inside the per-link set's box
             ``|q_i - q0_i| <= deltas_i / sqrt((P_i)_11)`` (exact for a rest ``x0``), or None.
         ball_certified_fraction: the certified (lower-bound) coverage of Init by this ball alone
-            (:class:`ej_gym.coverage.Coverage`), or None.
+            (:class:`ej_gym.coverage.base.Coverage`), or None.
         binding: ``"goal"`` or ``"unsafe"`` (what limits delta), or None.
     """
 
@@ -171,21 +171,21 @@ def measure_demonstration(
     samples_per_period: int = 8,
 ) -> RunResult:
     """Demonstrate from run ``(seed, sample)``'s initial state (:func:`init_sample`), certify
-    the rollout from scratch (:func:`ej_gym.certify.certify_rollout`) and measure it.
+    the rollout from scratch (:func:`ej_gym.certificates.rollout.certify_rollout`) and measure it.
 
     A demonstrator that raises is recorded as a failure (``"raised TypeError: ..."``), like one
     that returns None (its ``last_failure``).
 
     Args:
         scenario: the task.
-        demonstrator: a :class:`~ej_gym.demonstrator.Demonstrator`.
+        demonstrator: a :class:`~ej_gym.demonstrators.protocol.Demonstrator`.
         label: its name in the outputs.
         seed, sample: the run's key (integers >= 0).
         per_link: also certify per-link radii.
         samples_per_period: the certificate's sub-samples per control period.
     """
-    from ej_gym.certify import certify_rollout
-    from ej_gym.coverage import Coverage
+    from ej_gym.certificates.rollout import certify_rollout
+    from ej_gym.coverage.base import Coverage
 
     seed, sample = int(seed), int(sample)
     point, x0 = init_sample(scenario, seed, sample)

@@ -14,7 +14,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from ej_gym.executors import cached_job
+from ej_gym.synthesis.executors import cached_job
 from planners.compare.config import ComparisonConfig
 from planners.compare.metrics import (
     CURVE_FIELDS,
@@ -49,7 +49,7 @@ geometric planners' goal pools, ...) stay out of the measured times."""
 
 class RunJob:
     """Picklable job of the executors: ``(label, seed, sample) -> RunResult``. Unpickled once
-    per worker process (:func:`ej_gym.executors.cached_job`), demonstrators built
+    per worker process (:func:`ej_gym.synthesis.executors.cached_job`), demonstrators built
     (and warmed up: :data:`WARMUP_SEED`) on first use there."""
 
     def __init__(self, scenario: Any, settings: dict[str, Any], token: str | None = None) -> None:
@@ -110,8 +110,8 @@ def _synthesis_run(
     seed: int,
 ) -> tuple[SynthesisResult, list[dict[str, Any]]]:
     """One :func:`~ej_gym.synthesis.synthesize` run and its coverage curve rows."""
-    from ej_gym.executors import LocalExecutor
     from ej_gym.synthesis import synthesize
+    from ej_gym.synthesis.executors import LocalExecutor
 
     demonstrator = build_demonstrator(spec, scenario, config.plan_time, config.kinodynamic_time)
     ex = executor
@@ -203,8 +203,8 @@ def run_comparison(
         ValueError: bad settings, a folder holding another comparison, or CSV files of another
             layout.
     """
-    from ej_gym.executors import make_executor
-    from ej_gym.scenario import load_scenario
+    from ej_gym.synthesis.executors import make_executor
+    from ej_gym.task.scenario import load_scenario
 
     t_start = time.perf_counter()
     out = Path(out)
@@ -275,7 +275,7 @@ def _run_items(
     ``path`` as it completes; the number of runs made."""
     if not items:
         return 0
-    from ej_gym.executors import LocalExecutor
+    from ej_gym.synthesis.executors import LocalExecutor
 
     job = RunJob(
         scenario,

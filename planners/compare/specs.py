@@ -1,5 +1,6 @@
-"""The demonstrators of a comparison: names resolved through :mod:`ej_gym.demonstrators` (the
-same names every ``ej-gym`` command accepts) and the Init sample every demonstrator starts from."""
+"""The demonstrators of a comparison: names resolved through :mod:`ej_gym.demonstrators.registry`
+(the same names every ``ej-gym`` command accepts) and the Init sample every demonstrator starts
+from."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym import demonstrators
+from ej_gym.demonstrators import registry as demonstrators
 
 __all__ = ["DemonstratorSpec", "build_demonstrator", "init_sample", "parse_demonstrator"]
 
@@ -20,7 +21,8 @@ class DemonstratorSpec:
     Attributes:
         label: the canonical name used in every output (``RRTConnect``, ``kinodynamic``,
             ``witness``, ``sb3``, ``sb3:PATH``).
-        kind: the registry entry's kind (:attr:`ej_gym.demonstrators.DemonstratorEntry.kind`):
+        kind: the registry entry's kind
+        (:attr:`ej_gym.demonstrators.registry.DemonstratorEntry.kind`):
             ``"geometric"`` (an OMPL geometric planner), ``"kinodynamic"``, ``"sb3"``,
             ``"witness"``, ``"waypoints"``, ``"teach"`` or another registered kind.
         planner: the ``ompl.geometric`` class name for ``"geometric"``, else None.
@@ -36,9 +38,9 @@ class DemonstratorSpec:
 
 def parse_demonstrator(text: str) -> DemonstratorSpec:
     """The :class:`DemonstratorSpec` of a ``--demonstrators`` entry: any name of
-    :mod:`ej_gym.demonstrators` (case-insensitive): the OMPL geometric planners by class name,
-    ``kinodynamic``, ``witness``, ``sb3[:PATH]``, ``waypoints:FILE``, ``teach:FILE`` and those of
-    installed packages.
+    :mod:`ej_gym.demonstrators.registry` (case-insensitive): the OMPL geometric planners by class
+    name, ``kinodynamic``, ``witness``, ``sb3[:PATH]``, ``waypoints:FILE``, ``teach:FILE`` and those
+    of installed packages.
 
     Raises:
         ValueError: an empty or unknown name (the message lists the registered ones), or a
@@ -56,8 +58,8 @@ def parse_demonstrator(text: str) -> DemonstratorSpec:
 def build_demonstrator(
     spec: DemonstratorSpec, scenario: Any, plan_time: float, kinodynamic_time: float
 ) -> Any:
-    """A :class:`~ej_gym.demonstrator.Demonstrator` for ``spec``
-    (:func:`ej_gym.demonstrators.make`).
+    """A :class:`~ej_gym.demonstrators.protocol.Demonstrator` for ``spec``
+    (:func:`ej_gym.demonstrators.registry.make`).
 
     Args:
         spec: from :func:`parse_demonstrator`.

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 import ej_gym
-from ej_gym.certify import certify_rollout
-from ej_gym.controller import CertifiedController
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.certificates.rollout import certify_rollout
 from ej_gym.teach import TeachDemonstrator, load_waypoint_file
 
 ROOT = Path(__file__).resolve().parents[2]

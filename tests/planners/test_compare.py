@@ -102,7 +102,7 @@ def test_measure_witness_demonstration(planar2r):
     assert r.path_length > 0 and 0 < r.duration <= sc.t_max and r.goal_time <= r.arrival_time
     assert r.peak_action <= 1.0 + 1e-12
     # peak torque: at least the torque at every period start, recomputed here by hand
-    from ej_gym.certify import certify_rollout
+    from ej_gym.certificates.rollout import certify_rollout
 
     x0 = cmp.init_sample(sc, 0, 0)[1]
     demo = demonstrator.demonstrate(x0, np.random.default_rng([0, 0, 1]))

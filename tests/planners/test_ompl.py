@@ -1,7 +1,8 @@
 """OMPL demonstrators (planners.ompl_geometric, planners.ompl_control) and the path smoothing.
 
-Every demonstration is certified from scratch by :func:`ej_gym.certify.certify_rollout`: the
-demonstrator's own check is never taken on trust.
+Every demonstration is certified from scratch by
+:func:`ej_gym.certificates.rollout.certify_rollout`: the demonstrator's own check is never taken on
+trust.
 """
 
 from __future__ import annotations
@@ -17,11 +18,11 @@ import pytest
 
 pytest.importorskip("ompl", reason="the planners extra (OMPL) is not installed")
 
-from ej_gym.certify import certify_rollout
-from ej_gym.demonstrator import Demonstration, Demonstrator
-from ej_gym.geometry import Circle, Segment
-from ej_gym.reference import rest_to_rest
-from ej_gym.scenario import JointBoxGoal, ScenarioWarning, load_scenario
+from ej_gym.certificates.rollout import certify_rollout
+from ej_gym.demonstrators.protocol import Demonstration, Demonstrator
+from ej_gym.model.reference import rest_to_rest
+from ej_gym.task.geometry import Circle, Segment
+from ej_gym.task.scenario import JointBoxGoal, ScenarioWarning, load_scenario
 from planners import kernels as kn
 from planners.ompl_control import KinodynamicDemonstrator, control_planner_names
 from planners.ompl_geometric import (
@@ -310,7 +311,7 @@ def test_no_nanobind_leak_warnings_at_exit():
     code = textwrap.dedent(
         """
         import numpy as np
-        from ej_gym.scenario import load_scenario
+        from ej_gym.task.scenario import load_scenario
         from planners import KinodynamicDemonstrator, OMPLDemonstrator
         sc = load_scenario("planar-2r")
         x0 = sc.rest_state(sc.init.center)

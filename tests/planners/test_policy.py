@@ -15,10 +15,10 @@ pytest.importorskip("stable_baselines3", reason="the rl extra (SB3, torch) is no
 
 import torch
 
-from ej_gym.coverage import Coverage
-from ej_gym.falsify import psi_sphere
-from ej_gym.scenario import load_scenario
-from ej_gym.simulate import ExactClosedLoop
+from ej_gym.certificates.falsify import psi_sphere
+from ej_gym.coverage.base import Coverage
+from ej_gym.model.simulate import ExactClosedLoop
+from ej_gym.task.scenario import load_scenario
 from planners.policy import (
     PolicyDemonstrator,
     algorithm_of,
@@ -56,7 +56,7 @@ def test_shipped_policy_loads_and_is_ppo(paper):
 
 
 def test_shipped_policy_demonstrates_from_the_init_centre(paper, centre_demo):
-    from ej_gym.certify import certify_rollout
+    from ej_gym.certificates.rollout import certify_rollout
 
     demo = centre_demo
     assert demo.v.shape == (paper.max_steps, paper.n_links)  # the full horizon, no padding
@@ -72,9 +72,10 @@ def test_shipped_policy_demonstrates_from_the_init_centre(paper, centre_demo):
 
 @pytest.mark.parametrize("rest", [False, True], ids=["full-xi", "rest-slice"])
 def test_states_in_the_policy_ball_are_valid_under_the_same_v(paper, centre_demo, rest):
-    """Soundness sampled as in tests/ej_gym/test_certify.py: 400 states in the certified ball
-    (half on its boundary) under the recorded signal, open loop, in the exact closed loop."""
-    from ej_gym.certify import certify_rollout
+    """Soundness sampled as in tests/ej_gym/certificates/test_certify.py: 400 states in the
+    certified ball (half on its boundary) under the recorded signal, open loop, in the exact closed
+    loop."""
+    from ej_gym.certificates.rollout import certify_rollout
 
     cert = certify_rollout(paper, centre_demo.x0, centre_demo.v)
     design = cert.design

@@ -17,7 +17,7 @@ pytest.importorskip("stable_baselines3", reason="the rl extra (SB3, torch) is no
 
 import torch
 
-from ej_gym.scenario import load_scenario
+from ej_gym.task.scenario import load_scenario
 from planners.policy import algorithm_of, load_policy
 from planners.training import (
     ImitationConfig,

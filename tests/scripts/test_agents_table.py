@@ -10,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from ej_gym.certify import certify_rollout
-from ej_gym.coverage import Coverage
-from ej_gym.demonstrators import make
-from ej_gym.scenario import load_scenario
+from ej_gym.certificates.rollout import certify_rollout
+from ej_gym.coverage.base import Coverage
+from ej_gym.demonstrators.registry import make
+from ej_gym.task.scenario import load_scenario
 from tests.scripts.scripts_helper import ROOT, load_script
 
 

@@ -19,7 +19,7 @@ def _script():
 
 @pytest.mark.requires("stable_baselines3", "torch")
 def test_mismatched_plant_and_the_servo_wrapper():
-    from ej_gym.scenario import load_scenario
+    from ej_gym.task.scenario import load_scenario
     from ej_gym.wrappers import JointVelocityAction
     from planners.policy import load_policy, shipped_policy_path
 

@@ -14,8 +14,8 @@ from gymnasium.utils.env_checker import check_env
 
 import ej_gym
 from ej_gym.envs import ElasticArmEnv, ElasticArmVectorEnv
-from ej_gym.params import arm_preset
-from ej_gym.scenario import ScenarioWarning
+from ej_gym.model.params import arm_preset
+from ej_gym.task.scenario import ScenarioWarning
 
 ENV_ID = "ej_gym/ElasticArm-v0"
 
@@ -419,7 +419,7 @@ def test_vector_env_renders_one_frame_per_arm_as_the_single_envs_do():
 def test_vector_env_autoreset_draws_the_single_envs_next_start():
     """An arm's autoreset start is the one its single env draws on ``reset()`` (same generator,
     continued), for a rest Init and for one with velocities."""
-    from ej_gym.scenario import load_scenario
+    from ej_gym.task.scenario import load_scenario
 
     base = load_scenario("paper-5r")
     init = dataclasses.replace(base.init, dq_low=-0.1 * np.ones(5), dq_high=0.2 * np.ones(5))

@@ -12,7 +12,7 @@ import pytest
 from gymnasium.error import Error as GymError
 
 from ej_gym.envs import ElasticArmEnv, ElasticArmVectorEnv
-from ej_gym.scenario import Scenario, load_scenario, scenario_preset_path
+from ej_gym.task.scenario import Scenario, load_scenario, scenario_preset_path
 
 ENV_ID = "ej_gym/ElasticArm-v0"
 N = 2  # planar-2r: small and quick

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ej_gym.envs import ElasticArmEnv
-from ej_gym.scenario import load_scenario
+from ej_gym.task.scenario import load_scenario
 from ej_gym.wrappers import CertifyRollouts
 from tests.ej_gym.demos import witness_demo
 
@@ -98,7 +98,7 @@ def test_vector_env_agrees_and_bad_dwell_is_rejected(sc):
 
 
 def test_certificate_reward_is_paid_at_the_end_by_certify_rollouts(sc):
-    from ej_gym.certify import certify_rollout
+    from ej_gym.certificates.rollout import certify_rollout
     from ej_gym.envs.core import CERTIFICATE_DELTA_FLOOR, RewardWeights, certificate_reward
 
     x0, v = witness_demo(sc)

@@ -7,8 +7,8 @@ import pytest
 
 from ej_gym.envs import task_kernels as tk
 from ej_gym.envs.core import ArmTask
-from ej_gym.geometry import config_link_distances
-from ej_gym.scenario import load_scenario
+from ej_gym.task.geometry import config_link_distances
+from ej_gym.task.scenario import load_scenario
 
 
 @pytest.mark.parametrize("name", ["planar-2r", "paper-5r", "planar-20r"])
@@ -103,7 +103,7 @@ def test_torque_terms_give_the_linearizing_torque(name):
     """``u = J Ke^-1 (M w + c0) + c1`` from the one-pass terms equals the arm's linearizing
     torque at ``state_from_xi(xi)`` (an independent evaluation through theta and theta'), and
     ``torque_peak`` is its largest magnitude."""
-    from ej_gym.arm_kernels import unpack_model
+    from ej_gym.model.arm_kernels import unpack_model
 
     sc = load_scenario(name)
     arm = sc.dynamics

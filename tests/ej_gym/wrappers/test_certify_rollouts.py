@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from ej_gym.certify import CertifiedBall, certify_rollout
-from ej_gym.controller import CertifiedController
+from ej_gym.certificates.controller import CertifiedController
+from ej_gym.certificates.rollout import CertifiedBall, certify_rollout
 from ej_gym.envs import ElasticArmEnv
-from ej_gym.scenario import load_scenario
+from ej_gym.task.scenario import load_scenario
 from ej_gym.wrappers import CertifyRollouts
 from tests.ej_gym.demos import witness_demo
 
@@ -196,7 +196,7 @@ def test_rejects_bad_arguments(sc):
 
 
 def test_default_coverage_grows(sc, demo):
-    from ej_gym.coverage import Coverage
+    from ej_gym.coverage.base import Coverage
 
     x0, v = demo
     env = CertifyRollouts(ElasticArmEnv(sc))
@@ -227,7 +227,7 @@ def test_default_coverage_grows(sc, demo):
 
 
 def test_given_coverage_is_used(sc, demo):
-    from ej_gym.coverage import Coverage
+    from ej_gym.coverage.base import Coverage
 
     x0, v = demo
     cov = Coverage(sc)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from ej_gym.certify import certify_rollout
+from ej_gym.certificates.rollout import certify_rollout
 from ej_gym.envs import ElasticArmEnv
-from ej_gym.scenario import load_scenario
+from ej_gym.task.scenario import load_scenario
 from ej_gym.wrappers import CertifyRollouts, JointVelocityAction, velocity_servo_gains
 
 ENV_ID = "ej_gym/ElasticArm-v0"

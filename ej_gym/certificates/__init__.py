@@ -1,0 +1,23 @@
+"""Certificates: what one rollout's signal provably does for a set of initial states, and the
+controller file that collects them.
+
+Imports :mod:`ej_gym.model` and :mod:`ej_gym.task`: :mod:`~ej_gym.certificates.rollout`
+(``certify_rollout``, ``Certificate``, ``CertifiedBall``), :mod:`~ej_gym.certificates.box` (the
+Init-slice box certificate), :mod:`~ej_gym.certificates.controller` (``CertifiedController``:
+covers, select, replay, save, load, recertify) and :mod:`~ej_gym.certificates.falsify` (trying to
+break a certificate).
+"""
+
+from ej_gym.certificates.box import BoxCertificate, certify_box
+from ej_gym.certificates.controller import CertifiedController, ReplayPolicy
+from ej_gym.certificates.rollout import Certificate, CertifiedBall, certify_rollout
+
+__all__ = [
+    "BoxCertificate",
+    "Certificate",
+    "CertifiedBall",
+    "CertifiedController",
+    "ReplayPolicy",
+    "certify_box",
+    "certify_rollout",
+]

@@ -1,0 +1,1096 @@
+"""Init-slice box certificates: the largest box of Init states that one signal ``v(t)`` provably
+steers to the Goal without collision (the mathematics is in ``docs/theory.md#box-certificate``).
+
+Setting. A nominal rollout starts at ``xi0`` (linear coordinates, flat layout
+``[q, dq, ddq, dddq]``) and applies the piecewise-constant ``v`` through the exact linearization and
+``w = K xi + v``. Init's states have linear coordinates ``(q, 0, 0, 0)`` (rest) or
+``(q, dq, 0, 0)`` (with a velocity box). The certified set is the box of such states
+``{|q - q0| <= h, |dq - dq0| <= k}`` (``k = 0`` and ``dq = 0`` at rest) about the nominal's own
+Init coordinates; every claim is about the arm model (plant equal to the model, no torque limits).
+
+The proof, inequality by inequality (``e = xi' - xi`` for a rollout from a box state; joint
+``j``'s block obeys ``e_j' = Acl_j e_j`` exactly, so ``e_j(t) = Phi_j(t) e_j(0)`` with
+``Phi_j = expm(Acl_j t)``):
+
+(B1) Exact joint tube. ``e_j(0) = (eq_j, edq_j, z_j)`` with ``|eq_j| <= h_j``, ``|edq_j| <= k_j``
+     and the fixed part ``z`` (minus the centre's components off the Init slice, exactly known), so
+     ``|Delta q_j(t)| <= a_j(t) = |Phi11_j(t)| h_j + |Phi12_j(t)| k_j + |(Phi_j(t) z_j)_1|``, an
+     equality at a corner of the box: no level set, no ``exp(-alpha t)``. States within
+     :data:`OFF_SLICE_TOLERANCE` of the slice add ``OFF_SLICE_TOLERANCE sum_c |Phi_1c(t)|`` over
+     the coordinates Init fixes.
+(B2) Window growth. For ``|tau| <= r``, ``|Phi(tau) - I| <= expm(|Acl| r) - I =: E`` elementwise
+     (the exponential series term by term). Since ``Phi(t_m + tau) = Phi(tau) Phi(t_m)``, every
+     entry ``|Phi(t)_1c|`` on ``|t - t_m| <= h/2`` is at most ``|Phi(t_m)_1c| + sum_i E_1i
+     |Phi(t_m)_ic|`` with ``r = h/2``; the same for ``Phi z``. This gives ``abar_j(m) >= a_j(t)`` on
+     the window of sub-sample ``t_m`` (``h = dt / samples_per_period``).
+(B3) Nominal motion. Inside a sub-sample interval ``v`` is constant, so ``y = xi'`` of the nominal
+     obeys ``y' = Acl y`` there; with (B2) ``|dq_j(t)| <= |dq_j(t_m)| + sum_i E_1i |y_j(t_m)_i|`` on
+     each half window (the left one uses the previous interval's ``v``: ``dq`` is continuous, only
+     ``w`` jumps), hence ``|q_j(t) - q_j(t_m)| <= mu_j(m) = (h/2) S_j(m)`` for ``|t - t_m| <= h/2``.
+     A box state's angle at such ``t`` is within ``d_j(m) = mu_j(m) + abar_j(m)`` of
+     ``q_j(t_m)``.
+(B4) Workspace displacement at the nominal's pose. With ``phi_i = q_1 + ... + q_i`` a point at
+     distance ``s`` along link ``k`` is ``p = sum_{i<k} l_i u(phi_i) + s u(phi_k)``,
+     ``u(phi) = (cos phi, sin phi)``, ``u' = u_perp``. Exactly
+     ``u(phi + d) - u(phi) = d u_perp(phi) + r`` with
+     ``r = (cos d - 1) u(phi) + (sin d - d) u_perp(phi)``,
+     with ``-d^2/2 <= cos d - 1 <= 0`` and ``|sin d - d| <= min(|d|/6, 1/2) d^2``. For angle
+     deviations ``D`` from ``q(t_m)`` (``|D_j| <= d_j``, so ``|dphi_i| <= Phi_i = sum_{j<=i} d_j``):
+     ``Delta p = sum_j D_j J_j + sum_i L_i r_i`` with ``J_j = rot90(p - joint_j)`` at the pose
+     ``q(t_m)`` and ``L_i = l_i`` (``i < k``), ``s`` (``i = k``).
+(B5) Directional clearance. An obstacle ``O`` is convex, ``O = C + B(r)`` with ``C`` a point,
+     segment or convex polygon. For any unit ``n``, ``O`` lies in ``{x : n.x <= b}`` with
+     ``b = max_{c in vertices(C)} n.c + r`` (the support function), so every point ``x`` has
+     ``dist(x, O) >= n.x - b``. By (B4), for a perturbed point ``p' = p + Delta p``:
+     ``n.Delta p >= -sum_j |n.J_j| d_j - sum_i L_i Phi_i^2 (max(n.u_i, 0)/2
+     + min(Phicap_i/6, 1/2) |n.u_perp_i|)``, where ``Phicap_i >= Phi_i`` is ``Phi_i`` at the
+     caps (below). So
+     ``dist(p', O) - w_k >= n.p - b - w_k - sum_j c_j d_j - sum_i W_i Phi_i^2`` (``w_k`` the
+     link's half-width, ``c_j = |n.J_j|``, ``W_i`` the bracket times ``L_i``), and a row
+     ``sum_j c_j d_j + sum_i W_i Phi_i^2 <= G = n.p - b - w_k - epsilon`` proves the link clear.
+     ``n`` is the direction of the nominal link's closest pair with ``C`` (any unit vector is
+     sound; this one makes ``n.p - b`` the clearance at the closest point). Along the link ``n.p``
+     and ``n.J_j`` are affine in ``s`` and the remainder bound is affine in ``s``, so the lower
+     bound is concave in ``s``: its minimum over the link is at an endpoint, one row per
+     (sub-sample, link, obstacle, endpoint). The nominal's own motion (B3) enters ``d_j`` as
+     ``(h/2)|dq_j|``; to first order the point moves by only ``(h/2)|sum_j (n.J_j) dq_j|``, and
+     ``G`` is raised by the difference (exact: the linear term's motion part is
+     ``tau sum_j (n.J_j) dq_j`` with ``|tau| <= h/2``). An obstacle whose bounding circle is
+     farther than the norm bound ``sum_j |p - joint_j| dcap_j + sum_i L_i Phicap_i^2 / 2`` (both
+     endpoints) is proven clear by that bound alone and gives no row; the bound is first tried
+     with the path length from joint ``j`` along the links in place of ``|p - joint_j|`` (larger
+     by the triangle inequality, and O(1) per link from prefix sums).
+(B6) Goal at the arrival sub-sample ``T'`` (exact tube, no window): a disk is replaced by its
+     inscribed regular 64-gon (radius shrunk by a relative 1e-12), inside which lies inside the
+     disk; a convex polygon gives one row per edge ``nu.x <= beta``:
+     ``sum_j |nu.J_j| a_j + sum_i l_i A_i^2 / 2 <= beta - nu.p - epsilon`` (``|r| <= d^2/2``,
+     ``A_i = sum_{j<=i} a_j``); a joint box ``a_j <= margin_j - epsilon``.
+
+Every row is convex and increasing in ``(h, k) >= 0`` (nonnegative linear terms plus a
+nonnegative combination of squares of nonnegative affine forms). The caps: a box reaching beyond
+Init's far face covers no more of Init, so the box program adds ``(h, k) <= cap``, ``cap`` the
+distance from the start to Init's farther face in each dimension (between Init's half-width, for
+a start at the centre, and its width); rows that hold at the
+caps hold below them and are dropped. It maximises ``sum log h + sum log k`` over the rows of
+every sub-sample up to ``T'`` (no minimum over time first) and the goal rows at ``T'``, by a
+log-barrier Newton method on the rows nearest to binding; ``T'`` is the candidate where Init's own
+shape scales furthest (a coarse pass on every fourth sub-sample ranks them, forward in chunks of
+time, and stops once no later candidate can score higher: the obstacle scale only falls with
+time). A second pass sets the caps to 1.25 times the first box (sharper ``Phicap``)
+and keeps the better box. The point is then checked against every kept row exactly and
+scaled down until all hold (each row's largest scale along a direction is the root of a
+quadratic), and multiplied by ``1 - 1e-9``. Soundness never depends on the solver. Floating
+point: ``epsilon`` (1e-9 m by default) is many orders above the rounding of the closed-form
+geometry (~1e-15 m) and of the nominal (~1e-13 rad), and ``E`` is inflated by a relative 1e-6.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+import scipy.linalg
+
+from ej_gym.model.linear import LinearDesign
+from ej_gym.task.geometry import DiskRegion, PolygonRegion
+from ej_gym.task.scenario import JointBoxGoal, Scenario
+
+__all__ = [
+    "OFF_SLICE_TOLERANCE",
+    "BoxCertificate",
+    "certify_box",
+    "goal_rows",
+    "transition_at_samples",
+    "window_growth",
+]
+
+_BOX_SHRINK = 1.0 - 1e-9
+OFF_SLICE_TOLERANCE: float = 1e-9
+"""The box also holds the states within this of the Init slice in the coordinates Init fixes
+(``|dq|`` at rest, ``|ddq|``, ``|dddq|``; rad/s, rad/s^2, rad/s^3): states built from Init points
+by the nonlinear maps land on the slice only up to rounding (~1e-16)."""
+_COARSE = 4  # sub-sample stride of the pass that chooses the arrival time and the box's shape
+_CHUNK = 32 * _COARSE  # sub-samples per chunk of that pass
+_DISK_EDGES = 64  # edges of the polygon inscribed in a disk Goal (loses radius * 1.2e-3)
+_E_INFLATE = 1e-6
+_TRANSITIONS: dict[tuple[str, float], np.ndarray] = {}
+_GROWTH: dict[tuple[str, float], np.ndarray] = {}
+
+
+def transition_at_samples(design: LinearDesign, h: float, count: int) -> np.ndarray:
+    """``Phi_j(m h) = expm(Acl_j m h)`` for ``m = 0 .. count - 1``, shape (count, N, 4, 4),
+    by repeated products of the exact one-step matrix (cached per design and ``h``)."""
+    key = (design.fingerprint(), float(h))
+    have = _TRANSITIONS.get(key)
+    if have is not None and have.shape[0] >= count:
+        return have[:count]
+    step = design.discretize(h)[0]  # (N, 4, 4)
+    n = design.n_links
+    out = np.empty((max(count, 1), n, 4, 4))
+    out[0] = np.eye(4)
+    for m in range(1, out.shape[0]):
+        out[m] = step @ out[m - 1]
+    out.setflags(write=False)
+    _TRANSITIONS[key] = out
+    if len(_TRANSITIONS) > 16:
+        _TRANSITIONS.pop(next(iter(_TRANSITIONS)))
+    return out[:count]
+
+
+def window_growth(design: LinearDesign, r: float) -> np.ndarray:
+    """``E_j = expm(|Acl_j| r) - I`` inflated by a relative 1e-6, (N, 4, 4): an elementwise bound
+    on ``|expm(Acl_j tau) - I|`` for every ``|tau| <= r`` (B2). Cached per design and ``r``."""
+    key = (design.fingerprint(), float(r))
+    out = _GROWTH.get(key)
+    if out is None:
+        acl = np.abs(np.asarray(design.closed_loop_matrices))
+        e = np.stack([scipy.linalg.expm(a * r) for a in acl]) - np.eye(4)
+        out = np.maximum(e, 0.0) * (1.0 + _E_INFLATE)
+        out.setflags(write=False)
+        _GROWTH[key] = out
+        if len(_GROWTH) > 16:
+            _GROWTH.pop(next(iter(_GROWTH)))
+    return out
+
+
+class BoxCertificate(NamedTuple):
+    """What :func:`certify_box` proves.
+
+    Attributes:
+        box: (D,) certified half-widths in Init coordinates (rad; rad/s for the speed entries when
+            ``D = 2N``), or None when no box is proven.
+        arrival_time: the sub-sample time ``T'`` at which every box state is in the Goal, s.
+        binding: ``"goal"``, ``"unsafe"`` or ``"cap"``: what stops the box from growing.
+        binding_time: time of the binding row, s; ``binding_link``: its link (0-based, -1 none).
+        n_rows: rows kept after dropping those that hold at the caps.
+    """
+
+    box: np.ndarray | None
+    arrival_time: float | None
+    binding: str | None
+    binding_time: float | None
+    binding_link: int
+    n_rows: int
+
+
+@numba.njit(cache=True)
+def _tube(phi, ehalf, blocks, z, gain, v_right, v_left, h, off, tol):
+    """The tube terms of (B1)-(B3) per sub-sample and joint, each (M, N): the exact tube
+    ``|Phi11|``, ``|Phi12|``, ``|(Phi z)_1| + tol sum_{c >= off} |Phi_1c|`` and its window bound
+    ``b11, b12`` (``sup |Phi_1c|`` on the window, (B2)) with the fixed part ``d0`` (the window's
+    ``|(Phi z)_1|`` bound, the off-slice term and the nominal's motion (B3), with
+    ``w = K_j xi_j + v`` of the interval on either side, ``gain`` the (N, 4) ``K``)."""
+    m_all = phi.shape[0]
+    n = phi.shape[1]
+    b11e = np.empty((m_all, n))
+    b12e = np.empty((m_all, n))
+    fe = np.empty((m_all, n))
+    b11 = np.empty((m_all, n))
+    b12 = np.empty((m_all, n))
+    d0 = np.empty((m_all, n))
+    pz = np.empty(4)
+    win = np.empty(4)
+    for m in range(m_all):
+        for j in range(n):
+            for a in range(4):
+                acc = 0.0
+                for b in range(4):
+                    acc += phi[m, j, a, b] * z[j, b]
+                pz[a] = acc
+            for c in range(4):
+                acc = abs(phi[m, j, 0, c])
+                for i in range(4):
+                    acc += ehalf[j, 0, i] * abs(phi[m, j, i, c])
+                win[c] = acc
+            b11e[m, j] = abs(phi[m, j, 0, 0])
+            b12e[m, j] = abs(phi[m, j, 0, 1])
+            exact_off = 0.0
+            window_off = 0.0
+            for c in range(off, 4):
+                exact_off += abs(phi[m, j, 0, c])
+                window_off += win[c]
+            fe[m, j] = abs(pz[0]) + tol * exact_off
+            b11[m, j] = win[0]
+            b12[m, j] = win[1]
+            grow = 0.0
+            for a in range(4):
+                grow += ehalf[j, 0, a] * abs(pz[a])
+            fbar = abs(pz[0]) + grow + tol * window_off
+            # (B3): |ddq_j| on each half window, y = xi' = (dq, ddq, dddq, w)
+            kxi = 0.0
+            for a in range(4):
+                kxi += gain[j, a] * blocks[m, j, a]
+            right = ehalf[j, 1, 3] * abs(kxi + v_right[m, j])
+            left = ehalf[j, 1, 3] * abs(kxi + v_left[m, j])
+            for a in range(3):
+                right += ehalf[j, 1, a] * abs(blocks[m, j, a + 1])
+                left += ehalf[j, 1, a] * abs(blocks[m, j, a + 1])
+            accel = abs(blocks[m, j, 2]) + max(right, left)
+            d0[m, j] = 0.5 * h * abs(blocks[m, j, 1]) + 0.125 * h * h * accel + fbar
+    return b11e, b12e, fe, b11, b12, d0
+
+
+# -- geometry rows (B4-B5) -------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _seg_point_distance(ax, ay, bx, by, px, py):
+    ux = bx - ax
+    uy = by - ay
+    l2 = ux * ux + uy * uy
+    t = 0.0 if l2 <= 0.0 else ((px - ax) * ux + (py - ay) * uy) / l2
+    t = min(1.0, max(0.0, t))
+    return math.hypot(ax + t * ux - px, ay + t * uy - py)
+
+
+@numba.njit(cache=True)
+def _closest_pair(ax, ay, bx, by, verts, start, stop):
+    """Closest pair between segment ab and the convex core verts[start:stop] (point, segment or
+    CCW polygon): (distance, sx, sy, ox, oy); distance 0 when they meet."""
+    m = stop - start
+    best = np.inf
+    sx = sy = ox = oy = 0.0
+    # link endpoints against the core's edges (or its single point)
+    for e in range(2):
+        px = ax if e == 0 else bx
+        py = ay if e == 0 else by
+        if m == 1:
+            cx = verts[start, 0]
+            cy = verts[start, 1]
+            d = math.hypot(px - cx, py - cy)
+            if d < best:
+                best, sx, sy, ox, oy = d, px, py, cx, cy
+            continue
+        n_edges = 1 if m == 2 else m
+        for i in range(n_edges):
+            i0 = start + i
+            i1 = start + (i + 1) % m
+            vx = verts[i0, 0]
+            vy = verts[i0, 1]
+            ex = verts[i1, 0] - vx
+            ey = verts[i1, 1] - vy
+            l2 = ex * ex + ey * ey
+            t = 0.0 if l2 <= 0.0 else ((px - vx) * ex + (py - vy) * ey) / l2
+            t = min(1.0, max(0.0, t))
+            cx = vx + t * ex
+            cy = vy + t * ey
+            d = math.hypot(px - cx, py - cy)
+            if d < best:
+                best, sx, sy, ox, oy = d, px, py, cx, cy
+    # the core's vertices against the link
+    ux = bx - ax
+    uy = by - ay
+    l2 = ux * ux + uy * uy
+    for i in range(m):
+        cx = verts[start + i, 0]
+        cy = verts[start + i, 1]
+        t = 0.0 if l2 <= 0.0 else ((cx - ax) * ux + (cy - ay) * uy) / l2
+        t = min(1.0, max(0.0, t))
+        px = ax + t * ux
+        py = ay + t * uy
+        d = math.hypot(px - cx, py - cy)
+        if d < best:
+            best, sx, sy, ox, oy = d, px, py, cx, cy
+    # a crossing, or a link endpoint inside the polygon, makes the distance 0
+    if m >= 3:
+        for e in range(2):
+            px = ax if e == 0 else bx
+            py = ay if e == 0 else by
+            inside = True
+            for i in range(m):
+                i0 = start + i
+                i1 = start + (i + 1) % m
+                cr = (verts[i1, 0] - verts[i0, 0]) * (py - verts[i0, 1]) - (
+                    verts[i1, 1] - verts[i0, 1]
+                ) * (px - verts[i0, 0])
+                if cr < 0.0:
+                    inside = False
+                    break
+            if inside:
+                return 0.0, px, py, px, py
+    if m >= 2:
+        n_edges = 1 if m == 2 else m
+        for i in range(n_edges):
+            i0 = start + i
+            i1 = start + (i + 1) % m
+            cx0 = verts[i0, 0]
+            cy0 = verts[i0, 1]
+            cx1 = verts[i1, 0]
+            cy1 = verts[i1, 1]
+            o1 = ux * (cy0 - ay) - uy * (cx0 - ax)
+            o2 = ux * (cy1 - ay) - uy * (cx1 - ax)
+            vx = cx1 - cx0
+            vy = cy1 - cy0
+            o3 = vx * (ay - cy0) - vy * (ax - cx0)
+            o4 = vx * (by - cy0) - vy * (bx - cx0)
+            if ((o1 > 0.0 and o2 < 0.0) or (o1 < 0.0 and o2 > 0.0)) and (
+                (o3 > 0.0 and o4 < 0.0) or (o3 < 0.0 and o4 > 0.0)
+            ):
+                return 0.0, ax, ay, ax, ay
+    return best, sx, sy, ox, oy
+
+
+@numba.njit(cache=True)
+def _grow_int(a, size):
+    out = np.empty(size, np.int64)
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
+def _grow_float(a, size):
+    out = np.empty(size)
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
+def _grow_rows(a, size):
+    out = np.zeros((size, a.shape[1]))
+    out[: a.shape[0]] = a
+    return out
+
+
+@numba.njit(cache=True)
+def _obstacle_rows(
+    q, dq, half_h, lengths, half_widths, table, verts, d0, b11, b12, cap_h, cap_k, epsilon,
+    m_start, m_stop, stride,
+):  # fmt: skip
+    """Rows (B5) of the sub-samples ``m_start, m_start + stride, ...`` before ``m_stop`` that do
+    not hold at the caps, and the first of those sub-samples whose rows fail at a zero box
+    (``m_stop`` when none). Returns ``(count, first_infeasible, sample, link, s, G, c, W)`` (the
+    first ``count`` entries are valid)."""
+    n = lengths.shape[0]
+    n_obst = table.shape[0]
+    size = 256
+    out_m = np.empty(size, np.int64)
+    out_k = np.empty(size, np.int64)
+    out_s = np.empty(size)
+    out_g = np.empty(size)
+    out_c = np.zeros((size, n))
+    out_w = np.zeros((size, n))
+    capcum = np.empty(n)
+    joints = np.empty((n + 1, 2))
+    dcap = np.empty(n)
+    count = 0
+    bad = m_stop
+    for m in range(m_start, m_stop, stride):
+        phi = 0.0
+        joints[0, 0] = 0.0
+        joints[0, 1] = 0.0
+        for i in range(n):
+            phi += q[m, i]
+            joints[i + 1, 0] = joints[i, 0] + lengths[i] * math.cos(phi)
+            joints[i + 1, 1] = joints[i, 1] + lengths[i] * math.sin(phi)
+        acc = 0.0
+        for j in range(n):
+            dcap[j] = d0[m, j] + b11[m, j] * cap_h[j] + b12[m, j] * cap_k[j]
+            acc += dcap[j]
+            capcum[j] = acc
+        reach = 0.0  # sum_{i < k} l_i, the path length from the base to joint k
+        lever_sum = 0.0  # sum_{j < k} reach_j dcap_j
+        quad_sum = 0.0  # sum_{j < k} l_j capcum_j^2
+        for k in range(n):
+            ax = joints[k, 0]
+            ay = joints[k, 1]
+            bx = joints[k + 1, 0]
+            by = joints[k + 1, 1]
+            # obstacle-free bounds of the rows at the caps (an obstacle farther than them gives
+            # no row): the norm bound sum_j |p - joint_j| dcap_j + sum_i L_i capcum_i^2 / 2 over
+            # both endpoints, and above it the same with |p - joint_j| <= the path length from
+            # joint j (largest at the far endpoint), computed in O(1) per link from prefix sums
+            lever_sum += reach * dcap[k]
+            reach += lengths[k]
+            loose = reach * capcum[k] - lever_sum + 0.5 * (quad_sum + lengths[k] * capcum[k] ** 2)
+            quad_sum += lengths[k] * capcum[k] ** 2
+            worst = -1.0  # the norm bound, computed when the loose bound does not suffice
+            for o in range(n_obst):
+                start = int(table[o, 0])
+                stop = int(table[o, 1])
+                # the bounding circle's distance bounds the obstacle's from below
+                lower = _seg_point_distance(ax, ay, bx, by, table[o, 3], table[o, 4]) - table[o, 5]
+                if lower - half_widths[k] - epsilon > loose:
+                    continue  # every row of this obstacle holds at the caps
+                if worst < 0.0:
+                    worst = 0.0
+                    for e in range(2):
+                        px = ax if e == 0 else bx
+                        py = ay if e == 0 else by
+                        s = 0.0 if e == 0 else lengths[k]
+                        lin = 0.0
+                        quad = 0.0
+                        cum = 0.0
+                        for j in range(k + 1):
+                            lin += math.hypot(px - joints[j, 0], py - joints[j, 1]) * dcap[j]
+                            cum += dcap[j]
+                            quad += (lengths[j] if j < k else s) * cum * cum
+                        worst = max(worst, lin + 0.5 * quad)
+                if lower - half_widths[k] - epsilon > worst:
+                    continue  # every row of this obstacle holds at the caps
+                dist, sx, sy, ox, oy = _closest_pair(ax, ay, bx, by, verts, start, stop)
+                if dist <= 0.0:
+                    if m < bad:
+                        bad = m
+                    continue
+                nx = (sx - ox) / dist
+                ny = (sy - oy) / dist
+                support = -np.inf
+                for i in range(start, stop):
+                    support = max(support, nx * verts[i, 0] + ny * verts[i, 1])
+                b = support + table[o, 2] + half_widths[k]
+                for e in range(2):
+                    px = ax if e == 0 else bx
+                    py = ay if e == 0 else by
+                    s = 0.0 if e == 0 else lengths[k]
+                    g = nx * px + ny * py - b - epsilon
+                    # (B3') the nominal's own motion enters d0 as (h/2)|dq_j| per joint; to first
+                    # order the point moves by (h/2)|n . J dq|: refund the difference
+                    signed = 0.0
+                    unsigned = 0.0
+                    for j in range(k + 1):
+                        cj = -nx * (py - joints[j, 1]) + ny * (px - joints[j, 0])
+                        signed += cj * dq[m, j]
+                        unsigned += abs(cj * dq[m, j])
+                    g += half_h * (unsigned - abs(signed))
+                    if count == size:  # grow the output (rows that hold at the caps are few)
+                        size *= 2
+                        out_m = _grow_int(out_m, size)
+                        out_k = _grow_int(out_k, size)
+                        out_s = _grow_float(out_s, size)
+                        out_g = _grow_float(out_g, size)
+                        out_c = _grow_rows(out_c, size)
+                        out_w = _grow_rows(out_w, size)
+                    lin0 = 0.0
+                    lincap = 0.0
+                    quad0 = 0.0
+                    quadcap = 0.0
+                    cum0 = 0.0
+                    cumcap = 0.0
+                    for j in range(k + 1):
+                        c = abs(-nx * (py - joints[j, 1]) + ny * (px - joints[j, 0]))
+                        lin0 += c * d0[m, j]
+                        lincap += c * dcap[j]
+                        cum0 += d0[m, j]
+                        cumcap += dcap[j]
+                        # (B4'): n . r = (cos d - 1) n . u + (sin d - d) n . u_perp, with
+                        # -d^2/2 <= cos d - 1 <= 0 and |sin d - d| <= min(|d|/6, 1/2) d^2, so
+                        # n . r >= -(d^2/2) max(n . u, 0) - min(Phi/6, 1/2) d^2 |n . u_perp|
+                        ux = (joints[j + 1, 0] - joints[j, 0]) / lengths[j]
+                        uy = (joints[j + 1, 1] - joints[j, 1]) / lengths[j]
+                        along = max(nx * ux + ny * uy, 0.0)
+                        across = abs(-nx * uy + ny * ux)
+                        third = min(capcum[j] / 6.0, 0.5)  # |sin d - d| <= min(|d|/6, 1/2) d^2
+                        w = (lengths[j] if j < k else s) * (0.5 * along + across * third)
+                        out_w[count, j] = w
+                        quad0 += w * cum0 * cum0
+                        quadcap += w * cumcap * cumcap
+                    if lin0 + quad0 >= g:
+                        if m < bad:
+                            bad = m
+                    if lincap + quadcap < g:
+                        for j in range(k + 1):
+                            out_w[count, j] = 0.0
+                        continue  # holds for every box within the caps
+                    out_m[count] = m
+                    out_k[count] = k
+                    out_s[count] = s
+                    out_g[count] = g
+                    for j in range(k + 1):
+                        out_c[count, j] = abs(-nx * (py - joints[j, 1]) + ny * (px - joints[j, 0]))
+                    count += 1
+    return count, bad, out_m, out_k, out_s, out_g, out_c, out_w
+
+
+# -- the box program ------------------------------------------------------------------------------
+
+
+class _Rows(NamedTuple):
+    """Rows ``c . d + (1/2) W . Phi^2 <= G`` with ``d = d0 + b11 h + b12 k`` (all (K, N))."""
+
+    g: np.ndarray
+    c: np.ndarray
+    w: np.ndarray
+    d0: np.ndarray
+    b11: np.ndarray
+    b12: np.ndarray
+    sample: np.ndarray
+    link: np.ndarray
+    goal: np.ndarray
+
+    def take(self, idx: np.ndarray) -> _Rows:
+        return _Rows(*(a[idx] for a in self))
+
+
+def _goal_edges(goal) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals ``nu`` (F, 2) and offsets ``beta`` (F,) of a workspace Goal's edges:
+    a point is inside iff ``nu . x <= beta`` for every edge. A disk is replaced by its inscribed
+    regular polygon (shrunk by a relative 1e-12 against the rounding of its vertices), which lies
+    inside it."""
+    if isinstance(goal, DiskRegion):
+        ang = 2.0 * np.pi * np.arange(_DISK_EDGES) / _DISK_EDGES
+        verts = np.asarray(goal.center) + goal.radius * (1.0 - 1e-12) * np.stack(
+            [np.cos(ang), np.sin(ang)], axis=1
+        )
+    elif isinstance(goal, PolygonRegion):
+        verts = np.asarray(goal.vertices, dtype=np.float64)  # CCW
+    else:
+        raise TypeError(f"certify_box: unsupported goal type {type(goal).__name__}")
+    edge = np.roll(verts, -1, axis=0) - verts
+    nu = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
+    return np.ascontiguousarray(nu), np.sum(nu * verts, axis=1)
+
+
+@numba.njit(cache=True)
+def _goal_scales(q, samples, lengths, nu, beta, b11, b12, d0, h, k, cap_h, cap_k, epsilon):
+    """Per sub-sample in ``samples``, the smallest scale ``t`` over the goal rows (B6) of a
+    workspace Goal along the box ``(h, k)``: the same rows as :func:`goal_rows` with ``cap``
+    (edges that hold at the caps by the norm bound are left out; inf when none is left). It
+    ranks the arrival candidates and proves nothing."""
+    n = lengths.shape[0]
+    f = nu.shape[0]
+    out = np.full(samples.shape[0], np.inf)
+    joints = np.empty((n + 1, 2))
+    lever = np.empty((n, 2))
+    for ci in range(samples.shape[0]):
+        m = samples[ci]
+        phi = 0.0
+        joints[0, 0] = 0.0
+        joints[0, 1] = 0.0
+        for i in range(n):
+            phi += q[m, i]
+            joints[i + 1, 0] = joints[i, 0] + lengths[i] * math.cos(phi)
+            joints[i + 1, 1] = joints[i, 1] + lengths[i] * math.sin(phi)
+        norm = 0.0
+        cum = 0.0
+        for j in range(n):
+            lever[j, 0] = joints[n, 0] - joints[j, 0]
+            lever[j, 1] = joints[n, 1] - joints[j, 1]
+            acap = d0[m, j] + b11[m, j] * cap_h[j] + b12[m, j] * cap_k[j]
+            cum += acap
+            norm += math.hypot(lever[j, 0], lever[j, 1]) * acap + 0.5 * lengths[j] * cum * cum
+        for e in range(f):
+            g = beta[e] - nu[e, 0] * joints[n, 0] - nu[e, 1] * joints[n, 1] - epsilon
+            if not g < norm:
+                continue
+            cum0 = 0.0
+            cum1 = 0.0
+            alpha = 0.0
+            lin = 0.0
+            gamma = 0.0
+            for j in range(n):
+                c = abs(-nu[e, 0] * lever[j, 1] + nu[e, 1] * lever[j, 0])
+                w = 0.5 * lengths[j]
+                e0 = d0[m, j]
+                e1 = b11[m, j] * h[j] + b12[m, j] * k[j]
+                cum0 += e0
+                cum1 += e1
+                alpha += c * e0 + w * cum0 * cum0
+                lin += c * e1 + 2.0 * w * cum0 * cum1
+                gamma += w * cum1 * cum1
+            slack = g - alpha
+            if slack <= 0.0:
+                t = 0.0
+            else:
+                den = lin + math.sqrt(lin * lin + 4.0 * gamma * slack)
+                t = 2.0 * slack / den if den > 0.0 else np.inf
+            out[ci] = min(out[ci], t)
+    return out
+
+
+def goal_rows(
+    scenario: Scenario,
+    q: np.ndarray,
+    samples: np.ndarray,
+    b11: np.ndarray,
+    b12: np.ndarray,
+    d0: np.ndarray,
+    epsilon: float,
+    cap: np.ndarray | None = None,
+) -> _Rows:
+    """The goal rows (B6) at the given sub-samples (exact tube ``b11, b12, d0`` (M, N)). With
+    ``cap`` (D,), polygon edges that hold for every box within it by the norm bound
+    ``sum_j |p - joint_j| a_j + sum_i l_i A_i^2 / 2`` are left out."""
+    n = scenario.n_links
+    lengths = np.asarray(scenario.arm.link_lengths, dtype=np.float64)
+    ms = np.asarray(samples, dtype=np.int64)
+    goal = scenario.goal
+    if isinstance(goal, JointBoxGoal):
+        qm = q[ms]  # (C, N)
+        margin = np.minimum(qm - goal.q_low, goal.q_high - qm) - epsilon
+        count = ms.shape[0] * n
+        c = np.tile(np.eye(n), (ms.shape[0], 1))
+        rep = np.repeat(ms, n)
+        return _Rows(
+            margin.reshape(-1), c, np.zeros((count, n)), d0[rep], b11[rep], b12[rep], rep,
+            np.full(count, -1), np.ones(count, dtype=bool),
+        )  # fmt: skip
+    joints = scenario.joint_positions(q[ms])  # (C, N + 1, 2)
+    tip = joints[:, n]  # (C, 2)
+    lever = tip[:, None, :] - joints[:, :n]  # (C, N, 2): p - joint_j
+    w_all = np.broadcast_to(0.5 * lengths, (ms.shape[0], n))  # |R| <= sum_i l_i Phi_i^2 / 2
+    nu, beta = _goal_edges(goal)
+    f = nu.shape[0]
+    g = (beta[None, :] - tip @ nu.T - epsilon).reshape(-1)  # (C * F,)
+    # |nu . rot90(p - joint_j)| with rot90(x, y) = (-y, x)
+    dots = (
+        -nu[None, :, None, 0] * lever[:, None, :, 1] + nu[None, :, None, 1] * lever[:, None, :, 0]
+    )
+    c = np.abs(dots).reshape(-1, n)
+    rep = np.repeat(ms, f)
+    rows = _Rows(
+        g, c, np.repeat(w_all, f, axis=0), d0[rep], b11[rep], b12[rep], rep,
+        np.full(rep.shape[0], -1), np.ones(rep.shape[0], dtype=bool),
+    )  # fmt: skip
+    if cap is None:
+        return rows
+    cap_k = cap[n:] if cap.shape[0] == 2 * n else np.zeros(n)
+    acap = d0[ms] + b11[ms] * cap[:n] + b12[ms] * cap_k  # (C, N)
+    big = np.cumsum(acap, axis=1)
+    norm = np.sum(np.hypot(lever[..., 0], lever[..., 1]) * acap, axis=1) + np.sum(
+        0.5 * lengths * big * big, axis=1
+    )
+    return rows.take(np.flatnonzero(g < np.repeat(norm, f)))
+
+
+def _concat(a: _Rows, b: _Rows) -> _Rows:
+    return _Rows(*(np.concatenate([x, y]) for x, y in zip(a, b, strict=True)))
+
+
+def _concat_all(parts: list[_Rows]) -> _Rows:
+    return _Rows(*(np.concatenate(cols) for cols in zip(*parts, strict=True)))
+
+
+def _split(x: np.ndarray, n: int, velocity: bool) -> tuple[np.ndarray, np.ndarray]:
+    return x[:n], (x[n:] if velocity else np.zeros(n))
+
+
+@numba.njit(cache=True)
+def _row_scales(g, c, w, d0, b11, b12, h, k):
+    """Per row, the largest ``t >= 0`` with the row holding at ``t (h, k)`` (inf when unbounded):
+    the row is ``alpha + beta t + gamma t^2 <= g`` with ``alpha, beta, gamma >= 0``, so ``t`` is
+    the positive root ``2 slack / (beta + sqrt(beta^2 + 4 gamma slack))``, ``slack = g - alpha``
+    (0 when ``slack <= 0``)."""
+    rows, n = c.shape
+    out = np.empty(rows)
+    for r in range(rows):
+        cum0 = 0.0
+        cum1 = 0.0
+        alpha = 0.0
+        beta = 0.0
+        gamma = 0.0
+        for j in range(n):
+            e0 = d0[r, j]
+            e1 = b11[r, j] * h[j] + b12[r, j] * k[j]
+            cum0 += e0
+            cum1 += e1
+            alpha += c[r, j] * e0 + w[r, j] * cum0 * cum0
+            beta += c[r, j] * e1 + 2.0 * w[r, j] * cum0 * cum1
+            gamma += w[r, j] * cum1 * cum1
+        slack = g[r] - alpha
+        if slack <= 0.0:
+            out[r] = 0.0
+            continue
+        den = beta + math.sqrt(beta * beta + 4.0 * gamma * slack)
+        out[r] = 2.0 * slack / den if den > 0.0 else np.inf
+    return out
+
+
+def _scales(rows: _Rows, x: np.ndarray, n: int, velocity: bool) -> np.ndarray:
+    """Largest ``t >= 0`` with every row holding at ``t x`` (per row; inf when unbounded)."""
+    h, k = _split(x, n, velocity)
+    return _row_scales(
+        rows.g, rows.c, rows.w, rows.d0, rows.b11, rows.b12, np.ascontiguousarray(h),
+        np.ascontiguousarray(k),
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _merit(g, c, w, d0, b11, b12, x, cap, idx, n, vel, mu):
+    """The barrier objective ``-sum log x - mu (sum log slack + sum log (cap - x))`` over the
+    active dims ``idx`` (inf outside the strictly feasible set)."""
+    total = 0.0
+    for a in idx:
+        if x[a] <= 0.0 or x[a] >= cap[a]:
+            return np.inf
+        total -= math.log(x[a]) + mu * math.log(cap[a] - x[a])
+    for r in range(g.shape[0]):
+        cum = 0.0
+        val = 0.0
+        for j in range(n):
+            d = d0[r, j] + b11[r, j] * x[j] + (b12[r, j] * x[n + j] if vel else 0.0)
+            cum += d
+            val += c[r, j] * d + w[r, j] * cum * cum
+        slack = g[r] - val
+        if slack <= 0.0:
+            return np.inf
+        total -= mu * math.log(slack)
+    return total
+
+
+@numba.njit(cache=True)
+def _barrier_newton(g, c, w, d0, b11, b12, x0, cap, idx, n, vel, mus):
+    """Approximately maximise ``sum log x`` (dims ``idx``) s.t. the rows and ``x <= cap`` from the
+    strictly feasible ``x0``, by a damped log-barrier Newton method (Cholesky steps, Armijo
+    backtracking), 12 steps at most per barrier weight. Returns a point (not trusted)."""
+    rows = g.shape[0]
+    dims = idx.shape[0]
+    x = x0.copy()
+    pos = np.full(2 * n, -1)  # active position of each dim (-1: fixed at 0)
+    for a in range(dims):
+        pos[idx[a]] = a
+    d = np.empty(n)
+    cum = np.empty(n)
+    u = np.empty(n)
+    tail = np.empty(n)
+    jac = np.empty(dims)
+    slot = np.empty(dims, np.int64)  # joint of each active dim
+    for a in range(dims):
+        slot[a] = idx[a] % n
+    for mu in mus:
+        for _ in range(12):
+            grad = np.zeros(dims)
+            hmat = np.zeros((dims, dims))
+            for r in range(rows):
+                acc = 0.0
+                val = 0.0
+                for j in range(n):
+                    d[j] = d0[r, j] + b11[r, j] * x[j] + (b12[r, j] * x[n + j] if vel else 0.0)
+                    acc += d[j]
+                    cum[j] = acc
+                    val += c[r, j] * d[j] + w[r, j] * acc * acc
+                slack = g[r] - val
+                # u_j = d val / d d_j = c_j + 2 sum_{i >= j} W_i Phi_i; tail_j = 2 sum_{i >= j} W_i
+                run_u = 0.0
+                run_t = 0.0
+                for j in range(n - 1, -1, -1):
+                    run_u += 2.0 * w[r, j] * cum[j]
+                    run_t += 2.0 * w[r, j]
+                    u[j] = c[r, j] + run_u
+                    tail[j] = run_t
+                for a in range(dims):
+                    j = slot[a]
+                    jac[a] = b11[r, j] if idx[a] < n else b12[r, j]
+                inv = 1.0 / slack
+                for a in range(dims):
+                    ga = u[slot[a]] * jac[a]
+                    grad[a] += mu * ga * inv
+                    for b in range(a + 1):
+                        gb = u[slot[b]] * jac[b]
+                        hab = jac[a] * tail[max(slot[a], slot[b])] * jac[b]
+                        hmat[a, b] += mu * (ga * gb * inv * inv + hab * inv)
+            for a in range(dims):
+                xa = x[idx[a]]
+                room = cap[idx[a]] - xa
+                grad[a] += -1.0 / xa + mu / room
+                hmat[a, a] += 1.0 / (xa * xa) + mu / (room * room)
+            # Cholesky of the (symmetric positive definite) lower triangle, then the step
+            ok = True
+            for a in range(dims):
+                for b in range(a + 1):
+                    acc = hmat[a, b]
+                    for e in range(b):
+                        acc -= hmat[a, e] * hmat[b, e]
+                    if a == b:
+                        if not acc > 0.0:
+                            ok = False
+                            break
+                        hmat[a, a] = math.sqrt(acc)
+                    else:
+                        hmat[a, b] = acc / hmat[b, b]
+                if not ok:
+                    break
+            if not ok:
+                break
+            step = -grad.copy()
+            for a in range(dims):
+                acc = step[a]
+                for e in range(a):
+                    acc -= hmat[a, e] * step[e]
+                step[a] = acc / hmat[a, a]
+            for a in range(dims - 1, -1, -1):
+                acc = step[a]
+                for e in range(a + 1, dims):
+                    acc -= hmat[e, a] * step[e]
+                step[a] = acc / hmat[a, a]
+            dec = 0.0
+            for a in range(dims):
+                dec -= grad[a] * step[a]
+            if dec < 1e-7:
+                break
+            f0 = _merit(g, c, w, d0, b11, b12, x, cap, idx, n, vel, mu)
+            t = 1.0
+            moved = False
+            while t > 1e-8:
+                z = x.copy()
+                for a in range(dims):
+                    z[idx[a]] = x[idx[a]] + t * step[a]
+                if _merit(g, c, w, d0, b11, b12, z, cap, idx, n, vel, mu) <= f0 - 0.25 * t * dec:
+                    x = z
+                    moved = True
+                    break
+                t *= 0.5
+            if not moved:
+                break
+    return x
+
+
+def _solve(
+    rows: _Rows,
+    x0: np.ndarray,
+    cap: np.ndarray,
+    active: np.ndarray,
+    n: int,
+    vel: bool,
+    mus: tuple[float, ...] = (1e-1, 1e-2, 1e-3, 1e-4),
+):
+    """Approximately maximise ``sum log x`` (active dims) s.t. the rows and ``x <= cap`` from the
+    strictly feasible ``x0``, by a log-barrier Newton method. Returns a point (not trusted)."""
+    full = np.zeros(2 * n)
+    full[: x0.shape[0]] = x0
+    cap_full = np.zeros(2 * n)
+    cap_full[: cap.shape[0]] = cap
+    out = _barrier_newton(
+        rows.g, rows.c, rows.w, rows.d0, rows.b11, rows.b12, full, cap_full,
+        np.flatnonzero(active).astype(np.int64), n, vel, np.asarray(mus, dtype=np.float64),
+    )  # fmt: skip
+    return out[: x0.shape[0]]
+
+
+def _optimise(
+    rows: _Rows,
+    x: np.ndarray,
+    cap: np.ndarray,
+    n: int,
+    velocity: bool,
+    mus: tuple[float, ...] = (1e-1, 1e-2, 1e-3, 1e-4),
+) -> np.ndarray:
+    """The box program on ``rows`` from the feasible ``x``: the solver's point on an active set of
+    the rows nearest to binding, grown until it holds for all, then checked against EVERY row and
+    scaled down until all hold (each row's largest scale is the root of a quadratic). The returned
+    point satisfies every row and ``x <= cap`` whatever the solver did."""
+    active = cap > 0
+    if not np.any(active) or rows.g.shape[0] == 0:
+        return np.where(active, cap, 0.0)
+    chosen = np.zeros(rows.g.shape[0], dtype=bool)
+    for _ in range(4):
+        t_rows = _scales(rows, x, n, velocity)
+        t_min = float(np.min(t_rows))
+        near = t_rows <= 1.5 * max(t_min, 1e-300)
+        if np.sum(near | chosen) > 120:
+            near = np.zeros_like(near)
+            near[np.argsort(t_rows)[: max(1, 120 - int(chosen.sum()))]] = True
+        chosen |= near
+        start = np.where(active, np.minimum(x * min(1.0, 0.9 * t_min), 0.9 * cap), 0.0)
+        if np.any(start[active] <= 0):
+            break
+        x = _solve(rows.take(np.flatnonzero(chosen)), start, cap, active, n, velocity, mus)
+        t_rows = _scales(rows, x, n, velocity)
+        if np.all(t_rows >= 1.0):
+            break
+        chosen |= t_rows < 1.2
+    x = np.where(active, np.minimum(x, cap), 0.0)
+    return x * min(1.0, float(np.min(_scales(rows, x, n, velocity))))
+
+
+def certify_box(
+    scenario: Scenario,
+    design: LinearDesign,
+    xi: np.ndarray,
+    v: np.ndarray,
+    *,
+    samples_per_period: int,
+    goal_ok: np.ndarray,
+    epsilon: float = 1e-9,
+) -> BoxCertificate:
+    """Prove the largest box (log-volume) of Init states about the nominal's start (B1-B6).
+
+    Args:
+        scenario: the task (arm, obstacles, Goal, Init: its half-widths set the caps and the
+            reference shape, and whether the box has speed entries).
+        design: the linear design.
+        xi: (M, 4N) exact nominal at the sub-samples ``t_m = m h``, ``h = dt / samples_per_period``.
+        v: (steps, N) the signal, rad/s^4, one row per control period.
+        samples_per_period: sub-samples per control period.
+        goal_ok: (M,) whether sub-sample ``m`` is an admissible arrival time (the nominal in the
+            Goal with margin, at or before ``t_max``).
+        epsilon: margin subtracted from every clearance and goal margin, m (rad for a joint box).
+
+    Returns:
+        A :class:`BoxCertificate` (``box`` None when nothing is proven).
+    """
+    n = design.n_links
+    s = int(samples_per_period)
+    h = scenario.control_period / s
+    m_all = xi.shape[0]
+    velocity = bool(scenario.init.has_velocity)
+    none = BoxCertificate(None, None, None, None, -1, 0)
+    cand = np.flatnonzero(goal_ok)
+    if cand.size == 0:
+        return none
+    m_stop = int(cand[-1]) + 1
+    xi = xi[:m_stop]
+    m_all = m_stop
+    phi = transition_at_samples(design, h, m_all)  # (M, N, 4, 4)
+    ehalf = window_growth(design, 0.5 * h)  # (N, 4, 4)
+    blocks = xi.reshape(m_all, 4, n).transpose(0, 2, 1)  # (M, N, 4): (q, dq, ddq, dddq)
+    z = -blocks[0].copy()  # the offset of an Init-slice state off the free coordinates
+    z[:, 0] = 0.0
+    if velocity:
+        z[:, 1] = 0.0
+    # (B1) exact tube, (B2) its bound on the window of each sub-sample, (B3) the nominal's own
+    # motion on each window: q_j(t) - q_j(t_m) = tau dq_j(t_m) + rho_j, |rho_j| <= (h^2 / 8)
+    # sup |ddq_j| (ddq is continuous; y = xi' obeys y' = Acl y per interval, with w = K xi + v
+    # of the interval on either side)
+    idx = np.arange(m_all)
+    v_right = np.ascontiguousarray(v[np.minimum(idx // s, v.shape[0] - 1)], dtype=np.float64)
+    v_left = np.ascontiguousarray(v[np.maximum((idx - 1) // s, 0)], dtype=np.float64)
+    off = 2 if velocity else 1  # the first coordinate Init fixes
+    b11_exact, b12_exact, f_exact, b11, b12, d0 = _tube(
+        phi, ehalf, np.ascontiguousarray(blocks), np.ascontiguousarray(z),
+        np.ascontiguousarray(design.K, dtype=np.float64), v_right, v_left, h, off,
+        OFF_SLICE_TOLERANCE,
+    )  # fmt: skip
+    dq_nom = np.ascontiguousarray(blocks[:, :, 1])
+    init = scenario.init
+    if velocity:
+        assert init.dq_low is not None and init.dq_high is not None  # Init has a velocity box
+        half = np.concatenate([init.half_widths, 0.5 * (init.dq_high - init.dq_low)])
+    else:
+        half = init.half_widths
+    half = np.asarray(half, dtype=np.float64)
+    lengths = np.ascontiguousarray(scenario.arm.link_lengths, dtype=np.float64)
+    world = scenario.world
+    q = np.ascontiguousarray(blocks[:, :, 0])
+    fixed = (
+        q, dq_nom, 0.5 * h, lengths,
+        np.ascontiguousarray(scenario.link_half_widths, dtype=np.float64),
+        np.ascontiguousarray(world.table, dtype=np.float64),
+        np.ascontiguousarray(world.vertices, dtype=np.float64), np.ascontiguousarray(d0),
+        np.ascontiguousarray(b11), np.ascontiguousarray(b12),
+    )  # fmt: skip
+
+    def rows_within(cap: np.ndarray, stop: int, stride: int, start: int = 0) -> tuple[_Rows, int]:
+        """The rows (B5) of every ``stride``-th sub-sample in ``[start, stop)`` that can bind for
+        boxes within ``cap``, and the first of those sub-samples that fails even for a zero box."""
+        cap_h = np.ascontiguousarray(cap[:n])
+        cap_k = np.ascontiguousarray(cap[n:] if velocity else np.zeros(n))
+        count, bad, r_m, r_k, _, r_g, r_c, r_w = _obstacle_rows(
+            *fixed, cap_h, cap_k, float(epsilon), start, stop, stride
+        )
+        r_m, r_k = r_m[:count], r_k[:count]
+        rows = _Rows(
+            r_g[:count].copy(), np.array(r_c[:count]), np.array(r_w[:count]), d0[r_m], b11[r_m],
+            b12[r_m], r_m, r_k, np.zeros(count, dtype=bool),
+        )  # fmt: skip
+        return rows, bad
+
+    # the caps: beyond Init's far face a box covers no more of Init
+    if velocity:
+        origin = np.concatenate([blocks[0, :, 0], blocks[0, :, 1]])
+        lo_i, hi_i = (
+            np.concatenate([init.q_low, init.dq_low]),
+            np.concatenate([init.q_high, init.dq_high]),
+        )
+    else:
+        origin, lo_i, hi_i = blocks[0, :, 0], init.q_low, init.q_high
+    cap = np.where(half > 0, np.maximum(origin - lo_i, hi_i - origin), 0.0)
+    active = cap > 0
+    ref = np.where(active, half, 0.0)
+    # the goal's scale of Init's own shape at every candidate arrival (it ranks them)
+    if isinstance(scenario.goal, JointBoxGoal):
+        goal_all = goal_rows(scenario, q, cand, b11_exact, b12_exact, f_exact, epsilon, cap=cap)
+        t_goal_m = np.full(m_stop, np.inf)
+        np.minimum.at(t_goal_m, goal_all.sample, _scales(goal_all, ref, n, velocity))
+    else:
+        nu, beta = _goal_edges(scenario.goal)
+        ref_h, ref_k = _split(ref, n, velocity)
+        cap_h, cap_k = _split(cap, n, velocity)
+        t_goal_m = np.full(m_stop, np.inf)
+        t_goal_m[cand] = _goal_scales(
+            q, cand.astype(np.int64), lengths, nu, beta, b11_exact, b12_exact, f_exact,
+            np.ascontiguousarray(ref_h), np.ascontiguousarray(ref_k),
+            np.ascontiguousarray(cap_h), np.ascontiguousarray(cap_k), float(epsilon),
+        )  # fmt: skip
+    # a coarse pass (every _COARSE-th sub-sample) chooses the arrival time and the box's shape;
+    # it proves nothing by itself. It runs in chunks of time and stops once no later candidate
+    # can score higher: a later arrival's score is at most the obstacle scale reached so far
+    # (the prefix minimum only falls) and at most its goal scale.
+    grid = cand[cand % _COARSE == 0]
+    per_m = np.full(m_stop, np.inf)
+    parts: list[_Rows] = []
+    bad = m_stop
+    done = 0
+    best_so_far = -np.inf
+    while done < m_stop:
+        stop = min(done + _CHUNK, m_stop)
+        part, bad_part = rows_within(cap, stop, _COARSE, done)
+        parts.append(part)
+        if part.g.shape[0]:
+            np.minimum.at(per_m, part.sample, _scales(part, ref, n, velocity))
+        done = stop
+        if bad_part < stop:
+            bad = bad_part
+            break
+        prefix = np.minimum.accumulate(per_m[:done])
+        seen = grid[grid < done]
+        if seen.size:
+            best_so_far = float(np.max(np.minimum(prefix[seen], t_goal_m[seen])))
+        later = grid[grid >= done]
+        if later.size == 0 or min(prefix[-1], float(np.max(t_goal_m[later]))) <= best_so_far:
+            break
+    pool = cand[(cand < bad) & (cand < done)]
+    on_grid = pool[pool % _COARSE == 0]
+    pool = on_grid if on_grid.size else pool
+    if pool.size == 0:
+        return none
+    # the arrival sub-sample: the best scale of Init's own shape over the candidates
+    prefix = np.minimum.accumulate(per_m)
+    t_goal = t_goal_m[pool]
+    score = np.minimum(prefix[pool], t_goal)
+    pick = int(np.argmax(score))
+    best_m, best_t = int(pool[pick]), float(score[pick])
+    if best_t <= 0.0:
+        return none
+    # the goal rows (B6) at the arrival sub-sample, which the proof uses
+    goal_at = goal_rows(
+        scenario, q, np.array([best_m]), b11_exact, b12_exact, f_exact, epsilon, cap=cap
+    )
+    kept = [p if p.sample.shape[0] == 0 or p.sample[-1] <= best_m else
+            p.take(np.flatnonzero(p.sample <= best_m)) for p in parts]  # fmt: skip
+    rows = _concat_all([*kept, goal_at])
+    t_cap = float(np.min(np.where(active, cap / np.maximum(ref, 1e-300), np.inf)))
+    x = _optimise(
+        rows, np.where(active, 0.5 * min(best_t, t_cap) * ref, 0.0), cap, n, velocity,
+        (1e-1, 1e-2),
+    )  # fmt: skip
+    # the proof: every sub-sample up to T', with caps just above the coarse box (they sharpen the
+    # cubic remainder term of (B4), whose coefficient grows with the caps, and drop more rows)
+    if np.all(x[active] > 0):
+        cap = np.where(active, np.minimum(cap, 1.25 * x), 0.0)
+    fine, bad = rows_within(cap, best_m + 1, 1)
+    if bad <= best_m:
+        # the nominal fails even a zero box between coarse sub-samples: only earlier arrivals
+        early = goal_ok.copy()
+        early[bad:] = False
+        return certify_box(
+            scenario, design, xi, v, samples_per_period=s, goal_ok=early, epsilon=epsilon
+        )
+    rows = _concat(fine, goal_at)
+    x = np.where(active, np.minimum(x, 0.99 * cap), 0.0)
+    if rows.g.shape[0]:
+        x = x * min(1.0, 0.99 * float(np.min(_scales(rows, x, n, velocity))))
+        x = _optimise(rows, x, cap, n, velocity, (1e-3, 1e-4))
+    x = np.where(active, np.minimum(x, cap), 0.0) * _BOX_SHRINK
+    if np.any(active) and not np.any(x > 0):
+        return none
+    binding, b_time, b_link = "cap", None, -1
+    if rows.g.shape[0]:
+        t_rows = _scales(rows, x, n, velocity)
+        r = int(np.argmin(t_rows))
+        if t_rows[r] < 1.0 + 1e-6 or not np.all(x[active] >= cap[active] * (1.0 - 1e-6)):
+            binding = "goal" if rows.goal[r] else "unsafe"
+            b_time = float(rows.sample[r] * h)
+            b_link = -1 if rows.goal[r] else int(rows.link[r])
+    return BoxCertificate(x, best_m * h, binding, b_time, b_link, int(rows.g.shape[0]))

@@ -1,0 +1,868 @@
+"""A certified controller: a set of certified balls of initial states, each with the open-loop
+signal that provably steers all of it to the Goal without collision, and its replay in the env.
+
+What is guaranteed (and what is not). Each :class:`~ej_gym.certificates.rollout.CertifiedBall` comes
+from a :func:`~ej_gym.certificates.rollout.certify_rollout` certificate: every initial state ``x``
+with ``psi(xi(x), xi0) <= delta`` (or, with per-link radii, ``psi_i <= deltas_i`` for every link)
+that applies **the same signal** ``v`` (one row per control period ``dt``, held constant, open loop)
+through the exact feedback linearization and the linear feedback ``w = K xi + v`` **of the
+controller's design** reaches the Goal at the certificate's arrival time without any link touching
+an obstacle before. That is a claim about the arm *model* (the exact simulation mode of
+:class:`~ej_gym.envs.ElasticArmEnv`, or a plant equal to the model without torque limits); under
+model mismatch, torque saturation, another design, another control period or another signal
+nothing is claimed. After the recorded signal ends nothing is claimed either (the replay then
+holds the arm, see :class:`ReplayPolicy`).
+
+Replay in the env. The env applies ``v = action_scale * clip(action, -1, 1)``. A ball whose ``v``
+needs ``|v / action_scale| > 1`` anywhere would be clipped (the replay would not be the certified
+signal), so :meth:`CertifiedController.add` rejects it. The replay action is chosen so that
+``action_scale * action`` reproduces ``v`` bit for bit where a float64 action allows it (always for
+a ``v`` recorded from the env, e.g. by :class:`~ej_gym.wrappers.CertifyRollouts`); otherwise the
+applied ``v`` differs from the certified one by one rounding unit (about 1e-13 rad/s^4), whose
+effect on the trajectory (about 1e-12 rad) lies far inside the certificate's ``epsilon = 1e-9``
+margins.
+
+File format (:meth:`CertifiedController.save`, version 2; version 1, without boxes, still loads).
+One ``.npz`` archive
+(``numpy.savez_compressed``) with the entries
+
+- ``metadata``: a 0-d unicode array holding a JSON object::
+
+      {"format": "ej-gym-controller", "version": 2, "ej_gym_version": "0.1.0",
+       "n_links": N, "n_balls": B,
+       "scenario": {"name": ..., "fingerprint": <Scenario.fingerprint()>,
+                    "dict": <Scenario.to_dict()>},
+       "design": {"fingerprint": <LinearDesign.fingerprint()>, "dict": <LinearDesign.to_dict()>},
+       "balls": [{"delta": float, "deltas": [N floats] or null, "box": [D floats] or null,
+                  "dt": float, "steps": int}, ...],
+       "checksum": {"algorithm": "sha256", "hexdigest": <64 hex digits>}}
+
+- per ball ``i`` (``{i:05d}``, 0-based): ``ball_{i}_x0`` (4N,), ``ball_{i}_xi0`` (4N,) and
+  ``ball_{i}_v`` (steps, N), float64 (little-endian).
+
+The checksum is SHA-256 over, for every array entry in sorted name order, its name, dtype, shape
+and bytes, followed by the metadata JSON without ``checksum`` (keys sorted, compact separators).
+:meth:`CertifiedController.load` rejects (``ValueError("<path>: <what> ...")``) a file that is not
+a readable ``.npz`` (truncated, garbage), lacks or has malformed metadata, has another ``format``
+or ``version``, fails the checksum, whose stored scenario or design dict does not reproduce its
+stored fingerprint, or, with ``scenario=`` / ``design=`` given, was written for another scenario
+or design. Every ball is validated again on load as in :meth:`CertifiedController.add`.
+
+The checksum protects against accidents, not edits. ``load(path, recertify=True)`` makes a file
+prove itself: the stored design must pass its own LMI check again (it is rebuilt from its dict,
+which verifies it), and every ball's certificate is recomputed from its stored ``x0`` and ``v``
+under that design (:meth:`CertifiedController.recertify`); a ball whose stored ``delta``,
+``deltas`` or ``box`` exceeds the recomputed one anywhere is rejected, naming the ball.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ej_gym.certificates.rollout import Certificate, CertifiedBall
+from ej_gym.model.linear import LinearDesign
+from ej_gym.model.simulate import closed_loop
+from ej_gym.task.scenario import Scenario
+
+__all__ = [
+    "FORMAT",
+    "READ_VERSIONS",
+    "VERSION",
+    "CertifiedController",
+    "ReplayPolicy",
+    "ReplayResult",
+    "exact_actions",
+]
+
+FORMAT = "ej-gym-controller"
+"""The ``format`` field of a saved controller's metadata."""
+VERSION = 2
+"""The file format version written by :meth:`CertifiedController.save`."""
+READ_VERSIONS = (1, 2)
+"""The file format versions :meth:`CertifiedController.load` reads (1: no boxes)."""
+
+_META_KEYS = {
+    "format",
+    "version",
+    "ej_gym_version",
+    "n_links",
+    "n_balls",
+    "scenario",
+    "design",
+    "balls",
+    "checksum",
+}
+
+
+def exact_actions(v: np.ndarray, action_scale: np.ndarray) -> np.ndarray:
+    """Normalised actions ``a`` with ``action_scale * a == v`` exactly where a float64 ``a``
+    allows it (else the closest), shape of ``v``. ``v / action_scale`` is tried with its two
+    neighbours in float64; the one whose product with the scale is closest to ``v`` wins."""
+    v = np.asarray(v, dtype=np.float64)
+    scale = np.asarray(action_scale, dtype=np.float64)
+    a0 = v / scale
+    cands = np.stack([a0, np.nextafter(a0, -np.inf), np.nextafter(a0, np.inf)])
+    err = np.abs(cands * scale - v)
+    best = np.argmin(err, axis=0)  # ties keep a0 (index 0)
+    out = np.take_along_axis(cands, best[None], axis=0)[0]
+    # never leave [-1, 1] because of the nudge (v itself is within the scale)
+    return np.clip(out, -1.0, 1.0)
+
+
+class ReplayResult(NamedTuple):
+    """Outcome of :meth:`CertifiedController.run`."""
+
+    reached_goal: bool
+    """The episode ended with the end-effector in the Goal (``info["in_goal"]``)."""
+    collided: bool
+    """Some step reported a collision (``info["collision"]``)."""
+    steps: int
+    """Env steps taken."""
+    total_reward: float
+    """Sum of the rewards."""
+
+
+class ReplayPolicy:
+    """Open-loop replay of one ball's certified signal as normalised env actions.
+
+    Step ``k < steps`` returns the action of ``v[k]`` (see the module docstring on exactness).
+    After the recorded signal ends (``k >= steps``) it returns the *hold* action
+    ``clip(-K_0 q_end / action_scale, -1, 1)``, ``K_0`` the design's position gains and ``q_end``
+    the nominal's link angles at the signal's end: with that constant ``v`` the nominal closed
+    loop has its equilibrium at rest at ``q_end`` and converges to it. The certificate covers only
+    the recorded horizon (up to its arrival time), so the hold is a convenience, not a claim.
+
+    Use either ``action(step)`` (stateless) or call the policy: ``policy(obs)`` returns the action
+    of an internal step counter and advances it (``reset()`` rewinds it), ``policy(obs, step)``
+    the action of ``step``. ``obs`` is ignored (open loop).
+
+    Attributes:
+        ball_index: index of the ball in its controller.
+        ball: the :class:`~ej_gym.certificates.rollout.CertifiedBall`.
+        actions: (steps, N) normalised actions, float64, read-only.
+        hold_action: (N,) the action after the signal ends.
+    """
+
+    def __init__(
+        self, ball_index: int, ball: CertifiedBall, actions: np.ndarray, hold_action: np.ndarray
+    ) -> None:
+        self.ball_index = int(ball_index)
+        self.ball = ball
+        self.actions = np.array(actions, dtype=np.float64)
+        self.actions.setflags(write=False)
+        self.hold_action = np.array(hold_action, dtype=np.float64)
+        self.hold_action.setflags(write=False)
+        self._step = 0
+
+    @property
+    def steps(self) -> int:
+        """Number of certified control periods (rows of the signal)."""
+        return int(self.actions.shape[0])
+
+    def action(self, step: int) -> np.ndarray:
+        """The normalised action of control period ``step`` (0-based), (N,), a fresh array."""
+        step = int(step)
+        if step < 0:
+            raise ValueError(f"ReplayPolicy.action: step must be >= 0, got {step}")
+        if step < self.steps:
+            return self.actions[step].copy()
+        return self.hold_action.copy()
+
+    def __call__(self, obs: Any = None, step: int | None = None) -> np.ndarray:
+        """The input ``v`` (N,) for this control period, rad/s^4 (``step`` defaults to the call
+        count)."""
+        if step is None:
+            step = self._step
+            self._step += 1
+        return self.action(step)
+
+    def reset(self) -> None:
+        """Rewind the internal step counter used by ``policy(obs)``."""
+        self._step = 0
+
+    def __repr__(self) -> str:
+        return f"ReplayPolicy(ball_index={self.ball_index}, steps={self.steps})"
+
+
+class CertifiedController:
+    """A set of certified balls of initial states with their open-loop signals.
+
+    The guarantee holds only for the same ``v`` applied open loop in the exact closed loop of
+    :attr:`design` (the model, ``w = K xi + v``, the scenario's control period) -- in
+    :class:`~ej_gym.envs.ElasticArmEnv` that is ``simulation="exact"`` with the scenario's design
+    (see the module docstring). Plant mode with model mismatch or torque limits is not covered.
+
+    Args:
+        scenario: the task.
+        design: the linear design the balls were certified for (default ``scenario.design``).
+        balls: initial balls, each validated by :meth:`add`.
+
+    Attributes:
+        scenario: the :class:`~ej_gym.task.scenario.Scenario`.
+        design: the :class:`~ej_gym.model.linear.LinearDesign`.
+        balls: tuple of :class:`~ej_gym.certificates.rollout.CertifiedBall` (frozen records with
+            ``x0``, ``xi0``, ``delta``, ``deltas``, ``v`` (steps, N) in rad/s^4 and ``dt``).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        design: LinearDesign | None = None,
+        balls: Iterable[CertifiedBall] = (),
+    ) -> None:
+        if not isinstance(scenario, Scenario):
+            raise ValueError(
+                f"CertifiedController: scenario must be a Scenario, got {type(scenario).__name__}"
+            )
+        design = scenario.design if design is None else design
+        if not isinstance(design, LinearDesign):
+            raise ValueError(
+                f"CertifiedController: design must be a LinearDesign, got {type(design).__name__}"
+            )
+        if design.n_links != scenario.n_links:
+            raise ValueError(
+                f"CertifiedController: design has {design.n_links} links, the scenario "
+                f"{scenario.n_links}"
+            )
+        self._scenario = scenario
+        self._design = design
+        self._scale = np.broadcast_to(
+            np.asarray(scenario.action_scale, dtype=np.float64), (scenario.n_links,)
+        ).copy()
+        self._velocity = bool(scenario.init.has_velocity)
+        self._balls: list[CertifiedBall] = []
+        self._hold: list[np.ndarray | None] = []
+        for ball in balls:
+            self.add(ball)
+
+    # -- basic properties -------------------------------------------------------------------
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario the controller was built for."""
+        return self._scenario
+
+    @property
+    def design(self) -> LinearDesign:
+        """The linear design every ball was certified with."""
+        return self._design
+
+    @property
+    def balls(self) -> tuple[CertifiedBall, ...]:
+        """The certified balls, in the order they were added."""
+        return tuple(self._balls)
+
+    @property
+    def n_links(self) -> int:
+        """Number of links N."""
+        return self._scenario.n_links
+
+    def __len__(self) -> int:
+        return len(self._balls)
+
+    def __repr__(self) -> str:
+        return (
+            f"CertifiedController(scenario={self._scenario.name!r}, "
+            f"design={self._design.fingerprint()}, balls={len(self._balls)})"
+        )
+
+    def __eq__(self, other: object) -> bool:
+        """Same scenario, design and balls (every field equal, in order)."""
+        if not isinstance(other, CertifiedController):
+            return NotImplemented
+        if self._scenario != other._scenario or self._design != other._design:
+            return False
+        if len(self._balls) != len(other._balls):
+            return False
+        return all(_balls_equal(a, b) for a, b in zip(self._balls, other._balls, strict=True))
+
+    __hash__ = None  # type: ignore[assignment]  # mutable (add, merge)
+
+    # -- building ---------------------------------------------------------------------------
+    def add(self, ball: CertifiedBall) -> int:
+        """Validate ``ball`` and append it; returns its index.
+
+        Raises:
+            ValueError: naming the ball (its would-be index) when it is not a
+                :class:`~ej_gym.certificates.rollout.CertifiedBall`, has another number of links,
+                another control period, an ``xi0`` that is not ``xi(x0)`` of the scenario's arm, an
+                empty set (``delta == 0`` and no positive per-link radius), or a signal that needs
+                ``|v / action_scale| > 1`` (the env would clip it).
+        """
+        idx = len(self._balls)
+        name = f"CertifiedController.add: ball {idx}"
+        if not isinstance(ball, CertifiedBall):
+            raise ValueError(f"{name}: must be a CertifiedBall, got {type(ball).__name__}")
+        n = self.n_links
+        if ball.n_links != n or ball.x0.shape != (4 * n,):
+            raise ValueError(f"{name}: has {ball.n_links} links, the scenario {n}")
+        dt = self._scenario.control_period
+        if not math.isclose(ball.dt, dt, rel_tol=1e-12, abs_tol=0.0):
+            raise ValueError(f"{name}: control period {ball.dt} s, the scenario's is {dt} s")
+        xi0 = self._scenario.dynamics.xi(ball.x0)
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(xi0))))
+        if float(np.max(np.abs(xi0 - ball.xi0))) > tol:
+            raise ValueError(f"{name}: xi0 is not xi(x0) of the scenario's arm")
+        empty_links = ball.deltas is None or not np.all(ball.deltas > 0)
+        empty_box = ball.box is None or not np.any(ball.box > 0)
+        if ball.delta <= 0 and empty_links and empty_box:
+            raise ValueError(f"{name}: certifies no initial state other than x0 (delta = 0)")
+        if ball.box is not None and ball.box.shape[0] != (2 * n if self._velocity else n):
+            raise ValueError(
+                f"{name}: its box has {ball.box.shape[0]} entries; Init has "
+                f"{2 * n if self._velocity else n} dimensions"
+            )
+        ratio = np.abs(ball.v) / self._scale
+        worst = float(np.max(ratio))
+        if worst > 1.0:
+            k, i = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            raise ValueError(
+                f"{name}: its signal needs |action| = |v / action_scale| = {worst:.6g} > 1 "
+                f"(step {k}, link {i}: v = {ball.v[k, i]:.6g} rad/s^4, action_scale = "
+                f"{self._scale[i]:.6g}); the env would clip it and the replay would not be the "
+                "certified signal"
+            )
+        self._balls.append(ball)
+        self._hold.append(None)
+        return idx
+
+    def merge(self, other: CertifiedController) -> None:
+        """Append every ball of ``other`` (in place).
+
+        Raises:
+            ValueError: when ``other`` has another scenario or design (fingerprints).
+        """
+        if not isinstance(other, CertifiedController):
+            raise ValueError(
+                f"CertifiedController.merge: expected a CertifiedController, got "
+                f"{type(other).__name__}"
+            )
+        if other._scenario.fingerprint() != self._scenario.fingerprint():
+            raise ValueError(
+                f"CertifiedController.merge: scenario mismatch: {other._scenario.name!r} "
+                f"({other._scenario.fingerprint()}) vs {self._scenario.name!r} "
+                f"({self._scenario.fingerprint()})"
+            )
+        if other._design.fingerprint() != self._design.fingerprint():
+            raise ValueError(
+                f"CertifiedController.merge: design mismatch: {other._design.fingerprint()} vs "
+                f"{self._design.fingerprint()}"
+            )
+        for ball in other._balls:
+            self.add(ball)
+
+    @classmethod
+    def from_certificates(
+        cls,
+        scenario: Scenario,
+        certificates: Iterable[Certificate],
+        *,
+        design: LinearDesign | None = None,
+    ) -> CertifiedController:
+        """A controller of the balls of the *valid* ``certificates`` (invalid ones are skipped:
+        they certify nothing).
+
+        Each certificate must have been computed for ``scenario`` (not checkable: a
+        :class:`~ej_gym.certificates.rollout.Certificate` does not record its scenario) and for
+        ``design`` (default ``scenario.design``; checked by fingerprint).
+
+        Raises:
+            ValueError: a certificate of another design, or a ball rejected by :meth:`add`.
+        """
+        out = cls(scenario, design)
+        fp = out._design.fingerprint()
+        for j, cert in enumerate(certificates):
+            if not isinstance(cert, Certificate):
+                raise ValueError(
+                    f"CertifiedController.from_certificates: item {j} is not a Certificate "
+                    f"({type(cert).__name__})"
+                )
+            if cert.design_fingerprint != fp:
+                raise ValueError(
+                    f"CertifiedController.from_certificates: certificate {j} is for design "
+                    f"{cert.design_fingerprint}, the controller's is {fp}"
+                )
+            if cert.valid:
+                out.add(cert.ball())
+        return out
+
+    # -- queries ----------------------------------------------------------------------------
+    def _xi(self, x0: Any) -> tuple[np.ndarray, tuple[int, ...]]:
+        n4 = 4 * self.n_links
+        x = np.asarray(x0, dtype=np.float64)
+        if x.ndim < 1 or x.shape[-1] != n4:
+            raise ValueError(f"CertifiedController: x0 must have shape (..., {n4}), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("CertifiedController: x0 must be finite")
+        lead = x.shape[:-1]
+        flat = x.reshape(-1, n4)
+        if flat.shape[0] == 0:
+            return np.zeros((0, n4)), lead
+        return self._scenario.dynamics.xi(flat), lead
+
+    def margins(self, x0: Any) -> np.ndarray:
+        """Relative margin (``CertifiedBall.margin_xi``: ``> 0`` inside, ``< 0`` outside) of each
+        state in each ball, shape ``(..., len(balls))``; ``-inf`` where a ball does not contain
+        the state (so the sign always agrees with ``contains_xi``)."""
+        xi, lead = self._xi(x0)
+        out = np.full((xi.shape[0], len(self._balls)), -np.inf)
+        for j, ball in enumerate(self._balls):
+            inside = ball.contains_xi(xi, self._design)
+            m = ball.margin_xi(xi, self._design)
+            out[:, j] = np.where(inside, np.maximum(m, 0.0), -np.inf)
+        return out.reshape(*lead, len(self._balls))
+
+    def covers(self, x0: Any) -> bool | np.ndarray:
+        """Whether some ball contains the state ``x0`` (4N,) -- a bool -- or each of a batch
+        (..., 4N) -- a bool array of shape (...). States map through ``scenario.dynamics.xi``."""
+        single = np.ndim(x0) == 1
+        m = self.margins(x0)
+        out = np.isfinite(m).any(axis=-1) if m.shape[-1] else np.zeros(m.shape[:-1], bool)
+        return bool(out) if single else out
+
+    def select(self, x0: Any) -> int | np.ndarray | None:
+        """The ball to replay from ``x0``: among the balls that contain it, the one with the
+        largest relative margin (``margin_xi``; the first on ties).
+
+        Returns:
+            For one state (4N,): the ball's index, or ``None`` when no ball covers it. For a batch
+            (..., 4N): an int array of shape (...) with ``-1`` for uncovered states.
+        """
+        single = np.ndim(x0) == 1
+        m = self.margins(x0)
+        if m.shape[-1] == 0:
+            idx = np.full(m.shape[:-1], -1, dtype=np.int64)
+        else:
+            idx = np.where(np.isfinite(m).any(axis=-1), np.argmax(m, axis=-1), -1)
+        if single:
+            return None if int(idx) < 0 else int(idx)
+        return idx.astype(np.int64)
+
+    def hold_action(self, index: int) -> np.ndarray:
+        """The action that holds the arm after ball ``index``'s signal (see
+        :class:`ReplayPolicy`), (N,)."""
+        index = self._index(index)
+        hold = self._hold[index]
+        if hold is None:
+            ball = self._balls[index]
+            loop = closed_loop(self._design, ball.dt, 1)
+            xi = ball.xi0
+            for k in range(ball.v.shape[0]):
+                xi = loop.step(xi, ball.v[k])
+            q_end = xi[: self.n_links]
+            v_hold = -self._design.K[:, 0] * q_end
+            hold = np.clip(v_hold / self._scale, -1.0, 1.0)
+            hold.setflags(write=False)
+            self._hold[index] = hold
+        return hold.copy()
+
+    def _index(self, index: int) -> int:
+        i = int(index)
+        if not 0 <= i < len(self._balls):
+            raise ValueError(
+                f"CertifiedController: ball index {index} out of range ({len(self._balls)} balls)"
+            )
+        return i
+
+    def policy_for_ball(self, index: int) -> ReplayPolicy:
+        """The :class:`ReplayPolicy` of ball ``index`` (whatever the initial state)."""
+        index = self._index(index)
+        ball = self._balls[index]
+        return ReplayPolicy(
+            index, ball, exact_actions(ball.v, self._scale), self.hold_action(index)
+        )
+
+    def policy(self, x0: Any) -> ReplayPolicy:
+        """The replay of the ball :meth:`select` picks for the state ``x0`` (4N,).
+
+        Raises:
+            ValueError: when no ball covers ``x0`` (nothing is certified from there).
+        """
+        x0 = np.asarray(x0, dtype=np.float64)
+        if x0.ndim != 1:
+            raise ValueError(f"CertifiedController.policy: x0 must be one state, got {x0.shape}")
+        index = self.select(x0)
+        if index is None:
+            raise ValueError(
+                "CertifiedController.policy: x0 is not covered by any of the "
+                f"{len(self._balls)} certified balls"
+            )
+        assert isinstance(index, int)  # select returns an index for one state
+        return self.policy_for_ball(index)
+
+    def run(self, env: Any, x0: Any) -> ReplayResult:
+        """Reset ``env`` at ``x0`` (``options={"x0": x0}``), replay :meth:`policy` until the episode
+        terminates or is truncated, and report the outcome.
+
+        ``env`` is an :class:`~ej_gym.envs.ElasticArmEnv` (possibly wrapped) of the same scenario
+        and design; the guarantee needs ``simulation="exact"`` (or a plant equal to the model).
+        The env checks the Goal at period ends while a certificate's arrival time is a sub-sample
+        of a period; with the Goal entered well inside, as for the demonstrations, this does not
+        matter in practice.
+
+        Raises:
+            ValueError: another scenario or design, or ``x0`` not covered.
+        """
+        base = env.unwrapped
+        scen = getattr(base, "scenario", None)
+        if not isinstance(scen, Scenario) or scen.fingerprint() != self._scenario.fingerprint():
+            raise ValueError(
+                "CertifiedController.run: the env's scenario is not the controller's "
+                f"({self._scenario.name!r}, {self._scenario.fingerprint()})"
+            )
+        design = getattr(base, "design", None)
+        if not isinstance(design, LinearDesign) or design != self._design:
+            raise ValueError("CertifiedController.run: the env's design is not the controller's")
+        policy = self.policy(x0)
+        _, info = env.reset(options={"x0": np.asarray(x0, dtype=np.float64)})
+        collided = bool(info.get("collision", False))
+        total = 0.0
+        steps = 0
+        terminated = truncated = False
+        in_goal = bool(info.get("in_goal", False))
+        while not (terminated or truncated):
+            _, reward, terminated, truncated, info = env.step(policy.action(steps))
+            steps += 1
+            total += float(reward)
+            collided = collided or bool(info.get("collision", False))
+            in_goal = bool(info.get("in_goal", False))
+        return ReplayResult(in_goal and not collided, collided, steps, total)
+
+    # -- proof check ------------------------------------------------------------------------
+    def recertify(
+        self, workers: int = 1, progress: Callable[[int], None] | None = None
+    ) -> list[tuple[int, str]]:
+        """Recompute every ball's certificate from its ``x0`` and ``v`` under :attr:`design` and
+        compare: a stored ``delta``, per-link radius or box half-width larger than the recomputed
+        one is not proven.
+
+        Args:
+            workers: processes (1: in this process; more: a process pool, one ball per task).
+            progress: called with 1 after each ball is checked (a progress bar's ``update``).
+
+        Returns:
+            ``[(ball index, why), ...]`` for the balls that do not recertify (empty: all do).
+        """
+        jobs = [(self._scenario, self._design, b) for b in self._balls]
+        found: list[str | None] = []
+        if workers > 1 and len(jobs) > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+                chunk = max(1, len(jobs) // 16)
+                for why in pool.map(_recertify_ball, jobs, chunksize=chunk):
+                    found.append(why)
+                    if progress is not None:
+                        progress(1)
+        else:
+            for job in jobs:
+                found.append(_recertify_ball(job))
+                if progress is not None:
+                    progress(1)
+        return [(i, why) for i, why in enumerate(found) if why is not None]
+
+    # -- files ------------------------------------------------------------------------------
+    def _metadata(self) -> dict[str, Any]:
+        from ej_gym import __version__
+
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "ej_gym_version": __version__,
+            "n_links": self.n_links,
+            "n_balls": len(self._balls),
+            "scenario": {
+                "name": self._scenario.name,
+                "fingerprint": self._scenario.fingerprint(),
+                "dict": self._scenario.to_dict(),
+            },
+            "design": {"fingerprint": self._design.fingerprint(), "dict": self._design.to_dict()},
+            "balls": [
+                {
+                    "delta": b.delta,
+                    "deltas": None if b.deltas is None else b.deltas.tolist(),
+                    "box": None if b.box is None else b.box.tolist(),
+                    "dt": b.dt,
+                    "steps": int(b.v.shape[0]),
+                }
+                for b in self._balls
+            ],
+        }
+
+    def save(self, path: str | os.PathLike[str], *, compress: bool = True) -> Path:
+        """Write the controller to ``path`` (one ``.npz``; the format is in the module docstring).
+
+        ``numpy`` appends ``.npz`` to a path without that suffix; the returned path is the file
+        written.
+
+        Args:
+            path: the file.
+            compress: deflate the arrays (the default). Uncompressed, the file is about 1.5x
+                larger and written several times faster (for checkpoints of a long run); both
+                load alike.
+        """
+        out = Path(path)
+        if out.suffix != ".npz":
+            out = out.with_name(out.name + ".npz")
+        arrays = {}
+        for i, b in enumerate(self._balls):
+            arrays[f"ball_{i:05d}_x0"] = _le(b.x0)
+            arrays[f"ball_{i:05d}_xi0"] = _le(b.xi0)
+            arrays[f"ball_{i:05d}_v"] = _le(b.v)
+        meta = self._metadata()
+        meta["checksum"] = {"algorithm": "sha256", "hexdigest": _checksum(arrays, meta)}
+        # numpy's stub lets a dict of arrays bind the bool allow_pickle; the keys are ball_*
+        write = np.savez_compressed if compress else np.savez
+        write(out, metadata=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
+        return out
+
+    @classmethod
+    def load(
+        cls,
+        path: str | os.PathLike[str],
+        scenario: Scenario | None = None,
+        *,
+        design: LinearDesign | None = None,
+        recertify: bool = False,
+        workers: int = 1,
+    ) -> CertifiedController:
+        """Read a controller written by :meth:`save`, verifying it.
+
+        Args:
+            path: the ``.npz`` file.
+            scenario: when given, the file must be for this scenario (fingerprint); the returned
+                controller uses this object. Otherwise the stored scenario is rebuilt.
+            design: when given, the file's design must equal it (fingerprint).
+            recertify: recompute every ball's certificate and reject the file when a stored
+                radius or box exceeds its recomputed one (:meth:`recertify`).
+            workers: processes for the recertification (1: in this process).
+
+        Raises:
+            FileNotFoundError: no such file.
+            ValueError: ``"<path>: <what> ..."``: not a readable npz (truncated, garbage, a CRC
+                error), missing or malformed metadata, another format or version, a checksum
+                mismatch, a stored scenario/design dict that does not reproduce its stored
+                fingerprint, a scenario or design mismatch, or an invalid ball.
+        """
+        p = Path(path)
+        if not p.exists():
+            raise FileNotFoundError(f"{p}: no such file")
+        arrays, meta = _read_npz(p)
+        if not isinstance(meta, dict):
+            raise ValueError(f"{p}: metadata is not a JSON object")
+        if meta.get("format") != FORMAT:
+            raise ValueError(
+                f"{p}: not an ej-gym controller file (format {meta.get('format')!r}, expected "
+                f"{FORMAT!r})"
+            )
+        version = meta.get("version")
+        if version not in READ_VERSIONS or isinstance(version, bool):
+            raise ValueError(
+                f"{p}: unsupported controller file version {version!r} (this ej_gym reads "
+                f"versions {', '.join(map(str, READ_VERSIONS))})"
+            )
+        missing = sorted(_META_KEYS - set(meta))
+        if missing:
+            raise ValueError(f"{p}: metadata lacks field(s) {missing}")
+        checksum = meta["checksum"]
+        if (
+            not isinstance(checksum, dict)
+            or checksum.get("algorithm") != "sha256"
+            or not isinstance(checksum.get("hexdigest"), str)
+        ):
+            raise ValueError(f"{p}: malformed checksum entry {checksum!r}")
+        body = {k: v for k, v in meta.items() if k != "checksum"}
+        if _checksum(arrays, body) != checksum["hexdigest"]:
+            raise ValueError(
+                f"{p}: checksum mismatch (SHA-256 over the arrays and metadata): the file is "
+                "corrupt or was edited"
+            )
+        # design and scenario: each stored dict must reproduce its stored fingerprint
+        try:
+            d_meta, s_meta = meta["design"], meta["scenario"]
+            stored_design = LinearDesign.from_dict(d_meta["dict"])
+            stored_dfp = str(d_meta["fingerprint"])
+            s_dict, stored_sfp = s_meta["dict"], str(s_meta["fingerprint"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{p}: malformed design or scenario metadata: {exc}") from None
+        if stored_design.fingerprint() != stored_dfp:
+            raise ValueError(
+                f"{p}: the stored design does not reproduce its fingerprint {stored_dfp} "
+                f"(got {stored_design.fingerprint()})"
+            )
+        if scenario is not None:
+            if not isinstance(scenario, Scenario):
+                raise ValueError(f"{p}: scenario must be a Scenario, got {type(scenario).__name__}")
+            if scenario.fingerprint() != stored_sfp:
+                raise ValueError(f"{p}: {_scenario_mismatch(s_dict, stored_sfp, scenario)}")
+        try:
+            stored_scenario = Scenario.from_dict(s_dict, source=f"{p}: scenario")
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{p}: stored scenario is invalid: {exc}") from None
+        if stored_scenario.fingerprint() != stored_sfp:
+            raise ValueError(
+                f"{p}: the stored scenario does not reproduce its fingerprint {stored_sfp} "
+                f"(got {stored_scenario.fingerprint()})"
+            )
+        if design is not None and (
+            not isinstance(design, LinearDesign) or design.fingerprint() != stored_dfp
+        ):
+            got = design.fingerprint() if isinstance(design, LinearDesign) else type(design)
+            raise ValueError(
+                f"{p}: design mismatch: the file's balls are certified for design {stored_dfp} "
+                f"(alpha = {stored_design.alpha}), the given design is {got}"
+            )
+        scen = stored_scenario if scenario is None else scenario
+        balls_meta = meta["balls"]
+        n_balls = meta["n_balls"]
+        if not isinstance(balls_meta, list) or n_balls != len(balls_meta):
+            raise ValueError(f"{p}: metadata 'balls' must list n_balls = {n_balls} entries")
+        expected = {f"ball_{i:05d}_{k}" for i in range(n_balls) for k in ("x0", "xi0", "v")}
+        if set(arrays) != expected:
+            extra = sorted(set(arrays) - expected)[:3]
+            lost = sorted(expected - set(arrays))[:3]
+            raise ValueError(
+                f"{p}: array entries do not match n_balls = {n_balls} (missing {lost}, "
+                f"unexpected {extra})"
+            )
+        out = cls(scen, stored_design)
+        for i, bm in enumerate(balls_meta):
+            pre = f"ball_{i:05d}_"
+            try:
+                ball = CertifiedBall(
+                    x0=arrays[pre + "x0"],
+                    xi0=arrays[pre + "xi0"],
+                    delta=float(bm["delta"]),
+                    deltas=None if bm["deltas"] is None else np.asarray(bm["deltas"], float),
+                    v=arrays[pre + "v"],
+                    dt=float(bm["dt"]),
+                    box=None if version < 2 or bm["box"] is None else np.asarray(bm["box"], float),
+                )
+                if int(bm["steps"]) != ball.v.shape[0]:
+                    raise ValueError(f"steps {bm['steps']} but v has {ball.v.shape[0]} rows")
+                out.add(ball)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ValueError(f"{p}: ball {i}: {exc}") from None
+        if recertify:
+            bad = out.recertify(workers=workers)
+            if bad:
+                i, why = bad[0]
+                more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+                raise ValueError(f"{p}: ball {i} does not recertify: {why}{more}")
+        return out
+
+
+# -- helpers ---------------------------------------------------------------------------------
+
+
+def _recertify_ball(job: tuple[Scenario, LinearDesign, CertifiedBall]) -> str | None:
+    """Why ``ball`` is not proven by its recomputed certificate (None: it is)."""
+    from ej_gym.certificates.rollout import certify_rollout
+
+    scenario, design, ball = job
+    try:
+        cert = certify_rollout(
+            scenario, ball.x0, ball.v, design=design, per_link=ball.deltas is not None,
+            box=ball.box is not None,
+        )  # fmt: skip
+    except ValueError as exc:
+        return f"its rollout cannot be certified ({exc})"
+    if ball.delta > cert.delta:
+        return f"stored delta {ball.delta!r} > recomputed {cert.delta!r}"
+    if ball.deltas is not None and np.any(ball.deltas > 0):
+        if cert.deltas is None or np.any(ball.deltas > cert.deltas):
+            got = None if cert.deltas is None else cert.deltas.tolist()
+            return f"stored per-link radii {ball.deltas.tolist()} exceed recomputed {got}"
+    if ball.box is not None and np.any(ball.box > 0):
+        if cert.box is None or cert.box.shape != ball.box.shape or np.any(ball.box > cert.box):
+            got = None if cert.box is None else cert.box.tolist()
+            return f"stored box {ball.box.tolist()} exceeds recomputed {got}"
+    return None
+
+
+def _balls_equal(a: CertifiedBall, b: CertifiedBall) -> bool:
+    if (a.deltas is None) != (b.deltas is None):
+        return False
+    same_deltas = a.deltas is None or (b.deltas is not None and np.array_equal(a.deltas, b.deltas))
+    return (
+        a.delta == b.delta
+        and a.dt == b.dt
+        and (a.box is None) == (b.box is None)
+        and (a.box is None or (b.box is not None and np.array_equal(a.box, b.box)))
+        and same_deltas
+        and np.array_equal(a.x0, b.x0)
+        and np.array_equal(a.xi0, b.xi0)
+        and a.v.shape == b.v.shape
+        and np.array_equal(a.v, b.v)
+    )
+
+
+def _le(arr: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(arr, dtype="<f8")
+
+
+def _checksum(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> str:
+    """SHA-256 over the arrays (sorted by name: name, dtype, shape, bytes) and the metadata JSON
+    without its ``checksum`` entry."""
+    h = hashlib.sha256(b"ej-gym-controller.v1\0")
+    for name in sorted(arrays):
+        arr = np.ascontiguousarray(arrays[name])
+        h.update(name.encode() + b"\0" + arr.dtype.str.encode() + b"\0")
+        h.update(json.dumps(list(arr.shape)).encode() + b"\0")
+        h.update(arr.tobytes())
+    body = {k: v for k, v in meta.items() if k != "checksum"}
+    h.update(json.dumps(body, sort_keys=True, separators=(",", ":")).encode())
+    return h.hexdigest()
+
+
+def _read_npz(p: Path) -> tuple[dict[str, np.ndarray], Any]:
+    """Every array entry and the parsed metadata; any read failure becomes a ValueError."""
+    try:
+        with np.load(p, allow_pickle=False) as data:
+            if not hasattr(data, "files"):
+                raise ValueError("not an .npz archive")
+            names = list(data.files)
+            if "metadata" not in names:
+                raise ValueError("no 'metadata' entry (not an ej-gym controller file)")
+            raw = data["metadata"]
+            arrays = {name: np.asarray(data[name]) for name in names if name != "metadata"}
+    except Exception as exc:  # zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, ...
+        raise ValueError(
+            f"{p}: not a readable controller file (.npz): {type(exc).__name__}: {exc}"
+        ) from None
+    if raw.shape != () or raw.dtype.kind != "U":
+        raise ValueError(f"{p}: metadata entry must be a JSON string")
+    try:
+        meta = json.loads(str(raw))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p}: metadata is not valid JSON: {exc}") from None
+    for name, arr in arrays.items():
+        if arr.dtype != np.dtype("<f8"):
+            raise ValueError(f"{p}: entry {name!r} has dtype {arr.dtype}, expected float64")
+    return arrays, meta
+
+
+def _scenario_mismatch(stored: Any, stored_fp: str, scenario: Scenario) -> str:
+    """Message for a file of another scenario, saying so when only the design differs."""
+    given = scenario.to_dict()
+    name = stored.get("name") if isinstance(stored, dict) else None
+    if isinstance(stored, dict):
+        a = {k: v for k, v in stored.items() if k != "design_spec"}
+        b = {k: v for k, v in given.items() if k != "design_spec"}
+        if a == b:
+            return (
+                "design mismatch: the file's balls are certified for design_spec "
+                f"{stored.get('design_spec')}, the given scenario has design_spec "
+                f"{given['design_spec']} (a certificate holds only for its own design)"
+            )
+    return (
+        f"scenario mismatch: the file is for scenario {name!r} (fingerprint {stored_fp}), "
+        f"the given scenario is {scenario.name!r} (fingerprint {scenario.fingerprint()})"
+    )

@@ -1,0 +1,1192 @@
+"""Coverage of ``Init`` by certified balls, reported two ways, never mixed.
+
+- **certified fraction** (:meth:`Coverage.certified_fraction`): the volume fraction of Init
+  *proven* covered. A true lower bound on the covered volume fraction.
+- **estimated fraction** (:meth:`Coverage.estimated_fraction`): a Monte Carlo estimate of the
+  covered fraction with a Clopper-Pearson (exact binomial) confidence interval. It is what users
+  read once Init has velocity components or many joints, where the certified fraction is
+  legitimately (near) 0.
+
+Two representations, one class to construct. ``Coverage(scenario)`` is by default the exact
+box coverage (``method="boxes"``, :class:`~ej_gym.coverage.boxes.BoxCoverage`, see
+:mod:`ej_gym.coverage.boxes`): the uncovered part of Init kept as exact disjoint boxes, each
+certified box of a ball (its own box, and the largest boxes inscribed in its per-link set and in
+its single ball) subtracted whole. ``Coverage(scenario, method="dyadic")``
+(:class:`DyadicCoverage`, the rest of this docstring) is the adaptive dyadic partition whose
+cells count only when proven inside one convex piece of one ball. Both share the Init
+coordinates, the balls, membership (:meth:`Coverage.contains`) and the Monte Carlo estimate.
+
+Init coordinates. A point of Init is ``z = q`` (N,) for a box of rest configurations, or
+``z = (q, dq)`` (2N,) with a velocity box; its linear coordinates are ``xi = (q, 0, 0, 0)`` or
+``xi = (q, dq, 0, 0)`` (flat layout ``[q, dq, ddq, dddq]``, see :meth:`Scenario.initial_state`).
+Coverage works in ``xi`` directly: every claim is about the states whose linear coordinates are
+exactly these (the state ``x`` built from them by :meth:`ElasticArm.state_from_xi` maps back to
+``xi`` up to the ~1e-13 rounding of that map).
+
+The convex pieces. A :class:`~ej_gym.certificates.rollout.CertifiedBall` is the union of the single
+ball ``{psi(xi, xi0) <= delta}``, when ``deltas`` is given the per-link set
+``{psi_i(xi, xi0) <= deltas_i for all i}``, and when ``box`` is given its certified box of
+Init-slice states (bounds rounded inward by :meth:`CertifiedBall.box_bounds`; a cell lies in it
+iff its bounds do, an exact interval test). Each piece is convex in ``xi``, hence in ``z`` (an
+affine slice), and a box lies in a convex set iff all its corners do. A cell is certified only
+when all its corners lie in ONE piece of ONE ball (a union of convex sets is not convex).
+
+Closed form of the corner test. ``psi^2 = sum_i e_i^T P_i e_i`` is *separable over links*: with
+``u_i = q_i`` (or ``(q_i, dq_i)``) the Init coordinates of link ``i``, completing the square gives
+
+    e_i^T P_i e_i = f_i(u_i) = (u_i - mu_i)^T H_i (u_i - mu_i) + kappa_i,
+
+``H_i`` the leading 1x1 (2x2) block of ``P_i``, ``mu_i = u0_i + H_i^-1 G_i r_i`` and
+``kappa_i = r_i^T (R_i - G_i^T H_i^-1 G_i) r_i >= 0`` (``r_i`` the centre's remaining components,
+``G_i``, ``R_i`` the off-diagonal and trailing blocks of ``P_i``). The corners of a box are the
+product of the corners of its link blocks (2 or 4 each), so the maximum of ``psi^2`` over the
+``2^D`` corners is ``sum_i max over the block corners of f_i``: exactly the generic corner test,
+at a cost of ``O(2 N)`` (rest) or ``O(4 N)`` (velocity) instead of ``O(2^D N)``. For ``N = 20``
+(``2^20`` corners at rest, ``2^40`` with velocities) this is what makes the test possible at all.
+The per-link piece is contained iff ``max_corners f_i <= deltas_i^2`` for every ``i``. The
+generic corner test (:meth:`Coverage.cell_in_ball_reference`, ``D <= 16``) evaluates
+:meth:`LinearDesign.psi` on every corner and is the reference the closed form is tested against.
+Whether a cell *meets* a piece (the refinement criterion) uses the exact minimum of ``f_i`` over
+the block (a clamp, or the four edges of a rectangle for 2x2 blocks): a small ball strictly inside
+a cell (no corner inside) still triggers refinement.
+
+Floating point. A cell counts as contained only if ``max f <= (1 - 1e-9) delta^2`` evaluated on
+the cell widened outward by ``1e-15`` of its coordinates' magnitude (more than the few ulps of
+rounding in the cell's corners), so the claim holds for the exact cell and the exact ``psi``; the
+``1e-9`` covers the rounding of ``f`` (relative ~1e-13 for the designs shipped). Cells are
+dyadic: a cell is stored by integer levels and indices per dimension in the unit cube, so its
+volume fraction is exactly ``2^-depth``; the certified fraction sums these exactly (Python
+integers) and rounds the quotient down.
+
+Adaptive partition. The root cell is the Init box (dimensions with ``low == high`` are fixed and
+never split; volumes are measured in the others). :meth:`Coverage.add` tests the uncovered cells
+against the new ball only: contained cells become certified, cells that meet it are refined. A
+refined cell is split at the midpoint of its longest normalised side (the unit-cube side
+``2^-level``; ties to the lowest dimension, so the split dimensions cycle with the depth), breadth
+first (shallowest cells first, within a depth the ones closest to containment first); children are
+tested against every ball. Cells outside every ball are never split. Limits: ``max_depth`` splits
+per cell, ``max_cells_per_ball`` splits per :meth:`~Coverage.add` (default a tenth of
+``max_cells``: without it the first ball's boundary layer would take the whole budget in 3+
+dimensions and later balls would certify almost nothing), and ``max_cells`` cells in all. When the
+partition is full, pairs of sibling cells that are both uncertified are merged back (deepest first;
+no certified cell is ever merged or dropped, so the certified fraction never decreases) to make
+room; when no such pair is left the new ball only marks existing cells (still a lower bound, just
+coarser).
+
+Cells driven by the caller. :meth:`split_cell` splits one uncertified cell into ``2^k`` dyadic
+children (any number of halvings per dimension) and tests them against the balls near it;
+``add(ball, refine=False)`` only certifies existing cells. With :meth:`uncovered_cells` (largest
+first) this is what the cell-driven synthesis (:mod:`ej_gym.synthesis`) uses: it demonstrates
+from a cell's centre and splits the cell to the size of the ball it got. The cells stay dyadic
+(levels and indices per dimension), so volumes, the corner test and the bound are unchanged. The
+reclaiming of a full partition merges only true dyadic siblings (same levels, indices differing in
+the last bit of one dimension), whatever the order of the splits that made them.
+
+Cost of :meth:`Coverage.add`. Marking is ``O(M_u D)`` for the ``M_u`` uncovered cells (a bounding
+box test, then ``O(N c)`` per cell near the ball, ``c = 2`` at rest, ``4`` with velocities, the
+exact minimum a few times that); refinement ``O(S B N c)`` for ``S <= max_cells_per_ball`` new
+cells and ``B`` balls, vectorised in numpy over cells x balls x links (chunked); a full partition
+adds one ``O(M log M)`` sort to find sibling pairs. On the 2-core development machine, with the
+default limits and ``coverage_add_benchmark`` (balls a third of the smallest Init half-width):
+N = 2: ~1-5 ms; N = 5: ~8-75 ms; N = 20: ~15-200 ms (growing with the number of balls until the
+partition is full). :meth:`Coverage.certified_fraction` is < 1 ms (cached between adds). A ball
+in ``D`` dimensions needs cells smaller than its radius in every dimension, about
+``D log2(box / radius)`` splits deep, so for ``D`` beyond ~6 the budget is spent long before cells
+fit: the certified fraction is then ~0 and the estimated fraction is the number to read.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from fractions import Fraction
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ej_gym.certificates.rollout import CertifiedBall
+from ej_gym.model.linear import LinearDesign
+from ej_gym.task.scenario import Scenario
+
+__all__ = [
+    "CONTAINMENT_MARGIN",
+    "Coverage",
+    "CoverageEstimate",
+    "IncrementalEstimate",
+    "QuadraticForms",
+    "box_on_slice",
+    "clopper_pearson",
+    "coverage_add_benchmark",
+    "synthetic_ball",
+]
+
+CONTAINMENT_MARGIN: float = 1e-9
+"""A cell is certified when ``max psi^2 <= (1 - CONTAINMENT_MARGIN) delta^2`` over its corners."""
+_PAD_REL = 1e-15  # outward widening of a cell, relative to its coordinates' magnitude
+_MAX_LEVEL = 40  # most halvings of one dimension (indices stay exact in float64)
+_CHUNK = 1 << 20  # elements per vectorised block (cells x balls x links)
+_REFERENCE_MAX_DIMS = 16
+_CELL_ARRAYS = ("_lvl", "_idx", "_cov", "_piece", "_lo", "_hi")
+
+
+class CoverageEstimate(NamedTuple):
+    """A Monte Carlo estimate of the covered fraction of Init (NOT a certified bound).
+
+    Attributes:
+        fraction: covered samples / samples.
+        low, high: Clopper-Pearson (exact binomial) confidence interval at ``confidence``.
+        n_samples: number of uniform samples of Init.
+        n_covered: how many of them lie in some ball.
+        confidence: the interval's confidence level (0.95 by default).
+    """
+
+    fraction: float
+    low: float
+    high: float
+    n_samples: int
+    n_covered: int
+    confidence: float
+
+
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) binomial confidence interval for ``k`` successes in ``n`` trials."""
+    from scipy.stats import beta
+
+    if n <= 0 or not 0 <= k <= n:
+        raise ValueError(f"clopper_pearson: need 0 <= k <= n, n > 0 (k={k}, n={n})")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"clopper_pearson: confidence must be in (0, 1), got {confidence}")
+    a = 1.0 - confidence
+    low = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    high = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return low, high
+
+
+def box_on_slice(ball: CertifiedBall, dims: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The ball's certified box as a box of Init points ``(D,)`` (bounds rounded inward, from
+    :meth:`CertifiedBall.box_bounds`): a box of ``D_b < D`` dimensions certifies the points whose
+    coordinates beyond ``D_b`` are 0 (bounds ``[0, 0]`` there); one of ``D_b > D`` its slice at
+    zero speeds when ``0`` lies in its bounds beyond ``D``; None when there is none."""
+    bb = ball.box_bounds()
+    if bb is None:
+        return None
+    blo, bhi = bb
+    db = blo.shape[0]
+    if db > dims and not bool(np.all((blo[dims:] <= 0.0) & (bhi[dims:] >= 0.0))):
+        return None
+    lo, hi = np.zeros(dims), np.zeros(dims)
+    k = min(dims, db)
+    lo[:k], hi[:k] = blo[:k], bhi[:k]
+    return lo, hi
+
+
+class QuadraticForms:
+    """The balls in completed-square form, stacked: ``f_i(u) = (u - mu)^T H (u - mu) + kappa``.
+
+    Shapes: ``mu`` (B, N, m), ``h`` (B, N, m, m), ``kappa`` (B, N), ``d2`` (B,) single radius
+    squared (0: no single piece), ``dl2`` (B, N) per-link radii squared (``has_links`` (B,) False:
+    none); ``blo``, ``bhi`` (B, D) the certified box on the Init slice (:func:`box_on_slice`;
+    ``+inf``, ``-inf`` when none).
+    """
+
+    def __init__(self, n: int, m: int) -> None:
+        self.n, self.m = n, m
+        self.mu = np.empty((0, n, m))
+        self.h = np.empty((0, n, m, m))
+        self.kappa = np.empty((0, n))
+        self.d2 = np.empty(0)
+        self.dl2 = np.empty((0, n))
+        self.has_links = np.empty(0, dtype=bool)
+        self.blo = np.empty((0, n * m))
+        self.bhi = np.empty((0, n * m))
+
+    @staticmethod
+    def of_ball(
+        ball: CertifiedBall, design: LinearDesign, m: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.float64, np.ndarray, np.bool_]:
+        """The completed-square form ``(mu, h, kappa, d2, dl2, has_links)`` of one ball (class
+        docstring)."""
+        n = design.n_links
+        e0 = ball.xi0.reshape(4, n).T  # (N, 4): link i's (q, dq, ddq, dddq) of the centre
+        p = design.P
+        h = p[:, :m, :m]
+        g = p[:, :m, m:]
+        r = p[:, m:, m:]
+        rest = e0[:, m:]  # the centre's components that Init fixes at 0: e = (u - u0, -rest)
+        shift = np.linalg.solve(h, np.einsum("ikl,il->ik", g, rest)[..., None])[..., 0]
+        mu = e0[:, :m] + shift
+        schur = r - np.einsum("ilk,ilj->ikj", g, np.linalg.solve(h, g))
+        kappa = np.maximum(np.einsum("ik,ikl,il->i", rest, schur, rest), 0.0)
+        d2 = ball.delta**2 if ball.delta > 0 else 0.0
+        if ball.deltas is not None and np.all(ball.deltas > 0):
+            dl2, has = np.asarray(ball.deltas) ** 2, True
+        else:
+            dl2, has = np.zeros(n), False
+        return mu, h, kappa, np.float64(d2), dl2, np.bool_(has)
+
+    def append(self, ball: CertifiedBall, design: LinearDesign) -> None:
+        """Add the form of ``ball`` (and its certified box on the Init slice) as the last row."""
+        mu, h, kappa, d2, dl2, has = self.of_ball(ball, design, self.m)
+        self.mu = np.concatenate([self.mu, mu[None]])
+        self.h = np.concatenate([self.h, h[None]])
+        self.kappa = np.concatenate([self.kappa, kappa[None]])
+        self.d2 = np.append(self.d2, d2)
+        self.dl2 = np.concatenate([self.dl2, dl2[None]])
+        self.has_links = np.append(self.has_links, has)
+        box = box_on_slice(ball, self.n * self.m)
+        blo, bhi = (np.full(self.n * self.m, np.inf), np.full(self.n * self.m, -np.inf))
+        if box is not None:
+            blo, bhi = box
+        self.blo = np.concatenate([self.blo, blo[None]])
+        self.bhi = np.concatenate([self.bhi, bhi[None]])
+
+    def bbox(self, j: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Bounding box (N, m) of ball ``j``'s pieces on the Init slice (projections of the
+        ellipsoids, widened by a relative 1e-6, and the certified box); None when all are
+        empty."""
+        hinv = np.linalg.inv(self.h[j])
+        diag = np.maximum(np.einsum("ikk->ik", hinv), 0.0)  # (N, m)
+        rad = np.full((self.n, self.m), -np.inf)
+        if self.d2[j] > 0:
+            s = self.d2[j] - self.kappa[j].sum()
+            if s >= 0:
+                rad = np.maximum(rad, np.sqrt(s * diag))
+        if self.has_links[j]:
+            s = self.dl2[j] - self.kappa[j]
+            if np.all(s >= 0):
+                rad = np.maximum(rad, np.sqrt(s[:, None] * diag))
+        block = np.arange(self.m)[None, :] * self.n + np.arange(self.n)[:, None]  # (N, m)
+        has_box = bool(np.all(self.blo[j] <= self.bhi[j]))
+        if not np.all(np.isfinite(rad)):
+            if not has_box:
+                return None
+            return self.blo[j][block].copy(), self.bhi[j][block].copy()
+        rad = rad * (1.0 + 1e-6) + 1e-12
+        lo, hi = self.mu[j] - rad, self.mu[j] + rad
+        if has_box:
+            lo, hi = np.minimum(lo, self.blo[j][block]), np.maximum(hi, self.bhi[j][block])
+        return lo, hi
+
+    def select(self, idx: np.ndarray | slice) -> QuadraticForms:
+        """The rows ``idx`` as a new stack."""
+        out = QuadraticForms(self.n, self.m)
+        for name in ("mu", "h", "kappa", "d2", "dl2", "has_links", "blo", "bhi"):
+            setattr(out, name, getattr(self, name)[idx])
+        return out
+
+    @property
+    def n_balls(self) -> int:
+        """Number of balls B in the stack."""
+        return int(self.d2.shape[0])
+
+    # -- per-link extrema over boxes ------------------------------------------------------------
+    def extrema(self, lo: np.ndarray, hi: np.ndarray, want_min: bool) -> tuple[np.ndarray, ...]:
+        """Max over the block corners and (optionally) min over the block of ``f_i``, for cells
+        with block bounds ``lo``, ``hi`` (C, N, m): arrays (C, B, N)."""
+        a = lo[:, None] - self.mu[None]  # (C, B, N, m)
+        b = hi[:, None] - self.mu[None]
+        k = self.kappa[None]
+        if self.m == 1:
+            hh = self.h[None, ..., 0, 0]
+            fmax = hh * np.maximum(a[..., 0] ** 2, b[..., 0] ** 2) + k
+            if not want_min:
+                return (fmax,)
+            w = np.maximum(a[..., 0], np.minimum(b[..., 0], 0.0))
+            return fmax, hh * w * w + k
+        h00 = self.h[None, ..., 0, 0]
+        h01 = self.h[None, ..., 0, 1]
+        h11 = self.h[None, ..., 1, 1]
+
+        def f(w0: np.ndarray, w1: np.ndarray) -> np.ndarray:
+            return h00 * w0 * w0 + 2.0 * h01 * w0 * w1 + h11 * w1 * w1 + k
+
+        a0, a1, b0, b1 = a[..., 0], a[..., 1], b[..., 0], b[..., 1]
+        fmax = np.maximum(np.maximum(f(a0, a1), f(a0, b1)), np.maximum(f(b0, a1), f(b0, b1)))
+        if not want_min:
+            return (fmax,)
+        # convex: the minimum is kappa (at w = 0) when 0 is in the box, else on an edge
+        edge_a0 = f(a0, np.clip(-h01 * a0 / h11, a1, b1))
+        edge_b0 = f(b0, np.clip(-h01 * b0 / h11, a1, b1))
+        edge_a1 = f(np.clip(-h01 * a1 / h00, a0, b0), a1)
+        edge_b1 = f(np.clip(-h01 * b1 / h00, a0, b0), b1)
+        fmin = np.minimum(np.minimum(edge_a0, edge_b0), np.minimum(edge_a1, edge_b1))
+        inside = (a0 <= 0) & (b0 >= 0) & (a1 <= 0) & (b1 >= 0)
+        return fmax, np.where(inside, k, fmin)
+
+
+METHODS: tuple[str, ...] = ("boxes", "dyadic")
+"""The coverage representations: ``"boxes"`` (the default,
+:class:`~ej_gym.coverage.boxes.BoxCoverage`: the uncovered part of Init as exact disjoint boxes) and
+``"dyadic"`` (:class:`DyadicCoverage`: the adaptive dyadic partition)."""
+
+_DYADIC_OPTIONS = ("max_depth", "max_cells", "max_cells_per_ball")
+
+
+def _init_box(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    init = scenario.init
+    if init.has_velocity:
+        return (
+            np.concatenate([init.q_low, init.dq_low]),
+            np.concatenate([init.q_high, init.dq_high]),
+        )
+    return init.q_low.copy(), init.q_high.copy()
+
+
+class Coverage:
+    """Coverage of a scenario's Init by certified balls: construct this class.
+
+    ``Coverage(scenario, ...)`` builds the representation named by ``method``: ``"boxes"`` (the
+    default, :class:`~ej_gym.coverage.boxes.BoxCoverage`: the uncovered part of Init kept as exact
+    disjoint boxes, each certified box of a ball subtracted whole) or ``"dyadic"``
+    (:class:`DyadicCoverage`: the adaptive dyadic partition, cells certified by the corner test).
+    Without ``method``, passing one of the dyadic partition's own options (``max_depth``,
+    ``max_cells``, ``max_cells_per_ball``) selects ``"dyadic"``, so code written for it keeps
+    working. Both are instances of :class:`Coverage` and share what is defined here: the Init
+    coordinates, the balls, membership (:meth:`contains`) and the Monte Carlo estimate.
+
+    Args:
+        scenario: the task; its Init box defines the coordinates (``q``, or ``(q, dq)`` with a
+            velocity box).
+        design: the linear design the balls were certified under (default the scenario's).
+        method: ``"boxes"`` or ``"dyadic"`` (see above).
+        **options: the chosen representation's own options (see its class) and ``balls``.
+
+    Attributes:
+        scenario, design, method: as given.
+        velocity: whether Init has a velocity box.
+        dims: D, the number of Init coordinates (N, or 2N with velocities).
+        low, high: (D,) the Init box in those coordinates.
+    """
+
+    method: str = ""
+
+    def __new__(cls, *args: Any, method: str | None = None, **options: Any) -> Coverage:
+        """Pick the implementation from ``method`` (see the class docstring)."""
+        if cls is Coverage:
+            if method is None:
+                method = "dyadic" if any(k in options for k in _DYADIC_OPTIONS) else "boxes"
+            if method not in METHODS:
+                raise ValueError(f"Coverage: method must be one of {METHODS}, got {method!r}")
+            if method == "boxes":
+                from ej_gym.coverage.boxes import BoxCoverage
+
+                cls = BoxCoverage
+            else:
+                cls = DyadicCoverage
+        return object.__new__(cls)
+
+    def _init_common(self, scenario: Scenario, design: LinearDesign | None, method: Any) -> None:
+        if method is not None and method != self.method:
+            raise ValueError(
+                f"{type(self).__name__}: method must be {self.method!r}, got {method!r}"
+            )
+        if not isinstance(scenario, Scenario):
+            raise ValueError(
+                f"Coverage: scenario must be a Scenario, got {type(scenario).__name__}"
+            )
+        self.scenario = scenario
+        self.design = scenario.design if design is None else design
+        n = scenario.n_links
+        if self.design.n_links != n:
+            raise ValueError(f"Coverage: design has {self.design.n_links} links, scenario {n}")
+        self.velocity = bool(scenario.init.has_velocity)
+        self._m = 2 if self.velocity else 1
+        self.low, self.high = _init_box(scenario)
+        for arr in (self.low, self.high):
+            arr.setflags(write=False)
+        self.dims = int(self.low.shape[0])
+        self._width = self.high - self.low
+        self._active = self._width > 0
+        self._pad = _PAD_REL * (np.abs(self.low) + np.abs(self.high)) + 1e-300
+        # link block layout: Init coordinate of (link i, component j) is j * N + i
+        self._block = np.arange(self._m)[None, :] * n + np.arange(n)[:, None]  # (N, m)
+        self._forms = QuadraticForms(n, self._m)
+        self._balls: list[CertifiedBall] = []
+        # per ball: a box (Init coordinates) holding its set's Init slice (the pieces' exact
+        # projections widened, and its certified box), or None when the slice is empty
+        self._bboxes: list[tuple[np.ndarray, np.ndarray] | None] = []
+
+    def _check_ball(self, ball: Any) -> None:
+        if not isinstance(ball, CertifiedBall):
+            raise TypeError(f"Coverage.add: expected a CertifiedBall, got {type(ball).__name__}")
+        if ball.n_links != self.scenario.n_links:
+            raise ValueError(
+                f"Coverage.add: ball has {ball.n_links} links, scenario {self.scenario.n_links}"
+            )
+
+    def _slice_hull(
+        self, ball: CertifiedBall, forms_box: tuple[np.ndarray, np.ndarray] | None
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """A box (D,) holding the Init slice of ``ball``'s set: the hull of the per-link blocks'
+        bounding box ``forms_box`` ((N, m) each, or None) and the certified box (widened)."""
+        lo: np.ndarray | None = None
+        hi: np.ndarray | None = None
+        if forms_box is not None:
+            lo, hi = np.empty(self.dims), np.empty(self.dims)
+            lo[self._block], hi[self._block] = forms_box
+        if ball.box is not None:
+            d = ball.box.shape[0]
+            c = ball.xi0[:d]
+            rad = ball.box * (1.0 + 1e-6) + 1e-12 + 1e-15 * np.abs(c)
+            blo = np.zeros(self.dims)
+            bhi = np.zeros(self.dims)
+            k = min(d, self.dims)
+            blo[:k], bhi[:k] = (c - rad)[:k], (c + rad)[:k]
+            lo = blo if lo is None else np.minimum(lo, blo)
+            hi = bhi if hi is None else np.maximum(hi, bhi)
+        return None if lo is None or hi is None else (lo, hi)
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        # reached only by a direct subclass of Coverage (Coverage(...) itself builds one of the
+        # two representations)
+        raise TypeError(
+            f"{type(self).__name__}: subclass BoxCoverage (ej_gym.coverage.boxes) or "
+            "DyadicCoverage, not Coverage itself"
+        )
+
+    def add(self, ball: CertifiedBall, refine: bool = True) -> None:
+        """Add a certified ball to the union (see the class docstring)."""
+        raise NotImplementedError
+
+    def certified_fraction(self) -> float:
+        """Certified fraction of the Init set's volume, in [0, 1]."""
+        raise NotImplementedError
+
+    def copy(self) -> Coverage:
+        """An independent copy."""
+        raise NotImplementedError
+
+    def _uncovered_weighted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Uncovered regions ``(lo, hi, weight)`` for :meth:`next_uncovered`'s probes."""
+        raise NotImplementedError
+
+    def _report_extra(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    # -- basic views ------------------------------------------------------------------------------
+    @property
+    def balls(self) -> tuple[CertifiedBall, ...]:
+        """The balls added so far, in order."""
+        return tuple(self._balls)
+
+    @property
+    def bounding_boxes(self) -> tuple[tuple[np.ndarray, np.ndarray] | None, ...]:
+        """Per ball, in order, ``(lo, hi)`` (D,) of a box holding the Init slice of its set
+        (widened outward), or None when that slice is empty."""
+        return tuple(self._bboxes)
+
+    @property
+    def center(self) -> np.ndarray:
+        """Centre of the Init box, (D,)."""
+        return 0.5 * (self.low + self.high)
+
+    def to_xi(self, points: Any) -> np.ndarray:
+        """Linear coordinates ``xi`` (..., 4N) of Init points ``q`` (..., N), or ``(q, dq)``
+        (..., 2N) with a velocity box; ``xi`` (..., 4N) passes through."""
+        z = np.asarray(points, dtype=np.float64)
+        n = self.scenario.n_links
+        if z.ndim < 1 or z.shape[-1] not in {n, 2 * n, 4 * n}:
+            raise ValueError(
+                f"Coverage: points must have last axis N = {n} (q), 2N (q, dq) or 4N (xi), "
+                f"got shape {z.shape}"
+            )
+        if z.shape[-1] == 4 * n:
+            return z
+        if z.shape[-1] == 2 * n and not self.velocity:
+            raise ValueError("Coverage: (q, dq) points given but Init has no velocity box")
+        pad = np.zeros((*z.shape[:-1], 4 * n - z.shape[-1]))
+        return np.concatenate([z, pad], axis=-1)
+
+    def initial_state(self, point: Any) -> np.ndarray:
+        """The state ``x`` (4N,) for an Init point (``q`` or ``(q, dq)``), e.g. from
+        :meth:`next_uncovered`."""
+        z = np.asarray(point, dtype=np.float64)
+        n = self.scenario.n_links
+        if z.shape == (2 * n,):
+            return self.scenario.initial_state(z[:n], z[n:])
+        return self.scenario.initial_state(z)
+
+    def contains(self, points: Any) -> np.ndarray:
+        """Whether each point lies in some ball (membership by :meth:`CertifiedBall.contains_xi`,
+        not the certified cells). ``points``: Init points ``q`` (..., N), ``(q, dq)`` (..., 2N), or
+        linear coordinates ``xi`` (..., 4N). Returns a bool array of shape ``(...)``."""
+        xi = self.to_xi(points)
+        flat = xi.reshape(-1, xi.shape[-1])
+        inside = np.zeros(flat.shape[0], dtype=bool)
+        # on the Init slice a ball's bounding box (its exact projection, widened) rules points out
+        on_slice = np.all(flat[:, self.dims :] == 0.0, axis=1)
+        z = flat[:, : self.dims]
+        for ball, box in zip(self._balls, self._bboxes, strict=True):
+            todo = ~inside
+            if box is not None:
+                todo &= ~on_slice | np.all((z >= box[0]) & (z <= box[1]), axis=1)
+            else:
+                todo &= ~on_slice
+            rows = np.flatnonzero(todo)
+            if rows.size:
+                inside[rows] = ball.contains_xi(flat[rows], self.design)
+        return inside.reshape(xi.shape[:-1])
+
+    def sample(self, n: int, rng: Any = None) -> np.ndarray:
+        """``n`` uniform points of the Init box, (n, D)."""
+        gen = np.random.default_rng(rng)
+        return gen.uniform(self.low, self.high, size=(int(n), self.dims))
+
+    def estimated_fraction(
+        self, n_samples: int = 10_000, rng: Any = None, confidence: float = 0.95
+    ) -> CoverageEstimate:
+        """Monte Carlo estimate of the covered fraction of Init (membership of uniform samples)
+        with a Clopper-Pearson interval. NOT a certified bound. ``rng``: a Generator or seed
+        (``None``: seed 0, so reports are reproducible)."""
+        n = int(n_samples)
+        if n < 1:
+            raise ValueError("estimated_fraction: n_samples must be >= 1")
+        pts = self.sample(n, 0 if rng is None else rng)
+        k = int(self.contains(pts).sum())
+        low, high = clopper_pearson(k, n, confidence)
+        return CoverageEstimate(k / n, low, high, n, k, float(confidence))
+
+    # -- where to demonstrate next ----------------------------------------------------------------
+    def next_uncovered(self, rng: Any = None, n_candidates: int = 256) -> np.ndarray | None:
+        """An Init point (``q``, or ``(q, dq)`` with a velocity box) in no ball, for the next
+        demonstration; deterministic given ``rng`` (a Generator or seed).
+
+        With no balls: the Init centre. Otherwise ``n_candidates`` probes, half uniform in Init and
+        half uniform in the uncovered regions (uncertified cells, or uncovered boxes) chosen in
+        proportion to their volume (so the large uncovered regions dominate); covered probes are
+        dropped and the one farthest from every ball centre (smallest ``psi`` to a centre is
+        largest) is returned. Returns ``None`` when every probe is covered (coverage is then close
+        to complete: read :meth:`estimated_fraction`).
+        """
+        if not self._balls:
+            return self.center.copy()
+        gen = np.random.default_rng(rng)
+        n_uni = max(1, n_candidates // 2)
+        probes = [self.sample(n_uni, gen)]
+        ulo, uhi, w = self._uncovered_weighted()
+        if w.size and w.sum() > 0:
+            pick = gen.choice(w.size, size=n_candidates - n_uni, p=w / w.sum())
+            lo, hi = ulo[pick], uhi[pick]
+            pts = lo + (hi - lo) * gen.random(lo.shape)
+            probes.append(np.clip(pts, self.low, self.high))
+        cand = np.concatenate(probes)
+        cand = cand[~self.contains(cand)]
+        if cand.shape[0] == 0:
+            return None
+        xi = self.to_xi(cand)
+        centres = np.stack([ball.xi0 for ball in self._balls])
+        dist = self.design.psi(xi[:, None, :], centres[None]).min(axis=1)
+        return cand[int(np.argmax(dist))].copy()
+
+    def __repr__(self) -> str:
+        """A short summary: method, balls, certified fraction (no Monte Carlo: that costs)."""
+        return (
+            f"{type(self).__name__}(scenario={self.scenario.name!r}, method={self.method!r}, "
+            f"balls={len(self.balls)}, certified={self.certified_fraction():.4f})"
+        )
+
+    def report(self, n_samples: int = 10_000, rng: Any = None) -> dict[str, Any]:
+        """Plain-Python summary; certified and estimated quantities under separate names, and the
+        representation's own counts (``method`` names it)."""
+        est = self.estimated_fraction(n_samples, rng)
+        return {
+            "method": self.method,
+            "certified_fraction": self.certified_fraction(),
+            "estimated_fraction": est.fraction,
+            "estimated_ci": [est.low, est.high],
+            "estimated_confidence": est.confidence,
+            "estimated_n_samples": est.n_samples,
+            "n_balls": len(self._balls),
+            "init_dims": self.dims,
+            **self._report_extra(),
+        }
+
+
+class DyadicCoverage(Coverage):
+    """Coverage by the adaptive dyadic partition (``Coverage(scenario, method="dyadic")``; see the
+    module docstring).
+
+    Args:
+        scenario: the task; its Init box defines the coordinates (``q``, or ``(q, dq)`` with a
+            velocity box).
+        design: the linear design the balls were certified under (default the scenario's).
+        max_depth: most splits of one cell (default ``10 D``, D the number of non-fixed Init
+            dimensions: about ``2^-10`` of the box per dimension; at most ``40 D``).
+        max_cells: most cells of the partition (default 100 000).
+        max_cells_per_ball: most splits one :meth:`add` makes (default ``max_cells // 10``).
+        balls: balls to add at once.
+
+    Attributes:
+        scenario, design, max_depth, max_cells, max_cells_per_ball: as given.
+        velocity: whether Init has a velocity box.
+        dims: D, the number of Init coordinates (N, or 2N with velocities).
+        low, high: (D,) the Init box in those coordinates.
+    """
+
+    method = "dyadic"
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        design: LinearDesign | None = None,
+        *,
+        method: str | None = None,
+        max_depth: int | None = None,
+        max_cells: int = 100_000,
+        max_cells_per_ball: int | None = None,
+        balls: Any = (),
+    ) -> None:
+        self._init_common(scenario, design, method)
+        d_eff = int(self._active.sum())
+        depth = 10 * d_eff if max_depth is None else int(max_depth)
+        per_ball = max(1, max_cells // 10) if max_cells_per_ball is None else max_cells_per_ball
+        if depth < 0 or max_cells < 1 or per_ball < 0:
+            raise ValueError(
+                "Coverage: need max_depth >= 0, max_cells >= 1 and max_cells_per_ball >= 0"
+            )
+        self.max_depth = min(depth, _MAX_LEVEL * d_eff)
+        self.max_cells = int(max_cells)
+        self.max_cells_per_ball = int(per_ball)
+        # the split cycle: the (t + 1)-th split of a cell is along _order[t % len(_order)]
+        self._order = np.flatnonzero(self._active)
+        gen = np.random.default_rng(0x5EED)
+        self._hash = gen.integers(1, 2**62, size=self.dims + 1, dtype=np.int64) | 1
+        # per ball: its pieces' bounding box (rows 0 .. len(balls)); empty: low +inf, high -inf
+        self._bb_lo = np.full((16, self.dims), np.inf)
+        self._bb_hi = np.full((16, self.dims), -np.inf)
+        cap = 1024
+        self._lvl = np.zeros((cap, self.dims), dtype=np.int16)
+        self._idx = np.zeros((cap, self.dims), dtype=np.int64)
+        self._cov = np.full(cap, -1, dtype=np.int32)  # covering ball, -1 uncovered
+        self._piece = np.zeros(cap, dtype=np.int8)  # 0 single ball, 1 per-link set, 2 its box
+        self._lo = np.zeros((cap, self.dims))  # the cells' float bounds (from _lvl, _idx)
+        self._hi = np.zeros((cap, self.dims))
+        self._lo[0], self._hi[0] = self._boxes_from_ints(np.array([0]))
+        self._n = 1
+        self._fraction: float | None = 0.0
+        for ball in balls:
+            self.add(ball)
+
+    # -- basic views ------------------------------------------------------------------------------
+    @property
+    def n_cells(self) -> int:
+        """Number of cells (leaves) of the partition."""
+        return self._n
+
+    def copy(self) -> DyadicCoverage:
+        """An independent copy (balls shared: they are immutable)."""
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        out._forms = self._forms.select(slice(None))
+        out._balls = list(self._balls)
+        out._bboxes = list(self._bboxes)
+        out._bb_lo, out._bb_hi = self._bb_lo.copy(), self._bb_hi.copy()
+        for name in _CELL_ARRAYS:
+            setattr(out, name, getattr(self, name).copy())
+        return out
+
+    def _boxes(self, rows: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+        return self._lo[rows], self._hi[rows]
+
+    def _boxes_from_ints(self, rows: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+        lvl = self._lvl[rows].astype(np.int64)
+        idx = self._idx[rows]
+        lo = self.low + self._width * np.ldexp(idx.astype(np.float64), -lvl)
+        hi = self.low + self._width * np.ldexp((idx + 1).astype(np.float64), -lvl)
+        return lo, hi
+
+    def _depth(self, rows: np.ndarray | slice) -> np.ndarray:
+        return self._lvl[rows].astype(np.int64).sum(axis=1)
+
+    # -- the tests --------------------------------------------------------------------------------
+    def _classify(
+        self, lo: np.ndarray, hi: np.ndarray, forms: QuadraticForms
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For cells (C, D) against balls ``forms``: the first ball whose one piece contains the
+        cell (-1: none), that piece (0 single, 1 per-link), whether some piece meets the cell, and
+        the best containment ratio (``max psi^2 / delta^2``, < 1 contained)."""
+        c = lo.shape[0]
+        cov = np.full(c, -1, dtype=np.int32)
+        piece = np.zeros(c, dtype=np.int8)
+        meets = np.zeros(c, dtype=bool)
+        ratio = np.full(c, np.inf)
+        nb = forms.n_balls
+        if nb == 0 or c == 0:
+            return cov, piece, meets, ratio
+        step = max(1, _CHUNK // max(1, nb * forms.n * self._m * 4))
+        lim = 1.0 - CONTAINMENT_MARGIN
+        with np.errstate(divide="ignore", invalid="ignore"):
+            single_on = forms.d2 > 0
+            d2 = np.where(single_on, forms.d2, np.inf)
+            dl2 = np.where(forms.has_links[:, None], forms.dl2, np.inf)
+            for s in range(0, c, step):
+                lo_c, hi_c = lo[s : s + step], hi[s : s + step]
+                blo = lo_c[:, self._block]
+                bhi = hi_c[:, self._block]
+                fmax_pad = forms.extrema(
+                    blo - self._pad[self._block], bhi + self._pad[self._block], False
+                )[0]
+                _, fmin = forms.extrema(blo, bhi, True)
+                r_single = np.where(single_on, fmax_pad.sum(axis=-1) / d2, np.inf)  # (C, B)
+                r_links = np.where(forms.has_links, (fmax_pad / dl2).max(axis=-1), np.inf)
+                in_single = r_single <= lim
+                in_links = r_links <= lim
+                in_box = np.all(
+                    (lo_c[:, None] >= forms.blo[None]) & (hi_c[:, None] <= forms.bhi[None]), axis=-1
+                )
+                inside = in_single | in_links | in_box
+                any_in = inside.any(axis=1)
+                first = np.argmax(inside, axis=1)
+                rows = np.arange(lo_c.shape[0])
+                cov[s : s + step] = np.where(any_in, first, -1)
+                kind = np.where(in_links[rows, first], 1, 2)
+                piece[s : s + step] = np.where(any_in & ~in_single[rows, first], kind, 0)
+                m_single = single_on & (fmin.sum(axis=-1) <= forms.d2)
+                m_links = forms.has_links & np.all(fmin <= forms.dl2[None], axis=-1)
+                m_box = np.all(
+                    (lo_c[:, None] <= forms.bhi[None]) & (hi_c[:, None] >= forms.blo[None]), axis=-1
+                )
+                meets[s : s + step] = (m_single | m_links | m_box).any(axis=1)
+                ratio[s : s + step] = np.minimum(r_single, r_links).min(axis=1)
+        return cov, piece, meets, ratio
+
+    def cell_in_ball(self, low: Any, high: Any, ball: CertifiedBall) -> tuple[bool, bool]:
+        """Closed-form corner test (what the partition uses, margin and widening included):
+        whether the box ``[low, high]`` (D,) lies in the single ball and in the per-link set."""
+        lo = np.asarray(low, dtype=np.float64)[None]
+        hi = np.asarray(high, dtype=np.float64)[None]
+        forms = QuadraticForms(self.scenario.n_links, self._m)
+        forms.append(ball, self.design)
+        blo = lo[:, self._block] - self._pad[self._block]
+        bhi = hi[:, self._block] + self._pad[self._block]
+        fmax = forms.extrema(blo, bhi, False)[0][0, 0]  # (N,)
+        lim = 1.0 - CONTAINMENT_MARGIN
+        single = bool(forms.d2[0] > 0 and fmax.sum() <= lim * forms.d2[0])
+        links = bool(forms.has_links[0] and np.all(fmax <= lim * forms.dl2[0]))
+        return single, links
+
+    def cell_in_ball_reference(self, low: Any, high: Any, ball: CertifiedBall) -> tuple[bool, bool]:
+        """Generic corner test, the reference: evaluates :meth:`LinearDesign.psi` and
+        :meth:`LinearDesign.psi_links` on all ``2^D`` corners of ``[low, high]`` (D <= 16)."""
+        lo = np.asarray(low, dtype=np.float64)
+        hi = np.asarray(high, dtype=np.float64)
+        if self.dims > _REFERENCE_MAX_DIMS:
+            raise ValueError(
+                f"cell_in_ball_reference: 2^{self.dims} corners; at most {_REFERENCE_MAX_DIMS} dims"
+            )
+        corners = np.array(list(itertools.product((0, 1), repeat=self.dims)), dtype=bool)
+        pts = np.where(corners, hi, lo)
+        xi = self.to_xi(pts)
+        single = bool(ball.delta > 0 and np.all(self.design.psi(xi, ball.xi0) <= ball.delta))
+        links = False
+        if ball.deltas is not None:
+            links = bool(np.all(self.design.psi_links(xi, ball.xi0) <= ball.deltas))
+        return single, links
+
+    # -- incremental update -----------------------------------------------------------------------
+    def _grow(self, need: int) -> None:
+        cap = self._cov.shape[0]
+        if need <= cap:
+            return
+        new = max(need, 2 * cap)
+        for name in _CELL_ARRAYS:
+            arr = getattr(self, name)
+            out = np.zeros((new, *arr.shape[1:]), dtype=arr.dtype)
+            if name == "_cov":
+                out[:] = -1
+            out[:cap] = arr
+            setattr(self, name, out)
+
+    def _split_dim(self, rows: np.ndarray) -> np.ndarray:
+        """The longest normalised side (fewest halvings, lowest index on ties) among the non-fixed
+        dimensions. For cells made by :meth:`add` alone the split order therefore cycles through
+        the dimensions and is a function of the depth."""
+        lvl = self._lvl[rows][:, self._order].astype(np.int64)
+        return self._order[np.argmin(lvl, axis=1)]
+
+    def _splittable(self, rows: np.ndarray) -> np.ndarray:
+        return self._depth(rows) < self.max_depth
+
+    def _reclaim(self, need: int, protect: np.ndarray) -> np.ndarray:
+        """Merge up to ``need`` pairs of sibling cells that are both uncertified (never a certified
+        cell: the certified fraction is unchanged), deepest first, sparing the rows ``protect``.
+        Returns ``protect`` renumbered after the compaction."""
+        n = self._n
+        depth = self._depth(slice(0, n))
+        free = (self._cov[:n] < 0) & (depth > 0)
+        free[protect] = False
+        gone = np.zeros(n, dtype=bool)
+        freed = 0
+        while freed < need:
+            rows = np.flatnonzero(free & ~gone)
+            if rows.size < 2:
+                break
+            d = depth[rows]
+            # the split that made each cell if it was made by add() alone (the last of the
+            # longest-side cycle: the highest dimension among those halved most); any other
+            # pair found below is a pair of dyadic siblings too (same levels, indices differing
+            # in the last bit of dimension k), so merging it is always exact
+            lv = self._lvl[rows][:, self._order].astype(np.int64)
+            top = lv == lv.max(axis=1, keepdims=True)
+            k = self._order[lv.shape[1] - 1 - np.argmax(top[:, ::-1], axis=1)]
+            at = np.arange(rows.size)
+            parent = self._idx[rows].copy()
+            bit = parent[at, k] & 1
+            parent[at, k] >>= 1
+            key = (parent * self._hash[:-1]).sum(axis=1) + d * self._hash[-1]  # wraps: a hash
+            order = np.lexsort((bit, key))
+            a, b = order[:-1], order[1:]
+            pair = (key[a] == key[b]) & (bit[a] == 0) & (bit[b] == 1) & (d[a] == d[b])
+            pair &= np.all(parent[a] == parent[b], axis=1)  # hash collisions
+            pair &= np.all(self._lvl[rows[a]] == self._lvl[rows[b]], axis=1)  # true siblings
+            a, b = a[pair], b[pair]
+            if a.size == 0:
+                break
+            pick = np.argsort(-d[a], kind="stable")[: need - freed]
+            a, b = a[pick], b[pick]
+            ra, rb, ka = rows[a], rows[b], k[a]
+            self._lvl[ra, ka] -= 1
+            self._idx[ra, ka] >>= 1
+            self._hi[ra, ka] = self._hi[rb, ka]
+            depth[ra] -= 1
+            gone[rb] = True
+            freed += ra.size
+        if not gone.any():
+            return protect
+        keep = np.flatnonzero(~gone)
+        for name in _CELL_ARRAYS:
+            arr = getattr(self, name)
+            arr[: keep.size] = arr[keep]
+        self._n = int(keep.size)
+        newpos = np.cumsum(~gone) - 1
+        return newpos[protect]
+
+    def add(self, ball: CertifiedBall, refine: bool = True) -> None:
+        """Add a ball: certify the uncovered cells it contains and refine those it meets.
+
+        Args:
+            ball: the certified ball.
+            refine: split the cells the ball meets (breadth first, see the module docstring);
+                False: only certify the existing cells it contains (``O(M_u D)``; what the
+                cell-driven synthesis uses, which splits cells itself with :meth:`split_cell`).
+
+        Raises:
+            ValueError: a ball for another number of links.
+        """
+        self._check_ball(ball)
+        b = len(self._balls)
+        self._balls.append(ball)
+        self._forms.append(ball, self.design)
+        self._fraction = None
+        # 1. mark: uncovered cells against the new ball only
+        rows = np.flatnonzero(self._cov[: self._n] < 0)
+        box = self._forms.bbox(b)
+        self._bboxes.append(self._slice_hull(ball, box))
+        if box is None:
+            return
+        blo = np.empty(self.dims)
+        bhi = np.empty(self.dims)
+        blo[self._block], bhi[self._block] = box
+        self._grow_bboxes(b + 1)
+        self._bb_lo[b], self._bb_hi[b] = blo, bhi
+        lo, hi = self._boxes(rows)
+        near = np.all((lo <= bhi) & (hi >= blo), axis=1)
+        rows, lo, hi = rows[near], lo[near], hi[near]
+        cov, piece, meets, ratio = self._classify(lo, hi, self._forms.select(slice(b, b + 1)))
+        hit = cov >= 0
+        self._cov[rows[hit]] = b
+        self._piece[rows[hit]] = piece[hit]
+        if not refine:
+            return
+        keep = ~hit & meets
+        front, score = rows[keep], ratio[keep]
+        # 2. refine breadth first; children are tested against every ball
+        splits_left = self.max_cells_per_ball
+        reclaimed = False
+        while front.size:
+            ok = self._splittable(front)
+            front, score = front[ok], score[ok]
+            if front.size == 0 or splits_left <= 0:
+                break
+            depth = self._depth(front)
+            level = depth == depth.min()
+            want = min(int(level.sum()), splits_left)
+            if self.max_cells - self._n < want and not reclaimed:
+                # once per add, room for all the splits it may still make (one sort of the cells)
+                front = self._reclaim(splits_left - (self.max_cells - self._n), front)
+                reclaimed = True
+            budget = min(want, self.max_cells - self._n)
+            if budget <= 0:
+                break
+            now, later = front[level], front[~level]
+            order = np.argsort(score[level], kind="stable")
+            now = now[order[:budget]]
+            splits_left -= now.size
+            later_score = score[~level]
+            k = now.size
+            dim = self._split_dim(now)
+            self._grow(self._n + k)
+            new = np.arange(self._n, self._n + k)
+            self._lvl[now, dim] += 1
+            self._idx[now, dim] *= 2
+            self._lvl[new] = self._lvl[now]
+            self._idx[new] = self._idx[now]
+            self._idx[new, dim] += 1
+            self._cov[new] = -1
+            mid = self.low[dim] + self._width[dim] * np.ldexp(
+                self._idx[new, dim].astype(np.float64), -self._lvl[new, dim].astype(np.int64)
+            )
+            self._lo[new] = self._lo[now]
+            self._hi[new] = self._hi[now]
+            self._hi[now, dim] = mid
+            self._lo[new, dim] = mid
+            self._n += k
+            kids = np.concatenate([now, new])
+            lo, hi = self._boxes(kids)
+            cov, piece, meets, ratio = self._classify(lo, hi, self._forms)
+            self._cov[kids] = cov
+            self._piece[kids] = piece
+            more = (cov < 0) & meets
+            front = np.concatenate([later, kids[more]])
+            score = np.concatenate([later_score, ratio[more]])
+
+    def _grow_bboxes(self, need: int) -> None:
+        cap = self._bb_lo.shape[0]
+        if need <= cap:
+            return
+        new = max(need, 2 * cap)
+        lo = np.full((new, self.dims), np.inf)
+        hi = np.full((new, self.dims), -np.inf)
+        lo[:cap], hi[:cap] = self._bb_lo, self._bb_hi
+        self._bb_lo, self._bb_hi = lo, hi
+
+    # -- cells, for a caller that drives the partition (cell-driven synthesis) --------------------
+    def uncovered_cells(self, k: int | None = None, exclude: Any = ()) -> np.ndarray:
+        """Rows of the uncertified cells, largest first (smallest depth, then lowest row), at most
+        ``k``, skipping the rows in ``exclude``. Rows are stable under :meth:`split_cell` and
+        ``add(ball, refine=False)``; an ``add`` that refines may renumber them."""
+        rows = np.flatnonzero(self._cov[: self._n] < 0)
+        if len(exclude):
+            rows = rows[~np.isin(rows, np.fromiter(exclude, dtype=np.int64))]
+        order = np.argsort(self._depth(rows), kind="stable")
+        rows = rows[order]
+        return rows if k is None else rows[: int(k)]
+
+    def cell_bounds(self, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` (D,) of cell ``row``, in Init coordinates."""
+        self._check_row(row)
+        return self._lo[row].copy(), self._hi[row].copy()
+
+    def cell_ball(self, row: int) -> int:
+        """Index of the ball that certifies cell ``row`` (-1: uncertified)."""
+        self._check_row(row)
+        return int(self._cov[row])
+
+    def cell_levels(self, row: int) -> np.ndarray:
+        """Halvings (D,) of cell ``row`` per dimension: its volume is ``2^-sum`` of Init's."""
+        self._check_row(row)
+        return self._lvl[row].astype(np.int64)
+
+    def _check_row(self, row: int) -> None:
+        if not 0 <= int(row) < self._n:
+            raise IndexError(f"Coverage: no cell {row} (the partition has {self._n})")
+
+    def split_cell(self, row: int, halvings: Any) -> np.ndarray:
+        """Split the uncertified cell ``row`` into ``2^sum(halvings)`` dyadic children, halving
+        dimension ``d`` ``halvings[d]`` times, and test the children against every ball whose
+        bounding box meets the cell (so neighbouring balls certify what they contain).
+
+        The children are dyadic cells like every other (exact volumes, the same corner test),
+        so the certified fraction stays an exact lower bound. Halvings of fixed dimensions, or
+        beyond :data:`max_depth` per cell or 40 per dimension, are dropped.
+
+        Args:
+            row: the cell (from :meth:`uncovered_cells`).
+            halvings: (D,) non-negative integers.
+
+        Returns:
+            The children's rows (the first is ``row`` itself); ``[row]`` when nothing is split.
+
+        Raises:
+            ValueError: a certified cell, bad ``halvings``, or no room (``max_cells``).
+        """
+        self._check_row(row)
+        row = int(row)
+        if self._cov[row] >= 0:
+            raise ValueError(f"Coverage.split_cell: cell {row} is certified")
+        h = np.asarray(halvings)
+        if h.shape != (self.dims,) or not np.issubdtype(h.dtype, np.integer) or np.any(h < 0):
+            raise ValueError(
+                f"Coverage.split_cell: halvings must be ({self.dims},) non-negative integers"
+            )
+        h = np.where(self._active, h.astype(np.int64), 0)
+        h = np.minimum(h, _MAX_LEVEL - self._lvl[row].astype(np.int64))
+        room = self.max_depth - int(self._depth(np.array([row]))[0])
+        while h.sum() > max(room, 0):
+            h[int(np.argmax(h))] -= 1
+        total = int(h.sum())
+        if total == 0:
+            return np.array([row])
+        k = 1 << total
+        if self._n + k - 1 > self.max_cells:
+            raise ValueError(
+                f"Coverage.split_cell: {k} children do not fit in max_cells = {self.max_cells}"
+            )
+        self._grow(self._n + k - 1)
+        # child j's offset in dimension d: bits of j, dimension by dimension
+        offs = np.zeros((k, self.dims), dtype=np.int64)
+        j = np.arange(k)
+        shift = 0
+        for d in np.flatnonzero(h):
+            offs[:, d] = (j >> shift) & ((1 << int(h[d])) - 1)
+            shift += int(h[d])
+        rows = np.concatenate([[row], np.arange(self._n, self._n + k - 1)])
+        lvl = self._lvl[row].astype(np.int64) + h
+        idx = (self._idx[row] << h) + offs
+        self._lvl[rows] = lvl.astype(self._lvl.dtype)
+        self._idx[rows] = idx
+        self._n += k - 1
+        self._lo[rows], self._hi[rows] = self._boxes_from_ints(rows)
+        lo, hi = self._boxes(rows)
+        nb = len(self._balls)
+        near = np.flatnonzero(
+            np.all(
+                (self._bb_lo[:nb] <= hi.max(axis=0)) & (self._bb_hi[:nb] >= lo.min(axis=0)),
+                axis=1,
+            )
+        )
+        self._cov[rows] = -1
+        self._piece[rows] = 0
+        if near.size:
+            cov, piece, _, _ = self._classify(lo, hi, self._forms.select(near))
+            self._cov[rows] = np.where(cov >= 0, near[np.maximum(cov, 0)], -1)
+            self._piece[rows] = piece
+        self._fraction = None
+        return rows
+
+    # -- the two fractions ------------------------------------------------------------------------
+    def certified_fraction(self) -> float:
+        """Volume fraction of Init proven covered: the dyadic cells certified inside one piece of
+        one ball. A lower bound (exact sum, rounded down); 1.0 exactly when the root is certified.
+        """
+        if self._fraction is None:
+            covered = self._cov[: self._n] >= 0
+            if not covered.any():
+                self._fraction = 0.0
+            else:
+                counts = np.bincount(self._depth(np.flatnonzero(covered)))
+                top = counts.shape[0] - 1
+                num = sum(int(c) << (top - d) for d, c in enumerate(counts) if c)
+                exact = Fraction(num, 1 << top)
+                f = num / (1 << top)
+                if Fraction(f) > exact:
+                    f = math.nextafter(f, 0.0)
+                self._fraction = float(f)
+        return self._fraction
+
+    def certified_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lows and highs (K, D) of the certified cells, in Init coordinates."""
+        rows = np.flatnonzero(self._cov[: self._n] >= 0)
+        return self._boxes(rows)
+
+    def cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every cell: lows, highs (M, D) and the covering ball's index (M,) (-1: uncertified)."""
+        lo, hi = self._boxes(slice(0, self._n))
+        return lo.copy(), hi.copy(), self._cov[: self._n].copy()
+
+    def _uncovered_weighted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        rows = np.flatnonzero(self._cov[: self._n] < 0)
+        lo, hi = self._boxes(rows)
+        return lo, hi, np.exp2(-self._depth(rows).astype(np.float64))
+
+    def _report_extra(self) -> dict[str, Any]:
+        return {
+            "n_cells": self._n,
+            "n_certified_cells": int((self._cov[: self._n] >= 0).sum()),
+        }
+
+
+class IncrementalEstimate:
+    """:meth:`Coverage.estimated_fraction` kept up to date as balls are added: the same uniform
+    samples (``rng``: a Generator or seed; None: seed 0, as ``estimated_fraction``), each marked
+    covered once some ball contains it, and :meth:`update` tests only the balls added to the
+    coverage since the last call (the points already covered stay covered), so an update costs
+    ``O(new balls x uncovered samples)`` instead of ``O(all balls x samples)``. After
+    :meth:`update` the estimate equals ``coverage.estimated_fraction(n_samples, rng)``.
+
+    Attributes:
+        coverage: the :class:`Coverage` followed.
+        points: (n, D) the samples; ``covered``: (n,) which lie in some ball.
+        estimate: the :class:`CoverageEstimate` as of the last :meth:`update`.
+    """
+
+    def __init__(self, coverage: Coverage, n_samples: int = 10_000, rng: Any = None) -> None:
+        n = int(n_samples)
+        if n < 1:
+            raise ValueError("IncrementalEstimate: n_samples must be >= 1")
+        self.coverage = coverage
+        self.points = coverage.sample(n, 0 if rng is None else rng)
+        self._xi = coverage.to_xi(self.points)
+        self.covered = np.zeros(n, dtype=bool)
+        self._seen = 0
+        self.estimate = self.update()
+
+    def update(self) -> CoverageEstimate:
+        """Test the balls added since the last call; returns (and keeps) the estimate."""
+        balls = self.coverage.balls
+        for ball in balls[self._seen :]:
+            rows = np.flatnonzero(~self.covered)
+            if rows.size:
+                self.covered[rows] = ball.contains_xi(self._xi[rows], self.coverage.design)
+        self._seen = len(balls)
+        n, k = self.covered.shape[0], int(self.covered.sum())
+        low, high = clopper_pearson(k, n)
+        self.estimate = CoverageEstimate(k / n, low, high, n, k, 0.95)
+        return self.estimate
+
+
+def synthetic_ball(
+    scenario: Scenario,
+    q: np.ndarray,
+    delta: float,
+    deltas: np.ndarray | None,
+    box: np.ndarray | None = None,
+    dq: np.ndarray | None = None,
+) -> CertifiedBall:
+    """A ball with the given radii (and certified box half-widths ``box``) at ``q`` (at rest, or
+    with joint speeds ``dq``) and a zero signal: NOT certified (benchmarks and tests of the
+    bookkeeping only)."""
+    n = scenario.n_links
+    if dq is None:
+        xi0 = np.concatenate([q, np.zeros(3 * n)])
+        x0 = scenario.initial_state(q)
+    else:
+        xi0 = np.concatenate([q, dq, np.zeros(2 * n)])
+        x0 = scenario.dynamics.state_from_xi(xi0)
+    return CertifiedBall(x0, xi0, delta, deltas, np.zeros((1, n)), scenario.control_period, box=box)
+
+
+def coverage_add_benchmark(
+    scenario: Scenario, *, n_prior: int = 8, seed: int = 0, **coverage_kwargs: Any
+) -> tuple[Callable[[], Coverage], CertifiedBall]:
+    """A prepared case for timing :meth:`Coverage.add`: ``(setup, ball)``; ``setup()`` returns a
+    fresh copy of a coverage already holding ``n_prior`` balls, time ``setup().add(ball)`` without
+    the setup. The balls are synthetic (uncertified), at rest at uniform points of Init, single
+    radius a third of the smallest Init half-width (in psi units), per-link radii 0.6 of it."""
+    gen = np.random.default_rng(seed)
+    design = scenario.design
+    init = scenario.init
+    half = init.half_widths
+    delta = float(np.sqrt(design.P[:, 0, 0].max()) * max(half.min(), 1e-3) / 3.0)
+    n = scenario.n_links
+
+    def make() -> CertifiedBall:
+        q = gen.uniform(init.q_low, init.q_high)
+        return synthetic_ball(scenario, q, delta, np.full(n, 0.6 * delta))
+
+    base = Coverage(scenario, **coverage_kwargs)
+    for _ in range(n_prior):
+        base.add(make())
+    ball = make()
+    return base.copy, ball
