@@ -16,9 +16,8 @@ by :func:`make` only. ``ej_gym`` registers the built-in demonstrators this way, 
 - :func:`names` lists the registered names, :func:`usages` the forms a user types
   (``sb3[:PATH]``).
 
-Third-party packages add demonstrators through the ``ej_gym.demonstrators.registry`` entry-point
-group of
-their package metadata (``pyproject.toml``)::
+Third-party packages add demonstrators through the ``ej_gym.demonstrators`` entry-point group
+of their package metadata (``pyproject.toml``)::
 
     [project.entry-points."ej_gym.demonstrators"]
     mine = "my_package.demonstrators:MyDemonstrator"
@@ -193,7 +192,7 @@ def register(
 
 
 def _load_plugins() -> None:
-    """Register the entries of the ``ej_gym.demonstrators.registry`` entry-point group (once)."""
+    """Register the entries of the ``ej_gym.demonstrators`` entry-point group (once)."""
     global _PLUGINS_LOADED
     if _PLUGINS_LOADED:
         return
