@@ -10,9 +10,9 @@ single ball,
 no per-link radii: the ``ej-gym synthesize`` defaults). Per certified demonstration:
 
 - **box share**: the volume share of Init inside the ball's certified Init-slice box
-  (:mod:`ej_gym.certificates.box`; bounds as :func:`ej_gym.coverage.base.box_on_slice` rounds them,
-  clipped to Init; a dimension Init fixes counts 1 when the box holds its value, else the share
-  is 0);
+  (:mod:`ej_gym.certificates.box`; bounds as
+  :meth:`ej_gym.certificates.ball.CertifiedBall.box_bounds` rounds them, clipped to Init; a
+  dimension Init fixes counts 1 when the box holds its value, else the share is 0);
 - **ball share**: the certified fraction of a coverage holding that ball alone
   (``Coverage(scenario)``, the exact box coverage: the box and the boxes inscribed in the single
   ball, what synthesis credits for it).
@@ -55,7 +55,7 @@ if str(ROOT) not in sys.path:
 
 from ej_gym import demonstrators  # noqa: E402
 from ej_gym.certificates.rollout import certify_rollout  # noqa: E402
-from ej_gym.coverage.base import Coverage, box_on_slice  # noqa: E402
+from ej_gym.coverage.base import Coverage  # noqa: E402
 from ej_gym.task.scenario import load_scenario  # noqa: E402
 from planners.compare.specs import init_sample  # noqa: E402
 
@@ -75,10 +75,16 @@ SAMPLES_PER_PERIOD = 8  # ej-gym synthesize's
 def box_share(ball: Any, low: np.ndarray, high: np.ndarray) -> float:
     """Volume share of the Init box ``[low, high]`` (D,) inside ``ball``'s certified box (0 when
     the ball has none, or it misses a fixed dimension's value)."""
-    box = box_on_slice(ball, low.shape[0])
-    if box is None:
+    bounds = ball.box_bounds()
+    if bounds is None:
         return 0.0
-    lo, hi = box
+    blo, bhi = bounds
+    d = low.shape[0]
+    if blo.shape[0] > d and not bool(np.all((blo[d:] <= 0.0) & (bhi[d:] >= 0.0))):
+        return 0.0  # a velocity box whose speed bounds miss the rest slice
+    lo, hi = np.zeros(d), np.zeros(d)
+    k = min(d, blo.shape[0])
+    lo[:k], hi[:k] = blo[:k], bhi[:k]
     share = 1.0
     for d in range(low.shape[0]):
         width = high[d] - low[d]

@@ -8,9 +8,10 @@ covers, select, replay, save, load, recertify) and :mod:`~ej_gym.certificates.fa
 break a certificate).
 """
 
+from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.box import BoxCertificate, certify_box
 from ej_gym.certificates.controller import CertifiedController, ReplayPolicy
-from ej_gym.certificates.rollout import Certificate, CertifiedBall, certify_rollout
+from ej_gym.certificates.rollout import Certificate, certify_rollout
 
 __all__ = [
     "BoxCertificate",

@@ -93,6 +93,7 @@ import numba
 import numpy as np
 import scipy.linalg
 
+from ej_gym.certificates.sets.base import OFF_SLICE_TOLERANCE
 from ej_gym.model.linear import LinearDesign
 from ej_gym.task.geometry import DiskRegion, PolygonRegion
 from ej_gym.task.scenario import JointBoxGoal, Scenario
@@ -107,10 +108,6 @@ __all__ = [
 ]
 
 _BOX_SHRINK = 1.0 - 1e-9
-OFF_SLICE_TOLERANCE: float = 1e-9
-"""The box also holds the states within this of the Init slice in the coordinates Init fixes
-(``|dq|`` at rest, ``|ddq|``, ``|dddq|``; rad/s, rad/s^2, rad/s^3): states built from Init points
-by the nonlinear maps land on the slice only up to rounding (~1e-16)."""
 _COARSE = 4  # sub-sample stride of the pass that chooses the arrival time and the box's shape
 _CHUNK = 32 * _COARSE  # sub-samples per chunk of that pass
 _DISK_EDGES = 64  # edges of the polygon inscribed in a disk Goal (loses radius * 1.2e-3)

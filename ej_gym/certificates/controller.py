@@ -1,58 +1,17 @@
-"""A certified controller: a set of certified balls of initial states, each with the open-loop
-signal that provably steers all of it to the Goal without collision, and its replay in the env.
+"""A certified controller: certified balls of initial states, each with the open-loop signal that
+provably steers its sets to the Goal without collision, their replay in the env, and the
+versioned, checksummed controller file (format in docs/certificates.md#controller-files).
 
-What is guaranteed (and what is not). Each :class:`~ej_gym.certificates.rollout.CertifiedBall` comes
-from a :func:`~ej_gym.certificates.rollout.certify_rollout` certificate: every initial state ``x``
-with ``psi(xi(x), xi0) <= delta`` (or, with per-link radii, ``psi_i <= deltas_i`` for every link)
-that applies **the same signal** ``v`` (one row per control period ``dt``, held constant, open loop)
-through the exact feedback linearization and the linear feedback ``w = K xi + v`` **of the
-controller's design** reaches the Goal at the certificate's arrival time without any link touching
-an obstacle before. That is a claim about the arm *model* (the exact simulation mode of
-:class:`~ej_gym.envs.ElasticArmEnv`, or a plant equal to the model without torque limits); under
-model mismatch, torque saturation, another design, another control period or another signal
-nothing is claimed. After the recorded signal ends nothing is claimed either (the replay then
-holds the arm, see :class:`ReplayPolicy`).
-
-Replay in the env. The env applies ``v = action_scale * clip(action, -1, 1)``. A ball whose ``v``
-needs ``|v / action_scale| > 1`` anywhere would be clipped (the replay would not be the certified
-signal), so :meth:`CertifiedController.add` rejects it. The replay action is chosen so that
-``action_scale * action`` reproduces ``v`` bit for bit where a float64 action allows it (always for
-a ``v`` recorded from the env, e.g. by :class:`~ej_gym.wrappers.CertifyRollouts`); otherwise the
-applied ``v`` differs from the certified one by one rounding unit (about 1e-13 rad/s^4), whose
-effect on the trajectory (about 1e-12 rad) lies far inside the certificate's ``epsilon = 1e-9``
-margins.
-
-File format (:meth:`CertifiedController.save`, version 2; version 1, without boxes, still loads).
-One ``.npz`` archive
-(``numpy.savez_compressed``) with the entries
-
-- ``metadata``: a 0-d unicode array holding a JSON object::
-
-      {"format": "ej-gym-controller", "version": 2, "ej_gym_version": "0.1.0",
-       "n_links": N, "n_balls": B,
-       "scenario": {"name": ..., "fingerprint": <Scenario.fingerprint()>,
-                    "dict": <Scenario.to_dict()>},
-       "design": {"fingerprint": <LinearDesign.fingerprint()>, "dict": <LinearDesign.to_dict()>},
-       "balls": [{"delta": float, "deltas": [N floats] or null, "box": [D floats] or null,
-                  "dt": float, "steps": int}, ...],
-       "checksum": {"algorithm": "sha256", "hexdigest": <64 hex digits>}}
-
-- per ball ``i`` (``{i:05d}``, 0-based): ``ball_{i}_x0`` (4N,), ``ball_{i}_xi0`` (4N,) and
-  ``ball_{i}_v`` (steps, N), float64 (little-endian).
-
-The checksum is SHA-256 over, for every array entry in sorted name order, its name, dtype, shape
-and bytes, followed by the metadata JSON without ``checksum`` (keys sorted, compact separators).
-:meth:`CertifiedController.load` rejects (``ValueError("<path>: <what> ...")``) a file that is not
-a readable ``.npz`` (truncated, garbage), lacks or has malformed metadata, has another ``format``
-or ``version``, fails the checksum, whose stored scenario or design dict does not reproduce its
-stored fingerprint, or, with ``scenario=`` / ``design=`` given, was written for another scenario
-or design. Every ball is validated again on load as in :meth:`CertifiedController.add`.
-
-The checksum protects against accidents, not edits. ``load(path, recertify=True)`` makes a file
-prove itself: the stored design must pass its own LMI check again (it is rebuilt from its dict,
-which verifies it), and every ball's certificate is recomputed from its stored ``x0`` and ``v``
-under that design (:meth:`CertifiedController.recertify`); a ball whose stored ``delta``,
-``deltas`` or ``box`` exceeds the recomputed one anywhere is rejected, naming the ball.
+What is guaranteed: every state in a ball's certified set that applies **the same signal** ``v``
+(one row per control period, held, open loop) through the exact feedback linearization and the
+linear feedback ``w = K xi + v`` **of the controller's design** reaches the Goal at the
+certificate's arrival time without any link touching an obstacle before, under the model
+assumptions each set states (:meth:`~ej_gym.certificates.sets.CertifiedSet.assumptions`; the
+built-in kinds: the arm model, no torque limits). Nothing is claimed after the signal ends (the
+replay then holds the arm, :class:`ReplayPolicy`). The env applies
+``v = action_scale * clip(action, -1, 1)``, so :meth:`CertifiedController.add` rejects a signal
+the env would clip, and the replay reproduces ``v`` bit for bit where a float64 action allows it
+(otherwise within one rounding unit, far inside the certificates' ``epsilon`` margins).
 """
 
 from __future__ import annotations
@@ -67,7 +26,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ej_gym.certificates.rollout import Certificate, CertifiedBall
+from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.rollout import Certificate
+from ej_gym.certificates.sets import CertifiedSet, set_from_fields
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.simulate import closed_loop
 from ej_gym.task.scenario import Scenario
@@ -84,10 +45,11 @@ __all__ = [
 
 FORMAT = "ej-gym-controller"
 """The ``format`` field of a saved controller's metadata."""
-VERSION = 2
+VERSION = 3
 """The file format version written by :meth:`CertifiedController.save`."""
-READ_VERSIONS = (1, 2)
-"""The file format versions :meth:`CertifiedController.load` reads (1: no boxes)."""
+READ_VERSIONS = (1, 2, 3)
+"""The file format versions :meth:`CertifiedController.load` reads (1: no boxes; 2: the three
+built-in kinds as ``delta``, ``deltas`` and ``box`` fields; 3: a list of certified sets)."""
 
 _META_KEYS = {
     "format",
@@ -146,7 +108,7 @@ class ReplayPolicy:
 
     Attributes:
         ball_index: index of the ball in its controller.
-        ball: the :class:`~ej_gym.certificates.rollout.CertifiedBall`.
+        ball: the :class:`~ej_gym.certificates.ball.CertifiedBall`.
         actions: (steps, N) normalised actions, float64, read-only.
         hold_action: (N,) the action after the signal ends.
     """
@@ -208,7 +170,7 @@ class CertifiedController:
     Attributes:
         scenario: the :class:`~ej_gym.task.scenario.Scenario`.
         design: the :class:`~ej_gym.model.linear.LinearDesign`.
-        balls: tuple of :class:`~ej_gym.certificates.rollout.CertifiedBall` (frozen records with
+        balls: tuple of :class:`~ej_gym.certificates.ball.CertifiedBall` (frozen records with
             ``x0``, ``xi0``, ``delta``, ``deltas``, ``v`` (steps, N) in rad/s^4 and ``dt``).
     """
 
@@ -291,9 +253,9 @@ class CertifiedController:
 
         Raises:
             ValueError: naming the ball (its would-be index) when it is not a
-                :class:`~ej_gym.certificates.rollout.CertifiedBall`, has another number of links,
-                another control period, an ``xi0`` that is not ``xi(x0)`` of the scenario's arm, an
-                empty set (``delta == 0`` and no positive per-link radius), or a signal that needs
+                :class:`~ej_gym.certificates.ball.CertifiedBall`, has another number of links,
+                another control period, an ``xi0`` that is not ``xi(x0)`` of the scenario's arm, no
+                non-empty set, a set that does not fit the arm or Init, or a signal that needs
                 ``|v / action_scale| > 1`` (the env would clip it).
         """
         idx = len(self._balls)
@@ -310,22 +272,21 @@ class CertifiedController:
         tol = 1e-9 * max(1.0, float(np.max(np.abs(xi0))))
         if float(np.max(np.abs(xi0 - ball.xi0))) > tol:
             raise ValueError(f"{name}: xi0 is not xi(x0) of the scenario's arm")
-        empty_links = ball.deltas is None or not np.all(ball.deltas > 0)
-        empty_box = ball.box is None or not np.any(ball.box > 0)
-        if ball.delta <= 0 and empty_links and empty_box:
-            raise ValueError(f"{name}: certifies no initial state other than x0 (delta = 0)")
-        if ball.box is not None and ball.box.shape[0] != (2 * n if self._velocity else n):
-            raise ValueError(
-                f"{name}: its box has {ball.box.shape[0]} entries; Init has "
-                f"{2 * n if self._velocity else n} dimensions"
-            )
+        if ball.is_empty:
+            raise ValueError(f"{name}: certifies no initial state other than x0 (every set empty)")
+        init_dims = 2 * n if self._velocity else n
+        for k, s in enumerate(ball.sets):
+            try:
+                s.check_shape(n, init_dims)
+            except ValueError as exc:
+                raise ValueError(f"{name}: set {k} ({s.kind}): {exc}") from None
         ratio = np.abs(ball.v) / self._scale
         worst = float(np.max(ratio))
         if worst > 1.0:
-            k, i = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            step, i = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
             raise ValueError(
                 f"{name}: its signal needs |action| = |v / action_scale| = {worst:.6g} > 1 "
-                f"(step {k}, link {i}: v = {ball.v[k, i]:.6g} rad/s^4, action_scale = "
+                f"(step {step}, link {i}: v = {ball.v[step, i]:.6g} rad/s^4, action_scale = "
                 f"{self._scale[i]:.6g}); the env would clip it and the replay would not be the "
                 "certified signal"
             )
@@ -586,9 +547,7 @@ class CertifiedController:
             "design": {"fingerprint": self._design.fingerprint(), "dict": self._design.to_dict()},
             "balls": [
                 {
-                    "delta": b.delta,
-                    "deltas": None if b.deltas is None else b.deltas.tolist(),
-                    "box": None if b.box is None else b.box.tolist(),
+                    "sets": [{"kind": s.kind, **s.to_fields()} for s in b.sets],
                     "dt": b.dt,
                     "steps": int(b.v.shape[0]),
                 }
@@ -736,18 +695,7 @@ class CertifiedController:
         for i, bm in enumerate(balls_meta):
             pre = f"ball_{i:05d}_"
             try:
-                ball = CertifiedBall(
-                    x0=arrays[pre + "x0"],
-                    xi0=arrays[pre + "xi0"],
-                    delta=float(bm["delta"]),
-                    deltas=None if bm["deltas"] is None else np.asarray(bm["deltas"], float),
-                    v=arrays[pre + "v"],
-                    dt=float(bm["dt"]),
-                    box=None if version < 2 or bm["box"] is None else np.asarray(bm["box"], float),
-                )
-                if int(bm["steps"]) != ball.v.shape[0]:
-                    raise ValueError(f"steps {bm['steps']} but v has {ball.v.shape[0]} rows")
-                out.add(ball)
+                out.add(_ball_from_metadata(bm, version, arrays, pre))
             except (KeyError, TypeError, ValueError) as exc:
                 raise ValueError(f"{p}: ball {i}: {exc}") from None
         if recertify:
@@ -762,41 +710,75 @@ class CertifiedController:
 # -- helpers ---------------------------------------------------------------------------------
 
 
+def _ball_from_metadata(
+    bm: Any, version: int, arrays: dict[str, np.ndarray], pre: str
+) -> CertifiedBall:
+    """One ball from its metadata entry and arrays (file versions 1-3)."""
+    if not isinstance(bm, dict):
+        raise ValueError("its metadata entry is not a JSON object")
+    steps = bm.get("steps")
+    if isinstance(steps, bool) or not isinstance(steps, int):
+        raise ValueError(f"steps must be an integer, got {steps!r}")
+    dt = bm.get("dt")
+    if isinstance(dt, bool) or not isinstance(dt, int | float):
+        raise ValueError(f"dt must be a number, got {dt!r}")
+    if version >= 3:
+        known = {"sets", "dt", "steps"}
+        extra = sorted(set(bm) - known)
+        if extra:
+            raise ValueError(f"unknown field(s) {extra}; known: {sorted(known)}")
+        raw = bm.get("sets")
+        if not isinstance(raw, list):
+            raise ValueError(f"sets must be a list, got {type(raw).__name__}")
+        sets: list[CertifiedSet] = []
+        for k, entry in enumerate(raw):
+            try:
+                sets.append(set_from_fields(entry))
+            except ValueError as exc:
+                raise ValueError(f"set {k}: {exc}") from None
+        ball = CertifiedBall(
+            arrays[pre + "x0"], arrays[pre + "xi0"], arrays[pre + "v"], dt, tuple(sets)
+        )
+    else:
+        delta = bm["delta"]
+        if isinstance(delta, bool) or not isinstance(delta, int | float):
+            raise ValueError(f"delta must be a number, got {delta!r}")
+        box = None if version < 2 or bm["box"] is None else bm["box"]
+        ball = CertifiedBall.from_radii(
+            arrays[pre + "x0"], arrays[pre + "xi0"], float(delta), bm["deltas"], arrays[pre + "v"],
+            dt, box=box,
+        )  # fmt: skip
+    if steps != ball.v.shape[0]:
+        raise ValueError(f"steps {steps} but v has {ball.v.shape[0]} rows")
+    return ball
+
+
 def _recertify_ball(job: tuple[Scenario, LinearDesign, CertifiedBall]) -> str | None:
     """Why ``ball`` is not proven by its recomputed certificate (None: it is)."""
     from ej_gym.certificates.rollout import certify_rollout
+    from ej_gym.certificates.sets import InitSliceBox, PerLinkBall
 
     scenario, design, ball = job
     try:
         cert = certify_rollout(
-            scenario, ball.x0, ball.v, design=design, per_link=ball.deltas is not None,
-            box=ball.box is not None,
+            scenario, ball.x0, ball.v, design=design,
+            per_link=ball.first(PerLinkBall) is not None,
+            box=ball.first(InitSliceBox) is not None,
         )  # fmt: skip
     except ValueError as exc:
         return f"its rollout cannot be certified ({exc})"
-    if ball.delta > cert.delta:
-        return f"stored delta {ball.delta!r} > recomputed {cert.delta!r}"
-    if ball.deltas is not None and np.any(ball.deltas > 0):
-        if cert.deltas is None or np.any(ball.deltas > cert.deltas):
-            got = None if cert.deltas is None else cert.deltas.tolist()
-            return f"stored per-link radii {ball.deltas.tolist()} exceed recomputed {got}"
-    if ball.box is not None and np.any(ball.box > 0):
-        if cert.box is None or cert.box.shape != ball.box.shape or np.any(ball.box > cert.box):
-            got = None if cert.box is None else cert.box.tolist()
-            return f"stored box {ball.box.tolist()} exceeds recomputed {got}"
+    for s in ball.sets:
+        why = s.proven_by(cert)
+        if why is not None:
+            return why
     return None
 
 
 def _balls_equal(a: CertifiedBall, b: CertifiedBall) -> bool:
-    if (a.deltas is None) != (b.deltas is None):
-        return False
-    same_deltas = a.deltas is None or (b.deltas is not None and np.array_equal(a.deltas, b.deltas))
     return (
-        a.delta == b.delta
-        and a.dt == b.dt
-        and (a.box is None) == (b.box is None)
-        and (a.box is None or (b.box is not None and np.array_equal(a.box, b.box)))
-        and same_deltas
+        a.dt == b.dt
+        and len(a.sets) == len(b.sets)
+        and all(x == y for x, y in zip(a.sets, b.sets, strict=True))
         and np.array_equal(a.x0, b.x0)
         and np.array_equal(a.xi0, b.xi0)
         and a.v.shape == b.v.shape

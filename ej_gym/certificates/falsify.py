@@ -15,7 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ej_gym.certificates.rollout import Certificate, CertifiedBall
+from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.rollout import Certificate
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.simulate import closed_loop
 from ej_gym.task.scenario import Scenario

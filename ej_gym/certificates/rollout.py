@@ -59,7 +59,8 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.certificates.box import OFF_SLICE_TOLERANCE, certify_box
+from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.box import certify_box
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.simulate import closed_loop
 from ej_gym.task.arrays import evaluate_batch, lever_matrix
@@ -67,150 +68,12 @@ from ej_gym.task.scenario import JointBoxGoal, Scenario
 
 __all__ = [
     "Certificate",
-    "CertifiedBall",
     "certify_rollout",
     "lever_matrix",
     "nominal_trajectory",
 ]
 
 _RADIUS_SHRINK = 1.0 - 1e-9
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class CertifiedBall:
-    """A certified set of initial states and the open-loop signal that steers all of it.
-
-    The set is ``{x : psi(xi(x), xi0) <= delta}`` united with, when ``deltas`` is given,
-    ``{x : psi_i(xi(x), xi0) <= deltas_i for every link i}``, and, when ``box`` is given, the box
-    of Init-slice states ``{xi : |xi[:D] - xi0[:D]| <= box, |xi[D:]| <= OFF_SLICE_TOLERANCE}``
-    (``D = len(box)``: N for offsets of the joint angles, 2N for angles and speeds; linear
-    coordinates in the flat layout ``[q, dq, ddq, dddq]``; the tolerance, 1e-9, absorbs the
-    rounding of the maps from Init points to states). Every piece is certified for ``v``.
-
-    Attributes:
-        x0: (4N,) nominal initial state ``(q, theta, dq, dtheta)``.
-        xi0: (4N,) its linear coordinates.
-        delta: single-ball radius (psi units, rad); 0 when none.
-        deltas: (N,) per-link radii, or None.
-        v: (steps, N) signal, rad/s^4, one row per control period.
-        dt: control period, s.
-        box: (D,) half-widths of the certified Init-slice box (rad, and rad/s for the speed
-            half-widths when ``D = 2N``), centred at :attr:`box_center`; None when none.
-    """
-
-    x0: np.ndarray
-    xi0: np.ndarray
-    delta: float
-    deltas: np.ndarray | None
-    v: np.ndarray
-    dt: float
-    box: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("x0", "xi0", "v"):
-            arr = np.array(getattr(self, name), dtype=np.float64)
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"CertifiedBall.{name}: must be finite")
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        if self.v.ndim != 2 or self.x0.shape != self.xi0.shape or self.x0.ndim != 1:
-            raise ValueError("CertifiedBall: x0, xi0 must be (4N,) and v (steps, N)")
-        if self.x0.shape[0] != 4 * self.v.shape[1]:
-            raise ValueError("CertifiedBall: v has a different number of links than x0")
-        if not (np.isfinite(self.delta) and self.delta >= 0):
-            raise ValueError(f"CertifiedBall.delta: must be >= 0, got {self.delta}")
-        if self.deltas is not None:
-            d = np.array(self.deltas, dtype=np.float64)
-            if d.shape != (self.v.shape[1],) or not np.all(np.isfinite(d)) or np.any(d < 0):
-                raise ValueError("CertifiedBall.deltas: must be (N,) finite and >= 0")
-            d.setflags(write=False)
-            object.__setattr__(self, "deltas", d)
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"CertifiedBall.dt: must be > 0, got {self.dt}")
-        if self.box is not None:
-            b = np.array(self.box, dtype=np.float64)
-            n = self.v.shape[1]
-            if b.shape not in {(n,), (2 * n,)} or not np.all(np.isfinite(b)) or np.any(b < 0):
-                raise ValueError(
-                    f"CertifiedBall.box: must be (N,) or (2N,) finite and >= 0 (N={n})"
-                )
-            b.setflags(write=False)
-            object.__setattr__(self, "box", b)
-        object.__setattr__(self, "delta", float(self.delta))
-        object.__setattr__(self, "dt", float(self.dt))
-
-    @property
-    def n_links(self) -> int:
-        """Number of links N."""
-        return int(self.v.shape[1])
-
-    def __repr__(self) -> str:
-        parts = [f"delta={self.delta:.4g}"]
-        if self.deltas is not None:
-            parts.append(f"deltas={np.array2string(self.deltas, precision=3)}")
-        if self.box is not None:
-            parts.append(f"box={np.array2string(self.box, precision=3)}")
-        parts.append(f"steps={self.v.shape[0]}, dt={self.dt:g}")
-        return f"CertifiedBall({', '.join(parts)})"
-
-    @property
-    def box_center(self) -> np.ndarray | None:
-        """(D,) centre of the certified box in Init coordinates, ``xi0[:D]``; None without a box."""
-        if self.box is None:
-            return None
-        return self.xi0[: self.box.shape[0]].copy()
-
-    def box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """``(low, high)`` (D,) of the certified box in Init coordinates, rounded inward: each
-        bound is one float step inside the rounded ``xi0[:D] -+ box``, so the float box lies in
-        the exact one. None without a box, or when the box is empty after rounding."""
-        if self.box is None:
-            return None
-        c = self.xi0[: self.box.shape[0]]
-        lo = np.nextafter(c - self.box, np.inf)
-        hi = np.nextafter(c + self.box, -np.inf)
-        if np.any(lo > hi):
-            return None
-        return lo, hi
-
-    def in_box_xi(self, xi: np.ndarray) -> np.ndarray:
-        """Whether states with linear coordinates ``xi`` (..., 4N) lie in the certified box (all
-        False without a box)."""
-        xi = np.asarray(xi, dtype=np.float64)
-        if self.box is None:
-            return np.zeros(xi.shape[:-1], dtype=bool)
-        d = self.box.shape[0]
-        near = np.all(np.abs(xi[..., :d] - self.xi0[:d]) <= self.box, axis=-1)
-        return near & np.all(np.abs(xi[..., d:]) <= OFF_SLICE_TOLERANCE, axis=-1)
-
-    def contains_xi(self, xi: np.ndarray, design: LinearDesign) -> np.ndarray:
-        """Whether states with linear coordinates ``xi`` (..., 4N) lie in the certified set."""
-        inside = design.psi(xi, self.xi0) <= self.delta
-        if self.deltas is not None:
-            inside = inside | np.all(design.psi_links(xi, self.xi0) <= self.deltas, axis=-1)
-        if self.box is not None:
-            inside = inside | self.in_box_xi(xi)
-        return inside
-
-    def margin_xi(self, xi: np.ndarray, design: LinearDesign) -> np.ndarray:
-        """How far inside (> 0) or outside (< 0) the set, relative: ``1 - psi/delta`` (or the
-        per-link or box analogue when it is larger; the box counts only on its slice)."""
-        out = 1.0 - design.psi(xi, self.xi0) / max(self.delta, 1e-300)
-        if self.deltas is not None:
-            ratio = design.psi_links(xi, self.xi0) / np.maximum(self.deltas, 1e-300)
-            out = np.maximum(out, 1.0 - np.max(ratio, axis=-1))
-        if self.box is not None:
-            xi = np.asarray(xi, dtype=np.float64)
-            d = self.box.shape[0]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = np.abs(xi[..., :d] - self.xi0[:d]) / np.maximum(self.box, 1e-300)
-            box_m = np.where(
-                np.all(np.abs(xi[..., d:]) <= OFF_SLICE_TOLERANCE, axis=-1),
-                1.0 - np.max(ratio, axis=-1),
-                -np.inf,
-            )
-            out = np.maximum(out, box_m)
-        return out
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -288,7 +151,7 @@ class Certificate:
         """The certified set as a :class:`CertifiedBall` (raises if the certificate is invalid)."""
         if not self.valid:
             raise ValueError("Certificate.ball: the certificate is not valid (no radius, no box)")
-        return CertifiedBall(
+        return CertifiedBall.from_radii(
             self.x0, self.xi0, self.delta, self.deltas, self.v, self.dt, box=self.box
         )
 

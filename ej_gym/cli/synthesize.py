@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ej_gym.demonstrators import registry as demonstrators
 from ej_gym.cli.common import (
     check_output_dir,
     emit_json,
@@ -43,6 +42,7 @@ from ej_gym.cli.common import (
     unit_interval,
 )
 from ej_gym.cli.summary import synthesis_summary_markdown
+from ej_gym.demonstrators import registry as demonstrators
 
 __all__ = ["OUTPUTS", "add_parser", "run", "write_outputs"]
 

@@ -23,7 +23,7 @@ Coverage works in ``xi`` directly: every claim is about the states whose linear 
 exactly these (the state ``x`` built from them by :meth:`ElasticArm.state_from_xi` maps back to
 ``xi`` up to the ~1e-13 rounding of that map).
 
-The convex pieces. A :class:`~ej_gym.certificates.rollout.CertifiedBall` is the union of the single
+The convex pieces. A :class:`~ej_gym.certificates.ball.CertifiedBall` is the union of the single
 ball ``{psi(xi, xi0) <= delta}``, when ``deltas`` is given the per-link set
 ``{psi_i(xi, xi0) <= deltas_i for all i}``, and when ``box`` is given its certified box of
 Init-slice states (bounds rounded inward by :meth:`CertifiedBall.box_bounds`; a cell lies in it
@@ -105,7 +105,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ej_gym.certificates.rollout import CertifiedBall
+from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.sets import CONTAINMENT_MARGIN, QuadraticForms, QuadraticSet, kind_code
 from ej_gym.model.linear import LinearDesign
 from ej_gym.task.scenario import Scenario
 
@@ -115,14 +116,11 @@ __all__ = [
     "CoverageEstimate",
     "IncrementalEstimate",
     "QuadraticForms",
-    "box_on_slice",
     "clopper_pearson",
     "coverage_add_benchmark",
     "synthetic_ball",
 ]
 
-CONTAINMENT_MARGIN: float = 1e-9
-"""A cell is certified when ``max psi^2 <= (1 - CONTAINMENT_MARGIN) delta^2`` over its corners."""
 _PAD_REL = 1e-15  # outward widening of a cell, relative to its coordinates' magnitude
 _MAX_LEVEL = 40  # most halvings of one dimension (indices stay exact in float64)
 _CHUNK = 1 << 20  # elements per vectorised block (cells x balls x links)
@@ -163,156 +161,49 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     return low, high
 
 
-def box_on_slice(ball: CertifiedBall, dims: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """The ball's certified box as a box of Init points ``(D,)`` (bounds rounded inward, from
-    :meth:`CertifiedBall.box_bounds`): a box of ``D_b < D`` dimensions certifies the points whose
-    coordinates beyond ``D_b`` are 0 (bounds ``[0, 0]`` there); one of ``D_b > D`` its slice at
-    zero speeds when ``0`` lies in its bounds beyond ``D``; None when there is none."""
-    bb = ball.box_bounds()
-    if bb is None:
-        return None
-    blo, bhi = bb
-    db = blo.shape[0]
-    if db > dims and not bool(np.all((blo[dims:] <= 0.0) & (bhi[dims:] >= 0.0))):
-        return None
-    lo, hi = np.zeros(dims), np.zeros(dims)
-    k = min(dims, db)
-    lo[:k], hi[:k] = blo[:k], bhi[:k]
-    return lo, hi
+class BoxPieces:
+    """The proven Init-slice boxes of the balls' sets that are not quadratic (the dyadic
+    partition tests a cell against them exactly, by intervals), stacked: ``lo``, ``hi`` (K, D),
+    the owning ball ``ball`` (K,) and the set's kind code ``kind`` (K,)."""
 
+    def __init__(self, dims: int) -> None:
+        self.lo = np.empty((0, dims))
+        self.hi = np.empty((0, dims))
+        self.ball = np.empty(0, dtype=np.int64)
+        self.kind = np.empty(0, dtype=np.int8)
 
-class QuadraticForms:
-    """The balls in completed-square form, stacked: ``f_i(u) = (u - mu)^T H (u - mu) + kappa``.
+    def append(self, b: int, ball: CertifiedBall, design: LinearDesign, low: np.ndarray,
+               high: np.ndarray) -> None:  # fmt: skip
+        """Add ball ``b``'s non-quadratic sets' proven boxes."""
+        for s in ball.sets:
+            if isinstance(s, QuadraticSet):
+                continue
+            for lo, hi in s.slice_boxes(ball.xi0, design, low, high):
+                self.lo = np.concatenate([self.lo, lo[None]])
+                self.hi = np.concatenate([self.hi, hi[None]])
+                self.ball = np.append(self.ball, b)
+                self.kind = np.append(self.kind, np.int8(kind_code(s.kind)))
 
-    Shapes: ``mu`` (B, N, m), ``h`` (B, N, m, m), ``kappa`` (B, N), ``d2`` (B,) single radius
-    squared (0: no single piece), ``dl2`` (B, N) per-link radii squared (``has_links`` (B,) False:
-    none); ``blo``, ``bhi`` (B, D) the certified box on the Init slice (:func:`box_on_slice`;
-    ``+inf``, ``-inf`` when none).
-    """
-
-    def __init__(self, n: int, m: int) -> None:
-        self.n, self.m = n, m
-        self.mu = np.empty((0, n, m))
-        self.h = np.empty((0, n, m, m))
-        self.kappa = np.empty((0, n))
-        self.d2 = np.empty(0)
-        self.dl2 = np.empty((0, n))
-        self.has_links = np.empty(0, dtype=bool)
-        self.blo = np.empty((0, n * m))
-        self.bhi = np.empty((0, n * m))
-
-    @staticmethod
-    def of_ball(
-        ball: CertifiedBall, design: LinearDesign, m: int
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.float64, np.ndarray, np.bool_]:
-        """The completed-square form ``(mu, h, kappa, d2, dl2, has_links)`` of one ball (class
-        docstring)."""
-        n = design.n_links
-        e0 = ball.xi0.reshape(4, n).T  # (N, 4): link i's (q, dq, ddq, dddq) of the centre
-        p = design.P
-        h = p[:, :m, :m]
-        g = p[:, :m, m:]
-        r = p[:, m:, m:]
-        rest = e0[:, m:]  # the centre's components that Init fixes at 0: e = (u - u0, -rest)
-        shift = np.linalg.solve(h, np.einsum("ikl,il->ik", g, rest)[..., None])[..., 0]
-        mu = e0[:, :m] + shift
-        schur = r - np.einsum("ilk,ilj->ikj", g, np.linalg.solve(h, g))
-        kappa = np.maximum(np.einsum("ik,ikl,il->i", rest, schur, rest), 0.0)
-        d2 = ball.delta**2 if ball.delta > 0 else 0.0
-        if ball.deltas is not None and np.all(ball.deltas > 0):
-            dl2, has = np.asarray(ball.deltas) ** 2, True
-        else:
-            dl2, has = np.zeros(n), False
-        return mu, h, kappa, np.float64(d2), dl2, np.bool_(has)
-
-    def append(self, ball: CertifiedBall, design: LinearDesign) -> None:
-        """Add the form of ``ball`` (and its certified box on the Init slice) as the last row."""
-        mu, h, kappa, d2, dl2, has = self.of_ball(ball, design, self.m)
-        self.mu = np.concatenate([self.mu, mu[None]])
-        self.h = np.concatenate([self.h, h[None]])
-        self.kappa = np.concatenate([self.kappa, kappa[None]])
-        self.d2 = np.append(self.d2, d2)
-        self.dl2 = np.concatenate([self.dl2, dl2[None]])
-        self.has_links = np.append(self.has_links, has)
-        box = box_on_slice(ball, self.n * self.m)
-        blo, bhi = (np.full(self.n * self.m, np.inf), np.full(self.n * self.m, -np.inf))
-        if box is not None:
-            blo, bhi = box
-        self.blo = np.concatenate([self.blo, blo[None]])
-        self.bhi = np.concatenate([self.bhi, bhi[None]])
-
-    def bbox(self, j: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Bounding box (N, m) of ball ``j``'s pieces on the Init slice (projections of the
-        ellipsoids, widened by a relative 1e-6, and the certified box); None when all are
-        empty."""
-        hinv = np.linalg.inv(self.h[j])
-        diag = np.maximum(np.einsum("ikk->ik", hinv), 0.0)  # (N, m)
-        rad = np.full((self.n, self.m), -np.inf)
-        if self.d2[j] > 0:
-            s = self.d2[j] - self.kappa[j].sum()
-            if s >= 0:
-                rad = np.maximum(rad, np.sqrt(s * diag))
-        if self.has_links[j]:
-            s = self.dl2[j] - self.kappa[j]
-            if np.all(s >= 0):
-                rad = np.maximum(rad, np.sqrt(s[:, None] * diag))
-        block = np.arange(self.m)[None, :] * self.n + np.arange(self.n)[:, None]  # (N, m)
-        has_box = bool(np.all(self.blo[j] <= self.bhi[j]))
-        if not np.all(np.isfinite(rad)):
-            if not has_box:
-                return None
-            return self.blo[j][block].copy(), self.bhi[j][block].copy()
-        rad = rad * (1.0 + 1e-6) + 1e-12
-        lo, hi = self.mu[j] - rad, self.mu[j] + rad
-        if has_box:
-            lo, hi = np.minimum(lo, self.blo[j][block]), np.maximum(hi, self.bhi[j][block])
-        return lo, hi
-
-    def select(self, idx: np.ndarray | slice) -> QuadraticForms:
-        """The rows ``idx`` as a new stack."""
-        out = QuadraticForms(self.n, self.m)
-        for name in ("mu", "h", "kappa", "d2", "dl2", "has_links", "blo", "bhi"):
-            setattr(out, name, getattr(self, name)[idx])
+    def select(self, balls: np.ndarray) -> BoxPieces:
+        """The pieces of the balls ``balls`` (indices, increasing), owners renumbered to their
+        positions in ``balls``."""
+        pos = np.full(int(self.ball.max(initial=-1)) + 1, -1, dtype=np.int64)
+        balls = np.asarray(balls, dtype=np.int64)
+        keep_ball = balls[balls < pos.shape[0]]
+        pos[keep_ball] = np.flatnonzero(balls < pos.shape[0])
+        out = BoxPieces(self.lo.shape[1])
+        sel = pos[self.ball] >= 0 if self.ball.size else np.zeros(0, dtype=bool)
+        out.lo, out.hi = self.lo[sel], self.hi[sel]
+        out.ball, out.kind = pos[self.ball[sel]], self.kind[sel]
         return out
 
-    @property
-    def n_balls(self) -> int:
-        """Number of balls B in the stack."""
-        return int(self.d2.shape[0])
-
-    # -- per-link extrema over boxes ------------------------------------------------------------
-    def extrema(self, lo: np.ndarray, hi: np.ndarray, want_min: bool) -> tuple[np.ndarray, ...]:
-        """Max over the block corners and (optionally) min over the block of ``f_i``, for cells
-        with block bounds ``lo``, ``hi`` (C, N, m): arrays (C, B, N)."""
-        a = lo[:, None] - self.mu[None]  # (C, B, N, m)
-        b = hi[:, None] - self.mu[None]
-        k = self.kappa[None]
-        if self.m == 1:
-            hh = self.h[None, ..., 0, 0]
-            fmax = hh * np.maximum(a[..., 0] ** 2, b[..., 0] ** 2) + k
-            if not want_min:
-                return (fmax,)
-            w = np.maximum(a[..., 0], np.minimum(b[..., 0], 0.0))
-            return fmax, hh * w * w + k
-        h00 = self.h[None, ..., 0, 0]
-        h01 = self.h[None, ..., 0, 1]
-        h11 = self.h[None, ..., 1, 1]
-
-        def f(w0: np.ndarray, w1: np.ndarray) -> np.ndarray:
-            return h00 * w0 * w0 + 2.0 * h01 * w0 * w1 + h11 * w1 * w1 + k
-
-        a0, a1, b0, b1 = a[..., 0], a[..., 1], b[..., 0], b[..., 1]
-        fmax = np.maximum(np.maximum(f(a0, a1), f(a0, b1)), np.maximum(f(b0, a1), f(b0, b1)))
-        if not want_min:
-            return (fmax,)
-        # convex: the minimum is kappa (at w = 0) when 0 is in the box, else on an edge
-        edge_a0 = f(a0, np.clip(-h01 * a0 / h11, a1, b1))
-        edge_b0 = f(b0, np.clip(-h01 * b0 / h11, a1, b1))
-        edge_a1 = f(np.clip(-h01 * a1 / h00, a0, b0), a1)
-        edge_b1 = f(np.clip(-h01 * b1 / h00, a0, b0), b1)
-        fmin = np.minimum(np.minimum(edge_a0, edge_b0), np.minimum(edge_a1, edge_b1))
-        inside = (a0 <= 0) & (b0 >= 0) & (a1 <= 0) & (b1 >= 0)
-        return fmax, np.where(inside, k, fmin)
+    def copy(self) -> BoxPieces:
+        """An independent copy."""
+        out = BoxPieces(self.lo.shape[1])
+        out.lo, out.hi, out.ball, out.kind = (
+            self.lo.copy(), self.hi.copy(), self.ball.copy(), self.kind.copy(),
+        )  # fmt: skip
+        return out
 
 
 METHODS: tuple[str, ...] = ("boxes", "dyadic")
@@ -401,7 +292,6 @@ class Coverage:
         self._pad = _PAD_REL * (np.abs(self.low) + np.abs(self.high)) + 1e-300
         # link block layout: Init coordinate of (link i, component j) is j * N + i
         self._block = np.arange(self._m)[None, :] * n + np.arange(n)[:, None]  # (N, m)
-        self._forms = QuadraticForms(n, self._m)
         self._balls: list[CertifiedBall] = []
         # per ball: a box (Init coordinates) holding its set's Init slice (the pieces' exact
         # projections widened, and its certified box), or None when the slice is empty
@@ -414,28 +304,6 @@ class Coverage:
             raise ValueError(
                 f"Coverage.add: ball has {ball.n_links} links, scenario {self.scenario.n_links}"
             )
-
-    def _slice_hull(
-        self, ball: CertifiedBall, forms_box: tuple[np.ndarray, np.ndarray] | None
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """A box (D,) holding the Init slice of ``ball``'s set: the hull of the per-link blocks'
-        bounding box ``forms_box`` ((N, m) each, or None) and the certified box (widened)."""
-        lo: np.ndarray | None = None
-        hi: np.ndarray | None = None
-        if forms_box is not None:
-            lo, hi = np.empty(self.dims), np.empty(self.dims)
-            lo[self._block], hi[self._block] = forms_box
-        if ball.box is not None:
-            d = ball.box.shape[0]
-            c = ball.xi0[:d]
-            rad = ball.box * (1.0 + 1e-6) + 1e-12 + 1e-15 * np.abs(c)
-            blo = np.zeros(self.dims)
-            bhi = np.zeros(self.dims)
-            k = min(d, self.dims)
-            blo[:k], bhi[:k] = (c - rad)[:k], (c + rad)[:k]
-            lo = blo if lo is None else np.minimum(lo, blo)
-            hi = bhi if hi is None else np.maximum(hi, bhi)
-        return None if lo is None or hi is None else (lo, hi)
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         # reached only by a direct subclass of Coverage (Coverage(...) itself builds one of the
@@ -648,6 +516,8 @@ class DyadicCoverage(Coverage):
         self.max_depth = min(depth, _MAX_LEVEL * d_eff)
         self.max_cells = int(max_cells)
         self.max_cells_per_ball = int(per_ball)
+        self._forms = QuadraticForms(scenario.n_links, self._m)
+        self._boxp = BoxPieces(self.dims)
         # the split cycle: the (t + 1)-th split of a cell is along _order[t % len(_order)]
         self._order = np.flatnonzero(self._active)
         gen = np.random.default_rng(0x5EED)
@@ -659,7 +529,7 @@ class DyadicCoverage(Coverage):
         self._lvl = np.zeros((cap, self.dims), dtype=np.int16)
         self._idx = np.zeros((cap, self.dims), dtype=np.int64)
         self._cov = np.full(cap, -1, dtype=np.int32)  # covering ball, -1 uncovered
-        self._piece = np.zeros(cap, dtype=np.int8)  # 0 single ball, 1 per-link set, 2 its box
+        self._piece = np.zeros(cap, dtype=np.int8)  # kind code of the set (sets.kind_code)
         self._lo = np.zeros((cap, self.dims))  # the cells' float bounds (from _lvl, _idx)
         self._hi = np.zeros((cap, self.dims))
         self._lo[0], self._hi[0] = self._boxes_from_ints(np.array([0]))
@@ -679,6 +549,7 @@ class DyadicCoverage(Coverage):
         out = object.__new__(type(self))
         out.__dict__.update(self.__dict__)
         out._forms = self._forms.select(slice(None))
+        out._boxp = self._boxp.copy()
         out._balls = list(self._balls)
         out._bboxes = list(self._bboxes)
         out._bb_lo, out._bb_hi = self._bb_lo.copy(), self._bb_hi.copy()
@@ -701,11 +572,12 @@ class DyadicCoverage(Coverage):
 
     # -- the tests --------------------------------------------------------------------------------
     def _classify(
-        self, lo: np.ndarray, hi: np.ndarray, forms: QuadraticForms
+        self, lo: np.ndarray, hi: np.ndarray, forms: QuadraticForms, boxes: BoxPieces
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """For cells (C, D) against balls ``forms``: the first ball whose one piece contains the
-        cell (-1: none), that piece (0 single, 1 per-link), whether some piece meets the cell, and
-        the best containment ratio (``max psi^2 / delta^2``, < 1 contained)."""
+        """For cells (C, D) against balls ``forms`` (and their box pieces ``boxes``, owners
+        numbered like ``forms``): the first ball whose one piece contains the cell (-1: none),
+        that piece's kind code, whether some piece meets the cell, and the best containment ratio
+        of a quadratic piece (``max psi^2 / delta^2``, < 1 contained)."""
         c = lo.shape[0]
         cov = np.full(c, -1, dtype=np.int32)
         piece = np.zeros(c, dtype=np.int8)
@@ -714,8 +586,9 @@ class DyadicCoverage(Coverage):
         nb = forms.n_balls
         if nb == 0 or c == 0:
             return cov, piece, meets, ratio
-        step = max(1, _CHUNK // max(1, nb * forms.n * self._m * 4))
+        step = max(1, _CHUNK // max(1, nb * forms.n * self._m * 4 + boxes.ball.size * self.dims))
         lim = 1.0 - CONTAINMENT_MARGIN
+        code_ball, code_links = kind_code("ball"), kind_code("links")
         with np.errstate(divide="ignore", invalid="ignore"):
             single_on = forms.d2 > 0
             d2 = np.where(single_on, forms.d2, np.inf)
@@ -732,21 +605,35 @@ class DyadicCoverage(Coverage):
                 r_links = np.where(forms.has_links, (fmax_pad / dl2).max(axis=-1), np.inf)
                 in_single = r_single <= lim
                 in_links = r_links <= lim
-                in_box = np.all(
-                    (lo_c[:, None] >= forms.blo[None]) & (hi_c[:, None] <= forms.bhi[None]), axis=-1
-                )
+                rows = np.arange(lo_c.shape[0])
+                # the box pieces: a cell lies in one iff its bounds do (exact intervals)
+                in_box = np.zeros_like(in_single)
+                box_kind = np.zeros(in_single.shape, dtype=np.int8)
+                m_box = np.zeros_like(in_single)
+                if boxes.ball.size:
+                    inside_k = np.all(
+                        (lo_c[:, None] >= boxes.lo[None]) & (hi_c[:, None] <= boxes.hi[None]), -1
+                    )  # (C, K)
+                    meets_k = np.all(
+                        (lo_c[:, None] <= boxes.hi[None]) & (hi_c[:, None] >= boxes.lo[None]), -1
+                    )
+                    # owners are increasing: reduce each ball's run of pieces
+                    own = boxes.ball
+                    starts = np.flatnonzero(np.r_[True, own[1:] != own[:-1]])
+                    who = own[starts]
+                    in_box[:, who] = np.logical_or.reduceat(inside_k, starts, axis=1)
+                    m_box[:, who] = np.logical_or.reduceat(meets_k, starts, axis=1)
+                    coded = np.where(inside_k, boxes.kind[None], np.int8(127))
+                    box_kind[:, who] = np.minimum.reduceat(coded, starts, axis=1)
                 inside = in_single | in_links | in_box
                 any_in = inside.any(axis=1)
                 first = np.argmax(inside, axis=1)
-                rows = np.arange(lo_c.shape[0])
                 cov[s : s + step] = np.where(any_in, first, -1)
-                kind = np.where(in_links[rows, first], 1, 2)
-                piece[s : s + step] = np.where(any_in & ~in_single[rows, first], kind, 0)
+                kind = np.where(in_single[rows, first], code_ball, box_kind[rows, first])
+                kind = np.where(~in_single[rows, first] & in_links[rows, first], code_links, kind)
+                piece[s : s + step] = np.where(any_in, kind, 0)
                 m_single = single_on & (fmin.sum(axis=-1) <= forms.d2)
                 m_links = forms.has_links & np.all(fmin <= forms.dl2[None], axis=-1)
-                m_box = np.all(
-                    (lo_c[:, None] <= forms.bhi[None]) & (hi_c[:, None] >= forms.blo[None]), axis=-1
-                )
                 meets[s : s + step] = (m_single | m_links | m_box).any(axis=1)
                 ratio[s : s + step] = np.minimum(r_single, r_links).min(axis=1)
         return cov, piece, meets, ratio
@@ -757,7 +644,7 @@ class DyadicCoverage(Coverage):
         lo = np.asarray(low, dtype=np.float64)[None]
         hi = np.asarray(high, dtype=np.float64)[None]
         forms = QuadraticForms(self.scenario.n_links, self._m)
-        forms.append(ball, self.design)
+        forms.append(ball.sets, ball.xi0, self.design)
         blo = lo[:, self._block] - self._pad[self._block]
         bhi = hi[:, self._block] + self._pad[self._block]
         fmax = forms.extrema(blo, bhi, False)[0][0, 0]  # (N,)
@@ -877,23 +764,25 @@ class DyadicCoverage(Coverage):
         self._check_ball(ball)
         b = len(self._balls)
         self._balls.append(ball)
-        self._forms.append(ball, self.design)
+        self._forms.append(ball.sets, ball.xi0, self.design)
+        self._boxp.append(b, ball, self.design, self.low, self.high)
         self._fraction = None
         # 1. mark: uncovered cells against the new ball only
         rows = np.flatnonzero(self._cov[: self._n] < 0)
-        box = self._forms.bbox(b)
-        self._bboxes.append(self._slice_hull(ball, box))
-        if box is None:
+        hull = ball.slice_hull(self.design, self.dims)
+        self._bboxes.append(hull)
+        if hull is None:
             return
-        blo = np.empty(self.dims)
-        bhi = np.empty(self.dims)
-        blo[self._block], bhi[self._block] = box
+        blo, bhi = hull
         self._grow_bboxes(b + 1)
         self._bb_lo[b], self._bb_hi[b] = blo, bhi
         lo, hi = self._boxes(rows)
         near = np.all((lo <= bhi) & (hi >= blo), axis=1)
         rows, lo, hi = rows[near], lo[near], hi[near]
-        cov, piece, meets, ratio = self._classify(lo, hi, self._forms.select(slice(b, b + 1)))
+        one = np.array([b])
+        cov, piece, meets, ratio = self._classify(
+            lo, hi, self._forms.select(slice(b, b + 1)), self._boxp.select(one)
+        )
         hit = cov >= 0
         self._cov[rows[hit]] = b
         self._piece[rows[hit]] = piece[hit]
@@ -944,7 +833,7 @@ class DyadicCoverage(Coverage):
             self._n += k
             kids = np.concatenate([now, new])
             lo, hi = self._boxes(kids)
-            cov, piece, meets, ratio = self._classify(lo, hi, self._forms)
+            cov, piece, meets, ratio = self._classify(lo, hi, self._forms, self._boxp)
             self._cov[kids] = cov
             self._piece[kids] = piece
             more = (cov < 0) & meets
@@ -1059,7 +948,9 @@ class DyadicCoverage(Coverage):
         self._cov[rows] = -1
         self._piece[rows] = 0
         if near.size:
-            cov, piece, _, _ = self._classify(lo, hi, self._forms.select(near))
+            cov, piece, _, _ = self._classify(
+                lo, hi, self._forms.select(near), self._boxp.select(near)
+            )
             self._cov[rows] = np.where(cov >= 0, near[np.maximum(cov, 0)], -1)
             self._piece[rows] = piece
         self._fraction = None
@@ -1164,7 +1055,9 @@ def synthetic_ball(
     else:
         xi0 = np.concatenate([q, dq, np.zeros(2 * n)])
         x0 = scenario.dynamics.state_from_xi(xi0)
-    return CertifiedBall(x0, xi0, delta, deltas, np.zeros((1, n)), scenario.control_period, box=box)
+    return CertifiedBall.from_radii(
+        x0, xi0, delta, deltas, np.zeros((1, n)), scenario.control_period, box=box
+    )
 
 
 def coverage_add_benchmark(

@@ -12,49 +12,12 @@ Init coordinates are those of :mod:`ej_gym.coverage.base`: ``z = q`` (N,) at res
 are *fixed*: every box has exactly that value there, volumes are measured in the others.
 
 The certified boxes of a ball (:func:`certified_boxes`), each a separate subtraction, the largest
-first:
-
-- ``"box"``: the ball's own certified box (:attr:`CertifiedBall.box`, bounds rounded inward by
-  :meth:`CertifiedBall.box_bounds`). A box of ``D_b`` dimensions certifies the Init points whose
-  coordinates beyond ``D_b`` are 0: with ``D_b < D`` (angles only, velocity Init) it is the box
-  with ``[0, 0]`` in the speed dimensions (zero volume unless those are fixed at 0); with
-  ``D_b > D`` (a velocity box, rest Init) its rest slice, when ``0`` lies in its speed bounds.
-- ``"links"``: the largest axis-aligned box inscribed in the per-link set
-  ``{psi_i <= deltas_i for all i}`` on the Init slice. In completed-square form
-  (:class:`~ej_gym.coverage.base.QuadraticForms`) link ``i``'s condition is
-  ``(u_i - mu_i)^T H_i (u_i - mu_i) <= s_i``, ``s_i = deltas_i^2 - kappa_i``, with ``u_i`` the
-  link's Init coordinates. At rest (``u_i``
-  scalar) that is exactly the interval ``|u_i - mu_i| <= sqrt(s_i / H_i)``: the set *is* a box.
-  With velocities it is an ellipse per link; the rectangle ``|w_0| <= a_0, |w_1| <= a_1`` lies in
-  it iff its worst corner does, ``H_00 a_0^2 + 2 |H_01| a_0 a_1 + H_11 a_1^2 <= s``, and with
-  ``a_k = t_k / sqrt(H_kk)``, ``rho = |H_01| / sqrt(H_00 H_11) < 1`` this reads
-  ``t_0^2 + 2 rho t_0 t_1 + t_1^2 <= s``; since ``t_0^2 + t_1^2 >= 2 t_0 t_1`` the area
-  ``t_0 t_1 <= s / (2 + 2 rho)``, reached at ``t_0 = t_1 = sqrt(s / (2 + 2 rho))``: the largest
-  inscribed rectangle. The product over links is the per-link box.
-- ``"single"``: a box inscribed in the single ball ``{sum_i f_i(u_i) <= delta^2}``. ``psi^2`` is
-  separable over links, so a product of per-link rectangles with budgets ``t_i``
-  (``(u_i - mu_i)^T H_i (u_i - mu_i) <= t_i`` at every corner) lies in the ball iff
-  ``sum_i (kappa_i + t_i) <= delta^2``. Its volume is proportional to ``prod_i t_i^(m/2)``, which
-  under ``sum_i t_i = S`` is largest at ``t_i = S / N``; a fixed joint (at rest) gets exactly the
-  budget that reaches its fixed value and the others share the rest equally. That box holds only
-  a small part of the ellipsoid in many dimensions (11 % at N = 5, 0.4 % at N = 10), so with
-  ``single_cross`` ``N`` more boxes are inscribed, one per link ``k`` elongated along it:
-  ``t_k = a S``, the others ``(1 - a) S / (N - 1)``, ``a = min(3/4, 2 / N)``; their union with
-  the first holds about twice (N = 5) to three times (N = 10) its volume (a Monte Carlo of the
-  unit ball). Each is proven and subtracted like any other box. Each subtraction also fragments
-  the uncovered boxes (up to ``2 D`` pieces per box it cuts), so they are on by default only up to
-  6 non-fixed Init dimensions: on paper-5r synthesis they save about a tenth of the
-  demonstrations to 99 %, on planar-10r (the uncovered boxes at the cap after a few dozen balls)
-  they certify less in more time.
-
-Every inscribed box is then PROVEN inside its set by the corner test of :mod:`ej_gym.coverage.base`
-(the same as for a dyadic cell): the box widened outward by ``1e-15`` of its coordinates'
-magnitude (more than the rounding of its float corners), the maximum of each ``f_i`` over its
-corners (a convex function on a box peaks at a corner) must satisfy ``max f_i <= (1 - 1e-9)
-deltas_i^2`` for every ``i`` (per-link) or ``sum_i max f_i <= (1 - 1e-9) delta^2`` (single); the
-half-widths are computed with a relative shrink of ``4e-9`` so that the test passes, and a box
-that fails it anyway is shrunk again (up to 4 times) or dropped. The margin ``1e-9`` covers the
-rounding of ``f`` (relative ~1e-13 for the designs shipped).
+first, are its sets' proven Init-slice boxes
+(:meth:`~ej_gym.certificates.sets.CertifiedSet.slice_boxes`): for the built-in kinds the
+Init-slice box itself, the largest box inscribed in the per-link set, and boxes inscribed in the
+single ball (with ``single_cross``, on by default up to 6 non-fixed Init dimensions, also one
+elongated along each link: more of the ball, at the cost of more fragmentation), each proven
+inside its set by the corner test (:mod:`ej_gym.certificates.sets.quadratic`).
 
 Subtraction. Adding a certified box ``C`` finds the uncovered boxes ``U`` it overlaps with
 positive volume (strictly overlapping intervals in every non-fixed dimension, ``C`` containing
@@ -223,14 +186,14 @@ from typing import Any
 import numba
 import numpy as np
 
-from ej_gym.certificates.rollout import CertifiedBall
-from ej_gym.coverage.base import CONTAINMENT_MARGIN, Coverage, QuadraticForms, box_on_slice
+from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.sets import kind_code
+from ej_gym.coverage.base import Coverage
 from ej_gym.coverage.box_union import covered_lower_bound
 from ej_gym.model.linear import LinearDesign
 from ej_gym.task.scenario import Scenario
 
 __all__ = [
-    "BOX_KINDS",
     "BoxCoverage",
     "box_add_benchmark",
     "certified_boxes",
@@ -238,15 +201,10 @@ __all__ = [
     "overlapping_rows",
 ]
 
-BOX_KINDS: tuple[str, ...] = ("box", "links", "single")
-"""The certified boxes of a ball, by code: its own box, the box inscribed in its per-link set,
-the box inscribed in its single ball."""
 
 _U = 2.0**-53
 _TINY = 2.0**-1074
 _SMALLEST = 2.0**-1022  # the smallest normal float
-_SHRINK = 4e-9  # relative shrink of the inscribed half-widths' squares (so the proof passes)
-_RETRIES = 4
 _CROSS_MAX_DIMS = 6  # the single ball's elongated boxes by default up to this many Init dims
 # default min_gain by non-fixed Init dimensions: (up to this many, min_gain), the last beyond
 _MIN_GAINS = ((_CROSS_MAX_DIMS, 0.0), (12, 0.5), (None, 0.1))
@@ -282,17 +240,6 @@ def _down(x: np.ndarray | float) -> Any:
     return np.nextafter(x, -np.inf)
 
 
-def _rectangle(h: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Half-widths (N, m) of the largest axis-aligned box in ``{w^T H w <= s}`` per link
-    (``h`` (N, m, m), ``s`` (N,) >= 0; see the module docstring)."""
-    if h.shape[-1] == 1:
-        return np.sqrt(s / h[:, 0, 0])[:, None]
-    h00, h11 = h[:, 0, 0], h[:, 1, 1]
-    rho = np.abs(h[:, 0, 1]) / np.sqrt(h00 * h11)
-    t = np.sqrt(s / (2.0 + 2.0 * rho))
-    return np.stack([t / np.sqrt(h00), t / np.sqrt(h11)], axis=1)
-
-
 def certified_boxes(
     ball: CertifiedBall,
     design: LinearDesign,
@@ -302,83 +249,22 @@ def certified_boxes(
     cross: bool = True,
 ) -> list[tuple[int, np.ndarray, np.ndarray]]:
     """The certified boxes of ``ball`` on the Init slice, ``[(kind, lo (D,), hi (D,)), ...]``
-    (``kind`` an index into :data:`BOX_KINDS`; see the module docstring): each proven inside the
-    ball's certified set, in Init coordinates (``D = len(low)``: N at rest, 2N with velocities).
-    Boxes that are empty, or miss a fixed Init dimension's value, are left out.
+    (``kind`` the set's :func:`~ej_gym.certificates.sets.kind_code`): each proven inside one of
+    the ball's sets, in Init coordinates (``D = len(low)``: N at rest, 2N with velocities). Boxes
+    that are empty, or miss a fixed Init dimension's value, are left out.
 
     Args:
         ball: the certified ball.
         design: the design it was certified under.
         low, high: (D,) the Init box (fixed dimensions where ``low == high``).
-        cross: also the ``N`` single-ball boxes elongated along one link each (see the module
-            docstring); False: the one box of equal budgets only.
+        cross: passed to the sets (the single ball's boxes elongated along one link each).
     """
-    n = design.n_links
     low = np.asarray(low, dtype=np.float64)
     high = np.asarray(high, dtype=np.float64)
-    d = low.shape[0]
-    m = d // n
-    fixed = low == high
-    out: list[tuple[int, np.ndarray, np.ndarray]] = []
-    own = box_on_slice(ball, d)
-    if own is not None:
-        out.append((0, *own))
-    mu, h, kappa, d2, dl2, has = QuadraticForms.of_ball(ball, design, m)
-    block = np.arange(m)[None, :] * n + np.arange(n)[:, None]  # (N, m)
-    pad = 1e-15 * (np.abs(low) + np.abs(high)) + 1e-300
-    forms = QuadraticForms(n, m)
-    forms.append(ball, design)
-    lim = 1.0 - CONTAINMENT_MARGIN
-
-    def proven(lo: np.ndarray, hi: np.ndarray, single: bool) -> bool:
-        blo = (lo - pad)[block][None]
-        bhi = (hi + pad)[block][None]
-        fmax = forms.extrema(blo, bhi, False)[0][0, 0]  # (N,)
-        if single:
-            return bool(fmax.sum() <= lim * d2)
-        return bool(np.all(fmax <= lim * dl2))
-
-    def build(kind: int, s: np.ndarray, single: bool) -> None:
-        if not np.all(s > 0):
-            return
-        s = s * (1.0 - _SHRINK)
-        for _ in range(_RETRIES):
-            a = _rectangle(h, s)  # (N, m)
-            lo, hi = np.empty(d), np.empty(d)
-            lo[block], hi[block] = mu - a, mu + a
-            if proven(lo, hi, single):
-                out.append((kind, lo, hi))
-                return
-            s = s * (1.0 - 1e-6)
-
-    if has:
-        build(1, dl2 - kappa, False)
-    if d2 > 0:
-        total = float(d2 - kappa.sum())
-        if total > 0:
-            need = np.zeros(n)
-            free = np.ones(n, dtype=bool)
-            if m == 1 and fixed.any():
-                # a fixed joint needs only the budget that reaches its value; the rest is shared
-                need = np.where(fixed, h[:, 0, 0] * (low - mu[:, 0]) ** 2 * (1 + 1e-6) + 1e-300, 0)
-                free = ~fixed
-                if total - float(need.sum()) <= 0 or not free.any():
-                    need, free = np.zeros(n), np.ones(n, dtype=bool)
-            left = total - float(need.sum())
-            k_free = int(free.sum())
-            build(2, np.where(free, left / k_free, need), True)
-            if cross and k_free >= 2:
-                share = min(0.75, 2.0 / k_free)
-                for k in np.flatnonzero(free):
-                    t = np.where(free, (1.0 - share) * left / (k_free - 1), need)
-                    t[k] = share * left
-                    build(2, t, True)
-    # a box must contain each fixed dimension's value to meet Init at all
-    keep = []
-    for kind, lo, hi in out:
-        if np.all(~fixed | ((lo <= low) & (hi >= low))) and np.all(lo <= hi):
-            keep.append((kind, lo, hi))
-    return keep
+    return [
+        (kind_code(ball.sets[k].kind), lo, hi)
+        for k, lo, hi in ball.slice_boxes(design, low, high, cross=cross)
+    ]
 
 
 @numba.njit(cache=True)
@@ -930,8 +816,7 @@ class BoxCoverage(Coverage):
         self._check_ball(ball)
         b = len(self._balls)
         self._balls.append(ball)
-        self._forms.append(ball, self.design)
-        self._bboxes.append(self._slice_hull(ball, self._forms.bbox(b)))
+        self._bboxes.append(ball.slice_hull(self.design, self.dims))
         self._fraction = None
         boxes = certified_boxes(ball, self.design, self.low, self.high, cross=self.single_cross)
         if not boxes:
@@ -1016,7 +901,8 @@ class BoxCoverage(Coverage):
         Args:
             low, high: (D,) the certified box, in Init coordinates.
             ball: index of the ball it belongs to (-1: none), recorded with the pieces.
-            kind: which of the ball's boxes (:data:`BOX_KINDS`), recorded with the pieces.
+            kind: which of the ball's boxes (:func:`~ej_gym.certificates.sets.kind_code`), recorded
+            with the pieces.
 
         Returns:
             The number of uncovered boxes it was subtracted from.
@@ -1635,8 +1521,8 @@ class BoxCoverage(Coverage):
         """The largest credit of each uncovered box, in the order of :meth:`uncovered_boxes`:
         lows and highs (M, D) of a certified box counted as covered inside it, whether the box
         has a credit (M,) (where not, the bounds mean nothing), and the ball (M,) and which of
-        its boxes (M,) (:data:`BOX_KINDS`) it is part of (-1: subtracted without a ball). All of
-        them: :meth:`uncovered_credit_slots`."""
+        its boxes (M,) (:func:`~ej_gym.certificates.sets.kind_code`) it is part of (-1: subtracted
+        without a ball). All of them: :meth:`uncovered_credit_slots`."""
         rows = self._largest(k, False)
         best = np.argmax(self._kvol[:, rows], axis=0)
         return (
@@ -1833,7 +1719,8 @@ class BoxCoverage(Coverage):
 
     def certified_pieces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The certified pieces: lows, highs (K, D), the ball (K,) and which of its boxes (K,)
-        (:data:`BOX_KINDS`) each was cut from. Complete unless ``max_pieces`` was reached."""
+        (:func:`~ej_gym.certificates.sets.kind_code`) each was cut from. Complete unless
+        ``max_pieces`` was reached."""
         if not self._pieces:
             z = np.zeros((0, self.dims))
             return z, z.copy(), np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int8)
@@ -1880,7 +1767,6 @@ class BoxCoverage(Coverage):
         """An independent copy (balls shared: they are immutable)."""
         out = object.__new__(type(self))
         out.__dict__.update(self.__dict__)
-        out._forms = self._forms.select(slice(None))
         out._balls = list(self._balls)
         out._bboxes = list(self._bboxes)
         for name in _ROWS:

@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.certificates.rollout import Certificate, CertifiedBall, nominal_trajectory
+from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.rollout import Certificate, nominal_trajectory
 from ej_gym.task.scenario import Scenario
 
 __all__ = ["certificate_lines", "plot_nominal_paths", "rollout_frames", "rollout_gif", "save_gif"]

@@ -91,7 +91,7 @@ def plot_coverage(
     the box coverage, or the certified cells of the dyadic partition (shaded; each lies inside one
     ball, so its slice does too; at most 20 000 of each; the pieces the coverage recorded, see
     ``max_pieces``); the union of the balls' certified sets on the slice (each ball's single
-    ball, per-link set and box, :meth:`~ej_gym.certificates.rollout.CertifiedBall.margin_xi`
+    ball, per-link set and box, :meth:`~ej_gym.certificates.ball.CertifiedBall.margin_xi`
     evaluated on the plane by :func:`~ej_gym.plotting.plane_margin.margin_on_plane`, on a grid: one
     outline however many balls there are) and the ball centres. The text box, outside the axes
     under the legend, states the certified fraction (lower bound) and the estimated fraction

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.certificates.rollout import Certificate, CertifiedBall, certify_rollout
+from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.rollout import Certificate, certify_rollout
 from ej_gym.demonstrators.protocol import Demonstration
 from ej_gym.synthesis.executors import Executor, cached_job
 from ej_gym.synthesis.refine import refine_demonstration

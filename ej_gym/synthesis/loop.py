@@ -547,8 +547,8 @@ def synthesize(
     Args:
         scenario: the task.
         demonstrator: any :class:`~ej_gym.demonstrators.protocol.Demonstrator`; for the
-            ``"process"`` and ``"ray"`` executors it must pickle, and ``demonstrate`` must depend only on its
-            arguments (the run's determinism rests on it).
+            ``"process"`` and ``"ray"`` executors it must pickle, and ``demonstrate`` must depend
+            only on its arguments (the run's determinism rests on it).
         config: the run's settings as one :class:`SynthesisConfig` (None: from the setting
             keywords).
         target_coverage: stop once the certified fraction of Init is at least this, in (0, 1].

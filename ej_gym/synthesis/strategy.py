@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, NamedTuple, cast
 
 import numpy as np
 
-from ej_gym.certificates.rollout import CertifiedBall
+from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.coverage.base import Coverage
 
 if TYPE_CHECKING:

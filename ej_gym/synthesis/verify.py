@@ -13,7 +13,7 @@ import numpy as np
 
 from ej_gym.certificates.controller import CertifiedController
 from ej_gym.certificates.falsify import plant_outcomes
-from ej_gym.coverage.base import Coverage, QuadraticForms
+from ej_gym.coverage.base import Coverage
 
 __all__ = ["VerificationResult", "sample_covered_states", "verify_controller"]
 
@@ -59,15 +59,13 @@ def sample_covered_states(
     gen = np.random.default_rng(rng)
     scen, design = controller.scenario, controller.design
     cov = Coverage(scen, design)
-    forms = QuadraticForms(scen.n_links, 2 if cov.velocity else 1)
     boxes: list[tuple[int, np.ndarray, np.ndarray]] = []
     for j, ball in enumerate(controller.balls):
-        forms.append(ball, design)
-        bb = forms.bbox(j)
+        bb = ball.slice_hull(design, cov.dims)
         if bb is None:
             continue
-        lo = np.maximum(bb[0].T.reshape(-1), cov.low)  # (N, m) -> Init order (q..., dq...)
-        hi = np.minimum(bb[1].T.reshape(-1), cov.high)
+        lo = np.maximum(bb[0], cov.low)
+        hi = np.minimum(bb[1], cov.high)
         if np.all(lo <= hi):
             boxes.append((j, lo, hi))
     if not boxes:

@@ -39,8 +39,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.controller import CertifiedController
-from ej_gym.certificates.rollout import Certificate, CertifiedBall, certify_rollout
+from ej_gym.certificates.rollout import Certificate, certify_rollout
 from ej_gym.coverage.base import Coverage, CoverageEstimate, IncrementalEstimate
 from ej_gym.model.dynamics import joint_positions
 from ej_gym.model.inverse_kinematics import damped_least_squares_ik, end_effector_jacobian

@@ -17,6 +17,13 @@ from ej_gym.task.scenario import load_scenario
 from tests.scripts.scripts_helper import ROOT, load_script
 
 
+def _in_box(ball, xi):
+    """Whether ``xi`` lies in the ball's Init-slice box set."""
+    from ej_gym.certificates.sets import InitSliceBox
+
+    return ball.first(InitSliceBox).contains_xi(xi, ball.xi0, None)
+
+
 def _script():
     return load_script("agents_table")
 
@@ -24,7 +31,7 @@ def _script():
 def test_box_share_matches_a_monte_carlo_of_the_box():
     """The share of Init in a real certificate's box (a witness demonstration from an Init
     corner-ish start, so the box is clipped by Init's faces) equals the fraction of uniform Init
-    samples inside the box (``CertifiedBall.in_box_xi``), within 5 standard errors."""
+    samples inside the box (its ``InitSliceBox`` set), within 5 standard errors."""
     table = _script()
     sc = load_scenario("paper-5r")
     init = sc.init
@@ -41,7 +48,7 @@ def test_box_share_matches_a_monte_carlo_of_the_box():
     m = 400_000
     xi = np.zeros((m, 4 * n))
     xi[:, :n] = rng.uniform(init.q_low, init.q_high, (m, n))
-    inside = ball.in_box_xi(xi)
+    inside = _in_box(ball, xi)
     p = float(np.mean(inside))
     assert p > 0.001  # the test means something
     assert share == pytest.approx(p, abs=5 * np.sqrt(p * (1 - p) / m) + 1e-6)

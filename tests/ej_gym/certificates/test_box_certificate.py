@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.box import (
     OFF_SLICE_TOLERANCE,
     _row_scales,
@@ -39,6 +40,13 @@ from ej_gym.task.scenario import InitSet, load_scenario
 from tests.ej_gym.demos import witness_demo
 
 CHECK_SAMPLES = 16  # sub-samples per period of the checking rollouts (the certificate uses 8)
+
+
+def _in_box(ball, xi):
+    """Whether ``xi`` lies in the ball's Init-slice box set."""
+    from ej_gym.certificates.sets import InitSliceBox
+
+    return ball.first(InitSliceBox).contains_xi(xi, ball.xi0, None)
 
 
 def box_points(box: np.ndarray, rng: np.random.Generator, count: int) -> np.ndarray:
@@ -222,9 +230,9 @@ def test_box_membership_tolerates_rounding_off_the_slice(paper, paper_box):
     xi[:, :n] = ball.xi0[:n]
     xi[1, n] = 0.5 * OFF_SLICE_TOLERANCE
     xi[2, n] = 2.0 * OFF_SLICE_TOLERANCE
-    np.testing.assert_array_equal(ball.in_box_xi(xi), [True, True, False])
+    np.testing.assert_array_equal(_in_box(ball, xi), [True, True, False])
     states = paper.rest_state(ball.xi0[:n] + 0.999 * ball.box * np.array([1, -1, 1, -1, 1]))
-    assert ball.in_box_xi(paper.dynamics.xi(states))
+    assert _in_box(ball, paper.dynamics.xi(states))
 
 
 def test_no_box_when_the_nominal_collides(paper):
@@ -298,12 +306,13 @@ def test_box_sound_in_plant_mode(paper, paper_box):
 def test_box_boundary_check_passes_the_box_and_fails_three_times_it(paper, paper_box):
     """The check ``ej-gym verify`` runs on saved boxes: plant-mode rollouts from corners and
     faces succeed for the certified box and not all do for three times it (it can fail)."""
-    import dataclasses
 
     ball = paper_box.ball()
     good = box_boundary_check(paper, paper_box.design, [ball], 40, np.random.default_rng(9))
     assert good.n_states == 40 and good.n_boxes == 1 and good.failures == []
-    big = dataclasses.replace(ball, box=3.0 * ball.box)
+    big = CertifiedBall.from_radii(
+        ball.x0, ball.xi0, 0.0, None, ball.v, ball.dt, box=3.0 * ball.box
+    )
     bad = box_boundary_check(paper, paper_box.design, [big], 40, np.random.default_rng(9))
     assert bad.failures and all(i == 0 for i, _ in bad.failures)
     with pytest.raises(ValueError, match="n_states"):

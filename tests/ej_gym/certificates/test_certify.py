@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.falsify import adversarial_search, psi_sphere, tightness
-from ej_gym.certificates.rollout import CertifiedBall, certify_rollout, lever_matrix
+from ej_gym.certificates.rollout import certify_rollout, lever_matrix
 from ej_gym.model.dynamics import joint_positions
 from ej_gym.model.simulate import ExactClosedLoop, PlantClosedLoop, simulate_reference
 from ej_gym.task.geometry import Circle
@@ -246,8 +247,8 @@ def test_certificate_input_errors(paper, witness):
         certify_rollout(paper, x0, v, trajectory=np.zeros((v.shape[0] + 1, 20)))
     with pytest.raises(ValueError, match="samples_per_period"):
         certify_rollout(paper, x0, v, samples_per_period=0)
-    with pytest.raises(ValueError, match=r"CertifiedBall\.delta"):
-        CertifiedBall(x0, x0, -1.0, None, v, 0.02)
+    with pytest.raises(ValueError, match=r"RadiusBall\.delta"):
+        CertifiedBall.from_radii(x0, x0, -1.0, None, v, 0.02)
 
 
 def test_tube_renders_in_the_env(paper, witness):

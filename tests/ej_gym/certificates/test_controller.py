@@ -9,6 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.controller import (
     FORMAT,
     VERSION,
@@ -17,11 +18,16 @@ from ej_gym.certificates.controller import (
     _checksum,
     exact_actions,
 )
-from ej_gym.certificates.rollout import CertifiedBall, certify_rollout
+from ej_gym.certificates.rollout import certify_rollout
 from ej_gym.envs import ElasticArmEnv
 from ej_gym.model.linear import LinearDesign
 from ej_gym.task.scenario import DesignSpec, load_scenario
 from tests.ej_gym.demos import witness_demo
+
+
+def _kind(meta, ball, kind):
+    """The metadata of ball ``ball``'s set of ``kind`` (None when it has none)."""
+    return next((s for s in meta["balls"][ball]["sets"] if s["kind"] == kind), None)
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +117,7 @@ def test_from_certificates_skips_invalid_and_checks_design(sc, demo, cert):
 
 def test_rejects_v_that_needs_clipping(sc, cert):
     ball = cert.ball()
-    big = CertifiedBall(ball.x0, ball.xi0, ball.delta, None, ball.v * 3.0, ball.dt)
+    big = CertifiedBall.from_radii(ball.x0, ball.xi0, ball.delta, None, ball.v * 3.0, ball.dt)
     assert np.max(np.abs(big.v) / sc.action_scale) > 1
     ctl = _ctl(sc, cert)
     with pytest.raises(ValueError, match=r"ball 1: .*\|action\|.* > 1"):
@@ -122,18 +128,22 @@ def test_rejects_v_that_needs_clipping(sc, cert):
     # exactly at the bound is fine
     edge_v = ball.v.copy()
     edge_v[0] = sc.action_scale
-    CertifiedController(sc, balls=[CertifiedBall(ball.x0, ball.xi0, 0.01, None, edge_v, ball.dt)])
+    CertifiedController(
+        sc, balls=[CertifiedBall.from_radii(ball.x0, ball.xi0, 0.01, None, edge_v, ball.dt)]
+    )
 
 
 def test_add_validates_ball(sc, cert):
     ball = cert.ball()
     ctl = CertifiedController(sc)
     with pytest.raises(ValueError, match="control period"):
-        ctl.add(CertifiedBall(ball.x0, ball.xi0, ball.delta, None, ball.v, 0.01))
+        ctl.add(CertifiedBall.from_radii(ball.x0, ball.xi0, ball.delta, None, ball.v, 0.01))
     with pytest.raises(ValueError, match="xi0"):
-        ctl.add(CertifiedBall(ball.x0, ball.xi0 + 0.01, ball.delta, None, ball.v, ball.dt))
-    with pytest.raises(ValueError, match="delta = 0"):
-        ctl.add(CertifiedBall(ball.x0, ball.xi0, 0.0, None, ball.v, ball.dt))
+        ctl.add(
+            CertifiedBall.from_radii(ball.x0, ball.xi0 + 0.01, ball.delta, None, ball.v, ball.dt)
+        )
+    with pytest.raises(ValueError, match="no initial state other than x0"):
+        ctl.add(CertifiedBall.from_radii(ball.x0, ball.xi0, 0.0, None, ball.v, ball.dt))
     sc2 = load_scenario("planar-2r")
     with pytest.raises(ValueError, match="links"):
         CertifiedController(sc2).add(ball)
@@ -327,11 +337,12 @@ def test_save_load_round_trip(sc, saved, tmp_path):
         assert sorted(data.files) == sorted(
             ["metadata"] + [f"ball_{i:05d}_{k}" for i in range(2) for k in ("x0", "xi0", "v")]
         )
-    assert meta["format"] == FORMAT == "ej-gym-controller" and meta["version"] == VERSION == 2
+    assert meta["format"] == FORMAT == "ej-gym-controller" and meta["version"] == VERSION == 3
     assert meta["scenario"]["fingerprint"] == sc.fingerprint()
     assert meta["design"]["fingerprint"] == sc.design.fingerprint()
-    assert meta["balls"][0]["deltas"] == ctl.balls[0].deltas.tolist()
-    assert meta["balls"][1]["deltas"] is None and meta["balls"][0]["dt"] == sc.control_period
+    assert _kind(meta, 0, "links")["deltas"] == ctl.balls[0].deltas.tolist()
+    assert _kind(meta, 1, "links") is None and meta["balls"][0]["dt"] == sc.control_period
+    assert [s["kind"] for s in meta["balls"][0]["sets"]] == [s.kind for s in ctl.balls[0].sets]
     assert meta["checksum"]["algorithm"] == "sha256" and len(meta["checksum"]["hexdigest"]) == 64
 
 
@@ -404,14 +415,14 @@ def test_load_rejects_wrong_format_and_version(saved, tmp_path):
     _, path = saved
 
     def version(m):
-        m["version"] = 3
+        m["version"] = 4
 
     def fmt(m):
         m["format"] = "something-else"
 
-    f = _rewrite(path, tmp_path / "v2.npz", version, fix_checksum=True)
+    f = _rewrite(path, tmp_path / "v4.npz", version, fix_checksum=True)
     with pytest.raises(
-        ValueError, match=rf"^{re.escape(str(f))}: unsupported controller file version 3"
+        ValueError, match=rf"^{re.escape(str(f))}: unsupported controller file version 4"
     ):
         CertifiedController.load(f)
     f = _rewrite(path, tmp_path / "fmt.npz", fmt, fix_checksum=True)
@@ -423,7 +434,7 @@ def test_load_rejects_edits_by_checksum(saved, tmp_path):
     _, path = saved
 
     def bigger(m):
-        m["balls"][0]["delta"] *= 2.0
+        _kind(m, 0, "ball")["delta"] *= 2.0
 
     def nudge(arrays):
         arrays["ball_00000_v"] = arrays["ball_00000_v"] + 1e-9
@@ -478,15 +489,26 @@ def test_boxes_round_trip_and_version_1_files_still_load(sc, saved, tmp_path):
     for a, b in zip(back.balls, ctl.balls, strict=True):
         np.testing.assert_array_equal(a.box, b.box)
 
-    def as_version_1(m):
-        m["version"] = 1
-        for ball in m["balls"]:
-            del ball["box"]
+    def as_version(version):
+        def edit(m):
+            m["version"] = version
+            for ball in m["balls"]:
+                one = {s["kind"]: s for s in ball.pop("sets")}
+                ball["delta"] = one["ball"]["delta"] if "ball" in one else 0.0
+                ball["deltas"] = one["links"]["deltas"] if "links" in one else None
+                if version >= 2:
+                    ball["box"] = one["box"]["box"] if "box" in one else None
 
-    old = _rewrite(path, tmp_path / "v1.npz", as_version_1, fix_checksum=True)
+        return edit
+
+    old = _rewrite(path, tmp_path / "v1.npz", as_version(1), fix_checksum=True)
     v1 = CertifiedController.load(old)
     assert len(v1) == len(ctl) and all(b.box is None for b in v1.balls)
     assert [b.delta for b in v1.balls] == [b.delta for b in ctl.balls]
+    v2 = CertifiedController.load(
+        _rewrite(path, tmp_path / "v2.npz", as_version(2), fix_checksum=True)
+    )
+    assert v2 == ctl
 
 
 def test_recertify_rejects_inflated_radii_and_edited_signals(sc, saved, tmp_path):
@@ -497,10 +519,11 @@ def test_recertify_rejects_inflated_radii_and_edited_signals(sc, saved, tmp_path
     assert ctl.recertify() == []
 
     def inflate_box(m):
-        m["balls"][1]["box"] = [1.05 * h for h in m["balls"][1]["box"]]
+        box = _kind(m, 1, "box")
+        box["box"] = [1.05 * h for h in box["box"]]
 
     def inflate_delta(m):
-        m["balls"][0]["delta"] *= 1.01
+        _kind(m, 0, "ball")["delta"] *= 1.01
 
     for name, edit in (("box", inflate_box), ("delta", inflate_delta)):
         f = _rewrite(path, tmp_path / f"{name}.npz", edit, fix_checksum=True)

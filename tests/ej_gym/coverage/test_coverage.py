@@ -18,7 +18,8 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from ej_gym.certificates.rollout import CertifiedBall
+from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.sets import kind_code
 from ej_gym.coverage.base import (
     CONTAINMENT_MARGIN,
     Coverage,
@@ -61,7 +62,9 @@ def make_ball(scenario, q, delta, deltas=None, *, moving=None):
     else:
         xi0 = np.concatenate([q, np.asarray(moving, dtype=float)])
         x0 = scenario.dynamics.state_from_xi(xi0)
-    return CertifiedBall(x0, xi0, delta, deltas, np.zeros((1, n)), scenario.control_period)
+    return CertifiedBall.from_radii(
+        x0, xi0, delta, deltas, np.zeros((1, n)), scenario.control_period
+    )
 
 
 def random_balls(scenario, k, rng, scale=0.35, per_link=True):
@@ -173,7 +176,7 @@ def test_per_link_piece(planar):
     cert = cov.certified_fraction()
     assert 0.24 < cert <= 0.25
     _, _, which = cov.cells()
-    assert set(np.unique(cov._piece[: cov.n_cells][which >= 0])) == {1}
+    assert set(np.unique(cov._piece[: cov.n_cells][which >= 0])) == {kind_code("links")}
     clo, chi = cov.certified_cells()
     centre = planar.init.center
     assert np.all(np.abs(clo - centre) <= half / 2) and np.all(np.abs(chi - centre) <= half / 2)
@@ -202,7 +205,7 @@ def test_balls_and_pieces_never_mixed(planar):
     for ball in (left, right):
         assert cov.cell_in_ball(lo, hi, ball) == (False, False)
         assert cov.cell_in_ball_reference(lo, hi, ball) == (False, False)
-    which, _, meets, _ = cov._classify(lo[None], hi[None], cov._forms)
+    which, _, meets, _ = cov._classify(lo[None], hi[None], cov._forms, cov._boxp)
     assert which[0] == -1 and meets[0]
     # pieces of one ball: a per-link box long in q0 and a disk; every certified cell lies in
     # ONE piece by the generic corner test
@@ -700,7 +703,9 @@ def assert_pieces_certified(cov, samples_per_piece=2, rng=0):
     """Every certified piece lies in its ball's certified box: the box itself (interval tests),
     or the per-link / single set (the closed-form corner test, and the generic corner test on all
     2^D corners when D <= 10), and contains_xi holds at sampled points and corners."""
-    from ej_gym.coverage.boxes import BOX_KINDS
+    from ej_gym.certificates.sets import SET_KINDS
+
+    BOX_KINDS = {kind_code(k): {"ball": "single"}.get(k, k) for k in SET_KINDS}
 
     lo, hi, ball, kind = cov.certified_pieces()
     dyadic = Coverage(cov.scenario, cov.design, method="dyadic")
@@ -1184,7 +1189,7 @@ def test_dyadic_partition_certifies_cells_in_the_certified_box(planar):
     lo, hi = cov.certified_cells()
     blo, bhi = ball.box_bounds()
     assert np.all(lo >= blo) and np.all(hi <= bhi)
-    assert set(np.unique(cov._piece[: cov.n_cells][cov.cells()[2] >= 0])) == {2}
+    assert set(np.unique(cov._piece[: cov.n_cells][cov.cells()[2] >= 0])) == {kind_code("box")}
     assert cov.contains(points_in_cells(lo, hi, 3, rng=0)).all()
     assert Coverage(planar, balls=[ball]).certified_fraction() == pytest.approx(0.09, rel=1e-9)
 

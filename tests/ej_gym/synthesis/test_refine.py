@@ -19,6 +19,13 @@ from ej_gym.synthesis.refine import box_log_volume, refine_demonstration
 from ej_gym.task.scenario import InitSet, load_scenario
 
 
+def _in_box(ball, xi):
+    """Whether ``xi`` lies in the ball's Init-slice box set."""
+    from ej_gym.certificates.sets import InitSliceBox
+
+    return ball.first(InitSliceBox).contains_xi(xi, ball.xi0, None)
+
+
 @pytest.fixture(scope="module")
 def planar():
     return load_scenario("planar-2r")
@@ -162,7 +169,7 @@ def test_sampled_states_in_the_refined_box_reach_the_goal_without_collision(plan
     signs = rng.choice([-1.0, 1.0], size=(12, planar.n_links))
     unit = np.concatenate([signs, rng.uniform(-1.0, 1.0, size=(12, planar.n_links))])
     qs = q0 + (1.0 - 1e-6) * unit * box  # corners and interior points of the refined box
-    assert np.all(cert.ball().in_box_xi(planar.dynamics.xi(planar.initial_state(qs[0]))))
+    assert np.all(_in_box(cert.ball(), planar.dynamics.xi(planar.initial_state(qs[0]))))
     states = np.stack([planar.initial_state(q) for q in qs])
     assert np.all(_plant_outcomes(planar, states, r.v))
 

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.controller import CertifiedController
-from ej_gym.certificates.rollout import CertifiedBall, certify_rollout
+from ej_gym.certificates.rollout import certify_rollout
 from ej_gym.envs import ElasticArmEnv
 from ej_gym.task.scenario import load_scenario
 from ej_gym.wrappers import CertifyRollouts
