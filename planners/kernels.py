@@ -51,7 +51,6 @@ def state_collides(
     return config_collides(joints, half_widths, table, verts)
 
 
-@numba.njit(cache=True)
 def segment_collides(
     qa: np.ndarray,
     qb: np.ndarray,
@@ -64,8 +63,9 @@ def segment_collides(
 ) -> bool:
     """Whether the straight joint-space segment ``qa -> qb`` collides at any of its samples, taken
     so that the displacement bound ``sum_j R_j |dq_j|`` between neighbours is at most ``step``
-    (both ends included)."""
-    return segment_check(qa, qb, step, weights, lengths, half_widths, table, verts, 0)[0]
+    (both ends included). A Python function over :func:`segment_check` (one compiled kernel
+    serves both)."""
+    return bool(segment_check(qa, qb, step, weights, lengths, half_widths, table, verts, 0)[0])
 
 
 @numba.njit(cache=True)

@@ -39,6 +39,7 @@ from ej_gym.cli.common import (
     make_demonstrator,
 )
 from ej_gym.demonstrators.waypoints import witness_waypoints
+from ej_gym.model.compile_cache import announce_compiles
 
 __all__ = [
     "COMMAND_GROUP",
@@ -123,6 +124,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     configure_output(args)
+    announce_compiles(
+        None
+        if getattr(args, "quiet", False)
+        else ("stderr" if getattr(args, "json", False) else "stdout")
+    )
     options = {k: v for k, v in vars(args).items() if k != "func"}
     logging.getLogger(__name__).debug("ej-gym %s: options %s", args.command, options)
     try:

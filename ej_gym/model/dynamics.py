@@ -143,7 +143,9 @@ class ElasticArm:
             )
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"ElasticArm: {name} has non-finite entries")
-        return np.ascontiguousarray(arr), single
+        # one array type for the kernels (C order, writeable): a read-only view would compile
+        # every kernel a second time
+        return np.require(arr, requirements=("C", "W")), single
 
     @staticmethod
     def _check(bad: int, what: str) -> None:

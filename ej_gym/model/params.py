@@ -111,6 +111,14 @@ class ArmParameters:
             raise ValueError(f"ArmParameters.gravity: must be finite, got {gravity}")
         object.__setattr__(self, "gravity", gravity)
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # pickle brings numpy arrays back writeable: keep them read-only, as built (one array
+        # type for the compiled kernels in every process, and the same immutability)
+        for name, value in state.items():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
     @property
     def n_links(self) -> int:
         """Number of links N."""

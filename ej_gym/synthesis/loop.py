@@ -29,6 +29,7 @@ from ej_gym.synthesis.config import (
     config_for,
 )
 from ej_gym.synthesis.executors import Executor, LocalExecutor, make_executor
+from ej_gym.synthesis.warmup import warm_up
 from ej_gym.synthesis.jobs import Job, JobItem, JobResult, JobSpec, check_picklable
 from ej_gym.synthesis.progress import Progress
 from ej_gym.synthesis.report import (
@@ -643,6 +644,8 @@ def synthesize(
             raise ValueError(f"synthesize: workers must be >= 1, got {config.workers}")
         if not isinstance(ex, LocalExecutor):
             check_picklable(demonstrator, ex)
+            warm_up(ex, scenario, demonstrator, samples_per_period=config.samples_per_period,
+                    per_link=config.per_link)  # fmt: skip
         return run_loop(
             scenario, demonstrator, config, coverage, ex, batch,
             checkpoint=checkpoint, resume=resume,

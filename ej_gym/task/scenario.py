@@ -1450,6 +1450,8 @@ class Scenario:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         for key, value in state.items():
+            if isinstance(value, np.ndarray):  # pickle brings arrays back writeable
+                value.setflags(write=False)
             object.__setattr__(self, key, value)
 
 
