@@ -26,11 +26,11 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 from ej_gym.envs import task_kernels as _tk
 from ej_gym.envs.elastic_arm import ElasticArmEnv
 from ej_gym.envs.elastic_arm_vector import ElasticArmVectorEnv
+from ej_gym.envs.shared import StepInfo, make_renderer, requested_state, reset_infos
 
 __all__ = ["SB3JointVelocityAction", "SB3VecEnv"]
 
 _RENDER_MODES = (None, "rgb_array")
-_RESET_OPTIONS = ("x0", "q0", "dq0")
 # attributes whose per-arm values are the arm's own (the others are shared by every arm)
 _PER_ARM = ("state", "xi", "np_random")
 _SHARED = ("scenario", "arm", "design", "simulation", "render_mode", "metadata", "spec",
@@ -52,7 +52,8 @@ class SB3VecEnv(VecEnv):
       to ``reset_infos[i]``.
     - ``rewards`` are float32, ``dones`` bool, ``infos`` one dict per arm with the single env's
       keys and types (``collision``, ``in_goal``, ``min_clearance``, ``peak_torque``,
-      ``numerical_failure``, ``v``, the reward terms).
+      ``numerical_failure``, ``v``, the reward terms; ``is_success`` on an episode's last step,
+      which SB3's ``EvalCallback`` and RL Zoo read for success rates).
     - ``get_attr``: shared attributes (``scenario``, ``arm``, ``design``, ``simulation``,
       ``render_mode``, ``metadata``, ``spec``, and the single env's ``action_space`` and
       ``observation_space``) and per-arm ones (``state``, ``xi``, ``np_random``).
@@ -156,7 +157,9 @@ class SB3VecEnv(VecEnv):
         truncated = task.flags[:, _tk.F_TRUNCATED].copy()
         dones = terminated | truncated
         obs = task.observe()
-        infos = self._step_infos(stats, task.flags, v, failure, terminated, truncated)
+        infos = StepInfo.rows(
+            task, stats, v, failure, ("TimeLimit.truncated", (truncated & ~terminated).tolist())
+        )
         if dones.any():
             rows = np.flatnonzero(dones)
             for i in rows:
@@ -252,35 +255,13 @@ class SB3VecEnv(VecEnv):
         return idx
 
     def _initial_state(self, i: int, seed: int | None, options: dict[str, Any] | None) -> Any:
-        """Arm i's start, as ``ElasticArmEnv.reset(seed=seed, options=options)`` draws it."""
+        """Arm i's start, as ``ElasticArmEnv.reset(seed=seed, options=options)`` draws it (the
+        options checked as the single env checks them)."""
+        x0 = requested_state(self._task, dict(options or {}))
         if seed is not None:
             self._rngs[i] = seeding.np_random(seed)[0]
-        n = self.scenario.n_links
-        options = dict(options or {})
-        unknown = set(options) - set(_RESET_OPTIONS)
-        if unknown:
-            raise ValueError(
-                f"reset options: unknown key(s) {sorted(unknown)}; known {sorted(_RESET_OPTIONS)}"
-            )
-        if "x0" in options:
-            if "q0" in options or "dq0" in options:
-                raise ValueError("reset options: give either x0 or q0 (and dq0), not both")
-            x0 = np.asarray(options["x0"], dtype=np.float64)
-            if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
-                raise ValueError(f"reset options: x0 must be a finite ({4 * n},) state")
+        if x0 is not None:
             return x0
-        if "q0" in options:
-            q0 = np.asarray(options["q0"], dtype=np.float64)
-            dq0 = options.get("dq0")
-            if q0.shape != (n,) or not np.all(np.isfinite(q0)):
-                raise ValueError(f"reset options: q0 must be finite joint angles of shape ({n},)")
-            if dq0 is not None:
-                dq0 = np.asarray(dq0, dtype=np.float64)
-                if dq0.shape != (n,) or not np.all(np.isfinite(dq0)):
-                    raise ValueError(f"reset options: dq0 must be finite, shape ({n},)")
-            return self.scenario.initial_state(q0, dq0)
-        if "dq0" in options:
-            raise ValueError("reset options: dq0 needs q0")
         q, dq = self._task.sample_initial(self._rngs[i])
         return self.scenario.initial_state(q, dq)
 
@@ -298,56 +279,14 @@ class SB3VecEnv(VecEnv):
         return [(self._task.obs[i].copy(), info) for i, info in zip(rows, infos, strict=True)]
 
     def _reset_info(self, rows: np.ndarray) -> list[dict[str, Any]]:
-        task = self._task
-        coll = task.collision[rows].tolist()
-        in_goal = (task.margin[rows] >= 0.0).tolist()
-        clear = task.clear[rows].min(axis=1).tolist()
+        info = reset_infos(self._task, rows)
         return [
             {"collision": c, "in_goal": g, "min_clearance": m}
-            for c, g, m in zip(coll, in_goal, clear, strict=True)
-        ]
-
-    @staticmethod
-    def _step_infos(
-        stats: np.ndarray,
-        task_flags: np.ndarray,
-        v: np.ndarray,
-        failure: np.ndarray,
-        terminated: np.ndarray,
-        truncated: np.ndarray,
-    ) -> list[dict[str, Any]]:
-        """One info dict per arm with the single env's keys and Python types (built from one
-        list per column: no per-arm indexing)."""
-        flags = task_flags[:, [_tk.F_COLLISION, _tk.F_IN_GOAL]]
-        return [
-            {
-                "collision": c,
-                "in_goal": g,
-                "min_clearance": m,
-                "peak_torque": p,
-                "numerical_failure": nf,
-                "v": vi,
-                "reward_progress": rp,
-                "reward_success": rs,
-                "reward_collision": rc,
-                "reward_action": ra,
-                "TimeLimit.truncated": tl,
-            }
-            for c, g, m, p, nf, vi, rp, rs, rc, ra, tl in zip(
-                flags[:, 0].tolist(),
-                flags[:, 1].tolist(),
-                stats[:, _tk.S_MIN_CLEARANCE].tolist(),
-                stats[:, _tk.S_PEAK_TORQUE].tolist(),
-                failure.tolist(),
-                list(v.copy()),
-                stats[:, _tk.S_PROGRESS].tolist(),
-                stats[:, _tk.S_SUCCESS].tolist(),
-                stats[:, _tk.S_COLLISION_PENALTY].tolist(),
-                stats[:, _tk.S_ACTION_PENALTY].tolist(),
-                (truncated & ~terminated).tolist(),
-                strict=True,
+            for c, g, m in zip(
+                info["collision"].tolist(), info["in_goal"].tolist(),
+                info["min_clearance"].tolist(), strict=True,
             )
-        ]
+        ]  # fmt: skip
 
     def _arm_attr(self, name: str, i: int) -> Any:
         if name == "np_random":
@@ -362,15 +301,10 @@ class SB3VecEnv(VecEnv):
         if self._render_mode is None:
             return None
         if self._renderer is None:
-            from ej_gym.envs.rendering import ArmRenderer
-
-            self._renderer = ArmRenderer(
-                self.scenario,
-                width=self.render_size,
-                height=self.render_size,
-                render_mode=self._render_mode,
-                fps=float(self.metadata["render_fps"]),
-            )
+            self._renderer = make_renderer(
+                self.scenario, self.render_size, self._render_mode,
+                float(self.metadata["render_fps"]),
+            )  # fmt: skip
         task = self._task
         t = task.steps[i] * task.dt
         return self._renderer.render(

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import numbers
 import os
 from collections import deque
-from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -13,40 +11,24 @@ import numpy as np
 from gymnasium import spaces
 
 from ej_gym.envs import task_kernels as _tk
-from ej_gym.envs.arguments import check_task_arguments, real_array
-from ej_gym.envs.core import ArmTask, RewardWeights, observation_bounds
+from ej_gym.envs.arguments import real_array
+from ej_gym.envs.core import RewardWeights, observation_bounds
+from ej_gym.envs.shared import (
+    StepInfo,
+    check_render_arguments,
+    make_renderer,
+    make_task,
+    requested_state,
+    reset_infos,
+    resolve_scenario,
+)
 from ej_gym.model.params import ArmParameters
-from ej_gym.task.scenario import Scenario, load_scenario
+from ej_gym.task.scenario import Scenario
 
 if TYPE_CHECKING:
     from ej_gym.envs.rendering import ArmRenderer
 
 __all__ = ["ElasticArmEnv", "resolve_scenario"]
-
-_RESET_OPTIONS = {"x0", "q0", "dq0"}
-
-
-def resolve_scenario(
-    scenario: str | os.PathLike[str] | Scenario,
-    *,
-    n_links: int | None = None,
-    obstacles: Any = None,
-    control_period: float | None = None,
-    t_max: float | None = None,
-) -> Scenario:
-    """A scenario from a preset name, a TOML path (``str`` or ``os.PathLike``) or a
-    :class:`Scenario`, with ``make`` overrides (``obstacles=False`` removes every obstacle)."""
-    if isinstance(scenario, str | os.PathLike):
-        scenario = load_scenario(scenario)
-    elif not isinstance(scenario, Scenario):
-        raise ValueError(
-            f"scenario: must be a preset name, a TOML path or a Scenario, got {type(scenario)!r}"
-        )
-    if n_links is None and obstacles is None and control_period is None and t_max is None:
-        return scenario
-    return scenario.with_overrides(
-        n_links=n_links, obstacles=obstacles, control_period=control_period, t_max=t_max
-    )
 
 
 class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -101,10 +83,18 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
     Goal). The episode's signal then runs on inside the Goal, so ``CertifyRollouts`` certifies
     it with a larger goal margin.
 
+    Stepping on after ``terminated`` or ``truncated`` without ``reset`` (outside the Gymnasium
+    API) warns once per ended episode, as Gymnasium's checker does, and goes on: the arm moves on
+    from the episode's last state under the new action and the step's results are reported as
+    usual (a collision or the Goal may end it again; the step count keeps growing, so ``t_max``
+    stays passed). ``reset`` starts the next episode.
+
     ## Failure policy
     An action that is not finite, of the wrong shape, or not real numbers (booleans, complex
     numbers and strings are refused), and malformed ``reset`` options, raise ``ValueError``
-    naming the argument and leave the env unchanged (state, step count and random generator).
+    naming the argument and leave the env unchanged (state, step count and random generator);
+    so do start states that overflow (``reset(options={"q0": [1e308, ...]})``: the absolute
+    angles are not finite), naming ``options["q0"]``.
     A numerical blow-up truncates the episode with ``info["numerical_failure"] = True`` in
     either mode: a non-finite state (or, in plant mode, a singular mass matrix; in exact mode the
     linear recursion can overflow under a huge ``action_scale``). The arm then stays at the last
@@ -114,6 +104,10 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
     ``collision``, ``in_goal``, ``min_clearance`` (m, over the checked sub-samples),
     ``peak_torque`` (N m; exact mode: at both ends of the period, plant mode: at every RK4
     stage; NaN with ``track_torque=False``), ``v`` (rad/s^4), ``numerical_failure``, reward terms.
+    On an episode's last step (``terminated`` or ``truncated``) also ``is_success``: True when
+    the episode ended in the Goal (terminated there without a collision; with ``goal_dwell``,
+    settled), False for a collision, ``t_max`` or a numerical failure. SB3's ``Monitor``,
+    ``EvalCallback`` and RL Zoo read this key for success rates; ``in_goal`` is kept.
 
     ## Arguments
     ``gym.make("ej_gym/ElasticArm-v0", scenario="paper-5r", ...)`` forwards every keyword below.
@@ -157,6 +151,9 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0: initial version.
     - v0, later: the ``goal_dwell`` option (default 0 keeps the original episode end) and the
       ``certificate`` reward weight (default 0, paid through ``CertifyRollouts``).
+    - v0, later: ``info["is_success"]`` on an episode's last step, and a warning when stepping
+      on after an episode's end without ``reset``. The dynamics, rewards, observations and
+      episode ends are unchanged (a new info key and a warning only), so the id stays v0.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -181,41 +178,17 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         render_size: int = 600,
         trail_length: int = 100,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode: must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
-        for name, value, least in (
-            ("render_size", render_size, 1),
-            ("trail_length", trail_length, 0),
-        ):
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
-                raise ValueError(f"{name}: must be an integer >= {least}, got {value!r}")
-        self.scenario = resolve_scenario(
-            scenario, n_links=n_links, obstacles=obstacles, control_period=control_period,
-            t_max=t_max,
-        )  # fmt: skip
-        torque_limits, reward_weights = check_task_arguments(
-            self.scenario.n_links,
-            plant_substeps=plant_substeps,
-            collision_substeps=collision_substeps,
-            torque_limits=torque_limits,
-            track_torque=track_torque,
-            reward_weights=reward_weights,
+        check_render_arguments(
+            render_mode, self.metadata["render_modes"], render_size, trail_length
         )
-        self._task = ArmTask(
-            self.scenario,
-            1,
-            simulation=simulation,
-            plant_substeps=plant_substeps,
-            collision_substeps=collision_substeps,
-            plant_params=plant_params,
-            torque_limits=torque_limits,
-            track_torque=track_torque,
-            reward_weights=reward_weights,
-            goal_dwell=goal_dwell,
-        )
+        self._task = make_task(1, scenario, {
+            "n_links": n_links, "obstacles": obstacles, "control_period": control_period,
+            "t_max": t_max, "simulation": simulation, "plant_substeps": plant_substeps,
+            "collision_substeps": collision_substeps, "plant_params": plant_params,
+            "torque_limits": torque_limits, "track_torque": track_torque,
+            "reward_weights": reward_weights, "goal_dwell": goal_dwell,
+        })  # fmt: skip
+        self.scenario = self._task.scenario
         self.arm = self._task.arm
         self.design = self._task.design
         self.reward_weights = self._task.reward_weights
@@ -231,6 +204,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         self._trail: deque = deque(maxlen=int(trail_length))
         self._renderer: ArmRenderer | None = None
         self._has_reset = False
+        self._episode_over = False  # terminated or truncated, and not reset since
 
     # -- Gymnasium API ----------------------------------------------------------------------
 
@@ -239,13 +213,14 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode from a state drawn from Init, or from ``options`` (``x0``, ``q0``,
         ``dq0``)."""
-        x0 = self._requested_state(options)  # validated before anything changes
+        x0 = requested_state(self._task, options)  # validated before anything changes
         super().reset(seed=seed)
         if x0 is None:
             q, dq = self._task.sample_initial(self.np_random)
             x0 = self.scenario.initial_state(q, dq)
         self._task.reset_rows(np.array([0]), x0[None, :])
         self._has_reset = True
+        self._episode_over = False
         self._trail.clear()
         self._trail.append(self._task.joints[0, -1].copy())
         if self.render_mode == "human":
@@ -260,32 +235,27 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         n = self.scenario.n_links
         if a.shape != (n,):
             raise ValueError(f"action: must have shape ({n},), got {np.shape(action)}")
+        if self._episode_over:
+            gym.logger.warn(
+                "ElasticArmEnv: step() called after the episode ended (terminated or truncated) "
+                "without reset(); the arm goes on from the episode's last state, which is not a "
+                "new episode: call reset() to start one"
+            )
+            self._episode_over = False  # warned once per ended episode
         stats, v, failure = self._task.step_raw(a[None, :])  # raises on a non-finite action
-        row = stats[0].tolist()
-        terminated, truncated, collision, in_goal = self._task.flags[0].tolist()
+        task = self._task
+        info = StepInfo.row(task, stats, v, failure, 0)
+        terminated, truncated = (
+            bool(task.flags[0, _tk.F_TERMINATED]),
+            bool(task.flags[0, _tk.F_TRUNCATED]),
+        )
+        if terminated or truncated:
+            self._episode_over = True
         if self.render_mode is not None:  # the trail is drawn only by render()
-            self._trail.append(self._task.joints[0, -1].copy())
-        info = {
-            "collision": collision,
-            "in_goal": in_goal,
-            "min_clearance": row[_tk.S_MIN_CLEARANCE],
-            "peak_torque": row[_tk.S_PEAK_TORQUE],
-            "numerical_failure": bool(failure[0]),
-            "v": v[0].copy(),
-            "reward_progress": row[_tk.S_PROGRESS],
-            "reward_success": row[_tk.S_SUCCESS],
-            "reward_collision": row[_tk.S_COLLISION_PENALTY],
-            "reward_action": row[_tk.S_ACTION_PENALTY],
-        }
+            self._trail.append(task.joints[0, -1].copy())
         if self.render_mode == "human":
             self.render()
-        return (
-            self._task.obs[0].copy(),
-            row[_tk.S_REWARD],
-            terminated,
-            truncated,
-            info,
-        )
+        return task.obs[0].copy(), float(stats[0, _tk.S_REWARD]), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """The frame of the current state (``rgb_array``) or draw it (``human``)."""
@@ -296,14 +266,8 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
             )
             return None
         if self._renderer is None:
-            from ej_gym.envs.rendering import ArmRenderer
-
-            self._renderer = ArmRenderer(
-                self.scenario,
-                width=self.render_size,
-                height=self.render_size,
-                render_mode=self.render_mode,
-                fps=self.metadata["render_fps"],
+            self._renderer = make_renderer(
+                self.scenario, self.render_size, self.render_mode, self.metadata["render_fps"]
             )
         t = self._task.steps[0] * self._task.dt
         return self._renderer.render(
@@ -333,50 +297,8 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         """The current linear coordinates ``xi = (q, dq, ddq, dddq)`` (a copy)."""
         return self._task.xi[0].copy()
 
-    def _requested_state(self, options: Any) -> np.ndarray | None:
-        """The start state ``options`` ask for, validated, or None to sample Init."""
-        n = self.scenario.n_links
-        if options is None:
-            return None
-        if not isinstance(options, Mapping):
-            raise ValueError(
-                f"options: must be a dict with keys among {sorted(_RESET_OPTIONS)} or None, got "
-                f"{type(options).__name__} {options!r}"
-            )
-        unknown = set(options) - _RESET_OPTIONS
-        if unknown:
-            raise ValueError(
-                f"reset options: unknown key(s) {sorted(unknown)}; known {sorted(_RESET_OPTIONS)}"
-            )
-        if "x0" in options:
-            if "q0" in options or "dq0" in options:
-                raise ValueError("reset options: give either x0 or q0 (and dq0), not both")
-            x0 = real_array(options["x0"], "reset options: x0")
-            if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
-                raise ValueError(f"reset options: x0 must be a finite ({4 * n},) state")
-            self.arm.xi(x0)  # raises here, before the reset, where the state is unusable
-            return x0
-        if "q0" in options:
-            q0 = real_array(options["q0"], "reset options: q0")
-            dq0 = options.get("dq0")
-            if q0.shape != (n,) or not np.all(np.isfinite(q0)):
-                raise ValueError(f"reset options: q0 must be finite joint angles of shape ({n},)")
-            if dq0 is not None:
-                dq0 = real_array(dq0, "reset options: dq0")
-                if dq0.shape != (n,) or not np.all(np.isfinite(dq0)):
-                    raise ValueError(f"reset options: dq0 must be finite, shape ({n},)")
-            return self.scenario.initial_state(q0, dq0)
-        if "dq0" in options:
-            raise ValueError("reset options: dq0 needs q0")
-        return None
-
     def _reset_info(self) -> dict[str, Any]:
-        task = self._task
-        return {
-            "collision": bool(task.collision[0]),
-            "in_goal": bool(task.margin[0] >= 0.0),
-            "min_clearance": float(task.clear[0].min()),
-        }
+        return {k: v[0].item() for k, v in reset_infos(self._task, np.array([0])).items()}
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numbers
 import os
 from collections import deque
 from collections.abc import Mapping
@@ -14,9 +13,16 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from ej_gym.envs.arguments import check_task_arguments, real_array
+from ej_gym.envs.arguments import real_array
 from ej_gym.envs.core import ArmTask, RewardWeights, all_finite, observation_bounds
-from ej_gym.envs.elastic_arm import resolve_scenario
+from ej_gym.envs.shared import (
+    check_render_arguments,
+    checked_start_states,
+    episode_success,
+    make_renderer,
+    make_task,
+    reset_infos,
+)
 from ej_gym.model.params import ArmParameters
 from ej_gym.task.scenario import Scenario
 
@@ -37,7 +43,8 @@ class ElasticArmVectorEnv(VectorEnv):
     (False for the arms that were being reset).
 
     Failure policy as the single env's: invalid actions or ``reset`` arguments raise
-    ``ValueError`` naming the argument and change nothing; an arm whose state becomes non-finite
+    ``ValueError`` naming the argument and change nothing (start states that overflow
+    included); an arm whose state becomes non-finite
     (either mode) stays at its last finite state and is truncated with
     ``info["numerical_failure"]``, then autoreset.
 
@@ -46,9 +53,14 @@ class ElasticArmVectorEnv(VectorEnv):
     single env i would draw it (its end-effector trail of ``trail_length`` points, its time and
     goal margin), so Gymnasium's vector rendering wrappers tile them.
 
+    ``info["is_success"]`` (with its mask ``info["_is_success"]`` True only for the arms whose
+    episode ended at this step) is the single env's: True when the episode ended in the Goal.
+
     ## Version History
     - v0: initial version.
     - v0, later: the ``goal_dwell`` option, as the single env's.
+    - v0, later: ``info["is_success"]`` at an arm's episode end, as the single env's (a new info
+      key; the transitions are unchanged).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"]}
@@ -78,42 +90,19 @@ class ElasticArmVectorEnv(VectorEnv):
             isinstance(num_envs, int | np.integer) and num_envs >= 1
         ):
             raise ValueError(f"num_envs: must be a positive integer, got {num_envs!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode: must be None or one of {self.metadata['render_modes']} (the "
-                f"vector env returns one frame per arm), got {render_mode!r}"
-            )
-        for name, value, least in (
-            ("render_size", render_size, 1),
-            ("trail_length", trail_length, 0),
-        ):
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
-                raise ValueError(f"{name}: must be an integer >= {least}, got {value!r}")
-        self.scenario = resolve_scenario(
-            scenario, n_links=n_links, obstacles=obstacles, control_period=control_period,
-            t_max=t_max,
+        check_render_arguments(
+            render_mode, self.metadata["render_modes"], render_size, trail_length,
+            " (the vector env returns one frame per arm)",
         )  # fmt: skip
-        torque_limits, reward_weights = check_task_arguments(
-            self.scenario.n_links,
-            plant_substeps=plant_substeps,
-            collision_substeps=collision_substeps,
-            torque_limits=torque_limits,
-            track_torque=track_torque,
-            reward_weights=reward_weights,
-        )
         self.num_envs = int(num_envs)
-        self._task = ArmTask(
-            self.scenario,
-            self.num_envs,
-            simulation=simulation,
-            plant_substeps=plant_substeps,
-            collision_substeps=collision_substeps,
-            plant_params=plant_params,
-            torque_limits=torque_limits,
-            track_torque=track_torque,
-            reward_weights=reward_weights,
-            goal_dwell=goal_dwell,
-        )
+        self._task = make_task(self.num_envs, scenario, {
+            "n_links": n_links, "obstacles": obstacles, "control_period": control_period,
+            "t_max": t_max, "simulation": simulation, "plant_substeps": plant_substeps,
+            "collision_substeps": collision_substeps, "plant_params": plant_params,
+            "torque_limits": torque_limits, "track_torque": track_torque,
+            "reward_weights": reward_weights, "goal_dwell": goal_dwell,
+        })  # fmt: skip
+        self.scenario = self._task.scenario
         self.arm = self._task.arm
         self.design = self._task.design
         n = self.scenario.n_links
@@ -154,7 +143,8 @@ class ElasticArmVectorEnv(VectorEnv):
                 shape = (self.num_envs, 4 * self.scenario.n_links)
                 if x0.shape != shape or not np.all(np.isfinite(x0)):
                     raise ValueError(f"reset options: x0 must be finite states of shape {shape}")
-                self.arm.xi(x0)  # raises here, before the reset, where a state is unusable
+                # raises here, before the reset, where a state is unusable
+                checked_start_states(self._task, x0, 'reset options: options["x0"]')
         rngs = list(self._rngs)
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, int | np.integer | list | tuple):
@@ -176,13 +166,8 @@ class ElasticArmVectorEnv(VectorEnv):
         self._needs_reset[:] = False
         self._has_reset = True
         self._update_trails(rows)
-        task = self._task
-        info = {
-            "collision": task.collision.copy(),
-            "in_goal": task.margin >= 0.0,
-            "min_clearance": task.clear.min(axis=1),
-        }
-        return task.observe(), self._with_masks(info, np.ones(self.num_envs, dtype=np.bool_))
+        info = reset_infos(self._task, rows)
+        return self._task.observe(), self._with_masks(info, np.ones(self.num_envs, dtype=np.bool_))
 
     def step(
         self, actions: np.ndarray
@@ -206,6 +191,7 @@ class ElasticArmVectorEnv(VectorEnv):
         reward = info.pop("reward")
         terminated = info.pop("terminated")
         truncated = info.pop("truncated")
+        success = episode_success(task)
         if any_reset:
             rows = np.flatnonzero(resetting)
             task.reset_rows(rows, self._sample(rows))
@@ -215,7 +201,10 @@ class ElasticArmVectorEnv(VectorEnv):
             self._update_trails(rows)
         self._update_trails(np.flatnonzero(~resetting), clear=False)
         self._needs_reset = terminated | truncated
-        return task.observe(), reward, terminated, truncated, self._with_masks(info, ~resetting)
+        out = self._with_masks(info, ~resetting)
+        out["is_success"] = success
+        out["_is_success"] = self._needs_reset.copy()  # only the arms whose episode ended
+        return task.observe(), reward, terminated, truncated, out
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One rgb frame per arm (see the class docstring); None without a render mode."""
@@ -229,12 +218,7 @@ class ElasticArmVectorEnv(VectorEnv):
         if not self._has_reset:
             raise RuntimeError("ElasticArmVectorEnv: call reset() before render()")
         if self._renderer is None:
-            from ej_gym.envs.rendering import ArmRenderer
-
-            self._renderer = ArmRenderer(
-                self.scenario, width=self.render_size, height=self.render_size,
-                render_mode="rgb_array",
-            )  # fmt: skip
+            self._renderer = make_renderer(self.scenario, self.render_size, "rgb_array")
         task, n = self._task, self.scenario.n_links
         frames = []
         for i in range(self.num_envs):
