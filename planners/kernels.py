@@ -246,6 +246,10 @@ def propagate_checked(
     return True
 
 
+# 17 and 19 parameters (here and in settle_distance): the task's geometry and Goal and the
+# certificate's matrices as ompl_control hands them to settle_distance from its compiled
+# checker, positional arrays being the cheapest call from Python; settle_distance's signature
+# is its callers' contract.
 @numba.njit(cache=True)
 def _hold_ok(
     xi: np.ndarray,

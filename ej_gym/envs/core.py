@@ -262,6 +262,29 @@ class ArmTask:
             self._table, self._verts, self._gkind, self._gdata, self._gverts, self.arm.model,
             self._K, self.track_torque, self._weights, self._limits, self.goal_point,
         )  # fmt: skip
+        # the kernels' argument tuples (the arrays are updated in place, never rebound)
+        self._exact_state = (
+            self.xi, self.joints, self.clear, self.margin, self.steps, self.obs, self._stats,
+            self._v, self._goal_steps, self.collision, self._xi_start,
+        )  # fmt: skip
+        self._torque_cache = (
+            self._torque_m, self._torque_c0, self._torque_c1, self._torque_valid,
+        )  # fmt: skip
+        self._plant_constants = (
+            self.action_scale, self.arm.model, self.plant_arm.model, self._same_plant, self._K,
+            self.torque_limits, self.dt / self.plant_substeps,
+            self.plant_substeps // self.collision_substeps, self.collision_substeps,
+            self.track_torque,
+        )  # fmt: skip
+        self._task_geometry = (
+            self._lengths, self._hw, self._table, self._verts, self._gkind, self._gdata,
+            self._gverts,
+        )  # fmt: skip
+        self._reward_constants = (self._weights, self._limits, self.goal_point)
+        self._plant_state = (
+            self.x, self.xi, self.joints, self.clear, self.margin, self.steps, self.obs,
+            self._stats, self._v, self._goal_steps, self._failure,
+        )  # fmt: skip
 
     # -- resets -----------------------------------------------------------------------------
 
@@ -371,14 +394,17 @@ class ArmTask:
                 compiled step checks them before it changes anything).
         """
         if self.simulation == "exact":
-            kernel, lead = self._kernel(_tk.exact_task_step, _tk.exact_task_step_chunked)
             a = np.ascontiguousarray(action, dtype=np.float64)
-            n_bad = kernel(
-                *lead, self._exact_constants,
-                self.xi, self.joints, self.clear, self.margin, self.steps, a, self.obs,
-                self._stats, self._v, self._torque_m, self._torque_c0, self._torque_c1,
-                self._torque_valid, self._goal_steps, self.collision, self._xi_start,
-            )  # fmt: skip
+            if self._parallel_chunks():
+                n_bad = _tk.exact_task_step_chunked(
+                    self._parallel_chunks(), self._exact_constants, a, self._exact_state,
+                    self._torque_cache,
+                )  # fmt: skip
+            else:
+                n_bad = _tk.exact_task_step(
+                    0, self.num_arms, self._exact_constants, a, *self._exact_state,
+                    *self._torque_cache,
+                )  # fmt: skip
             if n_bad < 0:
                 raise ValueError(f"{name}: must be finite, got {np.asarray(action)}")
             self._set_flags()
@@ -447,29 +473,24 @@ class ArmTask:
             )  # fmt: skip
         return failure
 
+    def _parallel_chunks(self) -> int:
+        """0 for the serial kernel (small batches, or one thread), else the number of chunks of
+        the parallel one (from :data:`PARALLEL_MIN_ARMS` arms on; the same arithmetic per arm,
+        so the same transitions)."""
+        if self.num_arms < PARALLEL_MIN_ARMS or numba.get_num_threads() < 2:
+            return 0
+        return min(self.num_arms, 4 * numba.get_num_threads())
+
     def _kernel(self, serial: Any, parallel: Any) -> tuple[Any, tuple[int, ...]]:
-        """The serial kernel for small batches, the chunked parallel one from
-        :data:`PARALLEL_MIN_ARMS` arms on (same arithmetic per arm, so the same transitions)."""
-        if self.num_arms < PARALLEL_MIN_ARMS:
-            return serial, (0, self.num_arms)
-        if numba.get_num_threads() > 1:
-            chunks = min(self.num_arms, 4 * numba.get_num_threads())
-            return parallel, (chunks,)
-        return serial, (0, self.num_arms)
+        """The serial kernel with ``(0, B)`` or the parallel one with ``(chunks,)``."""
+        chunks = self._parallel_chunks()
+        return (parallel, (chunks,)) if chunks else (serial, (0, self.num_arms))
 
     def _plant_step_raw(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         kernel, lead = self._kernel(_tk.plant_task_step_rows, _tk.plant_task_step_parallel)
         kernel(
-            *lead,
-            self.x, self.xi, self.joints, self.clear, self.margin, self.steps,
-            np.ascontiguousarray(action, dtype=np.float64), self.action_scale, self.arm.model,
-            self.plant_arm.model, self._same_plant, self._K, self.torque_limits,
-            self.dt / self.plant_substeps, self.plant_substeps // self.collision_substeps,
-            self.collision_substeps, self._lengths, self._hw, self._table, self._verts,
-            self._gkind, self._gdata, self._gverts, self.track_torque, self._weights,
-            self._limits, self.goal_point, self.obs, self._stats, self._v,
-            self._failure,
-            self._goal_steps,
+            *lead, np.ascontiguousarray(action, dtype=np.float64), self._plant_constants,
+            self._task_geometry, self._reward_constants, self._plant_state,
         )  # fmt: skip
         self._set_flags()
         self.collision[:] = self.flags[:, _tk.F_COLLISION]

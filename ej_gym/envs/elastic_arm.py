@@ -158,6 +158,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
+    # Its keywords are the env's public arguments, which gym.make forwards one by one.
     def __init__(
         self,
         scenario: str | os.PathLike[str] | Scenario = "paper-5r",

@@ -65,6 +65,7 @@ class ElasticArmVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"]}
 
+    # Its keywords are the env's public arguments, which gym.make forwards one by one.
     def __init__(
         self,
         num_envs: int = 1,

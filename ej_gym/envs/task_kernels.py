@@ -31,6 +31,7 @@ from ej_gym.task.arrays import (
 )
 
 __all__ = [
+    "EXACT_STATE",
     "F_COLLISION",
     "F_IN_GOAL",
     "F_TERMINATED",
@@ -40,9 +41,11 @@ __all__ = [
     "GOAL_POLYGON",
     "N_FLAGS",
     "N_STATS",
+    "PLANT_STATE",
     "XI_BOUND",
     "evaluate_batch",
-    "exact_task_step_parallel",
+    "exact_task_step",
+    "exact_task_step_chunked",
     "exact_task_step_rows",
     "goal_margin",
     "link_distance",
@@ -161,7 +164,7 @@ _TORQUE_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "fastmath"
 
 
 @njit(**_TORQUE_JIT)
-def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T, trig=_T_CP):
+def torque_terms(arm, n, xi, b, out, T, trig=_T_CP):
     """The ``w``-independent terms of the linearizing torque at the state ``xi`` (4N,): with
     them ``u = J Ke^-1 (M w + c0) + c1`` (:func:`torque_peak`).
 
@@ -179,12 +182,15 @@ def torque_terms(D, d, G, grav, ke, fq, fth, n, xi, b, m_out, c0_out, c1_out, T,
 
     ``D * cos Delta`` is symmetric and ``D * sin Delta`` antisymmetric, so each pair a < b is
     visited once and adds to rows a and b (the diagonal adds nothing but ``Mphi``'s). Equal to
-    ``_torque_core`` up to rounding (a test compares them). Writes ``Mphi`` into ``m_out[b]``
-    (B, N, N), ``c0`` and ``c1`` into ``c0_out[b]``, ``c1_out[b]`` (B, N). ``T``: scratch
-    (13, N). ``trig``: the row of ``T`` holding the cosines (the next one the sines) of the
-    absolute angles of ``xi``: ``_T_CP`` (the default) computes them there; ``_T_ECP`` uses
-    those :func:`_evaluate_row` left for the same angles.
+    ``_torque_core`` up to rounding (a test compares them). ``arm``: the model's constants
+    (:func:`ej_gym.model.arm_kernels.unpack_model`). ``out``: ``(m_out, c0_out, c1_out, ...)``:
+    writes ``Mphi`` into ``m_out[b]`` (B, N, N), ``c0`` and ``c1`` into ``c0_out[b]``,
+    ``c1_out[b]`` (B, N). ``T``: scratch (13, N). ``trig``: the row of ``T`` holding the
+    cosines (the next one the sines) of the absolute angles of ``xi``: ``_T_CP`` (the default)
+    computes them there; ``_T_ECP`` uses those :func:`_evaluate_row` left for the same angles.
     """
+    D, d, G, grav, ke, fq, fth = arm[0], arm[1], arm[2], arm[3], arm[4], arm[5], arm[6]
+    m_out, c0_out, c1_out = out[0], out[1], out[2]
     ph = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -283,42 +289,7 @@ def torque_peak(m, c0, c1, b, jr, ke, w, n, T):
 
 
 @njit(**_JIT)
-def exact_task_step_rows(
-    lo,
-    hi,
-    xi,
-    joints,
-    clear,
-    margin,
-    steps,
-    action,
-    action_scale,
-    sub_phi,
-    sub_gamma,
-    lengths,
-    half_widths,
-    table,
-    verts,
-    kind,
-    gdata,
-    gverts,
-    model,
-    K,
-    track_torque,
-    weights,
-    limits,
-    goal_point,
-    obs,
-    stats,
-    v_out,
-    torque_m,
-    torque_c0,
-    torque_c1,
-    torque_valid,
-    goal_steps,
-    collision,
-    xi_start,
-):
+def exact_task_step_rows(lo, hi, consts, action, state, torque):
     """The whole exact-mode transition of B arms in one call (the env's hot path).
 
     Updates in place the state ``xi`` (B, 4N), ``joints`` (B, N+1, 2), ``clear`` (B, N), ``margin``
@@ -326,18 +297,24 @@ def exact_task_step_rows(
     (B, N_STATS) (columns ``S_*``) and the physical input ``v_out`` (B, N).
 
     Args:
+        lo, hi: the arms advanced.
+        consts: the constants, the tuple :func:`unpack_exact_constants` returns: ``action_scale``,
+            the sub-sample maps ``sub_phi``, ``sub_gamma``, the task's geometry and Goal
+            (``lengths, half_widths, table, verts, kind, gdata, gverts``), the packed ``model``,
+            the gain ``K``, ``track_torque`` (evaluate the linearizing torque at both ends of
+            the period), ``weights`` (4,) (progress, success, collision, action), ``limits`` (4,)
+            ``(max_steps, dt / t_max, clearance cap, goal dwell periods)`` and ``goal_point``.
         action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
-        weights: (4,) reward weights (progress, success, collision, action).
-        limits: (4,) ``(max_steps, dt / t_max, clearance cap, goal dwell periods)``.
-        track_torque: evaluate the linearizing torque at both ends of the period.
-        torque_m, torque_c0, torque_c1, torque_valid: per-arm cache, (B, N, N), (B, N), (B, N),
-            (B,) bool, of the torque's ``w``-independent terms at the current state
-            (:func:`torque_terms`; the end of the previous period is the start of this one: only
-            ``M w`` changes with the new ``v``). An arm whose ``torque_valid`` is False (after a
-            reset) computes them afresh.
-        goal_steps: (B,) int64, consecutive periods ending in the Goal (see ``_finish``).
-        collision: (B,) bool, written: whether the period collided.
-        xi_start: (B, 4N), written: ``xi`` at the period's start.
+        state: the per-arm arrays :data:`EXACT_STATE` names, ``(xi, joints, clear, margin, steps,
+            obs, stats, v_out, goal_steps, collision, xi_start)``: ``goal_steps`` (B,) int64
+            counts the consecutive periods ending in the Goal (see ``_finish``), ``collision``
+            (B,) bool is written (whether the period collided), ``xi_start`` (B, 4N) too
+            (``xi`` at the period's start).
+        torque: ``(torque_m, torque_c0, torque_c1, torque_valid)``, the per-arm cache, (B, N, N),
+            (B, N), (B, N), (B,) bool, of the torque's ``w``-independent terms at the current
+            state (:func:`torque_terms`; the end of the previous period is the start of this
+            one: only ``M w`` changes with the new ``v``). An arm whose ``torque_valid`` is
+            False (after a reset) computes them afresh.
 
     Returns:
         -1 when some action of the arms ``lo:hi`` is not finite (then nothing is changed),
@@ -347,6 +324,11 @@ def exact_task_step_rows(
     Only the arms ``lo:hi`` are advanced (the parallel kernel splits the batch). Rows are
     indexed in place (no per-arm array views: each costs reference counting at N = 5).
     """
+    (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata, gverts,
+     model, K, track_torque, weights, limits, goal_point) = consts  # fmt: skip
+    (xi, joints, clear, margin, steps, obs, stats, v_out, goal_steps, collision,
+     xi_start) = state  # fmt: skip
+    torque_m, torque_c0, torque_c1, torque_valid = torque
     nb, n = action.shape
     ns = sub_phi.shape[0]
     qs = np.empty(n)
@@ -358,7 +340,8 @@ def exact_task_step_rows(
         for i in range(n):
             if not np.isfinite(action[b, i]):
                 return -1
-    D, d, G, grav, ke, fq, fth, jr = _ak.unpack_model(model)
+    arm = _ak.unpack_model(model)
+    ke, jr = arm[4], arm[7]
     lower = np.empty(table.shape[0])
     js = np.empty((n + 1, 2))
     link_lower = np.empty(n)
@@ -399,8 +382,7 @@ def exact_task_step_rows(
         if track_torque:
             # the start's terms are cached from the previous period's end (the same state)
             if not torque_valid[b]:
-                torque_terms(D, d, G, grav, ke, fq, fth, n, xs, b, torque_m, torque_c0,
-                             torque_c1, T)  # fmt: skip
+                torque_terms(arm, n, xs, b, torque, T)
             peak = 0.0
             for which in range(2):
                 st = xs if which == 0 else xn
@@ -412,8 +394,7 @@ def exact_task_step_rows(
                 if which == 1:
                     # the period end's angles: their cosines and sines are the last
                     # sub-sample's, left in T by _evaluate_row
-                    torque_terms(D, d, G, grav, ke, fq, fth, n, xn, b, torque_m, torque_c0,
-                                 torque_c1, T, _T_ECP)  # fmt: skip
+                    torque_terms(arm, n, xn, b, torque, T, _T_ECP)
                 peak = max(peak, torque_peak(torque_m, torque_c0, torque_c1, b, jr, ke, w, n, T))
             torque_valid[b] = True
         within = True
@@ -424,102 +405,19 @@ def exact_task_step_rows(
         if not within:
             n_bad += 1
         collision[b] = coll
-        _finish(b, new_margin, coll, mc, peak, asq, False, xi, joints, clear, margin, steps,
-                weights, limits, goal_point, obs, stats, goal_steps)  # fmt: skip
+        _finish(b, (new_margin, coll, mc, peak, asq, False), state, (weights, limits, goal_point))
     return n_bad
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def exact_task_step_parallel(
-    n_chunks,
-    xi,
-    joints,
-    clear,
-    margin,
-    steps,
-    action,
-    action_scale,
-    sub_phi,
-    sub_gamma,
-    lengths,
-    half_widths,
-    table,
-    verts,
-    kind,
-    gdata,
-    gverts,
-    model,
-    K,
-    track_torque,
-    weights,
-    limits,
-    goal_point,
-    obs,
-    stats,
-    v_out,
-    torque_m,
-    torque_c0,
-    torque_c1,
-    torque_valid,
-    goal_steps,
-    collision,
-    xi_start,
-):
-    """:func:`exact_task_step_rows` with the arms split into ``n_chunks`` contiguous chunks run on
-    numba's threads (each arm's arithmetic is the same as in the serial kernel); the same
-    return value."""
-    nb, n = action.shape
-    for b in range(nb):
-        for i in range(n):
-            if not np.isfinite(action[b, i]):
-                return -1
-    n_bad = 0
-    for c in prange(n_chunks):
-        n_bad += exact_task_step_rows(
-            c * nb // n_chunks,
-            (c + 1) * nb // n_chunks,
-            xi,
-            joints,
-            clear,
-            margin,
-            steps,
-            action,
-            action_scale,
-            sub_phi,
-            sub_gamma,
-            lengths,
-            half_widths,
-            table,
-            verts,
-            kind,
-            gdata,
-            gverts,
-            model,
-            K,
-            track_torque,
-            weights,
-            limits,
-            goal_point,
-            obs,
-            stats,
-            v_out,
-            torque_m,
-            torque_c0,
-            torque_c1,
-            torque_valid,
-            goal_steps,
-            collision,
-            xi_start,
-        )
-    return n_bad
-
-
+# 16 parameters: the constants as ArmTask keeps them, packed once per task into the one array
+# the kernels unpack (unpack_exact_constants returns them in this order).
 def pack_exact_constants(action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts,
                          kind, gdata, gverts, model, K, track_torque, weights, limits,
                          goal_point):  # fmt: skip
-    """The constant arguments of :func:`exact_task_step_rows` in one flat float64 array, for
+    """The constants of :func:`exact_task_step_rows` in one flat float64 array, for
     :func:`exact_task_step` (one array to unbox per call instead of sixteen: numba's call
-    overhead is per argument, and at B = 1 it is a large part of a step)."""
+    overhead is per argument, and at B = 1 it is a large part of a step); unpacked in the
+    kernel by :func:`unpack_exact_constants`."""
     n = lengths.shape[0]
     ns = sub_phi.shape[0]
     head = [n, ns, table.shape[0], verts.shape[0], gdata.shape[0], gverts.shape[0], kind,
@@ -532,7 +430,7 @@ def pack_exact_constants(action_scale, sub_phi, sub_gamma, lengths, half_widths,
 
 
 @njit(**_JIT)
-def _unpack_exact_constants(c):
+def unpack_exact_constants(c):
     """Views of the arrays packed by :func:`pack_exact_constants`."""
     n = int(c[0])
     ns = int(c[1])
@@ -575,30 +473,35 @@ def _unpack_exact_constants(c):
             gverts, model, K, track, weights, limits, goal_point)  # fmt: skip
 
 
+EXACT_STATE = ("xi", "joints", "clear", "margin", "steps", "obs", "stats", "v_out",
+               "goal_steps", "collision", "xi_start")  # fmt: skip
+"""The per-arm arrays of the exact step's ``state`` tuple, in order."""
+
+
+# Positional arrays on purpose (19 parameters): this is the single env's call from Python on
+# every step, and numba unboxes positional arrays faster than the same arrays in tuples (about
+# 0.5 us a call, a tenth of a step at B = 1); inside, they are the tuples of the rows kernel.
 @njit(**_JIT)
-def exact_task_step(lo, hi, consts, xi, joints, clear, margin, steps, action, obs, stats, v_out,
-                    torque_m, torque_c0, torque_c1, torque_valid, goal_steps, collision,
-                    xi_start):  # fmt: skip
+def exact_task_step(lo, hi, packed, action, xi, joints, clear, margin, steps, obs, stats, v_out,
+                    goal_steps, collision, xi_start, torque_m, torque_c0, torque_c1,
+                    torque_valid):  # fmt: skip
     """:func:`exact_task_step_rows` with its constants packed by :func:`pack_exact_constants`
-    (the same computation; the same return value)."""
-    (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata, gverts,
-     model, K, track, weights, limits, goal_point) = _unpack_exact_constants(consts)  # fmt: skip
-    return exact_task_step_rows(
-        lo, hi, xi, joints, clear, margin, steps, action, action_scale, sub_phi, sub_gamma,
-        lengths, half_widths, table, verts, kind, gdata, gverts, model, K, track, weights, limits,
-        goal_point, obs, stats, v_out, torque_m, torque_c0, torque_c1, torque_valid, goal_steps,
-        collision, xi_start,
-    )  # fmt: skip
+    and the arrays of :data:`EXACT_STATE` and the torque cache given one by one (the same
+    computation; the same return value): the serial kernel, for small batches."""
+    state = (xi, joints, clear, margin, steps, obs, stats, v_out, goal_steps, collision, xi_start)
+    torque = (torque_m, torque_c0, torque_c1, torque_valid)
+    return exact_task_step_rows(lo, hi, unpack_exact_constants(packed), action, state, torque)
 
 
+# The same rows on numba's threads. A separate kernel, not a flag of exact_task_step: parallel=True
+# is fixed when a kernel compiles, and the thread pool's start and join would cost the small
+# batches (and the single env) more than the step itself; both run exact_task_step_rows.
 @njit(cache=True, error_model="numpy", parallel=True)
-def exact_task_step_chunked(n_chunks, consts, xi, joints, clear, margin, steps, action, obs,
-                            stats, v_out, torque_m, torque_c0, torque_c1, torque_valid,
-                            goal_steps, collision, xi_start):  # fmt: skip
-    """:func:`exact_task_step_parallel` with its constants packed by
-    :func:`pack_exact_constants`."""
-    (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata, gverts,
-     model, K, track, weights, limits, goal_point) = _unpack_exact_constants(consts)  # fmt: skip
+def exact_task_step_chunked(n_chunks, packed, action, state, torque):
+    """:func:`exact_task_step_rows` with the arms split into ``n_chunks`` contiguous chunks run
+    on numba's threads (each arm's arithmetic is the same as in the serial kernel); -1 when some
+    action is not finite (then nothing is changed), else the same count."""
+    consts = unpack_exact_constants(packed)
     nb, n = action.shape
     for b in range(nb):
         for i in range(n):
@@ -607,21 +510,24 @@ def exact_task_step_chunked(n_chunks, consts, xi, joints, clear, margin, steps, 
     n_bad = 0
     for c in prange(n_chunks):
         n_bad += exact_task_step_rows(
-            c * nb // n_chunks, (c + 1) * nb // n_chunks, xi, joints, clear, margin, steps,
-            action, action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind,
-            gdata, gverts, model, K, track, weights, limits, goal_point, obs, stats, v_out,
-            torque_m, torque_c0, torque_c1, torque_valid, goal_steps, collision, xi_start,
-        )  # fmt: skip
+            c * nb // n_chunks, (c + 1) * nb // n_chunks, consts, action, state, torque
+        )
     return n_bad
 
 
 @njit(**_JIT)
-def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margin, steps, weights,
-            limits, goal_point, obs, stats, goal_steps):  # fmt: skip
+def _finish(b, outcome, state, reward):
     """Reward, termination, statistics and observation of arm b after its transition.
 
+    ``outcome``: ``(new_margin, collided, min clearance, peak torque, |a|^2, failed)`` of the
+    period; ``state``: the arrays of :data:`EXACT_STATE` (their first eight, ``xi`` to
+    ``goal_steps``, are used); ``reward``: ``(weights, limits, goal_point)``.
     ``goal_steps[b]`` counts the consecutive periods ending in the Goal; the episode terminates
     in the Goal once it reaches ``limits[3]`` (1: on entering it)."""
+    new_margin, coll, mc, peak, asq, failed = outcome
+    xi, joints, clear, margin, steps, obs, stats = state[:7]
+    goal_steps = state[8]
+    weights, limits, goal_point = reward
     n = clear.shape[1]
     steps[b] += 1
     in_goal = new_margin >= 0.0
@@ -662,55 +568,32 @@ def _finish(b, new_margin, coll, mc, peak, asq, failed, xi, joints, clear, margi
 
 
 @njit(**_JIT)
-def plant_task_step_rows(
-    lo,
-    hi,
-    x,
-    xi,
-    joints,
-    clear,
-    margin,
-    steps,
-    action,
-    action_scale,
-    ctrl_model,
-    plant_model,
-    same,
-    K,
-    umax,
-    h,
-    per_check,
-    n_checks,
-    lengths,
-    half_widths,
-    table,
-    verts,
-    kind,
-    gdata,
-    gverts,
-    track_torque,
-    weights,
-    limits,
-    goal_point,
-    obs,
-    stats,
-    v_out,
-    failure,
-    goal_steps,
-):
+def plant_task_step_rows(lo, hi, action, plant, task, reward, state):
     """The whole plant-mode transition of B arms in one call.
 
-    Each period is ``n_checks`` intervals of ``per_check`` RK4 steps of size ``h``; after each
-    interval the task is evaluated at ``q`` of the new state. A non-finite state or a singular
-    mass matrix marks the arm in ``failure`` (B,) bool: its state, xi and geometry stay those of
-    the period's start and the step is truncated. Other outputs as :func:`exact_task_step_rows`; the
-    extra in-place state is ``x`` (B, 4N).
+    Args:
+        lo, hi: the arms advanced (the parallel kernel splits the batch).
+        action: (B, N) normalised actions (finite; clipped to [-1, 1] here).
+        plant: ``(action_scale, ctrl_model, plant_model, same, K, umax, h, per_check, n_checks,
+            track_torque)``: the packed models of the controller and the plant (``same``: the
+            same one), the gain, the torque limits, and the RK4 steps: each period is
+            ``n_checks`` intervals of ``per_check`` steps of size ``h``, after each of which the
+            task is evaluated at ``q`` of the new state.
+        task: ``(lengths, half_widths, table, verts, kind, gdata, gverts)``.
+        reward: ``(weights, limits, goal_point)`` as in :func:`exact_task_step_rows`.
+        state: :data:`PLANT_STATE`: ``x`` (B, 4N) and the arrays of :data:`EXACT_STATE` up to
+            ``goal_steps``, then ``failure`` (B,) bool.
 
-    Only the arms ``lo:hi`` are advanced (the parallel kernel splits the batch).
+    A non-finite state or a singular mass matrix marks the arm in ``failure``: its state, xi
+    and geometry stay those of the period's start and the step is truncated. Other outputs as
+    :func:`exact_task_step_rows`.
     """
+    action_scale, ctrl_model, plant_model, same, K, umax, h, per_check, n_checks, track = plant
+    lengths, half_widths, table, verts, kind, gdata, gverts = task
+    x, xi, joints, clear, margin, steps, obs, stats, v_out, goal_steps, failure = state
     nb, n = action.shape
     ctrl = _ak.unpack_model(ctrl_model)
-    plant = _ak.unpack_model(plant_model)
+    plant_m = _ak.unpack_model(plant_model)
     D, d, G, grav, ke, fq, fth, jr = ctrl
     W, DC, DS, L = _ak.scratch(n)
     xi_s, w, u, ks = _ak.rk4_scratch(n)
@@ -735,8 +618,9 @@ def plant_task_step_rows(
         for _ in range(n_checks):
             for _ in range(per_check):
                 good, pk = _ak.rk4_step(
-                    ctrl, plant, same, K, v_out[b], umax, xc, h, W, DC, DS, L, xi_s, w, u, ks
-                )
+                    ctrl, plant_m, same, K, v_out[b], umax, xc, h, (W, DC, DS, L), (xi_s, w, u),
+                    ks,
+                )  # fmt: skip
                 peak = max(peak, pk)
                 if not good:
                     ok = False
@@ -772,87 +656,25 @@ def plant_task_step_rows(
             mc = np.inf
             for k in range(n):
                 mc = min(mc, clear[b, k])
-        if not track_torque:
+        if not track:
             peak = np.nan
-        _finish(b, mg, coll, mc, peak, asq, not ok, xi, joints, clear, margin, steps, weights,
-                limits, goal_point, obs, stats, goal_steps)  # fmt: skip
+        _finish(b, (mg, coll, mc, peak, asq, not ok), state[1:], reward)
 
 
+PLANT_STATE = ("x", "xi", "joints", "clear", "margin", "steps", "obs", "stats", "v_out",
+               "goal_steps", "failure")  # fmt: skip
+"""The per-arm arrays of the plant step's ``state`` tuple, in order."""
+
+
+# On numba's threads, a separate kernel for the reason given at exact_task_step_chunked.
 @njit(cache=True, error_model="numpy", parallel=True)
-def plant_task_step_parallel(
-    n_chunks,
-    x,
-    xi,
-    joints,
-    clear,
-    margin,
-    steps,
-    action,
-    action_scale,
-    ctrl_model,
-    plant_model,
-    same,
-    K,
-    umax,
-    h,
-    per_check,
-    n_checks,
-    lengths,
-    half_widths,
-    table,
-    verts,
-    kind,
-    gdata,
-    gverts,
-    track_torque,
-    weights,
-    limits,
-    goal_point,
-    obs,
-    stats,
-    v_out,
-    failure,
-    goal_steps,
-):
+def plant_task_step_parallel(n_chunks, action, plant, task, reward, state):
     """:func:`plant_task_step_rows` with the arms split into ``n_chunks`` contiguous chunks run on
     numba's threads (each arm's arithmetic is the same as in the serial kernel)."""
     nb = action.shape[0]
     for c in prange(n_chunks):
         plant_task_step_rows(
-            c * nb // n_chunks,
-            (c + 1) * nb // n_chunks,
-            x,
-            xi,
-            joints,
-            clear,
-            margin,
-            steps,
-            action,
-            action_scale,
-            ctrl_model,
-            plant_model,
-            same,
-            K,
-            umax,
-            h,
-            per_check,
-            n_checks,
-            lengths,
-            half_widths,
-            table,
-            verts,
-            kind,
-            gdata,
-            gverts,
-            track_torque,
-            weights,
-            limits,
-            goal_point,
-            obs,
-            stats,
-            v_out,
-            failure,
-            goal_steps,
+            c * nb // n_chunks, (c + 1) * nb // n_chunks, action, plant, task, reward, state
         )
 
 

@@ -256,9 +256,12 @@ def xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L):
 
 
 @njit(**_JIT)
-def torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u):
+def torque_core(m, n, x, xi, w, scr, u):
     """u = J Ke^-1 (M w + sigma) + Ke (theta - q) + Ftheta theta', given xi from xi_core (whose
-    scratch must be untouched since); sigma = S^T r + Fq dddq + Ke ddq."""
+    scratch must be untouched since); sigma = S^T r + Fq dddq + Ke ddq. ``m``: the model's
+    constants (:func:`unpack_model`); ``scr``: the scratch ``(W, DC, DS, L)`` of :func:`scratch`."""
+    _, d, G, grav, ke, fq, fth, jr = m
+    W, DC, DS = scr[0], scr[1], scr[2]
     _cumsum_x(xi, 3 * n, n, W, W3)
     _pass2(G, grav, n, W, DC, DS)
     _rev_cumsum_row(W, R, RQ, n)
@@ -271,8 +274,11 @@ def torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u):
 
 
 @njit(**_JIT)
-def _open_loop(D, d, G, grav, ke, fq, fth, jr, n, x, u, W, DC, DS, L, dx):
-    """dx = f(x, u) for the open-loop plant. Returns False on a singular mass matrix."""
+def _open_loop(m, n, x, u, scr, dx):
+    """dx = f(x, u) for the open-loop plant (``m``, ``scr`` as :func:`torque_core`'s). Returns
+    False on a singular mass matrix."""
+    D, d, G, grav, ke, fq, fth, jr = m
+    W, DC, DS, L = scr
     _cumsum_x(x, 0, n, W, PHI)
     _cumsum_x(x, 2 * n, n, W, W1)
     _pass0(D, G, grav, n, W, DC, DS)
@@ -332,13 +338,13 @@ def bias_forces_batch(model, q, dq, out):
 @njit(**_JIT)
 def state_derivative_batch(model, x, u, out):
     """out[b] = f(x[b], u[b]). Returns the number of states with a singular mass matrix."""
-    D, d, G, grav, ke, fq, fth, jr = unpack_model(model)
+    m = unpack_model(model)
     nb = x.shape[0]
     n = u.shape[1]
     W, DC, DS, L = scratch(n)
     bad = 0
     for bi in range(nb):
-        if not _open_loop(D, d, G, grav, ke, fq, fth, jr, n, x[bi], u[bi], W, DC, DS, L, out[bi]):
+        if not _open_loop(m, n, x[bi], u[bi], (W, DC, DS, L), out[bi]):
             bad += 1
     return bad
 
@@ -408,7 +414,7 @@ def peak_torque_exact_batch(model, K, xi_a, xi_b, v, out):
                 for k in range(4):
                     acc += K[i, k] * s[k * n + i]
                 w[i] = acc
-            torque_core(d, G, grav, ke, fq, fth, jr, n, x, s, w, W, DC, DS, u)
+            torque_core((D, d, G, grav, ke, fq, fth, jr), n, x, s, w, (W, DC, DS, L), u)
             for i in range(n):
                 peak = max(peak, abs(u[i]))
         out[bi] = peak
@@ -426,7 +432,7 @@ def linearizing_torque_batch(model, x, w, out):
     for bi in range(nb):
         if not xi_core(D, d, G, grav, ke, fq, n, x[bi], xi, W, DC, DS, L):
             bad += 1
-        torque_core(d, G, grav, ke, fq, fth, jr, n, x[bi], xi, w[bi], W, DC, DS, out[bi])
+        torque_core((D, d, G, grav, ke, fq, fth, jr), n, x[bi], xi, w[bi], (W, DC, DS, L), out[bi])
     return bad
 
 
@@ -435,9 +441,12 @@ def linearizing_torque_batch(model, x, w, out):
 
 
 @njit(**_JIT)
-def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, dx):
-    """dx = f_plant(x, clip(u_ctrl(x, K xi_ctrl(x) + v))). Returns (ok, max_i |u_i|)."""
+def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, scr, work, dx):
+    """dx = f_plant(x, clip(u_ctrl(x, K xi_ctrl(x) + v))). Returns (ok, max_i |u_i|).
+    ``scr``: ``(W, DC, DS, L)``; ``work``: ``(xi, w, u)`` of :func:`rk4_scratch`."""
     D, d, G, grav, ke, fq, fth, jr = ctrl
+    W, DC, DS, L = scr
+    xi, w, u = work
     n = ke.shape[0]
     ok = xi_core(D, d, G, grav, ke, fq, n, x, xi, W, DC, DS, L)
     for i in range(n):
@@ -445,7 +454,7 @@ def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, d
         for k in range(4):
             acc += K[i, k] * xi[k * n + i]
         w[i] = acc
-    torque_core(d, G, grav, ke, fq, fth, jr, n, x, xi, w, W, DC, DS, u)
+    torque_core(ctrl, n, x, xi, w, scr, u)
     peak = 0.0
     for i in range(n):
         if u[i] > umax[i]:
@@ -462,8 +471,7 @@ def _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, d
             dx[2 * n + i] = xi[2 * n + i]
             dx[3 * n + i] = (u[i] - ke[i] * (x[n + i] - x[i]) - fth[i] * x[3 * n + i]) / jr[i]
     else:
-        pD, pd, pG, pgrav, pke, pfq, pfth, pjr = plant
-        ok = _open_loop(pD, pd, pG, pgrav, pke, pfq, pfth, pjr, n, x, u, W, DC, DS, L, dx) and ok
+        ok = _open_loop(plant, n, x, u, scr, dx) and ok
     return ok, peak
 
 
@@ -474,21 +482,22 @@ def rk4_scratch(n):
 
 
 @njit(**_JIT)
-def rk4_step(ctrl, plant, same, K, v, umax, xc, h, W, DC, DS, L, xi, w, u, ks):
+def rk4_step(ctrl, plant, same, K, v, umax, xc, h, scr, work, ks):
     """One classical RK4 step of the closed loop, in place on ``xc``. Returns (ok, peak |u|)
-    where ok is False on a non-finite result or a singular mass matrix."""
+    where ok is False on a non-finite result or a singular mass matrix. ``scr``, ``work``: as
+    :func:`_closed_loop_rhs`'s; ``ks`` (5, 4N): the stages k1..k4 and the stage state."""
     m = xc.shape[0]
     k1, k2, k3, k4, xs = ks[0], ks[1], ks[2], ks[3], ks[4]
-    ok1, p1 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xc, W, DC, DS, L, xi, w, u, k1)
+    ok1, p1 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xc, scr, work, k1)
     for j in range(m):
         xs[j] = xc[j] + 0.5 * h * k1[j]
-    ok2, p2 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, W, DC, DS, L, xi, w, u, k2)
+    ok2, p2 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, scr, work, k2)
     for j in range(m):
         xs[j] = xc[j] + 0.5 * h * k2[j]
-    ok3, p3 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, W, DC, DS, L, xi, w, u, k3)
+    ok3, p3 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, scr, work, k3)
     for j in range(m):
         xs[j] = xc[j] + h * k3[j]
-    ok4, p4 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, W, DC, DS, L, xi, w, u, k4)
+    ok4, p4 = _closed_loop_rhs(ctrl, plant, same, K, v, umax, xs, scr, work, k4)
     finite = True
     for j in range(m):
         xc[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
@@ -510,15 +519,16 @@ def rk4_closed_loop_batch(ctrl_model, plant_model, same, K, v, umax, x, h, nsub,
     plant = unpack_model(plant_model)
     nb = x.shape[0]
     n = v.shape[1]
-    W, DC, DS, L = scratch(n)
+    scr = scratch(n)
     xi, w, u, ks = rk4_scratch(n)
+    work = (xi, w, u)
     bad = 0
     for bi in range(nb):
         xc = out[bi]
         for j in range(4 * n):
             xc[j] = x[bi, j]
         for _ in range(nsub):
-            ok, pk = rk4_step(ctrl, plant, same, K, v[bi], umax, xc, h, W, DC, DS, L, xi, w, u, ks)
+            ok, pk = rk4_step(ctrl, plant, same, K, v[bi], umax, xc, h, scr, work, ks)
             if pk > peak[bi]:
                 peak[bi] = pk
             if not ok:
@@ -533,11 +543,10 @@ def closed_loop_rhs_single(ctrl_model, plant_model, same, K, v, umax, x, dx):
     ctrl = unpack_model(ctrl_model)
     plant = unpack_model(plant_model)
     n = v.shape[0]
-    W, DC, DS, L = scratch(n)
     xi = np.empty(4 * n)
     w = np.empty(n)
     u = np.empty(n)
-    ok, _ = _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, W, DC, DS, L, xi, w, u, dx)
+    ok, _ = _closed_loop_rhs(ctrl, plant, same, K, v, umax, x, scratch(n), (xi, w, u), dx)
     return ok
 
 
@@ -548,15 +557,11 @@ def closed_loop_rhs_batch(ctrl_model, plant_model, same, K, v, umax, x, dx):
     ctrl = unpack_model(ctrl_model)
     plant = unpack_model(plant_model)
     n = v.shape[1]
-    W, DC, DS, L = scratch(n)
-    xi = np.empty(4 * n)
-    w = np.empty(n)
-    u = np.empty(n)
+    scr = scratch(n)
+    work = (np.empty(4 * n), np.empty(n), np.empty(n))
     bad = 0
     for b in range(x.shape[0]):
-        ok, _ = _closed_loop_rhs(
-            ctrl, plant, same, K, v[b], umax, x[b], W, DC, DS, L, xi, w, u, dx[b]
-        )
+        ok, _ = _closed_loop_rhs(ctrl, plant, same, K, v[b], umax, x[b], scr, work, dx[b])
         if not ok:
             bad += 1
     return bad

@@ -29,7 +29,6 @@ from ej_gym.synthesis.config import (
     config_for,
 )
 from ej_gym.synthesis.executors import Executor, LocalExecutor, make_executor
-from ej_gym.synthesis.warmup import warm_up
 from ej_gym.synthesis.jobs import Job, JobItem, JobResult, JobSpec, check_picklable
 from ej_gym.synthesis.progress import Progress
 from ej_gym.synthesis.report import (
@@ -41,6 +40,7 @@ from ej_gym.synthesis.report import (
 )
 from ej_gym.synthesis.resume import Replay
 from ej_gym.synthesis.strategy import COVERAGE_METHODS, FLUSH, Proposal, StartPoints
+from ej_gym.synthesis.warmup import warm_up
 from ej_gym.task.scenario import Scenario
 
 __all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]

@@ -108,7 +108,8 @@ def test_torque_terms_give_the_linearizing_torque(name):
     sc = load_scenario(name)
     arm = sc.dynamics
     n = sc.n_links
-    D, d, G, grav, ke, fq, fth, jr = unpack_model(arm.model)
+    constants = unpack_model(arm.model)
+    ke, jr = constants[4], constants[7]
     rng = np.random.default_rng(3)
     m = np.empty((1, n, n))
     c0 = np.empty((1, n))
@@ -117,7 +118,7 @@ def test_torque_terms_give_the_linearizing_torque(name):
     for _ in range(50):
         xi = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.normal(0.0, 2.0, 3 * n)])
         w = rng.normal(0.0, 50.0, n)
-        tk.torque_terms(D, d, G, grav, ke, fq, fth, n, xi, 0, m, c0, c1, scratch)
+        tk.torque_terms(constants, n, xi, 0, (m, c0, c1), scratch)
         u = jr / ke * (arm.mass_matrix(xi[:n]) @ w + c0[0]) + c1[0]
         ref = arm.linearizing_torque(arm.state_from_xi(xi), w)
         np.testing.assert_allclose(u, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
