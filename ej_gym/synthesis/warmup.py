@@ -115,7 +115,9 @@ def warm_up(
     show it too, once per run.
 
     Returns:
-        The units' reports (:func:`run_unit`), empty when nothing was sent.
+        The units' reports (:func:`run_unit`), empty when nothing was sent or the executor
+        failed them (a worker that died: the executor's count of replaced pools is left as it
+        was before the warm-up).
     """
     if isinstance(executor, LocalExecutor) or getattr(executor, "workers", 1) < 2:
         return []
@@ -126,4 +128,11 @@ def warm_up(
         WarmUnit(name, scenario, demonstrator, samples_per_period, per_link, stream, token)
         for name in UNITS
     ]
-    return list(executor.map(run_unit, units))
+    restarts = getattr(executor, "restarts", None)
+    try:
+        return list(executor.map(run_unit, units))
+    except Exception:  # a worker lost in the warm-up (say, a demonstrator that kills it)
+        return []  # the run goes on, and its first round meets the same as without a warm-up
+    finally:
+        if restarts is not None:  # the report's count of replaced pools is the run's own
+            executor.restarts = restarts  # type: ignore[attr-defined]
