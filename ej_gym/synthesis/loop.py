@@ -40,6 +40,7 @@ from ej_gym.synthesis.report import (
 )
 from ej_gym.synthesis.resume import Replay
 from ej_gym.synthesis.strategy import COVERAGE_METHODS, FLUSH, Proposal, StartPoints
+from ej_gym.synthesis.warmup import warm_up
 from ej_gym.task.scenario import Scenario
 
 __all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]
@@ -643,6 +644,8 @@ def synthesize(
             raise ValueError(f"synthesize: workers must be >= 1, got {config.workers}")
         if not isinstance(ex, LocalExecutor):
             check_picklable(demonstrator, ex)
+            warm_up(ex, scenario, demonstrator, samples_per_period=config.samples_per_period,
+                    per_link=config.per_link)  # fmt: skip
         return run_loop(
             scenario, demonstrator, config, coverage, ex, batch,
             checkpoint=checkpoint, resume=resume,
