@@ -138,13 +138,21 @@ def transition_at_samples(design: LinearDesign, h: float, count: int) -> np.ndar
 
 def window_growth(design: LinearDesign, r: float) -> np.ndarray:
     """``E_j = expm(|Acl_j| r) - I`` inflated by a relative 1e-6, (N, 4, 4): an elementwise bound
-    on ``|expm(Acl_j tau) - I|`` for every ``|tau| <= r`` (B2). Cached per design and ``r``."""
+    on ``|expm(Acl_j tau) - I|`` for every ``|tau| <= r`` (B2); where that exceeds 1 (a fast
+    design), the smaller bound of the diagonally scaled coordinates
+    (:func:`~ej_gym.certificates.robust_tube.scaled_growth`). Cached per design and ``r``."""
     key = (design.fingerprint(), float(r))
     out = _GROWTH.get(key)
     if out is None:
         acl = np.abs(np.asarray(design.closed_loop_matrices))
-        e = np.stack([scipy.linalg.expm(a * r) for a in acl]) - np.eye(4)
+        with np.errstate(over="ignore", invalid="ignore"):
+            e = np.stack([scipy.linalg.expm(a * r) for a in acl]) - np.eye(4)
         out = np.maximum(e, 0.0) * (1.0 + _E_INFLATE)
+        if not (np.all(np.isfinite(out)) and np.max(out) <= 1.0):
+            # a fast design: the bound in diagonally scaled coordinates is far smaller
+            from ej_gym.certificates.robust_tube import scaled_growth
+
+            out = scaled_growth(np.asarray(design.closed_loop_matrices), float(r))
         out.setflags(write=False)
         _GROWTH[key] = out
         if len(_GROWTH) > 16:
@@ -900,6 +908,8 @@ def certify_box(
     samples_per_period: int,
     goal_ok: np.ndarray,
     epsilon: float = 1e-9,
+    inflation: np.ndarray | None = None,
+    max_box: np.ndarray | None = None,
 ) -> BoxCertificate:
     """Prove the largest box (log-volume) of Init states about the nominal's start (B1-B6).
 
@@ -913,6 +923,13 @@ def certify_box(
         goal_ok: (M,) whether sub-sample ``m`` is an admissible arrival time (the nominal in the
             Goal with margin, at or before ``t_max``).
         epsilon: margin subtracted from every clearance and goal margin, m (rad for a joint box).
+        inflation: (M, N) rad, or None: a proven bound on how much more than the model's own
+            tube each joint angle can deviate on the window of each sub-sample (the robust
+            tube's forced part, :mod:`ej_gym.certificates.robust_tube`), added to every row's
+            angle deviations ``d_j`` and to the goal rows' ``a_j``; it must hold for every box
+            within ``max_box``.
+        max_box: (D,) or None: the box may not exceed this (the box the inflation was proven
+            for).
 
     Returns:
         A :class:`BoxCertificate` (``box`` None when nothing is proven).
@@ -949,6 +966,10 @@ def certify_box(
         np.ascontiguousarray(design.K, dtype=np.float64), v_right, v_left, h, off,
         OFF_SLICE_TOLERANCE,
     )  # fmt: skip
+    if inflation is not None:
+        extra = np.asarray(inflation, dtype=np.float64)[:m_all]
+        d0 = d0 + extra
+        f_exact = f_exact + extra
     dq_nom = np.ascontiguousarray(blocks[:, :, 1])
     init = scenario.init
     if velocity:
@@ -993,6 +1014,8 @@ def certify_box(
     else:
         origin, lo_i, hi_i = blocks[0, :, 0], init.q_low, init.q_high
     cap = np.where(half > 0, np.maximum(origin - lo_i, hi_i - origin), 0.0)
+    if max_box is not None:
+        cap = np.minimum(cap, np.asarray(max_box, dtype=np.float64))
     active = cap > 0
     ref = np.where(active, half, 0.0)
     # the goal's scale of Init's own shape at every candidate arrival (it ranks them)
@@ -1072,8 +1095,9 @@ def certify_box(
         early = goal_ok.copy()
         early[bad:] = False
         return certify_box(
-            scenario, design, xi, v, samples_per_period=s, goal_ok=early, epsilon=epsilon
-        )
+            scenario, design, xi, v, samples_per_period=s, goal_ok=early, epsilon=epsilon,
+            inflation=inflation, max_box=max_box,
+        )  # fmt: skip
     rows = _concat(fine, goal_at)
     x = np.where(active, np.minimum(x, 0.99 * cap), 0.0)
     if rows.g.shape[0]:

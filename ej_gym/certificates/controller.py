@@ -756,15 +756,28 @@ def _ball_from_metadata(
 def _recertify_ball(job: tuple[Scenario, LinearDesign, CertifiedBall]) -> str | None:
     """Why ``ball`` is not proven by its recomputed certificate (None: it is)."""
     from ej_gym.certificates.rollout import certify_rollout
-    from ej_gym.certificates.sets import InitSliceBox, PerLinkBall
+    from ej_gym.certificates.sets import InitSliceBox, PerLinkBall, RobustInitBox
+    from ej_gym.model.uncertainty import ModelUncertainty
 
     scenario, design, ball = job
+    robust = ball.first(RobustInitBox)
+    if robust is not None and any(type(s) is not RobustInitBox for s in ball.sets):
+        return "a robust set beside sets of the model: recertify them one ball each"
     try:
-        cert = certify_rollout(
-            scenario, ball.x0, ball.v, design=design,
-            per_link=ball.first(PerLinkBall) is not None,
-            box=ball.first(InitSliceBox) is not None,
-        )  # fmt: skip
+        if robust is not None:
+            claim = robust.assumptions()
+            unc = claim["uncertainty"]
+            cert = certify_rollout(
+                scenario, ball.x0, ball.v, design=design, robust=True,
+                uncertainty=None if unc is None else ModelUncertainty(unc, scenario.n_links),
+                torque_limits=claim["torque_limits"],
+            )  # fmt: skip
+        else:
+            cert = certify_rollout(
+                scenario, ball.x0, ball.v, design=design, robust=False,
+                per_link=ball.first(PerLinkBall) is not None,
+                box=ball.first(InitSliceBox) is not None,
+            )  # fmt: skip
     except ValueError as exc:
         return f"its rollout cannot be certified ({exc})"
     for s in ball.sets:

@@ -102,6 +102,13 @@ class Certificate:
         box_arrival_time: the box's arrival time ``T'``, s; ``box_binding``: ``"goal"``,
             ``"unsafe"`` or ``"cap"`` (the box reached Init's far faces);
             ``box_binding_time``, ``box_binding_link``: where it binds.
+        assumptions: None for a claim about the arm model; for a robust certificate
+            (:mod:`ej_gym.certificates.robust_tube`) the model it holds for
+            (``{"model", "uncertainty", "torque_limits"}``, as
+            :meth:`~ej_gym.certificates.sets.RobustInitBox.assumptions`): then ``box`` is the
+            robust box, the only set claimed (``delta`` 0, ``deltas`` None).
+        torque_bound: (N,) the largest commanded torque the robust tube allows, N m, or None.
+        robust_reason: why a robust box could not be proven (None when it is, or not asked).
     """
 
     valid: bool
@@ -131,6 +138,9 @@ class Certificate:
     box_binding: str | None = None
     box_binding_time: float | None = None
     box_binding_link: int = -1
+    assumptions: dict[str, Any] | None = None
+    torque_bound: np.ndarray | None = None
+    robust_reason: str | None = None
 
     def __repr__(self) -> str:
         if not self.valid:
@@ -151,6 +161,13 @@ class Certificate:
         """The certified set as a :class:`CertifiedBall` (raises if the certificate is invalid)."""
         if not self.valid:
             raise ValueError("Certificate.ball: the certificate is not valid (no radius, no box)")
+        if self.assumptions is not None:
+            from ej_gym.certificates.sets import RobustInitBox
+
+            box = RobustInitBox(
+                self.box, self.assumptions["uncertainty"], self.assumptions["torque_limits"]
+            )
+            return CertifiedBall(self.x0, self.xi0, self.v, self.dt, (box,))
         return CertifiedBall.from_radii(
             self.x0, self.xi0, self.delta, self.deltas, self.v, self.dt, box=self.box
         )
@@ -196,6 +213,9 @@ class Certificate:
             "box": None if self.box is None else self.box.tolist(),
             "box_arrival_time": self.box_arrival_time,
             "box_binding": self.box_binding,
+            "assumptions": self.assumptions,
+            "torque_bound": None if self.torque_bound is None else self.torque_bound.tolist(),
+            "robust_reason": self.robust_reason,
             "design_fingerprint": self.design_fingerprint,
             "x0": self.x0.tolist(),
         }
@@ -237,6 +257,9 @@ def certify_rollout(
     per_link: bool = False,
     box: bool = True,
     epsilon: float = 1e-9,
+    uncertainty: Any = None,
+    torque_limits: Any = None,
+    robust: bool | None = None,
 ) -> Certificate:
     """Certify the rollout from ``x0`` under ``v`` (see the module docstring for every bound).
 
@@ -256,6 +279,12 @@ def certify_rollout(
             the nominal's pose, every (time, link, obstacle) row kept).
         epsilon: safety margin subtracted from every clearance and goal margin, m (rad for a
             joint-box goal).
+        uncertainty: a :class:`~ej_gym.model.uncertainty.ModelUncertainty`: prove the box for
+            every plant within it (the robust tube, :mod:`ej_gym.certificates.robust_tube`).
+        torque_limits: (N,) N m, or None (default: the scenario's): also prove the commanded
+            torque stays within them.
+        robust: make the robust certificate (only the robust box is then claimed); default
+            (None): when an uncertainty is given or torque limits are (here or by the scenario).
 
     Returns:
         The :class:`Certificate`; ``valid`` is False (delta 0) when no positive radius is proven.
@@ -336,6 +365,16 @@ def certify_rollout(
         proof = certify_box(
             scenario, design, xi, v, samples_per_period=s, goal_ok=admissible, epsilon=epsilon
         )
+    limits = scenario.torque_limits if torque_limits is None else torque_limits
+    if robust is None:
+        robust = uncertainty is not None or limits is not None
+    if robust:
+        from ej_gym.certificates.robust_certificate import certify_robust_box
+
+        return certify_robust_box(
+            scenario, design, x0, xi0, v, xi, times, clear, margin, admissible, proof,
+            uncertainty=uncertainty, torque_limits=limits, samples_per_period=s, epsilon=epsilon,
+        )  # fmt: skip
     box_fields: dict[str, Any] = {}
     if proof is not None and proof.box is not None:
         box_fields = dict(

@@ -116,7 +116,7 @@ LMI_RTOL: float = 1e-10
 OUT_RTOL: float = 1e-12
 """``lambda_min(P' - t1^2 e1 e1^T) >= OUT_RTOL ||P'||``: ``P >= C^T C`` with margin."""
 
-_METHODS = ("lqr", "place", "sdp", "custom")
+_METHODS = ("lqr", "place", "sdp", "robust", "custom")
 # SCS's defaults (1e-4) leave LMI violations of order 1e-5, more than the strict margin.
 _SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
     "SCS": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200_000},
@@ -633,6 +633,59 @@ class LinearDesign:
                 ) from None
             p0 = lyapunov_repair(acl_n, p_norm, a)
             return cls._from_block_lyapunov(n, k_row, to_physical(p0), alpha, "sdp")
+
+    @classmethod
+    def robust(
+        cls,
+        n_links: int,
+        *,
+        alpha: float = 0.5,
+        gain_bound: float = DEFAULT_SDP_GAIN_BOUND,
+        spread: float = 0.05,
+    ) -> LinearDesign:
+        """The design that absorbs model error best within the pole disc ``|s| <= gain_bound``:
+        real poles ``-r (1, 1 - spread, 1 - 2 spread, 1 - 3 spread)``, ``r = gain_bound``.
+
+        The model error enters each chain's rows 2-4 and mostly row 4, scaled by the joints'
+        stiffness over their inertia (docs/theory.md#model-error); the joint deviation it causes
+        is at most ``int_0^t |Phi_14| |Delta_4|`` plus the smaller rows' terms, and for real
+        poles ``int_0^inf |Phi_14| = 1 / prod |p_i|``, the smallest at the largest modulus the
+        bound allows (complex poles of the same modulus oscillate and integrate to more). The
+        CAF is the Lyapunov one of :meth:`place`, solved in the time-scaled coordinates
+        ``diag(1, r, r^2, r^3)^-1 xi`` (where the chain's matrix has entries of order 1) and
+        mapped back, which keeps the verification margins for fast poles.
+
+        Args:
+            n_links: N >= 1.
+            alpha: decay rate, 1/s, ``0 <= alpha < (1 - 3 spread) gain_bound``.
+            gain_bound: the pole radius ``r``, rad/s, > 0.
+            spread: the poles' relative spacing (distinct poles), in ``(0, 0.3)``.
+
+        Raises:
+            ValueError: bad arguments or a design that cannot be verified.
+        """
+        n = _check_n_links(n_links, "LinearDesign.robust")
+        alpha = _check_alpha(alpha, "LinearDesign.robust")
+        r = float(gain_bound)
+        sp = float(spread)
+        if not (math.isfinite(r) and r > 0):
+            raise ValueError(f"LinearDesign.robust: gain_bound must be > 0, got {gain_bound!r}")
+        if not 0.0 < sp < 0.3:
+            raise ValueError(f"LinearDesign.robust: spread must be in (0, 0.3), got {spread!r}")
+        poles = -(1.0 - sp * np.arange(4.0))  # normalised: radius 1
+        if not alpha < (1.0 - 3.0 * sp) * r:
+            raise ValueError(
+                f"LinearDesign.robust: alpha must be < {(1.0 - 3.0 * sp) * r:g} (the slowest "
+                f"pole), got {alpha:g}"
+            )
+        coeffs = np.real(np.poly(poles))  # [1, c3, c2, c1, c0]
+        k_norm = -coeffs[:0:-1].astype(np.float64)
+        p_norm = _lyapunov_decay(_closed_loop(k_norm), alpha / r, np.eye(4))
+        powers = np.arange(4, dtype=np.float64)
+        k_row = k_norm * r ** (4.0 - powers)
+        d_inv = r**-powers
+        p0 = p_norm * np.outer(d_inv, d_inv)
+        return cls._from_block_lyapunov(n, k_row, p0, alpha, "robust")
 
     # -- derived quantities --------------------------------------------------------------------
     @property

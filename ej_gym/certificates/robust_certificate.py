@@ -1,0 +1,177 @@
+"""The robust box certificate of one rollout: the Init-slice box proven for every plant of an
+uncertainty box and within the motors' torque limits (docs/theory.md#robust-tube).
+
+The proof has two parts, each sound on its own:
+
+1. The robust tube (:func:`~ej_gym.certificates.robust_tube.robust_tube`) for a candidate box
+   ``B_c`` of starts: a bound ``F`` on how far the model error alone moves each joint angle on
+   each control period, valid for every start in ``B_c`` and every plant of the box, and a
+   bound of the commanded torque over the tube, checked against the limits.
+2. The box program of :func:`~ej_gym.certificates.box.certify_box` with every row's angle
+   deviation raised by ``F`` (on the window of a sub-sample the larger of the periods it meets)
+   and the box capped at ``B_c``: every box it proves lies in ``B_c``, so part 1 holds for it,
+   and a start in it deviates from the nominal by at most the model's own exact tube plus ``F``:
+   the rows then prove the same claim as for the model (clear of every obstacle up to the
+   arrival time, in the Goal at it).
+
+``B_c`` starts as the model's own box (the robust box can only be smaller) and is halved while
+part 1 fails (the torque in the tube grows with the box; the model error barely depends on it);
+a few halvings at most.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ej_gym.certificates.box import BoxCertificate, certify_box
+from ej_gym.certificates.robust_tube import RobustTube, robust_tube
+from ej_gym.certificates.sets.base import OFF_SLICE_TOLERANCE
+from ej_gym.model.interval_dynamics import IntervalModel
+from ej_gym.model.linear import LinearDesign
+from ej_gym.model.uncertainty import ModelUncertainty
+from ej_gym.task.scenario import Scenario
+
+__all__ = ["HALVINGS", "certify_robust_box", "window_inflation"]
+
+HALVINGS = 4
+"""How many times the candidate box is halved before the robust certificate gives up."""
+
+
+def window_inflation(forced: np.ndarray, samples_per_period: int, m_all: int) -> np.ndarray:
+    """(M, N) the forced deviation on the window ``[t_m - h/2, t_m + h/2]`` of each sub-sample
+    ``m < m_all``: the largest of the (P, N) per-period bounds ``forced`` over the periods the
+    window meets (``h = dt / S``); ``inf`` beyond the tube's horizon."""
+    s = int(samples_per_period)
+    p = forced.shape[0]
+    m = np.arange(m_all)
+    first = np.floor((m - 0.5) / s).astype(np.int64)
+    last = np.floor((m + 0.5) / s).astype(np.int64)
+    first = np.clip(first, 0, None)
+    out = np.full((m_all, forced.shape[1]), np.inf)
+    ok = last < p
+    out[ok] = np.maximum(forced[first[ok]], forced[np.minimum(last[ok], p - 1)])
+    return out
+
+
+def certify_robust_box(
+    scenario: Scenario,
+    design: LinearDesign,
+    x0: np.ndarray,
+    xi0: np.ndarray,
+    v: np.ndarray,
+    xi: np.ndarray,
+    times: np.ndarray,
+    clearance: np.ndarray,
+    goal_margin: np.ndarray,
+    admissible: np.ndarray,
+    nominal_box: BoxCertificate | None,
+    *,
+    uncertainty: ModelUncertainty | None,
+    torque_limits: Any,
+    samples_per_period: int,
+    epsilon: float,
+) -> Any:
+    """The robust :class:`~ej_gym.certificates.rollout.Certificate` of the rollout (see the module
+    docstring); called by :func:`~ej_gym.certificates.rollout.certify_rollout`.
+
+    Args:
+        scenario, design, x0, xi0, v: the rollout.
+        xi, times: (M, 4N) the exact nominal at the sub-samples and their times.
+        clearance, goal_margin: the nominal's exact clearances (M, N) and goal margins (M,).
+        admissible: (M,) the admissible arrival sub-samples.
+        nominal_box: the model's own box certificate (the first candidate), or None.
+        uncertainty: the plants, or None (the exact model).
+        torque_limits: (N,) N m, or None.
+        samples_per_period, epsilon: as for the model's certificate.
+
+    Returns:
+        The certificate; ``valid`` when a robust box is proven, ``robust_reason`` why not.
+    """
+    from ej_gym.certificates.rollout import Certificate
+
+    n = scenario.n_links
+    s = int(samples_per_period)
+    dt = scenario.control_period
+    limits = None
+    if torque_limits is not None:
+        limits = np.broadcast_to(np.asarray(torque_limits, dtype=np.float64), (n,)).copy()
+        if not np.all(np.isfinite(limits)) or np.any(limits <= 0):
+            raise ValueError(f"certify_rollout: torque_limits must be > 0 (N m), got {limits}")
+    if uncertainty is not None:
+        if not isinstance(uncertainty, ModelUncertainty):
+            raise ValueError("certify_rollout: uncertainty must be a ModelUncertainty")
+        if uncertainty.n_links != n:
+            raise ValueError(
+                f"certify_rollout: uncertainty for {uncertainty.n_links} links, scenario {n}"
+            )
+    assumptions = {
+        "model": "uncertain" if uncertainty is not None and not uncertainty.is_exact else "exact",
+        "uncertainty": None if uncertainty is None else uncertainty.to_dict(),
+        "torque_limits": None if limits is None else limits.tolist(),
+    }
+    plants = None
+    if uncertainty is not None and not uncertainty.is_exact:
+        plants = IntervalModel.from_parameters(scenario.arm, dict(uncertainty.relative))
+    nominal_model = IntervalModel.from_parameters(scenario.arm)
+
+    def result(box: BoxCertificate | None, tube: RobustTube | None, reason: str | None) -> Any:
+        if box is None or box.box is None:
+            box = BoxCertificate(None, None, None, None, -1, 0)
+        proven = box.box is not None
+        return Certificate(
+            valid=proven, delta=0.0, delta_goal=0.0, delta_unsafe=0.0,
+            goal_time=_goal_time(goal_margin, times), arrival_time=None, binding=None,
+            binding_time=None, binding_link=-1, deltas=None, design=design,
+            design_fingerprint=design.fingerprint(), x0=x0, xi0=xi0, v=v, dt=dt, times=times,
+            nominal_xi=xi, clearance=clearance, goal_margin=goal_margin, samples_per_period=s,
+            epsilon=float(epsilon), box=box.box, box_arrival_time=box.arrival_time,
+            box_binding=box.binding, box_binding_time=box.binding_time,
+            box_binding_link=box.binding_link,
+            assumptions=assumptions,
+            torque_bound=None if tube is None or tube.torque is None else tube.torque.max(axis=0),
+            robust_reason=None if proven else reason,
+        )  # fmt: skip
+
+    if nominal_box is None or nominal_box.box is None:
+        return result(None, None, "the model itself certifies no box (the nominal fails)")
+    cand = np.flatnonzero(admissible)
+    horizon = min(v.shape[0], math.ceil((int(cand[-1]) + 0.5) / s))
+    velocity = bool(scenario.init.has_velocity)
+    blocks0 = xi[0].reshape(4, n).T  # (N, 4): the start's (q, dq, ddq, dddq)
+    centre = -blocks0.copy()
+    centre[:, 0] = 0.0
+    if velocity:
+        centre[:, 1] = 0.0
+    candidate = np.asarray(nominal_box.box, dtype=np.float64).copy()
+    reason = None
+    tube = None
+    for _ in range(HALVINGS + 1):
+        radius = np.full((n, 4), OFF_SLICE_TOLERANCE)
+        radius[:, 0] = candidate[:n]
+        if velocity:
+            radius[:, 1] = candidate[n:]
+        tube = robust_tube(
+            design, nominal_model, plants, xi, v, dt, s, centre, radius, horizon, limits
+        )
+        if tube.ok:
+            extra = window_inflation(tube.forced, s, xi.shape[0])
+            ok = admissible & np.all(np.isfinite(extra), axis=1)
+            box = certify_box(
+                scenario, design, xi, v, samples_per_period=s, goal_ok=ok, epsilon=epsilon,
+                inflation=np.where(np.isfinite(extra), extra, 0.0), max_box=candidate,
+            )  # fmt: skip
+            if box.box is not None and np.any(box.box > 0):
+                return result(box, tube, None)
+            reason = "the box program proves no box with the model error's deviation"
+        else:
+            reason = tube.reason
+        candidate = 0.5 * candidate
+    return result(None, tube, reason)
+
+
+def _goal_time(margin: np.ndarray, times: np.ndarray) -> float | None:
+    in_goal = margin >= 0.0
+    return float(times[np.argmax(in_goal)]) if np.any(in_goal) else None
