@@ -1,4 +1,6 @@
-"""Demonstrations from OMPL's kinodynamic (control) planners in the linear coordinates.
+"""Demonstrations from OMPL's control planners with sampled controls, in the linear coordinates
+(registered as ``kinodynamic-control``; the ``kinodynamic`` demonstrator, which steers exactly, is
+:mod:`planners.kinodynamic`).
 
 :class:`KinodynamicDemonstrator` plans in ``xi = (q, dq, ddq, dddq)`` (4N dims, each derivative
 order scaled so that its bound in ``derivative_bounds`` maps to ``derivative_weight``, which weights
@@ -11,8 +13,7 @@ with
 
 - ``"v"``: the control is ``v`` itself, in the box ``[-action_scale, action_scale]``. Uniform
   samples of that box ask for joint targets of up to ``action_scale / |K_0|`` (about 6.9 rad in the
-  presets) and excite the lightly damped closed loop (the presets' SDP design has poles
-  ``-0.5 +- 10i``): measured, no solution on planar-2r within 10 s (3 seeds).
+  presets) and excite the lightly damped closed loop.
 - ``"velocity"`` (default): the control is a joint-velocity command ``u`` in
   ``[-max_joint_speed, max_joint_speed]``, and each period applies ``v_k = -K xi_k + w_k`` with
   ``w_k = -a0 (dq_k - u) - a1 ddq_k - a2 dddq_k`` (a velocity servo with a triple pole at
@@ -34,9 +35,10 @@ must keep it so for ever. The goal is sampleable (rest states at the goal config
 planner's goal bias.
 
 The demonstration is the planned ``v_k``, one row per period, then the hold up to ``max_steps``
-periods; it is simulated and checked like the geometric one (never assumed). Measured with the
-defaults: planar-2r (8 + 1 dims) 10 of 10 demonstrations within 20 s (median 2.3 s, at most
-12 s; certified, median delta 0.135); paper-5r (20 + 1 dims) none of 3 within 20 s.
+periods; it is simulated and checked like every other
+(:func:`ej_gym.demonstrators.nominal_checks.check_nominal`, never assumed). Random controls rarely
+reach a settling state in many dimensions: this planner is kept for comparison and small arms; the
+``docs/comparison/`` tables give its success rates.
 """
 
 from __future__ import annotations
@@ -48,11 +50,14 @@ from typing import Any, cast
 
 import numpy as np
 
+from ej_gym.demonstrators.info import DemonstratorInfo
+from ej_gym.demonstrators.nominal_checks import DemonstrationFailure, check_nominal
 from ej_gym.demonstrators.protocol import Demonstration
 from ej_gym.model.simulate import ExactClosedLoop, block_to_flat, closed_loop
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 from planners import kernels as _kn
-from planners.ompl_geometric import DemonstrationFailure, check_nominal, sample_goal_configurations
+from planners.ompl_geometric import sample_goal_configurations
+from planners.registration import CONTROL_INFO
 
 __all__ = ["KinodynamicDemonstrator", "control_planner_names"]
 
@@ -112,15 +117,18 @@ class KinodynamicDemonstrator:
         servo_bandwidth: the velocity servo's triple pole, rad/s (``control="velocity"``).
         settle_substeps: collision sub-samples per period of the simulated hold.
         certify, certify_samples: also require a certificate with ``delta > 0``
-            (:func:`planners.ompl_geometric.check_nominal`).
+            (:func:`ej_gym.demonstrators.nominal_checks.check_nominal`).
 
     Attributes:
         last_failure: why the last call returned None (None after a success).
         last_stats: statistics of the last call.
+        info: its capabilities (:data:`planners.registration.CONTROL_INFO`).
 
     Raises:
         ValueError: an unknown planner (listing the available ones) or bad settings.
     """
+
+    info: DemonstratorInfo = CONTROL_INFO
 
     def __init__(
         self,

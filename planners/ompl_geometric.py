@@ -16,9 +16,7 @@ Planning problem:
 - Validity: the link capsules with every half-width increased by ``inflation`` (m) must be
   collision-free (exact segment-to-obstacle distance, :func:`ej_gym.task.geometry.config_collides`),
   so the path keeps clearance. One compiled numba function does FK and the test; the Python
-  callable OMPL calls copies the state into a buffer and calls it. Measured per call (from
-  Python): 0.15 / 0.29 us in the kernel, 0.9 / 1.2 us with the callable (planar-2r / paper-5r);
-  inside a planner the whole planning time per validity check is 0.9 / 1.2 us.
+  callable OMPL calls copies the state into a buffer and calls it.
 - Motions: ``R_j`` is the distance bound from joint j to the tip, so a joint step ``dq`` moves
   no point of the arm more than ``sum_j R_j |dq_j| <= ||R||_2 ||dq||_2`` (:mod:`planners.kernels`).
   RRT and RRTConnect check a motion by one compiled call (a motion validator calling
@@ -57,12 +55,12 @@ After planning:
   of ``inflation / 2``); where it fails the waypoints are densified with segment midpoints
   (``spline_refinements`` times), and in the end the timing falls back to rest-to-rest
   smootherstep segments (:mod:`ej_gym.model.reference`), whose path is exactly the polyline but
-  which stop at every waypoint (slower: median 1.17 times as long on paper-5r, 1.43 on planar-2r,
-  20 random Init states each).
+  which stop at every waypoint (slower).
 - Signal: ``v = q_des'''' - K xi_des`` at the middle of each control period, holding the goal
   configuration after the motion, ``max_steps`` rows; a motion longer than ``t_max`` fails, and
   ``|v| > action_scale`` retries with the timing slowed by 1.3 (``max_slowdowns`` times).
-- Check (:func:`check_nominal`): the nominal from ``xi(x0)`` under ``v``
+- Check (:func:`ej_gym.demonstrators.nominal_checks.check_nominal`): the nominal from ``xi(x0)``
+  under ``v``
   (:class:`~ej_gym.model.simulate.ExactClosedLoop`, ``check_substeps`` sub-samples per period) must
   keep positive clearance with the real half-widths and end in Goal, and (``certify``) its
   certificate must have ``delta > 0``; a failed check is retried with a slower timing.
@@ -78,11 +76,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ej_gym.demonstrators.info import DemonstratorInfo
+from ej_gym.demonstrators.nominal_checks import DemonstrationFailure, check_nominal
 from ej_gym.demonstrators.protocol import Demonstration
 from ej_gym.model.inverse_kinematics import damped_least_squares_ik
 from ej_gym.task.arrays import lever_weights
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 from planners import kernels as _kn
+from planners.registration import GEOMETRIC_INFO
 from planners.smoothing import (
     fit_rest_spline,
     path_length,
@@ -293,8 +294,7 @@ class OMPLDemonstrator:
             or a sequence of such values, tried largest first: a demonstration uses the largest
             one whose inflated links are collision-free at the start, and falls back to the next
             when all its planning attempts fail. Clearance is what the certificate's radius is
-            made of (on paper-5r the per-link box of a demonstration grows about 30-fold from
-            0.06 m to 0.2 m), so the default starts large.
+            made of, so the default starts large.
         goal_samples: number of goal configurations given to the planner.
         simplify: shortcut the planner's path (random shortcuts, ``shortcut_iterations``).
         seed_offset: added to the OMPL seed drawn from ``rng`` (distinct streams for the same
@@ -305,8 +305,8 @@ class OMPLDemonstrator:
         ik_candidates: random seeds of the inverse kinematics per demonstration (with
             ``goal_pool = 0``).
         goal_pool: inverse-kinematics candidates computed once per inflation level and reused
-            by every demonstration (0: new candidates every demonstration, ~9 ms each on
-            paper-5r); see :meth:`goal_configurations`.
+            by every demonstration (0: new candidates every demonstration); see
+            :meth:`goal_configurations`.
         timing: ``"spline"`` (one degree-7 C6 spline, rest at both ends; falls back to
             rest-to-rest segments when it cannot be made collision-free) or ``"rest_to_rest"``
             (smootherstep segments, stopping at every waypoint: exactly the planned polyline).
@@ -330,13 +330,14 @@ class OMPLDemonstrator:
     Attributes:
         last_failure: why the last call returned None (None after a success).
         last_stats: statistics of the last call (also on failure, as far as it got).
-        takes_path_hint: True: :meth:`demonstrate` takes a ``path_hint``.
+        info: its capabilities (:data:`planners.registration.GEOMETRIC_INFO`: a time limit, a
+            path hint, a ``certify`` switch).
 
     Raises:
         ValueError: an unknown planner name (listing the available ones) or bad settings.
     """
 
-    takes_path_hint = True
+    info: DemonstratorInfo = GEOMETRIC_INFO
 
     def __init__(
         self,
@@ -426,6 +427,16 @@ class OMPLDemonstrator:
         self.motion_resolution = self.inflation / float(np.linalg.norm(self._geo.weights))
 
     # -- public --------------------------------------------------------------------------
+    @property
+    def takes_path_hint(self) -> bool:
+        """True: :meth:`demonstrate` takes a ``path_hint`` (``info.path_hint``)."""
+        return self.info.path_hint
+
+    @property
+    def description(self) -> str:
+        """One line: ``OMPL <planner> (geometric)``."""
+        return f"OMPL {self.planner} (geometric)"
+
     def demonstrate(
         self, x0: np.ndarray, rng: np.random.Generator, path_hint: np.ndarray | None = None
     ) -> Demonstration | None:
@@ -770,60 +781,6 @@ class OMPLDemonstrator:
         )
 
 
-def check_nominal(
-    scenario: Scenario,
-    loop: Any,
-    x0: np.ndarray,
-    v: np.ndarray,
-    stats: dict[str, Any],
-    certify: bool = True,
-    certify_samples: int = 8,
-) -> Demonstration:
-    """Simulate the nominal from ``xi(x0)`` under ``v`` exactly (``loop``: an
-    :class:`~ej_gym.model.simulate.ExactClosedLoop` with sub-samples) and check it: positive
-    clearance with the real half-widths at every sub-sample, in Goal at the end, and (``certify``) a
-    valid certificate (:func:`ej_gym.certificates.rollout.certify_rollout` with ``certify_samples``
-    per period: ``delta > 0`` or a box; ``stats["delta"]``). The Demonstration, or
-    :class:`DemonstrationFailure`."""
-    sc = scenario
-    n = sc.n_links
-    xi = loop.rollout(sc.dynamics.xi(x0), v)
-    q = xi[:, :n]
-    clear = sc.world.link_clearances(sc.joint_positions(q), sc.link_half_widths)
-    min_clear = float(np.min(clear))
-    margin = float(sc.goal_margin(q[-1]))
-    stats.update(min_clearance=min_clear, final_goal_margin=margin)
-    if not min_clear > 0.0:
-        k = int(np.argmin(np.min(clear, axis=1)))
-        raise DemonstrationFailure(
-            f"nominal collides at t = {k * sc.control_period / loop.substeps:.3f} s "
-            f"(clearance {min_clear:.4g} m)"
-        )
-    if not margin > 0.0:
-        raise DemonstrationFailure(f"nominal ends outside Goal (goal margin {margin:.4g})")
-    trajectory = xi[:: loop.substeps]
-    if certify:
-        from ej_gym.certificates.rollout import certify_rollout
-
-        # the single ball first (it costs a fraction of the box); the box only when the ball
-        # proves nothing: the same nominals pass as with the full certificate
-        cert = certify_rollout(
-            sc, x0, v, trajectory=trajectory, samples_per_period=int(certify_samples), box=False
-        )
-        if not cert.valid:
-            cert = certify_rollout(
-                sc, x0, v, trajectory=trajectory, samples_per_period=int(certify_samples)
-            )
-        stats["delta"] = float(cert.delta)
-        if not cert.valid:
-            raise DemonstrationFailure(
-                f"nominal valid but not certified (delta = 0 with {certify_samples} samples per "
-                "period: the bound on the motion between samples exceeds the clearance)"
-            )
-    out = {k: (float(val) if isinstance(val, np.floating) else val) for k, val in stats.items()}
-    return Demonstration(x0, v, trajectory, out)
-
-
 _EDGE_PLANNERS = frozenset({"RRT", "RRTConnect"})
 """Planners whose motions are checked by one compiled call per motion
 (:meth:`_Geometry.motion_checker`): they call only the two-state ``checkMotion``."""
@@ -832,11 +789,6 @@ _ONE_GOAL_PLANNERS = frozenset({"PRM", "PRMstar", "LazyPRM", "LazyPRMstar", "SPA
 """Planners that check for solutions in a second thread, which takes further goal states from
 the goal (a validity check, a call into Python): while the planning thread holds the GIL that
 deadlocks, so these get one goal state (then the second thread never calls Python)."""
-
-
-class DemonstrationFailure(Exception):
-    """A demonstration that did not succeed inside a demonstrator (the message is the reason);
-    the demonstrators catch it, record it as ``last_failure`` and return None."""
 
 
 def _wrap_into(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

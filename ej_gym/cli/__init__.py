@@ -33,7 +33,6 @@ from typing import Any
 
 from ej_gym.cli import demo, synthesize, teach, verify
 from ej_gym.cli.common import (
-    DEMONSTRATORS,
     add_output_options,
     configure_output,
     make_demonstrator,
@@ -55,6 +54,14 @@ COMMAND_GROUP = "ej_gym.commands"
 default runs the command (``args -> exit code``)."""
 
 _BUILT_IN = (demo, synthesize, verify, teach)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "DEMONSTRATORS":  # read from the registry when asked for (ej_gym.cli.common)
+        from ej_gym.cli import common
+
+        return common.DEMONSTRATORS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _plugin_commands() -> list[importlib.metadata.EntryPoint]:

@@ -17,7 +17,6 @@ Output options (:func:`add_output_options`, configured by :func:`configure_outpu
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import logging
 import math
@@ -51,9 +50,13 @@ __all__ = [
     "unit_interval",
 ]
 
-DEMONSTRATORS: tuple[str, ...] = demonstrators.usages()
-"""The ``--demonstrator`` forms (:func:`ej_gym.demonstrators.registry.usages` of the built-in
-registrations: ``RRT``, ``kinodynamic``, ``sb3[:PATH]``, ``teach:FILE``, ...)."""
+def __getattr__(name: str) -> Any:
+    # DEMONSTRATORS: the ``--demonstrator`` forms (:func:`ej_gym.demonstrators.registry.usages`:
+    # ``RRT``, ``kinodynamic``, ``sb3[:PATH]``, ``teach:FILE``, ...), read from the registry when
+    # asked for, so that importing the CLI loads no package's registration module
+    if name == "DEMONSTRATORS":
+        return demonstrators.usages()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 DEFAULT_DEMONSTRATOR = "RRT"
 """The demonstrator used when none is named and it can be loaded (else ``witness``)."""
@@ -91,8 +94,8 @@ def make_demonstrator(
         spec: a registered name as typed (``rrt``, ``sb3:PATH``, ``teach:FILE``), or None.
         scenario: the task.
         plan_time: the planning time limit, s, for demonstrators that take one (None: theirs).
-        certify: for demonstrators that take a ``certify`` option (whether they certify a
-            demonstration before returning it), its value (None: theirs). ``ej-gym synthesize``
+        certify: for demonstrators whose entry has a ``certify_option`` (whether they certify
+            a demonstration before returning it), its value (None: theirs). ``ej-gym synthesize``
             passes False: synthesis certifies every demonstration in full itself.
 
     Raises:
@@ -113,10 +116,8 @@ def make_demonstrator(
     kwargs = {}
     if plan_time is not None and demonstrators.entry(spec).time_limit:
         kwargs["time_limit"] = plan_time
-    if certify is not None:
-        factory = demonstrators.entry(spec).load()
-        if "certify" in inspect.signature(factory).parameters:
-            kwargs["certify"] = bool(certify)
+    if certify is not None and demonstrators.entry(spec).certify_option:
+        kwargs["certify"] = bool(certify)
     demonstrator = demonstrators.make(spec, scenario, **kwargs)
     return demonstrator, demonstrators.describe(spec, demonstrator)
 

@@ -15,6 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 __all__ = [
+    "DescribedDemonstrator",
     "Demonstration",
     "Demonstrator",
     "WaypointDemonstrator",
@@ -82,12 +83,22 @@ class Demonstrator(Protocol):
         """A checked demonstration from ``x0`` (4N,), or None with :attr:`last_failure` set."""
 
 
+@runtime_checkable
+class DescribedDemonstrator(Demonstrator, Protocol):
+    """A demonstrator that describes itself in one line (``description``, used in reports in
+    place of its registry entry's description)."""
+
+    description: str
+
+
 class WaypointDemonstrator:
     """Demonstrations through fixed joint-space waypoints (after the start configuration).
 
     From any rest state ``x0`` it moves rest-to-rest to each waypoint in turn at the scenario's
     speed and acceleration limits (:func:`ej_gym.demonstrators.waypoints.waypoint_demonstration`); a
-    recorded human demonstration replayed, or the presets' witness path.
+    recorded human demonstration replayed, or the presets' witness path. The nominal passes the
+    checks of :func:`ej_gym.demonstrators.nominal_checks.check_nominal` (collision-free, in the
+    Goal at the end; not certified: synthesis certifies it).
 
     Args:
         scenario: the task.
@@ -104,17 +115,23 @@ class WaypointDemonstrator:
 
     def demonstrate(self, x0: np.ndarray, rng: np.random.Generator) -> Demonstration | None:
         """A checked demonstration from ``x0`` (4N,), or None with :attr:`last_failure` set."""
+        from ej_gym.demonstrators.nominal_checks import DemonstrationFailure, check_nominal
         from ej_gym.demonstrators.waypoints import waypoint_demonstration
 
         n = self.scenario.n_links
-        q0 = np.asarray(x0, dtype=np.float64)[:n]
+        x0 = np.asarray(x0, dtype=np.float64)
+        if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"WaypointDemonstrator: x0 must be a finite ({4 * n},) state")
         try:
-            _, v = waypoint_demonstration(self.scenario, np.vstack([q0, self.waypoints]))
-        except ValueError as exc:
+            _, v = waypoint_demonstration(self.scenario, np.vstack([x0[:n], self.waypoints]))
+            demo = check_nominal(
+                self.scenario, None, x0, v, {"planner": "waypoints"}, certify=False
+            )
+        except (ValueError, DemonstrationFailure) as exc:
             self.last_failure = str(exc)
             return None
         self.last_failure = None
-        return Demonstration(np.asarray(x0, dtype=np.float64), v, stats={"planner": "waypoints"})
+        return demo
 
 
 def witness_demonstrator(scenario: Any) -> WaypointDemonstrator:

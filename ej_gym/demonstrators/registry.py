@@ -2,30 +2,36 @@
 
 In the manner of Gymnasium's environment registry, a demonstrator is registered under a name with
 an *entry point*, a ``"module:attr"`` string naming a factory (a class or a function called as
-``factory(scenario, **kwargs)``), so naming a demonstrator imports nothing: the module is imported
-by :func:`make` only. ``ej_gym`` registers the built-in demonstrators this way, those that live in
-``planners`` included, and never imports ``planners`` itself.
+``factory(scenario, **kwargs)``), and a :class:`~ej_gym.demonstrators.info.DemonstratorInfo`
+stating its capabilities, so naming a demonstrator imports nothing: the module is imported by
+:func:`make` only.
 
-- :func:`register` adds a name (``register("RRT", "planners.ompl_geometric:OMPLDemonstrator",
-  kind="geometric", planner="RRT")``: ``planner="RRT"`` is a default keyword of the factory).
+- :func:`register` adds a name: ``register("mine", "my_package.demos:Mine",
+  info=DemonstratorInfo(kind="other", time_limit=True, defaults={"speed": 2.0}))``.
 - :func:`make` builds a demonstrator for a scenario: ``make("rrtconnect", scenario,
   time_limit=2.0)``. Names are case-insensitive; the canonical spelling is the registered one.
 - A *parameterised* name carries an argument after a colon: ``sb3:PATH`` (the argument optional)
-  or ``teach:FILE`` (required); the argument is passed to the factory as the keyword the entry
-  declares (``path``).
+  or ``teach:FILE`` (required); the argument is passed to the factory as the keyword the entry's
+  info declares (``path``).
 - :func:`names` lists the registered names, :func:`usages` the forms a user types
-  (``sb3[:PATH]``).
+  (``sb3[:PATH]``), :func:`entry` the entry of a name (its ``info`` says what it can do).
 
-Third-party packages add demonstrators through the ``ej_gym.demonstrators`` entry-point group
-of their package metadata (``pyproject.toml``)::
+``ej_gym`` registers its own demonstrators (``witness``, ``waypoints:FILE``, ``teach:FILE``) and
+imports no other. Packages add theirs through the ``ej_gym.demonstrators`` entry-point group of
+their package metadata (``pyproject.toml``), read the first time the registry is consulted::
 
     [project.entry-points."ej_gym.demonstrators"]
-    mine = "my_package.demonstrators:MyDemonstrator"
+    mine = "my_package.demonstrators:MyDemonstrator"   # one plain name
+    my_package = "my_package.registration"             # a registration module
 
-Each such entry is registered, the first time the registry is consulted (nothing is imported
-then), as a plain name whose factory is called as ``factory(scenario, **kwargs)``; a name already
-registered is kept. A package that needs more (defaults, an argument) calls :func:`register`
-itself.
+An entry naming a factory (``module:attr``) is registered as a plain name (nothing imported); an
+entry naming a module (no ``:attr``) is a *registration module*: it is imported then, and each
+:class:`DemonstratorEntry` of its ``DEMONSTRATORS`` sequence is registered with its full info
+(``planners.registration`` registers the OMPL planners, the kinodynamic planner and the SB3
+policies this way). A name already registered is kept; a broken entry is skipped with a warning.
+When ``ej_gym`` runs from a source checkout, the entries of that checkout's ``pyproject.toml`` are
+read too (they win over the installed metadata of the same name), so an editable install made
+before an entry was added still finds it.
 """
 
 from __future__ import annotations
@@ -33,17 +39,22 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import importlib.metadata
+import tomllib
 import warnings
-from collections.abc import Callable, Mapping
-from types import MappingProxyType
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 from typing import Any
+
+from ej_gym.demonstrators.info import DemonstratorInfo
+from ej_gym.demonstrators.protocol import DescribedDemonstrator
 
 __all__ = [
     "ENTRY_POINT_GROUP",
-    "OMPL_GEOMETRIC_PLANNERS",
     "DemonstratorEntry",
+    "DemonstratorInfo",
     "canonical",
     "describe",
+    "entries",
     "entry",
     "make",
     "names",
@@ -53,29 +64,10 @@ __all__ = [
 ]
 
 ENTRY_POINT_GROUP = "ej_gym.demonstrators"
-"""The package-metadata entry-point group third-party demonstrators are registered through."""
+"""The package-metadata entry-point group through which packages register demonstrators."""
 
-OMPL_GEOMETRIC_PLANNERS: tuple[str, ...] = (
-    "AORRTC",
-    "BFMT",
-    "BITstar",
-    "BKPIECE1",
-    "FMT",
-    "InformedRRTstar",
-    "KPIECE1",
-    "LBKPIECE1",
-    "PRM",
-    "PRMstar",
-    "RRT",
-    "RRTConnect",
-    "RRTstar",
-    "SORRTstar",
-)
-"""The planner classes of OMPL's Python ``ompl.geometric`` module (OMPL 2.0.1), each registered
-under its class name as a geometric demonstrator."""
-
-_PLANNERS_OMPL = "the planners package with OMPL (pip install -e '.[planners]')"
-_PLANNERS_SB3 = "the planners package with Stable-Baselines3 (pip install -e '.[rl]')"
+_INFO_FIELDS = frozenset(f.name for f in dataclasses.fields(DemonstratorInfo)) - {"defaults"}
+"""The capability fields :func:`register` accepts as keywords (the rest are defaults)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,32 +77,17 @@ class DemonstratorEntry:
     Attributes:
         name: the canonical name (lookups are case-insensitive).
         entry_point: ``"module:attr"``, the factory, called as ``factory(scenario, **kwargs)``.
-        kind: what it is, for callers that pass kind-specific options: ``"geometric"`` (an OMPL
-            geometric planner), ``"kinodynamic"``, ``"sb3"``, ``"witness"``, ``"waypoints"``,
-            ``"teach"``, or ``"other"``.
-        argument: the factory keyword that a ``NAME:ARG`` suffix is passed as, or None when the
-            name takes no argument.
-        metavar: how the argument is shown (``PATH`` in ``sb3[:PATH]``).
-        argument_required: whether ``NAME`` alone (no ``:ARG``) is an error.
-        argument_help: what the argument is, in errors (``"policy path"``).
-        time_limit: whether the factory takes a planning time limit ``time_limit`` (s).
-        description: a one-line description; ``{argument}`` and the defaults' names are filled
-            in by :func:`describe`.
-        requires: what to install when the entry point does not import, in errors.
-        defaults: keyword arguments of the factory (overridden by :func:`make`'s).
+        info: its capabilities and how the name is built
+            (:class:`~ej_gym.demonstrators.info.DemonstratorInfo`); its fields read through as
+            properties of the entry (``entry.kind``, ``entry.time_limit``, ``entry.defaults``).
+
+    Raises:
+        ValueError: a malformed name, entry point or info.
     """
 
     name: str
     entry_point: str
-    kind: str = "other"
-    argument: str | None = None
-    metavar: str = "ARG"
-    argument_required: bool = False
-    argument_help: str = "value"
-    time_limit: bool = False
-    description: str = ""
-    requires: str | None = None
-    defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    info: DemonstratorInfo = DemonstratorInfo()
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or ":" in self.name:
@@ -120,16 +97,78 @@ class DemonstratorEntry:
             raise ValueError(
                 f"entry_point: must be 'module:attr', got {self.entry_point!r} (for {self.name!r})"
             )
-        object.__setattr__(self, "defaults", MappingProxyType(dict(self.defaults)))
+        if not isinstance(self.info, DemonstratorInfo):
+            raise ValueError(f"info: must be a DemonstratorInfo, got {type(self.info).__name__}")
+
+    @property
+    def kind(self) -> str:
+        """``info.kind``."""
+        return self.info.kind
+
+    @property
+    def description(self) -> str:
+        """``info.description``."""
+        return self.info.description
+
+    @property
+    def time_limit(self) -> bool:
+        """``info.time_limit``."""
+        return self.info.time_limit
+
+    @property
+    def path_hint(self) -> bool:
+        """``info.path_hint``."""
+        return self.info.path_hint
+
+    @property
+    def certifies(self) -> bool:
+        """``info.certifies``."""
+        return self.info.certifies
+
+    @property
+    def certify_option(self) -> bool:
+        """``info.certify_option``."""
+        return self.info.certify_option
+
+    @property
+    def requires(self) -> str | None:
+        """``info.requires``."""
+        return self.info.requires
+
+    @property
+    def argument(self) -> str | None:
+        """``info.argument``."""
+        return self.info.argument
+
+    @property
+    def metavar(self) -> str:
+        """``info.metavar``."""
+        return self.info.metavar
+
+    @property
+    def argument_required(self) -> bool:
+        """``info.argument_required``."""
+        return self.info.argument_required
+
+    @property
+    def argument_help(self) -> str:
+        """``info.argument_help``."""
+        return self.info.argument_help
+
+    @property
+    def defaults(self) -> Mapping[str, Any]:
+        """``info.defaults``."""
+        return self.info.defaults
 
     @property
     def usage(self) -> str:
         """The form a user types: ``RRT``, ``sb3[:PATH]``, ``teach:FILE``."""
-        if self.argument is None:
+        info = self.info
+        if info.argument is None:
             return self.name
-        if self.argument_required:
-            return f"{self.name}:{self.metavar}"
-        return f"{self.name}[:{self.metavar}]"
+        if info.argument_required:
+            return f"{self.name}:{info.metavar}"
+        return f"{self.name}[:{info.metavar}]"
 
     def load(self) -> Callable[..., Any]:
         """The factory (imports its module).
@@ -152,43 +191,80 @@ _PLUGINS_LOADED = False
 def register(
     name: str,
     entry_point: str,
+    info: DemonstratorInfo | None = None,
     *,
-    kind: str = "other",
-    argument: str | None = None,
-    metavar: str = "ARG",
-    argument_required: bool = False,
-    argument_help: str = "value",
-    time_limit: bool = False,
-    description: str = "",
-    requires: str | None = None,
     override: bool = False,
-    **defaults: Any,
+    **fields: Any,
 ) -> DemonstratorEntry:
-    """Register a demonstrator (see :class:`DemonstratorEntry` for the fields).
+    """Register a demonstrator.
 
     Args:
         name: the canonical name, unique case-insensitively.
         entry_point: ``"module:attr"``; nothing is imported now.
+        info: its capabilities (:class:`~ej_gym.demonstrators.info.DemonstratorInfo`).
         override: replace an entry of the same name instead of raising.
-        **defaults: default keyword arguments of the factory.
+        **fields: without ``info``, the info's fields by name (``kind="geometric"``,
+            ``time_limit=True``, ...) and the remaining keywords as its ``defaults``; with
+            ``info``, none may be given.
 
     Returns:
         The new entry.
 
     Raises:
-        ValueError: a malformed name or entry point, or a name already registered (without
-            ``override``).
+        ValueError: a malformed name, entry point or info, keywords given beside ``info``, or a
+            name already registered (without ``override``).
     """
-    new = DemonstratorEntry(
-        name=name, entry_point=entry_point, kind=kind, argument=argument, metavar=metavar,
-        argument_required=argument_required, argument_help=argument_help,
-        time_limit=time_limit, description=description, requires=requires, defaults=defaults,
-    )  # fmt: skip
+    if info is None:
+        known = {k: fields.pop(k) for k in list(fields) if k in _INFO_FIELDS}
+        info = DemonstratorInfo(**known, defaults=fields)
+    elif fields:
+        raise ValueError(
+            f"register({name!r}): give the capabilities in info, not as keywords "
+            f"({', '.join(sorted(fields))})"
+        )
+    new = DemonstratorEntry(name=name, entry_point=entry_point, info=info)
     key = name.lower()
     if key in _REGISTRY and not override:
         raise ValueError(f"name: demonstrator {_REGISTRY[key].name!r} is already registered")
     _REGISTRY[key] = new
     return new
+
+
+def _source_entry_points() -> dict[str, str]:
+    """The ``ej_gym.demonstrators`` entries of the ``pyproject.toml`` of the source checkout
+    ``ej_gym`` runs from ({} for an installed wheel, or a file that is not ej-gym's)."""
+    path = Path(__file__).resolve().parents[2] / "pyproject.toml"
+    try:
+        project = tomllib.loads(path.read_text(encoding="utf-8")).get("project", {})
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return {}
+    if not isinstance(project, dict) or project.get("name") != "ej-gym":
+        return {}
+    table = project.get("entry-points", {}).get(ENTRY_POINT_GROUP, {})
+    return {str(k): str(v) for k, v in table.items()} if isinstance(table, dict) else {}
+
+
+def _plugin_entries() -> dict[str, str]:
+    """``{name: value}`` of the entry-point group: installed metadata, then the source
+    checkout's (which wins for a name in both)."""
+    found = {ep.name: ep.value for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    found.update(_source_entry_points())
+    return found
+
+
+def _add_module(name: str, module_name: str) -> None:
+    """Register the ``DEMONSTRATORS`` of a registration module (names already registered are
+    kept)."""
+    module = importlib.import_module(module_name)
+    listed = getattr(module, "DEMONSTRATORS", None)
+    if not isinstance(listed, Iterable) or isinstance(listed, str | bytes | Mapping):
+        raise ValueError(f"{module_name} has no DEMONSTRATORS sequence")
+    found = list(listed)
+    bad = [e for e in found if not isinstance(e, DemonstratorEntry)]
+    if bad:
+        raise ValueError(f"{module_name}.DEMONSTRATORS holds {type(bad[0]).__name__}, not entries")
+    for e in found:
+        _REGISTRY.setdefault(e.name.lower(), e)
 
 
 def _load_plugins() -> None:
@@ -197,13 +273,31 @@ def _load_plugins() -> None:
     if _PLUGINS_LOADED:
         return
     _PLUGINS_LOADED = True
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name.lower() in _REGISTRY:
-            continue  # a built-in name, or registered already by the package itself
+    plugins = _plugin_entries()
+    for name, value in plugins.items():  # registration modules first: their full info wins
+        if ":" in value:
+            continue
         try:
-            register(ep.name, ep.value, description=f"{ep.name} ({ep.value})")
+            _add_module(name, value.strip())
+        except Exception as exc:  # a broken package must not break every command
+            warnings.warn(
+                f"{ENTRY_POINT_GROUP}: entry {name!r} skipped: registration module {value!r}: "
+                f"{type(exc).__name__}: {exc}",
+                stacklevel=3,
+            )
+    for name, value in plugins.items():
+        if ":" not in value or name.lower() in _REGISTRY:
+            continue  # a registration module, or a name registered already
+        try:
+            register(name, value, DemonstratorInfo(description=f"{name} ({value})"))
         except ValueError as exc:  # a malformed entry of some installed package: not ours to fail
-            warnings.warn(f"{ENTRY_POINT_GROUP}: entry {ep.name!r} skipped: {exc}", stacklevel=2)
+            warnings.warn(f"{ENTRY_POINT_GROUP}: entry {name!r} skipped: {exc}", stacklevel=3)
+
+
+def entries() -> tuple[DemonstratorEntry, ...]:
+    """The registered entries, in :func:`names`' order."""
+    _load_plugins()
+    return tuple(sorted(_REGISTRY.values(), key=lambda e: e.name.lower()))
 
 
 def names() -> tuple[str, ...]:
@@ -299,11 +393,12 @@ def make(name: str, scenario: Any, **kwargs: Any) -> Any:
 
 def describe(name: str, demonstrator: Any = None) -> str:
     """A one-line description of a demonstrator made from ``name``: its own ``description``
-    attribute when it has one, else the entry's description with ``{argument}`` and the defaults
-    filled in."""
-    own = getattr(demonstrator, "description", None)
-    if isinstance(own, str) and own:
-        return own
+    (:class:`~ej_gym.demonstrators.protocol.DescribedDemonstrator`) when it has one, else the
+    entry's description with ``{argument}`` and the defaults filled in."""
+    if isinstance(demonstrator, DescribedDemonstrator):
+        own = demonstrator.description
+        if isinstance(own, str) and own:
+            return own
     found, arg = parse(name)
     text = found.description or found.name
     try:
@@ -312,33 +407,33 @@ def describe(name: str, demonstrator: Any = None) -> str:
         return text
 
 
-# -- the built-in demonstrators -------------------------------------------------------------------
+def __getattr__(name: str) -> Any:
+    if name == "OMPL_GEOMETRIC_PLANNERS":  # the names registered as OMPL geometric planners
+        return tuple(e.name for e in entries() if e.kind == "geometric")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-for _planner in OMPL_GEOMETRIC_PLANNERS:
-    register(
-        _planner, "planners.ompl_geometric:OMPLDemonstrator", kind="geometric", time_limit=True,
-        description="OMPL {planner} (geometric)", requires=_PLANNERS_OMPL, planner=_planner,
-    )  # fmt: skip
-del _planner
+
+# -- ej_gym's own demonstrators (packages register theirs through entry points) ------------------
+
 register(
-    "kinodynamic", "planners.ompl_control:KinodynamicDemonstrator", kind="kinodynamic",
-    time_limit=True, description="OMPL kinodynamic planner", requires=_PLANNERS_OMPL,
+    "witness", "ej_gym.demonstrators.protocol:witness_demonstrator",
+    DemonstratorInfo(
+        kind="witness",
+        description="witness path (waypoints of ej_gym.demonstrators.waypoints.PRESET_ARCS[1:])",
+    ),
 )  # fmt: skip
 register(
-    "witness", "ej_gym.demonstrators.protocol:witness_demonstrator", kind="witness",
-    description="witness path (waypoints of ej_gym.demonstrators.waypoints.PRESET_ARCS[1:])",
+    "waypoints", "ej_gym.demonstrators.protocol:waypoint_file_demonstrator",
+    DemonstratorInfo(
+        kind="waypoints", argument="path", metavar="FILE", argument_required=True,
+        argument_help="waypoint file", description="waypoints from {argument}",
+    ),
 )  # fmt: skip
 register(
-    "waypoints", "ej_gym.demonstrators.protocol:waypoint_file_demonstrator", kind="waypoints",
-    argument="path", metavar="FILE", argument_required=True, argument_help="waypoint file",
-    description="waypoints from {argument}",
-)  # fmt: skip
-register(
-    "teach", "ej_gym.teach.record:teach_demonstrator", kind="teach", argument="path",
-    metavar="FILE", argument_required=True, argument_help="waypoints.json file (ej-gym teach)",
-    description="hand demonstrations from {argument} (ej-gym teach)",
-)  # fmt: skip
-register(
-    "sb3", "planners.policy:policy_demonstrator", kind="sb3", argument="path", metavar="PATH",
-    argument_help="policy path", description="SB3 policy", requires=_PLANNERS_SB3,
+    "teach", "ej_gym.teach.record:teach_demonstrator",
+    DemonstratorInfo(
+        kind="teach", argument="path", metavar="FILE", argument_required=True,
+        argument_help="waypoints.json file (ej-gym teach)",
+        description="hand demonstrations from {argument} (ej-gym teach)",
+    ),
 )  # fmt: skip

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ej_gym.certificates.rollout import Certificate, CertifiedBall, certify_rollout
+from ej_gym.demonstrators.info import capabilities
 from ej_gym.demonstrators.protocol import Demonstration
 from ej_gym.synthesis.executors import Executor, cached_job
 from ej_gym.synthesis.refine import refine_demonstration
@@ -38,7 +39,7 @@ class JobItem:
         x0: (4N,) its initial state.
         seed: the run's seed.
         path_hint: (K, N) waypoints of an earlier demonstration's path for a demonstrator that
-            takes one (``takes_path_hint``; see
+            takes one (its :func:`~ej_gym.demonstrators.info.capabilities` say ``path_hint``; see
             :meth:`planners.ompl_geometric.OMPLDemonstrator.demonstrate`), or None.
     """
 
@@ -141,7 +142,7 @@ class Job:
         rng = np.random.default_rng([item.seed, item.index])
         t0 = time.perf_counter()
         try:
-            if item.path_hint is not None and getattr(spec.demonstrator, "takes_path_hint", False):
+            if item.path_hint is not None and capabilities(spec.demonstrator).path_hint:
                 demo = spec.demonstrator.demonstrate(
                     np.array(item.x0), rng, path_hint=np.array(item.path_hint)
                 )

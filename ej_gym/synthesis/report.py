@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ej_gym.demonstrators.protocol import DescribedDemonstrator
 from ej_gym.synthesis.config import SynthesisConfig
 from ej_gym.task.scenario import Scenario
 
@@ -70,10 +71,12 @@ def to_plain(obj: Any) -> Any:
 
 
 def describe_demonstrator(demonstrator: Any) -> dict[str, Any]:
-    """``{"class": module.Class, "description": ...}`` of a demonstrator (its ``description`` or
-    ``name`` attribute when it has one)."""
+    """``{"class": module.Class, "description": ...}`` of a demonstrator: its own one-line
+    description (:class:`~ej_gym.demonstrators.protocol.DescribedDemonstrator`), else None."""
     cls = type(demonstrator)
-    text = getattr(demonstrator, "description", None) or getattr(demonstrator, "name", None)
+    text: str | None = None
+    if isinstance(demonstrator, DescribedDemonstrator):
+        text = demonstrator.description or None
     return {
         "class": f"{cls.__module__}.{cls.__qualname__}",
         "description": None if text is None else str(text),
