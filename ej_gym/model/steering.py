@@ -320,6 +320,8 @@ class Steering:
         joint_costs: (N,) ``J`` per joint.
         end: (4N,) the state the exact recursion ``xi_{k+1} = Phi xi_k + Gamma v_k`` reaches
             (the goal to rounding).
+        states: (steps + 1, 4N) the states of that recursion at the period boundaries (the
+            first is the start, the last ``end``).
     """
 
     v: np.ndarray
@@ -328,6 +330,7 @@ class Steering:
     cost: float
     joint_costs: np.ndarray
     end: np.ndarray
+    states: np.ndarray
 
 
 class LinearSteering:
@@ -451,7 +454,7 @@ class LinearSteering:
                 f"steps: {steps} periods is too short to solve in floating point (reciprocal "
                 f"condition about {rcond:.1e} of the Gramian); use a longer duration"
             )
-        return _steering(v, steps, self.dt, self.dt * np.sum(u * u, axis=0), xi[-1])
+        return _steering(v, steps, self.dt, self.dt * np.sum(u * u, axis=0), xi)
 
     def costs(self, start: Any, goal: Any) -> np.ndarray:
         """``J`` (summed over joints, rad^2/s^7) of every duration ``T = 0 .. max_steps``
@@ -493,11 +496,13 @@ class LinearSteering:
         return np.ascontiguousarray(np.swapaxes(blocks, -1, -2)).reshape(*blocks.shape[:-2], -1)
 
     # -- the duration -------------------------------------------------------------------------
-    def sub_angles(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """The joint angles (T S + 1, N) at the sub-samples of the boundary states ``xi``
-        (T + 1, N, 4) under ``v`` (T, N)."""
-        out = np.empty((v.shape[0] * self.substeps + 1, self.n_links))
-        _sub_q_kernel(xi, v, self._sub_phi, self._sub_gamma, out)
+    def sub_angles(self, steering: Steering) -> np.ndarray:
+        """The joint angles (T S + 1, N) of a steered motion at the sub-samples of every period
+        (the first row is the start's), rad."""
+        n, steps = self.n_links, steering.steps
+        xi = np.ascontiguousarray(steering.states.reshape(steps + 1, 4, n).swapaxes(1, 2))
+        out = np.empty((steps * self.substeps + 1, n))
+        _sub_q_kernel(xi, steering.v, self._sub_phi, self._sub_gamma, out)
         return out
 
     def _violation(
@@ -623,7 +628,7 @@ class LinearSteering:
                     steps, sol = int(cand), other
                     break
         u, v, xi = sol
-        return _steering(v, steps, self.dt, self.dt * np.sum(u * u, axis=0), xi[-1])
+        return _steering(v, steps, self.dt, self.dt * np.sum(u * u, axis=0), xi)
 
     def _ratio(
         self, a: np.ndarray, b: np.ndarray, steps: int, bounds: SteeringBounds
@@ -686,14 +691,14 @@ def _boundary_peaks(xi: np.ndarray, limits: np.ndarray) -> np.ndarray:
     return out
 
 
-def _steering(v: np.ndarray, steps: int, dt: float, joint: np.ndarray, end: np.ndarray) -> Steering:
-    """The read-only :class:`Steering` of a solution (``end`` an (N, 4) block)."""
+def _steering(v: np.ndarray, steps: int, dt: float, joint: np.ndarray, xi: np.ndarray) -> Steering:
+    """The read-only :class:`Steering` of a solution (``xi`` the boundary states, (T + 1, N, 4))."""
     v = np.ascontiguousarray(v)
-    end_flat = np.ascontiguousarray(np.asarray(end).T.reshape(-1))
+    states = LinearSteering.flat(xi)
     joint = np.asarray(joint, dtype=np.float64)
-    for arr in (v, end_flat, joint):
+    for arr in (v, states, joint):
         arr.setflags(write=False)
-    return Steering(v, int(steps), steps * dt, float(np.sum(joint)), joint, end_flat)
+    return Steering(v, int(steps), steps * dt, float(np.sum(joint)), joint, states[-1], states)
 
 
 _TABLES: dict[tuple[str, float, int, int], LinearSteering] = {}

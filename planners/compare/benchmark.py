@@ -180,7 +180,7 @@ def _demonstration_planners(
         ("peak action", "REAL"), ("delta", "REAL"), ("delta per link min", "REAL"),
         *[(f"delta link {k + 1}", "REAL") for k in range(n_links)],
         ("per link box fraction", "REAL"), ("ball certified fraction", "REAL"),
-        ("seed", "INTEGER"), ("sample", "INTEGER"),
+        ("init box fraction", "REAL"), ("seed", "INTEGER"), ("sample", "INTEGER"),
     ]  # fmt: skip
     planners = []
     for label in labels:
@@ -195,7 +195,7 @@ def _demonstration_planners(
                 r.planner_path_length, r.demonstrate_time, r.certify_time, r.duration,
                 r.planner_duration, r.goal_time, r.peak_torque, r.peak_action, r.delta,
                 min(r.deltas) if r.deltas else None, *deltas, r.box_fraction,
-                r.ball_certified_fraction, r.seed, r.sample,
+                r.ball_certified_fraction, r.init_box_fraction, r.seed, r.sample,
             ])  # fmt: skip
         spec = parse_demonstrator(label)
         limit = config.kinodynamic_time if spec.kind == "kinodynamic" else config.plan_time

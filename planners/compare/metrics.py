@@ -23,6 +23,7 @@ __all__ = [
     "RunResult",
     "SynthesisResult",
     "finite_or_none",
+    "init_box_fraction",
     "measure_demonstration",
     "threshold_hits",
 ]
@@ -77,6 +78,9 @@ class RunResult:
         ball_certified_fraction: the certified (lower-bound) coverage of Init by this ball alone
             (:class:`ej_gym.coverage.base.Coverage`), or None.
         binding: ``"goal"`` or ``"unsafe"`` (what limits delta), or None.
+        init_box_fraction: the share of Init's volume inside the certificate's Init-slice box
+            (:attr:`ej_gym.certificates.rollout.Certificate.box`, about the run's Init point; the
+            set synthesis subtracts from Init), or None.
     """
 
     demonstrator: str
@@ -103,6 +107,7 @@ class RunResult:
     box_fraction: float | None
     ball_certified_fraction: float | None
     binding: str | None
+    init_box_fraction: float | None = None
 
     @property
     def key(self) -> tuple[str, int, int]:
@@ -135,6 +140,31 @@ def _per_link_box_fraction(scenario: Any, q0: np.ndarray, deltas: np.ndarray) ->
         if width[i] > 0:
             frac *= max(0.0, hi[i] - lo[i]) / width[i]
         elif abs(q0[i] - init.q_low[i]) > half[i]:
+            return 0.0
+    return float(frac)
+
+
+def init_box_fraction(scenario: Any, point: np.ndarray, box: np.ndarray) -> float:
+    """Share of Init's volume inside the box ``|p - point| <= box`` (``point`` and ``box`` in
+    Init's coordinates: ``q``, then ``dq`` with a velocity box); a dimension of zero width counts
+    1 when the point lies within the box's half-width of it, else the share is 0."""
+    init = scenario.init
+    lo_i, hi_i = init.q_low, init.q_high
+    if init.has_velocity:
+        lo_i = np.concatenate([lo_i, init.dq_low])
+        hi_i = np.concatenate([hi_i, init.dq_high])
+    point = np.asarray(point, dtype=np.float64)
+    half = np.asarray(box, dtype=np.float64)
+    if half.shape != point.shape or point.shape != lo_i.shape:
+        raise ValueError(f"init_box_fraction: box {half.shape} and point {point.shape} must be "
+                         f"{lo_i.shape}")  # fmt: skip
+    frac = 1.0
+    for i in range(point.shape[0]):
+        width = hi_i[i] - lo_i[i]
+        if width > 0:
+            frac *= max(0.0, min(hi_i[i], point[i] + half[i]) - max(lo_i[i], point[i] - half[i]))
+            frac /= width
+        elif abs(point[i] - lo_i[i]) > half[i]:
             return 0.0
     return float(frac)
 
@@ -245,6 +275,8 @@ def measure_demonstration(
     if cert.deltas is not None:
         base["deltas"] = tuple(float(d) for d in cert.deltas)
         base["box_fraction"] = _per_link_box_fraction(scenario, x0[:n], cert.deltas)
+    if cert.box is not None:
+        base["init_box_fraction"] = init_box_fraction(scenario, point, cert.box)
     cov = Coverage(scenario)
     cov.add(cert.ball())
     base["ball_certified_fraction"] = float(cov.certified_fraction())

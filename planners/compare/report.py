@@ -95,12 +95,13 @@ def summary_markdown(
         "the nominal's settling time (2 % of its peak joint speed); peak torque: the "
         "linearizing motor torque along the nominal; delta: the single-ball radius; per-link "
         "delta: the smallest per-link radius; box share: the per-link set's share of Init's "
-        "volume.",
+        "volume; Init-slice box share: the share of Init inside the certificate's Init-slice "
+        "box (the set synthesis subtracts from Init).",
         "",
         "| demonstrator | runs | certified | planning time (s) | demonstration time (s) "
         "| path length (rad) | duration (s) | peak torque (N m) | delta | per-link delta (min) "
-        "| box share of Init |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| box share of Init | Init-slice box share |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for label in labels:
         rs = [r for r in runs if r.demonstrator == label]
@@ -116,7 +117,8 @@ def summary_markdown(
             f"| {median_iqr(r.peak_torque for r in okr)} "
             f"| {median_iqr(r.delta for r in okr)} "
             f"| {median_iqr(min(r.deltas) if r.deltas else None for r in okr)} "
-            f"| {median_iqr((r.box_fraction for r in okr), digits=2)} |"
+            f"| {median_iqr((r.box_fraction for r in okr), digits=2)} "
+            f"| {median_iqr((r.init_box_fraction for r in okr), digits=2)} |"
         )
     lines += ["", "## Synthesis", ""]
     if synthesis:
@@ -224,11 +226,12 @@ def _plots(
         fig.savefig(path, dpi=100)
         plt.close(fig)
         files[name] = path
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    fig, axes = plt.subplots(1, 4, figsize=(17, 4.2))
     panels = (
         ("delta (single ball, psi units)", lambda r: r.delta, False),
         ("per-link delta, smallest link", lambda r: min(r.deltas) if r.deltas else None, False),
         ("per-link box share of Init", lambda r: r.box_fraction, True),
+        ("Init-slice box share of Init", lambda r: r.init_box_fraction, True),
     )
     rng = np.random.default_rng(0)
     for ax, (title, get, log) in zip(axes, panels, strict=True):
