@@ -499,6 +499,7 @@ class SteeringDemonstrator:
             segments, accepted = self._smooth(motions, segments, rng)
             stats["smoothing_accepted"] = accepted
         stats["segments"] = len(segments)
+        stats["segment_steps"] = [s.steps for s in segments]
         stats["simplify_time"] = time.perf_counter() - t0
         stats["steered_motions"] = motions.steers
         v = np.vstack([s.v for s in segments])

@@ -1,4 +1,5 @@
-"""OMPL demonstrators (planners.ompl_geometric, planners.ompl_control) and the path smoothing.
+"""OMPL demonstrators (planners.ompl_geometric, planners.ompl_control) and the path smoothing
+(the steering demonstrator: tests/planners/test_kinodynamic.py).
 
 Every demonstration is certified from scratch by
 :func:`ej_gym.certificates.rollout.certify_rollout`: the demonstrator's own check is never taken on
@@ -312,12 +313,14 @@ def test_no_nanobind_leak_warnings_at_exit():
         """
         import numpy as np
         from ej_gym.task.scenario import load_scenario
-        from planners import KinodynamicDemonstrator, OMPLDemonstrator
+        from planners import KinodynamicDemonstrator, OMPLDemonstrator, SteeringDemonstrator
         sc = load_scenario("planar-2r")
         x0 = sc.rest_state(sc.init.center)
         assert OMPLDemonstrator(sc).demonstrate(x0, np.random.default_rng(0)) is not None
         k = KinodynamicDemonstrator(sc, time_limit=0.2)
         k.demonstrate(x0, np.random.default_rng(0))
+        s = SteeringDemonstrator(sc, time_limit=2.0)
+        assert s.demonstrate(x0, np.random.default_rng(0)) is not None
         print("planned")
         """
     )
