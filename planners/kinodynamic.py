@@ -149,9 +149,11 @@ class _Motions:
         bounds: SteeringBounds,
         inflation: float,
         scale: np.ndarray,
+        weights: np.ndarray,
     ) -> None:
-        task = scenario.task_arrays.inflated(inflation)
-        self.lengths, self.widths, self.table, self.verts = task[:4]
+        task = scenario.task_arrays
+        self.lengths, _, self.table, self.verts = task[:4]
+        self.widths = np.ascontiguousarray(task.half_widths + inflation * weights)
         self.steering = table
         self.bounds = bounds
         self.n = scenario.n_links
@@ -262,6 +264,8 @@ class SteeringDemonstrator:
         retime: bool = True,
         split_time: float = 1.0,
         smoothing_iterations: int = 60,
+        lever_weighted: bool = True,
+        lever_floor: float = 0.25,
         planner_options: dict[str, Any] | None = None,
         seed_offset: int = 0,
         certify: bool = True,
@@ -347,6 +351,11 @@ class SteeringDemonstrator:
             fractions[1] * self.bounds.max_acceleration * tau**2,
             fractions[2] * jerk * tau**3,
         ])  # fmt: skip
+        lever = sc.task_arrays.lever.sum(axis=1)  # link k: sum_j R[k, j]
+        floor = float(lever_floor)
+        if not 0 <= floor <= 1:
+            raise ValueError(f"SteeringDemonstrator: lever_floor must be in [0, 1]: {lever_floor}")
+        self._weights = np.maximum(floor, lever / lever.max()) if lever_weighted else np.ones(n)
         self._goal_pools: dict[float, np.ndarray] = {}
         self._motions: dict[float, _Motions] = {}
 
@@ -381,7 +390,7 @@ class SteeringDemonstrator:
                 sc.design, sc.control_period, self.max_segment_steps, self.substeps
             )
             found = self._motions[inflation] = _Motions(
-                sc, table, self.bounds, inflation, self._scale
+                sc, table, self.bounds, inflation, self._scale, self._weights
             )
         return found
 

@@ -119,6 +119,24 @@ def test_measure_witness_demonstration(planar2r):
     hi = np.minimum(sc.init.q_high, q0 + half)
     expect = np.prod((hi - lo) / (sc.init.q_high - sc.init.q_low))
     assert r.box_fraction == pytest.approx(expect, rel=1e-12)
+    # the Init-slice box: the certificate's box about the Init point, intersected with Init
+    full = certify_rollout(sc, demo.x0, demo.v, per_link=True)
+    lo = np.maximum(sc.init.q_low, q0 - full.box)
+    hi = np.minimum(sc.init.q_high, q0 + full.box)
+    expect = np.prod((hi - lo) / (sc.init.q_high - sc.init.q_low))
+    assert 0 < r.init_box_fraction == pytest.approx(expect, rel=1e-9)
+
+
+def test_measure_the_kinodynamic_row(planar2r):
+    """The kinodynamic demonstrator (exact steering) is measured like the others."""
+    from ej_gym.demonstrators import make
+
+    dem = make("kinodynamic", planar2r, time_limit=3.0)
+    r = cmp.measure_demonstration(planar2r, dem, "kinodynamic", 0, 1)
+    assert r.certified, r.failure
+    assert 0 < r.planning_time <= 3.0 + 0.2 and r.planner_duration is not None
+    assert 0 < r.init_box_fraction <= 1 and 0 < r.box_fraction <= 1
+    assert r.duration <= planar2r.t_max
 
 
 def test_measure_failures_are_results(planar2r):
