@@ -90,6 +90,7 @@ nav:
       - ej_gym.model.linear: api/linear.md
       - ej_gym.model.dynamics: api/dynamics.md
       - ej_gym.model.simulate: api/simulate.md
+      - ej_gym.model.steering: api/steering.md
       - ej_gym.envs: api/envs.md
       - ej_gym.wrappers: api/wrappers.md
       - planners: api/planners.md

@@ -29,7 +29,7 @@ from typing import Any
 from ej_gym.demonstrators import registry as demonstrators
 
 __all__ = [
-    "DEMONSTRATORS",
+    "DEMONSTRATORS",  # noqa: F822 (module __getattr__: read from the registry when asked for)
     "JSON_FORMAT_VERSION",
     "add_output_options",
     "check_output_dir",
@@ -50,6 +50,7 @@ __all__ = [
     "unit_interval",
 ]
 
+
 def __getattr__(name: str) -> Any:
     # DEMONSTRATORS: the ``--demonstrator`` forms (:func:`ej_gym.demonstrators.registry.usages`:
     # ``RRT``, ``kinodynamic``, ``sb3[:PATH]``, ``teach:FILE``, ...), read from the registry when
@@ -57,6 +58,7 @@ def __getattr__(name: str) -> Any:
     if name == "DEMONSTRATORS":
         return demonstrators.usages()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 DEFAULT_DEMONSTRATOR = "RRT"
 """The demonstrator used when none is named and it can be loaded (else ``witness``)."""

@@ -15,9 +15,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 __all__ = [
-    "DescribedDemonstrator",
     "Demonstration",
     "Demonstrator",
+    "DescribedDemonstrator",
     "WaypointDemonstrator",
     "load_waypoints",
     "waypoint_file_demonstrator",

@@ -87,7 +87,7 @@ class DemonstratorEntry:
 
     name: str
     entry_point: str
-    info: DemonstratorInfo = DemonstratorInfo()
+    info: DemonstratorInfo = dataclasses.field(default_factory=DemonstratorInfo)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or ":" in self.name:

@@ -302,7 +302,7 @@ class SteeringBounds:
         return cls(
             max_speed=np.asarray(scenario.max_joint_speed) * speed_fraction,
             max_acceleration=np.asarray(scenario.max_joint_acceleration) * speed_fraction,
-            max_jerk=max_jerk,
+            max_jerk=None if max_jerk is None else np.asarray(max_jerk, dtype=np.float64),
             max_input=np.asarray(scenario.action_scale) if action else None,
             torque_limits=limits,
             arm=scenario.dynamics if limits is not None else None,

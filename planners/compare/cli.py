@@ -38,6 +38,7 @@ _FULL_DEFAULTS = {
 def build_parser(prog: str = "compare_planners.py") -> argparse.ArgumentParser:
     """The command line of ``scripts/compare_planners.py`` and ``ej-gym compare``."""
     from ej_gym.cli.common import add_output_options  # here: importing planners.compare stays light
+    from ej_gym.demonstrators import usages
 
     p = argparse.ArgumentParser(
         prog=prog,
@@ -48,14 +49,14 @@ def build_parser(prog: str = "compare_planners.py") -> argparse.ArgumentParser:
     )
     add = p.add_argument
     add("--scenario", help="preset or TOML file (default paper-5r; --test: planar-2r)")
-    add("--demonstrators", help="comma-separated: OMPL geometric planner names "
-        "(case-insensitive), kinodynamic, witness, sb3[:PATH] (default "
-        f"{_FULL_DEFAULTS['demonstrators']})")  # fmt: skip
+    add("--demonstrators", help="comma-separated registered names, case-insensitive: "
+        f"{', '.join(usages())} (default {_FULL_DEFAULTS['demonstrators']})")  # fmt: skip
     add("--samples", type=int, help="Init samples per seed (default 30)")
     add("--seed", "--seeds", dest="seeds", metavar="SEED[,SEED...]",
         help="random seed, or comma-separated seeds (default 0)")  # fmt: skip
     add("--plan-time", type=float, help="geometric planner time limit per attempt, s (default 5)")
-    add("--kinodynamic-time", type=float, help="kinodynamic planner time limit, s (default 10)")
+    add("--kinodynamic-time", type=float, help="the kinodynamic planners' time limit, s "
+        "(default 10)")  # fmt: skip
     add("--time-limit", "--synthesis-time", dest="synthesis_time", type=float, metavar="SECONDS",
         help="synthesis time budget per run, s (0: none; default 60)")  # fmt: skip
     add("--synthesis-demos", type=int, help="synthesis demonstration budget (0: none; default 0)")

@@ -102,8 +102,9 @@ def test_register_takes_info_or_keywords_not_both(registry):
     with pytest.raises(ValueError, match=r"give the capabilities in info.*kind"):
         registry.register("x", TOY, info=TOY_INFO, kind="geometric")
     e = registry.register("y", TOY, kind="geometric", time_limit=True, planner="RRT")
-    assert e.info == DemonstratorInfo(kind="geometric", time_limit=True, defaults={"planner": "RRT"})
-    with pytest.raises(ValueError, match="DemonstratorInfo.time_limit: must be a bool"):
+    expect = DemonstratorInfo(kind="geometric", time_limit=True, defaults={"planner": "RRT"})
+    assert e.info == expect
+    with pytest.raises(ValueError, match=r"DemonstratorInfo\.time_limit: must be a bool"):
         DemonstratorInfo(time_limit="yes")
     with pytest.raises(ValueError, match="argument_required: needs an argument"):
         DemonstratorInfo(argument_required=True)
