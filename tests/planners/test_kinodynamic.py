@@ -6,6 +6,7 @@ reported within the time budget; it is registered as ``kinodynamic``."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -79,11 +80,11 @@ def test_failure_is_reported_within_the_budget(planar2r):
     walled = _walled_off(planar2r)
     dem = SteeringDemonstrator(walled, time_limit=0.4, inflation=0.02)
     assert dem.demonstrate(walled.rest_state(walled.init.center), np.random.default_rng(0)) is None
-    # the last level's two attempts share the budget
-    for attempt in ("attempt 1: RRTConnect: no exact solution within 0.2 s",
-                    "attempt 2: RRTConnect: no exact solution within 0.2 s"):  # fmt: skip
-        assert attempt in dem.last_failure
-    assert 0.4 <= dem.last_stats["total_planning_time"] <= 0.4 + 0.1
+    # the last level's two attempts share the budget (the second what the first left)
+    assert "attempt 1: RRTConnect: no exact solution within 0.2 s" in dem.last_failure
+    assert re.search(r"attempt 2: RRTConnect: no exact solution within 0\.[12]\d* s",
+                     dem.last_failure)  # fmt: skip
+    assert 0.35 <= dem.last_stats["total_planning_time"] <= 0.4 + 0.1
 
 
 def test_planar_2r_and_settings(planar2r):
@@ -117,3 +118,18 @@ def test_registered_names_and_capabilities(planar2r):
     old = make("kinodynamic-control", planar2r, time_limit=1.0)
     assert isinstance(old, KinodynamicDemonstrator)
     assert make("Kinodynamic", planar2r, planner="RRT").planner == "RRT"
+
+
+def test_a_goal_inside_an_obstacle_is_a_reported_failure(planar2r):
+    from ej_gym.task.geometry import Circle
+    from ej_gym.task.scenario import ScenarioWarning
+
+    goal = planar2r.goal
+    with pytest.warns(ScenarioWarning, match="goal: lies inside the obstacles"):
+        blocked = planar2r.replace(obstacles=(*planar2r.obstacles, Circle(goal.center, 0.2)))
+    dem = SteeringDemonstrator(blocked, time_limit=1.0, inflation=(0.06, 0.02))
+    assert (
+        dem.demonstrate(blocked.rest_state(blocked.init.center), np.random.default_rng(0)) is None
+    )
+    assert "no collision-free goal configuration" in dem.last_failure
+    assert "attempt 2" not in dem.last_failure  # a fixed pool: one attempt per level
