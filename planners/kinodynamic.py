@@ -1,53 +1,18 @@
 """Kinodynamic planning over the full state with exact steering (registered as ``kinodynamic``).
 
-:class:`SteeringDemonstrator` plans in the linear coordinates ``xi = (q, dq, ddq, dddq)`` (4N
-dimensions) with an OMPL planner whose local planner is the exact steering of the linearized arm
-(:mod:`ej_gym.model.steering`): the motion between two states is the minimum-effort signal ``v``
-that joins them exactly under the discretised closed loop, over the shortest duration that keeps
-the speed, acceleration (and optional jerk) bounds, ``|v| <= action_scale`` and the torque
-limits. So every edge of the tree is a trajectory the arm follows exactly, and the plan is the
-demonstration: its signal is the concatenation of the edges' signals, then the hold at the goal
-configuration up to ``max_steps`` periods.
-
-How it sits in OMPL. OMPL's control planners (``oc.RRT``, ...) extend a tree by sampling controls
-and propagating them; the 2.0.1 Python bindings cannot give them a steering function
-(``DirectedControlSampler`` and ``StatePropagator.steer`` cannot be implemented in Python: the
-sampler has no Python constructor and the propagator is a plain callable). A geometric planner
-extends its tree with the motion between two states, which the space's motion validator checks,
-and that can be any motion: here :class:`ob.MotionValidator` is implemented in Python as the
-steered motion. So the planner is any ``ompl.geometric`` planner (``RRTConnect`` by default; its
-goal tree is grown with the motion checked from the new state to the tree, the right direction
-for a directed motion), with OMPL's state space (``RealVectorStateSpace(4N)``), its uniform
-sampler, its nearest-neighbour structure (GNAT) and its termination conditions; this is the
-kinodynamic RRT of Webb and van den Berg with a weighted Euclidean metric in place of the
-steering cost for the nearest neighbours (a heuristic: any metric keeps the planner correct,
-since every edge is checked as the steered motion).
-
-State space and metric: the coordinates ``z = (q, tau dq, tau^2 ddq, tau^3 dddq)``
-(``tau = metric_time``, s), so the Euclidean distance weighs a velocity by how far it carries the
-arm in ``tau``. Joint angles in ``[-pi, pi]`` widened to the start and the goals (angles are
-relative: this covers every shape); the derivatives of order k are sampled within
-``sample_fractions[k-1]`` of their bounds (the jerk's: ``max_jerk``, else
-``10 max_joint_acceleration`` per second).
-
-Validity and motions: a state is valid when its configuration is collision-free with the link
-half-widths increased by ``inflation`` and its derivatives keep the bounds. A motion is valid
-when the steering between its ends exists within ``max_segment_time`` and its joint angles at
-``substeps`` sub-samples of every period (the certificate's sub-samples) are collision-free with
-the inflated widths. Clearance is what the certificate rewards (its rows weigh each joint's
-deviation by its lever arm to the nearest obstacle), so ``inflation`` is a schedule tried largest
-first, as for the geometric planners.
-
-Goal: rest states at goal configurations found by inverse kinematics, ``goal_depth`` of the way
-from the Goal's boundary to its centre (deep in the Goal, where the certificate's Goal rows have
-room), collision-free with the inflated widths (:func:`planners.ompl_geometric.sample_goal_
-configurations`, from a pool made once per inflation level). The arm arrives at rest there and
-holds (``v = -K_0 q_goal`` keeps the closed loop at rest exactly).
-
-After planning the path is shortcut (``shortcut``): from each state the farthest later state the
-steering joins directly with a valid motion is joined. The demonstration is then checked like
-every other (:func:`ej_gym.demonstrators.nominal_checks.check_nominal`: the exact nominal, real
-half-widths, in the Goal at the end, and with ``certify`` a certificate with ``delta > 0``).
+:class:`SteeringDemonstrator` runs an ``ompl.geometric`` planner (RRTConnect by default) over the
+linear coordinates ``xi = (q, dq, ddq, dddq)`` whose motion validator is the exact steering of the
+linearized arm (:mod:`ej_gym.model.steering`): the motion between two states is the
+minimum-effort signal that joins them exactly, over the shortest duration within the speed,
+acceleration, input and torque bounds, checked for collisions with inflated links at the
+certificate's sub-samples. OMPL's control planners cannot take a steering function from Python
+(``DirectedControlSampler`` has no Python constructor and ``StatePropagator.steer`` cannot be
+overridden), so the steering enters as the motion of a geometric planner; OMPL provides the
+state space, the sampler, the nearest-neighbour structure and the termination conditions. The
+path found is shortcut, retimed and smoothed with steered motions, the arm arrives at rest deep
+in the Goal and holds, and the demonstration passes
+:func:`ej_gym.demonstrators.nominal_checks.check_nominal`. The design is described in
+``docs/api/planners.md`` (kinodynamic planning with exact steering).
 """
 
 from __future__ import annotations
@@ -358,6 +323,11 @@ class SteeringDemonstrator:
         self._weights = np.maximum(floor, lever / lever.max()) if lever_weighted else np.ones(n)
         self._goal_pools: dict[float, np.ndarray] = {}
         self._motions: dict[float, _Motions] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_motions"] = {}  # rebuilt on first use (the steering tables are shared per process)
+        return state
 
     @property
     def description(self) -> str:
