@@ -1,29 +1,15 @@
 """Exact steering of the linearized arm: the minimum-effort signal ``v`` that joins two states.
 
-In linear coordinates every joint is a chain of four integrators in closed loop,
-``xi_i' = Acl_i xi_i + B v_i`` (``Acl_i = A + B K_i``, :mod:`ej_gym.model.linear`), with ``v``
-constant over each control period ``dt``: exactly ``xi_{k+1} = Phi xi_k + Gamma v_k``
-(:meth:`~ej_gym.model.linear.LinearDesign.discretize`). Given a start and a goal state (flat layout
-``[q, dq, ddq, dddq]``, (4N,)) and a duration of ``T`` periods, :func:`steer` returns the signal
-``v`` (T, N) whose exact closed-loop rollout ends at the goal, the one that minimises
-
-    J = sum_i sum_k dt u_ik^2,    u_ik = (dddq_i(t_{k+1}) - dddq_i(t_k)) / dt,
-
-``u_ik`` the mean snap ``q_i''''`` over period ``k`` (rad^2/s^7: the discrete counterpart of the
-integrated squared snap). Writing ``v_k`` through ``u_k`` is an invertible feedback, so the
-problem is a minimum-norm one for the linear system ``xi_{k+1} = Phi_u xi_k + Gamma_u u_k``, solved
-in closed form by its discrete controllability Gramian ``W_T`` per joint; ``T >= 4`` periods are
-needed (``W_T`` is singular below). The mathematics is in ``docs/theory.md#exact-steering``.
-
-:func:`best_steering` chooses the duration: the shortest ``T`` (or, with ``time_weight``, the one
-minimising ``J + time_weight * T dt``) whose solution keeps the speed, acceleration and optional
-jerk bounds of :class:`SteeringBounds` at the period boundaries and at ``substeps`` sub-samples
-of every period, ``|v| <= max_input`` and the torque limits at the period boundaries. These are a
-planner's limits, checked at samples; they are not proven between them.
-
-Bad input raises ``ValueError`` naming the argument (a duration below 4 or not an integer,
-non-finite states, states of the wrong size); a duration that no bound allows raises
-:class:`SteeringInfeasible` (a ``ValueError``) with the reason. No result holds a NaN.
+Every joint is a chain of four integrators in closed loop, ``xi_i' = Acl_i xi_i + B v_i``, with
+``v`` held over each control period (exactly ``xi_{k+1} = Phi xi_k + Gamma v_k``). Given a start,
+a goal (flat ``[q, dq, ddq, dddq]`` states, (4N,)) and a duration of ``T >= 4`` periods,
+:func:`steer` returns the signal (T, N) whose exact rollout ends at the goal and that minimises
+``J = dt sum_ik u_ik^2``, ``u_ik`` the mean snap of joint ``i`` over period ``k`` (rad^2/s^7),
+in closed form through the discrete controllability Gramian per joint; :func:`best_steering`
+chooses the shortest duration (or the best trade of ``J`` against time) within
+:class:`SteeringBounds`, checked at the period boundaries and at sub-samples. Bad input raises
+``ValueError`` naming the argument; bounds no duration keeps raise :class:`SteeringInfeasible`;
+no result holds a NaN. The mathematics is in ``docs/theory.md#exact-steering``.
 """
 
 from __future__ import annotations
