@@ -94,7 +94,7 @@ import numpy as np
 import scipy.linalg
 
 from ej_gym.model.linear import LinearDesign
-from ej_gym.task.geometry import DiskRegion, PolygonRegion
+from ej_gym.task.geometry import DiskRegion, PolygonRegion, segment_core_closest_pair
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 
 __all__ = [
@@ -246,93 +246,6 @@ def _seg_point_distance(ax, ay, bx, by, px, py):
 
 
 @numba.njit(cache=True)
-def _closest_pair(ax, ay, bx, by, verts, start, stop):
-    """Closest pair between segment ab and the convex core verts[start:stop] (point, segment or
-    CCW polygon): (distance, sx, sy, ox, oy); distance 0 when they meet."""
-    m = stop - start
-    best = np.inf
-    sx = sy = ox = oy = 0.0
-    # link endpoints against the core's edges (or its single point)
-    for e in range(2):
-        px = ax if e == 0 else bx
-        py = ay if e == 0 else by
-        if m == 1:
-            cx = verts[start, 0]
-            cy = verts[start, 1]
-            d = math.hypot(px - cx, py - cy)
-            if d < best:
-                best, sx, sy, ox, oy = d, px, py, cx, cy
-            continue
-        n_edges = 1 if m == 2 else m
-        for i in range(n_edges):
-            i0 = start + i
-            i1 = start + (i + 1) % m
-            vx = verts[i0, 0]
-            vy = verts[i0, 1]
-            ex = verts[i1, 0] - vx
-            ey = verts[i1, 1] - vy
-            l2 = ex * ex + ey * ey
-            t = 0.0 if l2 <= 0.0 else ((px - vx) * ex + (py - vy) * ey) / l2
-            t = min(1.0, max(0.0, t))
-            cx = vx + t * ex
-            cy = vy + t * ey
-            d = math.hypot(px - cx, py - cy)
-            if d < best:
-                best, sx, sy, ox, oy = d, px, py, cx, cy
-    # the core's vertices against the link
-    ux = bx - ax
-    uy = by - ay
-    l2 = ux * ux + uy * uy
-    for i in range(m):
-        cx = verts[start + i, 0]
-        cy = verts[start + i, 1]
-        t = 0.0 if l2 <= 0.0 else ((cx - ax) * ux + (cy - ay) * uy) / l2
-        t = min(1.0, max(0.0, t))
-        px = ax + t * ux
-        py = ay + t * uy
-        d = math.hypot(px - cx, py - cy)
-        if d < best:
-            best, sx, sy, ox, oy = d, px, py, cx, cy
-    # a crossing, or a link endpoint inside the polygon, makes the distance 0
-    if m >= 3:
-        for e in range(2):
-            px = ax if e == 0 else bx
-            py = ay if e == 0 else by
-            inside = True
-            for i in range(m):
-                i0 = start + i
-                i1 = start + (i + 1) % m
-                cr = (verts[i1, 0] - verts[i0, 0]) * (py - verts[i0, 1]) - (
-                    verts[i1, 1] - verts[i0, 1]
-                ) * (px - verts[i0, 0])
-                if cr < 0.0:
-                    inside = False
-                    break
-            if inside:
-                return 0.0, px, py, px, py
-    if m >= 2:
-        n_edges = 1 if m == 2 else m
-        for i in range(n_edges):
-            i0 = start + i
-            i1 = start + (i + 1) % m
-            cx0 = verts[i0, 0]
-            cy0 = verts[i0, 1]
-            cx1 = verts[i1, 0]
-            cy1 = verts[i1, 1]
-            o1 = ux * (cy0 - ay) - uy * (cx0 - ax)
-            o2 = ux * (cy1 - ay) - uy * (cx1 - ax)
-            vx = cx1 - cx0
-            vy = cy1 - cy0
-            o3 = vx * (ay - cy0) - vy * (ax - cx0)
-            o4 = vx * (by - cy0) - vy * (bx - cx0)
-            if ((o1 > 0.0 and o2 < 0.0) or (o1 < 0.0 and o2 > 0.0)) and (
-                (o3 > 0.0 and o4 < 0.0) or (o3 < 0.0 and o4 > 0.0)
-            ):
-                return 0.0, ax, ay, ax, ay
-    return best, sx, sy, ox, oy
-
-
-@numba.njit(cache=True)
 def _grow_int(a, size):
     out = np.empty(size, np.int64)
     out[: a.shape[0]] = a
@@ -429,7 +342,8 @@ def _obstacle_rows(
                         worst = max(worst, lin + 0.5 * quad)
                 if lower - half_widths[k] - epsilon > worst:
                     continue  # every row of this obstacle holds at the caps
-                dist, sx, sy, ox, oy = _closest_pair(ax, ay, bx, by, verts, start, stop)
+                pair = segment_core_closest_pair(ax, ay, bx, by, verts, start, stop)
+                dist, sx, sy, ox, oy = pair
                 if dist <= 0.0:
                     if m < bad:
                         bad = m

@@ -1,6 +1,12 @@
 """Compiled (numba) exact distance kernels on the packed obstacle arrays of
 :class:`~ej_gym.task.geometry.ObstacleWorld`, and the exact primitives they are built from
-(conventions and the rounding argument in :mod:`ej_gym.task.geometry`)."""
+(conventions and the rounding argument in :mod:`ej_gym.task.geometry`).
+
+Every obstacle is a convex core ``C`` (a point, a segment or a strictly convex polygon) grown by
+a radius ``r >= 0``, so one kernel, :func:`segment_core_scan`, computes every segment-obstacle
+distance: the environment's clearances, the collision checks, the point distances and the closest
+pair the box certificate takes its directions from.
+"""
 
 from __future__ import annotations
 
@@ -19,91 +25,165 @@ __all__ = [
     "config_collides",
     "config_link_distances",
     "point_segment_distance",
+    "point_segment_squared",
     "segment_circle_distance",
+    "segment_core_closest_pair",
+    "segment_core_scan",
+    "segment_core_squared",
+    "segment_obstacle_distance",
     "segment_polygon_distance",
     "segment_segment_distance",
 ]
 
 # ---------------------------------------------------------------------------------------------
-# Compiled kernels. Packed obstacle layout:
-#   vertices: (V, 2) float64, every obstacle's vertices concatenated (polygons CCW);
+# Packed obstacle layout (built by ej_gym.task.geometry.world.pack_obstacles from each
+# obstacle's core and radius):
+#   vertices: (V, 2) float64, every obstacle's core vertices concatenated (polygons CCW);
 #   table:    (K, 6) float64, row k = [start, stop, radius, bcx, bcy, bound_radius] where
-#             vertices[start:stop] belong to obstacle k (1: circle centre, 2: segment, >= 3:
-#             polygon), radius is the circle/segment radius (0 for polygons) and the bounding
+#             vertices[start:stop] is obstacle k's core (1 vertex: a point, 2: a segment, >= 3:
+#             a strictly convex polygon), radius the radius it is grown by, and the bounding
 #             circle (bcx, bcy, bound_radius) contains the obstacle (inflated: culling only).
 # ---------------------------------------------------------------------------------------------
 
+_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 # the options of the squared-distance kernels, which ej_gym.task.arrays's link clearances call too
-_SQUARED_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
+_SQUARED_JIT = _JIT
 
 
-@numba.njit(cache=True)
-def _pt_seg(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
-    return math.sqrt(point_segment_squared(px, py, ax, ay, bx, by))
-
-
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
 def _opposite(u: float, v: float) -> bool:
     return (u > 0.0 and v < 0.0) or (u < 0.0 and v > 0.0)
+
+
+@numba.njit(inline="always", **_JIT)
+def _foot(px: float, py: float, vx: float, vy: float, ex: float, ey: float) -> float:
+    """The parameter ``t`` in [0, 1] of the point ``v + t e`` of a segment nearest ``p``:
+    ``clip(((p - v) . e) / |e|^2, 0, 1)`` (0 for a zero-length segment), with the division only
+    when the projection falls inside."""
+    dot = (px - vx) * ex + (py - vy) * ey
+    if dot <= 0.0:
+        return 0.0
+    l2 = ex * ex + ey * ey
+    if l2 <= 0.0:
+        return 0.0
+    if dot >= l2:
+        return 1.0
+    return dot / l2
+
+
+@numba.njit(inline="always", **_JIT)
+def _norm(x: float, y: float, euclidean: bool) -> float:
+    """``math.hypot(x, y)`` or ``x^2 + y^2``."""
+    return math.hypot(x, y) if euclidean else x * x + y * y
 
 
 @numba.njit(**_SQUARED_JIT)
 def point_segment_squared(
     px: float, py: float, ax: float, ay: float, bx: float, by: float
 ) -> float:
-    """Squared distance from point ``p`` to segment ``ab``, m^2 (:func:`_pt_seg` is its root)."""
+    """Squared distance from point ``p`` to segment ``ab``, m^2: ``|p - f|^2`` with ``f = a + t
+    (b - a)`` the nearest point (:func:`_foot`), the candidate of :func:`segment_core_scan`."""
     ex = bx - ax
     ey = by - ay
-    dx = px - ax
-    dy = py - ay
-    dot = dx * ex + dy * ey
-    if dot <= 0.0:
-        return dx * dx + dy * dy
-    l2 = ex * ex + ey * ey
-    if dot >= l2:
-        fx = px - bx
-        fy = py - by
-        return fx * fx + fy * fy
-    t = dot / l2
-    rx = dx - t * ex
-    ry = dy - t * ey
+    t = _foot(px, py, ax, ay, ex, ey)
+    rx = px - (ax + t * ex)
+    ry = py - (ay + t * ey)
     return rx * rx + ry * ry
 
 
-@numba.njit(**_SQUARED_JIT)
-def segment_segment_squared(
-    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
-) -> float:
-    """Squared distance between segments ``ab`` and ``cd``, m^2 (0 when they cross)."""
+@numba.njit(inline="always", **_JIT)
+def _candidate(
+    px: float, py: float, vx: float, vy: float, ex: float, ey: float, euclidean: bool
+) -> tuple[float, float, float]:
+    """One point-segment candidate: ``(|p - f|, fx, fy)`` with ``f = v + t e`` the point of the
+    segment ``v -> v + e`` nearest ``p`` (:func:`_foot`); the norm by ``math.hypot``
+    (``euclidean``) or squared."""
+    t = _foot(px, py, vx, vy, ex, ey)
+    if t == 0.0 and not euclidean:
+        rx = px - vx
+        ry = py - vy
+        return rx * rx + ry * ry, vx, vy
+    fx = vx + t * ex
+    fy = vy + t * ey
+    return _norm(px - fx, py - fy, euclidean), fx, fy
+
+
+@numba.njit(inline="always", **_JIT)
+def _point_core(
+    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, euclidean: bool
+) -> tuple[float, float, float, float, float]:
+    """:func:`segment_core_scan` for a point core ``c``."""
+    if not euclidean:
+        return point_segment_squared(cx, cy, ax, ay, bx, by), 0.0, 0.0, 0.0, 0.0
+    dv, px, py = _candidate(cx, cy, ax, ay, bx - ax, by - ay, euclidean)
+    da = _norm(ax - cx, ay - cy, euclidean)
+    db = _norm(bx - cx, by - cy, euclidean)
+    if da <= db and da <= dv:
+        return da, ax, ay, cx, cy
+    if db <= dv:
+        return db, bx, by, cx, cy
+    return dv, px, py, cx, cy
+
+
+@numba.njit(inline="always", **_JIT)
+def _segment_core(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    cx: float,
+    cy: float,
+    dx: float,
+    dy: float,
+    euclidean: bool,
+) -> tuple[float, float, float, float, float]:
+    """:func:`segment_core_scan` for a segment core ``cd``."""
     ux = bx - ax
     uy = by - ay
-    o1 = ux * (cy - ay) - uy * (cx - ax)
-    o2 = ux * (dy - ay) - uy * (dx - ax)
-    if _opposite(o1, o2):
-        vx = dx - cx
-        vy = dy - cy
-        o3 = vx * (ay - cy) - vy * (ax - cx)
-        o4 = vx * (by - cy) - vy * (bx - cx)
-        if _opposite(o3, o4):
-            return 0.0
-    # Disjoint, touching or collinear: the distance is attained at an endpoint.
-    s = point_segment_squared(ax, ay, cx, cy, dx, dy)
-    s = min(s, point_segment_squared(bx, by, cx, cy, dx, dy))
-    s = min(s, point_segment_squared(cx, cy, ax, ay, bx, by))
-    return min(s, point_segment_squared(dx, dy, ax, ay, bx, by))
+    ex = dx - cx
+    ey = dy - cy
+    if _opposite(ux * (cy - ay) - uy * (cx - ax), ux * (dy - ay) - uy * (dx - ax)) and (
+        _opposite(ex * (ay - cy) - ey * (ax - cx), ex * (by - cy) - ey * (bx - cx))
+    ):
+        return 0.0, ax, ay, ax, ay
+    da, afx, afy = _candidate(ax, ay, cx, cy, ex, ey, euclidean)
+    db, bfx, bfy = _candidate(bx, by, cx, cy, ex, ey, euclidean)
+    dc, cfx, cfy = _candidate(cx, cy, ax, ay, ux, uy, euclidean)
+    dd, dfx, dfy = _candidate(dx, dy, ax, ay, ux, uy, euclidean)
+    if not euclidean:
+        return min(min(da, db), min(dc, dd)), 0.0, 0.0, 0.0, 0.0
+    best, sx, sy, ox, oy = da, ax, ay, afx, afy
+    if db < best:
+        best, sx, sy, ox, oy = db, bx, by, bfx, bfy
+    if dc < best:
+        best, sx, sy, ox, oy = dc, cfx, cfy, cx, cy
+    if dd < best:
+        best, sx, sy, ox, oy = dd, dfx, dfy, dx, dy
+    return best, sx, sy, ox, oy
 
 
-@numba.njit(**_SQUARED_JIT)
-def segment_polygon_squared(
-    ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
-) -> float:
-    """Squared distance from segment ``ab`` to the solid convex CCW polygon
-    ``verts[start:stop]``, m^2 (0 when they meet)."""
+@numba.njit(inline="always", **_JIT)
+def _polygon_core(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    verts: np.ndarray,
+    start: int,
+    stop: int,
+    euclidean: bool,
+) -> tuple[float, float, float, float, float]:
+    """:func:`segment_core_scan` for a polygon core: the three groups of candidates, each keeping
+    its first smallest (``a`` against the edges, ``b`` against them, the vertices against the
+    segment), in one pass over the edges."""
+    ux = bx - ax
+    uy = by - ay
+    da = db = dv = np.inf
+    asx = asy = aox = aoy = 0.0
+    bsx = bsy = box = boy = 0.0
+    vsx = vsy = vox = voy = 0.0
     a_in = True
     b_in = True
-    best = np.inf
-    ux = bx - ax
-    uy = by - ay
     for i in range(start, stop):
         j = i + 1 if i + 1 < stop else start
         vx = verts[i, 0]
@@ -118,17 +198,103 @@ def segment_polygon_squared(
             a_in = False
         if cb < 0.0:
             b_in = False
-        if _opposite(ca, cb):
-            cv = ux * (vy - ay) - uy * (vx - ax)
-            cw = ux * (wy - ay) - uy * (wx - ax)
-            if _opposite(cv, cw):
-                return 0.0
-        best = min(best, point_segment_squared(ax, ay, vx, vy, wx, wy))
-        best = min(best, point_segment_squared(bx, by, vx, vy, wx, wy))
-        best = min(best, point_segment_squared(vx, vy, ax, ay, bx, by))
-    if a_in or b_in:
-        return 0.0
-    return best
+        if _opposite(ca, cb) and _opposite(
+            ux * (vy - ay) - uy * (vx - ax), ux * (wy - ay) - uy * (wx - ax)
+        ):
+            return 0.0, ax, ay, ax, ay
+        d, fx, fy = _candidate(ax, ay, vx, vy, ex, ey, euclidean)
+        if d < da:
+            da = d
+            if euclidean:
+                asx, asy, aox, aoy = ax, ay, fx, fy
+        d, fx, fy = _candidate(bx, by, vx, vy, ex, ey, euclidean)
+        if d < db:
+            db = d
+            if euclidean:
+                bsx, bsy, box, boy = bx, by, fx, fy
+        d, fx, fy = _candidate(vx, vy, ax, ay, ux, uy, euclidean)
+        if d < dv:
+            dv = d
+            if euclidean:
+                vsx, vsy, vox, voy = fx, fy, vx, vy
+    if a_in:
+        return 0.0, ax, ay, ax, ay
+    if b_in:
+        return 0.0, bx, by, bx, by
+    if db < da:
+        da, asx, asy, aox, aoy = db, bsx, bsy, box, boy
+    if dv < da:
+        da, asx, asy, aox, aoy = dv, vsx, vsy, vox, voy
+    return da, asx, asy, aox, aoy
+
+
+@numba.njit(inline="always", **_JIT)
+def segment_core_scan(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    verts: np.ndarray,
+    start: int,
+    stop: int,
+    euclidean: bool,
+) -> tuple[float, float, float, float, float]:
+    """Distance from the segment ``ab`` to the convex core ``verts[start:stop]``: the one
+    implementation of every obstacle distance.
+
+    The core is a point (1 vertex), a segment (2) or a strictly convex counter-clockwise polygon
+    (3 or more). The sets meet (distance 0) when the segment crosses an edge of the core (strict
+    orientation tests both ways) or, for a polygon, an endpoint lies on the inner side of every
+    edge line (touching included). Otherwise the distance between two disjoint convex sets is
+    attained at a vertex of one and an edge of the other, so it is the smallest of the
+    point-segment candidates (:func:`_candidate`): the endpoint ``a`` against each edge of the
+    core (against its point, for a point core), then ``b`` likewise, then each core vertex
+    against the segment; the first smallest wins. By squared norms the endpoint candidates of a
+    point core are left out: they equal the vertex candidate's at ``t = 0`` and ``t = 1`` up to
+    the rounding of ``a + (b - a)``.
+
+    Args:
+        ax, ay, bx, by: the segment, m (a zero-length segment is a point).
+        verts: (V, 2) float64 core vertices, m.
+        start, stop: the core's rows of ``verts``.
+        euclidean: compare the candidates by ``math.hypot`` and track the pair (the closest pair
+            of :func:`segment_core_closest_pair`), or by the squared norm, value only (the
+            distance queries: one square root per obstacle, taken by the caller).
+
+    Returns:
+        ``(d, sx, sy, ox, oy)``: ``d`` the distance (``euclidean``) or its square, m or m^2, 0 when
+        they meet; with ``euclidean`` and ``d > 0``, ``(sx, sy)`` on the segment and ``(ox, oy)``
+        on the core attain it and ``d = hypot(sx - ox, sy - oy)``; otherwise the points carry no
+        meaning.
+    """
+    m = stop - start
+    if m == 1:
+        return _point_core(ax, ay, bx, by, verts[start, 0], verts[start, 1], euclidean)
+    if m == 2:
+        return _segment_core(
+            ax, ay, bx, by, verts[start, 0], verts[start, 1], verts[start + 1, 0],
+            verts[start + 1, 1], euclidean,
+        )  # fmt: skip
+    return _polygon_core(ax, ay, bx, by, verts, start, stop, euclidean)
+
+
+@numba.njit(inline="always", **_SQUARED_JIT)
+def segment_core_squared(
+    ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
+) -> float:
+    """Squared distance from segment ``ab`` to the core ``verts[start:stop]``, m^2 (0 when they
+    meet): :func:`segment_core_scan` by squared norms."""
+    return segment_core_scan(ax, ay, bx, by, verts, start, stop, False)[0]
+
+
+@numba.njit(**_JIT)
+def segment_core_closest_pair(
+    ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
+) -> tuple[float, float, float, float, float]:
+    """Distance and a closest pair between segment ``ab`` and the core ``verts[start:stop]``:
+    ``(d, sx, sy, ox, oy)`` of :func:`segment_core_scan` by ``math.hypot`` (``d`` in m, 0 when
+    they meet, and then the points carry no meaning)."""
+    return segment_core_scan(ax, ay, bx, by, verts, start, stop, True)
 
 
 @numba.njit(**_SQUARED_JIT)
@@ -136,72 +302,29 @@ def segment_obstacle_distance(
     ax: float, ay: float, bx: float, by: float, table: np.ndarray, verts: np.ndarray, k: int
 ) -> float:
     """Distance from segment ``ab`` to obstacle ``k`` of the packed arrays, m (0 when they meet;
-    the obstacle's radius subtracted). The squared distances of the primitives are compared
-    and one root is taken: the same value as the minimum of the roots, bit for bit (the root
-    is correctly rounded and monotone)."""
-    start = int(table[k, 0])
-    stop = int(table[k, 1])
-    m = stop - start
-    if m == 1:
-        s = point_segment_squared(verts[start, 0], verts[start, 1], ax, ay, bx, by)
-    elif m == 2:
-        s = segment_segment_squared(
-            ax, ay, bx, by, verts[start, 0], verts[start, 1], verts[start + 1, 0],
-            verts[start + 1, 1],
-        )  # fmt: skip
-    else:
-        s = segment_polygon_squared(ax, ay, bx, by, verts, start, stop)
+    the obstacle's radius subtracted). The squared distances of the candidates are compared and
+    one root is taken: the same value as the minimum of the roots, bit for bit (the root is
+    correctly rounded and monotone)."""
+    s = segment_core_squared(ax, ay, bx, by, verts, int(table[k, 0]), int(table[k, 1]))
     d = np.sqrt(s) - table[k, 2]
     return d if d > 0.0 else 0.0
 
 
-@numba.njit(cache=True)
-def _seg_seg(
-    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
-) -> float:
-    return math.sqrt(segment_segment_squared(ax, ay, bx, by, cx, cy, dx, dy))
-
-
-@numba.njit(cache=True)
-def _seg_poly(
-    ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
-) -> float:
-    """Distance from segment ab to the solid convex CCW polygon verts[start:stop]."""
-    return math.sqrt(segment_polygon_squared(ax, ay, bx, by, verts, start, stop))
-
-
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
 def _point_obstacle(px: float, py: float, table: np.ndarray, verts: np.ndarray, k: int) -> float:
-    start = int(table[k, 0])
-    stop = int(table[k, 1])
-    m = stop - start
-    if m == 1:
-        dx = px - verts[start, 0]
-        dy = py - verts[start, 1]
-        d = math.sqrt(dx * dx + dy * dy)
-    elif m == 2:
-        d = _pt_seg(
-            px, py, verts[start, 0], verts[start, 1], verts[start + 1, 0], verts[start + 1, 1]
-        )
-    else:
-        inside = True
-        d = np.inf
-        for i in range(start, stop):
-            j = i + 1 if i + 1 < stop else start
-            vx = verts[i, 0]
-            vy = verts[i, 1]
-            wx = verts[j, 0]
-            wy = verts[j, 1]
-            if (wx - vx) * (py - vy) - (wy - vy) * (px - vx) < 0.0:
-                inside = False
-            d = min(d, _pt_seg(px, py, vx, vy, wx, wy))
-        if inside:
-            d = 0.0
-    d -= table[k, 2]
+    """Distance from point ``p`` (a zero-length segment) to obstacle ``k``, m (0 inside)."""
+    s = segment_core_squared(px, py, px, py, verts, int(table[k, 0]), int(table[k, 1]))
+    d = np.sqrt(s) - table[k, 2]
     return d if d > 0.0 else 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
+def _bound_lower(ax: float, ay: float, bx: float, by: float, table: np.ndarray, k: int) -> float:
+    """Lower bound on the distance from segment ``ab`` to obstacle ``k``: its bounding circle's."""
+    return math.sqrt(point_segment_squared(table[k, 3], table[k, 4], ax, ay, bx, by)) - table[k, 5]
+
+
+@numba.njit(**_JIT)
 def config_link_distances(
     joints: np.ndarray,
     table: np.ndarray,
@@ -232,8 +355,7 @@ def config_link_distances(
         for k in range(n_obst):
             if best <= 0.0:
                 break
-            lower = _pt_seg(table[k, 3], table[k, 4], ax, ay, bx, by) - table[k, 5]
-            if lower > best:
+            if _bound_lower(ax, ay, bx, by, table, k) > best:
                 continue
             d = segment_obstacle_distance(ax, ay, bx, by, table, verts, k)
             if d < best:
@@ -243,7 +365,7 @@ def config_link_distances(
         out_index[n] = arg
 
 
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
 def config_collides(
     joints: np.ndarray, half_widths: np.ndarray, table: np.ndarray, verts: np.ndarray
 ) -> bool:
@@ -270,15 +392,14 @@ def config_collides(
         by = joints[n + 1, 1]
         hw = half_widths[n]
         for k in range(n_obst):
-            lower = _pt_seg(table[k, 3], table[k, 4], ax, ay, bx, by) - table[k, 5]
-            if lower > hw:
+            if _bound_lower(ax, ay, bx, by, table, k) > hw:
                 continue
             if not (segment_obstacle_distance(ax, ay, bx, by, table, verts, k) > hw):
                 return True
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
 def batch_link_distances(
     joints: np.ndarray, table: np.ndarray, verts: np.ndarray, out_d: np.ndarray, out_i: np.ndarray
 ) -> None:
@@ -288,7 +409,7 @@ def batch_link_distances(
         config_link_distances(joints[b], table, verts, out_d[b], out_i[b])
 
 
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
 def batch_collides(
     joints: np.ndarray, half_widths: np.ndarray, table: np.ndarray, verts: np.ndarray
 ) -> np.ndarray:
@@ -299,7 +420,7 @@ def batch_collides(
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
 def batch_point_distances(
     points: np.ndarray, table: np.ndarray, verts: np.ndarray, out_d: np.ndarray, out_i: np.ndarray
 ) -> None:
@@ -325,24 +446,31 @@ def batch_point_distances(
         out_i[b] = arg
 
 
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
 def _vec_pt_seg(p: np.ndarray, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     for i in range(p.shape[0]):
-        out[i] = _pt_seg(p[i, 0], p[i, 1], a[i, 0], a[i, 1], b[i, 0], b[i, 1])
+        s = point_segment_squared(p[i, 0], p[i, 1], a[i, 0], a[i, 1], b[i, 0], b[i, 1])
+        out[i] = math.sqrt(s)
 
 
-@numba.njit(cache=True)
+@numba.njit(**_JIT)
 def _vec_seg_seg(
     a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, out: np.ndarray
 ) -> None:
+    core = np.empty((2, 2))
     for i in range(a.shape[0]):
-        out[i] = _seg_seg(a[i, 0], a[i, 1], b[i, 0], b[i, 1], c[i, 0], c[i, 1], d[i, 0], d[i, 1])
+        core[0, 0] = c[i, 0]
+        core[0, 1] = c[i, 1]
+        core[1, 0] = d[i, 0]
+        core[1, 1] = d[i, 1]
+        out[i] = math.sqrt(segment_core_squared(a[i, 0], a[i, 1], b[i, 0], b[i, 1], core, 0, 2))
 
 
-@numba.njit(cache=True)
-def _vec_seg_poly(a: np.ndarray, b: np.ndarray, verts: np.ndarray, out: np.ndarray) -> None:
+@numba.njit(**_JIT)
+def _vec_seg_core(a: np.ndarray, b: np.ndarray, verts: np.ndarray, out: np.ndarray) -> None:
     for i in range(a.shape[0]):
-        out[i] = _seg_poly(a[i, 0], a[i, 1], b[i, 0], b[i, 1], verts, 0, verts.shape[0])
+        s = segment_core_squared(a[i, 0], a[i, 1], b[i, 0], b[i, 1], verts, 0, verts.shape[0])
+        out[i] = math.sqrt(s)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -390,23 +518,24 @@ def segment_segment_distance(a: Any, b: Any, c: Any, d: Any) -> np.ndarray:
     return out.reshape(shape)
 
 
-def segment_polygon_distance(a: Any, b: Any, polygon: Polygon | Any) -> np.ndarray:
+def segment_polygon_distance(a: Any, b: Any, polygon: Any) -> np.ndarray:
     """Exact distance from segments ``[a, b]`` to a solid convex polygon, m.
 
     0 when the segment meets the polygon or lies inside it.
 
     Args:
         a, b: shape ``(..., 2)`` each, broadcast together, m.
-        polygon: a :class:`Polygon` or its vertices ``(M, 2)`` (validated, any orientation).
+        polygon: a :class:`~ej_gym.task.geometry.Polygon` or its vertices ``(M, 2)`` (validated,
+            any orientation); a rounded polygon's radius is subtracted.
 
     Returns:
         Shape ``(...)``.
     """
-    verts = polygon.vertices if isinstance(polygon, Polygon) else Polygon(polygon).vertices
+    poly = polygon if isinstance(polygon, Polygon) else Polygon(polygon)
     shape, (aa, bb) = _flat_points(a, b)
     out = np.empty(aa.shape[0])
-    _vec_seg_poly(aa, bb, verts, out)
-    return out.reshape(shape)
+    _vec_seg_core(aa, bb, poly.vertices, out)
+    return np.maximum(out - poly.radius, 0.0).reshape(shape) if poly.radius else out.reshape(shape)
 
 
 def segment_circle_distance(a: Any, b: Any, center: Any, radius: float) -> np.ndarray:

@@ -1,6 +1,7 @@
-"""Obstacles and goal regions of the planar workspace: :class:`Circle`, :class:`Polygon`,
-:class:`Segment`, :class:`DiskRegion`, :class:`PolygonRegion`, validated at construction, with
-their dictionary forms (conventions in :mod:`ej_gym.task.geometry`)."""
+"""The built-in obstacles and goal regions of the planar workspace: :class:`Circle`,
+:class:`Polygon` (optionally rounded), :class:`Segment` (a capsule), :class:`DiskRegion`,
+:class:`PolygonRegion`, validated at construction and registered in
+:mod:`~ej_gym.task.geometry.registry` (conventions in :mod:`ej_gym.task.geometry`)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,17 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-import pymunk
+
+from ej_gym.task.geometry.registry import (
+    GOAL_SHAPES,
+    OBSTACLE_SHAPES,
+    OMIT_DEFAULT,
+    Obstacle,
+    WorkspaceGoal,
+    register_goal,
+    register_obstacle,
+    shape_from_dict,
+)
 
 __all__ = [
     "Circle",
@@ -144,8 +155,9 @@ class _ArrayEqMixin:
 # ---------------------------------------------------------------------------------------------
 
 
+@register_obstacle("circle")
 @dataclasses.dataclass(frozen=True, eq=False)
-class Circle(_ArrayEqMixin):
+class Circle(_ArrayEqMixin, Obstacle):
     """A solid disk obstacle.
 
     Attributes:
@@ -165,43 +177,44 @@ class Circle(_ArrayEqMixin):
             self, "radius", _as_scalar(self.radius, "Circle", "radius", positive=True)
         )
 
-    def to_pymunk(self, body: pymunk.Body) -> pymunk.Circle:
-        """A ``pymunk.Circle`` attached to ``body`` (normally the space's static body)."""
-        return pymunk.Circle(body, self.radius, offset=tuple(self.center.tolist()))
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-Python form ``{"type": "circle", "center": [x, y], "radius": r}``."""
-        return {"type": "circle", "center": self.center.tolist(), "radius": self.radius}
+    def core(self) -> tuple[np.ndarray, float]:
+        """The centre (a point core) and the radius."""
+        return self.center[None, :], self.radius
 
 
+@register_obstacle("polygon")
 @dataclasses.dataclass(frozen=True, eq=False)
-class Polygon(_ArrayEqMixin):
-    """A solid strictly convex polygon obstacle.
+class Polygon(_ArrayEqMixin, Obstacle):
+    """A solid strictly convex polygon obstacle, optionally rounded.
 
     Attributes:
         vertices: shape ``(M, 2)``, m, ``M >= 3``, in either order; stored counter-clockwise.
             Finite, no repeated or collinear consecutive vertices, convex and simple.
+        radius: m, finite and >= 0 (default 0): the obstacle is every point within ``radius``
+            of the polygon (a pymunk ``Poly``'s rounding radius). Left out of :meth:`to_dict`
+            when 0.
 
     Raises:
         ValueError: naming the field and the reason.
     """
 
     vertices: np.ndarray
+    radius: float = dataclasses.field(default=0.0, metadata={OMIT_DEFAULT: True})
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "vertices", _convex_ccw(self.vertices, "Polygon"))
+        object.__setattr__(
+            self, "radius", _as_scalar(self.radius, "Polygon", "radius", positive=False)
+        )
 
-    def to_pymunk(self, body: pymunk.Body) -> pymunk.Poly:
-        """A ``pymunk.Poly`` (radius 0) attached to ``body``."""
-        return pymunk.Poly(body, [tuple(p) for p in self.vertices.tolist()], radius=0.0)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-Python form ``{"type": "polygon", "vertices": [[x, y], ...]}`` (CCW)."""
-        return {"type": "polygon", "vertices": self.vertices.tolist()}
+    def core(self) -> tuple[np.ndarray, float]:
+        """The vertices (counter-clockwise) and the rounding radius."""
+        return self.vertices, self.radius
 
 
+@register_obstacle("segment")
 @dataclasses.dataclass(frozen=True, eq=False)
-class Segment(_ArrayEqMixin):
+class Segment(_ArrayEqMixin, Obstacle):
     """A capsule obstacle: all points within ``radius`` of the segment ``[a, b]``.
 
     Attributes:
@@ -228,47 +241,24 @@ class Segment(_ArrayEqMixin):
             self, "radius", _as_scalar(self.radius, "Segment", "radius", positive=False)
         )
 
-    def to_pymunk(self, body: pymunk.Body) -> pymunk.Segment:
-        """A ``pymunk.Segment`` of the same radius attached to ``body``."""
-        return pymunk.Segment(body, tuple(self.a.tolist()), tuple(self.b.tolist()), self.radius)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-Python form ``{"type": "segment", "a": [x, y], "b": [x, y], "radius": r}``."""
-        return {
-            "type": "segment",
-            "a": self.a.tolist(),
-            "b": self.b.tolist(),
-            "radius": self.radius,
-        }
-
-
-Obstacle = Circle | Polygon | Segment
-
-_OBSTACLE_KEYS: dict[str, tuple[type, set[str], set[str]]] = {
-    "circle": (Circle, {"center", "radius"}, set()),
-    "polygon": (Polygon, {"vertices"}, set()),
-    "segment": (Segment, {"a", "b"}, {"radius"}),
-}
+    def core(self) -> tuple[np.ndarray, float]:
+        """The two endpoints (a segment core) and the radius."""
+        return np.stack([self.a, self.b]), self.radius
 
 
 def obstacle_from_dict(data: Mapping[str, Any]) -> Obstacle:
     """Inverse of ``to_dict`` of an obstacle.
 
     Args:
-        data: a mapping with a ``"type"`` key (``"circle"``, ``"polygon"`` or ``"segment"``) and
-            that type's fields (``Segment``'s ``radius`` defaults to 0).
+        data: a mapping with a ``"type"`` key (a registered obstacle type:
+            :data:`~ej_gym.task.geometry.registry.OBSTACLE_SHAPES`, ``"circle"``, ``"polygon"``,
+            ``"segment"``, ...) and that type's fields (``radius`` of a segment or a polygon
+            defaults to 0).
 
     Raises:
         ValueError: unknown type, unknown or missing key (named), or an invalid value.
     """
-    if not isinstance(data, Mapping) or "type" not in data:
-        raise ValueError(f"obstacle: missing key 'type' (one of {sorted(_OBSTACLE_KEYS)})")
-    kind = data["type"]
-    if kind not in _OBSTACLE_KEYS:
-        raise ValueError(f"obstacle: unknown type {kind!r}; known: {sorted(_OBSTACLE_KEYS)}")
-    cls, required, optional = _OBSTACLE_KEYS[kind]
-    check_keys(data, f"obstacle {kind!r}", required, optional)
-    return cls(**{k: v for k, v in data.items() if k != "type"})
+    return shape_from_dict(data, OBSTACLE_SHAPES, "obstacle")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,8 +276,9 @@ def as_points(points: Any, owner: str) -> np.ndarray:
     return p
 
 
+@register_goal("disk")
 @dataclasses.dataclass(frozen=True, eq=False)
-class DiskRegion(_ArrayEqMixin):
+class DiskRegion(_ArrayEqMixin, WorkspaceGoal):
     """A closed disk goal region.
 
     Attributes:
@@ -320,13 +311,14 @@ class DiskRegion(_ArrayEqMixin):
         """Whether each point lies in the closed disk, shape ``(...)``."""
         return self.margin(points) >= 0.0
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-Python form ``{"type": "disk", "center": [x, y], "radius": r}``."""
-        return {"type": "disk", "center": self.center.tolist(), "radius": self.radius}
+    def region(self) -> DiskRegion:
+        """Itself."""
+        return self
 
 
+@register_goal("polygon")
 @dataclasses.dataclass(frozen=True, eq=False)
-class PolygonRegion(_ArrayEqMixin):
+class PolygonRegion(_ArrayEqMixin, WorkspaceGoal):
     """A closed strictly convex polygonal goal region.
 
     Attributes:
@@ -374,33 +366,23 @@ class PolygonRegion(_ArrayEqMixin):
         p = as_points(points, "PolygonRegion.contains")
         return self._line_distances(p).min(axis=-1) >= 0.0
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-Python form ``{"type": "polygon", "vertices": [[x, y], ...]}`` (CCW)."""
-        return {"type": "polygon", "vertices": self.vertices.tolist()}
+    def region(self) -> PolygonRegion:
+        """Itself."""
+        return self
 
 
 Region = DiskRegion | PolygonRegion
 
-_REGION_KEYS: dict[str, tuple[type, set[str]]] = {
-    "disk": (DiskRegion, {"center", "radius"}),
-    "polygon": (PolygonRegion, {"vertices"}),
-}
 
-
-def region_from_dict(data: Mapping[str, Any]) -> Region:
-    """Inverse of ``to_dict`` of a region (``"type"``: ``"disk"`` or ``"polygon"``).
+def region_from_dict(data: Mapping[str, Any]) -> WorkspaceGoal:
+    """Inverse of ``to_dict`` of a workspace region (``"type"``: ``"disk"``, ``"polygon"`` or
+    another registered workspace Goal type).
 
     Raises:
         ValueError: unknown type, unknown or missing key (named), or an invalid value.
     """
-    if not isinstance(data, Mapping) or "type" not in data:
-        raise ValueError(f"region: missing key 'type' (one of {sorted(_REGION_KEYS)})")
-    kind = data["type"]
-    if kind not in _REGION_KEYS:
-        raise ValueError(f"region: unknown type {kind!r}; known: {sorted(_REGION_KEYS)}")
-    cls, required = _REGION_KEYS[kind]
-    check_keys(data, f"region {kind!r}", required, set())
-    return cls(**{k: v for k, v in data.items() if k != "type"})
+    workspace = {k: v for k, v in GOAL_SHAPES.items() if issubclass(v.cls, WorkspaceGoal)}
+    return shape_from_dict(data, workspace, "region")
 
 
 def _np_point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

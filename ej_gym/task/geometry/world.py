@@ -1,5 +1,6 @@
 """The obstacle world: obstacles as pymunk shapes and packed arrays, with exact link and point
-clearances (:class:`ObstacleWorld`)."""
+clearances (:class:`ObstacleWorld`), and the obstacles of a pymunk space
+(:func:`obstacles_from_space`)."""
 
 from __future__ import annotations
 
@@ -15,17 +16,25 @@ from ej_gym.task.geometry.kernels import (
     batch_point_distances,
     config_collides,
 )
+from ej_gym.task.geometry.registry import Obstacle
 from ej_gym.task.geometry.shapes import (
     Circle,
-    Obstacle,
     Polygon,
     Segment,
+    _convex_ccw,
     as_points,
     check_keys,
     obstacle_from_dict,
 )
 
-__all__ = ["LinkNearest", "ObstacleWorld", "PointNearest", "pack_obstacles"]
+__all__ = [
+    "LinkNearest",
+    "ObstacleWorld",
+    "PointNearest",
+    "obstacle_core",
+    "obstacles_from_space",
+    "pack_obstacles",
+]
 
 # Relative inflation of the bounding radii used for culling (culling then never changes a result).
 _CULL_INFLATE = 1e-9
@@ -56,22 +65,45 @@ class PointNearest(NamedTuple):
     """Index of the nearest obstacle, int64 (-1: none)."""
 
 
+def obstacle_core(obstacle: Obstacle, owner: str = "obstacle") -> tuple[np.ndarray, float]:
+    """An obstacle's :meth:`~ej_gym.task.geometry.registry.Obstacle.core`, checked: a finite
+    point, two distinct finite points, or a strictly convex polygon (returned counter-clockwise),
+    and a finite radius ``>= 0``.
+
+    Raises:
+        ValueError: naming ``owner`` and what is wrong with the core.
+    """
+    try:
+        verts, radius = obstacle.core()
+        v = np.array(verts, dtype=np.float64)
+        r = float(radius)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{owner}: core() must return (vertices (M, 2), radius): {exc}") from None
+    if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 1:
+        raise ValueError(f"{owner}: core vertices must have shape (M, 2), M >= 1, got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{owner}: core vertices must be finite")
+    if not (np.isfinite(r) and r >= 0.0):
+        raise ValueError(f"{owner}: core radius must be finite and >= 0, got {r}")
+    if v.shape[0] == 2 and np.array_equal(v[0], v[1]):
+        raise ValueError(f"{owner}: a segment core needs two distinct endpoints")
+    if v.shape[0] >= 3:
+        v = np.array(_convex_ccw(v, owner, "core"))
+    return np.ascontiguousarray(v), r
+
+
 def pack_obstacles(obstacles: Sequence[Obstacle]) -> tuple[np.ndarray, np.ndarray]:
-    """The packed ``(table (K, 6), vertices (V, 2))`` of the obstacles (layout in
-    :mod:`ej_gym.task.geometry.kernels`)."""
+    """The packed ``(table (K, 6), vertices (V, 2))`` of the obstacles' cores (layout in
+    :mod:`ej_gym.task.geometry.kernels`).
+
+    Raises:
+        ValueError: an obstacle's core is malformed (:func:`obstacle_core`).
+    """
     rows: list[list[float]] = []
     chunks: list[np.ndarray] = []
     start = 0
-    for ob in obstacles:
-        if isinstance(ob, Circle):
-            v = ob.center[None, :]
-            radius = ob.radius
-        elif isinstance(ob, Segment):
-            v = np.stack([ob.a, ob.b])
-            radius = ob.radius
-        else:
-            v = ob.vertices
-            radius = 0.0
+    for i, ob in enumerate(obstacles):
+        v, radius = obstacle_core(ob, f"obstacles[{i}] ({type(ob).__name__})")
         center = v.mean(axis=0)
         bound = float(np.max(np.hypot(v[:, 0] - center[0], v[:, 1] - center[1]))) + radius
         bound = bound * (1.0 + _CULL_INFLATE) + _CULL_INFLATE
@@ -91,7 +123,10 @@ class ObstacleWorld:
     """A static set of convex obstacles with exact, batched link-clearance queries.
 
     Args:
-        obstacles: the obstacles; their order defines the indices reported by :meth:`nearest`.
+        obstacles: the obstacles (any registered
+            :class:`~ej_gym.task.geometry.registry.Obstacle`: :class:`Circle`,
+            :class:`Polygon`, :class:`Segment`, ...); their order defines the indices reported
+            by :meth:`nearest`.
 
     Attributes:
         obstacles: the obstacles, a tuple.
@@ -101,16 +136,17 @@ class ObstacleWorld:
             :func:`config_link_distances` (see the layout comment in the source).
 
     Raises:
-        TypeError: an item is not a Circle, Polygon or Segment.
+        TypeError: an item is not an :class:`~ej_gym.task.geometry.registry.Obstacle`.
+        ValueError: an obstacle's core is malformed.
     """
 
     def __init__(self, obstacles: Sequence[Obstacle] = ()) -> None:
         obs = tuple(obstacles)
         for i, ob in enumerate(obs):
-            if not isinstance(ob, Circle | Polygon | Segment):
+            if not isinstance(ob, Obstacle):
                 raise TypeError(
-                    f"ObstacleWorld.obstacles[{i}]: expected Circle, Polygon or Segment, "
-                    f"got {type(ob).__name__}"
+                    f"ObstacleWorld.obstacles[{i}]: expected an Obstacle (Circle, Polygon, "
+                    f"Segment, ...), got {type(ob).__name__}"
                 )
         self.obstacles: tuple[Obstacle, ...] = obs
         self.space = pymunk.Space()
@@ -136,6 +172,11 @@ class ObstacleWorld:
         """Inverse of :meth:`to_dict`; unknown keys are an error naming the key."""
         check_keys(data, "ObstacleWorld", {"obstacles"}, set())
         return cls([obstacle_from_dict(d) for d in data["obstacles"]])
+
+    @classmethod
+    def from_space(cls, space: pymunk.Space, *, skip_moving: bool = False) -> ObstacleWorld:
+        """The world of a pymunk space's static shapes (:func:`obstacles_from_space`)."""
+        return cls(obstacles_from_space(space, skip_moving=skip_moving))
 
     # -- argument checks ------------------------------------------------------------------
 
@@ -251,3 +292,59 @@ class ObstacleWorld:
     def point_distances(self, points: Any) -> np.ndarray:
         """Exact distance of points ``(..., 2)`` to the nearest obstacle, m (0 inside)."""
         return self.point_nearest(points).distance
+
+
+def obstacles_from_space(space: pymunk.Space, *, skip_moving: bool = False) -> tuple[Obstacle, ...]:
+    """The obstacles of a pymunk space: each shape of a static body, in ``space.shapes`` order.
+
+    A ``pymunk.Circle`` becomes a :class:`Circle` (its offset moved to world coordinates), a
+    ``pymunk.Segment`` a :class:`Segment` with its radius, a ``pymunk.Poly`` a :class:`Polygon`
+    with its rounding radius (vertices in world coordinates, counter-clockwise). The inverse of
+    :attr:`ObstacleWorld.space` for the built-in shapes: ``obstacles_from_space(world.space) ==
+    world.obstacles`` up to the order of a polygon's vertices. A registered shape of another kind
+    comes back as the built-in shape of its core (a rectangle as a :class:`Polygon`).
+
+    Args:
+        space: the pymunk space.
+        skip_moving: leave out the shapes of dynamic and kinematic bodies instead of refusing
+            them (an obstacle is static).
+
+    Raises:
+        TypeError: ``space`` is not a ``pymunk.Space``, or a shape is of a kind pymunk added
+            after these three.
+        ValueError: a shape on a moving body (unless ``skip_moving``), or one that is not a
+            valid obstacle (a zero-radius circle, a degenerate polygon), naming the shape.
+    """
+    if not isinstance(space, pymunk.Space):
+        raise TypeError(
+            f"obstacles_from_space: expected a pymunk.Space, got {type(space).__name__}"
+        )
+    out: list[Obstacle] = []
+    for i, shape in enumerate(space.shapes):
+        body = shape.body
+        where = f"obstacles_from_space: space.shapes[{i}] ({type(shape).__name__})"
+        if body is None or body.body_type != pymunk.Body.STATIC:
+            if skip_moving:
+                continue
+            raise ValueError(
+                f"{where}: is attached to a moving body; an obstacle is static (pass "
+                "skip_moving=True to leave such shapes out)"
+            )
+
+        def world(p: Any, body: pymunk.Body = body) -> list[float]:
+            w = body.local_to_world(p)
+            return [float(w[0]), float(w[1])]
+
+        try:
+            if isinstance(shape, pymunk.Circle):
+                out.append(Circle(world(shape.offset), float(shape.radius)))
+            elif isinstance(shape, pymunk.Segment):
+                out.append(Segment(world(shape.a), world(shape.b), float(shape.radius)))
+            elif isinstance(shape, pymunk.Poly):
+                verts = [world(v) for v in shape.get_vertices()]
+                out.append(Polygon(verts, float(shape.radius)))
+            else:
+                raise TypeError(f"{where}: unsupported pymunk shape type")
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+    return tuple(out)
