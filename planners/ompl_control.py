@@ -50,6 +50,7 @@ import numpy as np
 
 from ej_gym.demonstrators.protocol import Demonstration
 from ej_gym.model.simulate import ExactClosedLoop, block_to_flat, closed_loop
+from ej_gym.task.geometry import DiskRegion, WorkspaceGoal
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 from planners import kernels as _kn
 from planners.ompl_geometric import DemonstrationFailure, check_nominal, sample_goal_configurations
@@ -249,11 +250,14 @@ class KinodynamicDemonstrator:
         goal = scenario.goal
         if isinstance(goal, JointBoxGoal):
             self._required = self.goal_depth * 0.5 * float(np.min(goal.q_high - goal.q_low))
-        elif hasattr(goal, "radius"):
-            self._required = self.goal_depth * float(goal.radius)
         else:
-            centre = goal.vertices.mean(axis=0).reshape(1, 2)
-            self._required = self.goal_depth * float(goal.margin(centre)[0])
+            assert isinstance(goal, WorkspaceGoal)
+            region = goal.region()  # the disk or convex polygon the workspace Goal equals
+            if isinstance(region, DiskRegion):
+                self._required = self.goal_depth * float(region.radius)
+            else:
+                centre = region.vertices.mean(axis=0).reshape(1, 2)
+                self._required = self.goal_depth * float(region.margin(centre)[0])
         self._goals = np.zeros((0, n))
         self._loop: ExactClosedLoop | None = None
 

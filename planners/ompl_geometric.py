@@ -81,6 +81,7 @@ import numpy as np
 from ej_gym.demonstrators.protocol import Demonstration
 from ej_gym.model.inverse_kinematics import damped_least_squares_ik
 from ej_gym.task.arrays import lever_weights
+from ej_gym.task.geometry import DiskRegion, WorkspaceGoal
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 from planners import kernels as _kn
 from planners.smoothing import (
@@ -257,8 +258,10 @@ def sample_goal_configurations(
         depth_ok = np.ones(cand.shape[0], dtype=bool)
         inside = np.ones(cand.shape[0], dtype=bool)
     else:
+        assert isinstance(sc.goal, WorkspaceGoal)
+        region = sc.goal.region()  # the disk or convex polygon the workspace Goal equals
         target = np.asarray(
-            sc.goal.center if hasattr(sc.goal, "center") else sc.goal.vertices.mean(axis=0),
+            region.center if isinstance(region, DiskRegion) else region.vertices.mean(axis=0),
             dtype=np.float64,
         )
         centre_margin = float(sc.goal.margin(target.reshape(1, 2))[0])

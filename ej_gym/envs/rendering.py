@@ -9,7 +9,8 @@ driver defaults to ``"dummy"``); ``"human"`` opens a window and paces it at ``fp
 What a frame shows (world coordinates in metres, y up, a square of side ``2.2 * reach`` centred on
 the base fitted into the frame):
 
-* white background; obstacles filled dark grey (circles, convex polygons, capsules);
+* white background; obstacles filled dark grey (each drawn from its convex core and radius:
+  circles, convex polygons, capsules, any registered shape);
 * the goal light green (a disk or polygon for the end-effector; for a :class:`JointBoxGoal` the
   arm at the box centre as a faint green ghost); the Init box's centre configuration as a faint
   blue ghost arm (these static layers are drawn once and cached);
@@ -37,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ej_gym.task.geometry import Circle, DiskRegion, Polygon, PolygonRegion, Segment
+from ej_gym.task.geometry import DiskRegion, PolygonRegion, WorkspaceGoal
 
 if TYPE_CHECKING:  # pragma: no cover
     from ej_gym.task.scenario import Scenario
@@ -199,6 +200,27 @@ class ArmRenderer:
         pygame.draw.circle(surf, color, tuple(pa.tolist()), ra)
         pygame.draw.circle(surf, color, tuple(pb.tolist()), rb)
 
+    def draw_core(
+        self, pygame: Any, surf: Any, color: tuple[int, ...], verts: np.ndarray, radius: float
+    ) -> None:
+        """Draw a convex core grown by ``radius`` (m), the form of every obstacle
+        (:meth:`Obstacle.core <ej_gym.task.geometry.registry.Obstacle.core>`): a disc (1
+        vertex), a capsule (2) or a polygon (3 or more) with a capsule along each edge when
+        ``radius > 0``; a disc or capsule is at least 1 px wide."""
+        r = self.length_to_pixels(radius)
+        if len(verts) == 1:
+            centre = self.world_to_pixel(verts[0])
+            pygame.draw.circle(surf, color, tuple(centre.tolist()), max(r, 1.0))
+        elif len(verts) == 2:
+            self.draw_capsule(pygame, surf, color, verts[0], verts[1], r, r)
+        else:
+            pixels = self.world_to_pixel(np.asarray(verts))
+            pygame.draw.polygon(surf, color, [tuple(p) for p in pixels.tolist()])
+            if radius > 0.0:
+                for i in range(len(verts)):
+                    j = (i + 1) % len(verts)
+                    self.draw_capsule(pygame, surf, color, verts[i], verts[j], r, r)
+
     def draw_ghost_arm(self, pygame: Any, surf: Any, q: np.ndarray, color: tuple[int, ...]) -> None:
         """Draw the links of configuration ``q`` (N,), rad, in one flat ``color`` (no motors)."""
         joints = self.scenario.joint_positions(q)
@@ -232,26 +254,13 @@ class ArmRenderer:
         bg = pygame.Surface((self.width, self.height))
         bg.fill(BACKGROUND)
         goal = sc.goal
-        if isinstance(goal, DiskRegion):
-            centre = self.world_to_pixel(goal.center)
-            pygame.draw.circle(
-                bg, GOAL, tuple(centre.tolist()), max(self.length_to_pixels(goal.radius), 1.0)
-            )
-        elif isinstance(goal, PolygonRegion):
-            verts = self.world_to_pixel(goal.vertices)
-            pygame.draw.polygon(bg, GOAL, [tuple(p) for p in verts.tolist()])
+        region = goal.region() if isinstance(goal, WorkspaceGoal) else None
+        if isinstance(region, DiskRegion):
+            self.draw_core(pygame, bg, GOAL, region.center[None, :], region.radius)
+        elif isinstance(region, PolygonRegion):
+            self.draw_core(pygame, bg, GOAL, region.vertices, 0.0)
         for ob in sc.obstacles:
-            if isinstance(ob, Circle):
-                centre = self.world_to_pixel(ob.center)
-                pygame.draw.circle(
-                    bg, OBSTACLE, tuple(centre.tolist()), max(self.length_to_pixels(ob.radius), 1.0)
-                )
-            elif isinstance(ob, Polygon):
-                verts = self.world_to_pixel(ob.vertices)
-                pygame.draw.polygon(bg, OBSTACLE, [tuple(p) for p in verts.tolist()])
-            elif isinstance(ob, Segment):
-                r = max(self.length_to_pixels(ob.radius), 1.0)
-                self.draw_capsule(pygame, bg, OBSTACLE, ob.a, ob.b, r, r)
+            self.draw_core(pygame, bg, OBSTACLE, *ob.core())
         if isinstance(goal, JointBoxGoal):
             self.draw_translucent(
                 pygame,

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ej_gym.certificates.rollout import Certificate, lever_matrix
-from ej_gym.task.geometry import Circle, DiskRegion, Polygon, PolygonRegion, Segment
+from ej_gym.task.geometry import DiskRegion, PolygonRegion, WorkspaceGoal
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 
 __all__ = [
@@ -35,24 +35,13 @@ def draw_world(ax: Any, scenario: Scenario) -> None:
     from matplotlib.patches import Polygon as MplPolygon
 
     for ob in scenario.obstacles:
-        if isinstance(ob, Circle):
-            # matplotlib's stub types xy as a tuple; any 2-sequence is accepted
-            ax.add_patch(MplCircle(ob.center, ob.radius, color="0.35", zorder=1))  # type: ignore[arg-type]
-        elif isinstance(ob, Polygon):
-            ax.add_patch(MplPolygon(ob.vertices, closed=True, color="0.35", zorder=1))
-        elif isinstance(ob, Segment):
-            ax.plot(*np.stack([ob.a, ob.b]).T, color="0.35", lw=1, zorder=1)
-            d = np.asarray(ob.b) - np.asarray(ob.a)
-            nrm = np.array([-d[1], d[0]]) / np.linalg.norm(d) * ob.radius
-            quad = np.array([ob.a + nrm, ob.b + nrm, ob.b - nrm, ob.a - nrm])
-            ax.add_patch(MplPolygon(quad, closed=True, color="0.35", zorder=1))
-            for end in (ob.a, ob.b):
-                ax.add_patch(MplCircle(end, ob.radius, color="0.35", zorder=1))  # type: ignore[arg-type]
+        _draw_obstacle(ax, *ob.core())
     goal = scenario.goal
-    if isinstance(goal, DiskRegion):
-        ax.add_patch(MplCircle(goal.center, goal.radius, color="#9be39b", alpha=0.8, zorder=0))  # type: ignore[arg-type]
-    elif isinstance(goal, PolygonRegion):
-        ax.add_patch(MplPolygon(goal.vertices, closed=True, color="#9be39b", alpha=0.8, zorder=0))
+    region = goal.region() if isinstance(goal, WorkspaceGoal) else None
+    if isinstance(region, DiskRegion):
+        ax.add_patch(MplCircle(region.center, region.radius, color="#9be39b", alpha=0.8, zorder=0))  # type: ignore[arg-type]
+    elif isinstance(region, PolygonRegion):
+        ax.add_patch(MplPolygon(region.vertices, closed=True, color="#9be39b", alpha=0.8, zorder=0))
     elif isinstance(goal, JointBoxGoal):
         joints = scenario.joint_positions(goal.center)
         ax.plot(joints[:, 0], joints[:, 1], color="#2ca02c", lw=4, alpha=0.4, zorder=0)
@@ -62,6 +51,32 @@ def draw_world(ax: Any, scenario: Scenario) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+
+
+def _draw_obstacle(ax: Any, verts: np.ndarray, radius: float) -> None:
+    """Draw a convex core grown by ``radius`` (m), the form of every obstacle: a disc (1 vertex),
+    a capsule (2: the segment and its outline) or a polygon (3 or more), rounded by a capsule
+    along each edge when ``radius > 0``."""
+    from matplotlib.patches import Circle as MplCircle
+    from matplotlib.patches import Polygon as MplPolygon
+
+    if len(verts) == 1:
+        ax.add_patch(MplCircle(verts[0], radius, color="0.35", zorder=1))
+        return
+    if len(verts) == 2:
+        ax.plot(*verts.T, color="0.35", lw=1, zorder=1)
+    else:
+        ax.add_patch(MplPolygon(verts, closed=True, color="0.35", zorder=1))
+        if radius <= 0.0:
+            return
+    for i in range(1 if len(verts) == 2 else len(verts)):
+        a, b = verts[i], verts[(i + 1) % len(verts)]
+        d = b - a
+        nrm = np.array([-d[1], d[0]]) / np.linalg.norm(d) * radius
+        quad = np.array([a + nrm, b + nrm, b - nrm, a - nrm])
+        ax.add_patch(MplPolygon(quad, closed=True, color="0.35", zorder=1))
+        for end in (a, b):
+            ax.add_patch(MplCircle(end, radius, color="0.35", zorder=1))
 
 
 def draw_arm_pose(

@@ -21,8 +21,9 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 from numba import njit
 
-from ej_gym.task.geometry import DiskRegion, PolygonRegion, config_link_distances
+from ej_gym.task.geometry import DiskRegion, PolygonRegion, WorkspaceGoal, config_link_distances
 from ej_gym.task.geometry.kernels import point_segment_squared, segment_obstacle_distance
+from ej_gym.task.goals import JointBoxGoal
 
 if TYPE_CHECKING:
     from ej_gym.task.scenario import Scenario
@@ -122,14 +123,15 @@ class TaskArrays(NamedTuple):
 
 
 def goal_encoding(scenario: Scenario) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """The goal as ``(kind, data, polygon vertices, reference point)`` (module docstring).
+    """The goal as ``(kind, data, polygon vertices, reference point)`` (module docstring); a
+    workspace Goal through the disk or polygon it equals (its ``region()``).
 
     Raises:
         TypeError: for a goal type the kernels do not know.
     """
-    from ej_gym.task.scenario import JointBoxGoal
-
     goal = scenario.goal
+    if isinstance(goal, WorkspaceGoal):
+        goal = goal.region()
     empty = np.zeros((0, 2))
     if isinstance(goal, DiskRegion):
         data = np.array([goal.center[0], goal.center[1], goal.radius], dtype=np.float64)

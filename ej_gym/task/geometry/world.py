@@ -331,9 +331,9 @@ def obstacles_from_space(space: pymunk.Space, *, skip_moving: bool = False) -> t
                 "skip_moving=True to leave such shapes out)"
             )
 
-        def world(p: Any, body: pymunk.Body = body) -> list[float]:
+        def world(p: Any, body: pymunk.Body = body) -> np.ndarray:
             w = body.local_to_world(p)
-            return [float(w[0]), float(w[1])]
+            return np.array([float(w[0]), float(w[1])])
 
         try:
             if isinstance(shape, pymunk.Circle):
@@ -341,7 +341,7 @@ def obstacles_from_space(space: pymunk.Space, *, skip_moving: bool = False) -> t
             elif isinstance(shape, pymunk.Segment):
                 out.append(Segment(world(shape.a), world(shape.b), float(shape.radius)))
             elif isinstance(shape, pymunk.Poly):
-                verts = [world(v) for v in shape.get_vertices()]
+                verts = np.array([world(v) for v in shape.get_vertices()])
                 out.append(Polygon(verts, float(shape.radius)))
             else:
                 raise TypeError(f"{where}: unsupported pymunk shape type")

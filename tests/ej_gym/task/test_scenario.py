@@ -427,7 +427,7 @@ PAPER = scenario_preset_path("paper-5r")
             "init.q_low",
             "has 4 entries but the arm has 5 links",
         ),
-        ("q_low = [-0.89,", "q_low = [-0.5,", "init.q_low", "exceeds q_high at joint 0"),
+        ("q_low = [-0.89,", "q_low = [-0.5,", "init.q_low", "exceeds q_high at joint 1"),
         ("q_low = [-0.89,", "q_low = [nan,", "init.q_low", "must be finite"),
         ("t_max = 8.0", "t_max = nan", "t_max", "must be finite"),
         ("t_max = 8.0", "t_max = true", "t_max", "must be a real number"),
@@ -479,7 +479,7 @@ PAPER = scenario_preset_path("paper-5r")
             '[[obstacles]]\ntype = "circle"\ncenter = [0.2, -0.2]\n'
             "radius = 0.1\n\n[[obstacles]]  # circle",
             "init",
-            "collides: link 0 meets obstacles[0]",
+            "collides: link 1 meets obstacles[0]",
         ),
         # the goal moved onto the Init centre's end-effector
         (
@@ -521,7 +521,10 @@ def test_malformed_toml_names_the_file(tmp_path: Path) -> None:
 
 
 def test_load_errors(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match=r"unknown preset 'paper-5'; known: paper-5r, planar-2r"):
+    with pytest.raises(
+        ValueError,
+        match=r"unknown preset 'paper-5' \(did you mean 'paper-5r'\?\); known: paper-5r, planar-2r",
+    ):
         load_scenario("paper-5")
     with pytest.raises(FileNotFoundError, match="no such scenario file"):
         load_scenario(tmp_path / "missing.toml")
@@ -715,7 +718,7 @@ def test_zero_volume_init_warns(paper: Scenario) -> None:
     hi[[1, 3]] = lo[[1, 3]]
     msgs = _warnings_of(lambda: paper.replace(init=InitSet(lo, hi)))
     assert msgs == [
-        "Scenario: init: has zero volume (q_low == q_high at joint(s) [1, 3]): a lower-dimensional "
+        "Scenario: init: has zero volume (q_low == q_high at joint(s) [2, 4]): a lower-dimensional "
         "slice, of volume 0 and infinite ball_fraction_bound; certified fractions are fractions "
         "of the slice"
     ]
@@ -740,7 +743,7 @@ def test_goal_inside_an_obstacle_warns(paper: Scenario) -> None:
     assert len(msgs) == 1 and msgs[0].startswith(
         "Scenario: goal: lies inside the obstacles once the tip link's half-width is counted: "
         "every one of the 576 points of it tested within the end-effector's reach is within "
-        "link_half_widths[4] = 0.02 m of obstacles [5]"
+        "link_half_widths[4] = 0.02 m (link 5) of obstacles [5]"
     )
     # a rim of the goal 1 cm wide is still too thin for the tip's 2 cm half-width ...
     thin = Circle(paper.goal.center, paper.goal.radius - 0.01)
@@ -907,9 +910,18 @@ def test_every_missing_required_field_is_reported_at_once() -> None:
     assert info.value.field == fields and info.value.reason == "missing"
 
 
-def test_an_unknown_field_is_reported_before_missing_ones() -> None:
-    with pytest.raises(ScenarioError, match=r"^<string>: goal\.raduis: unknown field; known: "):
+def test_an_unknown_field_is_reported_with_the_missing_ones_and_the_closest_name() -> None:
+    with pytest.raises(ScenarioError) as info:
         Scenario.from_toml('[goal]\ntype = "disk"\ncenter = [1, 0]\nraduis = 0.1\n')
+    # the typo stands for goal.radius, which is therefore not reported missing as well
+    assert info.value.problems == (
+        ("name, arm, init", "missing"),
+        ("goal.raduis", "unknown field (did you mean 'radius'?); known: center, radius, type"),
+    )
+    assert str(info.value) == (
+        "<string>: 2 problems:\n  name, arm, init: missing\n  goal.raduis: unknown field (did "
+        "you mean 'radius'?); known: center, radius, type"
+    )
 
 
 def _toml_blocks(text: str) -> list[str]:
