@@ -454,7 +454,8 @@ def read_scenario(data: Any, source: str) -> dict[str, Any]:
 
     Every problem is found before any is reported: each unknown key (with the closest known
     name), every missing required key (one problem, ``"name, goal.radius: missing"``), and the
-    first problem of each field's value.
+    first problem of each field's value (of each obstacle's), in the order of
+    :data:`SCENARIO_FIELDS`.
 
     Raises:
         ScenarioError: naming ``source``, every field and reason.
@@ -475,7 +476,7 @@ def read_scenario(data: Any, source: str) -> dict[str, Any]:
             out[field.name] = value
         if field.name == "arm":
             ctx.arm = value if ok else None
-    problems.raise_if_any()
+    problems.raise_if_any(order=[f.name for f in SCENARIO_FIELDS])
     return out
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TypeVar
 
@@ -84,18 +85,25 @@ class Problems:
         """Whether a problem was recorded after :meth:`mark` gave ``mark``."""
         return self.mark() != mark
 
-    def error(self) -> ScenarioError:
+    def error(self, order: Sequence[str] = ()) -> ScenarioError:
         """One error with every problem: the missing fields first (one problem ``"a, b:
-        missing"``), then the others in the order found."""
-        found = list(self.errors)
+        missing"``), then the others, in the order of their top-level field in ``order``
+        (unknown ones first), else in the order found."""
+        rank = {name: i for i, name in enumerate(order)}
+
+        def key(exc: ScenarioError) -> int:
+            top = re.split(r"[.\[]", exc.field or "", maxsplit=1)[0]
+            return rank.get(top, -1)
+
+        found = sorted(self.errors, key=key) if order else list(self.errors)
         if self.missing:
             found.insert(0, ScenarioError(self.source, ", ".join(self.missing), "missing"))
         return ScenarioError.combine(self.source, found)
 
-    def raise_if_any(self) -> None:
-        """Raise :meth:`error` when a problem was recorded."""
+    def raise_if_any(self, order: Sequence[str] = ()) -> None:
+        """Raise :meth:`error` (in ``order``) when a problem was recorded."""
         if self:
-            raise self.error()
+            raise self.error(order)
 
 
 def check_keys(
