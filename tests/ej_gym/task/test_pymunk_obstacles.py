@@ -94,7 +94,7 @@ def test_a_users_space_becomes_the_same_obstacles() -> None:
 
 
 def test_import_errors_name_the_shape() -> None:
-    with pytest.raises(TypeError, match="expected a pymunk.Space"):
+    with pytest.raises(TypeError, match=r"expected a pymunk\.Space"):
         obstacles_from_space([])  # type: ignore[arg-type]
     space = pymunk.Space()
     space.add(pymunk.Segment(space.static_body, (0, 0), (1, 0), -0.0))

@@ -162,7 +162,8 @@ ROWS: list[tuple[str, Callable[[str], str], str, str]] = [
                                    'type = "joint_box"\nq_low = [1.0]\nq_high = [1.2]'),
      "goal.q_low", "has 1 entries but the arm has 2 links"),
     ("joint goal 1e308", _replace('type = "disk"\ncenter = [-0.5, 1.0]\nradius = 0.15',
-                                  'type = "joint_box"\nq_low = [-1e308, 1.0]\nq_high = [1e308, 1.2]'),
+                                  'type = "joint_box"\nq_low = [-1e308, 1.0]\n'
+                                  "q_high = [1e308, 1.2]"),
      "goal.q_high", "overflows at joint 1"),
     ("obstacle radius string", _replace("center = [1.0, 1.0]\nradius = 0.1",
                                         'center = [1.0, 1.0]\nradius = "0.1"'),
@@ -170,7 +171,8 @@ ROWS: list[tuple[str, Callable[[str], str], str, str]] = [
     ("obstacle type typo", _replace('type = "circle"', 'type = "circel"'), "obstacles[0].type",
      "did you mean 'circle'"),
     ("obstacle polygon degenerate", _replace('type = "circle"\ncenter = [1.0, 1.0]\nradius = 0.1',
-                                             'type = "polygon"\nvertices = [[1, 1], [2, 2], [3, 3]]'),
+                                             'type = "polygon"\n'
+                                             "vertices = [[1, 1], [2, 2], [3, 3]]"),
      "obstacles[0].vertices", "collinear"),
     ("obstacle polygon radius negative",
      _replace('type = "circle"\ncenter = [1.0, 1.0]\nradius = 0.1',

@@ -194,8 +194,8 @@ def test_a_registered_obstacle_reads_checks_and_writes_its_toml(files) -> None:
         Scenario.from_toml(bad)
     with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.count: must be an integer >= 3"):
         Scenario.from_toml(_scenario_text({**HEXAGON, "count": 2}))
-    with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.type: unknown obstacle type "
-                                            r"'regular_polygn' \(did you mean 'regular_polygon'"):  # fmt: skip
+    typo = r"obstacles\[0\]\.type: unknown obstacle type 'regular_polygn' \(did you mean "
+    with pytest.raises(ScenarioError, match=typo + r"'regular_polygon'"):
         Scenario.from_toml(_scenario_text({**HEXAGON, "type": "regular_polygn"}))
 
 
