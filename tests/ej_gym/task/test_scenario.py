@@ -1015,7 +1015,7 @@ def test_example_demonstration_certifies_and_replays(custom: Scenario) -> None:
 def test_docs_python_snippets_run(monkeypatch: pytest.MonkeyPatch, capsys) -> None:
     monkeypatch.chdir(REPO)  # the snippets name examples/custom-3r.toml relative to the repository
     blocks = re.findall(r"```python\n(.*?)```", DOCS.read_text(), flags=re.S)
-    assert len(blocks) == 2
+    assert len(blocks) == 4  # warnings, a pymunk scene, a registered shape, the example
     with warnings.catch_warnings():
         for block in blocks:
             exec(compile(block, str(DOCS), "exec"), {})
