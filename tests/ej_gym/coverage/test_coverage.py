@@ -419,7 +419,7 @@ def test_full_partition_reclaims_uncertified_cells(planar):
 
 def test_fixed_joint_dimension(planar):
     init = planar.init
-    with pytest.warns(ScenarioWarning, match=r"init: has zero volume .*joint\(s\) \[1\]"):
+    with pytest.warns(ScenarioWarning, match=r"init: has zero volume .*joint\(s\) \[2\]"):
         fixed = planar.replace(init=InitSet(init.q_low, np.r_[init.q_high[0], init.q_low[1]]))
     cov = Dyadic(fixed)
     c = fixed.init.center

@@ -363,6 +363,16 @@ def test_toml_writer_round_trip(value: object) -> None:
         assert math.copysign(1.0, back["v"]) == math.copysign(1.0, value)
 
 
+def test_toml_writer_is_tomli_w() -> None:
+    import tomli_w
+
+    data = load_scenario("paper-5r").to_dict()
+    assert toml_dumps(data) == tomli_w.dumps(data)  # the writer paired with tomllib, not our own
+    assert toml_dumps({"a": np.arange(3), "b": np.float64(0.1)}) == tomli_w.dumps(
+        {"a": [0, 1, 2], "b": 0.1}
+    )
+
+
 def test_toml_writer_skips_none_and_refuses_unknown_types() -> None:
     assert tomllib.loads(toml_dumps({"a": None, "b": 1})) == {"b": 1}
     with pytest.raises(TypeError, match="cannot write"):
