@@ -96,6 +96,7 @@ import scipy.linalg
 from ej_gym.certificates.sets.base import OFF_SLICE_TOLERANCE
 from ej_gym.model.linear import LinearDesign
 from ej_gym.task.geometry import DiskRegion, PolygonRegion, segment_core_closest_pair
+from ej_gym.task.geometry.registry import WorkspaceGoal
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 
 __all__ = [
