@@ -1,9 +1,20 @@
-"""The settings of a synthesis run, in one frozen value: :class:`SynthesisConfig`.
+"""The settings of a synthesis run, in one frozen value: :class:`SynthesisConfig`, each setting
+declared once.
 
-Every option of :func:`~ej_gym.synthesis.synthesize` that is a plain value lives here, checked
-once, at construction (the error names the field). The objects a run works with (the scenario,
-the demonstrator, the executor, an empty coverage to fill, the checkpoint callback, the run to
-resume) stay arguments of :func:`~ej_gym.synthesis.synthesize`.
+Every option of :func:`~ej_gym.synthesis.synthesize` that is a plain value is a field of
+:class:`SynthesisConfig`, and each field carries its description in its metadata (a
+:class:`Setting`: what it means, its unit, the values it takes, what ``None`` means, the
+command-line option that sets it and whether a resumed run must share it). Everything else is
+generated from that one declaration: the checks at construction (the error names the field),
+the keywords of :func:`~ej_gym.synthesis.synthesize`, the ``ej-gym synthesize`` options
+(:mod:`ej_gym.cli.synthesize`), the settings a report records
+(:func:`~ej_gym.synthesis.report.run_settings`), the settings a resumed run must share
+(:data:`~ej_gym.synthesis.resume.RESUME_KEYS`) and the settings table of ``docs/cli.md``
+(:func:`settings_markdown`). A new setting is one new field.
+
+The objects a run works with (the scenario, the demonstrator, the executor, an empty coverage to
+fill, the checkpoint callback, the run to resume) stay arguments of
+:func:`~ej_gym.synthesis.synthesize`.
 """
 
 from __future__ import annotations
@@ -16,7 +27,18 @@ import numpy as np
 
 from ej_gym.synthesis.strategy import CELL_ORDERS, FLUSH, STRATEGIES
 
-__all__ = ["CONFIG_FIELDS", "RECOUNT_CHUNK", "REUSE_WINDOW", "SynthesisConfig", "config_for"]
+__all__ = [
+    "CONFIG_FIELDS",
+    "RECOUNT_CHUNK",
+    "REUSE_WINDOW",
+    "Setting",
+    "SynthesisConfig",
+    "check_setting",
+    "config_for",
+    "range_text",
+    "setting_of",
+    "settings_markdown",
+]
 
 _OWNER = "SynthesisConfig"
 
@@ -25,8 +47,7 @@ REUSE_WINDOW = 16
 path is chosen from (the one with the largest radius)."""
 
 RECOUNT_CHUNK = 256
-"""With ``recount_share``: the final recounts made between two looks at the clock (at 20 links
-about a second on two cores late in a run)."""
+"""With ``recount_share``: the final recounts made between two looks at the clock."""
 
 FINAL_NODES = 3000
 """With ``recount_share``: the nodes of each deeper count made first
@@ -37,8 +58,81 @@ FINAL_SHARE = 1e-6
 ``1e-4``)."""
 
 FINAL_CHUNK = 64
-"""With ``recount_share``: the deeper counts made between two looks at the clock (at 20 links
-about a second on two cores late in a run)."""
+"""With ``recount_share``: the deeper counts made between two looks at the clock."""
+
+SAME = "<same>"
+"""The :attr:`Setting.cli_default` of a setting whose option has the field's default."""
+
+KINDS = ("int", "float", "bool", "flag", "choice")
+"""The kinds of :class:`Setting`: an integer, a finite number, a bool (``bool`` or
+``numpy.bool_`` only), a flag (any value, taken by its truth) or one of fixed strings."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """How one :class:`SynthesisConfig` field is described, checked and offered on the command
+    line (its ``dataclasses.field`` metadata, key ``"setting"``).
+
+    Attributes:
+        help: what it does, in plain words (the command line's help and the docs' table).
+        kind: one of :data:`KINDS`.
+        unit: its unit (``"s"``), or ``""`` for a count, a share or a name.
+        low, high: the range of a number (None: unbounded on that side).
+        open_low, open_high: whether that bound is excluded.
+        choices: the values of a ``"choice"``.
+        none: what ``None`` means, or None when ``None`` is not a value of it.
+        option: the ``ej-gym synthesize`` option that sets it (``--time-limit``), or None when
+            the command line does not offer it.
+        off_option: of a bool: the option that turns it off (``--no-refine``).
+        cli_default: the option's default when it differs from the field's (the command line
+            has a time limit by default); :data:`SAME` otherwise.
+        cli_none: what the option's ``None`` (or 0 with ``zero_is_none``) means, when it
+            differs from ``none``.
+        zero_is_none: the option takes 0 for None (``--time-limit 0``: no limit).
+        applies: the strategies it applies to (the report records None for the others); empty:
+            all.
+        replayed: a resumed run must share it (it shapes the records; the budgets and the
+            target do not).
+        recorded: the report records it among its settings.
+        details: more on it for the docs' table (markdown), or ``""``.
+    """
+
+    help: str
+    kind: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    choices: tuple[str, ...] = ()
+    none: str | None = None
+    option: str | None = None
+    off_option: str | None = None
+    cli_default: Any = SAME
+    cli_none: str | None = None
+    zero_is_none: bool = False
+    applies: tuple[str, ...] = ()
+    replayed: bool = False
+    recorded: bool = True
+    details: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"Setting: kind must be one of {KINDS}, got {self.kind!r}")
+        if not self.help.strip():
+            raise ValueError("Setting: help must say what the setting does")
+
+    @property
+    def has_cli_default(self) -> bool:
+        """Whether the option's default differs from the field's."""
+        return not (isinstance(self.cli_default, str) and self.cli_default == SAME)
+
+
+def _setting(default: Any, help: str, kind: str, **described: Any) -> Any:
+    """A :class:`SynthesisConfig` field with its :class:`Setting` in the metadata."""
+    return dataclasses.field(
+        default=default, metadata={"setting": Setting(help=help, kind=kind, **described)}
+    )
 
 
 def _is_int(value: Any) -> bool:
@@ -46,201 +140,230 @@ def _is_int(value: Any) -> bool:
     return not isinstance(value, bool | np.bool_) and isinstance(value, int | np.integer)
 
 
+def _is_number(value: Any) -> bool:
+    """Whether ``value`` is a real number (numpy's too), not a bool."""
+    return not isinstance(value, bool | np.bool_) and isinstance(
+        value, int | float | np.integer | np.floating
+    )
+
+
+def _fmt(bound: float) -> str:
+    return f"{bound:g}"
+
+
+def range_text(s: Setting) -> str:
+    """The values a setting takes, in words: ``"a number in (0, 1]"``, ``"an integer >= 1"``,
+    ``"one of 'boxes', 'cells', 'balls'"``, ``"a bool"``."""
+    if s.kind in ("bool", "flag"):
+        return "a bool"
+    if s.kind == "choice":
+        return "one of " + ", ".join(repr(c) for c in s.choices)
+    noun = "an integer" if s.kind == "int" else "a finite number"
+    if s.low is not None and s.high is not None:
+        left = "(" if s.open_low else "["
+        right = ")" if s.open_high else "]"
+        noun = "an integer" if s.kind == "int" else "a number"
+        return f"{noun} in {left}{_fmt(s.low)}, {_fmt(s.high)}{right}"
+    if s.low is not None:
+        return f"{noun} {'>' if s.open_low else '>='} {_fmt(s.low)}"
+    if s.high is not None:
+        return f"{noun} {'<' if s.open_high else '<='} {_fmt(s.high)}"
+    return noun
+
+
+def _in_range(s: Setting, value: float) -> bool:
+    if not math.isfinite(value):
+        return False
+    if s.low is not None and (value < s.low or (s.open_low and value == s.low)):
+        return False
+    return not (s.high is not None and (value > s.high or (s.open_high and value == s.high)))
+
+
+def check_setting(name: str, s: Setting, value: Any) -> Any:
+    """``value`` checked against ``s`` and normalised: integers as ``int``, numbers as
+    ``float``, bools and flags as ``bool``.
+
+    Raises:
+        ValueError: ``"<name> must be <range_text>, got <value>"`` (``(or None)`` added when
+            None is a value of it).
+    """
+    if value is None and s.none is not None:
+        return None
+    ok = False
+    if s.kind == "int":
+        ok = _is_int(value) and _in_range(s, float(value))
+        result: Any = int(value) if ok else None
+    elif s.kind == "float":
+        ok = _is_number(value) and _in_range(s, float(value))
+        result = float(value) if ok else None
+    elif s.kind == "bool":
+        ok = isinstance(value, bool | np.bool_)
+        result = bool(value) if ok else None
+    elif s.kind == "flag":
+        ok, result = True, bool(value)
+    else:
+        ok = isinstance(value, str) and value in s.choices
+        result = value
+    if not ok:
+        also = " (or None)" if s.none is not None else ""
+        raise ValueError(f"{name} must be {range_text(s)}{also}, got {value!r}")
+    return result
+
+
 @dataclasses.dataclass(frozen=True)
 class SynthesisConfig:
     """The settings of a :func:`~ej_gym.synthesis.synthesize` run (frozen; checked at
     construction, the error naming the field; :meth:`replace` makes a checked copy).
 
-    Integers given as numpy integers are stored as ``int``, ``target_coverage`` and
-    ``checkpoint_every`` as ``float`` and the flags ``per_link``, ``progress``,
-    ``handle_signals``, ``refine`` and ``reuse_paths`` as ``bool``.
-
-    Attributes:
-        target_coverage: stop once the certified fraction of Init is at least this, in (0, 1].
-        max_demonstrations: stop after this many demonstrations, an integer >= 0 (None: no
-            limit).
-        time_limit: stop after this many seconds, a finite number >= 0 (checked between
-            rounds; None: no limit). At least one of ``max_demonstrations`` and ``time_limit``
-            must be set.
-        seed: seeds the proposals (``default_rng(seed)``) and each demonstration
-            (``default_rng([seed, index])``); an integer >= 0.
-        workers: start points per round, an integer >= 1 (None: the executor's ``workers``: 1
-            for ``"local"``, ``os.cpu_count()`` for the others). The same ``seed`` and
-            ``workers`` give the same controller whatever the executor.
-        per_link: certify per-link radii too (off by default: the box holds far more, and the
-            per-link program costs a convex solve per demonstration).
-        samples_per_period: the certificate's geometry sub-samples per control period, >= 1.
-        estimate_samples: Monte Carlo samples of the estimated coverage recorded after the
-            demonstrations (the same points every time, so the estimate never decreases), >= 1.
-        estimate_every: compute it after every k-th demonstration (and the last; unchanged
-            coverage copies the previous value; otherwise None), >= 1.
-        final_estimate_samples: samples of the final estimate in the report, >= 1.
-        progress: show a progress bar (tqdm; also off when stderr is not a terminal).
-        strategy: how start points are chosen, one of :data:`~ej_gym.synthesis.STRATEGIES`:
-            ``"boxes"`` (default: demonstrate from the uncovered box of the exact box coverage
-            with the most uncredited volume; a box left whole is split in two), ``"cells"``
-            (the centre of the largest uncertified cell of the dyadic partition; a cell its own
-            ball does not contain is split to the ball's size) or ``"balls"`` (the uncovered
-            point farthest from every ball, :meth:`Coverage.next_uncovered`, with the
-            coverage's own adaptive refinement).
-        cell_order: ``"cells"``: which uncertified cells go first, one of
-            :data:`~ej_gym.synthesis.CELL_ORDERS`: ``"largest"`` (default, breadth first: later
-            cells are often certified by earlier balls without a demonstration of their own,
-            the fewest demonstrations to a high target) or ``"fitted"`` (first the cells
-            already split to their parent ball's size: certified coverage grows from the start
-            even when balls are small, at the price of more demonstrations in all; for budgets
-            that will not reach the target).
-        max_splits: ``"cells"``: most halvings of one split (at most ``2^max_splits``
-            children), >= 1.
-        max_failed_splits: ``"boxes"`` and ``"cells"``: a box (cell) whose demonstration fails
-            is halved; after this many failed generations in a row its region is given up (left
-            uncovered, counted in ``settings["boxes_given_up"]`` / ``["cells_given_up"]``), >= 1.
-        flush: ``"boxes"``: how far each start point is moved from its proposed region's
-            centre towards Init's centre, as the share of the recent certified boxes'
-            half-widths that must still hold the region
-            (:func:`~ej_gym.synthesis.strategy.flush_start`), in ``[0, 1]``; 0: the region's
-            centre (the behaviour before this setting existed).
-        checkpoint_every: s, the least time between two calls of the run's ``checkpoint``
-            (nine times the last call's duration, if longer; 0: after every round), a finite
-            number >= 0.
-        handle_signals: SIGINT and SIGTERM end the run after its round instead of raising (in
-            the main thread only).
-        refine: refine every certified demonstration for a larger box
-            (:func:`ej_gym.synthesis.refine.refine_demonstration`: local deformations of its signal,
-            each certified from scratch, the largest valid box kept); the gain is recorded per
-            demonstration (``refine_gain``) and the time as the ``"refine"`` stage. A bool.
-        refine_candidates: with ``refine``: most deformed signals certified per demonstration
-            (a count, not a time, so the run stays deterministic), an integer >= 1.
-        reuse_paths: offer the demonstrations of odd index the path of an earlier one (of the
-            latest :data:`REUSE_WINDOW` certified demonstrations that were planned, the one with
-            the largest radius), for a demonstrator that takes a path hint (the OMPL geometric
-            planners: :meth:`planners.ompl_geometric.OMPLDemonstrator.demonstrate`): the path
-            from the new start is tried before planning, and planned only when it collides or
-            fails a check; the even ones always plan. Every demonstration is certified from
-            scratch all the same. The path offered depends on the records alone, so runs stay
-            deterministic and resumable. A bool; other demonstrators ignore it.
-        recount_share: with ``time_limit`` and a box coverage with deep counts: the share of
-            the time limit kept for recounting at the end, in ``[0, 1)``. Once
-            ``(1 - recount_share) x time_limit`` has passed, no round starts: the boxes with the
-            most volume not proven covered are counted again deeper
-            (:meth:`ej_gym.coverage.boxes.BoxCoverage.count_deeper`, :data:`FINAL_NODES` nodes,
-            slabs down to :data:`FINAL_SHARE`), then the deep-counted boxes that certified boxes
-            met since their last count are recounted, the most promising first
-            (:meth:`ej_gym.coverage.boxes.BoxCoverage.recount`), until the target (the run then
-            stops as having reached it), the time limit, a signal (the run then stops as
-            interrupted), or none is left; then the run ends
-            (``SynthesisReport.final_recounts``; demonstrations after them would start from a
-            coverage that the replay of a resumed run cannot rebuild). 0: none.
-            A run stopped by its target or another budget before then makes no final recounts,
-            and a coverage without deep counts (up to 12 Init dimensions by default) keeps no
-            share.
+    Each field is described once, in its metadata (:func:`setting_of`: its meaning, unit,
+    range, what None means and its command-line option); the settings table of ``docs/cli.md``
+    is generated from it (:func:`settings_markdown`). Integers given as numpy integers are
+    stored as ``int``, numbers as ``float`` and bools as ``bool``.
 
     Raises:
         ValueError: a field out of its range or of the wrong type (the message names it), or
             neither ``max_demonstrations`` nor ``time_limit`` set.
     """
 
-    target_coverage: float = 0.99
-    max_demonstrations: int | None = 100
-    time_limit: float | None = None
-    seed: int = 0
-    workers: int | None = None
-    per_link: bool = False
-    samples_per_period: int = 8
-    estimate_samples: int = 2000
-    estimate_every: int = 1
-    final_estimate_samples: int = 20_000
-    progress: bool = False
-    strategy: str = "boxes"
-    cell_order: str = "largest"
-    max_splits: int = 6
-    max_failed_splits: int = 3
-    flush: float = FLUSH
-    checkpoint_every: float = 10.0
-    handle_signals: bool = True
-    refine: bool = False
-    refine_candidates: int = 4
-    reuse_paths: bool = False
-    recount_share: float = 0.0
+    target_coverage: float = _setting(
+        0.99, "stop once the certified fraction of Init (a proven lower bound) reaches this",
+        "float", low=0.0, high=1.0, open_low=True, option="--target",
+    )  # fmt: skip
+    max_demonstrations: int | None = _setting(
+        100, "stop after this many demonstrations", "int", low=0, none="no limit",
+        option="--max-demos", cli_default=None, zero_is_none=True,
+        details="At least one of `max_demonstrations` and `time_limit` must be set.",
+    )  # fmt: skip
+    time_limit: float | None = _setting(
+        None, "the deadline of the run: no demonstration starts after it, those in flight "
+        "finish, then the run stops and writes what it did", "float", unit="s", low=0.0,
+        none="no limit", option="--time-limit", cli_default=120.0, zero_is_none=True,
+        details="A round started before the deadline ends within one demonstration's time: "
+        "its demonstrations not yet started when the deadline passes are not started (and not "
+        "recorded). The final estimate, the files and the figures come after it.",
+    )  # fmt: skip
+    seed: int = _setting(
+        0, "seeds the start points and each demonstration", "int", low=0, option="--seed",
+        replayed=True,
+        details="The proposals use `default_rng(seed)`, demonstration `i` uses "
+        "`default_rng([seed, i])`.",
+    )  # fmt: skip
+    workers: int | None = _setting(
+        None, "start points per round, demonstrated in parallel", "int", low=1,
+        none="the executor's workers: 1 for local, one per CPU for the others",
+        cli_none="one per CPU", option="--workers", replayed=True,
+        details="The same `seed` and `workers` give the same controller whatever the executor.",
+    )  # fmt: skip
+    per_link: bool = _setting(
+        False, "certify per-link radii too (the box certificate usually holds far more, and the "
+        "per-link program costs a convex solve per demonstration)", "flag",
+        option="--per-link", off_option="--single-ball", replayed=True,
+    )  # fmt: skip
+    samples_per_period: int = _setting(
+        8, "the certificate's geometry sub-samples per control period", "int", low=1,
+        option="--samples-per-period", replayed=True,
+    )  # fmt: skip
+    estimate_samples: int = _setting(
+        2000, "Monte Carlo samples of the coverage estimate recorded after the demonstrations "
+        "(the same points every time, so it never decreases)", "int", low=1,
+        option="--estimate-samples", replayed=True,
+    )  # fmt: skip
+    estimate_every: int = _setting(
+        1, "estimate the coverage after every k-th demonstration (and the last)", "int", low=1,
+        option="--estimate-every", replayed=True,
+    )  # fmt: skip
+    final_estimate_samples: int = _setting(
+        20_000, "Monte Carlo samples of the final coverage estimate in the report", "int",
+        low=1, option="--final-estimate-samples",
+    )  # fmt: skip
+    progress: bool = _setting(
+        False, "show a progress bar (on a terminal only)", "flag", recorded=False,
+        details="The command line draws one when stderr is a terminal (`--no-progress`: none).",
+    )  # fmt: skip
+    strategy: str = _setting(
+        "boxes", "where the demonstrations start: boxes, the uncovered box of the exact box "
+        "coverage with the most uncredited volume (a box left whole is split in two); cells, "
+        "the centre of the largest uncertified dyadic cell (split to each ball's size); balls, "
+        "the uncovered point farthest from every ball", "choice", choices=STRATEGIES,
+        option="--strategy", replayed=True,
+    )  # fmt: skip
+    cell_order: str = _setting(
+        "largest", "cells strategy: largest uncertified cells first (the fewest demonstrations "
+        "to a high target) or fitted, the cells already split to their ball's size first "
+        "(certified progress early, more demonstrations in all)", "choice",
+        choices=CELL_ORDERS, option="--cell-order", applies=("cells",), replayed=True,
+    )  # fmt: skip
+    max_splits: int = _setting(
+        6, "cells strategy: most halvings of one split of a cell", "int", low=1,
+        option="--max-splits", applies=("cells",), replayed=True,
+    )  # fmt: skip
+    max_failed_splits: int = _setting(
+        3, "boxes and cells strategies: a region whose demonstrations fail this many "
+        "generations in a row is given up (left uncovered)", "int", low=1,
+        option="--max-failed-splits", applies=("boxes", "cells"), replayed=True,
+        details="A failed demonstration halves its box (cell); the report counts the regions "
+        "given up in `settings[\"boxes_given_up\"]` / `[\"cells_given_up\"]`.",
+    )  # fmt: skip
+    flush: float = _setting(
+        FLUSH, "boxes strategy: move each start point from its region's centre towards Init's "
+        "centre while a box of this share of the recent certified half-widths still holds the "
+        "region (0: the region's centre)", "float", low=0.0, high=1.0, option="--flush",
+        applies=("boxes",), replayed=True,
+    )  # fmt: skip
+    checkpoint_every: float = _setting(
+        10.0, "the least time between two checkpoints of the run (nine times the last one's "
+        "duration, if longer; 0: after every round)", "float", unit="s", low=0.0,
+        option="--checkpoint-every", recorded=False,
+    )  # fmt: skip
+    handle_signals: bool = _setting(
+        True, "SIGINT and SIGTERM end the run after its demonstrations in flight instead of "
+        "raising (in the main thread only)", "flag", recorded=False,
+        details="The command line always handles them: Ctrl-C keeps what was done.",
+    )  # fmt: skip
+    refine: bool = _setting(
+        False, "refine every certified demonstration for a larger certified box (local "
+        "deformations of its signal, each certified from scratch)", "bool",
+        option="--refine", off_option="--no-refine", replayed=True,
+        details="The gain is recorded per demonstration (`refine_gain`) and the time as the "
+        "`refine` stage.",
+    )  # fmt: skip
+    refine_candidates: int = _setting(
+        4, "with refine: most deformed signals certified per demonstration", "int", low=1,
+        option="--refine-candidates", replayed=True, recorded=False,
+        details="A count, not a time, so the run stays deterministic; recorded in the "
+        "report as `settings[\"refine\"][\"max_candidates\"]`.",
+    )  # fmt: skip
+    reuse_paths: bool = _setting(
+        False, "try an earlier demonstration's path (of the latest certified planned ones, the "
+        "one with the largest radius) from every other new start before planning (OMPL "
+        "geometric planners only)", "bool", option="--reuse-paths",
+        off_option="--no-reuse-paths", replayed=True,
+        details=f"The path is chosen among the latest {REUSE_WINDOW} certified planned "
+        "demonstrations; it depends on the records alone, so runs stay deterministic and "
+        "resumable. Other demonstrators ignore it.",
+    )  # fmt: skip
+    recount_share: float = _setting(
+        0.0, "with a time limit: the share of it kept at the end for counting again, deeper, "
+        "the boxes with the most volume not proven covered (boxes strategy with deep counts, "
+        "beyond 12 Init dimensions; 0: none)", "float", low=0.0, high=1.0, open_high=True,
+        option="--recount-share",
+        details="Once `(1 - recount_share) x time_limit` has passed no round starts: the "
+        "boxes are counted deeper, then the deep-counted boxes that certified boxes met since "
+        "their last count are recounted, until the target, the time limit, a signal, or none "
+        "is left; then the run ends (`SynthesisReport.final_recounts`).",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
-        def fail(text: str) -> ValueError:
-            return ValueError(f"{_OWNER}: {text}")
-
-        def store(name: str, value: Any) -> None:
-            object.__setattr__(self, name, value)
-
-        try:
-            target = float(self.target_coverage)
-        except (TypeError, ValueError):
-            target = math.nan
-        if not 0.0 < target <= 1.0:
-            raise fail(f"target_coverage must be in (0, 1], got {self.target_coverage}")
-        store("target_coverage", target)
-        demos = self.max_demonstrations
-        if demos is not None and not (_is_int(demos) and demos >= 0):
-            raise fail(f"max_demonstrations must be an integer >= 0, got {demos!r}")
-        store("max_demonstrations", None if demos is None else int(demos))
-        limit = self.time_limit
-        if limit is not None and not (
-            isinstance(limit, int | float | np.integer | np.floating)
-            and math.isfinite(limit)
-            and limit >= 0
-        ):
-            raise fail(f"time_limit must be a finite number >= 0, got {limit}")
-        if demos is None and limit is None:
-            raise fail("give max_demonstrations or time_limit (the run is unbounded)")
-        if not (_is_int(self.seed) and self.seed >= 0):
-            raise fail(f"seed must be an integer >= 0, got {self.seed!r}")
-        store("seed", int(self.seed))
-        if self.workers is not None:
-            if not (_is_int(self.workers) and self.workers >= 1):
-                raise fail(f"workers must be an integer >= 1 (or None), got {self.workers!r}")
-            store("workers", int(self.workers))
-        for name in (
-            "samples_per_period", "estimate_samples", "estimate_every",
-            "final_estimate_samples", "max_splits", "max_failed_splits", "refine_candidates",
-        ):  # fmt: skip
-            value = getattr(self, name)
-            if not (_is_int(value) and value >= 1):
-                raise fail(f"{name} must be an integer >= 1, got {value!r}")
-            store(name, int(value))
-        if self.strategy not in STRATEGIES:
-            raise fail(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
-        if self.cell_order not in CELL_ORDERS:
-            raise fail(f"cell_order must be one of {CELL_ORDERS}, got {self.cell_order!r}")
-        flush = self.flush
-        if isinstance(flush, bool | np.bool_) or not (
-            isinstance(flush, int | float | np.integer | np.floating)
-            and math.isfinite(flush)
-            and 0.0 <= flush <= 1.0
-        ):
-            raise fail(f"flush must be a number in [0, 1], got {flush!r}")
-        store("flush", float(flush))
-        if not isinstance(self.refine, bool | np.bool_):
-            raise fail(f"refine must be a bool, got {self.refine!r}")
-        store("refine", bool(self.refine))
-        if not isinstance(self.reuse_paths, bool | np.bool_):
-            raise fail(f"reuse_paths must be a bool, got {self.reuse_paths!r}")
-        store("reuse_paths", bool(self.reuse_paths))
-        share = self.recount_share
-        if isinstance(share, bool | np.bool_) or not (
-            isinstance(share, int | float | np.integer | np.floating)
-            and math.isfinite(share)
-            and 0.0 <= share < 1.0
-        ):
-            raise fail(f"recount_share must be a number in [0, 1), got {share!r}")
-        store("recount_share", float(share))
-        try:
-            every = float(self.checkpoint_every)
-        except (TypeError, ValueError):
-            every = math.nan
-        if not (math.isfinite(every) and every >= 0):
-            raise fail(f"checkpoint_every must be a finite number >= 0, s, got "
-                       f"{self.checkpoint_every!r}")  # fmt: skip
-        store("checkpoint_every", every)
-        for name in ("per_link", "progress", "handle_signals"):
-            store(name, bool(getattr(self, name)))
+        for f in dataclasses.fields(self):
+            try:
+                value = check_setting(f.name, setting_of(f.name), getattr(self, f.name))
+            except ValueError as exc:
+                raise ValueError(f"{_OWNER}: {exc}") from None
+            object.__setattr__(self, f.name, value)
+        if self.max_demonstrations is None and self.time_limit is None:
+            raise ValueError(
+                f"{_OWNER}: give max_demonstrations or time_limit (the run is unbounded)"
+            )
 
     def replace(self, **changes: Any) -> SynthesisConfig:
         """A copy with ``changes`` (field names), checked like a new one.
@@ -256,12 +379,95 @@ CONFIG_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Synthe
 """The names of the :class:`SynthesisConfig` fields (also keywords of
 :func:`~ej_gym.synthesis.synthesize`)."""
 
+_SETTINGS: dict[str, Setting] = {
+    f.name: f.metadata["setting"] for f in dataclasses.fields(SynthesisConfig)
+}
+_DEFAULTS: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(SynthesisConfig)}
+
+
+def setting_of(name: str) -> Setting:
+    """The :class:`Setting` of a :class:`SynthesisConfig` field.
+
+    Raises:
+        KeyError: no such field.
+    """
+    return _SETTINGS[name]
+
 
 def config_for(owner: str, **settings: Any) -> SynthesisConfig:
     """``SynthesisConfig(**settings)``, a bad value's error prefixed by ``owner`` (the public
-    function the settings were given to) instead of the class name."""
+    function the settings were given to) instead of the class name.
+
+    Raises:
+        TypeError: an unknown setting (the closest name suggested).
+        ValueError: a bad value (the message names the setting).
+    """
+    unknown = [k for k in settings if k not in _SETTINGS]
+    if unknown:
+        import difflib
+
+        hints = []
+        for name in unknown:
+            close = difflib.get_close_matches(name, CONFIG_FIELDS, n=1)
+            hints.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        raise TypeError(f"{owner}: unknown setting {', '.join(hints)}")
     try:
         return SynthesisConfig(**settings)
     except ValueError as exc:
         text = str(exc).removeprefix(f"{_OWNER}: ")
         raise ValueError(f"{owner}: {text}") from None
+
+
+def _default_text(value: Any, none: str | None) -> str:
+    if value is None:
+        return none or "None"
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, str):
+        return f"`{value}`"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _cell(text: str) -> str:
+    return " ".join(text.replace("|", "/").split())
+
+
+def settings_markdown() -> str:
+    """The settings table of ``docs/cli.md``, generated from the :class:`SynthesisConfig`
+    metadata: one row per field with its ``ej-gym synthesize`` option, its defaults in
+    :func:`~ej_gym.synthesis.synthesize` and on the command line, its unit, its range and what
+    it does (a trailing newline included)."""
+    lines = [
+        "| setting | option | default | command-line default | unit | values | what it does |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name in CONFIG_FIELDS:
+        s = _SETTINGS[name]
+        default = _DEFAULTS[name]
+        if s.option is None:
+            option, cli = "-", "-"
+        elif s.kind in ("bool", "flag"):
+            option = f"`{s.option}`" + (f" / `{s.off_option}`" if s.off_option else "")
+            cli = _default_text(s.cli_default if s.has_cli_default else default, None)
+        else:
+            option = f"`{s.option}`"
+            cli_value = s.cli_default if s.has_cli_default else default
+            cli = _default_text(cli_value, s.cli_none or s.none)
+            if s.zero_is_none and cli_value is not None:
+                cli += " (0: " + (s.cli_none or s.none or "none") + ")"
+        values = range_text(s) + (f", or None ({s.none})" if s.none is not None else "")
+        what = s.help[0].upper() + s.help[1:] + "."
+        if s.applies:
+            what += f" Applies to the {' and '.join(s.applies)} strateg" + (
+                "ies." if len(s.applies) > 1 else "y."
+            )
+        if s.replayed:
+            what += " A resumed run keeps it."
+        if s.details:
+            what += " " + s.details
+        row = [
+            f"`{name}`", option, _default_text(default, s.none), cli, s.unit or "-",
+            values, what,
+        ]  # fmt: skip
+        lines.append("| " + " | ".join(_cell(c) for c in row) + " |")
+    return "\n".join(lines) + "\n"

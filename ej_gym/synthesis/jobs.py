@@ -25,7 +25,19 @@ from ej_gym.synthesis.refine import refine_demonstration
 from ej_gym.synthesis.report import to_plain
 from ej_gym.task.scenario import Scenario
 
-__all__ = ["Job", "JobItem", "JobResult", "JobSpec", "check_picklable", "invalid_reason"]
+__all__ = [
+    "NOT_STARTED",
+    "Job",
+    "JobItem",
+    "JobResult",
+    "JobSpec",
+    "check_picklable",
+    "invalid_reason",
+]
+
+NOT_STARTED = "not_started"
+"""The ``failure_stage`` of a job that started no demonstration because its item's deadline had
+passed (the loop drops such results: they are not demonstrations)."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -40,6 +52,8 @@ class JobItem:
         path_hint: (K, N) waypoints of an earlier demonstration's path for a demonstrator that
             takes one (``takes_path_hint``; see
             :meth:`planners.ompl_geometric.OMPLDemonstrator.demonstrate`), or None.
+        deadline: the wall-clock time (``time.time()``, s) after which the job starts no
+            demonstration (its result is then :data:`NOT_STARTED`), or None.
     """
 
     index: int
@@ -47,6 +61,7 @@ class JobItem:
     x0: np.ndarray
     seed: int
     path_hint: np.ndarray | None = None
+    deadline: float | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -56,7 +71,8 @@ class JobResult:
     Attributes:
         index: the item's index.
         ball: the certified ball, None on failure.
-        failure_stage: ``"demonstrate"`` or ``"certify"`` (None on success); ``failure``: why.
+        failure_stage: ``"demonstrate"`` or ``"certify"`` (None on success), or
+            :data:`NOT_STARTED` (the deadline had passed); ``failure``: why.
         certificate: on success, the certificate's summary (radii, binding, times, refine gain).
         stats: the demonstrator's statistics.
         times: s per stage: ``demonstrate``, ``certify``, ``refine``.
@@ -138,6 +154,8 @@ class Job:
         def failed(stage: str, reason: str, stats: dict[str, Any] | None = None) -> JobResult:
             return JobResult(item.index, None, stage, reason, None, stats or {}, times)
 
+        if item.deadline is not None and time.time() >= item.deadline:
+            return failed(NOT_STARTED, "the deadline (time limit) had passed")
         rng = np.random.default_rng([item.seed, item.index])
         t0 = time.perf_counter()
         try:

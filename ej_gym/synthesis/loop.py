@@ -5,12 +5,14 @@ SIGTERM) and resuming."""
 from __future__ import annotations
 
 import collections
-import functools
+import inspect
+import logging
 import signal
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, ParamSpec, TypeVar
+from time import time as _wall_clock
+from typing import Any
 
 import numpy as np
 
@@ -29,8 +31,16 @@ from ej_gym.synthesis.config import (
     config_for,
 )
 from ej_gym.synthesis.executors import Executor, LocalExecutor, make_executor
-from ej_gym.synthesis.jobs import Job, JobItem, JobResult, JobSpec, check_picklable
+from ej_gym.synthesis.jobs import (
+    NOT_STARTED,
+    Job,
+    JobItem,
+    JobResult,
+    JobSpec,
+    check_picklable,
+)
 from ej_gym.synthesis.progress import Progress
+from ej_gym.synthesis.reach import InitCollisions, init_collisions
 from ej_gym.synthesis.report import (
     STAGES,
     STOP_REASONS,
@@ -39,13 +49,12 @@ from ej_gym.synthesis.report import (
     run_settings,
 )
 from ej_gym.synthesis.resume import Replay
-from ej_gym.synthesis.strategy import COVERAGE_METHODS, FLUSH, Proposal, StartPoints
+from ej_gym.synthesis.strategy import COVERAGE_METHODS, Proposal, StartPoints
 from ej_gym.task.scenario import Scenario
 
 __all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]
 
-_P = ParamSpec("_P")
-_R = TypeVar("_R")
+_LOG = logging.getLogger(__name__)
 
 Checkpoint = Callable[[CertifiedController, SynthesisReport], object]
 """``checkpoint(controller, report)``: called with the run so far (``stop_reason =
@@ -96,6 +105,7 @@ class _Run:
         resume: tuple[CertifiedController, Any] | None,
     ) -> None:
         self.start_time = time.perf_counter()
+        self.wall_start = _wall_clock()
         self.scenario = scenario
         self.config = config
         self.cov = cov
@@ -127,6 +137,10 @@ class _Run:
             maxlen=REUSE_WINDOW
         )
         self.final_recounts: dict[str, Any] | None = None
+        # every certified state is collision-free: the colliding share of Init bounds the reach
+        self.reach: InitCollisions = init_collisions(scenario, seed=config.seed)
+        # whether a round dropped demonstrations not started by the deadline
+        self.deadline_passed = False
         # the share of the time limit kept for final recounts: only with deep counts to make
         deep = isinstance(cov, BoxCoverage) and cov.deep_boxes > 0
         self.recount_share = config.recount_share if deep else 0.0
@@ -172,6 +186,7 @@ class _Run:
             },
             coverage=final,
             final_recounts=None if self.final_recounts is None else dict(self.final_recounts),
+            init_collisions=self.reach.to_dict(),
         )
 
     def stop_reason(self) -> str | None:
@@ -182,9 +197,19 @@ class _Run:
             return "target"
         if cfg.max_demonstrations is not None and len(self.records) >= cfg.max_demonstrations:
             return "max_demonstrations"
-        if cfg.time_limit is not None and elapsed >= cfg.time_limit and self.replayed():
-            return "time_limit"  # never while replaying a resumed run's records
+        if cfg.time_limit is not None and self.replayed():
+            if elapsed >= cfg.time_limit or self.deadline_passed:
+                return "time_limit"  # never while replaying a resumed run's records
         return None
+
+    def deadline(self) -> float | None:
+        """The wall-clock time (``time.time()``, the clock every process shares) after which the
+        round's jobs start no demonstration: the run's start plus ``time_limit``; None without a
+        time limit and while a resumed run's records are replayed."""
+        limit = self.config.time_limit
+        if limit is None or not self.replayed():
+            return None
+        return self.wall_start + limit
 
     def round(self, proposal: Proposal) -> None:
         """Demonstrate from the proposed points (in the executor) and add their balls in index
@@ -193,10 +218,12 @@ class _Run:
         first = len(self.records)
         hint = self.path_hint() if cfg.reuse_paths else None
         # only the odd ones are offered a path: the even ones plan, so new paths keep coming
+        deadline = self.deadline()
         items = [
-            JobItem(first + j, p, cov.initial_state(p), cfg.seed, hint if (first + j) % 2 else None)
+            JobItem(first + j, p, cov.initial_state(p), cfg.seed,
+                    hint if (first + j) % 2 else None, deadline)
             for j, p in enumerate(proposal.points)
-        ]
+        ]  # fmt: skip
         t0 = time.perf_counter()
         # the coverage's deferred work (deep counts) runs beside the workers, and is done before
         # the round's balls are added: the same work in the same order whatever the timing
@@ -229,9 +256,16 @@ class _Run:
             raise RuntimeError(
                 f"synthesize: the executor returned {len(results)} results for {len(items)} jobs"
             )
-        for j, (item, res) in enumerate(zip(items, results, strict=True)):
+        for res, item in zip(results, items, strict=True):
             if res.index != item.index:
                 raise RuntimeError("synthesize: the executor did not preserve the item order")
+        # the demonstrations the deadline stopped before they started are dropped, and those
+        # after the first of them too: the records stay the run's first demonstrations, in order
+        kept = next((j for j, r in enumerate(results) if r.failure_stage == NOT_STARTED), None)
+        if kept is not None:
+            self.deadline_passed = True
+            results = results[:kept]
+        for j, (item, res) in enumerate(zip(items, results, strict=False)):
             self.add(proposal, j, item, res)
         self.round_no += 1
 
@@ -367,7 +401,8 @@ class _Run:
         """Rounds until a stopping rule holds; the controller and the final report.
 
         Raises:
-            ValueError: a resumed run stopped before replaying its records.
+            ValueError: a resumed run stopped before replaying its records, or whose target is
+                out of reach.
             RuntimeError: the executor lost or reordered results.
         """
         cfg = self.config
@@ -381,8 +416,18 @@ class _Run:
         last_checkpoint = time.perf_counter()
         wait = cfg.checkpoint_every
         max_demos = cfg.max_demonstrations
+        if self.reach.n_colliding:
+            _LOG.warning("  Init: %s", self.reach.describe())
         try:
-            while True:
+            if not self.reach.reachable(cfg.target_coverage):
+                if self.replay is not None:
+                    raise ValueError(
+                        f"synthesize: resume: the target {cfg.target_coverage:g} is out of reach "
+                        f"({self.reach.describe()}); give a target of at most "
+                        f"{self.reach.free_high:.4f}"
+                    )
+                stop = "target_unreachable"
+            while stop is None:
                 stop = self.stop_reason()
                 if stop is not None:
                     break
@@ -465,69 +510,41 @@ def run_loop(
 _SETTINGS = frozenset(CONFIG_FIELDS)
 
 
-def _settings_from_one_place(func: Callable[_P, _R]) -> Callable[_P, _R]:
-    """Refuse a call that gives ``config`` and a setting keyword together (the keyword names
-    are those of the :class:`SynthesisConfig` fields; passing one explicitly counts, even with
-    its default value)."""
-
-    @functools.wraps(func)
-    def checked(*args: _P.args, **kwargs: _P.kwargs) -> _R:
-        if kwargs.get("config") is not None:
-            given = sorted(k for k in kwargs if k in _SETTINGS)
-            if given:
-                raise ValueError(
-                    f"synthesize: {', '.join(given)} given together with config: give each "
-                    "setting once, in the SynthesisConfig (config.replace(...)) or as keywords "
-                    "without config"
-                )
-        return func(*args, **kwargs)
-
-    return checked
-
-
-@_settings_from_one_place
 def synthesize(
     scenario: Scenario,
     demonstrator: Demonstrator,
     *,
     config: SynthesisConfig | None = None,
-    target_coverage: float = 0.99,
-    max_demonstrations: int | None = 100,
-    time_limit: float | None = None,
-    seed: int = 0,
     executor: str | Executor = "local",
-    workers: int | None = None,
-    per_link: bool = False,
-    samples_per_period: int = 8,
-    estimate_samples: int = 2000,
-    estimate_every: int = 1,
-    final_estimate_samples: int = 20_000,
     coverage: Coverage | None = None,
-    progress: bool = False,
-    strategy: str = "boxes",
-    cell_order: str = "largest",
-    max_splits: int = 6,
-    max_failed_splits: int = 3,
-    flush: float = FLUSH,
     checkpoint: Checkpoint | None = None,
-    checkpoint_every: float = 10.0,
     resume: tuple[CertifiedController, Any] | None = None,
-    handle_signals: bool = True,
-    refine: bool = False,
-    refine_candidates: int = 4,
-    reuse_paths: bool = False,
-    recount_share: float = 0.0,
+    **settings: Any,
 ) -> tuple[CertifiedController, SynthesisReport]:
     """Synthesise a certified controller for ``scenario`` from ``demonstrator``'s demonstrations.
 
-    Settings. The run's settings are the fields of :class:`SynthesisConfig` (documented there),
-    given in one of two ways, never both: as keywords of the same names and defaults
-    (``synthesize(sc, dem, max_demonstrations=20, seed=1)``), or as one checked value
-    (``synthesize(sc, dem, config=SynthesisConfig(max_demonstrations=20, seed=1))``). With
-    ``config`` every setting comes from it: a setting keyword given as well, even at its default
-    value, raises ``ValueError`` naming it (change a config with :meth:`SynthesisConfig.replace`).
-    The two ways give the same run. ``executor``, ``coverage``, ``checkpoint`` and ``resume``
-    (what the run works with) are keywords in either way.
+    Settings. The run's settings are the fields of :class:`SynthesisConfig` (each described in
+    its metadata; the table in ``docs/cli.md`` lists them with their defaults, units and
+    ranges), given in one of two ways, never both: as keywords of the same names and defaults
+    (``synthesize(sc, dem, max_demonstrations=20, seed=1)``; this function's signature lists
+    them), or as one checked value (``synthesize(sc, dem, config=SynthesisConfig(
+    max_demonstrations=20, seed=1))``). With ``config`` every setting comes from it: a setting
+    keyword given as well, even at its default value, raises ``ValueError`` naming it (change a
+    config with :meth:`SynthesisConfig.replace`). The two ways give the same run. ``executor``,
+    ``coverage``, ``checkpoint`` and ``resume`` (what the run works with) are keywords in either
+    way.
+
+    Deadline. ``time_limit`` is a deadline: no round starts after it, and a round in flight
+    starts none of its demonstrations once it has passed (those not yet started are dropped,
+    not recorded), so the demonstrations end at most one demonstration's time after it; the
+    final estimate comes after it.
+
+    Reach. Every certified state of Init is collision-free, so the collision-free share of Init
+    bounds what any run certifies (:func:`~ej_gym.synthesis.reach.init_collisions`: uniform
+    samples of Init and a one-sided 99.9 % Clopper-Pearson bound). It is logged as a warning
+    when some of Init collides, and recorded (``SynthesisReport.init_collisions``); a target
+    above the bound is out of reach: the run stops before its first round with ``stop_reason
+    = "target_unreachable"`` (a resumed run raises instead, so the run it continues is kept).
 
     Interrupts and resuming. With ``handle_signals`` (and in the main thread) SIGINT and SIGTERM
     do not abort the run: the round in progress is finished, the run stops with
@@ -547,52 +564,41 @@ def synthesize(
     Args:
         scenario: the task.
         demonstrator: any :class:`~ej_gym.demonstrators.protocol.Demonstrator`; for the
-            ``"process"`` and ``"ray"`` executors it must pickle, and ``demonstrate`` must depend only on its
-            arguments (the run's determinism rests on it).
+            ``"process"`` and ``"ray"`` executors it must pickle, and ``demonstrate`` must depend
+            only on its arguments (the run's determinism rests on it).
         config: the run's settings as one :class:`SynthesisConfig` (None: from the setting
             keywords).
-        target_coverage: stop once the certified fraction of Init is at least this, in (0, 1].
-        max_demonstrations: stop after this many demonstrations (None: no limit).
-        time_limit: stop after this many seconds (checked between rounds; None: no limit). At
-            least one of ``max_demonstrations`` and ``time_limit`` must be set.
-        seed: seeds the proposals (``default_rng(seed)``) and each demonstration
-            (``default_rng([seed, index])``); an integer >= 0.
         executor: ``"local"``, ``"process"``, ``"ray"`` (made here with ``workers`` and closed at
             the end) or an :class:`~ej_gym.synthesis.executors.Executor` (left open).
-        workers: start points per round (default the executor's ``workers``: 1 for
-            ``"local"``, ``os.cpu_count()`` for the others). The same ``seed`` and ``workers``
-            give the same controller whatever the executor.
-        per_link, samples_per_period, estimate_samples, estimate_every, final_estimate_samples:
-            the certificate's per-link radii and geometry sub-samples per control period, and
-            the Monte Carlo estimates (see :class:`SynthesisConfig`).
-        coverage: an empty :class:`~ej_gym.coverage.base.Coverage` of ``scenario`` to fill (to keep
-            it, e.g. for a plot, or to choose its limits); default a new one of the strategy's
-            method (:data:`COVERAGE_METHODS`: ``"boxes"`` needs ``method="boxes"``, ``"cells"``
-            ``method="dyadic"``, ``"balls"`` takes either).
-        progress: show a progress bar (tqdm; also off when stderr is not a terminal).
-        strategy, cell_order, max_splits, max_failed_splits, flush: how start points are
-            chosen (:data:`STRATEGIES`, the package docstring and :class:`SynthesisConfig`).
+        coverage: an empty :class:`~ej_gym.coverage.base.Coverage` of ``scenario`` to fill (to
+            keep it, e.g. for a plot, or to choose its limits); default a new one of the
+            strategy's method (:data:`COVERAGE_METHODS`: ``"boxes"`` needs ``method="boxes"``,
+            ``"cells"`` ``method="dyadic"``, ``"balls"`` takes either).
         checkpoint: ``checkpoint(controller, report)``, called with the run so far (see above).
-        checkpoint_every: s between checkpoints (at least).
         resume: ``(controller, report)`` of a stopped run to continue (see above).
-        handle_signals: SIGINT and SIGTERM end the run after its round (see above).
-        refine, refine_candidates: refine every certified demonstration for a larger box
-            (:func:`ej_gym.synthesis.refine.refine_demonstration`) with at most this many
-            candidates.
-        reuse_paths: offer the demonstrations an earlier demonstration's path, tried before
-            planning (see :class:`SynthesisConfig`).
-        recount_share: the share of ``time_limit`` kept for recounting the deep-counted boxes
-            at the end (see :class:`SynthesisConfig`; 0: none).
+        **settings: the :class:`SynthesisConfig` fields, by name (without ``config``).
 
     Returns:
         ``(controller, report)``: the :class:`~ej_gym.certificates.controller.CertifiedController`
         of every certified ball, in demonstration order, and the :class:`SynthesisReport`.
 
     Raises:
+        TypeError: an unknown setting keyword (the closest name suggested).
         ValueError: bad arguments (the message names the setting), a setting given both in
-            ``config`` and as a keyword, a non-empty ``coverage`` or one of another scenario, or
-            a demonstrator that does not pickle for a parallel executor.
+            ``config`` and as a keyword, a non-empty ``coverage`` or one of another scenario, a
+            demonstrator that does not pickle for a parallel executor, or a resumed run whose
+            target is out of reach.
     """
+    if config is not None:
+        unknown = sorted(k for k in settings if k not in _SETTINGS)
+        if unknown:
+            config_for("synthesize", **dict.fromkeys(unknown))  # raises the TypeError
+        if settings:
+            raise ValueError(
+                f"synthesize: {', '.join(sorted(settings))} given together with config: give "
+                "each setting once, in the SynthesisConfig (config.replace(...)) or as keywords "
+                "without config"
+            )
     if not isinstance(scenario, Scenario):
         raise ValueError(f"synthesize: scenario must be a Scenario, got {type(scenario).__name__}")
     if not callable(getattr(demonstrator, "demonstrate", None)):
@@ -601,16 +607,7 @@ def synthesize(
             f"{type(demonstrator).__name__}"
         )
     if config is None:
-        config = config_for(
-            "synthesize", target_coverage=target_coverage, max_demonstrations=max_demonstrations,
-            time_limit=time_limit, seed=seed, workers=workers, per_link=per_link,
-            samples_per_period=samples_per_period, estimate_samples=estimate_samples,
-            estimate_every=estimate_every, final_estimate_samples=final_estimate_samples,
-            progress=progress, strategy=strategy, cell_order=cell_order, max_splits=max_splits,
-            max_failed_splits=max_failed_splits, flush=flush, checkpoint_every=checkpoint_every,
-            handle_signals=handle_signals, refine=refine, refine_candidates=refine_candidates,
-            reuse_paths=reuse_paths, recount_share=recount_share,
-        )  # fmt: skip
+        config = config_for("synthesize", **settings)
     elif not isinstance(config, SynthesisConfig):
         raise ValueError(
             f"synthesize: config must be a SynthesisConfig, got {type(config).__name__}"
@@ -650,3 +647,22 @@ def synthesize(
     finally:
         if owns:
             ex.close()
+
+
+def _signature() -> inspect.Signature:
+    """:func:`synthesize`'s signature with the :class:`SynthesisConfig` fields as keywords (after
+    ``config``, with their defaults), for ``help()``, ``inspect`` and the docs."""
+    import dataclasses
+
+    base = inspect.signature(synthesize)
+    params = [p for p in base.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    at = [p.name for p in params].index("config") + 1
+    keyword = inspect.Parameter.KEYWORD_ONLY
+    fields = [
+        inspect.Parameter(f.name, keyword, default=f.default, annotation=f.type)
+        for f in dataclasses.fields(SynthesisConfig)
+    ]
+    return base.replace(parameters=[*params[:at], *fields, *params[at:]])
+
+
+synthesize.__signature__ = _signature()  # type: ignore[attr-defined]

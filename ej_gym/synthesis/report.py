@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.synthesis.config import SynthesisConfig
+from ej_gym.synthesis.config import CONFIG_FIELDS, SynthesisConfig, setting_of
 from ej_gym.task.scenario import Scenario
 
 __all__ = [
@@ -43,6 +43,8 @@ STOP_REASONS: dict[str, str] = {
     "cells_exhausted": "every uncertified cell left was given up (its demonstrations failed)",
     "boxes_exhausted": "every uncovered box left was given up (its demonstrations failed)",
     "interrupted": "the run was interrupted (SIGINT or SIGTERM); what was done is kept",
+    "target_unreachable": "the target is out of reach: more of Init collides than it leaves "
+    "(every certified state is collision-free); give a lower target",
 }
 """Why a run stopped (:attr:`SynthesisReport.stop_reason`), and the same in words
 (:attr:`SynthesisReport.stop_message`)."""
@@ -94,14 +96,14 @@ def run_settings(
     Args:
         scenario: the task; its name and fingerprint, its design's fingerprint are recorded.
         demonstrator: recorded by :func:`describe_demonstrator`.
-        config: the run's settings; those of another strategy are recorded as None.
+        config: the run's settings: every field its metadata marks as recorded
+            (:class:`~ej_gym.synthesis.config.Setting`), in field order; those of another
+            strategy are recorded as None.
         init_dims: dimensions of Init (the coverage's ``dims``).
         executor: the executor's name.
         workers: start points per round, as resolved.
     """
-    cells = config.strategy == "cells"
-    boxes = config.strategy == "boxes"
-    return {
+    settings: dict[str, Any] = {
         "scenario": scenario.name,
         "scenario_fingerprint": scenario.fingerprint(),
         "design_fingerprint": scenario.design.fingerprint(),
@@ -111,22 +113,16 @@ def run_settings(
         "seed": config.seed,
         "executor": executor,
         "workers": workers,
-        "target_coverage": config.target_coverage,
-        "max_demonstrations": config.max_demonstrations,
-        "time_limit": config.time_limit,
-        "per_link": config.per_link,
-        "samples_per_period": config.samples_per_period,
-        "estimate_samples": config.estimate_samples,
-        "estimate_every": config.estimate_every,
-        "strategy": config.strategy,
-        "cell_order": config.cell_order if cells else None,
-        "max_splits": config.max_splits if cells else None,
-        "max_failed_splits": config.max_failed_splits if cells or boxes else None,
-        "flush": config.flush if boxes else None,
-        "refine": {"max_candidates": config.refine_candidates} if config.refine else None,
-        "reuse_paths": config.reuse_paths,
-        "recount_share": config.recount_share,
     }
+    for name in CONFIG_FIELDS:
+        s = setting_of(name)
+        if not s.recorded or name in settings:
+            continue
+        applies = not s.applies or config.strategy in s.applies
+        settings[name] = getattr(config, name) if applies else None
+    # recorded in this form since refining existed (a resumed run compares it)
+    settings["refine"] = {"max_candidates": config.refine_candidates} if config.refine else None
+    return settings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -188,8 +184,8 @@ class SynthesisReport:
             demonstrator, seed, executor, workers, target, budgets, certificate options).
         records: one :class:`DemonstrationRecord` per demonstration, in index order.
         stop_reason: a key of ``STOP_REASONS``: ``"target"``, ``"max_demonstrations"``,
-            ``"time_limit"``, ``"no_uncovered"``, ``"cells_exhausted"`` or ``"boxes_exhausted"``;
-            ``stop_message``: the same in words.
+            ``"time_limit"``, ``"no_uncovered"``, ``"cells_exhausted"``, ``"boxes_exhausted"``,
+            ``"interrupted"`` or ``"target_unreachable"``; ``stop_message``: the same in words.
         wall_time: s, the whole run.
         stage_times: total seconds per stage (:data:`STAGES`; ``demonstrate`` and ``certify``
             summed over the workers) and ``executor``: the wall time spent waiting for the
@@ -209,6 +205,10 @@ class SynthesisReport:
             or a signal ended them) and whether they reached the target; None when none were
             made. Reports written before the deeper counts have no ``deeper_*`` or ``target``
             keys.
+        init_collisions: how much of Init collides
+            (:meth:`ej_gym.synthesis.reach.InitCollisions.to_dict`: ``n_samples``,
+            ``n_colliding``, ``free_fraction``, ``free_high``, ``confidence``): ``free_high``
+            bounds the certified fraction any run reaches; None in reports written before it.
     """
 
     settings: dict[str, Any]
@@ -221,6 +221,7 @@ class SynthesisReport:
     estimated: dict[str, Any]
     coverage: dict[str, Any]
     final_recounts: dict[str, Any] | None = None
+    init_collisions: dict[str, Any] | None = None
 
     @property
     def n_demonstrations(self) -> int:
@@ -271,6 +272,7 @@ class SynthesisReport:
                 "wall_time": self.wall_time,
                 "stage_times": self.stage_times,
                 "final_recounts": self.final_recounts,
+                "init_collisions": self.init_collisions,
                 "delta_max": max(deltas) if deltas else None,
                 "delta_min": min(deltas) if deltas else None,
                 "records": [r.to_dict() for r in self.records],

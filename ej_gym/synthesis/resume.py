@@ -7,6 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 from ej_gym.certificates.controller import CertifiedController
+from ej_gym.synthesis.config import CONFIG_FIELDS, setting_of
 from ej_gym.synthesis.executors import Executor
 from ej_gym.synthesis.jobs import JobItem, JobResult
 from ej_gym.synthesis.report import SynthesisReport, to_plain
@@ -17,22 +18,12 @@ RESUME_KEYS: tuple[str, ...] = (
     "scenario_fingerprint",
     "design_fingerprint",
     "demonstrator",
-    "seed",
-    "workers",
-    "per_link",
-    "samples_per_period",
-    "estimate_samples",
-    "estimate_every",
-    "strategy",
-    "cell_order",
-    "max_splits",
-    "max_failed_splits",
-    "flush",
-    "refine",
-    "reuse_paths",
+    *(name for name in CONFIG_FIELDS if setting_of(name).replayed and setting_of(name).recorded),
 )
-"""The settings a resumed run must share with the run it continues (the budgets and the target
-may differ: they only decide when it stops)."""
+"""The settings a resumed run must share with the run it continues: the scenario's and the
+design's fingerprints, the demonstrator and the recorded :class:`~ej_gym.synthesis.SynthesisConfig`
+fields whose metadata marks them ``replayed`` (``refine_candidates`` is recorded within
+``refine``). The budgets and the target may differ: they only decide when it stops."""
 
 
 class Replay:
@@ -44,8 +35,8 @@ class Replay:
         settings: the settings of the run that continues it.
 
     Raises:
-        ValueError: ``resume`` is not such a pair, or a setting of :data:`RESUME_KEYS` differs
-            (the message names it).
+        ValueError: ``resume`` is not such a pair, its report has no settings or records, or a
+            setting of :data:`RESUME_KEYS` differs (the message names it).
     """
 
     def __init__(self, resume: tuple[CertifiedController, Any], settings: dict[str, Any]) -> None:
@@ -53,7 +44,17 @@ class Replay:
         data = report.to_dict() if isinstance(report, SynthesisReport) else report
         if not isinstance(ctrl, CertifiedController) or not isinstance(data, dict):
             raise ValueError("synthesize: resume must be (CertifiedController, report)")
-        old = dict(data.get("settings", {}))
+        if not isinstance(data.get("settings"), dict):
+            raise ValueError(
+                "synthesize: resume: the report has no settings (not written by synthesize, or "
+                "damaged): it cannot be resumed"
+            )
+        if not isinstance(data.get("records"), list):
+            raise ValueError(
+                "synthesize: resume: the report has no list of records (not written by "
+                "synthesize, or damaged): it cannot be resumed"
+            )
+        old = dict(data["settings"])
         if "flush" not in old and old.get("strategy") == "boxes":
             old["flush"] = 0.0  # recorded before the setting existed: start points at centres
         old.setdefault("reuse_paths", False)  # recorded before the setting existed: none reused
