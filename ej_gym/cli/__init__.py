@@ -34,9 +34,14 @@ from typing import Any
 from ej_gym.cli import demo, synthesize, teach, verify
 from ej_gym.cli.common import (
     DEMONSTRATORS,
+    Parser,
+    UsageError,
     add_output_options,
+    check_every_option,
     configure_output,
     make_demonstrator,
+    parse_command_line,
+    showing_warnings,
 )
 from ej_gym.demonstrators.waypoints import witness_waypoints
 
@@ -67,12 +72,13 @@ def _plugin_commands() -> list[importlib.metadata.EntryPoint]:
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows every option's default in its help, except where there is nothing to show: flags,
-    ``None`` defaults (the help says what None means) and help that names it already."""
+    """Shows every option's default in its help, except where there is nothing to show (flags)
+    or the help says it already (``(default: ...)`` in its text; an option whose default is None
+    says in words what happens without it)."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
-        if action.default is None or action.nargs == 0 or "%(default)" in text:
+        if action.default is None or action.nargs == 0 or "default" in text:
             return action.help
         return super()._get_help_string(action)
 
@@ -82,13 +88,15 @@ def build_parser() -> argparse.ArgumentParser:
     :data:`COMMAND_GROUP` entry points (in name order; one that does not import is left out).
     Every subcommand's help shows the defaults, and every one takes the output options
     ``-q/--quiet``, ``-v/--verbose`` and ``--json`` (:func:`ej_gym.cli.common.add_output_options`).
+    Every option reports a bad value without stopping the parse
+    (:func:`ej_gym.cli.common.check_every_option`), so all mistakes are reported at once.
     """
     from ej_gym import __version__
 
-    parser = argparse.ArgumentParser(prog="ej-gym", description=__doc__.split("\n\n")[0])
+    parser = Parser(prog="ej-gym", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"ej-gym {__version__}")
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     plain_add = sub.add_parser
 
     def add_parser(name: str, **kwargs: Any) -> argparse.ArgumentParser:
@@ -98,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
             add_output_options(command)
         return command
 
-    sub.add_parser = add_parser  # type: ignore[method-assign]
+    sub.add_parser = add_parser  # type: ignore[method-assign,assignment]
     for module in _BUILT_IN:
         module.add_parser(sub)
     for ep in _plugin_commands():
@@ -107,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
         except ImportError:
             continue  # its package's optional dependencies are missing: no such command
         add(sub)
+    check_every_option(parser)
     return parser
 
 
@@ -115,29 +124,79 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Exit statuses: 0 success (for ``synthesize``: the target was reached; ``verify``: every ball
     recertifies and every sample succeeds); 1 the command ran but its check failed; 2 a usage
-    error (bad option, missing or unreadable file, bad scenario, missing optional dependency),
-    printed as one line naming it (``--debug`` shows the traceback); 3 ``synthesize`` stopped
-    without reaching its target; 130 interrupted (Ctrl-C). With ``--json`` stdout holds one
-    JSON object, the run's summary (``docs/cli.md``).
+    error (bad option, missing or unreadable file, bad scenario, missing optional dependency):
+    every mistake printed as one line naming it, all at once, with the closest name of a
+    mistyped one (``--debug`` shows the traceback); 3 ``synthesize`` stopped without reaching
+    its target; 4 ``synthesize``'s target is out of reach (more of Init collides than it
+    leaves); 130 interrupted (Ctrl-C, at any time). With ``--json`` stdout holds one JSON
+    object, the run's summary (``docs/cli.md``).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
-    configure_output(args)
-    options = {k: v for k, v in vars(args).items() if k != "func"}
-    logging.getLogger(__name__).debug("ej-gym %s: options %s", args.command, options)
     try:
-        return int(args.func(args))
+        return _main(argv)
+    except KeyboardInterrupt:
+        if "--debug" in argv[:1]:
+            raise
+        _error_line("ej-gym: interrupted")
+        return 130
+
+
+def _main(argv: list[str]) -> int:
+    parser = build_parser()
+    try:
+        args = parse_command_line(parser, argv)
+    except UsageError as exc:
+        prog = "ej-gym"
+        command = _command_of(parser, argv)
+        if command:
+            prog += f" {command}"
+        for line in exc.problems:
+            _error_line(f"{prog}: error: {line}")
+        _error_line(f"({prog} --help lists the options)")
+        return 2
+    configure_output(args)
+    hidden = ("func", "given", "parser", "checks")
+    options = {k: v for k, v in vars(args).items() if k not in hidden}
+    logging.getLogger(__name__).debug("ej-gym %s: options %s", args.command, options)
+    prefix = f"ej-gym {args.command}"
+    try:
+        with showing_warnings(prefix):
+            return int(args.func(args))
     except KeyboardInterrupt:
         if args.debug:
             raise
-        print("ej-gym: interrupted", file=sys.stderr)
+        _error_line("ej-gym: interrupted")
         return 130
+    except UsageError as exc:
+        if args.debug:
+            raise
+        for line in exc.problems:
+            _error_line(f"{prefix}: error: {line}")
+        return 2
     except (ValueError, ImportError, OSError, UnicodeDecodeError) as exc:
         # bad input, a missing or unreadable file, or an optional dependency missing
         if args.debug:
             raise
-        print(f"ej-gym {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        _error_line(f"{prefix}: error: {_one_line(exc)}")
         return 2
+
+
+def _command_of(parser: argparse.ArgumentParser, argv: list[str]) -> str | None:
+    """The command named in ``argv`` (the first known command name), or None."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return next((a for a in argv if a in action.choices), None)
+    return None
+
+
+def _error_line(text: str) -> None:
+    """Print a line on stderr (nothing when stderr is closed)."""
+    if sys.stderr is None:
+        return
+    try:
+        print(text, file=sys.stderr)
+    except (OSError, ValueError):
+        pass
 
 
 def _one_line(exc: BaseException) -> str:

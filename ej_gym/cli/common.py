@@ -17,13 +17,18 @@ Output options (:func:`add_output_options`, configured by :func:`configure_outpu
 from __future__ import annotations
 
 import argparse
+import difflib
 import inspect
 import json
 import logging
 import math
 import os
 import pickle
+import re
 import sys
+import time
+import warnings
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,22 +37,31 @@ from ej_gym.demonstrators import registry as demonstrators
 __all__ = [
     "DEMONSTRATORS",
     "JSON_FORMAT_VERSION",
+    "Parser",
+    "UsageError",
     "add_output_options",
+    "check_every_option",
     "check_output_dir",
     "configure_output",
     "design_by_name",
     "emit_json",
     "fraction",
+    "given_options",
     "json_document",
+    "load_scenario_once",
     "make_demonstrator",
     "nonnegative_float",
     "nonnegative_int",
+    "parse_command_line",
     "picklable",
     "positive_float",
     "positive_int",
+    "process_age",
     "progress_enabled",
     "say",
     "share",
+    "showing_warnings",
+    "suggestion",
     "unit_interval",
 ]
 
@@ -216,6 +230,244 @@ def check_output_dir(path: str | os.PathLike[str], option: str = "--out") -> Pat
     return out
 
 
+# -- the command line: every mistake at once, with the closest name ------------------------------
+
+
+class UsageError(ValueError):
+    """What is wrong with a command's input: one line per mistake, all of them at once.
+
+    Args:
+        problems: the mistakes, each a line naming the option (``--scenario: ...``).
+    """
+
+    def __init__(self, problems: Sequence[str]) -> None:
+        self.problems = [" ".join(str(p).split()) for p in problems]
+        super().__init__("; ".join(self.problems))
+
+
+class _ParseFailure(Exception):
+    """argparse gave up on the command line (:meth:`Parser.error`)."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are raised (:func:`parse_command_line` collects them)
+    instead of printed with an exit, so that every mistake is reported at once."""
+
+    def error(self, message: str) -> Any:
+        """Raise the message (for :func:`parse_command_line` to report)."""
+        raise _ParseFailure(message)
+
+
+def suggestion(word: str, candidates: Iterable[str]) -> str:
+    """``" (did you mean X?)"`` with the candidate closest to ``word`` (case-insensitive), or
+    ``""`` when none is close."""
+    pool = {c.lower(): c for c in candidates}
+    close = difflib.get_close_matches(str(word).lower(), list(pool), n=1, cutoff=0.6)
+    return f" (did you mean {pool[close[0]]}?)" if close else ""
+
+
+class _Invalid:
+    """A value that failed its option's check, kept in the namespace until it is reported."""
+
+    def __init__(self, option: str, message: str) -> None:
+        self.option, self.message = option, message
+
+    def __repr__(self) -> str:
+        return f"<invalid {self.option}: {self.message}>"
+
+
+class _Checked:
+    """An option's type (and choices) that returns an :class:`_Invalid` instead of raising, so
+    argparse goes on parsing the other options."""
+
+    def __init__(self, option: str, kind: Any, choices: Sequence[Any] | None) -> None:
+        self.option, self.kind, self.choices = option, kind, choices
+        self.__name__ = getattr(kind, "__name__", "value")
+
+    def __call__(self, text: str) -> Any:
+        try:
+            value = text if self.kind is None else self.kind(text)
+        except argparse.ArgumentTypeError as exc:
+            return _Invalid(self.option, str(exc))
+        except (TypeError, ValueError):
+            return _Invalid(self.option, f"invalid {self.__name__} value: {text!r}")
+        if self.choices is not None and value not in self.choices:
+            names = [str(c) for c in self.choices]
+            return _Invalid(
+                self.option,
+                f"invalid choice {text!r}{suggestion(text, names)}; choose from {', '.join(names)}",
+            )
+        return value
+
+
+def _parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """``parser`` and every subparser below it."""
+    found = [parser]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in dict.fromkeys(action.choices.values()):
+                found += _parsers(sub)
+    return found
+
+
+def check_every_option(parser: argparse.ArgumentParser) -> None:
+    """Make every option of ``parser`` and its subparsers report a bad value instead of stopping
+    the parse (:func:`parse_command_line` then reports every mistake at once). The choices move
+    into the check; the help still shows them."""
+    for each in _parsers(parser):
+        for action in each._actions:
+            if isinstance(action, argparse._SubParsersAction) or action.nargs == 0:
+                continue
+            if isinstance(action.type, _Checked) or (action.type is None and not action.choices):
+                continue
+            option = action.option_strings[-1] if action.option_strings else action.dest
+            choices = list(action.choices) if action.choices else None
+            if choices and action.metavar is None:
+                action.metavar = "{" + ",".join(str(c) for c in choices) + "}"
+            action.type = _Checked(option, action.type, choices)
+            action.choices = None
+
+
+def _command_parser(parser: argparse.ArgumentParser, name: str | None) -> Any:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and name in action.choices:
+            return action.choices[name]
+    return None
+
+
+def given_options(parser: argparse.ArgumentParser, tokens: Sequence[str]) -> frozenset[str]:
+    """The destinations of the options ``tokens`` (a command's arguments) give explicitly
+    (unique prefixes resolved as argparse resolves them)."""
+    given: set[str] = set()
+    strings = parser._option_string_actions
+    for token in tokens:
+        if token == "--":
+            break
+        if not token.startswith("-") or token == "-":
+            continue
+        name = token.split("=", 1)[0]
+        action = strings.get(name)
+        if action is None and name.startswith("--"):
+            matches = {a for s, a in strings.items() if s.startswith(name)}
+            action = matches.pop() if len(matches) == 1 else None
+        if action is not None:
+            given.add(action.dest)
+    return frozenset(given)
+
+
+def _unrecognized(extras: Sequence[str], parser: Any) -> list[str]:
+    """One problem per unknown option (with the closest option's name); a bare word right after
+    one is taken as its value."""
+    known = list(parser._option_string_actions) if parser is not None else []
+    problems: list[str] = []
+    after_option = False
+    for token in extras:
+        if token.startswith("-") and token != "-":
+            name = token.split("=", 1)[0]
+            problems.append(f"{name}: no such option{suggestion(name, known)}")
+            after_option = "=" not in token
+        elif after_option:
+            after_option = False
+        else:
+            problems.append(f"unexpected argument {token!r}")
+    return problems
+
+
+def _with_suggestion(message: str, parser: argparse.ArgumentParser) -> str:
+    """argparse's message, with the closest name added to an invalid choice."""
+    found = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+    if found:
+        names = re.findall(r"'([^']*)'", found.group(2))
+        return message.replace(found.group(0), found.group(0) + suggestion(found.group(1), names))
+    return message
+
+
+def parse_command_line(parser: argparse.ArgumentParser, argv: Sequence[str]) -> argparse.Namespace:
+    """Parse ``argv`` with ``parser`` (its options made by :func:`check_every_option`) and
+    report every mistake at once: bad values, unknown options (with the closest option) and
+    argparse's own errors, and, when there are such mistakes, those the command's own quick
+    checks find in the rest (its ``checks`` default: ``checks(args) -> problems``, the bad
+    values set to None), in the order of the command line. The namespace also says which
+    options were given (``given``: :func:`given_options` of the command's arguments).
+
+    Raises:
+        UsageError: the mistakes, one per line, each naming its option.
+    """
+    argv = list(argv)
+    try:
+        args, extras = parser.parse_known_args(argv)
+    except _ParseFailure as exc:
+        raise UsageError([_with_suggestion(str(exc), parser)]) from None
+    command = getattr(args, "command", None)
+    sub = _command_parser(parser, command)
+    tokens = argv[argv.index(command) + 1 :] if command in argv else argv
+    args.given = given_options(sub, tokens) if sub is not None else frozenset()
+    invalid = {
+        dest: value
+        for dest, item in vars(args).items()
+        for value in (item if isinstance(item, list) else [item])
+        if isinstance(value, _Invalid)
+    }
+    problems = [(v.option, f"{v.option}: {v.message}") for v in invalid.values()]
+    problems += [(p.split(":", 1)[0], p) for p in _unrecognized(extras, sub or parser)]
+    if problems:
+        # the command's own checks of what did parse (a mistyped name among bad values)
+        checks = getattr(args, "checks", None)
+        if callable(checks):
+            for dest in invalid:
+                setattr(args, dest, None)
+            problems += [(p.split(":", 1)[0], p) for p in checks(args)]
+
+        def position(option: str) -> int:
+            hits = [i for i, t in enumerate(tokens) if t.split("=", 1)[0] == option]
+            return hits[0] if hits else len(tokens)
+
+        raise UsageError([text for _, text in sorted(problems, key=lambda p: position(p[0]))])
+    return args
+
+
+def process_age() -> float:
+    """Seconds since this process started (from ``/proc`` on Linux; elsewhere since this module
+    was imported)."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = float(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        age = uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        age = -1.0
+    return age if age >= 0.0 else time.perf_counter() - _IMPORTED
+
+
+_IMPORTED = time.perf_counter()
+
+
+def load_scenario_once(spec: Any, option: str = "--scenario") -> Any:
+    """Load a scenario for a command: its :class:`~ej_gym.task.scenario.ScenarioWarning` are
+    shown once each, as one line (:func:`configure_output` installs the display), and an
+    unknown preset's error names the closest preset.
+
+    Raises:
+        ValueError: naming ``option`` (an unknown preset, a bad file).
+        OSError: a missing or unreadable file.
+    """
+    from ej_gym.task.scenario import SCENARIO_PRESETS, load_scenario
+
+    try:
+        return load_scenario(spec)
+    except OSError as exc:
+        text = " ".join(str(exc).split()).removeprefix("load_scenario: ")
+        raise ValueError(f"{option}: {text}") from None
+    except ValueError as exc:
+        text = " ".join(str(exc).split())
+        if "unknown preset" in text:
+            hint = suggestion(str(spec), SCENARIO_PRESETS)
+            text = text.replace(f"unknown preset {str(spec)!r}", f"unknown preset {str(spec)!r}"
+                                f"{hint}")  # fmt: skip
+        raise ValueError(f"{option}: {text.removeprefix('load_scenario: ')}") from None
+
+
 # -- output: logging levels, --json, progress bars -----------------------------------------------
 
 JSON_FORMAT_VERSION = 1
@@ -241,6 +493,16 @@ class _StdHandler(logging.StreamHandler):
     @stream.setter
     def stream(self, value: Any) -> None:
         pass  # always the current standard stream
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.stream is None:  # the stream is closed (``>&-``): the line goes nowhere
+            return
+        super().emit(record)
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        if isinstance(sys.exc_info()[1], OSError | ValueError):
+            return  # a closed or broken stream (a pipe whose reader left): nothing to report
+        super().handleError(record)
 
 
 def add_output_options(parser: argparse.ArgumentParser) -> None:
@@ -281,6 +543,44 @@ def configure_output(args: argparse.Namespace) -> None:
         logger.setLevel(level)
 
 
+class showing_warnings:
+    """A context in which Python warnings (a scenario's
+    :class:`~ej_gym.task.scenario.ScenarioWarning` among them) are shown as one line on stderr,
+    ``"<prefix>: warning: <message>"``, each distinct message once, without the source line;
+    the previous display is restored at the end.
+
+    Args:
+        prefix: the command (``"ej-gym synthesize"``).
+    """
+
+    def __init__(self, prefix: str) -> None:
+        self.prefix = prefix
+        self.shown: set[str] = set()
+        self._old: Any = None
+
+    def show(self, message: Any, category: Any, filename: str, lineno: int, file: Any = None,
+             line: Any = None) -> None:  # fmt: skip
+        """``warnings.showwarning``'s replacement."""
+        text = " ".join(str(message).split())
+        stream = sys.stderr
+        if text in self.shown or stream is None:
+            return
+        self.shown.add(text)
+        try:
+            stream.write(f"{self.prefix}: warning: {text}\n")
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+
+    def __enter__(self) -> showing_warnings:
+        self._old = warnings.showwarning
+        warnings.showwarning = self.show
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        warnings.showwarning = self._old
+
+
 def say(message: str, *args: Any) -> None:
     """A report line of a command (logger ``ej_gym.cli``, level INFO: hidden by ``--quiet``)."""
     _CLI_LOG.info(message, *args)
@@ -303,9 +603,15 @@ def json_document(command: str, exit_status: int, summary: dict[str, Any]) -> st
 
 
 def emit_json(command: str, exit_status: int, summary: dict[str, Any]) -> None:
-    """Print :func:`json_document` on stdout."""
-    sys.stdout.write(json_document(command, exit_status, summary))
-    sys.stdout.flush()
+    """Print :func:`json_document` on stdout (nothing when stdout is closed)."""
+    text = json_document(command, exit_status, summary)
+    if sys.stdout is None:
+        return
+    try:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass  # a closed or broken stdout
 
 
 def _jsonable(value: Any) -> Any:

@@ -13,13 +13,16 @@ from typing import Any
 import numpy as np
 
 from ej_gym.cli.common import (
+    UsageError,
     design_by_name,
     emit_json,
+    load_scenario_once,
     nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
     say,
+    suggestion,
 )
 
 __all__ = ["add_parser", "run"]
@@ -28,15 +31,28 @@ __all__ = ["add_parser", "run"]
 def run(args: argparse.Namespace) -> int:
     """Run ``ej-gym demo``; 0 iff the plant rollout stayed within its limits."""
     from ej_gym.model.dynamics import ElasticArm
-    from ej_gym.model.params import arm_preset
+    from ej_gym.model.params import ARM_PRESETS, arm_preset
     from ej_gym.model.reference import rest_to_rest, tracking_signal
     from ej_gym.model.simulate import PlantClosedLoop, closed_loop, simulate_reference
 
-    scenario = None
+    scenario, problems = None, []
     if args.scenario:
-        from ej_gym.task.scenario import load_scenario
-
-        scenario = load_scenario(args.scenario)
+        try:
+            scenario = load_scenario_once(args.scenario)
+        except ValueError as exc:
+            problems.append(str(exc))
+    if args.arm is not None and args.arm not in ARM_PRESETS:
+        problems.append(
+            f"--arm: unknown preset {args.arm!r}{suggestion(args.arm, ARM_PRESETS)}; known: "
+            f"{', '.join(sorted(ARM_PRESETS))}"
+        )
+    if round(args.horizon / args.dt) < 1:
+        problems.append(
+            f"--horizon: {args.horizon:g} s is shorter than one control period (--dt "
+            f"{args.dt:g} s): nothing to simulate"
+        )
+    if problems:  # every mistake at once, before anything is printed
+        raise UsageError(problems)
     if args.arm is not None:
         params = arm_preset(args.arm)
         arm_name = args.arm
@@ -126,9 +142,8 @@ def _certify_witness(args: argparse.Namespace) -> dict[str, Any]:
     from ej_gym.certificates.rollout import certify_rollout
     from ej_gym.coverage.base import Coverage
     from ej_gym.demonstrators.waypoints import witness_demonstration
-    from ej_gym.task.scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario_once(args.scenario)
     x0, v = witness_demonstration(sc)
     t0 = time.perf_counter()
     cert = certify_rollout(sc, x0, v, per_link=True)
@@ -177,8 +192,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the command to ``ej-gym``'s subparsers."""
     demo = subparsers.add_parser("demo", help="simulate the default arm tracking a reference")
     demo.add_argument(
-        "--arm", default=None, help="arm preset (None: the scenario's arm, else paper-5r)"
-    )
+        "--arm", default=None,
+        help="an arm preset (default: the scenario's arm, or paper-5r without a scenario)",
+    )  # fmt: skip
     demo.add_argument(
         "--design",
         default="scenario",
@@ -196,6 +212,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         default="paper-5r",
         help="also certify this scenario's witness demonstration ('' to skip)",
     )
-    demo.add_argument("--out", default=None, help="folder for the certificate figure")
+    demo.add_argument(
+        "--out", default=None, metavar="DIR",
+        help="write the witness certificate's figure, certificate.png, into DIR (default: none)",
+    )  # fmt: skip
     demo.set_defaults(func=run)
     return demo

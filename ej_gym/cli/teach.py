@@ -33,18 +33,31 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "record waypoints, certify the rest-to-rest motion through them and collect the "
         "certified balls into a controller. Writes controller.npz and waypoints.json to --out.",
     )
-    tea.add_argument("--scenario", default="paper-5r", help="preset or TOML file")
-    tea.add_argument("--out", default=None, help="output folder (None: out/teach-<name>)")
-    tea.add_argument("--controller", default=None, help="a controller.npz to extend")
+    tea.add_argument("--scenario", default="paper-5r", help="a preset name or a scenario TOML file")
     tea.add_argument(
-        "--replay", default=None, help="a waypoints.json: load and certify its last demonstration"
-    )
+        "--out", default=None, metavar="DIR",
+        help="where the session is saved (default: out/teach-SCENARIO)",
+    )  # fmt: skip
+    tea.add_argument(
+        "--controller", default=None, metavar="FILE",
+        help="a controller.npz of the same scenario to extend (default: a new controller)",
+    )  # fmt: skip
+    tea.add_argument(
+        "--replay", default=None, metavar="FILE",
+        help="a waypoints.json: load and certify its last demonstration at the start (default: "
+        "none); without a display this runs headless",
+    )  # fmt: skip
     tea.add_argument("--random-start", action="store_true", help="start at a random Init point")
     tea.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the random starts")
-    tea.add_argument("--fps", type=positive_float, default=60.0, help="frame rate cap")
+    tea.add_argument("--fps", type=positive_float, default=60.0, help="frame rate cap, 1/s")
     tea.add_argument(
-        "--max-frames", type=positive_int, default=None, help="quit after this many frames"
-    )
-    tea.add_argument("--screenshot", default=None, help="save the last frame (PNG)")
+        "--max-frames", type=positive_int, default=None, metavar="N",
+        help="quit after this many frames (default: when the window is closed; one frame in a "
+        "headless replay)",
+    )  # fmt: skip
+    tea.add_argument(
+        "--screenshot", default=None, metavar="PNG",
+        help="save the last frame as a PNG image (default: none)",
+    )  # fmt: skip
     tea.set_defaults(func=run)
     return tea

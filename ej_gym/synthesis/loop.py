@@ -407,7 +407,9 @@ class _Run:
         """
         cfg = self.config
         interrupt = Interrupt(cfg.handle_signals)
-        bar = Progress(cfg.progress, cfg.target_coverage, f"synthesize {self.scenario.name}")
+        bar = Progress(
+            cfg.progress, cfg.target_coverage, f"synthesize {self.scenario.name}", cfg.time_limit
+        )
         stop: str | None = None
         boxes = self.cov if isinstance(self.cov, BoxCoverage) else None
         defer = False
@@ -465,13 +467,22 @@ class _Run:
                     # (0 asks for one after every round)
                     if cfg.checkpoint_every > 0.0:
                         wait = max(cfg.checkpoint_every, 9.0 * (last_checkpoint - t0))
-        finally:
+        except BaseException:
             bar.close()
+            raise
+        finally:
             interrupt.restore()
             if boxes is not None:
                 boxes.defer_deep = defer
         if boxes is not None:
             boxes.deepen_pending()  # the last round's counts (not on an error: they stay pending)
+        # the bar ends at the run's own certified fraction (after the last round's counts)
+        bar.update(
+            self.cov.certified_fraction(), len(self.records), len(self.ctrl),
+            time.perf_counter() - self.start_time,
+            None if self.last_est is None else self.last_est[0],
+        )  # fmt: skip
+        bar.close()
         if self.replay is not None and not self.replayed():
             raise ValueError(
                 f"synthesize: resume: the run stopped ({stop}) before replaying the "

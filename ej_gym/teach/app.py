@@ -855,18 +855,25 @@ def run_teach(
     Returns:
         0. On quitting, unsaved demonstrations are saved to ``out``.
 
+    Without a display (no ``DISPLAY`` or ``WAYLAND_DISPLAY``, no ``SDL_VIDEODRIVER`` set) and
+    with no window asked for (``replay``, ``max_frames`` or ``screenshot`` given), the window
+    runs headless on SDL's ``dummy`` driver, one frame unless ``max_frames`` says more.
+
     Raises:
-        ValueError: no display (and no ``SDL_VIDEODRIVER`` set), a controller or waypoint file
-            that does not load or is for another scenario.
+        ValueError: no display and a window asked for (none of ``replay``, ``max_frames``,
+            ``screenshot``), a controller or waypoint file that does not load or is for another
+            scenario.
     """
     from ej_gym.certificates.controller import CertifiedController
     from ej_gym.task.scenario import load_scenario
     from ej_gym.teach.record import load_waypoint_file
 
-    if no_display_configured() and not os.environ.get("SDL_VIDEODRIVER"):
+    headless = no_display_configured() and not os.environ.get("SDL_VIDEODRIVER")
+    if headless and replay is None and max_frames is None and screenshot is None:
         raise ValueError(
             "ej-gym teach opens a window and needs a display (DISPLAY or WAYLAND_DISPLAY); "
-            "for a headless run set SDL_VIDEODRIVER=dummy (with --max-frames)"
+            "without one give --replay FILE, --max-frames N or --screenshot PNG for a headless "
+            "run"
         )
     if max_frames is not None and max_frames < 1:
         raise ValueError(f"--max-frames must be >= 1, got {max_frames}")
@@ -890,6 +897,13 @@ def run_teach(
     app = TeachApp(session, out_dir=out_dir, fps=fps)
     _LOG.info(f"ej-gym teach: scenario {sc.name} (N = {sc.n_links}); "
               f"{len(session.controller)} ball(s) loaded; saving to {out_dir}")  # fmt: skip
+    driver = os.environ.get("SDL_VIDEODRIVER")
+    if headless:
+        # no display and no window asked for: SDL's dummy driver draws off screen
+        os.environ["SDL_VIDEODRIVER"] = "dummy"
+        if max_frames is None:
+            max_frames = 1  # the replay certified and drawn once
+        _LOG.info(f"  no display: running headless (SDL_VIDEODRIVER=dummy), {max_frames} frame(s)")
     try:
         app.open()
         if replay is not None:
@@ -898,6 +912,11 @@ def run_teach(
         frames = app.run(max_frames=max_frames, screenshot=screenshot)
     finally:
         app.close()
+        if headless:
+            if driver is None:
+                os.environ.pop("SDL_VIDEODRIVER", None)
+            else:  # pragma: no cover - headless means it was unset
+                os.environ["SDL_VIDEODRIVER"] = driver
     if screenshot is not None:
         _LOG.info(f"  screenshot written to {screenshot}")
     taught = len(session.controller) - session.n_loaded
