@@ -28,6 +28,7 @@ import argparse
 import importlib.metadata
 import logging
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -41,6 +42,7 @@ from ej_gym.cli.common import (
     configure_output,
     make_demonstrator,
     parse_command_line,
+    process_age,
     showing_warnings,
 )
 from ej_gym.demonstrators.waypoints import witness_waypoints
@@ -131,9 +133,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     leaves); 130 interrupted (Ctrl-C, at any time). With ``--json`` stdout holds one JSON
     object, the run's summary (``docs/cli.md``).
     """
+    # the command's time counts from the process's start when ej-gym is the process
+    started = time.perf_counter() - (process_age() if argv is None else 0.0)
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        return _main(argv)
+        return _main(argv, started)
     except KeyboardInterrupt:
         if "--debug" in argv[:1]:
             raise
@@ -141,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
-def _main(argv: list[str]) -> int:
+def _main(argv: list[str], started: float) -> int:
     parser = build_parser()
     try:
         args = parse_command_line(parser, argv)
@@ -154,12 +158,14 @@ def _main(argv: list[str]) -> int:
             _error_line(f"{prog}: error: {line}")
         _error_line(f"({prog} --help lists the options)")
         return 2
+    args.started = started
     configure_output(args)
-    hidden = ("func", "given", "parser", "checks")
+    hidden = ("func", "given", "parser", "checks", "started")
     options = {k: v for k, v in vars(args).items() if k not in hidden}
     logging.getLogger(__name__).debug("ej-gym %s: options %s", args.command, options)
     prefix = f"ej-gym {args.command}"
     try:
+        _command_starts()
         with showing_warnings(prefix):
             return int(args.func(args))
     except KeyboardInterrupt:
@@ -179,6 +185,19 @@ def _main(argv: list[str]) -> int:
             raise
         _error_line(f"{prefix}: error: {_one_line(exc)}")
         return 2
+
+
+def _command_starts() -> None:
+    """Put Python's SIGINT handler back where the console script's start-up handler
+    (``ej_gym_main``: exit at once) still holds: from here on an interrupt is the command's to
+    handle (synthesize keeps what it did)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if getattr(signal.getsignal(signal.SIGINT), "_ej_gym_startup", False):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _command_of(parser: argparse.ArgumentParser, argv: list[str]) -> str | None:

@@ -42,6 +42,7 @@ __all__ = [
     "add_output_options",
     "check_every_option",
     "check_output_dir",
+    "command_time",
     "configure_output",
     "design_by_name",
     "emit_json",
@@ -426,6 +427,13 @@ def parse_command_line(parser: argparse.ArgumentParser, argv: Sequence[str]) -> 
     return args
 
 
+def command_time(args: argparse.Namespace) -> float:
+    """Seconds since the command started: since the process started when ``ej-gym`` is the
+    process (start-up and imports included: :func:`process_age`), else since :func:`main`
+    was called (``args.started``, a ``time.perf_counter()`` value)."""
+    return time.perf_counter() - float(getattr(args, "started", _IMPORTED))
+
+
 def process_age() -> float:
     """Seconds since this process started (from ``/proc`` on Linux; elsewhere since this module
     was imported)."""
@@ -458,7 +466,7 @@ def load_scenario_once(spec: Any, option: str = "--scenario") -> Any:
         return load_scenario(spec)
     except OSError as exc:
         text = " ".join(str(exc).split()).removeprefix("load_scenario: ")
-        raise ValueError(f"{option}: {text}") from None
+        raise ValueError(f"{option}: {text}") from exc
     except ValueError as exc:
         text = " ".join(str(exc).split())
         if "unknown preset" in text:

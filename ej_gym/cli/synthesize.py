@@ -31,12 +31,12 @@ from typing import Any
 from ej_gym.cli.common import (
     UsageError,
     _number,
+    command_time,
     emit_json,
     load_scenario_once,
     make_demonstrator,
     picklable,
     positive_float,
-    process_age,
     progress_enabled,
     say,
     suggestion,
@@ -179,6 +179,7 @@ def _plan(args: argparse.Namespace) -> _Plan:
         UsageError: every mistake found, each naming its option.
     """
     problems: list[str] = []
+    cause: BaseException | None = None
     stored = _check_resume(args, problems) if args.resume else None
     sc = None
     try:
@@ -186,6 +187,7 @@ def _plan(args: argparse.Namespace) -> _Plan:
     except ValueError as exc:
         recorded = " (recorded in the run being resumed)" if stored is not None else ""
         problems.append(f"{exc}{recorded}")
+        cause = exc.__cause__ or exc
     _check_demonstrator(args.demonstrator, problems)
     if not args.max_demonstrations and not args.time_limit:
         problems.append(
@@ -212,7 +214,7 @@ def _plan(args: argparse.Namespace) -> _Plan:
         except (OSError, ValueError) as exc:
             problems.append(f"--resume: {stored.folder / 'controller.npz'}: {exc}")
     if problems:
-        raise UsageError(problems)
+        raise UsageError(problems) from cause  # --debug shows what failed first
     assert sc is not None and out is not None
     if args.design != "scenario":
         from ej_gym.task.scenario import DesignSpec
@@ -294,7 +296,7 @@ def _run(args: argparse.Namespace, plan: _Plan) -> int:
         f"{float(sc.design.P[0, 0, 0]):.3f})")  # fmt: skip
     cli_args = {
         k: v for k, v in vars(args).items()
-        if k not in ("func", "quiet", "verbose", "json", "given", "parser", "checks")
+        if k not in ("func", "quiet", "verbose", "json", "given", "parser", "checks", "started")
     }  # fmt: skip
     if resume is not None:
         say(f"  resuming the run in {out} ({len(resume[1].get('records', []))} demonstrations "
@@ -327,7 +329,7 @@ def _run(args: argparse.Namespace, plan: _Plan) -> int:
     files = write_outputs(out, sc, ctrl, report, cov, description)
     rep["files"] = {k: str(v) for k, v in files.items()}
     rep["demonstrator_description"] = description
-    rep["total_time"] = process_age()
+    rep["total_time"] = command_time(args)
     atomic_write_text(out / "report.json", json.dumps(rep, indent=1) + "\n")
     say(f"  wrote {', '.join(sorted(p.name for p in files.values()))} and report.json to {out}")
     say(f"  check it: ej-gym verify {out / 'controller.npz'}")
@@ -509,7 +511,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         metavar="DIR",
         help="continue the stopped or interrupted run in DIR with its recorded settings (the "
         "target, the budgets and the final estimate may be given anew; another value of a "
-        "recorded setting is refused)",
+        "recorded setting is refused; default: a new run)",
     )
     syn.add_argument(
         "--overwrite", action="store_true",

@@ -241,7 +241,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=None,
         metavar="FILE",
         help="write the report to FILE: JSON for a .json name, markdown for .md (give it twice "
-        "for both)",
+        "for both; default: no file)",
     )
     ver.add_argument("--no-progress", action="store_true", help="no progress bar")
     ver.set_defaults(func=run)

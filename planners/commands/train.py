@@ -107,38 +107,55 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "certifying every successful rollout. Writes model.zip, evaluations.json, "
         "training_curve.png, logs/ (CSV; TensorBoard when installed) and checkpoints/.",
     )
-    trn.add_argument("--config", default=None, help="hyperparameter TOML (planners/hyperparams)")
-    trn.add_argument("--algorithm", default=None, choices=["ppo", "sac", "td3"])
     trn.add_argument(
-        "--scenario", default=None, help="preset or TOML file (None: the config's, else paper-5r)"
-    )
+        "--config", default=None, metavar="TOML",
+        help="a hyperparameter file, such as those in planners/hyperparams (default: the "
+        "defaults of planners.training.TrainingConfig)",
+    )  # fmt: skip
     trn.add_argument(
-        "--timesteps", type=nonnegative_int, default=None, help="RL steps after imitation"
-    )
+        "--algorithm", default=None, choices=["ppo", "sac", "td3"],
+        help="the Stable-Baselines3 algorithm (default: the config's, else ppo)",
+    )  # fmt: skip
+    trn.add_argument(
+        "--scenario", default=None,
+        help="a preset name or a scenario TOML file (default: the config's, else paper-5r)",
+    )  # fmt: skip
+    trn.add_argument(
+        "--timesteps", type=nonnegative_int, default=None,
+        help="RL steps after imitation (default: the config's, else 0)",
+    )  # fmt: skip
     trn.add_argument(
         "--n-envs",
         type=positive_int,
         default=None,
         help="envs of the vectorised training env (a hyperparameter: the rollout batch; not "
-        "parallelism, see --workers)",
-    )
-    trn.add_argument("--seed", type=nonnegative_int, default=None, help="random seed")
-    trn.add_argument(
-        "--eval-freq", type=positive_int, default=None, help="RL steps between evaluations"
+        "parallelism, see --workers; default: the config's, else 4)",
     )
     trn.add_argument(
-        "--eval-episodes", type=positive_int, default=None, help="episodes per evaluation"
-    )
+        "--seed", type=nonnegative_int, default=None,
+        help="random seed (default: the config's, else 0)",
+    )  # fmt: skip
     trn.add_argument(
-        "--final-eval-episodes",
-        type=positive_int,
-        default=None,
-        help="episodes of the final evaluation",
-    )
+        "--eval-freq", type=positive_int, default=None,
+        help="RL steps between evaluations (default: the config's, else 10000)",
+    )  # fmt: skip
     trn.add_argument(
-        "--checkpoint-freq", type=nonnegative_int, default=None, help="RL steps (0: none)"
-    )
-    trn.add_argument("--init-model", default=None, help="start from this saved model (fine-tune)")
+        "--eval-episodes", type=positive_int, default=None,
+        help="episodes per evaluation (default: the config's, else 50)",
+    )  # fmt: skip
+    trn.add_argument(
+        "--final-eval-episodes", type=positive_int, default=None,
+        help="episodes of the final evaluation (default: the config's, else 200)",
+    )  # fmt: skip
+    trn.add_argument(
+        "--checkpoint-freq", type=nonnegative_int, default=None,
+        help="RL steps between checkpoints, 0 for none (default: the config's, else 0)",
+    )  # fmt: skip
+    trn.add_argument(
+        "--init-model", default=None, metavar="ZIP",
+        help="start from this saved model, to fine-tune it (default: the config's, else a new "
+        "model)",
+    )  # fmt: skip
     trn.add_argument(
         "--imitation", default="config", choices=["config", "on", "off"],
         help="imitation stage: as the config says, on (its defaults), off",
@@ -152,7 +169,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--vf-warmup", type=nonnegative_int, default=None, metavar="STEPS",
         help="PPO: train the value function alone for the updates of the first STEPS RL steps, "
         "the policy frozen (for fine-tuning a model whose value net never saw its returns, "
-        "e.g. --init-model planners/policies/paper-5r-ppo.zip); the config's vf_warmup_steps",
+        "e.g. --init-model planners/policies/paper-5r-ppo.zip; default: the config's "
+        "vf_warmup_steps)",
     )  # fmt: skip
     trn.add_argument(
         "--clip-range", type=positive_float, default=None,
@@ -171,12 +189,18 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "collisions, then mean delta) instead of the last one; the final evaluation runs on "
         "other episodes; the config's keep_best",
     )  # fmt: skip
-    trn.add_argument("--tensorboard", default="auto", choices=["auto", "on", "off"])
+    trn.add_argument(
+        "--tensorboard", default="auto", choices=["auto", "on", "off"],
+        help="TensorBoard logs: auto writes them when tensorboard is installed",
+    )  # fmt: skip
     trn.add_argument(
         "--workers", "--threads", dest="workers", type=positive_int, default=1,
         help="CPU workers: torch threads",
     )  # fmt: skip
-    trn.add_argument("--out", default=None, help="output folder")
+    trn.add_argument(
+        "--out", default=None, metavar="DIR",
+        help="output folder (default: out/train-SCENARIO-ALGORITHM, a temporary one with --test)",
+    )  # fmt: skip
     trn.add_argument("--no-progress", action="store_true", help="no progress bars")
     trn.add_argument("--test", action="store_true", help="smoke run in seconds (CI)")
     trn.set_defaults(func=run)

@@ -26,7 +26,7 @@ def run(capsys, *argv: str) -> tuple[int, str]:
         (("synthesize", "--time-limit", "-1"), "--time-limit: must be >= 0"),
         (("synthesize", "--max-demos", "-3"), "--max-demos: must be >= 0"),
         (("synthesize", "--target", "1.5"), "--target: must be in (0, 1]"),
-        (("synthesize", "--workers", "0"), "--workers: must be > 0"),
+        (("synthesize", "--workers", "0"), "--workers: must be >= 1"),
         (("synthesize", "--recount-share", "1"), "--recount-share: must be in [0, 1)"),
         (("verify", "x.npz", "--samples", "0"), "--samples: must be > 0"),
         (("teach", "--fps", "-5"), "--fps: must be > 0"),
@@ -69,8 +69,9 @@ def test_scenario_name_with_control_characters_is_rejected():
 
 
 def test_debug_shows_the_traceback(capsys, tmp_path):
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(ValueError, match="no such scenario file") as info:
         main(["--debug", "synthesize", "--scenario", str(tmp_path / "missing.toml")])
+    assert isinstance(info.value.__cause__, FileNotFoundError)  # what failed first, chained
 
 
 def test_version_and_defaults_in_help(capsys):

@@ -110,7 +110,7 @@ def test_verify_rejects_a_corrupted_controller(synthesized, tmp_path):
 def test_unknown_demonstrator_and_bad_waypoints(tmp_path, capsys):
     assert main(["synthesize", "--scenario", "planar-2r", "--demonstrator", "oracle",
                  "--out", str(tmp_path)]) == 2  # fmt: skip
-    assert "unknown 'oracle'" in capsys.readouterr().err
+    assert "unknown demonstrator 'oracle'" in capsys.readouterr().err
     sc = load_scenario("planar-2r")
     with pytest.raises(ValueError, match="no such file"):
         make_demonstrator(f"waypoints:{tmp_path / 'none.npy'}", sc)

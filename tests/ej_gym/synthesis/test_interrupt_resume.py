@@ -153,32 +153,60 @@ def _cli(capsys, *argv):
 
 
 def test_output_folders_are_protected(capsys, tmp_path):
+    """A folder that holds a run is never resumed or rewritten without being asked: the same
+    command again is refused naming --resume, --overwrite and --out; only --resume continues
+    it, and the first run's timings stay as they were until then."""
     base = ("synthesize", "--scenario", "planar-2r", "--demonstrator", "witness",
             "--executor", "local", "--no-progress")  # fmt: skip
     out = tmp_path / "run"
     code, text, _ = _cli(capsys, *base, "--max-demos", "2", "--out", str(out))
     assert code == 3 and "NOT reached" in text  # a distinct status: the target was not reached
-    report = json.loads((out / "report.json").read_text())
+    first = (out / "report.json").read_text()
+    report = json.loads(first)
     assert report["n_demonstrations"] == 2 and report["cli_args"]["seed"] == 0
-    # the same settings in the same folder: resumed, to the larger budget
-    code, text, _ = _cli(capsys, *base, "--max-demos", "4", "--out", str(out))
+    # the same command (or a larger budget) in the same folder: refused, the run untouched
+    for more in ("2", "4"):
+        code, text, err = _cli(capsys, *base, "--max-demos", more, "--out", str(out))
+        assert code == 2 and "resuming" not in text
+        assert "holds a run already" in err
+        assert all(name in err for name in ("--resume", "--overwrite", "--out"))
+        assert (out / "report.json").read_text() == first
+    # --resume continues it, to the larger budget
+    code, text, _ = _cli(capsys, *base, "--max-demos", "4", "--resume", str(out))
     assert "resuming the run" in text
     assert json.loads((out / "report.json").read_text())["n_demonstrations"] == 4
-    # other settings: refused, naming the setting
-    code, _, err = _cli(capsys, *base, "--seed", "5", "--out", str(out))
-    assert code == 2 and "seed: 0 there, 5 here" in err
+    # --resume with a recorded setting given anew: refused, naming it
+    code, _, err = _cli(capsys, *base, "--seed", "5", "--resume", str(out))
+    assert code == 2 and "--seed: 5 given" in err and "seed 0" in err
+    code, _, err = _cli(capsys, *base, "--resume", str(out), "--scenario", "planar-3r")
+    assert code == 2 and "--scenario: 'planar-3r' given" in err
     # a folder holding something else: refused; --overwrite replaces the results
     junk = tmp_path / "junk"
     junk.mkdir()
     (junk / "notes.txt").write_text("mine")
     code, _, err = _cli(capsys, *base, "--max-demos", "1", "--out", str(junk))
-    assert code == 2 and "no resumable run" in err
+    assert code == 2 and "holds no run" in err
     code, _, _ = _cli(capsys, *base, "--seed", "5", "--max-demos", "1", "--out", str(out),
                       "--overwrite")  # fmt: skip
     assert code == 3 and json.loads((out / "report.json").read_text())["n_demonstrations"] == 1
     # --out that is a file
     code, _, err = _cli(capsys, *base, "--out", str(junk / "notes.txt"))
     assert code == 2 and "is a file" in err
+
+
+def test_the_default_folder_is_never_rewritten(capsys, tmp_path, monkeypatch):
+    """Without --out a run writes out/synthesize-<name>, and the next one the first free
+    numbered folder beside it (said in the output)."""
+    monkeypatch.chdir(tmp_path)
+    base = ("synthesize", "--scenario", "planar-2r", "--demonstrator", "witness",
+            "--executor", "local", "--no-progress", "--max-demos", "1")  # fmt: skip
+    code, text, _ = _cli(capsys, *base)
+    assert code == 3 and (tmp_path / "out" / "synthesize-planar-2r" / "report.json").is_file()
+    first = (tmp_path / "out" / "synthesize-planar-2r" / "report.json").read_text()
+    code, text, _ = _cli(capsys, *base)
+    assert code == 3 and "writing to out/synthesize-planar-2r-2" in text
+    assert (tmp_path / "out" / "synthesize-planar-2r-2" / "report.json").is_file()
+    assert (tmp_path / "out" / "synthesize-planar-2r" / "report.json").read_text() == first
 
 
 def test_flush_is_an_option_and_a_run_recorded_without_it_resumes(capsys, tmp_path):
@@ -188,8 +216,8 @@ def test_flush_is_an_option_and_a_run_recorded_without_it_resumes(capsys, tmp_pa
     code, _, _ = _cli(capsys, *base, "--max-demos", "3", "--flush", "0", "--out", str(out))
     report = json.loads((out / "report.json").read_text())
     assert code == 3 and report["cli_args"]["flush"] == 0.0 and report["settings"]["flush"] == 0.0
-    code, _, err = _cli(capsys, *base, "--max-demos", "4", "--out", str(out))
-    assert code == 2 and "flush: 0.0 there, 0.85 here" in err
+    code, _, err = _cli(capsys, *base, "--max-demos", "4", "--flush", "0.85", "--resume", str(out))
+    assert code == 2 and "--flush: 0.85 given" in err and "flush 0.0" in err
     # a run recorded before the option existed (start points at the centres) resumes with 0
     del report["cli_args"]["flush"], report["settings"]["flush"]
     (out / "report.json").write_text(json.dumps(report))
