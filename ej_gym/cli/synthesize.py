@@ -441,7 +441,7 @@ def add_setting_options(parser: argparse.ArgumentParser) -> None:
             )  # fmt: skip
             if s.off_option:
                 pair.add_argument(
-                    s.off_option, dest=f.name, action="store_false",
+                    s.off_option, dest=f.name, action="store_false", default=default,
                     help=f"the opposite of {s.option}",
                 )  # fmt: skip
         elif s.kind == "choice":

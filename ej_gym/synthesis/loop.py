@@ -600,10 +600,10 @@ def synthesize(
             demonstrator that does not pickle for a parallel executor, or a resumed run whose
             target is out of reach.
     """
+    unknown = sorted(k for k in settings if k not in _SETTINGS)
+    if unknown:
+        config_for("synthesize", **dict.fromkeys(unknown))  # raises the TypeError
     if config is not None:
-        unknown = sorted(k for k in settings if k not in _SETTINGS)
-        if unknown:
-            config_for("synthesize", **dict.fromkeys(unknown))  # raises the TypeError
         if settings:
             raise ValueError(
                 f"synthesize: {', '.join(sorted(settings))} given together with config: give "
