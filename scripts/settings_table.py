@@ -1,7 +1,8 @@
 """Write the settings table of ``docs/cli.md`` from the ``SynthesisConfig`` field metadata.
 
-The table between the markers of ``docs/cli.md`` is :func:`ej_gym.synthesis.config.settings_markdown`;
-the test suite fails when the two differ (``tests/ej_gym/synthesis/test_settings_once.py``).
+The table between the markers of ``docs/cli.md`` is
+:func:`ej_gym.synthesis.config.settings_markdown`; the test suite fails when the two differ
+(``tests/ej_gym/synthesis/test_settings_once.py``).
 
 Usage::
 

@@ -65,9 +65,9 @@ def test_no_demonstration_starts_after_the_deadline(planar):
     )  # fmt: skip
     assert report.stop_reason == "time_limit"
     deadline = t0 + 0.8
-    assert dem.started and all(t <= deadline + 0.25 for t in dem.started), (
-        [t - t0 for t in dem.started]
-    )
+    assert dem.started and all(t <= deadline + 0.25 for t in dem.started), [
+        t - t0 for t in dem.started
+    ]
     assert 1 <= report.n_demonstrations < 4
     assert [r.index for r in report.records] == list(range(report.n_demonstrations))
     assert len(ctrl) == report.n_successes

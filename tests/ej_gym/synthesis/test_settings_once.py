@@ -18,7 +18,7 @@ import pytest
 from ej_gym.cli import build_parser
 from ej_gym.cli.common import _parsers
 from ej_gym.synthesis import RESUME_KEYS, SynthesisConfig, synthesize
-from ej_gym.synthesis.config import CONFIG_FIELDS, Setting, settings_markdown, setting_of
+from ej_gym.synthesis.config import CONFIG_FIELDS, Setting, setting_of, settings_markdown
 from ej_gym.synthesis.report import run_settings
 from ej_gym.task.scenario import load_scenario
 
@@ -73,9 +73,11 @@ def test_the_command_line_options_are_the_fields():
             continue
         action = by_dest[name]
         assert s.option in action.option_strings, name
-        default = s.cli_default if s.has_cli_default else SynthesisConfig.__dataclass_fields__[
-            name
-        ].default
+        default = (
+            s.cli_default
+            if s.has_cli_default
+            else SynthesisConfig.__dataclass_fields__[name].default
+        )
         assert action.default == default, name
         assert action.help and s.help in action.help and "default" in action.help, name
     # the command's options that are not settings: what the command itself works with
@@ -91,7 +93,7 @@ def test_synthesize_takes_every_field_as_a_keyword():
     for f in dataclasses.fields(SynthesisConfig):
         assert params[f.name].kind is inspect.Parameter.KEYWORD_ONLY
         assert params[f.name].default == f.default
-    with pytest.raises(TypeError, match="unknown setting 'recount_shar' .did you mean"):
+    with pytest.raises(TypeError, match=r"unknown setting 'recount_shar' \(did you mean"):
         synthesize(load_scenario("planar-2r"), object(), recount_shar=0.1)
 
 
