@@ -39,10 +39,12 @@ def main(argv: list[str] | None = None) -> int:
     x0, v = witness_demonstration(scenario)  # initial state (4N,) and v (steps, N), rad/s^4
     cert = certify_rollout(scenario, x0, v, per_link=True)
     print(f"valid: {cert.valid}")
+    # links are numbered from 1 in messages (binding_link is a 0-based index)
+    link = f", link {cert.binding_link + 1}" if cert.binding == "unsafe" else ""
     print(
         f"delta = {cert.delta:.4f} (goal term {cert.delta_goal:.4f}, obstacles term "
-        f"{cert.delta_unsafe:.4f}); binding: {cert.binding}, link {cert.binding_link}, "
-        f"t = {cert.binding_time} s; arrival at {cert.arrival_time} s"
+        f"{cert.delta_unsafe:.4f}); binding: {cert.binding}{link}, "
+        f"t = {cert.binding_time:.2f} s; arrival at {cert.arrival_time:.2f} s"
     )
     if cert.deltas is not None:
         print("per-link radii:", np.array2string(cert.deltas, precision=4))
@@ -52,9 +54,12 @@ def main(argv: list[str] | None = None) -> int:
     coverage = Coverage(scenario)
     coverage.add(cert.ball())
     est = coverage.estimated_fraction(4000)
+    # the estimate is Monte Carlo (its 95 % interval beside it); the certified fraction is a
+    # proven lower bound of the same volume, so it may exceed an estimate that sampled low
     print(
-        f"covers {est.fraction:.4f} of Init (estimated); certified lower bound "
-        f"{coverage.certified_fraction():.4f}"
+        f"Init covered: certified (a proven lower bound) {coverage.certified_fraction():.4f}; "
+        f"estimated (Monte Carlo, {est.n_samples} samples) {est.fraction:.4f} "
+        f"[{est.low:.4f}, {est.high:.4f}] 95 % CI"
     )
 
     # replay the same signal from states inside the certified set

@@ -1,9 +1,11 @@
 """Synthesise a certified controller on a scenario: cover Init with certified sets of states.
 
-The loop of ``ej-gym synthesize`` from Python: it demonstrates from the centre of the largest
-uncertified cell of Init, certifies the rollout, adds its ball and splits the cell, until the
-certified fraction (a proven lower bound) reaches the target or the budget ends. The demonstrator
-is OMPL's RRTConnect when the ``planners`` extra is installed, else the built-in witness path::
+The loop of ``ej-gym synthesize`` from Python, with its default strategy (``"boxes"``): it
+demonstrates from the uncovered box of Init with the most uncredited volume, certifies the
+rollout, and subtracts the box of initial states it provably steers from the uncovered boxes
+(a box whose demonstration fails is halved), until the certified fraction (a proven lower bound)
+reaches the target or the budget ends. The demonstrator is OMPL's RRTConnect when the
+``planners`` extra is installed, else the built-in witness path::
 
     python examples/synthesize.py                          # planar-2r, 99 % certified
     python examples/synthesize.py --scenario examples/custom-3r.toml --time-limit 60
@@ -54,14 +56,17 @@ def main(argv: list[str] | None = None) -> int:
 
     scenario = ej_gym.load_scenario(args.scenario)
     demonstrator, what = make_demonstrator(scenario, args.demonstrator)
-    print(f"synthesising on {scenario.name} ({scenario.n_links} links) with {what}")
-    # the run's settings as one checked value (the same names work as keywords of synthesize)
+    # the run's settings as one checked value (the same names work as keywords of synthesize;
+    # docs/cli.md lists them all)
     config = SynthesisConfig(
         target_coverage=args.target,
         max_demonstrations=4 if args.test else args.max_demos,
         time_limit=args.time_limit,
         seed=0,
+        strategy="boxes",  # the default: demonstrate from the largest uncovered boxes
     )
+    print(f"synthesising on {scenario.name} ({scenario.n_links} links) with {what}, strategy "
+          f"{config.strategy!r}")  # fmt: skip
     controller, report = synthesize(
         scenario,
         demonstrator,

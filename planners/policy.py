@@ -30,25 +30,43 @@ __all__ = [
     "ACTION_WRAPPER_ATTRIBUTE",
     "ALGORITHMS",
     "ENV_ID",
+    "ENV_ID_ATTRIBUTE",
+    "JOINT_VELOCITY_ENV_ID",
+    "POLICY_DIR",
     "SHIPPED_POLICIES",
     "PolicyDemonstrator",
     "Rollouts",
     "action_wrapper_of",
     "algorithm_class",
     "algorithm_of",
+    "env_id_of",
     "load_policy",
     "policy_demonstrator",
     "policy_rollouts",
+    "record_env_id",
     "shipped_policy_path",
 ]
 
 ENV_ID = "ej_gym/ElasticArm-v0"
-"""The Gymnasium id the policies act in."""
+"""The Gymnasium id of the env the policies are rolled out in (its own action: the input
+``v``); a policy trained in :class:`~ej_gym.wrappers.JointVelocityAction` acts through the same
+servo on top of it (:func:`policy_rollouts`)."""
+
+JOINT_VELOCITY_ENV_ID = "ej_gym/ElasticArmJointVelocity-v0"
+"""The Gymnasium id of the task acted on through joint-velocity targets
+(:data:`ej_gym.wrappers.joint_velocity_action.JOINT_VELOCITY_ENV_ID`)."""
+
+ENV_ID_ATTRIBUTE = "env_id"
+"""Name of the model attribute (saved with the model by SB3's ``save``, restored by its
+``load``) naming the Gymnasium env id a policy was trained on: :data:`ENV_ID` or
+:data:`JOINT_VELOCITY_ENV_ID`. With SB3's own loader: ``model = PPO.load(path);
+env = gymnasium.make(model.env_id)``."""
 
 ALGORITHMS: tuple[str, ...] = ("ppo", "sac", "td3")
 """The Stable-Baselines3 algorithms supported (lower-case names)."""
 
-_POLICY_DIR = Path(__file__).resolve().parent / "policies"
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+"""The folder of the shipped policies (package data)."""
 
 SHIPPED_POLICIES: dict[str, str] = {"paper-5r": "paper-5r-ppo.zip"}
 """Scenario name -> file name (in ``planners/policies/``) of the policy shipped for it."""
@@ -81,7 +99,7 @@ def shipped_policy_path(scenario: str | Scenario = "paper-5r") -> Path:
             f"scenario {name!r}: no shipped policy (shipped: {', '.join(SHIPPED_POLICIES)}); "
             "train one with `ej-gym train` and pass its path"
         )
-    path = _POLICY_DIR / SHIPPED_POLICIES[name]
+    path = POLICY_DIR / SHIPPED_POLICIES[name]
     if not path.is_file():
         raise ValueError(f"shipped policy for {name!r}: {path} is missing (reinstall ej-gym)")
     return path
@@ -144,6 +162,45 @@ def action_wrapper_of(model: Any) -> dict[str, Any] | None:
     return dict(record)
 
 
+def _expected_env_id(model: Any) -> str:
+    """The env id the model's action wrapper record implies."""
+    return ENV_ID if action_wrapper_of(model) is None else JOINT_VELOCITY_ENV_ID
+
+
+def env_id_of(model: Any) -> str:
+    """The Gymnasium env id ``model`` was trained on: its :data:`ENV_ID_ATTRIBUTE`, or, for a
+    file saved before policies recorded it, the id its action wrapper record implies.
+
+    Raises:
+        ValueError: an unknown env id, or one that contradicts the model's action wrapper
+            record (a policy would act with the wrong meaning of its actions).
+    """
+    expected = _expected_env_id(model)
+    recorded = getattr(model, ENV_ID_ATTRIBUTE, None)
+    if recorded is None:
+        return expected
+    if recorded not in (ENV_ID, JOINT_VELOCITY_ENV_ID):
+        raise ValueError(
+            f"policy: trained on env {recorded!r}; ej-gym policies act in {ENV_ID!r} or "
+            f"{JOINT_VELOCITY_ENV_ID!r}"
+        )
+    if recorded != expected:
+        raise ValueError(
+            f"policy: trained on env {recorded!r}, but its action wrapper record "
+            f"({ACTION_WRAPPER_ATTRIBUTE} = {getattr(model, ACTION_WRAPPER_ATTRIBUTE, None)!r}) "
+            f"says {expected!r}: the file is inconsistent"
+        )
+    return str(recorded)
+
+
+def record_env_id(model: Any) -> str:
+    """Set ``model``'s :data:`ENV_ID_ATTRIBUTE` to the env id its action wrapper record implies
+    (before saving, so that the file names the env it acts in); the id."""
+    env_id = _expected_env_id(model)
+    setattr(model, ENV_ID_ATTRIBUTE, env_id)
+    return env_id
+
+
 def _servo(model: Any, scenario: Scenario) -> Any:
     """The :class:`~ej_gym.wrappers.VelocityServo` of a policy trained in
     ``JointVelocityAction``, or None."""
@@ -178,11 +235,13 @@ def check_spaces(model: Any, scenario: Scenario) -> None:
 
 def load_policy(path: str | os.PathLike[str] | io.BytesIO, scenario: Scenario | None = None) -> Any:
     """Load an SB3 model saved by ``model.save`` (PPO, SAC or TD3, detected from the file) on the
-    CPU, and check its spaces against ``scenario`` when given.
+    CPU, check the env id it names (:func:`env_id_of`) and its spaces against ``scenario`` when
+    given.
 
     Raises:
-        ValueError: a missing or corrupt file, an unsupported algorithm, or spaces that do not
-            match the scenario's env.
+        ValueError: a missing or corrupt file, an unsupported algorithm, an env id that is not
+            ours or contradicts the file's action wrapper record, or spaces that do not match
+            the scenario's env.
     """
     if isinstance(path, io.BytesIO):
         raw = path.getvalue()
@@ -196,6 +255,7 @@ def load_policy(path: str | os.PathLike[str] | io.BytesIO, scenario: Scenario | 
             f"policy file {str(path)!r}: cannot load the {algo.upper()} model "
             f"({type(exc).__name__}: {exc})"
         ) from None
+    env_id_of(model)  # a file naming another env, or contradicting itself, is refused
     if scenario is not None:
         check_spaces(model, scenario)
     return model

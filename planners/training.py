@@ -58,7 +58,9 @@ from planners.policy import (
     ENV_ID,
     action_wrapper_of,
     check_spaces,
+    env_id_of,
     policy_rollouts,
+    record_env_id,
 )
 
 _LOG = logging.getLogger(__name__)
@@ -594,9 +596,11 @@ class RecordJointVelocityAction(_callback_base()):  # type: ignore[misc]
     """SB3 callback that records, at the start of training, that the model acts through
     :class:`~ej_gym.wrappers.JointVelocityAction` with these keywords
     (:data:`~planners.policy.ACTION_WRAPPER_ATTRIBUTE`, saved with the model), so that
-    :func:`~planners.policy.policy_rollouts` and the demonstrator apply the same servo. For
+    :func:`~planners.policy.policy_rollouts` and the demonstrator apply the same servo, and
+    that it was trained on ``ej_gym/ElasticArmJointVelocity-v0``
+    (:data:`~planners.policy.ENV_ID_ATTRIBUTE`: SB3's own ``load`` gives ``model.env_id``). For
     training outside ``ej-gym train``, e.g. RL Zoo's ``callback`` hyperparameter
-    (``planners/hyperparams/ppo.yml``); give it the wrapper's keywords.
+    (``planners/hyperparams/ppo.yml``); give it the servo's keywords.
     """
 
     def __init__(self, servo_bandwidth: float = 8.0, speed_fraction: float = 1.0) -> None:
@@ -609,6 +613,7 @@ class RecordJointVelocityAction(_callback_base()):  # type: ignore[misc]
 
     def _on_training_start(self) -> None:
         setattr(self.model, ACTION_WRAPPER_ATTRIBUTE, dict(self.record))
+        record_env_id(self.model)  # the saved file names ej_gym/ElasticArmJointVelocity-v0
 
     def _on_step(self) -> bool:
         return True
@@ -1051,6 +1056,7 @@ def train(
             config.init_model, env=env, device="cpu", **config.algo_kwargs
         )
         check_spaces(model, sc)
+        env_id_of(model)  # a file naming another env, or contradicting itself, is refused
         trained_in = action_wrapper_of(model)
         if (trained_in is None) != (config.joint_velocity is None):
             raise ValueError(
@@ -1164,7 +1170,9 @@ def train(
 
 def save_model(model: Any, path: str | os.PathLike[str]) -> Path:
     """Save ``model`` without its optimiser state (a fresh optimiser replaces it first: the
-    file is about a third of the size and loads to the same policy)."""
+    file is about a third of the size and loads to the same policy), naming the env id it was
+    trained on (:func:`~planners.policy.record_env_id`: ``model.env_id`` after SB3's own
+    ``load``)."""
     policy = model.policy
     for name in ("optimizer",):
         opt = getattr(policy, name, None)
@@ -1177,6 +1185,7 @@ def save_model(model: Any, path: str | os.PathLike[str]) -> Path:
         opt = getattr(part, "optimizer", None)
         if opt is not None:
             part.optimizer = type(opt)(part.parameters(), **opt.defaults)
+    record_env_id(model)  # the file names the env id the policy acts in
     p = Path(path)
     model.save(str(p))
     return p if p.suffix == ".zip" else p.with_suffix(p.suffix + ".zip")

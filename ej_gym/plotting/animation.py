@@ -200,5 +200,34 @@ def plot_nominal_paths(
         ax.plot(*ee[0], "o", ms=2, color="k", zorder=3)
         ax.plot(*ee[-1], "x", ms=3, color="#2ca02c", zorder=3)
     shown = f"{idx.size} of {len(balls)}" if idx.size < len(balls) else f"{len(balls)}"
-    ax.set_title(title or f"{scenario.name}: end-effector paths of {shown} certified nominals")
+    noun = "nominal" if len(balls) == 1 else "nominals"
+    ax.set_title(title or f"{scenario.name}: end-effector paths of {shown} certified {noun}")
+    _nominal_legend(ax, scenario)
     return fig
+
+
+def _nominal_legend(ax: Any, scenario: Scenario) -> None:
+    """The legend of :func:`plot_nominal_paths`: the paths, their starts and ends, the arm at
+    the Init centre, the obstacles and the Goal (proxy artists in the figure's colours)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [
+        Line2D([], [], color="C0", lw=0.9, label="end-effector path (one per nominal)"),
+        Line2D([], [], ls="", marker="o", ms=3, color="k", label="start"),
+        Line2D([], [], ls="", marker="x", ms=4, color="#2ca02c", label="end (arrival)"),
+        Line2D(
+            [],
+            [],
+            color="0.6",
+            lw=2.5,
+            alpha=0.6,
+            marker="s",
+            ms=3,
+            label="the arm at the Init centre",
+        ),
+    ]
+    if scenario.obstacles:
+        handles.append(Patch(color="0.35", label="obstacles"))
+    handles.append(Patch(color="#9be39b", alpha=0.8, label="Goal"))
+    ax.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.85)

@@ -10,11 +10,21 @@ import numpy as np
 from gymnasium import spaces
 
 __all__ = [
+    "JOINT_VELOCITY_ENV_ID",
     "JointVelocityAction",
     "JointVelocityActionVector",
     "VelocityServo",
+    "make_joint_velocity_env",
+    "make_joint_velocity_vector_env",
     "velocity_servo_gains",
 ]
+
+JOINT_VELOCITY_ENV_ID = "ej_gym/ElasticArmJointVelocity-v0"
+"""The Gymnasium id of the task acted on through :class:`JointVelocityAction`
+(:func:`make_joint_velocity_env`). Another action space, another env id (Gymnasium's
+convention): a policy trained here gives joint-velocity targets, which
+``ej_gym/ElasticArm-v0`` would read as the input ``v`` (the spaces match, the meaning does
+not)."""
 
 
 def velocity_servo_gains(
@@ -269,3 +279,41 @@ class JointVelocityActionVector(gym.vector.VectorActionWrapper):
             np.ones(self.num_envs, dtype=np.bool_) if mask is None else mask.copy()
         )
         return obs, reward, terminated, truncated, info
+
+
+def make_joint_velocity_env(
+    *, servo_bandwidth: float = 8.0, speed_fraction: float = 1.0, **env_kwargs: Any
+) -> JointVelocityAction:
+    """The entry point of :data:`JOINT_VELOCITY_ENV_ID`: an
+    :class:`~ej_gym.envs.ElasticArmEnv` (``env_kwargs``, as ``ej_gym/ElasticArm-v0`` takes
+    them) in :class:`JointVelocityAction` (``servo_bandwidth``, ``speed_fraction``).
+
+    Raises:
+        ValueError: the env's or the wrapper's (named).
+    """
+    from ej_gym.envs.elastic_arm import ElasticArmEnv
+
+    env = ElasticArmEnv(**env_kwargs)
+    return JointVelocityAction(env, servo_bandwidth=servo_bandwidth, speed_fraction=speed_fraction)
+
+
+def make_joint_velocity_vector_env(
+    num_envs: int = 1,
+    *,
+    servo_bandwidth: float = 8.0,
+    speed_fraction: float = 1.0,
+    **env_kwargs: Any,
+) -> JointVelocityActionVector:
+    """The vector entry point of :data:`JOINT_VELOCITY_ENV_ID` (``gym.make_vec(...,
+    vectorization_mode="vector_entry_point")``): an :class:`~ej_gym.envs.ElasticArmVectorEnv`
+    of ``num_envs`` arms in :class:`JointVelocityActionVector`.
+
+    Raises:
+        ValueError: the env's or the wrapper's (named).
+    """
+    from ej_gym.envs.elastic_arm_vector import ElasticArmVectorEnv
+
+    env = ElasticArmVectorEnv(num_envs, **env_kwargs)
+    return JointVelocityActionVector(
+        env, servo_bandwidth=servo_bandwidth, speed_fraction=speed_fraction
+    )

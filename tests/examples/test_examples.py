@@ -60,6 +60,21 @@ def test_certify_rollout_example_replays_states_inside_the_ball(tmp_path):
     assert n == 10 and ok == n  # every sampled state of the certified set reached the Goal
     ctrl = CertifiedController.load(tmp_path / "controller.npz")
     assert len(ctrl) == 1 and abs(ctrl.balls[0].delta - delta) < 1e-4
+    # links numbered from 1, as in every message: the certificate's 0-based index plus one
+    from ej_gym.demonstrators.waypoints import witness_demonstration
+
+    paper = ej_gym.load_scenario("paper-5r")
+    cert = certify_rollout(paper, *witness_demonstration(paper), per_link=True)
+    assert cert.binding == "unsafe" and f"link {cert.binding_link + 1}," in res.stdout
+    # the estimate comes with its interval, beside the certified lower bound
+    found = re.search(
+        r"certified \(a proven lower bound\) ([0-9.]+); estimated \(Monte Carlo, "
+        r"\d+ samples\) ([0-9.]+) \[([0-9.]+), ([0-9.]+)\] 95 % CI",
+        res.stdout,
+    )
+    assert found, res.stdout
+    certified, est, low, high = map(float, found.groups())
+    assert low <= est <= high and certified <= high
 
 
 def test_synthesize_example_on_a_custom_scenario_file(tmp_path):
@@ -76,6 +91,10 @@ def test_synthesize_example_on_a_custom_scenario_file(tmp_path):
         str(tmp_path),
     )
     assert "3 links" in res.stdout and "after 4 demonstrations" in res.stdout
+    # it says the strategy it uses, the one its docstring describes
+    assert "strategy 'boxes'" in res.stdout
+    doc = (ROOT / "examples" / "synthesize.py").read_text().split('"""')[1]
+    assert "uncovered box" in doc and "cell" not in doc
     frac = float(re.search(r"certified coverage \(lower bound\): ([0-9.]+)", res.stdout).group(1))
     assert 0.0 <= frac <= 1.0
     ctrl = CertifiedController.load(tmp_path / "controller.npz")
@@ -223,3 +242,24 @@ def test_docs_commands_with_the_shipped_file(tmp_path):
     # the target is not reached with 2 demonstrations: any status but a usage error or a crash
     assert res.returncode != 2 and "Traceback" not in res.stderr, res.stdout + res.stderr
     assert len(CertifiedController.load(synth_out / "controller.npz")) == 2
+
+
+def test_the_teach_replay_runs_headless_by_itself(tmp_path):
+    """The documented replay command without a display, and without SDL_VIDEODRIVER set: it
+    falls back to SDL's dummy driver (no window was asked for); a plain ``ej-gym teach`` there
+    is refused with what to give instead."""
+    pytest.importorskip("pygame")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")}  # fmt: skip
+    env.update(PYTHONPATH=str(ROOT), SDL_AUDIODRIVER="dummy", MPLBACKEND="Agg")
+
+    def teach(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "ej_gym.cli", "teach", *args], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=600, env=env)  # fmt: skip
+
+    res = teach("--replay", str(SHIPPED), "--out", str(tmp_path / "out"))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "running headless" in res.stdout and "replayed" in res.stdout
+    assert (tmp_path / "out" / "controller.npz").is_file()
+    res = teach("--out", str(tmp_path / "other"))
+    assert res.returncode == 2 and "needs a display" in res.stderr and "--replay" in res.stderr

@@ -211,3 +211,73 @@ def test_scratch_policy_reaches_the_goal_through_its_servo(paper, name):
     assert demo is not None and demo.stats["episode_success"] and demo.stats["delta"] > 0
     # the servo's v, as the rollouts apply it (one episode: torch rounds a batch of one alike)
     np.testing.assert_array_equal(demo.v, policy_rollouts(model, paper, ro.x0[:1]).v[0])
+
+
+@pytest.mark.parametrize(
+    ("name", "env_id"),
+    [
+        ("paper-5r-ppo.zip", "ej_gym/ElasticArm-v0"),
+        ("paper-5r-ppo-scratch.zip", "ej_gym/ElasticArmJointVelocity-v0"),
+        ("paper-5r-ppo-dwell.zip", "ej_gym/ElasticArmJointVelocity-v0"),
+        ("paper-5r-td3-scratch.zip", "ej_gym/ElasticArmJointVelocity-v0"),
+    ],
+)
+def test_every_shipped_policy_names_its_env_id(name, env_id):
+    """SB3's own loader gives the env id the policy was trained on (read from the file's data
+    without unpickling anything, too), consistent with its action wrapper record."""
+    import json
+
+    from planners.policy import POLICY_DIR, action_wrapper_of, algorithm_class, env_id_of
+
+    path = POLICY_DIR / name
+    with zipfile.ZipFile(path) as zf:
+        assert json.loads(zf.read("data"))["env_id"] == env_id
+    model = algorithm_class(algorithm_of(path)).load(str(path), device="cpu")
+    assert model.env_id == env_id == env_id_of(model)
+    assert (action_wrapper_of(model) is None) == (env_id == "ej_gym/ElasticArm-v0")
+
+
+def test_the_standard_loaders_get_the_joint_velocity_policy_right(paper):
+    """A policy trained through JointVelocityAction, loaded with SB3's own TD3.load and run in
+    gymnasium.make(model.env_id): it reaches the Goal (in ej_gym/ElasticArm-v0 its targets would
+    be read as the input v)."""
+    import gymnasium as gym
+    from stable_baselines3 import TD3
+
+    import ej_gym  # noqa: F401  (registers the envs)
+    from planners.policy import POLICY_DIR
+
+    model = TD3.load(str(POLICY_DIR / "paper-5r-td3-scratch.zip"), device="cpu")
+    env = gym.make(model.env_id, scenario=paper)
+    reached = 0
+    for episode in range(2):
+        obs, _ = env.reset(seed=episode)
+        terminated = truncated = False
+        while not (terminated or truncated):
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+        reached += bool(terminated and info["in_goal"] and not info["collision"])
+    env.close()
+    assert reached == 2
+
+
+def test_a_policy_file_that_contradicts_itself_is_refused(paper, tmp_path):
+    """A file naming the raw env while recording the joint-velocity wrapper (or an env that is
+    not ours) is refused by our loader instead of acting with the wrong meaning."""
+    import json
+
+    from planners.policy import POLICY_DIR
+
+    for env_id, match in (("ej_gym/ElasticArm-v0", "inconsistent"), ("CartPole-v1", "ej-gym")):
+        src = POLICY_DIR / "paper-5r-ppo-scratch.zip"
+        bad = tmp_path / f"bad-{env_id.replace('/', '-')}.zip"
+        with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bad, "w") as zout:
+            for info in zin.infolist():
+                raw = zin.read(info.filename)
+                if info.filename == "data":
+                    data = json.loads(raw)
+                    data["env_id"] = env_id
+                    raw = json.dumps(data).encode()
+                zout.writestr(info, raw, compress_type=info.compress_type)
+        with pytest.raises(ValueError, match=match):
+            load_policy(bad, paper)

@@ -367,33 +367,41 @@ def test_joint_velocity_training_is_applied_through_the_servo(tmp_path):
         TrainingConfig(joint_velocity={"bandwidth": 1.0})
 
 
-def test_rl_zoo_hyperparameter_file_builds_ppo_on_the_wrapped_env():
-    """planners/hyperparams/ppo.yml parses; its wrapper and callback name the same servo; its
-    keywords (as RL Zoo passes them) construct a PPO on the wrapped env, which learns a few
-    steps and records the wrapper for the demonstrator."""
+def test_rl_zoo_hyperparameter_file_builds_ppo_on_the_wrapped_env(tmp_path):
+    """planners/hyperparams/ppo.yml parses; it trains on the joint-velocity env id, whose servo
+    its callback names; its keywords (as RL Zoo passes them) construct a PPO on that env, which
+    learns a few steps and records the wrapper and the env id: SB3's own loader then gives the
+    id to gymnasium.make."""
+    import gymnasium as gym
     import yaml
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
+    import ej_gym  # noqa: F401  (registers the envs)
     from ej_gym.wrappers import JointVelocityAction
-    from planners.policy import action_wrapper_of
+    from planners.policy import JOINT_VELOCITY_ENV_ID, action_wrapper_of, env_id_of
     from planners.training import RecordJointVelocityAction
 
     hp = yaml.safe_load((ROOT / "planners" / "hyperparams" / "ppo.yml").read_text())
-    h = dict(hp["ej_gym/ElasticArm-v0"])
-    ((wrapper_name, wrapper_kwargs),) = h.pop("env_wrapper")[0].items()
+    assert list(hp) == [JOINT_VELOCITY_ENV_ID]
+    h = dict(hp[JOINT_VELOCITY_ENV_ID])
+    assert "env_wrapper" not in h  # the env id applies the wrapper
     ((callback_name, callback_kwargs),) = h.pop("callback")[0].items()
-    assert wrapper_name == "ej_gym.wrappers.JointVelocityAction"
     assert callback_name == "planners.training.RecordJointVelocityAction"
-    assert wrapper_kwargs == callback_kwargs
+    assert callback_kwargs == {"servo_bandwidth": 8.0, "speed_fraction": 1.0}  # the env's
     assert h.pop("n_envs") >= 1 and h.pop("n_timesteps") > 0
     policy = h.pop("policy")
     h["policy_kwargs"] = eval(h["policy_kwargs"], {"dict": dict})  # as the Zoo reads it
     h.update(n_steps=32, batch_size=32, n_epochs=1)  # a few steps, not the file's budget
-    env = make_vec_env(
-        "ej_gym/ElasticArm-v0", n_envs=2, seed=0, wrapper_class=JointVelocityAction,
-        wrapper_kwargs=wrapper_kwargs,
-    )  # fmt: skip
+    env = make_vec_env(JOINT_VELOCITY_ENV_ID, n_envs=2, seed=0)
+    assert isinstance(env.envs[0].unwrapped, gym.Env)
+    wrapped = env.envs[0]
+    while not isinstance(wrapped, JointVelocityAction):
+        wrapped = wrapped.env
+    assert wrapped.servo_bandwidth == callback_kwargs["servo_bandwidth"]
     model = PPO(policy, env, seed=0, device="cpu", **h)
     model.learn(64, callback=RecordJointVelocityAction(**callback_kwargs))
-    assert action_wrapper_of(model) == {"name": "JointVelocityAction", **wrapper_kwargs}
+    assert action_wrapper_of(model) == {"name": "JointVelocityAction", **callback_kwargs}
+    model.save(tmp_path / "zoo.zip")  # as the Zoo saves it
+    loaded = PPO.load(tmp_path / "zoo.zip", device="cpu")
+    assert loaded.env_id == JOINT_VELOCITY_ENV_ID and env_id_of(loaded) == JOINT_VELOCITY_ENV_ID

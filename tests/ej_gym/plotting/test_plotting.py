@@ -111,3 +111,20 @@ def test_margin_on_plane_matches_margin_xi(name):
         want = ball.margin_xi(xi, design)
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
         assert (want > 0).any() and (want < 0).any()
+
+
+def test_nominal_paths_have_a_legend_and_the_right_plural():
+    from ej_gym.certificates.rollout import certify_rollout
+    from ej_gym.demonstrators.waypoints import witness_demonstration
+    from ej_gym.plotting.animation import plot_nominal_paths
+    from ej_gym.task.scenario import load_scenario
+
+    sc = load_scenario("planar-2r")
+    ball = certify_rollout(sc, *witness_demonstration(sc)).ball()
+    one = plot_nominal_paths(sc, [ball]).axes[0]
+    assert one.get_title().endswith("paths of 1 certified nominal")
+    labels = [t.get_text() for t in one.get_legend().get_texts()]
+    assert labels[0].startswith("end-effector path") and "start" in labels and "Goal" in labels
+    assert "obstacles" in labels and "the arm at the Init centre" in labels
+    two = plot_nominal_paths(sc, [ball, ball]).axes[0]
+    assert two.get_title().endswith("paths of 2 certified nominals")

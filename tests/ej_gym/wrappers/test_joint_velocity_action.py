@@ -190,3 +190,36 @@ def test_vector_wrapper_equals_single_wrapped_envs():
     np.testing.assert_array_equal(venv.unwrapped.task.xi, before)
     with pytest.raises(ValueError, match="ElasticArmVectorEnv"):
         JointVelocityActionVector(gym.make_vec("CartPole-v1", num_envs=2))
+
+
+def test_the_wrapped_task_has_its_own_env_id(sc):
+    """ej_gym/ElasticArmJointVelocity-v0 is ElasticArm-v0 in JointVelocityAction (the same
+    transitions for the same actions, the servo's keywords passed through), single and vector."""
+    from ej_gym.wrappers.joint_velocity_action import (
+        JOINT_VELOCITY_ENV_ID,
+        JointVelocityActionVector,
+    )
+
+    assert JOINT_VELOCITY_ENV_ID in gym.registry
+    made = gym.make(JOINT_VELOCITY_ENV_ID, scenario=sc, servo_bandwidth=6.0)
+    by_hand = JointVelocityAction(ElasticArmEnv(scenario=sc), servo_bandwidth=6.0)
+    assert made.unwrapped.spec.id == JOINT_VELOCITY_ENV_ID
+    a, _ = made.reset(seed=3)
+    b, _ = by_hand.reset(seed=3)
+    np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        action = rng.uniform(-1, 1, sc.n_links).astype(np.float32)
+        oa, ra, ta, ua, ia = made.step(action)
+        ob, rb, tb, ub, ib = by_hand.step(action)
+        np.testing.assert_array_equal(oa, ob)
+        assert (ra, ta, ua) == (rb, tb, ub)
+        np.testing.assert_array_equal(ia["v"], ib["v"])
+    vec = gym.make_vec(JOINT_VELOCITY_ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
+                       scenario=sc)  # fmt: skip
+    assert isinstance(vec, JointVelocityActionVector)
+    vec.reset(seed=0)
+    _, _, _, _, info = vec.step(np.zeros((2, sc.n_links)))
+    assert info["joint_velocity_target"].shape == (2, sc.n_links)
+    vec.close()
+    made.close()
