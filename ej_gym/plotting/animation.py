@@ -212,7 +212,7 @@ def _nominal_legend(ax: Any, scenario: Scenario) -> None:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    handles = [
+    handles: list[Any] = [
         Line2D([], [], color="C0", lw=0.9, label="end-effector path (one per nominal)"),
         Line2D([], [], ls="", marker="o", ms=3, color="k", label="start"),
         Line2D([], [], ls="", marker="x", ms=4, color="#2ca02c", label="end (arrival)"),
