@@ -13,8 +13,8 @@ __all__ = ["add_parser", "run"]
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``ej-gym teach`` (:func:`ej_gym.teach.app.run_teach`)."""
-    from ej_gym.teach.app import run_teach
+    """Run ``ej-gym teach`` (:func:`ej_gym.teach.command.run_teach`)."""
+    from ej_gym.teach.command import run_teach
 
     return run_teach(
         args.scenario, out=args.out, controller=args.controller, replay=args.replay,

@@ -28,27 +28,56 @@ Headless: with ``SDL_VIDEODRIVER=dummy`` the same code runs without a display; t
 :class:`TeachApp` is built, never when this module is imported.
 
 Speed: the static layers (obstacles, Goal, waypoints, the certified nominal) are drawn once per
-change and the panel once per state change, so a frame is a few blits and the arm: about
-1-2 ms at N = 5 and 3-9 ms at N = 20 on the 2-core development machine
-(:attr:`TeachApp.draw_times`, shown in the arm view), far above 30 fps.
+change and the panel once per state change, so a frame is a few blits and the arm
+(:attr:`TeachApp.draw_times`, shown in the arm view).
+
+The layout, the colours and the status text are :mod:`ej_gym.teach.panel` (plain data, no
+pygame); the ``ej-gym teach`` command around the window is :mod:`ej_gym.teach.command`.
 """
 
 from __future__ import annotations
 
 import collections
-import dataclasses
 import logging
 import math
-import os
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ej_gym.envs.rendering import BACKGROUND as ARM_BACKGROUND
-from ej_gym.envs.rendering import ArmRenderer, import_pygame, no_display_configured
+from ej_gym.envs.rendering import ArmRenderer, import_pygame
+from ej_gym.teach.panel import (
+    ARM_SIZE,
+    BAD,
+    BINDING,
+    BORDER,
+    BUTTON,
+    BUTTON_DOWN,
+    BUTTON_HOVER,
+    BUTTONS,
+    GOOD,
+    HANDLE,
+    HELP_BG,
+    HELP_LINES,
+    INIT_MARK,
+    KNOB,
+    KNOB_ACTIVE,
+    MUTED,
+    NOMINAL,
+    PAD,
+    PANEL_BG,
+    PANEL_WIDTH,
+    TEXT,
+    TRACK,
+    TRACK_FILL,
+    WAYPOINT,
+    Layout,
+    compute_layout,
+    inside,
+    status_lines,
+)
 from ej_gym.teach.session import JOINT_LIMIT, TeachResult, TeachSession
 
 _LOG = logging.getLogger(__name__)
@@ -60,201 +89,8 @@ __all__ = [
     "Layout",
     "TeachApp",
     "compute_layout",
-    "run_teach",
     "status_lines",
 ]
-
-ARM_SIZE = 640
-"""Side of the square arm view, px."""
-PANEL_WIDTH = 380
-"""Width of the slider and status panel, px."""
-_PAD = 10
-_HELP_LINES = (
-    "A add waypoint   U undo   C clear   Enter certify   S save   R random start   I Init centre",
-    "P play   T auto-record   Up/Down joint   Left/Right nudge (Shift x10)   "
-    "drag the red tip (IK)   Esc quit",
-)
-BUTTONS: tuple[tuple[str, str], ...] = (
-    ("add", "Add [A]"),
-    ("undo", "Undo [U]"),
-    ("clear", "Clear [C]"),
-    ("certify", "Certify [Enter]"),
-    ("save", "Save [S]"),
-    ("start", "New start [R]"),
-)
-"""The panel's buttons: ``(action, label)``."""
-
-# colours (RGB)
-PANEL_BG = (244, 245, 248)
-HELP_BG = (228, 230, 236)
-TRACK = (196, 199, 210)
-TRACK_FILL = (120, 150, 220)
-KNOB = (40, 90, 200)
-KNOB_ACTIVE = (230, 110, 20)
-BUTTON = (226, 229, 236)
-BUTTON_HOVER = (206, 216, 238)
-BUTTON_DOWN = (170, 190, 235)
-BORDER = (140, 142, 155)
-TEXT = (25, 25, 30)
-MUTED = (105, 108, 120)
-GOOD = (20, 130, 50)
-BAD = (200, 30, 30)
-WAYPOINT = (110, 110, 120)
-NOMINAL = (245, 130, 20)
-BINDING = (200, 0, 160)
-HANDLE = (220, 30, 30)
-INIT_MARK = (60, 110, 230)
-
-
-@dataclasses.dataclass(frozen=True)
-class Layout:
-    """Pixel geometry of the window: rectangles as ``(x, y, width, height)``.
-
-    Attributes:
-        width, height: window size, px.
-        arm: the arm view.
-        panel: the right-hand panel.
-        sliders: per joint the slider track (the knob's centre runs along its middle).
-        rows: per joint the whole slider row (label, value and track: a press anywhere in it
-            grabs the slider).
-        buttons: action name -> button rectangle.
-        status_top: y of the first status line.
-        help: the help bar.
-        row_height: height of one slider row.
-    """
-
-    width: int
-    height: int
-    arm: tuple[int, int, int, int]
-    panel: tuple[int, int, int, int]
-    sliders: tuple[tuple[int, int, int, int], ...]
-    rows: tuple[tuple[int, int, int, int], ...]
-    buttons: dict[str, tuple[int, int, int, int]]
-    status_top: int
-    help: tuple[int, int, int, int]
-    row_height: int
-
-
-def compute_layout(n_links: int, status_lines_count: int = 17, line_height: int = 15) -> Layout:
-    """The window layout for ``n_links`` sliders (the window grows for many joints)."""
-    row = int(np.clip(300 // max(1, n_links), 17, 30))
-    top = 36
-    sliders_h = n_links * row
-    buttons_top = top + sliders_h + 8
-    button_h = 26
-    status_top = buttons_top + 2 * (button_h + 6) + 6
-    help_h = 8 + line_height * len(_HELP_LINES)
-    body = max(ARM_SIZE, status_top + status_lines_count * line_height + _PAD)
-    width = ARM_SIZE + PANEL_WIDTH
-    height = body + help_h
-    px = ARM_SIZE
-    label_w = 96
-    track_x = px + _PAD + label_w
-    track_w = PANEL_WIDTH - 2 * _PAD - label_w - 8
-    sliders = tuple((track_x, top + i * row + row // 2 - 3, track_w, 6) for i in range(n_links))
-    rows = tuple((px + _PAD, top + i * row, PANEL_WIDTH - 2 * _PAD, row) for i in range(n_links))
-    bw = (PANEL_WIDTH - 2 * _PAD - 2 * 6) // 3
-    buttons = {}
-    for k, (name, _) in enumerate(BUTTONS):
-        r, c = divmod(k, 3)
-        buttons[name] = (px + _PAD + c * (bw + 6), buttons_top + r * (button_h + 6), bw, button_h)
-    return Layout(
-        width=width, height=height, arm=(0, (body - ARM_SIZE) // 2, ARM_SIZE, ARM_SIZE),
-        panel=(px, 0, PANEL_WIDTH, body), sliders=sliders, rows=rows, buttons=buttons,
-        status_top=status_top, help=(0, body, width, help_h), row_height=row,
-    )  # fmt: skip
-
-
-def _inside(rect: tuple[int, int, int, int], pos: tuple[int, int]) -> bool:
-    x, y, w, h = rect
-    return x <= pos[0] < x + w and y <= pos[1] < y + h
-
-
-def _fmt_vec(values: np.ndarray, limit: int = 6) -> str:
-    vals = [f"{v:.3g}" for v in np.asarray(values).tolist()]
-    if len(vals) > limit:
-        vals = [*vals[:limit], "..."]
-    return "[" + ", ".join(vals) + "]"
-
-
-def status_lines(session: TeachSession) -> list[tuple[str, tuple[int, int, int]]]:
-    """The status panel's lines and colours (plain data: no pygame)."""
-    sc = session.scenario
-    lines: list[tuple[str, tuple[int, int, int]]] = []
-    w = len(session.waypoints)
-    lines.append((f"start (x0): {session.start_label}", TEXT))
-    dur = session.motion_duration()
-    too_long = dur > sc.t_max
-    lines.append(
-        (
-            f"waypoints: {w} after the start, motion {dur:.2f} s (t_max {sc.t_max:g} s)",
-            BAD if too_long else TEXT,
-        )
-    )
-    clear = session.pose_clearances()
-    if np.any(clear <= 0):
-        lines.append((f"pose: link {int(np.argmin(clear)) + 1} IN COLLISION", BAD))
-    else:
-        c = float(np.min(clear))
-        text = "pose: no obstacles" if not np.isfinite(c) else f"pose: clearance {c:.3f} m"
-        lines.append((text + (", in the Goal" if session.pose_in_goal() else ""), TEXT))
-    lines.append(("", TEXT))
-    res = session.last_result
-    if res is None:
-        lines.append(("certificate: none yet (Enter certifies the path)", MUTED))
-    else:
-        lines.extend(_result_lines(res, sc.n_links))
-    lines.append(("", TEXT))
-    taught = len(session.controller) - session.n_loaded
-    lines.append(
-        (f"controller: {len(session.controller)} balls ({session.n_loaded} loaded, "
-         f"{taught} taught){' - unsaved' if session.unsaved else ''}", TEXT)
-    )  # fmt: skip
-    est = session.coverage_estimate
-    lines.append(
-        (f"Init coverage (estimated): {est.fraction:.4f} [{est.low:.4f}, {est.high:.4f}]", TEXT)
-    )
-    lines.append(
-        (f"  95 % CI, {est.n_samples} MC samples; certified "
-         f">= {session.coverage.certified_fraction():.4f}", MUTED)
-    )  # fmt: skip
-    lines.append(("", TEXT))
-    lines.append((session.message, TEXT))
-    return lines
-
-
-def _result_lines(res: TeachResult, n: int) -> list[tuple[str, tuple[int, int, int]]]:
-    cert = res.certificate
-    if cert is None:
-        return [("NOT CERTIFIED", BAD), (str(res.failure), BAD)]
-    if not cert.valid:
-        return [
-            ("NOT CERTIFIED (delta = 0)", BAD),
-            (str(res.failure), BAD),
-            (f"motion {res.duration:.2f} s, certified in {1e3 * res.elapsed:.0f} ms", MUTED),
-        ]
-    if cert.binding == "unsafe":
-        binding = (
-            f"binding: link {cert.binding_link + 1} (obstacle) at t = {cert.binding_time:.2f} s"
-        )
-    else:
-        binding = f"binding: the Goal at t = {cert.binding_time:.2f} s"
-    out = [
-        (f"CERTIFIED  delta = {cert.delta:.4f}", GOOD),
-        (f"  goal term {cert.delta_goal:.4f}, obstacle term {cert.delta_unsafe:.4f}", MUTED),
-        (binding, BINDING),
-        (f"enters Goal {cert.goal_time:.2f} s, arrival {cert.arrival_time:.2f} s", TEXT),
-    ]
-    if cert.deltas is not None:
-        out.append((f"per-link radii {_fmt_vec(cert.deltas)}", TEXT))
-    if res.added:
-        note = f"ball {res.ball_index} added"
-    elif res.ball_index is not None:
-        note = f"already ball {res.ball_index}"
-    else:
-        note = f"not added: {res.failure}"
-    out.append((f"{note}; certified in {1e3 * res.elapsed:.0f} ms", TEXT if res.added else BAD))
-    return out
 
 
 class TeachApp:
@@ -475,18 +311,18 @@ class TeachApp:
 
     def _row_at(self, pos: tuple[int, int]) -> int | None:
         for i, rect in enumerate(self.layout.rows):
-            if _inside(rect, pos):
+            if inside(rect, pos):
                 return i
         return None
 
     def _button_at(self, pos: tuple[int, int]) -> str | None:
         for name, rect in self.layout.buttons.items():
-            if _inside(rect, pos):
+            if inside(rect, pos):
                 return name
         return None
 
     def _near_end_effector(self, pos: tuple[int, int]) -> bool:
-        if not _inside(self.layout.arm, pos):
+        if not inside(self.layout.arm, pos):
             return False
         ex, ey = self.end_effector_pos()
         return math.hypot(pos[0] - ex, pos[1] - ey) <= 16
@@ -752,7 +588,7 @@ class TeachApp:
         title = self._font(24).render(
             f"ej-gym teach: {s.scenario.name} (N = {s.n_links})", True, TEXT
         )
-        panel.blit(title, (_PAD, 10))
+        panel.blit(title, (PAD, 10))
         font = self._font(18)
         q = s.q
         for i, (track, row) in enumerate(zip(lay.sliders, lay.rows, strict=True)):
@@ -761,7 +597,7 @@ class TeachApp:
             if i == self.selected:
                 pg.draw.rect(panel, (226, 232, 246), (row[0] - px, row[1], row[2], row[3]))
             label = font.render(f"q{i + 1} {q[i]:+.3f} rad", True, TEXT)
-            panel.blit(label, (_PAD + 2, row[1] + (row[3] - label.get_height()) // 2))
+            panel.blit(label, (PAD + 2, row[1] + (row[3] - label.get_height()) // 2))
             pg.draw.rect(panel, TRACK, (tx, ty, tw, th), border_radius=3)
             zero = self.slider_x(i, 0.0) - px
             kx = self.slider_x(i, q[i]) - px
@@ -788,8 +624,8 @@ class TeachApp:
         y = lay.status_top
         extra = [f"selected q{self.selected + 1}; auto-record {'on' if s.auto_record else 'off'}"]
         for text, color in [(extra[0], MUTED), *status_lines(s)]:
-            for line in self._wrap(font, text, pw - 2 * _PAD):
-                panel.blit(font.render(line, True, color), (_PAD, y))
+            for line in self._wrap(font, text, pw - 2 * PAD):
+                panel.blit(font.render(line, True, color), (PAD, y))
                 y += 15
         return panel
 
@@ -813,130 +649,9 @@ class TeachApp:
         bar = pg.Surface((w, h))
         bar.fill(HELP_BG)
         font = self._font(18)
-        for i, line in enumerate(_HELP_LINES):
-            bar.blit(font.render(line, True, TEXT), (_PAD, 5 + 15 * i))
+        for i, line in enumerate(HELP_LINES):
+            bar.blit(font.render(line, True, TEXT), (PAD, 5 + 15 * i))
         return bar
 
     def __repr__(self) -> str:
         return f"TeachApp({self.session!r}, out_dir={str(self.out_dir)!r})"
-
-
-def run_teach(
-    scenario: str = "paper-5r",
-    *,
-    out: str | Path | None = None,
-    controller: str | Path | None = None,
-    replay: str | Path | None = None,
-    random_start: bool = False,
-    seed: int = 0,
-    fps: float = 60.0,
-    max_frames: int | None = None,
-    screenshot: str | Path | None = None,
-    summary: Callable[[dict[str, Any]], None] | None = None,
-) -> int:
-    """``ej-gym teach``: open the window on a scenario and run it until the user quits. Its
-    report lines go to this module's logger (level INFO).
-
-    Args:
-        scenario: a preset name or TOML file.
-        out: output folder for "save" (default ``out/teach-<name>``).
-        controller: a saved controller to extend (``controller.npz`` of ``ej-gym synthesize`` or
-            of an earlier session); must be for the same scenario.
-        replay: a waypoint file: its last demonstration is loaded and certified at start.
-        random_start: start from a random point of Init instead of its centre.
-        seed: seed of the random starts.
-        fps: frame rate cap.
-        max_frames: stop after this many frames (headless runs, screenshots).
-        screenshot: save the last frame there (PNG).
-        summary: called at the end with the session's summary (``scenario``, ``out``,
-            ``frames``, ``n_demonstrations``, ``balls_added``, ``n_balls``, ``saved``,
-            ``screenshot``), as ``ej-gym teach --json`` prints it.
-
-    Returns:
-        0. On quitting, unsaved demonstrations are saved to ``out``.
-
-    Without a display (no ``DISPLAY`` or ``WAYLAND_DISPLAY``, no ``SDL_VIDEODRIVER`` set) and
-    with no window asked for (``replay``, ``max_frames`` or ``screenshot`` given), the window
-    runs headless on SDL's ``dummy`` driver, one frame unless ``max_frames`` says more.
-
-    Raises:
-        ValueError: no display and a window asked for (none of ``replay``, ``max_frames``,
-            ``screenshot``), a controller or waypoint file that does not load or is for another
-            scenario.
-    """
-    from ej_gym.certificates.controller import CertifiedController
-    from ej_gym.task.scenario import load_scenario
-    from ej_gym.teach.record import load_waypoint_file
-
-    headless = no_display_configured() and not os.environ.get("SDL_VIDEODRIVER")
-    if headless and replay is None and max_frames is None and screenshot is None:
-        raise ValueError(
-            "ej-gym teach opens a window and needs a display (DISPLAY or WAYLAND_DISPLAY); "
-            "without one give --replay FILE, --max-frames N or --screenshot PNG for a headless "
-            "run"
-        )
-    if max_frames is not None and max_frames < 1:
-        raise ValueError(f"--max-frames must be >= 1, got {max_frames}")
-    sc = load_scenario(scenario)
-    ctrl = None
-    if controller is not None:
-        try:
-            ctrl = CertifiedController.load(controller, sc)
-        except FileNotFoundError as exc:
-            raise ValueError(f"--controller: {exc}") from None
-    session = TeachSession(sc, controller=ctrl, seed=seed)
-    if random_start:
-        session.resample_start()
-    if replay is not None:
-        try:
-            rec = load_waypoint_file(replay, sc)
-        except FileNotFoundError as exc:
-            raise ValueError(f"--replay: {exc}") from None
-        session.load_demonstration(rec.demonstrations[-1])
-    out_dir = Path(out) if out is not None else Path("out") / f"teach-{sc.name}"
-    app = TeachApp(session, out_dir=out_dir, fps=fps)
-    _LOG.info(f"ej-gym teach: scenario {sc.name} (N = {sc.n_links}); "
-              f"{len(session.controller)} ball(s) loaded; saving to {out_dir}")  # fmt: skip
-    driver = os.environ.get("SDL_VIDEODRIVER")
-    if headless:
-        # no display and no window asked for: SDL's dummy driver draws off screen
-        os.environ["SDL_VIDEODRIVER"] = "dummy"
-        if max_frames is None:
-            max_frames = 1  # the replay certified and drawn once
-        _LOG.info(f"  no display: running headless (SDL_VIDEODRIVER=dummy), {max_frames} frame(s)")
-    try:
-        app.open()
-        if replay is not None:
-            app.action("certify")
-            _LOG.info(f"  replayed {replay}: {session.message}")
-        frames = app.run(max_frames=max_frames, screenshot=screenshot)
-    finally:
-        app.close()
-        if headless:
-            if driver is None:
-                os.environ.pop("SDL_VIDEODRIVER", None)
-            else:  # pragma: no cover - headless means it was unset
-                os.environ["SDL_VIDEODRIVER"] = driver
-    if screenshot is not None:
-        _LOG.info(f"  screenshot written to {screenshot}")
-    taught = len(session.controller) - session.n_loaded
-    n_demos = len(session.demonstrations)
-    _LOG.info(f"  {frames} frames; {n_demos} demonstration(s) certified (valid or not), "
-              f"{taught} ball(s) added; the controller has {len(session.controller)}")  # fmt: skip
-    saved: list[str] = []
-    if session.unsaved:
-        files = session.save(out_dir)
-        saved = [str(p) for p in (files.controller, files.waypoints) if p]
-        _LOG.info(
-            f"  saved {files.controller}" + (f" and {files.waypoints}" if files.waypoints else "")
-        )
-    if len(session.controller):
-        _LOG.info(f"  check it: ej-gym verify {out_dir / 'controller.npz'}")
-    if summary is not None:
-        summary({
-            "scenario": sc.name, "out": str(out_dir), "frames": int(frames),
-            "n_demonstrations": n_demos, "balls_added": taught,
-            "n_balls": len(session.controller), "saved": saved,
-            "screenshot": None if screenshot is None else str(screenshot),
-        })  # fmt: skip
-    return 0

@@ -181,7 +181,7 @@ def test_keep_best_keeps_the_policy_of_the_best_evaluation(tmp_path, monkeypatch
     on its own seeds and reports the selected step; without it, the last policy."""
     import dataclasses as dc
 
-    import planners.training as training
+    import planners.training_evaluation as training
 
     real = training.evaluate_certified
     scripted = iter([0.2, 0.8, 0.4, 0.8])  # the 2nd and the 4th tie on success

@@ -578,10 +578,16 @@ def test_cli_teach_headless_replays_extends_and_saves(taught, tmp_path, paper, c
                  "--max-frames", "1"]) == 2  # fmt: skip
 
 
-def test_cli_teach_without_a_display_says_so(monkeypatch, capsys):
+def test_cli_teach_without_a_display_says_so(monkeypatch, capsys, tmp_path):
+    """Without a display a window asked for is refused, naming what to give instead; with no
+    window asked for (a bounded number of frames) it runs headless by itself."""
     for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
         monkeypatch.delenv(name, raising=False)
     if sys.platform.startswith(("win", "darwin")):
         pytest.skip("a display is always configured there")
-    assert main(["teach", "--max-frames", "1"]) == 2
-    assert "needs a display" in capsys.readouterr().err
+    assert main(["teach", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "needs a display" in err and "--max-frames" in err
+    assert main(["teach", "--max-frames", "1", "--out", str(tmp_path)]) == 0
+    assert "running headless" in capsys.readouterr().out
+    assert "SDL_VIDEODRIVER" not in os.environ  # put back as it was
