@@ -60,7 +60,8 @@ demonstration's 0-based number. Balls are then added in index order. So the in-p
 pool and Ray executors give identical controllers for the same ``seed`` and ``workers`` (the batch
 size, not the executor, shapes the run), provided the demonstrator itself is deterministic given
 its generator (a planner stopped by a wall-clock limit before it finds a path is not); a
-``time_limit`` stops between rounds and is the only stopping rule that depends on the machine.
+``time_limit`` (a deadline: no demonstration starts after it, those of a round not yet started
+are dropped) is the only stopping rule that depends on the machine.
 
 Workers. For the process pool and Ray the scenario and the demonstrator travel with every job as
 one pickled payload, unpickled once per worker process and reused (keyed by a token of the run),

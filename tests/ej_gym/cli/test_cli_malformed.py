@@ -256,3 +256,27 @@ def test_ctrl_c_in_the_first_second(tmp_path):
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 130, (delay, err)
         assert "Traceback" not in err and "interrupted" in out + err, (delay, err)
+
+
+def test_the_total_time_counts_from_the_process_start(monkeypatch, capsys, tmp_path):
+    """Run as the process (no argv: the console script), the command's total time starts when
+    the process did (start-up and imports included); called in-process, when main was."""
+    import ej_gym.cli as cli
+    from ej_gym.cli.common import process_age
+
+    code = ("import time; t0 = time.time(); import ej_gym.cli.common as c; time.sleep(0.2); "
+            "print(c.process_age(), time.time() - t0)")  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    age, since_first_line = map(float, out.stdout.split())
+    assert age >= since_first_line >= 0.2
+    assert process_age() > 0.0
+    monkeypatch.setattr(cli, "process_age", lambda: 1000.0)
+    run_dir = tmp_path / "run"
+    monkeypatch.setattr(sys, "argv", ["ej-gym", "synthesize", *WITNESS, "--max-demos", "1",
+                                      "--out", str(run_dir), "-q"])  # fmt: skip
+    assert cli.main() == 3
+    assert json.loads((run_dir / "report.json").read_text())["total_time"] >= 1000.0
+    assert main(["synthesize", *WITNESS, "--max-demos", "1", "--out", str(tmp_path / "b"),
+                 "-q"]) == 3  # fmt: skip
+    assert json.loads((tmp_path / "b" / "report.json").read_text())["total_time"] < 1000.0

@@ -164,3 +164,16 @@ def test_the_bar_shows_the_real_certified_fraction():
     assert "deadline in 01:55" in text and "est 99.80%" in text
     running = bar.text(0.97, 5, 5, 5.0, None)
     assert "to target 00:0" in running or "to target 00:1" in running
+
+
+def test_a_report_without_settings_or_records_is_refused_as_such(planar):
+    """Not "setting 'scenario_fingerprint' differs": the report has no settings at all."""
+    dem = WaypointDemonstrator(planar, witness_waypoints(planar))
+    ctrl, report = synthesize(planar, dem, max_demonstrations=1, estimate_samples=100,
+                              final_estimate_samples=100)  # fmt: skip
+    data = report.to_dict()
+    for key, words in (("settings", "has no settings"), ("records", "no list of records")):
+        broken = {k: v for k, v in data.items() if k != key}
+        with pytest.raises(ValueError, match=words) as info:
+            synthesize(planar, dem, max_demonstrations=2, resume=(ctrl, broken))
+        assert "differs" not in str(info.value)
