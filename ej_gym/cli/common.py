@@ -1,5 +1,11 @@
 """What several ``ej-gym`` commands share: the demonstrator names and factory, the linear design
-by name, a pickling check, the option types, and the output options every subcommand takes.
+by name, a pickling check, the option types, the parsing that reports every mistake at once, and
+the output options every subcommand takes.
+
+Parsing (:func:`parse_command_line`, the options made by :func:`check_every_option`): a bad value
+does not stop the parse, an unknown option or name gets the closest one (:func:`suggestion`),
+and every mistake is raised at once as a :class:`UsageError` (one line each, naming the option).
+Commands check their own inputs the same way before they run or write anything.
 
 Output options (:func:`add_output_options`, configured by :func:`configure_output`):
 
@@ -12,6 +18,8 @@ Output options (:func:`add_output_options`, configured by :func:`configure_outpu
   ``command`` and ``exit_status``); the report lines then go to stderr.
 - A progress bar is drawn only when stderr is a terminal, unless ``--no-progress``, ``--quiet``
   or ``--json`` is given (:func:`progress_enabled`), the same rule for every subcommand.
+- Warnings (a scenario's :class:`~ej_gym.task.scenario.ScenarioWarning`) are one line each on
+  stderr, each message once (:class:`showing_warnings`); a closed stdout or stderr is no error.
 """
 
 from __future__ import annotations
@@ -42,10 +50,12 @@ __all__ = [
     "add_output_options",
     "check_every_option",
     "check_output_dir",
+    "command_parsers",
     "command_time",
     "configure_output",
     "design_by_name",
     "emit_json",
+    "finite_number",
     "fraction",
     "given_options",
     "json_document",
@@ -148,7 +158,12 @@ def picklable(obj: Any) -> bool:
 # -- option types: argparse names the option and exits with status 2 ------------------------------
 
 
-def _number(text: str, kind: type) -> Any:
+def finite_number(text: str, kind: type) -> Any:
+    """An option's text as ``kind`` (``int`` or ``float``, finite).
+
+    Raises:
+        argparse.ArgumentTypeError: not such a number (argparse names the option).
+    """
     try:
         value = kind(text)
     except ValueError:
@@ -161,7 +176,7 @@ def _number(text: str, kind: type) -> Any:
 
 def _at_least(text: str, kind: type, low: float, strict: bool) -> Any:
     """``text`` as ``kind`` (finite), ``> low`` (``strict``) or ``>= low``."""
-    value = _number(text, kind)
+    value = finite_number(text, kind)
     if value < low or (strict and value == low):
         raise argparse.ArgumentTypeError(f"must be {'>' if strict else '>='} {low:g}, got {text}")
     return value
@@ -189,7 +204,7 @@ def nonnegative_float(text: str) -> float:
 
 def fraction(text: str) -> float:
     """An option's number in (0, 1]."""
-    value = _number(text, float)
+    value = finite_number(text, float)
     if not 0.0 < value <= 1.0:
         raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text}")
     return value
@@ -197,7 +212,7 @@ def fraction(text: str) -> float:
 
 def unit_interval(text: str) -> float:
     """An option's number in [0, 1]."""
-    value = _number(text, float)
+    value = finite_number(text, float)
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
     return value
@@ -205,7 +220,7 @@ def unit_interval(text: str) -> float:
 
 def share(text: str) -> float:
     """An option's number in [0, 1)."""
-    value = _number(text, float)
+    value = finite_number(text, float)
     if not 0.0 <= value < 1.0:
         raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
     return value
@@ -301,13 +316,13 @@ class _Checked:
         return value
 
 
-def _parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
-    """``parser`` and every subparser below it."""
+def command_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """``parser`` and every subparser below it (each command's parser once)."""
     found = [parser]
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             for sub in dict.fromkeys(action.choices.values()):
-                found += _parsers(sub)
+                found += command_parsers(sub)
     return found
 
 
@@ -315,7 +330,7 @@ def check_every_option(parser: argparse.ArgumentParser) -> None:
     """Make every option of ``parser`` and its subparsers report a bad value instead of stopping
     the parse (:func:`parse_command_line` then reports every mistake at once). The choices move
     into the check; the help still shows them."""
-    for each in _parsers(parser):
+    for each in command_parsers(parser):
         for action in each._actions:
             if isinstance(action, argparse._SubParsersAction) or action.nargs == 0:
                 continue

@@ -25,7 +25,10 @@ __all__ = [
     "StoredRun",
     "atomic_save",
     "atomic_write_text",
+    "check_new_folder",
+    "clear_outputs",
     "default_folder",
+    "holds_something",
     "read_run",
 ]
 

@@ -30,9 +30,9 @@ from typing import Any
 
 from ej_gym.cli.common import (
     UsageError,
-    _number,
     command_time,
     emit_json,
+    finite_number,
     load_scenario_once,
     make_demonstrator,
     picklable,
@@ -217,10 +217,14 @@ def _plan(args: argparse.Namespace) -> _Plan:
         raise UsageError(problems) from cause  # --debug shows what failed first
     assert sc is not None and out is not None
     if args.design != "scenario":
-        from ej_gym.task.scenario import DesignSpec
+        import warnings
+
+        from ej_gym.task.scenario import DesignSpec, ScenarioWarning
 
         alpha = sc.design_spec.alpha if sc.design_spec.alpha > 0 else 0.5
-        sc = sc.replace(design_spec=DesignSpec(method=args.design, alpha=alpha))
+        with warnings.catch_warnings():  # the scenario's warnings were shown when it loaded
+            warnings.simplefilter("ignore", ScenarioWarning)
+            sc = sc.replace(design_spec=DesignSpec(method=args.design, alpha=alpha))
     if resume is not None and resume[0].scenario.fingerprint() != sc.fingerprint():
         raise UsageError([f"--resume: {out} holds a run of another scenario than {args.scenario}"])
     return _Plan(sc, out, passed_over, resume, overwrite=bool(args.overwrite and not args.resume))
@@ -378,11 +382,16 @@ def write_outputs(
                         target=report.settings["target_coverage"])  # fmt: skip
     fig.savefig(out / "coverage.png", dpi=100)
     files["coverage"] = out / "coverage.png"
-    if len(ctrl):
-        best = max(range(len(ctrl)), key=lambda j: ctrl.balls[j].delta)
+    # the GIF draws a ball's tube: the largest single-ball radius (box-only balls have none)
+    best = max(range(len(ctrl)), key=lambda j: ctrl.balls[j].delta, default=None)
+    cert = None
+    if best is not None and ctrl.balls[best].delta > 0.0:
         ball = ctrl.balls[best]
         cert = certify_rollout(sc, ball.x0, ball.v)
+    if cert is not None and cert.arrival_time is not None:
         files["rollout"] = rollout_gif(sc, cert, out / "rollout.gif", n_frames=60)
+    elif len(ctrl):
+        say("  no ball with a single-ball radius (box certificates only): rollout.gif not written")
     else:
         say("  no certified ball: rollout.gif not written")
     return files
@@ -394,7 +403,7 @@ def _number_type(s: Setting) -> Any:
     kind = int if s.kind == "int" else float
 
     def convert(text: str) -> Any:
-        value = _number(text, kind)
+        value = finite_number(text, kind)
         bad_low = s.low is not None and (value < s.low or (s.open_low and value == s.low))
         bad_high = s.high is not None and (value > s.high or (s.open_high and value == s.high))
         if bad_low or bad_high:

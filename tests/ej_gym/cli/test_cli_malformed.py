@@ -186,10 +186,10 @@ def test_every_option_has_help_and_a_default_without_code():
     """Every option of every command says what it does and its default (a flag's is off), in
     words: no reST markup, no ``None``."""
     from ej_gym.cli import DefaultsHelpFormatter, build_parser
-    from ej_gym.cli.common import _parsers
+    from ej_gym.cli.common import command_parsers
 
     parser = build_parser()
-    for each in _parsers(parser)[1:]:
+    for each in command_parsers(parser)[1:]:
         if each.prefix_chars != "-":
             continue  # a command that forwards its arguments documents them itself
         formatter = DefaultsHelpFormatter(each.prog)

@@ -128,8 +128,22 @@ def test_the_cli_says_so_up_front_and_exits_4(colliding, tmp_path, capsys):
     path = tmp_path / "wide.toml"
     path.write_text(colliding.to_toml())
     out = tmp_path / "run"
-    code = main(["synthesize", "--scenario", str(path), "--demonstrator", "witness",
-                 "--executor", "local", "--no-progress", "--out", str(out)])  # fmt: skip
+    code = main(
+        [
+            "synthesize",
+            "--scenario",
+            str(path),
+            "--demonstrator",
+            "witness",
+            "--executor",
+            "local",
+            "--no-progress",
+            "--out",
+            str(out),
+            "--design",
+            "lqr",
+        ]
+    )  # fmt: skip  (a design replaced: still one warning)
     captured = capsys.readouterr()
     assert code == 4
     assert "% of Init collides" in captured.out
@@ -177,3 +191,25 @@ def test_a_report_without_settings_or_records_is_refused_as_such(planar):
         with pytest.raises(ValueError, match=words) as info:
             synthesize(planar, dem, max_demonstrations=2, resume=(ctrl, broken))
         assert "differs" not in str(info.value)
+
+
+def test_box_only_balls_give_the_files_but_no_gif(colliding, tmp_path):
+    """Balls certified by their box alone (no single-ball radius) have no tube to draw: the
+    files are written, rollout.gif is left out (it once failed the whole command)."""
+    from ej_gym.cli.synthesize import write_outputs
+    from ej_gym.coverage.base import Coverage
+    from ej_gym.task.scenario import DesignSpec
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sc = colliding.replace(design_spec=DesignSpec(method="lqr", alpha=0.5))
+    cov = Coverage(sc)
+    ctrl, report = synthesize(sc, WaypointDemonstrator(sc, witness_waypoints(sc)),
+                              target_coverage=0.5, max_demonstrations=2, coverage=cov,
+                              estimate_samples=100, final_estimate_samples=100)  # fmt: skip
+    assert len(ctrl) > 0 and all(ball.delta == 0.0 for ball in ctrl.balls)
+    files = write_outputs(tmp_path, sc, ctrl, report, cov, "witness")
+    assert "rollout" not in files and not (tmp_path / "rollout.gif").exists()
+    assert (tmp_path / "nominal_trajectories.png").is_file() and (
+        tmp_path / "coverage.png"
+    ).is_file()

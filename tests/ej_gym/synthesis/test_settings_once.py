@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from ej_gym.cli import build_parser
-from ej_gym.cli.common import _parsers
+from ej_gym.cli.common import command_parsers
 from ej_gym.synthesis import RESUME_KEYS, SynthesisConfig, synthesize
 from ej_gym.synthesis.config import CONFIG_FIELDS, Setting, setting_of, settings_markdown
 from ej_gym.synthesis.report import run_settings
@@ -29,7 +29,7 @@ END = "<!-- end of the settings table -->"
 
 
 def synthesize_parser() -> argparse.ArgumentParser:
-    return next(p for p in _parsers(build_parser()) if p.prog.endswith(" synthesize"))
+    return next(p for p in command_parsers(build_parser()) if p.prog.endswith(" synthesize"))
 
 
 def test_every_field_is_described():
