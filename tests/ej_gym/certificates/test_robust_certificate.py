@@ -109,12 +109,13 @@ def robust(planar):
 
 
 def _plant_outcomes(scenario, cert, starts, plants):
-    """Each start replayed on its plant (RK4, 5 steps per eighth of a period, the torque limits
-    not applied so that the commanded torque is what is checked, the clearance checked at every
-    eighth), the starts of one plant in one batch: (collided, arrived, peak) per start."""
+    """Each start replayed on its plant, the starts of one plant in one batch: RK4 with one step
+    per eighth of a period (the closed loop's dynamics are the chain's, well resolved at that
+    step), the torque limits not applied so that the commanded torque is what is checked, the
+    clearance checked at every eighth. Returns (collided, arrived, peak) per start."""
     n = scenario.n_links
     steps = round(cert.box_arrival_time / scenario.control_period)
-    v4 = np.repeat(cert.v[:steps], 8, axis=0)
+    v8 = np.repeat(cert.v[:steps], 8, axis=0)
     collided = np.zeros(len(starts), dtype=bool)
     arrived = np.zeros(len(starts), dtype=bool)
     peak = np.zeros(len(starts))
@@ -122,15 +123,17 @@ def _plant_outcomes(scenario, cert, starts, plants):
     for i, plant in enumerate(plants):
         groups.setdefault(id(plant), []).append(i)
     for idx in groups.values():
-        loop = PlantClosedLoop(scenario.dynamics, scenario.design, scenario.control_period / 8, 5,
+        loop = PlantClosedLoop(scenario.dynamics, scenario.design, scenario.control_period / 8, 1,
                                plant=plants[idx[0]])  # fmt: skip
         x = scenario.initial_state(np.asarray(starts)[idx])
-        for k in range(v4.shape[0]):
-            step = loop.step(x, np.broadcast_to(v4[k], (len(idx), n)))
+        q = np.empty((v8.shape[0], len(idx), n))
+        for k in range(v8.shape[0]):
+            step = loop.step(x, np.broadcast_to(v8[k], (len(idx), n)))
             assert np.all(step.ok)
             x = step.x
+            q[k] = x[:, :n]
             peak[idx] = np.maximum(peak[idx], step.peak_torque)
-            collided[idx] |= scenario.in_collision(x[:, :n])
+        collided[idx] = scenario.in_collision(q.reshape(-1, n)).reshape(q.shape[:2]).any(axis=0)
         arrived[idx] = scenario.in_goal(x[:, :n])
     return collided, arrived, peak
 
