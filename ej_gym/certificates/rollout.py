@@ -279,8 +279,9 @@ def certify_rollout(
             the nominal's pose, every (time, link, obstacle) row kept).
         epsilon: safety margin subtracted from every clearance and goal margin, m (rad for a
             joint-box goal).
-        uncertainty: a :class:`~ej_gym.model.uncertainty.ModelUncertainty`: prove the box for
-            every plant within it (the robust tube, :mod:`ej_gym.certificates.robust_tube`).
+        uncertainty: a :class:`~ej_gym.model.uncertainty.ModelUncertainty` (default: the
+            scenario's): prove the box for every plant within it (the robust tube,
+            :mod:`ej_gym.certificates.robust_tube`).
         torque_limits: (N,) N m, or None (default: the scenario's): also prove the commanded
             torque stays within them.
         robust: make the robust certificate (only the robust box is then claimed); default
@@ -366,6 +367,8 @@ def certify_rollout(
             scenario, design, xi, v, samples_per_period=s, goal_ok=admissible, epsilon=epsilon
         )
     limits = scenario.torque_limits if torque_limits is None else torque_limits
+    if uncertainty is None:
+        uncertainty = scenario.uncertainty
     if robust is None:
         robust = uncertainty is not None or limits is not None
     if robust:

@@ -104,7 +104,10 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
     ``collision``, ``in_goal``, ``min_clearance`` (m, over the checked sub-samples),
     ``peak_torque`` (N m; exact mode: at both ends of the period, plant mode: at every RK4
     stage; NaN with ``track_torque=False``), ``v`` (rad/s^4), ``numerical_failure``, reward terms.
-    On an episode's last step (``terminated`` or ``truncated``) also ``is_success``: True when
+    With torque limits in exact mode also ``motor_torque`` ((N,) N m, the commanded torque at
+    the period's end) and ``torque_limit_exceeded`` (at either end of the period; see
+    ``terminate_on_torque_limit``). On an episode's last step (``terminated`` or ``truncated``)
+    also ``is_success``: True when
     the episode ended in the Goal (terminated there without a collision; with ``goal_dwell``,
     settled), False for a collision, ``t_max`` or a numerical failure. SB3's ``Monitor``,
     ``EvalCallback`` and RL Zoo read this key for success rates; ``in_goal`` is kept.
@@ -129,6 +132,10 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         torque_limits: motor torque limits, N m, applied in plant mode: one number or N, > 0
             (``inf``: unlimited); default the scenario's.
         track_torque: compute ``info["peak_torque"]`` (``True`` or ``False``).
+        terminate_on_torque_limit: with torque limits in exact mode, end the episode
+            (``terminated``, ``is_success`` False) when the commanded torque exceeds them at
+            either end of a period; it is reported in ``info["torque_limit_exceeded"]`` either
+            way (default False).
         reward_weights: a :class:`~ej_gym.envs.core.RewardWeights` or a dict of its fields.
         goal_dwell: seconds the end-effector must stay in the Goal before the episode ends
             there (default 0: on entering it); see "Episode end".
@@ -154,6 +161,9 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0, later: ``info["is_success"]`` on an episode's last step, and a warning when stepping
       on after an episode's end without ``reset``. The dynamics, rewards, observations and
       episode ends are unchanged (a new info key and a warning only), so the id stays v0.
+    - v0, later: with torque limits in exact mode, ``info["motor_torque"]`` and
+      ``info["torque_limit_exceeded"]``, and the ``terminate_on_torque_limit`` option (default
+      False keeps the episode ends unchanged).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -175,6 +185,7 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         track_torque: bool = True,
         reward_weights: RewardWeights | dict[str, float] | None = None,
         goal_dwell: float = 0.0,
+        terminate_on_torque_limit: bool = False,
         render_mode: str | None = None,
         render_size: int = 600,
         trail_length: int = 100,
@@ -206,6 +217,15 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         self._renderer: ArmRenderer | None = None
         self._has_reset = False
         self._episode_over = False  # terminated or truncated, and not reset since
+        if not isinstance(terminate_on_torque_limit, bool):
+            raise ValueError(
+                "terminate_on_torque_limit: must be True or False, got "
+                f"{terminate_on_torque_limit!r}"
+            )
+        self.terminate_on_torque_limit = terminate_on_torque_limit
+        limits = np.asarray(self._task.torque_limits, dtype=np.float64)
+        self._limits = limits if np.any(np.isfinite(limits)) else None
+        self._start_torque = np.zeros(n)
 
     # -- Gymnasium API ----------------------------------------------------------------------
 
@@ -222,6 +242,8 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
         self._task.reset_rows(np.array([0]), x0[None, :])
         self._has_reset = True
         self._episode_over = False
+        if self._limits is not None and self.simulation == "exact":
+            self._start_torque = self._commanded_torque(np.zeros(self.scenario.n_links))
         self._trail.clear()
         self._trail.append(self._task.joints[0, -1].copy())
         if self.render_mode == "human":
@@ -250,6 +272,20 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
             bool(task.flags[0, _tk.F_TERMINATED]),
             bool(task.flags[0, _tk.F_TRUNCATED]),
         )
+        if self._limits is not None and self.simulation == "exact" and not failure[0]:
+            # the commanded torque at both ends of the period (the certificates bound it in
+            # between); exceeding a limit is reported, and with the option it ends the episode
+            end = self._commanded_torque(v[0])
+            exceeded = bool(
+                np.any(np.abs(end) > self._limits)
+                or np.any(np.abs(self._start_torque) > self._limits)
+            )
+            self._start_torque = end
+            info["motor_torque"] = end.copy()
+            info["torque_limit_exceeded"] = exceeded
+            if exceeded and self.terminate_on_torque_limit and not (terminated or truncated):
+                terminated = True
+                info["is_success"] = False
         if terminated or truncated:
             self._episode_over = True
         if self.render_mode is not None:  # the trail is drawn only by render()
@@ -285,6 +321,13 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
             self._renderer = None
 
     # -- helpers ----------------------------------------------------------------------------
+
+    def _commanded_torque(self, v: np.ndarray) -> np.ndarray:
+        """The linearizing torque the controller commands at the current state under ``v``
+        (exact mode: the state from the linear coordinates), (N,) N m."""
+        xi = self._task.xi[0]
+        w = self.design.feedback(xi, np.asarray(v, dtype=np.float64))
+        return self.arm.linearizing_torque(self.arm.state_from_xi(xi), w)
 
     @property
     def state(self) -> np.ndarray:

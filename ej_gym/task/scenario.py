@@ -32,6 +32,7 @@ import numpy as np
 from ej_gym.model.dynamics import ElasticArm, joint_positions
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.params import ArmParameters
+from ej_gym.model.uncertainty import ModelUncertainty
 from ej_gym.task import scenario_bounds, scenario_checks
 from ej_gym.task.arrays import TaskArrays, task_arrays
 from ej_gym.task.design_spec import DESIGN_OPTIONS, DesignSpec
@@ -106,7 +107,13 @@ class Scenario:
             maps to ``v = action_scale * action``); default :data:`DEFAULT_ACTION_SCALE`.
         max_joint_speed: (N,) rad/s, > 0, for the planners' time parameterisation; default 1.5.
         max_joint_acceleration: (N,) rad/s^2, > 0, likewise; default 3.
-        torque_limits: (N,) N m, > 0, or ``None`` (unlimited, the default).
+        torque_limits: (N,) N m, > 0, or ``None`` (unlimited, the default). Applied in the
+            env's plant mode; with limits every certificate also proves that the commanded
+            torque stays within them (docs/theory.md#torque-limits).
+        uncertainty: relative bounds on the plant's parameters
+            (:class:`~ej_gym.model.uncertainty.ModelUncertainty`, the TOML table
+            ``[uncertainty]``), or ``None`` (the plant is the model, the default); with bounds
+            every certificate holds for every plant within them (docs/theory.md#robust-tube).
         description: free text.
 
     Per-link arrays may be given as one number for every link. Every field is declared, with
@@ -142,6 +149,7 @@ class Scenario:
     max_joint_speed: np.ndarray = DEFAULT_MAX_JOINT_SPEED  # type: ignore[assignment]
     max_joint_acceleration: np.ndarray = DEFAULT_MAX_JOINT_ACCELERATION  # type: ignore[assignment]
     torque_limits: np.ndarray | None = None
+    uncertainty: ModelUncertainty | None = None
     description: str = ""
 
     # -- validation ------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ej_gym.model.params import ARM_PRESETS, ArmParameters, arm_preset
+from ej_gym.model.uncertainty import ModelUncertainty
 from ej_gym.task.design_spec import DesignSpec
 from ej_gym.task.geometry.registry import (
     GOAL_SHAPES,
@@ -226,6 +227,36 @@ def _check_design(value: Any, ctx: FieldContext) -> DesignSpec:
     return value
 
 
+def _check_uncertainty(value: Any, ctx: FieldContext) -> ModelUncertainty | None:
+    if value is None:
+        return None
+    if not isinstance(value, ModelUncertainty):
+        raise ScenarioError(
+            ctx.source, "uncertainty",
+            f"must be a ModelUncertainty, got {type(value).__name__}",
+        )  # fmt: skip
+    n = ctx.n_links
+    if n is not None and value.n_links != n:
+        raise ScenarioError(
+            ctx.source, "uncertainty", f"has bounds for {value.n_links} links, the arm {n}"
+        )
+    return value
+
+
+def _read_uncertainty(raw: Any, ctx: FieldContext) -> ModelUncertainty | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(ctx.source, "uncertainty", "must be a table of parameter = bound")
+    if ctx.n_links is None:
+        raise ScenarioError(ctx.source, "uncertainty", "needs a valid arm first")
+    try:
+        return ModelUncertainty.from_dict(raw, ctx.n_links)
+    except ValueError as exc:
+        field, _, reason = str(exc).partition(": ")
+        raise ScenarioError(ctx.source, field, reason) from None
+
+
 def _check_obstacles(value: Any, ctx: FieldContext) -> tuple[Obstacle, ...]:
     if isinstance(value, str | bytes) or not isinstance(value, Sequence | tuple):
         raise ScenarioError(ctx.source, "obstacles", "must be a sequence of obstacles")
@@ -399,8 +430,12 @@ SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
                   _per_link("max_joint_speed"), per_link=True),
     ScenarioField("max_joint_acceleration", "rad/s^2", "the demonstrators' acceleration limit",
                   _per_link("max_joint_acceleration"), per_link=True),
-    ScenarioField("torque_limits", "N m", "motor torque limits of the env's plant mode",
-                  _per_link("torque_limits", optional=True), per_link=True),
+    ScenarioField("torque_limits", "N m", "motor torque limits: applied in the plant mode and "
+                  "proven by every certificate", _per_link("torque_limits", optional=True),
+                  per_link=True),
+    ScenarioField("uncertainty", "", "relative bounds on the plant's parameters that every "
+                  "certificate holds for", _check_uncertainty, read=_read_uncertainty,
+                  write=lambda u: u.to_dict()),
     ScenarioField("arm", "", "the arm's physical parameters", _check_arm, read=_read_arm,
                   write=lambda arm: arm.to_dict(), required=True),
     ScenarioField("init", "", "the set Init of start states", _check_init, read=_read_init,

@@ -129,3 +129,33 @@ def test_vector_env_overflowing_x0_is_refused_naming_it():
     venv = ElasticArmVectorEnv(2)
     with pytest.raises(ValueError, match=r'^reset options: options\["x0"\]: .*overflow'):
         venv.reset(options={"x0": np.full((2, 20), 1e300)})
+
+
+def test_commanded_torque_is_reported_and_can_end_the_episode():
+    """With torque limits in exact mode the env reports the commanded torque (the linearizing
+    torque of the state and v) and whether a limit is exceeded; the option ends the episode there;
+    without limits nothing changes."""
+    import gymnasium as gym
+
+    import ej_gym  # noqa: F401
+
+    free = gym.make("ej_gym/ElasticArm-v0").unwrapped
+    free.reset(seed=0)
+    _, _, _, _, info = free.step(np.full(5, 0.5))
+    assert "motor_torque" not in info and "torque_limit_exceeded" not in info
+    for end in (False, True):
+        env = gym.make(
+            "ej_gym/ElasticArm-v0", torque_limits=5.0, terminate_on_torque_limit=end
+        ).unwrapped
+        env.reset(seed=0)
+        _, _, term, _, info = env.step(np.full(5, 0.5))
+        xi = env._task.xi[0]
+        want = env.arm.linearizing_torque(
+            env.arm.state_from_xi(xi), env.design.feedback(xi, info["v"])
+        )
+        np.testing.assert_allclose(info["motor_torque"], want, rtol=1e-12)
+        assert info["torque_limit_exceeded"] == bool(np.any(np.abs(want) > 5.0))
+        assert info["torque_limit_exceeded"]  # a half-scale action needs more than 5 N m
+        assert term == end and (not end or info["is_success"] is False)
+    with pytest.raises(ValueError, match="terminate_on_torque_limit"):
+        gym.make("ej_gym/ElasticArm-v0", terminate_on_torque_limit="yes")
