@@ -15,8 +15,9 @@ The proof has two parts, each sound on its own:
    arrival time, in the Goal at it).
 
 ``B_c`` starts as the model's own box (the robust box can only be smaller) and is halved while
-part 1 fails (the torque in the tube grows with the box; the model error barely depends on it);
-a few halvings at most.
+part 1 fails (the torque in the tube grows with the box, and so does the model error's
+enclosure), :data:`HALVINGS` times at most; after a halving the candidate between the last two
+is tried once too, and the larger proven box kept.
 """
 
 from __future__ import annotations
@@ -146,30 +147,45 @@ def certify_robust_box(
     if velocity:
         centre[:, 1] = 0.0
     candidate = np.asarray(nominal_box.box, dtype=np.float64).copy()
-    reason = None
-    tube = None
-    for _ in range(HALVINGS + 1):
+
+    def attempt(cand_box: np.ndarray) -> tuple[BoxCertificate | None, RobustTube, str | None]:
         radius = np.full((n, 4), OFF_SLICE_TOLERANCE)
-        radius[:, 0] = candidate[:n]
+        radius[:, 0] = cand_box[:n]
         if velocity:
-            radius[:, 1] = candidate[n:]
+            radius[:, 1] = cand_box[n:]
         tube = robust_tube(
             design, nominal_model, plants, xi, v, dt, s, centre, radius, horizon, limits
         )
-        if tube.ok:
-            extra = window_inflation(tube.forced, s, xi.shape[0])
-            ok = admissible & np.all(np.isfinite(extra), axis=1)
-            box = certify_box(
-                scenario, design, xi, v, samples_per_period=s, goal_ok=ok, epsilon=epsilon,
-                inflation=np.where(np.isfinite(extra), extra, 0.0), max_box=candidate,
-            )  # fmt: skip
-            if box.box is not None and np.any(box.box > 0):
-                return result(box, tube, None)
-            reason = "the box program proves no box with the model error's deviation"
-        else:
-            reason = tube.reason
+        if not tube.ok:
+            return None, tube, tube.reason
+        extra = window_inflation(tube.forced, s, xi.shape[0])
+        ok = admissible & np.all(np.isfinite(extra), axis=1)
+        box = certify_box(
+            scenario, design, xi, v, samples_per_period=s, goal_ok=ok, epsilon=epsilon,
+            inflation=np.where(np.isfinite(extra), extra, 0.0), max_box=cand_box,
+        )  # fmt: skip
+        if box.box is not None and np.any(box.box > 0):
+            return box, tube, None
+        return None, tube, "the box program proves no box with the model error's deviation"
+
+    reason = None
+    tube = None
+    for halvings in range(HALVINGS + 1):
+        box, tube, reason = attempt(candidate)
+        if box is not None:
+            if halvings:  # between the candidate that failed and this one
+                wider, wider_tube, _ = attempt(candidate * math.sqrt(2.0))
+                if wider is not None and _log_volume(wider) > _log_volume(box):
+                    return result(wider, wider_tube, None)
+            return result(box, tube, None)
         candidate = 0.5 * candidate
     return result(None, tube, reason)
+
+
+def _log_volume(box: BoxCertificate) -> float:
+    """The log-volume of a proven box's positive half-widths."""
+    half = np.asarray(box.box, dtype=np.float64)
+    return float(np.sum(np.log(half[half > 0])))
 
 
 def _goal_time(margin: np.ndarray, times: np.ndarray) -> float | None:

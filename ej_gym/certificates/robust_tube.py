@@ -68,6 +68,9 @@ _SAMPLES = 32  # points per period of the sup of |Phi| (R1)
 _GROW = 1.25  # a candidate that fails grows by this over the computed bound
 _ITERATIONS = 12
 _E_INFLATE = 1e-6
+WINDOWS = 2
+"""Windows per control period the model error and the torque are bounded on (the nominal's
+range on a window of ``dt / WINDOWS``); fewer when the sub-samples do not divide into them."""
 
 
 class RobustTube(NamedTuple):
@@ -155,9 +158,10 @@ def robust_tube(
         xi_sub: (P S + 1, 4N) the nominal ``xi`` at the sub-samples ``m dt / S``, flat layout.
         v: (P, N) the signal, rad/s^4.
         dt: the control period, s.
-        samples_per_period: ``S``: the model error is bounded on each of the ``S`` windows of a
-            period (the nominal's range on a window is ``S`` times smaller than on the period)
-            and taken as its largest over them.
+        samples_per_period: ``S``, the sub-samples of ``xi_sub`` per period: the model error
+            and the torque are bounded on :data:`WINDOWS` windows of each period (when ``S`` is
+            a multiple of it, else on ``S``), the nominal's range on a window that many times
+            smaller than on the period, and taken as their largest over them.
         start_centre: (N, 4) ``c0``, the start box's centre offset from the nominal's start per
             joint and row (``e(0) - c0`` bounded by ``start_radius``).
         start_radius: (N, 4) ``r0`` >= 0.
@@ -188,7 +192,9 @@ def robust_tube(
     pr = _matvec_up(absphi[:p], np.broadcast_to(r0, (p, n, 4)))
     hom = _matvec_up(np.broadcast_to(s0, (p, n, 4, 4)), pc + pr)
     # the nominal's range on each window (R4): y = xi' obeys y' = Acl y inside a period
-    s = int(samples_per_period)
+    given = int(samples_per_period)
+    s = WINDOWS if given % WINDOWS == 0 else given  # windows per period: every k-th sub-sample
+    xi_sub = xi_sub[:: given // s]
     hw = dt / s
     s0w = sup_transition(design, hw)
     mw = p * s

@@ -71,7 +71,9 @@ EXIT_UNREACHABLE = 4
 """Exit status of a run whose target is out of reach (more of Init collides than it leaves)."""
 _EXIT_INTERRUPTED = 130
 
-_RESUMED_CLI_OPTIONS = ("scenario", "demonstrator", "plan_time", "executor", "design")
+_RESUMED_CLI_OPTIONS = (
+    "scenario", "demonstrator", "plan_time", "executor", "design", "torque_limits", "uncertainty",
+)  # fmt: skip
 """The options of the command itself that ``--resume`` takes from the run it continues."""
 
 
@@ -225,9 +227,51 @@ def _plan(args: argparse.Namespace) -> _Plan:
         with warnings.catch_warnings():  # the scenario's warnings were shown when it loaded
             warnings.simplefilter("ignore", ScenarioWarning)
             sc = sc.replace(design_spec=DesignSpec(method=args.design, alpha=alpha))
+    if args.torque_limits is not None or args.uncertainty is not None:
+        import warnings
+
+        from ej_gym.model.uncertainty import ModelUncertainty
+        from ej_gym.task.scenario import ScenarioWarning
+
+        changes: dict[str, Any] = {}
+        if args.torque_limits is not None:
+            limits = args.torque_limits
+            changes["torque_limits"] = limits[0] if len(limits) == 1 else limits
+        if args.uncertainty is not None:
+            changes["uncertainty"] = ModelUncertainty.uniform(args.uncertainty, sc.n_links)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ScenarioWarning)
+            try:
+                sc = sc.replace(**changes)
+            except ValueError as exc:
+                raise UsageError([f"--torque-limits: {exc}"]) from None
     if resume is not None and resume[0].scenario.fingerprint() != sc.fingerprint():
         raise UsageError([f"--resume: {out} holds a run of another scenario than {args.scenario}"])
     return _Plan(sc, out, passed_over, resume, overwrite=bool(args.overwrite and not args.resume))
+
+
+def _torque_limits(text: str) -> list[float]:
+    """``--torque-limits``: positive numbers separated by commas."""
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a number or numbers separated by commas"
+        ) from None
+    if not values or any(not (v > 0 and v < float("inf")) for v in values):
+        raise argparse.ArgumentTypeError(f"every limit must be a finite number > 0, got {text!r}")
+    return values
+
+
+def _relative_error(text: str) -> float:
+    """``--uncertainty``: a number in ``[0, 1)``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text!r}")
+    return value
 
 
 def config_from_args(args: argparse.Namespace, workers: int) -> SynthesisConfig:
@@ -511,8 +555,27 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     syn.add_argument(
         "--design",
         default="scenario",
-        choices=["scenario", "sdp", "lqr"],
-        help="the linear design: the scenario's, or SDP or LQR with its decay rate",
+        choices=["scenario", "sdp", "lqr", "robust"],
+        help="the linear design: the scenario's, or SDP, LQR or the robust design (real poles at "
+        "the gain bound, LinearDesign.robust) with its decay rate",
+    )
+    syn.add_argument(
+        "--torque-limits",
+        default=None,
+        type=_torque_limits,
+        metavar="N_M",
+        help="motor torque limits in N m, one number or one per link separated by commas "
+        "(default: the scenario's): every certificate then also proves the commanded torque "
+        "stays within them",
+    )
+    syn.add_argument(
+        "--uncertainty",
+        default=None,
+        type=_relative_error,
+        metavar="EPS",
+        help="a relative error bound in [0, 1) on every mass, inertia, centre of mass, "
+        "stiffness, damping and motor inertia (default: the scenario's): every certificate "
+        "then holds for every plant within it",
     )
     syn.add_argument(
         "--resume",

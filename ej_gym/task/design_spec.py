@@ -23,6 +23,7 @@ DESIGN_OPTIONS: dict[str, tuple[str, ...]] = {
     "sdp": ("gain_bound", "margin", "solver"),
     "lqr": ("Q", "R", "lyap_Q"),
     "place": ("lyap_Q", "poles"),
+    "robust": ("gain_bound", "spread"),
 }
 """The design methods of :class:`DesignSpec` and the options each takes."""
 
@@ -239,5 +240,7 @@ def _build_design(spec: DesignSpec, n_links: int) -> LinearDesign:
             opts[key] = np.array(opts[key], dtype=np.float64)
     if spec.method == "lqr":
         return LinearDesign.lqr(n_links, alpha=spec.alpha, **opts)
+    if spec.method == "robust":
+        return LinearDesign.robust(n_links, alpha=spec.alpha, **opts)
     opts["poles"] = _poles(opts["poles"], "DesignSpec", "poles")
     return LinearDesign.place(n_links, alpha=spec.alpha, **opts)
