@@ -21,7 +21,7 @@ import numpy as np
 import ej_gym
 from ej_gym.certificates.controller import CertifiedController
 from ej_gym.certificates.rollout import certify_rollout
-from ej_gym.coverage.base import Coverage
+from ej_gym.coverage import make_coverage
 from ej_gym.demonstrators.waypoints import witness_demonstration
 from ej_gym.synthesis import sample_covered_states
 
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     if not cert.valid:
         return 1
 
-    coverage = Coverage(scenario)
+    coverage = make_coverage("boxes", scenario)
     coverage.add(cert.ball())
     est = coverage.estimated_fraction(4000)
     print(

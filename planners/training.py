@@ -535,11 +535,11 @@ def evaluate_certified(
     valid balls are added to a :class:`~ej_gym.coverage.base.Coverage` of Init.
     """
     from ej_gym.certificates.rollout import certify_rollout
-    from ej_gym.coverage.base import Coverage
+    from ej_gym.coverage.registry import make_coverage
 
     t0 = time.perf_counter()
     ro = policy_rollouts(model, scenario, n_episodes=n_episodes, seed=seed, env_kwargs=env_kwargs)
-    cov = Coverage(scenario)
+    cov = make_coverage("boxes", scenario)
     deltas = []
     for i in np.flatnonzero(ro.success):
         cert = certify_rollout(

@@ -14,8 +14,8 @@ no per-link radii: the ``ej-gym synthesize`` defaults). Per certified demonstrat
   :meth:`ej_gym.certificates.ball.CertifiedBall.box_bounds` rounds them, clipped to Init; a
   dimension Init fixes counts 1 when the box holds its value, else the share is 0);
 - **ball share**: the certified fraction of a coverage holding that ball alone
-  (``Coverage(scenario)``, the exact box coverage: the box and the boxes inscribed in the single
-  ball, what synthesis credits for it).
+  (``make_coverage("boxes", scenario)``, the exact box coverage: the box and the boxes inscribed
+  in the single ball, what synthesis credits for it).
 
 The table gives, per demonstrator, the starts, the certified demonstrations, the median box share
 with its 10 % and 90 % quantiles over the certified ones, the ratio of the median to the first
@@ -55,7 +55,7 @@ if str(ROOT) not in sys.path:
 
 from ej_gym import demonstrators  # noqa: E402
 from ej_gym.certificates.rollout import certify_rollout  # noqa: E402
-from ej_gym.coverage.base import Coverage  # noqa: E402
+from ej_gym.coverage import make_coverage  # noqa: E402
 from ej_gym.task.scenario import load_scenario  # noqa: E402
 from planners.compare.specs import init_sample  # noqa: E402
 
@@ -98,7 +98,7 @@ def box_share(ball: Any, low: np.ndarray, high: np.ndarray) -> float:
 def measure(scenario: Any, demonstrator: Any, seed: int, starts: int) -> list[dict[str, Any]]:
     """One row per start: ``demonstrated``, ``certified``, ``box_share``, ``ball_share``,
     ``demonstrate_ms``, ``certify_ms``, ``delta``, ``failure``."""
-    cov0 = Coverage(scenario)
+    cov0 = make_coverage("boxes", scenario)
     low, high = cov0.low, cov0.high
     # warm-up, not timed: the compiled kernels, a policy's lazy load, the planner's set-up
     warm = demonstrator.demonstrate(scenario.initial_state(scenario.init.center),
@@ -131,7 +131,7 @@ def measure(scenario: Any, demonstrator: Any, seed: int, starts: int) -> list[di
         row["certify_ms"] = 1e3 * (time.perf_counter() - t1)
         if cert.valid:
             ball = cert.ball()
-            cov = Coverage(scenario)
+            cov = make_coverage("boxes", scenario)
             cov.add(ball)
             row.update(certified=True, delta=float(cert.delta))
             row["box_share"] = box_share(ball, low, high)

@@ -124,7 +124,7 @@ def _certify_witness(args: argparse.Namespace) -> dict[str, Any]:
     """Certify the witness demonstration of a scenario and report it (and optionally a figure);
     the ``witness`` part of the ``--json`` summary."""
     from ej_gym.certificates.rollout import certify_rollout
-    from ej_gym.coverage.base import Coverage
+    from ej_gym.coverage.registry import make_coverage
     from ej_gym.demonstrators.waypoints import witness_demonstration
     from ej_gym.task.scenario import load_scenario
 
@@ -148,7 +148,7 @@ def _certify_witness(args: argparse.Namespace) -> dict[str, Any]:
         link = f", link {cert.binding_link + 1}" if cert.binding == "unsafe" else ""
         say(f"    enters Goal at {cert.goal_time:.2f} s, arrival time {cert.arrival_time:.2f} s,"
             f" binding: {cert.binding} at {cert.binding_time:.2f} s{link}")  # fmt: skip
-        cov = Coverage(sc)
+        cov = make_coverage("boxes", sc)
         cov.add(cert.ball())
         est = cov.estimated_fraction(n_samples=20000)
         summary["certified_fraction"] = cov.certified_fraction()

@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) -> int:
     import json
 
-    from ej_gym.coverage.base import Coverage
+    from ej_gym.coverage.registry import make_coverage
     from ej_gym.synthesis import COVERAGE_METHODS, synthesize
     from ej_gym.task.scenario import load_scenario
 
@@ -235,7 +235,7 @@ def _run(args: argparse.Namespace, out: Path, resume: tuple[Any, Any] | None) ->
         _atomic_save(ctrl, out / "controller.npz", compress=False)
         _atomic_write_text(out / "report.json", json.dumps(rep, indent=1) + "\n")
 
-    cov = Coverage(sc, method=COVERAGE_METHODS[args.strategy])
+    cov = make_coverage(COVERAGE_METHODS[args.strategy], sc)
     ctrl, report = synthesize(
         sc, demonstrator, target_coverage=args.target, max_demonstrations=max_demos,
         time_limit=time_limit, seed=args.seed, executor=executor, workers=workers,

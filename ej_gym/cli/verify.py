@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     if args.recertify:
         from tqdm.auto import tqdm
 
-        from ej_gym.coverage.base import Coverage
+        from ej_gym.coverage.registry import make_coverage
 
         t0 = time.perf_counter()
         with tqdm(total=len(ctrl), desc="recertify", unit="ball", dynamic_ncols=True,
@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
             say(f"{len(bad)} of {len(ctrl)} balls do not recertify: the file claims more "
                 "than it proves")  # fmt: skip
             return finish(1)
-        cov = Coverage(ctrl.scenario, ctrl.design, balls=ctrl.balls)
+        cov = make_coverage("boxes", ctrl.scenario, ctrl.design, balls=ctrl.balls)
         report["certified_fraction"] = cov.certified_fraction()
         say(f"  certified fraction of Init (recomputed from the balls): "
             f"{report['certified_fraction']:.6f}")  # fmt: skip

@@ -1,217 +1,27 @@
-"""Coverage of ``Init`` by certified balls, reported two ways, never mixed.
-
-- **certified fraction** (:meth:`Coverage.certified_fraction`): the volume fraction of Init
-  *proven* covered. A true lower bound on the covered volume fraction.
-- **estimated fraction** (:meth:`Coverage.estimated_fraction`): a Monte Carlo estimate of the
-  covered fraction with a Clopper-Pearson (exact binomial) confidence interval. It is what users
-  read once Init has velocity components or many joints, where the certified fraction is
-  legitimately (near) 0.
-
-Two representations, one class to construct. ``Coverage(scenario)`` is by default the exact
-box coverage (``method="boxes"``, :class:`~ej_gym.coverage.boxes.BoxCoverage`, see
-:mod:`ej_gym.coverage.boxes`): the uncovered part of Init kept as exact disjoint boxes, each
-certified box of a ball (its own box, and the largest boxes inscribed in its per-link set and in
-its single ball) subtracted whole. ``Coverage(scenario, method="dyadic")``
-(:class:`DyadicCoverage`, the rest of this docstring) is the adaptive dyadic partition whose
-cells count only when proven inside one convex piece of one ball. Both share the Init
-coordinates, the balls, membership (:meth:`Coverage.contains`) and the Monte Carlo estimate.
-
-Init coordinates. A point of Init is ``z = q`` (N,) for a box of rest configurations, or
-``z = (q, dq)`` (2N,) with a velocity box; its linear coordinates are ``xi = (q, 0, 0, 0)`` or
-``xi = (q, dq, 0, 0)`` (flat layout ``[q, dq, ddq, dddq]``, see :meth:`Scenario.initial_state`).
-Coverage works in ``xi`` directly: every claim is about the states whose linear coordinates are
-exactly these (the state ``x`` built from them by :meth:`ElasticArm.state_from_xi` maps back to
-``xi`` up to the ~1e-13 rounding of that map).
-
-The convex pieces. A :class:`~ej_gym.certificates.ball.CertifiedBall` is the union of the single
-ball ``{psi(xi, xi0) <= delta}``, when ``deltas`` is given the per-link set
-``{psi_i(xi, xi0) <= deltas_i for all i}``, and when ``box`` is given its certified box of
-Init-slice states (bounds rounded inward by :meth:`CertifiedBall.box_bounds`; a cell lies in it
-iff its bounds do, an exact interval test). Each piece is convex in ``xi``, hence in ``z`` (an
-affine slice), and a box lies in a convex set iff all its corners do. A cell is certified only
-when all its corners lie in ONE piece of ONE ball (a union of convex sets is not convex).
-
-Closed form of the corner test. ``psi^2 = sum_i e_i^T P_i e_i`` is *separable over links*: with
-``u_i = q_i`` (or ``(q_i, dq_i)``) the Init coordinates of link ``i``, completing the square gives
-
-    e_i^T P_i e_i = f_i(u_i) = (u_i - mu_i)^T H_i (u_i - mu_i) + kappa_i,
-
-``H_i`` the leading 1x1 (2x2) block of ``P_i``, ``mu_i = u0_i + H_i^-1 G_i r_i`` and
-``kappa_i = r_i^T (R_i - G_i^T H_i^-1 G_i) r_i >= 0`` (``r_i`` the centre's remaining components,
-``G_i``, ``R_i`` the off-diagonal and trailing blocks of ``P_i``). The corners of a box are the
-product of the corners of its link blocks (2 or 4 each), so the maximum of ``psi^2`` over the
-``2^D`` corners is ``sum_i max over the block corners of f_i``: exactly the generic corner test,
-at a cost of ``O(2 N)`` (rest) or ``O(4 N)`` (velocity) instead of ``O(2^D N)``. For ``N = 20``
-(``2^20`` corners at rest, ``2^40`` with velocities) this is what makes the test possible at all.
-The per-link piece is contained iff ``max_corners f_i <= deltas_i^2`` for every ``i``. The
-generic corner test (:meth:`Coverage.cell_in_ball_reference`, ``D <= 16``) evaluates
-:meth:`LinearDesign.psi` on every corner and is the reference the closed form is tested against.
-Whether a cell *meets* a piece (the refinement criterion) uses the exact minimum of ``f_i`` over
-the block (a clamp, or the four edges of a rectangle for 2x2 blocks): a small ball strictly inside
-a cell (no corner inside) still triggers refinement.
-
-Floating point. A cell counts as contained only if ``max f <= (1 - 1e-9) delta^2`` evaluated on
-the cell widened outward by ``1e-15`` of its coordinates' magnitude (more than the few ulps of
-rounding in the cell's corners), so the claim holds for the exact cell and the exact ``psi``; the
-``1e-9`` covers the rounding of ``f`` (relative ~1e-13 for the designs shipped). Cells are
-dyadic: a cell is stored by integer levels and indices per dimension in the unit cube, so its
-volume fraction is exactly ``2^-depth``; the certified fraction sums these exactly (Python
-integers) and rounds the quotient down.
-
-Adaptive partition. The root cell is the Init box (dimensions with ``low == high`` are fixed and
-never split; volumes are measured in the others). :meth:`Coverage.add` tests the uncovered cells
-against the new ball only: contained cells become certified, cells that meet it are refined. A
-refined cell is split at the midpoint of its longest normalised side (the unit-cube side
-``2^-level``; ties to the lowest dimension, so the split dimensions cycle with the depth), breadth
-first (shallowest cells first, within a depth the ones closest to containment first); children are
-tested against every ball. Cells outside every ball are never split. Limits: ``max_depth`` splits
-per cell, ``max_cells_per_ball`` splits per :meth:`~Coverage.add` (default a tenth of
-``max_cells``: without it the first ball's boundary layer would take the whole budget in 3+
-dimensions and later balls would certify almost nothing), and ``max_cells`` cells in all. When the
-partition is full, pairs of sibling cells that are both uncertified are merged back (deepest first;
-no certified cell is ever merged or dropped, so the certified fraction never decreases) to make
-room; when no such pair is left the new ball only marks existing cells (still a lower bound, just
-coarser).
-
-Cells driven by the caller. :meth:`split_cell` splits one uncertified cell into ``2^k`` dyadic
-children (any number of halvings per dimension) and tests them against the balls near it;
-``add(ball, refine=False)`` only certifies existing cells. With :meth:`uncovered_cells` (largest
-first) this is what the cell-driven synthesis (:mod:`ej_gym.synthesis`) uses: it demonstrates
-from a cell's centre and splits the cell to the size of the ball it got. The cells stay dyadic
-(levels and indices per dimension), so volumes, the corner test and the bound are unchanged. The
-reclaiming of a full partition merges only true dyadic siblings (same levels, indices differing in
-the last bit of one dimension), whatever the order of the splits that made them.
-
-Cost of :meth:`Coverage.add`. Marking is ``O(M_u D)`` for the ``M_u`` uncovered cells (a bounding
-box test, then ``O(N c)`` per cell near the ball, ``c = 2`` at rest, ``4`` with velocities, the
-exact minimum a few times that); refinement ``O(S B N c)`` for ``S <= max_cells_per_ball`` new
-cells and ``B`` balls, vectorised in numpy over cells x balls x links (chunked); a full partition
-adds one ``O(M log M)`` sort to find sibling pairs. On the 2-core development machine, with the
-default limits and ``coverage_add_benchmark`` (balls a third of the smallest Init half-width):
-N = 2: ~1-5 ms; N = 5: ~8-75 ms; N = 20: ~15-200 ms (growing with the number of balls until the
-partition is full). :meth:`Coverage.certified_fraction` is < 1 ms (cached between adds). A ball
-in ``D`` dimensions needs cells smaller than its radius in every dimension, about
-``D log2(box / radius)`` splits deep, so for ``D`` beyond ~6 the budget is spent long before cells
-fit: the certified fraction is then ~0 and the estimated fraction is the number to read.
+"""The :class:`Coverage` base: what every coverage of ``Init`` by certified balls shares (the Init
+coordinates, the balls, membership, the Monte Carlo estimate, the farthest uncovered point), and
+the hooks a representation implements (:meth:`Coverage.add`, :meth:`Coverage.certified_fraction`,
+:meth:`Coverage.copy`, its uncovered regions and its report). The certified fraction is a proven
+lower bound; the estimated fraction is a statistical estimate, and the two are never mixed
+(``docs/theory.md#coverage``). The representations are registered by name
+(:func:`~ej_gym.coverage.registry.make_coverage`): ``"boxes"``
+(:class:`~ej_gym.coverage.boxes.BoxCoverage`) and ``"dyadic"``
+(:class:`~ej_gym.coverage.dyadic.DyadicCoverage`).
 """
 
 from __future__ import annotations
 
-import itertools
-import math
-from collections.abc import Callable
-from fractions import Fraction
-from typing import Any, NamedTuple
+import abc
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ej_gym.certificates.ball import CertifiedBall
-from ej_gym.certificates.sets import CONTAINMENT_MARGIN, QuadraticForms, QuadraticSet, kind_code
+from ej_gym.coverage.estimate import CoverageEstimate, clopper_pearson
 from ej_gym.model.linear import LinearDesign
 from ej_gym.task.scenario import Scenario
 
-__all__ = [
-    "CONTAINMENT_MARGIN",
-    "Coverage",
-    "CoverageEstimate",
-    "IncrementalEstimate",
-    "QuadraticForms",
-    "clopper_pearson",
-    "coverage_add_benchmark",
-    "synthetic_ball",
-]
-
-_PAD_REL = 1e-15  # outward widening of a cell, relative to its coordinates' magnitude
-_MAX_LEVEL = 40  # most halvings of one dimension (indices stay exact in float64)
-_CHUNK = 1 << 20  # elements per vectorised block (cells x balls x links)
-_REFERENCE_MAX_DIMS = 16
-_CELL_ARRAYS = ("_lvl", "_idx", "_cov", "_piece", "_lo", "_hi")
-
-
-class CoverageEstimate(NamedTuple):
-    """A Monte Carlo estimate of the covered fraction of Init (NOT a certified bound).
-
-    Attributes:
-        fraction: covered samples / samples.
-        low, high: Clopper-Pearson (exact binomial) confidence interval at ``confidence``.
-        n_samples: number of uniform samples of Init.
-        n_covered: how many of them lie in some ball.
-        confidence: the interval's confidence level (0.95 by default).
-    """
-
-    fraction: float
-    low: float
-    high: float
-    n_samples: int
-    n_covered: int
-    confidence: float
-
-
-def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Exact (Clopper-Pearson) binomial confidence interval for ``k`` successes in ``n`` trials."""
-    from scipy.stats import beta
-
-    if n <= 0 or not 0 <= k <= n:
-        raise ValueError(f"clopper_pearson: need 0 <= k <= n, n > 0 (k={k}, n={n})")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"clopper_pearson: confidence must be in (0, 1), got {confidence}")
-    a = 1.0 - confidence
-    low = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
-    high = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
-    return low, high
-
-
-class BoxPieces:
-    """The proven Init-slice boxes of the balls' sets that are not quadratic (the dyadic
-    partition tests a cell against them exactly, by intervals), stacked: ``lo``, ``hi`` (K, D),
-    the owning ball ``ball`` (K,) and the set's kind code ``kind`` (K,)."""
-
-    def __init__(self, dims: int) -> None:
-        self.lo = np.empty((0, dims))
-        self.hi = np.empty((0, dims))
-        self.ball = np.empty(0, dtype=np.int64)
-        self.kind = np.empty(0, dtype=np.int8)
-
-    def append(self, b: int, ball: CertifiedBall, design: LinearDesign, low: np.ndarray,
-               high: np.ndarray) -> None:  # fmt: skip
-        """Add ball ``b``'s non-quadratic sets' proven boxes."""
-        for s in ball.sets:
-            if isinstance(s, QuadraticSet):
-                continue
-            for lo, hi in s.slice_boxes(ball.xi0, design, low, high):
-                self.lo = np.concatenate([self.lo, lo[None]])
-                self.hi = np.concatenate([self.hi, hi[None]])
-                self.ball = np.append(self.ball, b)
-                self.kind = np.append(self.kind, np.int8(kind_code(s.kind)))
-
-    def select(self, balls: np.ndarray) -> BoxPieces:
-        """The pieces of the balls ``balls`` (indices, increasing), owners renumbered to their
-        positions in ``balls``."""
-        pos = np.full(int(self.ball.max(initial=-1)) + 1, -1, dtype=np.int64)
-        balls = np.asarray(balls, dtype=np.int64)
-        keep_ball = balls[balls < pos.shape[0]]
-        pos[keep_ball] = np.flatnonzero(balls < pos.shape[0])
-        out = BoxPieces(self.lo.shape[1])
-        sel = pos[self.ball] >= 0 if self.ball.size else np.zeros(0, dtype=bool)
-        out.lo, out.hi = self.lo[sel], self.hi[sel]
-        out.ball, out.kind = pos[self.ball[sel]], self.kind[sel]
-        return out
-
-    def copy(self) -> BoxPieces:
-        """An independent copy."""
-        out = BoxPieces(self.lo.shape[1])
-        out.lo, out.hi, out.ball, out.kind = (
-            self.lo.copy(), self.hi.copy(), self.ball.copy(), self.kind.copy(),
-        )  # fmt: skip
-        return out
-
-
-METHODS: tuple[str, ...] = ("boxes", "dyadic")
-"""The coverage representations: ``"boxes"`` (the default,
-:class:`~ej_gym.coverage.boxes.BoxCoverage`: the uncovered part of Init as exact disjoint boxes) and
-``"dyadic"`` (:class:`DyadicCoverage`: the adaptive dyadic partition)."""
-
-_DYADIC_OPTIONS = ("max_depth", "max_cells", "max_cells_per_ball")
+__all__ = ["Coverage"]
 
 
 def _init_box(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -224,54 +34,40 @@ def _init_box(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return init.q_low.copy(), init.q_high.copy()
 
 
-class Coverage:
-    """Coverage of a scenario's Init by certified balls: construct this class.
+class Coverage(abc.ABC):
+    """Coverage of a scenario's Init by certified balls: the abstract base of the representations
+    (build one with :func:`~ej_gym.coverage.registry.make_coverage`).
 
-    ``Coverage(scenario, ...)`` builds the representation named by ``method``: ``"boxes"`` (the
-    default, :class:`~ej_gym.coverage.boxes.BoxCoverage`: the uncovered part of Init kept as exact
-    disjoint boxes, each certified box of a ball subtracted whole) or ``"dyadic"``
-    (:class:`DyadicCoverage`: the adaptive dyadic partition, cells certified by the corner test).
-    Without ``method``, passing one of the dyadic partition's own options (``max_depth``,
-    ``max_cells``, ``max_cells_per_ball``) selects ``"dyadic"``, so code written for it keeps
-    working. Both are instances of :class:`Coverage` and share what is defined here: the Init
-    coordinates, the balls, membership (:meth:`contains`) and the Monte Carlo estimate.
+    Init coordinates. A point of Init is ``z = q`` (N,) for a box of rest configurations, or
+    ``z = (q, dq)`` (2N,) with a velocity box; its linear coordinates are ``xi = (z, 0)`` (flat
+    layout ``[q, dq, ddq, dddq]``, see :meth:`Scenario.initial_state`). Every claim is about the
+    states whose linear coordinates are exactly these. Dimensions with ``low == high`` are fixed;
+    volumes are measured in the others.
+
+    A representation subclasses this, calls ``super().__init__(scenario, design)`` first, sets
+    :attr:`method` to the name it is registered under, and implements :meth:`add`,
+    :meth:`certified_fraction`, :meth:`copy`, ``_uncovered_weighted()`` (the uncovered regions
+    ``(lo, hi, weight)`` that :meth:`next_uncovered` probes) and ``_report_extra()`` (its own
+    counts for :meth:`report`).
 
     Args:
-        scenario: the task; its Init box defines the coordinates (``q``, or ``(q, dq)`` with a
-            velocity box).
+        scenario: the task; its Init box defines the coordinates.
         design: the linear design the balls were certified under (default the scenario's).
-        method: ``"boxes"`` or ``"dyadic"`` (see above).
-        **options: the chosen representation's own options (see its class) and ``balls``.
 
     Attributes:
-        scenario, design, method: as given.
+        scenario, design: as given.
+        method: the name the representation is registered under.
         velocity: whether Init has a velocity box.
         dims: D, the number of Init coordinates (N, or 2N with velocities).
-        low, high: (D,) the Init box in those coordinates.
+        low, high: (D,) the Init box in those coordinates (read-only).
+
+    Raises:
+        ValueError: ``scenario`` is not a Scenario, or ``design`` is for another number of links.
     """
 
-    method: str = ""
+    method: ClassVar[str] = ""
 
-    def __new__(cls, *args: Any, method: str | None = None, **options: Any) -> Coverage:
-        """Pick the implementation from ``method`` (see the class docstring)."""
-        if cls is Coverage:
-            if method is None:
-                method = "dyadic" if any(k in options for k in _DYADIC_OPTIONS) else "boxes"
-            if method not in METHODS:
-                raise ValueError(f"Coverage: method must be one of {METHODS}, got {method!r}")
-            if method == "boxes":
-                from ej_gym.coverage.boxes import BoxCoverage
-
-                cls = BoxCoverage
-            else:
-                cls = DyadicCoverage
-        return object.__new__(cls)
-
-    def _init_common(self, scenario: Scenario, design: LinearDesign | None, method: Any) -> None:
-        if method is not None and method != self.method:
-            raise ValueError(
-                f"{type(self).__name__}: method must be {self.method!r}, got {method!r}"
-            )
+    def __init__(self, scenario: Scenario, design: LinearDesign | None = None) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(
                 f"Coverage: scenario must be a Scenario, got {type(scenario).__name__}"
@@ -282,16 +78,13 @@ class Coverage:
         if self.design.n_links != n:
             raise ValueError(f"Coverage: design has {self.design.n_links} links, scenario {n}")
         self.velocity = bool(scenario.init.has_velocity)
-        self._m = 2 if self.velocity else 1
+        self._m = 2 if self.velocity else 1  # Init components per link
         self.low, self.high = _init_box(scenario)
         for arr in (self.low, self.high):
             arr.setflags(write=False)
         self.dims = int(self.low.shape[0])
         self._width = self.high - self.low
         self._active = self._width > 0
-        self._pad = _PAD_REL * (np.abs(self.low) + np.abs(self.high)) + 1e-300
-        # link block layout: Init coordinate of (link i, component j) is j * N + i
-        self._block = np.arange(self._m)[None, :] * n + np.arange(n)[:, None]  # (N, m)
         self._balls: list[CertifiedBall] = []
         # per ball: a box (Init coordinates) holding its set's Init slice (the pieces' exact
         # projections widened, and its certified box), or None when the slice is empty
@@ -305,32 +98,36 @@ class Coverage:
                 f"Coverage.add: ball has {ball.n_links} links, scenario {self.scenario.n_links}"
             )
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        # reached only by a direct subclass of Coverage (Coverage(...) itself builds one of the
-        # two representations)
-        raise TypeError(
-            f"{type(self).__name__}: subclass BoxCoverage (ej_gym.coverage.boxes) or "
-            "DyadicCoverage, not Coverage itself"
-        )
-
+    # -- what a representation implements --------------------------------------------------------
+    @abc.abstractmethod
     def add(self, ball: CertifiedBall, refine: bool = True) -> None:
-        """Add a certified ball to the union (see the class docstring)."""
-        raise NotImplementedError
+        """Add a certified ball to the union.
 
+        Args:
+            ball: the certified ball.
+            refine: whether the representation may refine itself around the ball (see the
+                representation; the cell-driven strategy passes False).
+
+        Raises:
+            TypeError, ValueError: not a :class:`CertifiedBall`, or one of another number of links.
+        """
+
+    @abc.abstractmethod
     def certified_fraction(self) -> float:
-        """Certified fraction of the Init set's volume, in [0, 1]."""
-        raise NotImplementedError
+        """The volume fraction of Init proven covered, in ``[0, 1]``: a lower bound."""
 
+    @abc.abstractmethod
     def copy(self) -> Coverage:
-        """An independent copy."""
-        raise NotImplementedError
+        """An independent copy (balls shared: they are immutable)."""
 
+    @abc.abstractmethod
     def _uncovered_weighted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Uncovered regions ``(lo, hi, weight)`` for :meth:`next_uncovered`'s probes."""
-        raise NotImplementedError
+        """Uncovered regions ``(lo, hi)`` (K, D) and their weights (K,) for
+        :meth:`next_uncovered`'s probes."""
 
+    @abc.abstractmethod
     def _report_extra(self) -> dict[str, Any]:
-        raise NotImplementedError
+        """The representation's own counts, merged into :meth:`report`."""
 
     # -- basic views ------------------------------------------------------------------------------
     @property
@@ -351,7 +148,11 @@ class Coverage:
 
     def to_xi(self, points: Any) -> np.ndarray:
         """Linear coordinates ``xi`` (..., 4N) of Init points ``q`` (..., N), or ``(q, dq)``
-        (..., 2N) with a velocity box; ``xi`` (..., 4N) passes through."""
+        (..., 2N) with a velocity box; ``xi`` (..., 4N) passes through.
+
+        Raises:
+            ValueError: another last axis, or ``(q, dq)`` points without a velocity box.
+        """
         z = np.asarray(points, dtype=np.float64)
         n = self.scenario.n_links
         if z.ndim < 1 or z.shape[-1] not in {n, 2 * n, 4 * n}:
@@ -406,7 +207,11 @@ class Coverage:
     ) -> CoverageEstimate:
         """Monte Carlo estimate of the covered fraction of Init (membership of uniform samples)
         with a Clopper-Pearson interval. NOT a certified bound. ``rng``: a Generator or seed
-        (``None``: seed 0, so reports are reproducible)."""
+        (``None``: seed 0, so reports are reproducible).
+
+        Raises:
+            ValueError: ``n_samples < 1``.
+        """
         n = int(n_samples)
         if n < 1:
             raise ValueError("estimated_fraction: n_samples must be >= 1")
@@ -469,617 +274,3 @@ class Coverage:
             "init_dims": self.dims,
             **self._report_extra(),
         }
-
-
-class DyadicCoverage(Coverage):
-    """Coverage by the adaptive dyadic partition (``Coverage(scenario, method="dyadic")``; see the
-    module docstring).
-
-    Args:
-        scenario: the task; its Init box defines the coordinates (``q``, or ``(q, dq)`` with a
-            velocity box).
-        design: the linear design the balls were certified under (default the scenario's).
-        max_depth: most splits of one cell (default ``10 D``, D the number of non-fixed Init
-            dimensions: about ``2^-10`` of the box per dimension; at most ``40 D``).
-        max_cells: most cells of the partition (default 100 000).
-        max_cells_per_ball: most splits one :meth:`add` makes (default ``max_cells // 10``).
-        balls: balls to add at once.
-
-    Attributes:
-        scenario, design, max_depth, max_cells, max_cells_per_ball: as given.
-        velocity: whether Init has a velocity box.
-        dims: D, the number of Init coordinates (N, or 2N with velocities).
-        low, high: (D,) the Init box in those coordinates.
-    """
-
-    method = "dyadic"
-
-    def __init__(
-        self,
-        scenario: Scenario,
-        design: LinearDesign | None = None,
-        *,
-        method: str | None = None,
-        max_depth: int | None = None,
-        max_cells: int = 100_000,
-        max_cells_per_ball: int | None = None,
-        balls: Any = (),
-    ) -> None:
-        self._init_common(scenario, design, method)
-        d_eff = int(self._active.sum())
-        depth = 10 * d_eff if max_depth is None else int(max_depth)
-        per_ball = max(1, max_cells // 10) if max_cells_per_ball is None else max_cells_per_ball
-        if depth < 0 or max_cells < 1 or per_ball < 0:
-            raise ValueError(
-                "Coverage: need max_depth >= 0, max_cells >= 1 and max_cells_per_ball >= 0"
-            )
-        self.max_depth = min(depth, _MAX_LEVEL * d_eff)
-        self.max_cells = int(max_cells)
-        self.max_cells_per_ball = int(per_ball)
-        self._forms = QuadraticForms(scenario.n_links, self._m)
-        self._boxp = BoxPieces(self.dims)
-        # the split cycle: the (t + 1)-th split of a cell is along _order[t % len(_order)]
-        self._order = np.flatnonzero(self._active)
-        gen = np.random.default_rng(0x5EED)
-        self._hash = gen.integers(1, 2**62, size=self.dims + 1, dtype=np.int64) | 1
-        # per ball: its pieces' bounding box (rows 0 .. len(balls)); empty: low +inf, high -inf
-        self._bb_lo = np.full((16, self.dims), np.inf)
-        self._bb_hi = np.full((16, self.dims), -np.inf)
-        cap = 1024
-        self._lvl = np.zeros((cap, self.dims), dtype=np.int16)
-        self._idx = np.zeros((cap, self.dims), dtype=np.int64)
-        self._cov = np.full(cap, -1, dtype=np.int32)  # covering ball, -1 uncovered
-        self._piece = np.zeros(cap, dtype=np.int8)  # kind code of the set (sets.kind_code)
-        self._lo = np.zeros((cap, self.dims))  # the cells' float bounds (from _lvl, _idx)
-        self._hi = np.zeros((cap, self.dims))
-        self._lo[0], self._hi[0] = self._boxes_from_ints(np.array([0]))
-        self._n = 1
-        self._fraction: float | None = 0.0
-        for ball in balls:
-            self.add(ball)
-
-    # -- basic views ------------------------------------------------------------------------------
-    @property
-    def n_cells(self) -> int:
-        """Number of cells (leaves) of the partition."""
-        return self._n
-
-    def copy(self) -> DyadicCoverage:
-        """An independent copy (balls shared: they are immutable)."""
-        out = object.__new__(type(self))
-        out.__dict__.update(self.__dict__)
-        out._forms = self._forms.select(slice(None))
-        out._boxp = self._boxp.copy()
-        out._balls = list(self._balls)
-        out._bboxes = list(self._bboxes)
-        out._bb_lo, out._bb_hi = self._bb_lo.copy(), self._bb_hi.copy()
-        for name in _CELL_ARRAYS:
-            setattr(out, name, getattr(self, name).copy())
-        return out
-
-    def _boxes(self, rows: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
-        return self._lo[rows], self._hi[rows]
-
-    def _boxes_from_ints(self, rows: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
-        lvl = self._lvl[rows].astype(np.int64)
-        idx = self._idx[rows]
-        lo = self.low + self._width * np.ldexp(idx.astype(np.float64), -lvl)
-        hi = self.low + self._width * np.ldexp((idx + 1).astype(np.float64), -lvl)
-        return lo, hi
-
-    def _depth(self, rows: np.ndarray | slice) -> np.ndarray:
-        return self._lvl[rows].astype(np.int64).sum(axis=1)
-
-    # -- the tests --------------------------------------------------------------------------------
-    def _classify(
-        self, lo: np.ndarray, hi: np.ndarray, forms: QuadraticForms, boxes: BoxPieces
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """For cells (C, D) against balls ``forms`` (and their box pieces ``boxes``, owners
-        numbered like ``forms``): the first ball whose one piece contains the cell (-1: none),
-        that piece's kind code, whether some piece meets the cell, and the best containment ratio
-        of a quadratic piece (``max psi^2 / delta^2``, < 1 contained)."""
-        c = lo.shape[0]
-        cov = np.full(c, -1, dtype=np.int32)
-        piece = np.zeros(c, dtype=np.int8)
-        meets = np.zeros(c, dtype=bool)
-        ratio = np.full(c, np.inf)
-        nb = forms.n_balls
-        if nb == 0 or c == 0:
-            return cov, piece, meets, ratio
-        step = max(1, _CHUNK // max(1, nb * forms.n * self._m * 4 + boxes.ball.size * self.dims))
-        lim = 1.0 - CONTAINMENT_MARGIN
-        code_ball, code_links = kind_code("ball"), kind_code("links")
-        with np.errstate(divide="ignore", invalid="ignore"):
-            single_on = forms.d2 > 0
-            d2 = np.where(single_on, forms.d2, np.inf)
-            dl2 = np.where(forms.has_links[:, None], forms.dl2, np.inf)
-            for s in range(0, c, step):
-                lo_c, hi_c = lo[s : s + step], hi[s : s + step]
-                blo = lo_c[:, self._block]
-                bhi = hi_c[:, self._block]
-                fmax_pad = forms.extrema(
-                    blo - self._pad[self._block], bhi + self._pad[self._block], False
-                )[0]
-                _, fmin = forms.extrema(blo, bhi, True)
-                r_single = np.where(single_on, fmax_pad.sum(axis=-1) / d2, np.inf)  # (C, B)
-                r_links = np.where(forms.has_links, (fmax_pad / dl2).max(axis=-1), np.inf)
-                in_single = r_single <= lim
-                in_links = r_links <= lim
-                rows = np.arange(lo_c.shape[0])
-                # the box pieces: a cell lies in one iff its bounds do (exact intervals)
-                in_box = np.zeros_like(in_single)
-                box_kind = np.zeros(in_single.shape, dtype=np.int8)
-                m_box = np.zeros_like(in_single)
-                if boxes.ball.size:
-                    inside_k = np.all(
-                        (lo_c[:, None] >= boxes.lo[None]) & (hi_c[:, None] <= boxes.hi[None]), -1
-                    )  # (C, K)
-                    meets_k = np.all(
-                        (lo_c[:, None] <= boxes.hi[None]) & (hi_c[:, None] >= boxes.lo[None]), -1
-                    )
-                    # owners are increasing: reduce each ball's run of pieces
-                    own = boxes.ball
-                    starts = np.flatnonzero(np.r_[True, own[1:] != own[:-1]])
-                    who = own[starts]
-                    in_box[:, who] = np.logical_or.reduceat(inside_k, starts, axis=1)
-                    m_box[:, who] = np.logical_or.reduceat(meets_k, starts, axis=1)
-                    coded = np.where(inside_k, boxes.kind[None], np.int8(127))
-                    box_kind[:, who] = np.minimum.reduceat(coded, starts, axis=1)
-                inside = in_single | in_links | in_box
-                any_in = inside.any(axis=1)
-                first = np.argmax(inside, axis=1)
-                cov[s : s + step] = np.where(any_in, first, -1)
-                kind = np.where(in_single[rows, first], code_ball, box_kind[rows, first])
-                kind = np.where(~in_single[rows, first] & in_links[rows, first], code_links, kind)
-                piece[s : s + step] = np.where(any_in, kind, 0)
-                m_single = single_on & (fmin.sum(axis=-1) <= forms.d2)
-                m_links = forms.has_links & np.all(fmin <= forms.dl2[None], axis=-1)
-                meets[s : s + step] = (m_single | m_links | m_box).any(axis=1)
-                ratio[s : s + step] = np.minimum(r_single, r_links).min(axis=1)
-        return cov, piece, meets, ratio
-
-    def cell_in_ball(self, low: Any, high: Any, ball: CertifiedBall) -> tuple[bool, bool]:
-        """Closed-form corner test (what the partition uses, margin and widening included):
-        whether the box ``[low, high]`` (D,) lies in the single ball and in the per-link set."""
-        lo = np.asarray(low, dtype=np.float64)[None]
-        hi = np.asarray(high, dtype=np.float64)[None]
-        forms = QuadraticForms(self.scenario.n_links, self._m)
-        forms.append(ball.sets, ball.xi0, self.design)
-        blo = lo[:, self._block] - self._pad[self._block]
-        bhi = hi[:, self._block] + self._pad[self._block]
-        fmax = forms.extrema(blo, bhi, False)[0][0, 0]  # (N,)
-        lim = 1.0 - CONTAINMENT_MARGIN
-        single = bool(forms.d2[0] > 0 and fmax.sum() <= lim * forms.d2[0])
-        links = bool(forms.has_links[0] and np.all(fmax <= lim * forms.dl2[0]))
-        return single, links
-
-    def cell_in_ball_reference(self, low: Any, high: Any, ball: CertifiedBall) -> tuple[bool, bool]:
-        """Generic corner test, the reference: evaluates :meth:`LinearDesign.psi` and
-        :meth:`LinearDesign.psi_links` on all ``2^D`` corners of ``[low, high]`` (D <= 16)."""
-        lo = np.asarray(low, dtype=np.float64)
-        hi = np.asarray(high, dtype=np.float64)
-        if self.dims > _REFERENCE_MAX_DIMS:
-            raise ValueError(
-                f"cell_in_ball_reference: 2^{self.dims} corners; at most {_REFERENCE_MAX_DIMS} dims"
-            )
-        corners = np.array(list(itertools.product((0, 1), repeat=self.dims)), dtype=bool)
-        pts = np.where(corners, hi, lo)
-        xi = self.to_xi(pts)
-        single = bool(ball.delta > 0 and np.all(self.design.psi(xi, ball.xi0) <= ball.delta))
-        links = False
-        if ball.deltas is not None:
-            links = bool(np.all(self.design.psi_links(xi, ball.xi0) <= ball.deltas))
-        return single, links
-
-    # -- incremental update -----------------------------------------------------------------------
-    def _grow(self, need: int) -> None:
-        cap = self._cov.shape[0]
-        if need <= cap:
-            return
-        new = max(need, 2 * cap)
-        for name in _CELL_ARRAYS:
-            arr = getattr(self, name)
-            out = np.zeros((new, *arr.shape[1:]), dtype=arr.dtype)
-            if name == "_cov":
-                out[:] = -1
-            out[:cap] = arr
-            setattr(self, name, out)
-
-    def _split_dim(self, rows: np.ndarray) -> np.ndarray:
-        """The longest normalised side (fewest halvings, lowest index on ties) among the non-fixed
-        dimensions. For cells made by :meth:`add` alone the split order therefore cycles through
-        the dimensions and is a function of the depth."""
-        lvl = self._lvl[rows][:, self._order].astype(np.int64)
-        return self._order[np.argmin(lvl, axis=1)]
-
-    def _splittable(self, rows: np.ndarray) -> np.ndarray:
-        return self._depth(rows) < self.max_depth
-
-    def _reclaim(self, need: int, protect: np.ndarray) -> np.ndarray:
-        """Merge up to ``need`` pairs of sibling cells that are both uncertified (never a certified
-        cell: the certified fraction is unchanged), deepest first, sparing the rows ``protect``.
-        Returns ``protect`` renumbered after the compaction."""
-        n = self._n
-        depth = self._depth(slice(0, n))
-        free = (self._cov[:n] < 0) & (depth > 0)
-        free[protect] = False
-        gone = np.zeros(n, dtype=bool)
-        freed = 0
-        while freed < need:
-            rows = np.flatnonzero(free & ~gone)
-            if rows.size < 2:
-                break
-            d = depth[rows]
-            # the split that made each cell if it was made by add() alone (the last of the
-            # longest-side cycle: the highest dimension among those halved most); any other
-            # pair found below is a pair of dyadic siblings too (same levels, indices differing
-            # in the last bit of dimension k), so merging it is always exact
-            lv = self._lvl[rows][:, self._order].astype(np.int64)
-            top = lv == lv.max(axis=1, keepdims=True)
-            k = self._order[lv.shape[1] - 1 - np.argmax(top[:, ::-1], axis=1)]
-            at = np.arange(rows.size)
-            parent = self._idx[rows].copy()
-            bit = parent[at, k] & 1
-            parent[at, k] >>= 1
-            key = (parent * self._hash[:-1]).sum(axis=1) + d * self._hash[-1]  # wraps: a hash
-            order = np.lexsort((bit, key))
-            a, b = order[:-1], order[1:]
-            pair = (key[a] == key[b]) & (bit[a] == 0) & (bit[b] == 1) & (d[a] == d[b])
-            pair &= np.all(parent[a] == parent[b], axis=1)  # hash collisions
-            pair &= np.all(self._lvl[rows[a]] == self._lvl[rows[b]], axis=1)  # true siblings
-            a, b = a[pair], b[pair]
-            if a.size == 0:
-                break
-            pick = np.argsort(-d[a], kind="stable")[: need - freed]
-            a, b = a[pick], b[pick]
-            ra, rb, ka = rows[a], rows[b], k[a]
-            self._lvl[ra, ka] -= 1
-            self._idx[ra, ka] >>= 1
-            self._hi[ra, ka] = self._hi[rb, ka]
-            depth[ra] -= 1
-            gone[rb] = True
-            freed += ra.size
-        if not gone.any():
-            return protect
-        keep = np.flatnonzero(~gone)
-        for name in _CELL_ARRAYS:
-            arr = getattr(self, name)
-            arr[: keep.size] = arr[keep]
-        self._n = int(keep.size)
-        newpos = np.cumsum(~gone) - 1
-        return newpos[protect]
-
-    def add(self, ball: CertifiedBall, refine: bool = True) -> None:
-        """Add a ball: certify the uncovered cells it contains and refine those it meets.
-
-        Args:
-            ball: the certified ball.
-            refine: split the cells the ball meets (breadth first, see the module docstring);
-                False: only certify the existing cells it contains (``O(M_u D)``; what the
-                cell-driven synthesis uses, which splits cells itself with :meth:`split_cell`).
-
-        Raises:
-            ValueError: a ball for another number of links.
-        """
-        self._check_ball(ball)
-        b = len(self._balls)
-        self._balls.append(ball)
-        self._forms.append(ball.sets, ball.xi0, self.design)
-        self._boxp.append(b, ball, self.design, self.low, self.high)
-        self._fraction = None
-        # 1. mark: uncovered cells against the new ball only
-        rows = np.flatnonzero(self._cov[: self._n] < 0)
-        hull = ball.slice_hull(self.design, self.dims)
-        self._bboxes.append(hull)
-        if hull is None:
-            return
-        blo, bhi = hull
-        self._grow_bboxes(b + 1)
-        self._bb_lo[b], self._bb_hi[b] = blo, bhi
-        lo, hi = self._boxes(rows)
-        near = np.all((lo <= bhi) & (hi >= blo), axis=1)
-        rows, lo, hi = rows[near], lo[near], hi[near]
-        one = np.array([b])
-        cov, piece, meets, ratio = self._classify(
-            lo, hi, self._forms.select(slice(b, b + 1)), self._boxp.select(one)
-        )
-        hit = cov >= 0
-        self._cov[rows[hit]] = b
-        self._piece[rows[hit]] = piece[hit]
-        if not refine:
-            return
-        keep = ~hit & meets
-        front, score = rows[keep], ratio[keep]
-        # 2. refine breadth first; children are tested against every ball
-        splits_left = self.max_cells_per_ball
-        reclaimed = False
-        while front.size:
-            ok = self._splittable(front)
-            front, score = front[ok], score[ok]
-            if front.size == 0 or splits_left <= 0:
-                break
-            depth = self._depth(front)
-            level = depth == depth.min()
-            want = min(int(level.sum()), splits_left)
-            if self.max_cells - self._n < want and not reclaimed:
-                # once per add, room for all the splits it may still make (one sort of the cells)
-                front = self._reclaim(splits_left - (self.max_cells - self._n), front)
-                reclaimed = True
-            budget = min(want, self.max_cells - self._n)
-            if budget <= 0:
-                break
-            now, later = front[level], front[~level]
-            order = np.argsort(score[level], kind="stable")
-            now = now[order[:budget]]
-            splits_left -= now.size
-            later_score = score[~level]
-            k = now.size
-            dim = self._split_dim(now)
-            self._grow(self._n + k)
-            new = np.arange(self._n, self._n + k)
-            self._lvl[now, dim] += 1
-            self._idx[now, dim] *= 2
-            self._lvl[new] = self._lvl[now]
-            self._idx[new] = self._idx[now]
-            self._idx[new, dim] += 1
-            self._cov[new] = -1
-            mid = self.low[dim] + self._width[dim] * np.ldexp(
-                self._idx[new, dim].astype(np.float64), -self._lvl[new, dim].astype(np.int64)
-            )
-            self._lo[new] = self._lo[now]
-            self._hi[new] = self._hi[now]
-            self._hi[now, dim] = mid
-            self._lo[new, dim] = mid
-            self._n += k
-            kids = np.concatenate([now, new])
-            lo, hi = self._boxes(kids)
-            cov, piece, meets, ratio = self._classify(lo, hi, self._forms, self._boxp)
-            self._cov[kids] = cov
-            self._piece[kids] = piece
-            more = (cov < 0) & meets
-            front = np.concatenate([later, kids[more]])
-            score = np.concatenate([later_score, ratio[more]])
-
-    def _grow_bboxes(self, need: int) -> None:
-        cap = self._bb_lo.shape[0]
-        if need <= cap:
-            return
-        new = max(need, 2 * cap)
-        lo = np.full((new, self.dims), np.inf)
-        hi = np.full((new, self.dims), -np.inf)
-        lo[:cap], hi[:cap] = self._bb_lo, self._bb_hi
-        self._bb_lo, self._bb_hi = lo, hi
-
-    # -- cells, for a caller that drives the partition (cell-driven synthesis) --------------------
-    def uncovered_cells(self, k: int | None = None, exclude: Any = ()) -> np.ndarray:
-        """Rows of the uncertified cells, largest first (smallest depth, then lowest row), at most
-        ``k``, skipping the rows in ``exclude``. Rows are stable under :meth:`split_cell` and
-        ``add(ball, refine=False)``; an ``add`` that refines may renumber them."""
-        rows = np.flatnonzero(self._cov[: self._n] < 0)
-        if len(exclude):
-            rows = rows[~np.isin(rows, np.fromiter(exclude, dtype=np.int64))]
-        order = np.argsort(self._depth(rows), kind="stable")
-        rows = rows[order]
-        return rows if k is None else rows[: int(k)]
-
-    def cell_bounds(self, row: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(low, high)`` (D,) of cell ``row``, in Init coordinates."""
-        self._check_row(row)
-        return self._lo[row].copy(), self._hi[row].copy()
-
-    def cell_ball(self, row: int) -> int:
-        """Index of the ball that certifies cell ``row`` (-1: uncertified)."""
-        self._check_row(row)
-        return int(self._cov[row])
-
-    def cell_levels(self, row: int) -> np.ndarray:
-        """Halvings (D,) of cell ``row`` per dimension: its volume is ``2^-sum`` of Init's."""
-        self._check_row(row)
-        return self._lvl[row].astype(np.int64)
-
-    def _check_row(self, row: int) -> None:
-        if not 0 <= int(row) < self._n:
-            raise IndexError(f"Coverage: no cell {row} (the partition has {self._n})")
-
-    def split_cell(self, row: int, halvings: Any) -> np.ndarray:
-        """Split the uncertified cell ``row`` into ``2^sum(halvings)`` dyadic children, halving
-        dimension ``d`` ``halvings[d]`` times, and test the children against every ball whose
-        bounding box meets the cell (so neighbouring balls certify what they contain).
-
-        The children are dyadic cells like every other (exact volumes, the same corner test),
-        so the certified fraction stays an exact lower bound. Halvings of fixed dimensions, or
-        beyond :data:`max_depth` per cell or 40 per dimension, are dropped.
-
-        Args:
-            row: the cell (from :meth:`uncovered_cells`).
-            halvings: (D,) non-negative integers.
-
-        Returns:
-            The children's rows (the first is ``row`` itself); ``[row]`` when nothing is split.
-
-        Raises:
-            ValueError: a certified cell, bad ``halvings``, or no room (``max_cells``).
-        """
-        self._check_row(row)
-        row = int(row)
-        if self._cov[row] >= 0:
-            raise ValueError(f"Coverage.split_cell: cell {row} is certified")
-        h = np.asarray(halvings)
-        if h.shape != (self.dims,) or not np.issubdtype(h.dtype, np.integer) or np.any(h < 0):
-            raise ValueError(
-                f"Coverage.split_cell: halvings must be ({self.dims},) non-negative integers"
-            )
-        h = np.where(self._active, h.astype(np.int64), 0)
-        h = np.minimum(h, _MAX_LEVEL - self._lvl[row].astype(np.int64))
-        room = self.max_depth - int(self._depth(np.array([row]))[0])
-        while h.sum() > max(room, 0):
-            h[int(np.argmax(h))] -= 1
-        total = int(h.sum())
-        if total == 0:
-            return np.array([row])
-        k = 1 << total
-        if self._n + k - 1 > self.max_cells:
-            raise ValueError(
-                f"Coverage.split_cell: {k} children do not fit in max_cells = {self.max_cells}"
-            )
-        self._grow(self._n + k - 1)
-        # child j's offset in dimension d: bits of j, dimension by dimension
-        offs = np.zeros((k, self.dims), dtype=np.int64)
-        j = np.arange(k)
-        shift = 0
-        for d in np.flatnonzero(h):
-            offs[:, d] = (j >> shift) & ((1 << int(h[d])) - 1)
-            shift += int(h[d])
-        rows = np.concatenate([[row], np.arange(self._n, self._n + k - 1)])
-        lvl = self._lvl[row].astype(np.int64) + h
-        idx = (self._idx[row] << h) + offs
-        self._lvl[rows] = lvl.astype(self._lvl.dtype)
-        self._idx[rows] = idx
-        self._n += k - 1
-        self._lo[rows], self._hi[rows] = self._boxes_from_ints(rows)
-        lo, hi = self._boxes(rows)
-        nb = len(self._balls)
-        near = np.flatnonzero(
-            np.all(
-                (self._bb_lo[:nb] <= hi.max(axis=0)) & (self._bb_hi[:nb] >= lo.min(axis=0)),
-                axis=1,
-            )
-        )
-        self._cov[rows] = -1
-        self._piece[rows] = 0
-        if near.size:
-            cov, piece, _, _ = self._classify(
-                lo, hi, self._forms.select(near), self._boxp.select(near)
-            )
-            self._cov[rows] = np.where(cov >= 0, near[np.maximum(cov, 0)], -1)
-            self._piece[rows] = piece
-        self._fraction = None
-        return rows
-
-    # -- the two fractions ------------------------------------------------------------------------
-    def certified_fraction(self) -> float:
-        """Volume fraction of Init proven covered: the dyadic cells certified inside one piece of
-        one ball. A lower bound (exact sum, rounded down); 1.0 exactly when the root is certified.
-        """
-        if self._fraction is None:
-            covered = self._cov[: self._n] >= 0
-            if not covered.any():
-                self._fraction = 0.0
-            else:
-                counts = np.bincount(self._depth(np.flatnonzero(covered)))
-                top = counts.shape[0] - 1
-                num = sum(int(c) << (top - d) for d, c in enumerate(counts) if c)
-                exact = Fraction(num, 1 << top)
-                f = num / (1 << top)
-                if Fraction(f) > exact:
-                    f = math.nextafter(f, 0.0)
-                self._fraction = float(f)
-        return self._fraction
-
-    def certified_cells(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lows and highs (K, D) of the certified cells, in Init coordinates."""
-        rows = np.flatnonzero(self._cov[: self._n] >= 0)
-        return self._boxes(rows)
-
-    def cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every cell: lows, highs (M, D) and the covering ball's index (M,) (-1: uncertified)."""
-        lo, hi = self._boxes(slice(0, self._n))
-        return lo.copy(), hi.copy(), self._cov[: self._n].copy()
-
-    def _uncovered_weighted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        rows = np.flatnonzero(self._cov[: self._n] < 0)
-        lo, hi = self._boxes(rows)
-        return lo, hi, np.exp2(-self._depth(rows).astype(np.float64))
-
-    def _report_extra(self) -> dict[str, Any]:
-        return {
-            "n_cells": self._n,
-            "n_certified_cells": int((self._cov[: self._n] >= 0).sum()),
-        }
-
-
-class IncrementalEstimate:
-    """:meth:`Coverage.estimated_fraction` kept up to date as balls are added: the same uniform
-    samples (``rng``: a Generator or seed; None: seed 0, as ``estimated_fraction``), each marked
-    covered once some ball contains it, and :meth:`update` tests only the balls added to the
-    coverage since the last call (the points already covered stay covered), so an update costs
-    ``O(new balls x uncovered samples)`` instead of ``O(all balls x samples)``. After
-    :meth:`update` the estimate equals ``coverage.estimated_fraction(n_samples, rng)``.
-
-    Attributes:
-        coverage: the :class:`Coverage` followed.
-        points: (n, D) the samples; ``covered``: (n,) which lie in some ball.
-        estimate: the :class:`CoverageEstimate` as of the last :meth:`update`.
-    """
-
-    def __init__(self, coverage: Coverage, n_samples: int = 10_000, rng: Any = None) -> None:
-        n = int(n_samples)
-        if n < 1:
-            raise ValueError("IncrementalEstimate: n_samples must be >= 1")
-        self.coverage = coverage
-        self.points = coverage.sample(n, 0 if rng is None else rng)
-        self._xi = coverage.to_xi(self.points)
-        self.covered = np.zeros(n, dtype=bool)
-        self._seen = 0
-        self.estimate = self.update()
-
-    def update(self) -> CoverageEstimate:
-        """Test the balls added since the last call; returns (and keeps) the estimate."""
-        balls = self.coverage.balls
-        for ball in balls[self._seen :]:
-            rows = np.flatnonzero(~self.covered)
-            if rows.size:
-                self.covered[rows] = ball.contains_xi(self._xi[rows], self.coverage.design)
-        self._seen = len(balls)
-        n, k = self.covered.shape[0], int(self.covered.sum())
-        low, high = clopper_pearson(k, n)
-        self.estimate = CoverageEstimate(k / n, low, high, n, k, 0.95)
-        return self.estimate
-
-
-def synthetic_ball(
-    scenario: Scenario,
-    q: np.ndarray,
-    delta: float,
-    deltas: np.ndarray | None,
-    box: np.ndarray | None = None,
-    dq: np.ndarray | None = None,
-) -> CertifiedBall:
-    """A ball with the given radii (and certified box half-widths ``box``) at ``q`` (at rest, or
-    with joint speeds ``dq``) and a zero signal: NOT certified (benchmarks and tests of the
-    bookkeeping only)."""
-    n = scenario.n_links
-    if dq is None:
-        xi0 = np.concatenate([q, np.zeros(3 * n)])
-        x0 = scenario.initial_state(q)
-    else:
-        xi0 = np.concatenate([q, dq, np.zeros(2 * n)])
-        x0 = scenario.dynamics.state_from_xi(xi0)
-    return CertifiedBall.from_radii(
-        x0, xi0, delta, deltas, np.zeros((1, n)), scenario.control_period, box=box
-    )
-
-
-def coverage_add_benchmark(
-    scenario: Scenario, *, n_prior: int = 8, seed: int = 0, **coverage_kwargs: Any
-) -> tuple[Callable[[], Coverage], CertifiedBall]:
-    """A prepared case for timing :meth:`Coverage.add`: ``(setup, ball)``; ``setup()`` returns a
-    fresh copy of a coverage already holding ``n_prior`` balls, time ``setup().add(ball)`` without
-    the setup. The balls are synthetic (uncertified), at rest at uniform points of Init, single
-    radius a third of the smallest Init half-width (in psi units), per-link radii 0.6 of it."""
-    gen = np.random.default_rng(seed)
-    design = scenario.design
-    init = scenario.init
-    half = init.half_widths
-    delta = float(np.sqrt(design.P[:, 0, 0].max()) * max(half.min(), 1e-3) / 3.0)
-    n = scenario.n_links
-
-    def make() -> CertifiedBall:
-        q = gen.uniform(init.q_low, init.q_high)
-        return synthetic_ball(scenario, q, delta, np.full(n, 0.6 * delta))
-
-    base = Coverage(scenario, **coverage_kwargs)
-    for _ in range(n_prior):
-        base.add(make())
-    ball = make()
-    return base.copy, ball

@@ -25,8 +25,8 @@ import numpy as np
 from ej_gym.coverage.base import Coverage
 
 if TYPE_CHECKING:
-    from ej_gym.coverage.base import DyadicCoverage
     from ej_gym.coverage.boxes import BoxCoverage
+    from ej_gym.coverage.dyadic import DyadicCoverage
 
 __all__ = ["plot_coverage"]
 

@@ -15,8 +15,10 @@ from typing import Any, ParamSpec, TypeVar
 import numpy as np
 
 from ej_gym.certificates.controller import CertifiedController
-from ej_gym.coverage.base import Coverage, IncrementalEstimate
+from ej_gym.coverage.base import Coverage
 from ej_gym.coverage.boxes import BoxCoverage
+from ej_gym.coverage.cell_proposals import CellStartPoints
+from ej_gym.coverage.estimate import IncrementalEstimate
 from ej_gym.demonstrators.protocol import Demonstrator
 from ej_gym.synthesis.config import (
     CONFIG_FIELDS,
@@ -39,7 +41,7 @@ from ej_gym.synthesis.report import (
     run_settings,
 )
 from ej_gym.synthesis.resume import Replay
-from ej_gym.synthesis.strategy import COVERAGE_METHODS, FLUSH, Proposal, StartPoints
+from ej_gym.synthesis.strategy import FLUSH, Proposal, coverage_for, start_points
 from ej_gym.synthesis.warmup import warm_up
 from ej_gym.task.scenario import Scenario
 
@@ -114,9 +116,9 @@ class _Run:
             executor=getattr(ex, "name", type(ex).__name__), workers=batch,
         )  # fmt: skip
         self.replay = Replay(resume, self.settings) if resume is not None else None
-        self.starts = StartPoints(
-            cov, config.strategy, config.cell_order, config.max_splits, config.max_failed_splits,
-            np.random.default_rng(config.seed), flush=config.flush,
+        self.starts = start_points(
+            config.strategy, cov, cell_order=config.cell_order, max_splits=config.max_splits,
+            max_failed_splits=config.max_failed_splits, flush=config.flush, seed=config.seed,
         )  # fmt: skip
         self.records: list[DemonstrationRecord] = []
         self.totals = dict.fromkeys((*STAGES, "executor"), 0.0)
@@ -153,7 +155,8 @@ class _Run:
         final = cov.report(samples, rng=self.config.seed)
         done = dict(self.settings)
         strategy = self.config.strategy
-        done["cells_given_up"] = len(self.starts.given_up) if strategy == "cells" else None
+        cells = self.starts if isinstance(self.starts, CellStartPoints) else None
+        done["cells_given_up"] = len(cells.given_up) if cells is not None else None
         done["boxes_given_up"] = final.get("n_given_up_boxes") if strategy == "boxes" else None
         done["executor_restarts"] = int(getattr(self.ex, "restarts", 0))
         return SynthesisReport(
@@ -616,20 +619,7 @@ def synthesize(
         raise ValueError(
             f"synthesize: config must be a SynthesisConfig, got {type(config).__name__}"
         )
-    method = COVERAGE_METHODS[config.strategy]
-    if coverage is None:
-        coverage = Coverage(scenario, method=method)
-    elif not isinstance(coverage, Coverage) or coverage.balls:
-        raise ValueError("synthesize: coverage must be an empty Coverage")
-    elif config.strategy != "balls" and coverage.method != method:
-        raise ValueError(
-            f"synthesize: strategy {config.strategy!r} needs a Coverage with method="
-            f"{method!r}, got method={coverage.method!r}"
-        )
-    elif coverage.scenario.fingerprint() != scenario.fingerprint():
-        raise ValueError("synthesize: coverage is for another scenario")
-    elif coverage.design.fingerprint() != scenario.design.fingerprint():
-        raise ValueError("synthesize: coverage is for another design than the scenario's")
+    coverage = coverage_for(config.strategy, scenario, coverage)
     owns = isinstance(executor, str)
     ex: Executor
     if isinstance(executor, str):

@@ -13,7 +13,7 @@ import numpy as np
 
 from ej_gym.certificates.controller import CertifiedController
 from ej_gym.certificates.falsify import plant_outcomes
-from ej_gym.coverage.base import Coverage
+from ej_gym.coverage.registry import make_coverage
 
 __all__ = ["VerificationResult", "sample_covered_states", "verify_controller"]
 
@@ -58,7 +58,7 @@ def sample_covered_states(
     """
     gen = np.random.default_rng(rng)
     scen, design = controller.scenario, controller.design
-    cov = Coverage(scen, design)
+    cov = make_coverage("boxes", scen, design)
     boxes: list[tuple[int, np.ndarray, np.ndarray]] = []
     for j, ball in enumerate(controller.balls):
         bb = ball.slice_hull(design, cov.dims)

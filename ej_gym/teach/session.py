@@ -42,7 +42,8 @@ import numpy as np
 from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.controller import CertifiedController
 from ej_gym.certificates.rollout import Certificate, certify_rollout
-from ej_gym.coverage.base import Coverage, CoverageEstimate, IncrementalEstimate
+from ej_gym.coverage.estimate import CoverageEstimate, IncrementalEstimate
+from ej_gym.coverage.registry import make_coverage
 from ej_gym.model.dynamics import joint_positions
 from ej_gym.model.inverse_kinematics import damped_least_squares_ik, end_effector_jacobian
 from ej_gym.task.scenario import Scenario
@@ -273,7 +274,7 @@ class TeachSession:
         self.per_link = bool(per_link)
         self.coverage_samples = int(coverage_samples)
         self.refine_limit = int(refine_limit)
-        self.coverage = Coverage(scenario, controller.design)
+        self.coverage = make_coverage("boxes", scenario, controller.design)
         for ball in controller.balls:
             self.coverage.add(ball, refine=False)
         # the estimate of Coverage.estimated_fraction(n) (seed 0), updated per new ball

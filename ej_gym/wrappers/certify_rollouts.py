@@ -105,9 +105,9 @@ class CertifyRollouts(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray
         self.per_link = bool(per_link)
         self.samples_per_period = int(samples_per_period)
         if coverage is None:
-            from ej_gym.coverage.base import Coverage
+            from ej_gym.coverage.registry import make_coverage
 
-            coverage = Coverage(scenario, design)
+            coverage = make_coverage("boxes", scenario, design)
         else:
             _check_coverage(coverage, scenario, design)
         self.coverage = coverage

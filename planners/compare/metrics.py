@@ -185,7 +185,7 @@ def measure_demonstration(
         samples_per_period: the certificate's sub-samples per control period.
     """
     from ej_gym.certificates.rollout import certify_rollout
-    from ej_gym.coverage.base import Coverage
+    from ej_gym.coverage.registry import make_coverage
 
     seed, sample = int(seed), int(sample)
     point, x0 = init_sample(scenario, seed, sample)
@@ -245,7 +245,7 @@ def measure_demonstration(
     if cert.deltas is not None:
         base["deltas"] = tuple(float(d) for d in cert.deltas)
         base["box_fraction"] = _per_link_box_fraction(scenario, x0[:n], cert.deltas)
-    cov = Coverage(scenario)
+    cov = make_coverage("boxes", scenario)
     cov.add(cert.ball())
     base["ball_certified_fraction"] = float(cov.certified_fraction())
     return RunResult(**base)

@@ -16,7 +16,7 @@ pytest.importorskip("stable_baselines3", reason="the rl extra (SB3, torch) is no
 import torch
 
 from ej_gym.certificates.falsify import psi_sphere
-from ej_gym.coverage.base import Coverage
+from ej_gym.coverage import make_coverage
 from ej_gym.model.simulate import ExactClosedLoop
 from ej_gym.task.scenario import load_scenario
 from planners.policy import (
@@ -41,7 +41,7 @@ def shipped(paper):
 
 @pytest.fixture(scope="module")
 def centre_demo(paper, shipped):
-    x0 = Coverage(paper).initial_state(paper.init.center)
+    x0 = make_coverage("boxes", paper).initial_state(paper.init.center)
     demo = shipped.demonstrate(x0, np.random.default_rng(0))
     assert demo is not None, shipped.last_failure
     return demo

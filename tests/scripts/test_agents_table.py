@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ej_gym.certificates.rollout import certify_rollout
-from ej_gym.coverage.base import Coverage
+from ej_gym.coverage import make_coverage
 from ej_gym.demonstrators.registry import make
 from ej_gym.task.scenario import load_scenario
 from tests.scripts.scripts_helper import ROOT, load_script
@@ -41,7 +41,7 @@ def test_box_share_matches_a_monte_carlo_of_the_box():
     assert demo is not None
     cert = certify_rollout(sc, demo.x0, demo.v, trajectory=demo.trajectory)
     ball = cert.ball()
-    cov = Coverage(sc)
+    cov = make_coverage("boxes", sc)
     share = table.box_share(ball, cov.low, cov.high)
     n = sc.n_links
     rng = np.random.default_rng(1)
@@ -60,7 +60,7 @@ def test_box_share_matches_a_monte_carlo_of_the_box():
 def test_box_share_is_zero_without_a_box_and_clips_to_init():
     table = _script()
     sc = load_scenario("planar-2r")
-    cov = Coverage(sc)
+    cov = make_coverage("boxes", sc)
     low, high = cov.low, cov.high
 
     class Ball:

@@ -22,7 +22,7 @@ from ej_gym.certificates.sets import (
     set_from_fields,
 )
 from ej_gym.certificates.sets.base import check_unknown, vector_field
-from ej_gym.coverage.base import Coverage
+from ej_gym.coverage import make_coverage
 from ej_gym.task.scenario import load_scenario
 from tests.ej_gym.demos import witness_demo
 
@@ -116,9 +116,9 @@ def test_a_new_kind_works_everywhere(planar, cert, tmp_path):
     assert greedy.recertify()[0][1] == "the half box exceeds half the recomputed box"
     # both coverages count the toy box's volume (its share of Init, exactly for the boxes)
     share = float(np.prod(real.box / (planar.init.q_high - planar.init.q_low)))
-    boxes = Coverage(planar, balls=[toy])
+    boxes = make_coverage("boxes", planar, balls=[toy])
     assert boxes.certified_fraction() == pytest.approx(share, rel=1e-6)
-    dyadic = Coverage(planar, method="dyadic", balls=[toy])
+    dyadic = make_coverage("dyadic", planar, balls=[toy])
     assert 0.0 < dyadic.certified_fraction() <= boxes.certified_fraction()
     # the margin a figure contours: positive inside, the same as margin_xi on the grid
     xs = real.xi0[0] + np.linspace(-0.6, 0.6, 7) * real.box[0]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ej_gym.coverage.base import Coverage
+from ej_gym.coverage import make_coverage
 from ej_gym.task.scenario import Scenario
 
 __all__ = ["carved_coverage"]
@@ -18,7 +18,9 @@ def carved_coverage(scenario: Scenario, seed: int, deep: int = 10, boxes: list |
     ``boxes`` when given."""
     lo0, hi0 = scenario.init.q_low, scenario.init.q_high
     w = hi0 - lo0
-    cov = Coverage(scenario, max_boxes=200, min_gain=0.0, deep_boxes=50, deep_per_add=0)
+    cov = make_coverage(
+        "boxes", scenario, max_boxes=200, min_gain=0.0, deep_boxes=50, deep_per_add=0
+    )
     gen = np.random.default_rng(seed)
     for _ in range(60):
         c = lo0 + w * gen.random(2)

@@ -1,4 +1,4 @@
-"""Tests of ej_gym.coverage.base (certified and estimated coverage of Init) and its plot.
+"""Tests of ej_gym.coverage (certified and estimated coverage of Init) and its plot.
 
 The balls are synthetic (``CertifiedBall`` built directly, not from certificates): these tests are
 about the bookkeeping. The certified fraction is checked to be a true lower bound against the
@@ -20,22 +20,23 @@ import pytest
 
 from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.sets import kind_code
-from ej_gym.coverage.base import (
+from ej_gym.coverage import (
     CONTAINMENT_MARGIN,
     Coverage,
     CoverageEstimate,
     IncrementalEstimate,
     clopper_pearson,
     coverage_add_benchmark,
+    make_coverage,
     synthetic_ball,
 )
-from ej_gym.coverage.boxes import meeting_boxes
+from ej_gym.coverage.box_kernels import meeting_boxes
 from ej_gym.task.scenario import InitSet, ScenarioWarning, load_scenario
 from tests.ej_gym.coverage.deep_boxes import carved_coverage
 
 
 def Dyadic(*args, **kwargs):
-    return Coverage(*args, method="dyadic", **kwargs)
+    return make_coverage("dyadic", *args, **kwargs)
 
 
 MAX_CELLS = 20_000
@@ -339,7 +340,7 @@ def test_next_uncovered(planar):
 
 @pytest.mark.parametrize("method", ["dyadic", "boxes"])
 def test_report_names_never_mix(planar, method):
-    cov = Coverage(planar, method=method, balls=random_balls(planar, 2, rng=0))
+    cov = make_coverage(method, planar, balls=random_balls(planar, 2, rng=0))
     rep = cov.report(n_samples=3000, rng=1)
     counts = {"n_cells"} if method == "dyadic" else {"n_uncovered_boxes", "n_certified_pieces"}
     assert set(rep) >= {
@@ -708,7 +709,7 @@ def assert_pieces_certified(cov, samples_per_piece=2, rng=0):
     BOX_KINDS = {kind_code(k): {"ball": "single"}.get(k, k) for k in SET_KINDS}
 
     lo, hi, ball, kind = cov.certified_pieces()
-    dyadic = Coverage(cov.scenario, cov.design, method="dyadic")
+    dyadic = make_coverage("dyadic", cov.scenario, cov.design)
     for a, b, j, k in zip(lo, hi, ball, kind, strict=True):
         bl = cov.balls[j]
         if BOX_KINDS[k] == "box":
@@ -797,7 +798,9 @@ def assert_monte_carlo(cov, n=4000, rng=3):
 @pytest.mark.parametrize("n", [2, 5, 10])
 def test_boxes_partition_init_exactly_and_soundly(presets, n, velocity):
     sc = with_velocity(presets[n]) if velocity else presets[n]
-    cov = Coverage(sc, min_gain=0.0)  # every subtraction made: the partition at its finest
+    cov = make_coverage(
+        "boxes", sc, min_gain=0.0
+    )  # every subtraction made: the partition at its finest
     assert cov.method == "boxes" and isinstance(cov, Coverage)
     assert cov.certified_fraction() == 0.0 and cov.n_uncovered == 1
     k = {2: 40, 5: 25, 10: 12}[n]
@@ -823,13 +826,13 @@ def test_boxes_partition_init_exactly_and_soundly(presets, n, velocity):
 def test_boxes_beat_the_dyadic_partition_with_certified_boxes(presets):
     sc = presets[5]
     balls = boxed_balls(sc, 30, rng=4)
-    boxes = Coverage(sc, balls=balls)
-    dyadic = Coverage(sc, method="dyadic", balls=balls)
+    boxes = make_coverage("boxes", sc, balls=balls)
+    dyadic = make_coverage("dyadic", sc, balls=balls)
     assert boxes.certified_fraction() > 2 * dyadic.certified_fraction()
     # a ball holding Init whole certifies it exactly: fraction 1.0, nothing uncovered
     centre = sc.init.center
     whole = synthetic_ball(sc, centre, 0.0, None, box=sc.init.half_widths * 1.01)
-    full = Coverage(sc, balls=[whole])
+    full = make_coverage("boxes", sc, balls=[whole])
     assert full.certified_fraction() == 1.0 and full.n_uncovered == 0
 
 
@@ -840,7 +843,7 @@ def test_inscribed_boxes_are_proven_and_maximal(planar, velocity):
     from ej_gym.coverage.boxes import certified_boxes
 
     sc = with_velocity(planar, 0.3) if velocity else planar
-    cov = Coverage(sc, method="dyadic")
+    cov = make_coverage("dyadic", sc)
     gen = np.random.default_rng(1)
     for _ in range(5):
         q = gen.uniform(sc.init.q_low, sc.init.q_high)
@@ -864,7 +867,7 @@ def test_certified_balls_from_certificates(presets):
 
     for n in (2, 5):
         sc = presets[n]
-        cov = Coverage(sc)
+        cov = make_coverage("boxes", sc)
         gen = np.random.default_rng(n)
         starts = [sc.init.center] + [gen.uniform(sc.init.q_low, sc.init.q_high) for _ in range(3)]
         for q in starts:
@@ -881,8 +884,8 @@ def test_certified_balls_from_certificates(presets):
 def test_box_cap_never_over_claims(presets):
     sc = presets[5]
     balls = boxed_balls(sc, 25, rng=2, scale=0.3)
-    free = Coverage(sc, balls=balls)
-    capped = Coverage(sc, max_boxes=60, balls=balls)
+    free = make_coverage("boxes", sc, balls=balls)
+    capped = make_coverage("boxes", sc, max_boxes=60, balls=balls)
     assert capped.n_uncovered <= 60 < free.n_uncovered
     assert capped.report()["n_capped_subtractions"] > 0
     assert 0 < capped.certified_fraction() <= free.certified_fraction()
@@ -892,7 +895,7 @@ def test_box_cap_never_over_claims(presets):
 
 
 def test_split_box_tags_and_ids(planar):
-    cov = Coverage(planar)
+    cov = make_coverage("boxes", planar)
     (root,) = cov.uncovered_ids()
     cov.set_box_tag(root, 2)
     a, b = cov.split_box(root)
@@ -914,14 +917,14 @@ def test_split_box_tags_and_ids(planar):
         cov.box(root)
     # a box too narrow to split
     c = planar.init.center
-    tiny = Coverage(planar.replace(init=InitSet(c, np.nextafter(c, 9.0))))
+    tiny = make_coverage("boxes", planar.replace(init=InitSet(c, np.nextafter(c, 9.0))))
     assert tiny.split_box(int(tiny.uncovered_ids()[0])) == ()
 
 
 def test_credits_count_skipped_subtractions_exactly(planar):
     """A skipped subtraction's intersection is credited, exactly; a later cut or split passes
     each piece its part of the credit; the start point avoids the credit (one credit per box)."""
-    cov = Coverage(planar, min_gain=0.9, max_credits=1)
+    cov = make_coverage("boxes", planar, min_gain=0.9, max_credits=1)
     low, high = cov.low, cov.high
     w = high - low
     active = high > low
@@ -969,7 +972,7 @@ def test_several_credits_per_box_count_their_union_soundly(planar):
     """Up to ``max_credits`` credits per box: the fraction counts their volumes less their
     pairwise overlaps (exactly the union for two), never more than the union; a credit that
     adds nothing is not taken; a full box swaps in a credit that raises the bound."""
-    cov = Coverage(planar, min_gain=0.99, max_credits=3)
+    cov = make_coverage("boxes", planar, min_gain=0.99, max_credits=3)
     low, high = cov.low, cov.high
     w = high - low
     active = high > low
@@ -1021,7 +1024,7 @@ def test_several_credits_per_box_count_their_union_soundly(planar):
         inside |= np.all((pts >= a) & (pts <= b), axis=1)
     assert inside.mean() >= cov.certified_fraction() - 4 * np.sqrt(0.25 / len(pts))
     with pytest.raises(ValueError, match="max_credits"):
-        Coverage(planar, max_credits=0)
+        make_coverage("boxes", planar, max_credits=0)
 
 
 def assert_credit_bounds_rigorous(cov):
@@ -1052,7 +1055,7 @@ def test_full_credit_slots_swap_soundly(presets, n, cap, scale):
     """Under a tight cap most subtractions become credits: boxes fill their credit slots and
     swap credits; every stored credit and pair bound stays rigorous and the partition and the
     fraction stay exact and sound."""
-    cov = Coverage(presets[n], min_gain=0.0, max_credits=3, max_boxes=cap)
+    cov = make_coverage("boxes", presets[n], min_gain=0.0, max_credits=3, max_boxes=cap)
     for ball in boxed_balls(presets[n], 60, rng=31 + n, scale=scale):
         cov.add(ball)
     _, _, has, _, _ = cov.uncovered_credit_slots()
@@ -1082,7 +1085,7 @@ def test_boxes_fixed_dimension_copy_and_validation(planar):
     init = planar.init
     with pytest.warns(ScenarioWarning, match="zero volume"):
         fixed = planar.replace(init=InitSet(init.q_low, np.r_[init.q_high[0], init.q_low[1]]))
-    cov = Coverage(fixed)
+    cov = make_coverage("boxes", fixed)
     c = fixed.init.center
     miss = synthetic_ball(fixed, c + np.array([0.0, 0.05]), 0.0, None, box=[0.2, 0.01])
     cov.add(miss)  # misses the fixed value: certifies nothing
@@ -1093,13 +1096,13 @@ def test_boxes_fixed_dimension_copy_and_validation(planar):
     assert 0.49 < cov.certified_fraction() <= 0.5
     assert other.certified_fraction() == 0.0 and len(other.balls) == 1  # the copy is independent
     assert_partition(cov)
-    with pytest.raises(ValueError, match="method"):
-        Coverage(planar, method="grid")
+    with pytest.raises(ValueError, match="unknown coverage 'grid'"):
+        make_coverage("grid", planar)
     with pytest.raises(ValueError, match="max_boxes"):
-        Coverage(planar, max_boxes=0)
-    with pytest.raises(TypeError):
-        Coverage(planar, max_boxes=10, max_cells=10)  # options of two methods
-    assert Coverage(planar, max_cells=10).method == "dyadic"  # the dyadic options select it
+        make_coverage("boxes", planar, max_boxes=0)
+    with pytest.raises(TypeError, match="max_cells"):
+        make_coverage("boxes", planar, max_boxes=10, max_cells=10)  # another method's option
+    assert make_coverage("dyadic", planar, max_cells=10).method == "dyadic"
     with pytest.raises(ValueError, match="subtract"):
         cov.subtract([0.0], [1.0])
 
@@ -1107,7 +1110,7 @@ def test_boxes_fixed_dimension_copy_and_validation(planar):
 def test_box_add_scales(presets):
     """Many uncovered boxes: the overlap filter finds exactly the boxes an interval test finds."""
     sc = presets[10]
-    cov = Coverage(sc, min_gain=0.0)
+    cov = make_coverage("boxes", sc, min_gain=0.0)
     gen = np.random.default_rng(0)
     for ball in boxed_balls(sc, 150, rng=gen, scale=0.15):
         cov.add(ball)
@@ -1134,7 +1137,7 @@ def test_plot_box_coverage(planar, velocity, tmp_path):
     from ej_gym.plotting.coverage_plot import plot_coverage
 
     sc = with_velocity(planar) if velocity else planar
-    cov = Coverage(sc, balls=boxed_balls(sc, 6, rng=1))
+    cov = make_coverage("boxes", sc, balls=boxed_balls(sc, 6, rng=1))
     ids = cov.uncovered_ids()
     cov.set_box_tag(int(ids[-1]), -1)
     fig = plot_coverage(cov, dims=(0, 1))
@@ -1169,8 +1172,8 @@ def test_single_ball_cross_boxes_add_proven_volume(presets):
                         np.sqrt(p00) * 0.4 * float(sc.init.half_widths.min()), None)
         for _ in range(6)
     ]  # fmt: skip
-    plain = Coverage(sc, single_cross=False, balls=balls)
-    cross = Coverage(sc, balls=balls)
+    plain = make_coverage("boxes", sc, single_cross=False, balls=balls)
+    cross = make_coverage("boxes", sc, balls=balls)
     assert cross.single_cross and not plain.single_cross
     assert cross.certified_fraction() > 1.5 * plain.certified_fraction() > 0
     assert_partition(cross)
@@ -1183,7 +1186,7 @@ def test_dyadic_partition_certifies_cells_in_the_certified_box(planar):
     init = planar.init
     half = 0.3 * init.half_widths
     ball = synthetic_ball(planar, init.center, 0.0, None, box=half)
-    cov = Coverage(planar, method="dyadic", max_depth=16, balls=[ball])
+    cov = make_coverage("dyadic", planar, max_depth=16, balls=[ball])
     frac = cov.certified_fraction()
     assert 0.5 * 0.09 < frac <= 0.09  # the box is 0.3 x 0.3 of Init
     lo, hi = cov.certified_cells()
@@ -1191,7 +1194,9 @@ def test_dyadic_partition_certifies_cells_in_the_certified_box(planar):
     assert np.all(lo >= blo) and np.all(hi <= bhi)
     assert set(np.unique(cov._piece[: cov.n_cells][cov.cells()[2] >= 0])) == {kind_code("box")}
     assert cov.contains(points_in_cells(lo, hi, 3, rng=0)).all()
-    assert Coverage(planar, balls=[ball]).certified_fraction() == pytest.approx(0.09, rel=1e-9)
+    assert make_coverage("boxes", planar, balls=[ball]).certified_fraction() == pytest.approx(
+        0.09, rel=1e-9
+    )
 
 
 def test_box_add_equals_its_subtractions_one_by_one(presets):
@@ -1201,7 +1206,7 @@ def test_box_add_equals_its_subtractions_one_by_one(presets):
 
     sc = presets[5]
     balls = boxed_balls(sc, 20, rng=8, scale=0.35)
-    cov = Coverage(sc, balls=balls[:-1])
+    cov = make_coverage("boxes", sc, balls=balls[:-1])
     ref = cov.copy()
     ball = balls[-1]
     cov.add(ball)
@@ -1218,31 +1223,30 @@ def test_box_add_equals_its_subtractions_one_by_one(presets):
 
 
 def test_coverage_class_builds_either_method(planar):
-    from ej_gym.coverage.base import DyadicCoverage
-    from ej_gym.coverage.boxes import BoxCoverage
+    from ej_gym.coverage import BoxCoverage, DyadicCoverage, coverage_names
 
-    assert type(Coverage(planar)) is BoxCoverage
-    assert type(Coverage(planar, method="dyadic")) is DyadicCoverage
-    assert isinstance(Coverage(planar, method="dyadic"), Coverage)
-    assert type(Coverage(planar).copy()) is BoxCoverage
+    assert coverage_names()[:2] == ("boxes", "dyadic")
+    assert type(make_coverage("boxes", planar)) is BoxCoverage
+    assert type(make_coverage("dyadic", planar)) is DyadicCoverage
+    assert isinstance(make_coverage("dyadic", planar), Coverage)
+    assert type(make_coverage("boxes", planar).copy()) is BoxCoverage
 
     class Direct(Coverage):
         pass
 
-    with pytest.raises(TypeError, match="subclass BoxCoverage"):
+    with pytest.raises(TypeError, match="abstract"):
         Direct(planar)
-    with pytest.raises(ValueError, match="method must be 'dyadic'"):
+    with pytest.raises(TypeError, match="method"):
         DyadicCoverage(planar, method="boxes")
 
 
 def test_repr_is_a_short_summary():
-    from ej_gym.coverage.base import Coverage
     from ej_gym.task.scenario import load_scenario
 
-    cov = Coverage(load_scenario("planar-2r"))
+    cov = make_coverage("boxes", load_scenario("planar-2r"))
     text = repr(cov)
     assert text == "BoxCoverage(scenario='planar-2r', method='boxes', balls=0, certified=0.0000)"
-    dyadic = Coverage(load_scenario("planar-2r"), method="dyadic")
+    dyadic = make_coverage("dyadic", load_scenario("planar-2r"))
     assert repr(dyadic).startswith("DyadicCoverage(") and len(repr(dyadic)) < 120
 
 
@@ -1251,10 +1255,10 @@ def test_min_gain_skips_splintering_cuts_and_stays_exact(presets, velocity):
     """Beyond 6 Init dimensions a subtraction that would cut a box into more boxes for less than
     ``min_gain`` of its volume is skipped: fewer boxes, still an exact partition, still sound."""
     sc = with_velocity(presets[10]) if velocity else presets[10]
-    fine = Coverage(sc, min_gain=0.0)
-    coarse = Coverage(sc)
+    fine = make_coverage("boxes", sc, min_gain=0.0)
+    coarse = make_coverage("boxes", sc)
     assert coarse.min_gain == (0.1 if velocity else 0.5)  # 20 or 10 Init dimensions
-    assert Coverage(presets[5]).min_gain == 0.0
+    assert make_coverage("boxes", presets[5]).min_gain == 0.0
     for ball in boxed_balls(sc, 40, rng=7, scale=0.5):
         fine.add(ball)
         coarse.add(ball)
@@ -1266,7 +1270,7 @@ def test_min_gain_skips_splintering_cuts_and_stays_exact(presets, velocity):
     assert_pieces_certified(coarse)
     assert_monte_carlo(coarse)
     with pytest.raises(ValueError, match="min_gain"):
-        Coverage(sc, min_gain=1.5)
+        make_coverage("boxes", sc, min_gain=1.5)
 
 
 @pytest.mark.parametrize("velocity", [False, True], ids=["rest", "velocity"])
@@ -1276,7 +1280,7 @@ def test_dust_is_left_uncovered_and_the_partition_stays_exact(presets, n, veloci
     uncovered for good: uncovered boxes, dust and certified pieces still partition Init exactly,
     the dust's volume is bounded above, and a Monte Carlo finds no less covered than claimed."""
     sc = with_velocity(presets[n]) if velocity else presets[n]
-    cov = Coverage(sc, min_gain=0.0, dust=1e-4)
+    cov = make_coverage("boxes", sc, min_gain=0.0, dust=1e-4)
     balls = boxed_balls(sc, {5: 25, 10: 12}[n], rng=3 + n + 10 * velocity)
     for ball in balls:
         cov.add(ball)
@@ -1300,11 +1304,11 @@ def test_dust_is_left_uncovered_and_the_partition_stays_exact(presets, n, veloci
     assert cov.certified_fraction() <= 1.0 - float(exact_volume(dlo, dhi, act) / exact_volume(
         cov.low[None], cov.high[None], act))  # fmt: skip
     # the default: none up to 12 Init dimensions, beyond that 1e-8 of Init
-    assert Coverage(presets[10]).dust == 0.0
-    assert Coverage(with_velocity(presets[10])).dust == 1e-8
+    assert make_coverage("boxes", presets[10]).dust == 0.0
+    assert make_coverage("boxes", with_velocity(presets[10])).dust == 1e-8
     for bad in (1.5, -1e-3, float("nan"), True):
         with pytest.raises(ValueError, match="dust"):
-            Coverage(sc, dust=bad)
+            make_coverage("boxes", sc, dust=bad)
 
 
 @pytest.mark.parametrize("velocity", [False, True], ids=["rest", "velocity"])
@@ -1315,8 +1319,8 @@ def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, veloci
     count, the count only grows, such a box is never cut again, and its start region meets no
     certified box."""
     sc = with_velocity(presets[5]) if velocity else presets[5]
-    cov = Coverage(sc, max_boxes=300, min_gain=0.0, deep_boxes=30, deep_per_add=3)
-    plain = Coverage(sc, max_boxes=300, min_gain=0.0, deep_boxes=0)
+    cov = make_coverage("boxes", sc, max_boxes=300, min_gain=0.0, deep_boxes=30, deep_per_add=3)
+    plain = make_coverage("boxes", sc, max_boxes=300, min_gain=0.0, deep_boxes=0)
     assert cov.deep_boxes == 30 and plain.deep_boxes == 0
     balls = boxed_balls(sc, 40, rng=21 + velocity)
     counts: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
@@ -1349,8 +1353,8 @@ def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, veloci
         assert np.all(a >= lo) and np.all(b <= hi)
         assert cov.split_box(int(i)) == ()
     # the defaults: none up to 12 Init dimensions, beyond that 65536; bad values refused
-    assert Coverage(presets[10]).deep_boxes == 0
-    assert Coverage(with_velocity(presets[10])).deep_boxes == 65536
+    assert make_coverage("boxes", presets[10]).deep_boxes == 0
+    assert make_coverage("boxes", with_velocity(presets[10])).deep_boxes == 65536
     bad_values = (
         ("deep_boxes", -1),
         ("deep_nodes", 0),
@@ -1367,7 +1371,7 @@ def test_deep_counts_are_sound_and_deep_counted_boxes_stay_whole(presets, veloci
     )
     for name, bad in bad_values:
         with pytest.raises(ValueError, match=name):
-            Coverage(sc, **{name: bad})
+            make_coverage("boxes", sc, **{name: bad})
 
 
 @pytest.mark.parametrize(("share", "new"), [(0.0, 0), (0.25, 2), (0.5, 4), (1.0, 8)])
@@ -1438,7 +1442,10 @@ def test_deep_work_budget_stops_the_counts_at_the_count_that_spends_it(planar):
     spent = [w for _, w in log["deferred"]]
     assert sum(spent[:-1]) < works[0] <= sum(spent)  # the budget, not the count, ended them
     assert cov.report(1)["deep_work_per_add"] == 0.5 * works[0]
-    assert Coverage(planar, deep_work_per_add=math.inf).report(1)["deep_work_per_add"] is None
+    assert (
+        make_coverage("boxes", planar, deep_work_per_add=math.inf).report(1)["deep_work_per_add"]
+        is None
+    )
 
 
 def test_deep_counts_made_by_several_threads_equal_those_made_by_one(planar):
@@ -1554,8 +1561,8 @@ def test_deep_counts_per_ball_grow_as_the_part_not_proven_covered_shrinks(planar
     lo0, w = planar.init.q_low, planar.init.q_high - planar.init.q_low
     ball = synthetic_ball(planar, lo0 + 0.5 * w, 0.05, np.full(planar.n_links, 0.03))
     for growth, factors in ((8.0, (1.0, 2.0, 8.0)), (3.0, (1.0, 2.0, 3.0)), (1.0, (1, 1, 1))):
-        cov = Coverage(planar, deep_boxes=50, deep_per_add=4, deep_work_per_add=10.0,
-                       deep_growth=growth)  # fmt: skip
+        cov = make_coverage("boxes", planar, deep_boxes=50, deep_per_add=4,
+                            deep_work_per_add=10.0, deep_growth=growth)  # fmt: skip
         cov.defer_deep = True
         pending = 0
         for share, factor in zip((0.0, 0.95, 0.995), factors, strict=True):
@@ -1573,7 +1580,7 @@ def test_deep_counts_per_ball_grow_as_the_part_not_proven_covered_shrinks(planar
         assert cov.report(1)["deep_counts_per_add"] == cov.deep_counts_per_add()
     for bad in (0.5, float("nan"), float("inf"), True):
         with pytest.raises(ValueError, match="deep_growth"):
-            Coverage(planar, deep_growth=bad)
+            make_coverage("boxes", planar, deep_growth=bad)
 
 
 def test_a_box_cut_after_deep_counted_boxes_moved_is_not_deep_counted(planar):
@@ -1661,7 +1668,7 @@ def test_plot_coverage_shows_the_given_estimate_and_the_coverage_against_time(pl
     time from the records."""
     from ej_gym.plotting.coverage_plot import plot_coverage
 
-    cov = Coverage(planar, balls=boxed_balls(planar, 5, rng=2))
+    cov = make_coverage("boxes", planar, balls=boxed_balls(planar, 5, rng=2))
     estimate = {"fraction": 0.4321, "low": 0.42, "high": 0.44, "n_samples": 20000,
                 "confidence": 0.95}  # fmt: skip
     records = [_Record(0.5, 0.1, 0.12, (0.1, 0.14)), _Record(1.5, 0.3), _Record(2.5, 0.5, 0.52,
@@ -1702,7 +1709,7 @@ def test_plot_coverage_draws_one_union_outline_however_many_balls(planar, monkey
     monkeypatch.setattr(Axes, "contour", counting)
     for k in (3, 300):
         calls.clear()
-        cov = Coverage(planar, balls=boxed_balls(planar, k, rng=3, scale=0.1))
+        cov = make_coverage("boxes", planar, balls=boxed_balls(planar, k, rng=3, scale=0.1))
         fig = plot_coverage(cov, estimate={"fraction": 0.5, "low": 0.4, "high": 0.6,
                                            "n_samples": 10})  # fmt: skip
         assert len(calls) <= 1, k
@@ -1714,7 +1721,7 @@ def test_plot_coverage_draws_one_union_outline_however_many_balls(planar, monkey
 def test_overlapping_rows_matches_a_direct_test():
     """The compiled overlap filter returns exactly the rows whose boxes overlap the query with
     positive volume in the given dimensions (shared faces do not count), in row order."""
-    from ej_gym.coverage.boxes import overlapping_rows
+    from ej_gym.coverage.box_kernels import overlapping_rows
 
     rng = np.random.default_rng(8)
     d, cap = 6, 500
@@ -1747,7 +1754,9 @@ def test_uncovered_accounts_and_subtracted_boxes_add_up_to_the_certified_fractio
     from ej_gym.coverage.box_union import points_in_union
 
     sc = presets[5]
-    cov = Coverage(sc, max_boxes=300, min_gain=0.0, deep_boxes=30, deep_per_add=3, dust=1e-6)
+    cov = make_coverage(
+        "boxes", sc, max_boxes=300, min_gain=0.0, deep_boxes=30, deep_per_add=3, dust=1e-6
+    )
     for ball in boxed_balls(sc, 40, rng=8):
         cov.add(ball)
     vol, proven, deep, credited = cov.uncovered_accounts()
@@ -1790,7 +1799,9 @@ def test_count_deeper_proves_more_soundly_largest_unproven_first(presets):
     count; once every box is counted at that depth none is left until a certified box meets
     one; bad arguments are refused."""
     sc = presets[10]
-    cov = Coverage(sc, max_boxes=400, min_gain=0.0, deep_boxes=40, deep_per_add=4, deep_nodes=8)
+    cov = make_coverage(
+        "boxes", sc, max_boxes=400, min_gain=0.0, deep_boxes=40, deep_per_add=4, deep_nodes=8
+    )
     for ball in boxed_balls(sc, 30, rng=13):
         cov.add(ball)
     _, _, counts0, ids0 = cov.deep_counts()
@@ -1849,7 +1860,7 @@ def test_count_deeper_proves_more_soundly_largest_unproven_first(presets):
     cov._deep_count = count_again
     assert cov.count_deeper(64, 4000, 0.0) == len(again) >= 1 and int(ids[j]) in again
     cov._deep_count = inner
-    assert Coverage(presets[5], deep_boxes=0).count_deeper(10, 100) == 0
+    assert make_coverage("boxes", presets[5], deep_boxes=0).count_deeper(10, 100) == 0
     for bad in ((-1, 10, 0.0), (1.5, 10, 0.0), (True, 10, 0.0), (1, 0, 0.0), (1, 10, 1.0),
                 (1, 10, -0.1), (1, 10, True)):  # fmt: skip
         with pytest.raises(ValueError, match="count_deeper"):

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from ej_gym.coverage.base import Coverage
+from ej_gym.coverage import make_coverage
 from ej_gym.coverage.gap import PARTS, coverage_gap, gap_table
 from ej_gym.task.scenario import load_scenario
 from tests.ej_gym.coverage.test_coverage import boxed_balls
@@ -16,7 +16,9 @@ from tests.ej_gym.coverage.test_coverage import boxed_balls
 @pytest.fixture(scope="module")
 def carved():
     sc = load_scenario("paper-5r")
-    cov = Coverage(sc, max_boxes=300, min_gain=0.0, deep_boxes=30, deep_per_add=3, dust=1e-4)
+    cov = make_coverage(
+        "boxes", sc, max_boxes=300, min_gain=0.0, deep_boxes=30, deep_per_add=3, dust=1e-4
+    )
     for ball in boxed_balls(sc, 40, rng=8):
         cov.add(ball)
     return cov
@@ -55,7 +57,7 @@ def test_parts_add_up_and_agree_with_what_they_prove(carved):
 
 def test_gap_refuses_what_it_cannot_measure(carved):
     with pytest.raises(TypeError, match="BoxCoverage"):
-        coverage_gap(Coverage(carved.scenario, method="dyadic"))
+        coverage_gap(make_coverage("dyadic", carved.scenario))
     for bad in (0, -3, 2.5, True):
         with pytest.raises(ValueError, match="n must be"):
             coverage_gap(carved, n=bad)

@@ -87,11 +87,11 @@ def test_certificate_lines_of_an_invalid_certificate(certified):
 def test_margin_on_plane_matches_margin_xi(name):
     """The plane evaluation gives the ball's full margin on a grid, for synthetic balls with a
     single ball, per-link radii and a box, planes of two joints of one link or of two links."""
-    from ej_gym.coverage.base import Coverage, synthetic_ball
+    from ej_gym.coverage import make_coverage, synthetic_ball
     from ej_gym.plotting.plane_margin import margin_on_plane
 
     sc = load_scenario(name)
-    cov = Coverage(sc)
+    cov = make_coverage("boxes", sc)
     n = sc.n_links
     rng = np.random.default_rng(5)
     design = sc.design

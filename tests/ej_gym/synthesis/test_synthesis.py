@@ -15,8 +15,7 @@ import pytest
 
 from ej_gym.certificates.controller import CertifiedController
 from ej_gym.cli import witness_waypoints
-from ej_gym.coverage.base import Coverage
-from ej_gym.coverage.boxes import BoxCoverage
+from ej_gym.coverage import BoxCoverage, make_coverage
 from ej_gym.demonstrators.protocol import Demonstration, WaypointDemonstrator
 from ej_gym.synthesis import (
     COVERAGE_METHODS,
@@ -139,7 +138,7 @@ def assert_consistent(ctrl, report: SynthesisReport):
 
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_reaches_a_modest_target_on_a_reduced_init(small, strategy):
-    cov = Coverage(small, method=COVERAGE_METHODS[strategy])
+    cov = make_coverage(COVERAGE_METHODS[strategy], small)
     ctrl, report = synthesize(
         small, witness(small), target_coverage=0.5, max_demonstrations=30, strategy=strategy,
         coverage=cov,
@@ -152,13 +151,13 @@ def test_reaches_a_modest_target_on_a_reduced_init(small, strategy):
     assert_consistent(ctrl, report)
     assert cov.certified_fraction() == report.certified_fraction
     if strategy == "balls":  # the partition is a function of the balls alone
-        again = Coverage(small, balls=ctrl.balls)
+        again = make_coverage("boxes", small, balls=ctrl.balls)
         assert again.certified_fraction() == pytest.approx(report.certified_fraction)
     # every certified cell lies in its ball: the generic corner test and sampled points
     lo, hi, which = cov.cells()
     volume = 0.0
     gen = np.random.default_rng(0)
-    reference = Coverage(small, method="dyadic")
+    reference = make_coverage("dyadic", small)
     for a, b, k in zip(lo, hi, which, strict=True):
         if k < 0:
             continue
@@ -173,7 +172,7 @@ def test_reaches_a_modest_target_on_a_reduced_init(small, strategy):
 def test_cell_strategy_reaches_full_coverage_and_splits_to_the_ball_size(small):
     """Cells are demonstrated from their centres and split to their ball's size: Init is tiled
     by certified cells, each demonstrated once, with few demonstrations wasted."""
-    cov = Coverage(small, method="dyadic")
+    cov = make_coverage("dyadic", small)
     _, report = synthesize(small, witness(small), target_coverage=1.0, max_demonstrations=200,
                            coverage=cov, strategy="cells")  # fmt: skip
     assert report.stop_reason == "target" and report.certified_fraction == 1.0
@@ -197,7 +196,7 @@ def test_cell_strategy_reaches_full_coverage_and_splits_to_the_ball_size(small):
 def test_box_strategy_reaches_full_coverage_exactly(small):
     """The default strategy tiles the reduced Init exactly: certified fraction 1.0, nothing left
     uncovered, the certified pieces' volumes sum to Init's, each inside its ball."""
-    cov = Coverage(small)
+    cov = make_coverage("boxes", small)
     assert cov.method == "boxes"
     ctrl, report = synthesize(small, witness(small), target_coverage=1.0, max_demonstrations=200,
                               coverage=cov)  # fmt: skip
@@ -216,7 +215,7 @@ def test_box_strategy_reaches_full_coverage_exactly(small):
     assert report.n_demonstrations <= 30
     with pytest.raises(ValueError, match="method='dyadic'"):
         synthesize(small, witness(small), max_demonstrations=1, strategy="cells",
-                   coverage=Coverage(small))  # fmt: skip
+                   coverage=make_coverage("boxes", small))  # fmt: skip
 
 
 def test_fitted_cell_order_certifies_early_with_small_balls(planar):
@@ -226,7 +225,7 @@ def test_fitted_cell_order_certifies_early_with_small_balls(planar):
     dem = witness(planar)
     runs = {}
     for order in ("largest", "fitted"):
-        cov = Coverage(planar, method="dyadic")
+        cov = make_coverage("dyadic", planar)
         ctrl, report = synthesize(planar, dem, max_demonstrations=80, cell_order=order,
                                   max_splits=4, coverage=cov, strategy="cells")  # fmt: skip
         assert report.settings["cell_order"] == order
@@ -256,7 +255,7 @@ class Never:
 
 @pytest.mark.parametrize("strategy", ["boxes", "cells"])
 def test_box_and_cell_strategies_give_up_regions_that_always_fail(planar, strategy):
-    cov = Coverage(planar, method=COVERAGE_METHODS[strategy])
+    cov = make_coverage(COVERAGE_METHODS[strategy], planar)
     _, report = synthesize(
         planar, Never(), max_demonstrations=100, max_failed_splits=3, strategy=strategy,
         coverage=cov,
@@ -331,7 +330,7 @@ def test_argument_checks(planar):
         synthesize(planar, dem, seed=-1)
     with pytest.raises(ValueError, match="empty Coverage"):
         ctrl, _ = synthesize(planar, dem, max_demonstrations=1)
-        synthesize(planar, dem, coverage=Coverage(planar, balls=ctrl.balls))
+        synthesize(planar, dem, coverage=make_coverage("boxes", planar, balls=ctrl.balls))
     with pytest.raises(ValueError, match="demonstrate"):
         synthesize(planar, object())
 
@@ -455,7 +454,7 @@ def test_flush_start_keeps_the_region_inside_the_expected_box_nearest_the_centre
     """Each dimension of a flushed start: a box of ``share`` times the expected half-widths
     about it still holds the region's interval, and no such point is nearer Init's centre; a
     region too wide for it keeps its centre, and so does a fixed dimension."""
-    from ej_gym.synthesis.strategy import flush_start
+    from ej_gym.coverage.box_proposals import flush_start
 
     gen = np.random.default_rng(5)
     low, high = np.zeros(6), np.array([1.0, 1.0, 1.0, 2.0, 0.5, 0.0])
@@ -485,11 +484,11 @@ def test_boxes_strategy_flushes_start_points_after_the_first_balls(planar):
     """Start points of the boxes strategy are flushed once balls with boxes exist (the median
     of the recent ones sets the expected size); with ``flush=0`` they are the regions' centres;
     a bad ``flush`` is refused."""
-    from ej_gym.coverage.base import synthetic_ball
-    from ej_gym.synthesis.strategy import StartPoints
+    from ej_gym.coverage import StrategySettings, synthetic_ball
+    from ej_gym.coverage.box_proposals import BoxStartPoints
 
-    cov = Coverage(planar)
-    starts = StartPoints(cov, "boxes", "largest", 4, 3, np.random.default_rng(0))
+    cov = make_coverage("boxes", planar)
+    starts = BoxStartPoints(cov, StrategySettings(max_splits=4, max_failed_splits=3))
     first = starts.propose(1)
     assert np.array_equal(first.points[0], cov.start_point(first.keys[0]))  # no ball yet
     lo, hi = cov.low, cov.high
@@ -506,14 +505,14 @@ def test_boxes_strategy_flushes_start_points_after_the_first_balls(planar):
         fits = rhi - rlo <= 2 * reach
         assert np.all(np.where(fits, (p - reach <= rlo + 1e-12) & (rhi <= p + reach + 1e-12), True))
         assert np.all(np.abs(p - centre) <= np.abs(0.5 * (rlo + rhi) - centre) + 1e-12)
-    plain = StartPoints(cov, "boxes", "largest", 4, 3, np.random.default_rng(0), flush=0.0)
+    plain = BoxStartPoints(cov, StrategySettings(max_splits=4, max_failed_splits=3, flush=0.0))
     plain.recent = list(starts.recent)
     prop = plain.propose(2)
     for bid, p in zip(prop.keys, prop.points, strict=True):
         assert np.array_equal(p, cov.start_point(bid))
     for bad in (-0.1, 1.5, True, "x"):
         with pytest.raises(ValueError, match="flush"):
-            StartPoints(cov, "boxes", "largest", 4, 3, np.random.default_rng(0), flush=bad)
+            BoxStartPoints(cov, StrategySettings(max_splits=4, max_failed_splits=3, flush=bad))
 
 
 def test_deep_counts_run_beside_the_workers_and_keep_the_run_deterministic(planar):
@@ -523,7 +522,9 @@ def test_deep_counts_run_beside_the_workers_and_keep_the_run_deterministic(plana
     (a Monte Carlo of Init finds no less covered)."""
     runs = []
     for _ in range(2):
-        cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+        cov = make_coverage(
+            "boxes", planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2
+        )
         ctrl, report = synthesize(planar, witness(planar), max_demonstrations=24, coverage=cov,
                                   executor="local")  # fmt: skip
         assert cov.defer_deep is False and cov.deep_pending == 0
@@ -561,7 +562,7 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
 
     monkeypatch.setattr(loop, "time", _Clock(0.01))
     limit, share = 20.0, 0.5
-    cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+    cov = make_coverage("boxes", planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
     ctrl, report = synthesize(
         planar, witness(planar), target_coverage=1.0, max_demonstrations=None, time_limit=limit,
         recount_share=share, coverage=cov, executor="local",
@@ -595,7 +596,7 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
     assert done["certified_after"] > done["certified_before"]
     goal = 0.5 * (done["certified_before"] + done["certified_after"])
     monkeypatch.setattr(loop, "time", _Clock(0.01))
-    cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+    cov = make_coverage("boxes", planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
     _, reached = synthesize(
         planar, witness(planar), target_coverage=goal, max_demonstrations=None, time_limit=limit,
         recount_share=share, coverage=cov, executor="local",
@@ -607,7 +608,9 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
     assert "(the target reached)" in synthesis_summary_markdown(planar, reached, "witness")
     # stopped by its budget: no recounts; no share: none either
     for settings in ({"max_demonstrations": 3, "recount_share": share}, {"recount_share": 0.0}):
-        cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+        cov = make_coverage(
+            "boxes", planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2
+        )
         _, other = synthesize(
             planar, witness(planar), **{"max_demonstrations": None, **settings},
             time_limit=5.0, coverage=cov, executor="local",
@@ -616,7 +619,7 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
         row = "off" if settings["recount_share"] == 0.0 else "none (a share of 0.5 kept"
         assert f"| final recounts | {row}" in synthesis_summary_markdown(planar, other, "w")
     # a signal during the recounts ends them after the chunk in progress, keeping its work
-    cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+    cov = make_coverage("boxes", planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
     calls = []
     inner = cov.count_deeper
 
@@ -655,7 +658,7 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
 def test_an_error_in_the_deep_counts_beside_the_workers_stops_the_run(planar, monkeypatch):
     """A deep count that raises in its thread is not lost: the run raises it after the round's
     demonstrations, and restores the coverage's setting."""
-    cov = Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+    cov = make_coverage("boxes", planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
 
     def broken(k: int, budget: float = math.inf) -> None:
         raise ArithmeticError("deep count failed")
@@ -671,7 +674,7 @@ def test_a_deep_counted_box_is_proposed_again_while_its_demonstrations_prove_mor
     demonstration from it is followed by a count that proves more of it: it waits for that
     count, is proposed again after it, and is given up after ``max_failed`` failed or fruitless
     demonstrations; without ``deep_left`` it is given up at once."""
-    from ej_gym.synthesis.strategy import DEEP_PROGRESS, after_box
+    from ej_gym.coverage.box_proposals import DEEP_PROGRESS, after_box
 
     def coverage():
         cov = carved_coverage(planar, 3)
@@ -709,7 +712,9 @@ def test_a_run_with_deep_counts_resumes_to_the_single_run_result(planar):
     fraction of the run made in one go."""
 
     def cov():
-        return Coverage(planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2)
+        return make_coverage(
+            "boxes", planar, max_boxes=60, min_gain=0.0, deep_boxes=10, deep_per_add=2
+        )
 
     dem = witness(planar)
     part, part_report = synthesize(planar, dem, max_demonstrations=10, coverage=cov())

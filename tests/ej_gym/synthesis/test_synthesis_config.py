@@ -12,7 +12,7 @@ import pytest
 
 import ej_gym.synthesis as synthesis
 from ej_gym.cli import witness_waypoints
-from ej_gym.coverage.base import Coverage
+from ej_gym.coverage import make_coverage
 from ej_gym.demonstrators.protocol import WaypointDemonstrator
 from ej_gym.synthesis import STRATEGIES, SynthesisConfig, executors, synthesize
 from ej_gym.synthesis.config import CONFIG_FIELDS
@@ -184,12 +184,12 @@ def test_config_and_keywords_give_the_same_run(small, strategy):
                     final_estimate_samples=300, strategy=strategy, workers=2,
                     max_splits=3)  # fmt: skip
     method = synthesis.COVERAGE_METHODS[strategy]
-    ctrl_kw, rep_kw = synthesize(small, Flaky(small), coverage=Coverage(small, method=method),
+    ctrl_kw, rep_kw = synthesize(small, Flaky(small), coverage=make_coverage(method, small),
                                  **settings)  # fmt: skip
     with LocalExecutor() as ex:
         ctrl_cfg, rep_cfg = synthesize(
             small, Flaky(small), config=SynthesisConfig(**settings), executor=ex,
-            coverage=Coverage(small, method=method),
+            coverage=make_coverage(method, small),
         )  # fmt: skip
     assert rep_kw.n_failures > 0 and rep_kw.n_successes > 0  # both paths exercised
     assert ctrl_cfg == ctrl_kw and len(ctrl_kw) == rep_kw.n_successes

@@ -228,10 +228,10 @@ def test_default_coverage_grows(sc, demo):
 
 
 def test_given_coverage_is_used(sc, demo):
-    from ej_gym.coverage.base import Coverage
+    from ej_gym.coverage import make_coverage
 
     x0, v = demo
-    cov = Coverage(sc)
+    cov = make_coverage("boxes", sc)
     env = CertifyRollouts(ElasticArmEnv(sc), coverage=cov)
     _replay(env, x0, v)
     assert env.coverage is cov and cov.contains(x0[: sc.n_links])
