@@ -79,8 +79,9 @@ nav:
       - ej_gym: api/ej_gym.md
       - ej_gym.certificates.rollout: api/certify.md
       - ej_gym.certificates.box: api/box_certificate.md
-      - ej_gym.coverage.base: api/coverage.md
+      - ej_gym.coverage: api/coverage.md
       - ej_gym.coverage.boxes: api/box_coverage.md
+      - ej_gym.coverage.proposals: api/coverage_strategies.md
       - ej_gym.synthesis: api/synthesis.md
       - ej_gym.synthesis.refine: api/refine.md
       - ej_gym.demonstrators.registry: api/demonstrators.md

@@ -338,9 +338,9 @@ def env_table(steps: int, vec_steps: int, batches: list[int]) -> None:
 def certification_table(presets: list[str], repeat: int) -> None:
     """Milliseconds to certify one full-horizon rollout (the witness demonstration): the single
     ball alone, with per-link radii, and with the Init-slice box (the default), and to add its
-    ball to a Coverage of Init."""
+    ball to a box coverage of Init."""
     from ej_gym.certificates.rollout import certify_rollout
-    from ej_gym.coverage.base import Coverage
+    from ej_gym.coverage import make_coverage
     from ej_gym.demonstrators.waypoints import witness_demonstration
     from ej_gym.task.scenario import load_scenario
 
@@ -369,7 +369,7 @@ def certification_table(presets: list[str], repeat: int) -> None:
             ball = cert.ball()
 
             def add(sc=sc, ball=ball):
-                cov = Coverage(sc)
+                cov = make_coverage("boxes", sc)
                 cov.add(ball)
                 return cov.certified_fraction()
 
@@ -385,8 +385,7 @@ def coverage_table(cases: list[tuple[str, int]], repeat: int) -> None:
     """Milliseconds to add one ball to a coverage of Init: the exact box coverage (the default)
     holding many uncovered boxes, against the dyadic partition's add (8 balls already in, the
     anchor of the same run)."""
-    from ej_gym.coverage.base import coverage_add_benchmark
-    from ej_gym.coverage.boxes import box_add_benchmark
+    from ej_gym.coverage import box_add_benchmark, coverage_add_benchmark
     from ej_gym.task.scenario import load_scenario
 
     print("\nCoverage: one add (synthetic balls)")

@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--until needs --report")
 
     from ej_gym.certificates.controller import CertifiedController
-    from ej_gym.coverage.boxes import BoxCoverage
+    from ej_gym.coverage import make_coverage
 
     try:
         ctrl = CertifiedController.load(args.controller)
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         if value is not None
     }
     try:
-        cov = BoxCoverage(ctrl.scenario, **kwargs)
+        cov = make_coverage("boxes", ctrl.scenario, **kwargs)
     except ValueError as exc:
         parser.error(str(exc))
     cov.defer_deep = True

@@ -60,7 +60,8 @@ class BoxDeepCounts(BoxRows):
     def deep_counts_per_add(self) -> int:
         """The deep counts that :meth:`add` would make after a ball now: ``deep_per_add``
         times ``g = min(deep_growth, max(1, 0.1 / (1 - f)))``, rounded up, with ``f`` the
-        certified fraction (``g = deep_growth`` once ``f = 1``). A policy (module docstring)."""
+        certified fraction (``g = deep_growth`` once ``f = 1``). A policy
+        (``docs/theory.md#deep-counts``)."""
         return self._deep_round()[0]
 
     def _deep_round(self) -> tuple[int, float]:
@@ -136,13 +137,13 @@ class BoxDeepCounts(BoxRows):
                     yield r, count
 
     def _deepen(self, k: int, budget: float = math.inf) -> None:
-        """Deep-count up to ``k`` uncovered boxes (a policy, module docstring): the boxes that
-        await a recount, then ``deep_new_share`` of the rest for new boxes and the others for
-        recounts (the two interleaved in proportion), in that order while the work of the counts
-        made is below ``budget`` (box tests, :meth:`_deep_count`; the count that reaches it is
-        the last). A box deep-counted the first time keeps the larger of its deep count and its
-        credits' bound as its bound and drops its credits; a box counted again keeps the larger
-        of its old and new counts (the union of the certified boxes only grows, so both hold)."""
+        """Deep-count up to ``k`` uncovered boxes (a policy, ``docs/theory.md#deep-counts``): the
+        boxes that await a recount, then ``deep_new_share`` of the rest for new boxes and the others
+        for recounts (the two interleaved in proportion), in that order while the work of the counts
+        made is below ``budget`` (box tests, :meth:`_deep_count`; the count that reaches it is the
+        last). A box deep-counted the first time keeps the larger of its deep count and its credits'
+        bound as its bound and drops its credits; a box counted again keeps the larger of its old
+        and new counts (the union of the certified boxes only grows, so both hold)."""
         m = self._nu
         if k <= 0 or self.deep_boxes == 0 or m == 0 or self._nact == 0:
             return
@@ -209,10 +210,10 @@ class BoxDeepCounts(BoxRows):
             self._fraction = None
 
     def _recount_scores(self, left: np.ndarray, eligible: np.ndarray, least: int) -> np.ndarray:
-        """The recount order (a policy, module docstring) of the first ``m = left.size`` rows:
-        for the ``eligible`` ones that at least ``least`` certified boxes met since their last
-        count and with volume ``left`` not proven covered, the gain expected per work (positive),
-        else 0."""
+        """The recount order (a policy, ``docs/theory.md#deep-counts``) of the first ``m =
+        left.size`` rows: for the ``eligible`` ones that at least ``least`` certified boxes met
+        since their last count and with volume ``left`` not proven covered, the gain expected per
+        work (positive), else 0."""
         m = left.size
         dirty = self._udirty[:m]
         share = np.minimum(1.0, self._unew[:m] / np.maximum(self._uvol[:m], _TINY))
@@ -311,7 +312,7 @@ class BoxDeepCounts(BoxRows):
 
     def deepen(self, k: int | None = None) -> None:
         """Deep-count up to ``k`` more uncovered boxes now (default ``deep_boxes``), as
-        :meth:`add` does with ``deep_per_add`` after each ball (see the module docstring); for
+        :meth:`add` does with ``deep_per_add`` after each ball (``docs/theory.md#deep-counts``); for
         example once at the end of a synthesis."""
         self._deepen(self.deep_boxes if k is None else int(k))
 

@@ -32,10 +32,10 @@ class BoxDust(BoxRows):
 
     def _add_dust(self, lo: np.ndarray, hi: np.ndarray, v: np.ndarray) -> None:
         """Leave the new boxes ``lo``, ``hi`` (D, k), of volume fraction bounds ``v``
-        (:meth:`_volumes`), uncovered for good: the bound of their volume
-        fraction is added to :attr:`dust_volume` (the float sum of the ``k`` bounds times
-        ``1 + 2 k u``, rounded up, then added to the total and rounded up: module docstring) and
-        their credits are dropped; they are recorded for tests and plots up to ``max_pieces``."""
+        (:meth:`_volumes`), uncovered for good: the bound of their volume fraction is added to
+        :attr:`dust_volume` (the float sum of the ``k`` bounds times ``1 + 2 k u``, rounded up, then
+        added to the total and rounded up: ``docs/theory.md#dust``) and their credits are dropped;
+        they are recorded for tests and plots up to ``max_pieces``."""
         k = lo.shape[1]
         s = float(_up(float(np.sum(v)) * float(_up(1.0 + 2.0 * k * _U))))
         self._dust_total = float(_up(self._dust_total + s))

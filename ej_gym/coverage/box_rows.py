@@ -67,7 +67,7 @@ class BoxRows(Coverage):
 
     def _volumes(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Upper bounds (k,) of the volume fractions of boxes ``lo``, ``hi`` (D, k): see the
-        module docstring."""
+        ``docs/theory.md#volume-bounds``."""
         act = self._active
         if self._nact == 0:
             return np.ones(lo.shape[1])
@@ -79,7 +79,7 @@ class BoxRows(Coverage):
 
     def _volumes_low(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Lower bounds (k,) of the volume fractions of boxes ``lo``, ``hi`` (D, k), 0 for an
-        empty one (``hi <= lo`` in a non-fixed dimension): see the module docstring."""
+        empty one (``hi <= lo`` in a non-fixed dimension): ``docs/theory.md#volume-bounds``."""
         act = self._active
         if self._nact == 0:
             return np.zeros(lo.shape[1])  # a point Init is subtracted whole, never credited
@@ -108,7 +108,7 @@ class BoxRows(Coverage):
         """Upper bounds (P,) of the sums over the pairs of present credits (``has`` (S, P)) of
         their intersections' volume fractions (``klo``, ``khi`` (S, D, P)): each intersection
         bounded by :meth:`_volumes_or_zero`, their float sum ``s`` of ``n`` terms (any order)
-        by ``s (1 + 2 n u)``, rounded up (module docstring)."""
+        by ``s (1 + 2 n u)``, rounded up (``docs/theory.md#volume-bounds``)."""
         k, p = klo.shape[0], klo.shape[2]
         total = np.zeros(p)
         pairs = k * (k - 1) // 2
@@ -126,7 +126,8 @@ class BoxRows(Coverage):
     def _credit_bounds(self, rows: np.ndarray) -> np.ndarray:
         """Lower bounds (R,) of the volume fractions the credits of ``rows`` prove covered: per
         box the float sum ``c`` of its ``S`` stored credits times ``1 - 2 S u``, rounded down,
-        less its stored pair bound, rounded down, and at least 0 (module docstring)."""
+        less its stored pair bound, rounded down, and at least 0
+        (``docs/theory.md#skipped-cuts-and-credits``)."""
         c = self._kvol[:, rows].sum(axis=0)
         c = _down(c * float(_down(1.0 - 2.0 * self.max_credits * _U)))
         return np.maximum(_down(c - self._kover[rows]), 0.0)

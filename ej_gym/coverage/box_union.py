@@ -23,15 +23,16 @@ left uncounted. A slab below ``min_share`` of ``U``'s volume is left uncounted a
 ``max_nodes`` nodes cut, the largest ``max_nodes`` nodes still waiting count their largest single
 intersection with a box of their list (a subset of their covered volume), the others 0.
 
-Volumes are bounded below as in :mod:`ej_gym.coverage.boxes`: per dimension
-``r_d = down(down(hi_d - lo_d) / W_d^+)`` (``W_d^+`` an upper bound of the reference width,
-``down`` one ``nextafter`` step towards -inf from the rounded result, so at most the exact
-quotient), the float product ``p`` of the ``D'`` factors satisfies
-``exact >= (p - D' 2^-1074)(1 - 2 D' u)`` (``u = 2^-53``; each product has relative error at most
-``u`` and absolute underflow error at most ``2^-1075``, every factor is at most 1), computed and
-rounded down, and 0 for an empty box. The float sum ``s`` of the ``k`` nonnegative terms satisfies
-``exact >= s / (1 + gamma_{k-1}) >= s (1 - 2 k u)`` (Higham), computed and rounded down. Only
-the inclusion of each counted piece in ``U`` and in its ``C`` enters the claim, and that is exact.
+Volumes are bounded below as the box coverage bounds its credits
+(``docs/theory.md#volume-bounds``): per dimension ``r_d = down(down(hi_d - lo_d) / W_d^+)``
+(``W_d^+`` an upper bound of the reference width, ``down`` one ``nextafter`` step towards -inf
+from the rounded result, so at most the exact quotient), the float product ``p`` of the ``D'``
+factors satisfies ``exact >= (p - D' 2^-1074)(1 - 2 D' u)`` (``u = 2^-53``; each product has
+relative error at most ``u`` and absolute underflow error at most ``2^-1075``, every factor is at
+most 1), computed and rounded down, and 0 for an empty box. The float sum ``s`` of the ``k``
+nonnegative terms satisfies ``exact >= s / (1 + gamma_{k-1}) >= s (1 - 2 k u)`` (Higham),
+computed and rounded down. Only the inclusion of each counted piece in ``U`` and in its ``C``
+enters the claim, and that is exact.
 
 The choices (the largest node first, the box of largest intersection, the dimension order of the
 cuts, ``min_share``, ``max_nodes``) are policy: any choice gives a lower bound. They are made

@@ -315,11 +315,11 @@ class BoxCoverage(BoxCredits, BoxDust, BoxDeepCounts):
 
     def certified_fraction(self) -> float:
         """Volume fraction of Init proven covered: ``1 -`` an upper bound of the uncovered boxes'
-        volume fraction plus a lower bound of their credits', rounded down (module docstring), or
-        the largest such bound computed before, whichever is larger (the union of the certified
-        sets only grows, so each earlier bound still holds; this keeps the fraction from
-        decreasing by a rounding step when a box is split or a credit replaced);
-        exactly 1.0 when nothing is left uncovered, 0.0 before any subtraction."""
+        volume fraction plus a lower bound of their credits', rounded down
+        (``docs/theory.md#volume-bounds``), or the largest such bound computed before, whichever is
+        larger (the union of the certified sets only grows, so each earlier bound still holds; this
+        keeps the fraction from decreasing by a rounding step when a box is split or a credit
+        replaced); exactly 1.0 when nothing is left uncovered, 0.0 before any subtraction."""
         if self._fraction is None:
             m = self._nu
             if m == 0 and self._dust_total == 0.0:
@@ -431,8 +431,8 @@ class BoxCoverage(BoxCredits, BoxDust, BoxDeepCounts):
         Args:
             low, high: (D,) the certified box, in Init coordinates.
             ball: index of the ball it belongs to (-1: none), recorded with the pieces.
-            kind: which of the ball's boxes (:func:`~ej_gym.certificates.sets.kind_code`), recorded
-            with the pieces.
+            kind: which of the ball's boxes (:func:`~ej_gym.certificates.sets.kind_code`),
+                recorded with the pieces.
 
         Returns:
             The number of uncovered boxes it was subtracted from.

@@ -363,7 +363,8 @@ class DyadicCoverage(Coverage):
 
         Args:
             ball: the certified ball.
-            refine: split the cells the ball meets (breadth first, see the module docstring);
+            refine: split the cells the ball meets (breadth first,
+                ``docs/theory.md#dyadic-partition``);
                 False: only certify the existing cells it contains (``O(M_u D)``; what the
                 cell-driven synthesis uses, which splits cells itself with :meth:`split_cell`).
 

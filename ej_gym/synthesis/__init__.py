@@ -15,7 +15,7 @@ uncovered boxes with the most uncredited volume (ties oldest first; the whole In
 each for its :meth:`~ej_gym.coverage.boxes.BoxCoverage.start_region` (the box, or a slab of it
 outside its credits), from the point nearest Init's centre whose box of 0.85 times the median
 half-widths of the latest 64 certified boxes still holds the region, dimension by dimension
-(:func:`~ej_gym.synthesis.strategy.flush_start`; the region's centre where it is too wide, and
+(:func:`~ej_gym.coverage.box_proposals.flush_start`; the region's centre where it is too wide, and
 for the first round; ``flush`` sets the share, 0 for the centre). A region at a face of Init is
 thus demonstrated from well inside it, and its certified box reaches into Init instead of half
 out of it. Each ball added subtracts its certified boxes from the uncovered ones, or credits them
@@ -38,14 +38,13 @@ the largest counts reduced first), and the children are tested against every bal
 size (certified progress from the start when balls are small, more demonstrations in all).
 A failed demonstration halves its cell's longest normalised side; after ``max_failed_splits``
 failed generations in a row the region is given up (left uncovered, counted in the report's
-``settings["cells_given_up"]``). Every demonstration thus starts where its ball is most useful
-(its centre at a cell's centre), the partition never spends cells on the boundary layers of
-balls, and the certified fraction stays the exact dyadic sum of cells each proven inside one
-piece of one ball (the corner test of :mod:`ej_gym.coverage.base`): the same lower bound as before,
-at a cost of ``O(cells near the ball)`` per ball. ``"balls"`` is the earlier loop: the uncovered
-point farthest from every ball centre (:meth:`Coverage.next_uncovered`) and the coverage's own
-breadth-first refinement (:meth:`Coverage.add`), which certifies little of Init from about 5
-dimensions on.
+``settings["cells_given_up"]``). Every demonstration thus starts where its ball is most useful (its
+centre at a cell's centre), the partition never spends cells on the boundary layers of balls, and
+the certified fraction stays the exact dyadic sum of cells each proven inside one piece of one ball
+(the corner test of :mod:`ej_gym.coverage.dyadic`): the same lower bound as before, at a cost of
+``O(cells near the ball)`` per ball. ``"balls"`` is the earlier loop: the uncovered point farthest
+from every ball centre (:meth:`Coverage.next_uncovered`) and the coverage's own breadth-first
+refinement (:meth:`Coverage.add`), which certifies little of Init from about 5 dimensions on.
 
 Rounds and determinism. The loop runs in rounds of ``batch = workers`` start points, proposed in
 the main process from the coverage at the round's start (``"boxes"``: the ``batch`` largest
@@ -119,8 +118,9 @@ Settings. Every plain-valued option of :func:`synthesize` is a field of the froz
 config=SynthesisConfig(...))`` and the same settings as keywords give the same run.
 
 Modules. :mod:`~ej_gym.synthesis.config` (:class:`SynthesisConfig`),
-:mod:`~ej_gym.synthesis.strategy` (where a run demonstrates from and how it splits what stays
-uncovered), :mod:`~ej_gym.synthesis.jobs` (what the workers run, and their per-process cache),
+:mod:`~ej_gym.synthesis.strategy` (how a run picks its start-point strategy, by name, and its
+coverage; each strategy lives with its coverage in :mod:`ej_gym.coverage`),
+:mod:`~ej_gym.synthesis.jobs` (what the workers run, and their per-process cache),
 :mod:`~ej_gym.synthesis.loop` (:func:`synthesize`: the rounds, checkpoints, interrupts),
 :mod:`~ej_gym.synthesis.resume` (replaying a stopped run), :mod:`~ej_gym.synthesis.report`
 (:class:`SynthesisReport` and its JSON), :mod:`~ej_gym.synthesis.progress` (the progress bar) and

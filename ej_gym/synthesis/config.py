@@ -98,7 +98,7 @@ class SynthesisConfig:
         flush: ``"boxes"``: how far each start point is moved from its proposed region's
             centre towards Init's centre, as the share of the recent certified boxes'
             half-widths that must still hold the region
-            (:func:`~ej_gym.synthesis.strategy.flush_start`), in ``[0, 1]``; 0: the region's
+            (:func:`~ej_gym.coverage.box_proposals.flush_start`), in ``[0, 1]``; 0: the region's
             centre (the behaviour before this setting existed).
         checkpoint_every: s, the least time between two calls of the run's ``checkpoint``
             (nine times the last call's duration, if longer; 0: after every round), a finite

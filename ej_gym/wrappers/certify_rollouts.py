@@ -53,7 +53,7 @@ class CertifyRollouts(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     Args:
         env: an :class:`~ej_gym.envs.ElasticArmEnv`, possibly wrapped.
         coverage: the coverage object to add balls to (``add(ball)``); default a new
-            ``ej_gym.coverage.base.Coverage(scenario, design)``.
+            ``ej_gym.coverage.make_coverage("boxes", scenario, design)``.
         per_link: also compute per-link radii (``certify_rollout(per_link=True)``).
         samples_per_period: geometry sub-samples per control period for the certificate.
         buffer_length: length of :attr:`certificate_queue`.
