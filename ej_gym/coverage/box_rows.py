@@ -66,8 +66,8 @@ class BoxRows(Coverage):
     _unodes: np.ndarray
 
     def _volumes(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Upper bounds (k,) of the volume fractions of boxes ``lo``, ``hi`` (D, k): see the
-        ``docs/theory.md#volume-bounds``."""
+        """Upper bounds (k,) of the volume fractions of boxes ``lo``, ``hi`` (D, k)
+        (``docs/theory.md#volume-bounds``)."""
         act = self._active
         if self._nact == 0:
             return np.ones(lo.shape[1])
@@ -79,7 +79,7 @@ class BoxRows(Coverage):
 
     def _volumes_low(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Lower bounds (k,) of the volume fractions of boxes ``lo``, ``hi`` (D, k), 0 for an
-        empty one (``hi <= lo`` in a non-fixed dimension): ``docs/theory.md#volume-bounds``."""
+        empty one (``hi <= lo`` in a non-fixed dimension; ``docs/theory.md#volume-bounds``)."""
         act = self._active
         if self._nact == 0:
             return np.zeros(lo.shape[1])  # a point Init is subtracted whole, never credited

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from ej_gym.coverage.base import clopper_pearson
 from ej_gym.coverage.box_union import points_in_union
+from ej_gym.coverage.estimate import clopper_pearson
 
 __all__ = ["GapPart", "coverage_gap", "gap_table"]
 
