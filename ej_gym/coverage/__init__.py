@@ -24,6 +24,7 @@ from ej_gym.coverage.boxes import BoxCoverage
 from ej_gym.coverage.dyadic import DyadicCoverage
 from ej_gym.coverage.estimate import CoverageEstimate, IncrementalEstimate, clopper_pearson
 from ej_gym.coverage.proposals import (
+    COVERAGE_METHODS,
     STRATEGIES,
     Proposal,
     StartPoints,
@@ -40,6 +41,7 @@ from ej_gym.coverage.registry import (
 
 __all__ = [
     "CONTAINMENT_MARGIN",
+    "COVERAGE_METHODS",
     "STRATEGIES",
     "BoxCoverage",
     "Coverage",

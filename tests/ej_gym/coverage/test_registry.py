@@ -14,6 +14,7 @@ import ej_gym.coverage.proposals as proposals
 import ej_gym.coverage.registry as registry
 from ej_gym.cli import witness_waypoints
 from ej_gym.coverage import (
+    COVERAGE_METHODS,
     STRATEGIES,
     Coverage,
     Proposal,
@@ -26,7 +27,6 @@ from ej_gym.coverage import (
     register_strategy,
     synthetic_ball,
 )
-from ej_gym.coverage.proposals import COVERAGE_METHODS
 from ej_gym.demonstrators.protocol import WaypointDemonstrator
 from ej_gym.synthesis import SynthesisConfig, synthesize
 from ej_gym.task.scenario import InitSet, load_scenario
