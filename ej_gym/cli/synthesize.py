@@ -314,7 +314,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, plan: _Plan) -> int:
     import json
 
-    from ej_gym.coverage.base import Coverage
+    from ej_gym.coverage.registry import make_coverage
     from ej_gym.synthesis import COVERAGE_METHODS, synthesize
 
     sc, out, resume = plan.scenario, plan.out, plan.resume
@@ -357,7 +357,7 @@ def _run(args: argparse.Namespace, plan: _Plan) -> int:
         atomic_save(ctrl, out / "controller.npz", compress=False)
         atomic_write_text(out / "report.json", json.dumps(rep, indent=1) + "\n")
 
-    cov = Coverage(sc, method=COVERAGE_METHODS[config.strategy])
+    cov = make_coverage(COVERAGE_METHODS[config.strategy], sc)
     ctrl, report = synthesize(
         sc, demonstrator, config=config, executor=executor, coverage=cov,
         checkpoint=checkpoint, resume=resume,

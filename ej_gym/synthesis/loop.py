@@ -17,8 +17,10 @@ from typing import Any
 import numpy as np
 
 from ej_gym.certificates.controller import CertifiedController
-from ej_gym.coverage.base import Coverage, IncrementalEstimate
+from ej_gym.coverage.base import Coverage
 from ej_gym.coverage.boxes import BoxCoverage
+from ej_gym.coverage.cell_proposals import CellStartPoints
+from ej_gym.coverage.estimate import IncrementalEstimate
 from ej_gym.demonstrators.protocol import Demonstrator
 from ej_gym.synthesis.config import (
     CONFIG_FIELDS,
@@ -49,7 +51,7 @@ from ej_gym.synthesis.report import (
     run_settings,
 )
 from ej_gym.synthesis.resume import Replay
-from ej_gym.synthesis.strategy import COVERAGE_METHODS, Proposal, StartPoints
+from ej_gym.synthesis.strategy import Proposal, coverage_for, start_points
 from ej_gym.synthesis.warmup import warm_up
 from ej_gym.task.scenario import Scenario
 
@@ -125,9 +127,9 @@ class _Run:
             executor=getattr(ex, "name", type(ex).__name__), workers=batch,
         )  # fmt: skip
         self.replay = Replay(resume, self.settings) if resume is not None else None
-        self.starts = StartPoints(
-            cov, config.strategy, config.cell_order, config.max_splits, config.max_failed_splits,
-            np.random.default_rng(config.seed), flush=config.flush,
+        self.starts = start_points(
+            config.strategy, cov, cell_order=config.cell_order, max_splits=config.max_splits,
+            max_failed_splits=config.max_failed_splits, flush=config.flush, seed=config.seed,
         )  # fmt: skip
         self.records: list[DemonstrationRecord] = []
         self.totals = dict.fromkeys((*STAGES, "executor"), 0.0)
@@ -168,7 +170,8 @@ class _Run:
         final = cov.report(samples, rng=self.config.seed)
         done = dict(self.settings)
         strategy = self.config.strategy
-        done["cells_given_up"] = len(self.starts.given_up) if strategy == "cells" else None
+        cells = self.starts if isinstance(self.starts, CellStartPoints) else None
+        done["cells_given_up"] = len(cells.given_up) if cells is not None else None
         done["boxes_given_up"] = final.get("n_given_up_boxes") if strategy == "boxes" else None
         done["executor_restarts"] = int(getattr(self.ex, "restarts", 0))
         return SynthesisReport(
@@ -634,20 +637,7 @@ def synthesize(
         raise ValueError(
             f"synthesize: config must be a SynthesisConfig, got {type(config).__name__}"
         )
-    method = COVERAGE_METHODS[config.strategy]
-    if coverage is None:
-        coverage = Coverage(scenario, method=method)
-    elif not isinstance(coverage, Coverage) or coverage.balls:
-        raise ValueError("synthesize: coverage must be an empty Coverage")
-    elif config.strategy != "balls" and coverage.method != method:
-        raise ValueError(
-            f"synthesize: strategy {config.strategy!r} needs a Coverage with method="
-            f"{method!r}, got method={coverage.method!r}"
-        )
-    elif coverage.scenario.fingerprint() != scenario.fingerprint():
-        raise ValueError("synthesize: coverage is for another scenario")
-    elif coverage.design.fingerprint() != scenario.design.fingerprint():
-        raise ValueError("synthesize: coverage is for another design than the scenario's")
+    coverage = coverage_for(config.strategy, scenario, coverage)
     owns = isinstance(executor, str)
     ex: Executor
     if isinstance(executor, str):

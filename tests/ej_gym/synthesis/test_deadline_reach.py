@@ -197,13 +197,13 @@ def test_box_only_balls_give_the_files_but_no_gif(colliding, tmp_path):
     """Balls certified by their box alone (no single-ball radius) have no tube to draw: the
     files are written, rollout.gif is left out (it once failed the whole command)."""
     from ej_gym.cli.synthesize import write_outputs
-    from ej_gym.coverage.base import Coverage
+    from ej_gym.coverage.registry import make_coverage
     from ej_gym.task.scenario import DesignSpec
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sc = colliding.replace(design_spec=DesignSpec(method="lqr", alpha=0.5))
-    cov = Coverage(sc)
+    cov = make_coverage("boxes", sc)
     ctrl, report = synthesize(sc, WaypointDemonstrator(sc, witness_waypoints(sc)),
                               target_coverage=0.5, max_demonstrations=2, coverage=cov,
                               estimate_samples=100, final_estimate_samples=100)  # fmt: skip
