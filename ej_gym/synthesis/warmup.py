@@ -116,8 +116,8 @@ def warm_up(
 
     Returns:
         The units' reports (:func:`run_unit`), empty when nothing was sent or the executor
-        failed them (a worker that died: the executor's count of replaced pools is left as it
-        was before the warm-up).
+        failed them (a worker that died: the executor replaces its pool and counts it, as
+        after a round).
     """
     if isinstance(executor, LocalExecutor) or getattr(executor, "workers", 1) < 2:
         return []
@@ -128,11 +128,7 @@ def warm_up(
         WarmUnit(name, scenario, demonstrator, samples_per_period, per_link, stream, token)
         for name in UNITS
     ]
-    restarts = getattr(executor, "restarts", None)
     try:
         return list(executor.map(run_unit, units))
     except Exception:  # a worker lost in the warm-up (say, a demonstrator that kills it)
-        return []  # the run goes on, and its first round meets the same as without a warm-up
-    finally:
-        if restarts is not None:  # the report's count of replaced pools is the run's own
-            executor.restarts = restarts  # type: ignore[attr-defined]
+        return []  # the run goes on (the executor counts the pool it replaced, as in a round)

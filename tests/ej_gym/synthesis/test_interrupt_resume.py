@@ -273,20 +273,24 @@ def _start(out: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "ej_gym.cli", "synthesize", "--scenario", "paper-5r",
            "--demonstrator", "witness", "--executor", "process", "--workers", "2",
            "--time-limit", "120", "--target", "0.9999", "--no-progress", "--out", str(out),
+           "--checkpoint-every", "0",
            *extra]  # fmt: skip
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
 
 
-def _wait_for_workers(proc: subprocess.Popen, count: int, timeout: float = 60.0) -> set[int]:
+def _wait_for_workers(
+    proc: subprocess.Popen, count: int, out: Path, timeout: float = 120.0
+) -> set[int]:
+    """The command's processes once ``count`` run and its first checkpoint is written (the
+    kernels' warm-up and a few rounds done)."""
     t0 = time.time()
     while time.time() - t0 < timeout:
         kids = _children(proc.pid)
-        if len(kids) >= count:
-            time.sleep(2.0)  # let a few rounds run
+        if len(kids) >= count and (out / "controller.npz").is_file():
             return _children(proc.pid)
         time.sleep(0.2)
-    raise AssertionError(f"no {count} worker processes within {timeout} s")
+    raise AssertionError(f"no {count} worker processes and checkpoint within {timeout} s")
 
 
 @pytest.mark.slow
@@ -294,7 +298,7 @@ def _wait_for_workers(proc: subprocess.Popen, count: int, timeout: float = 60.0)
 def test_a_signal_keeps_the_work_and_no_process_outlives_the_command(tmp_path, sig):
     out = tmp_path / "run"
     proc = _start(out)
-    kids = _wait_for_workers(proc, 3)  # two workers and the resource tracker
+    kids = _wait_for_workers(proc, 3, out)  # two workers and the resource tracker
     os.kill(proc.pid, sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -323,7 +327,7 @@ def test_a_signal_keeps_the_work_and_no_process_outlives_the_command(tmp_path, s
 def test_a_killed_worker_is_replaced_and_the_run_completes(tmp_path):
     out = tmp_path / "run"
     proc = _start(out, "--max-demos", "400")
-    kids = _wait_for_workers(proc, 3)
+    kids = _wait_for_workers(proc, 3, out)
     workers = [k for k in kids if "resource_tracker" not in Path(f"/proc/{k}/cmdline").read_text()]
     os.kill(workers[0], signal.SIGKILL)
     _, err = proc.communicate(timeout=300)
