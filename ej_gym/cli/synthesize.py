@@ -28,6 +28,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ej_gym.cli.common import (
     UsageError,
     command_time,
@@ -336,6 +338,14 @@ def _run(args: argparse.Namespace, plan: _Plan) -> int:
     if config.time_limit is not None:
         budget.append(f"a deadline at {config.time_limit:g} s")
     pieces = "box, per-link and single ball" if config.per_link else "box and single ball"
+    if sc.uncertainty is not None or sc.torque_limits is not None:
+        claims = []
+        if sc.uncertainty is not None:
+            claims.append(f"every plant within {sc.uncertainty.largest:g} relative error")
+        if sc.torque_limits is not None:
+            limits = ", ".join(f"{u:g}" for u in np.unique(sc.torque_limits))
+            claims.append(f"torque within {limits} N m")
+        pieces = f"robust box ({'; '.join(claims)})"
     say(f"  executor: {executor}, {workers} worker(s) per round; seed {config.seed}; budget: "
         f"{' or '.join(budget) or 'none'}; certificate: {pieces}; strategy "
         f"{config.strategy}; refine {'on' if config.refine else 'off'}; reuse paths "

@@ -162,6 +162,9 @@ class ModelUncertainty:
                 f"ModelUncertainty: bounds for {self.n_links} links, the arm has {params.n_links}"
             )
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (ModelUncertainty, (self.to_dict(), self.n_links))
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ModelUncertainty):
             return NotImplemented

@@ -189,3 +189,13 @@ def test_bad_limits_and_uncertainties_are_refused(paper):
         ModelUncertainty({"stiffness": float("nan")}, 5)
     with pytest.raises(ValueError, match=r"uncertainty\.link_masses: must be one number or 5"):
         ModelUncertainty({"link_masses": [0.01, 0.02]}, 5)
+
+
+def test_a_scenario_with_bounds_pickles_for_the_workers(paper):
+    import pickle
+
+    sc = paper.replace(uncertainty=ModelUncertainty({"stiffness": [0.01, 0.02, 0, 0, 0]}, 5),
+                       torque_limits=20.0)  # fmt: skip
+    back = pickle.loads(pickle.dumps(sc))
+    assert back == sc and back.uncertainty == sc.uncertainty
+    assert back.fingerprint() == sc.fingerprint() != paper.fingerprint()

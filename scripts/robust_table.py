@@ -1,0 +1,223 @@
+"""Robust certificates: how much model error and which torque limits they tolerate, per preset and
+design, and the certified coverage a synthesis reaches under them.
+
+Two tables (and a figure), written to ``--out``:
+
+- **tolerance**: per preset and design, the largest relative error on every mass, inertia,
+  centre of mass, stiffness, damping and motor inertia at once for which the robust certificate
+  of the preset's witness demonstration (from Init's centre) proves a box, with and without
+  torque limits of 1.5 times the peak commanded torque of that nominal (bisection on a log scale
+  between 1e-10 and 5e-2; ``0`` when even 1e-10 fails);
+- **coverage**: the certified coverage of a synthesis with the default demonstrator within
+  ``--time-limit`` seconds, against the relative error (0, 0.01, 0.1, 0.5, 1, 2, 5 %), with and
+  without those limits, for the scenario's design and the robust design
+  (:meth:`~ej_gym.model.linear.LinearDesign.robust`). A row's errors after the first that
+  certified nothing are not run (the table says so).
+
+``python scripts/robust_table.py --out docs/synthesis/robust`` (about an hour on 2 cores);
+``--test``: a seconds-long smoke run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ej_gym.certificates.rollout import certify_rollout  # noqa: E402
+from ej_gym.demonstrators.registry import make  # noqa: E402
+from ej_gym.demonstrators.waypoints import witness_demonstration  # noqa: E402
+from ej_gym.model.uncertainty import ModelUncertainty  # noqa: E402
+from ej_gym.synthesis import synthesize  # noqa: E402
+from ej_gym.task.design_spec import DesignSpec  # noqa: E402
+from ej_gym.task.scenario import Scenario, load_scenario  # noqa: E402
+
+ERRORS = (0.0, 1e-4, 1e-3, 5e-3, 1e-2, 2e-2, 5e-2)
+"""The relative errors of the coverage table (0, 0.01, 0.1, 0.5, 1, 2, 5 %)."""
+ROBUST_GAIN = {"paper-5r": 20.0, "planar-2r": 10.0, "planar-10r": 10.0}
+"""The robust design's pole radius per preset, rad/s."""
+ACTION_SCALE = 1e7
+"""rad/s^4: the robust design's gains need a larger action scale than the presets'."""
+
+
+def designs(name: str) -> dict[str, Scenario]:
+    """The preset with its own design and with the robust one."""
+    base = load_scenario(name)
+    spec = DesignSpec(method="robust", alpha=0.5, options={"gain_bound": ROBUST_GAIN[name]})
+    return {
+        base.design_spec.method: base,
+        "robust": base.replace(design_spec=spec, action_scale=ACTION_SCALE),
+    }
+
+
+def peak_torque(sc: Scenario) -> float:
+    """The peak commanded torque of the witness nominal, N m (every link)."""
+    x0, v = witness_demonstration(sc)
+    cert = certify_rollout(sc, x0, v, torque_limits=np.full(sc.n_links, 1e12))
+    return float(np.max(cert.torque_bound)) if cert.torque_bound is not None else math.nan
+
+
+def tolerance(sc: Scenario, limits: np.ndarray | None, steps: int) -> float:
+    """The largest relative error (bisection in log scale) at which the witness certifies."""
+    x0, v = witness_demonstration(sc)
+
+    def ok(eps: float) -> bool:
+        unc = ModelUncertainty.uniform(eps, sc.n_links)
+        return certify_rollout(sc, x0, v, uncertainty=unc, torque_limits=limits).valid
+
+    lo, hi = -10.0, math.log10(5e-2)
+    if not ok(10.0**lo):
+        return 0.0
+    if ok(10.0**hi):
+        return 10.0**hi
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(10.0**mid) else (lo, mid)
+    return 10.0**lo
+
+
+def coverage_row(sc: Scenario, limits, errors, time_limit: float, demonstrator: str, executor: str):
+    """Certified fractions and demonstrations per error (None: not run)."""
+    out = []
+    stop = False
+    for eps in errors:
+        if stop:
+            out.append(None)
+            continue
+        unc = None if eps == 0 else ModelUncertainty.uniform(eps, sc.n_links)
+        run_sc = sc.replace(uncertainty=unc, torque_limits=limits)
+        t0 = time.perf_counter()
+        _, report = synthesize(
+            run_sc, make(demonstrator, run_sc), target_coverage=0.99, time_limit=time_limit,
+            executor=executor, workers=2, handle_signals=False, progress=False,
+        )  # fmt: skip
+        frac = float(report.certified_fraction)
+        out.append({"certified": frac, "demonstrations": len(report.records),
+                    "seconds": time.perf_counter() - t0})  # fmt: skip
+        stop = frac == 0.0
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/robust"))
+    ap.add_argument("--time-limit", type=float, default=60.0, help="s per synthesis")
+    ap.add_argument("--test", action="store_true", help="a seconds-long smoke run")
+    args = ap.parse_args(argv)
+    presets = ["planar-2r"] if args.test else ["paper-5r", "planar-2r", "planar-10r"]
+    steps = 1 if args.test else 8
+    executor = "local" if args.test else "process"
+    errors = (0.0, 1e-4) if args.test else ERRORS
+    time_limit = 3.0 if args.test else args.time_limit
+    demonstrator = "witness" if args.test else "rrt"
+    t_start = time.perf_counter()
+    rows: list[dict] = []
+    for name in presets:
+        for design, sc in list(designs(name).items())[: 1 if args.test else None]:
+            peak = peak_torque(sc)
+            limits = np.full(sc.n_links, 1.5 * peak)
+            row = {"preset": name, "design": design, "peak_torque": peak,
+                   "limits": float(limits[0]),
+                   "tolerance": tolerance(sc, None, steps),
+                   "tolerance_limited": tolerance(sc, limits, steps)}  # fmt: skip
+            if name != "planar-2r" or args.test:
+                row["coverage"] = coverage_row(sc, None, errors, time_limit, demonstrator, executor)
+                row["coverage_limited"] = coverage_row(
+                    sc, limits, errors, time_limit, demonstrator, executor
+                )
+            rows.append(row)
+            print(json.dumps({k: v for k, v in row.items() if not k.startswith("coverage")}))
+    args.out.mkdir(parents=True, exist_ok=True)
+    machine = f"{platform.processor() or platform.machine()}, {platform.system()}"
+    meta = {"command": "python scripts/robust_table.py " + " ".join(argv or sys.argv[1:]),
+            "machine": machine, "time_limit": time_limit, "errors": list(errors),
+            "wall_time": time.perf_counter() - t_start}  # fmt: skip
+    (args.out / "robust.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    (args.out / "robust.md").write_text(markdown(rows, meta))
+    figure(rows, errors, args.out / "robust_coverage.png")
+    print(markdown(rows, meta))
+    return 0
+
+
+def _pct(x: float) -> str:
+    return "0" if x == 0 else f"{100 * x:.2g} %"
+
+
+def markdown(rows: list[dict], meta: dict) -> str:
+    lines = [
+        "The largest relative error on every parameter at once for which the robust certificate "
+        "of the witness demonstration proves a box (bisection on a log scale), without and with "
+        "torque limits of 1.5 times the peak commanded torque of that nominal:",
+        "",
+        "| preset | design | peak torque (N m) | tolerated error | with the limits |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['preset']} | {r['design']} | {r['peak_torque']:.3g} | "
+            f"{r['tolerance']:.2g} | {r['tolerance_limited']:.2g} |"
+        )
+    errs = meta["errors"]
+    lines += [
+        "",
+        f"Certified coverage after {meta['time_limit']:g} s of synthesis (the default "
+        'demonstrator, 2 process workers) against the relative error; "-": not run, a smaller '
+        "error certified nothing:",
+        "",
+        "| preset | design | limits | " + " | ".join(_pct(e) for e in errs) + " |",
+        "| --- | --- | --- | " + " | ".join("---" for _ in errs) + " |",
+    ]
+    for r in rows:
+        for key, label in (("coverage", "none"), ("coverage_limited", f"{r['limits']:.3g} N m")):
+            if key not in r:
+                continue
+            cells = [
+                "-" if c is None else f"{c['certified']:.3f} ({c['demonstrations']})"
+                for c in r[key]
+            ]
+            lines.append(f"| {r['preset']} | {r['design']} | {label} | " + " | ".join(cells) + " |")
+    lines += ["", f"Command: `{meta['command']}`; machine: {meta['machine']}; "
+              f"{meta['wall_time']:.0f} s in all."]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def figure(rows: list[dict], errors, path: Path) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, ax = plt.subplots(figsize=(7, 4))
+    xs = [max(e, 1e-5) for e in errors]
+    for r in rows:
+        for key, style in (("coverage", "-"), ("coverage_limited", "--")):
+            if key not in r:
+                continue
+            ys = [np.nan if c is None else c["certified"] for c in r[key]]
+            limited = ", torque-limited" if "limited" in key else ""
+            label = f"{r['preset']}, {r['design']}{limited}"
+            ax.plot(xs, ys, style, marker="o", label=label)
+    ax.set_xscale("log")
+    ax.set_xticks(xs, ["0"] + [_pct(e) for e in errors[1:]])
+    ax.set_xlabel("relative error on every parameter")
+    ax.set_ylabel("certified coverage")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
