@@ -7,9 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow
 def test_robust_table_smoke(tmp_path):
     res = subprocess.run(
         [sys.executable, "scripts/robust_table.py", "--test", "--out", str(tmp_path)],
