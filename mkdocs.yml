@@ -67,6 +67,7 @@ nav:
   - The environment: environment.md
   - Certificates and coverage: certificates.md
   - Theory: theory.md
+  - Architecture: architecture.md
   - Synthesis:
       - synthesis/README.md
       - Reusing paths: synthesis/reuse-paths.md
