@@ -485,8 +485,7 @@ class PolicyDemonstrator:
 
         Loaded lazily after unpickling (in an executor's worker process), it also sets that
         process's torch to one thread: a policy acts on one observation at a time, and several
-        threads per worker only oversubscribe the cores (measured on 2 cores with 2 workers:
-        3.5 s per demonstration instead of 0.13 s).
+        threads per worker only oversubscribe the cores the workers share.
         """
         if self._model is None:
             import torch

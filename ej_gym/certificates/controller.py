@@ -563,9 +563,8 @@ class CertifiedController:
 
         Args:
             path: the file.
-            compress: deflate the arrays (the default). Uncompressed, the file is about 1.5x
-                larger and written several times faster (for checkpoints of a long run); both
-                load alike.
+            compress: deflate the arrays (the default). Uncompressed, the file is larger and
+                written faster (for checkpoints of a long run); both load alike.
         """
         out = Path(path)
         if out.suffix != ".npz":

@@ -4,8 +4,8 @@ The paper's demonstrations came from a person moving sliders; this module holds 
 demonstration written down as waypoints, for the preset scenarios: the arm shapes are arcs
 (link ``k`` points along ``phi0 + kappa * s_k``, ``s_k`` the arc length to the link's middle),
 joined by rest-to-rest smootherstep segments at the scenario's joint speed and acceleration limits
-(:mod:`ej_gym.model.reference`), and ``v = q_des'''' - K xi_des`` (paper eq. 33). Planners (issue 5)
-produce the general case; these serve tests, benchmarks and examples.
+(:mod:`ej_gym.model.reference`), and ``v = q_des'''' - K xi_des`` (paper eq. 33). Planners
+(:mod:`planners`) produce the general case; these serve tests, benchmarks and examples.
 """
 
 from __future__ import annotations

@@ -479,8 +479,8 @@ EXACT_STATE = ("xi", "joints", "clear", "margin", "steps", "obs", "stats", "v_ou
 
 
 # Positional arrays on purpose (19 parameters): this is the single env's call from Python on
-# every step, and numba unboxes positional arrays faster than the same arrays in tuples (about
-# 0.5 us a call, a tenth of a step at B = 1); inside, they are the tuples of the rows kernel.
+# every step, and numba unboxes positional arrays faster than the same arrays in tuples
+# (scripts/bench.py times the step); inside, they are the tuples of the rows kernel.
 @njit(**_JIT)
 def exact_task_step(lo, hi, packed, action, xi, joints, clear, margin, steps, obs, stats, v_out,
                     goal_steps, collision, xi_start, torque_m, torque_c0, torque_c1,

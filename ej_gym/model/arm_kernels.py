@@ -40,8 +40,8 @@ FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 _JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "fastmath": FASTMATH}
 
 # Rows of the per-state scratch matrix W (16, N). Hot-path functions index W[row, i] and x[k n + i]
-# instead of creating array views: on this machine each view costs ~15-20 ns of reference counting,
-# which at N = 5 was more than the arithmetic.
+# instead of creating array views: each view costs reference counting, which at small N
+# outweighs the arithmetic (scripts/bench.py times the kernels).
 PHI, W1, W2, CP, SP, H, HQ, RHS, Y, Z, W3, R, RQ, MW, T0, T1 = range(16)
 
 

@@ -211,7 +211,7 @@ class PlantClosedLoop:
     an error in the controller's estimate of ``ddq`` (e.g. from a link-mass error ``eps``) enters
     the fourth derivative multiplied by about ``Ke / M``. For stiff joints this destabilises the
     loop at small mismatches: for ``uniform_arm(1)`` (Ke = 2000 N m/rad, M = 4.5 kg m^2) with
-    poles -2 ... -3.5 a 10 % heavier link already gives an unstable equilibrium (measured by the
+    poles -2 ... -3.5 a 10 % heavier link already gives an unstable equilibrium (by the closed-loop
     Jacobian's eigenvalues) while 1-2 % is stable. Blow-ups are reported through ``ok`` and the
     rollout's flag, never silently.
 

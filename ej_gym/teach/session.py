@@ -224,8 +224,8 @@ class TeachSession:
         coverage_samples: Monte Carlo samples of the coverage estimate.
         refine_limit: a taught ball refines the coverage's partition (which is what raises the
             certified fraction) while the coverage holds at most this many balls; beyond, it only
-            certifies existing cells. A refining add tests the new cells against every ball
-            (about 3 ms per ball at N = 5: 1.7 s with 560 balls), too slow for a button press.
+            certifies existing cells. A refining add tests the new cells against every ball,
+            which grows linearly with the coverage and is too slow for a button press beyond it.
             Loaded and merged balls never refine (they are added in bulk). The Monte Carlo
             estimate is exact membership and always counts every ball.
 

@@ -93,8 +93,7 @@ def _run_job_from_state(state: tuple[Any, dict[str, Any]], token: str) -> RunJob
 def _one_thread() -> None:
     """One compute thread in this (worker) process for torch and numba's parallel kernels, where
     they are loaded: each worker runs one demonstration at a time, and more threads per worker
-    only oversubscribe the cores the workers share (an SB3 policy's rollout: about 1 s instead
-    of 0.1 s on 2 cores with 2 workers)."""
+    only oversubscribe the cores the workers share."""
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     if "numba" in sys.modules:

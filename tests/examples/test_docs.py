@@ -189,3 +189,48 @@ def test_ci_docs_check_can_fail(tmp_path):
     (tmp_path / "docs" / "index.md").write_text("# t\n\n[broken](missing.md)\n")
     res = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, env=env)
     assert res.returncode != 0, res.stdout + res.stderr
+
+
+_OUTSIDE = re.compile(
+    r"\.\./shared|DESIGN\.md|\(issue \d+\)|\bissue #?\d+\b|\bTODO\b|\bXXX\b", re.I
+)
+_MEASURED = re.compile(
+    r"\b(measured|took|on this machine|on \d+ cores|development machine)\b[^.\n]{0,60}?"
+    r"\d+(\.\d+)?\s?(ns|us|µs|ms|s|seconds|minutes|x|steps/s)\b",
+    re.I,
+)
+
+
+def _docstrings_and_comments(path: Path) -> list[tuple[int, str]]:
+    import ast
+    import io
+    import tokenize
+
+    src = path.read_text()
+    texts = []
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            doc = ast.get_docstring(node, clean=False)
+            if doc:
+                texts.append((getattr(node, "lineno", 1), doc))
+    for tok in tokenize.generate_tokens(io.StringIO(src).readline):
+        if tok.type == tokenize.COMMENT:
+            texts.append((tok.start[0], tok.string))
+    return texts
+
+
+def test_code_speaks_of_the_project_only():
+    """Docstrings and comments cite nothing outside the repository (no design notes, no issue
+    numbers) and quote no measured timings: those live in the tables scripts/ regenerates."""
+    found = []
+    sources = [
+        *ROOT.glob("ej_gym/**/*.py"),
+        *ROOT.glob("planners/**/*.py"),
+        *ROOT.glob("scripts/*.py"),
+    ]
+    for path in sources:
+        for line, text in _docstrings_and_comments(path):
+            for pattern in (_OUTSIDE, _MEASURED):
+                for m in pattern.finditer(text):
+                    found.append(f"{path.relative_to(ROOT)}:{line}: {m.group(0)!r}")
+    assert not found, "\n".join(found)
