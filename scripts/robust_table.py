@@ -1,20 +1,22 @@
 """Robust certificates: how much model error and which torque limits they tolerate, per preset and
 design, and the certified coverage a synthesis reaches under them.
 
-Two tables (and a figure), written to ``--out``:
+Three tables (and a figure), written to ``--out``:
 
 - **tolerance**: per preset and design, the largest relative error on every mass, inertia,
   centre of mass, stiffness, damping and motor inertia at once for which the robust certificate
   of the preset's witness demonstration (from Init's centre) proves a box, with and without
   torque limits of 1.5 times the peak commanded torque of that nominal (bisection on a log scale
   between 1e-10 and 5e-2; ``0`` when even 1e-10 fails);
-- **coverage**: the certified coverage of a synthesis with the default demonstrator within
-  ``--time-limit`` seconds, against the relative error (0, 0.01, 0.1, 0.5, 1, 2, 5 %), with and
-  without those limits, for the scenario's design and the robust design
-  (:meth:`~ej_gym.model.linear.LinearDesign.robust`). A row's errors after the first that
-  certified nothing are not run (the table says so).
+- **by field**: the same for the robust design, one field of
+  :data:`~ej_gym.model.uncertainty.UNCERTAIN_FIELDS` at a time (the others exact), without limits;
+- **coverage**: the certified coverage of a synthesis with the default demonstrator after
+  ``--max-demos`` demonstrations (a budget that does not depend on the machine's speed), against
+  the relative error on every field (:data:`ERRORS`), with and without those limits, for the
+  scenario's design and the robust design (:meth:`~ej_gym.model.linear.LinearDesign.robust`). A
+  row's errors after the first that certified nothing are not run (the table says so).
 
-``python scripts/robust_table.py --out docs/synthesis/robust`` (about an hour on 2 cores);
+``python scripts/robust_table.py --out docs/synthesis/robust`` (long: tens of minutes);
 ``--test``: a seconds-long smoke run.
 """
 
@@ -36,13 +38,13 @@ sys.path.insert(0, str(ROOT))
 from ej_gym.certificates.rollout import certify_rollout  # noqa: E402
 from ej_gym.demonstrators.registry import make  # noqa: E402
 from ej_gym.demonstrators.waypoints import witness_demonstration  # noqa: E402
-from ej_gym.model.uncertainty import ModelUncertainty  # noqa: E402
+from ej_gym.model.uncertainty import UNCERTAIN_FIELDS, ModelUncertainty  # noqa: E402
 from ej_gym.synthesis import synthesize  # noqa: E402
 from ej_gym.task.design_spec import DesignSpec  # noqa: E402
 from ej_gym.task.scenario import Scenario, load_scenario  # noqa: E402
 
-ERRORS = (0.0, 1e-4, 1e-3, 5e-3, 1e-2, 2e-2, 5e-2)
-"""The relative errors of the coverage table (0, 0.01, 0.1, 0.5, 1, 2, 5 %)."""
+ERRORS = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
+"""The relative errors of the coverage table (0 to 1 %, a decade apart)."""
 ROBUST_GAIN = {"paper-5r": 20.0, "planar-2r": 10.0, "planar-10r": 10.0}
 """The robust design's pole radius per preset, rad/s."""
 ACTION_SCALE = 1e7
@@ -66,12 +68,15 @@ def peak_torque(sc: Scenario) -> float:
     return float(np.max(cert.torque_bound)) if cert.torque_bound is not None else math.nan
 
 
-def tolerance(sc: Scenario, limits: np.ndarray | None, steps: int) -> float:
-    """The largest relative error (bisection in log scale) at which the witness certifies."""
+def tolerance(
+    sc: Scenario, limits: np.ndarray | None, steps: int, fields: tuple[str, ...] = UNCERTAIN_FIELDS
+) -> float:
+    """The largest relative error on ``fields`` (bisection in log scale) at which the witness
+    certifies."""
     x0, v = witness_demonstration(sc)
 
     def ok(eps: float) -> bool:
-        unc = ModelUncertainty.uniform(eps, sc.n_links)
+        unc = ModelUncertainty.uniform(eps, sc.n_links, fields)
         return certify_rollout(sc, x0, v, uncertainty=unc, torque_limits=limits).valid
 
     lo, hi = -10.0, math.log10(5e-2)
@@ -85,7 +90,7 @@ def tolerance(sc: Scenario, limits: np.ndarray | None, steps: int) -> float:
     return 10.0**lo
 
 
-def coverage_row(sc: Scenario, limits, errors, time_limit: float, demonstrator: str, executor: str):
+def coverage_row(sc: Scenario, limits, errors, max_demos: int, demonstrator: str, executor: str):
     """Certified fractions and demonstrations per error (None: not run)."""
     out = []
     stop = False
@@ -97,27 +102,33 @@ def coverage_row(sc: Scenario, limits, errors, time_limit: float, demonstrator: 
         run_sc = sc.replace(uncertainty=unc, torque_limits=limits)
         t0 = time.perf_counter()
         _, report = synthesize(
-            run_sc, make(demonstrator, run_sc), target_coverage=0.99, time_limit=time_limit,
-            executor=executor, workers=2, handle_signals=False, progress=False,
+            run_sc, make(demonstrator, run_sc), target_coverage=0.99,
+            max_demonstrations=max_demos, executor=executor, workers=2, seed=0,
+            handle_signals=False, progress=False,
         )  # fmt: skip
         frac = float(report.certified_fraction)
         out.append({"certified": frac, "demonstrations": len(report.records),
+                    "balls": int(report.n_successes),
                     "seconds": time.perf_counter() - t0})  # fmt: skip
         stop = frac == 0.0
+        limited = "on" if limits is not None else "off"
+        print(f"  {sc.name} {sc.design_spec.method}, limits {limited}, error {eps:g}: "
+              f"certified {frac:.3f} ({report.n_successes} balls, "
+              f"{time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/robust"))
-    ap.add_argument("--time-limit", type=float, default=60.0, help="s per synthesis")
+    ap.add_argument("--max-demos", type=int, default=40, help="demonstrations per synthesis")
     ap.add_argument("--test", action="store_true", help="a seconds-long smoke run")
     args = ap.parse_args(argv)
     presets = ["planar-2r"] if args.test else ["paper-5r", "planar-2r", "planar-10r"]
     steps = 1 if args.test else 8
     executor = "local" if args.test else "process"
     errors = (0.0, 1e-4) if args.test else ERRORS
-    time_limit = 3.0 if args.test else args.time_limit
+    max_demos = 2 if args.test else args.max_demos
     demonstrator = "witness" if args.test else "rrt"
     t_start = time.perf_counter()
     rows: list[dict] = []
@@ -129,17 +140,20 @@ def main(argv: list[str] | None = None) -> int:
                    "limits": float(limits[0]),
                    "tolerance": tolerance(sc, None, steps),
                    "tolerance_limited": tolerance(sc, limits, steps)}  # fmt: skip
-            if name != "planar-2r" or args.test:
-                row["coverage"] = coverage_row(sc, None, errors, time_limit, demonstrator, executor)
-                row["coverage_limited"] = coverage_row(
-                    sc, limits, errors, time_limit, demonstrator, executor
-                )
+            if design == "robust" and not args.test:
+                row["by_field"] = {
+                    f: tolerance(sc, None, steps - 2, (f,)) for f in UNCERTAIN_FIELDS
+                }
+            row["coverage"] = coverage_row(sc, None, errors, max_demos, demonstrator, executor)
+            row["coverage_limited"] = coverage_row(
+                sc, limits, errors, max_demos, demonstrator, executor
+            )
             rows.append(row)
             print(json.dumps({k: v for k, v in row.items() if not k.startswith("coverage")}))
     args.out.mkdir(parents=True, exist_ok=True)
     machine = f"{platform.processor() or platform.machine()}, {platform.system()}"
     meta = {"command": "python scripts/robust_table.py " + " ".join(argv or sys.argv[1:]),
-            "machine": machine, "time_limit": time_limit, "errors": list(errors),
+            "machine": machine, "max_demos": max_demos, "errors": list(errors),
             "wall_time": time.perf_counter() - t_start}  # fmt: skip
     (args.out / "robust.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     (args.out / "robust.md").write_text(markdown(rows, meta))
@@ -166,12 +180,27 @@ def markdown(rows: list[dict], meta: dict) -> str:
             f"| {r['preset']} | {r['design']} | {r['peak_torque']:.3g} | "
             f"{r['tolerance']:.2g} | {r['tolerance_limited']:.2g} |"
         )
+    by_field = [r for r in rows if "by_field" in r]
+    if by_field:
+        fields = list(by_field[0]["by_field"])
+        lines += [
+            "",
+            "The same for the robust design, one field at a time (the others exact), without "
+            "torque limits:",
+            "",
+            "| preset | " + " | ".join(f"`{f}`" for f in fields) + " |",
+            "| --- | " + " | ".join("---" for _ in fields) + " |",
+        ]
+        for r in by_field:
+            cells = [f"{r['by_field'][f]:.2g}" for f in fields]
+            lines.append(f"| {r['preset']} | " + " | ".join(cells) + " |")
     errs = meta["errors"]
     lines += [
         "",
-        f"Certified coverage after {meta['time_limit']:g} s of synthesis (the default "
-        'demonstrator, 2 process workers) against the relative error; "-": not run, a smaller '
-        "error certified nothing:",
+        f"Certified coverage after {meta['max_demos']} demonstrations (the default "
+        "demonstrator, 2 process workers, seed 0; the number of certified balls in brackets) "
+        'against the relative error on every field; "-": not run, a smaller error certified '
+        "nothing:",
         "",
         "| preset | design | limits | " + " | ".join(_pct(e) for e in errs) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in errs) + " |",
@@ -180,10 +209,7 @@ def markdown(rows: list[dict], meta: dict) -> str:
         for key, label in (("coverage", "none"), ("coverage_limited", f"{r['limits']:.3g} N m")):
             if key not in r:
                 continue
-            cells = [
-                "-" if c is None else f"{c['certified']:.3f} ({c['demonstrations']})"
-                for c in r[key]
-            ]
+            cells = ["-" if c is None else f"{c['certified']:.3f} ({c['balls']})" for c in r[key]]
             lines.append(f"| {r['preset']} | {r['design']} | {label} | " + " | ".join(cells) + " |")
     lines += ["", f"Command: `{meta['command']}`; machine: {meta['machine']}; "
               f"{meta['wall_time']:.0f} s in all."]  # fmt: skip

@@ -9,6 +9,20 @@ from typing import Any
 __all__ = ["synthesis_summary_markdown"]
 
 
+def certificate_claim(scenario: Any, per_link: bool) -> str:
+    """What each ball of a run on ``scenario`` proves, in words: the sets, or the robust box with
+    the plants and torque limits it holds for."""
+    if scenario.uncertainty is None and scenario.torque_limits is None:
+        return "box, per-link and single ball" if per_link else "box and single ball"
+    claims = []
+    if scenario.uncertainty is not None:
+        claims.append(f"every plant within {scenario.uncertainty.largest:g} relative error")
+    if scenario.torque_limits is not None:
+        limits = ", ".join(f"{u:g}" for u in sorted(set(map(float, scenario.torque_limits))))
+        claims.append(f"torque within {limits} N m")
+    return f"robust box ({'; '.join(claims)})"
+
+
 def _median(values: list[float]) -> float:
     """The median of a non-empty list."""
     ordered = sorted(values)
@@ -101,10 +115,7 @@ def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
         ("scenario", f"{sc.name} (N = {sc.n_links}, fingerprint {s['scenario_fingerprint']})"),
         ("demonstrator", description),
         ("executor", f"{s['executor']}, {s['workers']} per round, seed {s['seed']}"),
-        (
-            "certificate",
-            "box, per-link and single ball" if s["per_link"] else "box and single ball",
-        ),
+        ("certificate", certificate_claim(sc, s["per_link"])),
         ("budget", " or ".join(budget) or "none"),
         ("stopped because", report.stop_message),
         ("demonstrations", str(report.n_demonstrations)),

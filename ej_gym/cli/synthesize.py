@@ -28,8 +28,6 @@ import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ej_gym.cli.common import (
     UsageError,
     command_time,
@@ -240,13 +238,19 @@ def _plan(args: argparse.Namespace) -> _Plan:
             limits = args.torque_limits
             changes["torque_limits"] = limits[0] if len(limits) == 1 else limits
         if args.uncertainty is not None:
-            changes["uncertainty"] = ModelUncertainty.uniform(args.uncertainty, sc.n_links)
+            unc = args.uncertainty
+            changes["uncertainty"] = (
+                ModelUncertainty(unc, sc.n_links)
+                if isinstance(unc, dict)
+                else ModelUncertainty.uniform(unc, sc.n_links)
+            )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ScenarioWarning)
             try:
                 sc = sc.replace(**changes)
             except ValueError as exc:
-                raise UsageError([f"--torque-limits: {exc}"]) from None
+                option = "--torque-limits" if "torque" in str(exc) else "--uncertainty"
+                raise UsageError([f"{option}: {exc}"]) from None
     if resume is not None and resume[0].scenario.fingerprint() != sc.fingerprint():
         raise UsageError([f"--resume: {out} holds a run of another scenario than {args.scenario}"])
     return _Plan(sc, out, passed_over, resume, overwrite=bool(args.overwrite and not args.resume))
@@ -265,15 +269,33 @@ def _torque_limits(text: str) -> list[float]:
     return values
 
 
-def _relative_error(text: str) -> float:
-    """``--uncertainty``: a number in ``[0, 1)``."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text!r}")
-    return value
+def _relative_error(text: str) -> float | dict[str, float]:
+    """``--uncertainty``: one number in ``[0, 1)`` (every field), or ``field=number`` pairs
+    separated by commas (those fields only, the others exact)."""
+    from ej_gym.model.uncertainty import UNCERTAIN_FIELDS
+
+    def number(item: str, where: str) -> float:
+        try:
+            value = float(item)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{where}{item!r} is not a number") from None
+        if not 0.0 <= value < 1.0:
+            raise argparse.ArgumentTypeError(f"{where}must be in [0, 1), got {item!r}")
+        return value
+
+    if "=" not in text:
+        return number(text, "")
+    out: dict[str, float] = {}
+    for pair in text.split(","):
+        name, sep, item = (part.strip() for part in pair.partition("="))
+        if not sep or name not in UNCERTAIN_FIELDS:
+            raise argparse.ArgumentTypeError(
+                f"{pair!r}: expected FIELD=EPS with FIELD one of {', '.join(UNCERTAIN_FIELDS)}"
+            )
+        if name in out:
+            raise argparse.ArgumentTypeError(f"{name} given twice")
+        out[name] = number(item, f"{name}: ")
+    return out
 
 
 def config_from_args(args: argparse.Namespace, workers: int) -> SynthesisConfig:
@@ -316,6 +338,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, plan: _Plan) -> int:
     import json
 
+    from ej_gym.cli.summary import certificate_claim
     from ej_gym.coverage.registry import make_coverage
     from ej_gym.synthesis import COVERAGE_METHODS, synthesize
 
@@ -337,15 +360,7 @@ def _run(args: argparse.Namespace, plan: _Plan) -> int:
         budget.append(f"{config.max_demonstrations} demonstrations")
     if config.time_limit is not None:
         budget.append(f"a deadline at {config.time_limit:g} s")
-    pieces = "box, per-link and single ball" if config.per_link else "box and single ball"
-    if sc.uncertainty is not None or sc.torque_limits is not None:
-        claims = []
-        if sc.uncertainty is not None:
-            claims.append(f"every plant within {sc.uncertainty.largest:g} relative error")
-        if sc.torque_limits is not None:
-            limits = ", ".join(f"{u:g}" for u in np.unique(sc.torque_limits))
-            claims.append(f"torque within {limits} N m")
-        pieces = f"robust box ({'; '.join(claims)})"
+    pieces = certificate_claim(sc, config.per_link)
     say(f"  executor: {executor}, {workers} worker(s) per round; seed {config.seed}; budget: "
         f"{' or '.join(budget) or 'none'}; certificate: {pieces}; strategy "
         f"{config.strategy}; refine {'on' if config.refine else 'off'}; reuse paths "
@@ -584,8 +599,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         type=_relative_error,
         metavar="EPS",
         help="a relative error bound in [0, 1) on every mass, inertia, centre of mass, "
-        "stiffness, damping and motor inertia (default: the scenario's): every certificate "
-        "then holds for every plant within it",
+        "stiffness, damping and motor inertia, or FIELD=EPS pairs separated by commas for some "
+        "of them (default: the scenario's): every certificate then holds for every plant "
+        "within it",
     )
     syn.add_argument(
         "--resume",

@@ -30,6 +30,16 @@ def run(capsys, *argv: str) -> tuple[int, str]:
         (("synthesize", "--recount-share", "1"), "--recount-share: must be in [0, 1)"),
         (("verify", "x.npz", "--samples", "0"), "--samples: must be > 0"),
         (("teach", "--fps", "-5"), "--fps: must be > 0"),
+        (("synthesize", "--torque-limits", "0"), "--torque-limits: every limit must be"),
+        (("synthesize", "--torque-limits", "1,x"), "--torque-limits: '1,x' is not a number"),
+        (("synthesize", "--uncertainty", "1"), "--uncertainty: must be in [0, 1)"),
+        (("synthesize", "--uncertainty", "masses=0.1"), "--uncertainty: 'masses=0.1': expected"),
+        (("synthesize", "--uncertainty", "stiffness=2"), "--uncertainty: stiffness: must be in"),
+        (("synthesize", "--uncertainty", "stiffness=.1,stiffness=.2"), "stiffness given twice"),
+        (
+            ("synthesize", "--torque-limits", "1,2"),
+            "--torque-limits: Scenario: torque_limits: has 2",
+        ),
     ],
 )
 def test_bad_options_name_the_option(capsys, argv, names):

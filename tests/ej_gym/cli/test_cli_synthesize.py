@@ -141,3 +141,24 @@ def test_ej_gym_does_not_import_planners():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_synthesize_under_torque_limits_and_model_error_makes_robust_balls(tmp_path):
+    out = tmp_path / "robust"
+    proc = ej_gym(
+        "synthesize", "--scenario", "planar-2r", "--demonstrator", "witness", "--max-demos", "2",
+        "--workers", "1", "--executor", "local", "--torque-limits", "400,200",
+        "--uncertainty", "stiffness=1e-6", "--out", str(out), "--no-progress",
+    )  # fmt: skip
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    claim = "robust box (every plant within 1e-06 relative error; torque within 200, 400 N m)"
+    assert f"certificate: {claim}" in proc.stdout
+    assert f"| certificate | {claim} |" in (out / "summary.md").read_text()
+    ctrl = CertifiedController.load(out / "controller.npz")
+    assert len(ctrl) >= 1
+    for ball in ctrl.balls:
+        assert [s.kind for s in ball.sets] == ["robust-box"]
+        assumptions = ball.sets[0].assumptions()
+        assert assumptions["torque_limits"] == [400.0, 200.0]
+        assert assumptions["uncertainty"]["stiffness"] == [1e-6, 1e-6]
+        assert set(assumptions["uncertainty"]) == {"stiffness"}

@@ -128,10 +128,12 @@ def test_torque_terms_give_the_linearizing_torque(name):
 
 @pytest.mark.parametrize("substeps", [1, 2, 3])
 def test_step_min_clearance_and_collision_equal_geometry_at_every_sub_sample(substeps):
-    """``min_clearance`` and ``collision`` of a step are, bit for bit, the minimum over the
-    period's sub-samples of ``config_link_distances`` minus the half-widths (the kernel prunes
-    links inside the period; the reference evaluates every link), and the observation's
-    clearances are the period end's."""
+    """``min_clearance`` and ``collision`` of a step are the minimum over the period's
+    sub-samples of ``config_link_distances`` minus the half-widths (the kernel prunes links inside
+    the period; the reference evaluates every link), and the observation's clearances are the
+    period end's. Equal to a few ulps, not bit for bit: the batched kernel's rows may run in
+    vector lanes or in the scalar remainder depending on how the rows are split among threads,
+    and the two contract multiply-adds differently."""
     sc = load_scenario("paper-5r")
     n = sc.n_links
     b = 64
@@ -167,8 +169,11 @@ def test_step_min_clearance_and_collision_equal_geometry_at_every_sub_sample(sub
                 config_link_distances(joints, table, verts, dist, idx)
                 clears.append(dist - sc.link_half_widths)
             np.testing.assert_array_equal(task.xi[i], xs.reshape(-1))
-            assert out["min_clearance"][i] == min(c.min() for c in clears)
-            assert out["collision"][i] == any((c <= 0).any() for c in clears)
-            np.testing.assert_array_equal(task.clear[i], clears[-1])
+            np.testing.assert_array_max_ulp(
+                out["min_clearance"][i], min(c.min() for c in clears), 8
+            )
+            if min(abs(c).min() for c in clears) > 1e-12:
+                assert out["collision"][i] == any((c <= 0).any() for c in clears)
+            np.testing.assert_array_max_ulp(task.clear[i], clears[-1], 8)
             collisions += int(out["collision"][i])
     assert collisions > 0

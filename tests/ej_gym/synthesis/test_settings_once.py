@@ -84,7 +84,8 @@ def test_the_command_line_options_are_the_fields():
     others = {d for d in by_dest if d not in CONFIG_FIELDS}
     assert others == {
         "help", "quiet", "verbose", "json", "scenario", "demonstrator", "plan_time", "out",
-        "executor", "design", "resume", "overwrite", "no_progress",
+        "executor", "design", "torque_limits", "uncertainty", "resume", "overwrite",
+        "no_progress",
     }  # fmt: skip
 
 

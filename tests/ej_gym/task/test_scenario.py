@@ -979,9 +979,11 @@ def custom() -> Scenario:
 
 def test_example_file_has_every_field(custom: Scenario) -> None:
     data = tomllib.loads(EXAMPLE.read_text())
-    optional_left_out = {"torque_limits"}  # shown commented out
+    optional_left_out = {"torque_limits", "uncertainty"}  # shown commented out
     top = {f.name for f in dataclasses.fields(Scenario)} - optional_left_out
     assert set(data) == top
+    text = EXAMPLE.read_text()
+    assert "# torque_limits = " in text and "# [uncertainty]" in text
     assert set(data["arm"]) == {f.name for f in dataclasses.fields(ArmParameters)}
     assert custom.n_links == 3 and len(custom.obstacles) == 3
     assert {type(ob) for ob in custom.obstacles} == {Circle, Polygon, Segment}
