@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
             "machine": machine, "max_demos": max_demos, "errors": list(errors),
             "wall_time": time.perf_counter() - t_start}  # fmt: skip
     (args.out / "robust.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-    (args.out / "robust.md").write_text(markdown(rows, meta))
+    (args.out / "README.md").write_text(markdown(rows, meta))
     figure(rows, errors, args.out / "robust_coverage.png")
     print(markdown(rows, meta))
     return 0
@@ -168,6 +168,14 @@ def _pct(x: float) -> str:
 
 def markdown(rows: list[dict], meta: dict) -> str:
     lines = [
+        "# Robust certificates: tolerated model error and torque limits",
+        "",
+        "Regenerate with the command at the end; the proofs are in "
+        "[the robust tube](../../theory.md#robust-tube), the usage in "
+        "[robust certificates](../../certificates.md#robust-certificates).",
+        "",
+        "![certified coverage against the relative error](robust_coverage.png)",
+        "",
         "The largest relative error on every parameter at once for which the robust certificate "
         "of the witness demonstration proves a box (bisection on a log scale), without and with "
         "torque limits of 1.5 times the peak commanded torque of that nominal:",

@@ -24,4 +24,4 @@ def test_robust_table_smoke(tmp_path):
     assert row["preset"] == "planar-2r" and row["peak_torque"] > 0
     assert 0.0 <= row["tolerance_limited"] <= row["tolerance"] <= 5e-2
     assert len(row["coverage"]) == 2 and row["coverage"][0] is not None
-    assert "| planar-2r | sdp |" in (tmp_path / "robust.md").read_text()
+    assert "| planar-2r | sdp |" in (tmp_path / "README.md").read_text()
