@@ -35,7 +35,7 @@ from ej_gym.model.linear import LinearDesign
 from ej_gym.model.uncertainty import ModelUncertainty
 from ej_gym.task.scenario import Scenario
 
-__all__ = ["HALVINGS", "certify_robust_box", "window_inflation"]
+__all__ = ["HALVINGS", "certify_robust_box", "nominal_torque_excess", "window_inflation"]
 
 HALVINGS = 4
 """How many times the candidate box is halved before the robust certificate gives up."""
@@ -138,6 +138,10 @@ def certify_robust_box(
 
     if nominal_box is None or nominal_box.box is None:
         return result(None, None, "the model itself certifies no box (the nominal fails)")
+    if limits is not None:
+        over = nominal_torque_excess(scenario, design, xi, v, s, limits)
+        if over is not None:
+            return result(None, None, over)
     cand = np.flatnonzero(admissible)
     horizon = min(v.shape[0], math.ceil((int(cand[-1]) + 0.5) / s))
     velocity = bool(scenario.init.has_velocity)
@@ -180,6 +184,53 @@ def certify_robust_box(
             return result(box, tube, None)
         candidate = 0.5 * candidate
     return result(None, tube, reason)
+
+
+def nominal_torque_excess(
+    scenario: Scenario,
+    design: LinearDesign,
+    xi: np.ndarray,
+    v: np.ndarray,
+    samples_per_period: int,
+    limits: np.ndarray,
+) -> str | None:
+    """Why the nominal itself breaks a torque limit, or None.
+
+    The torque the controller commands along the nominal, ``u = kappa(x) + lambda(x) w`` with
+    ``w = K xi + v_k``, evaluated at every sub-sample of period ``k`` (its start included): a
+    sample at or above a limit is a state of the nominal, which every set contains, so no robust
+    certificate can exist and the demonstration is refused. No sample above a limit proves
+    nothing (the tube's bound is the proof).
+
+    Args:
+        scenario, design: the rollout's.
+        xi: (M, 4N) the nominal at the sub-samples.
+        v: (steps, N) the signal, rad/s^4.
+        samples_per_period: sub-samples per control period.
+        limits: (N,) N m.
+
+    Returns:
+        ``"the nominal commands ... N m at link j (t = ... s), above its limit ... N m (by ... %)"``
+        for the sample that exceeds its limit by the largest ratio, or None.
+    """
+    s = int(samples_per_period)
+    steps = v.shape[0]
+    m = min(xi.shape[0], steps * s)
+    rows = xi[:m]
+    period = np.arange(m) // s
+    w = design.feedback(rows, v[period])
+    arm = scenario.dynamics
+    u = np.abs(arm.linearizing_torque(arm.state_from_xi(rows), w))
+    ratio = u / limits[None]
+    i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    if ratio[i, j] < 1.0:
+        return None
+    t = i * scenario.control_period / s
+    return (
+        f"the torque limit of link {j + 1} binds on the nominal itself: it commands "
+        f"{u[i, j]:.4g} N m at t = {t:.3f} s, above the limit {limits[j]:.4g} N m "
+        f"(by {100.0 * (ratio[i, j] - 1.0):.3g} %)"
+    )
 
 
 def _log_volume(box: BoxCertificate) -> float:

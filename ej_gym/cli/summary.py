@@ -9,6 +9,21 @@ from typing import Any
 __all__ = ["synthesis_summary_markdown"]
 
 
+def failure_digest(records: Any) -> str | None:
+    """The most frequent reason the demonstrations of a run that certified nothing failed,
+    grouped by the reason's text before its first colon (the numbers after it vary): ``"<first
+    such reason> (k of n)"``, or None when a demonstration succeeded or none ran."""
+    records = list(records)
+    if not records or any(r.success for r in records):
+        return None
+    groups = Counter((r.failure or "unknown").split(":")[0] for r in records)
+    key, count = groups.most_common(1)[0]
+    first = next(
+        r.failure or "unknown" for r in records if (r.failure or "unknown").split(":")[0] == key
+    )
+    return f"{first} ({count} of {len(records)})"
+
+
 def certificate_claim(scenario: Any, per_link: bool) -> str:
     """What each ball of a run on ``scenario`` proves, in words: the sets, or the robust box with
     the plants and torque limits it holds for."""
@@ -111,6 +126,7 @@ def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
         budget.append(f"{s['max_demonstrations']} demonstrations")
     if s["time_limit"] is not None:
         budget.append(f"{s['time_limit']:g} s")
+    digest = failure_digest(report.records)
     rows = [
         ("scenario", f"{sc.name} (N = {sc.n_links}, fingerprint {s['scenario_fingerprint']})"),
         ("demonstrator", description),
@@ -121,6 +137,7 @@ def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
         ("demonstrations", str(report.n_demonstrations)),
         ("successes (balls)", str(report.n_successes)),
         ("failures", f"{report.n_failures} ({failures})"),
+        *([("most frequent failure", digest)] if digest is not None else []),
         ("certified coverage (lower bound)", f"{report.certified_fraction:.4f}"),
         (
             "estimated coverage (Monte Carlo, 95 % CI)",

@@ -338,7 +338,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, plan: _Plan) -> int:
     import json
 
-    from ej_gym.cli.summary import certificate_claim
+    from ej_gym.cli.summary import certificate_claim, failure_digest
     from ej_gym.coverage.registry import make_coverage
     from ej_gym.synthesis import COVERAGE_METHODS, synthesize
 
@@ -395,6 +395,9 @@ def _run(args: argparse.Namespace, plan: _Plan) -> int:
     say(f"  stopped: {report.stop_message} after {report.n_demonstrations} demonstrations "
         f"({report.n_successes} certified, {report.n_failures} failed) in "
         f"{report.wall_time:.1f} s")  # fmt: skip
+    digest = failure_digest(report.records)
+    if digest is not None:
+        say(f"  nothing certified; most often: {digest}")
     say(f"  certified coverage (lower bound): {report.certified_fraction:.4f}; target "
         f"{config.target_coverage:g} {reached}")  # fmt: skip
     say(f"  estimated coverage (Monte Carlo, {est['n_samples']} samples): {est['fraction']:.4f} "

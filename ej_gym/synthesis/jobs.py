@@ -110,7 +110,10 @@ class JobSpec:
 
 
 def invalid_reason(scenario: Scenario, cert: Certificate) -> str:
-    """Why a certificate has no positive radius, in words."""
+    """Why a certificate has no positive radius, in words (a robust certificate's own reason
+    first: a torque limit that binds, or a model error the tube does not absorb)."""
+    if cert.robust_reason is not None:
+        return cert.robust_reason
     clear = cert.clearance - cert.epsilon
     end = cert.goal_time if cert.goal_time is not None else float(cert.times[-1])
     upto = cert.times <= end + 1e-12

@@ -89,6 +89,28 @@ def test_a_nominal_beyond_the_limits_is_refused_naming_the_link(paper):
     assert "torque limit of link 1 binds" in cert.robust_reason
 
 
+def test_the_nominal_torque_check_names_the_link_and_the_excess(paper):
+    """A limit just below the nominal's own peak (replayed at finer sub-samples than the
+    certificate's) on link 3 only is refused before any tube is built, naming link 3 and the
+    excess; limits above the peak pass the nominal check."""
+    from ej_gym.certificates.robust_certificate import nominal_torque_excess
+    from ej_gym.synthesis.jobs import invalid_reason
+
+    x0, v = witness_demo(paper)
+    plain = certify_rollout(paper, x0, v)
+    centre = plain.xi0[None, : paper.n_links]
+    _, _, peak = _exact_outcomes(paper, plain, centre, None)
+    limits = peak[0] * np.array([2.0, 2.0, 0.95, 2.0, 2.0])
+    cert = certify_rollout(paper, x0, v, torque_limits=limits)
+    assert not cert.valid and cert.box is None
+    reason = cert.robust_reason
+    assert "link 3 binds on the nominal itself" in reason and "(by 5" in reason, reason
+    assert invalid_reason(paper, cert) == reason  # what a synthesis record shows
+    s = plain.samples_per_period
+    xi = plain.nominal_xi
+    assert nominal_torque_excess(paper, paper.design, xi, v, s, 1.02 * peak[0]) is None
+
+
 @pytest.fixture(scope="module")
 def planar():
     spec = DesignSpec(method="place", alpha=0.5, options={"poles": [-10, -11, -12, -13]})

@@ -162,3 +162,17 @@ def test_synthesize_under_torque_limits_and_model_error_makes_robust_balls(tmp_p
         assert assumptions["torque_limits"] == [400.0, 200.0]
         assert assumptions["uncertainty"]["stiffness"] == [1e-6, 1e-6]
         assert set(assumptions["uncertainty"]) == {"stiffness"}
+
+
+def test_a_run_whose_limits_refuse_every_demonstration_says_which_link_binds(tmp_path):
+    out = tmp_path / "tight"
+    proc = ej_gym(
+        "synthesize", "--scenario", "paper-5r", "--demonstrator", "witness", "--max-demos", "1",
+        "--workers", "1", "--executor", "local", "--torque-limits", "1", "--out", str(out),
+        "--no-progress",
+    )  # fmt: skip
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    line = "nothing certified; most often: the torque limit of link 1 binds on the nominal itself"
+    assert line in proc.stdout and "above the limit 1 N m (by " in proc.stdout
+    summary = (out / "summary.md").read_text()
+    assert "| most frequent failure | the torque limit of link 1 binds" in summary
