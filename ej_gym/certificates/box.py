@@ -15,9 +15,9 @@ The proof, inequality by inequality (``e = xi' - xi`` for a rollout from a box s
 (B1) Exact joint tube. ``e_j(0) = (eq_j, edq_j, z_j)`` with ``|eq_j| <= h_j``, ``|edq_j| <= k_j``
      and the fixed part ``z`` (minus the centre's components off the Init slice, exactly known), so
      ``|Delta q_j(t)| <= a_j(t) = |Phi11_j(t)| h_j + |Phi12_j(t)| k_j + |(Phi_j(t) z_j)_1|``, an
-     equality at a corner of the box: no level set, no ``exp(-alpha t)``. States within
-     :data:`OFF_SLICE_TOLERANCE` of the slice add ``OFF_SLICE_TOLERANCE sum_c |Phi_1c(t)|`` over
-     the coordinates Init fixes.
+     equality at a corner of the box: no level set, no ``exp(-alpha t)``. States within the
+     off-slice tolerance ``tol_c`` of the slice add ``sum_c tol_c |Phi_1c(t)|`` over the
+     coordinates ``c`` Init fixes.
 (B2) Window growth. For ``|tau| <= r``, ``|Phi(tau) - I| <= expm(|Acl| r) - I =: E`` elementwise
      (the exponential series term by term). Since ``Phi(t_m + tau) = Phi(tau) Phi(t_m)``, every
      entry ``|Phi(t)_1c|`` on ``|t - t_m| <= h/2`` is at most ``|Phi(t_m)_1c| + sum_i E_1i
@@ -60,7 +60,8 @@ The proof, inequality by inequality (``e = xi' - xi`` for a rollout from a box s
      endpoints) is proven clear by that bound alone and gives no row; the bound is first tried
      with the path length from joint ``j`` along the links in place of ``|p - joint_j|`` (larger
      by the triangle inequality, and O(1) per link from prefix sums).
-(B6) Goal at the arrival sub-sample ``T'`` (exact tube, no window): a disk is replaced by its
+(B6) Goal at the arrival time ``T'``, the end of a control period (where the env checks the
+     Goal; exact tube, no window): a disk is replaced by its
      inscribed regular 64-gon (radius shrunk by a relative 1e-12), inside which lies inside the
      disk; a convex polygon gives one row per edge ``nu.x <= beta``:
      ``sum_j |nu.J_j| a_j + sum_i l_i A_i^2 / 2 <= beta - nu.p - epsilon`` (``|r| <= d^2/2``,
@@ -79,9 +80,11 @@ time, and stops once no later candidate can score higher: the obstacle scale onl
 time). A second pass sets the caps to 1.25 times the first box (sharper ``Phicap``)
 and keeps the better box. The point is then checked against every kept row exactly and
 scaled down until all hold (each row's largest scale along a direction is the root of a
-quadratic), and multiplied by ``1 - 1e-9``. Soundness never depends on the solver. Floating
+quadratic), and multiplied by ``1 - 1e-8``. Soundness never depends on the solver. Floating
 point: ``epsilon`` (1e-9 m by default) is many orders above the rounding of the closed-form
-geometry (~1e-15 m) and of the nominal (~1e-13 rad), and ``E`` is inflated by a relative 1e-6.
+geometry (~1e-15 m) and of the nominal (~1e-13 rad), and ``E`` is inflated by a relative 1e-6;
+the independent checker (:mod:`ej_gym.certificates.checker`) verifies every row with outward
+rounding. Every comparison fails closed on NaN.
 """
 
 from __future__ import annotations
@@ -107,7 +110,7 @@ __all__ = [
     "window_growth",
 ]
 
-_BOX_SHRINK = 1.0 - 1e-9
+_BOX_SHRINK = 1.0 - 1e-8
 _COARSE = 4  # sub-sample stride of the pass that chooses the arrival time and the box's shape
 _CHUNK = 32 * _COARSE  # sub-samples per chunk of that pass
 _DISK_EDGES = 64  # edges of the polygon inscribed in a disk Goal (loses radius * 1.2e-3)
@@ -158,10 +161,11 @@ class BoxCertificate(NamedTuple):
     Attributes:
         box: (D,) certified half-widths in Init coordinates (rad; rad/s for the speed entries when
             ``D = 2N``), or None when no box is proven.
-        arrival_time: the sub-sample time ``T'`` at which every box state is in the Goal, s.
+        arrival_time: the period end ``T'`` at which every box state is in the Goal, s.
         binding: ``"goal"``, ``"unsafe"`` or ``"cap"``: what stops the box from growing.
         binding_time: time of the binding row, s; ``binding_link``: its link (0-based, -1 none).
         n_rows: rows kept after dropping those that hold at the caps.
+        arrival_sample: the sub-sample index of ``T'`` (-1 when none).
     """
 
     box: np.ndarray | None
@@ -170,12 +174,14 @@ class BoxCertificate(NamedTuple):
     binding_time: float | None
     binding_link: int
     n_rows: int
+    arrival_sample: int = -1
 
 
 @numba.njit(cache=True)
 def _tube(phi, ehalf, blocks, z, gain, v_right, v_left, h, off, tol):
     """The tube terms of (B1)-(B3) per sub-sample and joint, each (M, N): the exact tube
-    ``|Phi11|``, ``|Phi12|``, ``|(Phi z)_1| + tol sum_{c >= off} |Phi_1c|`` and its window bound
+    ``|Phi11|``, ``|Phi12|``, ``|(Phi z)_1| + sum_{c >= off} tol_c |Phi_1c|`` (``tol`` (4,))
+    and its window bound
     ``b11, b12`` (``sup |Phi_1c|`` on the window, (B2)) with the fixed part ``d0`` (the window's
     ``|(Phi z)_1|`` bound, the off-slice term and the nominal's motion (B3), with
     ``w = K_j xi_j + v`` of the interval on either side, ``gain`` the (N, 4) ``K``)."""
@@ -206,15 +212,15 @@ def _tube(phi, ehalf, blocks, z, gain, v_right, v_left, h, off, tol):
             exact_off = 0.0
             window_off = 0.0
             for c in range(off, 4):
-                exact_off += abs(phi[m, j, 0, c])
-                window_off += win[c]
-            fe[m, j] = abs(pz[0]) + tol * exact_off
+                exact_off += tol[c] * abs(phi[m, j, 0, c])
+                window_off += tol[c] * win[c]
+            fe[m, j] = abs(pz[0]) + exact_off
             b11[m, j] = win[0]
             b12[m, j] = win[1]
             grow = 0.0
             for a in range(4):
                 grow += ehalf[j, 0, a] * abs(pz[a])
-            fbar = abs(pz[0]) + grow + tol * window_off
+            fbar = abs(pz[0]) + grow + window_off
             # (B3): |ddq_j| on each half window, y = xi' = (dq, ddq, dddq, w)
             kxi = 0.0
             for a in range(4):
@@ -900,6 +906,7 @@ def certify_box(
     samples_per_period: int,
     goal_ok: np.ndarray,
     epsilon: float = 1e-9,
+    off_slice: np.ndarray | None = None,
 ) -> BoxCertificate:
     """Prove the largest box (log-volume) of Init states about the nominal's start (B1-B6).
 
@@ -911,8 +918,12 @@ def certify_box(
         v: (steps, N) the signal, rad/s^4, one row per control period.
         samples_per_period: sub-samples per control period.
         goal_ok: (M,) whether sub-sample ``m`` is an admissible arrival time (the nominal in the
-            Goal with margin, at or before ``t_max``).
+            Goal with margin, at or before ``t_max``); only period ends (``m`` a multiple of
+            ``samples_per_period``, ``m > 0``) are ever used.
         epsilon: margin subtracted from every clearance and goal margin, m (rad for a joint box).
+        off_slice: (3,) the tolerance off the Init slice per derivative order (``dq``, ``ddq``,
+            ``dddq``) of the states the box holds; default
+            :data:`~ej_gym.certificates.sets.base.OFF_SLICE_TOLERANCE` for each.
 
     Returns:
         A :class:`BoxCertificate` (``box`` None when nothing is proven).
@@ -923,6 +934,8 @@ def certify_box(
     m_all = xi.shape[0]
     velocity = bool(scenario.init.has_velocity)
     none = BoxCertificate(None, None, None, None, -1, 0)
+    index = np.arange(xi.shape[0])
+    goal_ok = np.asarray(goal_ok, dtype=bool) & (index % s == 0) & (index > 0)
     cand = np.flatnonzero(goal_ok)
     if cand.size == 0:
         return none
@@ -944,10 +957,11 @@ def certify_box(
     v_right = np.ascontiguousarray(v[np.minimum(idx // s, v.shape[0] - 1)], dtype=np.float64)
     v_left = np.ascontiguousarray(v[np.maximum((idx - 1) // s, 0)], dtype=np.float64)
     off = 2 if velocity else 1  # the first coordinate Init fixes
+    tol = np.full(3, OFF_SLICE_TOLERANCE) if off_slice is None else np.asarray(off_slice, float)
+    tol4 = np.concatenate([[0.0], tol])  # per derivative order (q, dq, ddq, dddq)
     b11_exact, b12_exact, f_exact, b11, b12, d0 = _tube(
         phi, ehalf, np.ascontiguousarray(blocks), np.ascontiguousarray(z),
-        np.ascontiguousarray(design.K, dtype=np.float64), v_right, v_left, h, off,
-        OFF_SLICE_TOLERANCE,
+        np.ascontiguousarray(design.K, dtype=np.float64), v_right, v_left, h, off, tol4,
     )  # fmt: skip
     dq_nom = np.ascontiguousarray(blocks[:, :, 1])
     init = scenario.init
@@ -1015,6 +1029,8 @@ def certify_box(
     # can score higher: a later arrival's score is at most the obstacle scale reached so far
     # (the prefix minimum only falls) and at most its goal scale.
     grid = cand[cand % _COARSE == 0]
+    if grid.size == 0:
+        grid = cand
     per_m = np.full(m_stop, np.inf)
     parts: list[_Rows] = []
     bad = m_stop
@@ -1046,9 +1062,10 @@ def certify_box(
     prefix = np.minimum.accumulate(per_m)
     t_goal = t_goal_m[pool]
     score = np.minimum(prefix[pool], t_goal)
+    score = np.where(score > 0, score, 0.0)  # NaN fails closed
     pick = int(np.argmax(score))
     best_m, best_t = int(pool[pick]), float(score[pick])
-    if best_t <= 0.0:
+    if not best_t > 0.0:
         return none
     # the goal rows (B6) at the arrival sub-sample, which the proof uses
     goal_at = goal_rows(
@@ -1072,15 +1089,16 @@ def certify_box(
         early = goal_ok.copy()
         early[bad:] = False
         return certify_box(
-            scenario, design, xi, v, samples_per_period=s, goal_ok=early, epsilon=epsilon
-        )
+            scenario, design, xi, v, samples_per_period=s, goal_ok=early, epsilon=epsilon,
+            off_slice=off_slice,
+        )  # fmt: skip
     rows = _concat(fine, goal_at)
     x = np.where(active, np.minimum(x, 0.99 * cap), 0.0)
     if rows.g.shape[0]:
         x = x * min(1.0, 0.99 * float(np.min(_scales(rows, x, n, velocity))))
         x = _optimise(rows, x, cap, n, velocity, (1e-3, 1e-4))
     x = np.where(active, np.minimum(x, cap), 0.0) * _BOX_SHRINK
-    if np.any(active) and not np.any(x > 0):
+    if not np.all(np.isfinite(x)) or (np.any(active) and not np.any(x > 0)):
         return none
     binding, b_time, b_link = "cap", None, -1
     if rows.g.shape[0]:
@@ -1090,4 +1108,7 @@ def certify_box(
             binding = "goal" if rows.goal[r] else "unsafe"
             b_time = float(rows.sample[r] * h)
             b_link = -1 if rows.goal[r] else int(rows.link[r])
-    return BoxCertificate(x, best_m * h, binding, b_time, b_link, int(rows.g.shape[0]))
+    return BoxCertificate(
+        x, (best_m // s) * scenario.control_period, binding, b_time, b_link,
+        int(rows.g.shape[0]), best_m,
+    )  # fmt: skip

@@ -16,10 +16,12 @@ the env would clip, and the replay reproduces ``v`` bit for bit where a float64 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
 import os
+import stat
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -27,6 +29,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ej_gym.certificates.ball import CertifiedBall
+from ej_gym.certificates.enclosure import xi_enclosure
 from ej_gym.certificates.rollout import Certificate
 from ej_gym.certificates.sets import CertifiedSet, set_from_fields
 from ej_gym.model.linear import LinearDesign
@@ -45,11 +48,13 @@ __all__ = [
 
 FORMAT = "ej-gym-controller"
 """The ``format`` field of a saved controller's metadata."""
-VERSION = 3
+VERSION = 4
 """The file format version written by :meth:`CertifiedController.save`."""
-READ_VERSIONS = (1, 2, 3)
+READ_VERSIONS = (1, 2, 3, 4)
 """The file format versions :meth:`CertifiedController.load` reads (1: no boxes; 2: the three
-built-in kinds as ``delta``, ``deltas`` and ``box`` fields; 3: a list of certified sets)."""
+built-in kinds as ``delta``, ``deltas`` and ``box`` fields; 3: a list of certified sets; 4: each
+set also records what its check needs: the arrival period, the sub-samples per period, the
+margin ``epsilon`` and, for a box, its off-slice tolerance)."""
 
 _META_KEYS = {
     "format",
@@ -226,6 +231,27 @@ class CertifiedController:
         """Number of links N."""
         return self._scenario.n_links
 
+    @property
+    def scenario_fingerprint(self) -> str:
+        """The fingerprint of :attr:`scenario` (a hash of its canonical form,
+        :meth:`~ej_gym.task.scenario.Scenario.fingerprint`): what the balls claim is this task."""
+        return self._scenario.fingerprint()
+
+    @property
+    def design_fingerprint(self) -> str:
+        """The fingerprint of :attr:`design`."""
+        return self._design.fingerprint()
+
+    def assumptions(self) -> list[dict[str, Any]]:
+        """The distinct model assumptions of the balls' sets
+        (:meth:`~ej_gym.certificates.sets.CertifiedSet.assumptions`), in first-seen order."""
+        out: list[dict[str, Any]] = []
+        for ball in self._balls:
+            for a in ball.assumptions():
+                if a not in out:
+                    out.append(a)
+        return out
+
     def __len__(self) -> int:
         return len(self._balls)
 
@@ -251,6 +277,9 @@ class CertifiedController:
     def add(self, ball: CertifiedBall) -> int:
         """Validate ``ball`` and append it; returns its index.
 
+        The ball's ``xi0`` is replaced by ``xi(x0)`` computed here (after checking that the two
+        agree to a relative 1e-9): every set is centred where covering and checking compute it.
+
         Raises:
             ValueError: naming the ball (its would-be index) when it is not a
                 :class:`~ej_gym.certificates.ball.CertifiedBall`, has another number of links,
@@ -270,8 +299,10 @@ class CertifiedController:
             raise ValueError(f"{name}: control period {ball.dt} s, the scenario's is {dt} s")
         xi0 = self._scenario.dynamics.xi(ball.x0)
         tol = 1e-9 * max(1.0, float(np.max(np.abs(xi0))))
-        if float(np.max(np.abs(xi0 - ball.xi0))) > tol:
+        if not float(np.max(np.abs(xi0 - ball.xi0))) <= tol:
             raise ValueError(f"{name}: xi0 is not xi(x0) of the scenario's arm")
+        if not np.array_equal(xi0, ball.xi0):
+            ball = dataclasses.replace(ball, xi0=xi0)
         if ball.is_empty:
             raise ValueError(f"{name}: certifies no initial state other than x0 (every set empty)")
         init_dims = 2 * n if self._velocity else n
@@ -355,34 +386,40 @@ class CertifiedController:
         return out
 
     # -- queries ----------------------------------------------------------------------------
-    def _xi(self, x0: Any) -> tuple[np.ndarray, tuple[int, ...]]:
-        n4 = 4 * self.n_links
+    def margins(self, x0: Any) -> np.ndarray:
+        """Relative margin (``CertifiedBall.margin_xi``: ``> 0`` inside, ``< 0`` outside) of each
+        state in each ball, shape ``(..., len(balls))``; ``-inf`` where a ball does not contain
+        the state.
+
+        Containment is decided soundly: a ball contains a float state when one of its sets
+        contains the whole proven enclosure of the state's exact ``xi(x)``
+        (:func:`~ej_gym.certificates.enclosure.xi_enclosure`,
+        :meth:`~ej_gym.certificates.sets.CertifiedSet.contains_enclosure`); the margin ranks the
+        balls that do."""
         x = np.asarray(x0, dtype=np.float64)
+        n4 = 4 * self.n_links
         if x.ndim < 1 or x.shape[-1] != n4:
             raise ValueError(f"CertifiedController: x0 must have shape (..., {n4}), got {x.shape}")
         if not np.all(np.isfinite(x)):
             raise ValueError("CertifiedController: x0 must be finite")
         lead = x.shape[:-1]
         flat = x.reshape(-1, n4)
-        if flat.shape[0] == 0:
-            return np.zeros((0, n4)), lead
-        return self._scenario.dynamics.xi(flat), lead
-
-    def margins(self, x0: Any) -> np.ndarray:
-        """Relative margin (``CertifiedBall.margin_xi``: ``> 0`` inside, ``< 0`` outside) of each
-        state in each ball, shape ``(..., len(balls))``; ``-inf`` where a ball does not contain
-        the state (so the sign always agrees with ``contains_xi``)."""
-        xi, lead = self._xi(x0)
-        out = np.full((xi.shape[0], len(self._balls)), -np.inf)
+        out = np.full((flat.shape[0], len(self._balls)), -np.inf)
+        if flat.shape[0] == 0 or not self._balls:
+            return out.reshape(*lead, len(self._balls))
+        lo, hi = xi_enclosure(self._scenario.dynamics, flat)
+        mid = 0.5 * lo + 0.5 * hi
         for j, ball in enumerate(self._balls):
-            inside = ball.contains_xi(xi, self._design)
-            m = ball.margin_xi(xi, self._design)
+            inside = np.zeros(flat.shape[0], dtype=bool)
+            for s in ball.sets:
+                inside |= s.contains_enclosure(lo, hi, ball.xi0, self._design)
+            m = ball.margin_xi(mid, self._design)
             out[:, j] = np.where(inside, np.maximum(m, 0.0), -np.inf)
         return out.reshape(*lead, len(self._balls))
 
     def covers(self, x0: Any) -> bool | np.ndarray:
         """Whether some ball contains the state ``x0`` (4N,) -- a bool -- or each of a batch
-        (..., 4N) -- a bool array of shape (...). States map through ``scenario.dynamics.xi``."""
+        (..., 4N) -- a bool array of shape (...), decided soundly (:meth:`margins`)."""
         single = np.ndim(x0) == 1
         m = self.margins(x0)
         out = np.isfinite(m).any(axis=-1) if m.shape[-1] else np.zeros(m.shape[:-1], bool)
@@ -464,9 +501,8 @@ class CertifiedController:
 
         ``env`` is an :class:`~ej_gym.envs.ElasticArmEnv` (possibly wrapped) of the same scenario
         and design; the guarantee needs ``simulation="exact"`` (or a plant equal to the model).
-        The env checks the Goal at period ends while a certificate's arrival time is a sub-sample
-        of a period; with the Goal entered well inside, as for the demonstrations, this does not
-        matter in practice.
+        A certificate's arrival time is the end of a control period, where the env checks the
+        Goal: the replay reaches the Goal at that step or earlier (the env then ends the episode).
 
         Raises:
             ValueError: another scenario or design, or ``x0`` not covered.
@@ -497,36 +533,75 @@ class CertifiedController:
         return ReplayResult(in_goal and not collided, collided, steps, total)
 
     # -- proof check ------------------------------------------------------------------------
-    def recertify(
+    def check(
         self, workers: int = 1, progress: Callable[[int], None] | None = None
     ) -> list[tuple[int, str]]:
-        """Recompute every ball's certificate from its ``x0`` and ``v`` under :attr:`design` and
-        compare: a stored ``delta``, per-link radius or box half-width larger than the recomputed
-        one is not proven.
+        """Check every ball's sets with the independent proof checker
+        (:mod:`ej_gym.certificates.checker`): each set's rows rebuilt from the ball's ``x0`` and
+        ``v``, the scenario and :attr:`design`, and decided with outward rounding.
 
         Args:
-            workers: processes (1: in this process; more: a process pool, one ball per task).
+            workers: processes (1: in this process; more: a process pool, balls in chunks; the
+                verdicts do not depend on it).
             progress: called with 1 after each ball is checked (a progress bar's ``update``).
 
         Returns:
-            ``[(ball index, why), ...]`` for the balls that do not recertify (empty: all do).
+            ``[(ball index, why), ...]`` for the balls whose sets are not proven (empty: all).
+
+        Raises:
+            ValueError: ``workers`` not a positive integer.
         """
-        jobs = [(self._scenario, self._design, b) for b in self._balls]
+        return self._per_ball(_check_balls, workers, progress)
+
+    def recertify(
+        self, workers: int = 1, progress: Callable[[int], None] | None = None
+    ) -> list[tuple[int, str]]:
+        """The prover's view: recompute every ball's certificate from its ``x0`` and ``v`` under
+        :attr:`design` and compare (a stored set larger than the recomputed certificate proves is
+        not proven by it; :meth:`~ej_gym.certificates.sets.CertifiedSet.proven_by`). Unlike
+        :meth:`check`, its verdict depends on the optimiser reaching the same optimum; it shows
+        how a stored set compares with what today's prover makes of its demonstration.
+
+        Args:
+            workers: processes (1: in this process; more: a process pool).
+            progress: called with 1 after each ball (a progress bar's ``update``).
+
+        Returns:
+            ``[(ball index, why), ...]`` for the balls that do not recertify (empty: all do).
+
+        Raises:
+            ValueError: ``workers`` not a positive integer.
+        """
+        return self._per_ball(_recertify_balls, workers, progress)
+
+    def _per_ball(
+        self,
+        func: Callable[[tuple[Scenario, LinearDesign, list[CertifiedBall]]], list[str | None]],
+        workers: int,
+        progress: Callable[[int], None] | None,
+    ) -> list[tuple[int, str]]:
+        if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+            raise ValueError(f"CertifiedController: workers must be an integer >= 1, got {workers!r}")
+        balls = list(self._balls)
+        size = max(1, min(16, -(-len(balls) // (4 * int(workers)))))
+        jobs = [(self._scenario, self._design, balls[a : a + size])
+                for a in range(0, len(balls), size)]  # fmt: skip
         found: list[str | None] = []
+
+        def take(part: list[str | None]) -> None:
+            found.extend(part)
+            if progress is not None:
+                progress(len(part))
+
         if workers > 1 and len(jobs) > 1:
             from concurrent.futures import ProcessPoolExecutor
 
             with ProcessPoolExecutor(max_workers=int(workers)) as pool:
-                chunk = max(1, len(jobs) // 16)
-                for why in pool.map(_recertify_ball, jobs, chunksize=chunk):
-                    found.append(why)
-                    if progress is not None:
-                        progress(1)
+                for part in pool.map(func, jobs):
+                    take(part)
         else:
             for job in jobs:
-                found.append(_recertify_ball(job))
-                if progress is not None:
-                    progress(1)
+                take(func(job))
         return [(i, why) for i, why in enumerate(found) if why is not None]
 
     # -- files ------------------------------------------------------------------------------
@@ -599,20 +674,36 @@ class CertifiedController:
             scenario: when given, the file must be for this scenario (fingerprint); the returned
                 controller uses this object. Otherwise the stored scenario is rebuilt.
             design: when given, the file's design must equal it (fingerprint).
-            recertify: recompute every ball's certificate and reject the file when a stored
-                radius or box exceeds its recomputed one (:meth:`recertify`).
-            workers: processes for the recertification (1: in this process).
+            recertify: check every ball's sets with the proof checker (:meth:`check`) and
+                reject the file when one is not proven, naming the ball.
+            workers: processes for the check (1: in this process), an integer >= 1.
+
+        Every ball's ``xi0`` is recomputed from its ``x0`` (the stored one must agree to a
+        relative 1e-9 and is not used).
 
         Raises:
             FileNotFoundError: no such file.
-            ValueError: ``"<path>: <what> ..."``: not a readable npz (truncated, garbage, a CRC
-                error), missing or malformed metadata, another format or version, a checksum
-                mismatch, a stored scenario/design dict that does not reproduce its stored
-                fingerprint, a scenario or design mismatch, or an invalid ball.
+            ValueError: ``"<path>: <what> ..."``: not a regular file (a folder, a FIFO, a
+                device), not a readable npz (truncated, garbage, a CRC error), missing or
+                malformed metadata, another format or version, a checksum mismatch, a stored
+                scenario/design dict that does not reproduce its stored fingerprint, a scenario
+                or design mismatch, an invalid ball, a ``workers`` that is not an integer >= 1,
+                or (with ``recertify``) a set the checker does not prove.
         """
+        if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+            raise ValueError(
+                f"CertifiedController.load: workers must be an integer >= 1, got {workers!r}"
+            )
         p = Path(path)
-        if not p.exists():
-            raise FileNotFoundError(f"{p}: no such file")
+        try:
+            mode = p.stat().st_mode
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{p}: no such file") from None
+        except OSError as exc:
+            raise ValueError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+        if not stat.S_ISREG(mode):
+            what = "a folder" if stat.S_ISDIR(mode) else "not a regular file (a FIFO or a device)"
+            raise ValueError(f"{p}: {what}, not a controller file")
         arrays, meta = _read_npz(p)
         if not isinstance(meta, dict):
             raise ValueError(f"{p}: metadata is not a JSON object")
@@ -681,6 +772,8 @@ class CertifiedController:
         scen = stored_scenario if scenario is None else scenario
         balls_meta = meta["balls"]
         n_balls = meta["n_balls"]
+        if isinstance(n_balls, bool) or not isinstance(n_balls, int) or n_balls < 0:
+            raise ValueError(f"{p}: metadata 'n_balls' must be an integer >= 0, got {n_balls!r}")
         if not isinstance(balls_meta, list) or n_balls != len(balls_meta):
             raise ValueError(f"{p}: metadata 'balls' must list n_balls = {n_balls} entries")
         expected = {f"ball_{i:05d}_{k}" for i in range(n_balls) for k in ("x0", "xi0", "v")}
@@ -699,11 +792,11 @@ class CertifiedController:
             except (KeyError, TypeError, ValueError) as exc:
                 raise ValueError(f"{p}: ball {i}: {exc}") from None
         if recertify:
-            bad = out.recertify(workers=workers)
+            bad = out.check(workers=int(workers))
             if bad:
                 i, why = bad[0]
                 more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
-                raise ValueError(f"{p}: ball {i} does not recertify: {why}{more}")
+                raise ValueError(f"{p}: ball {i} is not proven: {why}{more}")
         return out
 
 
@@ -722,6 +815,8 @@ def _ball_from_metadata(
     dt = bm.get("dt")
     if isinstance(dt, bool) or not isinstance(dt, int | float):
         raise ValueError(f"dt must be a number, got {dt!r}")
+    if isinstance(steps, int) and steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps!r}")
     if version >= 3:
         known = {"sets", "dt", "steps"}
         extra = sorted(set(bm) - known)
@@ -753,25 +848,35 @@ def _ball_from_metadata(
     return ball
 
 
-def _recertify_ball(job: tuple[Scenario, LinearDesign, CertifiedBall]) -> str | None:
-    """Why ``ball`` is not proven by its recomputed certificate (None: it is)."""
-    from ej_gym.certificates.rollout import certify_rollout
-    from ej_gym.certificates.sets import InitSliceBox, PerLinkBall
+def _check_balls(job: tuple[Scenario, LinearDesign, list[CertifiedBall]]) -> list[str | None]:
+    """The checker's verdict on each ball (None: every set proven)."""
+    from ej_gym.certificates.checker import CheckContext, check_ball
 
-    scenario, design, ball = job
-    try:
-        cert = certify_rollout(
-            scenario, ball.x0, ball.v, design=design,
-            per_link=ball.first(PerLinkBall) is not None,
-            box=ball.first(InitSliceBox) is not None,
-        )  # fmt: skip
-    except ValueError as exc:
-        return f"its rollout cannot be certified ({exc})"
-    for s in ball.sets:
-        why = s.proven_by(cert)
-        if why is not None:
-            return why
-    return None
+    scenario, design, balls = job
+    ctx = CheckContext(scenario, design)
+    return [check_ball(b, ctx) for b in balls]
+
+
+def _recertify_balls(
+    job: tuple[Scenario, LinearDesign, list[CertifiedBall]],
+) -> list[str | None]:
+    """Why each ball is not proven by its recomputed certificate (None: it is)."""
+    from ej_gym.certificates.checker import CheckContext
+
+    scenario, design, balls = job
+    ctx = CheckContext(scenario, design)
+    out: list[str | None] = []
+    for ball in balls:
+        why: str | None = None
+        try:
+            for s in ball.sets:
+                why = s.proven_by(ctx.certificate(ball, s))
+                if why is not None:
+                    break
+        except ValueError as exc:
+            why = f"its rollout cannot be certified ({exc})"
+        out.append(why)
+    return out
 
 
 def _balls_equal(a: CertifiedBall, b: CertifiedBall) -> bool:
@@ -807,14 +912,16 @@ def _checksum(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> str:
 def _read_npz(p: Path) -> tuple[dict[str, np.ndarray], Any]:
     """Every array entry and the parsed metadata; any read failure becomes a ValueError."""
     try:
-        with np.load(p, allow_pickle=False) as data:
+        with open(p, "rb") as fh:  # closed whatever np.load does with a file it cannot read
+            data = np.load(fh, allow_pickle=False)
             if not hasattr(data, "files"):
                 raise ValueError("not an .npz archive")
-            names = list(data.files)
-            if "metadata" not in names:
-                raise ValueError("no 'metadata' entry (not an ej-gym controller file)")
-            raw = data["metadata"]
-            arrays = {name: np.asarray(data[name]) for name in names if name != "metadata"}
+            with data:
+                names = list(data.files)
+                if "metadata" not in names:
+                    raise ValueError("no 'metadata' entry (not an ej-gym controller file)")
+                raw = data["metadata"]
+                arrays = {name: np.asarray(data[name]) for name in names if name != "metadata"}
     except Exception as exc:  # zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, ...
         raise ValueError(
             f"{p}: not a readable controller file (.npz): {type(exc).__name__}: {exc}"

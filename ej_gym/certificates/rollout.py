@@ -37,10 +37,11 @@ The proof, inequality by inequality (``e = xi' - xi`` for a second rollout ``xi'
      ``c_k(t) >= min(c_k(a), c_k(b)) - (h / 2) sum_{j <= k} R_jk g_j ||y_j(a)||_{P_j}`` on
      ``[a, b]``: the claim holds in continuous time, not only at samples. On ``[a, b]`` the
      deviation bound is at most its value at ``a`` (it decreases).
-(I6) Goal. Only sub-sample times ``T'`` are used as arrival times (sound: one suffices). For a
-     disk or polygon Goal the end-effector's exact signed distance ``m(T')`` to the Goal's
-     boundary must exceed its displacement bound (link ``N``'s far end, ``Lambda_N``); for a
-     joint-box Goal each joint's margin must exceed ``g_i exp(-alpha T') delta``.
+(I6) Goal. Only the ends of control periods ``T' = k dt`` (``1 <= k <= max_steps``) are
+     arrival times, where the env checks the Goal (sound: one suffices). For a disk or polygon
+     Goal the end-effector's exact signed distance ``m(T')`` to the Goal's boundary must exceed
+     its displacement bound (link ``N``'s far end, ``Lambda_N``); for a joint-box Goal each
+     joint's margin must exceed ``g_i exp(-alpha T') delta``.
 
 Hence ``delta = max_{T'} min(delta_goal(T'), min_{t <= T'} delta_unsafe(t))`` with
 ``delta_unsafe`` over the intervals before ``T'`` (and the start point) and ``delta_goal(T')``
@@ -48,7 +49,9 @@ from (I6): every initial state with ``psi(xi0, xi0') <= delta`` reaches the Goal
 ``T_max``) and never collides before. Floating point: every clearance and margin is reduced by
 ``epsilon`` (default 1e-9 m, many orders above the ~1e-15 m rounding of the closed-form distances
 and the ~1e-13 rad error of the computed nominal), and the reported radii are multiplied by
-``1 - 1e-9``.
+``1 - 1e-8``; the independent checker (:mod:`ej_gym.certificates.checker`) verifies every row
+with outward rounding. A certificate whose numbers are not finite is never valid: every
+comparison fails closed on NaN, and a ``v`` whose nominal overflows is refused.
 """
 
 from __future__ import annotations
@@ -61,6 +64,8 @@ import numpy as np
 
 from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.box import certify_box
+from ej_gym.certificates.enclosure import off_slice_tolerance
+from ej_gym.certificates.sets import InitSliceBox, PerLinkBall, ProofRecord, RadiusBall
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.simulate import closed_loop
 from ej_gym.task.arrays import evaluate_batch, lever_matrix
@@ -73,7 +78,7 @@ __all__ = [
     "nominal_trajectory",
 ]
 
-_RADIUS_SHRINK = 1.0 - 1e-9
+_RADIUS_SHRINK = 1.0 - 1e-8
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -86,8 +91,8 @@ class Certificate:
         delta: certified single-ball radius (psi units), 0 when invalid.
         delta_goal: the Goal term at the chosen arrival time.
         delta_unsafe: the obstacle term (minimum over ``[0, T']``).
-        goal_time: first sub-sample time the nominal is in Goal, s (None if never).
-        arrival_time: the chosen ``T'``, s (None if invalid).
+        goal_time: the first period end at which the nominal is in the Goal, s (None if never).
+        arrival_time: the chosen ``T'``, s (None if invalid), a period end.
         binding: ``"goal"`` or ``"unsafe"`` (which term limits delta), or None.
         binding_time: time where the limiting term binds, s.
         binding_link: 0-based link index when ``binding == "unsafe"``, else -1.
@@ -99,9 +104,11 @@ class Certificate:
         samples_per_period, epsilon: the settings used.
         box: (D,) half-widths of the certified Init-slice box about the start (rad, and rad/s
             for speed entries; :mod:`ej_gym.certificates.box`), or None.
-        box_arrival_time: the box's arrival time ``T'``, s; ``box_binding``: ``"goal"``,
-            ``"unsafe"`` or ``"cap"`` (the box reached Init's far faces);
+        box_arrival_time: the box's arrival time ``T'``, s (a period end); ``box_binding``:
+            ``"goal"``, ``"unsafe"`` or ``"cap"`` (the box reached Init's far faces);
             ``box_binding_time``, ``box_binding_link``: where it binds.
+        off_slice: (3,) the box's tolerance off the Init slice per derivative order
+            (:func:`~ej_gym.certificates.enclosure.off_slice_tolerance`), or None.
     """
 
     valid: bool
@@ -131,6 +138,18 @@ class Certificate:
     box_binding: str | None = None
     box_binding_time: float | None = None
     box_binding_link: int = -1
+    off_slice: np.ndarray | None = None
+
+    @property
+    def arrival_step(self) -> int | None:
+        """The control period whose end is the ball's arrival time (None if none)."""
+        return None if self.arrival_time is None else int(round(self.arrival_time / self.dt))
+
+    @property
+    def box_arrival_step(self) -> int | None:
+        """The control period whose end is the box's arrival time (None if none)."""
+        t = self.box_arrival_time
+        return None if t is None else int(round(t / self.dt))
 
     def __repr__(self) -> str:
         if not self.valid:
@@ -151,9 +170,17 @@ class Certificate:
         """The certified set as a :class:`CertifiedBall` (raises if the certificate is invalid)."""
         if not self.valid:
             raise ValueError("Certificate.ball: the certificate is not valid (no radius, no box)")
-        return CertifiedBall.from_radii(
-            self.x0, self.xi0, self.delta, self.deltas, self.v, self.dt, box=self.box
-        )
+        s, eps = self.samples_per_period, self.epsilon
+        sets: list[Any] = []
+        if self.box is not None:
+            rec = ProofRecord(self.box_arrival_step, s, eps)
+            sets.append(InitSliceBox(self.box, rec, self.off_slice))
+        if self.delta > 0:
+            rec = ProofRecord(self.arrival_step, s, eps)
+            if self.deltas is not None:
+                sets.append(PerLinkBall(self.deltas, rec))
+            sets.append(RadiusBall(self.delta, rec))
+        return CertifiedBall(self.x0, self.xi0, self.v, self.dt, tuple(sets))
 
     def tube(self, scenario: Scenario, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """The certified workspace tube up to the arrival time, for rendering.
@@ -261,16 +288,17 @@ def certify_rollout(
         The :class:`Certificate`; ``valid`` is False (delta 0) when no positive radius is proven.
 
     Raises:
-        ValueError: on malformed inputs (shapes, non-finite values, a design of another size,
-            a trajectory that disagrees with the recomputed nominal).
+        ValueError: on malformed inputs, naming the argument (shapes, values that are not
+            numbers or not finite, a ``v`` whose nominal rollout overflows, a design of another
+            size, a trajectory that disagrees with the recomputed nominal).
     """
     design = scenario.design if design is None else design
     n = scenario.n_links
     dt = scenario.control_period
     if design.n_links != n:
         raise ValueError(f"certify_rollout: design has {design.n_links} links, scenario {n}")
-    x0 = np.asarray(x0, dtype=np.float64)
-    v = np.asarray(v, dtype=np.float64)
+    x0 = _numeric("x0", x0)
+    v = _numeric("v", v)
     if x0.shape != (4 * n,) or not np.all(np.isfinite(x0)):
         raise ValueError(f"certify_rollout: x0 must be a finite ({4 * n},) state")
     if v.ndim != 2 or v.shape[1] != n or v.shape[0] < 1 or not np.all(np.isfinite(v)):
@@ -281,7 +309,14 @@ def certify_rollout(
         raise ValueError("certify_rollout: epsilon must be >= 0")
     s = int(samples_per_period)
     xi0 = scenario.dynamics.xi(x0)
-    xi, times = nominal_trajectory(design, xi0, v, dt, s)
+    with np.errstate(over="ignore", invalid="ignore"):
+        xi, times = nominal_trajectory(design, xi0, v, dt, s)
+    if not np.all(np.isfinite(xi)) or float(np.max(np.abs(xi))) > _MAX_XI:
+        raise ValueError(
+            f"certify_rollout: v: the nominal rollout overflows (|v| up to "
+            f"{float(np.max(np.abs(v))):.3g} rad/s^4 drives |xi| beyond {_MAX_XI:g}); a signal "
+            "that large certifies nothing"
+        )
     if trajectory is not None:
         trajectory = np.asarray(trajectory, dtype=np.float64)
         if trajectory.shape != (v.shape[0] + 1, 4 * n):
@@ -314,6 +349,9 @@ def certify_rollout(
     decay = np.exp(alpha * times)
     du_int = np.min(np.maximum(c_low, 0.0) / lam[None, :], axis=1) * decay[:-1]
     du_start = float(np.min(np.maximum(clear[0] - epsilon, 0.0) / lam))
+    # period ends up to max_steps: the only arrival times (the env checks the Goal there)
+    index = np.arange(xi.shape[0])
+    period_end = (index % s == 0) & (index > 0) & (index // s <= scenario.max_steps)
     # prefix minimum: U[m] = obstacle term over [0, t_m]
     prefix = np.minimum.accumulate(np.concatenate([[du_start], du_int]))
     # (I6)
@@ -325,17 +363,20 @@ def certify_rollout(
     else:
         dg = np.maximum(margin - epsilon, 0.0) / lam[-1] * decay
         goal_ok = margin - epsilon > 0
-    in_goal = margin >= 0.0
+    in_goal = (margin >= 0.0) & period_end
     goal_time = float(times[np.argmax(in_goal)]) if np.any(in_goal) else None
-    admissible = goal_ok & (times <= scenario.t_max + 1e-12)
-    cand = np.where(admissible, np.minimum(dg, prefix), 0.0)
+    admissible = goal_ok & period_end
+    both = np.minimum(dg, prefix)
+    cand = np.where(admissible & (both > 0), both, 0.0)  # NaN fails closed
     best = int(np.argmax(cand))
     delta = float(cand[best])
     proof = None
+    tol = off_slice_tolerance(scenario)
     if box:
         proof = certify_box(
-            scenario, design, xi, v, samples_per_period=s, goal_ok=admissible, epsilon=epsilon
-        )
+            scenario, design, xi, v, samples_per_period=s, goal_ok=admissible, epsilon=epsilon,
+            off_slice=tol,
+        )  # fmt: skip
     box_fields: dict[str, Any] = {}
     if proof is not None and proof.box is not None:
         box_fields = dict(
@@ -344,8 +385,9 @@ def certify_rollout(
             box_binding=proof.binding,
             box_binding_time=proof.binding_time,
             box_binding_link=proof.binding_link,
+            off_slice=tol,
         )
-    valid = delta > 0.0 or bool(box_fields)
+    valid = bool(delta > 0.0) or bool(box_fields)
     common: dict[str, Any] = dict(
         design=design,
         design_fingerprint=design.fingerprint(),
@@ -361,7 +403,7 @@ def certify_rollout(
         epsilon=float(epsilon),
         goal_time=goal_time,
     )
-    if delta <= 0.0:
+    if not delta > 0.0:
         return Certificate(
             valid=valid, delta=0.0, delta_goal=float(dg[best]), delta_unsafe=float(prefix[best]),
             arrival_time=None, binding=None, binding_time=None, binding_link=-1, deltas=None,
@@ -401,6 +443,17 @@ def certify_rollout(
     )
 
 
+_MAX_XI = 1e12  # |xi| beyond this in a nominal: the signal overflows (rad, rad/s, ...)
+
+
+def _numeric(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float64 array, or a ValueError naming the argument."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"certify_rollout: {name} must be numeric ({exc})") from None
+
+
 def _goal_rows(scenario, A, g, q_t, margin_t, epsilon, decay_t):
     """(rows, rhs) of the per-link goal constraints ``rows @ delta <= rhs`` at the arrival time."""
     n = A.shape[0]
@@ -416,17 +469,23 @@ def _per_link_radii(A, c_low, c_start, decay, dg_constraint):
     import cvxpy as cp
 
     n = A.shape[0]
-    # b_k = min over the intervals before T' (and the start) of c_low * exp(alpha t)
+    # b_k = min over the intervals before T' (and the start) of c_low * exp(alpha t); +inf for
+    # a link no obstacle constrains (no obstacles), whose row is then left out
     b = np.maximum(c_start, 0.0)
     if c_low.shape[0]:
         b = np.minimum(b, np.min(np.maximum(c_low, 0.0) * decay[: c_low.shape[0], None], axis=0))
     rows, rhs = dg_constraint
-    if np.any(b <= 0) or np.any(rhs <= 0):
+    if not (np.all(b > 0) and np.all(rhs > 0)):  # NaN fails closed
+        return None
+    finite = np.isfinite(b)
+    if not (np.all(np.isfinite(rhs)) and np.all(np.isfinite(A)) and np.all(np.isfinite(rows))):
         return None
     # scale to O(1) for the solver; a feasible point is then verified exactly
-    scale = float(np.min(b))
+    scale = float(np.min(np.concatenate([b[finite], rhs])))
     d = cp.Variable(n, pos=True)
-    cons = [A @ d <= b / scale, rows @ d <= rhs / scale]
+    cons = [rows @ d <= rhs / scale]
+    if np.any(finite):
+        cons.append(A[finite] @ d <= b[finite] / scale)
     prob = cp.Problem(cp.Maximize(cp.sum(cp.log(d))), cons)
     try:
         with warnings.catch_warnings():
@@ -438,8 +497,14 @@ def _per_link_radii(A, c_low, c_start, decay, dg_constraint):
     if d.value is None:
         return None
     sol = np.maximum(np.asarray(d.value, dtype=np.float64), 0.0) * scale
+    if not np.all(np.isfinite(sol)) or not np.any(sol > 0):
+        return None
     # make the solver's approximate point exactly feasible by uniform shrinking (sound)
-    worst = max(np.max((A @ sol) / b), np.max((rows @ sol) / rhs))
+    worst = float(np.max((rows @ sol) / rhs))
+    if np.any(finite):
+        worst = max(worst, float(np.max((A[finite] @ sol) / b[finite])))
+    if not np.isfinite(worst):
+        return None
     if worst > 1.0:
         sol = sol / (worst * (1.0 + 1e-9))
     return sol

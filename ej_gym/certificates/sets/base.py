@@ -15,9 +15,15 @@ ball covers a state when one of its sets contains it. A kind of set is one subcl
   for pruning) and :meth:`~CertifiedSet.slice_volume`;
 - files: :meth:`~CertifiedSet.to_fields` and :meth:`~CertifiedSet.from_fields` (plain JSON values,
   validated);
-- the proof: :meth:`~CertifiedSet.proven_by` (whether a freshly computed
-  :class:`~ej_gym.certificates.rollout.Certificate` proves at least this set) and
-  :meth:`~CertifiedSet.assumptions` (the model the claim holds for);
+- membership of float states: :meth:`~CertifiedSet.contains_enclosure` (whether every state of
+  a box of linear coordinates, the proven enclosure of ``xi(x)`` of a float state, lies in the
+  set, decided with outward rounding);
+- the proof: :meth:`~CertifiedSet.check` (the independent checker's verdict on the set's rows,
+  :mod:`ej_gym.certificates.checker`), :meth:`~CertifiedSet.proven_by` (whether a freshly
+  computed :class:`~ej_gym.certificates.rollout.Certificate` proves at least this set: the
+  prover's own view) and :meth:`~CertifiedSet.assumptions` (the model the claim holds for);
+  :class:`ProofRecord` is what a set stores for its check (the arrival period, the
+  sub-samples per period, the margin ``epsilon``);
 - drawing: :meth:`~CertifiedSet.margin_on_plane` (the margin on a plane of two linear
   coordinates, which the figures contour).
 
@@ -31,11 +37,13 @@ import abc
 import difflib
 from collections.abc import Mapping
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 import numpy as np
 
 if TYPE_CHECKING:
+    from ej_gym.certificates.ball import CertifiedBall
+    from ej_gym.certificates.checker import CheckContext
     from ej_gym.certificates.rollout import Certificate
     from ej_gym.model.linear import LinearDesign
 
@@ -43,6 +51,7 @@ __all__ = [
     "OFF_SLICE_TOLERANCE",
     "SET_KINDS",
     "CertifiedSet",
+    "ProofRecord",
     "kind_code",
     "register_set_kind",
     "set_from_fields",
@@ -50,9 +59,43 @@ __all__ = [
 ]
 
 OFF_SLICE_TOLERANCE: float = 1e-9
-"""Sets of Init-slice states also hold the states within this of the slice in the coordinates
-Init fixes (``|dq|`` at rest, ``|ddq|``, ``|dddq|``; rad/s, rad/s^2, rad/s^3): states built from
-Init points by the nonlinear maps land on the slice only up to rounding."""
+"""The off-slice tolerance of Init-slice sets stored without one (files of version 3 and
+older): such a set also holds the states within this of the slice in the coordinates Init fixes
+(``|dq|`` at rest, ``|ddq|``, ``|dddq|``; rad/s, rad/s^2, rad/s^3). New certificates store the
+tolerance of their scenario (:func:`ej_gym.certificates.enclosure.off_slice_tolerance`)."""
+
+
+class ProofRecord(NamedTuple):
+    """What a set stores so that the checker rebuilds exactly the rows that prove it.
+
+    Attributes:
+        arrival: the control period ``k >= 1`` at whose end (``t = k dt``) every state of the set
+            is in the Goal, or None (not recorded: the checker tries every admissible period).
+        samples_per_period: the geometry sub-samples per control period of the proof, or None
+            (the default, 8).
+        epsilon: the margin subtracted from every clearance and Goal margin, m (rad for a
+            joint-box Goal), or None (0: the claim itself).
+    """
+
+    arrival: int | None = None
+    samples_per_period: int | None = None
+    epsilon: float | None = None
+
+    def to_fields(self) -> dict[str, Any]:
+        """The recorded entries as file fields (absent ones left out)."""
+        return {k: v for k, v in self._asdict().items() if v is not None}
+
+    @classmethod
+    def from_fields(cls, data: Mapping[str, Any], owner: str) -> ProofRecord:
+        """The entries of ``data`` (each optional), validated."""
+        arrival = int_field(data, "arrival", owner) if "arrival" in data else None
+        sub = int_field(data, "samples_per_period", owner) if "samples_per_period" in data else None
+        eps = float_field(data, "epsilon", owner) if "epsilon" in data else None
+        return cls(arrival, sub, eps)
+
+
+PROOF_FIELDS = frozenset(ProofRecord._fields)
+"""The file fields of a :class:`ProofRecord`."""
 
 _KINDS: dict[str, type[CertifiedSet]] = {}
 SET_KINDS: Mapping[str, type[CertifiedSet]] = MappingProxyType(_KINDS)
@@ -158,7 +201,38 @@ class CertifiedSet(abc.ABC):
         """Inverse of :meth:`to_fields`; raises ``ValueError`` naming a missing, unknown or
         malformed field."""
 
+    def contains_enclosure(
+        self, lo: np.ndarray, hi: np.ndarray, xi0: np.ndarray, design: LinearDesign
+    ) -> np.ndarray:
+        """Whether every state with linear coordinates in the box ``[lo, hi]`` (..., 4N) lies in
+        the set, decided with outward rounding (False when unsure); bool (...). This is how a
+        controller covers a float state: ``[lo, hi]`` is the proven enclosure of its exact
+        ``xi(x)`` (:func:`~ej_gym.certificates.enclosure.xi_enclosure`).
+
+        Raises:
+            NotImplementedError: a kind that does not implement it (it then covers no state).
+        """
+        raise NotImplementedError(
+            f"certified-set kind {self.kind!r} does not implement contains_enclosure"
+        )
+
     # -- the proof -------------------------------------------------------------------------------
+    @property
+    def proof(self) -> ProofRecord:
+        """What the set stores for its check (:class:`ProofRecord`; empty by default)."""
+        return ProofRecord()
+
+    def check(self, ball: CertifiedBall, context: CheckContext) -> str | None:
+        """The independent checker's verdict: why the set is not proven for ``ball``'s start and
+        signal in ``context`` (the scenario, the design, the checked nominal), or None when every
+        row that proves it holds with outward rounding (:mod:`ej_gym.certificates.checker`).
+
+        The default recomputes the certificate with the prover and asks :meth:`proven_by` (a
+        kind without rows of its own is then as certain as the prover); the built-in kinds check
+        their rows (I1)-(I6) and (B1)-(B6) themselves.
+        """
+        return self.proven_by(context.certificate(ball, self))
+
     @abc.abstractmethod
     def proven_by(self, certificate: Certificate) -> str | None:
         """Why ``certificate`` (freshly computed for the same ``x0`` and ``v``) does not prove this
@@ -253,6 +327,18 @@ def float_field(data: Mapping[str, Any], name: str, owner: str) -> float:
     if not (np.isfinite(out) and out >= 0.0):
         raise ValueError(f"{owner}.{name}: must be finite and >= 0, got {value!r}")
     return out
+
+
+def int_field(data: Mapping[str, Any], name: str, owner: str) -> int:
+    """``data[name]`` as an integer >= 1 (a bool, a float or a string is refused)."""
+    if name not in data:
+        raise ValueError(f"{owner}: missing field {name!r}")
+    value = data[name]
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ValueError(f"{owner}.{name}: must be an integer, got {value!r}")
+    if not 1 <= int(value) <= 2**53:
+        raise ValueError(f"{owner}.{name}: must be >= 1, got {value!r}")
+    return int(value)
 
 
 def vector_field(data: Mapping[str, Any], name: str, owner: str) -> np.ndarray:

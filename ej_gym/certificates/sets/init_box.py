@@ -1,10 +1,11 @@
-"""The Init-slice box: ``{xi : |xi[:D] - xi0[:D]| <= box, |xi[D:]| <= OFF_SLICE_TOLERANCE}``
+"""The Init-slice box: ``{xi : |xi[:D] - xi0[:D]| <= box, |xi[D:]| <= off_slice}``
 (docs/theory.md#box-certificate).
 
 ``D = len(box)``: N for offsets of the joint angles (a rest Init), 2N for angles and speeds (a
-velocity Init); linear coordinates in the flat layout ``[q, dq, ddq, dddq]``. Certified by
-:func:`~ej_gym.certificates.box.certify_box` (the exact joint tube, workspace bounds at the
-nominal's pose, the box program verified exactly); a claim about the arm model.
+velocity Init); linear coordinates in the flat layout ``[q, dq, ddq, dddq]``; ``off_slice`` the
+set's tolerance in the coordinates Init fixes (one per derivative order ``dq, ddq, dddq``).
+Certified by :func:`~ej_gym.certificates.box.certify_box` (the exact joint tube, workspace bounds
+at the nominal's pose, the box program verified exactly); a claim about the arm model.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from typing_extensions import override
 
 from ej_gym.certificates.sets.base import (
     OFF_SLICE_TOLERANCE,
+    PROOF_FIELDS,
     CertifiedSet,
+    ProofRecord,
     check_unknown,
     register_set_kind,
     vector_field,
@@ -25,6 +28,8 @@ from ej_gym.certificates.sets.base import (
 from ej_gym.certificates.sets.quadratic import meets_fixed
 
 if TYPE_CHECKING:
+    from ej_gym.certificates.ball import CertifiedBall
+    from ej_gym.certificates.checker import CheckContext
     from ej_gym.certificates.rollout import Certificate
     from ej_gym.model.linear import LinearDesign
 
@@ -50,19 +55,53 @@ class InitSliceBox(CertifiedSet):
     Args:
         half_widths: (D,) half-widths (rad; rad/s for the speed entries when ``D = 2N``),
             finite and >= 0.
+        proof: what the checker needs (:class:`~ej_gym.certificates.sets.base.ProofRecord`).
+        off_slice: (3,) the tolerance in the coordinates Init fixes, per derivative order
+            (``|dq|`` at rest, ``|ddq|``, ``|dddq|``; rad/s, rad/s^2, rad/s^3), finite and >= 0;
+            default :data:`~ej_gym.certificates.sets.base.OFF_SLICE_TOLERANCE` for each.
 
     Raises:
-        ValueError: half-widths that are not a 1-D list of finite numbers >= 0.
+        ValueError: half-widths that are not a 1-D list of finite numbers >= 0, or an
+            ``off_slice`` that is not 3 such numbers.
     """
 
     kind: ClassVar[str] = "box"
 
-    def __init__(self, half_widths: Any) -> None:
+    def __init__(
+        self, half_widths: Any, proof: ProofRecord | None = None, off_slice: Any = None
+    ) -> None:
         if isinstance(half_widths, np.ndarray):
             half_widths = half_widths.tolist()
         self._half = vector_field({"box": half_widths}, "box", "InitSliceBox")
         if self._half.shape[0] < 1:
             raise ValueError("InitSliceBox.box: needs at least one half-width")
+        self._proof = ProofRecord() if proof is None else proof
+        self._stored_tol = off_slice is not None
+        if off_slice is None:
+            off_slice = [OFF_SLICE_TOLERANCE] * 3
+        if isinstance(off_slice, np.ndarray):
+            off_slice = off_slice.tolist()
+        self._tol = vector_field({"off_slice": off_slice}, "off_slice", "InitSliceBox")
+        if self._tol.shape != (3,):
+            raise ValueError(
+                f"InitSliceBox.off_slice: must be 3 tolerances (dq, ddq, dddq), got "
+                f"{self._tol.shape[0]}"
+            )
+
+    @property
+    @override
+    def proof(self) -> ProofRecord:
+        return self._proof
+
+    @property
+    def off_slice(self) -> np.ndarray:
+        """(3,) the tolerance off the slice per derivative order (``dq``, ``ddq``, ``dddq``)."""
+        return self._tol
+
+    def off_slice_bounds(self, n_links: int) -> np.ndarray:
+        """``|xi[D:]| <=`` these, (4N - D,): the tolerance of each fixed coordinate."""
+        order = np.arange(self.dims, 4 * n_links) // n_links  # derivative order, 1..3
+        return self._tol[order - 1]
 
     @property
     def half_widths(self) -> np.ndarray:
@@ -103,7 +142,24 @@ class InitSliceBox(CertifiedSet):
         xi = np.asarray(xi, dtype=np.float64)
         d = self.dims
         near = np.all(np.abs(xi[..., :d] - xi0[:d]) <= self._half, axis=-1)
-        return near & np.all(np.abs(xi[..., d:]) <= OFF_SLICE_TOLERANCE, axis=-1)
+        tol = self.off_slice_bounds(design.n_links)
+        return near & np.all(np.abs(xi[..., d:]) <= tol, axis=-1)
+
+    @override
+    def contains_enclosure(
+        self, lo: np.ndarray, hi: np.ndarray, xi0: np.ndarray, design: LinearDesign
+    ) -> np.ndarray:
+        """The enclosure within the box's bounds rounded inward (:func:`box_bounds`) and within
+        the tolerance off the slice."""
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        d = self.dims
+        bb = self.bounds(xi0)
+        if bb is None:
+            return np.zeros(lo.shape[:-1], dtype=bool)
+        tol = self.off_slice_bounds(design.n_links)
+        near = np.all((lo[..., :d] >= bb[0]) & (hi[..., :d] <= bb[1]), axis=-1)
+        return near & np.all((hi[..., d:] <= tol) & (lo[..., d:] >= -tol), axis=-1)
 
     @override
     def margin_xi(self, xi: np.ndarray, xi0: np.ndarray, design: LinearDesign) -> np.ndarray:
@@ -112,7 +168,7 @@ class InitSliceBox(CertifiedSet):
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.abs(xi[..., :d] - xi0[:d]) / np.maximum(self._half, 1e-300)
         return np.where(
-            np.all(np.abs(xi[..., d:]) <= OFF_SLICE_TOLERANCE, axis=-1),
+            np.all(np.abs(xi[..., d:]) <= self.off_slice_bounds(design.n_links), axis=-1),
             1.0 - np.max(ratio, axis=-1),
             -np.inf,
         )
@@ -137,6 +193,7 @@ class InitSliceBox(CertifiedSet):
         fixed = np.ones(d, dtype=bool)
         worst = np.zeros((len(ys), len(xs)))
         on = np.ones((len(ys), len(xs)), dtype=bool)
+        tol = np.concatenate([np.zeros(d), self.off_slice_bounds(design.n_links)])
         for c, vals, shape in ((i, xs, (1, -1)), (j, ys, (-1, 1))):
             vals = np.asarray(vals, dtype=np.float64)
             if c < d:
@@ -145,10 +202,10 @@ class InitSliceBox(CertifiedSet):
                     worst = np.maximum(worst, (np.abs(vals - xi0[c]) / half[c]).reshape(shape))
             else:
                 off[c] = 0.0
-                on = on & (np.abs(vals) <= OFF_SLICE_TOLERANCE).reshape(shape)
+                on = on & (np.abs(vals) <= tol[c]).reshape(shape)
         if fixed.any():
             worst = np.maximum(worst, float(np.max(ratio_base[fixed])))
-        on = on & bool(np.all(off[d:] <= OFF_SLICE_TOLERANCE))
+        on = on & bool(np.all(off[d:] <= tol[d:]))
         return np.where(on, 1.0 - worst, -np.inf)
 
     # -- the Init slice --------------------------------------------------------------------------
@@ -205,13 +262,27 @@ class InitSliceBox(CertifiedSet):
     # -- files and proof -------------------------------------------------------------------------
     @override
     def to_fields(self) -> dict[str, Any]:
-        return {"box": self._half.tolist()}
+        out: dict[str, Any] = {"box": self._half.tolist(), **self._proof.to_fields()}
+        if self._stored_tol:
+            out["off_slice"] = self._tol.tolist()
+        return out
 
     @override
     @classmethod
     def from_fields(cls, data: Mapping[str, Any]) -> InitSliceBox:
-        check_unknown(data, {"box"}, "InitSliceBox")
-        return cls(vector_field(data, "box", "InitSliceBox"))
+        check_unknown(data, {"box", "off_slice", *PROOF_FIELDS}, "InitSliceBox")
+        tol = vector_field(data, "off_slice", "InitSliceBox") if "off_slice" in data else None
+        return cls(
+            vector_field(data, "box", "InitSliceBox"),
+            ProofRecord.from_fields(data, "InitSliceBox"),
+            tol,
+        )
+
+    @override
+    def check(self, ball: CertifiedBall, context: CheckContext) -> str | None:
+        from ej_gym.certificates.checker import check_box
+
+        return check_box(self, ball, context)
 
     @override
     def proven_by(self, certificate: Certificate) -> str | None:

@@ -14,10 +14,18 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from typing_extensions import override
 
-from ej_gym.certificates.sets.base import check_unknown, register_set_kind, vector_field
+from ej_gym.certificates.sets.base import (
+    PROOF_FIELDS,
+    ProofRecord,
+    check_unknown,
+    register_set_kind,
+    vector_field,
+)
 from ej_gym.certificates.sets.quadratic import QuadraticSet
 
 if TYPE_CHECKING:
+    from ej_gym.certificates.ball import CertifiedBall
+    from ej_gym.certificates.checker import CheckContext
     from ej_gym.certificates.rollout import Certificate
 
 __all__ = ["PerLinkBall"]
@@ -29,6 +37,7 @@ class PerLinkBall(QuadraticSet):
 
     Args:
         deltas: (N,) per-link radii (psi units, rad), finite and >= 0.
+        proof: what the checker needs (:class:`~ej_gym.certificates.sets.base.ProofRecord`).
 
     Raises:
         ValueError: radii that are not a 1-D list of finite numbers >= 0.
@@ -37,12 +46,18 @@ class PerLinkBall(QuadraticSet):
     kind: ClassVar[str] = "links"
     combine: ClassVar[str] = "each"
 
-    def __init__(self, deltas: Any) -> None:
+    def __init__(self, deltas: Any, proof: ProofRecord | None = None) -> None:
         if isinstance(deltas, np.ndarray):
             deltas = deltas.tolist()
         self._deltas = vector_field({"deltas": deltas}, "deltas", "PerLinkBall")
         if self._deltas.shape[0] < 1:
             raise ValueError("PerLinkBall.deltas: needs one radius per link")
+        self._proof = ProofRecord() if proof is None else proof
+
+    @property
+    @override
+    def proof(self) -> ProofRecord:
+        return self._proof
 
     @property
     def deltas(self) -> np.ndarray:
@@ -67,13 +82,22 @@ class PerLinkBall(QuadraticSet):
 
     @override
     def to_fields(self) -> dict[str, Any]:
-        return {"deltas": self._deltas.tolist()}
+        return {"deltas": self._deltas.tolist(), **self._proof.to_fields()}
 
     @override
     @classmethod
     def from_fields(cls, data: Mapping[str, Any]) -> PerLinkBall:
-        check_unknown(data, {"deltas"}, "PerLinkBall")
-        return cls(vector_field(data, "deltas", "PerLinkBall"))
+        check_unknown(data, {"deltas", *PROOF_FIELDS}, "PerLinkBall")
+        return cls(
+            vector_field(data, "deltas", "PerLinkBall"),
+            ProofRecord.from_fields(data, "PerLinkBall"),
+        )
+
+    @override
+    def check(self, ball: CertifiedBall, context: CheckContext) -> str | None:
+        from ej_gym.certificates.checker import check_quadratic
+
+        return check_quadratic(self, ball, context)
 
     @override
     def proven_by(self, certificate: Certificate) -> str | None:

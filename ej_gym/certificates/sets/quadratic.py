@@ -164,6 +164,27 @@ class QuadraticSet(CertifiedSet):
         return np.all(self._psi(np.asarray(xi, dtype=np.float64), xi0, design) <= self.radii, -1)
 
     @override
+    def contains_enclosure(
+        self, lo: np.ndarray, hi: np.ndarray, xi0: np.ndarray, design: LinearDesign
+    ) -> np.ndarray:
+        """Every ``e = xi - xi0`` of the box, per link ``e_i^T P_i e_i`` bounded in interval
+        arithmetic (:mod:`ej_gym.model.intervals`), against ``delta^2`` rounded down."""
+        from ej_gym.model.intervals import Interval
+
+        lo = np.asarray(lo, dtype=np.float64)
+        n = design.n_links
+        e = Interval.hull(lo, np.asarray(hi, dtype=np.float64)) - Interval.exact(xi0)
+        blocks = e.reshape(*lo.shape[:-1], 4, n).swapaxes(-1, -2)  # (..., N, 4)
+        outer = Interval(blocks.mid[..., :, None], blocks.rad[..., :, None]) * Interval(
+            blocks.mid[..., None, :], blocks.rad[..., None, :]
+        )  # (..., N, 4, 4)
+        forms = (outer * Interval.exact(design.P)).reshape(*lo.shape[:-1], n, 16).sum(-1)
+        r2 = np.nextafter(self.radii * self.radii, -np.inf)  # <= the exact delta^2
+        if self.combine == "sum":
+            return (forms.sum(-1).hi <= r2[0]) & (self.radii[0] > 0)
+        return np.all(forms.hi <= r2, axis=-1) & bool(np.all(self.radii > 0))
+
+    @override
     def margin_xi(self, xi: np.ndarray, xi0: np.ndarray, design: LinearDesign) -> np.ndarray:
         ratio = self._psi(np.asarray(xi, dtype=np.float64), xi0, design) / np.maximum(
             self.radii, 1e-300

@@ -13,10 +13,18 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from typing_extensions import override
 
-from ej_gym.certificates.sets.base import check_unknown, float_field, register_set_kind
+from ej_gym.certificates.sets.base import (
+    PROOF_FIELDS,
+    ProofRecord,
+    check_unknown,
+    float_field,
+    register_set_kind,
+)
 from ej_gym.certificates.sets.quadratic import QuadraticSet
 
 if TYPE_CHECKING:
+    from ej_gym.certificates.ball import CertifiedBall
+    from ej_gym.certificates.checker import CheckContext
     from ej_gym.certificates.rollout import Certificate
 
 __all__ = ["RadiusBall"]
@@ -28,6 +36,7 @@ class RadiusBall(QuadraticSet):
 
     Args:
         delta: the radius (psi units, rad), finite and >= 0.
+        proof: what the checker needs (:class:`~ej_gym.certificates.sets.base.ProofRecord`).
 
     Raises:
         ValueError: a radius that is negative, not finite or not a number.
@@ -36,10 +45,16 @@ class RadiusBall(QuadraticSet):
     kind: ClassVar[str] = "ball"
     combine: ClassVar[str] = "sum"
 
-    def __init__(self, delta: float) -> None:
+    def __init__(self, delta: float, proof: ProofRecord | None = None) -> None:
         self._delta = float_field({"delta": delta}, "delta", "RadiusBall")
         self._radii = np.array([self._delta])
         self._radii.setflags(write=False)
+        self._proof = ProofRecord() if proof is None else proof
+
+    @property
+    @override
+    def proof(self) -> ProofRecord:
+        return self._proof
 
     @property
     def delta(self) -> float:
@@ -61,13 +76,21 @@ class RadiusBall(QuadraticSet):
 
     @override
     def to_fields(self) -> dict[str, Any]:
-        return {"delta": self._delta}
+        return {"delta": self._delta, **self._proof.to_fields()}
 
     @override
     @classmethod
     def from_fields(cls, data: Mapping[str, Any]) -> RadiusBall:
-        check_unknown(data, {"delta"}, "RadiusBall")
-        return cls(float_field(data, "delta", "RadiusBall"))
+        check_unknown(data, {"delta", *PROOF_FIELDS}, "RadiusBall")
+        return cls(
+            float_field(data, "delta", "RadiusBall"), ProofRecord.from_fields(data, "RadiusBall")
+        )
+
+    @override
+    def check(self, ball: CertifiedBall, context: CheckContext) -> str | None:
+        from ej_gym.certificates.checker import check_quadratic
+
+        return check_quadratic(self, ball, context)
 
     @override
     def proven_by(self, certificate: Certificate) -> str | None:

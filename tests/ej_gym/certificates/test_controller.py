@@ -337,7 +337,7 @@ def test_save_load_round_trip(sc, saved, tmp_path):
         assert sorted(data.files) == sorted(
             ["metadata"] + [f"ball_{i:05d}_{k}" for i in range(2) for k in ("x0", "xi0", "v")]
         )
-    assert meta["format"] == FORMAT == "ej-gym-controller" and meta["version"] == VERSION == 3
+    assert meta["format"] == FORMAT == "ej-gym-controller" and meta["version"] == VERSION == 4
     assert meta["scenario"]["fingerprint"] == sc.fingerprint()
     assert meta["design"]["fingerprint"] == sc.design.fingerprint()
     assert _kind(meta, 0, "links")["deltas"] == ctl.balls[0].deltas.tolist()
@@ -415,14 +415,14 @@ def test_load_rejects_wrong_format_and_version(saved, tmp_path):
     _, path = saved
 
     def version(m):
-        m["version"] = 4
+        m["version"] = 5
 
     def fmt(m):
         m["format"] = "something-else"
 
-    f = _rewrite(path, tmp_path / "v4.npz", version, fix_checksum=True)
+    f = _rewrite(path, tmp_path / "v5.npz", version, fix_checksum=True)
     with pytest.raises(
-        ValueError, match=rf"^{re.escape(str(f))}: unsupported controller file version 4"
+        ValueError, match=rf"^{re.escape(str(f))}: unsupported controller file version 5"
     ):
         CertifiedController.load(f)
     f = _rewrite(path, tmp_path / "fmt.npz", fmt, fix_checksum=True)
@@ -501,6 +501,20 @@ def test_boxes_round_trip_and_version_1_files_still_load(sc, saved, tmp_path):
 
         return edit
 
+    def as_version_3(m):
+        m["version"] = 3
+        for ball in m["balls"]:
+            for one in ball["sets"]:
+                for key in ("arrival", "samples_per_period", "epsilon", "off_slice"):
+                    one.pop(key, None)
+
+    v3 = CertifiedController.load(
+        _rewrite(path, tmp_path / "v3.npz", as_version_3, fix_checksum=True), recertify=True
+    )  # without a stored arrival the checker tries every period, and proves the same sets
+    assert [[s.to_fields()["box" if s.kind == "box" else "delta" if s.kind == "ball" else
+             "deltas"] for s in b.sets] for b in v3.balls] == [
+        [s.to_fields()["box" if s.kind == "box" else "delta" if s.kind == "ball" else "deltas"]
+         for s in b.sets] for b in ctl.balls]  # fmt: skip
     old = _rewrite(path, tmp_path / "v1.npz", as_version(1), fix_checksum=True)
     v1 = CertifiedController.load(old)
     assert len(v1) == len(ctl) and all(b.box is None for b in v1.balls)
@@ -508,12 +522,15 @@ def test_boxes_round_trip_and_version_1_files_still_load(sc, saved, tmp_path):
     v2 = CertifiedController.load(
         _rewrite(path, tmp_path / "v2.npz", as_version(2), fix_checksum=True)
     )
-    assert v2 == ctl
+    assert len(v2) == len(ctl) and all(
+        np.array_equal(a.box, b.box) and a.delta == b.delta
+        for a, b in zip(v2.balls, ctl.balls, strict=True)
+    )
 
 
 def test_recertify_rejects_inflated_radii_and_edited_signals(sc, saved, tmp_path):
-    """A file edited consistently (checksum recomputed) loads, but fails recertification, naming
-    the ball; the untouched file recertifies."""
+    """A file edited consistently (checksum recomputed) loads, but fails the proof check, naming
+    the ball and the row; the untouched file passes (and recertifies with the prover)."""
     ctl, path = saved
     assert CertifiedController.load(path, recertify=True) == ctl
     assert ctl.recertify() == []
@@ -525,12 +542,13 @@ def test_recertify_rejects_inflated_radii_and_edited_signals(sc, saved, tmp_path
     def inflate_delta(m):
         _kind(m, 0, "ball")["delta"] *= 1.01
 
-    for name, edit in (("box", inflate_box), ("delta", inflate_delta)):
+    for name, kind, edit in (("box", "box", inflate_box), ("delta", "ball", inflate_delta)):
         f = _rewrite(path, tmp_path / f"{name}.npz", edit, fix_checksum=True)
         CertifiedController.load(f)  # the checksum alone does not notice
         ball = 1 if name == "box" else 0
-        with pytest.raises(ValueError, match=rf"ball {ball} does not recertify: stored {name}"):
+        with pytest.raises(ValueError, match=rf"ball {ball} is not proven: set \d \({kind}\)"):
             CertifiedController.load(f, recertify=True)
+        assert CertifiedController.load(f).recertify()[0][1].startswith(f"stored {name}")
 
     def edit_signal(arrays):
         arrays["ball_00001_v"] = arrays["ball_00001_v"] * 1.2
@@ -539,3 +557,4 @@ def test_recertify_rejects_inflated_radii_and_edited_signals(sc, saved, tmp_path
     edited = CertifiedController.load(f)
     bad = edited.recertify()
     assert [i for i, _ in bad] == [1]
+    assert [i for i, _ in edited.check()] == [1]
