@@ -12,9 +12,10 @@ Trusted: the scenario and design given (a :class:`~ej_gym.model.linear.LinearDes
 its LMIs and its gains ``g`` when built); ``scipy.linalg.expm``, through
 :meth:`~ej_gym.model.linear.LinearDesign.discretize`, to within :data:`EXPM_TOLERANCE` of the
 exact ``Phi(tau)`` in each link's ``P``-norm (``||Phi_hat - Phi||_P``, and relatively for
-``Gamma``; the sub-sample times ``tau = i dt / S`` as rounded included); IEEE-754 binary64 arithmetic (round to nearest) and ``cos``,
-``sin``, ``exp`` within 2 ulps. Not trusted: the optimisers, the prover's kernels and margins,
-the stored ``xi0`` (recomputed by the caller), the coverage code.
+``Gamma``; the sub-sample times ``tau = i dt / S`` as rounded included); IEEE-754 binary64
+arithmetic (round to nearest) and ``cos``, ``sin``, ``exp`` within 2 ulps. Not trusted: the
+optimisers, the prover's kernels and margins, the stored ``xi0`` (recomputed by the caller), the
+coverage code.
 
 Rounding, checked. (R1) A nonnegative quantity computed from nonnegative upper bounds in at most
 4000 roundings is at least ``(1 - u)^4000`` times its exact value, so :func:`_up` (times
@@ -91,6 +92,14 @@ def _minus(a: Any, b: Any) -> np.ndarray:
 
 def _iv(a: Interval, idx: Any) -> Interval:
     return Interval(a.mid[idx], a.rad[idx])
+
+
+def _isum(parts: list[Interval]) -> Interval:
+    """The sum of intervals (each addition rounded outward)."""
+    out = parts[0]
+    for p in parts[1:]:
+        out = out + p
+    return out
 
 
 def _cat(parts: list[Interval], axis: int) -> Interval:
@@ -212,9 +221,7 @@ class _Nominal:
     ``periods``: ``q``, ``dq``, ``ddq``, ``dddq`` as intervals (M, N), the float blocks and the
     clearance lower bounds with their directions."""
 
-    def __init__(
-        self, ctx: CheckContext, ball: CertifiedBall, samples: int, periods: int
-    ) -> None:
+    def __init__(self, ctx: CheckContext, ball: CertifiedBall, samples: int, periods: int) -> None:
         design, n = ctx.design, ctx.scenario.n_links
         start = np.asarray(ball.xi0).reshape(4, n).T[None]  # (1, N, 4)
         x, err = _rollout(design, start, ball.v, ball.dt, samples, periods)
@@ -289,7 +296,11 @@ def _direction(a: np.ndarray, b: np.ndarray, core: list[np.ndarray]) -> np.ndarr
     """From the core's point to the link's point of their closest pair (float; (1, 0) where
     they meet)."""
     pairs = []
-    edges = [(core[0], core[0])] if len(core) == 1 else list(zip(core, core[1:] + core[:1]))
+    edges = (
+        [(core[0], core[0])]
+        if len(core) == 1
+        else list(zip(core, core[1:] + core[:1], strict=True))
+    )
     if len(core) == 2:
         edges = edges[:1]
     for c, d in edges:
@@ -433,6 +444,18 @@ def _arrivals(s: CertifiedSet, ctx: CheckContext, ball: CertifiedBall) -> list[i
     return [k]
 
 
+def _quiet(func: Any) -> Any:
+    """Run ``func`` without numpy's overflow warnings: a non-finite bound fails its comparison."""
+
+    @functools.wraps(func)
+    def wrapped(*args: Any) -> Any:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+            return func(*args)
+
+    return wrapped
+
+
+@_quiet
 def check_quadratic(s: QuadraticSet, ball: CertifiedBall, ctx: CheckContext) -> str | None:
     """(I1)-(I6) for the single ball (``combine = "sum"``) or the per-link set (``"each"``) at
     the stored radii: the start, every sub-sample interval before the arrival and the Goal."""
@@ -452,13 +475,11 @@ def check_quadratic(s: QuadraticSet, ball: CertifiedBall, ctx: CheckContext) -> 
     # (I5): ||y_j||_P of y = xi' = (dq, ddq, dddq, K xi + v) on each interval, y exact in y_iv
     m_int = nom.blocks.shape[0] - 1
     per = np.arange(m_int) // sub
-    kxi = sum(nom.xi[c][:m_int] * Interval.exact(np.asarray(design.K)[:, c]) for c in range(4))
+    kxi = _isum([nom.xi[c][:m_int] * Interval.exact(np.asarray(design.K)[:, c]) for c in range(4)])
     w = kxi + Interval.exact(nom.v[per])
     y = [nom.xi[1][:m_int], nom.xi[2][:m_int], nom.xi[3][:m_int], w]
-    quad = sum(
-        (y[i] * y[k] * Interval.exact(np.asarray(design.P)[:, i, k])) for i in range(4)
-        for k in range(4)
-    )  # fmt: skip
+    quad = _isum([y[i] * y[k] * Interval.exact(np.asarray(design.P)[:, i, k])
+                  for i in range(4) for k in range(4)])  # fmt: skip
     ynorm = _up(np.sqrt(np.maximum(quad.hi, 0.0)))  # (M - 1, N)
     motion = _up(0.5 * nom.h * ynorm @ a.T)  # (h/2) sum_j R_jk g_j ||y_j||
     clear = np.min(nom.clear, axis=2)  # (M, N)
@@ -491,6 +512,7 @@ def check_quadratic(s: QuadraticSet, ball: CertifiedBall, ctx: CheckContext) -> 
     return f"{s.describe()}: the Goal row fails at the arrival ({when}) (I6)"
 
 
+@_quiet
 def check_box(s: InitSliceBox, ball: CertifiedBall, ctx: CheckContext) -> str | None:
     """(B1)-(B6) for the Init-slice box at the stored half-widths: every (sub-sample, link,
     obstacle) obligation up to the arrival, discharged by the norm row or by the two
@@ -532,8 +554,8 @@ def check_box(s: InitSliceBox, ball: CertifiedBall, ctx: CheckContext) -> str | 
     sides = []
     for vrow in (nom.v[np.minimum(idx // sub, nom.v.shape[0] - 1)],
                  nom.v[np.maximum((idx - 1) // sub, 0)]):  # fmt: skip
-        wk = sum(Interval(nom.blocks[..., c], nom.rad[..., c]) * Interval.exact(
-            np.asarray(design.K)[:, c]) for c in range(4)) + Interval.exact(vrow)  # fmt: skip
+        wk = _isum([Interval(nom.blocks[..., c], nom.rad[..., c]) * Interval.exact(
+            np.asarray(design.K)[:, c]) for c in range(4)]) + Interval.exact(vrow)  # fmt: skip
         ymag = np.stack([mag[1], mag[2], mag[3], wk.mag], -1)
         sides.append(_up(np.einsum("ja,mja->mj", ehalf[:, 1, :], ymag)))
     accel = _up(mag[2] + np.maximum(sides[0], sides[1]))

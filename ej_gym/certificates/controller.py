@@ -581,7 +581,9 @@ class CertifiedController:
         progress: Callable[[int], None] | None,
     ) -> list[tuple[int, str]]:
         if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
-            raise ValueError(f"CertifiedController: workers must be an integer >= 1, got {workers!r}")
+            raise ValueError(
+                f"CertifiedController: workers must be an integer >= 1, got {workers!r}"
+            )
         balls = list(self._balls)
         size = max(1, min(16, -(-len(balls) // (4 * int(workers)))))
         jobs = [(self._scenario, self._design, balls[a : a + size])

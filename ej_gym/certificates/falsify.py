@@ -160,9 +160,10 @@ def box_margins(
         offsets: (B, D) offsets from the box centre in Init coordinates (``q``, or ``(q, dq)``).
         samples_per_period: sub-samples per period at which the rollouts are checked.
         criterion: ``"claim"``: what the certificate states (no collision up to the box's arrival
-            time, in the Goal at it); ``"task"``: the task itself (some sub-sample up to
-            ``t_max`` and the signal's end is in the Goal with no collision before it; the value
-            is then the best over those sub-samples of min(clearance so far, goal margin)).
+            time, in the Goal at it); ``"task"``: the task itself, as the env judges it (some
+            period end up to ``t_max`` and the signal's end is in the Goal with no collision at
+            any sub-sample before it; the value is then the best over those period ends of
+            min(clearance so far, goal margin)).
     """
     if cert.box is None:
         raise ValueError("box_margins: the certificate has no box")
@@ -183,10 +184,13 @@ def box_margins(
         return np.minimum(clear, scenario.goal_margin(q[idx]))
     if criterion != "task":
         raise ValueError(f"box_margins: criterion must be 'claim' or 'task', got {criterion!r}")
-    upto = times <= scenario.t_max + 1e-12
+    upto = np.arange(times.shape[0]) <= s * scenario.max_steps
     clear = np.minimum.accumulate(scenario.link_clearances(q[upto]).min(axis=2), axis=0)
-    margin = scenario.goal_margin(q[upto])
-    return np.max(np.minimum(clear, margin), axis=0)
+    ends = np.arange(s, clear.shape[0], s)  # the period ends, where the env checks the Goal
+    if ends.size == 0:
+        return np.full(off.shape[0], -np.inf)
+    margin = scenario.goal_margin(q[ends])
+    return np.max(np.minimum(clear[ends], margin), axis=0)
 
 
 def _to_faces(u: np.ndarray) -> np.ndarray:
@@ -326,9 +330,10 @@ def plant_outcomes(
     """Plant-mode rollouts of many start states at once, each with its own signal: RK4 on the
     nonlinear arm under the linearizing torque (:class:`~ej_gym.model.simulate.PlantClosedLoop`,
     ``samples_per_period * substeps`` steps per control period), for at most ``min(longest
-    signal, max_steps)`` periods. A state succeeds at the first sub-sample where it is in the
-    Goal with no collision at any sub-sample before (the start included); it fails at a
-    collision, a non-finite step, the end of its own signal, or when the periods run out.
+    signal, max_steps)`` periods. A state succeeds at the first end of a control period where it
+    is in the Goal (where the env checks the Goal) with no collision at any sub-sample before
+    (the start included); it fails at a collision, a non-finite step, the end of its own signal,
+    or when the periods run out.
 
     Args:
         scenario: the task.
@@ -340,7 +345,7 @@ def plant_outcomes(
             ``"t_max"`` (undecided at the end).
         samples_per_period: checking sub-samples per control period.
         substeps: RK4 steps per sub-sample.
-        within_t_max: check only the sub-samples at ``t <= t_max``.
+        within_t_max: check only up to ``max_steps`` periods (``t <= t_max``).
 
     Returns:
         ``(succeeded (B,), reasons)``: reasons None for the states that succeeded.
@@ -364,15 +369,17 @@ def plant_outcomes(
             reasons[b] = messages[kind](int(b), t)
         failed[mask] = True
 
-    def check(q: np.ndarray, t: float) -> None:
-        """Decide the undecided states at one sub-sample: a collision fails, the Goal succeeds."""
+    def check(q: np.ndarray, t: float, period_end: bool) -> None:
+        """Decide the undecided states at one sub-sample: a collision fails; at a period end the
+        Goal succeeds."""
         open_ = ~(succeeded | failed)
         hit = open_ & scenario.in_collision(q)
         fail(hit, "collision", t)
-        succeeded[open_ & ~hit & scenario.in_goal(q)] = True
+        if period_end:
+            succeeded[open_ & ~hit & scenario.in_goal(q)] = True
 
     x = states.copy()
-    check(x[:, :n], 0.0)
+    check(x[:, :n], 0.0, False)
     for k in range(periods):
         fail(~(succeeded | failed) & (lengths <= k), "signal", dt * k)
         if np.all(succeeded | failed):
@@ -384,8 +391,8 @@ def plant_outcomes(
             t = dt * (k + (sub + 1) / s)
             fail(~ok & ~(succeeded | failed), "nonfinite", t)
             x = np.where(ok[:, None], res.x, x)
-            if not within_t_max or t <= scenario.t_max + 1e-12:
-                check(x[:, :n], t)
+            if not within_t_max or k < scenario.max_steps:
+                check(x[:, :n], t, sub == s - 1)
     fail(~(succeeded | failed), "t_max", dt * periods)
     return succeeded, reasons
 
@@ -406,7 +413,7 @@ def box_boundary_check(
     rounding. Each state is the Init-slice state with those linear coordinates, simulated by RK4
     on the nonlinear arm under the linearizing torque
     (:class:`~ej_gym.model.simulate.PlantClosedLoop`, ``samples_per_period * substeps`` steps per
-    period) with its ball's signal; it succeeds when at some sub-sample up to ``t_max`` and the
+    period) with its ball's signal; it succeeds when at some period end up to ``t_max`` and the
     signal's end it is in the Goal with no collision at any sub-sample before.
 
     Args:

@@ -143,13 +143,13 @@ class Certificate:
     @property
     def arrival_step(self) -> int | None:
         """The control period whose end is the ball's arrival time (None if none)."""
-        return None if self.arrival_time is None else int(round(self.arrival_time / self.dt))
+        return None if self.arrival_time is None else round(self.arrival_time / self.dt)
 
     @property
     def box_arrival_step(self) -> int | None:
         """The control period whose end is the box's arrival time (None if none)."""
         t = self.box_arrival_time
-        return None if t is None else int(round(t / self.dt))
+        return None if t is None else round(t / self.dt)
 
     def __repr__(self) -> str:
         if not self.valid:

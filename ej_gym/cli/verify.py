@@ -1,9 +1,13 @@
-"""``ej-gym verify CONTROLLER``: loads a saved controller, recomputes every ball's certificate
-from its stored start and signal (the file proves itself: a ball whose stored radii or box exceed
-the recomputed ones is rejected), reports the certified fraction of Init those balls prove,
-simulates states on the corners and faces of the balls' boxes in plant mode under their balls'
-signals, then samples covered initial states, simulates them in plant mode under the controller
-and prints how many succeeded (exit code 0 iff every ball recertifies and every state succeeds).
+"""``ej-gym verify CONTROLLER``: loads a saved controller, prints the fingerprint of its scenario
+and compares it with the task it names (the built-in preset of the same name, or
+``--scenario``): a difference is a failure naming what differs. Then it checks every ball's sets
+with the independent proof checker (:mod:`ej_gym.certificates.checker`: each set's rows rebuilt
+from the ball's stored start and signal and decided with outward rounding), reports the certified
+fraction of Init those balls prove, simulates states on the corners and faces of the balls' boxes
+in plant mode under their balls' signals, then samples covered initial states, simulates them in
+plant mode under the controller and prints how many succeeded; it ends with one paragraph saying
+what is proven (exit code 0 iff the scenario matches, every ball is proven and every state
+succeeds).
 
 The plant is RK4 on the nonlinear arm: each control period is split into 8 sub-samples (where
 collisions and the Goal are checked), each integrated with ``--substeps`` RK4 steps, so
@@ -46,11 +50,25 @@ def _check_out(paths: list[str] | None) -> list[Path]:
     return out
 
 
+def _reference(args: argparse.Namespace, name: str) -> tuple[Any, str | None]:
+    """The scenario to compare the file's with, and how it was found (None: none)."""
+    from ej_gym.task.scenario import SCENARIO_PRESETS, load_scenario
+
+    if args.scenario is not None:
+        return load_scenario(args.scenario), f"--scenario {args.scenario}"
+    if name in SCENARIO_PRESETS:
+        return load_scenario(name), f"the built-in preset {name!r}"
+    return None, None
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run ``ej-gym verify``: 0 iff every ball recertifies and every sample succeeds; 1 when a
-    check fails; 2 for a controller that does not load."""
+    """Run ``ej-gym verify``: 0 iff the scenario is the reference task, every ball is proven and
+    every sample succeeds; 1 when a check fails; 2 for a controller (or ``--scenario``) that does
+    not load."""
+    from ej_gym.certificates.checker import CHECKER_VERSION
     from ej_gym.certificates.controller import CertifiedController
     from ej_gym.synthesis import verify_controller
+    from ej_gym.task.compare import scenario_differences
 
     t_start = time.perf_counter()
     outs = _check_out(args.out)
@@ -59,24 +77,51 @@ def run(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError) as exc:
         print(f"ej-gym verify: error: cannot load the controller: {exc}", file=sys.stderr)
         return 2
-    say(f"ej-gym verify: {args.controller}: scenario {ctrl.scenario.name}, {len(ctrl)} balls")
+    try:
+        reference, source = _reference(args, ctrl.scenario.name)
+    except (OSError, ValueError) as exc:
+        print(f"ej-gym verify: error: --scenario: {exc}", file=sys.stderr)
+        return 2
+    say(f"ej-gym verify: {args.controller}: scenario {ctrl.scenario.name} (fingerprint "
+        f"{ctrl.scenario_fingerprint}), design {ctrl.design_fingerprint}, "
+        f"{len(ctrl)} balls")  # fmt: skip
     report: dict[str, Any] = {
         "controller": str(args.controller), "scenario": ctrl.scenario.name,
+        "scenario_fingerprint": ctrl.scenario_fingerprint,
+        "design_fingerprint": ctrl.design_fingerprint, "reference": source,
+        "scenario_differences": [], "checker_version": CHECKER_VERSION,
+        "assumptions": ctrl.assumptions(),
         "n_balls": len(ctrl), "recertified": None, "not_recertified": [],
         "certified_fraction": None, "recertify_time": None,
         "samples_per_period": SAMPLES_PER_PERIOD, "substeps": args.substeps,
         "rk4_steps_per_period": SAMPLES_PER_PERIOD * args.substeps, "seed": args.seed,
         "n_samples": 0, "n_succeeded": 0, "all_succeeded": False, "failures": [],
-        "simulation_time": None, "box_states": 0, "box_failures": [],
+        "simulation_time": None, "box_states": 0, "box_failures": [], "claim": "",
     }  # fmt: skip
 
     def finish(status: int) -> int:
+        report["claim"] = claim_paragraph(report, status)
+        say("")
+        say(report["claim"])
         report["wall_time"] = time.perf_counter() - t_start
         _write_reports(outs, report, status)
         if args.json:
             emit_json("verify", status, report)
         return status
 
+    if reference is None:
+        say("  scenario: not compared with a reference (the name is not a built-in preset; give "
+            "--scenario FILE to check the file against the task)")  # fmt: skip
+    else:
+        diffs = scenario_differences(ctrl.scenario, reference)
+        report["scenario_differences"] = [{"part": a, "detail": b} for a, b in diffs]
+        if diffs:
+            say(f"  scenario: differs from {source} (fingerprint {reference.fingerprint()}):")
+            for part, detail in diffs:
+                say(f"    {part}: {detail}")
+            say("the file's balls are certified for another task than the one it names")
+            return finish(1)
+        say(f"  scenario: the same task as {source} (fingerprint {reference.fingerprint()})")
     if len(ctrl) == 0:
         say("  the controller has no balls: it certifies nothing (0/0 succeeded)")
         return finish(1)
@@ -86,21 +131,22 @@ def run(args: argparse.Namespace) -> int:
         from ej_gym.coverage.base import Coverage
 
         t0 = time.perf_counter()
-        with tqdm(total=len(ctrl), desc="recertify", unit="ball", dynamic_ncols=True,
+        with tqdm(total=len(ctrl), desc="check", unit="ball", dynamic_ncols=True,
                   disable=not progress_enabled(args)) as bar:  # fmt: skip
-            bad = ctrl.recertify(workers=args.workers, progress=bar.update)
+            bad = ctrl.check(workers=args.workers, progress=bar.update)
         took = time.perf_counter() - t0
         report["recertify_time"] = took
         report["recertified"] = not bad
         report["not_recertified"] = [{"ball": i, "why": why} for i, why in bad]
-        say(f"  recertified {len(ctrl)} balls from their stored x0 and v in {took:.1f} s "
-            f"({args.workers} worker{'s' if args.workers > 1 else ''}): "
-            f"{len(ctrl) - len(bad)} prove their stored sets")  # fmt: skip
+        say(f"  checked {len(ctrl)} balls from their stored x0 and v with the proof checker "
+            f"(version {CHECKER_VERSION}) in {took:.1f} s ({args.workers} worker"
+            f"{'s' if args.workers > 1 else ''}): {len(ctrl) - len(bad)} prove their stored "
+            "sets")  # fmt: skip
         for i, why in bad[:10]:
-            say(f"  ball {i}: does not recertify: {why}")
+            say(f"  ball {i}: not proven: {why}")
         if bad:
-            say(f"{len(bad)} of {len(ctrl)} balls do not recertify: the file claims more "
-                "than it proves")  # fmt: skip
+            say(f"{len(bad)} of {len(ctrl)} balls are not proven: the file claims more than it "
+                "proves")  # fmt: skip
             return finish(1)
         cov = Coverage(ctrl.scenario, ctrl.design, balls=ctrl.balls)
         report["certified_fraction"] = cov.certified_fraction()
@@ -144,6 +190,52 @@ def run(args: argparse.Namespace) -> int:
     return finish(0 if res.all_succeeded and box_ok else 1)
 
 
+def claim_paragraph(report: dict[str, Any], status: int) -> str:
+    """The closing paragraph of ``verify``: what the file proves, for which task, under which
+    assumptions, checked by which checker (from the report dict)."""
+    task = f"scenario {report['scenario']!r} (fingerprint {report['scenario_fingerprint']})"
+    if report["scenario_differences"]:
+        parts = ", ".join(d["part"] for d in report["scenario_differences"])
+        return (
+            f"Nothing is proven for the task it names: the file's {task} differs from "
+            f"{report['reference']} ({parts})."
+        )
+    if report["recertified"] is None:
+        return (
+            f"Not checked (--no-recertify): the file claims its balls for {task}, design "
+            f"{report['design_fingerprint']}; nothing was proven here."
+        )
+    if not report["recertified"] or report["certified_fraction"] is None:
+        return (
+            f"Not proven: {len(report['not_recertified'])} of {report['n_balls']} balls of the "
+            f"file for {task} fail the proof checker (version {report['checker_version']})."
+        )
+    compared = (
+        f"the same task as {report['reference']}"
+        if report["reference"]
+        else "not compared with a reference task"
+    )
+    models = (
+        "; ".join(", ".join(f"{k} = {v}" for k, v in a.items()) for a in report["assumptions"])
+        or "model = exact"
+    )
+    empirical = (
+        f"{report['n_succeeded']}/{report['n_samples']} sampled states and "
+        f"{report['box_states'] - len(report['box_failures'])}/{report['box_states']} box "
+        "states succeeded in plant mode (an empirical check, not part of the proof)"
+    )
+    return (
+        f"Proven: for {task}, {compared}, every initial state in at least "
+        f"{report['certified_fraction']:.6f} of Init (a lower bound, by volume) reaches the Goal "
+        f"at the end of a control period before t_max without any link touching an obstacle, "
+        f"when its ball's signal is replayed open loop through design "
+        f"{report['design_fingerprint']}, under the model assumptions {models} (no torque "
+        f"limits, the plant equal to the model); every set of the {report['n_balls']} balls was "
+        f"checked by the proof checker version {report['checker_version']}. {empirical}."
+        + ("" if status == 0 else " The run failed a check (exit status 1).")
+    )
+
+
 def _write_reports(outs: list[Path], report: dict[str, Any], status: int) -> None:
     for path in outs:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -163,16 +255,18 @@ def report_markdown(report: dict[str, Any], status: int) -> str:
     recert = report["recertified"]
     recertified = "skipped" if recert is None else "all"
     if recert is False:
-        recertified = f"{len(report['not_recertified'])} do not"
+        recertified = f"{len(report['not_recertified'])} are not"
     plant = (
         f"RK4, {report['samples_per_period']} sub-samples x {report['substeps']} steps = "
         f"{report['rk4_steps_per_period']} steps per control period"
     )
     rows = [
         ("controller", f"`{report['controller']}`"),
-        ("scenario", report["scenario"]),
+        ("scenario", f"{report['scenario']} (fingerprint `{report['scenario_fingerprint']}`)"),
+        ("compared with", report["reference"] or "no reference"),
+        ("design", f"`{report['design_fingerprint']}`"),
         ("balls", str(report["n_balls"])),
-        ("recertified", recertified),
+        (f"proven (checker {report['checker_version']})", recertified),
         ("certified fraction of Init (lower bound)", num(report["certified_fraction"], ".6f")),
         ("plant mode", plant),
         (
@@ -185,8 +279,11 @@ def report_markdown(report: dict[str, Any], status: int) -> str:
     ]
     lines = ["# ej-gym verify", "", "| quantity | value |", "| --- | --- |"]
     lines += [f"| {k} | {v} |" for k, v in rows]
+    if report["scenario_differences"]:
+        lines += ["", "## Scenario differences", "", "| part | what |", "| --- | --- |"]
+        lines += [f"| {d['part']} | {d['detail']} |" for d in report["scenario_differences"]]
     if report["not_recertified"]:
-        lines += ["", "## Balls that do not recertify", "", "| ball | why |", "| --- | --- |"]
+        lines += ["", "## Balls that are not proven", "", "| ball | why |", "| --- | --- |"]
         lines += [f"| {b['ball']} | {b['why']} |" for b in report["not_recertified"]]
     if report["box_failures"]:
         lines += ["", "## Failed box states", "", "| ball | why |", "| --- | --- |"]
@@ -194,6 +291,8 @@ def report_markdown(report: dict[str, Any], status: int) -> str:
     if report["failures"]:
         lines += ["", "## Failed samples", "", "| sample | reason |", "| --- | --- |"]
         lines += [f"| {f['sample']} | {f['reason']} |" for f in report["failures"]]
+    if report.get("claim"):
+        lines += ["", "## What is proven", "", report["claim"]]
     return "\n".join(lines) + "\n"
 
 
@@ -201,15 +300,24 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the command to ``ej-gym``'s subparsers."""
     ver = subparsers.add_parser(
         "verify",
-        help="recertify a saved controller and simulate covered initial states in plant mode",
-        description="Load a controller, recompute every ball's certificate from its stored start "
-        "and signal (unless --no-recertify), sample initial states inside its balls (in Init), "
-        "simulate each in plant mode (RK4 on the nonlinear arm: 8 sub-samples per control "
-        "period, --substeps RK4 steps each) under the controller's signal and print how many "
-        "reached the Goal without a collision. Exit code 0 iff every ball recertifies and every "
-        "sample succeeds, 1 otherwise.",
+        help="check a saved controller's proofs and simulate covered initial states in plant mode",
+        description="Load a controller, compare its scenario with the task it names (the "
+        "built-in preset of the same name, or --scenario), check every ball's sets with the "
+        "independent proof checker from its stored start and signal (unless --no-recertify), "
+        "sample initial states inside its balls (in Init), simulate each in plant mode (RK4 on "
+        "the nonlinear arm: 8 sub-samples per control period, --substeps RK4 steps each) under "
+        "the controller's signal, print how many reached the Goal without a collision, and end "
+        "with a paragraph saying what is proven. Exit code 0 iff the scenario matches, every "
+        "ball is proven and every sample succeeds, 1 otherwise, 2 for a file that does not load.",
     )
     ver.add_argument("controller", help="a controller.npz written by ej-gym synthesize")
+    ver.add_argument(
+        "--scenario",
+        default=None,
+        metavar="PRESET_OR_FILE",
+        help="the task the file must be for (a preset name or a scenario .toml); default: the "
+        "built-in preset of the file's scenario name, if there is one",
+    )
     ver.add_argument("--samples", type=positive_int, default=200, help="initial states to simulate")
     ver.add_argument(
         "--box-samples",
@@ -227,14 +335,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     ver.add_argument(
         "--no-recertify",
+        "--no-check",
         dest="recertify",
         action="store_false",
-        help="skip recomputing the balls' certificates (by default each is recomputed and a ball "
-        "whose stored radii or box exceed its recomputed ones fails the check)",
+        help="skip the proof check (by default every ball's sets are checked and a set its rows "
+        "do not prove fails the check)",
     )
-    ver.add_argument(
-        "--workers", type=positive_int, default=2, help="processes for the recertification"
-    )
+    ver.add_argument("--workers", type=positive_int, default=2, help="processes for the check")
     ver.add_argument(
         "--out",
         action="append",

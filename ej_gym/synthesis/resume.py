@@ -1,17 +1,25 @@
 """Resuming a stopped synthesis run: its recorded demonstrations are served in place of the
 executor's results (:class:`Replay`), so the loop replays them without demonstrating again and
-continues as one run with the same budget in demonstrations would."""
+continues as one run with the same budget in demonstrations would.
+
+The checkpoint is not trusted: every ball of its controller is checked by the proof checker
+(:meth:`~ej_gym.certificates.controller.CertifiedController.check`) before the coverage is
+rebuilt from it. A ball the checker does not prove is certified afresh from its own start and
+signal with the run's settings (and that certificate's ball replaces it), or, when that fails
+too, the resume is refused: a forged or corrupted ball is never carried forward."""
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
+from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.controller import CertifiedController
 from ej_gym.synthesis.executors import Executor
 from ej_gym.synthesis.jobs import JobItem, JobResult
 from ej_gym.synthesis.report import SynthesisReport, to_plain
 
-__all__ = ["RESUME_KEYS", "Replay"]
+__all__ = ["RESUME_KEYS", "Replay", "checked_balls"]
 
 RESUME_KEYS: tuple[str, ...] = (
     "scenario_fingerprint",
@@ -33,6 +41,61 @@ RESUME_KEYS: tuple[str, ...] = (
 )
 """The settings a resumed run must share with the run it continues (the budgets and the target
 may differ: they only decide when it stops)."""
+
+_LOG = logging.getLogger(__name__)
+
+
+def checked_balls(
+    ctrl: CertifiedController, settings: dict[str, Any]
+) -> tuple[tuple[CertifiedBall, ...], dict[int, dict[str, Any]]]:
+    """The checkpoint's balls, each proven by the checker or certified afresh.
+
+    Returns:
+        ``(balls, fresh)``: the balls in order, and for each ball that was certified afresh its
+        certificate's summary (``delta``, ``deltas``, ``binding``, ``arrival_time``), by index.
+
+    Raises:
+        ValueError: a ball that the checker does not prove and whose start and signal do not
+            certify (naming it).
+    """
+    from ej_gym.certificates.rollout import certify_rollout
+
+    balls = list(ctrl.balls)
+    fresh: dict[int, dict[str, Any]] = {}
+    if balls:
+        _LOG.info("synthesize: resume: checking the %d balls of the checkpoint", len(balls))
+    for i, why in ctrl.check():
+        ball = balls[i]
+        try:
+            cert = certify_rollout(
+                ctrl.scenario, ball.x0, ball.v, design=ctrl.design,
+                per_link=bool(settings.get("per_link")),
+                samples_per_period=int(settings.get("samples_per_period") or 8),
+            )  # fmt: skip
+        except ValueError as exc:
+            raise ValueError(
+                f"synthesize: resume: ball {i} of the checkpoint is not proven ({why}) and its "
+                f"start and signal do not certify ({exc}): the checkpoint is corrupt"
+            ) from None
+        if not cert.valid:
+            raise ValueError(
+                f"synthesize: resume: ball {i} of the checkpoint is not proven ({why}) and its "
+                "start and signal certify nothing: the checkpoint is corrupt"
+            )
+        _LOG.warning(
+            "synthesize: resume: ball %d of the checkpoint is not proven (%s); it is replaced "
+            "by its demonstration's fresh certificate",
+            i,
+            why,
+        )
+        balls[i] = cert.ball()
+        fresh[i] = {
+            "delta": cert.delta,
+            "deltas": None if cert.deltas is None else cert.deltas.tolist(),
+            "binding": cert.binding,
+            "arrival_time": cert.arrival_time,
+        }
+    return tuple(balls), fresh
 
 
 class Replay:
@@ -64,7 +127,7 @@ class Replay:
                     f"({to_plain(old.get(key))!r} there, {to_plain(settings.get(key))!r} here)"
                 )
         self.records = list(data.get("records", []))
-        self.balls = ctrl.balls
+        self.balls, self.fresh = checked_balls(ctrl, settings)
         self.n_records = len(self.records)
 
     def done(self, n: int) -> bool:
@@ -87,6 +150,7 @@ class Replay:
                 "delta": rec["delta"], "deltas": rec["deltas"], "binding": rec["binding"],
                 "arrival_time": rec["arrival_time"], "refine_gain": rec.get("refine_gain"),
             }  # fmt: skip
+            cert.update(self.fresh.get(int(b), {}))
             return JobResult(item.index, self.balls[int(b)], None, None, cert, rec["stats"], times)
         return JobResult(
             item.index, None, rec["failure_stage"], rec["failure"], None, rec["stats"], times

@@ -1,8 +1,9 @@
 """Verification of a synthesised controller by simulation: covered initial states sampled inside
 its balls (:func:`sample_covered_states`) and simulated in *plant mode* (RK4 on the nonlinear arm
 under the linearizing feedback, fine steps; no torque limits, the plant equal to the model: the
-certificate's setting) under the selected ball's signal, checking reach-the-Goal-without-collision
-at fine sub-samples (:func:`verify_controller`)."""
+certificate's setting) under the selected ball's signal, checking collisions at fine sub-samples
+and the Goal at the ends of control periods, where the env checks it and where certificates
+place their arrival (:func:`verify_controller`)."""
 
 from __future__ import annotations
 
@@ -22,8 +23,8 @@ class VerificationResult(NamedTuple):
     """Outcome of :func:`verify_controller`.
 
     Attributes:
-        n_samples: initial states simulated; ``n_succeeded``: how many reached the Goal without a
-            collision (checked at every sub-sample) by ``t_max``.
+        n_samples: initial states simulated; ``n_succeeded``: how many were in the Goal at a
+            period end by ``t_max`` without a collision (checked at every sub-sample) before.
         states: (M, 4N) the initial states; ``ball_indices``: (M,) the ball replayed for each.
         succeeded: (M,) bool; ``reasons``: per state, None or why it failed.
         wall_time: s.
@@ -115,7 +116,8 @@ def verify_controller(
     outside every ball). The plant is RK4 on the nonlinear arm under the linearizing feedback
     (:class:`~ej_gym.model.simulate.PlantClosedLoop`, the plant equal to the model, no torque
     limits), ``samples_per_period * substeps`` steps per control period. A state succeeds when at
-    some sub-sample ``t <= t_max`` the arm is in the Goal and no sub-sample up to ``t`` collides.
+    some period end ``t <= t_max`` the arm is in the Goal and no sub-sample up to ``t`` collides
+    (the env's criterion).
 
     Raises:
         ValueError: an empty controller, or no ball meets Init.

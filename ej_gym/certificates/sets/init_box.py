@@ -142,7 +142,7 @@ class InitSliceBox(CertifiedSet):
         xi = np.asarray(xi, dtype=np.float64)
         d = self.dims
         near = np.all(np.abs(xi[..., :d] - xi0[:d]) <= self._half, axis=-1)
-        tol = self.off_slice_bounds(design.n_links)
+        tol = self.off_slice_bounds(xi.shape[-1] // 4)
         return near & np.all(np.abs(xi[..., d:]) <= tol, axis=-1)
 
     @override
@@ -157,7 +157,7 @@ class InitSliceBox(CertifiedSet):
         bb = self.bounds(xi0)
         if bb is None:
             return np.zeros(lo.shape[:-1], dtype=bool)
-        tol = self.off_slice_bounds(design.n_links)
+        tol = self.off_slice_bounds(lo.shape[-1] // 4)
         near = np.all((lo[..., :d] >= bb[0]) & (hi[..., :d] <= bb[1]), axis=-1)
         return near & np.all((hi[..., d:] <= tol) & (lo[..., d:] >= -tol), axis=-1)
 
@@ -168,7 +168,7 @@ class InitSliceBox(CertifiedSet):
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.abs(xi[..., :d] - xi0[:d]) / np.maximum(self._half, 1e-300)
         return np.where(
-            np.all(np.abs(xi[..., d:]) <= self.off_slice_bounds(design.n_links), axis=-1),
+            np.all(np.abs(xi[..., d:]) <= self.off_slice_bounds(xi.shape[-1] // 4), axis=-1),
             1.0 - np.max(ratio, axis=-1),
             -np.inf,
         )
@@ -193,7 +193,7 @@ class InitSliceBox(CertifiedSet):
         fixed = np.ones(d, dtype=bool)
         worst = np.zeros((len(ys), len(xs)))
         on = np.ones((len(ys), len(xs)), dtype=bool)
-        tol = np.concatenate([np.zeros(d), self.off_slice_bounds(design.n_links)])
+        tol = np.concatenate([np.zeros(d), self.off_slice_bounds(base.shape[0] // 4)])
         for c, vals, shape in ((i, xs, (1, -1)), (j, ys, (-1, 1))):
             vals = np.asarray(vals, dtype=np.float64)
             if c < d:

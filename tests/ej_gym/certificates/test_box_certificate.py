@@ -145,20 +145,20 @@ def test_tube_terms_match_the_formulas(paper):
         v_r = np.ascontiguousarray(v[np.minimum(idx // s, v.shape[0] - 1)])
         v_l = np.ascontiguousarray(v[np.maximum((idx - 1) // s, 0)])
         w_r, w_l = design.feedback(xi, v_r), design.feedback(xi, v_l)
+        tol = OFF_SLICE_TOLERANCE * np.array([0.0, 1.0, 20.0, 300.0])  # per derivative order
         got = _tube(
             phi, ehalf, np.ascontiguousarray(blocks), z, np.asarray(design.K), v_r, v_l, h, off,
-            OFF_SLICE_TOLERANCE,
+            tol,
         )  # fmt: skip
         aphi = np.abs(phi)
         pz = np.einsum("mjab,jb->mja", phi, z)
         e0 = ehalf[None, :, 0, :]
         window = aphi[:, :, 0, :] + np.einsum("xji,mjic->mjc", e0, aphi)
-        tol = OFF_SLICE_TOLERANCE
-        f_exact = np.abs(pz[:, :, 0]) + tol * np.sum(aphi[:, :, 0, off:], axis=2)
+        f_exact = np.abs(pz[:, :, 0]) + np.sum(tol[off:] * aphi[:, :, 0, off:], axis=2)
         fbar = (
             np.abs(pz[:, :, 0])
             + np.sum(e0 * np.abs(pz), axis=2)
-            + tol * np.sum(window[:, :, off:], axis=2)
+            + np.sum(tol[off:] * window[:, :, off:], axis=2)
         )
         yr = np.concatenate([blocks[:, :, 1:], w_r[:, :, None]], axis=2)
         yl = np.concatenate([blocks[:, :, 1:], w_l[:, :, None]], axis=2)
