@@ -85,6 +85,8 @@ nav:
       - ej_gym.synthesis.refine: api/refine.md
       - ej_gym.demonstrators.registry: api/demonstrators.md
       - ej_gym.certificates.controller: api/controller.md
+      - ej_gym.certificates.checker: api/checker.md
+      - ej_gym.certificates.enclosure: api/enclosure.md
       - ej_gym.task.scenario: api/scenario.md
       - ej_gym.task.arrays: api/task.md
       - ej_gym.model.linear: api/linear.md

@@ -4,8 +4,9 @@ controller file that collects them.
 Imports :mod:`ej_gym.model` and :mod:`ej_gym.task`: :mod:`~ej_gym.certificates.rollout`
 (``certify_rollout``, ``Certificate``, ``CertifiedBall``), :mod:`~ej_gym.certificates.box` (the
 Init-slice box certificate), :mod:`~ej_gym.certificates.controller` (``CertifiedController``:
-covers, select, replay, save, load, recertify) and :mod:`~ej_gym.certificates.falsify` (trying to
-break a certificate).
+covers, select, replay, save, load, check), :mod:`~ej_gym.certificates.checker` (the independent
+proof checker), :mod:`~ej_gym.certificates.enclosure` (proven enclosures of ``xi(x)`` for
+covering float states) and :mod:`~ej_gym.certificates.falsify` (trying to break a certificate).
 """
 
 from ej_gym.certificates.ball import CertifiedBall

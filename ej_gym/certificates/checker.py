@@ -178,14 +178,15 @@ def _rollout(
     b, n = start.shape[0], design.n_links
     vs = np.zeros((periods, n)) if v is None else np.asarray(v, dtype=np.float64)[:periods]
     ys = np.empty((periods, b, n, 4))
-    es = np.empty((periods, b, n))
-    y, e = np.asarray(start, dtype=np.float64), np.zeros((b, n))
+    y = np.asarray(start, dtype=np.float64)
     for k in range(periods):
-        ys[k], es[k] = y, e
-        vk = np.broadcast_to(vs[k], (b, n))
-        nxt = np.einsum("jab,...jb->...ja", phi_p, y) + gam_p * vk[..., None]
-        e = _up(e + local(phi_p, gam_p, y, vk))
-        y = nxt
+        ys[k] = y
+        y = np.einsum("jab,...jb->...ja", phi_p, y) + gam_p * vs[k][..., None]
+    # the error at each period start: the sum of the local errors before it (a running sum of
+    # at most `periods` nonnegative terms, rounded up by gamma_periods)
+    steps = local(phi_p, gam_p, ys, np.broadcast_to(vs[:, None, :], (periods, b, n)))
+    es = np.concatenate([np.zeros((1, b, n)), np.cumsum(steps, axis=0)[:-1]])
+    es = _up(es * (1.0 + 2.0 * (periods + 8) * _U))
     vk = np.broadcast_to(vs[:, None, None, :], (periods, s, b, n))
     sub = np.einsum("ijab,kxjb->kixja", phi_s, ys) + gam_s[None, :, None] * vk[..., None]
     loc = local(phi_s[None, :, None], gam_s[None, :, None], ys[:, None], vk)
@@ -294,24 +295,22 @@ def _closest(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _direction(a: np.ndarray, b: np.ndarray, core: list[np.ndarray]) -> np.ndarray:
     """From the core's point to the link's point of their closest pair (float; (1, 0) where
-    they meet)."""
-    pairs = []
+    they meet): the shortest of the endpoint-to-edge and vertex-to-link pairs."""
     edges = (
         [(core[0], core[0])]
         if len(core) == 1
         else list(zip(core, core[1:] + core[:1], strict=True))
     )
-    if len(core) == 2:
-        edges = edges[:1]
-    for c, d in edges:
-        c, d = np.broadcast_to(c, a.shape), np.broadcast_to(d, a.shape)
-        pairs += [(a, _closest(a, c, d)), (b, _closest(b, c, d))]
-        pairs += [(_closest(c, a, b), c), (_closest(d, a, b), d)]
-    diffs = np.stack([x - y for x, y in pairs])  # (P, ..., 2)
-    best = np.argmin(np.sum(diffs * diffs, -1), axis=0)
-    out = np.take_along_axis(diffs, best[None, ..., None], axis=0)[0]
-    meet = np.sum(out * out, -1) == 0.0
-    return np.where(meet[..., None], np.array([1.0, 0.0]), out)
+    best = np.full(a.shape, np.inf)
+    best_d2 = np.full(a.shape[:-1], np.inf)
+    diffs = [x - _closest(x, c, d) for c, d in edges[: 1 if len(core) == 2 else None]
+             for x in (a, b)]  # fmt: skip
+    diffs += [_closest(c, a, b) - c for c in core]
+    for diff in diffs:
+        d2 = np.sum(diff * diff, -1)
+        take = d2 < best_d2
+        best, best_d2 = np.where(take[..., None], diff, best), np.where(take, d2, best_d2)
+    return np.where((best_d2 > 0.0)[..., None], best, np.array([1.0, 0.0]))
 
 
 class CheckContext:

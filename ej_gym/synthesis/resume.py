@@ -64,7 +64,9 @@ def checked_balls(
     fresh: dict[int, dict[str, Any]] = {}
     if balls:
         _LOG.info("synthesize: resume: checking the %d balls of the checkpoint", len(balls))
-    for i, why in ctrl.check():
+    workers = settings.get("workers")
+    workers = workers if isinstance(workers, int) and not isinstance(workers, bool) else 1
+    for i, why in ctrl.check(workers=max(1, workers)):
         ball = balls[i]
         try:
             cert = certify_rollout(
