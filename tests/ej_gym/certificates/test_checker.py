@@ -237,3 +237,14 @@ def test_the_checker_stays_small_and_plain():
     theory = (ROOT / "docs" / "theory.md").read_text()
     stated = re.search(r"`ej_gym\.certificates\.checker` is small \((\d+)\s+lines\)", theory)
     assert stated is not None and int(stated.group(1)) == lines
+
+
+def test_the_verdict_does_not_hang_on_the_last_bits(planar):
+    """What another machine changes, the last bits of ``xi(x0)`` and the optimiser's optimum
+    (1.2e-4 relative was seen), moves no honest verdict: the rows are checked, not the optimum."""
+    sc, ball = planar
+    nudged = np.nextafter(np.nextafter(ball.xi0, np.inf), np.inf)
+    moved = ball.__class__(ball.x0, nudged, ball.v, ball.dt, ball.sets)
+    assert check_ball(moved, CheckContext(sc, sc.design)) is None
+    smaller = ball.with_sets([_scaled(s, 1.0 - 1.2e-4) for s in ball.sets])
+    assert check_ball(smaller, CheckContext(sc, sc.design)) is None

@@ -74,7 +74,7 @@ def test_the_enclosure_holds_the_exact_xi(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["planar-2r", "paper-5r", "planar-10r", "planar-20r"])
+@pytest.mark.parametrize("name", ["planar-2r", "planar-3r", "paper-5r", "planar-10r", "planar-20r"])
 def test_every_env_made_state_inside_a_certified_box_is_covered(name):
     """Env-made states (reset with joint angles and speeds) uniform in the certified box: all are
     covered; with the former 1e-9 off-slice tolerance the long arms' would not be."""

@@ -157,3 +157,23 @@ def test_paths_that_are_not_files_and_bad_workers(honest, tmp_path, capsys):
     assert _open_files() == before
     assert zipfile.is_zipfile(path)
     capsys.readouterr()
+
+
+def test_the_stored_xi0_is_not_used(honest, tmp_path):
+    """A stored xi0 a hair off xi(x0) loads, centred at the recomputed xi(x0); one far off is
+    refused."""
+    sc, _, path = honest
+    with np.load(path, allow_pickle=False) as data:
+        meta = json.loads(str(data["metadata"]))
+        arrays = {k: data[k] for k in data.files if k != "metadata"}
+    for shift, ok in ((1e-12, True), (1e-6, False)):
+        edited = dict(arrays, ball_00000_xi0=arrays["ball_00000_xi0"] + shift)
+        meta["checksum"]["hexdigest"] = _checksum(edited, meta)
+        f = tmp_path / f"xi0-{shift}.npz"
+        np.savez_compressed(f, metadata=np.array(json.dumps(meta)), **edited)
+        if ok:
+            back = CertifiedController.load(f)
+            assert np.array_equal(back.balls[0].xi0, sc.dynamics.xi(back.balls[0].x0))
+        else:
+            with pytest.raises(ValueError, match="xi0 is not xi"):
+                CertifiedController.load(f)
