@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from ej_gym.certificates.box import BoxCertificate, certify_box
+from ej_gym.certificates.enclosure import off_slice_tolerance
 from ej_gym.certificates.robust_tube import RobustTube, robust_tube
-from ej_gym.certificates.sets.base import OFF_SLICE_TOLERANCE
 from ej_gym.model.interval_dynamics import IntervalModel
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.uncertainty import ModelUncertainty
@@ -117,6 +117,7 @@ def certify_robust_box(
     if uncertainty is not None and not uncertainty.is_exact:
         plants = IntervalModel.from_parameters(scenario.arm, dict(uncertainty.relative))
     nominal_model = IntervalModel.from_parameters(scenario.arm)
+    tol = off_slice_tolerance(scenario)  # (3,): |dq|, |ddq|, |dddq| off the slice
 
     def result(box: BoxCertificate | None, tube: RobustTube | None, reason: str | None) -> Any:
         if box is None or box.box is None:
@@ -130,7 +131,7 @@ def certify_robust_box(
             nominal_xi=xi, clearance=clearance, goal_margin=goal_margin, samples_per_period=s,
             epsilon=float(epsilon), box=box.box, box_arrival_time=box.arrival_time,
             box_binding=box.binding, box_binding_time=box.binding_time,
-            box_binding_link=box.binding_link,
+            box_binding_link=box.binding_link, off_slice=tol if proven else None,
             assumptions=assumptions,
             torque_bound=None if tube is None or tube.torque is None else tube.torque.max(axis=0),
             robust_reason=None if proven else reason,
@@ -153,7 +154,8 @@ def certify_robust_box(
     candidate = np.asarray(nominal_box.box, dtype=np.float64).copy()
 
     def attempt(cand_box: np.ndarray) -> tuple[BoxCertificate | None, RobustTube, str | None]:
-        radius = np.full((n, 4), OFF_SLICE_TOLERANCE)
+        radius = np.empty((n, 4))
+        radius[:, 1:] = tol
         radius[:, 0] = cand_box[:n]
         if velocity:
             radius[:, 1] = cand_box[n:]
@@ -166,7 +168,7 @@ def certify_robust_box(
         ok = admissible & np.all(np.isfinite(extra), axis=1)
         box = certify_box(
             scenario, design, xi, v, samples_per_period=s, goal_ok=ok, epsilon=epsilon,
-            inflation=np.where(np.isfinite(extra), extra, 0.0), max_box=cand_box,
+            inflation=np.where(np.isfinite(extra), extra, 0.0), max_box=cand_box, off_slice=tol,
         )  # fmt: skip
         if box.box is not None and np.any(box.box > 0):
             return box, tube, None

@@ -7,6 +7,8 @@ Beside the bounds of docs/theory.md#robust-tube."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -195,6 +197,16 @@ def test_robust_sets_round_trip_and_recertify(planar, robust, tmp_path):
     back = CertifiedController.load(path)
     assert back == ctl and back.balls[0].sets[0].assumptions() == robust.assumptions
     assert ctl.recertify() == []
+    assert back.check() == []
+    assert s.proof.arrival is not None and s.off_slice.shape == (3,)
+    # the checker refuses a box twice as wide, and the same box claimed for a larger error
+    wide = RobustInitBox(2.0 * s.half_widths, s.uncertainty, s.torque_limits, s.proof, s.off_slice)
+    unc = {k: [10.0 * e for e in v] for k, v in (s.uncertainty or {}).items()}
+    more = RobustInitBox(s.half_widths, unc, s.torque_limits, s.proof, s.off_slice)
+    for bad in (wide, more):
+        tampered = CertifiedController(planar, balls=[dataclasses.replace(ball, sets=(bad,))])
+        ((k, why),) = tampered.check()
+        assert k == 0 and "robust-box" in why
 
 
 def test_bad_limits_and_uncertainties_are_refused(paper):
