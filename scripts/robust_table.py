@@ -43,8 +43,9 @@ from ej_gym.synthesis import synthesize  # noqa: E402
 from ej_gym.task.design_spec import DesignSpec  # noqa: E402
 from ej_gym.task.scenario import Scenario, load_scenario  # noqa: E402
 
-ERRORS = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
-"""The relative errors of the coverage table (0 to 1 %, a decade apart)."""
+ERRORS = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 5e-3, 1e-2, 2e-2, 5e-2)
+"""The relative errors of the coverage table (0 to 5 %; the errors after one that certifies
+nothing are not run)."""
 ROBUST_GAIN = {"paper-5r": 20.0, "planar-2r": 10.0, "planar-10r": 10.0}
 """The robust design's pole radius per preset, rad/s."""
 ACTION_SCALE = 1e7
