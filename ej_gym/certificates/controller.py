@@ -34,6 +34,7 @@ from ej_gym.certificates.rollout import Certificate
 from ej_gym.certificates.sets import CertifiedSet, set_from_fields
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.simulate import closed_loop
+from ej_gym.model.uncertainty import ModelUncertainty
 from ej_gym.task.scenario import Scenario
 
 __all__ = [
@@ -251,6 +252,30 @@ class CertifiedController:
                 if a not in out:
                     out.append(a)
         return out
+
+    def _claim(self) -> dict[str, Any] | None:
+        """The one assumption every ball's sets share, or None (no balls, or several)."""
+        claims = self.assumptions()
+        return claims[0] if len(claims) == 1 else None
+
+    @property
+    def uncertainty(self) -> ModelUncertainty | None:
+        """The parameter box every ball is certified for (the balls' robust sets all claim it),
+        or None: the claim is for the arm model alone, or the balls claim different boxes (see
+        :meth:`assumptions`)."""
+        claim = self._claim()
+        if claim is None or not claim.get("uncertainty"):
+            return None
+        return ModelUncertainty.from_dict(claim["uncertainty"], self.n_links)
+
+    @property
+    def torque_limits(self) -> np.ndarray | None:
+        """(N,) the motor torque limits, N m, that every ball proves the commanded torque stays
+        within, or None (no ball proves limits, or the balls prove different ones)."""
+        claim = self._claim()
+        if claim is None or claim.get("torque_limits") is None:
+            return None
+        return np.asarray(claim["torque_limits"], dtype=np.float64)
 
     def __len__(self) -> int:
         return len(self._balls)

@@ -10,7 +10,7 @@ box's faces and along its corner directions (:func:`box_adversarial_search`, :fu
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -18,6 +18,7 @@ import numpy as np
 from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.rollout import Certificate
 from ej_gym.model.linear import LinearDesign
+from ej_gym.model.params import ArmParameters
 from ej_gym.model.simulate import closed_loop
 from ej_gym.task.scenario import Scenario
 
@@ -326,14 +327,16 @@ def plant_outcomes(
     samples_per_period: int = 8,
     substeps: int = 2,
     within_t_max: bool = False,
+    plants: Sequence[ArmParameters | None] | None = None,
+    torque_limits: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[str | None]]:
     """Plant-mode rollouts of many start states at once, each with its own signal: RK4 on the
     nonlinear arm under the linearizing torque (:class:`~ej_gym.model.simulate.PlantClosedLoop`,
     ``samples_per_period * substeps`` steps per control period), for at most ``min(longest
     signal, max_steps)`` periods. A state succeeds at the first end of a control period where it
     is in the Goal (where the env checks the Goal) with no collision at any sub-sample before
-    (the start included); it fails at a collision, a non-finite step, the end of its own signal,
-    or when the periods run out.
+    (the start included); it fails at a collision, a commanded torque beyond a limit at a
+    sub-sample, a non-finite step, the end of its own signal, or when the periods run out.
 
     Args:
         scenario: the task.
@@ -341,11 +344,15 @@ def plant_outcomes(
         states: (B, 4N) start states.
         signals: B signals (T_b, N), each held at its last value past its end.
         messages: the failure reasons, ``messages[kind](b, t)`` for ``kind`` in
-            ``"collision"``, ``"signal"`` (its signal ended first), ``"nonfinite"`` and
-            ``"t_max"`` (undecided at the end).
+            ``"collision"``, ``"signal"`` (its signal ended first), ``"nonfinite"``, ``"t_max"``
+            (undecided at the end) and, with ``torque_limits``, ``"torque"``.
         samples_per_period: checking sub-samples per control period.
         substeps: RK4 steps per sub-sample.
         within_t_max: check only up to ``max_steps`` periods (``t <= t_max``).
+        plants: B plant parameters (None: the controller's model) the states are simulated on;
+            the controller keeps the scenario's model. Default: the model for every state.
+        torque_limits: (N,) N m or None: the commanded torque (the controller's model, never
+            clipped) is checked against them at every sub-sample.
 
     Returns:
         ``(succeeded (B,), reasons)``: reasons None for the states that succeeded.
@@ -355,7 +362,6 @@ def plant_outcomes(
     n = scenario.n_links
     s = int(samples_per_period)
     dt = scenario.control_period
-    loop = PlantClosedLoop(scenario.dynamics, design, dt / s, substeps=int(substeps))
     count = states.shape[0]
     lengths = np.array([v.shape[0] for v in signals])
     periods = min(int(lengths.max()), scenario.max_steps)
@@ -363,36 +369,65 @@ def plant_outcomes(
     succeeded = np.zeros(count, dtype=bool)
     failed = np.zeros(count, dtype=bool)
     reasons: list[str | None] = [None] * count
+    arm = scenario.dynamics
+    limits = None if torque_limits is None else np.asarray(torque_limits, dtype=np.float64)
 
     def fail(mask: np.ndarray, kind: str, t: float) -> None:
         for b in np.flatnonzero(mask):
             reasons[b] = messages[kind](int(b), t)
         failed[mask] = True
 
-    def check(q: np.ndarray, t: float, period_end: bool) -> None:
-        """Decide the undecided states at one sub-sample: a collision fails; at a period end the
-        Goal succeeds."""
-        open_ = ~(succeeded | failed)
-        hit = open_ & scenario.in_collision(q)
-        fail(hit, "collision", t)
-        if period_end:
-            succeeded[open_ & ~hit & scenario.in_goal(q)] = True
+    groups: dict[int, tuple[ArmParameters | None, list[int]]] = {}
+    for b, plant in enumerate(plants if plants is not None else [None] * count):
+        groups.setdefault(id(plant), (plant, []))[1].append(b)
+    for plant, members in groups.values():
+        idx = np.asarray(members)
+        loop = PlantClosedLoop(arm, design, dt / s, substeps=int(substeps), plant=plant)
 
-    x = states.copy()
-    check(x[:, :n], 0.0, False)
-    for k in range(periods):
-        fail(~(succeeded | failed) & (lengths <= k), "signal", dt * k)
-        if np.all(succeeded | failed):
-            break
-        vk = np.ascontiguousarray(vs[:, k])
-        for sub in range(s):
-            res = loop.step(x, vk)
-            ok = np.asarray(res.ok)  # (B,): a batch step
-            t = dt * (k + (sub + 1) / s)
-            fail(~ok & ~(succeeded | failed), "nonfinite", t)
-            x = np.where(ok[:, None], res.x, x)
-            if not within_t_max or k < scenario.max_steps:
-                check(x[:, :n], t, sub == s - 1)
+        def check(q: np.ndarray, t: float, period_end: bool, idx: np.ndarray = idx) -> None:
+            """Decide the group's undecided states at one sub-sample: a collision fails; at a
+            period end the Goal succeeds."""
+            open_ = np.zeros(count, dtype=bool)
+            open_[idx] = True
+            open_ &= ~(succeeded | failed)
+            hit = np.zeros(count, dtype=bool)
+            hit[idx] = scenario.in_collision(q)
+            hit &= open_
+            fail(hit, "collision", t)
+            if period_end:
+                arrived = np.zeros(count, dtype=bool)
+                arrived[idx] = scenario.in_goal(q)
+                succeeded[open_ & ~hit & arrived] = True
+
+        def over(x: np.ndarray, vk: np.ndarray, t: float, idx: np.ndarray = idx) -> None:
+            """Fail the group's undecided states whose commanded torque breaks a limit."""
+            if limits is None:
+                return
+            u = arm.linearizing_torque(x, design.feedback(arm.xi(x), vk))
+            bad = np.zeros(count, dtype=bool)
+            bad[idx] = np.any(np.abs(u) > limits, axis=1)
+            fail(bad & ~(succeeded | failed), "torque", t)
+
+        x = states[idx].copy()
+        check(x[:, :n], 0.0, False)
+        for k in range(periods):
+            fail(~(succeeded | failed) & np.isin(np.arange(count), idx) & (lengths <= k),
+                 "signal", dt * k)  # fmt: skip
+            if np.all((succeeded | failed)[idx]):
+                break
+            vk = np.ascontiguousarray(vs[idx, k])
+            for sub in range(s):
+                if limits is not None:
+                    over(x, vk, dt * (k + sub / s))
+                res = loop.step(x, vk)
+                ok = np.asarray(res.ok)  # (b,): a batch step
+                t = dt * (k + (sub + 1) / s)
+                bad = np.zeros(count, dtype=bool)
+                bad[idx] = ~ok
+                fail(bad & ~(succeeded | failed), "nonfinite", t)
+                x = np.where(ok[:, None], res.x, x)
+                if not within_t_max or k < scenario.max_steps:
+                    check(x[:, :n], t, sub == s - 1)
     fail(~(succeeded | failed), "t_max", dt * periods)
     return succeeded, reasons
 

@@ -97,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         "rk4_steps_per_period": SAMPLES_PER_PERIOD * args.substeps, "seed": args.seed,
         "n_samples": 0, "n_succeeded": 0, "all_succeeded": False, "failures": [],
         "simulation_time": None, "box_states": 0, "box_failures": [], "claim": "",
+        "n_plants": 0, "torque_limits": None,
     }  # fmt: skip
 
     def finish(status: int) -> int:
@@ -177,17 +178,65 @@ def run(args: argparse.Namespace) -> int:
     say(f"  plant mode (RK4, {SAMPLES_PER_PERIOD} sub-samples x {args.substeps} steps = "
         f"{SAMPLES_PER_PERIOD * args.substeps} steps per control period), {res.n_samples} "
         f"covered initial states, in {res.wall_time:.1f} s")  # fmt: skip
+    n_plants = len({id(p) for p in res.plants if p is not None})
+    if n_plants:
+        say(f"  on {n_plants} plants of the claimed parameter box (corners and interior points)")
+    if res.torque_limits is not None:
+        shown = ", ".join(f"{u:g}" for u in res.torque_limits)
+        say(f"  the commanded torque checked against the limits {shown} N m at every sub-sample")
     say(f"{res.n_succeeded}/{res.n_samples} succeeded")
     failed = [(i, r) for i, r in enumerate(res.reasons) if r is not None]
     for i, reason in failed[:10]:
         say(f"  sample {i}: {reason}")
+        plant = res.plants[i] if res.plants else None
+        if plant is not None:
+            say(f"    plant: {plant_difference(ctrl.scenario.arm, plant)}")
+        say(f"    state: {[float(f'{x:.6g}') for x in res.states[i]]}")
     if len(failed) > 10:
         say(f"  ... and {len(failed) - 10} more failures")
     report.update(
         n_samples=res.n_samples, n_succeeded=res.n_succeeded, all_succeeded=res.all_succeeded,
-        failures=[{"sample": i, "reason": r} for i, r in failed], simulation_time=res.wall_time,
+        failures=[{"sample": i, "reason": r, "state": res.states[i].tolist(),
+                   "plant": None if not res.plants or res.plants[i] is None
+                   else plant_difference(ctrl.scenario.arm, res.plants[i])}
+                  for i, r in failed],
+        simulation_time=res.wall_time, n_plants=n_plants,
+        torque_limits=None if res.torque_limits is None else res.torque_limits.tolist(),
     )  # fmt: skip
     return finish(0 if res.all_succeeded and box_ok else 1)
+
+
+def assumption_words(claim: dict[str, Any]) -> str:
+    """One set kind's model assumption (:meth:`~ej_gym.certificates.sets.CertifiedSet.assumptions`)
+    in words: the plants and the torque limits it holds for."""
+    unc = claim.get("uncertainty") or {}
+    bounded = {k: max(v) for k, v in unc.items() if max(v) > 0}
+    if bounded:
+        fields = ", ".join(f"{k} {100 * e:.3g} %" for k, e in sorted(bounded.items()))
+        plants = f"every plant whose parameters lie within the relative bounds ({fields})"
+    else:
+        plants = "the arm model exactly (the plant equal to the model)"
+    limits = claim.get("torque_limits")
+    if limits is None:
+        return f"{plants}, no torque limits"
+    shown = ", ".join(f"{u:g}" for u in limits)
+    return f"{plants}, the commanded torque within the limits ({shown} N m) at every instant"
+
+
+def plant_difference(model: Any, plant: Any) -> str:
+    """A plant's parameters as relative differences from the model's, in words (the fields that
+    differ, one number per link)."""
+    import numpy as np
+
+    parts = []
+    for name in plant.__dataclass_fields__:
+        a = np.asarray(getattr(model, name), dtype=np.float64)
+        b = np.asarray(getattr(plant, name), dtype=np.float64)
+        if a.shape != b.shape or np.array_equal(a, b):
+            continue
+        rel = (b - a) / np.where(a != 0, np.abs(a), 1.0)
+        parts.append(f"{name} {np.array2string(rel, precision=3, separator=', ')}")
+    return "; ".join(parts) or "the model"
 
 
 def claim_paragraph(report: dict[str, Any], status: int) -> str:
@@ -215,10 +264,7 @@ def claim_paragraph(report: dict[str, Any], status: int) -> str:
         if report["reference"]
         else "not compared with a reference task"
     )
-    models = (
-        "; ".join(", ".join(f"{k} = {v}" for k, v in a.items()) for a in report["assumptions"])
-        or "model = exact"
-    )
+    models = "; ".join(assumption_words(a) for a in report["assumptions"]) or assumption_words({})
     empirical = (
         f"{report['n_succeeded']}/{report['n_samples']} sampled states and "
         f"{report['box_states'] - len(report['box_failures'])}/{report['box_states']} box "
@@ -229,9 +275,8 @@ def claim_paragraph(report: dict[str, Any], status: int) -> str:
         f"{report['certified_fraction']:.6f} of Init (a lower bound, by volume) reaches the Goal "
         f"at the end of a control period before t_max without any link touching an obstacle, "
         f"when its ball's signal is replayed open loop through design "
-        f"{report['design_fingerprint']}, under the model assumptions {models} (no torque "
-        f"limits, the plant equal to the model); every set of the {report['n_balls']} balls was "
-        f"checked by the proof checker version {report['checker_version']}. {empirical}."
+        f"{report['design_fingerprint']}, for {models}; every set of the {report['n_balls']} "
+        f"balls was checked by the proof checker version {report['checker_version']}. {empirical}."
         + ("" if status == 0 else " The run failed a check (exit status 1).")
     )
 

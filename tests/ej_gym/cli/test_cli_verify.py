@@ -51,12 +51,30 @@ def test_an_honest_file_ends_with_what_is_proven(honest, capsys):
     assert data["reference"] == "the built-in preset 'planar-2r'"
     claim = data["claim"]
     assert claim.startswith("Proven: for scenario 'planar-2r' (fingerprint " + sc.fingerprint())
-    assert f"{data['certified_fraction']:.6f} of Init" in claim and "model = exact" in claim
+    assert f"{data['certified_fraction']:.6f} of Init" in claim
+    assert "the arm model exactly (the plant equal to the model), no torque limits" in claim
     assert f"checker version {data['checker_version']}" in claim and claim in err
     # --scenario as a file: the same task, however it is named
     toml = path.parent / "task.toml"
     sc.replace(name="my-task").save(toml)
     assert _verify(capsys, path, "--scenario", toml)[0] == 0
+
+
+def test_a_robust_file_is_verified_on_its_plants(capsys, tmp_path):
+    from ej_gym.model.uncertainty import ModelUncertainty
+    from ej_gym.task.scenario import DesignSpec
+
+    spec = DesignSpec(method="place", alpha=0.5, options={"poles": [-10, -11, -12, -13]})
+    sc = load_scenario("planar-2r").replace(design_spec=spec, action_scale=1e7, name="robust-2r")
+    x0, v = witness_demo(sc)
+    unc = ModelUncertainty.uniform(1e-4, 2)
+    cert = certify_rollout(sc, x0, v, uncertainty=unc, torque_limits=[400.0, 200.0])
+    path = CertifiedController(sc, balls=[cert.ball()]).save(tmp_path / "robust.npz")
+    code, data, err = _verify(capsys, path)
+    assert code == 0 and data["n_plants"] == 4 and data["torque_limits"] == [400.0, 200.0]
+    assert "on 4 plants of the claimed parameter box" in err
+    assert "every plant whose parameters lie within the relative bounds" in data["claim"]
+    assert "the commanded torque within the limits (400, 200 N m)" in data["claim"]
 
 
 @pytest.mark.parametrize(
