@@ -91,8 +91,12 @@ def tolerance(
     return 10.0**lo
 
 
-def coverage_row(sc: Scenario, limits, errors, max_demos: int, demonstrator: str, executor: str):
-    """Certified fractions and demonstrations per error (None: not run)."""
+def coverage_row(
+    sc: Scenario, limits, errors, max_demos: int, demonstrator: str, executor: str,
+    time_limit: float,
+):  # fmt: skip
+    """Certified fractions and demonstrations per error (None: not run), each synthesis stopped
+    after ``max_demos`` demonstrations or ``time_limit`` seconds."""
     out = []
     stop = False
     for eps in errors:
@@ -104,7 +108,8 @@ def coverage_row(sc: Scenario, limits, errors, max_demos: int, demonstrator: str
         t0 = time.perf_counter()
         _, report = synthesize(
             run_sc, make(demonstrator, run_sc), target_coverage=0.99,
-            max_demonstrations=max_demos, executor=executor, workers=2, seed=0,
+            max_demonstrations=max_demos, time_limit=time_limit, executor=executor, workers=2,
+            seed=0,
             handle_signals=False, progress=False,
         )  # fmt: skip
         frac = float(report.certified_fraction)
@@ -123,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/robust"))
     ap.add_argument("--max-demos", type=int, default=40, help="demonstrations per synthesis")
+    ap.add_argument("--time-limit", type=float, default=60.0, help="s per synthesis")
     ap.add_argument("--test", action="store_true", help="a seconds-long smoke run")
     args = ap.parse_args(argv)
     presets = ["planar-2r"] if args.test else ["paper-5r", "planar-2r", "planar-10r"]
@@ -145,16 +151,16 @@ def main(argv: list[str] | None = None) -> int:
                 row["by_field"] = {
                     f: tolerance(sc, None, steps - 2, (f,)) for f in UNCERTAIN_FIELDS
                 }
-            row["coverage"] = coverage_row(sc, None, errors, max_demos, demonstrator, executor)
-            row["coverage_limited"] = coverage_row(
-                sc, limits, errors, max_demos, demonstrator, executor
-            )
+            cov = (errors, max_demos, demonstrator, executor, args.time_limit)
+            row["coverage"] = coverage_row(sc, None, *cov)
+            row["coverage_limited"] = coverage_row(sc, limits, *cov)
             rows.append(row)
             print(json.dumps({k: v for k, v in row.items() if not k.startswith("coverage")}))
     args.out.mkdir(parents=True, exist_ok=True)
     machine = f"{platform.processor() or platform.machine()}, {platform.system()}"
     meta = {"command": "python scripts/robust_table.py " + " ".join(argv or sys.argv[1:]),
             "machine": machine, "max_demos": max_demos, "errors": list(errors),
+            "time_limit": args.time_limit,
             "wall_time": time.perf_counter() - t_start}  # fmt: skip
     (args.out / "robust.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     (args.out / "README.md").write_text(markdown(rows, meta))
@@ -206,8 +212,9 @@ def markdown(rows: list[dict], meta: dict) -> str:
     errs = meta["errors"]
     lines += [
         "",
-        f"Certified coverage after {meta['max_demos']} demonstrations (the default "
-        "demonstrator, 2 process workers, seed 0; the number of certified balls in brackets) "
+        f"Certified coverage after {meta['max_demos']} demonstrations or "
+        f"{meta.get('time_limit', 0):.0f} s, whichever comes first (the default demonstrator, "
+        "2 process workers, seed 0; the number of certified balls in brackets) "
         'against the relative error on every field; "-": not run, a smaller error certified '
         "nothing:",
         "",
@@ -234,7 +241,7 @@ def figure(rows: list[dict], errors, path: Path) -> None:
     except ImportError:
         return
     fig, ax = plt.subplots(figsize=(7, 4))
-    xs = [max(e, 1e-5) for e in errors]
+    xs = [e if e > 0 else 0.1 * min(x for x in errors if x > 0) for e in errors]
     for r in rows:
         for key, style in (("coverage", "-"), ("coverage_limited", "--")):
             if key not in r:

@@ -280,13 +280,15 @@ def _grow_rows(a, size):
 
 @numba.njit(cache=True)
 def _obstacle_rows(
-    q, dq, half_h, lengths, half_widths, table, verts, d0, b11, b12, cap_h, cap_k, epsilon,
-    m_start, m_stop, stride,
+    q, dq, half_h, lengths, half_widths, table, verts, d0, b11, b12, caps, epsilon, window
 ):  # fmt: skip
-    """Rows (B5) of the sub-samples ``m_start, m_start + stride, ...`` before ``m_stop`` that do
-    not hold at the caps, and the first of those sub-samples whose rows fail at a zero box
-    (``m_stop`` when none). Returns ``(count, first_infeasible, sample, link, s, G, c, W)`` (the
-    first ``count`` entries are valid)."""
+    """Rows (B5) of the sub-samples ``m_start, m_start + stride, ...`` before ``m_stop``
+    (``window = (m_start, m_stop, stride)``) that do not hold at the caps (``caps = (cap_h,
+    cap_k)``), and the first of those sub-samples whose rows fail at a zero box (``m_stop`` when
+    none). Returns ``(count, first_infeasible, sample, link, s, G, c, W)`` (the first ``count``
+    entries are valid)."""
+    cap_h, cap_k = caps
+    m_start, m_stop, stride = window
     n = lengths.shape[0]
     n_obst = table.shape[0]
     size = 256
@@ -926,7 +928,7 @@ def certify_box(
         cap_h = np.ascontiguousarray(cap[:n])
         cap_k = np.ascontiguousarray(cap[n:] if velocity else np.zeros(n))
         count, bad, r_m, r_k, _, r_g, r_c, r_w = _obstacle_rows(
-            *fixed, cap_h, cap_k, float(epsilon), start, stop, stride
+            *fixed, (cap_h, cap_k), float(epsilon), (int(start), int(stop), int(stride))
         )
         r_m, r_k = r_m[:count], r_k[:count]
         rows = _Rows(

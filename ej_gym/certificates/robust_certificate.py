@@ -23,7 +23,7 @@ is tried once too, and the larger proven box kept.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -35,7 +35,13 @@ from ej_gym.model.linear import LinearDesign
 from ej_gym.model.uncertainty import ModelUncertainty
 from ej_gym.task.scenario import Scenario
 
-__all__ = ["HALVINGS", "certify_robust_box", "nominal_torque_excess", "window_inflation"]
+__all__ = [
+    "HALVINGS",
+    "NominalRollout",
+    "certify_robust_box",
+    "nominal_torque_excess",
+    "window_inflation",
+]
 
 HALVINGS = 4
 """How many times the candidate box is halved before the robust certificate gives up."""
@@ -57,17 +63,31 @@ def window_inflation(forced: np.ndarray, samples_per_period: int, m_all: int) ->
     return out
 
 
+class NominalRollout(NamedTuple):
+    """The model's exact nominal of a rollout, as
+    :func:`~ej_gym.certificates.rollout.certify_rollout` computed it.
+
+    Attributes:
+        x0, xi0, v: the start state (4N,), its linear coordinates (4N,) and the signal (T, N).
+        xi, times: (M, 4N) the exact nominal at the sub-samples and their times, s.
+        clearance, goal_margin: the nominal's exact clearances (M, N), m, and Goal margins (M,).
+        admissible: (M,) bool, the admissible arrival sub-samples.
+    """
+
+    x0: np.ndarray
+    xi0: np.ndarray
+    v: np.ndarray
+    xi: np.ndarray
+    times: np.ndarray
+    clearance: np.ndarray
+    goal_margin: np.ndarray
+    admissible: np.ndarray
+
+
 def certify_robust_box(
     scenario: Scenario,
     design: LinearDesign,
-    x0: np.ndarray,
-    xi0: np.ndarray,
-    v: np.ndarray,
-    xi: np.ndarray,
-    times: np.ndarray,
-    clearance: np.ndarray,
-    goal_margin: np.ndarray,
-    admissible: np.ndarray,
+    nominal: NominalRollout,
     nominal_box: BoxCertificate | None,
     *,
     uncertainty: ModelUncertainty | None,
@@ -79,10 +99,8 @@ def certify_robust_box(
     docstring); called by :func:`~ej_gym.certificates.rollout.certify_rollout`.
 
     Args:
-        scenario, design, x0, xi0, v: the rollout.
-        xi, times: (M, 4N) the exact nominal at the sub-samples and their times.
-        clearance, goal_margin: the nominal's exact clearances (M, N) and goal margins (M,).
-        admissible: (M,) the admissible arrival sub-samples.
+        scenario, design: the task and the linear design.
+        nominal: the model's exact nominal of the rollout.
         nominal_box: the model's own box certificate (the first candidate), or None.
         uncertainty: the plants, or None (the exact model).
         torque_limits: (N,) N m, or None.
@@ -91,6 +109,7 @@ def certify_robust_box(
     Returns:
         The certificate; ``valid`` when a robust box is proven, ``robust_reason`` why not.
     """
+    x0, xi0, v, xi, times, clearance, goal_margin, admissible = nominal
     from ej_gym.certificates.rollout import Certificate
 
     n = scenario.n_links

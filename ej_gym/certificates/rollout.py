@@ -415,10 +415,11 @@ def certify_rollout(
     if robust is None:
         robust = uncertainty is not None or limits is not None
     if robust:
-        from ej_gym.certificates.robust_certificate import certify_robust_box
+        from ej_gym.certificates.robust_certificate import NominalRollout, certify_robust_box
 
+        nominal = NominalRollout(x0, xi0, v, xi, times, clear, margin, admissible)
         return certify_robust_box(
-            scenario, design, x0, xi0, v, xi, times, clear, margin, admissible, proof,
+            scenario, design, nominal, proof,
             uncertainty=uncertainty, torque_limits=limits, samples_per_period=s, epsilon=epsilon,
         )  # fmt: skip
     box_fields: dict[str, Any] = {}
