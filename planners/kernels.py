@@ -246,32 +246,21 @@ def propagate_checked(
     return True
 
 
-# 17 and 19 parameters (here and in settle_distance): the task's geometry and Goal and the
-# certificate's matrices as ompl_control hands them to settle_distance from its compiled
-# checker, positional arrays being the cheapest call from Python; settle_distance's signature
-# is its callers' contract.
 @numba.njit(cache=True)
 def _hold_ok(
     xi: np.ndarray,
     target: np.ndarray,
-    hold_gain: np.ndarray,
-    sub_phi: np.ndarray,
-    sub_gamma: np.ndarray,
-    periods: int,
-    lengths: np.ndarray,
-    half_widths: np.ndarray,
-    table: np.ndarray,
-    verts: np.ndarray,
-    kind: int,
-    gdata: np.ndarray,
-    gverts: np.ndarray,
-    P: np.ndarray,
-    gain: np.ndarray,
-    lever: np.ndarray,
-    required: float,
+    hold: tuple[np.ndarray, np.ndarray, np.ndarray, int],
+    geometry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    goal: tuple[int, np.ndarray, np.ndarray, float],
+    caf: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> float:
     """0 when the hold ``v = -K_0 target`` from ``xi`` is proven safe (see
-    :func:`settle_distance`), else a shortfall in (0, 1]."""
+    :func:`settle_distance`, whose tuples it takes), else a shortfall in (0, 1]."""
+    hold_gain, sub_phi, sub_gamma, periods = hold
+    lengths, half_widths, table, verts = geometry
+    kind, gdata, gverts, required = goal
+    P, gain, lever = caf
     n = lengths.shape[0]
     d = xi.shape[0]
     joints = np.empty((n + 1, 2))
@@ -302,25 +291,14 @@ def settle_distance(
     goals: np.ndarray,
     basin: float,
     tries: int,
-    hold_gain: np.ndarray,
-    sub_phi: np.ndarray,
-    sub_gamma: np.ndarray,
-    periods: int,
-    lengths: np.ndarray,
-    half_widths: np.ndarray,
-    table: np.ndarray,
-    verts: np.ndarray,
-    kind: int,
-    gdata: np.ndarray,
-    gverts: np.ndarray,
-    P: np.ndarray,
-    gain: np.ndarray,
-    lever: np.ndarray,
-    required: float,
+    hold: tuple[np.ndarray, np.ndarray, np.ndarray, int],
+    geometry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    goal: tuple[int, np.ndarray, np.ndarray, float],
+    caf: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> tuple[float, int]:
-    """Whether a hold ``v = -K_0 q_h`` (``hold_gain = K_0``) from ``xi`` provably ends the task:
-    ``(0, h)`` with ``h = -2`` for the hold at ``xi``'s own configuration, ``h >= 0`` for row h
-    of ``goals``; else ``(shortfall > 0, -1)``.
+    """Whether a hold ``v = -K_0 q_h`` from ``xi`` provably ends the task: ``(0, h)`` with
+    ``h = -2`` for the hold at ``xi``'s own configuration, ``h >= 0`` for row h of ``goals``;
+    else ``(shortfall > 0, -1)``.
 
     The end-effector must already be ``required`` deep in Goal at ``xi`` (else the shortfall is
     ``1 +`` the missing depth). Candidates: ``xi``'s own configuration, then up to ``tries`` rows
@@ -329,17 +307,29 @@ def settle_distance(
     sub-sample maps in the xi layout), keeps every sub-sample collision-free and ``required``
     deep in Goal, and at the window's end :func:`settle_goal_distance` proves the same for all
     later times. The shortfall of a failed candidate is in (0, 1] (the earlier, the larger).
+
+    Args:
+        xi: (D,) the state, ``D >= 4N``, its first N entries the joint angles, rad.
+        goals: (K, N) candidate hold configurations, rad.
+        basin: the max-norm distance within which a row of ``goals`` is tried, rad.
+        tries: the most rows of ``goals`` tried.
+        hold: ``(hold_gain, sub_phi, sub_gamma, periods)``: ``K_0`` (N,), the sub-sample maps
+            (S, D, D) and (S, D, N), and the simulated control periods.
+        geometry: ``(lengths, half_widths, table, verts)`` of the task (the inflated widths).
+        goal: ``(kind, gdata, gverts, required)``: the Goal as compiled
+            (:mod:`ej_gym.task.arrays`) and the margin the arm must keep in it.
+        caf: ``(P, gain, lever)``: the per-link CAF matrices (N, 4, 4), its joint-deviation
+            gains (N,) and the lever arms (N, N) of :func:`settle_goal_distance`.
     """
+    lengths = geometry[0]
+    kind, gdata, gverts, required = goal
     n = lengths.shape[0]
     joints = np.empty((n + 1, 2))
     forward_kinematics(xi[:n], lengths, joints)
     m0 = goal_margin(kind, gdata, gverts, joints[n, 0], joints[n, 1], xi[:n])
     if m0 < required:
         return 1.0 + (required - m0), -1
-    best = _hold_ok(
-        xi, xi[:n].copy(), hold_gain, sub_phi, sub_gamma, periods, lengths, half_widths, table,
-        verts, kind, gdata, gverts, P, gain, lever, required,
-    )  # fmt: skip
+    best = _hold_ok(xi, xi[:n].copy(), hold, geometry, goal, caf)
     if best <= 0.0:
         return 0.0, -2
     k_goals = goals.shape[0]
@@ -354,10 +344,7 @@ def settle_distance(
         g = order[t]
         if dist[g] > basin:
             break
-        short = _hold_ok(
-            xi, goals[g], hold_gain, sub_phi, sub_gamma, periods, lengths, half_widths, table,
-            verts, kind, gdata, gverts, P, gain, lever, required,
-        )  # fmt: skip
+        short = _hold_ok(xi, goals[g], hold, geometry, goal, caf)
         if short <= 0.0:
             return 0.0, g
         best = min(best, short)

@@ -37,14 +37,15 @@ from ej_gym.model.steering import (
 )
 from ej_gym.task.scenario import Scenario
 from planners import kernels as _kn
-from planners.ompl_geometric import (
-    DEFAULT_INFLATIONS,
-    geometric_planner_names,
-    sample_goal_configurations,
+from planners.demonstrator_options import (
+    SteeringDemonstratorOptions,
+    inflation_levels,
+    with_settings,
 )
+from planners.ompl_geometric import geometric_planner_names, sample_goal_configurations
 from planners.registration import STEERING_INFO
 
-__all__ = ["Segment", "SteeringDemonstrator"]
+__all__ = ["Segment", "SteeringDemonstrator", "SteeringDemonstratorOptions"]
 
 _PASS_SPEEDS: tuple[float, ...] = (0.9, 0.7, 0.5, 0.3, 0.0)
 """Shares of the speed bound tried for a path state's velocity when retiming."""
@@ -161,47 +162,29 @@ class _Motions:
 
 
 class SteeringDemonstrator:
-    """Demonstrations from a kinodynamic OMPL planner with exact steering (module docstring).
+    """Demonstrations from a kinodynamic OMPL planner with exact steering (the design:
+    ``docs/api/planners.md#kinodynamic-planning-with-exact-steering``).
 
     Args:
         scenario: the task.
         planner: an ``ompl.geometric`` planner class name (:func:`planners.ompl_geometric.
-            geometric_planner_names`) run with the steered motions; ``RRTConnect`` or ``RRT``
-            suit directed motions best.
-        time_limit: the planning time budget of one demonstration, s, over all its attempts
-            (the planner's own time; shortcutting, retiming and the checks come on top).
-        attempt_time: the time limit of one attempt before the last inflation level, s
-            (default a tenth of ``time_limit``); the last level's attempts share what is left.
-        inflation: added to every link half-width for the planner's checks, m; or a decreasing
-            sequence tried largest first (the largest whose links are clear at the start).
-        goal_samples: goal configurations given to the planner per attempt.
-        goal_depth: in (0, 1]: how deep in the Goal the goal configurations are.
-        goal_pool: inverse-kinematics candidates made once per inflation level (0: new ones per
-            attempt).
-        attempts: planning attempts per inflation level.
-        metric_time: ``tau`` of the metric, s.
-        sample_fractions: the share of the speed, acceleration and jerk bounds sampled.
-        max_jerk: the jerk bound, rad/s^3 ((N,) or a number; None: none, then the jerk is
-            sampled within ``10 max_joint_acceleration`` per second).
-        speed_fraction: the share of the scenario's speed and acceleration bounds a motion may
-            use (in (0, 1]).
-        max_segment_time: the longest steered motion, s (default ``t_max``).
-        substeps: collision sub-samples per control period of every motion (the certificate's).
-        shortcut: shortcut the planned path with steered motions.
-        retime: pass through the path's inner states faster (:meth:`_retime`); segments longer
-            than ``split_time`` (s) are split at their middle state first.
-        smoothing_iterations: random shortcuts of the timed trajectory (:meth:`_smooth`).
-        planner_options: ``{"Range": 2.0, ...}``: each calls ``planner.set<Name>(value)``.
-        seed_offset: added to the OMPL seed drawn from ``rng``.
-        certify: also require a certificate with ``delta > 0``; ``certify_samples``: its
-            sub-samples per period.
+            geometric_planner_names`); None: the options'.
+        time_limit: the planning time budget of one demonstration, s; None: the options'.
+        inflation: the inflation, m, or a decreasing schedule of them; None: the options'.
+        options: the settings (:class:`~planners.demonstrator_options.SteeringDemonstratorOptions`,
+            which documents each; default its defaults).
+        **settings: any field of the options by name, overriding ``options``.
 
     Attributes:
+        options: the settings it was made with (every argument folded in).
+        planner, time_limit, goal_samples, ...: each setting, as the options hold it;
+            ``inflations``: the inflation schedule as a tuple, m.
         last_failure: why the last call returned None (None after a success).
         last_stats: statistics of the last call.
         info: its capabilities (:data:`planners.registration.STEERING_INFO`).
 
     Raises:
+        TypeError: a setting that is no field of the options.
         ValueError: an unknown planner or bad settings.
     """
 
@@ -210,99 +193,57 @@ class SteeringDemonstrator:
     def __init__(
         self,
         scenario: Scenario,
-        planner: str = "RRTConnect",
-        time_limit: float = 5.0,
-        inflation: float | Sequence[float] = DEFAULT_INFLATIONS,
+        planner: str | None = None,
+        time_limit: float | None = None,
+        inflation: float | Sequence[float] | None = None,
         *,
-        attempt_time: float | None = None,
-        goal_samples: int = 16,
-        goal_depth: float = 0.5,
-        goal_pool: int = 4096,
-        attempts: int = 2,
-        metric_time: float = 0.5,
-        sample_fractions: tuple[float, float, float] = (0.3, 0.1, 0.0),
-        max_jerk: float | np.ndarray | None = None,
-        speed_fraction: float = 1.0,
-        max_segment_time: float | None = None,
-        substeps: int = 8,
-        shortcut: bool = True,
-        retime: bool = True,
-        split_time: float = 1.0,
-        smoothing_iterations: int = 60,
-        lever_weighted: bool = True,
-        lever_floor: float = 0.25,
-        planner_options: dict[str, Any] | None = None,
-        seed_offset: int = 0,
-        certify: bool = True,
-        certify_samples: int = 8,
+        options: SteeringDemonstratorOptions | None = None,
+        **settings: Any,
     ) -> None:
-        from planners.ompl_geometric import _inflation_levels
-
+        o = with_settings(
+            SteeringDemonstratorOptions, options, "SteeringDemonstrator", settings,
+            {"planner": planner, "time_limit": time_limit, "inflation": inflation},
+        )  # fmt: skip
         names = geometric_planner_names()
-        if planner not in names:
+        if o.planner not in names:
             raise ValueError(
-                f"SteeringDemonstrator: unknown planner {planner!r}; available: {', '.join(names)}"
+                f"SteeringDemonstrator: unknown planner {o.planner!r}; available: "
+                f"{', '.join(names)}"
             )
-        if not (math.isfinite(time_limit) and time_limit > 0):
-            raise ValueError(f"SteeringDemonstrator: time_limit must be > 0, got {time_limit}")
-        if not 0 < goal_depth <= 1:
-            raise ValueError(
-                f"SteeringDemonstrator: goal_depth must be in (0, 1], got {goal_depth}"
-            )
-        fractions = tuple(float(f) for f in sample_fractions)
-        if len(fractions) != 3 or not all(0 <= f <= 1 for f in fractions):
-            raise ValueError(
-                f"SteeringDemonstrator: sample_fractions must be three numbers in [0, 1], got "
-                f"{sample_fractions}"
-            )
-        if not (math.isfinite(metric_time) and metric_time > 0):
-            raise ValueError(f"SteeringDemonstrator: metric_time must be > 0, got {metric_time}")
-        for name, value in (("goal_samples", goal_samples), ("attempts", attempts),
-                            ("substeps", substeps)):  # fmt: skip
-            if isinstance(value, bool) or int(value) != value or value < 1:
-                raise ValueError(f"SteeringDemonstrator: {name} must be an integer >= 1: {value!r}")
-        if isinstance(goal_pool, bool) or int(goal_pool) < 0:
-            raise ValueError(
-                f"SteeringDemonstrator: goal_pool must be an integer >= 0: {goal_pool}"
-            )
+        fractions = o.sample_fractions  # three floats in [0, 1] (the options' check)
+        self.options = o
         self.scenario = scenario
-        self.planner = planner
-        self.time_limit = float(time_limit)
-        self.attempt_time = 0.1 * self.time_limit if attempt_time is None else float(attempt_time)
-        if not (math.isfinite(self.attempt_time) and self.attempt_time > 0):
-            raise ValueError(f"SteeringDemonstrator: attempt_time must be > 0, got {attempt_time}")
-        self.inflations = _inflation_levels(inflation)
-        self.goal_samples = int(goal_samples)
-        self.goal_depth = float(goal_depth)
-        self.goal_pool = int(goal_pool)
-        self.attempts = int(attempts)
-        self.metric_time = float(metric_time)
+        self.planner = o.planner
+        self.time_limit = float(o.time_limit)
+        self.attempt_time = (
+            0.1 * self.time_limit if o.attempt_time is None else float(o.attempt_time)
+        )
+        self.inflations = inflation_levels(o.inflation)
+        self.goal_samples = int(o.goal_samples)
+        self.goal_depth = float(o.goal_depth)
+        self.goal_pool = int(o.goal_pool)
+        self.attempts = int(o.attempts)
+        self.metric_time = float(o.metric_time)
         self.sample_fractions = fractions
-        self.shortcut = bool(shortcut)
-        self.retime = bool(retime)
-        if not (math.isfinite(split_time) and split_time > 0):
-            raise ValueError(f"SteeringDemonstrator: split_time must be > 0, got {split_time}")
-        self.split_time = float(split_time)
-        if isinstance(smoothing_iterations, bool) or int(smoothing_iterations) < 0:
-            raise ValueError(
-                f"SteeringDemonstrator: smoothing_iterations must be >= 0: {smoothing_iterations}"
-            )
-        self.smoothing_iterations = int(smoothing_iterations)
-        self.planner_options = dict(planner_options or {})
-        self.seed_offset = int(seed_offset)
-        self.certify = bool(certify)
-        self.certify_samples = int(certify_samples)
-        self.substeps = int(substeps)
+        self.shortcut = bool(o.shortcut)
+        self.retime = bool(o.retime)
+        self.split_time = float(o.split_time)
+        self.smoothing_iterations = int(o.smoothing_iterations)
+        self.planner_options = dict(o.planner_options or {})
+        self.seed_offset = int(o.seed_offset)
+        self.certify = bool(o.certify)
+        self.certify_samples = int(o.certify_samples)
+        self.substeps = int(o.substeps)
         self.last_failure: str | None = None
         self.last_stats: dict[str, Any] = {}
         sc = scenario
         n = sc.n_links
-        seg_time = sc.t_max if max_segment_time is None else float(max_segment_time)
+        seg_time = sc.t_max if o.max_segment_time is None else float(o.max_segment_time)
         if not (math.isfinite(seg_time) and seg_time > 0):
             raise ValueError(f"SteeringDemonstrator: max_segment_time must be > 0: {seg_time}")
         self.max_segment_steps = max(8, min(sc.max_steps, math.floor(seg_time / sc.control_period)))
         self.bounds = SteeringBounds.from_scenario(
-            sc, max_jerk=max_jerk, speed_fraction=speed_fraction
+            sc, max_jerk=o.max_jerk, speed_fraction=o.speed_fraction
         )
         jerk = (
             10.0 * self.bounds.max_acceleration if self.bounds.max_jerk is None
@@ -317,10 +258,8 @@ class SteeringDemonstrator:
             fractions[2] * jerk * tau**3,
         ])  # fmt: skip
         lever = sc.task_arrays.lever.sum(axis=1)  # link k: sum_j R[k, j]
-        floor = float(lever_floor)
-        if not 0 <= floor <= 1:
-            raise ValueError(f"SteeringDemonstrator: lever_floor must be in [0, 1]: {lever_floor}")
-        self._weights = np.maximum(floor, lever / lever.max()) if lever_weighted else np.ones(n)
+        floor = float(o.lever_floor)
+        self._weights = np.maximum(floor, lever / lever.max()) if o.lever_weighted else np.ones(n)
         self._goal_pools: dict[float, np.ndarray] = {}
         self._motions: dict[float, _Motions] = {}
 

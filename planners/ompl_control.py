@@ -57,10 +57,11 @@ from ej_gym.model.simulate import ExactClosedLoop, block_to_flat, closed_loop
 from ej_gym.task.geometry import DiskRegion, WorkspaceGoal
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 from planners import kernels as _kn
+from planners.demonstrator_options import KinodynamicDemonstratorOptions, with_settings
 from planners.ompl_geometric import sample_goal_configurations
 from planners.registration import CONTROL_INFO
 
-__all__ = ["KinodynamicDemonstrator", "control_planner_names"]
+__all__ = ["KinodynamicDemonstrator", "KinodynamicDemonstratorOptions", "control_planner_names"]
 
 _ONE_SI_ARG = re.compile(
     r"^__init__\(self, (\w+: )?ompl\._ompl\.control\.SpaceInformation(, /)?\) -> None"
@@ -86,46 +87,28 @@ def control_planner_names() -> list[str]:
 
 
 class KinodynamicDemonstrator:
-    """Demonstrations from an OMPL control planner with ``v`` as the control (module docstring).
+    """Demonstrations from an OMPL control planner with ``v`` as the control (the design:
+    ``docs/api/planners.md#kinodynamic-planning-with-sampled-controls``).
 
     Args:
         scenario: the task.
-        time_limit: planning time limit per demonstration, s.
-        control_duration: ``(min, max)`` control periods one sampled control is held.
-        planner: a planner class of ``ompl.control`` (:func:`control_planner_names`).
-        inflation: added to every link half-width for the planner's checks, m.
-        goal_depth: in (0, 1]: the goal margin the settled arm keeps, as a fraction of the
-            margin of the goal's centre.
-        goal_samples: goal configurations (hold targets) per demonstration.
-        basin: max-norm distance (rad) from a goal configuration within which the hold to it is
-            tried.
-        settle_time: simulated hold before the CAF bound takes over, s.
-        settle_tries: goal configurations tried per state (nearest first).
-        goal_bias: the planner's goal bias (fraction of samples drawn from the goal).
-        derivative_bounds: ``(speed, acceleration, jerk)`` bounds, in units of
-            ``max_joint_speed``, ``max_joint_acceleration`` and ``jerk_scale``.
-        jerk_scale: (N,) or scalar, rad/s^3; default ``10 * max_joint_acceleration`` (1/s).
-        derivative_weight: the scaled extent of each derivative bound (a joint angle counts
-            1 per rad), i.e. the metric's weight on velocities, accelerations and jerks.
-        control_fraction: the control box is ``control_fraction * action_scale`` (1: the whole
-            action range).
-        time_dimension: plan with the elapsed time as a state dimension (bounded by ``t_max``),
-            ``time_weight`` units per s.
-        propagation_substeps: collision sub-samples per period while planning.
-        check_substeps: sub-samples per period of the final nominal check.
-        seed_offset: added to the OMPL seed drawn from ``rng``.
-        control: ``"velocity"`` or ``"v"`` (module docstring).
-        servo_bandwidth: the velocity servo's triple pole, rad/s (``control="velocity"``).
-        settle_substeps: collision sub-samples per period of the simulated hold.
-        certify, certify_samples: also require a certificate with ``delta > 0``
-            (:func:`ej_gym.demonstrators.nominal_checks.check_nominal`).
+        time_limit: planning time limit per demonstration, s; None: the options'.
+        options: the settings
+            (:class:`~planners.demonstrator_options.KinodynamicDemonstratorOptions`, which
+            documents each; default its defaults).
+        **settings: any field of the options by name, overriding ``options``
+            (``planner="RRT"``, ``control="v"``, ...).
 
     Attributes:
+        options: the settings it was made with (every argument folded in).
+        planner, time_limit, goal_samples, ...: each setting, as the options hold it;
+            ``settle_periods``: ``settle_time`` in control periods.
         last_failure: why the last call returned None (None after a success).
         last_stats: statistics of the last call.
         info: its capabilities (:data:`planners.registration.CONTROL_INFO`).
 
     Raises:
+        TypeError: a setting that is no field of the options.
         ValueError: an unknown planner (listing the available ones) or bad settings.
     """
 
@@ -134,84 +117,51 @@ class KinodynamicDemonstrator:
     def __init__(
         self,
         scenario: Scenario,
-        time_limit: float = 10.0,
-        control_duration: tuple[int, int] = (1, 10),
-        planner: str = "RRT",
-        inflation: float = 0.02,
-        goal_depth: float = 0.25,
-        goal_samples: int = 32,
-        basin: float = 0.6,
-        settle_time: float = 2.5,
-        settle_tries: int = 3,
-        goal_bias: float = 0.2,
-        derivative_bounds: tuple[float, float, float] = (2.0, 2.0, 2.0),
-        jerk_scale: float | np.ndarray | None = None,
-        derivative_weight: float = 0.2,
-        control_fraction: float = 1.0,
-        time_dimension: bool = True,
-        time_weight: float = 0.5,
-        propagation_substeps: int = 4,
-        check_substeps: int = 8,
-        seed_offset: int = 0,
-        control: str = "velocity",
-        servo_bandwidth: float = 8.0,
-        settle_substeps: int = 2,
-        certify: bool = True,
-        certify_samples: int = 8,
+        time_limit: float | None = None,
+        *,
+        options: KinodynamicDemonstratorOptions | None = None,
+        **settings: Any,
     ) -> None:
+        o = with_settings(
+            KinodynamicDemonstratorOptions, options, "KinodynamicDemonstrator", settings,
+            {"time_limit": time_limit},
+        )  # fmt: skip
         names = control_planner_names()
-        if planner not in names:
+        if o.planner not in names:
             raise ValueError(
-                f"KinodynamicDemonstrator: unknown planner {planner!r}; available: "
+                f"KinodynamicDemonstrator: unknown planner {o.planner!r}; available: "
                 f"{', '.join(names)}"
             )
-        lo_d, hi_d = (int(c) for c in control_duration)
-        if not 1 <= lo_d <= hi_d:
-            raise ValueError(
-                "KinodynamicDemonstrator: control_duration must be 1 <= min <= max periods, "
-                f"got {control_duration}"
-            )
-        if not (math.isfinite(time_limit) and time_limit > 0):
-            raise ValueError(f"KinodynamicDemonstrator: time_limit must be > 0, got {time_limit}")
-        if not 0 < goal_depth <= 1:
-            raise ValueError(
-                f"KinodynamicDemonstrator: goal_depth must be in (0, 1], got {goal_depth}"
-            )
-        if not 0 < control_fraction <= 1:
-            raise ValueError("KinodynamicDemonstrator: control_fraction must be in (0, 1]")
-        if control not in ("v", "velocity"):
-            raise ValueError(
-                f"KinodynamicDemonstrator: control must be 'v' or 'velocity', got {control!r}"
-            )
+        control = o.control
+        self.options = o
         self.control = control
-        self.certify = bool(certify)
-        self.certify_samples = int(certify_samples)
+        self.certify = bool(o.certify)
+        self.certify_samples = int(o.certify_samples)
         self.scenario = scenario
-        self.time_limit = float(time_limit)
-        self.control_duration = (lo_d, hi_d)
-        self.planner = planner
-        self.inflation = float(inflation)
-        self.goal_depth = float(goal_depth)
-        self.goal_samples = int(goal_samples)
-        self.basin = float(basin)
-        self.settle_periods = max(1, round(float(settle_time) / scenario.control_period))
-        self.settle_tries = int(settle_tries)
-        self.goal_bias = float(goal_bias)
-        self.derivative_bounds = tuple(float(b) for b in derivative_bounds)
-        self.derivative_weight = float(derivative_weight)
-        self.control_fraction = float(control_fraction)
-        self.time_dimension = bool(time_dimension)
-        self.time_weight = float(time_weight)
-        self.propagation_substeps = int(propagation_substeps)
-        self.check_substeps = int(check_substeps)
-        self.seed_offset = int(seed_offset)
+        self.time_limit = float(o.time_limit)
+        self.control_duration = (int(o.control_duration[0]), int(o.control_duration[1]))
+        self.planner = o.planner
+        self.inflation = float(o.inflation)
+        self.goal_depth = float(o.goal_depth)
+        self.goal_samples = int(o.goal_samples)
+        self.basin = float(o.basin)
+        self.settle_periods = max(1, round(float(o.settle_time) / scenario.control_period))
+        self.settle_tries = int(o.settle_tries)
+        self.goal_bias = float(o.goal_bias)
+        self.derivative_bounds = tuple(float(b) for b in o.derivative_bounds)
+        self.derivative_weight = float(o.derivative_weight)
+        self.control_fraction = float(o.control_fraction)
+        self.time_dimension = bool(o.time_dimension)
+        self.time_weight = float(o.time_weight)
+        self.propagation_substeps = int(o.propagation_substeps)
+        self.check_substeps = int(o.check_substeps)
+        self.seed_offset = int(o.seed_offset)
         self.last_failure: str | None = None
         self.last_stats: dict[str, Any] = {}
-
         n = scenario.n_links
         self._n = n
         amax = np.asarray(scenario.max_joint_acceleration, dtype=np.float64)
-        jerk = 10.0 * amax if jerk_scale is None else np.broadcast_to(jerk_scale, (n,))
+        jerk = 10.0 * amax if o.jerk_scale is None else np.broadcast_to(o.jerk_scale, (n,))
         units = [np.asarray(scenario.max_joint_speed, dtype=np.float64), amax, jerk]
         w = self.derivative_weight
         scaled = [u * b / w for u, b in zip(units, self.derivative_bounds, strict=True)]
@@ -220,7 +170,7 @@ class KinodynamicDemonstrator:
         dt = scenario.control_period
         taus = dt * np.arange(1, self.propagation_substeps + 1) / self.propagation_substeps
         sub_phi, sub_gamma = block_to_flat(*design.discretize(taus))  # (S, 4N, 4N), (S, 4N, N)
-        taus = dt * np.arange(1, int(settle_substeps) + 1) / int(settle_substeps)
+        taus = dt * np.arange(1, int(o.settle_substeps) + 1) / int(o.settle_substeps)
         hold_phi, hold_gamma = block_to_flat(*design.discretize(taus))
         self._xsub_phi = np.ascontiguousarray(hold_phi)
         self._xsub_gamma = np.ascontiguousarray(hold_gamma)
@@ -239,7 +189,7 @@ class KinodynamicDemonstrator:
         else:
             # v = -K xi + w with w = -a0 (dq - u) - a1 ddq - a2 dddq: a velocity servo with a
             # triple pole at -servo_bandwidth, evaluated at the period's start
-            p = float(servo_bandwidth)
+            p = float(o.servo_bandwidth)
             servo = np.array([0.0, -(p**3), -3.0 * p**2, -3.0 * p])
             for k in range(4):
                 self._F[idx, k * n + idx] = -design.K[:, k] + servo[k]
@@ -288,11 +238,13 @@ class KinodynamicDemonstrator:
         hold at row g of ``goals`` (default: the last demonstration's goal configurations), else
         a positive shortfall and -1."""
         goals = self._goals if goals is None else np.ascontiguousarray(goals, dtype=np.float64)
+        xi = np.ascontiguousarray(xi, dtype=np.float64)
         short, g = _kn.settle_distance(
-            np.ascontiguousarray(xi, dtype=np.float64), goals, self.basin, self.settle_tries,
-            self._hold_gain, self._xsub_phi, self._xsub_gamma, self.settle_periods,
-            self._lengths, self._inflated, self._table, self._verts, self._gkind, self._gdata,
-            self._gverts, self._P, self._gain, self._lever, self._required,
+            xi, goals, self.basin, self.settle_tries,
+            (self._hold_gain, self._xsub_phi, self._xsub_gamma, self.settle_periods),
+            (self._lengths, self._inflated, self._table, self._verts),
+            (self._gkind, self._gdata, self._gverts, self._required),
+            (self._P, self._gain, self._lever),
         )  # fmt: skip
         return float(short), int(g)
 

@@ -71,7 +71,6 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -84,6 +83,12 @@ from ej_gym.task.arrays import lever_weights
 from ej_gym.task.geometry import DiskRegion, WorkspaceGoal
 from ej_gym.task.scenario import JointBoxGoal, Scenario
 from planners import kernels as _kn
+from planners.demonstrator_options import (
+    DEFAULT_INFLATIONS,
+    OMPLDemonstratorOptions,
+    inflation_levels,
+    with_settings,
+)
 from planners.registration import GEOMETRIC_INFO
 from planners.smoothing import (
     fit_rest_spline,
@@ -101,29 +106,11 @@ __all__ = [
     "DEFAULT_INFLATIONS",
     "DemonstrationFailure",
     "OMPLDemonstrator",
+    "OMPLDemonstratorOptions",
     "check_nominal",
     "geometric_planner_names",
     "sample_goal_configurations",
 ]
-
-
-DEFAULT_INFLATIONS: tuple[float, ...] = (0.2, 0.12, 0.06, 0.02)
-"""The default inflation schedule of :class:`OMPLDemonstrator`, m (largest first)."""
-
-
-def _inflation_levels(inflation: Any) -> tuple[float, ...]:
-    """The inflation schedule as a decreasing tuple of positive floats (ValueError otherwise)."""
-    raw = [inflation] if np.ndim(inflation) == 0 else list(inflation)
-    try:
-        levels = tuple(float(v) for v in raw)
-    except (TypeError, ValueError):
-        msg = f"OMPLDemonstrator: inflation must be numbers, got {inflation!r}"
-        raise ValueError(msg) from None
-    if not levels or not all(math.isfinite(v) and v > 0 for v in levels):
-        raise ValueError(f"OMPLDemonstrator: inflation must be > 0 (m), got {inflation}")
-    if any(b >= a for a, b in itertools.pairwise(levels)):
-        raise ValueError(f"OMPLDemonstrator: inflation levels must decrease, got {inflation}")
-    return levels
 
 
 def geometric_planner_names() -> list[str]:
@@ -286,57 +273,29 @@ def sample_goal_configurations(
 
 
 class OMPLDemonstrator:
-    """Demonstrations from an OMPL geometric planner (see the module docstring).
+    """Demonstrations from an OMPL geometric planner (the design: ``docs/api/planners.md``).
 
     Args:
         scenario: the task.
-        planner: the name of a planner class in ``ompl.geometric`` (``RRT``, ``RRTConnect``,
-            ``RRTstar``, ``PRM``, ``BITstar``, ``KPIECE1``, ...: :func:`geometric_planner_names`).
-        time_limit: planning time limit per demonstration, s.
-        inflation: added to every link half-width for the planner's validity checks, m (> 0);
-            or a sequence of such values, tried largest first: a demonstration uses the largest
-            one whose inflated links are collision-free at the start, and falls back to the next
-            when all its planning attempts fail. Clearance is what the certificate's radius is
-            made of, so the default starts large.
-        goal_samples: number of goal configurations given to the planner.
-        simplify: shortcut the planner's path (random shortcuts, ``shortcut_iterations``).
-        seed_offset: added to the OMPL seed drawn from ``rng`` (distinct streams for the same
-            rng).
-        shortcut_iterations: attempts of the shortcutting.
-        goal_depth: in (0, 1]: how deep in Goal the goal configurations are (fraction of the
-            centre's margin).
-        ik_candidates: random seeds of the inverse kinematics per demonstration (with
-            ``goal_pool = 0``).
-        goal_pool: inverse-kinematics candidates computed once per inflation level and reused
-            by every demonstration (0: new candidates every demonstration); see
-            :meth:`goal_configurations`.
-        timing: ``"spline"`` (one degree-7 C6 spline, rest at both ends; falls back to
-            rest-to-rest segments when it cannot be made collision-free) or ``"rest_to_rest"``
-            (smootherstep segments, stopping at every waypoint: exactly the planned polyline).
-        spline_refinements: how many times the spline's waypoints are densified (midpoints of the
-            segments where it came within ``inflation / 2`` of an obstacle) before the fallback.
-        max_slowdowns: retries with a slower timing (x1.3 each) when ``|v|`` exceeds
-            ``action_scale``.
-        joint_bounds: ``(low, high)`` (N,) arrays overriding the state-space bounds, rad.
-        planner_options: ``{"Range": 0.5, ...}``: each calls ``planner.set<Name>(value)``.
-        check_substeps: sub-samples per control period of the nominal's collision check.
-        attempts: planning attempts per demonstration (each with a new seed from ``rng``, new
-            goal configurations and a new time limit) until one gives a valid nominal.
-        optimize: let optimising planners (RRTstar, BITstar, ...) improve their path for the
-            whole time limit (not reproducible); by default every planner stops at its first
-            exact solution (a path-length objective with an infinite cost threshold).
-        certify: also require a certificate with ``delta > 0``
-            (:func:`ej_gym.certificates.rollout.certify_rollout`, ``certify_samples`` geometry
-            samples per period); its radius is ``stats["delta"]``. A valid nominal that only a finer
-            certificate resolves (fast motion near an obstacle) is retried slower.
+        planner: the name of a planner class in ``ompl.geometric``
+            (:func:`geometric_planner_names`); None: the options'.
+        time_limit: planning time limit per demonstration, s; None: the options'.
+        options: the settings (:class:`~planners.demonstrator_options.OMPLDemonstratorOptions`,
+            which documents each; default its defaults).
+        **settings: any field of the options by name, overriding ``options``
+            (``inflation=0.06``, ``certify=False``, ...).
 
     Attributes:
+        options: the settings it was made with (every argument folded in).
+        planner, time_limit, goal_samples, ...: each setting, as the options hold it;
+            ``inflations``: the inflation schedule as a tuple, m; ``inflation``: the level in use.
         last_failure: why the last call returned None (None after a success).
         last_stats: statistics of the last call (also on failure, as far as it got).
         info: its capabilities (:data:`planners.registration.GEOMETRIC_INFO`: a time limit, a
             path hint, a ``certify`` switch).
 
     Raises:
+        TypeError: a setting that is no field of the options.
         ValueError: an unknown planner name (listing the available ones) or bad settings.
     """
 
@@ -345,71 +304,47 @@ class OMPLDemonstrator:
     def __init__(
         self,
         scenario: Scenario,
-        planner: str = "RRTConnect",
-        time_limit: float = 1.0,
-        inflation: float | Sequence[float] = DEFAULT_INFLATIONS,
-        goal_samples: int = 16,
-        simplify: bool = True,
-        seed_offset: int = 0,
+        planner: str | None = None,
+        time_limit: float | None = None,
         *,
-        shortcut_iterations: int = 200,
-        goal_depth: float = 0.5,
-        ik_candidates: int = 512,
-        goal_pool: int = 4096,
-        timing: str = "spline",
-        spline_refinements: int = 4,
-        max_slowdowns: int = 3,
-        joint_bounds: tuple[np.ndarray, np.ndarray] | None = None,
-        planner_options: dict[str, Any] | None = None,
-        check_substeps: int = 8,
-        attempts: int = 3,
-        optimize: bool = False,
-        certify: bool = True,
-        certify_samples: int = 8,
+        options: OMPLDemonstratorOptions | None = None,
+        **settings: Any,
     ) -> None:
+        o = with_settings(
+            OMPLDemonstratorOptions, options, "OMPLDemonstrator", settings,
+            {"planner": planner, "time_limit": time_limit},
+        )  # fmt: skip
         names = geometric_planner_names()
-        if planner not in names:
+        if o.planner not in names:
             raise ValueError(
-                f"OMPLDemonstrator: unknown planner {planner!r}; available: {', '.join(names)}"
+                f"OMPLDemonstrator: unknown planner {o.planner!r}; available: {', '.join(names)}"
             )
-        if not (math.isfinite(time_limit) and time_limit > 0):
-            raise ValueError(f"OMPLDemonstrator: time_limit must be > 0, got {time_limit}")
-        levels = _inflation_levels(inflation)
-        if int(goal_samples) < 1:
-            raise ValueError(f"OMPLDemonstrator: goal_samples must be >= 1, got {goal_samples}")
-        if not 0 < goal_depth <= 1:
-            raise ValueError(f"OMPLDemonstrator: goal_depth must be in (0, 1], got {goal_depth}")
-        if timing not in ("spline", "rest_to_rest"):
-            raise ValueError(
-                f"OMPLDemonstrator: timing must be 'spline' or 'rest_to_rest', got {timing!r}"
-            )
+        levels = inflation_levels(o.inflation)
+        self.options = o
         self.scenario = scenario
-        self.planner = planner
-        self.time_limit = float(time_limit)
+        self.planner = o.planner
+        self.time_limit = float(o.time_limit)
         self.inflations = levels
-        self.goal_samples = int(goal_samples)
-        self.simplify = bool(simplify)
-        self.seed_offset = int(seed_offset)
-        self.shortcut_iterations = int(shortcut_iterations)
-        self.goal_depth = float(goal_depth)
-        self.ik_candidates = int(ik_candidates)
-        if isinstance(goal_pool, bool) or int(goal_pool) < 0:
-            raise ValueError(f"OMPLDemonstrator: goal_pool must be an integer >= 0: {goal_pool}")
-        self.goal_pool = int(goal_pool)
+        self.goal_samples = int(o.goal_samples)
+        self.simplify = bool(o.simplify)
+        self.seed_offset = int(o.seed_offset)
+        self.shortcut_iterations = int(o.shortcut_iterations)
+        self.goal_depth = float(o.goal_depth)
+        self.ik_candidates = int(o.ik_candidates)
+        self.goal_pool = int(o.goal_pool)
         self._goal_pools: dict[float, np.ndarray] = {}
-        self.timing = timing
-        self.spline_refinements = int(spline_refinements)
-        self.max_slowdowns = int(max_slowdowns)
-        self.planner_options = dict(planner_options or {})
-        self.check_substeps = int(check_substeps)
-        self.attempts = int(attempts)
-        self.optimize = bool(optimize)
-        self.certify = bool(certify)
-        self.certify_samples = int(certify_samples)
-        if self.attempts < 1:
-            raise ValueError(f"OMPLDemonstrator: attempts must be >= 1, got {attempts}")
+        self.timing = o.timing
+        self.spline_refinements = int(o.spline_refinements)
+        self.max_slowdowns = int(o.max_slowdowns)
+        self.planner_options = dict(o.planner_options or {})
+        self.check_substeps = int(o.check_substeps)
+        self.attempts = int(o.attempts)
+        self.optimize = bool(o.optimize)
+        self.certify = bool(o.certify)
+        self.certify_samples = int(o.certify_samples)
         self.last_failure: str | None = None
         self.last_stats: dict[str, Any] = {}
+        joint_bounds = o.joint_bounds
         n = scenario.n_links
         self._geos = [_Geometry(scenario, level) for level in levels]
         self._use_level(0)

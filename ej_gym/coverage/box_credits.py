@@ -43,11 +43,9 @@ class BoxCredits(BoxRows):
         vol = self._volumes_low(ilo, ihi)
         # worth a slot (decided per row in _credit_rows): the box's first credit, or at least a
         # hundredth of the box (a policy, as is every choice there)
-        if credit_rows(
-            self._klo, self._khi, self._kvol, self._kball, self._kkind, self._kover, self._uvol,
-            rows, ilo, ihi, vol, self._active, self._wlow, self._inv_width, self._nact, ball, kind,
-            CREDIT_WORTH,
-        ):  # fmt: skip
+        credits = (self._klo, self._khi, self._kvol, self._kball, self._kkind, self._kover)
+        volume = (self._active, self._wlow, self._inv_width, self._nact)
+        if credit_rows(credits, self._uvol, rows, ilo, ihi, vol, volume, ball, kind, CREDIT_WORTH):
             self._fraction = None
 
     def _inherited(self, src: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -150,30 +150,29 @@ def _vol_pair_policy(alo, ahi, blo, bhi, act, inv_width):  # pragma: no cover - 
 
 @numba.njit(cache=True)
 def credit_rows(
-    klo,
-    khi,
-    kvol,
-    kball,
-    kkind,
-    kover,
-    uvol,
-    rows,
-    ilo,
-    ihi,
-    vol,
-    act,
-    wlow,
-    inv_width,
-    nact,
-    ball,
-    kind,
-    worth_share,
+    credits, uvol, rows, ilo, ihi, vol, volume, ball, kind, worth_share
 ):  # pragma: no cover - compiled
     """:meth:`BoxCoverage._credit` row by row, in place; ``ilo``, ``ihi`` (D, R) the
     intersections and ``vol`` (R,) their proven lower bounds. A row takes a credit only when it
     is worth a slot: its first credit, or more than ``worth_share`` of the box's volume. The
     choice of slot uses float volumes (policy); each touched row's pair bound ``kover`` is then
-    recomputed rigorously (as :meth:`BoxCoverage._overlaps`). Returns whether any was taken."""
+    recomputed rigorously (as :meth:`BoxCoverage._overlaps`). Returns whether any was taken.
+
+    Args:
+        credits: ``(klo, khi, kvol, kball, kkind, kover)``, the credit arrays of
+            :class:`~ej_gym.coverage.box_credits.BoxCredits` (S, D, cap), (S, D, cap),
+            (S, cap), (S, cap), (S, cap) and (cap,), updated in place.
+        uvol: (cap,) upper bounds of the uncovered boxes' volume fractions.
+        rows: (R,) the uncovered boxes credited.
+        ilo, ihi, vol: their intersections with the certified box and its volume bounds.
+        volume: ``(act, wlow, inv_width, nact)``: the non-fixed dimensions (D,), the lower
+            bounds of Init's widths (D,), the inverse widths of the policy volumes (D,) and the
+            number of non-fixed dimensions.
+        ball, kind: the certified box's ball and set kind, recorded with a credit.
+        worth_share: the share of a box a further credit must exceed.
+    """
+    klo, khi, kvol, kball, kkind, kover = credits
+    act, wlow, inv_width, nact = volume
     k = kvol.shape[0]
     dims = act.size
     grow = np.nextafter(1.0 + 2.0 * nact * UNIT_ROUNDOFF, np.inf)

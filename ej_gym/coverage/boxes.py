@@ -15,6 +15,7 @@ in :mod:`~ej_gym.coverage.box_proposals`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from fractions import Fraction
@@ -32,26 +33,21 @@ from ej_gym.coverage.box_kernels import UNIT_ROUNDOFF as _U
 from ej_gym.coverage.box_kernels import overlapping_rows
 from ej_gym.coverage.box_kernels import round_down as _down
 from ej_gym.coverage.box_kernels import round_up as _up
+from ej_gym.coverage.box_options import BoxCoverageOptions
 from ej_gym.coverage.box_rows import ROW_ARRAYS
 from ej_gym.model.linear import LinearDesign
 from ej_gym.task.scenario import Scenario
 
-__all__ = ["BoxCoverage", "certified_boxes"]
+__all__ = ["BoxCoverage", "BoxCoverageOptions", "certified_boxes"]
 
 _CROSS_MAX_DIMS = 6  # the single ball's elongated boxes by default up to this many Init dims
 # default min_gain by non-fixed Init dimensions: (up to this many, min_gain), the last beyond
 _MIN_GAINS = ((_CROSS_MAX_DIMS, 0.0), (12, 0.5), (None, 0.1))
 _BOX_MEMORY = 256 * 2**20  # default max_boxes: the uncovered boxes' arrays within this, bytes
-_MAX_CREDITS = 4  # default credits per uncovered box
 # default dust by non-fixed Init dimensions: (up to this many, dust), the last beyond
 _DUSTS = ((12, 0.0), (None, 1e-8))
 # default deep_boxes by non-fixed Init dimensions: (up to this many, deep_boxes), the last beyond
 _DEEP_BOXES = ((12, 0), (None, 65536))
-_DEEP_NODES = 300  # default deep_nodes: nodes cut per deep count
-_DEEP_PER_ADD = 32  # default deep_per_add: deep counts after each ball
-_DEEP_WORK_PER_ADD = math.inf  # default deep_work_per_add: no budget
-_DEEP_GROWTH = 1.0  # default deep_growth: the counts after a ball do not grow
-_DEEP_NEW_SHARE = 0.25  # the share of the deep counts (after the waiting boxes) for new boxes
 _DEEP_THREADS = 2  # default deep_threads (at most the CPUs): threads that make the deep counts
 
 
@@ -104,43 +100,15 @@ class BoxCoverage(BoxCredits, BoxDust, BoxDeepCounts):
     Args:
         scenario: the task; its Init box defines the coordinates.
         design: the linear design the balls were certified under (default the scenario's).
-        max_boxes: most uncovered boxes (>= 1; default ``10^6``, or as many as fit in 256 MiB:
-            about ``16 D (S + 1) + 13 S + 28`` bytes per box, ``S = max_credits``).
-        max_pieces: most certified pieces (and dust boxes) recorded for tests and plots (default
-            ``2 x 10^5``; >= 0); beyond it they are no longer recorded (the fraction is
-            unaffected; ``report()["pieces_complete"]`` and ``["dust_complete"]`` say so).
-        single_cross: also subtract the single ball's boxes elongated along one link each (more
-            of the ball, at the cost of more fragmentation); default (None): when Init has at
-            most 6 non-fixed dimensions.
-        min_gain: leave an uncovered box whole, with the intersection as its credit, when a
-            subtraction would cut it into more boxes for less than this fraction of its volume
-            (default (None): 0 up to 6 non-fixed Init dimensions, 0.5 up to 12, else 0.1). Sound
-            either way (``docs/theory.md#skipped-cuts-and-credits``); it keeps the boxes from
-            splintering into slabs in many dimensions, where a cut costs up to ``2 D - 1`` new
-            boxes.
-        max_credits: most credits per uncovered box (default 4; >= 1), counted by the
-            Bonferroni bound of their union.
-        dust: a new piece of a cut whose volume fraction bound is below this is left uncovered
-            for good, counted in :attr:`dust_volume` (``docs/theory.md#dust``; in ``[0, 1)``,
-            default (None): 0 up to 12 non-fixed Init dimensions, else ``1e-8``).
-        deep_boxes: most deep-counted boxes (``docs/theory.md#deep-counts``; >= 0, 0: none;
-            default (None): 0 up to 12 non-fixed Init dimensions, else 65536).
-        deep_nodes: nodes cut per deep count (>= 1; default 300).
-        deep_per_add: deep counts after each ball (>= 0; default 32).
-        deep_new_share: the share of each round of deep counts, after the boxes that await
-            a recount, that goes to boxes not yet deep-counted, the rest to recounts (in
-            ``[0, 1]``, default 0.25; either kind takes what the other leaves).
-        deep_work_per_add: the work the deep counts after each ball may spend, in box tests
-            (> 0; default ``math.inf``: no budget).
-        deep_growth: the most factor by which the deep counts after a ball (and their budget)
-            grow as the share of Init not proven covered shrinks (finite, >= 1; default 1:
-            always ``deep_per_add``).
-        deep_threads: threads that make the deep counts (>= 1; default (None): 2, or 1 on a
-            machine with one CPU). The counts and their results are the same for any number.
         balls: balls to add at once.
+        options: the settings (:class:`~ej_gym.coverage.box_options.BoxCoverageOptions`, which
+            documents each and its default; default its defaults).
+        **settings: any field of the options by name, overriding ``options`` (``min_gain=0.0``,
+            ``deep_boxes=50``, ...).
 
     Attributes:
         scenario, design, velocity, dims, low, high: as :class:`~ej_gym.coverage.base.Coverage`.
+        options: the settings it was made with (defaults of None unresolved).
         max_boxes: as given (defaults resolved), as are ``max_pieces``, ``single_cross``,
             ``min_gain``, ``max_credits``, ``dust``, ``deep_boxes``, ``deep_nodes``,
             ``deep_per_add``, ``deep_new_share``, ``deep_work_per_add``, ``deep_growth`` and
@@ -151,6 +119,7 @@ class BoxCoverage(BoxCredits, BoxDust, BoxDeepCounts):
             :meth:`deepen_pending` (default False).
 
     Raises:
+        TypeError: a setting that is no field of the options.
         ValueError: an option out of its range (the message names it), or a bad scenario or
             design (:class:`~ej_gym.coverage.base.Coverage`).
     """
@@ -162,40 +131,29 @@ class BoxCoverage(BoxCredits, BoxDust, BoxDeepCounts):
         scenario: Scenario,
         design: LinearDesign | None = None,
         *,
-        max_boxes: int | None = None,
-        max_pieces: int = 200_000,
-        single_cross: bool | None = None,
-        min_gain: float | None = None,
-        max_credits: int = _MAX_CREDITS,
-        dust: float | None = None,
-        deep_boxes: int | None = None,
-        deep_nodes: int = _DEEP_NODES,
-        deep_per_add: int = _DEEP_PER_ADD,
-        deep_new_share: float = _DEEP_NEW_SHARE,
-        deep_work_per_add: float = _DEEP_WORK_PER_ADD,
-        deep_growth: float = _DEEP_GROWTH,
-        deep_threads: int | None = None,
         balls: Any = (),
+        options: BoxCoverageOptions | None = None,
+        **settings: Any,
     ) -> None:
+        o = BoxCoverageOptions() if options is None else options
+        if not isinstance(o, BoxCoverageOptions):
+            raise TypeError(f"Coverage: options must be a BoxCoverageOptions, got {type(o)!r}")
+        if settings:
+            o = dataclasses.replace(o, **settings)  # TypeError naming an unknown setting
         super().__init__(scenario, design)
-        if single_cross is None:
-            single_cross = int(self._active.sum()) <= _CROSS_MAX_DIMS
-        self.single_cross = bool(single_cross)
+        self.options = o
         n_active = int(self._active.sum())
+        single_cross, min_gain, dust, deep_boxes, deep_threads, max_boxes = (
+            o.single_cross, o.min_gain, o.dust, o.deep_boxes, o.deep_threads, o.max_boxes,
+        )  # fmt: skip
+        if single_cross is None:
+            single_cross = n_active <= _CROSS_MAX_DIMS
+        self.single_cross = bool(single_cross)
         if min_gain is None:
             min_gain = next(g for dims, g in _MIN_GAINS if dims is None or n_active <= dims)
-        if not (isinstance(min_gain, float | int) and 0.0 <= float(min_gain) < 1.0):
-            raise ValueError(f"Coverage: min_gain must be in [0, 1), got {min_gain!r}")
         self.min_gain = float(min_gain)
         if dust is None:
             dust = next(g for dims, g in _DUSTS if dims is None or n_active <= dims)
-        if not (
-            isinstance(dust, float | int)
-            and not isinstance(dust, bool)
-            and math.isfinite(dust)
-            and 0.0 <= float(dust) < 1.0
-        ):
-            raise ValueError(f"Coverage: dust must be in [0, 1), got {dust!r}")
         self.dust = float(dust)
         self._dust_total = 0.0  # upper bound of the dust's volume fraction
         self._n_dust = 0
@@ -207,54 +165,19 @@ class BoxCoverage(BoxCredits, BoxDust, BoxDeepCounts):
             deep_boxes = next(g for dims, g in _DEEP_BOXES if dims is None or n_active <= dims)
         if deep_threads is None:
             deep_threads = min(_DEEP_THREADS, os.cpu_count() or 1)
-        checks: tuple[tuple[str, Any, int], ...] = (
-            ("max_pieces", max_pieces, 0),
-            ("max_credits", max_credits, 1),
-            ("deep_boxes", deep_boxes, 0),
-            ("deep_nodes", deep_nodes, 1),
-            ("deep_per_add", deep_per_add, 0),
-            ("deep_threads", deep_threads, 1),
-        )
-        if max_boxes is not None:
-            checks = (("max_boxes", max_boxes, 1), *checks)
-        for name, value, least in checks:
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
-                raise ValueError(f"Coverage: {name} must be an integer >= {least}, got {value!r}")
         if max_boxes is None:
-            per_box = 16 * self.dims * (int(max_credits) + 1) + 13 * int(max_credits) + 28
+            per_box = 16 * self.dims * (int(o.max_credits) + 1) + 13 * int(o.max_credits) + 28
             max_boxes = min(1_000_000, _BOX_MEMORY // per_box)
         self.max_boxes = int(max_boxes)
-        self.max_pieces = int(max_pieces)
-        self.max_credits = int(max_credits)
+        self.max_pieces = int(o.max_pieces)
+        self.max_credits = int(o.max_credits)
         self.deep_boxes = int(deep_boxes)
-        self.deep_nodes = int(deep_nodes)
-        self.deep_per_add = int(deep_per_add)
+        self.deep_nodes = int(o.deep_nodes)
+        self.deep_per_add = int(o.deep_per_add)
         self.deep_threads = int(deep_threads)
-        if not (
-            isinstance(deep_new_share, float | int)
-            and not isinstance(deep_new_share, bool)
-            and 0.0 <= float(deep_new_share) <= 1.0
-        ):
-            raise ValueError(f"Coverage: deep_new_share must be in [0, 1], got {deep_new_share!r}")
-        self.deep_new_share = float(deep_new_share)
-        if not (
-            isinstance(deep_work_per_add, float | int)
-            and not isinstance(deep_work_per_add, bool)
-            and float(deep_work_per_add) > 0.0  # NaN fails too; inf: no budget
-        ):
-            raise ValueError(
-                "Coverage: deep_work_per_add must be > 0 (inf: no budget), "
-                f"got {deep_work_per_add!r}"
-            )
-        self.deep_work_per_add = float(deep_work_per_add)
-        if not (
-            isinstance(deep_growth, float | int)
-            and not isinstance(deep_growth, bool)
-            and math.isfinite(deep_growth)
-            and float(deep_growth) >= 1.0
-        ):
-            raise ValueError(f"Coverage: deep_growth must be finite and >= 1, got {deep_growth!r}")
-        self.deep_growth = float(deep_growth)
+        self.deep_new_share = float(o.deep_new_share)
+        self.deep_work_per_add = float(o.deep_work_per_add)
+        self.deep_growth = float(o.deep_growth)
         self._nact = int(self._active.sum())
         # lower bounds of Init's widths (distinct floats differ by at least 2^-1074)
         self._wlow = np.where(self._active, np.maximum(_down(self._width), _TINY), 1.0)

@@ -257,11 +257,11 @@ class ArmTask:
             dtype=np.float64,
         )
         self._goal_steps = np.zeros(b, dtype=np.int64)
-        self._exact_constants = _tk.pack_exact_constants(
+        self._exact_constants = _tk.pack_exact_constants((
             self.action_scale, self._sub_phi, self._sub_gamma, self._lengths, self._hw,
             self._table, self._verts, self._gkind, self._gdata, self._gverts, self.arm.model,
             self._K, self.track_torque, self._weights, self._limits, self.goal_point,
-        )  # fmt: skip
+        ))  # fmt: skip
         # the kernels' argument tuples (the arrays are updated in place, never rebound)
         self._exact_state = (
             self.xi, self.joints, self.clear, self.margin, self.steps, self.obs, self._stats,

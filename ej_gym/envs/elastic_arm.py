@@ -168,7 +168,8 @@ class ElasticArmEnv(gym.Env[np.ndarray, np.ndarray]):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
-    # Its keywords are the env's public arguments, which gym.make forwards one by one.
+    # Parameters: the env's public arguments, typed keywords one by one, are the Gymnasium
+    # contract (gym.make forwards its kwargs to them; help() and type checkers show each one).
     def __init__(
         self,
         scenario: str | os.PathLike[str] | Scenario = "paper-5r",

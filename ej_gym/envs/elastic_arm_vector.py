@@ -65,7 +65,8 @@ class ElasticArmVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"]}
 
-    # Its keywords are the env's public arguments, which gym.make forwards one by one.
+    # Parameters: the env's public arguments, typed keywords one by one, are the Gymnasium
+    # contract (gym.make forwards its kwargs to them; help() and type checkers show each one).
     def __init__(
         self,
         num_envs: int = 1,

@@ -409,15 +409,19 @@ def exact_task_step_rows(lo, hi, consts, action, state, torque):
     return n_bad
 
 
-# 16 parameters: the constants as ArmTask keeps them, packed once per task into the one array
-# the kernels unpack (unpack_exact_constants returns them in this order).
-def pack_exact_constants(action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts,
-                         kind, gdata, gverts, model, K, track_torque, weights, limits,
-                         goal_point):  # fmt: skip
+def pack_exact_constants(consts):
     """The constants of :func:`exact_task_step_rows` in one flat float64 array, for
     :func:`exact_task_step` (one array to unbox per call instead of sixteen: numba's call
     overhead is per argument, and at B = 1 it is a large part of a step); unpacked in the
-    kernel by :func:`unpack_exact_constants`."""
+    kernel by :func:`unpack_exact_constants`.
+
+    Args:
+        consts: the tuple :func:`unpack_exact_constants` returns, in its order:
+            ``(action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind,
+            gdata, gverts, model, K, track_torque, weights, limits, goal_point)``.
+    """
+    (action_scale, sub_phi, sub_gamma, lengths, half_widths, table, verts, kind, gdata, gverts,
+     model, K, track_torque, weights, limits, goal_point) = consts  # fmt: skip
     n = lengths.shape[0]
     ns = sub_phi.shape[0]
     head = [n, ns, table.shape[0], verts.shape[0], gdata.shape[0], gverts.shape[0], kind,
@@ -478,7 +482,7 @@ EXACT_STATE = ("xi", "joints", "clear", "margin", "steps", "obs", "stats", "v_ou
 """The per-arm arrays of the exact step's ``state`` tuple, in order."""
 
 
-# Positional arrays on purpose (19 parameters): this is the single env's call from Python on
+# Parameters: 19 positional arrays on purpose: this is the single env's call from Python on
 # every step, and numba unboxes positional arrays faster than the same arrays in tuples
 # (scripts/bench.py times the step); inside, they are the tuples of the rows kernel.
 @njit(**_JIT)

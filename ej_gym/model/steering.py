@@ -46,12 +46,17 @@ _JIT: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 
 
 @njit(**_JIT)
-def _solve_kernel(a, b, steps, powers, h, grams, phi, gamma, c, g, dt, refine, u, v, xi):
+def _solve_kernel(a, b, steps, tables, refine, out):
     """The minimum-norm solution of duration ``steps`` from ``a`` to ``b`` ((N, 4) blocks) along
-    the exact recursion: fills ``u`` and ``v`` (T, N) and the boundary states ``xi``
-    (T + 1, N, 4), refined ``refine`` times against the recursion's end. Returns the smallest
-    ratio ``min L_jj^2 / max L_jj^2`` of the Cholesky factors of the equilibrated Gramians (a
-    lower estimate of their reciprocal condition; 0 when one is not positive definite)."""
+    the exact recursion, refined ``refine`` times against the recursion's end.
+
+    ``tables`` is :attr:`LinearSteering._tables`: ``(powers, h, grams, phi, gamma, c, g, dt)``;
+    ``out`` is ``(u, v, xi)``, filled in place: ``u`` and ``v`` (T, N) and the boundary states
+    ``xi`` (T + 1, N, 4). Returns the smallest ratio ``min L_jj^2 / max L_jj^2`` of the Cholesky
+    factors of the equilibrated Gramians (a lower estimate of their reciprocal condition; 0 when
+    one is not positive definite)."""
+    powers, h, grams, phi, gamma, c, g, dt = tables
+    u, v, xi = out
     n = a.shape[0]
     lam = np.zeros((n, 4))
     d = np.empty(4)
@@ -377,6 +382,10 @@ class LinearSteering:
         sub_phi, sub_gamma = design.discretize(taus)  # (S, N, 4, 4), (S, N, 4)
         self._sub_phi = np.ascontiguousarray(sub_phi)
         self._sub_gamma = np.ascontiguousarray(sub_gamma)
+        # the boundary-value kernel's constants in one tuple (its order is _solve_kernel's)
+        self._tables = (
+            self._powers, self._h, self._grams, self._phi, self._gamma, self._c, self._g, dt,
+        )  # fmt: skip
 
     # -- the boundary-value problem ----------------------------------------------------------
     def _blocks(self, state: Any, name: str) -> np.ndarray:
@@ -408,10 +417,7 @@ class LinearSteering:
         u = np.empty((steps, n))
         v = np.empty((steps, n))
         xi = np.empty((steps + 1, n, 4))
-        rcond = _solve_kernel(
-            a, b, steps, self._powers, self._h, self._grams, self._phi, self._gamma, self._c,
-            self._g, self.dt, refine, u, v, xi,
-        )  # fmt: skip
+        rcond = _solve_kernel(a, b, steps, self._tables, refine, (u, v, xi))
         return float(rcond), u, v, xi
 
     def steer(self, start: Any, goal: Any, steps: int) -> Steering:
