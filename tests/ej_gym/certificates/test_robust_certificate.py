@@ -7,6 +7,8 @@ Beside the bounds of docs/theory.md#robust-tube."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -87,6 +89,28 @@ def test_a_nominal_beyond_the_limits_is_refused_naming_the_link(paper):
     cert = certify_rollout(paper, x0, v, torque_limits=np.full(5, 2.0))
     assert not cert.valid
     assert "torque limit of link 1 binds" in cert.robust_reason
+
+
+def test_the_nominal_torque_check_names_the_link_and_the_excess(paper):
+    """A limit just below the nominal's own peak (replayed at finer sub-samples than the
+    certificate's) on link 3 only is refused before any tube is built, naming link 3 and the
+    excess; limits above the peak pass the nominal check."""
+    from ej_gym.certificates.robust_certificate import nominal_torque_excess
+    from ej_gym.synthesis.jobs import invalid_reason
+
+    x0, v = witness_demo(paper)
+    plain = certify_rollout(paper, x0, v)
+    centre = plain.xi0[None, : paper.n_links]
+    _, _, peak = _exact_outcomes(paper, plain, centre, None)
+    limits = peak[0] * np.array([2.0, 2.0, 0.95, 2.0, 2.0])
+    cert = certify_rollout(paper, x0, v, torque_limits=limits)
+    assert not cert.valid and cert.box is None
+    reason = cert.robust_reason
+    assert "link 3 binds on the nominal itself" in reason and "(by 5" in reason, reason
+    assert invalid_reason(paper, cert) == reason  # what a synthesis record shows
+    s = plain.samples_per_period
+    xi = plain.nominal_xi
+    assert nominal_torque_excess(paper, paper.design, xi, v, s, 1.02 * peak[0]) is None
 
 
 @pytest.fixture(scope="module")
@@ -173,6 +197,16 @@ def test_robust_sets_round_trip_and_recertify(planar, robust, tmp_path):
     back = CertifiedController.load(path)
     assert back == ctl and back.balls[0].sets[0].assumptions() == robust.assumptions
     assert ctl.recertify() == []
+    assert back.check() == []
+    assert s.proof.arrival is not None and s.off_slice.shape == (3,)
+    # the checker refuses a box twice as wide, and the same box claimed for a larger error
+    wide = RobustInitBox(2.0 * s.half_widths, s.uncertainty, s.torque_limits, s.proof, s.off_slice)
+    unc = {k: [10.0 * e for e in v] for k, v in (s.uncertainty or {}).items()}
+    more = RobustInitBox(s.half_widths, unc, s.torque_limits, s.proof, s.off_slice)
+    for bad in (wide, more):
+        tampered = CertifiedController(planar, balls=[dataclasses.replace(ball, sets=(bad,))])
+        ((k, why),) = tampered.check()
+        assert k == 0 and "robust-box" in why
 
 
 def test_bad_limits_and_uncertainties_are_refused(paper):
