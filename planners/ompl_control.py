@@ -2,43 +2,8 @@
 (registered as ``kinodynamic-control``; the ``kinodynamic`` demonstrator, which steers exactly, is
 :mod:`planners.kinodynamic`).
 
-:class:`KinodynamicDemonstrator` plans in ``xi = (q, dq, ddq, dddq)`` (4N dims, each derivative
-order scaled so that its bound in ``derivative_bounds`` maps to ``derivative_weight``, which weights
-the planner's metric towards the joint angles), plus optionally the elapsed time. A sampled control
-is held for a whole number of control periods (``control_duration``); the propagation is the exact
-discretisation ``xi_{k+1} = Phi xi_k + Gamma v_k`` of the closed loop
-(:class:`~ej_gym.model.simulate.ExactClosedLoop`: the true nonlinear arm mapped through ``xi(x)``),
-with
-``v_k`` constant over period k. Two control parameterisations (``control``):
-
-- ``"v"``: the control is ``v`` itself, in the box ``[-action_scale, action_scale]``. Uniform
-  samples of that box ask for joint targets of up to ``action_scale / |K_0|`` (about 6.9 rad in the
-  presets) and excite the lightly damped closed loop.
-- ``"velocity"`` (default): the control is a joint-velocity command ``u`` in
-  ``[-max_joint_speed, max_joint_speed]``, and each period applies ``v_k = -K xi_k + w_k`` with
-  ``w_k = -a0 (dq_k - u) - a1 ddq_k - a2 dddq_k`` (a velocity servo with a triple pole at
-  ``-servo_bandwidth``) evaluated at the period's start, clipped to ``action_scale``. The recorded
-  ``v_k`` are an open-loop signal like any other (the certificate only sees ``v``).
-
-Validity: the links with half-widths increased by ``inflation`` are collision-free at
-``propagation_substeps`` sub-samples of every period (the propagator checks them and marks a
-colliding result invalid by filling it with NaN); the speeds, accelerations and jerks stay within
-``derivative_bounds`` (units of ``max_joint_speed``, ``max_joint_acceleration`` and
-``jerk_scale``); with the time dimension, the elapsed time stays within ``t_max``.
-
-Goal (:func:`planners.kernels.settle_distance`): a state with the end-effector ``goal_depth`` deep
-in Goal from which a hold ``v = -K_0 q_h`` (rest at ``q_h``: the state's own configuration, else
-one of the goal configurations found by inverse kinematics within ``basin`` rad) is proven safe:
-simulated exactly for ``settle_time`` with every sub-sample collision-free (inflated widths) and
-still that deep in Goal, after which the per-link CAF bounds how far the arm can still move, which
-must keep it so for ever. The goal is sampleable (rest states at the goal configurations) for the
-planner's goal bias.
-
-The demonstration is the planned ``v_k``, one row per period, then the hold up to ``max_steps``
-periods; it is simulated and checked like every other
-(:func:`ej_gym.demonstrators.nominal_checks.check_nominal`, never assumed). Random controls rarely
-reach a settling state in many dimensions: this planner is kept for comparison and small arms; the
-``docs/comparison/`` tables give its success rates.
+The state space, the two control parameterisations (``control``), validity, the Goal test and the
+demonstration: ``docs/api/planners.md#kinodynamic-planning-with-sampled-controls``.
 """
 
 from __future__ import annotations

@@ -7,63 +7,8 @@ tracking signal ``v = q_des'''' - K xi_des`` per control period, and then simula
 from ``x0`` with the exact closed loop and checks it (collision-free at sub-samples with the real
 link half-widths, in Goal at the end): a demonstration is never assumed valid.
 
-Planning problem:
-
-- State space: ``RealVectorStateSpace(N)`` of the joint angles (rad) with bounds ``[-pi, pi]``
-  per joint, widened to contain the start and goal configurations (or ``joint_bounds``).
-  Angles are relative, so shifting one joint by ``2 pi`` leaves the arm's shape unchanged; the
-  bounds therefore cover every shape while keeping paths from winding.
-- Validity: the link capsules with every half-width increased by ``inflation`` (m) must be
-  collision-free (exact segment-to-obstacle distance, :func:`ej_gym.task.geometry.config_collides`),
-  so the path keeps clearance. One compiled numba function does FK and the test; the Python
-  callable OMPL calls copies the state into a buffer and calls it.
-- Motions: ``R_j`` is the distance bound from joint j to the tip, so a joint step ``dq`` moves
-  no point of the arm more than ``sum_j R_j |dq_j| <= ||R||_2 ||dq||_2`` (:mod:`planners.kernels`).
-  RRT and RRTConnect check a motion by one compiled call (a motion validator calling
-  :func:`planners.kernels.segment_check`), at samples whose displacement bound between
-  neighbours is at most ``inflation``; the other planners use OMPL's discrete motion validator
-  with resolution ``inflation / ||R||_2`` (rad, as a fraction of the space's extent), which
-  bounds the same displacement by ``inflation``. Either way, between two checked states no
-  point is more than ``inflation / 2`` from a checked position and each straight edge keeps at
-  least half the inflation of real clearance. The shortcutting uses the same bound per segment.
-- Goal: a workspace goal (end-effector disk or polygon) is given to OMPL as ``GoalStates``: goal
-  configurations found by inverse kinematics (random configurations pulled by damped
-  Gauss-Newton steps to random points near the goal's centre, :func:`sample_goal_configurations`)
-  that are collision-free with the inflated widths and at least ``goal_depth`` of the way from
-  the boundary to the centre (goal margin ``>= goal_depth *`` the centre's); the
-  ``goal_samples`` nearest to the start are used (one for PRM-type planners, see
-  ``_ONE_GOAL_PLANNERS``). A :class:`~ej_gym.task.scenario.JointBoxGoal` is sampled in the box
-  shrunk about its centre by ``1 - goal_depth``.
-- Planner: any geometric planner of ``ompl.geometric`` by name, constructed with the
-  SpaceInformation; it stops at the first exact solution or after ``time_limit`` s. OMPL's RNG is
-  seeded from ``rng`` before every call, so a planner that finishes early gives the same path for
-  the same ``rng`` state (planners that sample in a second thread, such as PRM, may not).
-  Up to ``attempts`` plans (new seed, new goal configurations) are tried until one passes.
-
-After planning:
-
-- Shortcutting (rng-driven, :func:`planners.smoothing.shortcut_path`): two random points along
-  the path are joined by a straight segment when it is collision-free (inflated widths, the
-  segment sampled by the displacement bound), then a greedy vertex reduction.
-- Timing (``timing="spline"``, the default): one spline of degree 7 through the waypoints with
-  continuous derivatives up to order 6 (so C4 and more) and zero velocity, acceleration and jerk
-  at both ends, retimed per interval and stretched to the exact speed and acceleration limits
-  (:func:`planners.smoothing.fit_rest_spline`). Degree 7 rather than 5 because a rest state is
-  ``xi = (q, 0, 0, 0)``: with zero jerk at the ends the reference starts in ``xi(x0)`` for a rest
-  ``x0``, and the nominal then equals the reference. A spline does not follow the straight
-  segments, so it is checked (links inflated by ``inflation / 2``, sampled at displacement steps
-  of ``inflation / 2``); where it fails the waypoints are densified with segment midpoints
-  (``spline_refinements`` times), and in the end the timing falls back to rest-to-rest
-  smootherstep segments (:mod:`ej_gym.model.reference`), whose path is exactly the polyline but
-  which stop at every waypoint (slower).
-- Signal: ``v = q_des'''' - K xi_des`` at the middle of each control period, holding the goal
-  configuration after the motion, ``max_steps`` rows; a motion longer than ``t_max`` fails, and
-  ``|v| > action_scale`` retries with the timing slowed by 1.3 (``max_slowdowns`` times).
-- Check (:func:`ej_gym.demonstrators.nominal_checks.check_nominal`): the nominal from ``xi(x0)``
-  under ``v``
-  (:class:`~ej_gym.model.simulate.ExactClosedLoop`, ``check_substeps`` sub-samples per period) must
-  keep positive clearance with the real half-widths and end in Goal, and (``certify``) its
-  certificate must have ``delta > 0``; a failed check is retried with a slower timing.
+The planning problem (state space, validity, motions, Goal, planner) and what follows it
+(shortcutting, timing, signal, check): ``docs/api/planners.md#geometric-planning``.
 """
 
 from __future__ import annotations
@@ -71,6 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -280,6 +226,8 @@ class OMPLDemonstrator:
         planner: the name of a planner class in ``ompl.geometric``
             (:func:`geometric_planner_names`); None: the options'.
         time_limit: planning time limit per demonstration, s; None: the options'.
+        inflation, goal_samples, simplify, seed_offset: as the options' fields of these names
+            (positional, as before the options existed); None: the options'.
         options: the settings (:class:`~planners.demonstrator_options.OMPLDemonstratorOptions`,
             which documents each; default its defaults).
         **settings: any field of the options by name, overriding ``options``
@@ -306,14 +254,21 @@ class OMPLDemonstrator:
         scenario: Scenario,
         planner: str | None = None,
         time_limit: float | None = None,
+        inflation: float | Sequence[float] | None = None,
+        goal_samples: int | None = None,
+        simplify: bool | None = None,
+        seed_offset: int | None = None,
         *,
         options: OMPLDemonstratorOptions | None = None,
         **settings: Any,
     ) -> None:
+        positional = {
+            "planner": planner, "time_limit": time_limit, "inflation": inflation,
+            "goal_samples": goal_samples, "simplify": simplify, "seed_offset": seed_offset,
+        }  # fmt: skip
         o = with_settings(
-            OMPLDemonstratorOptions, options, "OMPLDemonstrator", settings,
-            {"planner": planner, "time_limit": time_limit},
-        )  # fmt: skip
+            OMPLDemonstratorOptions, options, "OMPLDemonstrator", settings, positional
+        )
         names = geometric_planner_names()
         if o.planner not in names:
             raise ValueError(
@@ -418,7 +373,7 @@ class OMPLDemonstrator:
         return demo
 
     def goal_configurations(self, q0: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Goal configurations (K, N), nearest to ``q0`` first (see the module docstring).
+        """Goal configurations (K, N), nearest to ``q0`` first (``docs/api/planners.md``, Goal).
 
         With ``goal_pool > 0`` they are drawn from a pool of ``goal_pool`` inverse-kinematics
         candidates made once per inflation level (seeded by the level, so the same for every

@@ -1,10 +1,13 @@
 """The layers of docs/architecture.md: every import statement of an ej_gym module names only
 its own layer or the layers it may import (type-checking imports included), and ej_gym never
-imports planners."""
+imports planners; no function of ej_gym or planners takes 15 or more parameters and no module
+docstring runs past 20 lines, but for the exceptions listed here with their reasons."""
 
 from __future__ import annotations
 
 import ast
+import re
+import unicodedata
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,19 +68,21 @@ MAX_PARAMETERS = 15
 signature: it needs a justification, and the house allows at most three."""
 
 JUSTIFIED_LONG_SIGNATURES = {
-    ("ej_gym/envs/elastic_arm.py", "__init__"),  # the Gymnasium contract: typed env keywords
-    ("ej_gym/envs/elastic_arm_vector.py", "__init__"),  # the same, for the vector env
-    ("ej_gym/envs/task_kernels.py", "exact_task_step"),  # the single env's per-step kernel call
+    ("ej_gym/envs/elastic_arm.py", "__init__"): "the Gymnasium contract: gym.make forwards typed "
+    "keyword arguments one by one",
+    ("ej_gym/envs/elastic_arm_vector.py", "__init__"): "the same contract, for the vector env",
+    ("ej_gym/envs/task_kernels.py", "exact_task_step"): "the single env's per-step call from "
+    "Python: numba unboxes positional arrays faster than tuples (scripts/bench.py times it)",
 }
-"""The long signatures the house keeps, each justified by a ``# Parameters:`` comment directly
-above its ``def`` (or its first decorator)."""
+"""The long signatures the house keeps, with the reason; each also carries a ``# Parameters:``
+comment directly above its ``def`` (or its first decorator) saying why."""
 
 PENDING_LONG_SIGNATURES = {
-    ("ej_gym/certificates/box.py", "_obstacle_rows"),
-    ("ej_gym/certificates/robust_certificate.py", "certify_robust_box"),
+    ("ej_gym/certificates/box.py", "_obstacle_rows"): "ej_gym/certificates is being rewritten",
+    ("ej_gym/certificates/robust_certificate.py", "certify_robust_box"): "the same",
 }
-"""Long signatures still to be shortened (in ej_gym/certificates). An entry is removed once its
-function is shortened: the test fails on a stale entry."""
+"""Long signatures still to be shortened, in code another change owns. An entry is removed once
+its function is shortened: the test fails on a stale entry."""
 
 MAX_MODULE_DOCSTRING_LINES = 20
 """A module docstring states what the module is for and its contract in a paragraph or two; the
@@ -89,10 +94,13 @@ LONG_MODULE_DOCSTRINGS = {
     "ej_gym/certificates/robust_tube.py": "the robust tube; its proofs move to the docs",
     "ej_gym/certificates/sets/quadratic.py": "the quadratic sets; the proofs move to the docs",
     "ej_gym/certificates/sets/base.py": "the CertifiedSet protocol; to be shortened",
+    "ej_gym/certificates/checker.py": "the proof checker, new; its argument moves to the docs",
+    "ej_gym/certificates/enclosure.py": "the interval enclosure, new; the same",
+    "ej_gym/synthesis/executors.py": "the executors, being reworked; to be shortened",
 }
-"""Module docstrings still longer than :data:`MAX_MODULE_DOCSTRING_LINES` (all in
-ej_gym/certificates, being rewritten); an entry is removed once its docstring is short (the test
-fails on a stale entry)."""
+"""Module docstrings still longer than :data:`MAX_MODULE_DOCSTRING_LINES`, all in modules another
+change is rewriting; an entry is removed once its docstring is short (the test fails on a stale
+entry)."""
 
 
 def _sources() -> list[Path]:
@@ -147,7 +155,8 @@ def test_the_parameter_count_counts_every_kind_of_parameter():
 def test_at_most_three_long_signatures_each_justified():
     found = _long_signatures()
     assert len(JUSTIFIED_LONG_SIGNATURES) <= 3
-    unexpected = sorted(set(found) - JUSTIFIED_LONG_SIGNATURES - PENDING_LONG_SIGNATURES)
+    assert all(len(reason) > 20 for reason in JUSTIFIED_LONG_SIGNATURES.values())
+    unexpected = sorted(set(found) - set(JUSTIFIED_LONG_SIGNATURES) - set(PENDING_LONG_SIGNATURES))
     assert not unexpected, (
         f"functions with {MAX_PARAMETERS} or more parameters (take a frozen options dataclass, "
         f"or small tuples in a numba kernel): {unexpected}"
@@ -158,7 +167,7 @@ def test_at_most_three_long_signatures_each_justified():
         assert comment and comment[0].startswith("# Parameters:") and len(" ".join(comment)) > 60, (
             f"{key}: a long signature needs a '# Parameters:' comment above it saying why"
         )
-    stale = sorted(PENDING_LONG_SIGNATURES - set(found))
+    stale = sorted(set(PENDING_LONG_SIGNATURES) - set(found))
     assert not stale, f"shortened, remove from PENDING_LONG_SIGNATURES: {stale}"
 
 
@@ -175,3 +184,26 @@ def test_module_docstrings_are_a_paragraph():
     )
     stale = sorted(set(LONG_MODULE_DOCSTRINGS) - set(long))
     assert not stale, f"short now, remove from LONG_MODULE_DOCSTRINGS: {stale}"
+
+
+def _anchors(page: Path) -> set[str]:
+    """The anchors MkDocs gives the headings of a page (as ``tests/examples/test_docs.slug``)."""
+    out = set()
+    for heading in re.findall(r"^#{1,6} (.+)$", page.read_text(), flags=re.M):
+        text = unicodedata.normalize("NFKD", heading).encode("ascii", "ignore").decode()
+        text = re.sub(r"[^\w\s-]", "", text).strip().lower()
+        out.add(re.sub(r"[-\s]+", "-", text))
+    return out
+
+
+def test_docs_pages_cited_in_the_code_exist_with_their_anchors():
+    """A docstring that sends its long argument to ``docs/PAGE.md#anchor`` points at a real
+    heading (theory.md's anchors are checked by tests/examples/test_docs.py as well)."""
+    cited = re.compile(r"docs/([\w/-]+\.md)(?:#([\w-]+))?")
+    missing = []
+    for path in _sources():
+        for page, anchor in cited.findall(path.read_text()):
+            target = ROOT / "docs" / page
+            if not target.is_file() or (anchor and anchor not in _anchors(target)):
+                missing.append(f"{path.relative_to(ROOT)}: docs/{page}#{anchor}")
+    assert not missing, missing

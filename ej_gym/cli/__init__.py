@@ -5,9 +5,8 @@ Subcommands, one module each:
 - ``ej-gym demo`` (:mod:`ej_gym.cli.demo`): simulates the default arm tracking a rest-to-rest
   reference in the exact mode, the RK4 plant mode and a tight reference integrator, and certifies
   a scenario's witness demonstration.
-- ``ej-gym synthesize`` (:mod:`ej_gym.cli.synthesize`): the main job. Covers a scenario's Init
-  with certified balls from a demonstrator's demonstrations and writes the controller, a report,
-  a summary and figures.
+- ``ej-gym synthesize`` (:mod:`ej_gym.cli.synthesize`): the main job, covering a scenario's Init
+  with certified balls and writing the controller, a report, a summary and figures.
 - ``ej-gym verify CONTROLLER`` (:mod:`ej_gym.cli.verify`): simulates covered initial states of a
   saved controller in plant mode and prints how many succeeded (exit code 0 iff all did).
 - ``ej-gym teach`` (:mod:`ej_gym.cli.teach`): a pygame window to demonstrate by hand, certifying
@@ -17,9 +16,8 @@ Subcommands, one module each:
   tables, plots and an OMPL benchmark database) and ``ej-gym train`` (trains an SB3 agent with a
   certified evaluation) come this way from this project's own pyproject.
 
-Every ``--demonstrator`` name is resolved by :mod:`ej_gym.demonstrators.registry`. ``ej_gym`` never
-imports the packages that build on it: their commands and demonstrators are found by entry point and
-imported only when used.
+Every ``--demonstrator`` name is resolved by :mod:`ej_gym.demonstrators.registry`; the commands
+and demonstrators of other packages are found by entry point and imported only when used.
 """
 
 from __future__ import annotations

@@ -3,16 +3,14 @@ by name, a pickling check, the option types, the parsing that reports every mist
 the output options every subcommand takes.
 
 Parsing (:func:`parse_command_line`, the options made by :func:`check_every_option`): a bad value
-does not stop the parse, an unknown option or name gets the closest one (:func:`suggestion`),
-and every mistake is raised at once as a :class:`UsageError` (one line each, naming the option).
-Commands check their own inputs the same way before they run or write anything.
+does not stop the parse, an unknown option or name gets the closest one (:func:`suggestion`), and
+every mistake is raised at once as a :class:`UsageError` (one line each, naming the option).
 
 Output options (:func:`add_output_options`, configured by :func:`configure_output`):
 
-- ``-q/--quiet``: warnings and errors only; ``-v/--verbose``: debug messages too (of ``ej_gym``
-  and ``planners``, the library loggers included). The report lines go through :mod:`logging`
-  (logger ``ej_gym.cli``, :func:`say`) to stdout, the library's progress messages through their
-  modules' loggers (``logging.getLogger(__name__)``).
+- ``-q/--quiet``: warnings and errors only; ``-v/--verbose``: debug messages too (the library
+  loggers included). The report lines go through :mod:`logging` (logger ``ej_gym.cli``,
+  :func:`say`) to stdout, the library's messages through their modules' loggers.
 - ``--json``: the run's summary as one JSON object on stdout (:func:`emit_json`, schema in
   ``docs/cli.md``: every object has ``format_version`` (:data:`JSON_FORMAT_VERSION`),
   ``command`` and ``exit_status``); the report lines then go to stderr.

@@ -2,8 +2,7 @@
 (:func:`ej_gym.synthesis.synthesize`) from a demonstrator's demonstrations (any name of
 :mod:`ej_gym.demonstrators.registry`), with a progress bar, and writes the controller
 (``controller.npz``), ``report.json``, ``summary.md`` and figures (``nominal_trajectories.png``,
-``coverage.png``, ``rollout.gif``). With no arguments it runs on the default scenario (``paper-5r``)
-until its deadline.
+``coverage.png``, ``rollout.gif``); with no arguments, on ``paper-5r`` until its deadline.
 
 Every input is checked before anything runs or is written, and every mistake is reported at
 once (:func:`_plan`). The options of the run's settings are generated from the

@@ -5,39 +5,8 @@ same coordinates) and returns a rigorous lower bound of ``vol(U ∩ (C_1 ∪ ...
 fraction of a reference volume (Init's, in :mod:`ej_gym.coverage.boxes`), together with the
 largest part of ``U`` it found outside every ``C_j`` (a box, exactly uncovered).
 
-The method is the guillotine subtraction of :mod:`ej_gym.coverage.boxes`, applied to ``U`` alone and
-best first. Nodes are disjoint boxes inside ``U``, the root ``U`` itself. The node of largest
-volume is taken next; the boxes of its parent's list that overlap it with positive volume are
-kept as its own list. Then:
-
-- no box overlaps it: it is *uncovered*, exactly (it lies outside every ``C_j``), and counts 0;
-- the box ``C`` of largest intersection contains it: it counts its whole volume;
-- otherwise it counts ``vol(node ∩ C)`` and is cut by guillotine at ``C``'s faces into the slabs
-  of ``node minus C`` (at most 2 per dimension), which become nodes.
-
-Every cut coordinate is copied from the node or from ``C``, so the slabs and ``node ∩ C`` are
-closed boxes with pairwise disjoint interiors whose union is the node, exactly; by induction the
-nodes and the counted pieces are pairwise disjoint and lie in ``U``, and each counted piece lies in
-one ``C_j``. So the sum of the counted pieces' volumes is at most ``vol(U ∩ union)``, whatever is
-left uncounted. A slab below ``min_share`` of ``U``'s volume is left uncounted at once, and after
-``max_nodes`` nodes cut, the largest ``max_nodes`` nodes still waiting count their largest single
-intersection with a box of their list (a subset of their covered volume), the others 0.
-
-Volumes are bounded below as the box coverage bounds its credits
-(``docs/theory.md#volume-bounds``): per dimension ``r_d = down(down(hi_d - lo_d) / W_d^+)``
-(``W_d^+`` an upper bound of the reference width, ``down`` one ``nextafter`` step towards -inf
-from the rounded result, so at most the exact quotient), the float product ``p`` of the ``D'``
-factors satisfies ``exact >= (p - D' 2^-1074)(1 - 2 D' u)`` (``u = 2^-53``; each product has
-relative error at most ``u`` and absolute underflow error at most ``2^-1075``, every factor is at
-most 1), computed and rounded down, and 0 for an empty box. The float sum ``s`` of the ``k``
-nonnegative terms satisfies ``exact >= s / (1 + gamma_{k-1}) >= s (1 - 2 k u)`` (Higham),
-computed and rounded down. Only the inclusion of each counted piece in ``U`` and in its ``C``
-enters the claim, and that is exact.
-
-The choices (the largest node first, the box of largest intersection, the dimension order of the
-cuts, ``min_share``, ``max_nodes``) are policy: any choice gives a lower bound. They are made
-with plain float volumes (the product of ``(hi_d - lo_d) / W_d``); only the counted pieces'
-volumes are bounded as above.
+The method, why every counted piece is covered (the claim), how the volumes are bounded below and
+which choices are policy: ``docs/api/box_coverage.md#the-guillotine-and-its-proof``.
 """
 
 from __future__ import annotations
@@ -137,7 +106,8 @@ def _heap_pop(key, val, size):  # pragma: no cover - compiled
 def covered_lower_bound(
     ulo, uhi, clo, chi, act, width, whigh, max_nodes, min_share, pieces
 ):  # pragma: no cover - compiled
-    """A proven lower bound of ``vol(U ∩ (C_1 ∪ ... ∪ C_n))`` (module docstring).
+    """A proven lower bound of ``vol(U ∩ (C_1 ∪ ... ∪ C_n))``
+    (``docs/api/box_coverage.md#the-guillotine-and-its-proof``).
 
     Args:
         ulo, uhi: (D,) the box ``U``.

@@ -6,32 +6,8 @@ an *entry point*, a ``"module:attr"`` string naming a factory (a class or a func
 stating its capabilities, so naming a demonstrator imports nothing: the module is imported by
 :func:`make` only.
 
-- :func:`register` adds a name: ``register("mine", "my_package.demos:Mine",
-  info=DemonstratorInfo(kind="other", time_limit=True, defaults={"speed": 2.0}))``.
-- :func:`make` builds a demonstrator for a scenario: ``make("rrtconnect", scenario,
-  time_limit=2.0)``. Names are case-insensitive; the canonical spelling is the registered one.
-- A *parameterised* name carries an argument after a colon: ``sb3:PATH`` (the argument optional)
-  or ``teach:FILE`` (required); the argument is passed to the factory as the keyword the entry's
-  info declares (``path``).
-- :func:`names` lists the registered names, :func:`usages` the forms a user types
-  (``sb3[:PATH]``), :func:`entry` the entry of a name (its ``info`` says what it can do).
-
-``ej_gym`` registers its own demonstrators (``witness``, ``waypoints:FILE``, ``teach:FILE``) and
-imports no other. Packages add theirs through the ``ej_gym.demonstrators`` entry-point group of
-their package metadata (``pyproject.toml``), read the first time the registry is consulted::
-
-    [project.entry-points."ej_gym.demonstrators"]
-    mine = "my_package.demonstrators:MyDemonstrator"   # one plain name
-    my_package = "my_package.registration"             # a registration module
-
-An entry naming a factory (``module:attr``) is registered as a plain name (nothing imported); an
-entry naming a module (no ``:attr``) is a *registration module*: it is imported then, and each
-:class:`DemonstratorEntry` of its ``DEMONSTRATORS`` sequence is registered with its full info
-(``planners.registration`` registers the OMPL planners, the kinodynamic planner and the SB3
-policies this way). A name already registered is kept; a broken entry is skipped with a warning.
-When ``ej_gym`` runs from a source checkout, the entries of that checkout's ``pyproject.toml`` are
-read too (they win over the installed metadata of the same name), so an editable install made
-before an entry was added still finds it.
+The functions, parameterised names, and how packages register theirs through entry points:
+``docs/api/demonstrators.md#registering-demonstrators``.
 """
 
 from __future__ import annotations

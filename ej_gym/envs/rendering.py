@@ -6,26 +6,9 @@ extra until a frame is asked for. ``"rgb_array"`` frames are drawn on an off-scr
 ``pygame.Surface`` (no window, no display needed; with no display configured the SDL video
 driver defaults to ``"dummy"``); ``"human"`` opens a window and paces it at ``fps``.
 
-What a frame shows (world coordinates in metres, y up, a square of side ``2.2 * reach`` centred on
-the base fitted into the frame):
-
-* white background; obstacles filled dark grey (each drawn from its convex core and radius:
-  circles, convex polygons, capsules, any registered shape);
-* the goal light green (a disk or polygon for the end-effector; for a :class:`JointBoxGoal` the
-  arm at the box centre as a faint green ghost); the Init box's centre configuration as a faint
-  blue ghost arm (these static layers are drawn once and cached);
-* optionally a certified tube: translucent orange discs around the joints of each pose, joined
-  per link by the convex hull of the two discs (the union of the discs centred on the link whose
-  radii interpolate the two joint radii linearly, the set a displacement bound per joint
-  confines the link to); the radii are drawn as given, the link half-widths are not added;
-* optionally the end-effector trail as a thin red polyline;
-* the links as blue capsules of width ``2 * half_width`` (at least 2 px), the motors as dark
-  squares (motor 1 at the base, motor ``i > 1`` at the tip of link ``i - 1``) with a light joint
-  axis, optionally a needle per motor along its motor angle, and the end-effector as a red dot;
-* optionally a few lines of text at the top left.
-
-A renderer pickles (its pygame objects are dropped and rebuilt on the next :meth:`render`), so an
-environment holding one still pickles.
+What a frame shows (the layers, their colours, the certified tube):
+``docs/environment.md#what-a-frame-shows``. A renderer pickles (its pygame objects are dropped
+and rebuilt on the next :meth:`render`), so an environment holding one still pickles.
 """
 
 from __future__ import annotations

@@ -3,25 +3,17 @@
 Pure functions of plain arrays; :mod:`ej_gym.model.dynamics` wraps them in the public
 ``ElasticArm``. A *model* is the flat array made by :func:`pack_model` from the constants
 ``(D, d, G, grav, ke, fq, fth, jr)`` of :func:`ej_gym.model.dynamics.model_constants` (one array is
-much cheaper for numba to unbox than a tuple of eight):
+cheaper for numba to unbox than a tuple of eight): ``D`` (N, N) the symmetric ``sum m L L^T`` over
+the bodies (lever arms ``L``), ``d`` (N,) the rotational inertias per link (``I_k + Jm_{k+1}``),
+``G`` (N,) the first mass moments ``sum m L``, ``grav`` (m/s^2, along -y), and ``ke, fq, fth, jr``
+(N,) the stiffness, link damping, motor damping and reflected motor inertia.
 
-- ``D`` (N, N): constant symmetric matrix, ``sum over bodies of m * L L^T`` (lever arms ``L``);
-- ``d`` (N,): rotational inertias carried by each link (``I_k + Jm_{k+1}``);
-- ``G`` (N,): first mass moments ``sum over bodies of m * L``;
-- ``grav``: gravitational acceleration along -y, m/s^2;
-- ``ke, fq, fth, jr`` (N,): stiffness, link damping, motor damping, reflected motor inertia.
-
-With absolute angles ``phi = S q`` (``S`` lower-triangular ones) and ``Delta_ab = phi_a - phi_b``
-the link equation ``M q'' + C q' + g + Ke (q - theta) + Fq q' = 0`` has the closed form
-(docs/theory.md#model)::
-
-    M = S^T (D * cos(Delta) + diag(d)) S,   C q' = S^T (D * sin(Delta)) (phi')^2,
-    g = S^T (grav * G * cos(phi)).
-
-Time derivatives along the motion are taken by hand (``d/dt cos(Delta) = -sin(Delta) Delta'``,
-etc.): exact up to floating-point rounding, no finite differences. Solves with ``M`` use
-``M^-1 b = S^-1 Mphi^-1 S^-T b`` and a Cholesky factorisation of ``Mphi = D * cos(Delta) + diag(d)``
-(``S^-T b`` is a backward difference and ``S^-1 z`` a forward difference).
+The link equation ``M q'' + C q' + g + Ke (q - theta) + Fq q' = 0`` is evaluated in its closed
+form in the absolute angles ``phi = S q`` (``docs/theory.md#mass-matrix``); its time derivatives
+are taken by hand (exact up to floating-point rounding, no finite differences), and solves with
+``M`` use
+``M^-1 b = S^-1 Mphi^-1 S^-T b`` with a Cholesky factorisation of
+``Mphi = D * cos(Delta) + diag(d)`` (``S^-T b`` a backward and ``S^-1 z`` a forward difference).
 
 State layout: ``x = (q, theta, dq, dtheta)`` and ``xi = (q, dq, ddq, dddq)``, each flat (4N,).
 """

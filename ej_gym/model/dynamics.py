@@ -5,8 +5,7 @@ Model (paper eqs. 17-18, docs/theory.md#model), state ``x = (q, theta, dq, dthet
     M(q) q'' + C(q, q') q' + g(q) + Ke (q - theta) + Fq q' = 0
     J theta'' + Ke (theta - q) + Ftheta theta' = u,            J_i = Jm_i r_i^2
 
-Feedback linearization (paper eqs. 23-26 with sigma written out,
-docs/theory.md#feedback-linearization): with
+Feedback linearization (paper eqs. 23-26, docs/theory.md#feedback-linearization): with
 ``eta = C q' + g`` and total time derivatives along the motion,
 
     q''''  = M^-1 ( Ke J^-1 (u - Ke (theta - q) - Ftheta theta') - sigma ),

@@ -1,76 +1,20 @@
 """Linear design of the feedback-linearized arm and its quadratic control autobisimulation function.
 
-After exact feedback linearization (docs/theory.md#feedback-linearization) link ``i`` is a chain of
-four integrators
-``xi_i = (q_i, q_i', q_i'', q_i''')`` (units rad, rad/s, rad/s^2, rad/s^3) with
-``xi_i' = A xi_i + B w_i``, ``A`` the 4x4 upper shift matrix, ``B = e4``, output ``q_i = C xi_i``,
-``C = e1^T``. The linear feedback is ``w_i = K_i xi_i + v_i`` (rad/s^4), so the closed loop is
+After exact feedback linearization (``docs/theory.md#feedback-linearization``) link ``i`` is a
+chain of four integrators ``xi_i = (q_i, q_i', q_i'', q_i''')`` (rad, rad/s, rad/s^2, rad/s^3);
+the feedback ``w_i = K_i xi_i + v_i`` (rad/s^4) closes the loop
 ``xi_i' = (A + B K_i) xi_i + B v_i``.
+A :class:`LinearDesign` holds ``K_i`` and a ``P_i > 0`` with the decay LMI
+``Acl_i^T P_i + P_i Acl_i <= -2 alpha P_i`` and ``P_i >= C^T C``, so that
+``psi = sqrt(sum_i e_i^T P_i e_i)`` never increases between two trajectories under a common
+input and bounds ``|Delta q_i| <= g_i psi_i`` (the CAF theorem and its proof:
+``docs/theory.md#caf``).
 
-Theorem (the CAF). Let ``P_i`` be symmetric positive definite with
-
-    (LMI)  (A + B K_i)^T P_i + P_i (A + B K_i) <= -2 alpha P_i,        alpha >= 0 (1/s),
-    (OUT)  P_i >= C^T C,
-
-and ``psi(xi_a, xi_b) = sqrt(sum_i e_i^T P_i e_i)``, ``e_i`` the link-i block of ``xi_a - xi_b``.
-For ANY common input ``v(t)`` (measurable, the same for both trajectories) the difference obeys
-``e_i' = (A + B K_i) e_i``: ``v`` cancels. Hence
-``d/dt e_i^T P_i e_i = e_i^T (Acl^T P_i + P_i Acl) e_i <= -2 alpha e_i^T P_i e_i`` and by Gronwall
-
-    psi_i(t) <= exp(-alpha t) psi_i(0)   for every link i,   so   psi(t) <= exp(-alpha t) psi(0):
-
-``psi`` is non-increasing, and with ``alpha > 0`` it decays at rate ``alpha``. Output bound: (OUT)
-gives ``|Delta q_i| <= psi_i``; the tight form is ``|Delta q_i| <= g_i psi_i`` with
-``g_i = sqrt((P_i^-1)_11) <= 1`` because ``max {|e_1| : e^T P e <= r^2} = r sqrt((P^-1)_11)``
-(Cauchy-Schwarz in the ``P`` inner product). ``(P^-1)_11 <= 1`` is equivalent to (OUT) by the Schur
-complement of ``[[P, e1], [e1^T, 1]]``.
-
-Verification. Every :class:`LinearDesign` is checked in ``__post_init__``, whichever way it was
-made; a design that fails is never returned (``ValueError`` naming the field, the link and the
-reason). The checks run on the diagonally equilibrated block ``P' = T P T``,
-``Acl' = T^-1 Acl T``, ``T`` a diagonal of powers of two with ``P'_kk`` in ``[1/2, 2]``. A
-congruence preserves every semidefinite inequality above and scaling by powers of two is exact in
-binary floating point, so nothing is lost; it makes the relative tolerances below independent of
-the units of ``xi``. With ``u = 2^-53`` and ``|| ||`` the Frobenius norm, an eigenvalue computed
-for a small symmetric matrix formed in floating point is within a few tens of ``u`` times the
-norm of the summed terms of the exact one (rounding of the products, then Weyl's inequality and
-the backward stability of ``eigvalsh``). Each test demands a margin of at least ``1e-12`` (about
-``4500 u``) of that norm, so a pass proves the exact inequality for the stored floating-point
-``K``, ``P``, ``alpha``:
-
-- symmetry: ``||P - P^T|| <= 1e-12 ||P||`` (then ``P`` is stored exactly symmetrised: ``e^T P e``
-  only sees the symmetric part);
-- positive definite: ``lambda_min(P') >= 1e-12 ||P'||`` (so ``cond(P') <= ~1e12``);
-- Hurwitz: every computed eigenvalue of ``A + B K_i`` has real part ``< 0`` (a readable sanity
-  check; the LMI with ``P > 0`` is the proof);
-- decay LMI, strict: ``lambda_max(Acl'^T P' + P' Acl' + 2 alpha P') <= -1e-10 S'``,
-  ``S' = 2 ||Acl'|| ||P'|| + 2 alpha ||P'||`` (``S'`` bounds the size of every term summed);
-- output: ``lambda_min(P' - t_1^2 e1 e1^T) >= 1e-12 ||P'||`` (that is ``P >= C^T C``);
-- the reported joint deviation gain ``g_i`` is itself certified:
-  ``lambda_min(P' - t_1^2 g_i^-2 e1 e1^T) >= 1e-12 ||P'||``, so ``|Delta q_i| <= g_i psi_i``
-  holds for the exact ``P_i``.
-
-These are statements about the design (the exact stored ``K``, ``P``). Evaluating ``psi`` in
-floating point adds a relative error of order ``n u cond(P')``; callers comparing ``psi`` with a
-threshold at the edge must allow for it.
-
-Designs (one 4x4 block, repeated for every link, since the chains are identical):
-
-- :meth:`LinearDesign.lqr`: LQR of the shifted pair ``(A + alpha I, B)`` (prescribed degree of
-  stability), then ``P0`` from the Lyapunov equation of the shifted closed loop and the smallest
-  scaling with ``P >= C^T C``: ``P = (P0^-1)_11 P0`` (times ``1 + s``, ``s`` a tiny safety factor).
-- :meth:`LinearDesign.place`: pole placement, then the same Lyapunov step.
-- :meth:`LinearDesign.sdp`: minimise the overshoot factor ``P_11`` by an SDP in ``Qm = P^-1``,
-  ``Y = K Qm``. As first stated (decay LMI, ``Qm_11 <= 1``) the problem is NOT bounded: the
-  quadruple integrator is invariant under time scaling (``K_k -> s^(4-k) K_k``,
-  ``P -> D^-1 P D^-1``, ``D = diag(1, s, s^2, s^3)``, ``alpha -> s alpha``, ``P_11`` unchanged), so
-  the achievable ``P_11`` depends only on ``alpha / bandwidth`` and tends to its infimum 1 as the
-  gains grow without limit; solvers stop at gains of order 1e4 with solver-dependent values (SCS
-  with default tolerances stops near 1.23 at alpha = 0.5 with an LMI violated by 2e-5). We
-  therefore add an explicit bound ``gain_bound = r`` (rad/s): the closed-loop poles are kept in the
-  disc ``|s| <= r`` by the LMI-region constraint ``[[-r Qm, Acl Qm], [Qm Acl^T, -r Qm]] <= 0``,
-  which bounds every gain, ``|K_k| <= binom(4, k) r^(4-k)`` (Vieta: ``-K`` are the coefficients of
-  the characteristic polynomial). Default ``r = 10`` rad/s.
+Every design is verified in ``__post_init__``, whichever way it was made (LQR, pole placement or
+an SDP with a bandwidth bound ``gain_bound``: ``docs/theory.md#design-recipes``); a design that
+fails is never returned (``ValueError`` naming the field, the link and the reason). The checks,
+each with a margin that proves the exact inequality for the stored floating-point ``K``, ``P``
+and ``alpha``, are listed in ``docs/theory.md#design-verification``.
 """
 
 from __future__ import annotations
@@ -106,7 +50,7 @@ for _arr in (A_CHAIN, B_CHAIN, C_CHAIN):
 DEFAULT_SDP_GAIN_BOUND: float = 10.0
 """Default closed-loop pole radius bound ``r`` of :meth:`LinearDesign.sdp`, rad/s."""
 
-# --- verification tolerances (see the module docstring for why they are sound) ---------------
+# --- verification tolerances (docs/theory.md#design-verification: why they are sound) --------
 SYM_RTOL: float = 1e-12
 """``||P - P^T|| <= SYM_RTOL ||P||`` (Frobenius) is accepted as symmetric (then symmetrised)."""
 PD_RTOL: float = 1e-12
@@ -253,7 +197,7 @@ class LinearDesign:
         ValueError: at construction, naming the field, the link and the reason, when a shape is
             wrong, a value is not finite, ``P_i`` is not symmetric positive definite, ``A + B K_i``
             is not Hurwitz, the decay LMI fails (with the strict margin) or ``P_i >= C^T C``
-            fails. See the module docstring for the tolerances.
+            fails. The tolerances: ``docs/theory.md#design-verification``.
     """
 
     K: np.ndarray
@@ -530,8 +474,8 @@ class LinearDesign:
 
         and is mapped back by ``K_k = r^(4-k) K~_k``, ``P = D^-1 P~ D^-1``, ``D = diag(1, r, r^2,
         r^3)`` (``P_11`` is unchanged). Without the pole-disc constraint the problem is unbounded
-        in the gains (module docstring), hence ``gain_bound``: it bounds the closed-loop pole
-        moduli by ``r`` and so every gain, ``|K_k| <= binom(4, k) r^(4-k)``.
+        in the gains (``docs/theory.md#design-recipes``), hence ``gain_bound``: it bounds the
+        closed-loop pole moduli by ``r`` and so every gain, ``|K_k| <= binom(4, k) r^(4-k)``.
 
         The pole disc is a design restriction, met up to the solver's tolerance, not a verified
         claim. The solver output is approximate: it is re-verified, and if the raw

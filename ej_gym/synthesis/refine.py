@@ -1,32 +1,10 @@
 """Robustness-optimised demonstrations: deform a demonstrated signal ``v(t)`` locally so that its
 certified Init-slice box grows, keeping a change only when a fresh certificate proves more.
 
-A nominal is the output of the closed loop ``xi_i' = Acl_i xi_i + B v_i`` of four integrators per
-joint (:class:`~ej_gym.model.linear.LinearDesign`), driven by a signal that is constant over each
-control period ``dt``. Exactly (zero-order hold,
-:meth:`~ej_gym.model.linear.LinearDesign.discretize`), a change ``dv`` of the signal changes the
-state at period ``k`` by ``sum_{i < k} Phi_j^(k-1-i) Gamma_j dv_i`` for joint ``j``: linear in
-``dv``, zero before the first changed period. So a deformation of the
-joint path is built in closed form:
-
-* a *bump* at period ``k_b``: per joint, the least-norm ``dv`` on a window of periods around
-  ``k_b`` with ``Delta q_j(k_b) = d_j`` and the whole joint state (angle, speed, acceleration,
-  jerk) back to zero at the window's end, so the nominal is unchanged before and after the window;
-* a *shift* from period ``k_b`` on: ``Delta xi_j(k_b) = (d_j, 0, 0, 0)`` at the end of a ramp, then
-  the input ``dv_j = -K_j (d_j, 0, 0, 0)`` that holds the closed loop at rest there, so the path
-  after ``k_b`` is the nominal's moved by ``d`` (used to push the arrival deeper into the Goal).
-
-Either way the start state is untouched (``Delta xi(0) = 0``). The direction ``d`` is the gradient,
-in joint space, of what binds the current box (by central differences of the exact geometry): the
-clearance of the binding link at the binding time, or the Goal margin at the arrival time. Its
-length is found by a backtracking line search (the step doubled while it pays). The search ranks
-candidates by certificates with fewer sub-samples per period (``screen_samples``: cheaper, smaller
-but sound boxes); a candidate must be valid, keep its signal within the action scale and add at
-least ``min_gain`` to the box log-volume. The signal the search keeps is then certified from
-scratch by :func:`~ej_gym.certificates.rollout.certify_rollout` with the caller's options (the same
-call as any other demonstration; nothing of the original certificate reused) and returned only when
-that box is larger than the original's. The search is a heuristic; soundness rests wholly on the
-fresh certificate (docs/theory.md#refined-demonstrations).
+How a deformation (a bump or a shift) is built in closed form, how its direction and length are
+found and which candidate is kept: ``docs/api/refine.md#how-a-demonstration-is-refined``. The
+search is a heuristic; soundness rests wholly on the fresh certificate of the signal kept
+(``docs/theory.md#refined-demonstrations``).
 """
 
 from __future__ import annotations
@@ -228,7 +206,8 @@ def refine_demonstration(
     screen_samples: int | None = 2,
     min_gain: float = 0.02,
 ) -> RefinedDemonstration:
-    """Improve a demonstration locally for the size of its certified box (see the module docstring).
+    """Improve a demonstration locally for the size of its certified box (the method:
+    ``docs/api/refine.md#how-a-demonstration-is-refined``).
 
     Args:
         scenario: the task; its design certifies every candidate.

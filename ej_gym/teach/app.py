@@ -1,38 +1,8 @@
 """The ``ej-gym teach`` window: a thin pygame view and event loop over a :class:`TeachSession`.
 
-Layout (pixels): the arm view, a square of side :data:`ARM_SIZE`, on the left; on the right a
-panel of width :data:`PANEL_WIDTH` with one slider per joint, the action buttons and the status
-(start, waypoints and motion time, the pose's clearance, the last certificate: delta, the binding
-link and time, per-link radii; the controller and the Init coverage); one or two help lines of keys
-across the bottom. The arm view draws with :class:`ej_gym.envs.rendering.ArmRenderer`'s primitives
-(the same obstacles, Goal, Init ghost, arm and certified tube as the env's frames) plus the
-waypoints (faint grey poses, the end-effector path numbered from 0 at the start), and after
-"certify" the nominal motion: swept orange ghost poses, its end-effector trail, the certified tube
-(valid) or the first colliding pose (invalid), the binding link highlighted at the binding time,
-and an animated replay of the nominal.
-
-Input. Every pygame event goes through :meth:`TeachApp.handle_event`, which maps it to a
-:class:`~ej_gym.teach.session.TeachSession` action:
-
-- sliders: press and drag (Shift: ten times finer), the wheel nudges;
-- the end-effector (red dot, ringed): press and drag it, damped-least-squares IK follows;
-- keys: ``A``/``Insert`` add a waypoint, ``U``/``Backspace`` undo, ``C``/``Delete`` clear,
-  ``Enter``/``Space`` certify, ``S`` save, ``R`` random start in Init, ``I`` start at the Init
-  centre, ``P`` play/pause the nominal, ``T`` auto-record (a waypoint at the end of every drag),
-  ``Up``/``Down``/``Tab``/``1``-``9`` select a joint, ``Left``/``Right`` nudge it by 0.01 rad
-  (Shift: 0.1 rad), ``Esc``/``Q`` quit;
-- the buttons do the same as their keys (on release over the pressed button).
-
-Headless: with ``SDL_VIDEODRIVER=dummy`` the same code runs without a display; tests post real
-``pygame.event`` events and call :meth:`TeachApp.step`. pygame is imported when a
-:class:`TeachApp` is built, never when this module is imported.
-
-Speed: the static layers (obstacles, Goal, waypoints, the certified nominal) are drawn once per
-change and the panel once per state change, so a frame is a few blits and the arm
-(:attr:`TeachApp.draw_times`, shown in the arm view).
-
-The layout, the colours and the status text are :mod:`ej_gym.teach.panel` (plain data, no
-pygame); the ``ej-gym teach`` command around the window is :mod:`ej_gym.teach.command`.
+Its layout, input handling, headless use and drawing: ``docs/teach.md#how-the-window-is-built``.
+The layout, the colours and the status text are :mod:`ej_gym.teach.panel` (plain data, no pygame);
+the ``ej-gym teach`` command around the window is :mod:`ej_gym.teach.command`.
 """
 
 from __future__ import annotations
@@ -94,7 +64,7 @@ __all__ = [
 
 
 class TeachApp:
-    """The teach window over a :class:`TeachSession` (see the module docstring).
+    """The teach window over a :class:`TeachSession` (``docs/teach.md#how-the-window-is-built``).
 
     Args:
         session: the model the window shows and changes.

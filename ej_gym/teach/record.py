@@ -1,19 +1,12 @@
 """Recorded hand demonstrations: the waypoint file and :class:`TeachDemonstrator`, which replays it.
 
-File format (``ej-gym teach`` writes it as ``waypoints.json``; version 1). One JSON object::
-
-    {"format": "ej-gym-teach-waypoints", "version": 1,
-     "scenario": {"name": "paper-5r", "fingerprint": <Scenario.fingerprint()>},
-     "n_links": N,
-     "demonstrations": [
-        {"start": [N floats],                  # rad, the rest configuration x0 starts from
-         "waypoints": [[N floats], ...],       # rad, W >= 1 configurations visited after it
-         "certificate": null or {"valid": bool, "delta": float, ...}},   # informative only
-        ...]}
-
-Angles are the arm's relative link angles (as :meth:`Scenario.joint_positions` takes them). A
-demonstration is replayed exactly like :class:`~ej_gym.demonstrators.protocol.WaypointDemonstrator`
-does it: rest-to-rest through the waypoints at the scenario's joint speed and acceleration limits
+The file (``ej-gym teach`` writes it as ``waypoints.json``; format ``ej-gym-teach-waypoints``,
+version 1; its fields and an example: ``docs/teach.md#files``) names the scenario (name and
+:meth:`Scenario.fingerprint`) and holds, per demonstration, the rest configuration it starts from
+and the waypoints visited after it (the arm's relative link angles, rad), with an informative
+certificate summary. A demonstration is replayed exactly like
+:class:`~ej_gym.demonstrators.protocol.WaypointDemonstrator` does it: rest-to-rest through the
+waypoints at the scenario's joint speed and acceleration limits
 (:func:`ej_gym.demonstrators.waypoints.waypoint_demonstration`), ``v = q_des'''' - K xi_des``. The
 stored certificate summary is never trusted: a replay is certified again by whoever uses it.
 
@@ -186,7 +179,7 @@ def _plain(value: Any) -> Any:
 
 
 def save_waypoint_file(path: str | os.PathLike[str], recording: WaypointRecording) -> Path:
-    """Write ``recording`` as JSON (the format is in the module docstring); returns the path."""
+    """Write ``recording`` as JSON (the format: ``docs/teach.md#files``); returns the path."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(_dumps(recording.to_dict()))

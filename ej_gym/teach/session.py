@@ -10,24 +10,8 @@ into and the :class:`~ej_gym.coverage.base.Coverage` of Init they reach. Its act
 are what the window's sliders, buttons and keys call (:mod:`ej_gym.teach.app`), so a script or a
 test can drive a session without a window.
 
-Certification of a demonstration. The path ``start, waypoint_1, ..., waypoint_W`` becomes the
-rest-to-rest degree-7 spline through the waypoints at the scenario's joint speed and acceleration
-limits and its tracking signal ``v = q_des'''' - K xi_des``
-(:func:`ej_gym.demonstrators.waypoints.waypoint_demonstration`, docs/theory.md#demonstrations); the
-nominal from
-``x0 = rest_state(start)`` under ``v`` is simulated exactly and certified by
-:func:`ej_gym.certificates.rollout.certify_rollout` (with per-link radii by default). A valid
-certificate's ball is added to the controller and to the coverage; the Monte Carlo estimate of the
-covered fraction of Init is recomputed (a few ms per 10 000 samples).
-
-End-effector dragging is damped least squares on the planar chain: with ``J`` the (2, N) Jacobian
-of the end-effector position, ``J[:, j] = rot90(p_ee - p_j)`` (``p_j`` the position of joint
-``j``), each iteration moves ``dq = J^T (J J^T + lambda^2 I)^-1 (target - p_ee)``, its norm
-capped, ``lambda`` a fraction of the arm's reach (m); a joint at its limit that the step would
-push further is locked for that iteration (its column dropped). Near singular poses the damping
-trades accuracy for small, smooth steps; an unreachable target is approached as far as the chain
-allows. It is a local method: a target on the far side of a joint limit may not be reached in
-one drag (the sliders reach every configuration).
+How a demonstration is certified and how the end-effector drag moves the joints:
+``docs/teach.md#the-session-model``.
 """
 
 from __future__ import annotations
@@ -396,7 +380,7 @@ class TeachSession:
 
     def drag_end_effector(self, target: Any, iterations: int = 20) -> float:
         """Move the end-effector towards ``target`` (2,) m by damped least squares from the
-        current pose (see the module docstring); returns the remaining distance, m."""
+        current pose (``docs/teach.md#the-session-model``); returns the remaining distance, m."""
         t = np.asarray(target, dtype=np.float64)
         if t.shape != (2,) or not np.all(np.isfinite(t)):
             raise ValueError("TeachSession.drag_end_effector: target must be a finite (2,) point")
@@ -485,7 +469,8 @@ class TeachSession:
     # -- certification ---------------------------------------------------------------------------
     def certify(self) -> TeachResult:
         """Turn the path into the rest-to-rest spline, simulate and certify the nominal, and add
-        a valid certificate's ball to the controller and the coverage (see the module docstring).
+        a valid certificate's ball to the controller and the coverage
+        (``docs/teach.md#the-session-model``).
 
         Never raises for a bad demonstration: the reason is in :attr:`TeachResult.failure`.
         """
