@@ -77,10 +77,7 @@ JUSTIFIED_LONG_SIGNATURES = {
 """The long signatures the house keeps, with the reason; each also carries a ``# Parameters:``
 comment directly above its ``def`` (or its first decorator) saying why."""
 
-PENDING_LONG_SIGNATURES = {
-    ("ej_gym/certificates/box.py", "_obstacle_rows"): "ej_gym/certificates is being rewritten",
-    ("ej_gym/certificates/robust_certificate.py", "certify_robust_box"): "the same",
-}
+PENDING_LONG_SIGNATURES: dict[tuple[str, str], str] = {}
 """Long signatures still to be shortened, in code another change owns. An entry is removed once
 its function is shortened: the test fails on a stale entry."""
 
