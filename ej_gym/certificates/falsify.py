@@ -441,6 +441,8 @@ def box_boundary_check(
     *,
     samples_per_period: int = 8,
     substeps: int = 2,
+    plants: Sequence[ArmParameters | None] | None = None,
+    torque_limits: np.ndarray | None = None,
 ) -> BoxBoundaryCheck:
     """Plant-mode rollouts from the corners and faces of the balls' boxes, where a box is most
     likely to fail. The boxes take turns (a random order); each turn draws a random corner or a
@@ -459,6 +461,8 @@ def box_boundary_check(
         rng: random generator.
         samples_per_period: checking sub-samples per control period.
         substeps: RK4 steps per sub-sample.
+        plants: ``n_states`` plants (None: the model) the states are simulated on, in turn.
+        torque_limits: (N,) N m or None: the commanded torque is checked against them.
     """
     if int(n_states) < 0:
         raise ValueError(f"box_boundary_check: n_states must be >= 0, got {n_states}")
@@ -485,10 +489,12 @@ def box_boundary_check(
         "signal": lambda b, t: "box state never in the Goal during its signal",
         "nonfinite": lambda b, t: "box state's rollout became non-finite",
         "t_max": lambda b, t: "box state never in the Goal up to t_max",
+        "torque": lambda b, t: f"box state's commanded torque beyond a limit at t = {t:.3f} s",
     }
     _, reasons = plant_outcomes(
         scenario, design, states, [balls[j].v for j in which], messages,
         samples_per_period=samples_per_period, substeps=substeps, within_t_max=True,
+        plants=None if plants is None else list(plants)[:count], torque_limits=torque_limits,
     )  # fmt: skip
     return BoxBoundaryCheck(
         count, len(boxed), [(int(which[b]), r) for b, r in enumerate(reasons) if r is not None]

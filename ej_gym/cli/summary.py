@@ -33,7 +33,8 @@ def certificate_claim(scenario: Any, per_link: bool) -> str:
     if scenario.uncertainty is not None:
         claims.append(f"every plant within {scenario.uncertainty.largest:g} relative error")
     if scenario.torque_limits is not None:
-        limits = ", ".join(f"{u:g}" for u in sorted(set(map(float, scenario.torque_limits))))
+        values = [float(u) for u in scenario.torque_limits]
+        limits = f"{values[0]:g}" if len(set(values)) == 1 else ", ".join(f"{u:g}" for u in values)
         claims.append(f"torque within {limits} N m")
     return f"robust box ({'; '.join(claims)})"
 

@@ -158,10 +158,13 @@ def run(args: argparse.Namespace) -> int:
         import numpy as np
 
         from ej_gym.certificates.falsify import box_boundary_check
+        from ej_gym.synthesis.verify import plants_for
 
         box = box_boundary_check(
             ctrl.scenario, ctrl.design, list(ctrl.balls), args.box_samples,
             np.random.default_rng(args.seed), substeps=args.substeps,
+            plants=plants_for(ctrl, args.box_samples, np.random.SeedSequence([args.seed, 2])),
+            torque_limits=ctrl.torque_limits,
         )  # fmt: skip
         report["box_states"] = box.n_states
         report["box_failures"] = [{"ball": i, "why": why} for i, why in box.failures]

@@ -151,7 +151,7 @@ def test_synthesize_under_torque_limits_and_model_error_makes_robust_balls(tmp_p
         "--uncertainty", "stiffness=1e-6", "--out", str(out), "--no-progress",
     )  # fmt: skip
     assert proc.returncode == 3, proc.stdout + proc.stderr
-    claim = "robust box (every plant within 1e-06 relative error; torque within 200, 400 N m)"
+    claim = "robust box (every plant within 1e-06 relative error; torque within 400, 200 N m)"
     assert f"certificate: {claim}" in proc.stdout
     assert f"| certificate | {claim} |" in (out / "summary.md").read_text()
     ctrl = CertifiedController.load(out / "controller.npz")

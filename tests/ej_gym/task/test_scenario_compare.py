@@ -36,3 +36,31 @@ def test_each_kind_of_edit_is_named():
     assert [p for p, _ in scenario_differences(both, sc)] == ["obstacles", "t_max"]
     other = [p for p, _ in scenario_differences(sc, load_scenario("planar-3r"))]
     assert {"arm", "Init"} <= set(other)
+
+
+def test_a_claim_that_covers_the_task_is_no_difference():
+    """Torque limits and an uncertainty are what a file proves: a file that proves limits or a
+    parameter box for a task without them claims the task; a file that proves less than the
+    task's limits or box does not."""
+    import numpy as np
+
+    from ej_gym.model.uncertainty import ModelUncertainty
+
+    sc = load_scenario("planar-2r")
+    limited = sc.replace(torque_limits=np.array([30.0, 20.0]))
+    robust = sc.replace(uncertainty=ModelUncertainty.uniform(1e-3, 2))
+    assert scenario_differences(limited, sc) == [] and scenario_differences(robust, sc) == []
+    assert limited.fingerprint() != sc.fingerprint()
+    (diff,) = scenario_differences(sc, limited)
+    assert diff[0] == "torque limits" and "proves no torque limits" in diff[1]
+    looser = sc.replace(torque_limits=np.array([30.0, 25.0]))
+    assert (
+        "above the task's on links [2]"
+        in dict(scenario_differences(looser, limited))["torque limits"]
+    )
+    assert scenario_differences(sc.replace(torque_limits=np.array([10.0, 20.0])), limited) == []
+    (diff,) = scenario_differences(
+        sc.replace(uncertainty=ModelUncertainty.uniform(1e-4, 2)), robust
+    )
+    assert diff[0] == "uncertainty" and "link_masses" in diff[1]
+    assert scenario_differences(sc, robust)[0][0] == "uncertainty"
