@@ -86,13 +86,6 @@ MAX_MODULE_DOCSTRING_LINES = 20
 long arguments live in the docs."""
 
 LONG_MODULE_DOCSTRINGS = {
-    "ej_gym/certificates/box.py": "the Init-slice box certificate; its proofs move to the docs",
-    "ej_gym/certificates/rollout.py": "the rollout certificate; its proofs move to the docs",
-    "ej_gym/certificates/robust_tube.py": "the robust tube; its proofs move to the docs",
-    "ej_gym/certificates/sets/quadratic.py": "the quadratic sets; the proofs move to the docs",
-    "ej_gym/certificates/sets/base.py": "the CertifiedSet protocol; to be shortened",
-    "ej_gym/certificates/checker.py": "the proof checker, new; its argument moves to the docs",
-    "ej_gym/certificates/enclosure.py": "the interval enclosure, new; the same",
     "ej_gym/synthesis/executors.py": "the executors, being reworked; to be shortened",
 }
 """Module docstrings still longer than :data:`MAX_MODULE_DOCSTRING_LINES`, all in modules another

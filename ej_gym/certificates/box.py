@@ -1,90 +1,22 @@
 """Init-slice box certificates: the largest box of Init states that one signal ``v(t)`` provably
-steers to the Goal without collision (the mathematics is in ``docs/theory.md#box-certificate``).
+steers to the Goal without collision (docs/theory.md#box-certificate).
 
-Setting. A nominal rollout starts at ``xi0`` (linear coordinates, flat layout
-``[q, dq, ddq, dddq]``) and applies the piecewise-constant ``v`` through the exact linearization and
-``w = K xi + v``. Init's states have linear coordinates ``(q, 0, 0, 0)`` (rest) or
-``(q, dq, 0, 0)`` (with a velocity box). The certified set is the box of such states
-``{|q - q0| <= h, |dq - dq0| <= k}`` (``k = 0`` and ``dq = 0`` at rest) about the nominal's own
-Init coordinates; every claim is about the arm model (plant equal to the model, no torque limits).
-
-The proof, inequality by inequality (``e = xi' - xi`` for a rollout from a box state; joint
-``j``'s block obeys ``e_j' = Acl_j e_j`` exactly, so ``e_j(t) = Phi_j(t) e_j(0)`` with
-``Phi_j = expm(Acl_j t)``):
-
-(B1) Exact joint tube. ``e_j(0) = (eq_j, edq_j, z_j)`` with ``|eq_j| <= h_j``, ``|edq_j| <= k_j``
-     and the fixed part ``z`` (minus the centre's components off the Init slice, exactly known), so
-     ``|Delta q_j(t)| <= a_j(t) = |Phi11_j(t)| h_j + |Phi12_j(t)| k_j + |(Phi_j(t) z_j)_1|``, an
-     equality at a corner of the box: no level set, no ``exp(-alpha t)``. States within the
-     off-slice tolerance ``tol_c`` of the slice add ``sum_c tol_c |Phi_1c(t)|`` over the
-     coordinates ``c`` Init fixes.
-(B2) Window growth. For ``|tau| <= r``, ``|Phi(tau) - I| <= expm(|Acl| r) - I =: E`` elementwise
-     (the exponential series term by term). Since ``Phi(t_m + tau) = Phi(tau) Phi(t_m)``, every
-     entry ``|Phi(t)_1c|`` on ``|t - t_m| <= h/2`` is at most ``|Phi(t_m)_1c| + sum_i E_1i
-     |Phi(t_m)_ic|`` with ``r = h/2``; the same for ``Phi z``. This gives ``abar_j(m) >= a_j(t)`` on
-     the window of sub-sample ``t_m`` (``h = dt / samples_per_period``).
-(B3) Nominal motion. Inside a sub-sample interval ``v`` is constant, so ``y = xi'`` of the nominal
-     obeys ``y' = Acl y`` there; with (B2) ``|dq_j(t)| <= |dq_j(t_m)| + sum_i E_1i |y_j(t_m)_i|`` on
-     each half window (the left one uses the previous interval's ``v``: ``dq`` is continuous, only
-     ``w`` jumps), hence ``|q_j(t) - q_j(t_m)| <= mu_j(m) = (h/2) S_j(m)`` for ``|t - t_m| <= h/2``.
-     A box state's angle at such ``t`` is within ``d_j(m) = mu_j(m) + abar_j(m)`` of
-     ``q_j(t_m)``.
-(B4) Workspace displacement at the nominal's pose. With ``phi_i = q_1 + ... + q_i`` a point at
-     distance ``s`` along link ``k`` is ``p = sum_{i<k} l_i u(phi_i) + s u(phi_k)``,
-     ``u(phi) = (cos phi, sin phi)``, ``u' = u_perp``. Exactly
-     ``u(phi + d) - u(phi) = d u_perp(phi) + r`` with
-     ``r = (cos d - 1) u(phi) + (sin d - d) u_perp(phi)``,
-     with ``-d^2/2 <= cos d - 1 <= 0`` and ``|sin d - d| <= min(|d|/6, 1/2) d^2``. For angle
-     deviations ``D`` from ``q(t_m)`` (``|D_j| <= d_j``, so ``|dphi_i| <= Phi_i = sum_{j<=i} d_j``):
-     ``Delta p = sum_j D_j J_j + sum_i L_i r_i`` with ``J_j = rot90(p - joint_j)`` at the pose
-     ``q(t_m)`` and ``L_i = l_i`` (``i < k``), ``s`` (``i = k``).
-(B5) Directional clearance. An obstacle ``O`` is convex, ``O = C + B(r)`` with ``C`` a point,
-     segment or convex polygon. For any unit ``n``, ``O`` lies in ``{x : n.x <= b}`` with
-     ``b = max_{c in vertices(C)} n.c + r`` (the support function), so every point ``x`` has
-     ``dist(x, O) >= n.x - b``. By (B4), for a perturbed point ``p' = p + Delta p``:
-     ``n.Delta p >= -sum_j |n.J_j| d_j - sum_i L_i Phi_i^2 (max(n.u_i, 0)/2
-     + min(Phicap_i/6, 1/2) |n.u_perp_i|)``, where ``Phicap_i >= Phi_i`` is ``Phi_i`` at the
-     caps (below). So
-     ``dist(p', O) - w_k >= n.p - b - w_k - sum_j c_j d_j - sum_i W_i Phi_i^2`` (``w_k`` the
-     link's half-width, ``c_j = |n.J_j|``, ``W_i`` the bracket times ``L_i``), and a row
-     ``sum_j c_j d_j + sum_i W_i Phi_i^2 <= G = n.p - b - w_k - epsilon`` proves the link clear.
-     ``n`` is the direction of the nominal link's closest pair with ``C`` (any unit vector is
-     sound; this one makes ``n.p - b`` the clearance at the closest point). Along the link ``n.p``
-     and ``n.J_j`` are affine in ``s`` and the remainder bound is affine in ``s``, so the lower
-     bound is concave in ``s``: its minimum over the link is at an endpoint, one row per
-     (sub-sample, link, obstacle, endpoint). The nominal's own motion (B3) enters ``d_j`` as
-     ``(h/2)|dq_j|``; to first order the point moves by only ``(h/2)|sum_j (n.J_j) dq_j|``, and
-     ``G`` is raised by the difference (exact: the linear term's motion part is
-     ``tau sum_j (n.J_j) dq_j`` with ``|tau| <= h/2``). An obstacle whose bounding circle is
-     farther than the norm bound ``sum_j |p - joint_j| dcap_j + sum_i L_i Phicap_i^2 / 2`` (both
-     endpoints) is proven clear by that bound alone and gives no row; the bound is first tried
-     with the path length from joint ``j`` along the links in place of ``|p - joint_j|`` (larger
-     by the triangle inequality, and O(1) per link from prefix sums).
-(B6) Goal at the arrival time ``T'``, the end of a control period (where the env checks the
-     Goal; exact tube, no window): a disk is replaced by its
-     inscribed regular 64-gon (radius shrunk by a relative 1e-12), inside which lies inside the
-     disk; a convex polygon gives one row per edge ``nu.x <= beta``:
-     ``sum_j |nu.J_j| a_j + sum_i l_i A_i^2 / 2 <= beta - nu.p - epsilon`` (``|r| <= d^2/2``,
-     ``A_i = sum_{j<=i} a_j``); a joint box ``a_j <= margin_j - epsilon``.
-
-Every row is convex and increasing in ``(h, k) >= 0`` (nonnegative linear terms plus a
-nonnegative combination of squares of nonnegative affine forms). The caps: a box reaching beyond
-Init's far face covers no more of Init, so the box program adds ``(h, k) <= cap``, ``cap`` the
-distance from the start to Init's farther face in each dimension (between Init's half-width, for
-a start at the centre, and its width); rows that hold at the
-caps hold below them and are dropped. It maximises ``sum log h + sum log k`` over the rows of
-every sub-sample up to ``T'`` (no minimum over time first) and the goal rows at ``T'``, by a
-log-barrier Newton method on the rows nearest to binding; ``T'`` is the candidate where Init's own
-shape scales furthest (a coarse pass on every fourth sub-sample ranks them, forward in chunks of
-time, and stops once no later candidate can score higher: the obstacle scale only falls with
-time). A second pass sets the caps to 1.25 times the first box (sharper ``Phicap``)
-and keeps the better box. The point is then checked against every kept row exactly and
-scaled down until all hold (each row's largest scale along a direction is the root of a
-quadratic), and multiplied by ``1 - 1e-8``. Soundness never depends on the solver. Floating
-point: ``epsilon`` (1e-9 m by default) is many orders above the rounding of the closed-form
-geometry (~1e-15 m) and of the nominal (~1e-13 rad), and ``E`` is inflated by a relative 1e-6;
-the independent checker (:mod:`ej_gym.certificates.checker`) verifies every row with outward
-rounding. Every comparison fails closed on NaN.
+A nominal rollout starts at ``xi0`` (linear coordinates, flat layout ``[q, dq, ddq, dddq]``) and
+applies the piecewise-constant ``v`` through the exact linearization and ``w = K xi + v``. The
+certified set is the box ``{|q - q0| <= h, |dq - dq0| <= k}`` of Init-slice states (``k = 0`` and
+``dq = 0`` at rest) about the nominal's own Init coordinates, with the states within its
+off-slice tolerance of the slice; every claim is about the arm model (plant equal to the model,
+no torque limits). The proof bounds the exact joint tube of the linear error dynamics (B1), its
+growth over each sub-sample's window and the nominal's own motion there (B2, B3), and writes rows
+for the workspace displacement (B4), the clearance of every link from every obstacle (B5) and the
+Goal at the arrival time (B6), each convex and nondecreasing in ``(h, k)``. A log-barrier program
+maximises the box's log-volume under them; its point is then checked against every kept row
+exactly and shrunk until all hold, so soundness never depends on the solver, and every comparison
+fails closed on NaN. The independent checker (:mod:`ej_gym.certificates.checker`) decides every
+row again with outward rounding. The proofs: docs/theory.md#joint-tube,
+docs/theory.md#continuous-time, docs/theory.md#workspace-displacement,
+docs/theory.md#directional-clearance, docs/theory.md#goal-rows; the program and its verification:
+docs/theory.md#box-program, docs/theory.md#box-verification.
 """
 
 from __future__ import annotations

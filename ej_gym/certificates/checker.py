@@ -6,27 +6,12 @@ fast: an optimiser, compiled kernels, rows it drops. This module is small and ce
 the inequalities a set stands on, (I1)-(I6) for the single ball and the per-link set, (B1)-(B6)
 for the Init-slice box, at the *stored* set and its stored arrival period, and decides each with
 bounds that hold in exact arithmetic. It has no optimiser, no compiled code and no parallelism,
-and no decision depends on the order of a floating-point sum.
-
-Trusted: the scenario and design given (a :class:`~ej_gym.model.linear.LinearDesign` verified
-its LMIs and its gains ``g`` when built); ``scipy.linalg.expm``, through
-:meth:`~ej_gym.model.linear.LinearDesign.discretize`, to within :data:`EXPM_TOLERANCE` of the
-exact ``Phi(tau)`` in each link's ``P``-norm (``||Phi_hat - Phi||_P``, and relatively for
-``Gamma``; the sub-sample times ``tau = i dt / S`` as rounded included); IEEE-754 binary64
-arithmetic (round to nearest) and ``cos``, ``sin``, ``exp`` within 2 ulps. Not trusted: the
-optimisers, the prover's kernels and margins, the stored ``xi0`` (recomputed by the caller), the
-coverage code.
-
-Rounding, checked. (R1) A nonnegative quantity computed from nonnegative upper bounds in at most
-4000 roundings is at least ``(1 - u)^4000`` times its exact value, so :func:`_up` (times
-``1 + 2^-40``) bounds it from above, whatever the order of its sums. (R2) Quantities with signs
-are :class:`~ej_gym.model.intervals.Interval` values. (R3) The nominal is computed in floating
-point with a running bound of its error in each link's ``P``-norm: the exact closed loop contracts
-that norm (``||Phi||_P <= 1``, the LMI), so the error after ``m`` steps is at most the sum of the
-local errors (rounding, by ``gamma_8`` times the magnitudes; ``expm``, by its tolerance), and a
-component is within ``kappa_c`` times it, ``kappa_c^2 >= (P^-1)_cc`` proven by an interval
-``LDL^T`` of ``P - e_c e_c^T / kappa_c^2``. The columns of ``Phi(t_m)`` (and ``Phi(t_m) z``) are
-rollouts from unit vectors with no input, bounded alike.
+and no decision depends on the order of a floating-point sum. It trusts the scenario and design
+given, ``scipy.linalg.expm`` to within :data:`EXPM_TOLERANCE` in each link's ``P``-norm, IEEE-754
+binary64 arithmetic and ``cos``, ``sin``, ``exp`` within 2 ulps; not the optimisers, the prover's
+kernels and margins, the stored ``xi0`` or the coverage code. How each rounding is bounded (the
+nonnegative sums, the intervals, the nominal's running error bound) is stated with the argument
+in docs/theory.md#the-checker.
 """
 
 from __future__ import annotations
@@ -63,12 +48,14 @@ _DISK_EDGES = 64
 
 
 def _up(x: Any) -> np.ndarray:
-    """(R1): an upper bound of a nonnegative expression of at most 4000 roundings."""
+    """An upper bound of a nonnegative expression of at most 4000 roundings (rule 1 of
+    docs/theory.md#the-checker)."""
     return np.asarray(x, dtype=np.float64) * (1.0 + 2.0**-40) + _TINY
 
 
 def _down(x: Any) -> np.ndarray:
-    """(R1): a lower bound of a nonnegative expression of at most 4000 roundings."""
+    """A lower bound of a nonnegative expression of at most 4000 roundings (rule 1 of
+    docs/theory.md#the-checker)."""
     return np.maximum(np.asarray(x, dtype=np.float64) * (1.0 - 2.0**-40) - _TINY, 0.0)
 
 
@@ -131,7 +118,8 @@ def _ldl_positive(a: Interval) -> bool:
 
 @functools.lru_cache(maxsize=16)
 def _gains(design: LinearDesign) -> np.ndarray:
-    """``kappa`` (N, 4) with ``|e_c| <= kappa_c ||e||_{P_j}`` proven (module docstring (R3))."""
+    """``kappa`` (N, 4) with ``|e_c| <= kappa_c ||e||_{P_j}`` proven (rule 2 of
+    docs/theory.md#the-checker)."""
     out = np.empty((design.n_links, 4))
     for j, p in enumerate(np.asarray(design.P)):
         q = np.linalg.inv(p)
@@ -161,7 +149,8 @@ def _rollout(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The float rollout ``X`` (periods S + 1, B, N, 4) from ``start`` (B, N, 4) under ``v``
     (periods, N) or no input, and ``err`` (periods S + 1, B, N): bounds of its error in each
-    link's P-norm ((R3); period ends by the recursion, sub-samples from each period's start)."""
+    link's P-norm (rule 2 of docs/theory.md#the-checker; period ends by the recursion, sub-samples
+    from each period's start)."""
     taus = dt * np.arange(1, s + 1) / s
     phi_p, gam_p = design.discretize(dt)
     phi_s, gam_s = design.discretize(taus)

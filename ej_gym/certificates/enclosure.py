@@ -4,26 +4,12 @@ tolerance of Init-slice sets (docs/theory.md#membership-of-float-states).
 :func:`xi_enclosure` evaluates the closed form of ``x -> xi`` (the same formulas as
 :func:`ej_gym.model.arm_kernels.xi_core`, docs/theory.md#feedback-linearization) in the rigorous
 interval arithmetic of :mod:`ej_gym.model.intervals`: the returned box holds the *exact*
-``xi(x)`` of the given float state, whatever rounding the compiled kernels do. With
-``phi = S q``, ``w1 = S q'``, ``Mphi = D * cos(Delta) + diag(d)`` and ``M = S^T Mphi S``:
-
-    q''  = M^-1 (Ke (theta - q) - S^T h0 - Fq q'),   h0 = (D * sin Delta) w1^2 + grav G cos phi,
-    q''' = M^-1 (Ke (theta' - q') - Fq q'' - S^T h1), h1 = Mphi' w2 + d/dt h0,  w2 = S q'',
-
-each solve ``M^-1 b = S^-1 Mphi^-1 S^-T b`` with the enclosure of
-:func:`~ej_gym.model.intervals.solve_enclosure` and the floor ``lambda_min(Mphi) >= min(d)``
-(``D * cos(Delta)`` is a Gram matrix, so positive semidefinite, for every configuration).
-
-Off the slice. Init's states have ``xi = (q, 0, 0, 0)`` or ``(q, q', 0, 0)``, but a float state
-built from an Init point (:meth:`~ej_gym.task.scenario.Scenario.initial_state`) lands on the
-slice only up to the rounding of ``theta`` and ``theta'``, which ``M^-1 Ke`` amplifies (most on
-long arms with light distal links). :func:`off_slice_tolerance` is the tolerance an Init-slice
-set of a scenario allows in the coordinates Init fixes: the largest enclosure bound of
-``|q'|``, ``|q''|``, ``|q'''|`` (each proven) over a fixed set of Init states (every corner of
-Init when there are at most 1024, else 1024 random ones, its centre and 1024 uniform samples,
-seed 0), times 100, and at least ``1e-9``. Soundness never depends on the tolerance: a set
-proves exactly the states within its stored tolerance of the slice, and a state is covered only
-when its whole enclosure lies in the set.
+``xi(x)`` of the given float state, whatever rounding the compiled kernels do (the interval forms
+of the formulas are in docs/theory.md#membership-of-float-states).
+:func:`off_slice_tolerance` is the tolerance an Init-slice set of a scenario allows in the
+coordinates Init fixes, from the proven enclosures of a fixed set of Init's states. Soundness
+never depends on the tolerance: a set proves exactly the states within its stored tolerance of
+the slice, and a state is covered only when its whole enclosure lies in the set.
 """
 
 from __future__ import annotations
@@ -176,5 +162,6 @@ def _tolerance(scenario: Scenario) -> tuple[float, float, float]:
 def off_slice_tolerance(scenario: Scenario) -> np.ndarray:
     """The off-slice tolerance of the scenario's Init-slice sets: (3,) bounds on ``|q'|``,
     ``|q''|``, ``|q'''|`` (rad/s, rad/s^2, rad/s^3; the first unused with a velocity Init) that
-    the states Init's points make stay within (module docstring). Computed once per scenario."""
+    the states Init's points make stay within (docs/theory.md#membership-of-float-states).
+    Computed once per scenario."""
     return np.array(_tolerance(scenario))

@@ -2,47 +2,18 @@
 in a candidate box leave a nominal, and on the torque the controller commands in it
 (docs/theory.md#robust-tube).
 
-Setting. The controller keeps its nominal model: it measures ``x``, computes
-``xi_hat = T_hat(x)`` and applies the linearizing torque of ``w = K xi_hat + v``. On a plant with
-other parameters, per joint ``j``,
-
-    e_j' = Acl_j e_j + Delta_j(t),      e = xi_hat - xi_nom,
-
-``Delta = (0, Delta_2, Delta_3, Delta_4)`` the model error
-(:func:`~ej_gym.model.interval_dynamics.model_error_enclosure`; ``Delta = 0`` for the exact
-model). Exactly ``e_j(t) = Phi_j(t) e_j(0) + int_0^t Phi_j(t - s) Delta_j(s) ds``.
-
-The bound, per control period ``k = [k dt, (k + 1) dt]`` (elementwise, every joint and row):
-
-(R1) ``S_0 >= sup_{0 <= tau <= dt} |Phi(tau)|``: ``Phi`` at ``L + 1`` points ``tau_i = i dt / L``
-     and ``|Phi(tau_i + s)| <= (I + E) |Phi(tau_i)|`` for ``0 <= s <= dt / L`` with ``E`` an
-     elementwise bound of ``|Phi(s) - I|`` (the exponential series of ``|Acl|``, in the diagonally
-     scaled coordinates ``D^-1 xi``, ``D = diag(1, rho, rho^2, rho^3)``, where it is small, and
-     mapped back: ``|Phi - I| <= D (expm(|D^-1 Acl D| s) - I) D^-1``). Then
-     ``S_k = S_0 |Phi(k dt)| >= sup over period k of |Phi|`` (``|AB| <= |A| |B|``).
-(R2) Homogeneous part: ``e(0)`` lies in ``c0 +- r0`` (the start box about the nominal's start, its
-     components off the Init slice known up to the off-slice tolerance), so on period ``k``
-     ``|Phi(t) e(0)| <= H_k = S_0 (|Phi(k dt) c0| + |Phi(k dt)| r0)``.
-(R3) Forced part: for ``t`` in period ``m`` and ``s`` in period ``k <= m``, ``t - s`` lies in
-     ``[(m - k - 1) dt, (m - k + 1) dt]``, so
-     ``|int_0^t Phi(t - s) Delta(s) ds| <= F_m = dt sum_{k <= m} B_{m - k} Dbar_k`` with
-     ``B_0 = S_0``, ``B_i = max(S_{i - 1}, S_i)`` and ``Dbar_k >= |Delta|`` on period ``k``.
-(R4) First exit. Take a candidate ``W_k`` (strictly above ``H_k``), bound ``Dbar_k`` over the
-     states whose ``xi_hat`` lies in the nominal's range on period ``k`` widened by ``W_k`` (the
-     nominal's range: ``|xi_nom(t) - xi_nom(k dt)| <= dt S_0 |xi_nom'(k dt)|``, ``xi_nom' = Acl
-     xi_nom + B v_k`` obeying ``y' = Acl y``) and every plant of the box, and compute
-     ``W'_k = H_k + F_k``. If ``W'_k < W_k`` on every period up to the horizon, no trajectory
-     from the start box leaves the tube: at a first time ``t*`` where some ``|e| >= W``, every
-     earlier state was in the tube, so ``Delta <= Dbar`` before ``t*`` and
-     ``|e(t*)| <= W' < W``, a contradiction (``W`` is constant on each period, and ``W'``
-     bounds ``|e|`` over the whole period, its start included). So ``|e| <= W'`` throughout.
-(R5) Torque: the controller's torque is a function of ``xi_hat`` and ``w``
-     (:func:`~ej_gym.model.interval_dynamics.torque_enclosure`); over the same tube boxes, with
-     ``w = K xi_hat + v``, it must stay within the limits on every period: in continuous time,
-     since the boxes hold every state of the period.
-
-Floating point: the matrices are trusted to ``expm``; every sum of nonnegative terms is rounded
-up (``(1 + 2 n u)``); the comparisons of (R4) and (R5) are strict.
+The controller keeps its nominal model: it measures ``x``, computes ``xi_hat = T_hat(x)`` and
+applies the linearizing torque of ``w = K xi_hat + v``. On a plant with other parameters the error
+``e = xi_hat - xi_nom`` obeys ``e_j' = Acl_j e_j + Delta_j(t)`` per joint, ``Delta`` the model error
+(:func:`~ej_gym.model.interval_dynamics.model_error_enclosure`, docs/theory.md#model-error;
+``Delta = 0`` for the exact model). :func:`robust_tube` bounds, per control period, the supremum of
+``|Phi|`` (R1), the homogeneous part of ``e`` from the start box (R2) and its forced part from
+``Delta`` (R3); proves by a first-exit argument that no trajectory leaves the tube (R4),
+docs/theory.md#first-exit; and bounds the commanded torque over the tube
+(:func:`~ej_gym.model.interval_dynamics.torque_enclosure`) strictly within the limits (R5),
+docs/theory.md#torque-limits. Every bound holds in continuous time, for every start of the box and
+every plant; ``expm`` is trusted, every sum of nonnegative terms is rounded up and the comparisons
+of (R4) and (R5) are strict.
 """
 
 from __future__ import annotations
@@ -102,7 +73,7 @@ def scaled_growth(acl: np.ndarray, s: float) -> np.ndarray:
     """``E >= |expm(Acl tau) - I|`` elementwise for ``0 <= tau <= s``, per joint (N, 4, 4): the
     smaller of the bound in the original coordinates and the one in the scaled coordinates
     ``D^-1 xi`` with ``D = diag(1, rho, rho^2, rho^3)``, ``rho`` the largest pole modulus
-    (both valid; module docstring (R1)), inflated by a relative 1e-6."""
+    (both valid; (R1) of docs/theory.md#first-exit), inflated by a relative 1e-6."""
     out = np.empty_like(acl)
     for j, a in enumerate(acl):
         rho = max(1.0, float(np.max(np.abs(np.linalg.eigvals(a)))))
@@ -149,7 +120,7 @@ def robust_tube(
     horizon: int,
     torque_limits: np.ndarray | None = None,
 ) -> RobustTube:
-    """Prove the tube of the module docstring up to period ``horizon`` (exclusive).
+    """Prove the tube of docs/theory.md#first-exit up to period ``horizon`` (exclusive).
 
     Args:
         design: the linear design (``K``, ``Acl``).

@@ -2,56 +2,20 @@
 input signal ``v(t)`` provably steers to the Goal without collision
 (docs/theory.md#rollout-certificate).
 
-Setting. A nominal rollout starts at ``x0`` (linear coordinates ``xi0 = xi(x0)``) and applies the
+A nominal rollout starts at ``x0`` (linear coordinates ``xi0 = xi(x0)``) and applies the
 piecewise-constant signal ``v`` (one row per control period ``dt``) through the exact feedback
 linearization and the linear feedback ``w = K xi + v`` of a verified
-:class:`~ej_gym.model.linear.LinearDesign`. Every claim below is about the arm *model* (the plant
-equals the controller's model, no torque saturation); under model mismatch nothing is claimed.
-
-The proof, inequality by inequality (``e = xi' - xi`` for a second rollout ``xi'`` from
-``xi0'`` under the same ``v``; per link ``i`` the block ``e_i`` obeys ``e_i' = Acl_i e_i``):
-
-(I1) CAF decay. ``(Acl_i^T P_i + P_i Acl_i) <= -2 alpha P_i`` (verified at the design's
-     construction) gives ``psi_i(t) <= exp(-alpha t) psi_i(0)`` for every link, where
-     ``psi_i = sqrt(e_i^T P_i e_i)``.
-(I2) Joint deviation. ``|e_1| <= sqrt((P^-1)_11) sqrt(e^T P e)`` (maximum of a linear function
-     on an ellipsoid), so ``|Delta q_i(t)| <= g_i psi_i(t)`` with the design's certified
-     ``g_i = joint_deviation_gain[i]``.
-(I3) Workspace displacement. A point of link ``k`` moves by at most
-     ``sum_{j <= k} R_jk |Delta q_j|`` where ``R_jk = l_j + ... + l_k``: the partial derivative of
-     the point's position with respect to ``q_j`` has norm equal to its distance from joint ``j``,
-     at most ``R_jk`` in every configuration (triangle inequality), and the mean-value theorem
-     along ``q + s Delta q`` sums these. So the perturbed link lies in the nominal link
-     (a segment) dilated by that radius.
-(I4) Single ball. With ``sum_i psi_i(0)^2 <= delta^2``, Cauchy-Schwarz gives
-     ``sum_j R_jk g_j psi_j(t) <= Lambda_k exp(-alpha t) delta`` with
-     ``Lambda_k = ||(R_jk g_j)_{j <= k}||_2``. Per-link budgets ``psi_j(0) <= delta_j`` give
-     ``sum_j R_jk g_j delta_j exp(-alpha t)`` instead (no Cauchy-Schwarz).
-(I5) Clearance. ``c_k(t)``, the exact distance of the nominal link segment to the obstacles minus
-     the link's half-width (:mod:`ej_gym.task.geometry`), is computed at sub-samples ``t_m`` spaced
-     ``h = dt / samples_per_period``. Between two sub-samples ``a < b`` of one period the nominal
-     moves: ``y = xi'`` (time derivative) obeys ``y' = Acl y`` there (``v`` is constant), so by
-     (I1) ``||y_j(s)||_{P_j} <= ||y_j(a)||_{P_j}`` and by (I2) ``|q_j(t) - q_j(a)| <= (t - a)
-     g_j ||y_j(a)||_{P_j}``, likewise ``|q_j(b) - q_j(t)| <= (b - t) g_j ||y_j(a)||_{P_j}``. Each
-     ``t`` is within ``h / 2`` of ``a`` or ``b``, so with (I3)
-     ``c_k(t) >= min(c_k(a), c_k(b)) - (h / 2) sum_{j <= k} R_jk g_j ||y_j(a)||_{P_j}`` on
-     ``[a, b]``: the claim holds in continuous time, not only at samples. On ``[a, b]`` the
-     deviation bound is at most its value at ``a`` (it decreases).
-(I6) Goal. Only the ends of control periods ``T' = k dt`` (``1 <= k <= max_steps``) are
-     arrival times, where the env checks the Goal (sound: one suffices). For a disk or polygon
-     Goal the end-effector's exact signed distance ``m(T')`` to the Goal's boundary must exceed
-     its displacement bound (link ``N``'s far end, ``Lambda_N``); for a joint-box Goal each
-     joint's margin must exceed ``g_i exp(-alpha T') delta``.
-
-Hence ``delta = max_{T'} min(delta_goal(T'), min_{t <= T'} delta_unsafe(t))`` with
-``delta_unsafe`` over the intervals before ``T'`` (and the start point) and ``delta_goal(T')``
-from (I6): every initial state with ``psi(xi0, xi0') <= delta`` reaches the Goal at ``T'`` (before
-``T_max``) and never collides before. Floating point: every clearance and margin is reduced by
-``epsilon`` (default 1e-9 m, many orders above the ~1e-15 m rounding of the closed-form distances
-and the ~1e-13 rad error of the computed nominal), and the reported radii are multiplied by
-``1 - 1e-8``; the independent checker (:mod:`ej_gym.certificates.checker`) verifies every row
-with outward rounding. A certificate whose numbers are not finite is never valid: every
-comparison fails closed on NaN, and a ``v`` whose nominal overflows is refused.
+:class:`~ej_gym.model.linear.LinearDesign`. :func:`certify_rollout` proves that every initial
+state with ``psi(xi0, xi0') <= delta`` (and, with ``per_link=True``, every state within the
+per-link radii) is in the Goal at an arrival time ``T'``, the end of a control period before
+``T_max``, and never collides before, in continuous time: the CAF's decay (I1), the joint
+deviation (I2), the workspace displacement (I3), the single ball and per-link budgets (I4), the
+clearance between sub-samples (I5) and the Goal (I6), docs/theory.md#the-radius. Every claim is
+about the arm *model* (the plant equals the controller's model, no torque saturation) unless the
+certificate is robust (docs/theory.md#robust-tube). Clearances and margins are reduced by
+``epsilon`` and the radii shrunk by ``1 - 1e-8`` (docs/theory.md#floating-point); every comparison
+fails closed on NaN, a ``v`` whose nominal overflows is refused, and the independent checker
+(:mod:`ej_gym.certificates.checker`) verifies every row with outward rounding.
 """
 
 from __future__ import annotations
@@ -83,7 +47,7 @@ _RADIUS_SHRINK = 1.0 - 1e-8
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Certificate:
-    """The certificate of one rollout (see the module docstring for the proof).
+    """The certificate of one rollout (the proof: docs/theory.md#rollout-certificate).
 
     Attributes:
         valid: True when ``delta > 0`` or a box is proven (the nominal itself reaches Goal safely
@@ -290,7 +254,7 @@ def certify_rollout(
     torque_limits: Any = None,
     robust: bool | None = None,
 ) -> Certificate:
-    """Certify the rollout from ``x0`` under ``v`` (see the module docstring for every bound).
+    """Certify the rollout from ``x0`` under ``v`` (every bound: docs/theory.md#the-radius).
 
     Args:
         scenario: the task (arm, obstacles, Goal, ``t_max``, control period).

@@ -5,30 +5,14 @@ linear coordinates ``xi0 = xi(x0)``, the signal ``v`` and the control period) to
 tuple of certified sets. Each set is described relative to ``xi0`` and the linear design; the
 ball covers a state when one of its sets contains it. A kind of set is one subclass of
 :class:`CertifiedSet`, registered under its :attr:`~CertifiedSet.kind` name with
-:func:`register_set_kind` (the name is what controller files store), and implements:
-
-- membership: :meth:`~CertifiedSet.contains_xi` (exact) and :meth:`~CertifiedSet.margin_xi`
-  (a relative margin, ``>= 0`` inside);
-- the set's slice by Init (Init points ``z = q`` or ``(q, dq)``, linear coordinates
-  ``(z, 0)``): :meth:`~CertifiedSet.slice_boxes` (boxes of Init points each proven inside the
-  set, which the coverage subtracts), :meth:`~CertifiedSet.slice_hull` (a box holding the slice,
-  for pruning) and :meth:`~CertifiedSet.slice_volume`;
-- files: :meth:`~CertifiedSet.to_fields` and :meth:`~CertifiedSet.from_fields` (plain JSON values,
-  validated);
-- membership of float states: :meth:`~CertifiedSet.contains_enclosure` (whether every state of
-  a box of linear coordinates, the proven enclosure of ``xi(x)`` of a float state, lies in the
-  set, decided with outward rounding);
-- the proof: :meth:`~CertifiedSet.check` (the independent checker's verdict on the set's rows,
-  :mod:`ej_gym.certificates.checker`), :meth:`~CertifiedSet.proven_by` (whether a freshly
-  computed :class:`~ej_gym.certificates.rollout.Certificate` proves at least this set: the
-  prover's own view) and :meth:`~CertifiedSet.assumptions` (the model the claim holds for);
-  :class:`ProofRecord` is what a set stores for its check (the arrival period, the
-  sub-samples per period, the margin ``epsilon``);
-- drawing: :meth:`~CertifiedSet.margin_on_plane` (the margin on a plane of two linear
-  coordinates, which the figures contour).
-
-Whatever a consumer does with a ball (covering a state, counting coverage, saving, checking,
-drawing) it does through these methods, so a new kind is one new module.
+:func:`register_set_kind` (the name is what controller files store), and implements membership
+of exact and of float states, its slice by Init (proven boxes, a hull, a volume), its file
+fields, its proof (:meth:`~CertifiedSet.check`, :meth:`~CertifiedSet.proven_by`,
+:meth:`~CertifiedSet.assumptions`; :class:`ProofRecord` is what a set stores for its check) and
+its margin on a plane for figures; the methods one by one are in
+docs/architecture.md#adding-to-it. Whatever a consumer does with a ball (covering a
+state, counting coverage, saving, checking, drawing) it does through these methods, so a new kind
+is one new module.
 """
 
 from __future__ import annotations
@@ -103,8 +87,8 @@ SET_KINDS: Mapping[str, type[CertifiedSet]] = MappingProxyType(_KINDS)
 
 
 class CertifiedSet(abc.ABC):
-    """One certified set of initial states, relative to its ball's ``xi0`` (see the module
-    docstring). Instances are immutable values.
+    """One certified set of initial states, relative to its ball's ``xi0`` (the protocol:
+    docs/architecture.md#adding-to-it). Instances are immutable values.
 
     Linear coordinates are flat, ``xi = [q, dq, ddq, dddq]`` (4N,); Init points are ``q`` (N,) or
     ``(q, dq)`` (2N,).

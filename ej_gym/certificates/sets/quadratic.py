@@ -3,33 +3,12 @@
 The single ball ``{psi(xi, xi0) <= delta}`` and the per-link set ``{psi_i(xi, xi0) <= delta_i
 for every link i}`` are both made of the per-link quadratic forms ``f_i = e_i^T P_i e_i``
 (``e = xi - xi0``): the first bounds their *sum*, the second *each*. :class:`QuadraticSet` is
-their common base; :class:`QuadraticForms` stacks the completed-square forms of many balls for
-the coverage's vectorised corner tests.
-
-Completed squares on the Init slice. With ``u_i = q_i`` (or ``(q_i, dq_i)`` with a velocity
-Init) the Init coordinates of link ``i``, ``e_i = (u_i - u0_i, -r_i)`` on the slice (``r_i`` the
-centre's remaining components) and
-
-    f_i(u_i) = (u_i - mu_i)^T H_i (u_i - mu_i) + kappa_i,
-
-``H_i`` the leading 1x1 (2x2) block of ``P_i``, ``mu_i = u0_i + H_i^-1 G_i r_i`` and
-``kappa_i = r_i^T (R_i - G_i^T H_i^-1 G_i) r_i >= 0`` (``G_i``, ``R_i`` the off-diagonal and
-trailing blocks of ``P_i``). ``psi^2`` is separable over links, so the maximum of ``psi^2`` over
-the ``2^D`` corners of a box is the sum over links of the maxima over each link block's 2 (or 4)
-corners (docs/theory.md#corner-test).
-
-Inscribed boxes (:meth:`QuadraticSet.slice_boxes`). Per link: at rest the condition
-``H (u - mu)^2 <= s`` is the interval ``|u - mu| <= sqrt(s / H)``; with velocities the rectangle
-``|w_0| <= a_0, |w_1| <= a_1`` lies in the ellipse iff its worst corner does,
-``H_00 a_0^2 + 2 |H_01| a_0 a_1 + H_11 a_1^2 <= s``, largest (area) at
-``a_k = sqrt(s / (2 + 2 rho)) / sqrt(H_kk)``, ``rho = |H_01| / sqrt(H_00 H_11)``. The per-link set
-takes ``s_i = delta_i^2 - kappa_i`` per link; the single ball shares the budget
-``S = delta^2 - sum kappa_i`` (equal shares, a fixed joint at rest exactly what reaches its
-value; with ``cross`` also ``N`` boxes elongated along one link each: ``a S`` for it,
-``a = min(3/4, 2/N)``, the rest shared). Every box is then PROVEN inside the set by the corner
-test on the box widened outward by ``1e-15`` of the Init coordinates' magnitude, with the margin
-``max <= (1 - CONTAINMENT_MARGIN) delta^2``; half-widths are computed with a relative shrink of
-``4e-9`` and a box that fails is shrunk again (up to 4 times) or dropped.
+their common base; :class:`QuadraticForms` stacks the completed-square forms of many balls on the
+Init slice, ``f_i(u_i) = (u_i - mu_i)^T H_i (u_i - mu_i) + kappa_i``, for the coverage's
+vectorised corner tests (docs/theory.md#corner-test).
+:meth:`QuadraticSet.slice_boxes` returns boxes of Init points inscribed in the set, each PROVEN
+inside it by the corner test on the box widened outward, with the margin
+:data:`CONTAINMENT_MARGIN` (docs/theory.md#inscribed-boxes).
 """
 
 from __future__ import annotations
@@ -66,7 +45,7 @@ def completed_square(
     xi0: np.ndarray, design: LinearDesign, m: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(mu (N, m), h (N, m, m), kappa (N,))`` of the forms ``f_i`` on the Init slice about
-    ``xi0`` (module docstring; ``m = 1`` at rest, 2 with a velocity Init)."""
+    ``xi0`` (docs/theory.md#corner-test; ``m = 1`` at rest, 2 with a velocity Init)."""
     n = design.n_links
     e0 = np.asarray(xi0, dtype=np.float64).reshape(4, n).T  # (N, 4): link i's (q, dq, ddq, dddq)
     p = design.P
@@ -121,7 +100,7 @@ def block_corner_extrema(
 
 def _rectangle(h: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Half-widths (N, m) of the largest axis-aligned box inscribed in each link's ellipse
-    ``w^T H_i w <= s_i`` (module docstring)."""
+    ``w^T H_i w <= s_i`` (docs/theory.md#inscribed-boxes)."""
     if h.shape[-1] == 1:
         return np.sqrt(s / h[:, 0, 0])[:, None]
     h00, h11 = h[:, 0, 0], h[:, 1, 1]
