@@ -584,7 +584,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         default="scenario",
         choices=["scenario", "sdp", "lqr", "robust"],
         help="the linear design: the scenario's, or SDP, LQR or the robust design (real poles at "
-        "the gain bound, LinearDesign.robust) with its decay rate",
+        "the gain bound, LinearDesign.robust) with its decay rate; the robust design's gains "
+        "often need a larger action_scale than a preset's (set it in a scenario file)",
     )
     syn.add_argument(
         "--torque-limits",
