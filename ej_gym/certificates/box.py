@@ -28,6 +28,14 @@ import numba
 import numpy as np
 import scipy.linalg
 
+from ej_gym.certificates.box_program import (
+    BoxRows,
+    box_scales,
+    concat_row_parts,
+    concat_rows,
+    optimise_box,
+    split_box,
+)
 from ej_gym.certificates.sets.base import OFF_SLICE_TOLERANCE
 from ej_gym.model.linear import LinearDesign
 from ej_gym.task.geometry import DiskRegion, PolygonRegion, segment_core_closest_pair
@@ -366,23 +374,6 @@ def _obstacle_rows(
 # -- the box program ------------------------------------------------------------------------------
 
 
-class _Rows(NamedTuple):
-    """Rows ``c . d + (1/2) W . Phi^2 <= G`` with ``d = d0 + b11 h + b12 k`` (all (K, N))."""
-
-    g: np.ndarray
-    c: np.ndarray
-    w: np.ndarray
-    d0: np.ndarray
-    b11: np.ndarray
-    b12: np.ndarray
-    sample: np.ndarray
-    link: np.ndarray
-    goal: np.ndarray
-
-    def take(self, idx: np.ndarray) -> _Rows:
-        return _Rows(*(a[idx] for a in self))
-
-
 def _goal_edges(goal) -> tuple[np.ndarray, np.ndarray]:
     """Outward unit normals ``nu`` (F, 2) and offsets ``beta`` (F,) of a workspace Goal's edges:
     a point is inside iff ``nu . x <= beta`` for every edge. A disk is replaced by its inscribed
@@ -470,7 +461,7 @@ def goal_rows(
     d0: np.ndarray,
     epsilon: float,
     cap: np.ndarray | None = None,
-) -> _Rows:
+) -> BoxRows:
     """The goal rows (B6) at the given sub-samples (exact tube ``b11, b12, d0`` (M, N)). With
     ``cap`` (D,), polygon edges that hold for every box within it by the norm bound
     ``sum_j |p - joint_j| a_j + sum_i l_i A_i^2 / 2`` are left out."""
@@ -484,7 +475,7 @@ def goal_rows(
         count = ms.shape[0] * n
         c = np.tile(np.eye(n), (ms.shape[0], 1))
         rep = np.repeat(ms, n)
-        return _Rows(
+        return BoxRows(
             margin.reshape(-1), c, np.zeros((count, n)), d0[rep], b11[rep], b12[rep], rep,
             np.full(count, -1), np.ones(count, dtype=bool),
         )  # fmt: skip
@@ -501,7 +492,7 @@ def goal_rows(
     )
     c = np.abs(dots).reshape(-1, n)
     rep = np.repeat(ms, f)
-    rows = _Rows(
+    rows = BoxRows(
         g, c, np.repeat(w_all, f, axis=0), d0[rep], b11[rep], b12[rep], rep,
         np.full(rep.shape[0], -1), np.ones(rep.shape[0], dtype=bool),
     )  # fmt: skip
@@ -514,246 +505,6 @@ def goal_rows(
         0.5 * lengths * big * big, axis=1
     )
     return rows.take(np.flatnonzero(g < np.repeat(norm, f)))
-
-
-def _concat(a: _Rows, b: _Rows) -> _Rows:
-    return _Rows(*(np.concatenate([x, y]) for x, y in zip(a, b, strict=True)))
-
-
-def _concat_all(parts: list[_Rows]) -> _Rows:
-    return _Rows(*(np.concatenate(cols) for cols in zip(*parts, strict=True)))
-
-
-def _split(x: np.ndarray, n: int, velocity: bool) -> tuple[np.ndarray, np.ndarray]:
-    return x[:n], (x[n:] if velocity else np.zeros(n))
-
-
-@numba.njit(cache=True)
-def _row_scales(g, c, w, d0, b11, b12, h, k):
-    """Per row, the largest ``t >= 0`` with the row holding at ``t (h, k)`` (inf when unbounded):
-    the row is ``alpha + beta t + gamma t^2 <= g`` with ``alpha, beta, gamma >= 0``, so ``t`` is
-    the positive root ``2 slack / (beta + sqrt(beta^2 + 4 gamma slack))``, ``slack = g - alpha``
-    (0 when ``slack <= 0``)."""
-    rows, n = c.shape
-    out = np.empty(rows)
-    for r in range(rows):
-        cum0 = 0.0
-        cum1 = 0.0
-        alpha = 0.0
-        beta = 0.0
-        gamma = 0.0
-        for j in range(n):
-            e0 = d0[r, j]
-            e1 = b11[r, j] * h[j] + b12[r, j] * k[j]
-            cum0 += e0
-            cum1 += e1
-            alpha += c[r, j] * e0 + w[r, j] * cum0 * cum0
-            beta += c[r, j] * e1 + 2.0 * w[r, j] * cum0 * cum1
-            gamma += w[r, j] * cum1 * cum1
-        slack = g[r] - alpha
-        if slack <= 0.0:
-            out[r] = 0.0
-            continue
-        den = beta + math.sqrt(beta * beta + 4.0 * gamma * slack)
-        out[r] = 2.0 * slack / den if den > 0.0 else np.inf
-    return out
-
-
-def _scales(rows: _Rows, x: np.ndarray, n: int, velocity: bool) -> np.ndarray:
-    """Largest ``t >= 0`` with every row holding at ``t x`` (per row; inf when unbounded)."""
-    h, k = _split(x, n, velocity)
-    return _row_scales(
-        rows.g, rows.c, rows.w, rows.d0, rows.b11, rows.b12, np.ascontiguousarray(h),
-        np.ascontiguousarray(k),
-    )  # fmt: skip
-
-
-@numba.njit(cache=True)
-def _merit(g, c, w, d0, b11, b12, x, cap, idx, n, vel, mu):
-    """The barrier objective ``-sum log x - mu (sum log slack + sum log (cap - x))`` over the
-    active dims ``idx`` (inf outside the strictly feasible set)."""
-    total = 0.0
-    for a in idx:
-        if x[a] <= 0.0 or x[a] >= cap[a]:
-            return np.inf
-        total -= math.log(x[a]) + mu * math.log(cap[a] - x[a])
-    for r in range(g.shape[0]):
-        cum = 0.0
-        val = 0.0
-        for j in range(n):
-            d = d0[r, j] + b11[r, j] * x[j] + (b12[r, j] * x[n + j] if vel else 0.0)
-            cum += d
-            val += c[r, j] * d + w[r, j] * cum * cum
-        slack = g[r] - val
-        if slack <= 0.0:
-            return np.inf
-        total -= mu * math.log(slack)
-    return total
-
-
-@numba.njit(cache=True)
-def _barrier_newton(g, c, w, d0, b11, b12, x0, cap, idx, n, vel, mus):
-    """Approximately maximise ``sum log x`` (dims ``idx``) s.t. the rows and ``x <= cap`` from the
-    strictly feasible ``x0``, by a damped log-barrier Newton method (Cholesky steps, Armijo
-    backtracking), 12 steps at most per barrier weight. Returns a point (not trusted)."""
-    rows = g.shape[0]
-    dims = idx.shape[0]
-    x = x0.copy()
-    pos = np.full(2 * n, -1)  # active position of each dim (-1: fixed at 0)
-    for a in range(dims):
-        pos[idx[a]] = a
-    d = np.empty(n)
-    cum = np.empty(n)
-    u = np.empty(n)
-    tail = np.empty(n)
-    jac = np.empty(dims)
-    slot = np.empty(dims, np.int64)  # joint of each active dim
-    for a in range(dims):
-        slot[a] = idx[a] % n
-    for mu in mus:
-        for _ in range(12):
-            grad = np.zeros(dims)
-            hmat = np.zeros((dims, dims))
-            for r in range(rows):
-                acc = 0.0
-                val = 0.0
-                for j in range(n):
-                    d[j] = d0[r, j] + b11[r, j] * x[j] + (b12[r, j] * x[n + j] if vel else 0.0)
-                    acc += d[j]
-                    cum[j] = acc
-                    val += c[r, j] * d[j] + w[r, j] * acc * acc
-                slack = g[r] - val
-                # u_j = d val / d d_j = c_j + 2 sum_{i >= j} W_i Phi_i; tail_j = 2 sum_{i >= j} W_i
-                run_u = 0.0
-                run_t = 0.0
-                for j in range(n - 1, -1, -1):
-                    run_u += 2.0 * w[r, j] * cum[j]
-                    run_t += 2.0 * w[r, j]
-                    u[j] = c[r, j] + run_u
-                    tail[j] = run_t
-                for a in range(dims):
-                    j = slot[a]
-                    jac[a] = b11[r, j] if idx[a] < n else b12[r, j]
-                inv = 1.0 / slack
-                for a in range(dims):
-                    ga = u[slot[a]] * jac[a]
-                    grad[a] += mu * ga * inv
-                    for b in range(a + 1):
-                        gb = u[slot[b]] * jac[b]
-                        hab = jac[a] * tail[max(slot[a], slot[b])] * jac[b]
-                        hmat[a, b] += mu * (ga * gb * inv * inv + hab * inv)
-            for a in range(dims):
-                xa = x[idx[a]]
-                room = cap[idx[a]] - xa
-                grad[a] += -1.0 / xa + mu / room
-                hmat[a, a] += 1.0 / (xa * xa) + mu / (room * room)
-            # Cholesky of the (symmetric positive definite) lower triangle, then the step
-            ok = True
-            for a in range(dims):
-                for b in range(a + 1):
-                    acc = hmat[a, b]
-                    for e in range(b):
-                        acc -= hmat[a, e] * hmat[b, e]
-                    if a == b:
-                        if not acc > 0.0:
-                            ok = False
-                            break
-                        hmat[a, a] = math.sqrt(acc)
-                    else:
-                        hmat[a, b] = acc / hmat[b, b]
-                if not ok:
-                    break
-            if not ok:
-                break
-            step = -grad.copy()
-            for a in range(dims):
-                acc = step[a]
-                for e in range(a):
-                    acc -= hmat[a, e] * step[e]
-                step[a] = acc / hmat[a, a]
-            for a in range(dims - 1, -1, -1):
-                acc = step[a]
-                for e in range(a + 1, dims):
-                    acc -= hmat[e, a] * step[e]
-                step[a] = acc / hmat[a, a]
-            dec = 0.0
-            for a in range(dims):
-                dec -= grad[a] * step[a]
-            if dec < 1e-7:
-                break
-            f0 = _merit(g, c, w, d0, b11, b12, x, cap, idx, n, vel, mu)
-            t = 1.0
-            moved = False
-            while t > 1e-8:
-                z = x.copy()
-                for a in range(dims):
-                    z[idx[a]] = x[idx[a]] + t * step[a]
-                if _merit(g, c, w, d0, b11, b12, z, cap, idx, n, vel, mu) <= f0 - 0.25 * t * dec:
-                    x = z
-                    moved = True
-                    break
-                t *= 0.5
-            if not moved:
-                break
-    return x
-
-
-def _solve(
-    rows: _Rows,
-    x0: np.ndarray,
-    cap: np.ndarray,
-    active: np.ndarray,
-    n: int,
-    vel: bool,
-    mus: tuple[float, ...] = (1e-1, 1e-2, 1e-3, 1e-4),
-):
-    """Approximately maximise ``sum log x`` (active dims) s.t. the rows and ``x <= cap`` from the
-    strictly feasible ``x0``, by a log-barrier Newton method. Returns a point (not trusted)."""
-    full = np.zeros(2 * n)
-    full[: x0.shape[0]] = x0
-    cap_full = np.zeros(2 * n)
-    cap_full[: cap.shape[0]] = cap
-    out = _barrier_newton(
-        rows.g, rows.c, rows.w, rows.d0, rows.b11, rows.b12, full, cap_full,
-        np.flatnonzero(active).astype(np.int64), n, vel, np.asarray(mus, dtype=np.float64),
-    )  # fmt: skip
-    return out[: x0.shape[0]]
-
-
-def _optimise(
-    rows: _Rows,
-    x: np.ndarray,
-    cap: np.ndarray,
-    n: int,
-    velocity: bool,
-    mus: tuple[float, ...] = (1e-1, 1e-2, 1e-3, 1e-4),
-) -> np.ndarray:
-    """The box program on ``rows`` from the feasible ``x``: the solver's point on an active set of
-    the rows nearest to binding, grown until it holds for all, then checked against EVERY row and
-    scaled down until all hold (each row's largest scale is the root of a quadratic). The returned
-    point satisfies every row and ``x <= cap`` whatever the solver did."""
-    active = cap > 0
-    if not np.any(active) or rows.g.shape[0] == 0:
-        return np.where(active, cap, 0.0)
-    chosen = np.zeros(rows.g.shape[0], dtype=bool)
-    for _ in range(4):
-        t_rows = _scales(rows, x, n, velocity)
-        t_min = float(np.min(t_rows))
-        near = t_rows <= 1.5 * max(t_min, 1e-300)
-        if np.sum(near | chosen) > 120:
-            near = np.zeros_like(near)
-            near[np.argsort(t_rows)[: max(1, 120 - int(chosen.sum()))]] = True
-        chosen |= near
-        start = np.where(active, np.minimum(x * min(1.0, 0.9 * t_min), 0.9 * cap), 0.0)
-        if np.any(start[active] <= 0):
-            break
-        x = _solve(rows.take(np.flatnonzero(chosen)), start, cap, active, n, velocity, mus)
-        t_rows = _scales(rows, x, n, velocity)
-        if np.all(t_rows >= 1.0):
-            break
-        chosen |= t_rows < 1.2
-    x = np.where(active, np.minimum(x, cap), 0.0)
-    return x * min(1.0, float(np.min(_scales(rows, x, n, velocity))))
 
 
 def certify_box(
@@ -854,7 +605,7 @@ def certify_box(
         np.ascontiguousarray(b11), np.ascontiguousarray(b12),
     )  # fmt: skip
 
-    def rows_within(cap: np.ndarray, stop: int, stride: int, start: int = 0) -> tuple[_Rows, int]:
+    def rows_within(cap: np.ndarray, stop: int, stride: int, start: int = 0) -> tuple[BoxRows, int]:
         """The rows (B5) of every ``stride``-th sub-sample in ``[start, stop)`` that can bind for
         boxes within ``cap``, and the first of those sub-samples that fails even for a zero box."""
         cap_h = np.ascontiguousarray(cap[:n])
@@ -863,7 +614,7 @@ def certify_box(
             *fixed, (cap_h, cap_k), float(epsilon), (int(start), int(stop), int(stride))
         )
         r_m, r_k = r_m[:count], r_k[:count]
-        rows = _Rows(
+        rows = BoxRows(
             r_g[:count].copy(), np.array(r_c[:count]), np.array(r_w[:count]), d0[r_m], b11[r_m],
             b12[r_m], r_m, r_k, np.zeros(count, dtype=bool),
         )  # fmt: skip
@@ -887,11 +638,11 @@ def certify_box(
     if isinstance(scenario.goal, JointBoxGoal):
         goal_all = goal_rows(scenario, q, cand, b11_exact, b12_exact, f_exact, epsilon, cap=cap)
         t_goal_m = np.full(m_stop, np.inf)
-        np.minimum.at(t_goal_m, goal_all.sample, _scales(goal_all, ref, n, velocity))
+        np.minimum.at(t_goal_m, goal_all.sample, box_scales(goal_all, ref, n, velocity))
     else:
         nu, beta = _goal_edges(scenario.goal)
-        ref_h, ref_k = _split(ref, n, velocity)
-        cap_h, cap_k = _split(cap, n, velocity)
+        ref_h, ref_k = split_box(ref, n, velocity)
+        cap_h, cap_k = split_box(cap, n, velocity)
         t_goal_m = np.full(m_stop, np.inf)
         t_goal_m[cand] = _goal_scales(
             q, cand.astype(np.int64), lengths, nu, beta, b11_exact, b12_exact, f_exact,
@@ -906,7 +657,7 @@ def certify_box(
     if grid.size == 0:
         grid = cand
     per_m = np.full(m_stop, np.inf)
-    parts: list[_Rows] = []
+    parts: list[BoxRows] = []
     bad = m_stop
     done = 0
     best_so_far = -np.inf
@@ -915,7 +666,7 @@ def certify_box(
         part, bad_part = rows_within(cap, stop, _COARSE, done)
         parts.append(part)
         if part.g.shape[0]:
-            np.minimum.at(per_m, part.sample, _scales(part, ref, n, velocity))
+            np.minimum.at(per_m, part.sample, box_scales(part, ref, n, velocity))
         done = stop
         if bad_part < stop:
             bad = bad_part
@@ -947,9 +698,9 @@ def certify_box(
     )
     kept = [p if p.sample.shape[0] == 0 or p.sample[-1] <= best_m else
             p.take(np.flatnonzero(p.sample <= best_m)) for p in parts]  # fmt: skip
-    rows = _concat_all([*kept, goal_at])
+    rows = concat_row_parts([*kept, goal_at])
     t_cap = float(np.min(np.where(active, cap / np.maximum(ref, 1e-300), np.inf)))
-    x = _optimise(
+    x = optimise_box(
         rows, np.where(active, 0.5 * min(best_t, t_cap) * ref, 0.0), cap, n, velocity,
         (1e-1, 1e-2),
     )  # fmt: skip
@@ -966,17 +717,17 @@ def certify_box(
             scenario, design, xi, v, samples_per_period=s, goal_ok=early, epsilon=epsilon,
             inflation=inflation, max_box=max_box, off_slice=off_slice,
         )  # fmt: skip
-    rows = _concat(fine, goal_at)
+    rows = concat_rows(fine, goal_at)
     x = np.where(active, np.minimum(x, 0.99 * cap), 0.0)
     if rows.g.shape[0]:
-        x = x * min(1.0, 0.99 * float(np.min(_scales(rows, x, n, velocity))))
-        x = _optimise(rows, x, cap, n, velocity, (1e-3, 1e-4))
+        x = x * min(1.0, 0.99 * float(np.min(box_scales(rows, x, n, velocity))))
+        x = optimise_box(rows, x, cap, n, velocity, (1e-3, 1e-4))
     x = np.where(active, np.minimum(x, cap), 0.0) * _BOX_SHRINK
     if not np.all(np.isfinite(x)) or (np.any(active) and not np.any(x > 0)):
         return none
     binding, b_time, b_link = "cap", None, -1
     if rows.g.shape[0]:
-        t_rows = _scales(rows, x, n, velocity)
+        t_rows = box_scales(rows, x, n, velocity)
         r = int(np.argmin(t_rows))
         if t_rows[r] < 1.0 + 1e-6 or not np.all(x[active] >= cap[active] * (1.0 - 1e-6)):
             binding = "goal" if rows.goal[r] else "unsafe"

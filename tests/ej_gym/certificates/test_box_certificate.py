@@ -22,12 +22,12 @@ import scipy.linalg
 from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.box import (
     OFF_SLICE_TOLERANCE,
-    _row_scales,
     _tube,
     certify_box,
     transition_at_samples,
     window_growth,
 )
+from ej_gym.certificates.box_program import row_scales
 from ej_gym.certificates.falsify import (
     box_adversarial_search,
     box_boundary_check,
@@ -190,7 +190,7 @@ def test_row_scales_are_the_largest_feasible_scales():
         d = d0 + t[:, None] * (b11 * h + b12 * kk)
         return np.sum(c * d, axis=1) + np.sum(w * np.cumsum(d, axis=1) ** 2, axis=1)
 
-    t = _row_scales(g, c, w, d0, b11, b12, h, kk)
+    t = row_scales(g, c, w, d0, b11, b12, h, kk)
     infeasible = value(np.zeros(k)) >= g
     assert np.all(t[infeasible] == 0.0) and np.any(infeasible)
     ok = ~infeasible
