@@ -260,6 +260,7 @@ ARM_PRESETS: dict[str, Callable[[], ArmParameters]] = {
     "planar-3r": lambda: uniform_arm(3),
     "planar-10r": lambda: uniform_arm(10),
     "planar-20r": lambda: uniform_arm(20),
+    "planar-30r": lambda: uniform_arm(30),
     "vertical-2r": lambda: uniform_arm(2, gravity=9.81),
 }
 """Named arm presets. ``paper-5r``: see :func:`_paper_5r`. ``planar-Nr``: :func:`uniform_arm` with N

@@ -16,6 +16,7 @@ SCENARIO_PRESETS: tuple[str, ...] = (
     "planar-3r",
     "planar-10r",
     "planar-20r",
+    "planar-30r",
 )
 """Names of the shipped presets (files ``ej_gym/scenarios/<name>.toml``)."""
 

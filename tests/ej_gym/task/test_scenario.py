@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 
 import ej_gym
+from ej_gym.certificates.rollout import certify_rollout
+from ej_gym.demonstrators.waypoints import witness_demonstration
 from ej_gym.model.dynamics import joint_positions
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.params import ArmParameters, arm_preset, uniform_arm
@@ -40,6 +42,7 @@ CENTRE_FRACTION = {
     "planar-3r": 0.146,
     "planar-10r": 0.102,
     "planar-20r": 0.099,
+    "planar-30r": 0.017,
 }
 # The witness path: arcs (phi0 rad, kappa rad/m); start = Init centre, end = goal configuration.
 WITNESS = [(-0.9, 0.8), (-1.35, 2.6), (-1.2, 2.65), (0.3, 2.55), (1.2, 2.1)]
@@ -157,6 +160,24 @@ def test_preset_witness_path_is_free_and_fits_the_limits(preset: Scenario) -> No
         v_peak = max(v_peak, float((np.abs(v) / preset.action_scale).max()))
     assert total < preset.t_max
     assert v_peak < 1.0
+
+
+def test_preset_witness_demonstration_is_certified(preset: Scenario) -> None:
+    """The witness demonstration from the Init centre certifies a ball and a box about the centre
+    (the nominal reaches the Goal within t_max), and its nominal, checked with the scenario's own
+    geometry, is collision-free up to the arrival and in the Goal there."""
+    x0, v = witness_demonstration(preset)
+    assert np.allclose(x0[: preset.n_links], preset.init.center)
+    cert = certify_rollout(preset, x0, v)
+    assert cert.valid and cert.delta > 0.0
+    assert cert.arrival_time is not None and cert.arrival_time <= preset.t_max
+    assert cert.box is not None and cert.box.shape == (preset.n_links,)
+    assert np.all(cert.box > 0.0)
+    assert np.all(cert.box <= 0.5 * (preset.init.q_high - preset.init.q_low) * (1 + 1e-12))
+    upto = cert.times <= cert.arrival_time + 1e-12
+    q = cert.nominal_xi[upto, : preset.n_links]
+    assert preset.link_clearances(q).min() > 0.0
+    assert preset.in_goal(q[-1])
 
 
 def test_action_scale_covers_the_documented_range(preset: Scenario) -> None:
