@@ -89,7 +89,7 @@ def _resumed_options() -> tuple[str, ...]:
 
 
 # the values of settings recorded before they existed (such a run resumes with them)
-_LEGACY = {"flush": 0.0, "reuse_paths": False}
+_LEGACY = {"flush": 0.0, "reuse_paths": False, "lookahead": 0}
 
 
 def _option_name(parser: Any, dest: str) -> str:
@@ -130,6 +130,7 @@ def _check_resume(args: argparse.Namespace, problems: list[str]) -> Any:
     if recorded.get("strategy", "boxes") == "boxes":
         recorded.setdefault("flush", _LEGACY["flush"])
     recorded.setdefault("reuse_paths", _LEGACY["reuse_paths"])
+    recorded.setdefault("lookahead", _LEGACY["lookahead"])
     for dest in _resumed_options():
         if dest not in recorded:
             continue
@@ -191,6 +192,10 @@ def _plan(args: argparse.Namespace) -> _Plan:
         problems.append(f"{exc}{recorded}")
         cause = exc.__cause__ or exc
     _check_demonstrator(args.demonstrator, problems)
+    if args.ray_address is not None and args.executor not in ("auto", "ray"):
+        problems.append(
+            f"--ray-address: the Ray cluster of --executor ray, not --executor {args.executor}"
+        )
     if not args.max_demonstrations and not args.time_limit:
         problems.append(
             "--max-demos, --time-limit: both 0 (no limit): the run would be unbounded; give one"
@@ -328,7 +333,9 @@ def _run(args: argparse.Namespace, plan: _Plan) -> int:
     )
     say(f"  demonstrator: {description}")
     executor = args.executor
-    if executor == "auto":
+    if executor == "auto" and config.ray_address is not None:
+        executor = "ray"
+    elif executor == "auto":
         executor = "process" if workers > 1 and picklable(demonstrator) else "local"
     budget = []
     if config.max_demonstrations is not None:
@@ -461,6 +468,13 @@ def _number_type(s: Setting) -> Any:
     return convert
 
 
+def _text(text: str) -> str:
+    """The option type of a text setting: a non-empty string (surrounding blanks dropped)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must be a non-empty string")
+    return text.strip()
+
+
 def _help(s: Setting, default: Any) -> str:
     """The option's help: what it does, its unit and its default, in words."""
     if default is None:
@@ -500,6 +514,11 @@ def add_setting_options(parser: argparse.ArgumentParser) -> None:
         elif s.kind == "choice":
             group.add_argument(
                 s.option, dest=f.name, default=default, choices=list(s.choices),
+                help=_help(s, default),
+            )  # fmt: skip
+        elif s.kind == "text":
+            group.add_argument(
+                s.option, dest=f.name, type=_text, default=default, metavar="TEXT",
                 help=_help(s, default),
             )  # fmt: skip
         else:

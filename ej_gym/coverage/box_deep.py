@@ -57,6 +57,11 @@ class BoxDeepCounts(BoxRows):
     _chi: np.ndarray
     _nc: int
 
+    @property
+    def n_deep_boxes(self) -> int:
+        """How many uncovered boxes are deep-counted."""
+        return int(self._n_deep)
+
     def deep_counts_per_add(self) -> int:
         """The deep counts that :meth:`add` would make after a ball now: ``deep_per_add``
         times ``g = min(deep_growth, max(1, 0.1 / (1 - f)))``, rounded up, with ``f`` the

@@ -14,6 +14,7 @@ starts (``docs/theory.md#where-to-demonstrate-next``).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -147,9 +148,24 @@ class BoxStartPoints:
         """The ``size`` uncovered boxes with the most uncredited volume that are not given up,
         each from its flushed start point (:func:`flush_start`), or its start region's centre
         while no ball with a box exists; ``keys`` are the box ids."""
-        boxes = self.cov
         t0 = time.perf_counter()
-        keys = [int(i) for i in boxes.uncovered_ids(size, skip_negative_tags=True)]
+        keys = [int(i) for i in self.cov.uncovered_ids(size, skip_negative_tags=True)]
+        return self._proposal(keys, t0)
+
+    def propose_ahead(self, size: int, in_flight: Sequence[Proposal]) -> Proposal | None:
+        """As :meth:`propose`, leaving out the boxes the proposals ``in_flight`` (their
+        demonstrations not yet added) were made for; None when fewer than ``size`` boxes are
+        left (see :func:`~ej_gym.coverage.proposals.propose_ahead`)."""
+        t0 = time.perf_counter()
+        busy = {int(k) for p in in_flight for k in p.keys}
+        ids = self.cov.uncovered_ids(size + len(busy), skip_negative_tags=True)
+        keys = [int(i) for i in ids if int(i) not in busy][:size]
+        if len(keys) < size:
+            return None
+        return self._proposal(keys, t0)
+
+    def _proposal(self, keys: list[int], t0: float) -> Proposal:
+        boxes = self.cov
         half = np.median(self.recent, axis=0) if self.recent and self.flush > 0 else None
         points: list[np.ndarray] = []
         for bid in keys:

@@ -5,12 +5,16 @@ of the :class:`StartPoints` protocol: :meth:`~StartPoints.propose` gives a round
 from the coverage as it is at the round's start; after each demonstration of the round, in index
 order, :meth:`~StartPoints.credit` is called before its ball (if any) is added to the coverage and
 :meth:`~StartPoints.settle` after (with the ball, or None when the demonstration failed), so the
-strategy can split or give up what it proposed. Strategies are registered by name with an entry
-point (``"module:attr"``, imported when one is made, or the factory itself) called as
-``factory(coverage, settings)`` with the run's :class:`StrategySettings`; the built-in ones are
-``"boxes"`` (:mod:`~ej_gym.coverage.box_proposals`), ``"cells"``
-(:mod:`~ej_gym.coverage.cell_proposals`) and ``"balls"``
-(:mod:`~ej_gym.coverage.ball_proposals`). A new strategy is one module registered by
+strategy can split or give up what it proposed. A strategy may also propose a round *ahead*:
+``propose_ahead(size, in_flight)`` (optional, read with :func:`propose_ahead`) gives a round's
+start points while the proposals ``in_flight`` are still being demonstrated (their balls not yet
+added), or None when it cannot give a full round of ``size`` points that way; synthesis then
+hands the round to the workers before the coverage is updated with the rounds in flight.
+Strategies are registered by name with an entry point (``"module:attr"``, imported when one is
+made, or the factory itself) called as ``factory(coverage, settings)`` with the run's
+:class:`StrategySettings`; the built-in ones are ``"boxes"``
+(:mod:`~ej_gym.coverage.box_proposals`), ``"cells"`` (:mod:`~ej_gym.coverage.cell_proposals`)
+and ``"balls"`` (:mod:`~ej_gym.coverage.ball_proposals`). A new strategy is one module registered by
 :func:`register_strategy`; :func:`~ej_gym.synthesis.synthesize` takes its name.
 """
 
@@ -38,6 +42,7 @@ __all__ = [
     "StrategyEntry",
     "StrategySettings",
     "make_start_points",
+    "propose_ahead",
     "register_strategy",
     "strategy_entry",
 ]
@@ -97,6 +102,22 @@ class StartPoints(Protocol):
     def settle(self, proposal: Proposal, j: int, ball: CertifiedBall | None) -> None:
         """After point ``j``'s demonstration: its ball (added to the coverage), or None."""
         ...
+
+
+def propose_ahead(starts: Any, size: int, in_flight: Sequence[Proposal]) -> Proposal | None:
+    """A round of ``size`` start points proposed while the proposals ``in_flight`` are being
+    demonstrated: ``starts.propose_ahead(size, in_flight)`` for a strategy that has it, else None
+    (the caller waits for the rounds in flight and proposes afresh). A strategy's own method
+    must depend only on the coverage and its own state (so runs stay deterministic), leave out
+    what the rounds in flight were proposed for, and return None rather than fewer than
+    ``size`` points."""
+    own = getattr(starts, "propose_ahead", None)
+    if not callable(own):
+        return None
+    proposal: Proposal | None = own(size, in_flight)
+    if proposal is not None and len(proposal.points) < size:
+        return None
+    return proposal
 
 
 @dataclasses.dataclass(frozen=True)

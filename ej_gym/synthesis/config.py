@@ -63,9 +63,10 @@ FINAL_CHUNK = 64
 SAME = "<same>"
 """The :attr:`Setting.cli_default` of a setting whose option has the field's default."""
 
-KINDS = ("int", "float", "bool", "flag", "choice")
+KINDS = ("int", "float", "bool", "flag", "choice", "text")
 """The kinds of :class:`Setting`: an integer, a finite number, a bool (``bool`` or
-``numpy.bool_`` only), a flag (any value, taken by its truth) or one of fixed strings."""
+``numpy.bool_`` only), a flag (any value, taken by its truth), one of fixed strings or a
+non-empty string (text)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,6 +157,8 @@ def range_text(s: Setting) -> str:
     ``"one of 'boxes', 'cells', 'balls'"``, ``"a bool"``."""
     if s.kind in ("bool", "flag"):
         return "a bool"
+    if s.kind == "text":
+        return "a non-empty string"
     if s.kind == "choice":
         return "one of " + ", ".join(repr(c) for c in s.choices)
     noun = "an integer" if s.kind == "int" else "a finite number"
@@ -181,7 +184,7 @@ def _in_range(s: Setting, value: float) -> bool:
 
 def check_setting(name: str, s: Setting, value: Any) -> Any:
     """``value`` checked against ``s`` and normalised: integers as ``int``, numbers as
-    ``float``, bools and flags as ``bool``.
+    ``float``, bools and flags as ``bool``, text without surrounding blanks.
 
     Raises:
         ValueError: ``"<name> must be <range_text>, got <value>"`` (``(or None)`` added when
@@ -201,6 +204,9 @@ def check_setting(name: str, s: Setting, value: Any) -> Any:
         result = bool(value) if ok else None
     elif s.kind == "flag":
         ok, result = True, bool(value)
+    elif s.kind == "text":
+        ok = isinstance(value, str) and bool(value.strip())
+        result = value.strip() if ok else None
     else:
         ok = isinstance(value, str) and value in s.choices
         result = value
@@ -351,6 +357,38 @@ class SynthesisConfig:
         "boxes are counted deeper, then the deep-counted boxes that certified boxes met since "
         "their last count are recounted, until the target, the time limit, a signal, or none "
         "is left; then the run ends (`SynthesisReport.final_recounts`).",
+    )  # fmt: skip
+
+    lookahead: int = _setting(
+        1, "rounds proposed ahead of the coverage: a round's start points are "
+        "chosen, and its demonstrations handed to the workers, before the balls of the "
+        "lookahead rounds before it are added (their boxes are left out of it), so the workers "
+        "demonstrate while the coverage is updated (0: each round waits for the balls of the "
+        "one before)", "int", low=0, high=8, option="--lookahead", applies=("boxes",),
+        replayed=True,
+        details="A round proposed ahead that would have fewer start points than a full round "
+        "waits for the rounds before it instead (early in a run). The proposals depend on the "
+        "records alone, so a run stays deterministic for a `seed` and `workers` and resumes "
+        "exactly; a run recorded before the setting existed had 0.",
+    )  # fmt: skip
+    adaptive_counts: bool = _setting(
+        True, "with deep counts (beyond 12 Init dimensions): between rounds, spend the run's time "
+        "on recounts, deeper counts or demonstrations by the certified fraction each gained per "
+        "second lately", "bool", option="--adaptive-counts",
+        off_option="--no-adaptive-counts", applies=("boxes",),
+        details="Each chunk of counts made is recorded (`SynthesisReport.schedule`), and a "
+        "resumed run makes the recorded ones again at the same points whatever this setting, "
+        "so it replays what was demonstrated. The counts are proven lower bounds like every "
+        "deep count (`docs/theory.md#deep-counts`).",
+    )  # fmt: skip
+    ray_address: str | None = _setting(
+        None, "the Ray cluster the 'ray' executor joins (ray.init(address=...)): 'auto', "
+        "'HEAD:6379' or 'ray://HEAD:10001'", "text",
+        none="a local Ray started by the executor (or the one this process runs)",
+        option="--ray-address", recorded=False,
+        details="Only with the `ray` executor (the command line's `--executor auto` picks it "
+        "when this is given). Every node needs ej-gym installed; `workers` sets the start "
+        "points per round.",
     )  # fmt: skip
 
     def __post_init__(self) -> None:

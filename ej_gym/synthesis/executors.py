@@ -6,6 +6,14 @@ where they were computed, so ``fn`` must be a pure function of its item (randomn
 the item). For the process pool and Ray, ``fn`` and every item must pickle (``fn`` a module-level
 function or an instance of a module-level class; Ray uses cloudpickle, which also takes closures).
 
+Rounds in flight. The built-in executors also have ``submit(fn, items)``: it hands the items to
+the workers and returns at once a :class:`Pending` whose :meth:`~Pending.result` waits for the
+same list ``map`` returns, so that a caller keeps the workers busy with the next items while it
+does other work (synthesis adds one round's balls to its coverage while the workers demonstrate
+the next round). :func:`submit` gives any executor this form: one without ``submit`` computes the
+items with ``map`` when their result is asked for. :class:`LocalExecutor` does the same (it has
+no workers to keep busy).
+
 - :class:`LocalExecutor`: a plain loop in this process (no pickling, the default).
 - :class:`ProcessExecutor`: a :class:`concurrent.futures.ProcessPoolExecutor` of ``workers``
   processes started with ``spawn`` (safe with threads, numba and every platform); the pool starts
@@ -13,7 +21,15 @@ function or an instance of a module-level class; Ray uses cloudpickle, which als
 - :class:`RayExecutor`: Ray remote tasks, for users who outgrow one machine. Ray is imported only
   when one is made (``pip install ray``); without ``address`` and with no Ray running it starts a
   local Ray with ``num_cpus=workers`` (and shuts it down on :meth:`~RayExecutor.close`); with
-  ``address`` (e.g. ``"auto"`` or ``"ray://host:10001"``) it joins that cluster.
+  ``address`` it joins a running Ray cluster: ``"auto"`` (the cluster this machine belongs to,
+  started by ``ray start --head`` here or joined by ``ray start --address=HEAD:6379``),
+  ``"HEAD:6379"`` (its head node's address) or ``"ray://HEAD:10001"`` (Ray Client, from outside
+  the cluster). ``ej-gym synthesize --executor ray --ray-address ADDRESS`` (the setting
+  ``ray_address`` of :class:`~ej_gym.synthesis.SynthesisConfig`) runs a synthesis on the
+  cluster: each round's demonstrations become tasks of one CPU each wherever the cluster has
+  CPUs, and ``--workers`` sets the start points per round (one per CPU of the cluster is a good
+  choice). Every node needs this package installed (the same version) and, for the OMPL
+  planners, the planners extra.
 
 ``fn`` is sent along with every item (pickled once per :meth:`map` for Ray, once per item for the
 process pool); a callable that is costly to rebuild can make its unpickling cheap by caching on a
@@ -35,10 +51,12 @@ __all__ = [
     "WORKER_CACHE_SIZE",
     "Executor",
     "LocalExecutor",
+    "Pending",
     "ProcessExecutor",
     "RayExecutor",
     "cached_job",
     "make_executor",
+    "submit",
 ]
 
 _T = TypeVar("_T")
@@ -64,6 +82,46 @@ class Executor(Protocol):
 
     def close(self) -> None:
         """Release the workers."""
+
+
+@runtime_checkable
+class Pending(Protocol):
+    """Items handed to an executor's workers (:func:`submit`), their results not yet collected."""
+
+    def result(self) -> list[Any]:
+        """Wait for the results, ``[fn(item) for item in items]`` in order (what ``map`` returns;
+        it raises what ``map`` raises). Called at most once."""
+
+    def cancel(self) -> None:
+        """Give the items up: those not yet started are not started (as far as the executor
+        can); their results are never asked for."""
+
+
+class _Deferred:
+    """A :class:`Pending` computed when its result is asked for: ``compute()``, once."""
+
+    def __init__(self, compute: Callable[[], list[Any]]) -> None:
+        self._compute: Callable[[], list[Any]] | None = compute
+
+    def result(self) -> list[Any]:
+        compute, self._compute = self._compute, None
+        if compute is None:
+            raise RuntimeError("Pending.result: called twice, or after cancel")
+        return compute()
+
+    def cancel(self) -> None:
+        self._compute = None
+
+
+def submit(executor: Any, fn: Callable[[Any], Any], items: Iterable[Any]) -> Pending:
+    """``executor.submit(fn, items)`` when the executor has it, else a :class:`Pending` that runs
+    ``executor.map(fn, items)`` when its result is asked for (nothing runs meanwhile)."""
+    own = getattr(executor, "submit", None)
+    if callable(own):
+        pending: Pending = own(fn, items)
+        return pending
+    items = list(items)
+    return _Deferred(lambda: list(executor.map(fn, items)))
 
 
 class _Base:
@@ -101,6 +159,12 @@ class LocalExecutor(_Base):
         """``[fn(item) for item in items]``, in order, in this process."""
         return [fn(item) for item in items]
 
+    def submit(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Pending:
+        """The items computed in this process when their result is asked for (a
+        :class:`Pending`)."""
+        items = list(items)
+        return _Deferred(lambda: self.map(fn, items))
+
 
 def _worker_start(initializer: Callable[..., Any] | None, initargs: tuple[Any, ...]) -> None:
     """Run in every worker process first: Ctrl-C (SIGINT, sent to the whole process group) is
@@ -120,15 +184,17 @@ class ProcessExecutor(_Base):
 
     Workers ignore SIGINT (the parent decides what an interrupt means) and are terminated by
     :meth:`close`, so no worker outlives the executor. A worker that dies (killed, out of memory)
-    breaks the pool: :meth:`map` then starts a new pool and computes the items again (the jobs
-    are pure functions of their items), at most ``retries`` times per call; :attr:`restarts`
+    breaks the pool: the executor then starts a new pool and hands it again every item of every
+    round in flight whose result was not collected (the jobs are pure functions of their items),
+    at most ``retries`` times for the items of one :meth:`map` or :meth:`submit`; :attr:`restarts`
     counts the pools replaced.
 
     Args:
         workers: number of processes (>= 1).
         mp_context: a multiprocessing start method name (default ``"spawn"``).
         initializer, initargs: run once in each worker process when it starts.
-        retries: new pools one :meth:`map` may start after a worker died (default 3).
+        retries: new pools the items of one :meth:`map` or :meth:`submit` may start after a worker
+            died (default 3).
     """
 
     name = "process"
@@ -151,6 +217,7 @@ class ProcessExecutor(_Base):
         self.retries = retries
         self.restarts = 0
         self._pool: Any = None
+        self._in_flight: list[_PoolPending] = []  # submitted, results not yet collected
 
     def _get_pool(self) -> Any:
         if self._pool is None:
@@ -166,46 +233,34 @@ class ProcessExecutor(_Base):
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
         """``[fn(item) for item in items]``, in order, on the worker processes."""
-        from concurrent.futures.process import BrokenProcessPool
+        return self.submit(fn, items).result()
 
-        items = list(items)
-        if not items:
-            return []
-        for attempt in range(self.retries + 1):
-            pool = self._get_pool()
-            try:
-                return self._results(pool, fn, items)
-            except BrokenProcessPool as exc:
-                self.close()
-                if attempt == self.retries:
-                    raise RuntimeError(
-                        f"ProcessExecutor: a worker process died {self.retries + 1} times in one "
-                        f"map ({exc}); the pool was shut down"
-                    ) from exc
-                self.restarts += 1
-        raise AssertionError("unreachable")  # pragma: no cover
+    def submit(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Pending:
+        """Hand the items to the worker processes (in order: a free worker takes the first item
+        not yet started, after the items submitted before) and return at once."""
+        pending = _PoolPending(self, fn, list(items))
+        if pending.items:
+            pending.start(self._get_pool())
+            self._in_flight.append(pending)
+        return pending
 
-    @staticmethod
-    def _results(pool: Any, fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
-        """The items' results in order. Besides the pool's own detection of a dead worker, the
-        workers are watched while the jobs run: a worker killed while it wrote its result can
-        leave a partial message that the pool's result reader waits on for ever, so a worker
-        that exited is reported as a broken pool at once."""
-        from concurrent.futures import wait
-        from concurrent.futures.process import BrokenProcessPool
+    def _replace_pool(self, cause: BaseException) -> None:
+        """A worker died: shut the broken pool down, start a new one and hand it again every item
+        in flight whose result was not collected."""
+        in_flight = list(self._in_flight)
+        self._terminate()
+        self.restarts += 1
+        pool = self._get_pool()
+        for pending in in_flight:
+            pending.start(pool)
+        self._in_flight = in_flight
 
-        futures = [pool.submit(fn, item) for item in items]
-        while True:
-            _, pending = wait(futures, timeout=_WATCH_S)
-            if not pending:
-                return [f.result() for f in futures]
-            processes = list((getattr(pool, "_processes", None) or {}).values())
-            dead = [p.exitcode for p in processes if p.exitcode is not None]
-            if dead:
-                raise BrokenProcessPool(f"a worker process exited (exit code {dead[0]})")
+    def _done(self, pending: _PoolPending) -> None:
+        if pending in self._in_flight:
+            self._in_flight.remove(pending)
 
-    def close(self) -> None:
-        """Terminate the worker processes."""
+    def _terminate(self) -> None:
+        """Terminate the worker processes (their items in flight are kept for a new pool)."""
         if self._pool is not None:
             pool, self._pool = self._pool, None
             processes = list(getattr(pool, "_processes", {}).values())
@@ -218,6 +273,64 @@ class ProcessExecutor(_Base):
                 if proc.is_alive():
                     proc.kill()
                     proc.join(timeout=5.0)
+
+    def close(self) -> None:
+        """Terminate the worker processes (the items in flight are given up)."""
+        self._in_flight = []
+        self._terminate()
+
+
+class _PoolPending:
+    """Items on a :class:`ProcessExecutor`'s pool (:meth:`ProcessExecutor.submit`)."""
+
+    def __init__(self, executor: ProcessExecutor, fn: Callable[[Any], Any], items: list[Any]):
+        self.executor, self.fn, self.items = executor, fn, items
+        self.futures: list[Any] = []
+        self.attempts = 0  # pools these items were handed to after a worker died
+
+    def start(self, pool: Any) -> None:
+        self.futures = [pool.submit(self.fn, item) for item in self.items]
+
+    def result(self) -> list[Any]:
+        """The items' results in order. Besides the pool's own detection of a dead worker, the
+        workers are watched while the jobs run: a worker killed while it wrote its result can
+        leave a partial message that the pool's result reader waits on for ever, so a worker
+        that exited is reported as a broken pool at once."""
+        from concurrent.futures import wait
+        from concurrent.futures.process import BrokenProcessPool
+
+        if not self.items:
+            return []
+        ex = self.executor
+        while True:
+            try:
+                while True:
+                    _, pending = wait(self.futures, timeout=_WATCH_S)
+                    if not pending:
+                        results = [f.result() for f in self.futures]
+                        ex._done(self)
+                        return results
+                    pool = ex._pool
+                    processes = list((getattr(pool, "_processes", None) or {}).values())
+                    dead = [p.exitcode for p in processes if p.exitcode is not None]
+                    if dead:
+                        raise BrokenProcessPool(f"a worker process exited (exit code {dead[0]})")
+            except BrokenProcessPool as exc:
+                if self not in ex._in_flight:
+                    raise  # the executor was closed meanwhile
+                if self.attempts == ex.retries:
+                    ex.close()
+                    raise RuntimeError(
+                        f"ProcessExecutor: a worker process died {ex.retries + 1} times while "
+                        f"these items ran ({exc}); the pool was shut down"
+                    ) from exc
+                self.attempts += 1
+                ex._replace_pool(exc)
+
+    def cancel(self) -> None:
+        for f in self.futures:
+            f.cancel()
+        self.executor._done(self)
 
 
 def _import_ray() -> Any:
@@ -270,19 +383,40 @@ class RayExecutor(_Base):
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
         """``[fn(item) for item in items]``, in order, as Ray tasks."""
+        return self.submit(fn, items).result()
+
+    def submit(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Pending:
+        """Start the items as Ray tasks and return at once (Ray runs them wherever CPUs are
+        free, and runs a task again when its worker dies)."""
         items = list(items)
         if not items:
-            return []
+            return _Deferred(list)
         ray = self._ray
         fn_ref = ray.put(fn)  # serialised once, shared by the tasks
-        refs = [self._remote.remote(fn_ref, item) for item in items]
-        return list(ray.get(refs))
+        return _RayPending(ray, [self._remote.remote(fn_ref, item) for item in items])
 
     def close(self) -> None:
         """Shut Ray down if this executor started it."""
         if self._owns:
             self._owns = False
             self._ray.shutdown()
+
+
+class _RayPending:
+    """Ray tasks in flight (:meth:`RayExecutor.submit`)."""
+
+    def __init__(self, ray: Any, refs: list[Any]) -> None:
+        self._ray, self._refs = ray, refs
+
+    def result(self) -> list[Any]:
+        return list(self._ray.get(self._refs))
+
+    def cancel(self) -> None:
+        for ref in self._refs:
+            try:
+                self._ray.cancel(ref)
+            except Exception:  # pragma: no cover - a task that finished or a Ray that is gone
+                pass
 
 
 def make_executor(

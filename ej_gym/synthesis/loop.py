@@ -21,6 +21,7 @@ from ej_gym.coverage.base import Coverage
 from ej_gym.coverage.boxes import BoxCoverage
 from ej_gym.coverage.cell_proposals import CellStartPoints
 from ej_gym.coverage.estimate import IncrementalEstimate
+from ej_gym.coverage.proposals import propose_ahead
 from ej_gym.demonstrators.protocol import Demonstrator
 from ej_gym.synthesis.config import (
     CONFIG_FIELDS,
@@ -32,7 +33,7 @@ from ej_gym.synthesis.config import (
     SynthesisConfig,
     config_for,
 )
-from ej_gym.synthesis.executors import Executor, LocalExecutor, make_executor
+from ej_gym.synthesis.executors import Executor, LocalExecutor, Pending, make_executor, submit
 from ej_gym.synthesis.jobs import (
     NOT_STARTED,
     Job,
@@ -51,6 +52,14 @@ from ej_gym.synthesis.report import (
     run_settings,
 )
 from ej_gym.synthesis.resume import Replay
+from ej_gym.synthesis.schedule import (
+    CHUNK_SECONDS,
+    DEEPER_NODES,
+    DEEPER_SHARE,
+    CountEvent,
+    CountSchedule,
+    recorded_events,
+)
 from ej_gym.synthesis.strategy import Proposal, coverage_for, start_points
 from ej_gym.synthesis.warmup import warm_up
 from ej_gym.task.scenario import Scenario
@@ -58,6 +67,14 @@ from ej_gym.task.scenario import Scenario
 __all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]
 
 _LOG = logging.getLogger(__name__)
+
+AHEAD_WINDOW = 32
+"""With ``lookahead``: the latest records whose certified gain per demonstration decides whether
+a round is proposed ahead (:meth:`_Run.ahead_pays`)."""
+
+AHEAD_SHARE = 0.05
+"""With ``lookahead``: a round is proposed ahead only while the demonstrations in flight are
+expected to certify at most this share of what is left uncertified."""
 
 Checkpoint = Callable[[CertifiedController, SynthesisReport], object]
 """``checkpoint(controller, report)``: called with the run so far (``stop_reason =
@@ -93,6 +110,39 @@ class Interrupt:
         self._old = {}
 
 
+class _Ready:
+    """A :class:`~ej_gym.synthesis.executors.Pending` whose results are known (replayed)."""
+
+    def __init__(self, results: list[JobResult]) -> None:
+        self._results = results
+
+    def result(self) -> list[JobResult]:
+        return self._results
+
+    def cancel(self) -> None:
+        self._results = []
+
+
+class _Round:
+    """A round handed to the executor, its results not yet added."""
+
+    def __init__(self, proposal: Proposal, items: list[JobItem], pending: Pending) -> None:
+        self.proposal, self.items, self.pending = proposal, items, pending
+
+
+def _legacy_settings(resume: tuple[CertifiedController, Any]) -> tuple[CertifiedController, Any]:
+    """``resume`` with the values of the settings a run recorded before they existed: a boxes
+    run without ``lookahead`` proposed every round from the coverage after the round before."""
+    ctrl, report = resume
+    data = report.to_dict() if isinstance(report, SynthesisReport) else report
+    if not isinstance(data, dict) or not isinstance(data.get("settings"), dict):
+        return ctrl, data  # Replay says what is wrong with it
+    settings = dict(data["settings"])
+    if settings.get("strategy", "boxes") == "boxes":
+        settings.setdefault("lookahead", 0)
+    return ctrl, {**data, "settings": settings}
+
+
 class _Run:
     """One synthesis run's state: the controller, the coverage, the records and the stage
     totals, filled round by round (see the package docstring for the rounds)."""
@@ -126,7 +176,16 @@ class _Run:
             scenario, demonstrator, config, init_dims=cov.dims,
             executor=getattr(ex, "name", type(ex).__name__), workers=batch,
         )  # fmt: skip
-        self.replay = Replay(resume, self.settings) if resume is not None else None
+        self.replay: Replay | None = None
+        self.recorded: list[CountEvent] = []  # the resumed run's chunks of counts, to make again
+        if resume is not None:
+            resume = _legacy_settings(resume)
+            self.replay = Replay(resume, self.settings)
+            self.recorded = recorded_events(resume[1])
+            if self.recorded and self.recorded[-1].after > self.replay.n_records:
+                raise ValueError(
+                    "synthesize: resume: the report's count events go beyond its records"
+                )
         self.starts = start_points(
             config.strategy, cov, cell_order=config.cell_order, max_splits=config.max_splits,
             max_failed_splits=config.max_failed_splits, flush=config.flush, seed=config.seed,
@@ -148,6 +207,15 @@ class _Run:
         # the share of the time limit kept for final recounts: only with deep counts to make
         deep = isinstance(cov, BoxCoverage) and cov.deep_boxes > 0
         self.recount_share = config.recount_share if deep else 0.0
+        # the adaptive schedule of counts between rounds: only with deep counts to make
+        adaptive = deep and config.adaptive_counts and config.strategy == "boxes"
+        self.schedule = CountSchedule() if adaptive else None
+        self.events: list[CountEvent] = []  # the chunks of counts made, in order
+        self.index = 0  # the index of the next demonstration handed to the executor
+        self.pending: collections.deque[_Round] = collections.deque()  # rounds in flight
+        self.lookahead = config.lookahead if config.strategy == "boxes" else 0
+        self.warm_up_seconds = 0.0
+        self.first_round: float | None = None  # s since the start when the first round was handed
 
     def path_hint(self) -> np.ndarray | None:
         """The path offered to the round's demonstrations of odd index with ``reuse_paths``: of
@@ -192,7 +260,21 @@ class _Run:
             coverage=final,
             final_recounts=None if self.final_recounts is None else dict(self.final_recounts),
             init_collisions=self.reach.to_dict(),
+            schedule=self.schedule_report(),
         )
+
+    def schedule_report(self) -> dict[str, Any]:
+        """The report's ``schedule``: how the run's rounds and counts went (see
+        :class:`SynthesisReport`)."""
+        kinds = self.schedule.summary() if self.schedule is not None else None
+        return {
+            "lookahead": self.lookahead,
+            "adaptive_counts": self.schedule is not None,
+            "warm_up_seconds": self.warm_up_seconds,
+            "first_round": self.first_round,
+            "kinds": kinds,
+            "events": [e.to_dict() for e in self.events],
+        }
 
     def stop_reason(self) -> str | None:
         """The stopping rule that holds before the next round, or None."""
@@ -216,11 +298,11 @@ class _Run:
             return None
         return self.wall_start + limit
 
-    def round(self, proposal: Proposal) -> None:
-        """Demonstrate from the proposed points (in the executor) and add their balls in index
-        order, recording each demonstration."""
+    def submit_round(self, proposal: Proposal) -> _Round:
+        """Hand the proposed points to the executor (the recorded ones of a resumed run are
+        served from its records at once) and return the round in flight."""
         cfg, cov = self.config, self.cov
-        first = len(self.records)
+        first = self.index
         hint = self.path_hint() if cfg.reuse_paths else None
         # only the odd ones are offered a path: the even ones plan, so new paths keep coming
         deadline = self.deadline()
@@ -229,9 +311,78 @@ class _Run:
                     hint if (first + j) % 2 else None, deadline)
             for j, p in enumerate(proposal.points)
         ]  # fmt: skip
+        self.index += len(items)
+        if self.first_round is None:
+            self.first_round = time.perf_counter() - self.start_time
+        pending: Pending
+        if self.replay is not None and first < self.replay.n_records:
+            pending = _Ready(self.replay.map(self.ex, self.job, items))
+        else:
+            pending = submit(self.ex, self.job, items)
+        return _Round(proposal, items, pending)
+
+    def fill(self) -> str | None:
+        """Hand rounds to the executor until ``1 + lookahead`` are in flight: the first from the
+        coverage as it is, the others proposed ahead of the rounds in flight (the strategy leaves
+        their boxes out); a round proposed ahead that would not be full is not made (the loop
+        adds the rounds in flight first). Returns the strategy's stop reason when it proposes
+        nothing and no round is in flight, else None."""
+        cfg = self.config
+        max_demos = cfg.max_demonstrations
+        while len(self.pending) <= self.lookahead:
+            if self.deadline_passed or self.time_is_up():
+                return None
+            size = self.batch
+            if max_demos is not None:
+                size = min(size, max_demos - self.index)
+            if size <= 0:
+                return None
+            if self.pending:
+                if not self.ahead_pays():
+                    return None
+                proposal = propose_ahead(self.starts, size, [r.proposal for r in self.pending])
+                if proposal is None:
+                    return None
+            else:
+                proposal = self.starts.propose(size)
+                if not proposal.points:
+                    return self.starts.exhausted
+            self.totals["propose"] += sum(proposal.times)
+            self.pending.append(self.submit_round(proposal))
+        return None
+
+    def ahead_pays(self) -> bool:
+        """Whether a round may be proposed ahead of the rounds in flight now: once the run has
+        :data:`AHEAD_WINDOW` records, when the demonstrations in flight, at the certified
+        fraction the latest ones gained each, would take at most :data:`AHEAD_SHARE` of what is
+        left uncertified (a round proposed without their balls then mostly goes where the
+        coverage would send it anyway). It depends on the records alone: runs stay
+        deterministic."""
+        n = len(self.records)
+        if n < AHEAD_WINDOW:
+            return False
+        recs = self.records
+        gain = (recs[-1].certified_fraction - recs[-AHEAD_WINDOW].certified_fraction) / (
+            AHEAD_WINDOW - 1
+        )
+        in_flight = sum(len(r.items) for r in self.pending)
+        return in_flight * gain <= AHEAD_SHARE * (1.0 - recs[-1].certified_fraction)
+
+    def time_is_up(self) -> bool:
+        """Whether the time limit has passed (never while a resumed run's records replay)."""
+        limit = self.config.time_limit
+        return (
+            limit is not None and self.replayed() and time.perf_counter() - self.start_time >= limit
+        )
+
+    def finish_round(self) -> None:
+        """Wait for the oldest round in flight and add its balls in index order, recording each
+        demonstration. The coverage's deferred work (the deep counts of the balls added last)
+        runs beside the wait, in a thread, and is done before the round's balls are added: the
+        same work in the same order whatever the timing."""
+        cov = self.cov
+        rnd = self.pending.popleft()
         t0 = time.perf_counter()
-        # the coverage's deferred work (deep counts) runs beside the workers, and is done before
-        # the round's balls are added: the same work in the same order whatever the timing
         beside = None
         failed: list[BaseException] = []
 
@@ -245,10 +396,7 @@ class _Run:
             beside = threading.Thread(target=deep_counts, args=(cov,), name="coverage-deep-counts")
             beside.start()
         try:
-            if self.replay is not None:
-                results = self.replay.map(self.ex, self.job, items)
-            else:
-                results = self.ex.map(self.job, items)
+            results = rnd.pending.result()
         finally:
             t1 = time.perf_counter()
             self.totals["executor"] += t1 - t0
@@ -257,6 +405,7 @@ class _Run:
                 self.totals["coverage"] += time.perf_counter() - t1
         if failed:
             raise failed[0]
+        items = rnd.items
         if len(results) != len(items):
             raise RuntimeError(
                 f"synthesize: the executor returned {len(results)} results for {len(items)} jobs"
@@ -265,14 +414,80 @@ class _Run:
             if res.index != item.index:
                 raise RuntimeError("synthesize: the executor did not preserve the item order")
         # the demonstrations the deadline stopped before they started are dropped, and those
-        # after the first of them too: the records stay the run's first demonstrations, in order
+        # after the first of them too (in this round and the rounds after it): the records stay
+        # the run's first demonstrations, in order
+        if self.deadline_passed:
+            return
         kept = next((j for j, r in enumerate(results) if r.failure_stage == NOT_STARTED), None)
         if kept is not None:
             self.deadline_passed = True
             results = results[:kept]
         for j, (item, res) in enumerate(zip(items, results, strict=False)):
-            self.add(proposal, j, item, res)
+            self.add(rnd.proposal, j, item, res)
         self.round_no += 1
+
+    def cancel_rounds(self) -> None:
+        """Give up the rounds in flight (their demonstrations are not recorded)."""
+        while self.pending:
+            self.pending.popleft().pending.cancel()
+
+    def counts_between_rounds(self, boxes: BoxCoverage, interrupt: Interrupt) -> None:
+        """After a round is added: make the chunks of counts a resumed run recorded at this
+        point, then (every record replayed) the chunk the adaptive schedule chooses, if any,
+        when its expected length leaves the time limit unpassed. Each chunk makes the deferred
+        deep counts first, then its counts, and is recorded (:class:`CountEvent`)."""
+        n = len(self.records)
+        while self.recorded and self.recorded[0].after == n:
+            ev = self.recorded.pop(0)
+            made = self.count_chunk(boxes, ev.kind, ev.asked)
+            if made != ev.made:
+                raise ValueError(
+                    f"synthesize: resume: the {ev.kind} counts after record {n} counted {made} "
+                    f"boxes, the run it continues {ev.made} (other settings or code)"
+                )
+        sched = self.schedule
+        if sched is None or not self.replayed() or interrupt.requested:
+            return
+        now = time.perf_counter() - self.start_time
+        sched.observe_round(now, boxes.certified_fraction())
+        if boxes.n_deep_boxes == 0 or boxes.certified_fraction() >= self.config.target_coverage:
+            return
+        choice = sched.next_chunk()
+        if choice is None:
+            return
+        kind, k = choice
+        state = sched.kinds[kind]
+        expected = state.seconds / state.chunks if state.chunks else CHUNK_SECONDS
+        limit = self.config.time_limit
+        if limit is not None and now + 2.0 * expected >= limit:
+            return
+        made = self.count_chunk(boxes, kind, k)
+        ev = self.events[-1]
+        sched.observe_chunk(kind, k, made, ev.seconds, ev.certified_after - ev.certified_before)
+
+    def count_chunk(self, boxes: BoxCoverage, kind: str, k: int) -> int:
+        """One chunk of counts of ``kind`` (``"deeper"``: :meth:`BoxCoverage.count_deeper` with
+        :data:`~ej_gym.synthesis.schedule.DEEPER_NODES` nodes and slabs down to
+        :data:`~ej_gym.synthesis.schedule.DEEPER_SHARE`; ``"recount"``:
+        :meth:`BoxCoverage.recount`) of up to ``k`` boxes, after the deferred deep counts;
+        recorded. Returns the boxes counted."""
+        t_pending = time.perf_counter()
+        boxes.deepen_pending()
+        t0 = time.perf_counter()
+        self.totals["coverage"] += t0 - t_pending
+        before = boxes.certified_fraction()
+        if kind == "deeper":
+            made = boxes.count_deeper(int(k), DEEPER_NODES, DEEPER_SHARE)
+        else:
+            made = boxes.recount(int(k))
+        self.events.append(
+            CountEvent(
+                after=len(self.records), kind=kind, asked=int(k), made=int(made),
+                seconds=time.perf_counter() - t0, certified_before=before,
+                certified_after=boxes.certified_fraction(),
+            )
+        )  # fmt: skip
+        return int(made)
 
     def add(self, proposal: Proposal, j: int, item: JobItem, res: JobResult) -> None:
         """Add the ``j``-th result of the round: its ball (if the controller takes it), the
@@ -422,9 +637,16 @@ class _Run:
             defer, boxes.defer_deep = boxes.defer_deep, True  # deep counts beside the workers
         last_checkpoint = time.perf_counter()
         wait = cfg.checkpoint_every
-        max_demos = cfg.max_demonstrations
         if self.reach.n_colliding:
             _LOG.warning("  Init: %s", self.reach.describe())
+
+        def show() -> None:
+            bar.update(
+                self.cov.certified_fraction(), len(self.records), len(self.ctrl),
+                time.perf_counter() - self.start_time,
+                None if self.last_est is None else self.last_est[0],
+            )  # fmt: skip
+
         try:
             if not self.reach.reachable(cfg.target_coverage):
                 if self.replay is not None:
@@ -437,42 +659,32 @@ class _Run:
             if stop is None and self.replay is None and not isinstance(self.ex, LocalExecutor):
                 # compile the jobs' kernels on the workers at once (a signal meanwhile ends the
                 # run after it, as after a round)
+                t0 = time.perf_counter()
                 warm_up(
                     self.ex, self.scenario, self.demonstrator,
                     samples_per_period=cfg.samples_per_period, per_link=cfg.per_link,
                 )  # fmt: skip
+                self.warm_up_seconds = time.perf_counter() - t0
                 if interrupt.requested:
                     stop = "interrupted"
+            recounts = False
             while stop is None:
                 stop = self.stop_reason()
+                if stop is None and boxes is not None and self.recount_due():
+                    stop, recounts = "time_limit", True
+                if stop is None and interrupt.requested and self.replayed():
+                    stop = "interrupted"
                 if stop is not None:
                     break
-                if boxes is not None and self.recount_due():
-                    boxes.defer_deep = defer
-                    self.recount(boxes, interrupt, bar)
-                    # the run ends here: demonstrations after the recounts would start from a
-                    # coverage that a resumed run's replay could not rebuild
-                    stop = "interrupted" if interrupt.requested else "time_limit"
-                    if self.final_recounts is not None and self.final_recounts["target"]:
-                        stop = "target"
+                stop = self.fill()
+                if stop is not None or not self.pending:
+                    stop = stop or self.stop_reason() or "time_limit"
                     break
-                size = self.batch if max_demos is None else min(
-                    self.batch, max_demos - len(self.records)
-                )  # fmt: skip
-                proposal = self.starts.propose(size)
-                self.totals["propose"] += sum(proposal.times)
-                if not proposal.points:
-                    stop = self.starts.exhausted
-                    break
-                self.round(proposal)
-                bar.update(
-                    self.cov.certified_fraction(), len(self.records), len(self.ctrl),
-                    time.perf_counter() - self.start_time,
-                    None if self.last_est is None else self.last_est[0],
-                )  # fmt: skip
-                if interrupt.requested and self.replayed():
-                    stop = "interrupted"
-                    break
+                self.finish_round()
+                show()
+                if boxes is not None:
+                    self.counts_between_rounds(boxes, interrupt)
+                    show()
                 if checkpoint is not None and time.perf_counter() - last_checkpoint >= wait:
                     t0 = time.perf_counter()
                     checkpoint(self.ctrl, self.report("running", cfg.estimate_samples))
@@ -481,7 +693,25 @@ class _Run:
                     # (0 asks for one after every round)
                     if cfg.checkpoint_every > 0.0:
                         wait = max(cfg.checkpoint_every, 9.0 * (last_checkpoint - t0))
+            # the demonstrations in flight finish and are recorded when the time is up or a
+            # signal came (the deadline keeps them from starting late); reaching the target
+            # gives the rounds in flight up
+            if stop in ("time_limit", "interrupted"):
+                while self.pending:
+                    self.finish_round()
+            else:
+                self.cancel_rounds()
+            show()
+            if recounts and boxes is not None:
+                boxes.defer_deep = defer
+                self.recount(boxes, interrupt, bar)
+                # the run ends here: demonstrations after the recounts would start from a
+                # coverage that a resumed run's replay could not rebuild
+                stop = "interrupted" if interrupt.requested else "time_limit"
+                if self.final_recounts is not None and self.final_recounts["target"]:
+                    stop = "target"
         except BaseException:
+            self.cancel_rounds()
             bar.close()
             raise
         finally:
@@ -491,16 +721,17 @@ class _Run:
         if boxes is not None:
             boxes.deepen_pending()  # the last round's counts (not on an error: they stay pending)
         # the bar ends at the run's own certified fraction (after the last round's counts)
-        bar.update(
-            self.cov.certified_fraction(), len(self.records), len(self.ctrl),
-            time.perf_counter() - self.start_time,
-            None if self.last_est is None else self.last_est[0],
-        )  # fmt: skip
+        show()
         bar.close()
         if self.replay is not None and not self.replayed():
             raise ValueError(
                 f"synthesize: resume: the run stopped ({stop}) before replaying the "
                 f"{self.replay.n_records} recorded demonstrations: give it at least that budget"
+            )
+        if self.recorded:
+            raise ValueError(
+                f"synthesize: resume: the run stopped ({stop}) before making the "
+                f"{len(self.recorded)} chunks of counts its records end with"
             )
         return self.ctrl, self.report(str(stop), cfg.final_estimate_samples)
 
@@ -640,8 +871,17 @@ def synthesize(
     coverage = coverage_for(config.strategy, scenario, coverage)
     owns = isinstance(executor, str)
     ex: Executor
+    if config.ray_address is not None and executor != "ray":
+        made = "an executor object" if not isinstance(executor, str) else repr(executor)
+        raise ValueError(
+            f"synthesize: ray_address is the Ray cluster of executor='ray', given with {made} "
+            "(a RayExecutor made by hand takes its address itself)"
+        )
     if isinstance(executor, str):
-        ex = make_executor(executor, config.workers)
+        if config.ray_address is not None:
+            ex = make_executor(executor, config.workers, address=config.ray_address)
+        else:
+            ex = make_executor(executor, config.workers)
     else:
         ex = executor
     if not hasattr(ex, "map"):

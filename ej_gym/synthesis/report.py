@@ -208,6 +208,18 @@ class SynthesisReport:
             or a signal ended them) and whether they reached the target; None when none were
             made. Reports written before the deeper counts have no ``deeper_*`` or ``target``
             keys.
+        schedule: how the run's rounds and counts went: ``{"lookahead", "adaptive_counts",
+            "warm_up_seconds", "first_round", "kinds", "events"}``: the rounds proposed ahead
+            of the coverage (:class:`~ej_gym.synthesis.config.SynthesisConfig` ``lookahead`` as
+            the run used it), whether the adaptive count schedule ran, the wall time of the
+            kernels' warm-up on the workers before the first round (s), the wall time since the
+            start when the first round was handed to the executor (s, None before), per kind of work the seconds spent and
+            the certified fraction gained (``{"demonstrate": {"seconds", "gain"}, "deeper":
+            {"chunks", "counts", "seconds", "gain"}, "recount": {...}}``, None without the
+            adaptive schedule) and the chunks of counts made between rounds, in order (each a
+            :class:`~ej_gym.synthesis.schedule.CountEvent` as a dict: ``after``, ``kind``,
+            ``asked``, ``made``, ``seconds``, ``certified_before``, ``certified_after``; a resumed
+            run makes them again). None in reports written before it.
         init_collisions: how much of Init collides
             (:meth:`ej_gym.synthesis.reach.InitCollisions.to_dict`: ``n_samples``,
             ``n_colliding``, ``free_fraction``, ``free_high``, ``confidence``): ``free_high``
@@ -225,6 +237,7 @@ class SynthesisReport:
     coverage: dict[str, Any]
     final_recounts: dict[str, Any] | None = None
     init_collisions: dict[str, Any] | None = None
+    schedule: dict[str, Any] | None = None
 
     @property
     def n_demonstrations(self) -> int:
@@ -276,6 +289,7 @@ class SynthesisReport:
                 "stage_times": self.stage_times,
                 "final_recounts": self.final_recounts,
                 "init_collisions": self.init_collisions,
+                "schedule": self.schedule,
                 "delta_max": max(deltas) if deltas else None,
                 "delta_min": min(deltas) if deltas else None,
                 "records": [r.to_dict() for r in self.records],

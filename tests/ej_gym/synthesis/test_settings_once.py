@@ -84,7 +84,8 @@ def test_the_command_line_options_are_the_fields():
     others = {d for d in by_dest if d not in CONFIG_FIELDS}
     assert others == {
         "help", "quiet", "verbose", "json", "scenario", "demonstrator", "plan_time", "out",
-        "executor", "design", "resume", "overwrite", "no_progress",
+        "executor", "design", "torque_limits", "uncertainty", "resume", "overwrite",
+        "no_progress",
     }  # fmt: skip
 
 
@@ -121,9 +122,14 @@ def test_an_option_refuses_what_the_field_refuses(name, capsys):
     s = setting_of(name)
     if s.kind in ("bool", "flag"):
         return
-    bad = "nope" if s.kind == "choice" else str(s.low - 1 if s.low is not None else "x")
+    if s.kind == "text":
+        bad = "  "
+        value: object = bad
+    else:
+        bad = "nope" if s.kind == "choice" else str(s.low - 1 if s.low is not None else "x")
+        value = bad if s.kind == "choice" else float(bad) - 0.5
     with pytest.raises(ValueError, match=rf"SynthesisConfig: {name} must be"):
-        SynthesisConfig(**{name: bad if s.kind == "choice" else float(bad) - 0.5})
+        SynthesisConfig(**{name: value})
     from ej_gym.cli import main
 
     assert main(["synthesize", s.option, bad]) == 2

@@ -112,7 +112,10 @@ def assert_consistent(ctrl, report: SynthesisReport):
         assert set(r.times) == set(STAGES) and all(t >= 0 for t in r.times.values())
         if r.success:
             assert r.failure is None and r.failure_stage is None
-            assert r.delta > 0 and r.arrival_time is not None
+            if r.delta == 0:  # a box-only certificate: no ball radius, no ball arrival time
+                assert ctrl.balls[r.ball_index].box is not None and r.arrival_time is None
+            else:
+                assert r.delta > 0 and r.arrival_time is not None
         else:
             assert r.failure and r.failure_stage in ("demonstrate", "certify", "controller")
             assert r.delta is None and r.ball_index is None
@@ -577,7 +580,10 @@ def test_final_recounts_take_the_share_of_the_time_limit_kept_for_them(planar, m
     assert 0.0 < done["deeper_seconds"] <= done["seconds"]
     began = done["elapsed"] - done["seconds"]
     ends = [max(r.elapsed for r in recs if r.round == k) for k in range(recs[-1].round + 1)]
-    assert all(t < (1.0 - share) * limit for t in ends[:-1])  # the loop went on after them
+    # the loop went on after them; the rounds in flight then (one more proposed ahead) finish
+    ahead = report.settings["lookahead"]
+    assert ahead == 1
+    assert all(t < (1.0 - share) * limit for t in ends[: -1 - ahead])
     assert ends[-1] < began and began >= (1.0 - share) * limit
     assert done["complete"] and done["elapsed"] < limit  # none left: the run ended early
     assert report.certified_fraction == done["certified_after"] >= done["certified_before"]
