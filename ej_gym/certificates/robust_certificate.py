@@ -28,14 +28,14 @@ from typing import Any
 import numpy as np
 
 from ej_gym.certificates.box import BoxCertificate, certify_box
+from ej_gym.certificates.enclosure import off_slice_tolerance
 from ej_gym.certificates.robust_tube import RobustTube, robust_tube
-from ej_gym.certificates.sets.base import OFF_SLICE_TOLERANCE
 from ej_gym.model.interval_dynamics import IntervalModel
 from ej_gym.model.linear import LinearDesign
 from ej_gym.model.uncertainty import ModelUncertainty
 from ej_gym.task.scenario import Scenario
 
-__all__ = ["HALVINGS", "certify_robust_box", "window_inflation"]
+__all__ = ["HALVINGS", "certify_robust_box", "nominal_torque_excess", "window_inflation"]
 
 HALVINGS = 4
 """How many times the candidate box is halved before the robust certificate gives up."""
@@ -117,6 +117,7 @@ def certify_robust_box(
     if uncertainty is not None and not uncertainty.is_exact:
         plants = IntervalModel.from_parameters(scenario.arm, dict(uncertainty.relative))
     nominal_model = IntervalModel.from_parameters(scenario.arm)
+    tol = off_slice_tolerance(scenario)  # (3,): |dq|, |ddq|, |dddq| off the slice
 
     def result(box: BoxCertificate | None, tube: RobustTube | None, reason: str | None) -> Any:
         if box is None or box.box is None:
@@ -130,7 +131,7 @@ def certify_robust_box(
             nominal_xi=xi, clearance=clearance, goal_margin=goal_margin, samples_per_period=s,
             epsilon=float(epsilon), box=box.box, box_arrival_time=box.arrival_time,
             box_binding=box.binding, box_binding_time=box.binding_time,
-            box_binding_link=box.binding_link,
+            box_binding_link=box.binding_link, off_slice=tol if proven else None,
             assumptions=assumptions,
             torque_bound=None if tube is None or tube.torque is None else tube.torque.max(axis=0),
             robust_reason=None if proven else reason,
@@ -138,6 +139,10 @@ def certify_robust_box(
 
     if nominal_box is None or nominal_box.box is None:
         return result(None, None, "the model itself certifies no box (the nominal fails)")
+    if limits is not None:
+        over = nominal_torque_excess(scenario, design, xi, v, s, limits)
+        if over is not None:
+            return result(None, None, over)
     cand = np.flatnonzero(admissible)
     horizon = min(v.shape[0], math.ceil((int(cand[-1]) + 0.5) / s))
     velocity = bool(scenario.init.has_velocity)
@@ -149,7 +154,8 @@ def certify_robust_box(
     candidate = np.asarray(nominal_box.box, dtype=np.float64).copy()
 
     def attempt(cand_box: np.ndarray) -> tuple[BoxCertificate | None, RobustTube, str | None]:
-        radius = np.full((n, 4), OFF_SLICE_TOLERANCE)
+        radius = np.empty((n, 4))
+        radius[:, 1:] = tol
         radius[:, 0] = cand_box[:n]
         if velocity:
             radius[:, 1] = cand_box[n:]
@@ -162,7 +168,7 @@ def certify_robust_box(
         ok = admissible & np.all(np.isfinite(extra), axis=1)
         box = certify_box(
             scenario, design, xi, v, samples_per_period=s, goal_ok=ok, epsilon=epsilon,
-            inflation=np.where(np.isfinite(extra), extra, 0.0), max_box=cand_box,
+            inflation=np.where(np.isfinite(extra), extra, 0.0), max_box=cand_box, off_slice=tol,
         )  # fmt: skip
         if box.box is not None and np.any(box.box > 0):
             return box, tube, None
@@ -180,6 +186,53 @@ def certify_robust_box(
             return result(box, tube, None)
         candidate = 0.5 * candidate
     return result(None, tube, reason)
+
+
+def nominal_torque_excess(
+    scenario: Scenario,
+    design: LinearDesign,
+    xi: np.ndarray,
+    v: np.ndarray,
+    samples_per_period: int,
+    limits: np.ndarray,
+) -> str | None:
+    """Why the nominal itself breaks a torque limit, or None.
+
+    The torque the controller commands along the nominal, ``u = kappa(x) + lambda(x) w`` with
+    ``w = K xi + v_k``, evaluated at every sub-sample of period ``k`` (its start included): a
+    sample at or above a limit is a state of the nominal, which every set contains, so no robust
+    certificate can exist and the demonstration is refused. No sample above a limit proves
+    nothing (the tube's bound is the proof).
+
+    Args:
+        scenario, design: the rollout's.
+        xi: (M, 4N) the nominal at the sub-samples.
+        v: (steps, N) the signal, rad/s^4.
+        samples_per_period: sub-samples per control period.
+        limits: (N,) N m.
+
+    Returns:
+        ``"the nominal commands ... N m at link j (t = ... s), above its limit ... N m (by ... %)"``
+        for the sample that exceeds its limit by the largest ratio, or None.
+    """
+    s = int(samples_per_period)
+    steps = v.shape[0]
+    m = min(xi.shape[0], steps * s)
+    rows = xi[:m]
+    period = np.arange(m) // s
+    w = design.feedback(rows, v[period])
+    arm = scenario.dynamics
+    u = np.abs(arm.linearizing_torque(arm.state_from_xi(rows), w))
+    ratio = u / limits[None]
+    i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    if ratio[i, j] < 1.0:
+        return None
+    t = i * scenario.control_period / s
+    return (
+        f"the torque limit of link {j + 1} binds on the nominal itself: it commands "
+        f"{u[i, j]:.4g} N m at t = {t:.3f} s, above the limit {limits[j]:.4g} N m "
+        f"(by {100.0 * (ratio[i, j] - 1.0):.3g} %)"
+    )
 
 
 def _log_volume(box: BoxCertificate) -> float:

@@ -9,6 +9,35 @@ from typing import Any
 __all__ = ["synthesis_summary_markdown"]
 
 
+def failure_digest(records: Any) -> str | None:
+    """The most frequent reason the demonstrations of a run that certified nothing failed,
+    grouped by the reason's text before its first colon (the numbers after it vary): ``"<first
+    such reason> (k of n)"``, or None when a demonstration succeeded or none ran."""
+    records = list(records)
+    if not records or any(r.success for r in records):
+        return None
+    groups = Counter((r.failure or "unknown").split(":")[0] for r in records)
+    key, count = groups.most_common(1)[0]
+    first = next(
+        r.failure or "unknown" for r in records if (r.failure or "unknown").split(":")[0] == key
+    )
+    return f"{first} ({count} of {len(records)})"
+
+
+def certificate_claim(scenario: Any, per_link: bool) -> str:
+    """What each ball of a run on ``scenario`` proves, in words: the sets, or the robust box with
+    the plants and torque limits it holds for."""
+    if scenario.uncertainty is None and scenario.torque_limits is None:
+        return "box, per-link and single ball" if per_link else "box and single ball"
+    claims = []
+    if scenario.uncertainty is not None:
+        claims.append(f"every plant within {scenario.uncertainty.largest:g} relative error")
+    if scenario.torque_limits is not None:
+        limits = ", ".join(f"{u:g}" for u in sorted(set(map(float, scenario.torque_limits))))
+        claims.append(f"torque within {limits} N m")
+    return f"robust box ({'; '.join(claims)})"
+
+
 def _median(values: list[float]) -> float:
     """The median of a non-empty list."""
     ordered = sorted(values)
@@ -97,19 +126,18 @@ def synthesis_summary_markdown(sc: Any, report: Any, description: str) -> str:
         budget.append(f"{s['max_demonstrations']} demonstrations")
     if s["time_limit"] is not None:
         budget.append(f"{s['time_limit']:g} s")
+    digest = failure_digest(report.records)
     rows = [
         ("scenario", f"{sc.name} (N = {sc.n_links}, fingerprint {s['scenario_fingerprint']})"),
         ("demonstrator", description),
         ("executor", f"{s['executor']}, {s['workers']} per round, seed {s['seed']}"),
-        (
-            "certificate",
-            "box, per-link and single ball" if s["per_link"] else "box and single ball",
-        ),
+        ("certificate", certificate_claim(sc, s["per_link"])),
         ("budget", " or ".join(budget) or "none"),
         ("stopped because", report.stop_message),
         ("demonstrations", str(report.n_demonstrations)),
         ("successes (balls)", str(report.n_successes)),
         ("failures", f"{report.n_failures} ({failures})"),
+        *([("most frequent failure", digest)] if digest is not None else []),
         ("certified coverage (lower bound)", f"{report.certified_fraction:.4f}"),
         (
             "estimated coverage (Monte Carlo, 95 % CI)",

@@ -19,10 +19,18 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from typing_extensions import override
 
-from ej_gym.certificates.sets.base import check_unknown, register_set_kind, vector_field
+from ej_gym.certificates.sets.base import (
+    PROOF_FIELDS,
+    ProofRecord,
+    check_unknown,
+    register_set_kind,
+    vector_field,
+)
 from ej_gym.certificates.sets.init_box import InitSliceBox
 
 if TYPE_CHECKING:
+    from ej_gym.certificates.ball import CertifiedBall
+    from ej_gym.certificates.checker import CheckContext
     from ej_gym.certificates.rollout import Certificate
 
 __all__ = ["RobustInitBox"]
@@ -37,6 +45,9 @@ class RobustInitBox(InitSliceBox):
         uncertainty: the relative bounds it holds for (``ModelUncertainty.to_dict()``: field ->
             (N,) list), or None for the exact model.
         torque_limits: (N,) N m the commanded torque provably stays within, or None.
+        proof: what the set stores for its check (arrival period, sub-samples, epsilon).
+        off_slice: (3,) the tolerance off the Init slice per derivative order, or None (the
+            default tolerance).
 
     Raises:
         ValueError: malformed half-widths, bounds or limits.
@@ -49,8 +60,10 @@ class RobustInitBox(InitSliceBox):
         half_widths: Any,
         uncertainty: Mapping[str, Any] | None = None,
         torque_limits: Any = None,
+        proof: ProofRecord | None = None,
+        off_slice: Any = None,
     ) -> None:
-        super().__init__(half_widths)
+        super().__init__(half_widths, proof, off_slice)
         unc = None
         if uncertainty is not None:
             if not isinstance(uncertainty, Mapping):
@@ -104,7 +117,7 @@ class RobustInitBox(InitSliceBox):
     @override
     def to_fields(self) -> dict[str, Any]:
         return {
-            "box": self.half_widths.tolist(),
+            **super().to_fields(),
             "uncertainty": self.uncertainty,
             "torque_limits": None if self._limits is None else list(self._limits),
         }
@@ -112,11 +125,27 @@ class RobustInitBox(InitSliceBox):
     @classmethod
     @override
     def from_fields(cls, data: Mapping[str, Any]) -> RobustInitBox:
-        check_unknown(data, {"box", "uncertainty", "torque_limits"}, "RobustInitBox")
+        check_unknown(
+            data, {"box", "off_slice", "uncertainty", "torque_limits", *PROOF_FIELDS},
+            "RobustInitBox",
+        )  # fmt: skip
+        tol = vector_field(data, "off_slice", "RobustInitBox") if "off_slice" in data else None
         return cls(
             vector_field(data, "box", "RobustInitBox"), data.get("uncertainty"),
-            data.get("torque_limits"),
+            data.get("torque_limits"), ProofRecord.from_fields(data, "RobustInitBox"), tol,
         )  # fmt: skip
+
+    @override
+    def check(self, ball: CertifiedBall, context: CheckContext) -> str | None:
+        """The model's claim at the stored box, checked independently ((B1)-(B6), as for
+        :class:`InitSliceBox`: every plant's claim contains the controller model's), then the
+        robust tube and the torque bound recomputed by the prover at the stored assumptions
+        (:meth:`proven_by`): the model-error part is as certain as the prover's interval
+        arithmetic, which its own tests check against exact references."""
+        why = super().check(ball, context)
+        if why is not None:
+            return why
+        return self.proven_by(context.certificate(ball, self))
 
     @override
     def proven_by(self, certificate: Certificate) -> str | None:
