@@ -102,6 +102,36 @@ fraction of a demonstration's cost. Each recount is a proven lower bound like an
 the report records them (``SynthesisReport.final_recounts``). They are not part of the records,
 so a resumed run replays exactly what was demonstrated.
 
+Rounds in flight (``lookahead``, boxes strategy). With ``lookahead = L`` (default 1) up to
+``1 + L`` rounds are in the executor at once: the oldest one's balls are added to the coverage
+while the workers demonstrate the rounds after it, so the coverage's bookkeeping and the deep
+counts leave the workers' critical path. A round proposed ahead is proposed from the coverage
+without the balls of the rounds still in flight, and leaves out the boxes they were proposed for
+(:meth:`~ej_gym.coverage.box_proposals.BoxStartPoints.propose_ahead`); rounds are proposed ahead
+only once the run has :data:`~ej_gym.synthesis.config.AHEAD_WINDOW` records and the
+demonstrations in flight, at the certified gain per demonstration of the latest ones, would take
+at most :data:`~ej_gym.synthesis.config.AHEAD_SHARE` of what is left uncertified, and only when a
+full round is left to propose that way. Every ball is certified from its own demonstration as
+before (where it starts is all lookahead changes). These decisions depend on the records alone,
+so a run with lookahead is as deterministic as one without: the same ``seed``, ``workers`` and
+settings give the same records whatever the executor and the timing. A signal gives the rounds
+in flight up (a resumed run proposes them again, the same way); the time limit lets them finish
+(their demonstrations start before the deadline or not at all); reaching the target gives them
+up.
+
+The adaptive count schedule (``adaptive_counts``, boxes strategy with deep counts, beyond 12
+Init dimensions). Between two rounds the run may make a chunk of deeper counts or recounts of the
+box coverage instead of going straight on, by the certified fraction each kind of work gained
+per second of wall time lately (:mod:`~ej_gym.synthesis.schedule`). What this is deterministic
+in, and what not: the schedule reads the wall clock, so *when* chunks are made depends on the
+machine and its load, and chunks change the certified fraction and so the later proposals; two
+runs with the same seed and settings then give the same records only up to the first chunk that
+differs. ``adaptive_counts=False`` (or a scenario without deep counts) makes the records a
+function of the seed and the settings alone, as is every run's ball certificate in every case.
+Every chunk made is recorded (``SynthesisReport.schedule["events"]``, with the number of records
+before it), and a resumed run makes the recorded chunks again after the same records, whatever
+its own setting, so it replays the run it continues exactly and decides anew only after it.
+
 What is certified. Each ball is certified for the scenario's design, in the model (see
 :mod:`ej_gym.certificates.rollout` and :mod:`ej_gym.certificates.controller`): its single-ball
 radius and its Init-slice box (:mod:`ej_gym.certificates.box`), which is what the coverage counts in
@@ -123,7 +153,8 @@ Modules. :mod:`~ej_gym.synthesis.config` (:class:`SynthesisConfig`),
 coverage; each strategy lives with its coverage in :mod:`ej_gym.coverage`),
 :mod:`~ej_gym.synthesis.jobs` (what the workers run, and their per-process cache),
 :mod:`~ej_gym.synthesis.loop` (:func:`synthesize`: the rounds, checkpoints, interrupts),
-:mod:`~ej_gym.synthesis.resume` (replaying a stopped run), :mod:`~ej_gym.synthesis.report`
+:mod:`~ej_gym.synthesis.resume` (replaying a stopped run), :mod:`~ej_gym.synthesis.schedule`
+(the adaptive count schedule), :mod:`~ej_gym.synthesis.report`
 (:class:`SynthesisReport` and its JSON), :mod:`~ej_gym.synthesis.progress` (the progress bar) and
 :mod:`~ej_gym.synthesis.verify` (:func:`verify_controller`). The names below are those of this
 package.

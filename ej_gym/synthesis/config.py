@@ -28,6 +28,8 @@ import numpy as np
 from ej_gym.synthesis.strategy import CELL_ORDERS, FLUSH, STRATEGIES
 
 __all__ = [
+    "AHEAD_SHARE",
+    "AHEAD_WINDOW",
     "CONFIG_FIELDS",
     "RECOUNT_CHUNK",
     "REUSE_WINDOW",
@@ -59,6 +61,14 @@ FINAL_SHARE = 1e-6
 
 FINAL_CHUNK = 64
 """With ``recount_share``: the deeper counts made between two looks at the clock."""
+
+AHEAD_WINDOW = 32
+"""With ``lookahead``: the latest records whose certified gain per demonstration decides whether
+a round is proposed ahead (the loop's rounds in flight)."""
+
+AHEAD_SHARE = 0.05
+"""With ``lookahead``: a round is proposed ahead only while the demonstrations in flight are
+expected to certify at most this share of what is left uncertified."""
 
 SAME = "<same>"
 """The :attr:`Setting.cli_default` of a setting whose option has the field's default."""
@@ -322,9 +332,10 @@ class SynthesisConfig:
         option="--checkpoint-every", recorded=False,
     )  # fmt: skip
     handle_signals: bool = _setting(
-        True, "SIGINT and SIGTERM end the run after its demonstrations in flight instead of "
+        True, "SIGINT and SIGTERM end the run after the round being demonstrated instead of "
         "raising (in the main thread only)", "flag", recorded=False,
-        details="The command line always handles them: Ctrl-C keeps what was done.",
+        details="The command line always handles them: Ctrl-C keeps what was done. Rounds "
+        "proposed ahead of it (`lookahead`) are given up; a resumed run proposes them again.",
     )  # fmt: skip
     refine: bool = _setting(
         False, "refine every certified demonstration for a larger certified box (local "
@@ -366,10 +377,14 @@ class SynthesisConfig:
         "demonstrate while the coverage is updated (0: each round waits for the balls of the "
         "one before)", "int", low=0, high=8, option="--lookahead", applies=("boxes",),
         replayed=True,
-        details="A round proposed ahead that would have fewer start points than a full round "
-        "waits for the rounds before it instead (early in a run). The proposals depend on the "
-        "records alone, so a run stays deterministic for a `seed` and `workers` and resumes "
-        "exactly; a run recorded before the setting existed had 0.",
+        details=f"Rounds are proposed ahead only once the run has {AHEAD_WINDOW} records and "
+        "the demonstrations in flight, at the certified gain per demonstration of the latest "
+        f"ones, would take at most {AHEAD_SHARE:.0%} of what is left uncertified, and only as "
+        "full rounds (early in a "
+        "run each round waits for the one before). Every ball is certified from its own "
+        "demonstration as without it. The proposals depend on the records alone, so a run stays "
+        "deterministic for a `seed` and `workers` and resumes exactly; a run recorded before the "
+        "setting existed had 0.",
     )  # fmt: skip
     adaptive_counts: bool = _setting(
         True, "with deep counts (beyond 12 Init dimensions): between rounds, spend the run's time "

@@ -24,6 +24,8 @@ from ej_gym.coverage.estimate import IncrementalEstimate
 from ej_gym.coverage.proposals import propose_ahead
 from ej_gym.demonstrators.protocol import Demonstrator
 from ej_gym.synthesis.config import (
+    AHEAD_SHARE,
+    AHEAD_WINDOW,
     CONFIG_FIELDS,
     FINAL_CHUNK,
     FINAL_NODES,
@@ -67,14 +69,6 @@ from ej_gym.task.scenario import Scenario
 __all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]
 
 _LOG = logging.getLogger(__name__)
-
-AHEAD_WINDOW = 32
-"""With ``lookahead``: the latest records whose certified gain per demonstration decides whether
-a round is proposed ahead (:meth:`_Run.ahead_pays`)."""
-
-AHEAD_SHARE = 0.05
-"""With ``lookahead``: a round is proposed ahead only while the demonstrations in flight are
-expected to certify at most this share of what is left uncertified."""
 
 Checkpoint = Callable[[CertifiedController, SynthesisReport], object]
 """``checkpoint(controller, report)``: called with the run so far (``stop_reason =
@@ -130,19 +124,6 @@ class _Round:
         self.proposal, self.items, self.pending = proposal, items, pending
 
 
-def _legacy_settings(resume: tuple[CertifiedController, Any]) -> tuple[CertifiedController, Any]:
-    """``resume`` with the values of the settings a run recorded before they existed: a boxes
-    run without ``lookahead`` proposed every round from the coverage after the round before."""
-    ctrl, report = resume
-    data = report.to_dict() if isinstance(report, SynthesisReport) else report
-    if not isinstance(data, dict) or not isinstance(data.get("settings"), dict):
-        return ctrl, data  # Replay says what is wrong with it
-    settings = dict(data["settings"])
-    if settings.get("strategy", "boxes") == "boxes":
-        settings.setdefault("lookahead", 0)
-    return ctrl, {**data, "settings": settings}
-
-
 class _Run:
     """One synthesis run's state: the controller, the coverage, the records and the stage
     totals, filled round by round (see the package docstring for the rounds)."""
@@ -179,7 +160,6 @@ class _Run:
         self.replay: Replay | None = None
         self.recorded: list[CountEvent] = []  # the resumed run's chunks of counts, to make again
         if resume is not None:
-            resume = _legacy_settings(resume)
             self.replay = Replay(resume, self.settings)
             self.recorded = recorded_events(resume[1])
             if self.recorded and self.recorded[-1].after > self.replay.n_records:
@@ -214,6 +194,7 @@ class _Run:
         self.index = 0  # the index of the next demonstration handed to the executor
         self.pending: collections.deque[_Round] = collections.deque()  # rounds in flight
         self.lookahead = config.lookahead if config.strategy == "boxes" else 0
+        self.ahead_rounds = 0  # the rounds proposed ahead of the rounds in flight
         self.warm_up_seconds = 0.0
         self.first_round: float | None = None  # s since the start when the first round was handed
 
@@ -269,6 +250,7 @@ class _Run:
         kinds = self.schedule.summary() if self.schedule is not None else None
         return {
             "lookahead": self.lookahead,
+            "ahead_rounds": self.ahead_rounds,
             "adaptive_counts": self.schedule is not None,
             "warm_up_seconds": self.warm_up_seconds,
             "first_round": self.first_round,
@@ -343,6 +325,7 @@ class _Run:
                 proposal = propose_ahead(self.starts, size, [r.proposal for r in self.pending])
                 if proposal is None:
                     return None
+                self.ahead_rounds += 1
             else:
                 proposal = self.starts.propose(size)
                 if not proposal.points:
@@ -693,10 +676,12 @@ class _Run:
                     # (0 asks for one after every round)
                     if cfg.checkpoint_every > 0.0:
                         wait = max(cfg.checkpoint_every, 9.0 * (last_checkpoint - t0))
-            # the demonstrations in flight finish and are recorded when the time is up or a
-            # signal came (the deadline keeps them from starting late); reaching the target
-            # gives the rounds in flight up
-            if stop in ("time_limit", "interrupted"):
+            # the rounds in flight (proposed ahead) finish and are recorded when the time is up
+            # (the deadline keeps their demonstrations from starting late); a signal or the
+            # target gives them up, so a signal is answered after the round that was being
+            # added (the records stay the run's first demonstrations, in order: a resumed run
+            # proposes those rounds again, the same way)
+            if stop == "time_limit":
                 while self.pending:
                     self.finish_round()
             else:

@@ -208,13 +208,14 @@ class SynthesisReport:
             or a signal ended them) and whether they reached the target; None when none were
             made. Reports written before the deeper counts have no ``deeper_*`` or ``target``
             keys.
-        schedule: how the run's rounds and counts went: ``{"lookahead", "adaptive_counts",
-            "warm_up_seconds", "first_round", "kinds", "events"}``: the rounds proposed ahead
-            of the coverage (:class:`~ej_gym.synthesis.config.SynthesisConfig` ``lookahead`` as
-            the run used it), whether the adaptive count schedule ran, the wall time of the
-            kernels' warm-up on the workers before the first round (s), the wall time since the
-            start when the first round was handed to the executor (s, None before), per kind of work the seconds spent and
-            the certified fraction gained (``{"demonstrate": {"seconds", "gain"}, "deeper":
+        schedule: how the run's rounds and counts went: ``{"lookahead", "ahead_rounds",
+            "adaptive_counts", "warm_up_seconds", "first_round", "kinds", "events"}``: the rounds
+            proposed ahead of the coverage (:class:`~ej_gym.synthesis.config.SynthesisConfig`
+            ``lookahead`` as the run used it), how many rounds were proposed ahead, whether the
+            adaptive count schedule ran, the wall time of the kernels' warm-up on the workers
+            before the first round (s), the wall time since the start when the first round was
+            handed to the executor (s, None before), per kind of work the seconds spent and the
+            certified fraction gained (``{"demonstrate": {"seconds", "gain"}, "deeper":
             {"chunks", "counts", "seconds", "gain"}, "recount": {...}}``, None without the
             adaptive schedule) and the chunks of counts made between rounds, in order (each a
             :class:`~ej_gym.synthesis.schedule.CountEvent` as a dict: ``after``, ``kind``,

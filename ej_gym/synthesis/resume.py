@@ -123,6 +123,8 @@ class Replay:
         if "flush" not in old and old.get("strategy") == "boxes":
             old["flush"] = 0.0  # recorded before the setting existed: start points at centres
         old.setdefault("reuse_paths", False)  # recorded before the setting existed: none reused
+        if old.get("strategy", "boxes") == "boxes":
+            old.setdefault("lookahead", 0)  # recorded before it existed: no round proposed ahead
         for key in RESUME_KEYS:
             if to_plain(old.get(key)) != to_plain(settings.get(key)):
                 raise ValueError(

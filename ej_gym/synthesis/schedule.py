@@ -129,13 +129,17 @@ class CountEvent:
 
 
 def recorded_events(report: Any) -> list[CountEvent]:
-    """The count events recorded in a report (a ``SynthesisReport.to_dict()`` or its
-    ``schedule``-less form, written before the schedule existed: none), in order.
+    """The count events recorded in a report (a
+    :class:`~ej_gym.synthesis.report.SynthesisReport` or its ``to_dict()``; one written before
+    the schedule existed has none), in order.
 
     Raises:
         ValueError: a damaged schedule (the message says what is wrong).
     """
-    schedule = report.get("schedule") if isinstance(report, dict) else None
+    if isinstance(report, dict):
+        schedule = report.get("schedule")
+    else:
+        schedule = getattr(report, "schedule", None)
     if schedule is None:
         return []
     events = schedule.get("events") if isinstance(schedule, dict) else None

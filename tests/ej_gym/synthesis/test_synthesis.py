@@ -405,6 +405,44 @@ def test_local_process_and_ray_give_the_same_controller(planar):
         assert_consistent(ctrl, rep)
 
 
+@pytest.mark.slow
+@pytest.mark.requires("ray")
+def test_the_command_joins_a_ray_cluster_by_its_address(planar, tmp_path):
+    """``ej-gym synthesize --executor ray --ray-address ADDRESS`` from another process joins a
+    running Ray cluster (here the local one this test starts, by its GCS address) and gives the
+    same records as the in-process executor; ``--executor auto`` picks Ray with an address, and
+    an address with another executor is refused before anything runs."""
+    import subprocess
+
+    import ray
+
+    from ej_gym.cli import main
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    args = ["synthesize", "--scenario", "planar-2r", "--demonstrator", "witness", "--workers",
+            "2", "--max-demos", "4", "--seed", "3", "--no-progress"]  # fmt: skip
+    assert main([*args, "--executor", "process", "--ray-address", "auto"]) == 2
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        address = ray.get_runtime_context().gcs_address
+        done = subprocess.run(
+            [sys.executable, "-m", "ej_gym.cli", *args, "--executor", "auto", "--ray-address",
+             address, "--out", str(tmp_path / "ray")],
+            cwd=root, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+    finally:
+        ray.shutdown()
+    assert done.returncode == 3, done.stderr  # 3: stopped by its budget of demonstrations
+    report = json.loads((tmp_path / "ray" / "report.json").read_text())
+    assert report["settings"]["executor"] == "ray" and report["settings"]["workers"] == 2
+    _, ref = synthesize(planar, witness(planar), executor="local", workers=2, seed=3,
+                        max_demonstrations=4)  # fmt: skip
+    assert [r["start"] for r in report["records"]] == [list(r.start) for r in ref.records]
+    assert [r["certified_fraction"] for r in report["records"]] == [
+        r.certified_fraction for r in ref.records
+    ]
+
+
 # -- verification ---------------------------------------------------------------------------
 
 
