@@ -14,6 +14,8 @@ the executor starts (``ray.init(num_cpus=workers)``). From each run's report:
 - *serial*: the serial fraction of the run in Amdahl's sense, ``s = (W - B/n) / (W - B/n + B)``:
   ``W - B/n`` is the wall time the workers' jobs do not fill (the parent's work that holds them
   up), ``B`` the parallel work. With ``T(n) = T(1) (s + (1 - s) / n)`` this is ``s`` of one run.
+- *ahead*: the rounds proposed ahead of the coverage (``SynthesisReport.schedule``; none early in
+  a run, see ``lookahead``).
 - *parent*: the share of ``W`` the parent spends outside waiting for the executor (its own work,
   the part done while the workers demonstrate included).
 - *2 vs 1*: the demos/s of 2 workers over 1 (same scenario, executor and lookahead), and the
@@ -29,11 +31,16 @@ beside them.
 
 Usage::
 
-    python scripts/bench_scaleout.py                       # planar-10r and planar-20r, about 40 min
+    python scripts/bench_scaleout.py --out docs/synthesis/scaleout   # the table, tens of minutes
     python scripts/bench_scaleout.py --only planar-20r --demos 400 --out DIR
+    python scripts/bench_scaleout.py --executors ray --ray-address HEAD:6379   # on a Ray cluster
     python scripts/bench_scaleout.py --test                # planar-2r, the process pool, seconds
 
-With ``--out`` the table goes to ``DIR/scaleout.md`` and every run to ``DIR/scaleout.json``.
+The first is the committed table's command (run on a quiet machine: nothing else running, the
+numba caches warm); ``docs/benchmarks.md`` says where the table lives. ``--test`` runs planar-2r
+with few demonstrations through the same code (``--executors process,ray`` adds Ray), to check
+the script, not to measure. With ``--out`` the table goes to ``DIR/scaleout.md`` and every run
+to ``DIR/scaleout.json``.
 """
 
 from __future__ import annotations
@@ -50,7 +57,7 @@ if str(ROOT) not in sys.path:
 
 # scenario: demonstrations per run
 CASES = {"planar-10r": 200, "planar-20r": 300}
-TEST_CASES = {"planar-2r": 8}
+TEST_CASES = {"planar-2r": 6}
 
 
 def measure(report: dict) -> dict:
@@ -81,6 +88,7 @@ def measure(report: dict) -> dict:
         "parent": parent,
         "certified": report["certified_fraction"],
         "warm_up": sched.get("warm_up_seconds"),
+        "ahead": sched.get("ahead_rounds"),
     }
 
 
@@ -89,8 +97,16 @@ def amdahl(serial: float, k: int) -> float:
     return 1.0 / (serial + (1.0 - serial) / k)
 
 
-def run_case(name: str, executor: str, workers: int, lookahead: int, demos: int) -> dict:
-    """One synthesis run; its measures (and the settings that made it)."""
+def run_case(
+    name: str,
+    executor: str,
+    workers: int,
+    lookahead: int,
+    demos: int,
+    ray_address: str | None = None,
+) -> dict:
+    """One synthesis run; its measures (and the settings that made it). Ray: a local Ray of
+    ``workers`` CPUs that the executor starts, or the cluster at ``ray_address``."""
     from ej_gym.cli.common import make_demonstrator
     from ej_gym.synthesis import synthesize
     from ej_gym.task.scenario import load_scenario
@@ -105,7 +121,7 @@ def run_case(name: str, executor: str, workers: int, lookahead: int, demos: int)
     if executor == "ray":
         from ej_gym.synthesis.executors import RayExecutor
 
-        with RayExecutor(workers) as ex:
+        with RayExecutor(workers, address=ray_address) as ex:
             _, report = synthesize(sc, dem, executor=ex, **kwargs)
     else:
         _, report = synthesize(sc, dem, executor=executor, **kwargs)
@@ -134,8 +150,8 @@ def fits(rows: list[dict]) -> None:
 def table(rows: list[dict]) -> str:
     """The markdown table of the runs."""
     head = [
-        "scenario", "executor", "workers", "lookahead", "demos", "demos/s", "busy", "serial",
-        "parent", "2 vs 1", "serial (2 vs 1)", "16 workers", "64 workers",
+        "scenario", "executor", "workers", "lookahead", "ahead", "demos", "demos/s", "busy",
+        "serial", "parent", "2 vs 1", "serial (2 vs 1)", "16 workers", "64 workers",
     ]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
 
@@ -151,9 +167,9 @@ def table(rows: list[dict]) -> str:
         ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}x"
         lines.append("| " + " | ".join([
             r["scenario"], r["executor"], str(r["workers"]), str(r["lookahead"]),
-            str(r["demos"]), f"{r['dps']:.2f}", pct(r["busy"]), pct(r["serial"]),
-            pct(r["parent"]), ratio, pct(r["serial_fit"]), speed(r["s16"], r["s16_fit"]),
-            speed(r["s64"], r["s64_fit"]),
+            "-" if r["ahead"] is None else str(r["ahead"]), str(r["demos"]), f"{r['dps']:.2f}",
+            pct(r["busy"]), pct(r["serial"]), pct(r["parent"]), ratio, pct(r["serial_fit"]),
+            speed(r["s16"], r["s16_fit"]), speed(r["s64"], r["s64_fit"]),
         ]) + " |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
@@ -163,16 +179,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", action="append", choices=sorted(CASES), default=None)
     ap.add_argument("--demos", type=int, default=None, help="demonstrations per run")
     ap.add_argument(
-        "--executors", default="process,ray", help="comma-separated: process, ray (default both)"
+        "--executors",
+        default=None,
+        help="comma-separated: process, ray (default both; --test: process)",
+    )
+    ap.add_argument(
+        "--ray-address",
+        default=None,
+        help="the Ray cluster to join (ray.init(address=...)); default a local Ray per run",
     )
     ap.add_argument("--lookahead", default="1,0", help="comma-separated lookaheads (default 1,0)")
     ap.add_argument("--out", type=Path, default=None, help="write scaleout.md and scaleout.json")
-    ap.add_argument("--test", action="store_true", help="planar-2r, the process pool, 8 demos")
+    ap.add_argument(
+        "--test", action="store_true", help="planar-2r, few demonstrations: checks the script"
+    )
     args = ap.parse_args(argv)
     cases = dict(TEST_CASES) if args.test else {
         k: v for k, v in CASES.items() if args.only is None or k in args.only
     }  # fmt: skip
-    executors = ["process"] if args.test else [e for e in args.executors.split(",") if e]
+    default = "process" if args.test else "process,ray"
+    executors = [e for e in (args.executors or default).split(",") if e]
+    unknown = sorted(set(executors) - {"process", "ray"})
+    if unknown:
+        ap.error(f"--executors: unknown {', '.join(unknown)}; known: process, ray")
     lookaheads = [int(x) for x in args.lookahead.split(",") if x]
     rows = []
     for name, demos in cases.items():
@@ -182,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
                     n = args.demos or demos
                     print(f"{name}: {executor}, {workers} worker(s), lookahead {lookahead}, "
                           f"{n} demonstrations", file=sys.stderr, flush=True)  # fmt: skip
-                    rows.append(run_case(name, executor, workers, lookahead, n))
+                    rows.append(run_case(name, executor, workers, lookahead, n, args.ray_address))
     fits(rows)
     text = table(rows)
     print(text, end="")
