@@ -228,6 +228,26 @@ def test_flush_is_an_option_and_a_run_recorded_without_it_resumes(capsys, tmp_pa
     assert code == 2 and "--flush" in err and "[0, 1]" in err
 
 
+def test_a_run_recorded_before_lookahead_and_the_count_schedule_resumes(capsys, tmp_path):
+    base = ("synthesize", "--scenario", "planar-2r", "--demonstrator", "witness",
+            "--executor", "local", "--no-progress")  # fmt: skip
+    out = tmp_path / "run"
+    code, _, _ = _cli(capsys, *base, "--max-demos", "3", "--lookahead", "0", "--out", str(out))
+    report = json.loads((out / "report.json").read_text())
+    assert code == 3 and report["cli_args"]["lookahead"] == 0
+    assert report["settings"]["lookahead"] == 0 and report["schedule"]["events"] == []
+    code, _, err = _cli(capsys, *base, "--max-demos", "4", "--lookahead", "2", "--resume", str(out))
+    assert code == 2 and "--lookahead: 2 given" in err and "lookahead 0" in err
+    # a run recorded before the settings and the schedule existed resumes with lookahead 0
+    del report["cli_args"]["lookahead"], report["settings"]["lookahead"], report["schedule"]
+    del report["cli_args"]["adaptive_counts"], report["settings"]["adaptive_counts"]
+    (out / "report.json").write_text(json.dumps(report))
+    code, text, _ = _cli(capsys, *base, "--max-demos", "5", "--resume", str(out))
+    assert code == 3 and "resuming the run" in text
+    again = json.loads((out / "report.json").read_text())
+    assert again["n_demonstrations"] == 5 and again["settings"]["lookahead"] == 0
+
+
 def test_the_lock_keeps_two_runs_out_of_one_folder(capsys, tmp_path):
     base = ("synthesize", "--scenario", "planar-2r", "--demonstrator", "witness",
             "--executor", "local", "--no-progress", "--max-demos", "1")  # fmt: skip
