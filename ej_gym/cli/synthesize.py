@@ -60,6 +60,7 @@ from ej_gym.synthesis.config import (
     config_for,
     range_text,
     setting_of,
+    with_legacy,
 )
 
 __all__ = ["EXIT_NOT_REACHED", "EXIT_UNREACHABLE", "OUTPUTS", "add_parser", "run",
@@ -86,10 +87,6 @@ def _resumed_options() -> tuple[str, ...]:
         if setting_of(name).replayed and setting_of(name).option is not None
     )  # fmt: skip
     return _RESUMED_CLI_OPTIONS + fields
-
-
-# the values of settings recorded before they existed (such a run resumes with them)
-_LEGACY = {"flush": 0.0, "reuse_paths": False, "lookahead": 0}
 
 
 def _option_name(parser: Any, dest: str) -> str:
@@ -126,11 +123,7 @@ def _check_resume(args: argparse.Namespace, problems: list[str]) -> Any:
     except ValueError as exc:
         problems.append(str(exc))
         return None
-    recorded = dict(stored.cli_args)
-    if recorded.get("strategy", "boxes") == "boxes":
-        recorded.setdefault("flush", _LEGACY["flush"])
-    recorded.setdefault("reuse_paths", _LEGACY["reuse_paths"])
-    recorded.setdefault("lookahead", _LEGACY["lookahead"])
+    recorded = with_legacy(dict(stored.cli_args))  # what runs recorded before a setting had
     for dest in _resumed_options():
         if dest not in recorded:
             continue

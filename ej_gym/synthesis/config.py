@@ -40,6 +40,7 @@ __all__ = [
     "range_text",
     "setting_of",
     "settings_markdown",
+    "with_legacy",
 ]
 
 _OWNER = "SynthesisConfig"
@@ -105,6 +106,9 @@ class Setting:
         replayed: a resumed run must share it (it shapes the records; the budgets and the
             target do not).
         recorded: the report records it among its settings.
+        legacy: of a replayed setting added after runs were recorded without it: ``(value,)``,
+            the value those runs had (a resumed run compares and continues with it,
+            :func:`with_legacy`); ``()`` for a setting every recorded run has.
         details: more on it for the docs' table (markdown), or ``""``.
     """
 
@@ -125,11 +129,14 @@ class Setting:
     applies: tuple[str, ...] = ()
     replayed: bool = False
     recorded: bool = True
+    legacy: tuple[Any, ...] = ()
     details: str = ""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"Setting: kind must be one of {KINDS}, got {self.kind!r}")
+        if len(self.legacy) > 1 or (self.legacy and not self.replayed):
+            raise ValueError("Setting: legacy is (value,) of a replayed setting, or ()")
         if not self.help.strip():
             raise ValueError("Setting: help must say what the setting does")
 
@@ -144,6 +151,20 @@ def _setting(default: Any, help: str, kind: str, **described: Any) -> Any:
     return dataclasses.field(
         default=default, metadata={"setting": Setting(help=help, kind=kind, **described)}
     )
+
+
+def with_legacy(recorded: dict[str, Any]) -> dict[str, Any]:
+    """``recorded`` (a report's ``settings`` or a command's recorded options) with the value
+    of each setting it lacks that runs recorded before the setting existed had
+    (:attr:`Setting.legacy`), where the setting applies to the recorded strategy (default
+    ``"boxes"``); what it has is kept."""
+    out = dict(recorded)
+    strategy = out.get("strategy", "boxes")
+    for name in CONFIG_FIELDS:
+        s = setting_of(name)
+        if s.legacy and name not in out and (not s.applies or strategy in s.applies):
+            out[name] = s.legacy[0]
+    return out
 
 
 def _is_int(value: Any) -> bool:
@@ -324,7 +345,7 @@ class SynthesisConfig:
         FLUSH, "boxes strategy: move each start point from its region's centre towards Init's "
         "centre while a box of this share of the recent certified half-widths still holds the "
         "region (0: the region's centre)", "float", low=0.0, high=1.0, option="--flush",
-        applies=("boxes",), replayed=True,
+        applies=("boxes",), replayed=True, legacy=(0.0,),
     )  # fmt: skip
     checkpoint_every: float = _setting(
         10.0, "the least time between two checkpoints of the run (nine times the last one's "
@@ -354,7 +375,7 @@ class SynthesisConfig:
         False, "try an earlier demonstration's path (of the latest certified planned ones, the "
         "one with the largest radius) from every other new start before planning (OMPL "
         "geometric planners only)", "bool", option="--reuse-paths",
-        off_option="--no-reuse-paths", replayed=True,
+        off_option="--no-reuse-paths", replayed=True, legacy=(False,),
         details=f"The path is chosen among the latest {REUSE_WINDOW} certified planned "
         "demonstrations; it depends on the records alone, so runs stay deterministic and "
         "resumable. Other demonstrators ignore it.",
@@ -376,15 +397,14 @@ class SynthesisConfig:
         "lookahead rounds before it are added (their boxes are left out of it), so the workers "
         "demonstrate while the coverage is updated (0: each round waits for the balls of the "
         "one before)", "int", low=0, high=8, option="--lookahead", applies=("boxes",),
-        replayed=True,
+        replayed=True, legacy=(0,),
         details=f"Rounds are proposed ahead only once the run has {AHEAD_WINDOW} records and "
         "the demonstrations in flight, at the certified gain per demonstration of the latest "
-        f"ones, would take at most {AHEAD_SHARE:.0%} of what is left uncertified, and only as "
-        "full rounds (early in a "
-        "run each round waits for the one before). Every ball is certified from its own "
-        "demonstration as without it. The proposals depend on the records alone, so a run stays "
-        "deterministic for a `seed` and `workers` and resumes exactly; a run recorded before the "
-        "setting existed had 0.",
+        f"ones, would take at most {100 * AHEAD_SHARE:g} % of what is left uncertified, and "
+        "only as full rounds (early in a run each round waits for the one before). Every ball "
+        "is certified from its own demonstration as without it. The proposals depend on the "
+        "records alone, so a run stays deterministic for a `seed` and `workers` and resumes "
+        "exactly.",
     )  # fmt: skip
     adaptive_counts: bool = _setting(
         True, "with deep counts (beyond 12 Init dimensions): between rounds, spend the run's time "
@@ -516,6 +536,11 @@ def settings_markdown() -> str:
             )
         if s.replayed:
             what += " A resumed run keeps it."
+        if s.legacy:
+            what += (
+                f" A run recorded before the setting existed resumes with "
+                f"{_default_text(s.legacy[0], s.none)}."
+            )
         if s.details:
             what += " " + s.details
         row = [

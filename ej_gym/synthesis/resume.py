@@ -15,7 +15,7 @@ from typing import Any
 
 from ej_gym.certificates.ball import CertifiedBall
 from ej_gym.certificates.controller import CertifiedController
-from ej_gym.synthesis.config import CONFIG_FIELDS, setting_of
+from ej_gym.synthesis.config import CONFIG_FIELDS, setting_of, with_legacy
 from ej_gym.synthesis.executors import Executor
 from ej_gym.synthesis.jobs import JobItem, JobResult
 from ej_gym.synthesis.report import SynthesisReport, to_plain
@@ -119,12 +119,7 @@ class Replay:
                 "synthesize: resume: the report has no list of records (not written by "
                 "synthesize, or damaged): it cannot be resumed"
             )
-        old = dict(data["settings"])
-        if "flush" not in old and old.get("strategy") == "boxes":
-            old["flush"] = 0.0  # recorded before the setting existed: start points at centres
-        old.setdefault("reuse_paths", False)  # recorded before the setting existed: none reused
-        if old.get("strategy", "boxes") == "boxes":
-            old.setdefault("lookahead", 0)  # recorded before it existed: no round proposed ahead
+        old = with_legacy(data["settings"])  # what runs recorded before a setting had
         for key in RESUME_KEYS:
             if to_plain(old.get(key)) != to_plain(settings.get(key)):
                 raise ValueError(

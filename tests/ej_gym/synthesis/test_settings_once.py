@@ -18,7 +18,14 @@ import pytest
 from ej_gym.cli import build_parser
 from ej_gym.cli.common import command_parsers
 from ej_gym.synthesis import RESUME_KEYS, SynthesisConfig, synthesize
-from ej_gym.synthesis.config import CONFIG_FIELDS, Setting, setting_of, settings_markdown
+from ej_gym.synthesis.config import (
+    CONFIG_FIELDS,
+    Setting,
+    check_setting,
+    setting_of,
+    settings_markdown,
+    with_legacy,
+)
 from ej_gym.synthesis.report import run_settings
 from ej_gym.task.scenario import load_scenario
 
@@ -134,3 +141,18 @@ def test_an_option_refuses_what_the_field_refuses(name, capsys):
 
     assert main(["synthesize", s.option, bad]) == 2
     assert f"{s.option}:" in capsys.readouterr().err
+
+
+def test_legacy_values_are_declared_with_their_settings():
+    """A run recorded before a setting existed resumes with the value its metadata declares
+    (where the setting applies to the recorded strategy); a value given is kept."""
+    legacy = {n: setting_of(n).legacy[0] for n in CONFIG_FIELDS if setting_of(n).legacy}
+    assert legacy == {"flush": 0.0, "reuse_paths": False, "lookahead": 0}
+    for name, value in legacy.items():
+        s = setting_of(name)
+        assert s.replayed and check_setting(name, s, value) == value
+    assert with_legacy({}) == legacy  # the boxes strategy by default
+    assert with_legacy({"strategy": "cells"}) == {"strategy": "cells", "reuse_paths": False}
+    assert with_legacy({"lookahead": 3, "flush": 0.5})["lookahead"] == 3
+    with pytest.raises(ValueError, match="legacy is"):
+        Setting(help="x", kind="int", legacy=(0,))  # not replayed
