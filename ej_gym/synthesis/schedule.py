@@ -1,28 +1,7 @@
 """The adaptive count schedule of a synthesis run (``adaptive_counts``): between rounds it spends
 the run's time on chunks of recounts or deeper counts of the box coverage, or on more
 demonstrations, by the certified fraction each kind of work gained per second of wall time
-lately.
-
-The kinds of work:
-
-- ``"demonstrate"``: the rounds, with the deep counts each ball brings
-  (:meth:`~ej_gym.coverage.boxes.BoxCoverage.add`, made beside the workers). Its rate is the
-  certified fraction gained over the wall time between rounds, over the latest
-  :data:`DEMO_WINDOW` seconds of rounds not interrupted by counts.
-- ``"deeper"``: a chunk of :meth:`~ej_gym.coverage.boxes.BoxCoverage.count_deeper` (the boxes
-  with the most volume not proven covered, counted with :data:`DEEPER_NODES` nodes and slabs
-  down to :data:`DEEPER_SHARE` of the box).
-- ``"recount"``: a chunk of :meth:`~ej_gym.coverage.boxes.BoxCoverage.recount` (the
-  deep-counted boxes that certified boxes met since their last count).
-
-A chunk's rate is its own gain over its wall time. The policy (:class:`CountSchedule`): a kind
-of counts whose last chunk gained more per second than the demonstrations do now gets the next
-chunk too (a burst, one chunk between two rounds, so the workers' rounds keep being added);
-otherwise each kind is tried again once the demonstrations have run for its wait: twice the
-last wait after a try that lost (at most :data:`MAX_WAIT` seconds, or a tenth of the run's
-demonstration time when that is longer), :data:`FIRST_WAIT` after a burst that won, and at least
-four times the burst's own length, so that counts that prove little take a small share of the
-run. Chunks are sized to take about :data:`CHUNK_SECONDS` each.
+lately (the policy: :class:`CountSchedule`).
 
 Every chunk made is a :class:`CountEvent`, recorded in the report
 (``SynthesisReport.schedule["events"]``) with the number of records when it was made. The chunks
@@ -166,9 +145,31 @@ class _Kind:
 
 
 class CountSchedule:
-    """The adaptive schedule's state and policy (see the module docstring). It is told what
-    happened (:meth:`observe_round`, :meth:`observe_chunk`) and says what to do next
-    (:meth:`next_chunk`); the times are the run's wall clock, s, given by the caller.
+    """The adaptive schedule's state and policy. It is told what happened
+    (:meth:`observe_round`, :meth:`observe_chunk`) and says what to do next (:meth:`next_chunk`);
+    the times are the run's wall clock, s, given by the caller, so the policy is a pure function
+    of what it is told.
+
+    The kinds of work:
+
+    - ``"demonstrate"``: the rounds, with the deep counts each ball brings
+      (:meth:`~ej_gym.coverage.boxes.BoxCoverage.add`, made beside the workers). Its rate is the
+      certified fraction gained over the wall time between rounds, over the latest
+      :data:`DEMO_WINDOW` seconds of rounds not interrupted by counts.
+    - ``"deeper"``: a chunk of :meth:`~ej_gym.coverage.boxes.BoxCoverage.count_deeper` (the boxes
+      with the most volume not proven covered, counted with :data:`DEEPER_NODES` nodes and slabs
+      down to :data:`DEEPER_SHARE` of the box).
+    - ``"recount"``: a chunk of :meth:`~ej_gym.coverage.boxes.BoxCoverage.recount` (the
+      deep-counted boxes that certified boxes met since their last count).
+
+    A chunk's rate is its own gain over its wall time. A kind of counts whose last chunk gained
+    more per second than the demonstrations do now gets the next chunk too (a burst, one chunk
+    between two rounds, so the workers' rounds keep being added); otherwise each kind is tried
+    again once the demonstrations have run for its wait: twice the last wait after a try that
+    lost (at most :data:`MAX_WAIT` seconds, or a tenth of the run's demonstration time when that
+    is longer), :data:`FIRST_WAIT` after a burst that won, and at least four times the burst's
+    own length, so that counts that prove little take a small share of the run. Chunks are sized
+    to take about :data:`CHUNK_SECONDS` each.
 
     Args:
         kinds: the kinds of counts it may choose (default :data:`COUNT_KINDS`).
