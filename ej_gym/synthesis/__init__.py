@@ -9,11 +9,13 @@ rollout (:func:`~ej_gym.certificates.rollout.certify_rollout`) and add its ball 
 target or the budget (demonstrations, time) ends. It returns the controller and a
 :class:`SynthesisReport`.
 
-The strategies, the rounds and their determinism, the workers, refining, reusing paths, the
-final recounts and what is certified: ``docs/api/synthesis.md`` ("How a run works"). The modules
-are :mod:`~ej_gym.synthesis.config` (:class:`SynthesisConfig`), :mod:`~ej_gym.synthesis.strategy`,
-:mod:`~ej_gym.synthesis.jobs`, :mod:`~ej_gym.synthesis.loop` (:func:`synthesize`),
-:mod:`~ej_gym.synthesis.resume`, :mod:`~ej_gym.synthesis.report` (:class:`SynthesisReport`),
+The strategies, the rounds and their determinism, the rounds in flight (``lookahead``), the
+adaptive count schedule (what it leaves deterministic and what not), the workers, refining,
+reusing paths, the final recounts and what is certified: ``docs/api/synthesis.md`` ("How a run
+works"). The modules are :mod:`~ej_gym.synthesis.config` (:class:`SynthesisConfig`),
+:mod:`~ej_gym.synthesis.strategy`, :mod:`~ej_gym.synthesis.jobs`, :mod:`~ej_gym.synthesis.loop`
+(:func:`synthesize`), :mod:`~ej_gym.synthesis.resume`, :mod:`~ej_gym.synthesis.schedule` (the
+adaptive count schedule), :mod:`~ej_gym.synthesis.report` (:class:`SynthesisReport`),
 :mod:`~ej_gym.synthesis.progress` and :mod:`~ej_gym.synthesis.verify` (:func:`verify_controller`);
 the names below are those of this package.
 """

@@ -28,6 +28,8 @@ import numpy as np
 from ej_gym.synthesis.strategy import CELL_ORDERS, FLUSH, STRATEGIES
 
 __all__ = [
+    "AHEAD_SHARE",
+    "AHEAD_WINDOW",
     "CONFIG_FIELDS",
     "RECOUNT_CHUNK",
     "REUSE_WINDOW",
@@ -38,6 +40,7 @@ __all__ = [
     "range_text",
     "setting_of",
     "settings_markdown",
+    "with_legacy",
 ]
 
 _OWNER = "SynthesisConfig"
@@ -60,12 +63,21 @@ FINAL_SHARE = 1e-6
 FINAL_CHUNK = 64
 """With ``recount_share``: the deeper counts made between two looks at the clock."""
 
+AHEAD_WINDOW = 32
+"""With ``lookahead``: the latest records whose certified gain per demonstration decides whether
+a round is proposed ahead (the loop's rounds in flight)."""
+
+AHEAD_SHARE = 0.05
+"""With ``lookahead``: a round is proposed ahead only while the demonstrations in flight are
+expected to certify at most this share of what is left uncertified."""
+
 SAME = "<same>"
 """The :attr:`Setting.cli_default` of a setting whose option has the field's default."""
 
-KINDS = ("int", "float", "bool", "flag", "choice")
+KINDS = ("int", "float", "bool", "flag", "choice", "text")
 """The kinds of :class:`Setting`: an integer, a finite number, a bool (``bool`` or
-``numpy.bool_`` only), a flag (any value, taken by its truth) or one of fixed strings."""
+``numpy.bool_`` only), a flag (any value, taken by its truth), one of fixed strings or a
+non-empty string (text)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,6 +106,9 @@ class Setting:
         replayed: a resumed run must share it (it shapes the records; the budgets and the
             target do not).
         recorded: the report records it among its settings.
+        legacy: of a replayed setting added after runs were recorded without it: ``(value,)``,
+            the value those runs had (a resumed run compares and continues with it,
+            :func:`with_legacy`); ``()`` for a setting every recorded run has.
         details: more on it for the docs' table (markdown), or ``""``.
     """
 
@@ -114,11 +129,14 @@ class Setting:
     applies: tuple[str, ...] = ()
     replayed: bool = False
     recorded: bool = True
+    legacy: tuple[Any, ...] = ()
     details: str = ""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"Setting: kind must be one of {KINDS}, got {self.kind!r}")
+        if len(self.legacy) > 1 or (self.legacy and not self.replayed):
+            raise ValueError("Setting: legacy is (value,) of a replayed setting, or ()")
         if not self.help.strip():
             raise ValueError("Setting: help must say what the setting does")
 
@@ -133,6 +151,20 @@ def _setting(default: Any, help: str, kind: str, **described: Any) -> Any:
     return dataclasses.field(
         default=default, metadata={"setting": Setting(help=help, kind=kind, **described)}
     )
+
+
+def with_legacy(recorded: dict[str, Any]) -> dict[str, Any]:
+    """``recorded`` (a report's ``settings`` or a command's recorded options) with the value
+    of each setting it lacks that runs recorded before the setting existed had
+    (:attr:`Setting.legacy`), where the setting applies to the recorded strategy (default
+    ``"boxes"``); what it has is kept."""
+    out = dict(recorded)
+    strategy = out.get("strategy", "boxes")
+    for name in CONFIG_FIELDS:
+        s = setting_of(name)
+        if s.legacy and name not in out and (not s.applies or strategy in s.applies):
+            out[name] = s.legacy[0]
+    return out
 
 
 def _is_int(value: Any) -> bool:
@@ -156,6 +188,8 @@ def range_text(s: Setting) -> str:
     ``"one of 'boxes', 'cells', 'balls'"``, ``"a bool"``."""
     if s.kind in ("bool", "flag"):
         return "a bool"
+    if s.kind == "text":
+        return "a non-empty string"
     if s.kind == "choice":
         return "one of " + ", ".join(repr(c) for c in s.choices)
     noun = "an integer" if s.kind == "int" else "a finite number"
@@ -181,7 +215,7 @@ def _in_range(s: Setting, value: float) -> bool:
 
 def check_setting(name: str, s: Setting, value: Any) -> Any:
     """``value`` checked against ``s`` and normalised: integers as ``int``, numbers as
-    ``float``, bools and flags as ``bool``.
+    ``float``, bools and flags as ``bool``, text without surrounding blanks.
 
     Raises:
         ValueError: ``"<name> must be <range_text>, got <value>"`` (``(or None)`` added when
@@ -201,6 +235,9 @@ def check_setting(name: str, s: Setting, value: Any) -> Any:
         result = bool(value) if ok else None
     elif s.kind == "flag":
         ok, result = True, bool(value)
+    elif s.kind == "text":
+        ok = isinstance(value, str) and bool(value.strip())
+        result = value.strip() if ok else None
     else:
         ok = isinstance(value, str) and value in s.choices
         result = value
@@ -308,7 +345,7 @@ class SynthesisConfig:
         FLUSH, "boxes strategy: move each start point from its region's centre towards Init's "
         "centre while a box of this share of the recent certified half-widths still holds the "
         "region (0: the region's centre)", "float", low=0.0, high=1.0, option="--flush",
-        applies=("boxes",), replayed=True,
+        applies=("boxes",), replayed=True, legacy=(0.0,),
     )  # fmt: skip
     checkpoint_every: float = _setting(
         10.0, "the least time between two checkpoints of the run (nine times the last one's "
@@ -316,9 +353,10 @@ class SynthesisConfig:
         option="--checkpoint-every", recorded=False,
     )  # fmt: skip
     handle_signals: bool = _setting(
-        True, "SIGINT and SIGTERM end the run after its demonstrations in flight instead of "
+        True, "SIGINT and SIGTERM end the run after the round being demonstrated instead of "
         "raising (in the main thread only)", "flag", recorded=False,
-        details="The command line always handles them: Ctrl-C keeps what was done.",
+        details="The command line always handles them: Ctrl-C keeps what was done. Rounds "
+        "proposed ahead of it (`lookahead`) are given up; a resumed run proposes them again.",
     )  # fmt: skip
     refine: bool = _setting(
         False, "refine every certified demonstration for a larger certified box (local "
@@ -337,7 +375,7 @@ class SynthesisConfig:
         False, "try an earlier demonstration's path (of the latest certified planned ones, the "
         "one with the largest radius) from every other new start before planning (OMPL "
         "geometric planners only)", "bool", option="--reuse-paths",
-        off_option="--no-reuse-paths", replayed=True,
+        off_option="--no-reuse-paths", replayed=True, legacy=(False,),
         details=f"The path is chosen among the latest {REUSE_WINDOW} certified planned "
         "demonstrations; it depends on the records alone, so runs stay deterministic and "
         "resumable. Other demonstrators ignore it.",
@@ -351,6 +389,41 @@ class SynthesisConfig:
         "boxes are counted deeper, then the deep-counted boxes that certified boxes met since "
         "their last count are recounted, until the target, the time limit, a signal, or none "
         "is left; then the run ends (`SynthesisReport.final_recounts`).",
+    )  # fmt: skip
+
+    lookahead: int = _setting(
+        1, "rounds proposed ahead of the coverage: a round's start points are "
+        "chosen, and its demonstrations handed to the workers, before the balls of the "
+        "lookahead rounds before it are added (their boxes are left out of it), so the workers "
+        "demonstrate while the coverage is updated (0: each round waits for the balls of the "
+        "one before)", "int", low=0, high=8, option="--lookahead", applies=("boxes",),
+        replayed=True, legacy=(0,),
+        details=f"Rounds are proposed ahead only once the run has {AHEAD_WINDOW} records and "
+        "the demonstrations in flight, at the certified gain per demonstration of the latest "
+        f"ones, would take at most {100 * AHEAD_SHARE:g} % of what is left uncertified, and "
+        "only as full rounds (early in a run each round waits for the one before). Every ball "
+        "is certified from its own demonstration as without it. The proposals depend on the "
+        "records alone, so a run stays deterministic for a `seed` and `workers` and resumes "
+        "exactly.",
+    )  # fmt: skip
+    adaptive_counts: bool = _setting(
+        True, "with deep counts (beyond 12 Init dimensions): between rounds, spend the run's time "
+        "on recounts, deeper counts or demonstrations by the certified fraction each gained per "
+        "second lately", "bool", option="--adaptive-counts",
+        off_option="--no-adaptive-counts", applies=("boxes",),
+        details="Each chunk of counts made is recorded (`SynthesisReport.schedule`), and a "
+        "resumed run makes the recorded ones again at the same points whatever this setting, "
+        "so it replays what was demonstrated. The counts are proven lower bounds like every "
+        "deep count (`docs/theory.md#deep-counts`).",
+    )  # fmt: skip
+    ray_address: str | None = _setting(
+        None, "the Ray cluster the 'ray' executor joins (ray.init(address=...)): 'auto', "
+        "'HEAD:6379' or 'ray://HEAD:10001'", "text",
+        none="a local Ray started by the executor (or the one this process runs)",
+        option="--ray-address", recorded=False,
+        details="Only with the `ray` executor (the command line's `--executor auto` picks it "
+        "when this is given). Every node needs ej-gym installed; `workers` sets the start "
+        "points per round.",
     )  # fmt: skip
 
     def __post_init__(self) -> None:
@@ -463,6 +536,11 @@ def settings_markdown() -> str:
             )
         if s.replayed:
             what += " A resumed run keeps it."
+        if s.legacy:
+            what += (
+                f" A run recorded before the setting existed resumes with "
+                f"{_default_text(s.legacy[0], s.none)}."
+            )
         if s.details:
             what += " " + s.details
         row = [
