@@ -241,6 +241,19 @@ def test_an_interrupt_during_the_imports_says_interrupted(capsys, monkeypatch):
 
 
 @pytest.mark.slow
+def _wait_for_python_handler(pid: int, timeout: float = 60.0) -> None:
+    """Wait until the interpreter of ``pid`` catches SIGINT (Linux: ``SigCgt`` in
+    ``/proc/PID/status``; elsewhere return at once): on a loaded machine the process may not
+    have started Python yet when the test's delay is over."""
+    status = Path(f"/proc/{pid}/status")
+    end = time.monotonic() + timeout
+    while status.exists() and time.monotonic() < end:
+        caught = [ln for ln in status.read_text().splitlines() if ln.startswith("SigCgt:")]
+        if caught and int(caught[0].split()[1], 16) & (1 << (signal.SIGINT - 1)):
+            return
+        time.sleep(0.005)
+
+
 def test_ctrl_c_in_the_first_second(tmp_path):
     """A real SIGINT soon after the start (during the imports or the run's start): status 130,
     "interrupted", no traceback."""
@@ -251,6 +264,7 @@ def test_ctrl_c_in_the_first_second(tmp_path):
              "--out", str(tmp_path / f"run-{delay}")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
         )  # fmt: skip
+        _wait_for_python_handler(proc.pid)  # before it, SIGINT kills any process, not ours
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=300)
