@@ -43,7 +43,6 @@ from ej_gym.cli.common import (
     showing_warnings,
 )
 from ej_gym.demonstrators.waypoints import witness_waypoints
-from ej_gym.model.compile_cache import announce_compiles
 
 __all__ = [
     "COMMAND_GROUP",
@@ -166,11 +165,6 @@ def _main(argv: list[str], started: float) -> int:
         return 2
     args.started = started
     configure_output(args)
-    announce_compiles(
-        None
-        if getattr(args, "quiet", False)
-        else ("stderr" if getattr(args, "json", False) else "stdout")
-    )
     hidden = ("func", "given", "parser", "checks", "started")
     options = {k: v for k, v in vars(args).items() if k not in hidden}
     logging.getLogger(__name__).debug("ej-gym %s: options %s", args.command, options)

@@ -550,7 +550,15 @@ def add_output_options(parser: argparse.ArgumentParser) -> None:
 def configure_output(args: argparse.Namespace) -> None:
     """Route the ``ej_gym`` and ``planners`` loggers for ``args``' output options: INFO by
     default, WARNING with ``--quiet``, DEBUG with ``--verbose``; to stdout, or to stderr with
-    ``--json``. Replaces the handler an earlier call installed (calling it twice is harmless)."""
+    ``--json``; and the line that says kernels are compiling
+    (:func:`ej_gym.model.compile_cache.announce_compiles`) to the same stream, nowhere with
+    ``--quiet``. Replaces the handler an earlier call installed (calling it twice is harmless)."""
+    from ej_gym.model.compile_cache import announce_compiles
+
+    json_out = bool(getattr(args, "json", False))
+    announce_compiles(
+        None if getattr(args, "quiet", False) else ("stderr" if json_out else "stdout")
+    )
     level = logging.INFO
     if getattr(args, "quiet", False):
         level = logging.WARNING
