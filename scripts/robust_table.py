@@ -16,8 +16,10 @@ Three tables (and a figure), written to ``--out``:
   scenario's design and the robust design (:meth:`~ej_gym.model.linear.LinearDesign.robust`). A
   row's errors after the first that certified nothing are not run (the table says so).
 
-``python scripts/robust_table.py --out docs/synthesis/robust`` (long: tens of minutes);
-``--test``: a seconds-long smoke run.
+``python scripts/robust_table.py --out docs/synthesis/robust`` (long: about an hour on 2 cores);
+``--test``: a seconds-long smoke run; ``--render DIR``: the tables and the figure again from the
+``robust.json`` a run wrote there (with ``--note``: a sentence on how the run was made, e.g. the
+load the machine was under).
 """
 
 from __future__ import annotations
@@ -130,7 +132,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-demos", type=int, default=40, help="demonstrations per synthesis")
     ap.add_argument("--time-limit", type=float, default=60.0, help="s per synthesis")
     ap.add_argument("--test", action="store_true", help="a seconds-long smoke run")
+    ap.add_argument("--note", default=None, help="a sentence on how the run was made")
+    ap.add_argument("--render", type=Path, default=None, help="re-render DIR/robust.json")
     args = ap.parse_args(argv)
+    if args.render is not None:
+        data = json.loads((args.render / "robust.json").read_text())
+        meta, rows = data["meta"], data["rows"]
+        if args.note is not None:
+            meta["note"] = args.note
+            (args.render / "robust.json").write_text(json.dumps(data, indent=1))
+        (args.render / "README.md").write_text(markdown(rows, meta))
+        figure(rows, meta["errors"], args.render / "robust_coverage.png")
+        return 0
     presets = ["planar-2r"] if args.test else ["paper-5r", "planar-2r", "planar-10r"]
     steps = 1 if args.test else 8
     executor = "local" if args.test else "process"
@@ -160,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     machine = f"{platform.processor() or platform.machine()}, {platform.system()}"
     meta = {"command": "python scripts/robust_table.py " + " ".join(argv or sys.argv[1:]),
             "machine": machine, "max_demos": max_demos, "errors": list(errors),
-            "time_limit": args.time_limit,
+            "time_limit": args.time_limit, "note": args.note,
             "wall_time": time.perf_counter() - t_start}  # fmt: skip
     (args.out / "robust.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     (args.out / "README.md").write_text(markdown(rows, meta))
@@ -229,10 +242,15 @@ def markdown(rows: list[dict], meta: dict) -> str:
             lines.append(f"| {r['preset']} | {r['design']} | {label} | " + " | ".join(cells) + " |")
     lines += ["", f"Command: `{meta['command']}`; machine: {meta['machine']}; "
               f"{meta['wall_time']:.0f} s in all."]  # fmt: skip
+    if meta.get("note"):
+        lines += ["", meta["note"]]
     return "\n".join(lines) + "\n"
 
 
 def figure(rows: list[dict], errors, path: Path) -> None:
+    """Certified coverage against the relative error, one panel per preset: a colour per design,
+    solid without and dashed with the torque limits; the error axis logarithmic, 0 a decade below
+    the smallest error."""
     try:
         import matplotlib
 
@@ -240,22 +258,32 @@ def figure(rows: list[dict], errors, path: Path) -> None:
         import matplotlib.pyplot as plt
     except ImportError:
         return
-    fig, ax = plt.subplots(figsize=(7, 4))
+    presets = list(dict.fromkeys(r["preset"] for r in rows))
+    designs_ = list(dict.fromkeys(r["design"] for r in rows))
+    colours = {d: f"C{i}" for i, d in enumerate(designs_)}
     xs = [e if e > 0 else 0.1 * min(x for x in errors if x > 0) for e in errors]
-    for r in rows:
-        for key, style in (("coverage", "-"), ("coverage_limited", "--")):
-            if key not in r:
-                continue
-            ys = [np.nan if c is None else c["certified"] for c in r[key]]
-            limited = ", torque-limited" if "limited" in key else ""
-            label = f"{r['preset']}, {r['design']}{limited}"
-            ax.plot(xs, ys, style, marker="o", label=label)
-    ax.set_xscale("log")
-    ax.set_xticks(xs, ["0"] + [_pct(e) for e in errors[1:]])
-    ax.set_xlabel("relative error on every parameter")
-    ax.set_ylabel("certified coverage")
-    ax.set_ylim(-0.02, 1.02)
-    ax.legend(fontsize=7)
+    fig, axes = plt.subplots(
+        1, len(presets), figsize=(3.6 * len(presets), 3.6), sharey=True, squeeze=False
+    )
+    for ax, name in zip(axes[0], presets, strict=True):
+        for r in (r for r in rows if r["preset"] == name):
+            for key, style in (("coverage", "-"), ("coverage_limited", "--")):
+                if key not in r:
+                    continue
+                ys = [np.nan if c is None else c["certified"] for c in r[key]]
+                limited = f", limits {r['limits']:.3g} N m" if "limited" in key else ""
+                ax.plot(xs, ys, style, marker="o" if style == "-" else "s", markersize=4,
+                        color=colours[r["design"]], label=f"{r['design']}{limited}")  # fmt: skip
+        ax.set_xscale("log")
+        shown = [0, *range(1, len(xs), 2)]
+        ax.set_xticks([xs[i] for i in shown], [_pct(errors[i]) for i in shown], rotation=45)
+        ax.minorticks_off()
+        ax.set_title(name)
+        ax.set_xlabel("relative error on every parameter")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left")
+    axes[0][0].set_ylabel("certified coverage")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
