@@ -13,6 +13,7 @@ inside it by the corner test on the box widened outward, with the margin
 
 from __future__ import annotations
 
+import abc
 import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, ClassVar
@@ -124,9 +125,9 @@ class QuadraticSet(CertifiedSet):
     combine: ClassVar[str] = ""
 
     @property
+    @abc.abstractmethod
     def radii(self) -> np.ndarray:
         """(1,) for ``"sum"`` or (N,) for ``"each"``: the radii, rad."""
-        raise NotImplementedError
 
     def _psi(self, xi: np.ndarray, xi0: np.ndarray, design: LinearDesign) -> np.ndarray:
         if self.combine == "sum":
