@@ -238,10 +238,16 @@ class ProcessExecutor(_Base):
     def submit(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Pending:
         """Hand the items to the worker processes (in order: a free worker takes the first item
         not yet started, after the items submitted before) and return at once."""
+        from concurrent.futures.process import BrokenProcessPool
+
         pending = _PoolPending(self, fn, list(items))
-        if pending.items:
+        if not pending.items:
+            return pending
+        self._in_flight.append(pending)
+        try:
             pending.start(self._get_pool())
-            self._in_flight.append(pending)
+        except BrokenProcessPool as exc:  # a worker died since the last result was read
+            pending._retry_or_close(exc)  # the new pool is handed these items too
         return pending
 
     def _replace_pool(self, cause: BaseException) -> None:
@@ -318,14 +324,21 @@ class _PoolPending:
             except BrokenProcessPool as exc:
                 if self not in ex._in_flight:
                     raise  # the executor was closed meanwhile
-                if self.attempts == ex.retries:
-                    ex.close()
-                    raise RuntimeError(
-                        f"ProcessExecutor: a worker process died {ex.retries + 1} times while "
-                        f"these items ran ({exc}); the pool was shut down"
-                    ) from exc
-                self.attempts += 1
-                ex._replace_pool(exc)
+                self._retry_or_close(exc)
+
+    def _retry_or_close(self, exc: BaseException) -> None:
+        """A worker died while these items were in flight (or before they could be handed over):
+        start a new pool with every item in flight, or, after ``retries`` new pools, close the
+        executor and raise :class:`RuntimeError`."""
+        ex = self.executor
+        if self.attempts == ex.retries:
+            ex.close()
+            raise RuntimeError(
+                f"ProcessExecutor: a worker process died {ex.retries + 1} times while "
+                f"these items ran ({exc}); the pool was shut down"
+            ) from exc
+        self.attempts += 1
+        ex._replace_pool(exc)
 
     def cancel(self) -> None:
         for f in self.futures:

@@ -1,13 +1,23 @@
-"""ej_gym.synthesis.executors.cached_job: a job unpickled once per process and reused by its
-token."""
+"""ej_gym.synthesis.executors: a job unpickled once per process and reused by its token, and a
+process pool that survives a worker's death at any moment."""
 
 from __future__ import annotations
 
+import os
 import pickle
+import signal
+import time
 import uuid
 
+import pytest
+
 from ej_gym.synthesis import executors
-from ej_gym.synthesis.executors import WORKER_CACHE_SIZE, LocalExecutor, cached_job
+from ej_gym.synthesis.executors import (
+    WORKER_CACHE_SIZE,
+    LocalExecutor,
+    ProcessExecutor,
+    cached_job,
+)
 
 BUILT: list[str] = []
 
@@ -52,3 +62,50 @@ def test_the_comparison_job_uses_the_cache(monkeypatch, planar2r):
     a, b = (pickle.loads(pickle.dumps(job)) for _ in range(2))
     assert a is b and a.token == job.token and a.settings == job.settings
     assert list(executors._WORKER_JOBS) == [job.token]
+
+
+def _pid(_item):
+    return os.getpid()
+
+
+def _kill_worker(ex: ProcessExecutor) -> None:
+    """SIGKILL one worker of the executor's pool and wait until it is gone."""
+    pid = ex.map(_pid, [0])[0]
+    os.kill(pid, signal.SIGKILL)
+    t0 = time.time()
+    while time.time() - t0 < 30:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    time.sleep(0.5)  # the pool's manager thread notices the death and marks the pool broken
+
+
+@pytest.mark.parametrize("collect", ["submit", "map"])
+def test_a_worker_killed_between_rounds_is_replaced_when_the_next_round_starts(collect):
+    """A worker that dies while nothing is in flight leaves a pool that refuses new items; the
+    next round starts a new pool instead of failing, and its results are those of a fresh one."""
+    with ProcessExecutor(2) as ex:
+        assert ex.map(abs, [-1, -2]) == [1, 2]
+        _kill_worker(ex)
+        if collect == "submit":
+            pending = ex.submit(abs, [-3, -4, -5])
+            assert pending.result() == [3, 4, 5]
+        else:
+            assert ex.map(abs, [-3, -4, -5]) == [3, 4, 5]
+        assert ex.restarts >= 1
+        assert ex.map(abs, [-6]) == [6]
+
+
+def test_a_worker_killed_with_a_round_in_flight_reruns_that_round():
+    """Rounds submitted ahead survive a death found when the next round is submitted."""
+    with ProcessExecutor(2) as ex:
+        first = ex.submit(abs, [-1, -2])
+        assert first.result() == [1, 2]
+        ahead = ex.submit(time.sleep, [0.2, 0.2])
+        _kill_worker(ex)
+        nxt = ex.submit(abs, [-7])
+        assert ahead.result() == [None, None]
+        assert nxt.result() == [7]
+        assert ex.restarts >= 1
