@@ -199,22 +199,28 @@ def _seg_point_distance(ax, ay, bx, by, px, py):
 
 @numba.njit(cache=True)
 def _grow_int(a, size):
+    # element loops, not slice assignment: a slice assignment compiles numba's broadcasting
+    # error path (string formatting), seconds of compile time for the same copy
     out = np.empty(size, np.int64)
-    out[: a.shape[0]] = a
+    for i in range(a.shape[0]):
+        out[i] = a[i]
     return out
 
 
 @numba.njit(cache=True)
 def _grow_float(a, size):
     out = np.empty(size)
-    out[: a.shape[0]] = a
+    for i in range(a.shape[0]):
+        out[i] = a[i]
     return out
 
 
 @numba.njit(cache=True)
 def _grow_rows(a, size):
     out = np.zeros((size, a.shape[1]))
-    out[: a.shape[0]] = a
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            out[i, j] = a[i, j]
     return out
 
 

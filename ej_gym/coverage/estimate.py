@@ -38,15 +38,15 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     Raises:
         ValueError: not ``0 <= k <= n`` with ``n > 0``, or ``confidence`` outside ``(0, 1)``.
     """
-    from scipy.stats import beta
+    from scipy.special import betaincinv  # beta.ppf's own routine, without scipy.stats' import
 
     if n <= 0 or not 0 <= k <= n:
         raise ValueError(f"clopper_pearson: need 0 <= k <= n, n > 0 (k={k}, n={n})")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"clopper_pearson: confidence must be in (0, 1), got {confidence}")
     a = 1.0 - confidence
-    low = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
-    high = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    low = 0.0 if k == 0 else float(betaincinv(k, n - k + 1, a / 2))
+    high = 1.0 if k == n else float(betaincinv(k + 1, n - k, 1 - a / 2))
     return low, high
 
 

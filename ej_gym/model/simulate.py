@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ej_gym.model import arm_kernels as _k
 from ej_gym.model.dynamics import ElasticArm
@@ -327,6 +326,8 @@ def simulate_reference_batch(
     Returns:
         (T * samples_per_period + 1, B, 4N) states at ``t = j dt / samples_per_period``.
     """
+    from scipy.integrate import solve_ivp  # scipy.integrate only where it runs
+
     loop = PlantClosedLoop(arm, design, dt, 1)
     n = arm.n_links
     x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
@@ -384,6 +385,8 @@ def simulate_reference(
     Returns:
         (T * samples_per_period + 1, 4N) states at ``t = j dt / samples_per_period``.
     """
+    from scipy.integrate import solve_ivp  # scipy.integrate only where it runs
+
     loop = PlantClosedLoop(arm, design, dt, 1, plant=plant, torque_limits=torque_limits)
     n = arm.n_links
     v_seq = np.asarray(v_seq, dtype=np.float64)

@@ -119,14 +119,15 @@ def rollout_frames(
 def save_gif(
     frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, duration_ms: float = 100
 ) -> Path:
-    """Write rgb frames (H, W, 3) uint8 as a looping GIF (adaptive palette); returns the path."""
+    """Write rgb frames (H, W, 3) uint8 as a looping GIF (a 64-colour palette per frame, by
+    Pillow's fast octree quantizer, no dithering); returns the path."""
     from PIL import Image
 
     if len(frames) == 0:
         raise ValueError("save_gif: no frames")
     images = [
-        Image.fromarray(np.ascontiguousarray(f, dtype=np.uint8)).convert(
-            "P", palette=Image.Palette.ADAPTIVE, colors=64
+        Image.fromarray(np.ascontiguousarray(f, dtype=np.uint8)).quantize(
+            64, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
         )
         for f in frames
     ]

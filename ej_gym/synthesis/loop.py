@@ -63,7 +63,7 @@ from ej_gym.synthesis.schedule import (
     recorded_events,
 )
 from ej_gym.synthesis.strategy import Proposal, coverage_for, start_points
-from ej_gym.synthesis.warmup import warm_up
+from ej_gym.synthesis.warmup import WarmUp, start_warm_up
 from ej_gym.task.scenario import Scenario
 
 __all__ = ["Checkpoint", "Interrupt", "run_loop", "synthesize"]
@@ -196,6 +196,7 @@ class _Run:
         self.lookahead = config.lookahead if config.strategy == "boxes" else 0
         self.ahead_rounds = 0  # the rounds proposed ahead of the rounds in flight
         self.warm_up_seconds = 0.0
+        self.warm: WarmUp | None = None  # the warm-up units in flight on the workers
         self.first_round: float | None = None  # s since the start when the first round was handed
 
     def path_hint(self) -> np.ndarray | None:
@@ -364,6 +365,10 @@ class _Run:
         runs beside the wait, in a thread, and is done before the round's balls are added: the
         same work in the same order whatever the timing."""
         cov = self.cov
+        if self.warm is not None:  # the workers' warm-up ran before this round's jobs
+            self.warm.collect()
+            self.warm_up_seconds = self.warm.seconds
+            self.warm = None
         rnd = self.pending.popleft()
         t0 = time.perf_counter()
         beside = None
@@ -640,16 +645,12 @@ class _Run:
                     )
                 stop = "target_unreachable"
             if stop is None and self.replay is None and not isinstance(self.ex, LocalExecutor):
-                # compile the jobs' kernels on the workers at once (a signal meanwhile ends the
-                # run after it, as after a round)
-                t0 = time.perf_counter()
-                warm_up(
+                # compile the jobs' kernels on the workers at once, beside the parent's set-up
+                # of the first rounds (collected before the first round's results)
+                self.warm = start_warm_up(
                     self.ex, self.scenario, self.demonstrator,
                     samples_per_period=cfg.samples_per_period, per_link=cfg.per_link,
                 )  # fmt: skip
-                self.warm_up_seconds = time.perf_counter() - t0
-                if interrupt.requested:
-                    stop = "interrupted"
             recounts = False
             while stop is None:
                 stop = self.stop_reason()

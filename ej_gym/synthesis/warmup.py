@@ -3,15 +3,15 @@ before the first round.
 
 A job demonstrates from a start and certifies the rollout (:class:`~ej_gym.synthesis.jobs.Job`).
 On a cold numba cache its first call compiles every kernel of both stages one after the other in
-one worker while the other workers wait for the round. :func:`warm_up` instead sends the workers
-one unit each, through the run's executor: ``"certify"`` (:func:`certify_rollout` of the
-scenario's witness demonstration, which compiles the dynamics, task and box-certificate kernels)
-and ``"demonstrate"`` (one demonstration from the Init centre, which compiles the demonstrator's
-kernels). Each unit compiles into numba's shared on-disk cache, so the first round's jobs load
-every kernel instead of compiling it again. The units' results are thrown away: a job is a pure
-function of its item, so a run gives the same controller with or without the warm-up; a unit
-that fails (a scenario whose witness path does not fit, a demonstrator that raises) is skipped
-and its kernels compile in the first round, as without the warm-up.
+one worker while the other workers wait for the round. :func:`start_warm_up` instead hands the
+workers one unit each, through the run's executor, and returns at once: ``"certify"``
+(:func:`certify_rollout` of the scenario's witness demonstration, which compiles the dynamics, task
+and box-certificate kernels) and ``"demonstrate"`` (one demonstration from the Init centre, which
+compiles the demonstrator's kernels). Each unit compiles into numba's shared on-disk cache, so the
+first round's jobs load every kernel instead of compiling it again. The units' results are thrown
+away: a job is a pure function of its item, so a run gives the same controller with or without the
+warm-up; a unit that fails (a scenario whose witness path does not fit, a demonstrator that raises)
+is skipped and its kernels compile in the first round, as without the warm-up.
 
 On a warm cache the units only load kernels (what the first round would load) and take one
 short demonstration and certification. The in-process executor gets no units (the run's first
@@ -32,7 +32,7 @@ from ej_gym.model import compile_cache
 from ej_gym.synthesis.executors import Executor, LocalExecutor
 from ej_gym.task.scenario import Scenario
 
-__all__ = ["UNITS", "WarmUnit", "run_unit", "warm_up"]
+__all__ = ["UNITS", "WarmUnit", "WarmUp", "run_unit", "start_warm_up", "warm_up"]
 
 UNITS: tuple[str, ...] = ("certify", "demonstrate")
 """The warm-up units, the longest to compile first."""
@@ -100,6 +100,62 @@ def run_unit(unit: WarmUnit) -> dict[str, Any]:
     }
 
 
+class WarmUp:
+    """The warm-up units in flight on a run's workers (:func:`start_warm_up`).
+
+    The parent goes on with the run's set-up and hands the first rounds to the executor meanwhile:
+    a worker takes the first round's items after its unit (the executor keeps the items' order),
+    so every round's jobs find the kernels compiled.
+    """
+
+    def __init__(self, pending: Any, started: float) -> None:
+        self._pending = pending
+        self._started = started
+        self.reports: list[dict[str, Any]] | None = None
+        self.seconds = 0.0
+
+    def collect(self) -> list[dict[str, Any]]:
+        """The units' reports (:func:`run_unit`), waiting for them once; empty when the executor
+        failed them (a worker that died: the executor replaces its pool and counts it, as after
+        a round). :attr:`seconds` is then the time from the start of the warm-up to its end."""
+        if self.reports is None:
+            try:
+                self.reports = list(self._pending.result())
+            except Exception:  # a worker lost in the warm-up (say, a demonstrator that kills it)
+                self.reports = []  # the run goes on (the executor counts the pool it replaced)
+            self.seconds = time.perf_counter() - self._started
+        return self.reports
+
+
+def start_warm_up(
+    executor: Executor,
+    scenario: Scenario,
+    demonstrator: Any,
+    *,
+    samples_per_period: int,
+    per_link: bool,
+) -> WarmUp | None:
+    """Hand one :data:`UNITS` entry each to ``executor``'s workers (see the module docstring)
+    and return at once; None for an in-process executor or one worker. The parent's compile
+    notice (:func:`ej_gym.model.compile_cache.announce_compiles`) is passed on, so the workers'
+    compiles show it too, once per run."""
+    if isinstance(executor, LocalExecutor) or getattr(executor, "workers", 1) < 2:
+        return None
+    announcer = compile_cache.current_announcer()
+    stream = None if announcer is None else announcer.stream
+    token = None if announcer is None else announcer.token
+    units = [
+        WarmUnit(name, scenario, demonstrator, samples_per_period, per_link, stream, token)
+        for name in UNITS
+    ]
+    started = time.perf_counter()
+    try:
+        pending = executor.submit(run_unit, units)
+    except Exception:  # a pool that cannot take them: the first round compiles, as without
+        return None
+    return WarmUp(pending, started)
+
+
 def warm_up(
     executor: Executor,
     scenario: Scenario,
@@ -108,27 +164,9 @@ def warm_up(
     samples_per_period: int,
     per_link: bool,
 ) -> list[dict[str, Any]]:
-    """Compile (or load) the kernels of the run's jobs on ``executor``'s workers, one
-    :data:`UNITS` entry each, before the first round (see the module docstring). Nothing for an
-    in-process executor or one worker. The parent's compile notice
-    (:func:`ej_gym.model.compile_cache.announce_compiles`) is passed on, so the workers' compiles
-    show it too, once per run.
-
-    Returns:
-        The units' reports (:func:`run_unit`), empty when nothing was sent or the executor
-        failed them (a worker that died: the executor replaces its pool and counts it, as
-        after a round).
-    """
-    if isinstance(executor, LocalExecutor) or getattr(executor, "workers", 1) < 2:
-        return []
-    announcer = compile_cache.current_announcer()
-    stream = None if announcer is None else announcer.stream
-    token = None if announcer is None else announcer.token
-    units = [
-        WarmUnit(name, scenario, demonstrator, samples_per_period, per_link, stream, token)
-        for name in UNITS
-    ]
-    try:
-        return list(executor.map(run_unit, units))
-    except Exception:  # a worker lost in the warm-up (say, a demonstrator that kills it)
-        return []  # the run goes on (the executor counts the pool it replaced, as in a round)
+    """:func:`start_warm_up` and wait for it: the units' reports (:func:`run_unit`), empty when
+    nothing was sent or the executor failed them."""
+    started = start_warm_up(
+        executor, scenario, demonstrator, samples_per_period=samples_per_period, per_link=per_link
+    )
+    return [] if started is None else started.collect()

@@ -157,3 +157,29 @@ def test_coverage_replay_reproduces_the_runs_fraction(tmp_path):
     assert res.returncode == 2 and "deep_threads" in res.stderr
     res = run("scripts/coverage_replay.py", str(tmp_path / "missing.npz"))
     assert res.returncode == 2 and "controller" in res.stderr
+
+
+def test_link_scaling_smoke_and_its_table(tmp_path):
+    """The link-scaling script runs the CLI per preset, tabulates the first record reaching each
+    level, and writes its measures and figure."""
+    import json
+
+    from tests.scripts.scripts_helper import load_script
+
+    res = run(
+        "scripts/link_scaling.py", "--test", "--only", "planar-2r", "--only", "planar-10r",
+        "--out", str(tmp_path),
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    text = (tmp_path / "link_scaling.md").read_text()
+    assert text.startswith("| scenario | N | time limit | 90 %: demos, s | 99 %: demos, s |")
+    assert "| planar-2r | 2 | 120 s |" in text and "| planar-10r | 10 | 300 s |" in text
+    measures = json.loads((tmp_path / "link_scaling.json").read_text())
+    assert measures["test"] is True and [r["demos"] for r in measures["runs"]] == [4, 4]
+    assert (tmp_path / "link_scaling.png").stat().st_size > 0
+    scaling = load_script("link_scaling")
+    records = [{"index": i, "certified_fraction": f, "elapsed": 2.0 * (i + 1)}
+               for i, f in enumerate((0.5, 0.95, 0.991))]  # fmt: skip
+    assert scaling.first_reach(records, 0.9) == (2, 4.0)
+    assert scaling.first_reach(records, 0.99) == (3, 6.0)
+    assert scaling.first_reach(records, 0.999) is None

@@ -55,7 +55,7 @@ def _opposite(u: float, v: float) -> bool:
     return (u > 0.0 and v < 0.0) or (u < 0.0 and v > 0.0)
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _foot(px: float, py: float, vx: float, vy: float, ex: float, ey: float) -> float:
     """The parameter ``t`` in [0, 1] of the point ``v + t e`` of a segment nearest ``p``:
     ``clip(((p - v) . e) / |e|^2, 0, 1)`` (0 for a zero-length segment), with the division only
@@ -71,7 +71,7 @@ def _foot(px: float, py: float, vx: float, vy: float, ex: float, ey: float) -> f
     return dot / l2
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _norm(x: float, y: float, euclidean: bool) -> float:
     """``math.hypot(x, y)`` or ``x^2 + y^2``."""
     return math.hypot(x, y) if euclidean else x * x + y * y
@@ -91,7 +91,7 @@ def point_segment_squared(
     return rx * rx + ry * ry
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _candidate(
     px: float, py: float, vx: float, vy: float, ex: float, ey: float, euclidean: bool
 ) -> tuple[float, float, float]:
@@ -108,7 +108,7 @@ def _candidate(
     return _norm(px - fx, py - fy, euclidean), fx, fy
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _point_core(
     ax: float, ay: float, bx: float, by: float, cx: float, cy: float, euclidean: bool
 ) -> tuple[float, float, float, float, float]:
@@ -125,7 +125,7 @@ def _point_core(
     return dv, px, py, cx, cy
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _segment_core(
     ax: float,
     ay: float,
@@ -162,7 +162,7 @@ def _segment_core(
     return best, sx, sy, ox, oy
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def _polygon_core(
     ax: float,
     ay: float,
@@ -228,7 +228,7 @@ def _polygon_core(
     return da, asx, asy, aox, aoy
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(**_JIT)
 def segment_core_scan(
     ax: float,
     ay: float,
@@ -278,7 +278,7 @@ def segment_core_scan(
     return _polygon_core(ax, ay, bx, by, verts, start, stop, euclidean)
 
 
-@numba.njit(inline="always", **_SQUARED_JIT)
+@numba.njit(**_SQUARED_JIT)
 def segment_core_squared(
     ax: float, ay: float, bx: float, by: float, verts: np.ndarray, start: int, stop: int
 ) -> float:

@@ -440,6 +440,19 @@ def test_clopper_pearson():
     assert clopper_pearson(0, 20)[0] == 0.0 and clopper_pearson(20, 20)[1] == 1.0
     with pytest.raises(ValueError):
         clopper_pearson(3, 2)
+    from scipy.stats import beta  # the textbook form: the beta distribution's quantiles
+
+    for k, n, conf in [
+        (1, 7, 0.95),
+        (19_000, 20_000, 0.95),
+        (9_999, 10_000, 0.99),
+        (3, 3_000, 0.9),
+    ]:
+        a = 1.0 - conf
+        assert clopper_pearson(k, n, conf) == (
+            beta.ppf(a / 2, k, n - k + 1),
+            beta.ppf(1 - a / 2, k + 1, n - k),
+        )
 
 
 def test_benchmark_case(planar):
