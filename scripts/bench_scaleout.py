@@ -40,7 +40,7 @@ The first is the committed table's command (run on a quiet machine: nothing else
 numba caches warm); ``docs/benchmarks.md`` says where the table lives. ``--test`` runs planar-2r
 with few demonstrations through the same code (``--executors process,ray`` adds Ray), to check
 the script, not to measure. With ``--out`` the table goes to ``DIR/scaleout.md`` and every run
-to ``DIR/scaleout.json``.
+to ``DIR/scaleout.json``; ``--merge`` keeps the runs already there that this one does not redo.
 """
 
 from __future__ import annotations
@@ -131,6 +131,17 @@ def run_case(
     return row
 
 
+_KEY = ("scenario", "executor", "workers", "lookahead")
+
+
+def merge_rows(old: list[dict], new: list[dict]) -> list[dict]:
+    """The runs of ``old`` that ``new`` does not redo (same scenario, executor, workers and
+    lookahead), then ``new``, ordered by scenario, executor, lookahead (descending) and workers."""
+    redone = {tuple(r[k] for k in _KEY) for r in new}
+    rows = [r for r in old if tuple(r[k] for k in _KEY) not in redone] + list(new)
+    return sorted(rows, key=lambda r: (r["scenario"], r["executor"], -r["lookahead"], r["workers"]))
+
+
 def fits(rows: list[dict]) -> None:
     """Add to each 2-worker row its 2-vs-1 ratio and the Amdahl predictions."""
     for r in rows:
@@ -191,6 +202,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lookahead", default="1,0", help="comma-separated lookaheads (default 1,0)")
     ap.add_argument("--out", type=Path, default=None, help="write scaleout.md and scaleout.json")
     ap.add_argument(
+        "--merge",
+        action="store_true",
+        help="with --out: keep the runs already in OUT/scaleout.json that this one does not redo",
+    )
+    ap.add_argument(
         "--test", action="store_true", help="planar-2r, few demonstrations: checks the script"
     )
     args = ap.parse_args(argv)
@@ -212,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"{name}: {executor}, {workers} worker(s), lookahead {lookahead}, "
                           f"{n} demonstrations", file=sys.stderr, flush=True)  # fmt: skip
                     rows.append(run_case(name, executor, workers, lookahead, n, args.ray_address))
+    if args.merge and args.out is not None and (args.out / "scaleout.json").is_file():
+        rows = merge_rows(json.loads((args.out / "scaleout.json").read_text()), rows)
     fits(rows)
     text = table(rows)
     print(text, end="")

@@ -77,3 +77,21 @@ def test_bench_scaleout_test_mode_prints_its_table(tmp_path):
     runs = json.loads((tmp_path / "scaleout.json").read_text())
     assert {(r["workers"], r["lookahead"]) for r in runs} == {(1, 1), (2, 1), (1, 0), (2, 0)}
     assert all(r["demos"] == 6 and r["dps"] > 0 and 0 <= r["serial"] <= 1 for r in runs)
+
+
+def test_merge_keeps_the_runs_not_redone_and_orders_them():
+    def row(sc, ex, w, la, dps):
+        return {"scenario": sc, "executor": ex, "workers": w, "lookahead": la, "dps": dps}
+
+    old = [row("planar-20r", "process", 1, 1, 5.0), row("planar-20r", "process", 2, 1, 7.0),
+           row("planar-20r", "process", 1, 0, 4.0)]  # fmt: skip
+    new = [row("planar-20r", "process", 2, 1, 7.5), row("planar-10r", "ray", 1, 1, 9.0)]
+    merged = bench.merge_rows(old, new)
+    assert [
+        (r["scenario"], r["executor"], r["workers"], r["lookahead"], r["dps"]) for r in merged
+    ] == [
+        ("planar-10r", "ray", 1, 1, 9.0),
+        ("planar-20r", "process", 1, 1, 5.0),
+        ("planar-20r", "process", 2, 1, 7.5),
+        ("planar-20r", "process", 1, 0, 4.0),
+    ]
