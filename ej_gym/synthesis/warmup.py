@@ -29,7 +29,7 @@ import numpy as np
 from ej_gym.certificates.rollout import certify_rollout
 from ej_gym.demonstrators.waypoints import witness_demonstration
 from ej_gym.model import compile_cache
-from ej_gym.synthesis.executors import Executor, LocalExecutor
+from ej_gym.synthesis.executors import Executor, LocalExecutor, submit
 from ej_gym.task.scenario import Scenario
 
 __all__ = ["UNITS", "WarmUnit", "WarmUp", "run_unit", "start_warm_up", "warm_up"]
@@ -150,7 +150,7 @@ def start_warm_up(
     ]
     started = time.perf_counter()
     try:
-        pending = executor.submit(run_unit, units)
+        pending = submit(executor, run_unit, units)
     except Exception:  # a pool that cannot take them: the first round compiles, as without
         return None
     return WarmUp(pending, started)
