@@ -26,11 +26,13 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the scripts beside this one
+
+from long_runs import run_synthesize
 
 LEVELS = (0.9, 0.99)
 
@@ -61,18 +63,7 @@ def run_case(name: str, links: int, limit: float, out: Path, test: bool) -> dict
         RuntimeError: the command failed (its exit status and the end of its error output).
     """
     run_dir = out / name
-    cmd = [
-        sys.executable, "-m", "ej_gym.cli", "synthesize", "--scenario", name, "--time-limit",
-        str(limit), "--out", str(run_dir), "--overwrite", "--no-progress",
-    ]  # fmt: skip
-    if test:
-        cmd += ["--max-demos", "4"]
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    took = time.perf_counter() - t0
-    if proc.returncode not in (0, 3):
-        raise RuntimeError(f"{name}: exit status {proc.returncode}\n{proc.stderr[-2000:]}")
-    report = json.loads((run_dir / "report.json").read_text())
+    _, report, took = run_synthesize(name, ["--scenario", name], limit, run_dir, test)
     records = report["records"]
     return {
         "name": name,

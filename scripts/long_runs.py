@@ -71,9 +71,17 @@ def level_cells(records: list[dict], levels=LEVELS, recounts: dict | None = None
     return cells
 
 
-def run_case(name: str, args: list[str], limit: float, out: Path, test: bool) -> dict:
-    """Run one case into ``out / name``; returns its row's fields."""
-    run_dir = out / name
+def run_synthesize(
+    name: str, args: list[str], limit: float, run_dir: Path, test: bool
+) -> tuple[dict, dict, float]:
+    """``ej-gym synthesize ARGS --time-limit LIMIT --out RUN_DIR --json`` as a subprocess (4
+    demonstrations with ``test``): its JSON summary, its ``report.json`` and the command's wall
+    time, s.
+
+    Raises:
+        RuntimeError: the command exited with neither 0 nor 3 (its status and the end of its
+            error output, labelled ``name``).
+    """
     cmd = [
         sys.executable, "-m", "ej_gym.cli", "synthesize", *args, "--time-limit", str(limit),
         "--out", str(run_dir), "--overwrite", "--no-progress", "--json",
@@ -85,8 +93,14 @@ def run_case(name: str, args: list[str], limit: float, out: Path, test: bool) ->
     took = time.perf_counter() - t0
     if proc.returncode not in (0, 3):
         raise RuntimeError(f"{name}: exit status {proc.returncode}\n{proc.stderr[-2000:]}")
-    summary = json.loads(proc.stdout)
     report = json.loads((run_dir / "report.json").read_text())
+    return json.loads(proc.stdout), report, took
+
+
+def run_case(name: str, args: list[str], limit: float, out: Path, test: bool) -> dict:
+    """Run one case into ``out / name``; returns its row's fields."""
+    run_dir = out / name
+    summary, report, took = run_synthesize(name, args, limit, run_dir, test)
     records = report["records"]
     return {
         "name": name,

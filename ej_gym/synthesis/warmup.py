@@ -117,7 +117,8 @@ class WarmUp:
     def collect(self) -> list[dict[str, Any]]:
         """The units' reports (:func:`run_unit`), waiting for them once; empty when the executor
         failed them (a worker that died: the executor replaces its pool and counts it, as after
-        a round). :attr:`seconds` is then the time from the start of the warm-up to its end."""
+        a round). :attr:`seconds` is then the time from the start of the warm-up to this first
+        collection (the units' own times are in the reports)."""
         if self.reports is None:
             try:
                 self.reports = list(self._pending.result())
